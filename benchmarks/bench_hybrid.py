@@ -41,6 +41,23 @@ def _uv(mesh):
     return par.mesh, par.uv
 
 
+def _min_norm_fit(prob, degrees, knots):
+    """Uniform-knot λ = 0 least squares where the banded system is singular (empty knot spans).
+
+    The minimum-norm solution of min ‖D X − b‖ (dense SVD, LAPACK gelsd): the best
+    distance a uniform net of this size can give the data at all.
+    """
+    from scipy.linalg import lstsq
+
+    from nurbsfit.spline import BSplineSurface
+    from nurbsfit.spline.basis import surface_design_matrix
+
+    D = surface_design_matrix(knots, degrees, prob.uv).toarray()
+    X = lstsq(D, prob.points, lapack_driver="gelsd", check_finite=False)[0]
+    nu, nv = len(knots[0]) - degrees[0] - 1, len(knots[1]) - degrees[1] - 1
+    return BSplineSurface(knots=knots, degrees=degrees, control_points=X.reshape(nu, nv, 3))
+
+
 def run_one(rel, args):
     from nurbsfit.fit._gradients import clamped_knots
     from nurbsfit.fit.distance import point_distances
@@ -54,7 +71,7 @@ def run_one(rel, args):
         return None
     t0 = time.perf_counter()
     mesh, uv = _uv(read_mesh(path))
-    prob = LeastSquaresProblem(mesh.vertices, uv, faces=mesh.faces)
+    prob = LeastSquaresProblem(mesh.vertices, uv, faces=mesh.faces, k_max=args.k_max)
     t_prep = time.perf_counter() - t0
     t1 = time.perf_counter()
     res = hybrid_fit(prob, population=args.population, generations=args.generations, jobs=args.jobs,
@@ -68,11 +85,15 @@ def run_one(rel, args):
     bases = {}
     for key, lam in (("lambda0", 0.0), ("paper", "paper")):
         base = prob.solve((p, q), knots_u, smoothing=lam)
-        if base.ok:
-            d = point_distances(base.surface(), prob.points, prob.uv)
-            bases[key] = (float(np.sqrt(np.mean(d * d))), float(d.max()), True, base.f_tilde)
+        surf, how = (base.surface(), "banded") if base.ok else (None, "")
+        if surf is None and lam == 0.0:
+            surf, how = _min_norm_fit(prob, (p, q), knots_u), "min-norm"
+        if surf is not None:
+            d = point_distances(surf, prob.points, prob.uv)
+            ft = base.f_tilde if base.ok else float("nan")
+            bases[key] = (float(np.sqrt(np.mean(d * d))), float(d.max()), True, ft, how)
         else:
-            bases[key] = (float("nan"), float("nan"), False, float("nan"))
+            bases[key] = (float("nan"), float("nan"), False, float("nan"), "rank-deficient")
     t_base = time.perf_counter() - tb
     return dict(mesh=rel, n=prob.n_points, prep=t_prep, fit=t_fit, res=res, base=bases, t_base=t_base,
                 bbox=prob.bbox_diagonal)
@@ -80,7 +101,7 @@ def run_one(rel, args):
 
 def print_report(rows, args):
     print(f"\nhybrid_fit: population {args.population}, generations {args.generations}, jobs {args.jobs}, "
-          f"seed {args.seed}; OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')}\n")
+          f"seed {args.seed}, K_max rule {args.k_max}; OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')}\n")
     hdr = ("| mesh | N | stage | p | r | f̃ | Φ | merit | RMS dist | max dist | s | evals | evals/s |")
     print(hdr)
     print("|" + "---|" * (hdr.count("|") - 1))
@@ -92,13 +113,13 @@ def print_report(rows, args):
                   f"{st['merit']:.4f} | {st['rms_distance']:.4g} | {st['max_distance']:.4g} | {st['seconds']:.2f} | "
                   f"{st['evaluations']} | {eps:.0f} |")
     print("\nFinal surface vs uniform-knot least squares with the same degrees and control points on the same uv:"
-          " λ = 0 (the issue's baseline; rank-deficient where a uniform span holds no parameter) and λ of Eq. 30\n")
+          " λ = 0 (the issue's baseline; where a uniform span holds no parameter, the minimum-norm solution of the singular system) and λ of Eq. 30\n")
     print("| mesh | bbox diag | p | r | RMS final | RMS uniform λ=0 | ratio | RMS uniform λ=Eq.30 | ratio | "
           "max final | max λ=0 | max λ=Eq.30 | f̃ final / f̃ uniform λ=Eq.30 | f̃ non-increasing | whole run s |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
 
     def fmt(b):
-        return f"{b[0]:.4g}" if b[2] else "rank-deficient"
+        return (f"{b[0]:.4g}" + (" (min-norm)" if b[4] == "min-norm" else "")) if b[2] else "rank-deficient"
 
     for row in rows:
         st = row["res"].stages
@@ -110,6 +131,18 @@ def print_report(rows, args):
               f"{fmt(b0)} | {fin['rms_distance'] / b0[0]:.3f} | {fmt(bp)} | {fin['rms_distance'] / bp[0]:.3f} | "
               f"{fin['max_distance']:.4g} | {b0[1]:.4g} | {bp[1]:.4g} | {fin['f_tilde'] / bp[3]:.3g} | "
               f"{'yes' if mono else 'NO'} | {row['fit']:.1f} |")
+    print("\nWhere the MEP's evaluation time goes (per larger degree max(p1, p2); seconds summed over workers)\n")
+    print("| mesh | max degree | evaluations | share of evaluations | seconds | share of time | ms / evaluation | "
+          "mean control points |")
+    print("|---|---|---|---|---|---|---|---|")
+    for row in rows:
+        prof = next((st.get("profile", {}) for st in row["res"].stages if st["name"] == "MEP"), {})
+        n_all = sum(v["evaluations"] for v in prof.values()) or 1
+        s_all = sum(v["seconds"] for v in prof.values()) or 1.0
+        for d, v in prof.items():
+            n = v["evaluations"]
+            print(f"| {row['mesh']} | {d} | {n} | {n / n_all:.1%} | {v['seconds']:.2f} | {v['seconds'] / s_all:.1%} | "
+                  f"{1e3 * v['seconds'] / max(n, 1):.2f} | {v['mean_n_cp']:.0f} |")
     if args.json:
         from nurbsfit._atomic import write_json
 
@@ -125,6 +158,7 @@ def main(argv=None):
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--no-refine", action="store_true")
+    ap.add_argument("--k-max", default="paper", help="K_max of Eq. 34: paper (default), length, qQ or a number")
     ap.add_argument("--progress", action="store_true")
     ap.add_argument("--profile", action="store_true", help="cProfile the parent process, print the top entries")
     ap.add_argument("--json", help="also write the rows (stages, baselines, history) to this JSON file")

@@ -111,12 +111,14 @@ def test_default_runs_the_hybrid_optimisation_with_the_options(sheet_file, tmp_p
     monkeypatch.setattr(hybrid, "write_hybrid_outputs", fake_outputs)
     rc = main(["surface", str(sheet_file), "-o", str(tmp_path), "--quiet", "--population", "12", "--generations",
                "3", "--degree-range", "2", "4", "--knot-range", "1", "3", "--weight-range", "1", "5", "--jobs", "1",
-               "--seed", "7", "--no-refine", "--smoothing", "0.01"])
+               "--seed", "7", "--no-refine", "--smoothing", "0.01", "--dop-iterations", "17", "--k-max", "length"])
     assert rc == 0
     assert seen == {"degree_range": (2, 4), "knot_range": (1, 3), "weight_range": (1.0, 5.0), "population": 12,
                     "generations": 3, "jobs": 1, "seed": 7, "refine": False, "smoothing": 0.01, "quiet": True,
-                    "degrees": None, "knots": None}
+                    "degrees": None, "knots": None, "dop_max_iter": 17}
     s = json.loads((tmp_path / "summary.json").read_text())
+    prep = [st for st in s["stages"] if st["stage"] == "prepare"][0]
+    assert prep["k_max_rule"] == "length" and prep["k_max"] == pytest.approx(1.0 / prep["l_max"] ** 2)
     assert s["degrees"] == [2, 3] and s["interior_knots"] == [2, 1] and s["seed"] == 7
     assert "MEP" in [st["stage"] for st in s["stages"]]
     assert (tmp_path / "history.json").exists()

@@ -49,6 +49,17 @@ def test_demo_runs_the_hybrid_main_job_and_beats_one_fixed_fit(tmp_path, capsys)
         ["MEP", "DOP-I", "DOP-II"]
     f = [st["f_tilde"] for st in s_h["stages"] if st["stage"] in ("MEP", "DOP-I", "DOP-II")]
     assert f[0] >= f[1] >= f[2]
-    # the optimised surface is closer to the points than the fixed 4x4-knot fit with as many control points
-    assert s_h["n_control_points"] <= s_l["n_control_points"]
+    # the optimised surface is closer to the points than the demo's fixed 4x4-knot fit ...
     assert s_h["rms_distance"] < s_l["rms_distance"]
+    # ... and than uniform knots with its own degrees and net (same objective, Eq. 30/34): the search paid off
+    from nurbsfit.fit import LeastSquaresProblem, point_distances
+    from nurbsfit.fit.lsq import resolve_knots
+    from nurbsfit.param import read_parametrization
+
+    par = read_parametrization(hyb / "parametrization.json")
+    prob = LeastSquaresProblem(par.mesh.vertices, np.clip(par.uv, 0, 1), faces=par.mesh.faces)
+    degrees = tuple(s_h["degrees"])
+    uni = prob.solve(degrees, resolve_knots(tuple(s_h["interior_knots"]), degrees))
+    d = point_distances(uni.surface(), prob.points, prob.uv)
+    assert s_h["rms_distance"] < float(np.sqrt(np.mean(d * d)))
+    assert f[2] < uni.f_tilde

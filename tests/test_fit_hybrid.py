@@ -110,3 +110,33 @@ def test_write_outputs(tmp_path, result):
 def test_bad_knots_override():
     with pytest.raises(InputError, match="one entry per direction"):
         hybrid_fit(_problem(n=200), degrees=(2, 2), knots=(1, 2, 3), quiet=True)
+
+
+def test_mep_profile_accounts_for_every_evaluation(result):
+    mep = result.stages[0]
+    prof = mep["profile"]
+    assert sum(v["evaluations"] for v in prof.values()) == mep["evaluations"]
+    assert set(int(k) for k in prof) <= {2, 3}                      # SMALL's degree range
+    assert all(v["seconds"] > 0 for v in prof.values())
+    # mean control points of a degree bin lie within what the bounds allow: (r + p + 1)² with r in [2, 5]
+    for k, v in prof.items():
+        assert (2 + 1 + 1) ** 2 <= v["mean_n_cp"] <= (5 + int(k) + 1) ** 2
+
+
+def test_screened_fitness_skips_only_individuals_with_empty_spans():
+    rng = np.random.default_rng(5)
+    uv = rng.random((400, 2)) ** 6          # sparse near u, v = 1
+    prob = LeastSquaresProblem(np.column_stack([uv, np.sin(uv[:, 0])]), uv)
+    screened, full = LSQFitness(prob, screen=True), LSQFitness(prob, screen=False)
+    kinds = set()
+    for r in (2, 6, 40, 80):
+        g = Genotype((2, 3), (np.full(r, 0.5), np.full(r, 0.5)))
+        a, b = screened(g), full(g)
+        assert a[1] == b[1]                                   # same feasibility
+        if a[1]:
+            assert a[0] == b[0] and not a[2].get("screened")  # same Φ, solved
+        else:
+            assert a[0] == float("inf") and a[2]["screened"]
+            assert a[2]["violation"] == b[2]["violation"]     # the number of empty spans
+        kinds.add(a[1])
+    assert kinds == {True, False}

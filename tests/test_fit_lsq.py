@@ -267,3 +267,28 @@ def test_unsmoothed_fit_equals_gismo_gsfitting():
     ref = np.asarray(F.result().coefs()).reshape(nv, nu, 3).transpose(1, 0, 2)   # G+Smo: u fastest
     sol = LeastSquaresProblem(P, uv, k_max=1.0).solve((p, q), (tu, tv), smoothing=0.0)
     assert np.abs(sol.control_points - ref).max() <= 1e-9 * np.abs(ref).max()
+
+
+def test_count_empty_spans_matches_the_spans_solve_reports():
+    rng = np.random.default_rng(1)
+    uv = rng.random((300, 2)) ** 3          # crowded near 0: upper spans run empty
+    uv[:5] = [0.0, 0.5]
+    uv[5:10, 0] = 1.0                       # on the last knot: the last span
+    uv[10, 0] = 0.25                        # on an interior knot: the span to its right
+    prob = LeastSquaresProblem(np.column_stack([uv, uv[:, 0]]), uv)
+    seen = set()
+    for it in range(300):
+        p, q = (int(x) for x in rng.integers(1, 5, 2))
+        r1, r2 = (int(x) for x in rng.integers(0, 12, 2))
+        iu, iv = np.sort(rng.random(r1)), np.sort(rng.random(r2))
+        if it % 3 == 0 and r1:
+            iu[0] = 0.25
+            iu = np.sort(iu)
+        if it % 5 == 0 and r2 > 1 and q >= 2:
+            iv[1] = iv[0]                   # a degenerate span is not empty
+        kn = resolve_knots((iu, iv), (p, q))
+        sol = prob.solve((p, q), kn, smoothing=1.0)
+        n = len(sol.empty_spans["u"]) + len(sol.empty_spans["v"])
+        assert prob.count_empty_spans((p, q), kn) == n
+        seen.add(n > 0)
+    assert seen == {True, False}

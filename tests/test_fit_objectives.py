@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from nurbsfit.errors import InputError
 from nurbsfit.fit.objectives import (diameter, f_av, f_tilde, gaussian_curvature, max_gaussian_curvature,
-                                     normalised_merit, phi)
+                                     normalised_merit, phi, resolve_k_max)
 
 
 def test_diameter_equals_brute_force_pairwise_maximum():
@@ -43,3 +44,29 @@ def test_objective_formulas():
     assert phi(5.0, 0, 0) == 5.0
     assert f_av(16.0, 8) == pytest.approx(0.5)
     assert normalised_merit(3.0, 6.0) == 0.5
+
+
+def test_k_max_rules():
+    trimesh = pytest.importorskip("trimesh")
+    s = trimesh.creation.icosphere(subdivisions=3, radius=2.0)
+    V, F = s.vertices, s.faces
+    K = np.abs(gaussian_curvature(V, F))
+    assert resolve_k_max("paper", V, F, 4.0) == pytest.approx(K.max())
+    assert resolve_k_max("q0.5", V, F, 4.0) == pytest.approx(np.quantile(K, 0.5))
+    assert resolve_k_max("length", V, F, 4.0) == pytest.approx(1 / 16)
+    assert resolve_k_max(0.3, V, F, 4.0) == 0.3
+    for bad in ("q0", "q1.5", "banana", -1.0):
+        with pytest.raises(InputError, match="k_max must be"):
+            resolve_k_max(bad, V, F, 4.0)
+
+
+def test_length_rule_makes_f_tilde_eq20_over_l_max_squared():
+    from nurbsfit.fit.lsq import LeastSquaresProblem, resolve_knots
+
+    rng = np.random.default_rng(3)
+    uv = rng.random((400, 2))
+    P = np.column_stack([uv * 5.0, np.sin(3 * uv[:, 0]) * np.cos(2 * uv[:, 1])])
+    prob = LeastSquaresProblem(P, uv, k_max="length")
+    sol = prob.solve((3, 2), resolve_knots((3, 4), (3, 2)))
+    assert sol.lam > 0
+    assert sol.f_tilde == pytest.approx(sol.f / prob.l_max ** 2, rel=1e-10)

@@ -35,6 +35,25 @@ def _smoothing(text):
     return v
 
 
+def _k_max(text):
+    t = text.strip().lower()
+    if t in ("paper", "length"):
+        return t
+    try:
+        if t.startswith("q") and 0.0 < float(t[1:]) <= 1.0:
+            return t
+    except ValueError:
+        pass
+    try:
+        v = float(t)
+    except ValueError:
+        v = -1.0
+    if not v >= 0:
+        raise argparse.ArgumentTypeError(
+            f"expected 'paper', 'length', 'qQ' (a quantile in (0, 1], e.g. q0.99) or a number >= 0, got {text!r}")
+    return v
+
+
 def add_fit_options(p) -> None:
     """Options shared by ``surface`` and ``demo``."""
     g = p.add_argument_group("least squares (paper 1 §3.1)")
@@ -44,6 +63,10 @@ def add_fit_options(p) -> None:
                    help="fix the numbers of uniform interior knots in u and v")
     g.add_argument("--smoothing", type=_smoothing, default="paper", metavar="paper|VALUE",
                    help="thin-plate smoothing weight λ: 'paper' (‖G‖/‖E‖, Eq. 30, default) or a number >= 0")
+    g.add_argument("--k-max", type=_k_max, default="paper", metavar="paper|length|qQ|VALUE",
+                   help="K_max of the objective (Eq. 34): 'paper' (largest discrete Gaussian curvature, "
+                        "default), 'length' (1/L_max²: distance and smoothing in one unit, recommended "
+                        "for noisy scans), 'qQ' (the Q quantile of |K|, e.g. q0.99) or a number")
     h = p.add_argument_group("hybrid optimisation (paper 1 §3.2; used unless --degrees and --knots are given)")
     h.add_argument("--population", type=int, default=200, help="individuals (default 200)")
     h.add_argument("--generations", type=int, default=150, help="generations (default 150)")
@@ -56,6 +79,9 @@ def add_fit_options(p) -> None:
                    help="bounds of the weights in the weight refinement (default 1 10)")
     h.add_argument("--jobs", type=int, default=None, help="worker processes (default: the machine's cores)")
     h.add_argument("--no-refine", action="store_true", help="skip the knot and weight refinement (DOP)")
+    h.add_argument("--dop-iterations", type=int, default=1000, metavar="N",
+                   help="iteration limit of each refinement step (default 1000, the paper's Table 4; "
+                        "100 is much quicker on large nets)")
 
 
 def register(subparsers):
@@ -127,6 +153,8 @@ def _check_options(args, n_points):
     if args.population < 2 or args.generations < 1:
         raise InputError(f"--population must be >= 2 and --generations >= 1, got {args.population} "
                          f"and {args.generations}")
+    if getattr(args, "dop_iterations", 1) < 1:
+        raise InputError(f"--dop-iterations must be >= 1, got {args.dop_iterations}")
 
 
 def _default_knots(n_points, degrees):
@@ -171,8 +199,9 @@ def reconstruct(mesh, out, args, *, input_name, param=None) -> dict:
     faces = np.asarray(param.mesh.faces, dtype=np.int64)
     _check_options(args, len(pts))
     t0 = time.perf_counter()
-    problem = LeastSquaresProblem(pts, uv, faces=faces)
+    problem = LeastSquaresProblem(pts, uv, faces=faces, k_max=getattr(args, "k_max", "paper"))
     stages.append({"stage": "prepare", "l_max": problem.l_max, "k_max": problem.k_max,
+                   "k_max_rule": str(getattr(args, "k_max", "paper")),
                    "seconds": time.perf_counter() - t0})
     hybrid_fit = None
     fixed = args.degrees is not None and args.knots is not None
@@ -189,7 +218,8 @@ def reconstruct(mesh, out, args, *, input_name, param=None) -> dict:
                          generations=args.generations, jobs=args.jobs, seed=args.seed,
                          refine=not args.no_refine, smoothing=args.smoothing, quiet=args.quiet,
                          degrees=None if args.degrees is None else tuple(args.degrees),
-                         knots=None if args.knots is None else tuple(args.knots))
+                         knots=None if args.knots is None else tuple(args.knots),
+                         dop_max_iter=getattr(args, "dop_iterations", 1000))
         surface = res.surface
         sol = res.solution
         if sol is None or not np.all(np.isfinite(sol.control_points)):

@@ -349,7 +349,10 @@ class SurfaceModel:
         iv = sv[:, None] - q + np.arange(q + 1)[None, :]
         lam_var = isinstance(self.smoothing, str) and lam > 0
         if lam_var:
-            Mpat = self._dg_pattern(G.toarray(), cols, (Bu[:, :, None] * Bv[:, None, :]).reshape(N, -1))
+            from . import _gradients_kernels as gk
+
+            Mpat = gk.dg_pattern(np.ascontiguousarray(G.toarray()), np.ascontiguousarray(cols),
+                                 np.ascontiguousarray((Bu[:, :, None] * Bv[:, None, :]).reshape(N, -1)))
             Mpat = Mpat.reshape(N, p + 1, q + 1)
 
         def dD_u_v():
@@ -370,9 +373,14 @@ class SurfaceModel:
         def dE_pair(A3, B3):
             outu = np.zeros(ru)
             outv = np.zeros(rv)
+            nu_, nv_ = A3.shape[0], A3.shape[1]
+            Aj = A3.transpose(1, 0, 2).reshape(nv_, nu_ * 3)
             for cc, du, dv in terms:
-                Cu = np.einsum("ijc,jl,mlc->im", A3, Mv[dv], B3)
-                Cv = np.einsum("ijc,im,mlc->jl", A3, Mu[du], B3)
+                # Cu[i,m] = Σ A[i,j,c] Mv[j,l] B[m,l,c];  Cv[j,l] = Σ A[i,j,c] Mu[i,m] B[m,l,c] (as BLAS products)
+                T = np.matmul(Mv[dv], B3)                       # (nu, nv, 3): Σ_l Mv[j,l] B[m,l,c]
+                Cu = A3.reshape(nu_, -1) @ T.reshape(nu_, -1).T
+                S = (Mu[du] @ B3.reshape(nu_, -1)).reshape(nu_, nv_, 3)
+                Cv = Aj @ S.transpose(1, 0, 2).reshape(nv_, nu_ * 3).T
                 if ru:
                     outu += cc * np.einsum("kim,im->k", dMu[du], Cu)
                 if rv:

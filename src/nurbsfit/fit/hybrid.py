@@ -8,7 +8,14 @@
 * MEP: :func:`nurbsfit.fit.search.erasmus` minimises Φ (Eq. 34) over degrees, knot counts
   and knot genes; the fitness (:class:`LSQFitness`) is the least-squares core with unit
   weights; the violation of the rank condition Eq. 35 handed to the ADP penalty is the
-  number of knot spans that hold no parameters (1 for another failure).
+  number of knot spans that hold no parameters (1 for another failure).  An individual
+  with empty knot spans is recognised before any assembly (``O(r log N)``,
+  :meth:`~nurbsfit.fit.lsq.LeastSquaresProblem.count_empty_spans`) and not solved: as in
+  the paper's Remark 3.1 for the DOP, a point that fails Eq. 35 gets no objective value;
+  the ADP penalty ranks it behind every feasible individual by its number of empty spans
+  (*choice*; ``screen=False`` solves it anyway and penalises its Φ).  On the ear this
+  halves the MEP's time (infeasible individuals were ~55 % of the evaluations, most of
+  them at the upper knot counts) and the search ends at a better Φ.
 * DOP-I / DOP-II: :mod:`nurbsfit.fit.refine` with exact gradients.
 * Every stage is reported with f̃, Φ, the normalised merit of Eq. 45 (f̃ over the previous
   stage's f̃; 1 for the first stage), RMS and max true point-to-surface distance, seconds
@@ -48,7 +55,10 @@ class HybridResult:
         f_tilde, phi, merit, rms_distance, max_distance, seconds, evaluations`` (+ notes).
     history : dict
         ``mep``: per generation ``best_phi, mean_phi, n_feasible, n_species, penalty,
-        evaluations``; ``dop1``, ``dop2``: f̃ per iteration (the start first).
+        evaluations``; ``dop1``, ``dop2``: f̃ per iteration (the start first).  (Timings stay
+        in ``stages``, so that the history is reproducible: the MEP stage's ``profile`` gives
+        evaluations, seconds and mean control points per larger degree,
+        :attr:`nurbsfit.fit.search.SearchResult.profile`.)
     evaluations : int
         Least-squares / objective evaluations of all stages.
     """
@@ -63,22 +73,32 @@ class HybridResult:
 class LSQFitness:
     """Fitness of the MEP: ``genotype -> (Φ, feasible, info)`` with the least-squares core.
 
-    Picklable (sent once to each worker process).
+    Picklable (sent once to each worker process).  With ``screen`` (default), an individual
+    whose knot spans leave some span without parameters (Eq. 35 fails) is returned as
+    ``(inf, False, {"violation": number of empty spans})`` without a solve.
     """
 
-    def __init__(self, problem, smoothing="paper"):
+    def __init__(self, problem, smoothing="paper", screen=True):
         self.problem = problem
         self.smoothing = smoothing
+        self.screen = bool(screen)
 
     def __call__(self, g: Genotype):
         from ._gradients import clamped_knots
 
         iu, iv = g.interior_knots()
         p, q = g.degrees
-        sol = self.problem.solve((p, q), (clamped_knots(p, iu), clamped_knots(q, iv)),
-                                 smoothing=self.smoothing, check=False)
+        knots = (clamped_knots(p, iu), clamped_knots(q, iv))
+        if self.screen:
+            t0 = time.perf_counter()
+            n_empty = self.problem.count_empty_spans((p, q), knots)
+            if n_empty:  # Eq. 35 fails: no solve (Remark 3.1); ADP ranks it by its violation
+                n_cp = (len(knots[0]) - p - 1) * (len(knots[1]) - q - 1)
+                return float("inf"), False, {"violation": float(n_empty), "screened": True,
+                                             "seconds": time.perf_counter() - t0, "n_cp": n_cp}
+        sol = self.problem.solve((p, q), knots, smoothing=self.smoothing, check=False)
         n_empty = len(sol.empty_spans.get("u", [])) + len(sol.empty_spans.get("v", []))
-        info = {"f_tilde": float(sol.f_tilde)}
+        info = {"f_tilde": float(sol.f_tilde), "seconds": float(sol.seconds), "n_cp": sol.n_control_points}
         if not sol.ok:
             info["violation"] = float(max(n_empty, 1))
         return float(sol.phi), bool(sol.ok), info
@@ -128,7 +148,7 @@ def _counts_or_values(knots):
 
 def hybrid_fit(problem, *, degree_range=(1, 6), knot_range=None, weight_range=(1.0, 10.0), population=200,
                generations=150, jobs=None, seed=0, refine=True, smoothing="paper", quiet=False, degrees=None,
-               knots=None, executor=None, dop_max_iter=100) -> HybridResult:
+               knots=None, executor=None, dop_max_iter=1000, screen=True) -> HybridResult:
     """Fit a NURBS surface by the hybrid strategy of paper 1 §3.2 (MEP → DOP-I → DOP-II).
 
     Parameters
@@ -161,10 +181,12 @@ def hybrid_fit(problem, *, degree_range=(1, 6), knot_range=None, weight_range=(1
     executor : concurrent.futures.Executor, optional
         Evaluate the GA's population with this executor instead of a process pool.
     dop_max_iter : int
-        Iteration limit of each DOP step.  Table 4 allows 1000; the default 100 keeps a run
-        to minutes (a DOP-II iteration costs ~0.1–1 s at 500–1500 weights with exact
-        gradients) while the other Table 4 tolerances (1e-6 on f̃, x and the gradient,
-        ``100 N_DV`` evaluations) still apply.
+        Iteration limit of each DOP step (Table 4: 1000, the default; with the other Table 4
+        tolerances: 1e-6 on f̃, x and the gradient, ``100 N_DV`` evaluations).  On the ear
+        DOP-II still gains at 1000 iterations (f̃ ÷ start: 0.81 at 100, 0.69 at 400, 0.65 at
+        1000) at ~0.05–0.13 s per iteration; 100 is the quick setting.
+    screen : bool
+        Give individuals with empty knot spans no solve in the MEP (:class:`LSQFitness`).
 
     Returns
     -------
@@ -196,7 +218,9 @@ def hybrid_fit(problem, *, degree_range=(1, 6), knot_range=None, weight_range=(1
             kn_b = knot_range
         else:
             kn_b = default_knot_range(problem.n_points)
-        res = erasmus(LSQFitness(problem, smoothing), degree_range=deg_b, knot_range=kn_b, population=population,
+        # load the compiled kernels once here, so that forked workers inherit them (~0.3 s each otherwise)
+        problem.solve((1, 1), (clamped_knots(1, []), clamped_knots(1, [])), smoothing=smoothing, check=False)
+        res = erasmus(LSQFitness(problem, smoothing, screen=screen), degree_range=deg_b, knot_range=kn_b, population=population,
                       generations=generations, seed=seed, jobs=jobs, executor=executor, quiet=quiet, desc="MEP")
         if not res.feasible:
             raise InputError("the genetic search found no surface meeting the rank condition (paper 1 Eq. 35); "
@@ -208,7 +232,8 @@ def hybrid_fit(problem, *, degree_range=(1, 6), knot_range=None, weight_range=(1
         history["mep"] = dict(res.history)
         history["mep"]["generation"] = list(range(len(res.history["best_phi"])))
         stages.append(_stage("MEP", problem, sol, time.perf_counter() - t0, res.evaluations, None,
-                             cache_hits=int(res.requests - res.evaluations), genotype=res.best.to_dict()))
+                             cache_hits=int(res.requests - res.evaluations), genotype=res.best.to_dict(),
+                             profile={str(k): v for k, v in res.profile.items()}))
         values = (iu, iv)
     if refine and sol.ok:
         p, q = sol.degrees

@@ -45,7 +45,7 @@ from scipy.linalg import lapack
 
 from ..errors import InputError, KnotVectorError, NurbsfitWarning, RankDeficientFitError
 from . import _kernels as K
-from .objectives import diameter, f_av as _f_av, max_gaussian_curvature
+from .objectives import diameter, f_av as _f_av, resolve_k_max
 
 __all__ = ["LeastSquaresProblem", "LSQSolution", "FitResult", "fit_surface", "resolve_knots",
            "energy_matrix", "gram_matrices"]
@@ -209,9 +209,11 @@ class LeastSquaresProblem:
     faces : (m, 3) int array_like, optional
         The tessellation, for ``K_max`` (Eq. 34).  Without it, the uv points are
         Delaunay-triangulated and that tessellation is used.
-    l_max, k_max : float, optional
-        Override ``L_max`` (largest distance between target points) and ``K_max``
-        (largest |discrete Gaussian curvature|) of Eq. 34.
+    l_max : float, optional
+        Override ``L_max`` (largest distance between target points) of Eq. 34.
+    k_max : "paper" (default), "length", "qQ" or float, optional
+        ``K_max`` of Eq. 34: the paper's largest |discrete Gaussian curvature|, ``1/L_max²``,
+        a quantile of |K|, or a value (:func:`nurbsfit.fit.objectives.resolve_k_max`).
 
     Raises
     ------
@@ -262,9 +264,9 @@ class LeastSquaresProblem:
         self._work = _Workspace()
         self.faces = None if faces is None else np.asarray(faces, dtype=np.int64)
         self.l_max = float(l_max) if l_max is not None else diameter(P)
-        if k_max is not None:
-            self.k_max = float(k_max)
-        else:
+        if k_max is None:
+            k_max = "paper"
+        if isinstance(k_max, str):
             F = self.faces
             if F is None:
                 from scipy.spatial import Delaunay
@@ -273,7 +275,10 @@ class LeastSquaresProblem:
                     F = Delaunay(U).simplices
                 except Exception:
                     F = np.zeros((0, 3), np.int64)
-            self.k_max = max_gaussian_curvature(P, F) if len(F) else 0.0
+            self.k_max = resolve_k_max(k_max, P, F, self.l_max)
+        else:
+            self.k_max = resolve_k_max(k_max, P, np.zeros((0, 3), np.int64), self.l_max)
+        self.k_max_rule = k_max if isinstance(k_max, str) else "value"
         if self.l_max <= 0:
             raise InputError("all target points coincide (L_max = 0); nothing to fit")
 
@@ -296,6 +301,27 @@ class LeastSquaresProblem:
             self._by_v = (np.ascontiguousarray(self.uv[order, 1]), np.ascontiguousarray(self.uv[order, 0]),
                           np.ascontiguousarray(C[order]))
         return self._by_v
+
+    def count_empty_spans(self, degrees, knots) -> int:
+        """Number of non-degenerate knot spans (both directions) holding no parameter (Eq. 35).
+
+        The same spans :meth:`solve` reports in ``empty_spans`` (a parameter on a knot
+        belongs to the span on its right; 1.0 to the last span), found in
+        ``O(r log N)`` on the sorted parameters, without assembling anything.
+        """
+        total = 0
+        for d, (t, p) in enumerate(zip(knots, degrees)):
+            t = np.asarray(t, dtype=np.float64)
+            p = int(p)
+            xs = self._a_u if d == 0 else self._sorted(True)[0]
+            n = t.shape[0] - p - 1
+            lo = t[p:n]
+            hi = t[p + 1:n + 1]
+            first = np.searchsorted(xs, lo, side="left")
+            last = np.searchsorted(xs, hi, side="left")
+            last[-1] = xs.shape[0]
+            total += int(np.count_nonzero((hi > lo) & (last == first)))
+        return total
 
     # ------------------------------------------------------------------ solve
     def solve(self, degrees, knots, weights=None, smoothing="paper", *, residual="fast",

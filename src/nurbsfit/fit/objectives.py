@@ -127,6 +127,61 @@ def max_gaussian_curvature(vertices, faces, *, quantile: float = 1.0) -> float:
     return float(K.max()) if quantile >= 1.0 else float(np.quantile(K, quantile))
 
 
+#: the K_max choices of :func:`resolve_k_max` besides a number
+K_MAX_CHOICES = ("paper", "length", "qQ")
+
+
+def resolve_k_max(spec, vertices, faces, l_max: float) -> float:
+    """``K_max`` of paper 1 Eq. 34 from a user choice.
+
+    Parameters
+    ----------
+    spec : "paper", "length", "qQ" (e.g. "q0.99") or a number > 0
+        ``"paper"``: the largest |discrete Gaussian curvature| on the tessellation, as the
+        paper defines it (default).  On scans it sits on a few noisy vertices, so the
+        smoothing term ``λ J K_max`` outweighs the distance term by ~10⁴ (ear, terrain) and
+        the search buys smoothness with degree 6 and many knots.  ``"length"``:
+        ``1 / L_max²``, which makes f̃ = f / L_max² (Eq. 20 made dimensionless by one
+        length), so distance and smoothing keep the balance λ of Eq. 30 gives them.
+        ``"qQ"``: the ``Q`` quantile of |K| (0 < Q ≤ 1) instead of the maximum.
+    vertices, faces : the tessellation
+    l_max : float, L_max of Eq. 34
+
+    Returns
+    -------
+    float
+
+    Raises
+    ------
+    InputError
+        for an unknown choice.
+    """
+    from ..errors import InputError
+
+    if not isinstance(spec, str):
+        val = float(spec)
+        if not (np.isfinite(val) and val >= 0):
+            raise InputError(f"k_max must be 'paper', 'length', 'qQ' or a number >= 0, got {spec!r}")
+        return val
+    s = spec.strip().lower()
+    if s in ("paper", "max"):
+        return max_gaussian_curvature(vertices, faces) if len(faces) else 0.0
+    if s == "length":
+        return 1.0 / (float(l_max) ** 2)
+    if s.startswith("q"):
+        try:
+            q = float(s[1:])
+        except ValueError:
+            q = -1.0
+        if 0.0 < q <= 1.0:
+            return max_gaussian_curvature(vertices, faces, quantile=q) if len(faces) else 0.0
+    try:
+        return resolve_k_max(float(s), vertices, faces, l_max)
+    except ValueError:
+        raise InputError(f"k_max must be 'paper', 'length', 'qQ' (a quantile, e.g. q0.99) or a number >= 0, "
+                         f"got {spec!r}") from None
+
+
 def f_tilde(data_term: float, energy: float, lam: float, l_max: float, k_max: float) -> float:
     """Eq. 34: ``data_term / L_max² + lam * energy * K_max`` (``data_term`` = sum of squared residuals)."""
     return float(data_term) / (l_max * l_max) + float(lam) * float(energy) * float(k_max)

@@ -312,6 +312,7 @@ class _Evaluator:
         self.cache: dict = {}
         self.evaluations = 0
         self.requests = 0
+        self.profile: dict = {}  # max degree -> [evaluations, seconds, control points] (info "seconds", "n_cp")
         self._own = None
         self._stack = contextlib.ExitStack()
         if executor is not None:
@@ -356,9 +357,14 @@ class _Evaluator:
         if todo:
             results = self._map(todo)
             self.evaluations += len(todo)
-            for k, res in zip(todo_keys, results):
+            for g, k, res in zip(todo, todo_keys, results):
                 phi, feas, info = res
-                self.cache[k] = (float(phi), bool(feas), dict(info or {}))
+                info = dict(info or {})
+                self.cache[k] = (float(phi), bool(feas), info)
+                row = self.profile.setdefault(max(g.degrees), [0, 0.0, 0])
+                row[0] += 1
+                row[1] += float(info.get("seconds", 0.0))
+                row[2] += int(info.get("n_cp", 0))
         return [self.cache[k] for k in keys]
 
 
@@ -384,6 +390,10 @@ class SearchResult:
     requests : int
         Number of individuals evaluated including cache hits.
     seconds : float
+    profile : dict
+        Where the evaluations went: per larger degree ``max(p1, p2)``, ``evaluations``,
+        ``seconds`` (the fitness's ``info["seconds"]``, summed over workers) and mean
+        ``n_cp`` (``info["n_cp"]``; 0 when the fitness does not report them).
     """
 
     best: Genotype
@@ -394,6 +404,7 @@ class SearchResult:
     evaluations: int = 0
     requests: int = 0
     seconds: float = 0.0
+    profile: dict = field(default_factory=dict)
 
 
 # ----------------------------------------------------------------------------- operators
@@ -693,4 +704,6 @@ def erasmus(
         best = (float("nan"), False, pop[0], {})
     return SearchResult(
         best=best[2], phi=float(best[0]), feasible=bool(best[1]), info=best[3], history=hist,
-        evaluations=evaluate.evaluations, requests=evaluate.requests, seconds=time.perf_counter() - t0)
+        evaluations=evaluate.evaluations, requests=evaluate.requests, seconds=time.perf_counter() - t0,
+        profile={int(d): {"evaluations": n, "seconds": sec, "mean_n_cp": (ncp / n if n else 0.0)}
+                 for d, (n, sec, ncp) in sorted(evaluate.profile.items())})

@@ -48,6 +48,15 @@ import scipy.sparse as sp
 __all__ = ["basis_jet", "gram_1d", "SurfaceModel", "Evaluation", "clamped_knots", "empty_spans"]
 
 
+class _LowerFactor:
+    """A banded Cholesky factor in LAPACK's lower layout (from :meth:`SurfaceModel._solve_rowband`)."""
+
+    __slots__ = ("cf",)
+
+    def __init__(self, cf):
+        self.cf = cf
+
+
 def clamped_knots(p: int, interior) -> np.ndarray:
     """Clamped knot vector on [0, 1] with the given interior knots."""
     return np.concatenate([np.zeros(p + 1), np.asarray(interior, dtype=float), np.ones(p + 1)])
@@ -275,6 +284,8 @@ class SurfaceModel:
 
     @staticmethod
     def _cho_solve(cf, b):
+        if isinstance(cf, _LowerFactor):
+            return sla.cho_solve_banded((cf.cf, True), b, check_finite=False)
         return sla.cho_solve_banded((cf, False), b, check_finite=False)
 
     def _design(self, su, Bu, sv, Bv, nu, nv, w=None):
@@ -316,8 +327,13 @@ class SurfaceModel:
         Mv, dMv = gram_1d(tv, q, tangents=grad)
         terms = [(1.0, 2, 0), (2.0, 1, 1), (1.0, 0, 2)]  # E = K2u⊗M0v + 2 K1u⊗K1v + M0u⊗K2v
         E = sum(cc * sp.kron(sp.csr_array(Mu[du]), sp.csr_array(Mv[dv]), format="csr") for cc, du, dv in terms)
-        G = (D.T @ D).tocsr()
-        G2 = float(np.sum(G.data ** 2))
+        from . import _gradients_kernels as gk
+
+        cols = np.ascontiguousarray(cols, dtype=np.int64)
+        Nb_ = np.ascontiguousarray((Bu[:, :, None] * Bv[:, None, :]).reshape(su.size, -1))
+        kd = p * nv + q
+        Gb = gk.gram_band(cols, Nb_, nu * nv, kd)   # G = DᵀD in upper band form (also for ⟨G, dG⟩)
+        G2 = gk.band_frobenius2(Gb)
         # ‖E‖² by the Kronecker factors (PERFORMANCE.md): Σ_st c_s c_t <U_s,U_t><V_s,V_t>
         Uip = np.array([[np.sum(Mu[a] * Mu[b]) for _, b, _ in terms] for _, a, _ in terms])
         Vip = np.array([[np.sum(Mv[a] * Mv[b]) for _, _, b in terms] for _, _, a in terms])
@@ -325,8 +341,12 @@ class SurfaceModel:
         E2 = float(cvec @ (Uip * Vip) @ cvec)
         lam = self._lam(G2, E2)
         DtQ = D.T @ self.Q
-        kd = p * nv + q
-        cf, reason = self._solve(G, E, lam, DtQ, kd)
+        Hb = Gb.copy()
+        if lam > 0:
+            Ec = E.tocoo()
+            up = Ec.col >= Ec.row
+            np.add.at(Hb, (Ec.row[up], Ec.col[up] - Ec.row[up]), lam * Ec.data[up])
+        cf, reason = self._solve_rowband(Hb)
         if cf is None:
             return Evaluation(np.inf, None, False, reason, None, lam, np.nan, np.nan, np.nan)
         X = self._cho_solve(cf, DtQ)
@@ -349,10 +369,7 @@ class SurfaceModel:
         iv = sv[:, None] - q + np.arange(q + 1)[None, :]
         lam_var = isinstance(self.smoothing, str) and lam > 0
         if lam_var:
-            from . import _gradients_kernels as gk
-
-            Mpat = gk.dg_pattern(np.ascontiguousarray(G.toarray()), np.ascontiguousarray(cols),
-                                 np.ascontiguousarray((Bu[:, :, None] * Bv[:, None, :]).reshape(N, -1)))
+            Mpat = gk.dg_pattern_band(Gb, cols, Nb_)
             Mpat = Mpat.reshape(N, p + 1, q + 1)
 
         def dD_u_v():
@@ -513,6 +530,17 @@ class SurfaceModel:
             return None, f"tiny pivot ratio {ratio.min():.2e} in the Cholesky factor of G + λE (Eq. 35)"
         return cf, ""
 
+    def _solve_rowband(self, Hb):
+        """Cholesky of H from its row-major band ``Hb[i, d] = H[i, i + d]``; (factor, "") or (None, reason)."""
+        try:
+            cf = sla.cholesky_banded(Hb.T, lower=True, check_finite=False)
+        except np.linalg.LinAlgError:
+            return None, "the matrix G + λE is not positive definite (rank condition Eq. 35 fails)"
+        ratio = cf[0] ** 2 / np.maximum(Hb[:, 0], 1e-300)
+        if ratio.min() < self.pivot_tol:
+            return None, f"tiny pivot ratio {ratio.min():.2e} in the Cholesky factor of G + λE (Eq. 35)"
+        return _LowerFactor(cf), ""
+
     _KCHUNK = 32  # elements per block of the numba path
 
     def weights(self, interior_u, interior_v, w, *, grad=True) -> Evaluation:
@@ -542,7 +570,8 @@ class SurfaceModel:
         wf = np.ascontiguousarray(w.reshape(-1))
         cols = np.ascontiguousarray(cols, dtype=np.int64)
         Rl = np.ascontiguousarray(Nb * (wf[cols] / W[:, None]))  # D's values on its pattern
-        Gd = gk.gram_dense(cols, Rl, n)
+        kd = p * nv + q
+        Gb = gk.gram_band(cols, Rl, n, kd)         # G and E in upper band form (O(n kd), not n²)
         bu, bv, eu, ev, ecols, om = self._elements(tu, tv, nu, nv)
         bu, bv = np.ascontiguousarray(bu), np.ascontiguousarray(bv)
         eu, ev = np.ascontiguousarray(eu, dtype=np.int64), np.ascontiguousarray(ev, dtype=np.int64)
@@ -561,24 +590,22 @@ class SurfaceModel:
             return glo[:C], ghi[:C], hs[:C]
 
         # E = Σ_el diag(w) (Σ_k ω_k Σ_o c_o g_o g_oᵀ) diag(w)   (Eq. 22, element-wise Gauss)
-        Ed = np.zeros((n, n))
+        Eb = np.zeros((n, kd + 1))
         for e0, e1 in chunks:
             C = e1 - e0
             _, ghi_, hs_ = basis(e0, e1, True)
             F = np.matmul(hs_.reshape(C, 3 * nq, L).transpose(0, 2, 1), ghi_.reshape(C, 3 * nq, L))
-            gk.scatter_blocks(Ed, ecols, wf, F, e0)
-        G2 = float(np.vdot(Gd, Gd))
-        E2 = float(np.vdot(Ed, Ed))
+            gk.scatter_blocks_band(Eb, ecols, wf, F, e0)
+        G2 = gk.band_frobenius2(Gb)
+        E2 = gk.band_frobenius2(Eb)
         lam = self._lam(G2, E2)
         DtQ = D.T @ self.Q
-        kd = p * nv + q
-        # band of G + λE without the dense sum (same entries)
-        cf, reason = self._solve_band(self._band_from_dense(Gd, kd) + lam * self._band_from_dense(Ed, kd), kd)
+        cf, reason = self._solve_rowband(Gb + lam * Eb)
         if cf is None:
             return Evaluation(np.inf, None, False, reason, None, lam, np.nan, np.nan, np.nan)
         X = self._cho_solve(cf, DtQ)
         r = D @ X - self.Q
-        EX = Ed @ X
+        EX = gk.band_symm(Eb, np.ascontiguousarray(X))
         res2 = float(np.sum(r * r))
         J = float(np.sum(X * EX))
         ft = self.a * res2 + self.c * lam * J
@@ -609,7 +636,7 @@ class SurfaceModel:
             S_lo = np.matmul(glo_.reshape(C, 3 * nq, L), WXY).reshape(C, nq, 3, 6)
             S_hi = np.matmul(ghi_.reshape(C, 3 * nq, L), WXY).reshape(C, nq, 3, 6)
             if lam_var:
-                Ebw = gk.gather_blocks(Ed, ecols, wf, e0, e1)  # (C, L, L): w_l E[l, m]
+                Ebw = gk.gather_blocks_band(Eb, ecols, wf, e0, e1)  # (C, L, L): w_l E[l, m]
                 V = np.matmul(ghi_.reshape(C, 3 * nq, L), Ebw).reshape(C, nq, 3, L)
             else:
                 V = Vdummy[:C]
@@ -623,7 +650,7 @@ class SurfaceModel:
             YEX = float(np.sum(Y * EX))
             coef = self.c * J - YEX
             # <G, dG> = 2 <DG, dD>; (DG)_{k,a} = Σ_{c ∈ supp k} G_{a c} R_{k c} on D's pattern
-            M = gk.dg_pattern(Gd, cols, Rl)
+            M = gk.dg_pattern_band(Gb, cols, Rl)
             dG2 = np.zeros(n)
             gk.pattern_weight_contract(cols, gb, Rl, M, 4.0, dG2)
             dl = lam * 0.5 * (dG2 / G2 - dE2 / E2)

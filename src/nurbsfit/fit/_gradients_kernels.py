@@ -24,7 +24,8 @@ import numpy as np
 from numba import njit
 
 __all__ = ["rational_element_basis", "scatter_blocks", "gather_blocks", "gradient_coefficients", "scatter_gradient",
-           "dg_pattern", "gram_dense", "design_weight_contract", "pattern_weight_contract"]
+           "dg_pattern", "gram_dense", "design_weight_contract", "pattern_weight_contract", "gram_band",
+           "band_frobenius2", "band_symm", "dg_pattern_band", "scatter_blocks_band", "gather_blocks_band"]
 
 _OPS_CC = (1.0, 2.0, 1.0)
 # reassociation only (vectorised sums; no change to inf/nan semantics): results move at rounding level
@@ -361,3 +362,107 @@ def pattern_weight_contract(cols, gb, Rl, M, scale, out):
             s += M[k, l] * Rl[k, l]
         for l in range(L):
             out[cols[k, l]] += scale * gb[k, l] * (M[k, l] - s)
+
+
+# ------------------------------------------------------------- symmetric band storage
+# Row-major band of a symmetric matrix: ``B[i, d] = A[i, i + d]`` for ``0 <= d <= kd`` (shape (n, kd+1));
+# ``B.T`` is LAPACK's lower band layout (``cholesky_banded(B.T, lower=True)``).  Keeps the O(n kd)
+# entries of G and E instead of n² dense ones; a row's entries are contiguous.
+
+@njit(cache=True)
+def gram_band(cols, vals, n, kd):
+    """``G = DᵀD`` as a row-major band (n, kd+1); ``D[k, cols[k, a]] = vals[k, a]``, cols increasing per row."""
+    N, L = cols.shape
+    B = np.zeros((n, kd + 1))
+    for k in range(N):
+        for a in range(L):
+            ca = cols[k, a]
+            va = vals[k, a]
+            for b in range(a, L):
+                B[ca, cols[k, b] - ca] += va * vals[k, b]
+    return B
+
+
+@njit(cache=True)
+def band_frobenius2(B):
+    """``‖A‖_F²`` of the symmetric matrix given by its row-major band."""
+    n, w = B.shape
+    s = 0.0
+    d = 0.0
+    for i in range(n):
+        d += B[i, 0] * B[i, 0]
+        for k in range(1, w):
+            s += B[i, k] * B[i, k]
+    return d + 2.0 * s
+
+
+@njit(cache=True)
+def band_symm(B, X):
+    """``A @ X`` for the symmetric A given by its row-major band; X (n, m)."""
+    n, w = B.shape
+    m = X.shape[1]
+    out = np.zeros((n, m))
+    for i in range(n):
+        for c in range(m):
+            out[i, c] += B[i, 0] * X[i, c]
+        for k in range(1, min(w, n - i)):
+            v = B[i, k]
+            if v == 0.0:
+                continue
+            j = i + k
+            for c in range(m):
+                out[i, c] += v * X[j, c]
+                out[j, c] += v * X[i, c]
+    return out
+
+
+@njit(cache=True, fastmath=_FM)
+def dg_pattern_band(B, cols, Rl):
+    """:func:`dg_pattern` with G given by its row-major band."""
+    N, L = cols.shape
+    M = np.empty((N, L))
+    for k in range(N):
+        for a in range(L):
+            ca = cols[k, a]
+            s = 0.0
+            for c in range(L):
+                cc = cols[k, c]
+                if cc >= ca:
+                    s += B[ca, cc - ca] * Rl[k, c]
+                else:
+                    s += B[cc, ca - cc] * Rl[k, c]
+            M[k, a] = s
+    return M
+
+
+@njit(cache=True)
+def scatter_blocks_band(B, cols, w, blocks, e0):
+    """:func:`scatter_blocks` into a row-major band (symmetric blocks: the upper entries only)."""
+    C = blocks.shape[0]
+    L = blocks.shape[1]
+    for c in range(C):
+        e = e0 + c
+        for l in range(L):
+            a = cols[e, l]
+            wa = w[a]
+            for m in range(l, L):
+                b = cols[e, m]
+                B[a, b - a] += wa * w[b] * blocks[c, l, m]
+
+
+@njit(cache=True)
+def gather_blocks_band(B, cols, w, e0, e1):
+    """:func:`gather_blocks` from a row-major band."""
+    L = cols.shape[1]
+    out = np.empty((e1 - e0, L, L))
+    for e in range(e0, e1):
+        for l in range(L):
+            a = cols[e, l]
+            wa = w[a]
+            for m in range(L):
+                b = cols[e, m]
+                if b >= a:
+                    out[e - e0, l, m] = wa * B[a, b - a]
+                else:
+                    out[e - e0, l, m] = wa * B[b, a - b]
+    return out

@@ -16,6 +16,11 @@ Usage::
     python benchmarks/bench_hybrid.py --meshes open/ear_nefertiti.stl open/face_fran_cut.stl \\
         open/terrain_mountain.stl patches/femur4_patch0.stl
     python benchmarks/bench_hybrid.py --population 40 --generations 20 --profile
+    python benchmarks/bench_hybrid.py --k-max length           # K_max = 1/L_max² (README)
+    python benchmarks/bench_hybrid.py --degree-range 1 3 --dop-iterations 100   # a quicker search
+
+Besides the stage table and the baseline table it prints where the MEP's evaluation time
+goes: evaluations, seconds and mean control points per larger degree.
 """
 
 from __future__ import annotations
@@ -75,7 +80,8 @@ def run_one(rel, args):
     t_prep = time.perf_counter() - t0
     t1 = time.perf_counter()
     res = hybrid_fit(prob, population=args.population, generations=args.generations, jobs=args.jobs,
-                     seed=args.seed, quiet=not args.progress, refine=not args.no_refine)
+                     seed=args.seed, quiet=not args.progress, refine=not args.no_refine,
+                     degree_range=tuple(args.degree_range), dop_max_iter=args.dop_iterations)
     t_fit = time.perf_counter() - t1
     sol = res.solution
     p, q = sol.degrees
@@ -101,7 +107,8 @@ def run_one(rel, args):
 
 def print_report(rows, args):
     print(f"\nhybrid_fit: population {args.population}, generations {args.generations}, jobs {args.jobs}, "
-          f"seed {args.seed}, K_max rule {args.k_max}; OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')}\n")
+          f"seed {args.seed}, K_max rule {args.k_max}, degrees {args.degree_range[0]}..{args.degree_range[1]}, "
+          f"DOP iterations {args.dop_iterations}; OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')}\n")
     hdr = ("| mesh | N | stage | p | r | f̃ | Φ | merit | RMS dist | max dist | s | evals | evals/s |")
     print(hdr)
     print("|" + "---|" * (hdr.count("|") - 1))
@@ -158,6 +165,8 @@ def main(argv=None):
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--no-refine", action="store_true")
+    ap.add_argument("--degree-range", type=int, nargs=2, default=(1, 6), metavar=("LO", "HI"))
+    ap.add_argument("--dop-iterations", type=int, default=1000, help="iteration limit per DOP step (Table 4: 1000)")
     ap.add_argument("--k-max", default="paper", help="K_max of Eq. 34: paper (default), length, qQ or a number")
     ap.add_argument("--progress", action="store_true")
     ap.add_argument("--profile", action="store_true", help="cProfile the parent process, print the top entries")

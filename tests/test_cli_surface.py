@@ -122,3 +122,15 @@ def test_default_runs_the_hybrid_optimisation_with_the_options(sheet_file, tmp_p
     assert s["degrees"] == [2, 3] and s["interior_knots"] == [2, 1] and s["seed"] == 7
     assert "MEP" in [st["stage"] for st in s["stages"]]
     assert (tmp_path / "history.json").exists()
+
+
+def test_library_warnings_are_one_line_and_quiet_silences_them(sheet_file, tmp_path, capsys):
+    opts = ["--population", "8", "--generations", "2", "--jobs", "1", "--degree-range", "2", "3",
+            "--knot-range", "1", "3", "--dop-iterations", "1"]
+    assert main(["surface", str(sheet_file), "-o", str(tmp_path / "a"), *opts]) == 0
+    err = capsys.readouterr().err
+    notes = [ln for ln in err.splitlines() if "stopped before convergence" in ln]
+    assert notes and all(ln.startswith("nurbsfit surface: warning: DOP-") for ln in notes)
+    assert "warnings.warn" not in err and "ConvergenceWarning" not in err
+    assert main(["surface", str(sheet_file), "-o", str(tmp_path / "b"), *opts, "--quiet"]) == 0
+    assert "stopped before convergence" not in capsys.readouterr().err

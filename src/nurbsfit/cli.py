@@ -56,16 +56,38 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Run the command line; return (and exit with) its exit code."""
-    from .errors import NurbsfitError
-
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help(sys.stderr)
         return _exit(2, argv)
     debug = getattr(args, "debug", False)
-    if getattr(args, "quiet", False):
-        warnings.simplefilter("ignore")
+    with warnings.catch_warnings():
+        if getattr(args, "quiet", False):
+            warnings.simplefilter("ignore")
+        elif not debug:
+            _one_line_warnings(args.command)
+        return _exit(_run(args, debug), argv)
+
+
+def _one_line_warnings(command):
+    """Show the library's own warnings as one line each (``nurbsfit CMD: warning: ...``), no source line."""
+    from .errors import NurbsfitWarning
+
+    default = warnings.showwarning
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        if issubclass(category, NurbsfitWarning):
+            print(f"nurbsfit {command}: warning: {message}", file=sys.stderr if file is None else file)
+        else:
+            default(message, category, filename, lineno, file, line)
+
+    warnings.showwarning = show
+
+
+def _run(args, debug) -> int:
+    from .errors import NurbsfitError
+
     try:
         code = args.func(args) or 0
     except NurbsfitError as exc:
@@ -83,7 +105,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"nurbsfit {args.command}: internal error ({type(exc).__name__}: {exc}); "
               "this is a bug: please report it with the output of --debug", file=sys.stderr)
         code = 1
-    return _exit(code, argv)
+    return code
 
 
 def _exit(code: int, argv) -> int:

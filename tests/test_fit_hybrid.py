@@ -140,3 +140,14 @@ def test_screened_fitness_skips_only_individuals_with_empty_spans():
             assert a[2]["violation"] == b[2]["violation"]     # the number of empty spans
         kinds.add(a[1])
     assert kinds == {True, False}
+
+
+def test_uniform_smoothing_keeps_one_lambda_through_every_stage():
+    prob = _problem()
+    res = hybrid_fit(prob, seed=1, jobs=1, dop_max_iter=15, smoothing="uniform", **SMALL)
+    lams = [s["lambda"] for s in res.stages]
+    p, q = res.stages[0]["degrees"]
+    expected = prob.uniform_lambda((p, q), res.stages[0]["n_interior_knots"])
+    np.testing.assert_allclose(lams, expected, rtol=1e-12)
+    ft = [s["f_tilde"] for s in res.stages]
+    assert ft[0] >= ft[1] >= ft[2]

@@ -292,3 +292,24 @@ def test_count_empty_spans_matches_the_spans_solve_reports():
         assert prob.count_empty_spans((p, q), kn) == n
         seen.add(n > 0)
     assert seen == {True, False}
+
+
+def test_uniform_smoothing_is_eq30_at_uniform_knots_and_ignores_knot_values():
+    rng = np.random.default_rng(2)
+    uv = rng.random((800, 2))
+    P = np.column_stack([uv * 4.0, np.sin(3 * uv[:, 0]) * uv[:, 1]])
+    prob = LeastSquaresProblem(P, uv)
+    p, q = 3, 2
+    ref = prob.solve((p, q), resolve_knots((5, 4), (p, q))).lam          # Eq. 30 at uniform knots
+    for _ in range(3):
+        iu, iv = np.sort(rng.uniform(0.05, 0.95, 5)), np.sort(rng.uniform(0.05, 0.95, 4))
+        kn = resolve_knots((iu, iv), (p, q))
+        a = prob.solve((p, q), kn, smoothing="uniform")
+        assert a.lam == pytest.approx(ref, rel=1e-13)
+        b = prob.solve((p, q), kn, smoothing=ref)                        # the same as a fixed λ
+        np.testing.assert_allclose(a.control_points, b.control_points, rtol=1e-12, atol=1e-12)
+    # a cluster of p knots (a near-C0 kink) makes Eq. 30's λ collapse; the uniform rule does not move
+    iu = np.array([0.2, 0.4, 0.4002, 0.4004, 0.8])
+    kn = resolve_knots((iu, np.linspace(0.2, 0.8, 4)), (p, q))
+    assert prob.solve((p, q), kn).lam < 0.05 * ref
+    assert prob.solve((p, q), kn, smoothing="uniform").lam == pytest.approx(ref, rel=1e-13)

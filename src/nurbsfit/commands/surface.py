@@ -24,14 +24,14 @@ summary_keys = ("input", "n_points", "degrees", "interior_knots", "n_control_poi
 
 
 def _smoothing(text):
-    if text == "paper":
-        return "paper"
+    if text in ("paper", "uniform"):
+        return text
     try:
         v = float(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected 'paper' or a number >= 0, got {text!r}") from None
+        raise argparse.ArgumentTypeError(f"expected 'paper', 'uniform' or a number >= 0, got {text!r}") from None
     if not v >= 0:
-        raise argparse.ArgumentTypeError(f"expected 'paper' or a number >= 0, got {text!r}")
+        raise argparse.ArgumentTypeError(f"expected 'paper', 'uniform' or a number >= 0, got {text!r}")
     return v
 
 
@@ -61,8 +61,10 @@ def add_fit_options(p) -> None:
                    help="fix the degrees in u and v (1..6)")
     g.add_argument("--knots", type=int, nargs=2, metavar=("R1", "R2"), default=None,
                    help="fix the numbers of uniform interior knots in u and v")
-    g.add_argument("--smoothing", type=_smoothing, default="paper", metavar="paper|VALUE",
-                   help="thin-plate smoothing weight λ: 'paper' (‖G‖/‖E‖, Eq. 30, default) or a number >= 0")
+    g.add_argument("--smoothing", type=_smoothing, default="paper", metavar="paper|uniform|VALUE",
+                   help="thin-plate smoothing weight λ: 'paper' (‖G‖/‖E‖, Eq. 30, default), 'uniform' "
+                        "(Eq. 30 at uniform knots of the same degrees and counts, so that knot values cannot "
+                        "switch the smoothing off) or a number >= 0")
     g.add_argument("--k-max", type=_k_max, default="paper", metavar="paper|length|qQ|VALUE",
                    help="K_max of the objective (Eq. 34): 'paper' (largest discrete Gaussian curvature, "
                         "default), 'length' (1/L_max²: distance and smoothing in one unit, recommended "

@@ -170,8 +170,10 @@ def hybrid_fit(problem, *, degree_range=(1, 6), knot_range=None, weight_range=(1
         Seed of every random choice (same seed → same result for any ``jobs``).
     refine : bool
         Run DOP-I and DOP-II after the MEP.
-    smoothing : "paper" or float
-        λ (Eq. 30) or a fixed value.
+    smoothing : "paper", "uniform" or float
+        λ of Eq. 30 (varying with knots and weights, as the paper defines it), Eq. 30 at
+        uniform knots of each species (:meth:`~nurbsfit.fit.lsq.LeastSquaresProblem.uniform_lambda`;
+        fixed through the DOP), or a fixed value.
     quiet : bool
         No progress bars.
     degrees : (p1, p2), optional
@@ -237,6 +239,9 @@ def hybrid_fit(problem, *, degree_range=(1, 6), knot_range=None, weight_range=(1
         values = (iu, iv)
     if refine and sol.ok:
         p, q = sol.degrees
+        if isinstance(smoothing, str) and smoothing == "uniform":
+            # the species' λ, a number: the DOP objective is then the MEP's at fixed λ
+            smoothing = problem.uniform_lambda((p, q), sol.interior_knots)
         model = model_for(problem, (p, q), smoothing)
         # DOP-I
         r1 = refine_knots(model, values, quiet=quiet, max_iter=dop_max_iter)

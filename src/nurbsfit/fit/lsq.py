@@ -302,6 +302,23 @@ class LeastSquaresProblem:
                           np.ascontiguousarray(C[order]))
         return self._by_v
 
+    def uniform_lambda(self, degrees, counts) -> float:
+        """λ of Eq. 30 at uniform knots with these degrees and interior-knot counts (cached).
+
+        With ``smoothing="uniform"`` every knot vector of a species (p1, p2, r1, r2) uses this
+        λ, so the knot values cannot lower the smoothing weight.  Under Eq. 30 proper
+        (``"paper"``), a very narrow span at a clamped end (basis second derivatives ~ p²/h²,
+        so ‖E‖_F ~ h^-3/2) or a cluster of p knots makes ‖E‖_F huge and λ tiny: on the ear the
+        search puts the first u-knot at 2e-4 and gets λ ≈ 2e-10 where uniform knots give
+        3e-5, which switches the smoothing off.
+        """
+        key = (int(degrees[0]), int(degrees[1]), int(counts[0]), int(counts[1]))
+        cache = self.__dict__.setdefault("_uniform_lam", {})
+        if key not in cache:
+            kn = resolve_knots((key[2], key[3]), key[:2])
+            cache[key] = float(self.solve(key[:2], kn, smoothing="paper", check=False).lam)
+        return cache[key]
+
     def count_empty_spans(self, degrees, knots) -> int:
         """Number of non-degenerate knot spans (both directions) holding no parameter (Eq. 35).
 
@@ -333,7 +350,9 @@ class LeastSquaresProblem:
         degrees : (p, q) ints, 1 <= p, q <= 12
         knots : (tu, tv) full clamped knot vectors on [0, 1]
         weights : (nu, nv) positive array, optional; None or all ones: B-spline
-        smoothing : "paper" (λ = ‖G‖_F / ‖E‖_F, Eq. 30), a number ≥ 0, or 0 (none)
+        smoothing : "paper" (λ = ‖G‖_F / ‖E‖_F, Eq. 30), "uniform" (Eq. 30 at uniform knots with
+            the same degrees and knot counts: λ then depends on the integers only, see
+            :meth:`uniform_lambda`), a number ≥ 0, or 0 (none)
         residual : "fast" (f = bᵀb − Xᵀ Dᵀb, no second pass; absolute error ~1e-16 bᵀb)
             or "exact" (surface evaluated at every point)
         pivot_tol : float, pivots ``L_ii² / A_ii`` below this flag a rank deficiency
@@ -357,12 +376,15 @@ class LeastSquaresProblem:
         nv = tv.shape[0] - q - 1
         lam_mode = smoothing
         if isinstance(smoothing, str):
-            if smoothing != "paper":
-                raise InputError(f"smoothing must be 'paper' or a number >= 0, got {smoothing!r}")
+            if smoothing == "uniform":
+                # before any work array is touched: this may run a solve of its own
+                lam_mode = self.uniform_lambda((p, q), (tu.shape[0] - 2 * (p + 1), tv.shape[0] - 2 * (q + 1)))
+            elif smoothing != "paper":
+                raise InputError(f"smoothing must be 'paper', 'uniform' or a number >= 0, got {smoothing!r}")
         else:
             lam_mode = float(smoothing)
             if not lam_mode >= 0:
-                raise InputError(f"smoothing must be 'paper' or a number >= 0, got {smoothing!r}")
+                raise InputError(f"smoothing must be 'paper', 'uniform' or a number >= 0, got {smoothing!r}")
         rational = weights is not None
         W = None
         if rational:

@@ -313,3 +313,24 @@ def test_uniform_smoothing_is_eq30_at_uniform_knots_and_ignores_knot_values():
     kn = resolve_knots((iu, np.linspace(0.2, 0.8, 4)), (p, q))
     assert prob.solve((p, q), kn).lam < 0.05 * ref
     assert prob.solve((p, q), kn, smoothing="uniform").lam == pytest.approx(ref, rel=1e-13)
+
+
+def test_objective_stays_a_real_number_on_near_singular_knot_vectors():
+    """Clustered knots (gaps down to 1e-7) with a fixed λ: f̃ is >= 0 or inf (flagged), Φ is real."""
+    rng = np.random.default_rng(8)
+    uv = rng.random((600, 2))
+    P = np.column_stack([uv * 50.0, 5 * np.sin(3 * uv[:, 0]) * uv[:, 1]])
+    prob = LeastSquaresProblem(P, uv, k_max="length")
+    for it in range(60):
+        p, q = (int(x) for x in rng.integers(1, 7, 2))
+        iu = np.sort(rng.random(int(rng.integers(2, 15))))
+        iv = np.sort(rng.random(int(rng.integers(2, 15))))
+        k = int(rng.integers(0, len(iv) - 1))
+        iv[k + 1] = iv[k] + 10.0 ** -rng.uniform(4, 7)          # a near-double knot
+        iv = np.sort(np.clip(iv, 0.0, 1.0 - 1e-9))
+        for sm in ("uniform", "paper", 1e-3):
+            s = prob.solve((p, q), resolve_knots((iu, iv), (p, q)), smoothing=sm, check=False)
+            assert isinstance(s.phi, float) and isinstance(s.f_tilde, float)
+            assert s.f_tilde >= 0.0 and s.phi >= 0.0
+            if not np.isfinite(s.f_tilde):
+                assert not s.ok and s.reason

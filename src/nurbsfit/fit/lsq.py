@@ -495,6 +495,10 @@ class LeastSquaresProblem:
             cp = cp.transpose(1, 0, 2)
         cp = cp + self.center
         ft = data / (self.l_max * self.l_max) + lam * energy * self.k_max
+        if not ft >= 0.0:  # negative or NaN: only rounding in a near-singular system produces that
+            reasons.append(f"the objective is not a number >= 0 (f̃ = {ft:.3g}, thin-plate energy {energy:.3g}): "
+                           "G + λE is too ill-conditioned for these knots")
+            ft = float("inf")
         r1 = tu.shape[0] - 2 * (p + 1)
         r2 = tv.shape[0] - 2 * (q + 1)
         e = r1 + r2

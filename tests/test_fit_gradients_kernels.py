@@ -76,9 +76,10 @@ def test_kernel_path_infeasible_like_reference():
     assert not new.ok and not ref.ok and new.reason == ref.reason and np.isinf(new.f_tilde)
 
 
-def test_band_kernels_equal_their_dense_counterparts():
-    """Row-major band storage (B[i, d] = A[i, i+d]) of G and E against the dense kernels."""
+def test_band_kernels_equal_dense_numpy():
+    """Row-major band storage (B[i, d] = A[i, i+d]) of G and E against dense numpy."""
     from nurbsfit.fit import _gradients_kernels as gk
+    from nurbsfit.fit._kernels import band_frobenius2
 
     rng = np.random.default_rng(4)
     p, q, nu, nv = 2, 3, 7, 6
@@ -88,26 +89,35 @@ def test_band_kernels_equal_their_dense_counterparts():
     iv = rng.integers(0, nv - q, N)[:, None] + np.arange(q + 1)[None, :]
     cols = np.ascontiguousarray((iu[:, :, None] * nv + iv[:, None, :]).reshape(N, L), dtype=np.int64)
     vals = rng.random((N, L))
-    Gd = gk.gram_dense(cols, vals, n)
+    D = np.zeros((N, n))
+    np.put_along_axis(D, cols, vals, axis=1)
+    Gd = D.T @ D
+
+    def dense(B):
+        A = np.zeros((n, n))
+        for i in range(n):
+            for d in range(kd + 1):
+                if i + d < n:
+                    A[i, i + d] = A[i + d, i] = B[i, d]
+        return A
+
     Gb = gk.gram_band(cols, vals, n, kd)
-    dense_from_band = np.zeros((n, n))
-    for i in range(n):
-        for d in range(kd + 1):
-            if i + d < n:
-                dense_from_band[i, i + d] = dense_from_band[i + d, i] = Gb[i, d]
-    np.testing.assert_allclose(dense_from_band, Gd, rtol=1e-13, atol=1e-13)
-    assert gk.band_frobenius2(Gb) == pytest.approx(float(np.sum(Gd * Gd)), rel=1e-13)
+    np.testing.assert_allclose(dense(Gb), Gd, rtol=1e-13, atol=1e-13)
+    assert band_frobenius2(Gb) == pytest.approx(float(np.sum(Gd * Gd)), rel=1e-13)
     X = rng.random((n, 3))
     np.testing.assert_allclose(gk.band_symm(Gb, X), Gd @ X, rtol=1e-12, atol=1e-12)
-    np.testing.assert_allclose(gk.dg_pattern_band(Gb, cols, vals), gk.dg_pattern(Gd, cols, vals), rtol=1e-12)
+    np.testing.assert_allclose(gk.dg_pattern_band(Gb, cols, vals), SurfaceModel._dg_pattern(Gd, cols, vals),
+                               rtol=1e-12)
     # element blocks: scatter (symmetric blocks) and gather
     w = 1.0 + rng.random(n)
     blocks = rng.random((N, L, L))
     blocks = blocks + blocks.transpose(0, 2, 1)
     Ad = np.zeros((n, n))
-    gk.scatter_blocks(Ad, cols, w, blocks, 0)
+    for c in range(N):
+        a = cols[c]
+        Ad[np.ix_(a, a)] += w[a][:, None] * w[a][None, :] * blocks[c]
     Ab = np.zeros((n, kd + 1))
     gk.scatter_blocks_band(Ab, cols, w, blocks, 0)
-    np.testing.assert_allclose(gk.gather_blocks_band(Ab, cols, w, 0, N), gk.gather_blocks(Ad, cols, w, 0, N),
-                               rtol=1e-12, atol=1e-12)
-    assert gk.band_frobenius2(Ab) == pytest.approx(float(np.sum(Ad * Ad)), rel=1e-12)
+    np.testing.assert_allclose(dense(Ab), Ad, rtol=1e-12, atol=1e-12)
+    gathered = np.stack([w[cols[c]][:, None] * Ad[np.ix_(cols[c], cols[c])] for c in range(N)])
+    np.testing.assert_allclose(gk.gather_blocks_band(Ab, cols, w, 0, N), gathered, rtol=1e-12, atol=1e-12)

@@ -36,22 +36,13 @@ def _smoothing(text):
 
 
 def _k_max(text):
-    t = text.strip().lower()
-    if t in ("paper", "length"):
-        return t
+    from ..errors import InputError
+    from ..fit.objectives import parse_k_max
+
     try:
-        if t.startswith("q") and 0.0 < float(t[1:]) <= 1.0:
-            return t
-    except ValueError:
-        pass
-    try:
-        v = float(t)
-    except ValueError:
-        v = -1.0
-    if not v >= 0:
-        raise argparse.ArgumentTypeError(
-            f"expected 'paper', 'length', 'qQ' (a quantile in (0, 1], e.g. q0.99) or a number >= 0, got {text!r}")
-    return v
+        return parse_k_max(text)
+    except InputError as exc:
+        raise argparse.ArgumentTypeError(str(exc).replace("k_max must be", "expected", 1)) from None
 
 
 def add_fit_options(p) -> None:

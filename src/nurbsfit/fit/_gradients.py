@@ -48,15 +48,6 @@ import scipy.sparse as sp
 __all__ = ["basis_jet", "gram_1d", "SurfaceModel", "Evaluation", "clamped_knots", "empty_spans"]
 
 
-class _LowerFactor:
-    """A banded Cholesky factor in LAPACK's lower layout (from :meth:`SurfaceModel._solve_rowband`)."""
-
-    __slots__ = ("cf",)
-
-    def __init__(self, cf):
-        self.cf = cf
-
-
 def clamped_knots(p: int, interior) -> np.ndarray:
     """Clamped knot vector on [0, 1] with the given interior knots."""
     return np.concatenate([np.zeros(p + 1), np.asarray(interior, dtype=float), np.ones(p + 1)])
@@ -267,26 +258,25 @@ class SurfaceModel:
             return float(np.sqrt(G2 / E2)) if E2 > 0 else 0.0
         return float(self.smoothing)
 
-    def _solve(self, G, E, lam, DtQ, kd):
-        H = (G + lam * E).tocoo()
-        n = H.shape[0]
-        up = H.col >= H.row
-        ab = np.zeros((kd + 1, n))
-        ab[kd + H.row[up] - H.col[up], H.col[up]] = H.data[up]
-        try:
-            cf = sla.cholesky_banded(ab, lower=False, check_finite=False)
-        except np.linalg.LinAlgError:
-            return None, "the matrix G + λE is not positive definite (rank condition Eq. 35 fails)"
-        ratio = cf[kd] ** 2 / np.maximum(ab[kd], 1e-300)
-        if ratio.min() < self.pivot_tol:
-            return None, f"tiny pivot ratio {ratio.min():.2e} in the Cholesky factor of G + λE (Eq. 35)"
-        return cf, ""
-
     @staticmethod
     def _cho_solve(cf, b):
-        if isinstance(cf, _LowerFactor):
-            return sla.cho_solve_banded((cf.cf, True), b, check_finite=False)
-        return sla.cho_solve_banded((cf, False), b, check_finite=False)
+        return sla.cho_solve_banded((cf, True), b, check_finite=False)
+
+    def _fit_at(self, cf, D, DtQ, apply_E, lam):
+        """Control points X of Eq. 27 from the factor of G + λE, and f̃ (Eq. 34) with its pieces.
+
+        Returns ``X, r = D X − Q, E X, ‖r‖², J = ⟨X, E X⟩, f̃, f``; ``apply_E(X)`` gives ``E X``.
+        """
+        X = self._cho_solve(cf, DtQ)
+        r = D @ X - self.Q
+        EX = apply_E(X)
+        res2 = float(np.sum(r * r))
+        J = float(np.sum(X * EX))
+        return X, r, EX, res2, J, self.a * res2 + self.c * lam * J, res2 + lam * J
+
+    def _adjoint(self, cf, D, r, EX, lam):
+        """Y of the adjoint system ``(G + λE) Y = ∂f̃/∂X = 2a Dᵀr + 2cλ E X``."""
+        return self._cho_solve(cf, 2 * self.a * (D.T @ r) + 2 * self.c * lam * EX)
 
     def _design(self, su, Bu, sv, Bv, nu, nv, w=None):
         """Sparse D (N, nu*nv), column iu*nv+iv, and local index arrays."""
@@ -328,12 +318,13 @@ class SurfaceModel:
         terms = [(1.0, 2, 0), (2.0, 1, 1), (1.0, 0, 2)]  # E = K2u⊗M0v + 2 K1u⊗K1v + M0u⊗K2v
         E = sum(cc * sp.kron(sp.csr_array(Mu[du]), sp.csr_array(Mv[dv]), format="csr") for cc, du, dv in terms)
         from . import _gradients_kernels as gk
+        from ._kernels import band_frobenius2
 
         cols = np.ascontiguousarray(cols, dtype=np.int64)
         Nb_ = np.ascontiguousarray((Bu[:, :, None] * Bv[:, None, :]).reshape(su.size, -1))
         kd = p * nv + q
-        Gb = gk.gram_band(cols, Nb_, nu * nv, kd)   # G = DᵀD in upper band form (also for ⟨G, dG⟩)
-        G2 = gk.band_frobenius2(Gb)
+        Gb = gk.gram_band(cols, Nb_, nu * nv, kd)   # G = DᵀD as a row-major band (also for ⟨G, dG⟩)
+        G2 = band_frobenius2(Gb)
         # ‖E‖² by the Kronecker factors (PERFORMANCE.md): Σ_st c_s c_t <U_s,U_t><V_s,V_t>
         Uip = np.array([[np.sum(Mu[a] * Mu[b]) for _, b, _ in terms] for _, a, _ in terms])
         Vip = np.array([[np.sum(Mv[a] * Mv[b]) for _, _, b in terms] for _, _, a in terms])
@@ -349,16 +340,10 @@ class SurfaceModel:
         cf, reason = self._solve_rowband(Hb)
         if cf is None:
             return Evaluation(np.inf, None, False, reason, None, lam, np.nan, np.nan, np.nan)
-        X = self._cho_solve(cf, DtQ)
-        r = D @ X - self.Q
-        EX = E @ X
-        res2 = float(np.sum(r * r))
-        J = float(np.sum(X * EX))
-        ft = self.a * res2 + self.c * lam * J
-        f = res2 + lam * J
+        X, r, EX, res2, J, ft, f = self._fit_at(cf, D, DtQ, lambda X_: E @ X_, lam)
         if not grad:
             return Evaluation(ft, None, True, "", X.reshape(nu, nv, 3), lam, f, res2, J)
-        Y = self._cho_solve(cf, 2 * self.a * (D.T @ r) + 2 * self.c * lam * EX)
+        Y = self._adjoint(cf, D, r, EX, lam)
         DY = D @ Y
         X3, Y3 = X.reshape(nu, nv, 3), Y.reshape(nu, nv, 3)
 
@@ -511,27 +496,19 @@ class SurfaceModel:
 
     @staticmethod
     def _band_from_dense(Hd, kd):
+        """Row-major band ``B[i, d] = H[i, i + d]`` (n, kd+1) of a dense symmetric H."""
         n = Hd.shape[0]
-        ab = np.zeros((kd + 1, n))
+        B = np.zeros((n, kd + 1))
         for k in range(min(kd, n - 1) + 1):
-            ab[kd - k, k:] = np.diagonal(Hd, k)
-        return ab
-
-    def _solve_dense(self, Hd, kd):
-        return self._solve_band(self._band_from_dense(Hd, kd), kd)
-
-    def _solve_band(self, ab, kd):
-        try:
-            cf = sla.cholesky_banded(ab, lower=False, check_finite=False)
-        except np.linalg.LinAlgError:
-            return None, "the matrix G + λE is not positive definite (rank condition Eq. 35 fails)"
-        ratio = cf[kd] ** 2 / np.maximum(ab[kd], 1e-300)
-        if ratio.min() < self.pivot_tol:
-            return None, f"tiny pivot ratio {ratio.min():.2e} in the Cholesky factor of G + λE (Eq. 35)"
-        return cf, ""
+            B[:n - k, k] = np.diagonal(Hd, k)
+        return B
 
     def _solve_rowband(self, Hb):
-        """Cholesky of H from its row-major band ``Hb[i, d] = H[i, i + d]``; (factor, "") or (None, reason)."""
+        """Cholesky of H from its row-major band ``Hb[i, d] = H[i, i + d]``; (factor, "") or (None, reason).
+
+        The factor is in LAPACK's lower layout (``Hb.T`` is that layout, no copy), for
+        :meth:`_cho_solve`.
+        """
         try:
             cf = sla.cholesky_banded(Hb.T, lower=True, check_finite=False)
         except np.linalg.LinAlgError:
@@ -539,7 +516,7 @@ class SurfaceModel:
         ratio = cf[0] ** 2 / np.maximum(Hb[:, 0], 1e-300)
         if ratio.min() < self.pivot_tol:
             return None, f"tiny pivot ratio {ratio.min():.2e} in the Cholesky factor of G + λE (Eq. 35)"
-        return _LowerFactor(cf), ""
+        return cf, ""
 
     _KCHUNK = 32  # elements per block of the numba path
 
@@ -553,6 +530,7 @@ class SurfaceModel:
         and ``∂R · E_el`` in batched BLAS; :meth:`_weights_numpy` is the plain numpy reference.
         """
         from . import _gradients_kernels as gk
+        from ._kernels import band_frobenius2
 
         p, q = self.p, self.q
         tu, tv = clamped_knots(p, interior_u), clamped_knots(q, interior_v)
@@ -596,23 +574,17 @@ class SurfaceModel:
             _, ghi_, hs_ = basis(e0, e1, True)
             F = np.matmul(hs_.reshape(C, 3 * nq, L).transpose(0, 2, 1), ghi_.reshape(C, 3 * nq, L))
             gk.scatter_blocks_band(Eb, ecols, wf, F, e0)
-        G2 = gk.band_frobenius2(Gb)
-        E2 = gk.band_frobenius2(Eb)
+        G2 = band_frobenius2(Gb)
+        E2 = band_frobenius2(Eb)
         lam = self._lam(G2, E2)
         DtQ = D.T @ self.Q
         cf, reason = self._solve_rowband(Gb + lam * Eb)
         if cf is None:
             return Evaluation(np.inf, None, False, reason, None, lam, np.nan, np.nan, np.nan)
-        X = self._cho_solve(cf, DtQ)
-        r = D @ X - self.Q
-        EX = gk.band_symm(Eb, np.ascontiguousarray(X))
-        res2 = float(np.sum(r * r))
-        J = float(np.sum(X * EX))
-        ft = self.a * res2 + self.c * lam * J
-        f = res2 + lam * J
+        X, r, EX, res2, J, ft, f = self._fit_at(cf, D, DtQ, lambda X_: gk.band_symm(Eb, np.ascontiguousarray(X_)), lam)
         if not grad:
             return Evaluation(ft, None, True, "", X.reshape(nu, nv, 3), lam, f, res2, J)
-        Y = self._cho_solve(cf, 2 * self.a * (D.T @ r) + 2 * self.c * lam * EX)
+        Y = self._adjoint(cf, D, r, EX, lam)
         DY = D @ Y
         gb = np.ascontiguousarray(Nb / W[:, None])  # (N, L) = N_b / W at the points
         # Σ_k (N_b/W) Z_k · (Xp_b − (D Xp)_k)      (A.8 through g_b = N_b / W)
@@ -692,19 +664,13 @@ class SurfaceModel:
         lam = self._lam(G2, E2)
         DtQ = D.T @ self.Q
         kd = p * nv + q
-        cf, reason = self._solve_dense(Gd + lam * Ed, kd)
+        cf, reason = self._solve_rowband(self._band_from_dense(Gd + lam * Ed, kd))
         if cf is None:
             return Evaluation(np.inf, None, False, reason, None, lam, np.nan, np.nan, np.nan)
-        X = self._cho_solve(cf, DtQ)
-        r = D @ X - self.Q
-        EX = Ed @ X
-        res2 = float(np.sum(r * r))
-        J = float(np.sum(X * EX))
-        ft = self.a * res2 + self.c * lam * J
-        f = res2 + lam * J
+        X, r, EX, res2, J, ft, f = self._fit_at(cf, D, DtQ, lambda X_: Ed @ X_, lam)
         if not grad:
             return Evaluation(ft, None, True, "", X.reshape(nu, nv, 3), lam, f, res2, J)
-        Y = self._cho_solve(cf, 2 * self.a * (D.T @ r) + 2 * self.c * lam * EX)
+        Y = self._adjoint(cf, D, r, EX, lam)
         DY = D @ Y
         gb = Nb / W[:, None]  # (N, L) = N_b / W at the points
         Rl = gb * w.reshape(-1)[cols]  # D's values on its pattern

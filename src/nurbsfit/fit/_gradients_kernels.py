@@ -23,9 +23,9 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["rational_element_basis", "scatter_blocks", "gather_blocks", "gradient_coefficients", "scatter_gradient",
-           "dg_pattern", "gram_dense", "design_weight_contract", "pattern_weight_contract", "gram_band",
-           "band_frobenius2", "band_symm", "dg_pattern_band", "scatter_blocks_band", "gather_blocks_band"]
+__all__ = ["rational_element_basis", "gradient_coefficients", "scatter_gradient", "design_weight_contract",
+           "pattern_weight_contract", "gram_band", "band_symm", "dg_pattern_band", "scatter_blocks_band",
+           "gather_blocks_band"]
 
 _OPS_CC = (1.0, 2.0, 1.0)
 # reassociation only (vectorised sums; no change to inf/nan semantics): results move at rounding level
@@ -143,35 +143,6 @@ def rational_element_basis(bu, bv, eu, ev, cols, w, om, e0, e1, glo, ghi, hs, as
                         ghi[c, k, 0, l] = nd[3, l] * iW - 2.0 * g10 * wu - g00 * w20
                         ghi[c, k, 1, l] = nd[4, l] * iW - g10 * wv - g01 * wu - g00 * w11
                         ghi[c, k, 2, l] = nd[5, l] * iW - 2.0 * g01 * wv - g00 * w02
-
-
-@njit(cache=True)
-def scatter_blocks(A, cols, w, blocks, e0):
-    """``A[a_l, a_m] += w_{a_l} w_{a_m} blocks[c, l, m]`` with ``a = cols[e0 + c]`` (dense A, in place)."""
-    C = blocks.shape[0]
-    L = blocks.shape[1]
-    for c in range(C):
-        e = e0 + c
-        for l in range(L):
-            a = cols[e, l]
-            wa = w[a]
-            for m in range(L):
-                b = cols[e, m]
-                A[a, b] += wa * w[b] * blocks[c, l, m]
-
-
-@njit(cache=True)
-def gather_blocks(A, cols, w, e0, e1):
-    """Weighted element blocks ``w_{a_l} A[a_l, a_m]``, ``a = cols[e]``, ``e = e0 .. e1-1`` -> (C, L, L)."""
-    L = cols.shape[1]
-    out = np.empty((e1 - e0, L, L))
-    for e in range(e0, e1):
-        for l in range(L):
-            a = cols[e, l]
-            wa = w[a]
-            for m in range(L):
-                out[e - e0, l, m] = wa * A[a, cols[e, m]]
-    return out
 
 
 @njit(cache=True, fastmath=_FM)
@@ -304,35 +275,6 @@ def scatter_gradient(out, vterm, cols, X, Y, lam, e0, out_e, out_e2):
             out_e2[a] += out[c, b, 7] + vterm[c, b]
 
 
-@njit(cache=True, fastmath=_FM)
-def dg_pattern(Gd, cols, Rl):
-    """(D G) on D's pattern: ``M[k, a] = Σ_c G[cols[k,a], cols[k,c]] R[k, c]``."""
-    N, L = cols.shape
-    M = np.empty((N, L))
-    for k in range(N):
-        for a in range(L):
-            ca = cols[k, a]
-            s = 0.0
-            for c in range(L):
-                s += Gd[ca, cols[k, c]] * Rl[k, c]
-            M[k, a] = s
-    return M
-
-
-@njit(cache=True)
-def gram_dense(cols, vals, n):
-    """Dense ``G = DᵀD`` (n, n) of the design matrix given on its pattern (``D[k, cols[k, a]] = vals[k, a]``)."""
-    N, L = cols.shape
-    G = np.zeros((n, n))
-    for k in range(N):
-        for a in range(L):
-            ca = cols[k, a]
-            va = vals[k, a]
-            for b in range(L):
-                G[ca, cols[k, b]] += va * vals[k, b]
-    return G
-
-
 @njit(cache=True)
 def design_weight_contract(cols, gb, Rl, Z, Xp, out):
     """``out[cols[k, l]] += gb[k, l] (Z_k·Xp_{cols[k,l]} − Σ_c R[k, c] Z_k·Xp_{cols[k,c]})``.
@@ -367,7 +309,8 @@ def pattern_weight_contract(cols, gb, Rl, M, scale, out):
 # ------------------------------------------------------------- symmetric band storage
 # Row-major band of a symmetric matrix: ``B[i, d] = A[i, i + d]`` for ``0 <= d <= kd`` (shape (n, kd+1));
 # ``B.T`` is LAPACK's lower band layout (``cholesky_banded(B.T, lower=True)``).  Keeps the O(n kd)
-# entries of G and E instead of n² dense ones; a row's entries are contiguous.
+# entries of G and E instead of n² dense ones; a row's entries are contiguous.  It is the layout of the
+# least-squares core's bands (:mod:`nurbsfit.fit._kernels`, whose ``band_frobenius2`` serves both).
 
 @njit(cache=True)
 def gram_band(cols, vals, n, kd):
@@ -381,19 +324,6 @@ def gram_band(cols, vals, n, kd):
             for b in range(a, L):
                 B[ca, cols[k, b] - ca] += va * vals[k, b]
     return B
-
-
-@njit(cache=True)
-def band_frobenius2(B):
-    """``‖A‖_F²`` of the symmetric matrix given by its row-major band."""
-    n, w = B.shape
-    s = 0.0
-    d = 0.0
-    for i in range(n):
-        d += B[i, 0] * B[i, 0]
-        for k in range(1, w):
-            s += B[i, k] * B[i, k]
-    return d + 2.0 * s
 
 
 @njit(cache=True)
@@ -418,7 +348,7 @@ def band_symm(B, X):
 
 @njit(cache=True, fastmath=_FM)
 def dg_pattern_band(B, cols, Rl):
-    """:func:`dg_pattern` with G given by its row-major band."""
+    """(D G) on D's pattern, G given by its row-major band: ``M[k, a] = Σ_c G[cols[k,a], cols[k,c]] R[k, c]``."""
     N, L = cols.shape
     M = np.empty((N, L))
     for k in range(N):
@@ -437,7 +367,11 @@ def dg_pattern_band(B, cols, Rl):
 
 @njit(cache=True)
 def scatter_blocks_band(B, cols, w, blocks, e0):
-    """:func:`scatter_blocks` into a row-major band (symmetric blocks: the upper entries only)."""
+    """``A[a_l, a_m] += w_{a_l} w_{a_m} blocks[c, l, m]``, ``a = cols[e0 + c]``, into A's row-major band.
+
+    The blocks are symmetric: only their upper entries (``m >= l``; cols increase along ``l``)
+    are added.
+    """
     C = blocks.shape[0]
     L = blocks.shape[1]
     for c in range(C):
@@ -452,7 +386,8 @@ def scatter_blocks_band(B, cols, w, blocks, e0):
 
 @njit(cache=True)
 def gather_blocks_band(B, cols, w, e0, e1):
-    """:func:`gather_blocks` from a row-major band."""
+    """Weighted element blocks ``w_{a_l} A[a_l, a_m]``, ``a = cols[e]``, ``e = e0 .. e1-1`` -> (C, L, L),
+    from A's row-major band."""
     L = cols.shape[1]
     out = np.empty((e1 - e0, L, L))
     for e in range(e0, e1):

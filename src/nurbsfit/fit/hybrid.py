@@ -239,7 +239,7 @@ def hybrid_fit(problem, *, degree_range=(1, 6), knot_range=None, weight_range=(1
         values = (iu, iv)
     if refine and sol.ok:
         p, q = sol.degrees
-        if isinstance(smoothing, str) and smoothing == "uniform":
+        if smoothing == "uniform":
             # the species' λ, a number: the DOP objective is then the MEP's at fixed λ
             smoothing = problem.uniform_lambda((p, q), sol.interior_knots)
         model = model_for(problem, (p, q), smoothing)

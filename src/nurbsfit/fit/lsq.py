@@ -45,7 +45,7 @@ from scipy.linalg import lapack
 
 from ..errors import InputError, KnotVectorError, NurbsfitWarning, RankDeficientFitError
 from . import _kernels as K
-from .objectives import diameter, f_av as _f_av, resolve_k_max
+from .objectives import diameter, f_av as _f_av, parse_k_max, resolve_k_max
 
 __all__ = ["LeastSquaresProblem", "LSQSolution", "FitResult", "fit_surface", "resolve_knots",
            "energy_matrix", "gram_matrices"]
@@ -264,21 +264,19 @@ class LeastSquaresProblem:
         self._work = _Workspace()
         self.faces = None if faces is None else np.asarray(faces, dtype=np.int64)
         self.l_max = float(l_max) if l_max is not None else diameter(P)
-        if k_max is None:
-            k_max = "paper"
-        if isinstance(k_max, str):
-            F = self.faces
-            if F is None:
-                from scipy.spatial import Delaunay
+        rule = parse_k_max("paper" if k_max is None else k_max)
+        F = self.faces
+        if rule == "length" or not isinstance(rule, str):
+            F = np.zeros((0, 3), np.int64)          # no curvature needed
+        elif F is None:
+            from scipy.spatial import Delaunay
 
-                try:
-                    F = Delaunay(U).simplices
-                except Exception:
-                    F = np.zeros((0, 3), np.int64)
-            self.k_max = resolve_k_max(k_max, P, F, self.l_max)
-        else:
-            self.k_max = resolve_k_max(k_max, P, np.zeros((0, 3), np.int64), self.l_max)
-        self.k_max_rule = k_max if isinstance(k_max, str) else "value"
+            try:
+                F = Delaunay(U).simplices
+            except Exception:
+                F = np.zeros((0, 3), np.int64)
+        self.k_max = resolve_k_max(rule, P, F, self.l_max)
+        self._uniform_lam = {}  # (p1, p2, r1, r2) -> λ, see uniform_lambda
         if self.l_max <= 0:
             raise InputError("all target points coincide (L_max = 0); nothing to fit")
 
@@ -313,11 +311,10 @@ class LeastSquaresProblem:
         3e-5, which switches the smoothing off.
         """
         key = (int(degrees[0]), int(degrees[1]), int(counts[0]), int(counts[1]))
-        cache = self.__dict__.setdefault("_uniform_lam", {})
-        if key not in cache:
+        if key not in self._uniform_lam:
             kn = resolve_knots((key[2], key[3]), key[:2])
-            cache[key] = float(self.solve(key[:2], kn, smoothing="paper", check=False).lam)
-        return cache[key]
+            self._uniform_lam[key] = float(self.solve(key[:2], kn, smoothing="paper", check=False).lam)
+        return self._uniform_lam[key]
 
     def count_empty_spans(self, degrees, knots) -> int:
         """Number of non-degenerate knot spans (both directions) holding no parameter (Eq. 35).

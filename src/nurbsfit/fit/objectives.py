@@ -17,7 +17,7 @@ import numpy as np
 
 __all__ = [
     "diameter", "gaussian_curvature", "max_gaussian_curvature", "f_tilde", "phi", "f_av",
-    "normalised_merit",
+    "normalised_merit", "parse_k_max", "resolve_k_max",
 ]
 
 
@@ -127,8 +127,40 @@ def max_gaussian_curvature(vertices, faces, *, quantile: float = 1.0) -> float:
     return float(K.max()) if quantile >= 1.0 else float(np.quantile(K, quantile))
 
 
-#: the K_max choices of :func:`resolve_k_max` besides a number
-K_MAX_CHOICES = ("paper", "length", "qQ")
+def parse_k_max(spec):
+    """A ``K_max`` rule of Eq. 34, checked: ``"paper"``, ``"length"``, ``"qQ"`` (0 < Q <= 1) or a number >= 0.
+
+    Returns the rule as a lower-case string, or the number as a float (see :func:`resolve_k_max`).
+
+    Raises
+    ------
+    InputError
+        for anything else.
+    """
+    from ..errors import InputError
+
+    bad = InputError(f"k_max must be 'paper', 'length', 'qQ' (a quantile in (0, 1], e.g. q0.99) or a number >= 0, "
+                     f"got {spec!r}")
+    if isinstance(spec, str):
+        s = spec.strip().lower()
+        if s in ("paper", "length"):
+            return s
+        if s.startswith("q"):
+            try:
+                q = float(s[1:])
+            except ValueError:
+                raise bad from None
+            if 0.0 < q <= 1.0:
+                return s
+            raise bad
+        try:
+            spec = float(s)
+        except ValueError:
+            raise bad from None
+    val = float(spec)
+    if not (np.isfinite(val) and val >= 0):
+        raise bad
+    return val
 
 
 def resolve_k_max(spec, vertices, faces, l_max: float) -> float:
@@ -136,7 +168,7 @@ def resolve_k_max(spec, vertices, faces, l_max: float) -> float:
 
     Parameters
     ----------
-    spec : "paper", "length", "qQ" (e.g. "q0.99") or a number > 0
+    spec : "paper", "length", "qQ" (e.g. "q0.99") or a number >= 0 (:func:`parse_k_max`)
         ``"paper"``: the largest |discrete Gaussian curvature| on the tessellation, as the
         paper defines it (default).  On scans it sits on a few noisy vertices, so the
         smoothing term ``λ J K_max`` outweighs the distance term by ~10⁴ (ear, terrain) and
@@ -144,7 +176,7 @@ def resolve_k_max(spec, vertices, faces, l_max: float) -> float:
         ``1 / L_max²``, which makes f̃ = f / L_max² (Eq. 20 made dimensionless by one
         length), so distance and smoothing keep the balance λ of Eq. 30 gives them.
         ``"qQ"``: the ``Q`` quantile of |K| (0 < Q ≤ 1) instead of the maximum.
-    vertices, faces : the tessellation
+    vertices, faces : the tessellation (used by the curvature rules only)
     l_max : float, L_max of Eq. 34
 
     Returns
@@ -156,30 +188,14 @@ def resolve_k_max(spec, vertices, faces, l_max: float) -> float:
     InputError
         for an unknown choice.
     """
-    from ..errors import InputError
-
-    if not isinstance(spec, str):
-        val = float(spec)
-        if not (np.isfinite(val) and val >= 0):
-            raise InputError(f"k_max must be 'paper', 'length', 'qQ' or a number >= 0, got {spec!r}")
-        return val
-    s = spec.strip().lower()
-    if s in ("paper", "max"):
-        return max_gaussian_curvature(vertices, faces) if len(faces) else 0.0
-    if s == "length":
+    rule = parse_k_max(spec)
+    if not isinstance(rule, str):
+        return rule
+    if rule == "length":
         return 1.0 / (float(l_max) ** 2)
-    if s.startswith("q"):
-        try:
-            q = float(s[1:])
-        except ValueError:
-            q = -1.0
-        if 0.0 < q <= 1.0:
-            return max_gaussian_curvature(vertices, faces, quantile=q) if len(faces) else 0.0
-    try:
-        return resolve_k_max(float(s), vertices, faces, l_max)
-    except ValueError:
-        raise InputError(f"k_max must be 'paper', 'length', 'qQ' (a quantile, e.g. q0.99) or a number >= 0, "
-                         f"got {spec!r}") from None
+    if not len(faces):
+        return 0.0
+    return max_gaussian_curvature(vertices, faces, quantile=1.0 if rule == "paper" else float(rule[1:]))
 
 
 def f_tilde(data_term: float, energy: float, lam: float, l_max: float, k_max: float) -> float:

@@ -82,7 +82,7 @@ def run_one(rel, args):
     res = hybrid_fit(prob, population=args.population, generations=args.generations, jobs=args.jobs,
                      seed=args.seed, quiet=not args.progress, refine=not args.no_refine,
                      degree_range=tuple(args.degree_range), dop_max_iter=args.dop_iterations,
-                     smoothing=args.smoothing)
+                     smoothing=args.smoothing, screen=not args.no_screen)
     t_fit = time.perf_counter() - t1
     sol = res.solution
     p, q = sol.degrees
@@ -109,7 +109,7 @@ def run_one(rel, args):
 def print_report(rows, args):
     print(f"\nhybrid_fit: population {args.population}, generations {args.generations}, jobs {args.jobs}, "
           f"seed {args.seed}, K_max rule {args.k_max}, smoothing {args.smoothing}, degrees {args.degree_range[0]}..{args.degree_range[1]}, "
-          f"DOP iterations {args.dop_iterations}; OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')}\n")
+          f"DOP iterations {args.dop_iterations}, screen {not args.no_screen}; OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')}\n")
     hdr = ("| mesh | N | stage | p | r | f̃ | Φ | merit | RMS dist | max dist | s | evals | evals/s |")
     print(hdr)
     print("|" + "---|" * (hdr.count("|") - 1))
@@ -166,6 +166,8 @@ def main(argv=None):
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--no-refine", action="store_true")
+    ap.add_argument("--no-screen", action="store_true",
+                    help="solve individuals with empty knot spans too (hybrid_fit(screen=False))")
     ap.add_argument("--smoothing", default="paper", type=lambda t: t if t in ("paper", "uniform") else float(t),
                     help="λ: paper (Eq. 30, default), uniform (Eq. 30 at uniform knots per species) or a number")
     ap.add_argument("--degree-range", type=int, nargs=2, default=(1, 6), metavar=("LO", "HI"))

@@ -43,3 +43,20 @@ def test_annulus_is_refused_with_the_topology(tmp_path, capsys):
     mesh = data_path("open/powerplant_annulus_gismo.stl")
     rc = main(["surface", str(mesh), "-o", str(tmp_path / "o"), "--degrees", "3", "3", "--knots", "4", "4"])
     assert rc == 2 and "2 boundary loops" in capsys.readouterr().err
+
+
+def test_library_parameter_names_become_flags():
+    """A library error naming a parameter (``exc.parameter``) is shown with the command's flag."""
+    from nurbsfit import cli
+    from nurbsfit.errors import InputError
+
+    parser = cli.build_parser()
+    args = parser.parse_args(["surface", "x.stl", "-o", "out"])
+    flags = cli._dest_flags(parser, "surface")
+    assert flags["degree_range"] == "--degree-range"
+    args._flags = flags
+    exc = InputError("degree_range must hold two pairs; degree_range_extra stays", parameter="degree_range")
+    msg = cli._flag_names(str(exc), exc, args)
+    assert msg == "--degree-range must hold two pairs; degree_range_extra stays"
+    plain = InputError("degree_range is wrong")
+    assert cli._flag_names(str(plain), plain, args) == "degree_range is wrong"

@@ -58,6 +58,7 @@ def main(argv: list[str] | None = None) -> int:
     """Run the command line; return (and exit with) its exit code."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    args._flags = _dest_flags(parser, getattr(args, "command", None))
     if not getattr(args, "func", None):
         parser.print_help(sys.stderr)
         return _exit(2, argv)
@@ -68,6 +69,18 @@ def main(argv: list[str] | None = None) -> int:
         elif not debug:
             _one_line_warnings(args.command)
         return _exit(_run(args, debug), argv)
+
+
+def _dest_flags(parser, command) -> dict:
+    """``{dest: '--long-flag'}`` of a subcommand's options (library parameter -> CLI flag)."""
+    sub = next((a for a in parser._actions if isinstance(a, argparse._SubParsersAction)), None)
+    cmd = sub.choices.get(command) if sub is not None and command else None
+    out = {}
+    for action in (cmd._actions if cmd is not None else ()):
+        longs = [o for o in action.option_strings if o.startswith("--")]
+        if longs:
+            out[action.dest] = longs[0]
+    return out
 
 
 def _one_line_warnings(command):
@@ -93,7 +106,7 @@ def _run(args, debug) -> int:
     except NurbsfitError as exc:
         if debug:
             raise
-        msg = " ".join(str(exc).split("\n"))
+        msg = _flag_names(" ".join(str(exc).split("\n")), exc, args)
         print(f"nurbsfit {args.command}: error: {msg}", file=sys.stderr)
         code = getattr(exc, "exit_code", 2)
     except KeyboardInterrupt:
@@ -106,6 +119,18 @@ def _run(args, debug) -> int:
               "this is a bug: please report it with the output of --debug", file=sys.stderr)
         code = 1
     return code
+
+
+def _flag_names(msg: str, exc, args) -> str:
+    """Rewrite the library parameter an error names (``exc.parameter``) into the command's flag."""
+    import re
+
+    name = getattr(exc, "parameter", None)
+    flags = getattr(args, "_flags", {})
+    flag = flags.get(name) if name else None
+    if not flag:
+        return msg
+    return re.sub(rf"(?<![\w-]){re.escape(name)}(?![\w-])", flag, msg)
 
 
 def _exit(code: int, argv) -> int:

@@ -24,9 +24,19 @@ __all__ = [
 
 
 class NurbsfitError(Exception):
-    """Base class of every error nurbsfit raises on purpose."""
+    """Base class of every error nurbsfit raises on purpose.
+
+    ``parameter`` names the keyword argument (or argument) of the library function
+    that was wrong, e.g. ``degree_range``.  Library messages speak of parameters
+    only; the command line rewrites the name into its flag (``--degree-range``),
+    so that the library never knows the CLI.
+    """
 
     exit_code = 2
+
+    def __init__(self, *args, parameter: str | None = None):
+        super().__init__(*args)
+        self.parameter = parameter
 
 
 class InputError(NurbsfitError, ValueError):

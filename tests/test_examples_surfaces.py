@@ -158,3 +158,31 @@ def test_quarter_torus_nurbs_lies_on_the_torus_and_spans_the_strip():
     np.testing.assert_allclose(sf.evaluate(grid), exact, atol=1e-14)
     assert np.abs(sf.evaluate([[0.3, 0.6]]) - ex.quarter_torus_surface([[0.3, 0.6]], major_radius=3.0,
                                                                        minor_radius=1.0)).max() > 1e-4
+
+
+def test_scan_sheet_is_a_noisy_oriented_disk_of_the_panel():
+    """The demo's scan: >= 20k points, one boundary loop, normal noise of the requested size."""
+    mesh, uv = ex.scan_sheet(seed=3, return_params=True)
+    assert mesh.n_vertices >= 20_000
+    t = topology(mesh)
+    assert (t.n_components, t.n_boundary_loops, t.genus) == (1, 1, 0) and t.oriented and t.manifold
+    clean = ex.scan_surface(uv)
+    dev = mesh.vertices - clean
+    # the noise is along the normal: its tangential part is zero up to rounding
+    h = 1e-6
+    su = (ex.scan_surface(uv + [h, 0]) - ex.scan_surface(uv - [h, 0]))
+    tang = np.einsum("ij,ij->i", dev, su / np.linalg.norm(su, axis=1, keepdims=True))
+    assert np.abs(tang).max() < 1e-6
+    sd = np.linalg.norm(dev, axis=1).std()
+    rms = np.sqrt((np.linalg.norm(dev, axis=1) ** 2).mean())
+    assert 0.028 < rms < 0.032 and sd > 0
+    # uneven sampling: the cells near (0, 0) are smaller than near (1, 1)
+    near0 = (uv < 0.1).all(1)
+    near1 = (uv > 0.9).all(1)
+    assert near0.sum() > 1.5 * near1.sum()
+    # the same seed gives the same scan; noise=0 gives the panel itself
+    np.testing.assert_array_equal(ex.scan_sheet(seed=3).vertices, mesh.vertices)
+    m0, uv0 = ex.scan_sheet(seed=3, noise=0.0, return_params=True)
+    np.testing.assert_allclose(m0.vertices, ex.scan_surface(uv0), atol=1e-12)
+    with pytest.raises(InputError, match="noise"):
+        ex.scan_sheet(noise=-1)

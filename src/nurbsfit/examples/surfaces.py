@@ -17,6 +17,10 @@ generator                     surface                               vertices (de
 ``carpet_sheet(n=12)``        wavy sheet over the unit square,      144
                               jittered grid (like paper 1's BK1,
                               N = 142 points)
+``scan_sheet()``              a scanned car-body-like panel in mm   24,336
+                              (cylindrical crown, a boss, a soft
+                              groove), uneven jittered sampling,
+                              scanner noise along the normal
 ``hemisphere_cap(n=12)``      spherical cap (default: hemisphere)   144
 ``saddle(n=12)``              hyperbolic paraboloid z = h(x²-y²)    144
 ``quarter_torus_strip(n=12)`` a quarter turn of the outer half of   288
@@ -37,6 +41,8 @@ from ..mesh._types import TriMesh
 __all__ = [
     "carpet_sheet",
     "carpet_surface",
+    "scan_sheet",
+    "scan_surface",
     "hemisphere_cap",
     "hemisphere_surface",
     "saddle",
@@ -170,6 +176,93 @@ def carpet_sheet(n: int = 12, seed: int = 0, *, jitter: float = 0.2, amplitude: 
     uv[interior] += rng.uniform(-jitter * h, jitter * h, size=(int(interior.sum()), 2))
     return _finish(carpet_surface, uv, n, n, f"carpet_sheet(n={n}, seed={seed})", return_params,
                    amplitude=amplitude)
+
+
+# --------------------------------------------------------------------------- scan-like panel
+
+def scan_surface(uv) -> np.ndarray:
+    """The smooth panel behind :func:`scan_sheet`, in millimetres.
+
+    A 120 x 80 mm sheet with a cylindrical crown (12 mm), a Gaussian boss (7 mm high,
+    radius ~10 mm) and a soft groove (1.5 mm deep, ~3 mm wide) running across it:
+    features that a fit must resolve with a few knot lines, not everywhere.
+
+    Parameters
+    ----------
+    uv : (N, 2) array in [0, 1]²
+
+    Returns
+    -------
+    (N, 3) float64 array
+    """
+    uv = _uv(uv)
+    u, v = uv[:, 0], uv[:, 1]
+    x = 120.0 * u
+    y = 80.0 * v
+    crown = 12.0 * np.sin(np.pi * u) * (1.0 - 0.3 * v)
+    boss = 7.0 * np.exp(-((x - 42.0) ** 2 + (y - 50.0) ** 2) / (2 * 10.0 ** 2))
+    d = (0.45 * x - y + 20.0) / np.hypot(0.45, 1.0)  # signed distance to the groove's centre line
+    groove = -1.5 * np.exp(-(d / 3.0) ** 2)
+    return np.stack([x, y, crown + boss + groove], axis=1)
+
+
+def _normals(f, uv, h=1e-6):
+    du = (f(uv + [h, 0.0]) - f(uv - [h, 0.0]))
+    dv = (f(uv + [0.0, h]) - f(uv - [0.0, h]))
+    n = np.cross(du, dv)
+    return n / np.linalg.norm(n, axis=1, keepdims=True)
+
+
+def scan_sheet(n_u: int = 156, n_v: int = 156, seed: int = 0, *, noise: float = 0.03,
+               jitter: float = 0.2, return_params: bool = False):
+    """A generated scan of :func:`scan_surface`: what a structured-light scanner gives.
+
+    ``n_u x n_v`` samples (24,336 by default) on a grid that is denser towards one
+    corner (a monotone warp of the parameter axes, like a scan taken at an angle),
+    interior nodes jittered by up to ``jitter`` of the local spacing, then moved
+    along the surface normal by Gaussian noise of standard deviation ``noise`` (mm;
+    0.03 mm is 0.02 % of the 145 mm diagonal, a good structured-light scanner).
+
+    Parameters
+    ----------
+    n_u, n_v : int
+        Nodes per direction (>= 2).
+    seed : int
+        Seed of the jitter and the noise (``numpy.random.default_rng(seed)``).
+    noise : float, keyword-only
+        Standard deviation of the normal noise in mm (>= 0).
+    jitter : float, keyword-only
+        In ``[0, 0.25)``.
+    return_params : bool, keyword-only
+        Also return the (n_u*n_v, 2) parameters of the vertices (of the noise-free
+        surface points).
+
+    Returns
+    -------
+    TriMesh, or (TriMesh, (n_u*n_v, 2) array)
+    """
+    n_u = _check_res("n_u", n_u)
+    n_v = _check_res("n_v", n_v)
+    if not (0.0 <= jitter < 0.25):
+        raise InputError(f"jitter must be in [0, 0.25) (a fraction of the grid spacing), got {jitter!r}")
+    if not (np.isfinite(noise) and noise >= 0):
+        raise InputError(f"noise must be a finite standard deviation >= 0 (mm), got {noise!r}")
+    rng = np.random.default_rng(seed)
+    # jitter on the regular grid (no flips below 1/4 of the spacing), then a monotone warp
+    uv = _grid_uv(n_u, n_v)
+    interior = (uv > 0).all(axis=1) & (uv < 1).all(axis=1)
+    h = np.array([1.0 / (n_u - 1), 1.0 / (n_v - 1)])
+    uv[interior] += rng.uniform(-jitter, jitter, size=(int(interior.sum()), 2)) * h
+    uv = (uv + 0.6 * uv ** 2) / 1.6  # twice as dense at (0, 0) as at (1, 1)
+    pts = scan_surface(uv)
+    if noise > 0:
+        pts = pts + rng.normal(0.0, noise, size=(pts.shape[0], 1)) * _normals(scan_surface, uv)
+    mesh = TriMesh(pts, grid_triangles(n_u, n_v), f"scan_sheet(seed={seed}, noise={noise})")
+    if return_params:
+        uv = np.ascontiguousarray(uv)
+        uv.setflags(write=False)
+        return mesh, uv
+    return mesh
 
 
 # --------------------------------------------------------------------------- hemisphere

@@ -32,7 +32,7 @@ from nurbsfit.fit import LeastSquaresProblem, distance_metrics  # noqa: E402
 from nurbsfit.fit.lsq import resolve_knots  # noqa: E402
 from nurbsfit.mesh import read_mesh  # noqa: E402
 from nurbsfit.param import parametrize  # noqa: E402
-from nurbsfit.spline import BSplineSurface  # noqa: E402
+from nurbsfit.spline import Surface  # noqa: E402
 
 DATA = Path(os.environ.get("NURBSFIT_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"))
 CASES = [("open/ear_nefertiti.stl", (2, 2), (19, 19)),      # paper 1 BK2 MEP optimum (Table 5)
@@ -62,7 +62,7 @@ def scipy_fit(P, uv, degrees, knots):
                                    kx=p, ky=q, bbox=[0, 1, 0, 1])
             cps.append(s.get_coeffs())
     nu, nv = len(tu) - p - 1, len(tv) - q - 1
-    return BSplineSurface(knots=(tu, tv), degrees=degrees,
+    return Surface(knots=(tu, tv), degrees=degrees,
                           control_points=np.stack([c.reshape(nu, nv) for c in cps], axis=-1))
 
 
@@ -76,7 +76,7 @@ def gismo_fit(P, uv, degrees, knots):
     F.compute(0.0)
     c = np.asarray(F.result().coefs())                  # G+Smo: u index fastest
     nu, nv = len(tu) - degrees[0] - 1, len(tv) - degrees[1] - 1
-    return BSplineSurface(knots=(tu, tv), degrees=degrees,
+    return Surface(knots=(tu, tv), degrees=degrees,
                           control_points=c.reshape(nv, nu, 3).transpose(1, 0, 2))
 
 

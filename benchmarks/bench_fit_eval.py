@@ -37,8 +37,8 @@ from scipy.sparse.linalg import spsolve  # noqa: E402
 
 from nurbsfit.fit import LeastSquaresProblem  # noqa: E402
 from nurbsfit.fit import _kernels as K  # noqa: E402
-from nurbsfit.fit.lsq import _assemble_band, _band_to_dense, gram_matrices  # noqa: E402
-from nurbsfit.spline import uniform_knots  # noqa: E402
+from nurbsfit.fit.lsq import _assemble_band  # noqa: E402
+from nurbsfit.spline import gram_1d, uniform_knots  # noqa: E402
 
 CASES = [(5630, 2, 19), (15276, 2, 18), (15276, 3, 30), (15276, 6, 35), (100_000, 3, 30), (1_000_000, 3, 30)]
 TARGET = {(5630, 2, 19): 1.0, (15276, 3, 30): 4.0, (15276, 6, 35): 20.0, (1_000_000, 3, 30): 150.0}
@@ -76,9 +76,9 @@ def scipy_eval(P, uv, p, tu, tv):
     rows = np.repeat(np.arange(n), (p + 1) ** 2)
     D = sp.csr_array((data_, (rows, cols)), shape=(n, nu * nv))
     G = (D.T @ D).tocsc()
-    ga, gb = gram_matrices(tu, p), gram_matrices(tv, p)
-    A = [sp.csr_array(_band_to_dense(ga[r])) for r in range(3)]
-    B = [sp.csr_array(_band_to_dense(gb[r])) for r in range(3)]
+    ga, gb = gram_1d(tu, p)[0], gram_1d(tv, p)[0]
+    A = [sp.csr_array(ga[r]) for r in range(3)]
+    B = [sp.csr_array(gb[r]) for r in range(3)]
     E = (sp.kron(A[2], B[0]) + 2 * sp.kron(A[1], B[1]) + sp.kron(A[0], B[2])).tocsc()
     lam = sp.linalg.norm(G) / sp.linalg.norm(E)
     X = spsolve((G + lam * E).tocsc(), D.T @ P)

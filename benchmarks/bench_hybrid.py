@@ -54,17 +54,17 @@ def _min_norm_fit(prob, degrees, knots):
     """
     from scipy.linalg import lstsq
 
-    from nurbsfit.spline import BSplineSurface
+    from nurbsfit.spline import Surface
     from nurbsfit.spline.basis import surface_design_matrix
 
     D = surface_design_matrix(knots, degrees, prob.uv).toarray()
     X = lstsq(D, prob.points, lapack_driver="gelsd", check_finite=False)[0]
     nu, nv = len(knots[0]) - degrees[0] - 1, len(knots[1]) - degrees[1] - 1
-    return BSplineSurface(knots=knots, degrees=degrees, control_points=X.reshape(nu, nv, 3))
+    return Surface(knots=knots, degrees=degrees, control_points=X.reshape(nu, nv, 3))
 
 
 def run_one(rel, args):
-    from nurbsfit.fit._gradients import clamped_knots
+    from nurbsfit.spline.knots import clamped_knots
     from nurbsfit.fit.distance import point_distances
     from nurbsfit.fit.hybrid import hybrid_fit
     from nurbsfit.fit.lsq import LeastSquaresProblem

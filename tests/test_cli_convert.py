@@ -8,7 +8,7 @@ from conftest import data_path
 
 from nurbsfit.cli import main
 from nurbsfit.io import read_gismo, write_formats
-from nurbsfit.spline import BSplineSurface, MultiPatch, read_nurbsfit, uniform_knots
+from nurbsfit.spline import Surface, MultiPatch, read_nurbsfit, uniform_knots
 
 
 def _same_geometry(a, b, n=300, seed=0):
@@ -96,7 +96,7 @@ def test_point_cloud_to_json_refused(tmp_path, capsys):
 
 
 def test_write_formats_default_and_named(tmp_path):
-    s = BSplineSurface((uniform_knots(2, 1), uniform_knots(3, 0)), (2, 3),
+    s = Surface((uniform_knots(2, 1), uniform_knots(3, 0)), (2, 3),
                        np.random.default_rng(0).normal(size=(4, 4, 3)))
     written, notes = write_formats(s, tmp_path / "all", "surf")
     try:

@@ -9,7 +9,7 @@ import pytest
 
 from nurbsfit.cli import main
 from nurbsfit.solid.boundary import SIDES
-from nurbsfit.spline import BSplineVolume, MultiPatch, greville, uniform_knots
+from nurbsfit.spline import Volume, MultiPatch, greville, uniform_knots
 from nurbsfit.spline.io import read_nurbsfit, write_nurbsfit
 
 
@@ -32,7 +32,7 @@ def test_solid_example_writes_all_outputs(tmp_path):
     from nurbsfit.solid.jacobian import min_bezier_coefficient
 
     V = read_nurbsfit(out / "volume.json")
-    assert isinstance(V, BSplineVolume)
+    assert isinstance(V, Volume) and not V.rational
     assert min_bezier_coefficient(V) == pytest.approx(s["improved"]["min_bezier_coefficient"], rel=1e-12)
     from nurbsfit.io import read_gismo
 
@@ -49,7 +49,7 @@ def _folded_edge_box(tmp_path):
     n, p = 5, 2
     t = uniform_knots(p, n - p - 1)
     G = np.stack(np.meshgrid(*[greville(t, p)] * 3, indexing="ij"), axis=-1)
-    V = BSplineVolume((t, t, t), (p, p, p), G)
+    V = Volume((t, t, t), (p, p, p), G)
     faces = [V.boundary(s) for s in SIDES]
     cp = np.array(faces[2].control_points)  # v0, parametrised by (u, w)
     cp[1, 1:-1, 0] = -0.3  # the row next to the edge u = 0 goes beyond it
@@ -86,7 +86,7 @@ def test_load_faces_from_gismo_xml_and_from_a_volume(tmp_path):
     assert len(duck) == 6 and box_from_faces(duck).n_control == (18, 12, 8)
     t = uniform_knots(2, 2)
     G = np.stack(np.meshgrid(*[greville(t, 2)] * 3, indexing="ij"), axis=-1)
-    V = BSplineVolume((t, t, t), (2, 2, 2), G * [1.0, 2.0, 3.0])
+    V = Volume((t, t, t), (2, 2, 2), G * [1.0, 2.0, 3.0])
     write_nurbsfit(V, tmp_path / "v.json")
     box = box_from_faces(load_faces(str(tmp_path / "v.json")))
     np.testing.assert_allclose(box.net[box.boundary_mask()], np.array(V.control_points)[box.boundary_mask()])

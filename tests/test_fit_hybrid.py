@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from nurbsfit.errors import InputError
-from nurbsfit.fit._gradients import clamped_knots
+from nurbsfit.spline import clamped_knots
 from nurbsfit.fit.hybrid import LSQFitness, hybrid_fit, write_hybrid_outputs
 from nurbsfit.fit.lsq import LeastSquaresProblem
 from nurbsfit.fit.search import Genotype

@@ -7,8 +7,8 @@ import pytest
 from scipy.interpolate import BSpline
 
 from nurbsfit.fit import _kernels as K
-from nurbsfit.fit.lsq import _NODES, _TMATS, _band_to_dense, gram_matrices
-from nurbsfit.spline import NurbsSurface, find_spans
+from nurbsfit.fit.lsq import _GAUSS, _NODES, _TMATS, _band_to_dense
+from nurbsfit.spline import Surface, find_spans, gram_1d
 
 KNOTS = [
     (2, np.r_[0, 0, 0, 0.2, 0.5, 0.5, 0.9, 1, 1, 1.0]),
@@ -79,18 +79,20 @@ def test_chebyshev_coefficients_reproduce_the_basis_on_each_span(p, t):
                 np.testing.assert_allclose(prod, ref_all[:, a] * ref_all[:, b], atol=1e-13)
 
 
+def gram_matrices(t, p):
+    """The banded numba Gram kernel as the least-squares solve calls it."""
+    return K.gram_matrices(np.ascontiguousarray(t, dtype=np.float64), p, *_GAUSS[p])
+
+
 @pytest.mark.parametrize("p,t", KNOTS)
-def test_gram_matrices_match_fine_quadrature(p, t):
+def test_gram_kernel_matches_the_spline_gram_routine(p, t):
+    """The compiled banded Gram kernel against its numpy reference nurbsfit.spline.gram_1d
+    (itself tested against scipy in tests/test_spline_gram.py)."""
     g = gram_matrices(t, p)
-    gx, gw = np.polynomial.legendre.leggauss(20)
-    br = np.unique(t)
+    ref = gram_1d(t, p, derivatives=(0, 1, 2))[0]
     for r in range(3):
-        M = np.zeros((len(t) - p - 1,) * 2)
-        for a0, a1 in zip(br[:-1], br[1:]):
-            x = 0.5 * (a0 + a1) + 0.5 * (a1 - a0) * gx
-            B = _scipy_basis(t, p, x, r) if r <= p else np.zeros((20, M.shape[0]))
-            M += (B.T * (0.5 * (a1 - a0) * gw)) @ B
-        np.testing.assert_allclose(_band_to_dense(g[r]), M, atol=1e-9 * max(1.0, np.abs(M).max()))
+        M = ref[r]
+        np.testing.assert_allclose(_band_to_dense(g[r]), M, atol=1e-12 * max(1.0, np.abs(M).max()))
 
 
 def _random_problem(seed, pa, pb, ta, tb, n=500):
@@ -163,7 +165,7 @@ def test_rational_surface_evaluation_matches_spline_kernel():
     rng = np.random.default_rng(4)
     cp = rng.normal(size=(nu, nv, 3))
     w = rng.uniform(0.5, 3.0, (nu, nv))
-    s = NurbsSurface(knots=(tu, tv), degrees=(p, q), control_points=cp, weights=w)
+    s = Surface(knots=(tu, tv), degrees=(p, q), control_points=cp, weights=w)
     uv = rng.random((200, 2))
     Pw = np.concatenate([cp * w[..., None], w[..., None]], axis=-1)
     out = np.zeros((200, 3, 3, 3))

@@ -7,9 +7,10 @@ import numpy as np
 import pytest
 import scipy.interpolate as si
 
-from nurbsfit.fit._gradients import SurfaceModel, basis_jet, clamped_knots, gram_1d
+from nurbsfit.fit._gradients import SurfaceModel
 from nurbsfit.fit.lsq import LeastSquaresProblem
 from nurbsfit.fit.refine import model_for, refine_knots, refine_weights
+from nurbsfit.spline import basis_jet, clamped_knots, gram_1d
 
 
 def _data(n=350, seed=1):

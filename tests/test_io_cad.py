@@ -10,7 +10,7 @@ from conftest import data_path
 
 from nurbsfit.errors import InputError, MissingDependencyError
 from nurbsfit.io import read_gismo, read_iges, read_step, write_iges, write_step
-from nurbsfit.spline import BSplineSurface, MultiPatch, NurbsSurface, knots_from_interior, uniform_knots
+from nurbsfit.spline import MultiPatch, Surface, knots_from_interior, uniform_knots
 
 pytest.importorskip("OCP", reason="OpenCascade (extra 'cad') is needed for STEP/IGES")
 
@@ -49,8 +49,8 @@ def _random_surface(seed, rational):
     n = (tu.size - p - 1, tv.size - q - 1)
     cp = rng.normal(scale=50.0, size=n + (3,))
     if rational:
-        return NurbsSurface((tu, tv), (p, q), cp, rng.uniform(0.2, 5.0, size=n))
-    return BSplineSurface((tu, tv), (p, q), cp)
+        return Surface((tu, tv), (p, q), cp, rng.uniform(0.2, 5.0, size=n))
+    return Surface((tu, tv), (p, q), cp)
 
 
 def _params(surface, n, seed):
@@ -131,7 +131,7 @@ def test_cad_box_faces_become_outward_bspline_surfaces(tmp_path):
     path = tmp_path / "box.step"
     w.Write(str(path))
     faces = read_step(path)
-    assert len(faces) == 6 and all(isinstance(f, BSplineSurface) for f in faces)
+    assert len(faces) == 6 and all(isinstance(f, Surface) for f in faces)
     centre = lo + size / 2
     corners = set()
     for f in faces:
@@ -210,7 +210,7 @@ def test_multipatch_object_accepted(tmp_path):
     s1, s2 = _random_surface(6, False), _random_surface(7, True)
     mp = MultiPatch((s1, s2))
     back = read_iges(write_iges(mp, tmp_path / "two.igs"))
-    assert [type(b) for b in back] == [BSplineSurface, NurbsSurface]
+    assert all(isinstance(b, Surface) for b in back) and [b.rational for b in back] == [False, True]
 
 
 @pytest.mark.parametrize("fmt", ["step", "iges"])
@@ -233,7 +233,7 @@ def test_periodic_analytic_faces_become_clamped_nurbs(tmp_path, fmt):
         w.ComputeModel()
     w.Write(str(path))
     (f,) = (read_step if fmt == "step" else read_iges)(path)
-    assert isinstance(f, NurbsSurface)
+    assert isinstance(f, Surface) and f.rational
     for t, p in zip(f.knots, f.degrees):
         assert np.all(t[: p + 1] == t[0]) and np.all(t[-p - 1:] == t[-1])
     np.testing.assert_allclose(np.ravel(f.domain), [0, 2 * np.pi, -np.pi / 2, np.pi / 2], atol=1e-9)

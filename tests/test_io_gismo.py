@@ -8,8 +8,7 @@ from conftest import data_path
 
 from nurbsfit.errors import InputError
 from nurbsfit.io import PointCloud, read_gismo, write_gismo
-from nurbsfit.spline import (BSplineCurve, BSplineSurface, BSplineVolume, MultiPatch, NurbsCurve,
-                             NurbsSurface, NurbsVolume, uniform_knots)
+from nurbsfit.spline import SIDES, Curve, MultiPatch, Surface, Volume, uniform_knots
 
 gs = pytest.importorskip("pygismo", reason="pygismo (extra 'gismo') is needed as the G+Smo oracle")
 
@@ -47,7 +46,6 @@ def test_gismo_files_agree_with_pygismo(name):
         assert _rel_err(got, want) < 1e-12
 
 
-_SIDES = ("u0", "u1", "v0", "v1", "w0", "w1")
 
 
 def _side_set(pairs):
@@ -60,8 +58,8 @@ def _pygismo_multipatch(path):
     itfs = set()
     for itf in ref.interfaces():
         f, s = itf.first(), itf.second()
-        itfs.add((f.patchIndex(), _SIDES[f.side().index() - 1], s.patchIndex(), _SIDES[s.side().index() - 1]))
-    bnds = {(b.patchIndex(), _SIDES[b.side().index() - 1]) for b in ref.boundaries()}
+        itfs.add((f.patchIndex(), SIDES[f.side().index() - 1], s.patchIndex(), SIDES[s.side().index() - 1]))
+    bnds = {(b.patchIndex(), SIDES[b.side().index() - 1]) for b in ref.boundaries()}
     return ref, _side_set(itfs), bnds
 
 
@@ -76,7 +74,7 @@ def test_duck_is_six_surfaces_with_the_files_interfaces():
     path = data_path("splines/duck_brep_gismo.xml")
     mp = read_gismo(path)
     assert isinstance(mp, MultiPatch) and len(mp.patches) == 6
-    assert all(isinstance(p, BSplineSurface) for p in mp.patches)
+    assert all(isinstance(p, Surface) and not p.rational for p in mp.patches)
     ref, itfs, bnds = _pygismo_multipatch(path)
     assert ref.nPatches() == 6
     assert _our_sets(mp) == (itfs, bnds)
@@ -105,14 +103,7 @@ def _random_spline(kind, rational, seed):
     n = tuple(t.size - p - 1 for t, p in zip(knots, degrees))
     cp = rng.normal(size=n + (3,))
     w = rng.uniform(0.3, 3.0, size=n) if rational else None
-    cls = {("curve", False): BSplineCurve, ("curve", True): NurbsCurve,
-           ("surface", False): BSplineSurface, ("surface", True): NurbsSurface,
-           ("volume", False): BSplineVolume, ("volume", True): NurbsVolume}[(kind, rational)]
-    if k == 1:
-        args = (knots[0], degrees[0], cp)
-    else:
-        args = (knots, degrees, cp)
-    return cls(*args, w) if rational else cls(*args)
+    return {1: Curve, 2: Surface, 3: Volume}[k](knots, degrees, cp, w)
 
 
 @pytest.mark.parametrize("kind", ["curve", "surface", "volume"])
@@ -181,7 +172,7 @@ def test_interface_without_orientation_gets_gismo_defaults(tmp_path):
     a = rng.normal(size=(4, 4, 3))
     b = rng.normal(size=(4, 4, 3))
     b[0] = a[-1]  # u1 of a is u0 of b
-    mp = MultiPatch((BSplineSurface((t, t), (2, 2), a), BSplineSurface((t, t), (2, 2), b)),
+    mp = MultiPatch((Surface((t, t), (2, 2), a), Surface((t, t), (2, 2), b)),
                     ({"patches": [0, 1], "sides": ["u1", "u0"]},))
     path = write_gismo(mp, tmp_path / "two.xml")
     ref, itfs, bnds = _pygismo_multipatch(path)
@@ -211,7 +202,7 @@ def test_unclamped_gismo_knots_are_clamped_exactly(tmp_path):
     path = tmp_path / "unclamped.xml"
     path.write_text(_UNCLAMPED % " ".join(repr(float(v)) for v in cp.ravel()))
     s = read_gismo(path)
-    assert isinstance(s, NurbsSurface) and s.domain == ((2.0, 4.0), (1.0, 3.0))
+    assert isinstance(s, Surface) and s.rational and s.domain == ((2.0, 4.0), (1.0, 3.0))
     for t, p in zip(s.knots, s.degrees):
         assert np.all(t[: p + 1] == t[0]) and np.all(t[-p - 1:] == t[-1])
     (g,) = _gismo_geometries(path)

@@ -8,9 +8,9 @@ from conftest import data_path
 
 from nurbsfit.errors import InputError
 from nurbsfit.io import match_interfaces, read_gismo
+from nurbsfit.spline import SIDES
 
 gs = pytest.importorskip("pygismo", reason="pygismo (extra 'gismo') is the topology oracle")
-_SIDES = ("u0", "u1", "v0", "v1", "w0", "w1")
 
 
 def _key(a, sa, b, sb):
@@ -22,8 +22,8 @@ def _gismo_topology(path):
     for g in gs.io.gsFileData(str(path)).getAll():
         mp.addPatch(g)
     assert mp.computeTopology(1e-6, False, False)
-    itfs = {_key(i.first().patchIndex(), _SIDES[i.first().side().index() - 1],
-                 i.second().patchIndex(), _SIDES[i.second().side().index() - 1]) for i in mp.interfaces()}
+    itfs = {_key(i.first().patchIndex(), SIDES[i.first().side().index() - 1],
+                 i.second().patchIndex(), SIDES[i.second().side().index() - 1]) for i in mp.interfaces()}
     return itfs, len(mp.boundaries())
 
 
@@ -73,8 +73,8 @@ def test_matched_interfaces_glue_coinciding_sides():
 
 
 def test_match_interfaces_needs_surfaces_or_volumes():
-    from nurbsfit.spline import BSplineCurve, uniform_knots
+    from nurbsfit.spline import Curve, uniform_knots
 
-    c = BSplineCurve(uniform_knots(1, 0), 1, np.eye(2, 3))
+    c = Curve((uniform_knots(1, 0),), (1,), np.eye(2, 3))
     with pytest.raises(InputError, match="all surfaces or all volumes"):
         match_interfaces([c, c])

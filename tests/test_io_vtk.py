@@ -9,14 +9,14 @@ from conftest import data_path
 
 from nurbsfit.errors import InputError
 from nurbsfit.io import read_gismo, write_mesh_vtk, write_surface_vtk, write_volume_vtu
-from nurbsfit.spline import BSplineVolume, NurbsSurface, uniform_knots
+from nurbsfit.spline import Volume, Surface, uniform_knots
 
 
 def _surface(seed=0):
     rng = np.random.default_rng(seed)
     tu, tv = uniform_knots(3, 2), uniform_knots(2, 3, domain=(0.0, 2.0))
     cp = rng.normal(size=(6, 6, 3))
-    return NurbsSurface((tu, tv), (3, 2), cp, rng.uniform(0.5, 2.0, (6, 6)))
+    return Surface((tu, tv), (3, 2), cp, rng.uniform(0.5, 2.0, (6, 6)))
 
 
 def _n_spans(t, p):
@@ -60,7 +60,7 @@ def test_multipatch_surface_vtk(tmp_path):
 
 def test_volume_vtu_hexahedra_and_cell_data(tmp_path):
     vol = read_gismo(data_path("splines/GshapedVolume.xml"))
-    assert isinstance(vol, BSplineVolume)
+    assert isinstance(vol, Volume)
     nel = tuple(_n_spans(t, p) for t, p in zip(vol.knots, vol.degrees))
     q = np.arange(np.prod(nel), dtype=float).reshape(nel) * 0.5
     path = write_volume_vtu(vol, tmp_path / "g.vtu", cell_data={"quality": q}, samples=2)

@@ -9,7 +9,7 @@ import pytest
 
 from nurbsfit.errors import InputError
 from nurbsfit.solid.boundary import SIDES, box_from_faces, signed_volume_of_net
-from nurbsfit.spline import BSplineSurface, BSplineVolume, NurbsSurface, greville, knots_from_interior
+from nurbsfit.spline import Surface, Volume, greville, knots_from_interior
 
 
 def _volume(seed=0, degrees=(2, 3, 2), interior=((0.3, 0.6), (0.5,), (0.25, 0.5, 0.75))):
@@ -21,18 +21,18 @@ def _volume(seed=0, degrees=(2, 3, 2), interior=((0.3, 0.6), (0.5,), (0.25, 0.5,
     if np.linalg.det(A) < 0:
         A[:, 0] *= -1
     P = G @ A.T + 0.05 * rng.standard_normal(G.shape)
-    return BSplineVolume(knots, degrees, P)
+    return Volume(knots, degrees, P)
 
 
 def _transpose(s):
-    return BSplineSurface(s.knots[::-1], s.degrees[::-1], np.transpose(s.control_points, (1, 0, 2)))
+    return Surface(s.knots[::-1], s.degrees[::-1], np.transpose(s.control_points, (1, 0, 2)))
 
 
 def _reverse(s, k):
     kn = list(s.knots)
     t = kn[k]
     kn[k] = t[0] + t[-1] - t[::-1]
-    return BSplineSurface(tuple(kn), s.degrees, np.flip(s.control_points, axis=k))
+    return Surface(tuple(kn), s.degrees, np.flip(s.control_points, axis=k))
 
 
 def test_canonical_faces_give_the_volume_boundary_back():
@@ -108,7 +108,7 @@ def test_any_cube_symmetry_is_undone_up_to_a_rotation_and_is_right_handed(seed):
     P = _apply(np.array(V.control_points), perm, flips)
     knots = [V.knots[perm[d]] for d in range(3)]
     knots = [1.0 - t[::-1] if flips[d] else t for d, t in enumerate(knots)]
-    W = BSplineVolume(tuple(knots), tuple(V.degrees[perm[d]] for d in range(3)), P)
+    W = Volume(tuple(knots), tuple(V.degrees[perm[d]] for d in range(3)), P)
     faces = [W.boundary(s) for s in SIDES]
     faces = [faces[i] for i in rng.permutation(6)]
     box = box_from_faces(faces)
@@ -127,7 +127,7 @@ def test_any_cube_symmetry_is_undone_up_to_a_rotation_and_is_right_handed(seed):
 
 
 def test_signed_volume_of_a_box_net():
-    V = BSplineVolume(tuple(knots_from_interior(1, np.array([0.5])) for _ in range(3)), (1, 1, 1),
+    V = Volume(tuple(knots_from_interior(1, np.array([0.5])) for _ in range(3)), (1, 1, 1),
                       np.stack(np.meshgrid(*[np.array([0, 0.5, 1.0])] * 3, indexing="ij"), -1)
                       * np.array([2.0, 3.0, 0.5]))
     assert signed_volume_of_net(np.array(V.control_points)) == pytest.approx(3.0, rel=1e-14)
@@ -143,7 +143,7 @@ def test_incompatible_faces_are_made_compatible_without_changing_them():
     faces[0] = faces[0].elevate_degree(0, 1).insert_knot(1, 0.3)
     faces[1] = faces[1].insert_knot(0, 0.8)
     s = faces[5]
-    faces[5] = BSplineSurface((2.0 + 3.0 * s.knots[0], s.knots[1] - 1.0), s.degrees, s.control_points)
+    faces[5] = Surface((2.0 + 3.0 * s.knots[0], s.knots[1] - 1.0), s.degrees, s.control_points)
     box = box_from_faces(faces)
     assert box.degrees == (2, 3, 2)
     for side, f in zip(SIDES, [V.boundary(s) for s in SIDES]):
@@ -172,7 +172,7 @@ def test_errors_say_what_is_wrong():
     w = np.ones(faces[0].n_control)
     w[1, 1] = 2.0
     rational = list(faces)
-    rational[0] = NurbsSurface(faces[0].knots, faces[0].degrees, faces[0].control_points, w)
+    rational[0] = Surface(faces[0].knots, faces[0].degrees, faces[0].control_points, w)
     with pytest.raises(InputError, match="non-constant weights"):
         box_from_faces(rational)
     with pytest.raises(InputError, match="B-spline surface"):

@@ -16,7 +16,7 @@ from nurbsfit.solid.init import (
     initialise,
     reference_grid,
 )
-from nurbsfit.spline import BSplineVolume, greville, knots_from_interior
+from nurbsfit.spline import Volume, greville, knots_from_interior
 
 
 def _grid(knots, degrees):
@@ -37,7 +37,7 @@ def test_every_initialisation_reproduces_an_affine_volume(method, seed):
     if np.linalg.det(A) < 0:
         A[:, 2] *= -1
     P = _grid(KNOTS, DEGREES) @ A.T + rng.standard_normal(3)
-    V = BSplineVolume(KNOTS, DEGREES, P)
+    V = Volume(KNOTS, DEGREES, P)
     W = initialise([V.boundary(s) for s in SIDES], method)
     np.testing.assert_allclose(W.control_points, P, atol=1e-12)
 
@@ -53,7 +53,7 @@ def test_coons_reproduces_a_trilinear_box():
     for n, (i, j, k) in enumerate([(i, j, k) for k in (0, 1) for j in (0, 1) for i in (0, 1)]):
         w = (a[0] if i else 1 - a[0]) * (a[1] if j else 1 - a[1]) * (a[2] if k else 1 - a[2])
         P += w[..., None] * C[n]
-    V = BSplineVolume(KNOTS, DEGREES, P)
+    V = Volume(KNOTS, DEGREES, P)
     W = initialise([V.boundary(s) for s in SIDES], "coons")
     np.testing.assert_allclose(W.control_points, P, atol=1e-12)
 
@@ -64,7 +64,7 @@ def test_coons_net_is_eq6_term_by_term(parameters):
     surfaces S1..S6) evaluated at the node parameters."""
     rng = np.random.default_rng(2)
     n = tuple(len(t) - p - 1 for t, p in zip(KNOTS, DEGREES))
-    V = BSplineVolume(KNOTS, DEGREES, _grid(KNOTS, DEGREES) * [2, 1, 1] + 0.1 * rng.standard_normal(n + (3,)))
+    V = Volume(KNOTS, DEGREES, _grid(KNOTS, DEGREES) * [2, 1, 1] + 0.1 * rng.standard_normal(n + (3,)))
     box = box_from_faces([V.boundary(s) for s in SIDES])
     if parameters == "greville":
         g = [greville(t, p) for t, p in zip(KNOTS, DEGREES)]
@@ -104,7 +104,7 @@ def test_uniform_parameters_are_the_papers_recipe_and_not_affine_exact():
     from nurbsfit.solid.jacobian import min_bezier_coefficient
 
     P = _grid(KNOTS, DEGREES) * [2.0, 1.0, 3.0]
-    V = BSplineVolume(KNOTS, DEGREES, P)
+    V = Volume(KNOTS, DEGREES, P)
     for m in ("coons", "elasticity", "laplace"):
         W = initialise([V.boundary(s) for s in SIDES], m, parameters="uniform")
         assert np.abs(W.control_points - P).max() > 1e-3
@@ -114,7 +114,7 @@ def test_uniform_parameters_are_the_papers_recipe_and_not_affine_exact():
 
 
 def test_fem_matrices_are_symmetric_and_annihilate_rigid_motions():
-    box = box_from_faces([BSplineVolume(KNOTS, DEGREES, _grid(KNOTS, DEGREES)).boundary(s) for s in SIDES])
+    box = box_from_faces([Volume(KNOTS, DEGREES, _grid(KNOTS, DEGREES)).boundary(s) for s in SIDES])
     X = reference_grid(box)
     K = _elasticity_matrix(X, 0.3)
     assert abs(K - K.T).max() < 1e-12 * abs(K).max()
@@ -163,7 +163,7 @@ def test_single_element_stiffness_matches_a_dense_gauss_oracle():
 
 
 def test_bad_options_raise():
-    V = BSplineVolume(KNOTS, DEGREES, _grid(KNOTS, DEGREES))
+    V = Volume(KNOTS, DEGREES, _grid(KNOTS, DEGREES))
     faces = [V.boundary(s) for s in SIDES]
     with pytest.raises(InputError, match="unknown initialisation"):
         initialise(faces, "spectral")
@@ -189,7 +189,7 @@ from hypothesis import strategies as st  # noqa: E402
 def _random_box_volume(seed):
     rng = np.random.default_rng(seed)
     n = tuple(len(t) - p - 1 for t, p in zip(KNOTS, DEGREES))
-    return BSplineVolume(KNOTS, DEGREES, _grid(KNOTS, DEGREES) * [2, 1, 1.5] + 0.06 * rng.standard_normal(n + (3,)))
+    return Volume(KNOTS, DEGREES, _grid(KNOTS, DEGREES) * [2, 1, 1.5] + 0.06 * rng.standard_normal(n + (3,)))
 
 
 @settings(max_examples=12, deadline=None)

@@ -20,7 +20,7 @@ from nurbsfit.solid.jacobian import (
     sampled_det_j,
     sampled_min_det_j,
 )
-from nurbsfit.spline import BSplineVolume, NurbsVolume, greville, knots_from_interior, uniform_knots
+from nurbsfit.spline import Volume, greville, knots_from_interior, uniform_knots
 
 
 def _greville_net(knots, degrees):
@@ -44,7 +44,7 @@ def _random_volume(rng, degrees, n, noise, double_knot=False):
         knots.append(knots_from_interior(p, inner))
     cp = _greville_net(knots, degrees) * np.array([2.0, 1.0, 1.5])
     cp = cp + noise * rng.normal(size=cp.shape)
-    return BSplineVolume(tuple(knots), tuple(degrees), cp)
+    return Volume(tuple(knots), tuple(degrees), cp)
 
 
 # --------------------------------------------------------------------------- oracles
@@ -57,7 +57,7 @@ def test_affine_map_coefficients_are_exact(degrees):
              uniform_knots(degrees[1], 3),
              knots_from_interior(degrees[2], [0.2, 0.7]))
     cp = _greville_net(knots, degrees) @ A.T + np.array([1.0, -2.0, 0.5])
-    vol = BSplineVolume(knots, degrees, cp)
+    vol = Volume(knots, degrees, cp)
     J = jacobian_bezier_coefficients(vol)
     assert J.shape[3:] == tuple(3 * p for p in degrees)
     np.testing.assert_allclose(J, np.linalg.det(A), rtol=1e-12)
@@ -214,10 +214,10 @@ def test_duck_layout_constraint_count_matches_paper_table3():
 def test_invalid_elements_of_a_fold():
     knots = tuple(uniform_knots(2, 3) for _ in range(3))
     cp = _greville_net(knots, (2, 2, 2))
-    vol = BSplineVolume(knots, (2, 2, 2), cp)
+    vol = Volume(knots, (2, 2, 2), cp)
     assert not invalid_elements(vol).any()
     cp[2, 2, 2, 0] += 0.6
-    folded = BSplineVolume(knots, (2, 2, 2), cp)
+    folded = Volume(knots, (2, 2, 2), cp)
     bad = invalid_elements(folded)
     J = jacobian_bezier_coefficients(folded)
     assert bad.any()
@@ -232,16 +232,16 @@ def test_errors():
     w = np.ones(cp.shape[:3])
     w[1, 1, 1] = 2.0
     with pytest.raises(InputError, match="rational"):
-        jacobian_bezier_coefficients(NurbsVolume(knots, (2, 2, 2), cp, w))
-    vol = BSplineVolume(knots, (2, 2, 2), cp)
+        jacobian_bezier_coefficients(Volume(knots, (2, 2, 2), cp, w))
+    vol = Volume(knots, (2, 2, 2), cp)
     with pytest.raises(InputError, match="free must be a bool array of shape"):
         coefficients_and_gradient(vol, np.ones((2, 2, 2), dtype=bool))
     with pytest.raises(InputError, match="form must be"):
         coefficients_and_gradient(vol, np.ones(vol.n_control, dtype=bool), form="dense")
     with pytest.raises(InputError, match="n_per_element must be >= 2"):
         sampled_min_det_j(vol, n_per_element=1)
-    with pytest.raises(InputError, match="expected a BSplineVolume"):
+    with pytest.raises(InputError, match="expected a Volume"):
         min_bezier_coefficient(object())
     # a NURBS volume with equal weights is a B-spline volume: accepted
-    J = jacobian_bezier_coefficients(NurbsVolume(knots, (2, 2, 2), cp, np.full(cp.shape[:3], 3.0)))
+    J = jacobian_bezier_coefficients(Volume(knots, (2, 2, 2), cp, np.full(cp.shape[:3], 3.0)))
     np.testing.assert_allclose(J, 1.0)

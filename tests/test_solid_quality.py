@@ -18,13 +18,13 @@ from nurbsfit.solid.quality import (
     quality_metrics,
     quality_table,
 )
-from nurbsfit.spline import BSplineVolume, greville, knots_from_interior, uniform_knots
+from nurbsfit.spline import Volume, greville, knots_from_interior, uniform_knots
 
 
 def _box(a, b, c, n=(4, 5, 3), p=(2, 2, 2)):
     knots = tuple(uniform_knots(pd, nd - pd - 1) for pd, nd in zip(p, n))
     G = np.stack(np.meshgrid(*[greville(t, pd) for t, pd in zip(knots, p)], indexing="ij"), axis=-1)
-    return BSplineVolume(knots, p, G * [a, b, c])
+    return Volume(knots, p, G * [a, b, c])
 
 
 def test_cube_metrics_take_their_ideal_values():
@@ -71,7 +71,7 @@ def _random_volume(seed=0):
              knots_from_interior(2, np.array([])))
     p = (2, 3, 2)
     G = np.stack(np.meshgrid(*[greville(t, pd) for t, pd in zip(knots, p)], indexing="ij"), axis=-1)
-    return BSplineVolume(knots, p, G + 0.08 * rng.standard_normal(G.shape))
+    return Volume(knots, p, G + 0.08 * rng.standard_normal(G.shape))
 
 
 def test_jacobian_matches_finite_differences():

@@ -20,7 +20,7 @@ from nurbsfit.solid.validity import (
     _separable_groups,
     make_valid,
 )
-from nurbsfit.spline import BSplineCurve, BSplineVolume, greville, uniform_knots
+from nurbsfit.spline import Curve, Volume, greville, uniform_knots
 
 COMBINATIONS = ["O", "C", "D", "DC", "DCH"]
 
@@ -36,7 +36,7 @@ def folded_cube():
     kn, cp = _net((6, 6, 6))
     cp[2, 2, 2] += [0.45, 0.0, 0.0]
     cp[3, 3, 3] -= [0.0, 0.35, 0.35]
-    return BSplineVolume(kn, (2, 2, 2), cp)
+    return Volume(kn, (2, 2, 2), cp)
 
 
 def bent_box(angle_deg=90.0):
@@ -48,7 +48,7 @@ def bent_box(angle_deg=90.0):
     u = np.linspace(0, 1, cp.shape[0])[:, None, None, None]
     lin = (1 - u) * cp[:1] + u * cp[-1:]
     cp[1:-1, 1:-1, 1:-1] = lin[1:-1, 1:-1, 1:-1]
-    return BSplineVolume(kn, (2, 2, 2), cp)
+    return Volume(kn, (2, 2, 2), cp)
 
 
 def _assert_valid_result(res, vol):
@@ -88,7 +88,7 @@ def test_bent_box_becomes_valid(tech):
 
 def test_valid_input_is_returned_unchanged():
     kn, cp = _net((5, 5, 5), scale=(2.0, 1.0, 1.0))
-    vol = BSplineVolume(kn, (2, 2, 2), cp)
+    vol = Volume(kn, (2, 2, 2), cp)
     res = make_valid(vol)
     assert res.success and res.iterations == 0 and res.volume is vol
     assert res.min_coefficient == pytest.approx(2.0)
@@ -98,7 +98,7 @@ def test_inverted_volume_fails_without_exception():
     """A mirrored cube: edge coefficients (fixed by the boundary) are negative -> success=False."""
     kn, cp = _net((5, 5, 5))
     cp[..., 0] *= -1.0
-    vol = BSplineVolume(kn, (2, 2, 2), cp)
+    vol = Volume(kn, (2, 2, 2), cp)
     with pytest.warns(ConvergenceWarning, match="edges"):
         res = make_valid(vol, techniques="DC", max_iterations=20)
     assert not res.success and res.n_invalid_after > 0
@@ -124,7 +124,7 @@ def test_separable_groups_follow_lemma4():
     near[4, 2, 2, 0] += 0.5
     near[6, 2, 2, 0] += 0.5
     assert len(groups_of(near)) == 1
-    res = make_valid(BSplineVolume(kn, (2, 2, 2), far), techniques="D")
+    res = make_valid(Volume(kn, (2, 2, 2), far), techniques="D")
     assert res.success and len([s for s in res.subproblems if "n_free" in s]) == 2
 
 
@@ -156,7 +156,7 @@ def test_hierarchy_operators():
     rng = np.random.default_rng(1)
     c = rng.normal(size=(tc.size - p - 1, 3))
     x = np.linspace(0, 1, 37)
-    np.testing.assert_allclose(BSplineCurve(tf, p, R @ c).evaluate(x), BSplineCurve(tc, p, c).evaluate(x), atol=1e-13)
+    np.testing.assert_allclose(Curve((tf,), (p,), R @ c).evaluate(x), Curve((tc,), (p,), c).evaluate(x), atol=1e-13)
     Pm = _projection_matrix(tf, tc, p)
     np.testing.assert_allclose(Pm @ R, np.eye(tc.size - p - 1), atol=1e-12)
     f = rng.normal(size=tf.size - p - 1)
@@ -187,7 +187,7 @@ def test_technique_parsing_and_errors():
     with pytest.raises(InputError, match="ks_penalty"):
         make_valid(vol, ks_penalty=(25.0, 5.0))
     kn = (uniform_knots(1, 0), uniform_knots(2, 1), uniform_knots(2, 1))
-    thin = BSplineVolume(kn, (1, 2, 2), np.zeros((2, 4, 4, 3)))
+    thin = Volume(kn, (1, 2, 2), np.zeros((2, 4, 4, 3)))
     with pytest.raises(InputError, match=">= 3 control points"):
         make_valid(thin)
 

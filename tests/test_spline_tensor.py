@@ -9,8 +9,8 @@ from hypothesis import given, settings, strategies as st
 
 from nurbsfit.errors import InputError
 from nurbsfit.spline import (
-    BSplineCurve, BSplineSurface, BSplineVolume, MultiPatch, NurbsCurve, NurbsSurface, NurbsVolume,
-    knots_from_interior, read_nurbsfit, uniform_knots, write_nurbsfit, from_dict,
+    Curve, MultiPatch, Surface, Volume, from_dict, knots_from_interior, read_nurbsfit, uniform_knots,
+    write_nurbsfit,
 )
 
 
@@ -19,16 +19,16 @@ def rand_surface(rng, p=3, q=2, rational=True, ni=(3, 4)):
     tv = knots_from_interior(q, np.sort(rng.uniform(0.05, 0.95, ni[1])))
     cp = rng.normal(size=(len(tu) - p - 1, len(tv) - q - 1, 3))
     if rational:
-        return NurbsSurface((tu, tv), (p, q), cp, rng.uniform(0.3, 3.0, cp.shape[:2]))
-    return BSplineSurface((tu, tv), (p, q), cp)
+        return Surface((tu, tv), (p, q), cp, rng.uniform(0.3, 3.0, cp.shape[:2]))
+    return Surface((tu, tv), (p, q), cp)
 
 
 def rand_volume(rng, degs=(2, 3, 1), rational=False):
     ts = [knots_from_interior(p, np.sort(rng.uniform(0.05, 0.95, 2))) for p in degs]
     cp = rng.normal(size=tuple(len(t) - p - 1 for t, p in zip(ts, degs)) + (3,))
     if rational:
-        return NurbsVolume(tuple(ts), degs, cp, rng.uniform(0.5, 2.0, cp.shape[:-1]))
-    return BSplineVolume(tuple(ts), degs, cp)
+        return Volume(tuple(ts), degs, cp, rng.uniform(0.5, 2.0, cp.shape[:-1]))
+    return Volume(tuple(ts), degs, cp)
 
 
 def bernstein(n, x):
@@ -62,7 +62,7 @@ def test_nurbs_curve_matches_geomdl():
     t = knots_from_interior(3, [0.2, 0.5, 0.5, 0.8])
     cp = rng.normal(size=(len(t) - 4, 3))
     w = rng.uniform(0.5, 2, len(cp))
-    c = NurbsCurve(t, 3, cp, w)
+    c = Curve((t,), (3,), cp, w)
     g = geomdl.Curve()
     g.degree = 3
     g.ctrlptsw = [list(np.r_[cp[i] * w[i], w[i]]) for i in range(len(cp))]
@@ -158,7 +158,7 @@ def test_polynomial_reproduction(p, q):
     tv = knots_from_interior(q, [0.25, 0.5, 0.8])
     coef = rng.normal(size=(p + 1, q + 1))
     f = lambda u, v: sum(coef[i, j] * u**i * v**j for i in range(p + 1) for j in range(q + 1))  # noqa: E731
-    s0 = BSplineSurface((tu, tv), (p, q), np.zeros((len(tu) - p - 1, len(tv) - q - 1, 1)))
+    s0 = Surface((tu, tv), (p, q), np.zeros((len(tu) - p - 1, len(tv) - q - 1, 1)))
     gu, gv = s0.greville()
     G = np.array(np.meshgrid(gu, gv, indexing="ij")).reshape(2, -1).T
     D = s0.design_matrix(G).toarray()
@@ -231,7 +231,7 @@ def test_inputs_are_not_mutated_and_outputs_immutable():
     rng = np.random.default_rng(11)
     cp = rng.normal(size=(4, 4, 3))
     keep = cp.copy()
-    s = BSplineSurface((uniform_knots(3, 0), uniform_knots(3, 0)), (3, 3), cp)
+    s = Surface((uniform_knots(3, 0), uniform_knots(3, 0)), (3, 3), cp)
     s.insert_knot(0, 0.5)
     cp[0, 0, 0] = 99.0
     assert s.control_points[0, 0, 0] == keep[0, 0, 0]
@@ -241,7 +241,33 @@ def test_inputs_are_not_mutated_and_outputs_immutable():
 
 def test_curve_api():
     t = uniform_knots(2, 2)
-    c = BSplineCurve(t, 2, np.c_[np.arange(5.0), np.zeros(5)])
+    c = Curve((t,), (2,), np.c_[np.arange(5.0), np.zeros(5)])
     x = np.linspace(0, 1, 11)
     assert c.evaluate(x).shape == (11, 2)
     assert np.allclose(c.insert_knot(0, 0.1).evaluate(x), c.evaluate(x))
+
+
+def test_one_family_with_tuple_knots_and_degrees():
+    t = uniform_knots(2, 1)
+    cp = np.zeros((4, 3))
+    c = Curve((t,), (2,), cp)
+    assert c.degrees == (2,) and len(c.knots) == 1 and not c.rational and c.weights is None
+    with pytest.raises(InputError, match=r"knots=\(t,\)"):
+        Curve(t, (2,), cp)
+    with pytest.raises(InputError, match=r"degrees=\(p,\)"):
+        Curve((t,), 2, cp)
+    with pytest.raises(InputError, match="weights must have shape"):
+        Curve((t,), (2,), cp, np.ones(3))
+    w = np.ones(4)
+    r = Curve((t,), (2,), cp, w)
+    w[0] = 5.0                                              # inputs are copied, outputs read-only
+    assert r.rational and r.weights[0] == 1.0 and not r.weights.flags.writeable
+
+
+def test_old_class_names_are_gone():
+    import nurbsfit
+    import nurbsfit.spline as spline
+
+    for name in ("BSplineCurve", "NurbsCurve", "BSplineSurface", "NurbsSurface", "BSplineVolume", "NurbsVolume"):
+        assert not hasattr(spline, name) and name not in nurbsfit.__all__
+    assert nurbsfit.Surface is Surface and nurbsfit.SIDES == ("u0", "u1", "v0", "v1", "w0", "w1")

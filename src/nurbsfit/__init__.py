@@ -2,7 +2,7 @@
 
 The public API is flat (``nurbsfit.parametrize``, ``nurbsfit.fit_surface``, ...) and
 loaded lazily, so that ``import nurbsfit`` and the CLI start fast.  Sub-packages:
-``spline`` (knots, bases, surfaces and volumes), ``mesh`` (input and topology),
+``spline`` (knots, bases, Gram matrices, curves, surfaces and volumes), ``mesh`` (input and topology),
 ``param`` (maps onto the unit square), ``fit`` (least squares, the genetic
 algorithm, refinement, multi-patch), ``solid`` (trivariate solids), ``io``
 (interchange formats), ``examples`` (generated example data).
@@ -31,8 +31,7 @@ from .errors import (  # noqa: F401
 _LAZY = {
     # spline kernel
     **{name: "nurbsfit.spline" for name in (
-        "BSplineCurve", "NurbsCurve", "BSplineSurface", "NurbsSurface", "BSplineVolume", "NurbsVolume",
-        "MultiPatch", "uniform_knots", "knots_from_interior", "validate_knots", "design_matrix",
+        "Curve", "Surface", "Volume", "SIDES", "MultiPatch", "uniform_knots", "knots_from_interior", "validate_knots", "design_matrix",
         "surface_design_matrix", "volume_design_matrix", "basis_functions", "read_nurbsfit",
         "write_nurbsfit")},
     # meshes

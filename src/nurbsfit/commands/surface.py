@@ -216,7 +216,7 @@ def reconstruct(mesh, out, args, *, input_name, param=None) -> dict:
         surface = res.surface
         sol = res.solution
         if sol is None or not np.all(np.isfinite(sol.control_points)):
-            w = np.asarray(surface.weights) if getattr(surface, "is_rational", False) else None
+            w = np.asarray(surface.weights) if surface.rational else None
             sol = problem.solve(surface.degrees, surface.knots, weights=w, smoothing=args.smoothing,
                                 residual="exact")
         for st in res.stages:
@@ -282,7 +282,7 @@ def reconstruct(mesh, out, args, *, input_name, param=None) -> dict:
         **{k: metrics[k] for k in ("f", "f_tilde", "phi", "f_av", "rms_param", "max_param", "rms_distance",
                                    "max_distance", "rms_param_rel", "max_param_rel", "rms_distance_rel",
                                    "max_distance_rel", "bbox_diagonal", "l_max", "k_max", "ok", "reason")},
-        "rational": bool(getattr(surface, "is_rational", False)),
+        "rational": bool(surface.rational),
         "seconds": time.perf_counter() - t_all,
         "seed": int(args.seed),
         "version": __version__,

@@ -40,7 +40,6 @@ DENT_RADIUS = 0.35
 DENT_SLANT = 0.6
 NECK_TURN = 90.0
 NECK_LOBES = 0.45
-_SIDES = ("u0", "u1", "v0", "v1", "w0", "w1")
 _SIDE_AXES = {"u0": (1, 2), "u1": (1, 2), "v0": (0, 2), "v1": (0, 2), "w0": (0, 1), "w1": (0, 1)}
 
 
@@ -177,10 +176,10 @@ def deformed_box(kind: str = "bulge", *, n_control=10, degree=2, amount: float |
 
     Returns
     -------
-    MultiPatch of six BSplineSurface, in side order ``u0, u1, v0, v1, w0, w1``
+    MultiPatch of six Surface, in side order ``u0, u1, v0, v1, w0, w1``
     (``u0``/``u1`` parametrised by (v, w), ``v0``/``v1`` by (u, w), ``w0``/``w1`` by (u, v)).
     """
-    from ..spline import BSplineSurface, MultiPatch, greville, uniform_knots
+    from ..spline import SIDES, MultiPatch, Surface, greville, uniform_knots
 
     n = (int(n_control),) * 3 if np.ndim(n_control) == 0 else tuple(int(x) for x in n_control)
     p = (int(degree),) * 3 if np.ndim(degree) == 0 else tuple(int(x) for x in degree)
@@ -193,7 +192,7 @@ def deformed_box(kind: str = "bulge", *, n_control=10, degree=2, amount: float |
     knots = [uniform_knots(p[d], n[d] - p[d] - 1) for d in range(3)]
     g = [greville(knots[d], p[d]) for d in range(3)]
     patches = []
-    for side in _SIDES:
+    for side in SIDES:
         d = "uvw".index(side[0])
         a1, a2 = _SIDE_AXES[side]
         F = box_map(kind, amount=amount, face=side)
@@ -203,5 +202,5 @@ def deformed_box(kind: str = "bulge", *, n_control=10, degree=2, amount: float |
         X[..., a1] = S
         X[..., a2] = T
         cp = F(X.reshape(-1, 3)).reshape(S.shape + (3,))
-        patches.append(BSplineSurface((knots[a1], knots[a2]), (p[a1], p[a2]), cp))
+        patches.append(Surface((knots[a1], knots[a2]), (p[a1], p[a2]), cp))
     return MultiPatch(tuple(patches))

@@ -347,10 +347,10 @@ def saddle_bspline(*, size: float = 1.0, height: float = 0.5):
 
     Returns
     -------
-    nurbsfit.spline.BSplineSurface
+    nurbsfit.spline.Surface
         3 x 3 control points.
     """
-    from ..spline import BSplineSurface
+    from ..spline import Surface
 
     c = np.array([-1.0, 0.0, 1.0])
     q = np.array([1.0, -1.0, 1.0])
@@ -359,7 +359,7 @@ def saddle_bspline(*, size: float = 1.0, height: float = 0.5):
     cp[..., 1] = size * c[None, :]
     cp[..., 2] = height * (q[:, None] - q[None, :])
     t = np.array([0.0, 0, 0, 1, 1, 1])
-    return BSplineSurface(knots=(t, t.copy()), degrees=(2, 2), control_points=cp)
+    return Surface(knots=(t, t.copy()), degrees=(2, 2), control_points=cp)
 
 
 def quarter_torus_nurbs(*, major_radius: float = 2.0, minor_radius: float = 0.5):
@@ -373,10 +373,10 @@ def quarter_torus_nurbs(*, major_radius: float = 2.0, minor_radius: float = 0.5)
 
     Returns
     -------
-    nurbsfit.spline.NurbsSurface
+    nurbsfit.spline.Surface (rational)
         Degrees (2, 2), 3 x 5 control points, u around the z axis, v around the tube.
     """
-    from ..spline import NurbsSurface
+    from ..spline import Surface
 
     if not (0 < minor_radius < major_radius):
         raise InputError(f"need 0 < minor_radius < major_radius, got {minor_radius!r} and {major_radius!r}")
@@ -395,7 +395,7 @@ def quarter_torus_nurbs(*, major_radius: float = 2.0, minor_radius: float = 0.5)
     w = w_arc[:, None] * w_sec[None, :]
     tu = np.array([0.0, 0, 0, 1, 1, 1])
     tv = np.array([0.0, 0, 0, 0.5, 0.5, 1, 1, 1])
-    return NurbsSurface(knots=(tu, tv), degrees=(2, 2), control_points=cp, weights=w)
+    return Surface(knots=(tu, tv), degrees=(2, 2), control_points=cp, weights=w)
 
 
 #: Name -> (mesh generator, analytic surface), for the demo and the CLI.

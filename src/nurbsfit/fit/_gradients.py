@@ -34,7 +34,8 @@ knots in one pass.  E is the Kronecker sum of 1-D Gram matrices (Gauss–Legendr
 its knot derivative includes the motion of the Gauss points and weights with the span
 ends.  Weight derivatives of the rational basis and of its second derivatives follow
 A.8–A.13 (quotient rule, written through g_b = N_b / W); for non-unit weights E is
-integrated by element-wise 2-D Gauss quadrature.
+integrated by element-wise 2-D Gauss quadrature.  The basis jet is
+:func:`nurbsfit.spline.basis.basis_jet`, the Gram matrices :func:`nurbsfit.spline.gram.gram_1d`.
 """
 
 from __future__ import annotations
@@ -45,19 +46,11 @@ import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
 
-__all__ = ["basis_jet", "gram_1d", "SurfaceModel", "Evaluation", "clamped_knots", "empty_spans"]
+from ..spline.basis import basis_jet
+from ..spline.gram import gram_1d
+from ..spline.knots import clamped_knots, find_spans
 
-
-def clamped_knots(p: int, interior) -> np.ndarray:
-    """Clamped knot vector on [0, 1] with the given interior knots."""
-    return np.concatenate([np.zeros(p + 1), np.asarray(interior, dtype=float), np.ones(p + 1)])
-
-
-def find_spans(t, p, x):
-    """Span ``s`` with ``t[s] <= x < t[s+1]`` (last non-empty span at the end), NURBS Book A2.1."""
-    n = len(t) - p - 1
-    s = np.searchsorted(t, x, side="right") - 1
-    return np.clip(s, p, n - 1).astype(np.int64)
+__all__ = ["SurfaceModel", "Evaluation", "empty_spans"]
 
 
 def empty_spans(t, p, x) -> np.ndarray:
@@ -69,143 +62,9 @@ def empty_spans(t, p, x) -> np.ndarray:
     return spans[nondeg & (counts[p:n] == 0)]
 
 
-def basis_jet(t, p, x, n_deriv=0, *, tangents=True, spans=None):
-    """B-spline basis, its u-derivatives and their knot derivatives (NURBS Book A2.2, forward mode).
-
-    Parameters
-    ----------
-    t : ndarray (m+1,)
-        Clamped knot vector.
-    p : int
-        Degree.
-    x : ndarray (N,)
-        Parameters.
-    n_deriv : int
-        Highest u-derivative.
-    tangents : bool
-        Also return the derivatives with respect to the local knots.
-
-    Returns
-    -------
-    spans : ndarray (N,) int
-    val : ndarray (N, p+1, n_deriv+1)
-        ``val[k, i, d] = d^d N_{s-p+i,p}/du^d (x_k)``.
-    tan : ndarray (N, p+1, n_deriv+1, 2p) or None
-        ``tan[k, i, d, m] = ∂/∂t_{s-p+1+m} of val[k, i, d]`` at fixed x.
-    """
-    x = np.asarray(x, dtype=float)
-    N = x.size
-    s = find_spans(t, p, x) if spans is None else spans
-    T = n_deriv + 1
-    M = 2 * p
-    loc = t[s[:, None] + np.arange(-p + 1, p + 1)[None, :]] if p > 0 else np.zeros((N, 0))
-    v = [np.zeros((N, T))]
-    v[0][:, 0] = 1.0
-    tg = [np.zeros((N, T, M))] if tangents else None
-    for j in range(1, p + 1):
-        nv, nt = [None] * (j + 1), [None] * (j + 1)
-        sv = np.zeros((N, T))
-        st = np.zeros((N, T, M)) if tangents else None
-        for r in range(j):
-            mr, ml = p + r, p - j + r  # local indices of t_{s+r+1} (right[r+1]) and t_{s+1-j+r} (left[j-r])
-            den = loc[:, mr] - loc[:, ml]
-            tv = v[r] / den[:, None]
-            a = loc[:, mr] - x  # right[r+1]
-            b = x - loc[:, ml]  # left[j-r]
-            # right * temp and left * temp (series times a linear polynomial in δ)
-            rv = a[:, None] * tv
-            rv[:, 1:] -= tv[:, :-1]
-            lv = b[:, None] * tv
-            lv[:, 1:] += tv[:, :-1]
-            if tangents:
-                tt = tg[r] / den[:, None, None]
-                tt[:, :, mr] -= tv / den[:, None]
-                tt[:, :, ml] += tv / den[:, None]
-                rt = a[:, None, None] * tt
-                rt[:, 1:, :] -= tt[:, :-1, :]
-                rt[:, :, mr] += tv
-                lt = b[:, None, None] * tt
-                lt[:, 1:, :] += tt[:, :-1, :]
-                lt[:, :, ml] -= tv
-                nt[r] = st + rt
-                st = lt
-            nv[r] = sv + rv
-            sv = lv
-        nv[j] = sv
-        if tangents:
-            nt[j] = st
-        v, tg = nv, nt
-    fact = np.array([float(np.prod(np.arange(1, d + 1))) for d in range(T)])
-    val = np.stack(v, axis=1) * fact
-    tan = (np.stack(tg, axis=1) * fact[None, None, :, None]) if tangents else None
-    return s, val, tan
-
-
 def _gauss(n):
     xi, w = np.polynomial.legendre.leggauss(n)
     return 0.5 * (xi + 1.0), 0.5 * w
-
-
-def gram_1d(t, p, *, derivatives=(0, 1, 2), tangents=False, n_gauss=None):
-    """1-D Gram matrices ``M_d[i, j] = ∫ N_i^(d) N_j^(d) du`` and their interior-knot derivatives.
-
-    Exact Gauss–Legendre quadrature (p+1 points) per non-empty knot span.
-
-    Returns
-    -------
-    mats : dict d -> ndarray (n, n)
-    dmats : dict d -> ndarray (r, n, n) or None
-        Derivative with respect to interior knot ``t[p+1+l]``, ``l = 0..r-1``; includes the
-        motion of the Gauss points and weights with the span ends.
-    """
-    n = len(t) - p - 1
-    r = n - p - 1
-    ng = n_gauss or (p + 1)
-    xi, wg = _gauss(ng)
-    spans = np.arange(p, n)
-    h = t[spans + 1] - t[spans]
-    keep = h > 0
-    spans, h = spans[keep], h[keep]
-    S = spans.size
-    xs = (t[spans][:, None] + h[:, None] * xi[None, :]).ravel()
-    ss = np.repeat(spans, ng)
-    om = (h[:, None] * wg[None, :]).ravel()
-    dmax = max(derivatives)
-    _, val, tan = basis_jet(t, p, xs, dmax + 1, tangents=tangents, spans=ss)
-    rows = ss[:, None] - p + np.arange(p + 1)[None, :]  # (Q, p+1) global basis index
-    mats, dmats = {}, {}
-    for d in derivatives:
-        Nd = val[:, :, d]
-        prod = om[:, None, None] * Nd[:, :, None] * Nd[:, None, :]
-        Md = np.zeros((n, n))
-        np.add.at(Md, (rows[:, :, None], rows[:, None, :]), prod)
-        mats[d] = Md
-        if tangents:
-            M = 2 * p
-            # total derivative of N^(d)(x_g(t); t): local knot m (global s-p+1+m); span ends at m = p-1, p
-            dN = tan[:, :, d, :].copy()  # (Q, p+1, M)
-            dx = np.zeros((xs.size, M))
-            dom = np.zeros((xs.size, M))
-            xi_full = np.tile(xi, S)
-            wg_full = np.tile(wg, S)
-            dx[:, p - 1] = 1.0 - xi_full
-            dx[:, p] = xi_full
-            dom[:, p - 1] = -wg_full
-            dom[:, p] = wg_full
-            dN += val[:, :, d + 1][:, :, None] * dx[:, None, :]
-            contrib = (dom[:, None, None, :] * (Nd[:, :, None] * Nd[:, None, :])[..., None]
-                       + om[:, None, None, None] * (dN[:, :, None, :] * Nd[:, None, :, None]
-                                                     + Nd[:, :, None, None] * dN[:, None, :, :]))
-            gk = ss[:, None] - p + 1 + np.arange(M)[None, :]  # (Q, M) global knot index
-            li = gk - (p + 1)  # interior index
-            dM = np.zeros((r, n, n))
-            for m in range(M):
-                ok = (li[:, m] >= 0) & (li[:, m] < r)
-                if not ok.any():
-                    continue
-                np.add.at(dM, (li[ok, m][:, None, None], rows[ok][:, :, None], rows[ok][:, None, :]), contrib[ok, :, :, m])
-            dmats[d] = dM
-    return mats, (dmats if tangents else None)
 
 
 @dataclass

@@ -21,8 +21,7 @@ def _surface_arrays(surface):
     cp = np.asarray(surface.control_points, dtype=np.float64)
     if cp.ndim != 3 or cp.shape[2] != 3:
         raise InputError(f"surface control points must have shape (nu, nv, 3), got {cp.shape}")
-    w = np.asarray(getattr(surface, "weights", None) if getattr(surface, "is_rational", False) else
-                   np.ones(cp.shape[:2]), dtype=np.float64)
+    w = np.ones(cp.shape[:2]) if surface.weights is None else np.asarray(surface.weights, dtype=np.float64)
     Pw = np.empty(cp.shape[:2] + (4,))
     Pw[..., :3] = cp * w[..., None]
     Pw[..., 3] = w
@@ -42,7 +41,7 @@ def closest_points(surface, points, uv0, *, max_iter=30, tol=1e-12):
 
     Parameters
     ----------
-    surface : BSplineSurface or NurbsSurface
+    surface : Surface
     points : (N, 3) array
     uv0 : (N, 2) starting parameters (e.g. the mapped parameters)
 

@@ -46,7 +46,7 @@ class HybridResult:
 
     Attributes
     ----------
-    surface : BSplineSurface or NurbsSurface
+    surface : Surface
         The final surface.
     solution : LSQSolution
         Least-squares solution of the final stage (knots, weights, λ, f̃, Φ, ...).
@@ -84,7 +84,7 @@ class LSQFitness:
         self.screen = bool(screen)
 
     def __call__(self, g: Genotype):
-        from ._gradients import clamped_knots
+        from ..spline.knots import clamped_knots
 
         iu, iv = g.interior_knots()
         p, q = g.degrees
@@ -194,7 +194,7 @@ def hybrid_fit(problem, *, degree_range=(1, 6), knot_range=None, weight_range=(1
     -------
     HybridResult
     """
-    from ._gradients import clamped_knots
+    from ..spline.knots import clamped_knots
     from .refine import model_for, refine_knots, refine_weights
 
     counts, values = _counts_or_values(knots)

@@ -43,12 +43,14 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.linalg import lapack
 
-from ..errors import InputError, KnotVectorError, NurbsfitWarning, RankDeficientFitError
+from ..errors import InputError, NurbsfitWarning, RankDeficientFitError
+from ..spline.gram import gram_1d
+from ..spline.knots import resolve_knots, validate_knots
 from . import _kernels as K
 from .objectives import diameter, f_av as _f_av, parse_k_max, resolve_k_max
 
 __all__ = ["LeastSquaresProblem", "LSQSolution", "FitResult", "fit_surface", "resolve_knots",
-           "energy_matrix", "gram_matrices"]
+           "energy_matrix"]
 
 _MAXDEG = 12
 
@@ -129,21 +131,18 @@ class LSQSolution:
         return tuple(int(len(t) - 2 * (p + 1)) for t, p in zip(self.knots, self.degrees))
 
     def surface(self):
-        """The fitted surface: :class:`nurbsfit.spline.BSplineSurface`, or ``NurbsSurface`` with weights.
+        """The fitted surface: a :class:`nurbsfit.spline.Surface`, rational iff it was solved with weights.
 
         Raises
         ------
         RankDeficientFitError
             if the factorisation failed (no control points).
         """
-        from ..spline import BSplineSurface, NurbsSurface
+        from ..spline import Surface
 
         if not np.all(np.isfinite(self.control_points)):
             raise RankDeficientFitError(f"no surface: the least-squares system is singular ({self.reason})")
-        if self.weights is None:
-            return BSplineSurface(knots=self.knots, degrees=self.degrees, control_points=self.control_points)
-        return NurbsSurface(knots=self.knots, degrees=self.degrees, control_points=self.control_points,
-                            weights=self.weights)
+        return Surface(self.knots, self.degrees, self.control_points, self.weights)
 
     def solve_system(self, rhs) -> np.ndarray:
         """Solve ``(G + λE) Y = rhs`` with the stored factorisation (e.g. adjoint solves for gradients).
@@ -179,7 +178,7 @@ class FitResult:
 
     Attributes
     ----------
-    surface : BSplineSurface or NurbsSurface
+    surface : Surface
     metrics : dict (lambda, f, f_tilde, phi, f_av, rms/max errors at the mapped
         parameters and true point-to-surface distances, absolute and relative to the
         bounding-box diagonal, ...)
@@ -503,7 +502,7 @@ class LeastSquaresProblem:
         tu.setflags(write=False)
         tv.setflags(write=False)
         return LSQSolution(
-            control_points=cp, weights=(W.copy() if rational else None), knots=(tu, tv), degrees=(p, q),
+            control_points=cp, weights=(None if W is None else W.copy()), knots=(tu, tv), degrees=(p, q),
             lam=lam, f=fval, data_term=data, energy=energy, f_tilde=ft, phi=ph,
             f_av=_f_av(ft, self.n_points), ok=not reasons, reason="; ".join(reasons), empty_spans=empty,
             min_pivot=min_piv, n_points=self.n_points, seconds=time.perf_counter() - t0,
@@ -524,36 +523,7 @@ class LeastSquaresProblem:
 def _check_knots(t, p, d):
     if not 1 <= p <= _MAXDEG:
         raise InputError(f"degree in {d} must be between 1 and {_MAXDEG}, got {p}")
-    if t.ndim != 1 or t.shape[0] < 2 * (p + 1):
-        raise KnotVectorError(f"knots in {d}: a clamped knot vector of degree {p} needs at least "
-                              f"{2 * (p + 1)} knots, got shape {t.shape}")
-    if not np.all(np.isfinite(t)):
-        raise KnotVectorError(f"knots in {d}: knot {int(np.argwhere(~np.isfinite(t))[0, 0])} is not finite")
-    dt = np.diff(t)
-    if np.any(dt < 0):
-        i = int(np.argmax(dt < 0))
-        raise KnotVectorError(f"knots in {d} must be non-decreasing; knot {i + 1} ({t[i + 1]}) < knot {i} ({t[i]})")
-    if t[0] != t[p] or t[-1] != t[-p - 1]:
-        raise KnotVectorError(f"knots in {d} must be clamped: the first and last {p + 1} knots equal")
-    if t[p] != 0.0 or t[-1] != 1.0:
-        raise KnotVectorError(f"knots in {d} must span the parameter domain [0, 1], got [{t[p]}, {t[-1]}]")
-    inner = t[p + 1:-p - 1]
-    if inner.size:
-        _, counts = np.unique(inner, return_counts=True)
-        if counts.max() > p:
-            raise KnotVectorError(f"knots in {d}: an interior knot repeats {counts.max()} times; at most {p} allowed")
-        if inner[0] <= 0.0 or inner[-1] >= 1.0:
-            raise KnotVectorError(f"knots in {d}: interior knots must lie strictly inside (0, 1)")
-
-
-def gram_matrices(knots, degree):
-    """1-D Gram matrices of basis derivatives 0, 1, 2, banded: (3, n, degree + 1).
-
-    ``out[r, a, d] = ∫ N_a^(r) N_{a+d}^(r)`` exact by Gauss–Legendre per knot span.
-    """
-    t = np.ascontiguousarray(knots, dtype=np.float64)
-    gx, gw = _GAUSS[int(degree)]
-    return K.gram_matrices(t, int(degree), gx, gw)
+    validate_knots(t, p, name=f"knots in {d}", domain=(0.0, 1.0))
 
 
 def _band_to_dense(g):
@@ -584,9 +554,9 @@ def energy_matrix(knots, degrees, weights=None, *, gauss_extra=4):
     p, q = int(degrees[0]), int(degrees[1])
     nu, nv = tu.size - p - 1, tv.size - q - 1
     if weights is None:
-        ga, gb = gram_matrices(tu, p), gram_matrices(tv, q)
-        Ua = [sp.csr_array(_band_to_dense(ga[r])) for r in range(3)]
-        Vb = [sp.csr_array(_band_to_dense(gb[r])) for r in range(3)]
+        ga, gb = gram_1d(tu, p)[0], gram_1d(tv, q)[0]
+        Ua = [sp.csr_array(ga[r]) for r in range(3)]
+        Vb = [sp.csr_array(gb[r]) for r in range(3)]
         E = sp.kron(Ua[2], Vb[0]) + 2 * sp.kron(Ua[1], Vb[1]) + sp.kron(Ua[0], Vb[2])
         return sp.csr_array(E)
     W = np.ascontiguousarray(weights, dtype=np.float64)
@@ -691,40 +661,6 @@ def _homog(cp, W):
         Pw[..., :3] = cp * W[..., None]
         Pw[..., 3] = W
     return Pw
-
-
-def resolve_knots(knots, degrees):
-    """Full knot vectors from interior-knot counts or values per direction.
-
-    Parameters
-    ----------
-    knots : int, (r1, r2) ints (uniform interior knots), or (array, array) of interior values,
-        or (array, array) of full clamped knot vectors (detected by their clamped ends)
-    degrees : (p, q)
-
-    Returns
-    -------
-    (tu, tv) float arrays
-    """
-    from ..spline import knots_from_interior, uniform_knots
-
-    if np.isscalar(knots):
-        knots = (knots, knots)
-    if len(knots) != 2:
-        raise InputError(f"knots must give one entry per direction (u, v), got {len(knots)}")
-    out = []
-    for k, p, d in zip(knots, degrees, "uv"):
-        if np.isscalar(k):
-            if int(k) != k or k < 0:
-                raise InputError(f"number of interior knots in {d} must be a non-negative integer, got {k!r}")
-            out.append(np.asarray(uniform_knots(int(p), int(k)), dtype=np.float64).copy())
-            continue
-        arr = np.asarray(k, dtype=np.float64).ravel()
-        if arr.size >= 2 * (p + 1) and np.all(arr[: p + 1] == 0.0) and np.all(arr[-p - 1:] == 1.0):
-            out.append(arr.copy())
-        else:
-            out.append(np.asarray(knots_from_interior(int(p), arr), dtype=np.float64).copy())
-    return tuple(out)
 
 
 def fit_surface(points, uv, *, degrees, knots, weights=None, smoothing="paper", faces=None,

@@ -376,7 +376,7 @@ class MultiPatchFit:
 
     Attributes
     ----------
-    multipatch : MultiPatch of BSplineSurface, with the interfaces (``continuity`` set)
+    multipatch : MultiPatch of Surface, with the interfaces (``continuity`` set)
     control_points : list of (nu, nv, 3) arrays
     lambdas : (n_patches,) smoothing weight of each patch
     f : float, Σ over patches of the data term ``Σ |S(u_k) - Q_k|²`` (Eq. 20 without λJ)
@@ -448,7 +448,7 @@ def fit_multipatch(points, uv, *, degrees, knots, interfaces, continuity: str = 
     import scipy.sparse as sp
     from scipy.sparse.linalg import splu
 
-    from ..spline import BSplineSurface, MultiPatch, surface_design_matrix
+    from ..spline import MultiPatch, Surface, surface_design_matrix
     from .lsq import energy_matrix, resolve_knots
 
     n_p = len(points)
@@ -511,7 +511,7 @@ def fit_multipatch(points, uv, *, degrees, knots, interfaces, continuity: str = 
         X = x[cmap.offsets[i]:cmap.offsets[i + 1]]
         cps.append(X.reshape(shapes[i][0], shapes[i][1], 3))
         f += float(np.sum((Ds[i] @ X - np.asarray(points[i], float)) ** 2))
-        surfaces.append(BSplineSurface(knots=kn[i], degrees=degs[i], control_points=cps[i]))
+        surfaces.append(Surface(knots=kn[i], degrees=degs[i], control_points=cps[i]))
     bnds = tuple({"patch": int(a), "side": SIDE_NAMES[int(k)] if not isinstance(k, str) else k}
                  for (a, k) in boundaries)
     mp = MultiPatch(patches=tuple(surfaces), interfaces=tuple(_public_interfaces(interfaces, continuity)),

@@ -7,7 +7,7 @@ hold entity 128 (rational B-spline surface).  A multipatch becomes a compound of
 faces (STEP) or one entity 128 per patch (IGES).
 
 Input: every face of the file whose surface is a B-spline surface is returned as a
-``BSplineSurface``/``NurbsSurface`` (restricted to the face's parameter bounds);
+``Surface`` (restricted to the face's parameter bounds);
 other analytic faces (planes, cylinders, spheres, ...) are converted to B-spline
 surfaces by OpenCascade over the face's bounds; periodic surfaces are made
 non-periodic and clamped.  Trimming curves are not kept: a trimmed face gives the
@@ -27,7 +27,8 @@ import numpy as np
 
 from .._atomic import atomic_path
 from ..errors import InputError, MissingDependencyError
-from ._geom import SplineData, from_object, multipatch, patches_of, to_object
+from ..spline.tensor import Surface
+from ._geom import as_spline, multipatch, patches_of
 
 __all__ = ["write_step", "write_iges", "read_step", "read_iges", "have_ocp",
            "to_occ_surface", "from_occ_surface"]
@@ -109,15 +110,15 @@ def to_occ_surface(surface):
 
     Parameters
     ----------
-    surface : BSplineSurface or NurbsSurface (control points (nu, nv, 3))
+    surface : Surface (control points (nu, nv, 3))
     """
     _require("STEP/IGES output")
     from OCP.Geom import Geom_BSplineSurface
     from OCP.gp import gp_Pnt
 
-    sd = from_object(surface)
-    if sd.par_dim != 2:
-        raise InputError(f"STEP/IGES output holds surfaces; found a {sd.par_dim}-variate spline "
+    sd = as_spline(surface)
+    if len(sd.degrees) != 2:
+        raise InputError(f"STEP/IGES output holds surfaces; found a {len(sd.degrees)}-variate spline "
                          "(write volumes as G+Smo XML, JSON or VTU)")
     cp = np.asarray(sd.control_points, dtype=np.float64)
     if cp.shape[-1] != 3:
@@ -150,8 +151,12 @@ def to_occ_surface(surface):
     return Geom_BSplineSurface(poles, uk, vk, um, vm, p, q, False, False)
 
 
-def from_occ_surface(bs, *, rational=None) -> SplineData:
-    """The :class:`SplineData` of a ``Geom_BSplineSurface`` (periodic ones made non-periodic)."""
+def from_occ_surface(bs, *, rational=None) -> Surface:
+    """The :class:`~nurbsfit.spline.Surface` of a ``Geom_BSplineSurface`` (periodic ones made non-periodic).
+
+    ``rational=None`` follows OpenCascade's ``IsURational() or IsVRational()`` (which is false
+    when all weights are equal, so STEP/IGES keep no constant weights).
+    """
     if bs.IsUPeriodic() or bs.IsVPeriodic():
         bs = _downcast_bspline(bs.Copy())
         if bs.IsUPeriodic():
@@ -180,7 +185,7 @@ def from_occ_surface(bs, *, rational=None) -> SplineData:
         knots.append(np.repeat([kf(k + 1) for k in range(nk)], [mf(k + 1) for k in range(nk)]).astype(np.float64))
     if rational is None:
         rational = bool(bs.IsURational() or bs.IsVRational())
-    return SplineData(tuple(knots), (bs.UDegree(), bs.VDegree()), cp, w if rational else None)
+    return Surface(tuple(knots), (bs.UDegree(), bs.VDegree()), cp, w if rational else None)
 
 
 def _clamped(bs) -> bool:
@@ -245,7 +250,7 @@ def write_step(obj, path, *, schema="AP214") -> Path:
 
     Parameters
     ----------
-    obj : BSplineSurface, NurbsSurface, MultiPatch of surfaces or list of surfaces
+    obj : Surface, MultiPatch of surfaces or list of surfaces
     path : str or Path (``.step`` / ``.stp``)
     schema : "AP214" or "AP203" (``write.step.schema``)
 
@@ -302,7 +307,7 @@ def write_iges(obj, path) -> Path:
 
     Parameters
     ----------
-    obj : BSplineSurface, NurbsSurface, MultiPatch of surfaces or list of surfaces
+    obj : Surface, MultiPatch of surfaces or list of surfaces
     path : str or Path (``.iges`` / ``.igs``)
     """
     _require("STEP/IGES output")
@@ -397,7 +402,7 @@ def _faces_of(shape):
     return out
 
 
-def _face_to_data(face, tol=1e-9) -> SplineData:
+def _face_to_surface(face, tol=1e-9) -> Surface:
     from OCP.BRep import BRep_Tool
     from OCP.BRepTools import BRepTools
     from OCP.TopAbs import TopAbs_REVERSED
@@ -420,9 +425,9 @@ def _face_to_data(face, tol=1e-9) -> SplineData:
             bs.Segment(max(u0, a0), min(u1, a1), max(v0, b0), min(v1, b1))
     sd = from_occ_surface(bs)
     if face.Orientation() == TopAbs_REVERSED:
-        sd = SplineData((sd.knots[0][0] + sd.knots[0][-1] - sd.knots[0][::-1], sd.knots[1]),
-                        sd.degrees, sd.control_points[::-1].copy(),
-                        None if sd.weights is None else sd.weights[::-1].copy())
+        sd = Surface((sd.knots[0][0] + sd.knots[0][-1] - sd.knots[0][::-1], sd.knots[1]),
+                     sd.degrees, sd.control_points[::-1].copy(),
+                     None if sd.weights is None else sd.weights[::-1].copy())
     return sd
 
 
@@ -432,11 +437,11 @@ def _read(path, kind):
     if not faces:
         raise InputError(f"{kind} file '{path}' holds no faces (surfaces); nurbsfit reads "
                          "B-spline/NURBS (and analytic) faces")
-    return [to_object(_face_to_data(f)) for f in faces]
+    return [_face_to_surface(f) for f in faces]
 
 
 def read_step(path) -> list:
-    """The faces of a STEP file as a list of ``BSplineSurface``/``NurbsSurface``.
+    """The faces of a STEP file as a list of ``Surface`` objects.
 
     Coordinates come in millimetres (OpenCascade converts the file's unit).
 

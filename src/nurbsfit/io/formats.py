@@ -25,7 +25,8 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-from ._geom import PointCloud, from_object, multipatch, patches_of
+from ..spline.tensor import SIDES
+from ._geom import PointCloud, as_spline, multipatch, patches_of
 
 __all__ = ["FORMATS", "write_formats", "read_any", "write_any", "parse_formats", "kind_of",
            "add_formats_argument"]
@@ -66,7 +67,7 @@ def kind_of(obj) -> str:
     pats = patches_of(obj)
     if not pats:
         raise InputError("nothing to write: no patches")
-    dims = {from_object(p).par_dim for p in pats}
+    dims = {len(as_spline(p).degrees) for p in pats}
     if len(dims) != 1:
         raise InputError(f"patches of mixed parametric dimensions {sorted(dims)} cannot be written together")
     return {1: "curve", 2: "surface", 3: "volume"}[dims.pop()]
@@ -75,7 +76,7 @@ def kind_of(obj) -> str:
 def _boundary_surfaces(obj):
     faces = []
     for p in patches_of(obj):
-        for side in ("u0", "u1", "v0", "v1", "w0", "w1"):
+        for side in SIDES:
             faces.append(p.boundary(side))
     return multipatch(faces, ())
 

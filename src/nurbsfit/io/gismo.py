@@ -31,8 +31,8 @@ import numpy as np
 
 from .._atomic import write_text
 from ..errors import InputError
-from ._geom import (SIDES, PointCloud, SplineData, from_object, interfaces_of, is_multipatch,
-                    multipatch, patches_of, to_object)
+from ..spline.tensor import Curve, Surface, Volume
+from ._geom import SIDES, PointCloud, as_spline, interfaces_of, is_multipatch, multipatch, patches_of
 
 __all__ = ["read_gismo", "write_gismo", "read_gismo_all"]
 
@@ -144,18 +144,22 @@ def _clamp_left(U, p, Pw):
     return np.concatenate([[a], U[f:]]), Pw[f - 1:]
 
 
-def _clamp(sd: SplineData) -> SplineData:
+def _clamp(knots, degrees, control_points, weights):
     """The same spline with clamped (open) knot vectors, by knot insertion at the domain ends.
 
     G+Smo accepts unclamped knot vectors; nurbsfit's splines are clamped.  Inserting the
     end knots until they have multiplicity ``p`` and dropping the outside control points
     leaves the geometry on the domain ``[U[p], U[-p-1]]`` unchanged (The NURBS Book §5.2).
+
+    Returns
+    -------
+    (knots tuple, control_points, weights or None)
     """
-    knots = list(sd.knots)
-    w = np.ones(sd.control_points.shape[:-1]) if sd.weights is None else sd.weights
-    H = np.concatenate([sd.control_points * w[..., None], w[..., None]], axis=-1)
+    knots = list(knots)
+    w = np.ones(control_points.shape[:-1]) if weights is None else weights
+    H = np.concatenate([control_points * w[..., None], w[..., None]], axis=-1)
     changed = False
-    for d, (U, p) in enumerate(zip(sd.knots, sd.degrees)):
+    for d, (U, p) in enumerate(zip(tuple(knots), degrees)):
         if np.all(U[: p + 1] == U[0]) and np.all(U[-p - 1:] == U[-1]):
             continue
         changed = True
@@ -166,13 +170,16 @@ def _clamp(sd: SplineData) -> SplineData:
         H = np.moveaxis(np.ascontiguousarray(Hd), 0, d)
         knots[d] = U
     if not changed:
-        return sd
+        return tuple(knots), control_points, weights
     w = H[..., -1]
-    return SplineData(tuple(knots), sd.degrees, H[..., :-1] / w[..., None],
-                      None if sd.weights is None else w)
+    return tuple(knots), H[..., :-1] / w[..., None], None if weights is None else w
 
 
-def _read_geometry(node, path) -> SplineData:
+_CLASSES = {1: Curve, 2: Surface, 3: Volume}
+
+
+def _read_geometry(node, path, gid):
+    """The spline of a ``<Geometry>``: rational iff its type is a NURBS one (weights kept, even all 1)."""
     gtype = node.get("type", "")
     if gtype not in _GEOMETRY_TYPES:
         raise _err(path, f"<Geometry type=\"{gtype}\"> (id {node.get('id')}) is not supported; "
@@ -210,7 +217,11 @@ def _read_geometry(node, path) -> SplineData:
             raise _err(path, f"weight {i} of geometry id {node.get('id')} is {weights[i]:g}; "
                              "NURBS weights must be positive")
         w = _to_c_order(weights, n, 0)
-    return _clamp(SplineData(knots, degrees, cp, w))
+    knots, cp, w = _clamp(knots, degrees, cp, w)
+    try:
+        return _CLASSES[par_dim](knots, degrees, cp, w)
+    except InputError as exc:
+        raise type(exc)(f"G+Smo file '{path}', geometry id {gid}: {exc}") from None
 
 
 def _ids(node, path):
@@ -244,8 +255,8 @@ def _read_multipatch(node, geoms, path):
     position = {gid: k for k, gid in enumerate(ids)}
     patches = [geoms[i] for i in ids]
     if not par_dim:
-        par_dim = patches[0].par_dim
-    if any(p.par_dim != par_dim for p in patches):
+        par_dim = len(patches[0].degrees)
+    if any(len(p.degrees) != par_dim for p in patches):
         raise _err(path, f"<MultiPatch parDim=\"{par_dim}\"> holds patches of another parametric dimension")
     interfaces = []
     inode = node.find("interfaces")
@@ -300,7 +311,7 @@ def read_gismo_all(path) -> dict:
 
     Returns
     -------
-    dict with keys ``geometries`` ({id: SplineData}, file order), ``multipatches``
+    dict with keys ``geometries`` ({id: Curve, Surface or Volume}, file order), ``multipatches``
     (list of (patches, interfaces, boundaries)), ``matrices`` ({id: (rows, cols) array}).
     """
     root = _parse(path)
@@ -308,7 +319,7 @@ def read_gismo_all(path) -> dict:
     for k, node in enumerate(root):
         if node.tag == "Geometry":
             gid = int(node.get("id", k))
-            geoms[gid] = _read_geometry(node, path)
+            geoms[gid] = _read_geometry(node, path, gid)
         elif node.tag == "Matrix":
             rows, cols = int(node.get("rows", 0)), int(node.get("cols", 0))
             vals = _numbers(node.text, path, "<Matrix>")
@@ -330,8 +341,9 @@ def read_gismo(path):
 
     Returns
     -------
-    BSplineCurve, NurbsCurve, BSplineSurface, NurbsSurface, BSplineVolume, NurbsVolume
-        for a file with one geometry;
+    Curve, Surface or Volume
+        for a file with one geometry (rational for the ``Nurbs`` types, even if every
+        weight is 1);
     MultiPatch
         for a file with a ``<MultiPatch>`` (its patches, interfaces and boundaries as
         documented in the module docstring) or with several
@@ -349,20 +361,14 @@ def read_gismo(path):
     data = read_gismo_all(path)
     geoms, mps, mats = data["geometries"], data["multipatches"], data["matrices"]
 
-    def wrap(sd, what):
-        try:
-            return to_object(sd)
-        except InputError as exc:
-            raise type(exc)(f"G+Smo file '{path}', {what}: {exc}") from None
-
     if mps:
         patches, interfaces, boundaries = mps[0]
-        return multipatch([wrap(p, f"patch {k}") for k, p in enumerate(patches)], interfaces, boundaries)
+        return multipatch(patches, interfaces, boundaries)
     if geoms:
-        objs = [wrap(g, f"geometry id {gid}") for gid, g in geoms.items()]
+        objs = list(geoms.values())
         if len(objs) == 1:
             return objs[0]
-        if len({g.par_dim for g in geoms.values()}) == 1 and next(iter(geoms.values())).par_dim > 1:
+        if len({len(g.degrees) for g in objs}) == 1 and len(objs[0].degrees) > 1:
             return multipatch(objs, ())
         return objs
     if mats:
@@ -388,8 +394,8 @@ def _fmt(values) -> str:
     return " ".join(repr(float(v)) for v in np.asarray(values, dtype=np.float64).ravel())
 
 
-def _geometry_element(sd: SplineData, gid: int) -> ET.Element:
-    d = sd.par_dim
+def _geometry_element(sd, gid: int) -> ET.Element:
+    d = len(sd.degrees)
     if d not in (1, 2, 3):
         raise InputError(f"G+Smo output supports curves, surfaces and volumes; found a "
                          f"{d}-variate spline")
@@ -489,16 +495,16 @@ def write_gismo(obj, path) -> Path:
             m = ET.SubElement(root, "Matrix", rows=str(mat.shape[0]), cols=str(mat.shape[1]), id=str(mid))
             m.text = "\n" + "\n".join(_fmt(r) for r in mat) + "\n"
     else:
-        patches = [from_object(p) for p in patches_of(obj)]
+        patches = [as_spline(p) for p in patches_of(obj)]
         if not patches:
             raise InputError("nothing to write: the multipatch holds no patches")
         for k, sd in enumerate(patches):
             root.append(_geometry_element(sd, k))
         if is_multipatch(obj) or isinstance(obj, (list, tuple)) and len(patches) > 1:
-            par_dim = patches[0].par_dim
-            if any(p.par_dim != par_dim for p in patches):
+            par_dim = len(patches[0].degrees)
+            if any(len(p.degrees) != par_dim for p in patches):
                 raise InputError("a G+Smo multipatch needs patches of one parametric dimension; "
-                                 f"found {sorted({p.par_dim for p in patches})}")
+                                 f"found {sorted({len(p.degrees) for p in patches})}")
             mp = ET.SubElement(root, "MultiPatch", parDim=str(par_dim), id=str(len(patches)))
             pe = ET.SubElement(mp, "patches", type="id_range")
             pe.text = f"0 {len(patches) - 1}"

@@ -13,7 +13,7 @@ import itertools
 import numpy as np
 
 from ..errors import InputError
-from ._geom import SIDES, evaluate, from_object, multipatch, patches_of
+from ._geom import SIDES, as_spline, evaluate, multipatch, patches_of
 
 __all__ = ["match_interfaces"]
 
@@ -54,11 +54,11 @@ def match_interfaces(obj, *, tol=1e-6, samples=5):
         G+Smo convention (see :mod:`nurbsfit.io.gismo`), boundaries the unmatched sides.
     """
     patches = patches_of(obj)
-    sds = [from_object(p) for p in patches]
-    k = {s.par_dim for s in sds}
+    sds = [as_spline(p) for p in patches]
+    k = {len(s.degrees) for s in sds}
     if len(k) != 1 or k.pop() not in (2, 3):
         raise InputError("match_interfaces needs patches that are all surfaces or all volumes")
-    k = sds[0].par_dim
+    k = len(sds[0].degrees)
     size = np.ptp(np.concatenate([s.control_points.reshape(-1, s.control_points.shape[-1])
                                   for s in sds]), axis=0)
     eps = tol * float(np.linalg.norm(size))

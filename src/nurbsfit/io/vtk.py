@@ -14,7 +14,7 @@ import numpy as np
 
 from .._atomic import atomic_path
 from ..errors import InputError
-from ._geom import evaluate, from_object, patches_of
+from ._geom import as_spline, evaluate, patches_of
 
 __all__ = ["write_surface_vtk", "write_volume_vtu", "write_mesh_vtk", "sample_grid"]
 
@@ -94,7 +94,7 @@ def write_surface_vtk(surface, path, *, samples=8, control_net=True) -> Path:
 
     Parameters
     ----------
-    surface : BSplineSurface, NurbsSurface or MultiPatch of surfaces
+    surface : Surface or MultiPatch of surfaces
     path : str or Path ending in ``.vtu`` or ``.vtk``
     samples : int or (int, int)
         Quads per knot span in u and v (knot lines are always sample lines).
@@ -117,9 +117,9 @@ def write_surface_vtk(surface, path, *, samples=8, control_net=True) -> Path:
     cq, cl = {"patch": [], "element": []}, {"patch": [], "element": []}
     n = 0
     for k, obj in enumerate(patches_of(surface)):
-        sd = from_object(obj)
-        if sd.par_dim != 2:
-            raise InputError(f"write_surface_vtk needs surfaces; patch {k} has {sd.par_dim} parameters")
+        sd = as_spline(obj)
+        if len(sd.degrees) != 2:
+            raise InputError(f"write_surface_vtk needs surfaces; patch {k} has {len(sd.degrees)} parameters")
         prm, (nu, nv), (su, sv) = _grid_params(sd, s)
         pts = evaluate(obj, prm)
         points.append(pts)
@@ -181,7 +181,7 @@ def write_volume_vtu(volume, path, *, cell_data=None, samples=2, jacobian=True) 
 
     Parameters
     ----------
-    volume : BSplineVolume, NurbsVolume or MultiPatch of volumes
+    volume : Volume or MultiPatch of volumes
     path : str or Path ending in ``.vtu`` (or ``.vtk``)
     cell_data : dict of name -> array, optional
         Per-element values of shape ``(n_el_u, n_el_v, n_el_w)`` (or flattened, C
@@ -212,9 +212,9 @@ def write_volume_vtu(volume, path, *, cell_data=None, samples=2, jacobian=True) 
     for name in user:
         data[name] = []
     for k, obj in enumerate(pats):
-        sd = from_object(obj)
-        if sd.par_dim != 3:
-            raise InputError(f"write_volume_vtu needs volumes; patch {k} has {sd.par_dim} parameters")
+        sd = as_spline(obj)
+        if len(sd.degrees) != 3:
+            raise InputError(f"write_volume_vtu needs volumes; patch {k} has {len(sd.degrees)} parameters")
         prm, (n0, n1, n2), spans = _grid_params(sd, s)
         pts = evaluate(obj, prm)
         hx = _hex_cells(n0, n1, n2)

@@ -12,7 +12,7 @@ order and orientation a volume needs, so :func:`box_from_faces`
 3. maps every face onto its side ``u0, u1, v0, v1, w0, w1`` of the volume (the
    side's surface keeps the remaining volume directions in order: ``u0``/``u1``
    are parametrised by ``(v, w)``, ``v0``/``v1`` by ``(u, w)``, ``w0``/``w1`` by
-   ``(u, v)``; the same convention as ``BSplineVolume.boundary``),
+   ``(u, v)``; the same convention as ``Volume.boundary``),
 4. makes the four faces that carry each volume direction compatible: common
    degree (exact degree elevation) and common knot vector (knot insertion,
    The NURBS Book A5.1) after mapping every domain onto ``[0, 1]``,
@@ -32,11 +32,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import InputError
+from ..spline.tensor import SIDES  # side names in volume order (re-exported)
 
 __all__ = ["SIDES", "SIDE_AXES", "BoxFaces", "box_from_faces", "signed_volume_of_net"]
 
-#: side names in volume order
-SIDES = ("u0", "u1", "v0", "v1", "w0", "w1")
 #: the two volume directions (axis indices) parametrising each side, in order
 SIDE_AXES = {"u0": (1, 2), "u1": (1, 2), "v0": (0, 2), "v1": (0, 2), "w0": (0, 1), "w1": (0, 1)}
 #: sign turning (S_s x S_t) into the outward normal of a right-handed box
@@ -75,15 +74,15 @@ class BoxFaces:
         return m
 
     def face(self, side: str):
-        """The boundary surface on ``side`` (a BSplineSurface)."""
-        from ..spline import BSplineSurface
+        """The boundary surface on ``side`` (a polynomial Surface)."""
+        from ..spline import Surface
 
         if side not in SIDES:
             raise InputError(f"side must be one of {list(SIDES)}, got {side!r}")
         d = "uvw".index(side[0])
         cp = np.take(self.net, 0 if side[1] == "0" else -1, axis=d)
         a, b = SIDE_AXES[side]
-        return BSplineSurface((self.knots[a], self.knots[b]), (self.degrees[a], self.degrees[b]), cp)
+        return Surface((self.knots[a], self.knots[b]), (self.degrees[a], self.degrees[b]), cp)
 
     def faces(self) -> tuple:
         """The six boundary surfaces in :data:`SIDES` order."""
@@ -105,18 +104,18 @@ class BoxFaces:
         return tuple(greville(t, p) for t, p in zip(self.knots, self.degrees))
 
     def volume_with_interior(self, interior_net: np.ndarray):
-        """A BSplineVolume with this boundary and the interior of ``interior_net``.
+        """A polynomial Volume with this boundary and the interior of ``interior_net``.
 
         Parameters
         ----------
         interior_net : (nu, nv, nw, 3) float array (its boundary entries are ignored)
         """
-        from ..spline import BSplineVolume
+        from ..spline import Volume
 
         cp = np.array(interior_net, dtype=np.float64)
         mask = self.boundary_mask()
         cp[mask] = self.net[mask]
-        return BSplineVolume(tuple(self.knots), tuple(self.degrees), cp)
+        return Volume(tuple(self.knots), tuple(self.degrees), cp)
 
 
 # ----------------------------------------------------------------------------------------
@@ -158,9 +157,9 @@ class _Face:
             self.knots[k] = np.clip((t - a) / (b - a), 0.0, 1.0)
 
     def surface(self):
-        from ..spline import BSplineSurface
+        from ..spline import Surface
 
-        return BSplineSurface(tuple(self.knots), tuple(self.degrees), self.cp)
+        return Surface(tuple(self.knots), tuple(self.degrees), self.cp)
 
     def set_from(self, surf):
         self.knots = [np.asarray(t, dtype=np.float64).copy() for t in surf.knots]
@@ -182,7 +181,7 @@ def _as_faces(faces) -> list:
     for i, s in enumerate(patches):
         if getattr(s, "_kind", None) != "surface":
             raise InputError(f"face {i} is a {getattr(s, '_kind', type(s).__name__)}, expected a B-spline surface")
-        if getattr(s, "is_rational", False):
+        if getattr(s, "weights", None) is not None:
             w = np.asarray(s.weights)
             if not np.allclose(w, w.flat[0], rtol=1e-12, atol=0.0):
                 raise InputError(
@@ -357,7 +356,7 @@ def _place(net, side, cp):
 
 def _check_edges(by_side, net_shape, knots, degrees, tol_abs):
     """Assemble the boundary net; every edge must be the same curve on its two faces."""
-    from ..spline import BSplineCurve
+    from ..spline import Curve
 
     net = np.full(tuple(net_shape) + (3,), np.nan)
     count = np.zeros(net_shape)
@@ -377,8 +376,8 @@ def _check_edges(by_side, net_shape, knots, degrees, tol_abs):
                 d = dirs[0] if dirs else int(np.argmax(net_shape))
                 sl = [int(x) for x in where]
                 sl[d] = slice(None)
-                c_new = BSplineCurve(knots[d], degrees[d], tmp[tuple(sl)])
-                c_old = BSplineCurve(knots[d], degrees[d], (acc[tuple(sl)] / np.maximum(count[tuple(sl)], 1)[:, None]))
+                c_new = Curve((knots[d],), (degrees[d],), tmp[tuple(sl)])
+                c_old = Curve((knots[d],), (degrees[d],), (acc[tuple(sl)] / np.maximum(count[tuple(sl)], 1)[:, None]))
                 s = np.linspace(0.0, 1.0, 201)
                 dist = float(np.linalg.norm(c_new.evaluate(s) - c_old.evaluate(s), axis=1).max())
                 fixed = [("uvw"[k] + ("0" if sl[k] == 0 else "1")) for k in range(3) if k != d]
@@ -425,7 +424,7 @@ def box_from_faces(faces, *, tol: float = 1e-6) -> BoxFaces:
 
     Parameters
     ----------
-    faces : MultiPatch or sequence of six BSplineSurface (any order and orientation),
+    faces : MultiPatch or sequence of six Surface (any order and orientation),
         or a :class:`BoxFaces` (returned unchanged)
     tol : float
         Distance (relative to the diagonal of the faces' control-point bounding box)

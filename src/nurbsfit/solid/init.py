@@ -349,7 +349,7 @@ def initialise(faces, method: str = "elasticity", *, poisson_ratio: float = 0.3,
 
     Returns
     -------
-    BSplineVolume whose boundary control points are those of the faces
+    Volume whose boundary control points are those of the faces
     """
     box = faces if isinstance(faces, BoxFaces) else box_from_faces(faces, tol=tol)
     if method == "coons":

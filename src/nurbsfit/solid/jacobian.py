@@ -63,8 +63,8 @@ def _volume_data(volume):
         cp = np.asarray(volume.control_points, dtype=np.float64)
     except AttributeError as exc:
         raise InputError(
-            f"expected a BSplineVolume (knots, degrees, control_points), got {type(volume).__name__}; "
-            "build one with nurbsfit.spline.BSplineVolume") from exc
+            f"expected a Volume (knots, degrees, control_points), got {type(volume).__name__}; "
+            "build one with nurbsfit.spline.Volume") from exc
     if len(knots) != 3 or len(degrees) != 3 or cp.ndim != 4 or cp.shape[-1] != 3:
         raise InputError(
             f"expected a trivariate volume in 3-D (control points (nu, nv, nw, 3)), got "
@@ -74,7 +74,7 @@ def _volume_data(volume):
             f"det J needs degree >= 1 in every direction, got degrees {degrees}; "
             "elevate the degree (volume.elevate_degree) first")
     w = getattr(volume, "weights", None)
-    if w is not None and getattr(volume, "is_rational", False):
+    if w is not None and getattr(volume, "rational", False):
         w = np.asarray(w, dtype=np.float64)
         if np.ptp(w) > 1e-12 * np.abs(w).max():
             raise InputError(
@@ -123,7 +123,7 @@ class _Extraction1D:
 
 def _extraction_1d(knots: np.ndarray, p: int) -> _Extraction1D:
     """Extraction operator by knot insertion into an identity polygon (The NURBS Book A5.1)."""
-    from ..spline import insert_knot_1d
+    from ..spline import find_spans, insert_knot_1d
 
     t = np.asarray(knots, dtype=np.float64)
     n = t.size - p - 1
@@ -138,7 +138,7 @@ def _extraction_1d(knots: np.ndarray, p: int) -> _Extraction1D:
             U, Q = insert_knot_1d(U, p, Q, float(v), int(p - c))
     breaks = np.concatenate([[a], vals, [b]])
     n_el = breaks.size - 1
-    first = np.searchsorted(t, breaks[:-1], side="right") - 1 - p
+    first = find_spans(t, p, breaks[:-1]) - p
     rows = np.arange(n_el)[:, None] * p + np.arange(p + 1)[None, :]
     cols = first[:, None] + np.arange(p + 1)[None, :]
     C = Q[rows[:, :, None], cols[:, None, :]]
@@ -366,7 +366,7 @@ def jacobian_bezier_coefficients(volume) -> np.ndarray:
 
     Parameters
     ----------
-    volume : BSplineVolume of degrees (p, q, r), control points (nu, nv, nw, 3)
+    volume : Volume of degrees (p, q, r), control points (nu, nv, nw, 3)
 
     Returns
     -------
@@ -474,7 +474,7 @@ def sampled_min_det_j(volume, *, n_per_element: int = 5) -> float:
 
     Parameters
     ----------
-    volume : BSplineVolume
+    volume : Volume
     n_per_element : int >= 2, grid points per element and direction
 
     Returns
@@ -496,7 +496,7 @@ def invalid_elements(volume, *, margin: float = 0.0) -> np.ndarray:
 
     Parameters
     ----------
-    volume : BSplineVolume
+    volume : Volume
     margin : float, absolute threshold for the coefficients off the edges
 
     Returns
@@ -645,7 +645,7 @@ def coefficients_and_gradient(volume, free, *, form: str = "bezier"):
 
     Parameters
     ----------
-    volume : BSplineVolume, control points (nu, nv, nw, 3)
+    volume : Volume, control points (nu, nv, nw, 3)
     free : (nu, nv, nw) bool array, the movable control points
     form : "bezier" (rows = ``jacobian_bezier_coefficients(volume).ravel()``) or
         "bspline" (rows = ``jacobian_bspline_coefficients(volume)[0].ravel()``)

@@ -31,7 +31,7 @@ class SolidResult:
     Attributes
     ----------
     box : BoxFaces, the matched faces
-    initial, valid, improved : BSplineVolume or None (valid/improved are None when
+    initial, valid, improved : Volume or None (valid/improved are None when
         not reached; ``valid`` is None when the solid could not be made valid)
     success : bool, a valid volume was obtained
     summary : dict, JSON-ready (stages, seconds, metric table, validity details)
@@ -161,7 +161,7 @@ def certify_by_refinement(volume, *, max_rounds: int = 4, fixed_only: bool = Fal
 
     Parameters
     ----------
-    volume : BSplineVolume
+    volume : Volume
     max_rounds : int, rounds of splitting
     fixed_only : only split elements whose non-positive coefficients are fixed by the
         boundary (those the validity optimisation cannot change)

@@ -105,7 +105,7 @@ def jacobian_matrices(volume, params=None, *, n_gauss=None):
 
     Parameters
     ----------
-    volume : BSplineVolume
+    volume : Volume
     params : (xu, xv, xw) 1-D parameter arrays, default the Gauss points of every element
     n_gauss : points per span and direction (default degree + 1)
 
@@ -113,8 +113,11 @@ def jacobian_matrices(volume, params=None, *, n_gauss=None):
     -------
     (Nu, Nv, Nw, 3, 3) float array; ``J[..., :, 0] = T_u`` (columns are derivatives)
     """
-    if getattr(volume, "is_rational", False):
-        raise InputError("quality metrics are implemented for B-spline (non-rational) volumes")
+    w = getattr(volume, "weights", None)
+    if w is not None and np.ptp(w) > 1e-12 * np.abs(w).max():
+        raise InputError("quality metrics are implemented for polynomial volumes (or rational ones with equal "
+                         "weights); this volume has weights in "
+                         f"[{float(np.min(w))}, {float(np.max(w))}]", parameter="volume")
     t, p = volume.knots, volume.degrees
     if params is None:
         params = [gauss_points(t[d], p[d], n_gauss)[0].ravel() for d in range(3)]
@@ -152,7 +155,7 @@ def quality_metrics(volume, *, n_gauss: int | None = None) -> dict:
 
     Parameters
     ----------
-    volume : BSplineVolume
+    volume : Volume
     n_gauss : Gauss points per span and direction (default degree + 1)
 
     Returns
@@ -201,13 +204,11 @@ def quality_table(metrics: dict) -> dict:
 # Eq. 16: energies as exact quadratic forms
 
 def _gram_1d(t, p):
-    """Exact 1-D Gram matrices (M, D1, D2) of N, N', N'' (Gauss, p+1 points per span)."""
-    x, w = gauss_points(t, p, p + 1)
-    B = _basis_dense(t, p, x.ravel(), min(2, p) if p >= 1 else 0)
-    while len(B) < 3:
-        B.append(np.zeros_like(B[0]))
-    w = w.ravel()
-    return tuple(sp.csr_array((Bk.T * w) @ Bk) for Bk in B)
+    """Exact 1-D Gram matrices (M, D1, D2) of N, N', N'' (:func:`nurbsfit.spline.gram.gram_1d`)."""
+    from ..spline.gram import gram_1d
+
+    mats = gram_1d(t, p, derivatives=(0, 1, 2))[0]
+    return tuple(sp.csr_array(mats[d]) for d in (0, 1, 2))
 
 
 def energy_matrices(volume):
@@ -250,7 +251,7 @@ class ImproveResult:
 
     Attributes
     ----------
-    volume : BSplineVolume (the input when nothing better was found)
+    volume : Volume (the input when nothing better was found)
     success : bool, energy decreased and the volume stayed valid
     energy_before, energy_after : float, ``lambda_1 E_stretch + lambda_2 E_bend``
     min_coefficient_before, min_coefficient_after : float, min Bézier coefficient of det J
@@ -286,7 +287,7 @@ def improve_quality(volume, *, lambdas=(1.0, 1.0), method: str = "active-set", d
 
     Returns
     -------
-    BSplineVolume (the input itself, with a ConvergenceWarning, when nothing better was found)
+    Volume (the input itself, with a ConvergenceWarning, when nothing better was found)
     """
     return improve_quality_result(volume, lambdas=lambdas, method=method, delta=delta,
                                   max_iterations=max_iterations, time_limit=time_limit, gap=gap,
@@ -324,7 +325,7 @@ def improve_quality_result(volume, *, lambdas=(1.0, 1.0), method: str = "active-
 
     Parameters
     ----------
-    volume : BSplineVolume, valid (all variable Bézier coefficients of det J positive)
+    volume : Volume, valid (all variable Bézier coefficients of det J positive)
     lambdas : (lambda_1, lambda_2), weights of stretching and bending
     method : "active-set" | "barrier" | "trust-constr"
     delta : lower bound of the coefficients; default ``min(c_min / 2, 0.02 mean J)``

@@ -62,7 +62,7 @@ class ValidityResult:
 
     Attributes
     ----------
-    volume : BSplineVolume, the optimised volume (the input when nothing was done)
+    volume : Volume, the optimised volume (the input when nothing was done)
     success : bool, every det J coefficient positive (edges: non-negative)
     min_coefficient : float, smallest det J Bézier coefficient of ``volume`` (Lemma 3 bound)
     n_invalid_before, n_invalid_after : int, invalid Bézier elements before / after
@@ -659,7 +659,7 @@ def make_valid(volume, *, techniques=("D", "C", "H"), gamma: float = 6.0, seed: 
 
     Parameters
     ----------
-    volume : BSplineVolume, control points (nu, nv, nw, 3), each n >= 3
+    volume : Volume, control points (nu, nv, nw, 3), each n >= 3
     techniques : combination of "D" (divide and conquer, Lemma 4), "C" (KS block
         aggregation, Eq. 13-14) and "H" (hierarchical, §3.2.4); "O" or () = plain Eq. 5.
         A string like "D,C,H" or "DCH" is accepted.

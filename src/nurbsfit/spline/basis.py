@@ -18,6 +18,7 @@ __all__ = [
     "surface_design_matrix",
     "volume_design_matrix",
     "tensor_design_matrix",
+    "basis_jet",
 ]
 
 _DOMAIN_TOL = 1e-12
@@ -237,3 +238,80 @@ def volume_design_matrix(knots, degrees, uvw, *, derivatives=(0, 0, 0)) -> sp.cs
     (N, nu * nv * nw) csr_array; column ``(iu * nv + iv) * nw + iw``.
     """
     return tensor_design_matrix(knots, degrees, uvw, derivatives=derivatives)
+
+
+def basis_jet(t, p, x, n_deriv=0, *, tangents=True, spans=None):
+    """B-spline basis, its u-derivatives and their knot derivatives (NURBS Book A2.2, forward mode).
+
+    Forward differentiation of the Cox–de Boor triangle in truncated-Taylor arithmetic:
+    the u-derivatives up to ``n_deriv`` and their exact derivatives with respect to the
+    2p local knots in one pass (the quantity Piegl & Tiller 1998 compute through a knot
+    inserted once more; paper 1, Appendix A.4–A.7).  No validation (a kernel).
+
+    Parameters
+    ----------
+    t : ndarray (m+1,)
+        Clamped knot vector.
+    p : int
+        Degree.
+    x : ndarray (N,)
+        Parameters.
+    n_deriv : int
+        Highest u-derivative.
+    tangents : bool
+        Also return the derivatives with respect to the local knots.
+
+    Returns
+    -------
+    spans : ndarray (N,) int
+    val : ndarray (N, p+1, n_deriv+1)
+        ``val[k, i, d] = d^d N_{s-p+i,p}/du^d (x_k)``.
+    tan : ndarray (N, p+1, n_deriv+1, 2p) or None
+        ``tan[k, i, d, m] = ∂/∂t_{s-p+1+m} of val[k, i, d]`` at fixed x.
+    """
+    x = np.asarray(x, dtype=float)
+    N = x.size
+    s = find_spans(t, p, x) if spans is None else spans
+    T = n_deriv + 1
+    M = 2 * p
+    loc = t[s[:, None] + np.arange(-p + 1, p + 1)[None, :]] if p > 0 else np.zeros((N, 0))
+    v = [np.zeros((N, T))]
+    v[0][:, 0] = 1.0
+    tg = [np.zeros((N, T, M))] if tangents else None
+    for j in range(1, p + 1):
+        nv, nt = [None] * (j + 1), [None] * (j + 1)
+        sv = np.zeros((N, T))
+        st = np.zeros((N, T, M)) if tangents else None
+        for r in range(j):
+            mr, ml = p + r, p - j + r  # local indices of t_{s+r+1} (right[r+1]) and t_{s+1-j+r} (left[j-r])
+            den = loc[:, mr] - loc[:, ml]
+            tv = v[r] / den[:, None]
+            a = loc[:, mr] - x  # right[r+1]
+            b = x - loc[:, ml]  # left[j-r]
+            # right * temp and left * temp (series times a linear polynomial in δ)
+            rv = a[:, None] * tv
+            rv[:, 1:] -= tv[:, :-1]
+            lv = b[:, None] * tv
+            lv[:, 1:] += tv[:, :-1]
+            if tangents:
+                tt = tg[r] / den[:, None, None]
+                tt[:, :, mr] -= tv / den[:, None]
+                tt[:, :, ml] += tv / den[:, None]
+                rt = a[:, None, None] * tt
+                rt[:, 1:, :] -= tt[:, :-1, :]
+                rt[:, :, mr] += tv
+                lt = b[:, None, None] * tt
+                lt[:, 1:, :] += tt[:, :-1, :]
+                lt[:, :, ml] -= tv
+                nt[r] = st + rt
+                st = lt
+            nv[r] = sv + rv
+            sv = lv
+        nv[j] = sv
+        if tangents:
+            nt[j] = st
+        v, tg = nv, nt
+    fact = np.array([float(np.prod(np.arange(1, d + 1))) for d in range(T)])
+    val = np.stack(v, axis=1) * fact
+    tan = (np.stack(tg, axis=1) * fact[None, None, :, None]) if tangents else None
+    return s, val, tan

@@ -1,5 +1,10 @@
 """Clamped knot vectors: validation, construction and span lookup.
 
+The one place of the package that builds (:func:`clamped_knots`, :func:`knots_from_interior`,
+:func:`uniform_knots`, :func:`resolve_knots`), validates (:func:`validate_knots`) and
+searches (:func:`find_spans`) knot vectors; compiled per-knot-vector span tables for
+hot loops live in ``nurbsfit.fit._kernels`` and are tested against :func:`find_spans`.
+
 Conventions (The NURBS Book, §2.2): a B-spline of degree ``p`` with ``n`` control
 points has ``n + p + 1`` knots ``t_0 <= ... <= t_{n+p}``; *clamped* means the first
 and the last ``p + 1`` knots are equal (the domain is ``[t_p, t_n]``).  Interior knots
@@ -14,8 +19,10 @@ from ..errors import InputError, KnotVectorError
 
 __all__ = [
     "validate_knots",
+    "clamped_knots",
     "uniform_knots",
     "knots_from_interior",
+    "resolve_knots",
     "interior_knots",
     "find_spans",
     "multiplicity",
@@ -23,7 +30,8 @@ __all__ = [
 ]
 
 
-def validate_knots(knots, degree: int, n_control: int | None = None, *, name: str = "knots") -> np.ndarray:
+def validate_knots(knots, degree: int, n_control: int | None = None, *, name: str = "knots",
+                   domain=None) -> np.ndarray:
     """Check that ``knots`` is a valid clamped knot vector of ``degree``.
 
     Parameters
@@ -36,6 +44,8 @@ def validate_knots(knots, degree: int, n_control: int | None = None, *, name: st
         Number of control points ``n``; then ``m`` must equal ``n + p + 1``.
     name : str
         Name used in error messages.
+    domain : (a, b), optional
+        The parameter domain ``[t_p, t_{m-p-1}]`` the vector must span exactly.
 
     Returns
     -------
@@ -67,6 +77,10 @@ def validate_knots(knots, degree: int, n_control: int | None = None, *, name: st
         i = int(dec[0]) + 1
         raise KnotVectorError(
             f"{name}: knots must be non-decreasing, but knot {i} ({t[i]!r}) < knot {i - 1} ({t[i - 1]!r})")
+    if domain is not None and (t[p] != float(domain[0]) or t[m - p - 1] != float(domain[1])):
+        raise KnotVectorError(
+            f"{name} must span the parameter domain [{float(domain[0])}, {float(domain[1])}], "
+            f"got [{t[p]}, {t[m - p - 1]}]")
     if t[p] >= t[m - p - 1]:
         raise KnotVectorError(f"{name}: the domain [t_{p}, t_{m - p - 1}] = [{t[p]}, {t[m - p - 1]}] is empty")
     if np.any(t[: p + 1] != t[0]):
@@ -97,8 +111,30 @@ def validate_knots(knots, degree: int, n_control: int | None = None, *, name: st
     return t
 
 
+def clamped_knots(degree: int, interior, domain=(0.0, 1.0)) -> np.ndarray:
+    """Clamped knot vector ``[a]*(p+1) + interior + [b]*(p+1)``, unchecked and unsorted.
+
+    The fast builder for hot paths whose callers check the result themselves (the knot
+    optimisation tests monotonicity and returns a failed evaluation instead of raising);
+    use :func:`knots_from_interior` for a validated vector.
+
+    Parameters
+    ----------
+    degree : int
+    interior : (r,) array_like
+    domain : (a, b)
+
+    Returns
+    -------
+    (r + 2 degree + 2,) float64 array (a new, writable array)
+    """
+    p = int(degree)
+    return np.concatenate([np.full(p + 1, float(domain[0])), np.asarray(interior, dtype=np.float64).ravel(),
+                           np.full(p + 1, float(domain[1]))])
+
+
 def knots_from_interior(degree: int, interior, domain=(0.0, 1.0)) -> np.ndarray:
-    """Clamped knot vector ``[a]*(p+1) + sorted(interior) + [b]*(p+1)``.
+    """Clamped knot vector ``[a]*(p+1) + sorted(interior) + [b]*(p+1)``, validated.
 
     Parameters
     ----------
@@ -112,8 +148,7 @@ def knots_from_interior(degree: int, interior, domain=(0.0, 1.0)) -> np.ndarray:
     if inner.size and (inner[0] <= a or inner[-1] >= b):
         raise KnotVectorError(
             f"interior knots must lie strictly inside the domain ({a}, {b}); got range [{inner[0]}, {inner[-1]}]")
-    t = np.concatenate([np.full(degree + 1, a), inner, np.full(degree + 1, b)])
-    return validate_knots(t, degree)
+    return validate_knots(clamped_knots(degree, inner, (a, b)), degree)
 
 
 def uniform_knots(degree: int, n_interior: int, domain=(0.0, 1.0)) -> np.ndarray:
@@ -123,6 +158,43 @@ def uniform_knots(degree: int, n_interior: int, domain=(0.0, 1.0)) -> np.ndarray
     a, b = float(domain[0]), float(domain[1])
     inner = np.linspace(a, b, int(n_interior) + 2)[1:-1]
     return knots_from_interior(degree, inner, domain)
+
+
+def resolve_knots(knots, degrees) -> tuple:
+    """Full clamped knot vectors on ``[0, 1]`` from a knot specification per direction.
+
+    Parameters
+    ----------
+    knots : int, or one entry per direction, each an int (that many uniform interior
+        knots), an array of interior values, or a full clamped knot vector on [0, 1]
+        (detected by its clamped ends)
+    degrees : tuple of ints, one per direction
+
+    Returns
+    -------
+    tuple of 1-D float64 arrays (new, writable), one per direction
+    """
+    k = len(degrees)
+    if np.isscalar(knots):
+        knots = (knots,) * k
+    if len(knots) != k:
+        raise InputError(f"knots must give one entry per direction ({', '.join('uvw'[:k])}), got {len(knots)}",
+                         parameter="knots")
+    out = []
+    for spec, p, d in zip(knots, degrees, "uvw"):
+        p = int(p)
+        if np.isscalar(spec):
+            if isinstance(spec, bool) or int(spec) != spec or spec < 0:
+                raise InputError(f"number of interior knots in {d} must be a non-negative integer, got {spec!r}",
+                                 parameter="knots")
+            out.append(np.array(uniform_knots(p, int(spec)), dtype=np.float64))
+            continue
+        arr = np.asarray(spec, dtype=np.float64).ravel()
+        if arr.size >= 2 * (p + 1) and np.all(arr[: p + 1] == 0.0) and np.all(arr[-p - 1:] == 1.0):
+            out.append(arr.copy())
+        else:
+            out.append(np.array(knots_from_interior(p, arr), dtype=np.float64))
+    return tuple(out)
 
 
 def interior_knots(knots, degree: int) -> np.ndarray:

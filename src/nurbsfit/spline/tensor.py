@@ -1,7 +1,12 @@
-"""Tensor-product B-spline and NURBS curves, surfaces and volumes.
+"""Tensor-product splines: one class per parametric dimension, :class:`Curve`,
+:class:`Surface`, :class:`Volume`, polynomial (B-spline) or rational (NURBS).
 
-One class chain for every parametric dimension k = 1, 2, 3 (like splipy), with
-evaluation as basis matrices contracted with control points:
+Every spline is ``(knots, degrees, control_points, weights=None)`` on every dimension
+(like scipy's ``BSpline``/``NdBSpline`` ``(t, c, k)`` and splipy's one class chain):
+``knots`` a tuple of clamped 1-D knot vectors, ``degrees`` a tuple of ints, Cartesian
+``control_points`` and ``weights=None`` for a polynomial spline or an array for a
+rational one.  A rational spline stays rational even when all its weights are 1
+(:attr:`rational`).  Evaluation is basis matrices contracted with control points:
 
 * evaluation and partial derivatives of any order, rational ones by the quotient
   rule in homogeneous form (The NURBS Book, A4.4 generalised to k directions);
@@ -9,8 +14,7 @@ evaluation as basis matrices contracted with control points:
   homogeneous control net), refinement, exact degree elevation;
 * Bézier extraction (insert every interior knot up to multiplicity p).
 
-Control points are stored Cartesian, weights separately (DESIGN.md); the
-homogeneous form ``(w P, w)`` exists only inside the kernels.  All objects are
+Control points are stored Cartesian, weights separately; the homogeneous form ``(w P, w)`` exists only inside the kernels.  All objects are
 immutable; every operation returns a new object.
 """
 
@@ -26,17 +30,12 @@ from ..errors import InputError
 from .basis import basis_functions, tensor_design_matrix
 from .knots import find_spans, greville, validate_knots
 
-__all__ = [
-    "BSplineCurve",
-    "NurbsCurve",
-    "BSplineSurface",
-    "NurbsSurface",
-    "BSplineVolume",
-    "NurbsVolume",
-    "insert_knot_1d",
-]
+__all__ = ["Curve", "Surface", "Volume", "SIDES", "insert_knot_1d", "spline_from_dict"]
 
-_SIDES = ("u0", "u1", "v0", "v1", "w0", "w1")
+#: side names of a surface (the first four) or a volume: the parameter of direction
+#: u, v or w at its lower (``0``) or upper (``1``) end; also G+Smo's side order 1..6
+#: (west, east, south, north, front, back).
+SIDES = ("u0", "u1", "v0", "v1", "w0", "w1")
 
 
 def _readonly(a):
@@ -102,49 +101,80 @@ def _elevated_knots(U, p, t):
     return np.repeat(vals, counts + t)
 
 
-class _TensorSpline:
-    """Shared implementation; subclasses fix the parametric dimension and rationality."""
+_KINDS = {1: "curve", 2: "surface", 3: "volume"}
 
-    _k: int = 0
-    _rational: bool = False
-    _kind: str = ""
+
+@dataclass(frozen=True, eq=False, repr=False)
+class _TensorSpline:
+    """A tensor-product spline of parametric dimension ``k`` (1, 2 or 3); see :class:`Curve`.
+
+    Parameters
+    ----------
+    knots : tuple of k 1-D float arrays
+        Clamped knot vectors, direction u first; ``knots[d]`` has ``n_d + p_d + 1`` entries.
+    degrees : tuple of k ints
+    control_points : (n_1, ..., n_k, dim) float array, Cartesian, indexed ``[iu, iv, iw]``
+    weights : (n_1, ..., n_k) float array or None
+        Positive weights of a rational spline; ``None`` for a polynomial one.
+    """
+
+    knots: tuple
+    degrees: tuple
+    control_points: np.ndarray
+    weights: np.ndarray | None = None
+    _k = 0
+    _kind = ""
 
     # -- construction -------------------------------------------------------------
-    def _check(self, knots, degrees, control_points, weights):
+    def __post_init__(self):
         k = self._k
         name = type(self).__name__
-        if len(knots) != k or len(degrees) != k:
-            raise InputError(f"{name} needs {k} knot vector(s) and {k} degree(s), got {len(knots)} and {len(degrees)}")
-        cp = np.asarray(control_points, dtype=np.float64)
+        knots, degrees = self.knots, self.degrees
+        if isinstance(knots, np.ndarray) or not isinstance(knots, (tuple, list)) or len(knots) != k \
+                or any(np.ndim(t) != 1 for t in knots):
+            raise InputError(f"{name}: knots must be a tuple of {k} 1-D knot vector(s) (one per direction "
+                             f"{', '.join('uvw'[:k])}), got {_describe(knots)}"
+                             + ("; for a curve pass knots=(t,)" if k == 1 else ""), parameter="knots")
+        if np.ndim(degrees) != 1 or len(degrees) != k:
+            raise InputError(f"{name}: degrees must be a tuple of {k} int(s), got {degrees!r}"
+                             + ("; for a curve pass degrees=(p,)" if k == 1 else ""), parameter="degrees")
+        cp = np.asarray(self.control_points, dtype=np.float64)
         if cp.ndim != k + 1:
-            raise InputError(f"{name}: control_points must have {k + 1} dimensions (n_1, ..., n_{k}, d), got shape {cp.shape}")
+            raise InputError(f"{name}: control_points must have {k + 1} dimensions (n_1, ..., n_{k}, dim), "
+                             f"got shape {cp.shape}", parameter="control_points")
         if not np.all(np.isfinite(cp)):
             i = tuple(int(j) for j in np.argwhere(~np.isfinite(cp))[0][:-1])
-            raise InputError(f"{name}: control point {list(i)} is not finite")
+            raise InputError(f"{name}: control point {list(i)} is not finite", parameter="control_points")
         kv = []
+        deg = []
         for d in range(k):
             p = degrees[d]
-            if int(p) != p or p < 0:
-                raise InputError(f"{name}: degree in direction {'uvw'[d]} must be a non-negative integer, got {p!r}")
+            if isinstance(p, bool) or int(p) != p or p < 0:
+                raise InputError(f"{name}: degree in direction {'uvw'[d]} must be a non-negative integer, "
+                                 f"got {p!r}", parameter="degrees")
+            deg.append(int(p))
             kv.append(validate_knots(knots[d], int(p), cp.shape[d], name=f"{name} knots in direction {'uvw'[d]}"))
         w = None
-        if weights is not None:
-            w = np.asarray(weights, dtype=np.float64)
+        if self.weights is not None:
+            w = np.asarray(self.weights, dtype=np.float64)
             if w.shape != cp.shape[:-1]:
-                raise InputError(f"{name}: weights must have shape {cp.shape[:-1]}, got {w.shape}")
-            if not np.all(np.isfinite(w)) or np.any(w <= 0):
+                raise InputError(f"{name}: weights must have shape {cp.shape[:-1]} (the control net), "
+                                 f"got {w.shape}", parameter="weights")
+            if not np.all(np.isfinite(w) & (w > 0)):
                 i = [int(j) for j in np.argwhere(~(np.isfinite(w) & (w > 0)))[0]]
-                raise InputError(f"{name}: weights must be finite and positive; weight {i} is {w[tuple(i)]}")
-        return tuple(kv), tuple(int(p) for p in degrees), cp, w
+                raise InputError(f"{name}: weights must be finite and positive; weight {i} is {w[tuple(i)]}",
+                                 parameter="weights")
+            w = _readonly(w)
+        object.__setattr__(self, "knots", tuple(kv))
+        object.__setattr__(self, "degrees", tuple(deg))
+        object.__setattr__(self, "control_points", _readonly(cp))
+        object.__setattr__(self, "weights", w)
 
     # -- basic properties ---------------------------------------------------------
     @property
-    def _kv(self) -> tuple:
-        return self.knots if self._k > 1 else (self.knots,)
-
-    @property
-    def _deg(self) -> tuple:
-        return self.degrees if self._k > 1 else (self.degree,)
+    def rational(self) -> bool:
+        """True for a rational spline (it has weights, even if they are all 1)."""
+        return self.weights is not None
 
     @property
     def n_control(self) -> tuple:
@@ -159,29 +189,24 @@ class _TensorSpline:
     @property
     def domain(self) -> tuple:
         """Parameter domain per direction, ``((a_u, b_u), ...)``."""
-        return tuple((float(t[p]), float(t[t.size - p - 1])) for t, p in zip(self._kv, self._deg))
-
-    @property
-    def is_rational(self) -> bool:
-        return self._rational
+        return tuple((float(t[p]), float(t[t.size - p - 1])) for t, p in zip(self.knots, self.degrees))
 
     def _weights_or_ones(self) -> np.ndarray:
-        w = getattr(self, "weights_", None)
-        return np.ones(self.n_control) if w is None else w
+        return np.ones(self.n_control) if self.weights is None else self.weights
 
     def greville(self) -> tuple:
         """Greville abscissae per direction (1-D arrays)."""
-        return tuple(greville(t, p) for t, p in zip(self._kv, self._deg))
+        return tuple(greville(t, p) for t, p in zip(self.knots, self.degrees))
 
     def homogeneous(self) -> np.ndarray:
-        """Control points in homogeneous form ``(w x, w y, w z, w)``, shape ``(*n_control, d + 1)``."""
+        """Control points in homogeneous form ``(w x, w y, w z, w)``, shape ``(*n_control, dim + 1)``."""
         w = self._weights_or_ones()
         return np.concatenate([self.control_points * w[..., None], w[..., None]], axis=-1)
 
     def _from_homogeneous(self, knots, degrees, Hw):
         w = Hw[..., -1]
         cp = Hw[..., :-1] / w[..., None]
-        return self._make(knots, degrees, cp, w if self._rational else None)
+        return type(self)(tuple(knots), tuple(degrees), cp, w if self.rational else None)
 
     # -- evaluation -----------------------------------------------------------------
     def _params(self, params) -> np.ndarray:
@@ -191,28 +216,25 @@ class _TensorSpline:
         if x.ndim == 1 and x.shape[0] == self._k:
             x = x[None, :]
         if x.ndim != 2 or x.shape[1] != self._k:
-            raise InputError(f"{type(self).__name__}: parameters must have shape (N, {self._k}), got {np.shape(params)}")
+            raise InputError(f"{type(self).__name__}: parameters must have shape (N, {self._k}), "
+                             f"got {np.shape(params)}", parameter="params")
         return x
 
     def _homogeneous_derivatives(self, x: np.ndarray, order: int) -> np.ndarray:
-        """(N, order+1, ..., order+1, d+1) partial derivatives of the homogeneous map."""
+        """(N, order+1, ..., order+1, dim+1) partial derivatives of the homogeneous map."""
         k = self._k
         N = x.shape[0]
         Pw = self.homogeneous()
         bases = []
-        gather = []
-        for d in range(k):
-            t, p = self._kv[d], self._deg[d]
-            s, v = basis_functions(t, p, x[:, d], derivatives=order)
-            bases.append(v)  # (N, order+1, p+1)
-            gather.append((s - p)[:, None] + np.arange(p + 1))
-        # local control points (N, p1+1, ..., pk+1, d+1)
         idx = []
         for d in range(k):
+            t, p = self.knots[d], self.degrees[d]
+            s, v = basis_functions(t, p, x[:, d], derivatives=order)
+            bases.append(v)  # (N, order+1, p+1)
             shape = [N] + [1] * k
-            shape[d + 1] = self._deg[d] + 1
-            idx.append(gather[d].reshape(shape))
-        local = Pw[tuple(idx)]
+            shape[d + 1] = p + 1
+            idx.append(((s - p)[:, None] + np.arange(p + 1)).reshape(shape))
+        local = Pw[tuple(idx)]  # (N, p1+1, ..., pk+1, dim+1)
         letters = "abc"[:k]
         derivs = "xyz"[:k]
         spec = ",".join(f"n{derivs[d]}{letters[d]}" for d in range(k))
@@ -231,12 +253,12 @@ class _TensorSpline:
 
         Returns
         -------
-        (N, order+1, ..., order+1, d) float array; entry ``[i, a, b, c]`` is
+        (N, order+1, ..., order+1, dim) float array; entry ``[i, a, b, c]`` is
         ``d^(a+b+c) S / du^a dv^b dw^c`` at parameter ``i``.
         """
         x = self._params(params)
         H = self._homogeneous_derivatives(x, int(order))
-        if not self._rational:
+        if not self.rational:
             return H[..., :-1]
         A = H[..., :-1]
         w = H[..., -1]
@@ -266,7 +288,7 @@ class _TensorSpline:
 
         Returns
         -------
-        (N, d) float array
+        (N, dim) float array
         """
         x = self._params(params)
         H = self._homogeneous_derivatives(x, 0)
@@ -277,39 +299,40 @@ class _TensorSpline:
 
     def design_matrix(self, params, *, derivatives=None):
         """Sparse B-spline basis matrix at ``params`` (non-rational basis; see ``nurbsfit.spline.basis``)."""
-        return tensor_design_matrix(self._kv, self._deg, self._params(params), derivatives=derivatives)
+        return tensor_design_matrix(self.knots, self.degrees, self._params(params), derivatives=derivatives)
 
     # -- modification ---------------------------------------------------------------
     def _direction(self, direction) -> int:
         if isinstance(direction, str):
             if direction not in "uvw"[: self._k] or len(direction) != 1:
-                raise InputError(f"direction must be one of {list('uvw'[: self._k])}, got {direction!r}")
+                raise InputError(f"direction must be one of {list('uvw'[: self._k])}, got {direction!r}",
+                                 parameter="direction")
             return "uvw".index(direction)
         d = int(direction)
         if not 0 <= d < self._k:
-            raise InputError(f"direction must be in 0..{self._k - 1}, got {direction!r}")
+            raise InputError(f"direction must be in 0..{self._k - 1}, got {direction!r}", parameter="direction")
         return d
 
     def insert_knot(self, direction, value: float, times: int = 1):
         """Insert a knot ``times`` times in one direction (The NURBS Book, A5.1); geometry unchanged."""
         d = self._direction(direction)
         Hw = np.moveaxis(self.homogeneous(), d, 0)
-        U, Qw = insert_knot_1d(self._kv[d], self._deg[d], Hw, value, times)
-        kv = list(self._kv)
+        U, Qw = insert_knot_1d(self.knots[d], self.degrees[d], Hw, value, times)
+        kv = list(self.knots)
         kv[d] = U
-        return self._from_homogeneous(tuple(kv), self._deg, np.moveaxis(Qw, 0, d))
+        return self._from_homogeneous(kv, self.degrees, np.moveaxis(Qw, 0, d))
 
     def refine(self, direction, values):
         """Insert several knot values (repetitions allowed) in one direction."""
         d = self._direction(direction)
         vals, counts = np.unique(np.asarray(values, dtype=np.float64).ravel(), return_counts=True)
         Hw = np.moveaxis(self.homogeneous(), d, 0)
-        U = self._kv[d]
+        U = self.knots[d]
         for v, c in zip(vals, counts):
-            U, Hw = insert_knot_1d(U, self._deg[d], Hw, v, int(c))
-        kv = list(self._kv)
+            U, Hw = insert_knot_1d(U, self.degrees[d], Hw, v, int(c))
+        kv = list(self.knots)
         kv[d] = U
-        return self._from_homogeneous(tuple(kv), self._deg, np.moveaxis(Hw, 0, d))
+        return self._from_homogeneous(kv, self.degrees, np.moveaxis(Hw, 0, d))
 
     def elevate_degree(self, direction, times: int = 1):
         """Raise the degree in one direction by ``times``; the geometry is unchanged.
@@ -321,10 +344,10 @@ class _TensorSpline:
         d = self._direction(direction)
         t = int(times)
         if t < 0:
-            raise InputError(f"times must be >= 0, got {times}")
+            raise InputError(f"times must be >= 0, got {times}", parameter="times")
         if t == 0:
             return self
-        U, p = self._kv[d], self._deg[d]
+        U, p = self.knots[d], self.degrees[d]
         V = _elevated_knots(U, p, t)
         x = greville(V, p + t)
         from .basis import design_matrix as _dm
@@ -335,25 +358,25 @@ class _TensorSpline:
         shape = Hw.shape
         vals = B_old @ Hw.reshape(shape[0], -1)
         Q = np.linalg.solve(B_new, vals).reshape((B_new.shape[1],) + shape[1:])
-        kv = list(self._kv)
+        kv = list(self.knots)
         kv[d] = V
-        deg = list(self._deg)
+        deg = list(self.degrees)
         deg[d] = p + t
-        return self._from_homogeneous(tuple(kv), tuple(deg), np.moveaxis(Q, 0, d))
+        return self._from_homogeneous(kv, deg, np.moveaxis(Q, 0, d))
 
     def bezier_extraction(self):
         """Bézier elements of the spline.
 
         Returns
         -------
-        control_points : (n_el_1, ..., n_el_k, p_1+1, ..., p_k+1, d) float array
-        weights : same shape without the last axis, or None for a B-spline
+        control_points : (n_el_1, ..., n_el_k, p_1+1, ..., p_k+1, dim) float array
+        weights : same shape without the last axis, or None for a polynomial spline
         breaks : tuple of k 1-D arrays, the distinct knots (element boundaries)
         """
         obj = self
         breaks = []
         for d in range(self._k):
-            t, p = self._kv[d], self._deg[d]
+            t, p = self.knots[d], self.degrees[d]
             vals, counts = np.unique(t[p + 1: t.size - p - 1], return_counts=True)
             ins = np.repeat(vals, np.maximum(p - counts, 0))
             if ins.size:
@@ -364,235 +387,118 @@ class _TensorSpline:
         k = self._k
         # gather element-wise: axis d index e*p + a
         for d in range(k):
-            p = self._deg[d]
+            p = self.degrees[d]
             n_el = breaks[d].size - 1
             idx = (np.arange(n_el)[:, None] * p + np.arange(p + 1)[None, :])
             Hw = np.take(Hw, idx, axis=2 * d)  # axis 2d becomes (n_el, p+1)
-        # now axes: (el_1, a_1, el_2, a_2, ..., d+1) -> (el_1..el_k, a_1..a_k, d+1)
+        # now axes: (el_1, a_1, el_2, a_2, ..., dim+1) -> (el_1..el_k, a_1..a_k, dim+1)
         perm = [2 * d for d in range(k)] + [2 * d + 1 for d in range(k)] + [2 * k]
         Hw = np.transpose(Hw, perm)
         w = Hw[..., -1]
         cp = Hw[..., :-1] / w[..., None]
-        return cp, (w if self._rational else None), tuple(breaks)
+        return cp, (w if self.rational else None), tuple(breaks)
 
     def with_control_points(self, control_points):
-        """The same spline with other control points (same shape)."""
+        """The same spline (same knots, degrees, weights) with other control points of the same net shape."""
         cp = np.asarray(control_points, dtype=np.float64)
         if cp.shape[:-1] != self.n_control:
-            raise InputError(f"control points must have shape {self.n_control + (self.dimension,)}, got {cp.shape}")
-        return self._make(self._kv, self._deg, cp, getattr(self, "weights_", None))
+            raise InputError(f"control points must have shape {self.n_control + (self.dimension,)}, "
+                             f"got {cp.shape}", parameter="control_points")
+        return type(self)(self.knots, self.degrees, cp, self.weights)
 
     def with_weights(self, weights):
-        """The rational spline with the same control points and new weights."""
-        return self._rational_class()._make(self._kv, self._deg, self.control_points, weights)
+        """The same control net with other weights: rational for an array, polynomial for ``None``."""
+        return type(self)(self.knots, self.degrees, self.control_points, weights)
 
     def to_rational(self):
-        """This spline as a NURBS object (unit weights for a B-spline)."""
-        if self._rational:
+        """This spline as a rational one (unit weights for a polynomial spline)."""
+        if self.rational:
             return self
-        return self._rational_class()._make(self._kv, self._deg, self.control_points, np.ones(self.n_control))
+        return self.with_weights(np.ones(self.n_control))
 
     def boundary(self, side: str):
         """The boundary of a surface (a curve) or a volume (a surface) on ``side``.
 
-        ``side`` is one of ``u0, u1, v0, v1, w0, w1`` (parameter at its lower / upper end);
-        the boundary keeps the remaining directions in their order (for ``v0`` of a volume:
-        directions u, w).
+        ``side`` is one of :data:`SIDES` (``u0, u1, v0, v1, w0, w1``: parameter at its lower /
+        upper end); the boundary keeps the remaining directions in their order (for ``v0`` of a
+        volume: directions u, w) and the rationality of this spline.
         """
-        if self._k < 2 or side not in _SIDES[: 2 * self._k]:
-            raise InputError(f"side must be one of {list(_SIDES[: 2 * self._k])}, got {side!r}")
+        if self._k < 2 or side not in SIDES[: 2 * self._k]:
+            raise InputError(f"side must be one of {list(SIDES[: 2 * self._k])}, got {side!r}", parameter="side")
         d = "uvw".index(side[0])
         end = 0 if side[1] == "0" else -1
         cp = np.take(self.control_points, end, axis=d)
-        w = getattr(self, "weights_", None)
-        w = None if w is None else np.take(w, end, axis=d)
-        kv = tuple(t for i, t in enumerate(self._kv) if i != d)
-        deg = tuple(p for i, p in enumerate(self._deg) if i != d)
-        cls = _CLASSES[(self._k - 1, self._rational)]
-        return cls._make(kv, deg, cp, w)
+        w = None if self.weights is None else np.take(self.weights, end, axis=d)
+        kv = tuple(t for i, t in enumerate(self.knots) if i != d)
+        deg = tuple(p for i, p in enumerate(self.degrees) if i != d)
+        return _CLASSES[self._k - 1](kv, deg, cp, w)
 
     # -- (de)serialisation ---------------------------------------------------------
     def to_dict(self) -> dict:
-        """The ``nurbsfit/1`` JSON object of this spline (docs/format.md)."""
+        """The ``nurbsfit/1`` JSON object of this spline (docs/format.md); ``weights`` iff rational."""
         out = {
             "format": "nurbsfit/1",
             "kind": self._kind,
-            "degrees": list(self._deg),
-            "knots": [t.tolist() for t in self._kv],
+            "degrees": list(self.degrees),
+            "knots": [t.tolist() for t in self.knots],
             "control_points": self.control_points.tolist(),
         }
-        if self._rational:
-            out["weights"] = self.weights_.tolist()
+        if self.rational:
+            out["weights"] = self.weights.tolist()
         return out
 
-    @classmethod
-    def _rational_class(cls):
-        return _CLASSES[(cls._k, True)]
-
-    @classmethod
-    def _make(cls, knots, degrees, control_points, weights=None):
-        k = cls._k
-        rat = weights is not None
-        target = _CLASSES[(k, rat)]
-        if k == 1:
-            args = (knots[0], degrees[0], control_points)
-        else:
-            args = (tuple(knots), tuple(degrees), control_points)
-        return target(*args, weights) if rat else target(*args)
-
     def __repr__(self):
-        return (f"{type(self).__name__}(degrees={self._deg}, n_control={self.n_control}, "
-                f"dimension={self.dimension})")
+        return (f"{type(self).__name__}(degrees={self.degrees}, n_control={self.n_control}, "
+                f"dimension={self.dimension}, rational={self.rational})")
 
 
-def _init_common(self, knots_t, degrees_t, control_points, weights):
-    kv, deg, cp, w = self._check(knots_t, degrees_t, control_points, weights)
-    if self._k == 1:
-        object.__setattr__(self, "knots", kv[0])
-        object.__setattr__(self, "degree", deg[0])
-    else:
-        object.__setattr__(self, "knots", kv)
-        object.__setattr__(self, "degrees", deg)
-    object.__setattr__(self, "control_points", _readonly(cp))
-    if self._rational:
-        object.__setattr__(self, "weights_", _readonly(w if w is not None else np.ones(cp.shape[:-1])))
+def _describe(x) -> str:
+    if isinstance(x, np.ndarray):
+        return f"an array of shape {x.shape}"
+    if isinstance(x, (tuple, list)):
+        return f"a {type(x).__name__} of length {len(x)}"
+    return f"{type(x).__name__}"
 
 
-@dataclass(frozen=True, eq=False, repr=False)
-class BSplineCurve(_TensorSpline):
-    """A B-spline curve.
+class Curve(_TensorSpline):
+    """A spline curve ``(knots=(t,), degrees=(p,), control_points (n, dim), weights (n,) or None)``.
 
-    Parameters
-    ----------
-    knots : (n + degree + 1,) clamped knot vector
-    degree : int
-    control_points : (n, d) float array
+    Examples
+    --------
+    >>> c = Curve((np.array([0, 0, 0, 1, 1, 1.]),), (2,), np.eye(3))
+    >>> c.evaluate([0.5]).round(3).tolist()
+    [[0.25, 0.5, 0.25]]
     """
 
-    knots: np.ndarray
-    degree: int
-    control_points: np.ndarray
     _k = 1
     _kind = "curve"
 
-    def __post_init__(self):
-        _init_common(self, (self.knots,), (self.degree,), self.control_points, None)
 
-    @property
-    def weights(self):
-        return np.ones(self.n_control)
+class Surface(_TensorSpline):
+    """A tensor-product spline surface ``(knots=(tu, tv), degrees=(p, q), control_points (nu, nv, dim),
+    weights (nu, nv) or None)``; control points indexed ``[iu, iv]``."""
 
-
-@dataclass(frozen=True, eq=False, repr=False)
-class NurbsCurve(_TensorSpline):
-    """A NURBS curve: ``control_points (n, d)`` Cartesian and ``weights (n,)`` positive."""
-
-    knots: np.ndarray
-    degree: int
-    control_points: np.ndarray
-    weights: np.ndarray = None
-    _k = 1
-    _rational = True
-    _kind = "curve"
-
-    def __post_init__(self):
-        _init_common(self, (self.knots,), (self.degree,), self.control_points, self.weights)
-        object.__setattr__(self, "weights", self.weights_)
-
-
-@dataclass(frozen=True, eq=False, repr=False)
-class BSplineSurface(_TensorSpline):
-    """A tensor-product B-spline surface.
-
-    Parameters
-    ----------
-    knots : (tu, tv) clamped knot vectors
-    degrees : (p, q)
-    control_points : (nu, nv, d) float array, indexed ``[iu, iv]``
-    """
-
-    knots: tuple
-    degrees: tuple
-    control_points: np.ndarray
     _k = 2
     _kind = "surface"
 
-    def __post_init__(self):
-        _init_common(self, self.knots, self.degrees, self.control_points, None)
 
-    @property
-    def weights(self):
-        return np.ones(self.n_control)
+class Volume(_TensorSpline):
+    """A trivariate spline volume ``(knots=(tu, tv, tw), degrees=(p, q, r), control_points (nu, nv, nw, dim),
+    weights (nu, nv, nw) or None)``; control points indexed ``[iu, iv, iw]``."""
 
-
-@dataclass(frozen=True, eq=False, repr=False)
-class NurbsSurface(_TensorSpline):
-    """A NURBS surface: ``control_points (nu, nv, d)`` Cartesian, ``weights (nu, nv)`` positive."""
-
-    knots: tuple
-    degrees: tuple
-    control_points: np.ndarray
-    weights: np.ndarray = None
-    _k = 2
-    _rational = True
-    _kind = "surface"
-
-    def __post_init__(self):
-        _init_common(self, self.knots, self.degrees, self.control_points, self.weights)
-        object.__setattr__(self, "weights", self.weights_)
-
-
-@dataclass(frozen=True, eq=False, repr=False)
-class BSplineVolume(_TensorSpline):
-    """A trivariate B-spline volume.
-
-    Parameters
-    ----------
-    knots : (tu, tv, tw) clamped knot vectors
-    degrees : (p, q, r)
-    control_points : (nu, nv, nw, d) float array, indexed ``[iu, iv, iw]``
-    """
-
-    knots: tuple
-    degrees: tuple
-    control_points: np.ndarray
     _k = 3
     _kind = "volume"
 
-    def __post_init__(self):
-        _init_common(self, self.knots, self.degrees, self.control_points, None)
 
-    @property
-    def weights(self):
-        return np.ones(self.n_control)
-
-
-@dataclass(frozen=True, eq=False, repr=False)
-class NurbsVolume(_TensorSpline):
-    """A NURBS volume: ``control_points (nu, nv, nw, d)``, ``weights (nu, nv, nw)``."""
-
-    knots: tuple
-    degrees: tuple
-    control_points: np.ndarray
-    weights: np.ndarray = None
-    _k = 3
-    _rational = True
-    _kind = "volume"
-
-    def __post_init__(self):
-        _init_common(self, self.knots, self.degrees, self.control_points, self.weights)
-        object.__setattr__(self, "weights", self.weights_)
-
-
-_CLASSES = {
-    (1, False): BSplineCurve, (1, True): NurbsCurve,
-    (2, False): BSplineSurface, (2, True): NurbsSurface,
-    (3, False): BSplineVolume, (3, True): NurbsVolume,
-}
+_CLASSES = {1: Curve, 2: Surface, 3: Volume}
 
 
 def spline_from_dict(d: dict, *, where: str = "spline"):
-    """Build a spline object from its ``nurbsfit/1`` dictionary (validated)."""
+    """Build a spline from its ``nurbsfit/1`` dictionary (validated).
+
+    A dictionary with ``weights`` gives a rational spline (even if every weight is 1),
+    one without a polynomial spline (docs/format.md).
+    """
     kinds = {"curve": 1, "surface": 2, "volume": 3}
     kind = d.get("kind")
     if kind not in kinds:
@@ -614,10 +520,8 @@ def spline_from_dict(d: dict, *, where: str = "spline"):
             w = np.asarray(w, dtype=np.float64)
         except (ValueError, TypeError) as exc:
             raise InputError(f"{where}: 'weights' is not a rectangular array of numbers ({exc})") from None
-        if np.all(w == 1.0):
-            w = None
     try:
-        return _CLASSES[(k, w is not None)]._make([np.asarray(t, dtype=np.float64) for t in knots],
-                                                  [int(p) for p in degrees], cp, w)
-    except InputError as exc:
+        kv = tuple(np.asarray(t, dtype=np.float64) for t in knots)
+        return _CLASSES[k](kv, tuple(int(p) for p in degrees), cp, w)
+    except (InputError, ValueError, TypeError) as exc:
         raise InputError(f"{where}: {exc}") from None

@@ -8,7 +8,7 @@ from conftest import data_path
 
 from nurbsfit.cli import main
 from nurbsfit.io import read_gismo, write_formats
-from nurbsfit.spline import Surface, MultiPatch, read_nurbsfit, uniform_knots
+from nurbsfit.spline import SIDES, MultiPatch, Surface, read_nurbsfit, uniform_knots
 
 
 def _same_geometry(a, b, n=300, seed=0):
@@ -58,7 +58,7 @@ def test_volume_to_step_needs_boundary(tmp_path, capsys):
     faces = read_step(tmp_path / "g.step")
     vol = read_gismo(src)
     assert len(faces) == 6
-    for side, f in zip(("u0", "u1", "v0", "v1", "w0", "w1"), faces):
+    for side, f in zip(SIDES, faces):
         _same_geometry(vol.boundary(side), f)
 
 

@@ -9,7 +9,7 @@ import pytest
 
 from nurbsfit.cli import main
 from nurbsfit.solid.boundary import SIDES
-from nurbsfit.spline import Volume, MultiPatch, greville, uniform_knots
+from nurbsfit.spline import MultiPatch, Volume, greville, uniform_knots
 from nurbsfit.spline.io import read_nurbsfit, write_nurbsfit
 
 

@@ -78,10 +78,10 @@ def test_written_file_read_by_opencascade_agrees(tmp_path, fmt, rational, seed):
     assert err < 1e-9
     # knots, weights and control points kept
     back = (read_step if fmt == "step" else read_iges)(path)[0]
-    assert type(back) is type(s) and back.degrees == s.degrees
+    assert type(back) is type(s) and back.degrees == s.degrees and back.rational == rational
     for a, b in zip(back.knots, s.knots):
         np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
-    np.testing.assert_allclose(back.weights, s.weights, rtol=1e-12)
+    np.testing.assert_allclose(back._weights_or_ones(), s._weights_or_ones(), rtol=1e-12)
     np.testing.assert_allclose(back.control_points, s.control_points, rtol=1e-12, atol=1e-9)
 
 

@@ -118,10 +118,10 @@ def test_written_xml_read_by_pygismo_agrees(tmp_path, kind, rational, seed):
     want = g.eval(np.ascontiguousarray(x.T)).T
     assert _rel_err(obj.evaluate(x), want) < 1e-12
     back = read_gismo(path)
-    assert type(back) is type(obj)
+    assert type(back) is type(obj) and back.rational == rational
     np.testing.assert_array_equal(back.control_points, obj.control_points)
     np.testing.assert_array_equal(back.weights, obj.weights)
-    for a, b in zip(back._kv, obj._kv):
+    for a, b in zip(back.knots, obj.knots):
         np.testing.assert_array_equal(a, b)
 
 

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from nurbsfit.io import read_gismo, write_gismo
-from nurbsfit.spline import Curve, MultiPatch, Surface, Volume, from_dict, read_nurbsfit, uniform_knots, write_nurbsfit
+from nurbsfit.spline import (Curve, MultiPatch, Surface, Volume, from_dict, read_nurbsfit, uniform_knots,
+                             write_nurbsfit)
 
 
 def _spline(k, weights, seed=0):

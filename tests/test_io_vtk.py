@@ -9,7 +9,7 @@ from conftest import data_path
 
 from nurbsfit.errors import InputError
 from nurbsfit.io import read_gismo, write_mesh_vtk, write_surface_vtk, write_volume_vtu
-from nurbsfit.spline import Volume, Surface, uniform_knots
+from nurbsfit.spline import Surface, Volume, uniform_knots
 
 
 def _surface(seed=0):

@@ -31,6 +31,7 @@ import numpy as np
 
 from .._atomic import write_text
 from ..errors import InputError
+from ..spline.knots import find_spans
 from ..spline.tensor import Curve, Surface, Volume
 from ._geom import SIDES, PointCloud, as_spline, interfaces_of, is_multipatch, multipatch, patches_of
 
@@ -123,7 +124,7 @@ _GEOMETRY_TYPES = {"BSpline": (1, False), "Nurbs": (1, True),
 
 def _insert_once(U, p, Pw, u):
     """Insert ``u`` (``U[p] <= u < U[-p-1]``) once along axis 0 of ``Pw`` (Boehm; The NURBS Book A5.1)."""
-    k = int(np.searchsorted(U, u, side="right")) - 1
+    k = int(find_spans(U, p, np.array([u]))[0])
     s = int(np.count_nonzero(U == u))
     Q = np.empty((Pw.shape[0] + 1,) + Pw.shape[1:])
     Q[: k - p + 1] = Pw[: k - p + 1]

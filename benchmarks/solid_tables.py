@@ -33,7 +33,8 @@ def _source(case):
 
 
 def main(argv=None):
-    from nurbsfit.solid import box_from_faces, build_solid, initialise, invalid_elements, load_faces
+    from nurbsfit.pipeline import load_faces
+    from nurbsfit.solid import box_from_faces, build_solid, initialise, invalid_elements
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cases", default="duck,plain,bulge,dent,twist,neck")
@@ -61,7 +62,7 @@ def main(argv=None):
         t = time.perf_counter()
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            r = build_solid(_source(case), init=args.init)
+            r = build_solid(load_faces(_source(case)), name=_source(case), init=args.init)
         s = r.summary
         t5[case] = {"status": s["status"], "certified": s["certified"], "seconds": s["seconds"],
                     "total_seconds": time.perf_counter() - t, "n_control_final": s["n_control"],
@@ -107,7 +108,7 @@ def main(argv=None):
         for m in inits:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                r = build_solid(_source(case), init=m, improve=False)
+                r = build_solid(load_faces(_source(case)), name=_source(case), init=m, improve=False)
             per_init[case][m] = {"status": r.summary["status"], "seconds": r.summary["seconds"]["validity"],
                                  "n_invalid_before": r.summary["validity"]["n_invalid_before"]}
             print(f"[{case} / {m}] {r.summary['status']} {r.summary['seconds']['validity']:.1f} s", file=sys.stderr)

@@ -9,7 +9,8 @@ from conftest import data_path
 
 from nurbsfit.cli import main
 from nurbsfit.mesh import read_mesh
-from nurbsfit.param import parametrize, read_parametrization
+from nurbsfit.io.parametrization import read_parametrization
+from nurbsfit.param import parametrize
 
 KEYS = ["format", "kind", "method", "vertices", "faces", "uv", "boundary", "corners", "flipped", "angle_distortion"]
 

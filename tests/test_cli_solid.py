@@ -80,7 +80,8 @@ def test_bad_input_exits_2(tmp_path, capsys):
 
 def test_load_faces_from_gismo_xml_and_from_a_volume(tmp_path):
     from conftest import data_path
-    from nurbsfit.solid import box_from_faces, load_faces
+    from nurbsfit.pipeline import load_faces
+    from nurbsfit.solid import box_from_faces
 
     duck = load_faces(str(data_path("splines/duck_brep_gismo.xml")))
     assert len(duck) == 6 and box_from_faces(duck).n_control == (18, 12, 8)

@@ -23,7 +23,7 @@ def sheet_file(tmp_path_factory):
 
 def _recompute(out):
     """RMS/max |S(u_k) − Q_k| from surface.json and parametrization.json (independent of the summary)."""
-    from nurbsfit.param import read_parametrization
+    from nurbsfit.io.parametrization import read_parametrization
     from nurbsfit.spline.io import read_nurbsfit
 
     surf = read_nurbsfit(out / "surface.json")
@@ -108,7 +108,9 @@ def test_default_runs_the_hybrid_optimisation_with_the_options(sheet_file, tmp_p
         return [p]
 
     monkeypatch.setattr(hybrid, "hybrid_fit", fake_hybrid_fit)
-    monkeypatch.setattr(hybrid, "write_hybrid_outputs", fake_outputs)
+    import nurbsfit.pipeline.surface as pipeline_surface
+
+    monkeypatch.setattr(pipeline_surface, "write_hybrid_outputs", fake_outputs)
     rc = main(["surface", str(sheet_file), "-o", str(tmp_path), "--quiet", "--population", "12", "--generations",
                "3", "--degree-range", "2", "4", "--knot-range", "1", "3", "--weight-range", "1", "5", "--jobs", "1",
                "--seed", "7", "--no-refine", "--smoothing", "0.01", "--dop-iterations", "17", "--k-max", "length"])

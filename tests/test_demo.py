@@ -28,7 +28,7 @@ def test_demo_writes_outputs_that_match_the_example(tmp_path, capsys, monkeypatc
     assert s["n_points"] == mesh.n_vertices
     surf = read_nurbsfit(out / "surface.json")
     from nurbsfit.fit import point_distances
-    from nurbsfit.param import read_parametrization
+    from nurbsfit.io.parametrization import read_parametrization
 
     param = read_parametrization(out / "parametrization.json")
     np.testing.assert_allclose(param.mesh.vertices, mesh.vertices)
@@ -54,7 +54,7 @@ def test_demo_runs_the_hybrid_main_job_and_beats_one_fixed_fit(tmp_path, capsys)
     # ... and than uniform knots with its own degrees and net (same objective, Eq. 30/34): the search paid off
     from nurbsfit.fit import LeastSquaresProblem, point_distances
     from nurbsfit.fit.lsq import resolve_knots
-    from nurbsfit.param import read_parametrization
+    from nurbsfit.io.parametrization import read_parametrization
 
     par = read_parametrization(hyb / "parametrization.json")
     prob = LeastSquaresProblem(par.mesh.vertices, np.clip(par.uv, 0, 1), faces=par.mesh.faces)

@@ -9,9 +9,10 @@ import pytest
 
 from nurbsfit.errors import InputError
 from nurbsfit.fit._gradients import clamped_knots
-from nurbsfit.fit.hybrid import LSQFitness, hybrid_fit, write_hybrid_outputs
+from nurbsfit.fit.hybrid import LSQFitness, hybrid_fit
 from nurbsfit.fit.lsq import LeastSquaresProblem
 from nurbsfit.fit.search import Genotype
+from nurbsfit.pipeline.surface import write_hybrid_outputs
 
 
 def _problem(n=600, seed=0):

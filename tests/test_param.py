@@ -17,10 +17,9 @@ from nurbsfit.param import (
     collapsed_triangles,
     map_quality,
     parametrize,
-    read_parametrization,
     ring_weights,
-    write_parametrization,
 )
+from nurbsfit.io.parametrization import read_parametrization, write_parametrization
 from nurbsfit.param import _meshops
 from nurbsfit.param.boundary import boundary_sides
 

@@ -5,7 +5,8 @@ loaded lazily, so that ``import nurbsfit`` and the CLI start fast.  Sub-packages
 ``spline`` (knots, bases, surfaces and volumes), ``mesh`` (input and topology),
 ``param`` (maps onto the unit square), ``fit`` (least squares, the genetic
 algorithm, refinement, multi-patch), ``solid`` (trivariate solids), ``io``
-(interchange formats), ``examples`` (generated example data).
+(interchange formats), ``examples`` (generated example data), ``pipeline`` (files in,
+stages, files and pictures out: what the commands run) and ``report`` (the PNGs).
 """
 
 from __future__ import annotations
@@ -40,7 +41,7 @@ _LAZY = {
         "TriMesh", "read_mesh", "write_mesh", "topology", "TopologyReport", "require_disk", "boundary_loops")},
     # mapping
     **{name: "nurbsfit.param" for name in (
-        "parametrize", "Parametrization", "choose_corners", "read_parametrization", "write_parametrization")},
+        "parametrize", "Parametrization", "choose_corners")},
     # fitting
     **{name: "nurbsfit.fit" for name in (
         "fit_surface", "LeastSquaresProblem", "LSQSolution", "FitResult", "point_distances", "hybrid_fit",
@@ -54,7 +55,8 @@ _LAZY = {
     # interchange
     **{name: "nurbsfit.io" for name in (
         "read_gismo", "write_gismo", "write_step", "write_iges", "read_step", "read_iges",
-        "write_surface_vtk", "write_volume_vtu", "write_mesh_vtk", "write_formats")},
+        "write_surface_vtk", "write_volume_vtu", "write_mesh_vtk", "write_formats", "read_parametrization",
+        "write_parametrization")},
 }
 
 _ERRORS = [

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import sys
 from pathlib import Path
 
@@ -25,3 +26,17 @@ def say(args, *lines: str) -> None:
     if not getattr(args, "quiet", False):
         for line in lines:
             print(line, file=sys.stdout)
+
+
+def smoothing_option(text):
+    """``--smoothing``: 'paper', 'uniform' or a number >= 0 (argparse type of ``surface``, ``demo``, ``patches``)."""
+    if text in ("paper", "uniform"):
+        return text
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected 'paper', 'uniform' or a number >= 0, got {text!r}") from None
+    if not v >= 0:
+        raise argparse.ArgumentTypeError(f"expected 'paper', 'uniform' or a number >= 0, got {text!r}")
+    return v
+

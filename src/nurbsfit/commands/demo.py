@@ -36,8 +36,9 @@ def register(subparsers):
 
 def run(args) -> int:
     from ..examples import carpet_sheet
+    from ..pipeline.surface import reconstruct
     from ._common import output_dir, say
-    from .surface import reconstruct
+    from .surface import fit_options, report_run
 
     mesh = carpet_sheet(n=args.n, seed=args.seed)
     out = output_dir(args, default="demo-out")
@@ -50,6 +51,6 @@ def run(args) -> int:
         args.population = 200
     if args.generations is None:
         args.generations = 150
-    reconstruct(mesh, out, args, input_name=mesh.name)
+    report_run(args, reconstruct(mesh, out, input_name=mesh.name, **fit_options(args)))
     say(args, f"demo outputs are in {out.resolve()}")
     return 0

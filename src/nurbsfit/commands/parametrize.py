@@ -2,7 +2,7 @@
 
 Writes ``OUT/parametrization.json`` (format ``nurbsfit/1``, kind ``parametrization``:
 the welded mesh, uv per vertex, boundary, corners, flips and distortion; see
-:mod:`nurbsfit.param.io`), ``OUT/parametrization.png`` (the 3-D mesh beside the uv
+:mod:`nurbsfit.io.parametrization`), ``OUT/parametrization.png`` (the 3-D mesh beside the uv
 mesh) and prints a short summary.
 """
 
@@ -47,8 +47,11 @@ def run(args) -> int:
     import time
     from pathlib import Path
 
+    from ..io.parametrization import write_parametrization
     from ..mesh import read_mesh
-    from ..param import parametrize, plot_parametrization, write_parametrization
+    from ..param import parametrize
+    from ..pipeline._common import Pictures
+    from ..report import parametrization_png
     from ._common import output_dir, say
 
     t0 = time.perf_counter()
@@ -68,8 +71,10 @@ def run(args) -> int:
     json_path = write_parametrization(param, out / "parametrization.json")
     written = [str(json_path)]
     if not args.no_png:
-        png = plot_parametrization(param, out / "parametrization.png")
-        written.append(str(png))
+        with Pictures() as pictures:
+            png = pictures.draw(parametrization_png, param, out / "parametrization.png")
+        if png is not None:
+            written.append(str(png))
     q = param.quality
     split = (f"; split {param.n_split} edge(s) to fix {param.n_collapsed} collapsing boundary triangle(s)"
              if param.n_collapsed else "")

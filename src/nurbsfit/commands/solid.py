@@ -56,7 +56,7 @@ def _techniques(text: str):
 
 def run(args) -> int:
     from ..errors import InputError, InvalidGeometryError
-    from ..solid.pipeline import build_solid, write_solid_outputs
+    from ..pipeline.solid import solid_from_source
     from ._common import output_dir, say
 
     techniques = _techniques(args.techniques)
@@ -67,11 +67,10 @@ def run(args) -> int:
     if len(lambdas) != 2:
         raise InputError(f"--lambdas: expected two numbers like 1,1; got {args.lambdas!r}")
     out = output_dir(args, "solid-out")
-    result = build_solid(args.input, init=args.init, techniques=techniques, improve=not args.no_improve,
-                         lambdas=lambdas, poisson_ratio=args.poisson_ratio, parameters=args.parameters,
-                         tol=args.tol, seed=args.seed,
-                         quiet=args.quiet)
-    write_solid_outputs(result, out)
+    result, written = solid_from_source(args.input, out, init=args.init, techniques=techniques,
+                                        improve=not args.no_improve, lambdas=lambdas,
+                                        poisson_ratio=args.poisson_ratio, parameters=args.parameters, tol=args.tol,
+                                        seed=args.seed, quiet=args.quiet)
     s = result.summary
     ini = s["initial"]
     say(args, f"faces: control net {tuple(s['n_control'])}, degrees {tuple(s['degrees'])}",
@@ -86,13 +85,13 @@ def run(args) -> int:
     if args.formats:
         from ..io import write_formats
 
-        written, notes = write_formats(result.volume, out, "volume", args.formats)
-        say(args, *[f"wrote {p}" for p in written], *notes)
+        more, notes = write_formats(result.volume, out, "volume", args.formats)
+        say(args, *[f"wrote {p}" for p in more], *notes)
     fin = s["improved"] or s["valid"]
     q = fin["quality"]
     say(args, f"valid: min Bezier coefficient {fin['min_bezier_coefficient']:.4g}, sampled min det J "
               f"{fin['sampled_min_det_j']:.4g}; condition {q['condition_mean']:.3f}±{q['condition_std']:.3f}, "
               f"Oddy {q['oddy_mean']:.3f}±{q['oddy_std']:.3f}, orthogonality "
               f"{q['orthogonality_mean']:.3f}±{q['orthogonality_std']:.3f}",
-        f"wrote {out}/volume.json, volume.vtu, quality.png, summary.json")
+        f"wrote {out}/{', '.join(p.name for p in written)}")
     return 0

@@ -2,8 +2,9 @@
 → DOP-II (weights, Eq. 38).
 
 :func:`hybrid_fit` runs the three stages on a prepared
-:class:`nurbsfit.fit.lsq.LeastSquaresProblem` and returns a :class:`HybridResult`;
-:func:`write_hybrid_outputs` writes ``convergence.png`` and ``history.json``.
+:class:`nurbsfit.fit.lsq.LeastSquaresProblem` and returns a :class:`HybridResult`
+(``history.json`` and ``convergence.png`` are written by
+:func:`nurbsfit.pipeline.surface.write_hybrid_outputs`).
 
 * MEP: :func:`nurbsfit.fit.search.erasmus` minimises Φ (Eq. 34) over degrees, knot counts
   and knot genes; the fitness (:class:`LSQFitness`) is the least-squares core with unit
@@ -37,7 +38,7 @@ import numpy as np
 from ..errors import InputError
 from .search import Genotype, default_knot_range, erasmus
 
-__all__ = ["HybridResult", "LSQFitness", "hybrid_fit", "write_hybrid_outputs"]
+__all__ = ["HybridResult", "LSQFitness", "hybrid_fit"]
 
 
 @dataclass
@@ -266,53 +267,3 @@ def hybrid_fit(problem, *, degree_range=(1, 6), knot_range=None, weight_range=(1
         sol = sol2
     return HybridResult(surface=sol.surface(), solution=sol, stages=stages, history=history, evaluations=evaluations)
 
-
-def write_hybrid_outputs(result: HybridResult, outdir) -> list:
-    """Write ``OUT/history.json`` and ``OUT/convergence.png`` (best and mean Φ per generation; DOP iterations).
-
-    Returns
-    -------
-    list of Path
-    """
-    from pathlib import Path
-
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from .._atomic import atomic_path, write_json
-
-    out = Path(outdir)
-    out.mkdir(parents=True, exist_ok=True)
-    hist = dict(result.history)
-    hist["stages"] = result.stages
-    p_json = write_json(out / "history.json", hist)
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
-    ax = axes[0]
-    mep = result.history.get("mep")
-    if mep:
-        g = np.arange(len(mep["best_phi"]))
-        ax.plot(g, mep["best_phi"], label="best Φ")
-        ax.plot(g, mep["mean_phi"], label="mean Φ (feasible)", alpha=0.7)
-        ax.set_xlabel("generation")
-        ax.set_ylabel("Φ (Eq. 34)")
-        ax.legend()
-    else:
-        ax.text(0.5, 0.5, "no genetic search (fixed degrees and knots)", ha="center", va="center")
-    ax.set_title("MEP (ERASMUS)")
-    ax = axes[1]
-    for key, lab in (("dop1", "DOP-I (knots)"), ("dop2", "DOP-II (weights)")):
-        h = result.history.get(key)
-        if h:
-            ax.plot(np.arange(len(h)), np.asarray(h) / h[0], marker=".", label=lab)
-    ax.set_xlabel("iteration")
-    ax.set_ylabel("f̃ / f̃ at stage start (Eq. 45)")
-    ax.set_title("DOP")
-    if result.history.get("dop1") or result.history.get("dop2"):
-        ax.legend()
-    fig.tight_layout()
-    with atomic_path(out / "convergence.png") as tmp:
-        fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    return [p_json, out / "convergence.png"]

@@ -2,14 +2,15 @@
 
 ``parametrize(mesh, method="shape-preserving")`` is the entry point; the pieces
 (corner choice, chord-length boundary map, convex-combination weights, collapse
-repair, distortion measures, the JSON file) are public for reuse by the patch and
-fitting stages.
+repair, distortion measures) are public for reuse by the patch and fitting stages.
+The stages take and return values: the file ``parametrization.json`` is read and
+written by :mod:`nurbsfit.io.parametrization`, the picture drawn by
+:func:`nurbsfit.report.parametrization_png`.
 """
 
 from .boundary import boundary_turning, choose_corners, resolve_corners, square_boundary_map  # noqa: F401
 from .collapse import collapsed_triangles, split_collapsed_triangles  # noqa: F401
 from .core import Parametrization, parametrize  # noqa: F401
-from .io import read_parametrization, parametrization_to_dict, write_parametrization  # noqa: F401
 from .quality import MapQuality, map_quality  # noqa: F401
 from .weights import METHODS, ring_weights  # noqa: F401
 
@@ -26,15 +27,4 @@ __all__ = [
     "ring_weights",
     "map_quality",
     "MapQuality",
-    "write_parametrization",
-    "read_parametrization",
-    "parametrization_to_dict",
-    "plot_parametrization",
 ]
-
-
-def plot_parametrization(param, path, **kwargs):
-    """Write a PNG of the uv mesh beside the 3-D mesh (see ``nurbsfit.param.plot``)."""
-    from .plot import plot_parametrization as _plot
-
-    return _plot(param, path, **kwargs)

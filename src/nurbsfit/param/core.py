@@ -124,10 +124,8 @@ def solve_interior(n_vertices, interior, rows, cols, vals, boundary, uv_boundary
 
 def _require_disk(mesh) -> None:
     """The mesh engineer's disk check (uniform messages across nurbsfit); ``analyse`` re-checks."""
-    try:
-        from ..mesh import require_disk
-    except ImportError:  # pragma: no cover - older mesh package
-        return
+    from ..mesh import require_disk
+
     require_disk(mesh, what="the map onto the unit square")
 
 

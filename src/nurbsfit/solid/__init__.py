@@ -7,7 +7,8 @@
 * :mod:`~nurbsfit.solid.jacobian` -- det J in Bernstein / B-spline form (§2);
 * :mod:`~nurbsfit.solid.validity` -- make a solid valid (§3);
 * :mod:`~nurbsfit.solid.quality` -- quality metrics and improvement (§4);
-* :mod:`~nurbsfit.solid.pipeline` -- the whole chain (:func:`build_solid`) and its outputs.
+* :mod:`~nurbsfit.solid.build` -- the whole chain on values (:func:`build_solid`); files in
+  and out are :mod:`nurbsfit.pipeline.solid`'s.
 """
 
 from .boundary import SIDES, BoxFaces, box_from_faces
@@ -19,7 +20,7 @@ from .jacobian import (
     min_bezier_coefficient,
     sampled_min_det_j,
 )
-from .pipeline import SolidResult, build_solid, load_faces, write_solid_outputs
+from .build import SolidResult, build_solid
 from .quality import (
     METRICS,
     ImproveResult,
@@ -39,5 +40,5 @@ __all__ = [
     "invalid_elements", "ValidityResult", "make_valid",
     "METRICS", "quality_metrics", "quality_table", "energy_matrices", "energies", "ImproveResult",
     "improve_quality", "improve_quality_result",
-    "SolidResult", "build_solid", "load_faces", "write_solid_outputs",
+    "SolidResult", "build_solid",
 ]

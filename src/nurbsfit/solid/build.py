@@ -1,12 +1,12 @@
 """From six boundary surfaces to a valid, quality-improved B-spline solid (paper 2, Fig. 3).
 
-Stages: read/match the faces (:func:`~nurbsfit.solid.box_from_faces`) -> initial
-solid (:func:`~nurbsfit.solid.initialise`, §3.2.1) -> valid solid
+Stages: match the faces (:func:`~nurbsfit.solid.box_from_faces`) -> initial solid
+(:func:`~nurbsfit.solid.initialise`, §3.2.1) -> valid solid
 (:func:`nurbsfit.solid.validity.make_valid`, §3.2.2-3.2.4; skipped when the initial
 solid is already valid) -> quality improvement (:func:`~nurbsfit.solid.improve_quality`,
-Eq. 16).  :func:`build_solid` returns a :class:`SolidResult` with the three volumes and
-a JSON-ready summary; :func:`write_solid_outputs` writes ``volume.json`` (only for a
-valid volume), ``volume.vtu``, ``quality.png`` and ``summary.json``.
+Eq. 16).  :func:`build_solid` takes the faces as values and returns a
+:class:`SolidResult` with the three volumes and a JSON-ready summary; reading the
+faces from a file and writing the outputs is :mod:`nurbsfit.pipeline.solid`'s job.
 """
 
 from __future__ import annotations
@@ -15,13 +15,12 @@ import os
 import time
 import warnings
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
 from ..errors import InputError
 
-__all__ = ["SolidResult", "load_faces", "build_solid", "write_solid_outputs", "stage_report", "certify_by_refinement"]
+__all__ = ["SolidResult", "build_solid", "stage_report", "certify_by_refinement"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -50,65 +49,6 @@ class SolidResult:
     def volume(self):
         """The final volume: improved if available, else valid (None when invalid)."""
         return self.improved if self.improved is not None else self.valid
-
-
-def load_faces(source, *, seed: int = 0):
-    """Six boundary faces from a file or a generated example.
-
-    Parameters
-    ----------
-    source : path of a ``nurbsfit/1`` JSON multipatch (``.json``), a G+Smo XML file
-        (``.xml``), a STEP/IGES file of six faces (``cad`` extra), ``"example:KIND"`` (optionally ``"example:KIND:N"`` with N control
-        points per direction) for :func:`nurbsfit.examples.deformed_box`, or a MultiPatch
-        / sequence of surfaces (returned as is)
-    seed : unused (the examples are deterministic); kept for a uniform interface
-
-    Returns
-    -------
-    MultiPatch or sequence of six surfaces
-    """
-    if not isinstance(source, (str, os.PathLike)):
-        return source
-    s = str(source)
-    if s.startswith("example:"):
-        from ..examples.boxes import BOX_KINDS, deformed_box
-
-        parts = s.split(":")
-        kind = parts[1] if len(parts) > 1 else ""
-        if kind not in BOX_KINDS:
-            raise InputError(f"unknown example {s!r}; use example:KIND with KIND one of {', '.join(BOX_KINDS)} "
-                             "(optionally example:KIND:N for N control points per direction)")
-        kw = {}
-        if len(parts) > 2:
-            try:
-                kw["n_control"] = int(parts[2])
-            except ValueError:
-                raise InputError(f"example {s!r}: the resolution after the second ':' must be an integer") from None
-        return deformed_box(kind, **kw)
-    path = Path(s)
-    if not path.exists():
-        raise InputError(f"input '{path}' does not exist; give a nurbsfit/1 .json, a G+Smo .xml or example:KIND")
-    suffix = path.suffix.lower()
-    if suffix == ".json":
-        from ..spline.io import read_nurbsfit
-
-        obj = read_nurbsfit(path)
-    elif suffix in (".xml", ".step", ".stp", ".iges", ".igs"):
-        from ..io import read_any  # G+Smo XML; STEP/IGES with the 'cad' extra
-
-        obj = read_any(path)
-    else:
-        raise InputError(f"input '{path}': unknown file type '{suffix}'; expected .json (nurbsfit/1), .xml "
-                         "(G+Smo) or .step/.iges (six faces)")
-    kind = getattr(obj, "_kind", None)
-    if kind == "volume":  # a volume: its six boundary surfaces
-        from .boundary import SIDES
-
-        return [obj.boundary(side) for side in SIDES]
-    if kind != "multipatch":
-        raise InputError(f"input '{path}' holds a {kind or type(obj).__name__}, expected six boundary surfaces "
-                         "(a multipatch) or a volume")
-    return obj
 
 
 def rep_min(volume) -> float:
@@ -218,8 +158,8 @@ def stage_report(volume, metrics=None) -> dict:
     }
 
 
-def build_solid(source, *, init: str = "elasticity", techniques=("D", "C", "H"), improve: bool = True,
-                lambdas=(1.0, 1.0), poisson_ratio: float = 0.3, parameters: str = "greville",
+def build_solid(faces, *, name: str | None = None, init: str = "elasticity", techniques=("D", "C", "H"),
+                improve: bool = True, lambdas=(1.0, 1.0), poisson_ratio: float = 0.3, parameters: str = "greville",
                 tol: float = 1e-6, seed: int = 0,
                 quiet: bool = True, validity_time_limit: float | None = 300.0,
                 improve_time_limit: float = 120.0) -> SolidResult:
@@ -227,7 +167,9 @@ def build_solid(source, *, init: str = "elasticity", techniques=("D", "C", "H"),
 
     Parameters
     ----------
-    source : anything :func:`load_faces` accepts (file path, ``example:KIND``, faces)
+    faces : MultiPatch or sequence of six surfaces bounding a topological box (read them
+        from a file or ``example:KIND`` with :func:`nurbsfit.pipeline.load_faces`)
+    name : str, the input's name in the summary (default: the type of ``faces``)
     init : "elasticity" | "coons" | "poisson" | "laplace"
     techniques : validity techniques, subset of ("D", "C", "H") or "O" (see ``make_valid``)
     improve : run the quality improvement (Eq. 16)
@@ -248,9 +190,12 @@ def build_solid(source, *, init: str = "elasticity", techniques=("D", "C", "H"),
     from .init import initialise
     from .quality import improve_quality_result, quality_metrics
 
+    if isinstance(faces, (str, bytes, os.PathLike)):
+        raise InputError(f"faces must be six boundary surfaces (a MultiPatch or a sequence), got the path "
+                         f"{str(faces)!r}; read it first with nurbsfit.pipeline.load_faces", parameter="faces")
     seconds = {}
     tech = techniques if isinstance(techniques, str) else "".join(techniques)
-    summary = {"input": str(source) if isinstance(source, (str, os.PathLike)) else type(source).__name__,
+    summary = {"input": str(name) if name is not None else type(faces).__name__,
                "init": init, "parameters": parameters, "techniques": tech, "improve": bool(improve),
                "lambdas": [float(x) for x in lambdas], "seed": int(seed)}
     metrics = {}
@@ -258,7 +203,6 @@ def build_solid(source, *, init: str = "elasticity", techniques=("D", "C", "H"),
     with progress(4, desc="solid", quiet=quiet) as bar:
         t = time.perf_counter()
         bar.set_postfix_str("faces")
-        faces = load_faces(source, seed=seed)
         box = box_from_faces(faces, tol=tol)
         seconds["faces"] = time.perf_counter() - t
         summary.update({"n_control": list(box.n_control), "degrees": list(box.degrees),
@@ -355,128 +299,3 @@ def build_solid(source, *, init: str = "elasticity", techniques=("D", "C", "H"),
     summary["seconds"] = {k: round(float(v), 4) for k, v in seconds.items()}
     return SolidResult(box, initial, valid, improved, success, summary, metrics)
 
-
-def _element_means(metrics: dict) -> dict:
-    """Per-element cell data from per-Gauss-point metrics: min det J, means of the others."""
-    out = {}
-    det = metrics["det_j"]
-    sh = det.shape[:3]
-    out["det_j_min"] = det.reshape(sh + (-1,)).min(axis=-1)
-    for k in ("condition", "oddy", "orthogonality"):
-        v = np.where(det > 0, metrics[k], np.nan).reshape(sh + (-1,))
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            out[k] = np.nanmean(v, axis=-1)
-    return out
-
-
-def _write_vtu_fallback(volume, path, cell_data):  # pragma: no cover - used only without nurbsfit.io.vtk
-    import meshio
-
-    from .._atomic import atomic_path
-
-    br = [np.unique(np.asarray(t)[p: len(t) - p]) for t, p in zip(volume.knots, volume.degrees)]
-    G = np.stack(np.meshgrid(*br, indexing="ij"), axis=-1)
-    pts = volume.evaluate(G.reshape(-1, 3))
-    n = [b.size for b in br]
-    idx = np.arange(pts.shape[0]).reshape(n)
-    c = idx[:-1, :-1, :-1]
-    hexes = np.stack([c, idx[1:, :-1, :-1], idx[1:, 1:, :-1], idx[:-1, 1:, :-1],
-                      idx[:-1, :-1, 1:], idx[1:, :-1, 1:], idx[1:, 1:, 1:], idx[:-1, 1:, 1:]], axis=-1)
-    mesh = meshio.Mesh(pts, [("hexahedron", hexes.reshape(-1, 8))],
-                       cell_data={k: [np.asarray(v, dtype=np.float64).ravel()] for k, v in cell_data.items()})
-    with atomic_path(path) as tmp:
-        meshio.write(tmp, mesh, file_format="vtu")
-    return Path(path)
-
-
-def _quality_png(result: SolidResult, path):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from .._atomic import atomic_path
-
-    fig, axes = plt.subplots(2, 2, figsize=(9, 7))
-    names = {"det_j": "det J", "condition": "condition number f_cond", "oddy": "Oddy metric f_Oddy",
-             "orthogonality": "orthogonality f_perp"}
-    colors = {"initial": "tab:gray", "valid": "tab:blue", "improved": "tab:orange"}
-    for ax, key in zip(axes.ravel(), names):
-        data = {}
-        for st in ("initial", "valid", "improved"):
-            m = result.metrics.get(st)
-            if m is None or (st == "valid" and result.valid is result.initial):
-                continue
-            v = np.asarray(m[key]).ravel()
-            v = v[np.isfinite(v)]
-            if key != "det_j":
-                v = v[np.asarray(m["det_j"]).ravel()[np.isfinite(np.asarray(m[key]).ravel())] > 0]
-            data[st] = v
-        if not data:
-            continue
-        allv = np.concatenate(list(data.values()))
-        lo, hi = np.percentile(allv, [0, 99.5]) if allv.size else (0, 1)
-        if key == "orthogonality":
-            lo, hi = 0.0, 1.0
-        if not hi > lo:
-            hi = lo + 1.0
-        bins = np.linspace(lo, hi, 41)
-        for st, v in data.items():
-            ax.hist(np.clip(v, lo, hi), bins=bins, histtype="step", linewidth=1.6, label=st, color=colors[st],
-                    density=True)
-        ax.set_title(names[key])
-        ax.set_ylabel("density (Gauss points)")
-        ax.legend(fontsize=8)
-    fig.suptitle("paper 2 §4.1 metrics at the Gauss points, before / after improvement")
-    fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    return Path(path)
-
-
-def write_solid_outputs(result: SolidResult, outdir, *, samples: int = 2) -> list:
-    """Write ``summary.json`` and, for a valid result, ``volume.json``, ``volume.vtu`` and ``quality.png``.
-
-    An invalid result gets ``summary.json`` (saying so), ``quality.png`` and a
-    ``volume.vtu`` of the best attempt for inspection, but never ``volume.json``.
-
-    Returns
-    -------
-    list of written paths
-    """
-    from .._atomic import write_json
-    from ..spline.io import write_nurbsfit
-
-    out = Path(outdir)
-    out.mkdir(parents=True, exist_ok=True)
-    written = []
-    t = time.perf_counter()
-    vol = result.volume if result.success else result.initial
-    if result.success:
-        written.append(write_nurbsfit(vol, out / "volume.json"))
-    stage = "improved" if result.improved is not None else ("valid" if result.success else "initial")
-    m = result.metrics.get(stage)
-    if m is None:
-        from .quality import quality_metrics
-
-        m = quality_metrics(vol)
-    cd = _element_means(m)
-    try:
-        from ..io.vtk import write_volume_vtu
-    except ImportError:  # pragma: no cover
-        written.append(_write_vtu_fallback(vol, out / "volume.vtu", cd))
-    else:
-        written.append(write_volume_vtu(vol, out / "volume.vtu", cell_data=cd, samples=samples))
-    try:
-        written.append(_quality_png(result, out / "quality.png"))
-    except ImportError:  # pragma: no cover - matplotlib missing
-        pass
-    summary = dict(result.summary)
-    secs = dict(summary.get("seconds", {}))
-    secs["outputs"] = round(time.perf_counter() - t, 4)
-    summary["seconds"] = secs
-    summary["files"] = [p.name for p in written] + ["summary.json"]
-    written.append(write_json(out / "summary.json", summary))
-    return written

@@ -69,8 +69,8 @@ def read_parametrization(path):
         the wrong shape.
     """
     from ..mesh import TriMesh
-    from .core import Parametrization
-    from .quality import map_quality
+    from ..param.core import Parametrization
+    from ..param.quality import map_quality
 
     p = Path(os.fspath(path))
     try:

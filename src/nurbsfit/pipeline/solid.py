@@ -1,0 +1,186 @@
+"""Six boundary faces from a file to a solid and its output files (paper 2).
+
+:func:`load_faces` reads the faces (nurbsfit/1 JSON, G+Smo XML, STEP/IGES with the
+``cad`` extra, or a generated ``example:KIND``); :func:`nurbsfit.solid.build_solid`
+works on the values; :func:`write_solid_outputs` writes ``volume.json`` (only for a
+valid volume), ``volume.vtu``, ``quality.png`` and ``summary.json``;
+:func:`solid_from_source` does the three.  See ``docs/design.md``, "Files and
+pictures at the edge".
+"""
+
+from __future__ import annotations
+
+import os
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError
+
+__all__ = ["load_faces", "write_solid_outputs", "solid_from_source", "element_means"]
+
+
+def load_faces(source):
+    """Six boundary faces from a file or a generated example.
+
+    Parameters
+    ----------
+    source : str or os.PathLike, or faces
+        A ``nurbsfit/1`` JSON multipatch or volume (``.json``), a G+Smo XML file
+        (``.xml``), a STEP/IGES file of six faces (``cad`` extra), ``"example:KIND"``
+        (optionally ``"example:KIND:N"`` with N control points per direction) for
+        :func:`nurbsfit.examples.deformed_box`, or a MultiPatch / sequence of surfaces
+        (returned as is).  A volume gives its six boundary surfaces.
+
+    Returns
+    -------
+    MultiPatch or list of six surfaces
+    """
+    if not isinstance(source, (str, os.PathLike)):
+        return source
+    s = str(source)
+    if s.startswith("example:"):
+        from ..examples.boxes import BOX_KINDS, deformed_box
+
+        parts = s.split(":")
+        kind = parts[1] if len(parts) > 1 else ""
+        if kind not in BOX_KINDS:
+            raise InputError(f"unknown example {s!r}; use example:KIND with KIND one of {', '.join(BOX_KINDS)} "
+                             "(optionally example:KIND:N for N control points per direction)", parameter="source")
+        kw = {}
+        if len(parts) > 2:
+            try:
+                kw["n_control"] = int(parts[2])
+            except ValueError:
+                raise InputError(f"example {s!r}: the resolution after the second ':' must be an integer",
+                                 parameter="source") from None
+        return deformed_box(kind, **kw)
+    path = Path(s)
+    if not path.exists():
+        raise InputError(f"input '{path}' does not exist; give a nurbsfit/1 .json, a G+Smo .xml or example:KIND",
+                         parameter="source")
+    suffix = path.suffix.lower()
+    if suffix == ".json":
+        from ..spline.io import read_nurbsfit
+
+        obj = read_nurbsfit(path)
+    elif suffix in (".xml", ".step", ".stp", ".iges", ".igs"):
+        from ..io import read_any  # G+Smo XML; STEP/IGES with the 'cad' extra
+
+        obj = read_any(path)
+    else:
+        raise InputError(f"input '{path}': unknown file type '{suffix}'; expected .json (nurbsfit/1), .xml "
+                         "(G+Smo) or .step/.iges (six faces)", parameter="source")
+    kind = getattr(obj, "_kind", None)
+    if kind == "volume":  # a volume: its six boundary surfaces
+        from ..solid.boundary import SIDES
+
+        return [obj.boundary(side) for side in SIDES]
+    if kind != "multipatch":
+        raise InputError(f"input '{path}' holds a {kind or type(obj).__name__}, expected six boundary surfaces "
+                         "(a multipatch) or a volume", parameter="source")
+    return obj
+
+
+def element_means(metrics: dict) -> dict:
+    """Per-element cell data from per-Gauss-point metrics: min det J, means of the others.
+
+    Parameters
+    ----------
+    metrics : dict of (n_el_u, n_el_v, n_el_w, ...) arrays ``det_j``, ``condition``, ``oddy``,
+        ``orthogonality`` (see :func:`nurbsfit.solid.quality_metrics`)
+
+    Returns
+    -------
+    dict of (n_el_u, n_el_v, n_el_w) arrays ``det_j_min``, ``condition``, ``oddy``,
+    ``orthogonality`` (the means over the Gauss points where det J > 0; NaN where none)
+    """
+    out = {}
+    det = metrics["det_j"]
+    sh = det.shape[:3]
+    out["det_j_min"] = det.reshape(sh + (-1,)).min(axis=-1)
+    for k in ("condition", "oddy", "orthogonality"):
+        v = np.where(det > 0, metrics[k], np.nan).reshape(sh + (-1,))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            out[k] = np.nanmean(v, axis=-1)
+    return out
+
+
+def write_solid_outputs(result, outdir, *, samples: int = 2) -> list:
+    """Write ``summary.json`` and, for a valid result, ``volume.json``, ``volume.vtu`` and ``quality.png``.
+
+    An invalid result gets ``summary.json`` (saying so), ``quality.png`` and a
+    ``volume.vtu`` of the best attempt for inspection, but never ``volume.json``.
+    Without matplotlib ``quality.png`` is skipped with one warning.
+
+    Parameters
+    ----------
+    result : SolidResult of :func:`nurbsfit.solid.build_solid`
+    outdir : folder (created with the first file)
+    samples : int, VTU sample points per element edge
+
+    Returns
+    -------
+    list of written paths
+    """
+    from .._atomic import write_json
+    from ..io.vtk import write_volume_vtu
+    from ..report import quality_png
+    from ..spline.io import write_nurbsfit
+    from ._common import Pictures
+
+    out = Path(outdir)
+    written = []
+    t = time.perf_counter()
+    vol = result.volume if result.success else result.initial
+    if result.success:
+        written.append(write_nurbsfit(vol, out / "volume.json"))
+    stage = "improved" if result.improved is not None else ("valid" if result.success else "initial")
+    m = result.metrics.get(stage)
+    if m is None:
+        from ..solid.quality import quality_metrics
+
+        m = quality_metrics(vol)
+    written.append(write_volume_vtu(vol, out / "volume.vtu", cell_data=element_means(m), samples=samples))
+    shown = {k: v for k, v in result.metrics.items()
+             if not (k == "valid" and result.valid is result.initial)}  # the same volume once
+    with Pictures() as pics:
+        png = pics.draw(quality_png, shown, out / "quality.png")
+        if png is not None:
+            written.append(png)
+        summary = dict(result.summary)
+        secs = dict(summary.get("seconds", {}))
+        secs["outputs"] = round(time.perf_counter() - t, 4)
+        summary["seconds"] = secs
+        summary["files"] = [p.name for p in written] + ["summary.json"]
+        written.append(write_json(out / "summary.json", summary))
+    return written
+
+
+def solid_from_source(source, outdir, *, samples: int = 2, **options):
+    """Load the faces (:func:`load_faces`), build the solid and write its outputs.
+
+    Parameters
+    ----------
+    source : anything :func:`load_faces` accepts
+    outdir : folder of the outputs
+    samples : int, see :func:`write_solid_outputs`
+    **options : keyword options of :func:`nurbsfit.solid.build_solid`
+
+    Returns
+    -------
+    (SolidResult, list of written paths)
+    """
+    from ..solid import build_solid
+
+    t = time.perf_counter()
+    faces = load_faces(source)
+    t_load = time.perf_counter() - t
+    name = str(source) if isinstance(source, (str, os.PathLike)) else None
+    result = build_solid(faces, name=name, **options)
+    secs = result.summary.setdefault("seconds", {})
+    secs["faces"] = round(float(secs.get("faces", 0.0)) + t_load, 4)  # reading belongs to the faces stage
+    return result, write_solid_outputs(result, outdir, samples=samples)

@@ -1,0 +1,259 @@
+"""A disk-like mesh to a fitted surface and its output files (paper 1, §2.2 and §3).
+
+:func:`reconstruct` is what ``nurbsfit surface`` and ``nurbsfit demo`` run: map the
+mesh onto the unit square (:func:`nurbsfit.param.parametrize`), fit a surface (one
+least-squares fit, paper 1 Eq. 27/30, when degrees and knots are both fixed;
+otherwise the hybrid optimisation :func:`nurbsfit.fit.hybrid.hybrid_fit`), then write
+``surface.json``, ``parametrization.json``, ``summary.json``, ``deviation.png``,
+``surface.vtk``, the interchange formats and, for the hybrid optimisation,
+``history.json`` and ``convergence.png``.  The stages take and return values; this
+module does the files and pictures (``docs/design.md``, "Files and pictures at the edge").
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError
+
+__all__ = ["SurfaceRun", "reconstruct", "check_fit_options", "default_knots", "write_hybrid_outputs",
+           "SUMMARY_KEYS"]
+
+#: Keys every surface summary.json has (issue 4).
+SUMMARY_KEYS = ("input", "n_points", "degrees", "interior_knots", "n_control_points", "lambda", "f",
+                "f_tilde", "phi", "f_av", "rms_param", "max_param", "rms_distance", "max_distance",
+                "bbox_diagonal", "seconds", "seed", "version", "stages")
+
+
+@dataclass(frozen=True, eq=False)
+class SurfaceRun:
+    """Outcome of :func:`reconstruct`.
+
+    Attributes
+    ----------
+    surface : BSplineSurface or NurbsSurface, the fitted surface
+    summary : dict, the contents of ``summary.json``
+    written : list of Path, the files written (``summary.json`` included)
+    notes : list of str, one line each (formats skipped and why)
+    """
+
+    surface: object
+    summary: dict
+    written: list = field(default_factory=list)
+    notes: list = field(default_factory=list)
+
+
+def check_fit_options(n_points: int, *, degrees=None, knots=None, degree_range=(1, 6), knot_range=None,
+                      population: int = 200, generations: int = 150, dop_iterations: int = 1000,
+                      formats=None) -> None:
+    """Refuse bad fit options before any work is done (errors name the parameter).
+
+    Raises
+    ------
+    InputError
+        A degree outside 1..6, a negative knot count, bad ranges, more control points
+        than points for a fixed fit, an unknown format, too small a population.
+    """
+    if degrees is not None and not all(1 <= d <= 6 for d in degrees):
+        raise InputError(f"degrees must be between 1 and 6, got {list(degrees)}", parameter="degrees")
+    if knots is not None and not all(r >= 0 for r in knots):
+        raise InputError(f"knots must be >= 0 (interior knot counts), got {list(knots)}", parameter="knots")
+    lo, hi = degree_range
+    if not 1 <= lo <= hi <= 6:
+        raise InputError(f"degree_range must satisfy 1 <= LO <= HI <= 6, got {lo} {hi}", parameter="degree_range")
+    if knot_range is not None and not 0 <= knot_range[0] <= knot_range[1]:
+        raise InputError(f"knot_range must satisfy 0 <= LO <= HI, got {list(knot_range)}", parameter="knot_range")
+    if degrees is not None and knots is not None:
+        n_cp = (degrees[0] + knots[0] + 1) * (degrees[1] + knots[1] + 1)
+        if n_cp > n_points:
+            # more unknowns than data: only the smoothing term would decide the surface
+            side = max(0, int((n_points / 3.0) ** 0.5))
+            raise InputError(
+                f"degrees {degrees[0]} {degrees[1]} with knots {knots[0]} {knots[1]} give {n_cp} control points "
+                f"for only {n_points} points; use fewer: knots {max(0, side - degrees[0] - 1)} "
+                f"{max(0, side - degrees[1] - 1)} keeps about three points per control point, the paper's bound",
+                parameter="knots")
+    if formats:
+        from ..io.formats import parse_formats
+
+        parse_formats(formats)  # an unknown name is bad input before any work is done
+    if population < 2:
+        raise InputError(f"population must be >= 2, got {population}", parameter="population")
+    if generations < 1:
+        raise InputError(f"generations must be >= 1, got {generations}", parameter="generations")
+    if dop_iterations < 1:
+        raise InputError(f"dop_iterations must be >= 1, got {dop_iterations}", parameter="dop_iterations")
+
+
+def default_knots(n_points: int, degrees) -> tuple:
+    """Uniform knot counts with about 10 points per control point, at most 20 interior knots."""
+    out = []
+    for p in degrees:
+        n_side = int(math.sqrt(max(n_points, 1) / 10.0))
+        out.append(max(1, min(20, n_side - p - 1)))
+    return tuple(out)
+
+
+def write_hybrid_outputs(result, outdir) -> list:
+    """Write ``OUT/history.json`` and ``OUT/convergence.png`` of a hybrid optimisation.
+
+    Parameters
+    ----------
+    result : HybridResult (``history`` and ``stages`` are written)
+    outdir : folder
+
+    Inside a :class:`~nurbsfit.pipeline._common.Pictures` context (as in
+    :func:`reconstruct`) a missing matplotlib skips the picture; outside it raises
+    :class:`~nurbsfit.errors.MissingDependencyError` after ``history.json`` is written.
+
+    Returns
+    -------
+    list of Path (the PNG only when drawn)
+    """
+    from .._atomic import write_json
+    from ..report import convergence_png
+    from ._common import draw
+
+    out = Path(outdir)
+    hist = dict(result.history)
+    hist["stages"] = result.stages
+    written = [write_json(out / "history.json", hist)]
+    png = draw(convergence_png, result.history, out / "convergence.png")
+    if png is not None:
+        written.append(png)
+    return written
+
+
+def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=None, smoothing="paper",
+                k_max="paper", population: int = 200, generations: int = 150, degree_range=(1, 6),
+                knot_range=None, weight_range=(1.0, 10.0), jobs=None, refine: bool = True,
+                dop_iterations: int = 1000, formats=None, seed: int = 0, quiet: bool = True) -> SurfaceRun:
+    """Parametrize, fit and write every output into ``out``.
+
+    Parameters
+    ----------
+    mesh : TriMesh, an open disk
+    out : str or Path, output folder (created with the first file)
+    input_name : str, the input's name in the summary (default: the mesh's name)
+    param : Parametrization, optional (default: :func:`nurbsfit.param.parametrize` of ``mesh``)
+    degrees, knots : (2,) ints, optional
+        Both given: one least-squares fit with uniform knots.  Otherwise the hybrid
+        optimisation, with a given one fixed.
+    smoothing : "paper" | "uniform" | float >= 0, the thin-plate weight λ (Eq. 30)
+    k_max : K_max rule of the objective (Eq. 34), see :func:`nurbsfit.fit.objectives.parse_k_max`
+    population, generations, degree_range, knot_range, weight_range, jobs, refine, dop_iterations
+        Options of :func:`nurbsfit.fit.hybrid.hybrid_fit` (``dop_iterations`` is its ``dop_max_iter``).
+    formats : None (what is installed), "" (none) or a list of interchange formats
+    seed : int, seed of every random choice
+    quiet : bool, no progress bars
+
+    Returns
+    -------
+    SurfaceRun
+    """
+    from .. import __version__
+    from .._atomic import write_json
+    from ..fit import LeastSquaresProblem, distance_metrics
+    from ..fit.distance import closest_points
+    from ..fit.lsq import resolve_knots, solution_metrics
+    from ..io import write_surface_vtk
+    from ..io.parametrization import write_parametrization
+    from ..param import parametrize
+    from ..report import deviation_png
+    from ..spline.io import write_nurbsfit
+    from ._common import Pictures, write_interchange
+
+    out = Path(out)
+    input_name = str(mesh.name if input_name is None else input_name)
+    t_all = time.perf_counter()
+    stages = []
+    t0 = time.perf_counter()
+    if param is None:
+        param = parametrize(mesh)
+    stages.append({"stage": "parametrize", "method": param.method, "flipped": int(param.flipped),
+                   "seconds": time.perf_counter() - t0})
+    pts = np.asarray(param.mesh.vertices, dtype=np.float64)
+    uv = np.clip(np.asarray(param.uv, dtype=np.float64), 0.0, 1.0)
+    faces = np.asarray(param.mesh.faces, dtype=np.int64)
+    check_fit_options(len(pts), degrees=degrees, knots=knots, degree_range=degree_range, knot_range=knot_range,
+                      population=population, generations=generations, dop_iterations=dop_iterations,
+                      formats=formats)
+    t0 = time.perf_counter()
+    problem = LeastSquaresProblem(pts, uv, faces=faces, k_max=k_max)
+    stages.append({"stage": "prepare", "l_max": problem.l_max, "k_max": problem.k_max,
+                   "k_max_rule": str(k_max), "seconds": time.perf_counter() - t0})
+    extra_written = []
+    with Pictures() as pictures:
+        if degrees is None or knots is None:
+            from ..fit import hybrid
+
+            res = hybrid.hybrid_fit(problem, degree_range=tuple(degree_range),
+                                    knot_range=None if knot_range is None else tuple(knot_range),
+                                    weight_range=tuple(weight_range), population=population,
+                                    generations=generations, jobs=jobs, seed=seed, refine=refine,
+                                    smoothing=smoothing, quiet=quiet,
+                                    degrees=None if degrees is None else tuple(degrees),
+                                    knots=None if knots is None else tuple(knots), dop_max_iter=dop_iterations)
+            surface = res.surface
+            sol = res.solution
+            if sol is None or not np.all(np.isfinite(sol.control_points)):
+                w = np.asarray(surface.weights) if getattr(surface, "is_rational", False) else None
+                sol = problem.solve(surface.degrees, surface.knots, weights=w, smoothing=smoothing,
+                                    residual="exact")
+            for st in res.stages:
+                st = dict(st)
+                st.setdefault("stage", st.get("name", "hybrid"))
+                stages.append(st)
+            extra_written = list(write_hybrid_outputs(res, out))
+            mode = "hybrid optimisation"
+        else:
+            degrees, knots = tuple(degrees), tuple(knots)
+            t0 = time.perf_counter()
+            sol = problem.solve(degrees, resolve_knots(knots, degrees), smoothing=smoothing, residual="exact")
+            if not np.all(np.isfinite(sol.control_points)):
+                from ..errors import RankDeficientFitError
+
+                raise RankDeficientFitError(
+                    f"{input_name}: degrees {list(degrees)} and interior knot counts {list(knots)} cannot be fitted "
+                    f"to {len(pts)} points: {sol.reason}; use fewer knots or a smoothing > 0", parameter="knots")
+            surface = sol.surface()
+            dm = distance_metrics(surface, pts, uv, bbox_diagonal=problem.bbox_diagonal)
+            stages.append({"stage": "least-squares", "f_tilde": sol.f_tilde, "phi": sol.phi,
+                           "rms_distance": dm["rms_distance"], "max_distance": dm["max_distance"],
+                           "seconds": time.perf_counter() - t0, "evaluations": 1})
+            mode = "least squares"
+        t0 = time.perf_counter()
+        metrics = solution_metrics(sol, problem)
+        metrics.update(distance_metrics(surface, pts, uv, bbox_diagonal=problem.bbox_diagonal))
+        dist, _ = closest_points(surface, pts, uv)
+        written = [write_nurbsfit(surface, out / "surface.json"),
+                   write_parametrization(param, out / "parametrization.json")]
+        png = pictures.draw(deviation_png, pts, faces, dist, out / "deviation.png",
+                            title=f"{Path(input_name).name}: point-to-surface distance")
+        if png is not None:
+            written.append(png)
+        written.append(write_surface_vtk(surface, out / "surface.vtk"))
+        more, notes = write_interchange(surface, out, "surface", formats)
+        written.extend(more)
+        stages.append({"stage": "report", "seconds": time.perf_counter() - t0})
+        summary = {
+            "input": input_name,
+            "mode": mode,
+            **{k: metrics[k] for k in ("n_points", "degrees", "interior_knots", "n_control_points")},
+            "lambda": metrics["lambda"],
+            **{k: metrics[k] for k in ("f", "f_tilde", "phi", "f_av", "rms_param", "max_param", "rms_distance",
+                                       "max_distance", "rms_param_rel", "max_param_rel", "rms_distance_rel",
+                                       "max_distance_rel", "bbox_diagonal", "l_max", "k_max", "ok", "reason")},
+            "rational": bool(getattr(surface, "is_rational", False)),
+            "seconds": time.perf_counter() - t_all,
+            "seed": int(seed),
+            "version": __version__,
+            "stages": stages,
+        }
+        written.insert(2, write_json(out / "summary.json", summary))
+    return SurfaceRun(surface=surface, summary=summary, written=written + list(extra_written), notes=notes)

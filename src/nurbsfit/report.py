@@ -1,0 +1,283 @@
+"""PNG pictures of the results (matplotlib, Agg backend, optional extra ``viz``).
+
+Every function takes values (arrays, results) and a path, draws one figure and
+writes it atomically (:func:`nurbsfit._atomic.atomic_path`).  matplotlib is
+imported inside the functions; without it they raise
+:class:`~nurbsfit.errors.MissingDependencyError` (extra ``viz``), which the
+orchestration layer (:mod:`nurbsfit.pipeline`) turns into one warning and a
+skipped picture, so that a bare install runs every command.  See
+``docs/design.md``, "Files and pictures at the edge".
+
+* :func:`deviation_png` -- a mesh coloured by the point-to-surface distance;
+* :func:`convergence_png` -- the hybrid optimisation's history (paper 1 §3.2, Eq. 45);
+* :func:`quality_png` -- histograms of the solid quality metrics (paper 2 §4.1);
+* :func:`parametrization_png` -- a 3-D mesh beside its uv mesh (paper 1 §2.2).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .errors import MissingDependencyError
+
+__all__ = ["deviation_png", "convergence_png", "quality_png", "parametrization_png", "pyplot"]
+
+
+def pyplot(what: str = "the PNG pictures"):
+    """``matplotlib.pyplot`` with the non-interactive Agg backend.
+
+    Raises
+    ------
+    MissingDependencyError
+        matplotlib is not installed (extra ``viz``).
+    """
+    try:
+        import matplotlib
+    except ImportError:
+        raise MissingDependencyError("matplotlib", "viz", what) from None
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save(fig, path, **kwargs) -> Path:
+    from ._atomic import atomic_path
+
+    plt = pyplot()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", **kwargs)
+    plt.close(fig)
+    return Path(path)
+
+
+def deviation_png(points, faces, distances, path, *, title: str = "") -> Path:
+    """The mesh viewed along its least-variance axis, coloured by distance (colour bar in model units).
+
+    Parameters
+    ----------
+    points : (n, 3) float array, mesh vertices
+    faces : (m, 3) int array, triangles
+    distances : (n,) float array, distance of each vertex to the fitted surface
+    path : str or os.PathLike, the PNG to write
+    title : str, first title line (the RMS and max distance are added below)
+
+    Returns
+    -------
+    pathlib.Path
+    """
+    plt = pyplot("deviation.png")
+    import matplotlib.tri as mtri
+
+    P = np.asarray(points, dtype=np.float64)
+    dist = np.asarray(distances, dtype=np.float64)
+    c = P - P.mean(axis=0)
+    # principal axes of (at most ~20k of) the points: view along the one of least variance
+    _, _, vt = np.linalg.svd(c[:: max(1, len(c) // 20000)], full_matrices=False)
+    xy = c @ vt[:2].T
+    fig, ax = plt.subplots(figsize=(7.0, 6.0), dpi=110)
+    tri = mtri.Triangulation(xy[:, 0], xy[:, 1], np.asarray(faces))
+    tp = ax.tripcolor(tri, dist, shading="gouraud", cmap="viridis")
+    cb = fig.colorbar(tp, ax=ax)
+    cb.set_label("distance to the fitted surface (model units)")
+    ax.set_aspect("equal")
+    ax.set_xlabel("first principal direction")
+    ax.set_ylabel("second principal direction")
+    ax.set_title(f"{title}\nRMS {np.sqrt(np.mean(np.square(dist))):.3g}, max {np.max(dist):.3g}", fontsize=9)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def convergence_png(history: dict, path) -> Path:
+    """Best and mean Φ per generation of the MEP; f̃ per DOP iteration relative to its start (Eq. 45).
+
+    Parameters
+    ----------
+    history : dict
+        ``mep``: ``{"best_phi": [...], "mean_phi": [...]}`` per generation (optional);
+        ``dop1``, ``dop2``: f̃ per iteration, the start first (optional).
+    path : str or os.PathLike
+
+    Returns
+    -------
+    pathlib.Path
+    """
+    plt = pyplot("convergence.png")
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    ax = axes[0]
+    mep = history.get("mep")
+    if mep:
+        g = np.arange(len(mep["best_phi"]))
+        ax.plot(g, mep["best_phi"], label="best Φ")
+        ax.plot(g, mep["mean_phi"], label="mean Φ (feasible)", alpha=0.7)
+        ax.set_xlabel("generation")
+        ax.set_ylabel("Φ (Eq. 34)")
+        ax.legend()
+    else:
+        ax.text(0.5, 0.5, "no genetic search (fixed degrees and knots)", ha="center", va="center")
+    ax.set_title("MEP (ERASMUS)")
+    ax = axes[1]
+    for key, lab in (("dop1", "DOP-I (knots)"), ("dop2", "DOP-II (weights)")):
+        h = history.get(key)
+        if h:
+            ax.plot(np.arange(len(h)), np.asarray(h) / h[0], marker=".", label=lab)
+    ax.set_xlabel("iteration")
+    ax.set_ylabel("f̃ / f̃ at stage start (Eq. 45)")
+    ax.set_title("DOP")
+    if history.get("dop1") or history.get("dop2"):
+        ax.legend()
+    fig.tight_layout()
+    return _save(fig, path, dpi=110)
+
+
+def quality_png(metrics: dict, path) -> Path:
+    """Histograms of det J and the quality metrics at the Gauss points, one curve per stage (paper 2 §4.1).
+
+    Parameters
+    ----------
+    metrics : dict stage name -> metrics dict
+        Stage names from ``initial``, ``valid``, ``improved`` (in that order, those
+        present are drawn); each metrics dict holds arrays ``det_j``, ``condition``,
+        ``oddy``, ``orthogonality`` of one shape (per element and Gauss point, see
+        :func:`nurbsfit.solid.quality_metrics`).  The quality metrics are shown where
+        det J > 0.
+    path : str or os.PathLike
+
+    Returns
+    -------
+    pathlib.Path
+    """
+    plt = pyplot("quality.png")
+    fig, axes = plt.subplots(2, 2, figsize=(9, 7))
+    names = {"det_j": "det J", "condition": "condition number f_cond", "oddy": "Oddy metric f_Oddy",
+             "orthogonality": "orthogonality f_perp"}
+    colors = {"initial": "tab:gray", "valid": "tab:blue", "improved": "tab:orange"}
+    for ax, key in zip(axes.ravel(), names):
+        data = {}
+        for st in ("initial", "valid", "improved"):
+            m = metrics.get(st)
+            if m is None:
+                continue
+            raw = np.asarray(m[key]).ravel()
+            finite = np.isfinite(raw)
+            v = raw[finite]
+            if key != "det_j":
+                v = v[np.asarray(m["det_j"]).ravel()[finite] > 0]
+            data[st] = v
+        if not data:
+            continue
+        allv = np.concatenate(list(data.values()))
+        lo, hi = np.percentile(allv, [0, 99.5]) if allv.size else (0, 1)
+        if key == "orthogonality":
+            lo, hi = 0.0, 1.0
+        if not hi > lo:
+            hi = lo + 1.0
+        bins = np.linspace(lo, hi, 41)
+        for st, v in data.items():
+            ax.hist(np.clip(v, lo, hi), bins=bins, histtype="step", linewidth=1.6, label=st, color=colors[st],
+                    density=True)
+        ax.set_title(names[key])
+        ax.set_ylabel("density (Gauss points)")
+        ax.legend(fontsize=8)
+    fig.suptitle("paper 2 §4.1 metrics at the Gauss points, before / after improvement")
+    fig.tight_layout()
+    return _save(fig, path, dpi=110)
+
+
+def parametrization_png(param, path, *, title: str | None = None, max_edges: int = 20_000,
+                        dpi: int = 130) -> Path:
+    """Left the 3-D mesh, right the uv mesh on [0, 1]².
+
+    Triangles are coloured by their angle distortion (mean |angle change| in
+    degrees, see :mod:`nurbsfit.param.quality`); flipped uv triangles are red; the
+    boundary is drawn with its four sides in different colours and the corners numbered.
+
+    Parameters
+    ----------
+    param : Parametrization
+    path : str or os.PathLike, the PNG to write (atomically)
+    title : str, optional
+    max_edges : int, keyword-only
+        Above this many triangles the uv wireframe is left out (colours only).
+    dpi : int, keyword-only
+
+    Returns
+    -------
+    pathlib.Path
+    """
+    plt = pyplot("parametrization.png")
+    from matplotlib.collections import PolyCollection
+    from matplotlib.colors import Normalize
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    from .param.boundary import boundary_sides
+    from .param.quality import _corner_angles, uv_signed_areas
+
+    x = np.asarray(param.mesh.vertices)
+    f = np.asarray(param.mesh.faces)
+    uv = np.asarray(param.uv)
+    auv = uv_signed_areas(uv, f)
+    eps = 1e-12 * max(float(np.abs(auv).mean()), 1e-300)
+    flipped = auv <= eps
+    dist = np.degrees(np.abs(_corner_angles(x, f) - _corner_angles(uv, f))).mean(axis=1)
+    vmax = max(float(np.percentile(dist[~flipped], 99)) if (~flipped).any() else 1.0, 1.0)
+    norm = Normalize(vmin=0.0, vmax=vmax)
+    cmap = plt.get_cmap("viridis")
+    colors = cmap(norm(np.clip(dist, 0.0, vmax)))
+    colors[flipped] = (0.85, 0.1, 0.1, 1.0)
+
+    fig = plt.figure(figsize=(12, 5.6))
+    ax3 = fig.add_subplot(1, 2, 1, projection="3d")
+    # simple Lambert shading of the 3-D view
+    n = np.cross(x[f[:, 1]] - x[f[:, 0]], x[f[:, 2]] - x[f[:, 0]])
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+    light = np.array([0.3, -0.5, 0.8])
+    light /= np.linalg.norm(light)
+    shade = 0.45 + 0.55 * np.abs(n @ light)
+    c3 = colors.copy()
+    c3[:, :3] *= shade[:, None]
+    ax3.add_collection3d(Poly3DCollection(x[f], facecolors=c3, edgecolors="none", linewidths=0))
+    lo, hi = x.min(axis=0), x.max(axis=0)
+    mid = 0.5 * (lo + hi)
+    r = 0.5 * float((hi - lo).max())
+    ax3.set_xlim(mid[0] - r, mid[0] + r)
+    ax3.set_ylim(mid[1] - r, mid[1] + r)
+    ax3.set_zlim(mid[2] - r, mid[2] + r)
+    ax3.set_box_aspect((1, 1, 1))
+    ax3.set_xlabel("x")
+    ax3.set_ylabel("y")
+    ax3.set_zlabel("z")
+    ax3.set_title(f"3-D mesh ({len(x)} vertices, {len(f)} triangles)")
+
+    ax2 = fig.add_subplot(1, 2, 2)
+    ax2.add_collection(PolyCollection(uv[f], facecolors=colors,
+                                      edgecolors=(0, 0, 0, 0.25) if len(f) <= max_edges else "none",
+                                      linewidths=0.2))
+    bnd, side = boundary_sides(param.boundary, param.corners)
+    side_colors = ["tab:red", "tab:blue", "tab:orange", "tab:green"]
+    for k in range(4):
+        idx = np.flatnonzero(side == k)
+        seg = np.r_[idx, (idx[-1] + 1) % len(bnd)] if len(idx) else idx
+        pts = x[bnd[seg]]
+        ax3.plot(pts[:, 0], pts[:, 1], pts[:, 2], color=side_colors[k], lw=2)
+        ax2.plot(uv[bnd[seg], 0], uv[bnd[seg], 1], color=side_colors[k], lw=2)
+    for k, c in enumerate(param.corners):
+        ax3.scatter(*x[c], color="k", s=20)
+        ax3.text(*x[c], f" {k}", color="k")
+        ax2.scatter(*uv[c], color="k", s=20, zorder=5)
+        ax2.annotate(str(k), uv[c], textcoords="offset points", xytext=(4, 4))
+    ax2.set_xlim(-0.03, 1.03)
+    ax2.set_ylim(-0.03, 1.03)
+    ax2.set_aspect("equal")
+    ax2.set_xlabel("u")
+    ax2.set_ylabel("v")
+    q = param.quality
+    ax2.set_title(f"uv ({param.method}): {q.flipped} flipped, angle distortion mean "
+                  f"{q.angle_distortion_mean:.3g}°, max {q.angle_distortion_max:.3g}°")
+    sm = plt.cm.ScalarMappable(norm=norm, cmap=cmap)
+    fig.colorbar(sm, ax=ax2, fraction=0.046, pad=0.04, label="angle distortion (degrees)")
+    fig.suptitle(title or f"{param.mesh.name}: parametrization onto the unit square")
+    fig.tight_layout()
+    return _save(fig, path, dpi=dpi)

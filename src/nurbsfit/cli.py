@@ -19,7 +19,7 @@ import warnings
 
 __all__ = ["main", "add_common_options", "COMMANDS"]
 
-#: Sub-command modules in display order; missing modules are skipped.
+#: Sub-command modules (``nurbsfit.commands.<name>``) in display order.
 COMMANDS = ["demo", "inspect", "parametrize", "surface", "patches", "solid", "convert"]
 
 
@@ -44,13 +44,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"nurbsfit {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMANDS:
-        try:
-            module = importlib.import_module(f"nurbsfit.commands.{name}")
-        except ModuleNotFoundError as exc:  # a command not (yet) provided
-            if exc.name == f"nurbsfit.commands.{name}":
-                continue
-            raise
-        module.register(sub)
+        importlib.import_module(f"nurbsfit.commands.{name}").register(sub)
     return parser
 
 

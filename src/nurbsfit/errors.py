@@ -1,6 +1,6 @@
 """Exception and warning classes of nurbsfit.
 
-One hierarchy (DESIGN.md, "Errors"). Every message says what is wrong, what was
+One hierarchy (``docs/design.md``, "Errors"). Every message says what is wrong, what was
 expected, what was found and how to fix it.  The CLI maps any
 :class:`NurbsfitError` to a one-line message and exit code 2 (3 for an
 :class:`InvalidGeometryError` of a solid that could not be made valid); anything

@@ -325,7 +325,8 @@ class SurfaceModel:
         kd = p * nv + q
         Gb = gk.gram_band(cols, Nb_, nu * nv, kd)   # G = DᵀD as a row-major band (also for ⟨G, dG⟩)
         G2 = band_frobenius2(Gb)
-        # ‖E‖² by the Kronecker factors (PERFORMANCE.md): Σ_st c_s c_t <U_s,U_t><V_s,V_t>
+        # ‖E‖² by the Kronecker factors (docs/performance.md, "The Frobenius norm of E"):
+        # Σ_st c_s c_t <U_s,U_t><V_s,V_t>
         Uip = np.array([[np.sum(Mu[a] * Mu[b]) for _, b, _ in terms] for _, a, _ in terms])
         Vip = np.array([[np.sum(Mv[a] * Mv[b]) for _, _, b in terms] for _, _, a in terms])
         cvec = np.array([t_[0] for t_ in terms])

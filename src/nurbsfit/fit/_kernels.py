@@ -40,8 +40,8 @@ __all__ = [
 def span_table(t, p, nbins):
     """Table ``tab[b]`` = knot interval index (``i + p`` form) at the left edge of bin ``b``.
 
-    Lookup by table then a short linear walk (PERFORMANCE.md: ~2 ns vs ~30 ns for a
-    binary search, The NURBS Book A2.1).  Bins cover ``[t[p], t[n]]``.
+    Lookup by table then a short linear walk (``docs/performance.md``, "Span lookup":
+    ~2 ns vs ~30 ns for a binary search, The NURBS Book A2.1).  Bins cover ``[t[p], t[n]]``.
     """
     n = t.shape[0] - p - 1
     lo = t[p]

@@ -7,7 +7,7 @@ The control points solve (paper 1 Eq. 27)
 for x, y and z at once (one banded Cholesky factorisation, three solves).
 
 How it is fast (this is the fitness function of the genetic algorithm; see
-``../shared/PERFORMANCE.md``):
+``docs/performance.md``, "Band layout and banded Cholesky" and "Moments per knot-span cell"):
 
 * The data set is prepared once (:class:`LeastSquaresProblem`): points centred,
   sorted by u (and lazily by v), ``L_max``, ``K_max`` and ``sum |Q|²`` computed.
@@ -175,7 +175,7 @@ class LSQSolution:
 
 @dataclass(frozen=True, eq=False)
 class FitResult:
-    """A fitted surface with its metrics (DESIGN.md "Data types").
+    """A fitted surface with its metrics (``docs/design.md``, "Data types").
 
     Attributes
     ----------

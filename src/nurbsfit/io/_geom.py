@@ -86,17 +86,10 @@ class PointCloud:
 # --------------------------------------------------------------------------------------
 # bridge to nurbsfit.spline
 
-def _spline_module():
-    try:
-        from .. import spline
-    except ImportError:  # pragma: no cover - the kernel is part of the package
-        return None
-    return spline
-
-
 def _class(name):
-    mod = _spline_module()
-    return getattr(mod, name, None) if mod is not None else None
+    from .. import spline
+
+    return getattr(spline, name, None)
 
 
 def to_object(sd: SplineData):

@@ -9,7 +9,7 @@ evaluation as basis matrices contracted with control points:
   homogeneous control net), refinement, exact degree elevation;
 * Bézier extraction (insert every interior knot up to multiplicity p).
 
-Control points are stored Cartesian, weights separately (DESIGN.md); the
+Control points are stored Cartesian, weights separately (``docs/design.md``, "Data types"); the
 homogeneous form ``(w P, w)`` exists only inside the kernels.  All objects are
 immutable; every operation returns a new object.
 """

@@ -10,6 +10,7 @@ Writes ``OUT/surface.json`` (nurbsfit/1 multipatch with interfaces),
 ``OUT/summary.json`` (per patch and total RMS/max distance, seam gaps and normal
 angles, the layout), ``OUT/deviation.png`` and the ``write_formats`` outputs
 (``surface.xml``, ``surface.vtu``, and ``surface.step``/``surface.iges`` with OpenCascade).
+The work is :func:`nurbsfit.pipeline.patches.reconstruct_patches`.
 """
 
 from __future__ import annotations

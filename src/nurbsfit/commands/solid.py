@@ -1,4 +1,8 @@
-"""``nurbsfit solid``: a valid trivariate B-spline solid from six boundary surfaces (paper 2)."""
+"""``nurbsfit solid``: a valid trivariate B-spline solid from six boundary surfaces (paper 2).
+
+The work is :func:`nurbsfit.pipeline.solid.solid_from_source` (read the faces,
+:func:`nurbsfit.solid.build_solid` on values, write the outputs).
+"""
 
 from __future__ import annotations
 

@@ -8,7 +8,9 @@ With ``--degrees P1 P2 --knots R1 R2`` one least-squares fit with uniform knots
 Writes ``OUT/surface.json`` (nurbsfit/1), ``OUT/parametrization.json``,
 ``OUT/summary.json``, ``OUT/deviation.png`` (mesh coloured by the point-to-surface
 distance), ``OUT/surface.vtk`` (sampled surface + control net) and, for the hybrid
-optimisation, its ``convergence.png`` and ``history.json``.
+optimisation, its ``convergence.png`` and ``history.json``.  The work is
+:func:`nurbsfit.pipeline.surface.reconstruct`; this module turns the flags into its
+keyword options (:func:`fit_options`) and prints the summary (:func:`report_run`).
 """
 
 from __future__ import annotations

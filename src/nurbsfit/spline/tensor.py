@@ -14,7 +14,8 @@ rational one.  A rational spline stays rational even when all its weights are 1
   homogeneous control net), refinement, exact degree elevation;
 * Bézier extraction (insert every interior knot up to multiplicity p).
 
-Control points are stored Cartesian, weights separately; the homogeneous form ``(w P, w)`` exists only inside the kernels.  All objects are
+Control points are stored Cartesian, weights separately (``docs/design.md``, "Data types"); the
+homogeneous form ``(w P, w)`` exists only inside the kernels.  All objects are
 immutable; every operation returns a new object.
 """
 

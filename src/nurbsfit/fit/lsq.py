@@ -342,6 +342,11 @@ class LeastSquaresProblem:
               pivot_tol=1e-10, check=True, keep_factor=False) -> LSQSolution:
         """Control points of the least-squares surface, paper 1 Eq. 27, and its objectives.
 
+        The composition of the visible steps: :meth:`assemble` (G and Dᵀb in band storage,
+        E's factors), :func:`smoothing_weight` (λ, Eq. 30), :meth:`NormalEquations.add_smoothing`,
+        :meth:`empty_spans_of` (Eq. 35), :func:`factor_banded` + :func:`solve_banded`
+        (banded Cholesky, pivot-ratio rank check) and :meth:`diagnose` (f, f̃, Φ).
+
         Parameters
         ----------
         degrees : (p, q) ints, 1 <= p, q <= 12
@@ -369,30 +374,75 @@ class LeastSquaresProblem:
         if check:
             _check_knots(tu, p, "u")
             _check_knots(tv, q, "v")
-        nu = tu.shape[0] - p - 1
-        nv = tv.shape[0] - q - 1
-        lam_mode = smoothing
+        if residual not in ("fast", "exact"):
+            raise InputError(f"residual must be 'fast' or 'exact', got {residual!r}", parameter="residual")
+        # before any work array is touched: "uniform" may run a solve of its own
+        rule = self.smoothing_rule(smoothing, (p, q), (tu.shape[0] - 2 * (p + 1), tv.shape[0] - 2 * (q + 1)))
+        W = _check_weights(weights, (tu.shape[0] - p - 1, tv.shape[0] - q - 1), check)
+        neq = self.assemble((p, q), (tu, tv), W, keep_factor=keep_factor)
+        lam = smoothing_weight(rule, *neq.frobenius2()) if rule == "paper" else rule
+        neq.add_smoothing(lam)
+        empty, reasons = self.empty_spans_of(neq)
+        fac = factor_banded(neq.band, pivot_tol)
+        if fac.factor is None:
+            reasons.append(fac.reason)
+            return self._failed(tu, tv, p, q, W, lam, empty, "; ".join(reasons), t0)
+        if fac.reason:
+            reasons.append(fac.reason)
+        X = solve_banded(fac.factor, neq.rhs)
+        return self.diagnose(neq, X, lam, fac, empty, reasons, residual=residual, t0=t0, keep_factor=keep_factor)
+
+    def smoothing_rule(self, smoothing, degrees, counts):
+        """The λ rule of a solve: ``"paper"`` (Eq. 30 from this solve's G and E) or a number.
+
+        ``"uniform"`` becomes the number :meth:`uniform_lambda` of ``degrees`` and the
+        interior-knot ``counts`` (r1, r2); a number must be >= 0.
+
+        Raises
+        ------
+        InputError
+            for any other value.
+        """
         if isinstance(smoothing, str):
             if smoothing == "uniform":
-                # before any work array is touched: this may run a solve of its own
-                lam_mode = self.uniform_lambda((p, q), (tu.shape[0] - 2 * (p + 1), tv.shape[0] - 2 * (q + 1)))
-            elif smoothing != "paper":
-                raise InputError(f"smoothing must be 'paper', 'uniform' or a number >= 0, got {smoothing!r}")
+                return self.uniform_lambda(degrees, counts)
+            if smoothing == "paper":
+                return "paper"
         else:
-            lam_mode = float(smoothing)
-            if not lam_mode >= 0:
-                raise InputError(f"smoothing must be 'paper', 'uniform' or a number >= 0, got {smoothing!r}")
+            try:
+                lam = float(smoothing)
+            except (TypeError, ValueError):
+                lam = float("nan")
+            if lam >= 0:
+                return lam
+        raise InputError(f"smoothing must be 'paper', 'uniform' or a number >= 0, got {smoothing!r}",
+                         parameter="smoothing")
+
+    def assemble(self, degrees, knots, weights=None, *, keep_factor=False) -> "NormalEquations":
+        """Step 1: the normal equations ``G X = Dᵀb`` (Eq. 27–29) in LAPACK lower band storage.
+
+        Control points are ordered so that the direction with the smaller half-bandwidth
+        ``kd = p_a n_b + p_b`` is the inner index (``swapped`` when that is u).  B-spline:
+        cell moments of the points (no basis evaluation per point), contracted by batched
+        BLAS products into the band; E's 1-D Gram factors (Gauss–Legendre per span).
+        NURBS: G and Dᵀb per point, E by element-wise 2-D Gauss quadrature, both banded.
+
+        Parameters
+        ----------
+        degrees : (p, q)
+        knots : (tu, tv) validated full clamped knot vectors
+        weights : (nu, nv) array or None (B-spline; all ones are passed as None)
+        keep_factor : bool, fresh arrays instead of the reused work arrays
+
+        Returns
+        -------
+        NormalEquations
+        """
+        p, q = int(degrees[0]), int(degrees[1])
+        tu, tv = knots
+        nu = tu.shape[0] - p - 1
+        nv = tv.shape[0] - q - 1
         rational = weights is not None
-        W = None
-        if rational:
-            W = np.asarray(weights, dtype=np.float64)
-            if W.shape != (nu, nv):
-                raise InputError(f"weights must have shape ({nu}, {nv}) (the control net), got {W.shape}")
-            if check and (not np.all(np.isfinite(W)) or W.min() <= 0):
-                raise InputError("weights must be finite and positive")
-            if np.all(W == 1.0):
-                rational = False
-        # orientation: inner index = the direction giving the smaller half-bandwidth
         kd_v = p * nv + q
         kd_u = q * nu + p
         swapped = kd_u < kd_v
@@ -410,6 +460,7 @@ class LeastSquaresProblem:
         cnt = work.get("cnt", (nsa, nsb), np.int64)
         band = np.zeros((ncp, kd + 1)) if keep_factor else work.get("band", (ncp, kd + 1))
         rhs = work.get("rhs", (ncp, 3))
+        ga = gb = eband = Wi = None
         if not rational:
             ca, mida, iha = K.chebyshev_coefficients(ta, pa, _NODES[pa], _TMATS[pa])
             cb, midb, ihb = K.chebyshev_coefficients(tb, pb, _NODES[pb], _TMATS[pb])
@@ -423,34 +474,37 @@ class LeastSquaresProblem:
             gxb, gwb = _GAUSS[pb]
             ga = K.gram_matrices(ta, pa, gxa, gwa)
             gb = K.gram_matrices(tb, pb, gxb, gwb)
-            eband = None
         else:
+            W = np.asarray(weights, dtype=np.float64)
             Wi = np.ascontiguousarray(W.T if swapped else W)
             K.assemble_rational(a, b, xyz, ta, pa, taba, tb, pb, tabb, Wi, band, rhs, cnt)
             gxa, gwa = _GAUSS[min(pa + self.rational_gauss_extra, _MAXDEG)]
             gxb, gwb = _GAUSS[min(pb + self.rational_gauss_extra, _MAXDEG)]
             eband = np.zeros_like(band) if keep_factor else work.get("eband", band.shape)
             K.assemble_rational_energy(ta, pa, tb, pb, Wi, gxa, gwa, gxb, gwb, eband)
-        # λ (Eq. 30)
-        if lam_mode == "paper":
-            g2 = K.band_frobenius2(band)
-            e2 = K.band_frobenius2(eband) if rational else K.energy_frobenius2(ga, gb)
-            lam = float(np.sqrt(g2 / e2)) if e2 > 0 else 0.0
-        else:
-            lam = lam_mode
-        if lam > 0:
-            if rational:
-                band += lam * eband
-            else:
-                K.add_scaled_energy(band, ga, gb, pa, pb, na, nb, lam)
-        # empty knot spans (Eq. 35)
+        return NormalEquations(band=band, rhs=rhs, cnt=cnt, ga=ga, gb=gb, eband=eband, weights=Wi,
+                               swapped=swapped, knots=(tu, tv), degrees=(p, q), inner=(ta, pa, taba, tb, pb, tabb),
+                               shape=(na, nb), sorted_points=(a, b, xyz))
+
+    def empty_spans_of(self, neq: "NormalEquations"):
+        """Step 4 (rank condition Eq. 35, first part): the knot spans that hold no parameter.
+
+        Returns
+        -------
+        empty : dict ``{"u": [...], "v": [...]}`` of span indices (non-degenerate spans only)
+        reasons : list of str, one per direction with empty spans (names up to 5 spans)
+        """
+        ta, pa, _, tb, pb, _ = neq.inner
+        tu, tv = neq.knots
+        p, q = neq.degrees
+        cnt = neq.cnt
         empty = {"u": [], "v": []}
         ca_cnt = cnt.sum(axis=1)
         cb_cnt = cnt.sum(axis=0)
         ea = [int(i) for i in np.flatnonzero(ca_cnt == 0) if ta[i + pa + 1] > ta[i + pa]]
         eb = [int(i) for i in np.flatnonzero(cb_cnt == 0) if tb[i + pb + 1] > tb[i + pb]]
-        empty["v" if swapped else "u"] = ea
-        empty["u" if swapped else "v"] = eb
+        empty["v" if neq.swapped else "u"] = ea
+        empty["u" if neq.swapped else "v"] = eb
         reasons = []
         for d in ("u", "v"):
             if empty[d]:
@@ -459,55 +513,65 @@ class LeastSquaresProblem:
                 spans = ", ".join(f"{i} [{t[i + pd]:.6g}, {t[i + pd + 1]:.6g})" for i in empty[d][:5])
                 more = f" and {len(empty[d]) - 5} more" if len(empty[d]) > 5 else ""
                 reasons.append(f"knot span(s) in {d} hold no parameters: {spans}{more}")
-        diag = band[:, 0].copy()
-        c, info = lapack.dpbtrf(band.T, lower=1, overwrite_ab=1)
-        if info != 0:
-            reasons.append(f"G + λE is singular: the Cholesky factorisation failed at pivot {info - 1} "
-                           f"of {ncp} (too many control points for the data; fewer knots or smoothing > 0)")
-            return self._failed(tu, tv, p, q, W if rational else None, lam, empty, "; ".join(reasons), t0)
-        piv = c[0] * c[0] / np.where(diag > 0, diag, 1.0)
-        min_piv = float(piv.min())
-        if min_piv < pivot_tol:
-            reasons.append(f"G + λE is numerically rank deficient: smallest pivot ratio {min_piv:.3g} "
-                           f"< {pivot_tol:g} at unknown {int(piv.argmin())}")
-        X, info = lapack.dpbtrs(c, rhs, lower=1)
+        return empty, reasons
+
+    def diagnose(self, neq: "NormalEquations", X, lam, fac: "BandFactor", empty, reasons, *, residual="fast",
+                 t0=None, keep_factor=False) -> LSQSolution:
+        """Step 6: objectives of the solution ``X`` (Eq. 20, 21, 34, 46) and the result.
+
+        ``f = bᵀb − Xᵀ Dᵀb`` (Eq. 20 at the optimum, ``residual="fast"``) or the residual at
+        every point (``"exact"``); J = Σ Xᵀ E X; f̃ and Φ by :func:`merit_tilde` and
+        :func:`merit_phi`.  A negative or NaN f̃ (rounding in a near-singular system) is
+        flagged infeasible with f̃ = inf.
+
+        Parameters
+        ----------
+        neq : NormalEquations of the solve (λE already added)
+        X : (nu * nv, 3) solution in the band's control-point order (centred coordinates)
+        lam : float
+        fac : BandFactor
+        empty, reasons : from :meth:`empty_spans_of` (+ the factorisation's note)
+        """
+        t0 = time.perf_counter() if t0 is None else t0
+        na, nb = neq.shape
+        ta, pa, taba, tb, pb, tabb = neq.inner
+        a, b, xyz = neq.sorted_points
+        rational = neq.eband is not None
         if rational:
-            energy = _band_quadratic(eband, X)
+            energy = _band_quadratic(neq.eband, X)
         else:
-            energy = K.energy_quadratic(ga, gb, X.reshape(na, nb, 3))
+            energy = K.energy_quadratic(neq.ga, neq.gb, X.reshape(na, nb, 3))
         if residual == "exact":
-            cp = X.reshape(na, nb, 3)
-            Pw = _homog(cp, Wi if rational else None)
+            Pw = _homog(X.reshape(na, nb, 3), neq.weights)
             res = np.empty((len(a), 3))
             K.point_residuals(a, b, xyz, ta, pa, taba, tb, pb, tabb, Pw, res)
             data = float(np.einsum("ij,ij->", res, res))
             fval = data + lam * energy
-        elif residual == "fast":
-            fval = self._bb - float(np.einsum("ij,ij->", X, rhs))
-            data = max(fval - lam * energy, 0.0)
         else:
-            raise InputError(f"residual must be 'fast' or 'exact', got {residual!r}")
+            fval = self._bb - float(np.einsum("ij,ij->", X, neq.rhs))
+            data = max(fval - lam * energy, 0.0)
         cp = X.reshape(na, nb, 3)
-        if swapped:
+        W = neq.weights
+        if neq.swapped:
             cp = cp.transpose(1, 0, 2)
+            W = None if W is None else W.T
         cp = cp + self.center
-        ft = data / (self.l_max * self.l_max) + lam * energy * self.k_max
+        ft = merit_tilde(data, energy, lam, self.l_max, self.k_max)
         if not ft >= 0.0:  # negative or NaN: only rounding in a near-singular system produces that
             reasons.append(f"the objective is not a number >= 0 (f̃ = {ft:.3g}, thin-plate energy {energy:.3g}): "
                            "G + λE is too ill-conditioned for these knots")
             ft = float("inf")
-        r1 = tu.shape[0] - 2 * (p + 1)
-        r2 = tv.shape[0] - 2 * (q + 1)
-        e = r1 + r2
-        ph = ft ** (1.0 / e) if e > 0 else ft
+        tu, tv = neq.knots
+        p, q = neq.degrees
+        ph = merit_phi(ft, tu.shape[0] - 2 * (p + 1), tv.shape[0] - 2 * (q + 1))
         tu.setflags(write=False)
         tv.setflags(write=False)
         return LSQSolution(
-            control_points=cp, weights=(W.copy() if rational else None), knots=(tu, tv), degrees=(p, q),
+            control_points=cp, weights=(None if W is None else np.array(W)), knots=(tu, tv), degrees=(p, q),
             lam=lam, f=fval, data_term=data, energy=energy, f_tilde=ft, phi=ph,
             f_av=_f_av(ft, self.n_points), ok=not reasons, reason="; ".join(reasons), empty_spans=empty,
-            min_pivot=min_piv, n_points=self.n_points, seconds=time.perf_counter() - t0,
-            _factor=(c, swapped) if keep_factor else None)
+            min_pivot=fac.min_pivot, n_points=self.n_points, seconds=time.perf_counter() - t0,
+            _factor=(fac.factor, neq.swapped) if keep_factor else None)
 
     def _failed(self, tu, tv, p, q, W, lam, empty, reason, t0):
         nu = tu.shape[0] - p - 1
@@ -518,6 +582,159 @@ class LeastSquaresProblem:
             lam=lam, f=inf, data_term=inf, energy=inf, f_tilde=inf, phi=inf, f_av=inf, ok=False,
             reason=reason, empty_spans=empty, min_pivot=0.0, n_points=self.n_points,
             seconds=time.perf_counter() - t0, _factor=None)
+
+
+@dataclass(eq=False, repr=False)
+class NormalEquations:
+    """The assembled system of one solve (:meth:`LeastSquaresProblem.assemble`).
+
+    Attributes
+    ----------
+    band : (nu * nv, kd + 1) array, ``G`` (then ``G + λE``) in LAPACK's lower band layout
+        ``band[i, d] = H[i + d, i]``, control points in the oriented order
+    rhs : (nu * nv, 3) array, ``Dᵀ b`` of the centred points
+    cnt : (n_spans_a, n_spans_b) int array, points per knot-span cell
+    ga, gb : (3, n, p + 1) arrays, 1-D Gram factors of E (B-spline), else None
+    eband : (nu * nv, kd + 1) array, E in band form (NURBS), else None
+    weights : (na, nb) array in the oriented order (NURBS), else None
+    swapped : bool, v is the outer index (u inner)
+    knots, degrees : the solve's (tu, tv) and (p, q)
+    inner : (ta, pa, span table a, tb, pb, span table b), oriented
+    shape : (na, nb), oriented control-net shape
+    sorted_points : (a, b, xyz) the points' oriented parameters and centred coordinates
+    """
+
+    band: np.ndarray
+    rhs: np.ndarray
+    cnt: np.ndarray
+    ga: np.ndarray | None
+    gb: np.ndarray | None
+    eband: np.ndarray | None
+    weights: np.ndarray | None
+    swapped: bool
+    knots: tuple
+    degrees: tuple
+    inner: tuple
+    shape: tuple
+    sorted_points: tuple
+
+    def frobenius2(self):
+        """``(‖G‖_F², ‖E‖_F²)`` for λ of Eq. 30 (E's from its 1-D factors for a B-spline)."""
+        g2 = K.band_frobenius2(self.band)
+        e2 = K.band_frobenius2(self.eband) if self.eband is not None else K.energy_frobenius2(self.ga, self.gb)
+        return g2, e2
+
+    def add_smoothing(self, lam):
+        """Step 3: ``band += λ E`` (Eq. 27; nothing for λ = 0)."""
+        if lam > 0:
+            if self.eband is not None:
+                self.band += lam * self.eband
+            else:
+                na, nb = self.shape
+                K.add_scaled_energy(self.band, self.ga, self.gb, self.inner[1], self.inner[4], na, nb, lam)
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class BandFactor:
+    """Banded Cholesky factor with its rank check (:func:`factor_banded`).
+
+    Attributes
+    ----------
+    factor : (kd + 1, n) array in LAPACK's lower layout, or None (factorisation failed)
+    min_pivot : float, ``min L_ii² / A_ii`` (0 when failed)
+    argmin : int, the unknown of the smallest pivot ratio (or of the failure)
+    reason : str, empty when the factor exists and every pivot ratio is >= the tolerance
+    """
+
+    factor: np.ndarray | None
+    min_pivot: float
+    argmin: int
+    reason: str
+
+
+def smoothing_weight(rule, g2, e2) -> float:
+    """Step 2: the smoothing weight λ of Eq. 27.
+
+    Parameters
+    ----------
+    rule : "paper" (Eq. 30: ``λ = ‖G‖_F / ‖E‖_F``, 0 when E = 0) or a number >= 0 (returned)
+    g2, e2 : float, ``‖G‖_F²`` and ``‖E‖_F²``
+    """
+    if isinstance(rule, str):
+        return float(np.sqrt(g2 / e2)) if e2 > 0 else 0.0
+    return float(rule)
+
+
+def factor_banded(band, pivot_tol=1e-10, *, overwrite=True) -> BandFactor:
+    """Step 5a: banded Cholesky of ``G + λE`` (LAPACK ``dpbtrf``) and the rank check of Eq. 35.
+
+    Parameters
+    ----------
+    band : (n, kd + 1) array, lower band ``band[i, d] = H[i + d, i]`` (C order; ``band.T`` is
+        LAPACK's layout, so no copy is made); overwritten with the factor when ``overwrite``
+    pivot_tol : float, pivot ratios ``L_ii² / H_ii`` below this are reported in ``reason``
+
+    Returns
+    -------
+    BandFactor
+    """
+    diag = band[:, 0].copy()
+    n = band.shape[0]
+    c, info = lapack.dpbtrf(band.T, lower=1, overwrite_ab=1 if overwrite else 0)
+    if info != 0:
+        return BandFactor(None, 0.0, int(info - 1),
+                          f"G + λE is singular: the Cholesky factorisation failed at pivot {info - 1} "
+                          f"of {n} (too many control points for the data; fewer knots or smoothing > 0)")
+    piv = c[0] * c[0] / np.where(diag > 0, diag, 1.0)
+    i = int(piv.argmin())
+    min_piv = float(piv[i])
+    reason = ""
+    if min_piv < pivot_tol:
+        reason = (f"G + λE is numerically rank deficient: smallest pivot ratio {min_piv:.3g} "
+                  f"< {pivot_tol:g} at unknown {i}")
+    return BandFactor(c, min_piv, i, reason)
+
+
+def solve_banded(factor, rhs) -> np.ndarray:
+    """Step 5b: ``X`` of ``(G + λE) X = rhs`` from :func:`factor_banded`'s factor (``dpbtrs``).
+
+    Parameters
+    ----------
+    factor : (kd + 1, n) lower band factor
+    rhs : (n,) or (n, k) array
+
+    Returns
+    -------
+    array of the shape of ``rhs``
+    """
+    X, _ = lapack.dpbtrs(factor, rhs, lower=1)
+    return X
+
+
+def merit_tilde(data, energy, lam, l_max, k_max) -> float:
+    """f̃ of Eq. 34: ``data / L_max² + λ J K_max`` (data = Σ residual², J = Σ Xᵀ E X)."""
+    return data / (l_max * l_max) + lam * energy * k_max
+
+
+def merit_phi(f_tilde, r1, r2) -> float:
+    """Φ of Eq. 34: ``f̃^(1 / (r1 + r2))`` (f̃ itself without interior knots)."""
+    e = r1 + r2
+    return f_tilde ** (1.0 / e) if e > 0 else f_tilde
+
+
+def _check_weights(weights, shape, check):
+    """The weights as an array, or None for a B-spline (None or all ones)."""
+    if weights is None:
+        return None
+    W = np.asarray(weights, dtype=np.float64)
+    if W.shape != tuple(shape):
+        raise InputError(f"weights must have shape ({shape[0]}, {shape[1]}) (the control net), got {W.shape}",
+                         parameter="weights")
+    if check and (not np.all(np.isfinite(W)) or W.min() <= 0):
+        raise InputError("weights must be finite and positive", parameter="weights")
+    if np.all(W == 1.0):
+        return None
+    return W
 
 
 # ---------------------------------------------------------------------- helpers

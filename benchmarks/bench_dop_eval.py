@@ -16,6 +16,9 @@ import numpy as np
 from nurbsfit.fit.lsq import LeastSquaresProblem
 from nurbsfit.fit.refine import model_for
 from nurbsfit.mesh import read_mesh
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+from _oracles import weights_numpy  # noqa: E402  (the plain-numpy reference is a test oracle)
 from nurbsfit.param import parametrize
 
 DATA = Path(os.environ.get("NURBSFIT_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"))
@@ -44,7 +47,7 @@ def main():
             new = m.weights(iu, iv, w)
             tn.append(time.perf_counter() - t)
             t = time.perf_counter()
-            ref = m._weights_numpy(iu, iv, w)
+            ref = weights_numpy(m, iu, iv, w)
             tr.append(time.perf_counter() - t)
         df = abs(new.f_tilde - ref.f_tilde) / abs(ref.f_tilde)
         dg = np.abs(new.grad - ref.grad).max() / np.abs(ref.grad).max()

@@ -1,11 +1,12 @@
 """DOP-II numba path (nurbsfit.fit._gradients_kernels via SurfaceModel.weights) against the
-plain numpy reference SurfaceModel._weights_numpy (oracle), to rounding (1e-12 relative)."""
+plain numpy reference tests/_oracles.weights_numpy (oracle), to rounding (1e-12 relative)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
+from _oracles import dg_pattern, weights_numpy
 from nurbsfit.fit._gradients import SurfaceModel
 from nurbsfit.fit.lsq import LeastSquaresProblem
 
@@ -31,12 +32,12 @@ def test_kernel_path_matches_numpy_reference(degrees, smoothing):
     prob = LeastSquaresProblem(P, uv)
     m = SurfaceModel(P, uv, degrees, L_max=prob.l_max, K_max=prob.k_max, smoothing=smoothing)
     new = m.weights(iu, iv, w, grad=True)
-    ref = m._weights_numpy(iu, iv, w, grad=True)
+    ref = weights_numpy(m, iu, iv, w, grad=True)
     assert new.ok and ref.ok
     # The reference's own rounding sensitivity: weights moved by ~1e-16 relative (the (6, 4) case
     # with few knots is ill-conditioned: f̃ moves by ~6e-13 for that).  Tolerance 1e-12 unless the
     # problem itself is noisier than that.
-    ref_p = m._weights_numpy(iu, iv, w * (1 + 1e-16 * np.random.default_rng(0).standard_normal(w.shape)))
+    ref_p = weights_numpy(m, iu, iv, w * (1 + 1e-16 * np.random.default_rng(0).standard_normal(w.shape)))
     tol = max(1e-12, 20 * abs(ref_p.f_tilde - ref.f_tilde) / abs(ref.f_tilde), 20 * _rel(ref_p.grad, ref.grad))
     assert abs(new.f_tilde - ref.f_tilde) <= tol * abs(ref.f_tilde)
     assert abs(new.lam - ref.lam) <= tol * abs(ref.lam)
@@ -58,7 +59,7 @@ def test_kernel_path_many_elements_matches_reference(monkeypatch):
     m = SurfaceModel(P, uv, degrees, L_max=prob.l_max, K_max=prob.k_max)
     assert (iu.size + 1) * (iv.size + 1) > 3 * SurfaceModel._KCHUNK
     new = m.weights(iu, iv, w)
-    ref = m._weights_numpy(iu, iv, w)
+    ref = weights_numpy(m, iu, iv, w)
     assert abs(new.f_tilde - ref.f_tilde) <= 1e-12 * abs(ref.f_tilde)
     assert _rel(new.grad, ref.grad) <= 1e-12
 
@@ -72,7 +73,7 @@ def test_kernel_path_infeasible_like_reference():
     m = SurfaceModel(P, uv, degrees, L_max=1.0, K_max=1.0)
     iu, iv = np.array([0.41, 0.44]), np.array([0.5])
     w = np.ones((iu.size + 3, iv.size + 3))
-    new, ref = m.weights(iu, iv, w), m._weights_numpy(iu, iv, w)
+    new, ref = m.weights(iu, iv, w), weights_numpy(m, iu, iv, w)
     assert not new.ok and not ref.ok and new.reason == ref.reason and np.isinf(new.f_tilde)
 
 
@@ -106,7 +107,7 @@ def test_band_kernels_equal_dense_numpy():
     assert band_frobenius2(Gb) == pytest.approx(float(np.sum(Gd * Gd)), rel=1e-13)
     X = rng.random((n, 3))
     np.testing.assert_allclose(gk.band_symm(Gb, X), Gd @ X, rtol=1e-12, atol=1e-12)
-    np.testing.assert_allclose(gk.dg_pattern_band(Gb, cols, vals), SurfaceModel._dg_pattern(Gd, cols, vals),
+    np.testing.assert_allclose(gk.dg_pattern_band(Gb, cols, vals), dg_pattern(Gd, cols, vals),
                                rtol=1e-12)
     # element blocks: scatter (symmetric blocks) and gather
     w = 1.0 + rng.random(n)

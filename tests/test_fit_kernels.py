@@ -7,6 +7,7 @@ import pytest
 from scipy.interpolate import BSpline
 
 from nurbsfit.fit import _kernels as K
+from _oracles import assemble_band_moments, energy_frobenius2
 from nurbsfit.fit.lsq import _NODES, _TMATS, _band_to_dense, gram_matrices
 from nurbsfit.spline import NurbsSurface, find_spans
 
@@ -117,8 +118,8 @@ def test_moment_assembly_equals_dense_normal_equations(pa, pb):
     band = np.zeros((na * nb, kd + 1))
     H = np.zeros((na, pa + 1, nb - pb, 2 * pb + 1))
     used = np.zeros((na, pa + 1, nb - pb), np.bool_)
-    K.assemble_band_moments(mu, cnt, K.product_coefficients(ca), K.product_coefficients(cb), pa, pb, na, nb, band,
-                            H, used)
+    assemble_band_moments(mu, cnt, K.product_coefficients(ca), K.product_coefficients(cb), pa, pb, na, nb, band,
+                          H, used)
     rhs = np.zeros((na * nb, 3))
     K.assemble_rhs_moments(mx, cnt, ca, cb, pa, pb, na, nb, rhs)
     D = (_scipy_basis(ta, pa, a)[:, :, None] * _scipy_basis(tb, pb, b)[:, None, :]).reshape(len(a), -1)
@@ -151,9 +152,8 @@ def test_energy_band_and_quadratic_match_kronecker_products():
     X = np.random.default_rng(0).normal(size=(na, nb, 3))
     Xf = X.reshape(-1, 3)
     assert K.energy_quadratic(ga, gb, X) == pytest.approx(float(np.einsum("ij,ij->", Xf, E @ Xf)), rel=1e-11)
-    from nurbsfit.fit.lsq import _energy_frobenius2
-
-    assert _energy_frobenius2(ga, gb) == pytest.approx(float(np.sum(E * E)), rel=1e-12)
+    assert energy_frobenius2(ga, gb) == pytest.approx(K.energy_frobenius2(ga, gb), rel=1e-12)
+    assert energy_frobenius2(ga, gb) == pytest.approx(float(np.sum(E * E)), rel=1e-12)
 
 
 def test_rational_surface_evaluation_matches_spline_kernel():
@@ -223,8 +223,9 @@ def test_blas_band_assembly_equals_the_loop_kernel(pa, pb):
     kd = pa * nb + pb
     b1 = np.zeros((na * nb, kd + 1))
     b2 = np.zeros((na * nb, kd + 1))
-    _assemble_band(mu, cnt, cua, cub, pa, pb, na, nb, b1, blas=False)
-    _assemble_band(mu, cnt, cua, cub, pa, pb, na, nb, b2, blas=True)
+    assemble_band_moments(mu, cnt, cua, cub, pa, pb, na, nb, b1, np.zeros((na, pa + 1, nb - pb, 2 * pb + 1)),
+                          np.zeros((na, pa + 1, nb - pb), np.bool_))
+    _assemble_band(mu, cnt, cua, cub, pa, pb, na, nb, b2)
     D = (_scipy_basis(ta, pa, a)[:, :, None] * _scipy_basis(tb, pb, b)[:, None, :]).reshape(len(a), -1)
     G = D.T @ D
     np.testing.assert_allclose(_band_to_dense(b2), G, atol=1e-11 * np.abs(G).max())

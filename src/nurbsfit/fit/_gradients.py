@@ -42,8 +42,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg as sla
 import scipy.sparse as sp
+
+from .lsq import factor_banded, merit_tilde, smoothing_weight, solve_banded
 
 __all__ = ["basis_jet", "gram_1d", "SurfaceModel", "Evaluation", "clamped_knots", "empty_spans"]
 
@@ -246,21 +247,24 @@ class SurfaceModel:
         self.Q = np.ascontiguousarray(points, dtype=float)
         self.uv = np.ascontiguousarray(uv, dtype=float)
         self.p, self.q = int(degrees[0]), int(degrees[1])
-        self.a = 1.0 / float(L_max) ** 2
+        self.l_max = float(L_max)
+        self.a = 1.0 / self.l_max ** 2
         self.c = float(K_max)
         self.smoothing = smoothing
         self.gauss_extra = int(gauss_extra)
         self.pivot_tol = pivot_tol
 
     # ------------------------------------------------------------------ shared pieces
+    # The least-squares steps are those of :mod:`nurbsfit.fit.lsq` (λ: smoothing_weight,
+    # banded Cholesky + rank check: factor_banded / solve_banded, f̃: merit_tilde); the model
+    # assembles D explicitly (the adjoints need it) and adds only the gradient code.
     def _lam(self, G2, E2):
-        if isinstance(self.smoothing, str):
-            return float(np.sqrt(G2 / E2)) if E2 > 0 else 0.0
-        return float(self.smoothing)
+        """λ (Eq. 30 for ``"paper"``, else the fixed value) from ‖G‖_F², ‖E‖_F²."""
+        return smoothing_weight(self.smoothing, G2, E2)
 
     @staticmethod
     def _cho_solve(cf, b):
-        return sla.cho_solve_banded((cf, True), b, check_finite=False)
+        return solve_banded(cf, b)
 
     def _fit_at(self, cf, D, DtQ, apply_E, lam):
         """Control points X of Eq. 27 from the factor of G + λE, and f̃ (Eq. 34) with its pieces.
@@ -272,7 +276,7 @@ class SurfaceModel:
         EX = apply_E(X)
         res2 = float(np.sum(r * r))
         J = float(np.sum(X * EX))
-        return X, r, EX, res2, J, self.a * res2 + self.c * lam * J, res2 + lam * J
+        return X, r, EX, res2, J, merit_tilde(res2, J, lam, self.l_max, self.c), res2 + lam * J
 
     def _adjoint(self, cf, D, r, EX, lam):
         """Y of the adjoint system ``(G + λE) Y = ∂f̃/∂X = 2a Dᵀr + 2cλ E X``."""
@@ -428,23 +432,6 @@ class SurfaceModel:
 
     # ------------------------------------------------------------------ weights (NURBS)
     # ------------------------------------------------------------------ weights (NURBS)
-    _OPS = (((2, 0), 1.0), ((1, 1), 2.0), ((0, 2), 1.0))
-    _DERIVS = ((0, 0), (1, 0), (0, 1), (2, 0), (1, 1), (0, 2))
-    _CHUNK = 2 ** 16  # entries of a (chunk, nq, L) work array
-
-    @staticmethod
-    def _quot(Nd, Wd):
-        """Derivatives of g = N/W up to second order (quotient rule; W broadcast against N)."""
-        iW = 1.0 / Wd[0, 0]
-        wu, wv = Wd[1, 0] * iW, Wd[0, 1] * iW
-        g = {(0, 0): Nd[0, 0] * iW}
-        g[1, 0] = Nd[1, 0] * iW - g[0, 0] * wu
-        g[0, 1] = Nd[0, 1] * iW - g[0, 0] * wv
-        g[2, 0] = Nd[2, 0] * iW - 2 * g[1, 0] * wu - g[0, 0] * (Wd[2, 0] * iW)
-        g[0, 2] = Nd[0, 2] * iW - 2 * g[0, 1] * wv - g[0, 0] * (Wd[0, 2] * iW)
-        g[1, 1] = Nd[1, 1] * iW - g[1, 0] * wv - g[0, 1] * wu - g[0, 0] * (Wd[1, 1] * iW)
-        return g
-
     def _elements(self, tu, tv, nu, nv):
         """Gauss points per element (element-major): 1-D jets per span and element index arrays."""
         p, q = self.p, self.q
@@ -471,52 +458,17 @@ class SurfaceModel:
         om = (hu[eu] * hv[ev])[:, None] * (wu[:, None] * wv[None, :]).ravel()[None, :]  # (n_el, nq)
         return bu, bv, eu, ev, cols, om
 
-    def _element_chunk(self, bu, bv, eu, ev, cols, w, sl):
-        """Rational basis pieces on the elements ``sl``: Nd (C, nq, L), wl (C, L), Wd (C, nq, 1), g."""
-        p, q = self.p, self.q
-        C = eu[sl].size
-        Nd, Wd = {}, {}
-        wl = w.reshape(-1)[cols[sl]]
-        for a, b in self._DERIVS:
-            A = bu[eu[sl]][:, :, None, :, None, a] * bv[ev[sl]][:, None, :, None, :, b]  # (C, gu, gv, p+1, q+1)
-            Nd[a, b] = A.reshape(C, -1, (p + 1) * (q + 1))
-            Wd[a, b] = np.matmul(Nd[a, b], wl[:, :, None])
-        return Nd, wl, Wd, self._quot(Nd, Wd)
-
-    @classmethod
-    def _dg_pattern(cls, Gd, cols, Rl):
-        """(D G) on D's pattern: ``M[k, a] = Σ_{c ∈ supp k} G[cols[k,a], cols[k,c]] R[k, c]`` (chunked)."""
-        N, L = cols.shape
-        M = np.empty((N, L))
-        step = max(1, cls._CHUNK // (L * L))
-        for i in range(0, N, step):
-            c_ = cols[i:i + step]
-            M[i:i + step] = np.einsum("kac,kc->ka", Gd[c_[:, :, None], c_[:, None, :]], Rl[i:i + step])
-        return M
-
-    @staticmethod
-    def _band_from_dense(Hd, kd):
-        """Row-major band ``B[i, d] = H[i, i + d]`` (n, kd+1) of a dense symmetric H."""
-        n = Hd.shape[0]
-        B = np.zeros((n, kd + 1))
-        for k in range(min(kd, n - 1) + 1):
-            B[:n - k, k] = np.diagonal(Hd, k)
-        return B
-
     def _solve_rowband(self, Hb):
         """Cholesky of H from its row-major band ``Hb[i, d] = H[i, i + d]``; (factor, "") or (None, reason).
 
-        The factor is in LAPACK's lower layout (``Hb.T`` is that layout, no copy), for
-        :meth:`_cho_solve`.
+        ``Hb`` is also H's lower band ``H[i + d, i]`` (H symmetric), the layout of
+        :func:`nurbsfit.fit.lsq.factor_banded`, which factors it in place; a pivot ratio
+        below ``pivot_tol`` fails the rank check (Eq. 35).
         """
-        try:
-            cf = sla.cholesky_banded(Hb.T, lower=True, check_finite=False)
-        except np.linalg.LinAlgError:
-            return None, "the matrix G + λE is not positive definite (rank condition Eq. 35 fails)"
-        ratio = cf[0] ** 2 / np.maximum(Hb[:, 0], 1e-300)
-        if ratio.min() < self.pivot_tol:
-            return None, f"tiny pivot ratio {ratio.min():.2e} in the Cholesky factor of G + λE (Eq. 35)"
-        return cf, ""
+        fac = factor_banded(Hb, self.pivot_tol)
+        if fac.factor is None or fac.reason:
+            return None, f"{fac.reason} (rank condition Eq. 35)"
+        return fac.factor, ""
 
     _KCHUNK = 32  # elements per block of the numba path
 
@@ -527,7 +479,7 @@ class SurfaceModel:
         direction) into a dense matrix; the gradient's E terms use the element blocks of E.
         The per-Gauss-point work runs in the numba kernels of
         :mod:`nurbsfit.fit._gradients_kernels`, the dense element products ``E_el = Σ ω c RᵀR``
-        and ``∂R · E_el`` in batched BLAS; :meth:`_weights_numpy` is the plain numpy reference.
+        and ``∂R · E_el`` in batched BLAS (a plain numpy oracle is in the tests).
         """
         from . import _gradients_kernels as gk
         from ._kernels import band_frobenius2
@@ -625,120 +577,6 @@ class SurfaceModel:
             M = gk.dg_pattern_band(Gb, cols, Rl)
             dG2 = np.zeros(n)
             gk.pattern_weight_contract(cols, gb, Rl, M, 4.0, dG2)
-            dl = lam * 0.5 * (dG2 / G2 - dE2 / E2)
-            gw += dl * coef
-        return Evaluation(ft, gw.reshape(nu, nv), True, "", X.reshape(nu, nv, 3), lam, f, res2, J)
-
-    def _weights_numpy(self, interior_u, interior_v, w, *, grad=True) -> Evaluation:
-        """Plain numpy reference of :meth:`weights` (same results to rounding; slower)."""
-        p, q = self.p, self.q
-        tu, tv = clamped_knots(p, interior_u), clamped_knots(q, interior_v)
-        nu, nv = len(tu) - p - 1, len(tv) - q - 1
-        n = nu * nv
-        w = np.asarray(w, dtype=float).reshape(nu, nv)
-        eu_, ev_ = empty_spans(tu, p, self.uv[:, 0]), empty_spans(tv, q, self.uv[:, 1])
-        if eu_.size or ev_.size:
-            return Evaluation(np.inf, None, False, f"knot spans with no parameters: u {eu_.tolist()}, v {ev_.tolist()} (Eq. 35)",
-                              None, np.nan, np.nan, np.nan, np.nan)
-        su, bu0, _ = basis_jet(tu, p, self.uv[:, 0], 0, tangents=False)
-        sv, bv0, _ = basis_jet(tv, q, self.uv[:, 1], 0, tangents=False)
-        D, cols, Nb, W = self._design(su, bu0[:, :, 0], sv, bv0[:, :, 0], nu, nv, w)
-        N, L = cols.shape
-        Gd = (D.T @ D).toarray()
-        bu, bv, eu, ev, ecols, om = self._elements(tu, tv, nu, nv)
-        nel, nq = om.shape
-        step = max(1, self._CHUNK // (nq * L))
-        chunks = [slice(i, min(i + step, nel)) for i in range(0, nel, step)]
-        Ed = np.zeros(n * n)
-        flat_idx = (ecols[:, :, None] * n + ecols[:, None, :]).reshape(nel, -1)
-        for sl in chunks:
-            _, wl, _, g = self._element_chunk(bu, bv, eu, ev, ecols, w, sl)
-            Eel = 0.0
-            for ab, cc in self._OPS:
-                LR = g[ab] * wl[:, None, :]
-                Eel = Eel + cc * np.matmul((LR * om[sl][:, :, None]).transpose(0, 2, 1), LR)
-            Ed += np.bincount(flat_idx[sl].ravel(), weights=Eel.ravel(), minlength=n * n)
-        Ed = Ed.reshape(n, n)
-        G2 = float(np.sum(Gd * Gd))
-        E2 = float(np.sum(Ed * Ed))
-        lam = self._lam(G2, E2)
-        DtQ = D.T @ self.Q
-        kd = p * nv + q
-        cf, reason = self._solve_rowband(self._band_from_dense(Gd + lam * Ed, kd))
-        if cf is None:
-            return Evaluation(np.inf, None, False, reason, None, lam, np.nan, np.nan, np.nan)
-        X, r, EX, res2, J, ft, f = self._fit_at(cf, D, DtQ, lambda X_: Ed @ X_, lam)
-        if not grad:
-            return Evaluation(ft, None, True, "", X.reshape(nu, nv, 3), lam, f, res2, J)
-        Y = self._adjoint(cf, D, r, EX, lam)
-        DY = D @ Y
-        gb = Nb / W[:, None]  # (N, L) = N_b / W at the points
-        Rl = gb * w.reshape(-1)[cols]  # D's values on its pattern
-        cflat = cols.ravel()
-
-        def acc(idx, vals):
-            return np.bincount(idx.ravel(), weights=vals.ravel(), minlength=n)
-
-        def dD_pair(Z, Xp):
-            # Σ_k (N_b/W) Z_k · (Xp_b − (D Xp)_k)      (A.8 through g_b = N_b / W)
-            ZX = np.einsum("kc,klc->kl", Z, Xp[cols])
-            return acc(cflat, gb * (ZX - np.sum(ZX * Rl, axis=1)[:, None]))
-
-        gw = dD_pair(2 * self.a * r - DY, X) + dD_pair(-r, Y)
-        lam_var = isinstance(self.smoothing, str) and lam > 0
-        if lam_var:
-            YEX = float(np.sum(Y * EX))
-            coef = self.c * J - YEX
-            # <G, dG> = 2 <DG, dD>; (DG)_{k,a} = Σ_{c ∈ supp k} G_{a c} R_{k c} on D's pattern
-            M = self._dg_pattern(Gd, cols, Rl)
-            dG2 = acc(cflat, 4.0 * gb * (M - np.sum(Rl * M, axis=1)[:, None]))
-            dE2 = np.zeros(n)
-
-        def surf(Nd, wl, Wd, A_loc):
-            # rational surface with control values A_loc (C, L, m) or per point (C, nq, L, m)
-            if A_loc.ndim == 3:
-                Aw = A_loc * wl[:, :, None]
-                Ad = {ab: np.matmul(Nd[ab], Aw) for ab in Nd}
-            else:
-                Aw = A_loc[..., 0] * wl[:, None, :]
-                Ad = {ab: np.sum(Nd[ab] * Aw, axis=-1)[..., None] for ab in Nd}
-            return self._quot(Ad, Wd)
-
-        def dLS_dot(g, AT, S, ab, T):
-            # (∂/∂w_b of L S_A)·T at the Gauss points (C, nq, L), L = ∂^ab (A.11–A.13 via g_b = N_b/W);
-            # AT = A_b·T (C, nq, L)
-            sd = {k: np.sum(S[k] * T, axis=-1)[:, :, None] for k in S}
-            if ab == (2, 0):
-                return g[2, 0] * (AT - sd[0, 0]) - 2 * g[1, 0] * sd[1, 0] - g[0, 0] * sd[2, 0]
-            if ab == (0, 2):
-                return g[0, 2] * (AT - sd[0, 0]) - 2 * g[0, 1] * sd[0, 1] - g[0, 0] * sd[0, 2]
-            return g[1, 1] * (AT - sd[0, 0]) - g[1, 0] * sd[0, 1] - g[0, 1] * sd[1, 0] - g[0, 0] * sd[1, 1]
-
-        X3, Y3 = X, Y
-        for sl in chunks:
-            Nd, wl, Wd, g = self._element_chunk(bu, bv, eu, ev, ecols, w, sl)
-            c_ = ecols[sl]
-            XL, YL = X3[c_], Y3[c_]
-            SX, SY = surf(Nd, wl, Wd, XL), surf(Nd, wl, Wd, YL)
-            qv = 0.0
-            # cλ d<X, E X> − λ d<Y, E X> = Σ_L c_L Σ_q ω_q [dLS_X·(2cλ S_X − λ S_Y) − λ dLS_Y·S_X]
-            for ab, cc in self._OPS:
-                T1 = 2 * self.c * lam * SX[ab] - lam * SY[ab]
-                v = (dLS_dot(g, np.matmul(T1, XL.transpose(0, 2, 1)), SX, ab, T1)
-                     - lam * dLS_dot(g, np.matmul(SX[ab], YL.transpose(0, 2, 1)), SY, ab, SX[ab]))
-                qv = qv + cc * v
-            gw += acc(c_, np.matmul(om[sl][:, None, :], qv)[:, 0, :])
-            if lam_var:
-                # <E, dE> = 2 Σ_L c_L Σ_q ω_q Σ_a ∂_b(L R_a) (E L R_q)_a, E L R_q from the element block of E
-                Eb = Ed[c_[:, :, None], c_[:, None, :]]  # (C, L, L)
-                qv = 0.0
-                for ab, cc in self._OPS:
-                    LR = g[ab] * wl[:, None, :]
-                    V = np.matmul(LR, Eb)  # (C, nq, L); Eb symmetric
-                    SV = surf(Nd, wl, Wd, V[..., None])
-                    qv = qv + 4.0 * cc * dLS_dot(g, V, SV, ab, np.ones(V.shape[:2] + (1,)))
-                dE2 += acc(c_, np.matmul(om[sl][:, None, :], qv)[:, 0, :])
-        if lam_var:
             dl = lam * 0.5 * (dG2 / G2 - dE2 / E2)
             gw += dl * coef
         return Evaluation(ft, gw.reshape(nu, nv), True, "", X.reshape(nu, nv, 3), lam, f, res2, J)

@@ -2,7 +2,7 @@
 
 Pure numba (no LAPACK inside), ``cache=True``, no validation: the caller
 (:meth:`nurbsfit.fit._gradients.SurfaceModel.weights`) prepares consistent arrays.  The
-plain numpy reference is ``SurfaceModel._weights_numpy``; ``tests/test_fit_gradients_kernels.py``
+plain numpy reference is ``tests/_oracles.weights_numpy``; ``tests/test_fit_gradients_kernels.py``
 compares both.
 
 Conventions
@@ -11,7 +11,7 @@ Conventions
   ``ku * gv + kv`` (tensor grid of ``gu x gv`` Gauss–Legendre points).
 * Local basis index ``l = i * (q + 1) + j`` (``i`` along u, ``j`` along v), global column
   ``cols[e, l]``.
-* Derivative slots ``d`` of the rational pieces follow ``SurfaceModel._DERIVS``:
+* Derivative slots ``d`` of the rational pieces follow ``(0, 0), (1, 0), (0, 1), (2, 0), (1, 1), (0, 2)``:
   ``(0,0), (1,0), (0,1), (2,0), (1,1), (0,2)``; the thin-plate operators of E (Eq. 22)
   are slots 3, 4, 5 with factors 1, 2, 1.
 * ``g[e, d, k, l] = ∂^d (N_l / W)`` at Gauss point ``k`` (quotient rule, A.8–A.10),

@@ -2,7 +2,7 @@
 
 Pure numba (no LAPACK inside), ``cache=True``, free of validation: the callers in
 :mod:`nurbsfit.fit.lsq` check the inputs.  Every kernel has a plain numpy/scipy
-reference in ``tests/test_fit_kernels.py``.
+reference in ``tests/test_fit_kernels.py`` (loop twins of the BLAS paths in ``tests/_oracles.py``).
 
 Conventions
 -----------
@@ -28,7 +28,7 @@ from ..spline._kernels import ders_basis_funs_w  # noqa: F401  (The NURBS Book A
 
 __all__ = [
     "span_table", "find_span", "basis_funs", "ders_basis_funs", "chebyshev_coefficients",
-    "product_coefficients", "gram_matrices", "accumulate_moments", "assemble_band_moments",
+    "product_coefficients", "gram_matrices", "accumulate_moments",
     "assemble_rhs_moments", "scatter_first_contraction", "scatter_band", "add_scaled_energy", "energy_quadratic", "band_frobenius2",
     "assemble_rational", "assemble_rational_energy", "evaluate_surface_ders",
     "project_points", "basis_pass", "point_residuals",
@@ -283,65 +283,13 @@ def accumulate_moments(a, b, xyz, ta, pa, taba, mida, iha, tb, pb, tabb, midb, i
         cnt[i, j] += 1
 
 
-@njit(cache=True, fastmath={"reassoc", "contract"})
-def assemble_band_moments(mu, cnt, cua, cub, pa, pb, na, nb, band, H, used):
-    """G = DᵀD (paper 1 Eq. 29) in lower band form from the cell moments.
-
-    ``G[(ia,ib),(ja,jb)] = sum_cells sum_{m,l} Cua[i,a,a',m] Cub[j,b,b',l] mu[i,j,m,l]``;
-    the first-direction contraction is summed over cells first (array ``H``), then
-    contracted with the second direction's product coefficients.
-
-    ``cua`` : (nsa, pa+1, pa+1, 2pa+1) product coefficients; ``band`` (na*nb, kd+1)
-    zeroed on entry, ``kd = pa*nb + pb``; linear index ``ia*nb + ib``.  Work arrays
-    (zeroed on entry): ``H`` (na, pa+1, nsb, 2pb+1), ``used`` (na, pa+1, nsb) bool.
-    """
-    nsa = mu.shape[0]
-    nsb = mu.shape[2]
-    ma = 2 * pa + 1
-    mb = 2 * pb + 1
-    acc = np.empty(mb)
-    for i in range(nsa):
-        for j in range(nsb):
-            if cnt[i, j] == 0:
-                continue
-            for aa in range(pa + 1):
-                for bb in range(aa, pa + 1):
-                    for l in range(mb):
-                        acc[l] = 0.0
-                    for m in range(ma):
-                        c = cua[i, aa, bb, m]
-                        for l in range(mb):
-                            acc[l] += c * mu[i, m, j, l]
-                    h = H[i + aa, bb - aa, j]
-                    for l in range(mb):
-                        h[l] += acc[l]
-                    used[i + aa, bb - aa, j] = True
-    for ia in range(na):
-        for du in range(pa + 1):
-            if ia + du >= na:
-                break
-            for j in range(nsb):
-                if not used[ia, du, j]:
-                    continue
-                h = H[ia, du, j]
-                for c in range(pb + 1):
-                    k1 = ia * nb + j + c
-                    d0 = c if du == 0 else 0
-                    for d in range(d0, pb + 1):
-                        cc = cub[j, c, d]
-                        v = 0.0
-                        for l in range(mb):
-                            v += h[l] * cc[l]
-                        band[k1, du * nb + d - c] += v
-
-
 @njit(cache=True)
 def scatter_first_contraction(T, pairs, nsb, mb, H):
     """H[i+a, b-a] += T[i, q] for the pairs q = (a, b), b >= a: the first-direction contraction summed over cells.
 
     ``T`` : (nsa, n_pairs, nsb*mb) = Cua[i, pairs] @ mu[i] per row of cells (a BLAS product);
     ``pairs`` : (n_pairs, 2) int64; ``H`` : (na, pa+1, nsb*mb).  Step 1 of
-    :func:`assemble_band_moments` in matrix form.
+    the loop assembly (``tests/_oracles.assemble_band_moments``) in matrix form.
     """
     nsa = T.shape[0]
     w = nsb * mb
@@ -360,7 +308,7 @@ def scatter_band(O, pa, pb, na, nb, band):
     """band[ia*nb + j + c, du*nb + d - c] += O[j, ia(pa+1)+du, c(pb+1)+d] (lower band of G).
 
     ``O`` : (nsb, na*(pa+1), (pb+1)²) = H_j @ Cub_jᵀ (a BLAS product).  Step 2 of
-    :func:`assemble_band_moments` in matrix form; loops ordered for locality in the band.
+    the loop assembly (``tests/_oracles.assemble_band_moments``) in matrix form; loops ordered for locality in the band.
     """
     nsb = O.shape[0]
     for ia in range(na):

@@ -815,10 +815,6 @@ def energy_matrix(knots, degrees, weights=None, *, gauss_extra=4):
     return sp.csr_array(_band_to_dense(eb))
 
 
-#: use the BLAS formulation of the band assembly from this many local basis functions on
-_BLAS_FROM = 0
-
-
 class _Workspace:
     """Reusable zeroed work arrays (growing flat buffers), so that repeated solves of
     different sizes do not pay page faults for fresh large allocations."""
@@ -840,23 +836,17 @@ class _Workspace:
         return a
 
 
-def _assemble_band(mu, cnt, cua, cub, pa, pb, na, nb, band, blas=None, work=None):
-    """G in band form from the cell moments (:func:`nurbsfit.fit._kernels.assemble_band_moments`).
+def _assemble_band(mu, cnt, cua, cub, pa, pb, na, nb, band, work=None):
+    """G in band form from the cell moments, the two contractions as batched matrix products.
 
-    With ``blas``, the two contractions run as batched matrix products: ``T_i = Cua_i @ mu_i``
-    per row of cells, summed over cells into ``H``, then ``O_j = H_j @ Cub_jᵀ`` per column
-    of cells, scattered into the band.
+    ``T_i = Cua_i @ mu_i`` per row of cells, summed over cells into ``H``, then
+    ``O_j = H_j @ Cub_jᵀ`` per column of cells, scattered into the band
+    (``G[(ia,ib),(ja,jb)] = Σ_cells Σ_{m,l} Cua[i,a,a',m] Cub[j,b,b',l] mu[i,j,m,l]``; the
+    loop version is the oracle ``tests/_oracles.assemble_band_moments``).
     """
     if work is None:
         work = _Workspace()
-    if blas is None:
-        blas = (pa + 1) * (pb + 1) >= _BLAS_FROM
     nsa, ma, nsb, mb = mu.shape
-    if not blas:
-        H = work.get("H", (na, pa + 1, nsb, mb))
-        used = work.get("used", (na, pa + 1, nsb), np.bool_)
-        K.assemble_band_moments(mu, cnt, cua, cub, pa, pb, na, nb, band, H, used)
-        return
     pairs = _PAIRS[pa]
     npr = pairs.shape[0]
     T = work.get("T", (nsa, npr, nsb * mb), zero=False)
@@ -872,21 +862,6 @@ def _assemble_band(mu, cnt, cua, cub, pa, pb, na, nb, band, blas=None, work=None
     O = work.get("O", (nsb, na * (pa + 1), (pb + 1) ** 2), zero=False)
     np.matmul(Hm, C, out=O)
     K.scatter_band(O, pa, pb, na, nb, band)
-
-
-def _energy_frobenius2(ga, gb):
-    """‖E‖_F² = Σ_{s,t} c_s c_t ⟨Ua_s, Ua_t⟩⟨Ub_s, Ub_t⟩ from the 1-D Gram factors (Eq. 30)."""
-    terms = ((2, 0, 1.0), (1, 1, 2.0), (0, 2, 1.0))
-
-    def inner(g, i, j):
-        x, y = g[i], g[j]
-        return float((x[:, 0] * y[:, 0]).sum() + 2.0 * (x[:, 1:] * y[:, 1:]).sum())
-
-    tot = 0.0
-    for (ra, rb, ws) in terms:
-        for (sa, sb, wt) in terms:
-            tot += ws * wt * inner(ga, ra, sa) * inner(gb, rb, sb)
-    return tot
 
 
 def _band_quadratic(band, X):

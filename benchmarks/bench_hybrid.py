@@ -114,7 +114,7 @@ def print_report(rows, args):
     print(hdr)
     print("|" + "---|" * (hdr.count("|") - 1))
     for row in rows:
-        for st in row["res"].stages:
+        for st in [s.as_dict() for s in row["res"].stages]:
             eps = st["evaluations"] / st["seconds"] if st["seconds"] > 0 else float("nan")
             print(f"| {row['mesh']} | {row['n']} | {st['name']} | {st['degrees'][0]},{st['degrees'][1]} | "
                   f"{st['n_interior_knots'][0]},{st['n_interior_knots'][1]} | {st['f_tilde']:.6g} | {st['phi']:.6g} | "
@@ -130,7 +130,7 @@ def print_report(rows, args):
         return (f"{b[0]:.4g}" + (" (min-norm)" if b[4] == "min-norm" else "")) if b[2] else "rank-deficient"
 
     for row in rows:
-        st = row["res"].stages
+        st = [s.as_dict() for s in row["res"].stages]
         fin = st[-1]
         b0, bp = row["base"]["lambda0"], row["base"]["paper"]
         mono = all(b["f_tilde"] <= a["f_tilde"] for a, b in zip(st, st[1:]))
@@ -144,7 +144,7 @@ def print_report(rows, args):
           "mean control points |")
     print("|---|---|---|---|---|---|---|---|")
     for row in rows:
-        prof = next((st.get("profile", {}) for st in row["res"].stages if st["name"] == "MEP"), {})
+        prof = next((st.get("profile", {}) for st in [s.as_dict() for s in row["res"].stages] if st["name"] == "MEP"), {})
         n_all = sum(v["evaluations"] for v in prof.values()) or 1
         s_all = sum(v["seconds"] for v in prof.values()) or 1.0
         for d, v in prof.items():
@@ -154,7 +154,7 @@ def print_report(rows, args):
     if args.json:
         from nurbsfit._atomic import write_json
 
-        write_json(args.json, [{"mesh": r["mesh"], "n": r["n"], "stages": r["res"].stages, "baselines": r["base"],
+        write_json(args.json, [{"mesh": r["mesh"], "n": r["n"], "stages": [s.as_dict() for s in r["res"].stages], "baselines": r["base"],
                                 "seconds": r["fit"], "history": r["res"].history} for r in rows])
 
 

@@ -98,9 +98,10 @@ def test_default_runs_the_hybrid_optimisation_with_the_options(sheet_file, tmp_p
     def fake_hybrid_fit(problem, **kw):
         seen.update(kw)
         sol = problem.solve((2, 3), resolve_knots((2, 1), (2, 3)), smoothing=kw["smoothing"])
-        return hybrid.HybridResult(surface=sol.surface(), solution=sol,
-                                   stages=[{"stage": "MEP", "phi": sol.phi, "seconds": 0.0, "evaluations": 1}],
-                                   history={}, evaluations=1)
+        from nurbsfit.fit.lsq import FitResult, StageRecord
+
+        return FitResult(surface=sol.surface(), metrics={}, solution=sol, seed=kw["seed"],
+                         stages=(StageRecord.of_solution("MEP", sol, 0.0, 1),), history={}, evaluations=1)
 
     def fake_outputs(result, outdir):
         p = outdir / "history.json"
@@ -115,7 +116,7 @@ def test_default_runs_the_hybrid_optimisation_with_the_options(sheet_file, tmp_p
     assert rc == 0
     assert seen == {"degree_range": (2, 4), "knot_range": (1, 3), "weight_range": (1.0, 5.0), "population": 12,
                     "generations": 3, "jobs": 1, "seed": 7, "refine": False, "smoothing": 0.01, "quiet": True,
-                    "degrees": None, "knots": None, "dop_max_iter": 17}
+                    "degrees": None, "n_knots": None, "dop_max_iter": 17}
     s = json.loads((tmp_path / "summary.json").read_text())
     prep = [st for st in s["stages"] if st["stage"] == "prepare"][0]
     assert prep["k_max_rule"] == "length" and prep["k_max"] == pytest.approx(1.0 / prep["l_max"] ** 2)

@@ -243,7 +243,7 @@ def test_solve_system_reuses_the_factorisation():
 
 def test_fit_surface_metrics_and_uniform_knot_counts():
     P, uv = _data(2000, seed=11)
-    res = fit_surface(P, uv, degrees=(3, 3), knots=(4, 5))
+    res = fit_surface(P, uv, degrees=(3, 3), n_knots=(4, 5))
     m = res.metrics
     assert m["interior_knots"] == [4, 5]
     assert m["n_control_points"] == 8 * 9
@@ -334,3 +334,28 @@ def test_objective_stays_a_real_number_on_near_singular_knot_vectors():
             assert s.f_tilde >= 0.0 and s.phi >= 0.0
             if not np.isfinite(s.f_tilde):
                 assert not s.ok and s.reason
+
+
+def test_fit_surface_takes_a_parametrization_and_one_kind_of_knots():
+    from nurbsfit.fit import StageRecord
+    from nurbsfit.param import Parametrization
+
+    P, uv = _data(900, seed=12)
+    par = Parametrization.from_points(P, uv)
+    assert par.mesh is None and par.points.shape == (900, 3)
+    a = fit_surface(par, degrees=(3, 2), n_knots=(3, 2), smoothing=0.0)
+    b = fit_surface(P, uv, degrees=(3, 2), knots=(np.array([0.25, 0.5, 0.75]), np.array([1 / 3, 2 / 3])),
+                    smoothing=0.0)
+    np.testing.assert_allclose(a.surface.control_points, b.surface.control_points, rtol=1e-12, atol=1e-12)
+    (st,) = a.stages
+    assert isinstance(st, StageRecord) and st.name == "least-squares" and st.evaluations == 1
+    assert st.rms_distance == a.metrics["rms_distance"] and st.f_tilde == a.metrics["f_tilde"]
+    with pytest.raises(InputError, match="use n_knots") as e:
+        fit_surface(par, degrees=3, knots=(4, 4))
+    assert e.value.parameter == "knots"
+    with pytest.raises(InputError, match="exactly one"):
+        fit_surface(par, degrees=3)
+    with pytest.raises(InputError, match="two counts"):
+        fit_surface(par, degrees=3, n_knots=([0.5], [0.5]))
+    with pytest.raises(InputError, match="uv is missing"):
+        fit_surface(P, degrees=3, n_knots=2)

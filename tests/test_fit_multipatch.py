@@ -432,7 +432,7 @@ def test_single_patch_equals_single_surface_fit():
     p = parametrize(mesh)
     assert np.array_equal(res.layout.corners[0], p.corners)
     assert np.allclose(res.params[0].uv, p.uv, rtol=0, atol=1e-14)
-    ref = fit_surface(p.mesh.vertices, p.uv, degrees=(3, 2), knots=(4, 3))
+    ref = fit_surface(p, degrees=(3, 2), n_knots=(4, 3))
     a = np.asarray(res.multipatch.patches[0].control_points)
     b = np.asarray(ref.surface.control_points)
     assert np.linalg.norm(a - b) <= 1e-9 * np.linalg.norm(b)

@@ -43,8 +43,8 @@ _LAZY = {
         "parametrize", "Parametrization", "choose_corners", "read_parametrization", "write_parametrization")},
     # fitting
     **{name: "nurbsfit.fit" for name in (
-        "fit_surface", "LeastSquaresProblem", "LSQSolution", "FitResult", "point_distances", "hybrid_fit",
-        "HybridResult", "fit_multipatch", "fit_patches", "find_layout")},
+        "fit_surface", "LeastSquaresProblem", "LSQSolution", "FitResult", "StageRecord", "point_distances",
+        "hybrid_fit", "fit_multipatch", "fit_patches", "find_layout")},
     # solids
     **{name: "nurbsfit.solid" for name in (
         "initialise", "make_valid", "improve_quality", "quality_metrics", "jacobian_bezier_coefficients",

@@ -211,7 +211,7 @@ def reconstruct(mesh, out, args, *, input_name, param=None) -> dict:
                          generations=args.generations, jobs=args.jobs, seed=args.seed,
                          refine=not args.no_refine, smoothing=args.smoothing, quiet=args.quiet,
                          degrees=None if args.degrees is None else tuple(args.degrees),
-                         knots=None if args.knots is None else tuple(args.knots),
+                         n_knots=None if args.knots is None else tuple(args.knots),
                          dop_max_iter=getattr(args, "dop_iterations", 1000))
         surface = res.surface
         sol = res.solution
@@ -219,8 +219,8 @@ def reconstruct(mesh, out, args, *, input_name, param=None) -> dict:
             w = np.asarray(surface.weights) if getattr(surface, "is_rational", False) else None
             sol = problem.solve(surface.degrees, surface.knots, weights=w, smoothing=args.smoothing,
                                 residual="exact")
-        for st in res.stages:
-            st = dict(st)
+        for rec in res.stages:
+            st = rec.as_dict()
             st.setdefault("stage", st.get("name", "hybrid"))
             stages.append(st)
         written = write_hybrid_outputs(res, out)

@@ -4,16 +4,16 @@ knot and weight refinement with exact gradients; §3.2) and poly-NURBS multi-pat
 fitting with C0/C1 continuity (§4).
 
 Public names (flat): :class:`LeastSquaresProblem`, :class:`LSQSolution`,
-:class:`FitResult`, :func:`fit_surface`, :func:`point_distances`,
+:class:`FitResult`, :class:`StageRecord`, :func:`fit_surface`, :func:`point_distances`,
 :func:`closest_points`, :func:`distance_metrics`, :func:`hybrid_fit`,
-:class:`HybridResult`, :func:`write_hybrid_outputs`, :func:`fit_patches`,
+:func:`write_hybrid_outputs`, :func:`fit_patches`,
 :func:`fit_multipatch`, :func:`find_layout`, :func:`count_design_variables`,
 :func:`count_independent_design_variables`.
 """
 
 from .distance import closest_points, distance_metrics, param_residuals, point_distances  # noqa: F401
-from .hybrid import HybridResult, hybrid_fit, write_hybrid_outputs  # noqa: F401
-from .lsq import FitResult, LeastSquaresProblem, LSQSolution, fit_surface, resolve_knots  # noqa: F401
+from .hybrid import hybrid_fit, write_hybrid_outputs  # noqa: F401
+from .lsq import FitResult, LeastSquaresProblem, LSQSolution, StageRecord, fit_surface, resolve_knots  # noqa: F401
 from .multipatch import (  # noqa: F401
     count_design_variables,
     count_independent_design_variables,
@@ -23,9 +23,9 @@ from .multipatch import (  # noqa: F401
 )
 
 __all__ = [
-    "LeastSquaresProblem", "LSQSolution", "FitResult", "fit_surface", "resolve_knots",
+    "LeastSquaresProblem", "LSQSolution", "FitResult", "StageRecord", "fit_surface", "resolve_knots",
     "point_distances", "closest_points", "param_residuals", "distance_metrics",
-    "hybrid_fit", "HybridResult", "write_hybrid_outputs",
+    "hybrid_fit", "write_hybrid_outputs",
     "fit_patches", "fit_multipatch", "find_layout", "count_design_variables",
     "count_independent_design_variables",
 ]

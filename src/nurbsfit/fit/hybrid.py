@@ -1,8 +1,9 @@
 """Hybrid optimisation of paper 1 §3.2: MEP (ERASMUS GA, Eq. 36) → DOP-I (knots, Eq. 37)
 → DOP-II (weights, Eq. 38).
 
-:func:`hybrid_fit` runs the three stages on a prepared
-:class:`nurbsfit.fit.lsq.LeastSquaresProblem` and returns a :class:`HybridResult`;
+:func:`hybrid_fit` runs the three stages on a :class:`~nurbsfit.param.Parametrization` (or a
+prepared :class:`nurbsfit.fit.lsq.LeastSquaresProblem`) and returns a
+:class:`~nurbsfit.fit.lsq.FitResult` (one :class:`~nurbsfit.fit.lsq.StageRecord` per stage);
 :func:`write_hybrid_outputs` writes ``convergence.png`` and ``history.json``.
 
 * MEP: :func:`nurbsfit.fit.search.erasmus` minimises Φ (Eq. 34) over degrees, knot counts
@@ -19,55 +20,26 @@
 * DOP-I / DOP-II: :mod:`nurbsfit.fit.refine` with exact gradients.
 * Every stage is reported with f̃, Φ, the normalised merit of Eq. 45 (f̃ over the previous
   stage's f̃; 1 for the first stage), RMS and max true point-to-surface distance, seconds
-  and evaluations.  f̃ of all stages comes from the same least-squares core, and the DOP
-  never returns a point worse than its start, so f̃ never increases MEP → DOP-I → DOP-II.
+  and evaluations.  f̃ of all stages comes from the same least-squares core; a DOP stage
+  whose result is worse than its start (only by rounding: the DOP returns its start then)
+  reports its start.
 
-Overrides: ``degrees=(p1, p2)`` fixes the degrees in the search; ``knots`` as counts
-(``r`` or ``(r1, r2)``) fixes the knot counts; with both, the search is skipped and the
-DOP starts from uniform knots (or from ``knots`` given as interior values per direction).
+Overrides: ``degrees=(p1, p2)`` fixes the degrees in the search; ``n_knots`` (``r`` or
+``(r1, r2)``) fixes the knot counts, ``knots=(tu, tv)`` (knot vectors) the counts and, with
+``degrees``, the start; with degrees and knots the search is skipped and the DOP starts
+from uniform knots (``n_knots``) or the given ones.
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
-
 import numpy as np
 
 from ..errors import InputError
+from .lsq import FitResult, StageRecord, as_problem, solution_metrics
 from .search import Genotype, default_knot_range, erasmus
 
-__all__ = ["HybridResult", "LSQFitness", "hybrid_fit", "write_hybrid_outputs"]
-
-
-@dataclass
-class HybridResult:
-    """Outcome of :func:`hybrid_fit`.
-
-    Attributes
-    ----------
-    surface : BSplineSurface or NurbsSurface
-        The final surface.
-    solution : LSQSolution
-        Least-squares solution of the final stage (knots, weights, λ, f̃, Φ, ...).
-    stages : list of dict
-        One per stage that ran: ``name, degrees, n_interior_knots, n_control_points,
-        f_tilde, phi, merit, rms_distance, max_distance, seconds, evaluations`` (+ notes).
-    history : dict
-        ``mep``: per generation ``best_phi, mean_phi, n_feasible, n_species, penalty,
-        evaluations``; ``dop1``, ``dop2``: f̃ per iteration (the start first).  (Timings stay
-        in ``stages``, so that the history is reproducible: the MEP stage's ``profile`` gives
-        evaluations, seconds and mean control points per larger degree,
-        :attr:`nurbsfit.fit.search.SearchResult.profile`.)
-    evaluations : int
-        Least-squares / objective evaluations of all stages.
-    """
-
-    surface: object
-    solution: object
-    stages: list
-    history: dict = field(default_factory=dict)
-    evaluations: int = 0
+__all__ = ["LSQFitness", "hybrid_fit", "write_hybrid_outputs"]
 
 
 class LSQFitness:
@@ -104,57 +76,49 @@ class LSQFitness:
         return float(sol.phi), bool(sol.ok), info
 
 
-def _stage(name, problem, sol, seconds, evaluations, reference, **extra):
+def _stage(name, problem, sol, seconds, evaluations, reference, **kw) -> StageRecord:
+    """The StageRecord of a stage ending at ``sol``, with its true point-to-surface distances."""
     from .distance import point_distances
 
-    st = {
-        "name": name,
-        "degrees": list(sol.degrees),
-        "n_interior_knots": list(sol.interior_knots),
-        "n_control_points": sol.n_control_points,
-        "lambda": float(sol.lam),
-        "f_tilde": float(sol.f_tilde),
-        "phi": float(sol.phi),
-        "merit": float(sol.f_tilde / reference) if reference else 1.0,
-        "f_av": float(sol.f_av),
-        "seconds": float(seconds),
-        "evaluations": int(evaluations),
-        "ok": bool(sol.ok),
-    }
     try:
         d = point_distances(sol.surface(), problem.points, problem.uv)
-        st["rms_distance"] = float(np.sqrt(np.mean(d * d)))
-        st["max_distance"] = float(d.max())
     except Exception as exc:  # a failed surface has no distances; keep the stage
-        st["rms_distance"] = st["max_distance"] = float("nan")
-        st["note"] = f"no distances: {exc}"
-    st.update(extra)
-    return st
+        return StageRecord.of_solution(name, sol, seconds, evaluations, reference=reference,
+                                       note=f"no distances: {exc}", **kw)
+    return StageRecord.of_solution(name, sol, seconds, evaluations, reference=reference,
+                                   rms_distance=float(np.sqrt(np.mean(d * d))), max_distance=float(d.max()), **kw)
 
 
-def _counts_or_values(knots):
-    """(counts (r1, r2), values or None) from the ``knots`` override."""
+def _counts_or_values(n_knots, knots):
+    """(counts (r1, r2), interior values or None) from the ``n_knots`` / ``knots`` overrides."""
+    if n_knots is not None and knots is not None:
+        raise InputError("give at most one of n_knots=(r1, r2) (interior-knot counts) and knots=(tu, tv) "
+                         "(knot vectors)", parameter="knots")
+    if n_knots is not None:
+        nk = (n_knots, n_knots) if np.isscalar(n_knots) else tuple(n_knots)
+        if len(nk) != 2 or not all(np.isscalar(k) and int(k) == k and k >= 0 for k in nk):
+            raise InputError(f"n_knots must be a count or two counts (r1, r2) of interior knots, got {n_knots!r}",
+                             parameter="n_knots")
+        return (int(nk[0]), int(nk[1])), None
     if knots is None:
         return None, None
-    if np.isscalar(knots):
-        return (int(knots), int(knots)), None
-    if len(knots) != 2:
-        raise InputError(f"knots must give one entry per direction (u, v), got {len(knots)}")
-    if all(np.isscalar(k) for k in knots):
-        return (int(knots[0]), int(knots[1])), None
-    vals = tuple(np.asarray(k, dtype=float).ravel() for k in knots)
-    return (vals[0].size, vals[1].size), vals
+    if np.isscalar(knots) or len(knots) != 2 or any(np.isscalar(k) for k in knots):
+        raise InputError(f"knots=(tu, tv) takes two knot vectors (u, v), got {knots!r}; for interior-knot counts "
+                         "use n_knots=(r1, r2)", parameter="knots")
+    return None, tuple(np.asarray(k, dtype=float).ravel() for k in knots)
 
 
-def hybrid_fit(problem, *, degree_range=(1, 6), knot_range=None, weight_range=(1.0, 10.0), population=200,
+def hybrid_fit(data, *, degree_range=(1, 6), knot_range=None, weight_range=(1.0, 10.0), population=200,
                generations=150, jobs=None, seed=0, refine=True, smoothing="paper", quiet=False, degrees=None,
-               knots=None, executor=None, dop_max_iter=1000, screen=True) -> HybridResult:
+               n_knots=None, knots=None, executor=None, dop_max_iter=1000, screen=True, k_max=None) -> FitResult:
     """Fit a NURBS surface by the hybrid strategy of paper 1 §3.2 (MEP → DOP-I → DOP-II).
 
     Parameters
     ----------
-    problem : LeastSquaresProblem
-        Points (N, 3) and their parameters (N, 2), prepared once.
+    data : Parametrization or LeastSquaresProblem
+        Points (N, 3) with their parameters (N, 2): a Parametrization (from
+        :func:`nurbsfit.parametrize`, or ``Parametrization.from_points``), or a problem
+        prepared once (:class:`~nurbsfit.fit.lsq.LeastSquaresProblem`, e.g. from points and uv).
     degree_range : (lo, hi)
         Degree bounds for both directions (paper §5: [1, 6]).
     knot_range : (lo, hi), optional
@@ -178,8 +142,11 @@ def hybrid_fit(problem, *, degree_range=(1, 6), knot_range=None, weight_range=(1
         No progress bars.
     degrees : (p1, p2), optional
         Fixed degrees (override).
-    knots : int, (r1, r2) or (array, array), optional
-        Fixed interior-knot counts, or interior knot values (override).
+    n_knots : int or (r1, r2), optional
+        Fixed interior-knot counts (override).
+    knots : (tu, tv) arrays, optional
+        Knot vectors (interior values, or full clamped vectors with ``degrees``): their
+        counts are fixed; with ``degrees`` the search is skipped and the DOP starts there.
     executor : concurrent.futures.Executor, optional
         Evaluate the GA's population with this executor instead of a process pool.
     dop_max_iter : int
@@ -189,17 +156,31 @@ def hybrid_fit(problem, *, degree_range=(1, 6), knot_range=None, weight_range=(1
         1000) at ~0.05–0.13 s per iteration; 100 is the quick setting.
     screen : bool
         Give individuals with empty knot spans no solve in the MEP (:class:`LSQFitness`).
+    k_max : K_max rule of Eq. 34 when ``data`` is a Parametrization (default "paper")
 
     Returns
     -------
-    HybridResult
+    FitResult
+        ``stages``: StageRecords ``"MEP"``, ``"DOP-I"``, ``"DOP-II"`` (or ``"fixed"``, then the
+        DOP stages); ``history``; ``seed``; ``solution`` (the final least-squares solve);
+        ``metrics`` (:func:`~nurbsfit.fit.lsq.solution_metrics` with the final stage's
+        distances, ``seconds`` and ``evaluations``).
     """
     from ._gradients import clamped_knots
     from .refine import model_for, refine_knots, refine_weights
 
-    counts, values = _counts_or_values(knots)
+    t_all = time.perf_counter()
+    problem = as_problem(data, k_max=k_max)
+    counts, values = _counts_or_values(n_knots, knots)
     if degrees is not None:
         degrees = (int(degrees[0]), int(degrees[1]))
+    if values is not None:
+        if degrees is not None:  # full clamped vectors or interior values -> interior values
+            from .lsq import resolve_knots
+
+            full = resolve_knots(values, degrees)
+            values = tuple(t[p + 1:len(t) - p - 1] for t, p in zip(full, degrees))
+        counts = (values[0].size, values[1].size)
     stages, history = [], {}
     evaluations = 0
     fixed = degrees is not None and counts is not None
@@ -226,7 +207,7 @@ def hybrid_fit(problem, *, degree_range=(1, 6), knot_range=None, weight_range=(1
                       generations=generations, seed=seed, jobs=jobs, executor=executor, quiet=quiet, desc="MEP")
         if not res.feasible:
             raise InputError("the genetic search found no surface meeting the rank condition (paper 1 Eq. 35); "
-                             "narrow --knot-range (fewer knots) or check the parametrization")
+                             "narrow knot_range (fewer knots) or check the parametrization", parameter="knot_range")
         p, q = res.best.degrees
         iu, iv = res.best.interior_knots()
         sol = problem.solve((p, q), (clamped_knots(p, iu), clamped_knots(q, iv)), smoothing=smoothing)
@@ -234,8 +215,9 @@ def hybrid_fit(problem, *, degree_range=(1, 6), knot_range=None, weight_range=(1
         history["mep"] = dict(res.history)
         history["mep"]["generation"] = list(range(len(res.history["best_phi"])))
         stages.append(_stage("MEP", problem, sol, time.perf_counter() - t0, res.evaluations, None,
-                             cache_hits=int(res.requests - res.evaluations), genotype=res.best.to_dict(),
-                             profile={str(k): v for k, v in res.profile.items()}))
+                             extra={"cache_hits": int(res.requests - res.evaluations),
+                                    "genotype": res.best.to_dict(),
+                                    "profile": {str(k): v for k, v in res.profile.items()}}))
         values = (iu, iv)
     if refine and sol.ok:
         p, q = sol.degrees
@@ -264,10 +246,14 @@ def hybrid_fit(problem, *, degree_range=(1, 6), knot_range=None, weight_range=(1
         stages.append(_stage("DOP-II", problem, sol2, r2.seconds, r2.evaluations, sol1.f_tilde,
                              iterations=r2.iterations, message=r2.message))
         sol = sol2
-    return HybridResult(surface=sol.surface(), solution=sol, stages=stages, history=history, evaluations=evaluations)
+    metrics = solution_metrics(sol, problem)
+    metrics.update(rms_distance=stages[-1].rms_distance, max_distance=stages[-1].max_distance,
+                   seconds=time.perf_counter() - t_all, evaluations=int(evaluations))
+    return FitResult(surface=sol.surface(), metrics=metrics, stages=tuple(stages), seed=seed, solution=sol,
+                     history=history, evaluations=int(evaluations))
 
 
-def write_hybrid_outputs(result: HybridResult, outdir) -> list:
+def write_hybrid_outputs(result: FitResult, outdir) -> list:
     """Write ``OUT/history.json`` and ``OUT/convergence.png`` (best and mean Φ per generation; DOP iterations).
 
     Returns
@@ -286,7 +272,7 @@ def write_hybrid_outputs(result: HybridResult, outdir) -> list:
     out = Path(outdir)
     out.mkdir(parents=True, exist_ok=True)
     hist = dict(result.history)
-    hist["stages"] = result.stages
+    hist["stages"] = [st.as_dict() for st in result.stages]
     p_json = write_json(out / "history.json", hist)
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
     ax = axes[0]

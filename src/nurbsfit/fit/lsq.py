@@ -47,8 +47,9 @@ from ..errors import InputError, KnotVectorError, NurbsfitWarning, RankDeficient
 from . import _kernels as K
 from .objectives import diameter, f_av as _f_av, parse_k_max, resolve_k_max
 
-__all__ = ["LeastSquaresProblem", "LSQSolution", "FitResult", "fit_surface", "resolve_knots",
-           "energy_matrix", "gram_matrices"]
+__all__ = ["LeastSquaresProblem", "LSQSolution", "FitResult", "StageRecord", "fit_surface", "resolve_knots",
+           "as_problem", "fit_knots", "energy_matrix", "gram_matrices", "NormalEquations", "BandFactor",
+           "smoothing_weight", "factor_banded", "solve_banded", "merit_tilde", "merit_phi"]
 
 _MAXDEG = 12
 
@@ -173,28 +174,120 @@ class LSQSolution:
         return np.ascontiguousarray(y).reshape(r.shape)
 
 
+@dataclass(frozen=True)
+class StageRecord:
+    """One stage of a fit (least squares, or MEP / DOP-I / DOP-II of the hybrid, paper 1 §3.2).
+
+    Attributes
+    ----------
+    name : str, ``"least-squares"``, ``"fixed"``, ``"MEP"``, ``"DOP-I"`` or ``"DOP-II"``
+    seconds : float, wall time of the stage
+    evaluations : int, least-squares / objective evaluations of the stage
+    f_tilde, phi, f_av : float, Eq. 34, 34, 46 of the stage's surface
+    rms_distance, max_distance : float, true point-to-surface distances (NaN when the
+        stage has no surface; ``note`` says why)
+    degrees : (p1, p2)
+    n_interior_knots : (r1, r2)
+    n_control_points : int
+    lam : float, the smoothing weight λ (Eq. 27, 30)
+    merit : float, f̃ over the previous stage's f̃ (Eq. 45; 1 for the first stage)
+    ok : bool, the rank condition Eq. 35 holds
+    iterations : int or None, optimiser iterations (DOP stages)
+    message : str or None, the optimiser's stop message (DOP stages)
+    note : str or None
+    extra : dict, stage-specific numbers (MEP: ``cache_hits``, ``genotype``, ``profile``)
+    """
+
+    name: str
+    seconds: float
+    evaluations: int
+    f_tilde: float
+    phi: float
+    f_av: float
+    rms_distance: float
+    max_distance: float
+    degrees: tuple
+    n_interior_knots: tuple
+    n_control_points: int
+    lam: float
+    merit: float = 1.0
+    ok: bool = True
+    iterations: int | None = None
+    message: str | None = None
+    note: str | None = None
+    extra: dict = field(default_factory=dict)
+
+    def as_dict(self) -> dict:
+        """JSON-ready dict (``history.json``'s and ``summary.json``'s stage entries): ``name``,
+        ``degrees``, ``n_interior_knots``, ``n_control_points``, ``lambda``, ``f_tilde``, ``phi``,
+        ``merit``, ``f_av``, ``seconds``, ``evaluations``, ``ok``, ``rms_distance``,
+        ``max_distance``, then ``note``, ``iterations``, ``message`` where set, then ``extra``."""
+        d = {
+            "name": self.name,
+            "degrees": [int(x) for x in self.degrees],
+            "n_interior_knots": [int(x) for x in self.n_interior_knots],
+            "n_control_points": int(self.n_control_points),
+            "lambda": float(self.lam),
+            "f_tilde": float(self.f_tilde),
+            "phi": float(self.phi),
+            "merit": float(self.merit),
+            "f_av": float(self.f_av),
+            "seconds": float(self.seconds),
+            "evaluations": int(self.evaluations),
+            "ok": bool(self.ok),
+            "rms_distance": float(self.rms_distance),
+            "max_distance": float(self.max_distance),
+        }
+        for k in ("note", "iterations", "message"):
+            v = getattr(self, k)
+            if v is not None:
+                d[k] = v
+        d.update(self.extra)
+        return d
+
+    @classmethod
+    def of_solution(cls, name, sol, seconds, evaluations, *, reference=None, rms_distance=float("nan"),
+                    max_distance=float("nan"), **kw) -> "StageRecord":
+        """The record of a stage that ended at the least-squares solution ``sol`` (LSQSolution).
+
+        ``reference``: the previous stage's f̃ (for ``merit``); ``kw``: the other fields.
+        """
+        return cls(name=name, seconds=float(seconds), evaluations=int(evaluations), f_tilde=float(sol.f_tilde),
+                   phi=float(sol.phi), f_av=float(sol.f_av), rms_distance=float(rms_distance),
+                   max_distance=float(max_distance), degrees=tuple(int(x) for x in sol.degrees),
+                   n_interior_knots=tuple(int(x) for x in sol.interior_knots),
+                   n_control_points=int(sol.n_control_points), lam=float(sol.lam),
+                   merit=float(sol.f_tilde / reference) if reference else 1.0, ok=bool(sol.ok), **kw)
+
+
 @dataclass(frozen=True, eq=False)
 class FitResult:
-    """A fitted surface with its metrics (DESIGN.md "Data types").
+    """A fitted surface with its metrics: the result of :func:`fit_surface` and of
+    :func:`nurbsfit.fit.hybrid.hybrid_fit`.
 
     Attributes
     ----------
     surface : BSplineSurface or NurbsSurface
-    metrics : dict (lambda, f, f_tilde, phi, f_av, rms/max errors at the mapped
-        parameters and true point-to-surface distances, absolute and relative to the
-        bounding-box diagonal, ...)
-    stages : list of dict, one per stage that ran
-    history : dict
-    seed : int or None
-    solution : LSQSolution of the last least-squares solve
+    metrics : dict (lambda, f, f_tilde, phi, f_av, l_max, k_max, degrees, interior_knots,
+        n_control_points, ok, reason, and the true point-to-surface distances rms_distance,
+        max_distance (+ for fit_surface the parameter residuals and ``*_rel`` values
+        relative to the bounding-box diagonal), seconds, ...)
+    stages : tuple of StageRecord, one per stage that ran
+    seed : int or None, the seed of the random choices (hybrid), None for a fixed fit
+    solution : LSQSolution of the final least-squares solve (knots, weights, λ, ...)
+    history : dict, the hybrid's convergence history: ``mep`` (per generation ``best_phi,
+        mean_phi, n_feasible, n_species, penalty, evaluations, generation``), ``dop1``,
+        ``dop2`` (f̃ per iteration, the start first); empty for a fixed fit
+    evaluations : int, least-squares / objective evaluations of all stages
     """
 
     surface: object
     metrics: dict
-    stages: list
-    history: dict
-    seed: int | None
+    stages: tuple
+    seed: int | None = None
     solution: LSQSolution | None = None
+    history: dict = field(default_factory=dict)
+    evaluations: int = 0
 
 
 class LeastSquaresProblem:
@@ -919,35 +1012,113 @@ def resolve_knots(knots, degrees):
     return tuple(out)
 
 
-def fit_surface(points, uv, *, degrees, knots, weights=None, smoothing="paper", faces=None,
-                problem=None, distances=True) -> FitResult:
+def fit_knots(degrees, *, n_knots=None, knots=None):
+    """Full knot vectors (tu, tv) from exactly one of ``n_knots`` and ``knots``.
+
+    Parameters
+    ----------
+    degrees : (p, q)
+    n_knots : int or (r1, r2) ints, optional
+        Numbers of interior knots per direction (uniform knots).
+    knots : (tu, tv) arrays, optional
+        Knot vectors per direction: full clamped vectors (detected by their clamped ends)
+        or interior values in ]0, 1[.
+
+    Returns
+    -------
+    (tu, tv) float arrays
+
+    Raises
+    ------
+    InputError
+        when neither or both are given, counts are passed as ``knots`` or vectors as
+        ``n_knots``, or there are not two entries (u, v).
+    """
+    if (n_knots is None) == (knots is None):
+        raise InputError("give exactly one of n_knots=(r1, r2) (interior-knot counts, uniform knots) and "
+                         "knots=(tu, tv) (knot vectors)", parameter="knots" if knots is not None else "n_knots")
+    if n_knots is not None:
+        nk = (n_knots, n_knots) if np.isscalar(n_knots) else tuple(n_knots)
+        if len(nk) != 2 or not all(np.isscalar(k) for k in nk):
+            raise InputError(f"n_knots must be a count or two counts (r1, r2) of interior knots, got {n_knots!r}; "
+                             "pass knot vectors as knots=(tu, tv)", parameter="n_knots")
+        return resolve_knots(nk, degrees)
+    if np.isscalar(knots):
+        raise InputError(f"knots=(tu, tv) takes knot vectors, got the number {knots!r}; for interior-knot counts "
+                         "use n_knots=(r1, r2)", parameter="knots")
+    if len(knots) != 2:
+        raise InputError(f"knots must give one entry per direction (u, v), got {len(knots)}", parameter="knots")
+    if any(np.isscalar(k) for k in knots):
+        raise InputError(f"knots=(tu, tv) takes knot vectors (full or interior values), got {tuple(knots)!r}; "
+                         "for interior-knot counts use n_knots=(r1, r2)", parameter="knots")
+    return resolve_knots(tuple(knots), degrees)
+
+
+def as_problem(data, uv=None, *, faces=None, k_max=None) -> LeastSquaresProblem:
+    """The :class:`LeastSquaresProblem` of a fit's input.
+
+    Parameters
+    ----------
+    data : Parametrization (its points, uv clipped to [0, 1]² and mesh faces, if any),
+        LeastSquaresProblem (returned as is), or (N, 3) points with ``uv``
+    uv : (N, 2) array, with points only
+    faces : (m, 3) int array, optional, with points only (K_max of Eq. 34)
+    k_max : K_max rule of Eq. 34 (:class:`LeastSquaresProblem`)
+    """
+    if isinstance(data, LeastSquaresProblem):
+        if uv is not None:
+            raise InputError("uv is given with a LeastSquaresProblem, which holds its own parameters", parameter="uv")
+        return data
+    if hasattr(data, "uv") and hasattr(data, "points") and hasattr(data, "corners"):  # a Parametrization
+        if uv is not None:
+            raise InputError("uv is given with a Parametrization, which holds its own parameters", parameter="uv")
+        mesh = getattr(data, "mesh", None)
+        f = None if mesh is None else np.asarray(mesh.faces, dtype=np.int64)
+        return LeastSquaresProblem(np.asarray(data.points, dtype=np.float64),
+                                   np.clip(np.asarray(data.uv, dtype=np.float64), 0.0, 1.0),
+                                   faces=f if faces is None else faces, k_max=k_max)
+    if uv is None:
+        raise InputError("uv is missing: pass a Parametrization, or points (N, 3) with their uv (N, 2)",
+                         parameter="uv")
+    return LeastSquaresProblem(data, uv, faces=faces, k_max=k_max)
+
+
+def fit_surface(data, uv=None, *, degrees, n_knots=None, knots=None, weights=None, smoothing="paper",
+                faces=None, problem=None, distances=True, k_max=None) -> FitResult:
     """Fit a B-spline (or NURBS, with ``weights``) surface to points with known parameters.
 
     Paper 1 Eq. 27 with thin-plate smoothing (Eq. 20–30).
 
     Parameters
     ----------
-    points : (N, 3) array
-    uv : (N, 2) array in [0, 1]²
+    data : Parametrization (from :func:`nurbsfit.parametrize` or
+        ``Parametrization.from_points``), LeastSquaresProblem, or (N, 3) points with ``uv``
+    uv : (N, 2) array in [0, 1]², with points only
     degrees : (p, q) or int
-    knots : int, (r1, r2) interior-knot counts (uniform), or two arrays of interior knot values
+    n_knots : int or (r1, r2), numbers of interior knots (uniform knots)
+    knots : (tu, tv), knot vectors per direction (full clamped or interior values); give
+        exactly one of ``n_knots`` and ``knots``
     weights : (nu, nv) array, optional
-    smoothing : "paper", a number >= 0, or 0
-    faces : (m, 3) int array, optional (for K_max of Eq. 34)
+    smoothing : "paper", "uniform", a number >= 0, or 0
+    faces : (m, 3) int array, optional (for K_max of Eq. 34), with points only
     problem : LeastSquaresProblem, optional, a prepared problem of the same data (reused)
     distances : bool, compute true point-to-surface distances (Newton closest point)
+    k_max : K_max rule of Eq. 34 (default "paper")
 
     Returns
     -------
-    FitResult with ``metrics``: lambda, f, f_tilde, phi, f_av, rms_param, max_param,
-    rms_distance, max_distance (and ``*_rel`` relative to the bounding-box diagonal),
-    bbox_diagonal, n_points, n_control_points, degrees, interior_knots, ok, reason.
+    FitResult with one StageRecord ``"least-squares"`` and ``metrics``: lambda, f, f_tilde,
+    phi, f_av, rms_param, max_param, rms_distance, max_distance (and ``*_rel`` relative to
+    the bounding-box diagonal), bbox_diagonal, n_points, n_control_points, degrees,
+    interior_knots, ok, reason, seconds.
 
     Raises
     ------
     RankDeficientFitError
         when G + λE is singular (no control points can be computed); the message
         names the knot spans without parameters.
+    InputError
+        for bad knots (see :func:`fit_knots`) and bad data.
     """
     from .distance import distance_metrics
 
@@ -955,8 +1126,8 @@ def fit_surface(points, uv, *, degrees, knots, weights=None, smoothing="paper", 
     if np.isscalar(degrees):
         degrees = (int(degrees), int(degrees))
     degrees = (int(degrees[0]), int(degrees[1]))
-    prob = problem if problem is not None else LeastSquaresProblem(points, uv, faces=faces)
-    tu, tv = resolve_knots(knots, degrees)
+    tu, tv = fit_knots(degrees, n_knots=n_knots, knots=knots)
+    prob = problem if problem is not None else as_problem(data, uv, faces=faces, k_max=k_max)
     sol = prob.solve(degrees, (tu, tv), weights=weights, smoothing=smoothing, residual="exact")
     if not np.all(np.isfinite(sol.control_points)):
         raise RankDeficientFitError(
@@ -969,10 +1140,12 @@ def fit_surface(points, uv, *, degrees, knots, weights=None, smoothing="paper", 
     if distances:
         metrics.update(distance_metrics(surf, prob.points, prob.uv, bbox_diagonal=prob.bbox_diagonal))
     metrics["seconds"] = time.perf_counter() - t0
-    stage = {"stage": "least-squares", **{k: metrics[k] for k in (
-        "f_tilde", "phi", "f_av", "rms_distance", "max_distance") if k in metrics},
-        "seconds": metrics["seconds"], "evaluations": 1}
-    return FitResult(surface=surf, metrics=metrics, stages=[stage], history={}, seed=None, solution=sol)
+    nan = float("nan")
+    stage = StageRecord.of_solution("least-squares", sol, metrics["seconds"], 1,
+                                    rms_distance=metrics.get("rms_distance", nan),
+                                    max_distance=metrics.get("max_distance", nan),
+                                    note=None if distances else "distances not computed (distances=False)")
+    return FitResult(surface=surf, metrics=metrics, stages=(stage,), seed=None, solution=sol, evaluations=1)
 
 
 def solution_metrics(sol: LSQSolution, prob: LeastSquaresProblem) -> dict:

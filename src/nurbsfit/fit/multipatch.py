@@ -280,8 +280,8 @@ def continuity_map(shapes, degrees, knots, interfaces, *, continuity: str = "C0"
                 f"interface {n}: side {SIDE_NAMES[ki]} of patch {i} (degree {pi_}, {len(ti) - 2 * pi_ - 2} interior "
                 f"knots) and side {SIDE_NAMES[kj]} of patch {j} (degree {pj}, {len(tj) - 2 * pj - 2} interior knots) "
                 "must have the same degree and knot vector along the shared side for C0 continuity; give "
-                "the same --degrees and --knots in both directions (P = Q, R1 = R2) when the layout couples "
-                "u with v")
+                "the same knots (and degrees) in both directions (P = Q, R1 = R2) when the layout couples "
+                "u with v", parameter="knots")
         bi, ii = side_indices(shapes[i], ki)
         bj, ij = side_indices(shapes[j], kj)
         if flip:
@@ -497,11 +497,12 @@ def fit_multipatch(points, uv, *, degrees, knots, interfaces, continuity: str = 
     except RuntimeError as exc:
         raise RankDeficientFitError(
             f"the multi-patch least-squares system ({A.shape[0]} independent control points) is singular "
-            f"({exc}): some knot spans hold no parameters; use fewer --knots or a --smoothing > 0") from None
+            f"({exc}): some knot spans hold no parameters; use fewer knots or a smoothing > 0",
+            parameter="knots") from None
     y = lu.solve(np.ascontiguousarray(rhs))
     if not np.all(np.isfinite(y)):
-        raise RankDeficientFitError("the multi-patch least-squares solution is not finite; use fewer --knots "
-                                    "or a --smoothing > 0")
+        raise RankDeficientFitError("the multi-patch least-squares solution is not finite; use fewer knots "
+                                    "or a smoothing > 0", parameter="knots")
     x = T @ y
     t3 = time.perf_counter()
     cps = []

@@ -19,14 +19,15 @@ __all__ = ["Parametrization", "parametrize", "solve_interior"]
 
 @dataclass(frozen=True, eq=False)
 class Parametrization:
-    """A mesh with a (u, v) per vertex in [0, 1]².
+    """Points (a mesh's vertices, or a point cloud) with a (u, v) each in [0, 1]².
 
     Attributes
     ----------
-    mesh : TriMesh
+    mesh : TriMesh or None
         The mesh the uv belong to: the input mesh, or a copy with extra vertices
         where collapsing boundary triangles were split (``n_split > 0``; new
-        vertices are appended, so the input's vertex ids stay valid).
+        vertices are appended, so the input's vertex ids stay valid).  None for a
+        point cloud (:meth:`from_points`).
     uv : (n, 2) float64, read-only
     boundary : (b,) int64, read-only
         Boundary loop, counter-clockwise w.r.t. the surface normal, starting at
@@ -44,6 +45,8 @@ class Parametrization:
         Extra numbers: ``fallback_vertices`` (shape-preserving rows replaced by
         mean-value weights), ``clamped_weights`` (harmonic), ``seconds`` (dict with
         ``check``, ``weights``, ``factorisation``, ``solves``, ``quality``).
+    points : (n, 3) float64, read-only
+        The points the uv belong to (default: ``mesh.vertices``).
     """
 
     mesh: object
@@ -55,22 +58,37 @@ class Parametrization:
     n_collapsed: int = 0
     n_split: int = 0
     info: dict = field(default_factory=dict)
+    points: np.ndarray | None = None
 
     def __post_init__(self):
-        for name in ("uv", "boundary", "corners"):
+        if self.points is None:
+            if self.mesh is None:
+                raise InputError("a Parametrization needs a mesh or points", parameter="points")
+            object.__setattr__(self, "points", self.mesh.vertices)
+        for name in ("uv", "boundary", "corners", "points"):
             a = getattr(self, name)
-            a = np.array(a, dtype=np.float64 if name == "uv" else np.int64)
+            a = np.array(a, dtype=np.int64 if name in ("boundary", "corners") else np.float64)
             a.setflags(write=False)
             object.__setattr__(self, name, a)
-        if self.uv.shape != (self.mesh.n_vertices, 2):
-            raise InputError(f"uv must have shape ({self.mesh.n_vertices}, 2), got {self.uv.shape}")
+        n = len(self.points) if self.mesh is None else self.mesh.n_vertices
+        if self.points.shape != (n, 3):
+            raise InputError(f"points must have shape ({n}, 3) (the mesh's vertices), got {self.points.shape}",
+                             parameter="points")
+        if self.uv.shape != (n, 2):
+            raise InputError(f"uv must have shape ({n}, 2), got {self.uv.shape}")
         if self.corners.shape != (4,):
             raise InputError(f"corners must have shape (4,), got {self.corners.shape}")
 
     @property
     def flipped(self) -> int:
-        """Number of flipped or degenerate uv triangles."""
-        return self.quality.flipped
+        """Number of flipped or degenerate uv triangles (0 for a point cloud)."""
+        return 0 if self.quality is None else self.quality.flipped
+
+    @classmethod
+    def from_points(cls, points, uv, *, method="given") -> "Parametrization":
+        """A point cloud with known parameters: points (n, 3), uv (n, 2); no mesh, boundary or corners."""
+        return cls(mesh=None, uv=uv, boundary=np.zeros(0, np.int64), corners=np.full(4, -1), method=method,
+                   quality=None, points=points)
 
 
 def solve_interior(n_vertices, interior, rows, cols, vals, boundary, uv_boundary, *, timings=None):

@@ -187,7 +187,9 @@ def test_empty_span_is_infeasible():
     assert not ev.ok and "no parameters" in ev.reason
 
 
-def test_dop_never_increases_and_improves():
+def test_dop_improves_on_its_own_start():
+    """DOP-I and DOP-II lower f̃ from their start by far more than rounding (so the optimiser,
+    not the never-worse-than-the-start guard, gives the result), ending at their best iterate."""
     P, uv, rng = _data(n=500, seed=5)
     prob = LeastSquaresProblem(P, uv)
     m = model_for(prob, (2, 2))
@@ -198,8 +200,10 @@ def test_dop_never_increases_and_improves():
     assert np.all(np.diff(np.concatenate([[0], r1.interior[0], [1]])) > 0)
     r2 = refine_weights(m, r1.interior, max_iter=30)
     np.testing.assert_allclose(r2.f_tilde_start, r1.f_tilde, rtol=1e-8)  # rational vs Kronecker E
-    assert r2.f_tilde <= r2.f_tilde_start
-    assert r2.weights.min() >= 1.0 and r2.weights.max() <= 10.0
+    assert r2.f_tilde < 0.9 * r2.f_tilde_start
+    np.testing.assert_allclose(min(r2.history), r2.f_tilde, rtol=1e-10)
+    np.testing.assert_allclose(min(r1.history), r1.f_tilde, rtol=1e-10)
+    assert r2.weights.min() >= 1.0 and r2.weights.max() <= 10.0 and np.ptp(r2.weights) > 1e-3
     # the optimised weights' f̃ is what the least-squares core computes for them
     s = prob.solve((2, 2), (clamped_knots(2, r1.interior[0]), clamped_knots(2, r1.interior[1])), weights=r2.weights,
                    residual="exact")

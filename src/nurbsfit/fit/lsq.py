@@ -29,6 +29,15 @@ How it is fast (this is the fitness function of the genetic algorithm; see
 * NURBS case (non-unit weights): the rational basis has no tensor form, so G and Dᵀb
   are accumulated per point and E by element-wise 2-D Gauss quadrature, both banded.
 
+The solve is a composition of visible steps (as G+Smo's ``gsFitting``: assemble, smoothing
+weight, factor/solve, diagnose), shared with the DOP model :class:`nurbsfit.fit._gradients.SurfaceModel`,
+which adds only its adjoints: :meth:`LeastSquaresProblem.assemble` (→ :class:`NormalEquations`),
+:func:`smoothing_weight` (Eq. 30), :meth:`NormalEquations.add_smoothing`,
+:meth:`LeastSquaresProblem.empty_spans_of`, :func:`factor_banded` / :func:`solve_banded`
+(→ :class:`BandFactor`), :meth:`LeastSquaresProblem.diagnose` (:func:`merit_tilde`,
+:func:`merit_phi`).  :func:`fit_surface` returns a :class:`FitResult` with
+:class:`StageRecord` stages, the result type of :func:`nurbsfit.fit.hybrid.hybrid_fit` too.
+
 The rank condition Eq. 35 is a result flag (:attr:`LSQSolution.ok`) with the reason —
 knot spans that hold no parameter, a failed factorisation or a tiny pivot
 ``min L_ii² / A_ii`` — never an exception.

@@ -121,12 +121,12 @@ _STAGES_SCRIPT = _BLOCK + textwrap.dedent("""
 
     param = parametrize(carpet_sheet(n=8, seed=1))
     pts, uv = np.asarray(param.mesh.vertices), np.clip(np.asarray(param.uv), 0, 1)
-    fit = fit_surface(pts, uv, degrees=(2, 2), knots=(2, 2))
+    fit = fit_surface(pts, uv, degrees=(2, 2), n_knots=(2, 2))
     hyb = hybrid_fit(LeastSquaresProblem(pts, uv), degree_range=(2, 2), knot_range=(1, 2), population=4,
                      generations=1, jobs=1, refine=False, quiet=True, seed=0)
     solid = build_solid(deformed_box("bulge", n_control=4), improve=False)
     print(json.dumps({"files": sorted(os.listdir(".")), "solid": bool(solid.success),
-                      "hybrid_stages": [s["name"] for s in hyb.stages],
+                      "hybrid_stages": [s.name for s in hyb.stages],
                       "loaded": sorted(m for m in sys.modules if m.startswith(("nurbsfit.report",
                                                                               "nurbsfit.pipeline",
                                                                               "nurbsfit.commands",

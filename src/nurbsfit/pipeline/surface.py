@@ -121,7 +121,7 @@ def write_hybrid_outputs(result, outdir) -> list:
 
     out = Path(outdir)
     hist = dict(result.history)
-    hist["stages"] = result.stages
+    hist["stages"] = [st.as_dict() for st in result.stages]
     written = [write_json(out / "history.json", hist)]
     png = draw(convergence_png, result.history, out / "convergence.png")
     if png is not None:
@@ -198,15 +198,15 @@ def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=N
                                     generations=generations, jobs=jobs, seed=seed, refine=refine,
                                     smoothing=smoothing, quiet=quiet,
                                     degrees=None if degrees is None else tuple(degrees),
-                                    knots=None if knots is None else tuple(knots), dop_max_iter=dop_iterations)
+                                    n_knots=None if knots is None else tuple(knots), dop_max_iter=dop_iterations)
             surface = res.surface
             sol = res.solution
             if sol is None or not np.all(np.isfinite(sol.control_points)):
                 w = np.asarray(surface.weights) if surface.rational else None
                 sol = problem.solve(surface.degrees, surface.knots, weights=w, smoothing=smoothing,
                                     residual="exact")
-            for st in res.stages:
-                st = dict(st)
+            for rec in res.stages:
+                st = rec.as_dict()
                 st.setdefault("stage", st.get("name", "hybrid"))
                 stages.append(st)
             extra_written = list(write_hybrid_outputs(res, out))

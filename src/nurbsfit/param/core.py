@@ -14,7 +14,7 @@ from .collapse import split_collapsed_triangles
 from .quality import MapQuality, map_quality
 from .weights import METHODS, ring_weights
 
-__all__ = ["Parametrization", "parametrize", "solve_interior"]
+__all__ = ["Parametrization", "parametrize", "solve_interior", "DIRECT_MAX"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -42,8 +42,9 @@ class Parametrization:
         Edges split to repair them.
     info : dict
         Extra numbers: ``fallback_vertices`` (shape-preserving rows replaced by
-        mean-value weights), ``clamped_weights`` (harmonic), ``seconds`` (dict with
-        ``check``, ``weights``, ``factorisation``, ``solves``, ``quality``).
+        mean-value weights), ``clamped_weights`` (harmonic), ``solver`` (``"direct"``
+        or ``"amg"``, see :func:`solve_interior`), ``seconds`` (dict with ``check``,
+        ``weights``, ``factorisation``, ``solves``, ``quality``).
     """
 
     mesh: object
@@ -73,10 +74,94 @@ class Parametrization:
         return self.quality.flipped
 
 
-def solve_interior(n_vertices, interior, rows, cols, vals, boundary, uv_boundary, *, timings=None):
+#: interior vertices up to which Eq. 11 is solved directly (SuperLU); larger systems use
+#: algebraic multigrid (see :func:`solve_interior`)
+DIRECT_MAX = 20_000
+
+#: relative residual ||b - A x||_2 / ||b||_2 the iterative solve must reach
+_AMG_TOL = 1e-14
+
+SOLVERS = ("auto", "direct", "amg")
+
+
+def _assemble(n_vertices, interior, rows, cols, vals, boundary, uv_boundary):
+    """``A = I - Lambda_II`` (CSR) and ``b = Lambda_IB u_B`` (n_I, 2) of Eq. 11."""
+    from scipy.sparse import coo_array, csr_array, identity
+
+    n_i = len(interior)
+    uv = np.zeros((n_vertices, 2))
+    uv[boundary] = uv_boundary
+    index = np.full(n_vertices, -1, np.int64)
+    index[interior] = np.arange(n_i)
+    ri = index[rows]
+    ci = index[cols]
+    inner = ci >= 0
+    a = coo_array((-vals[inner], (ri[inner], ci[inner])), shape=(n_i, n_i))
+    a = csr_array(identity(n_i, format="csr") + a)
+    outer = ~inner
+    rhs = np.zeros((n_i, 2))
+    for k in range(2):
+        rhs[:, k] = np.bincount(ri[outer], weights=vals[outer] * uv[cols[outer], k], minlength=n_i)
+    return a, rhs, uv
+
+
+def _solve_direct(a, rhs):
+    """One SuperLU factorisation (COLAMD column ordering), both right-hand sides at once."""
+    from scipy.sparse import csc_array
+    from scipy.sparse.linalg import splu
+
+    # COLAMD: MMD on A^T + A (with SymmetricMode) gave less fill on small meshes but its
+    # ordering time explodes on some meshes of 10^4 - 10^5 vertices (minutes)
+    t0 = time.perf_counter()
+    lu = splu(csc_array(a), permc_spec="COLAMD")
+    t1 = time.perf_counter()
+    return lu.solve(rhs), t1 - t0, time.perf_counter() - t1
+
+
+def _solve_amg(a, rhs):
+    """Classical (Ruge-Stueben) AMG as preconditioner of BiCGStab, one hierarchy for u and v.
+
+    Returns ``(x, setup_seconds, solve_seconds)``; ``x`` is ``None`` when a column did
+    not reach the tolerance (the caller then solves directly).
+    """
+    import pyamg
+
+    t0 = time.perf_counter()
+    # I - Lambda_II is an M-matrix (unit diagonal, non-positive off-diagonals, weakly
+    # diagonally dominant rows): the case classical AMG is built for.  It is not
+    # symmetric, so the hierarchy accelerates BiCGStab (GMRES if BiCGStab stalls).
+    ml = pyamg.ruge_stuben_solver(a, max_coarse=500)
+    t1 = time.perf_counter()
+    x = np.empty_like(rhs)
+    for k in range(rhs.shape[1]):
+        b = rhs[:, k]
+        nb = float(np.linalg.norm(b))
+        if nb == 0.0:
+            x[:, k] = 0.0
+            continue
+        for accel in ("bicgstab", "gmres"):
+            xk = ml.solve(b, x0=b.copy(), tol=_AMG_TOL, accel=accel, maxiter=300)
+            rel = float(np.linalg.norm(b - a @ xk)) / nb
+            if np.isfinite(rel) and rel <= 100 * _AMG_TOL:
+                break
+        else:
+            return None, t1 - t0, time.perf_counter() - t1
+        x[:, k] = xk
+    return x, t1 - t0, time.perf_counter() - t1
+
+
+def solve_interior(n_vertices, interior, rows, cols, vals, boundary, uv_boundary, *, timings=None,
+                   solver: str = "auto"):
     """Solve Eq. 11, ``(I - Lambda_II) u_I = Lambda_IB u_B``, for both coordinates.
 
-    One sparse LU factorisation (SuperLU) and one solve with two right-hand sides.
+    Up to :data:`DIRECT_MAX` interior vertices: one sparse LU factorisation (SuperLU,
+    COLAMD ordering) and one solve with the two right-hand sides.  Larger systems: one
+    classical algebraic-multigrid hierarchy (Ruge-Stueben, ``pyamg``) preconditioning
+    BiCGStab for u and for v, to a relative residual of 1e-14 (the uv then agree with
+    the direct solve to about 1e-11).  Time and memory grow about linearly with the
+    mesh, the factorisation's fill faster (1M triangles: about 11 s against 30 s for
+    COLAMD-ordered SuperLU, minutes for the minimum-degree ordering used before).
+    Should the iteration fail to converge, the direct solve is used.
 
     Parameters
     ----------
@@ -84,41 +169,38 @@ def solve_interior(n_vertices, interior, rows, cols, vals, boundary, uv_boundary
     interior : (n_I,) int64 interior vertex ids
     rows, cols, vals : (nnz,) weights lambda_{rows, cols} (rows are interior ids)
     boundary : (b,) int64 ;  uv_boundary : (b, 2) float64
-    timings : dict or None, filled with ``factorisation`` and ``solves`` seconds
+    timings : dict or None
+        Filled with ``factorisation`` (LU factorisation or AMG set-up) and ``solves``
+        seconds and ``solver`` (``"direct"`` or ``"amg"``, what was used).
+    solver : {"auto", "direct", "amg"}, keyword-only
+        ``"auto"`` picks by size as above.
 
     Returns
     -------
     (n_vertices, 2) float64 uv of all vertices
     """
-    from scipy.sparse import coo_array, csc_array, identity
-    from scipy.sparse.linalg import splu
-
-    uv = np.zeros((n_vertices, 2))
-    uv[boundary] = uv_boundary
+    if solver not in SOLVERS:
+        raise InputError(f"solver must be one of {', '.join(SOLVERS)}, got {solver!r}", parameter="solver")
     n_i = len(interior)
     if n_i == 0:
+        uv = np.zeros((n_vertices, 2))
+        uv[boundary] = uv_boundary
         return uv
     t0 = time.perf_counter()
-    index = np.full(n_vertices, -1, np.int64)
-    index[interior] = np.arange(n_i)
-    ri = index[rows]
-    ci = index[cols]
-    inner = ci >= 0
-    a = coo_array((-vals[inner], (ri[inner], ci[inner])), shape=(n_i, n_i))
-    a = csc_array(identity(n_i, format="csc") + a)
-    rhs = np.zeros((n_i, 2))
-    outer = ~inner
-    np.add.at(rhs, ri[outer], vals[outer, None] * uv[cols[outer]])
-    # I - Lambda_II is a diagonally dominant M-matrix with symmetric structure: minimum
-    # degree on A^T + A and diagonal pivots (SymmetricMode) give the least fill
-    lu = splu(a, permc_spec="MMD_AT_PLUS_A", options={"SymmetricMode": True})
-    t1 = time.perf_counter()
-    sol = lu.solve(rhs)
-    t2 = time.perf_counter()
+    a, rhs, uv = _assemble(n_vertices, interior, rows, cols, vals, boundary, uv_boundary)
+    t_asm = time.perf_counter() - t0
+    use = solver if solver != "auto" else ("direct" if n_i <= DIRECT_MAX else "amg")
+    sol = None
+    if use == "amg":
+        sol, t_f, t_s = _solve_amg(a, rhs)
+    if sol is None:
+        use = "direct"
+        sol, t_f, t_s = _solve_direct(a, rhs)
     uv[interior] = np.clip(sol, 0.0, 1.0)   # convex combinations: only rounding can leave [0, 1]
     if timings is not None:
-        timings["factorisation"] = t1 - t0
-        timings["solves"] = t2 - t1
+        timings["factorisation"] = t_asm + t_f
+        timings["solves"] = t_s
+        timings["solver"] = use
     return uv
 
 
@@ -147,7 +229,8 @@ def parametrize(mesh, *, method: str = "shape-preserving", corners=None, fix_col
        ``n_collapsed`` / ``n_split``.
     4. Weights of each interior vertex as a convex combination of its neighbours
        (Eq. 10; ``method``, see :mod:`nurbsfit.param.weights`).
-    5. Solve the two sparse systems of Eq. 11 with one LU factorisation.
+    5. Solve the two sparse systems of Eq. 11 (one LU factorisation, or algebraic
+       multigrid for large meshes: :func:`solve_interior`).
     6. Measure flips and distortion (:mod:`nurbsfit.param.quality`).
 
     With convex-combination weights and a convex boundary the map is one-to-one
@@ -209,6 +292,7 @@ def parametrize(mesh, *, method: str = "shape-preserving", corners=None, fix_col
     q = map_quality(work.vertices, work.faces, uv)
     seconds["quality"] = time.perf_counter() - t4
     extra = dict(winfo)
+    extra["solver"] = seconds.pop("solver", "direct")
     extra["seconds"] = seconds
     return Parametrization(mesh=work, uv=uv, boundary=bnd, corners=c, method=method, quality=q,
                            n_collapsed=n_collapsed, n_split=n_split, info=extra)

@@ -9,6 +9,7 @@ onto the unit square; ``vertex_rings`` gives ordered one-rings for the mapping.
 from ._types import TriMesh  # noqa: F401
 from .read import SUPPORTED_EXTENSIONS, MeshReadInfo, clean_faces, read_mesh, weld_vertices  # noqa: F401
 from .write import write_mesh  # noqa: F401
+from .normalise import bbox_diagonal, denormalise, normalise  # noqa: F401
 from .repair import orient_faces, split_components  # noqa: F401
 from .topology import (  # noqa: F401
     ComponentTopology,
@@ -39,6 +40,9 @@ __all__ = [
     "vertex_rings",
     "VertexRings",
     "require_disk",
+    "normalise",
+    "denormalise",
+    "bbox_diagonal",
     "orient_faces",
     "split_components",
 ]

@@ -135,7 +135,9 @@ def read_mesh(path, *, weld_tol: float = 1e-9, return_info: bool = False):
     _check_arrays(vertices, faces, name, fmt)
     raw_v, raw_f = len(vertices), len(faces)
 
-    diag = float(np.linalg.norm(vertices.max(axis=0) - vertices.min(axis=0)))
+    from .normalise import bbox_diagonal
+
+    diag = bbox_diagonal(vertices)   # no overflow near 1e308
     dist = weld_tol * diag
     index, keep = weld_vertices(vertices, dist)
     welded = raw_v - len(keep)
@@ -216,7 +218,12 @@ def weld_vertices(points: np.ndarray, distance: float = 0.0) -> tuple[np.ndarray
         from scipy.sparse.csgraph import connected_components
         from scipy.spatial import cKDTree
 
-        pairs = cKDTree(pts[first]).query_pairs(r=distance, output_type="ndarray")
+        from .normalise import normalise
+
+        # distances in normalised coordinates: squared distances of points near 1e300
+        # overflow, near 1e-300 underflow
+        q, _, scale = normalise(pts[first])   # distinct points: scale > 0
+        pairs = cKDTree(q).query_pairs(r=distance / scale, output_type="ndarray")
         if len(pairs):
             k = len(first)
             graph = coo_array((np.ones(len(pairs), np.int8), (pairs[:, 0], pairs[:, 1])), shape=(k, k))

@@ -19,6 +19,7 @@ import numpy as np
 
 from ..errors import MeshTopologyError
 from ._types import TriMesh
+from .normalise import normalise
 
 __all__ = [
     "TopologyReport",
@@ -446,7 +447,9 @@ def topology(mesh: TriMesh) -> TopologyReport:
     inconsistent = e.edges[(e.counts == 2) & (e.forward != 1)]
 
     if len(f):
-        p0, p1, p2 = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
+        # relative test in normalised coordinates (no over/underflow at 1e+-300)
+        vn = normalise(v)[0] if n and (v.max(axis=0) != v.min(axis=0)).any() else v
+        p0, p1, p2 = vn[f[:, 0]], vn[f[:, 1]], vn[f[:, 2]]
         area2 = np.linalg.norm(np.cross(p1 - p0, p2 - p0), axis=1)
         longest2 = np.max(np.stack([((p1 - p0) ** 2).sum(1), ((p2 - p1) ** 2).sum(1),
                                     ((p0 - p2) ** 2).sum(1)]), axis=0)

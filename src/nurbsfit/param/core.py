@@ -265,31 +265,47 @@ def parametrize(mesh, *, method: str = "shape-preserving", corners=None, fix_col
     if not isinstance(mesh, TriMesh):
         raise InputError(f"parametrize expects a nurbsfit.mesh.TriMesh, got {type(mesh).__name__}; "
                          "read files with nurbsfit.mesh.read_mesh")
+    from ..mesh import denormalise, normalise
+
     name = name or mesh.name
     seconds = {}
     t0 = time.perf_counter()
     _require_disk(mesh)
-    info = _meshops.analyse(mesh)
-    c = resolve_corners(mesh, info.boundary, corners)
+    # the map is invariant under similarities: compute on coordinates in [-1, 1]^3 so that
+    # meshes at 1e-300 or 1e300, or far from the origin, map like the same mesh at unit size
+    xn, centre, scale = normalise(mesh.vertices, name=name)
+    nmesh = TriMesh._unchecked(xn, mesh.faces, mesh.name)
+    info = _meshops.analyse(nmesh)
+    if corners is not None:
+        cc = np.asarray(corners)
+        if cc.shape == (4, 3) and np.issubdtype(cc.dtype, np.floating) and np.all(np.isfinite(cc)):
+            corners = (cc - centre) / scale
+    c = resolve_corners(nmesh, info.boundary, corners)
     bnd, side = boundary_sides(info.boundary, c)
     t1 = time.perf_counter()
     n_collapsed = n_split = 0
     work = mesh
     if fix_collapsed:
         x2, f2, n_collapsed, n_split = split_collapsed_triangles(
-            mesh.vertices, mesh.faces, bnd, side, c, name=name)
+            xn, mesh.faces, bnd, side, c, name=name)
         if n_split:
-            work = TriMesh(x2, f2, name=mesh.name)
-            info = _meshops.analyse(work)
+            n0 = mesh.n_vertices
+            xu = np.concatenate([mesh.vertices, denormalise(x2[n0:], centre, scale)])
+            work = TriMesh(xu, f2, name=mesh.name)
+            nmesh = TriMesh._unchecked(x2, work.faces, mesh.name)
+            info = _meshops.analyse(nmesh)
     t2 = time.perf_counter()
     seconds["check"] = (t1 - t0) + (t2 - t1)
-    bnd, uv_b = square_boundary_map(work.vertices, bnd, c)
-    rows, cols, vals, winfo = ring_weights(work.vertices, info.rings, method=method)
+    bnd, uv_b = square_boundary_map(nmesh.vertices, bnd, c)
+    rows, cols, vals, winfo = ring_weights(nmesh.vertices, info.rings, method=method)
     t3 = time.perf_counter()
     seconds["weights"] = t3 - t2
     uv = solve_interior(work.n_vertices, info.interior, rows, cols, vals, bnd, uv_b, timings=seconds)
     t4 = time.perf_counter()
-    q = map_quality(work.vertices, work.faces, uv)
+    # distortion is scale-invariant: user units (as read_parametrization recomputes it)
+    # unless squares of the coordinates would over- or underflow
+    qx = work.vertices if 1e-100 < scale < 1e100 else nmesh.vertices
+    q = map_quality(qx, work.faces, uv)
     seconds["quality"] = time.perf_counter() - t4
     extra = dict(winfo)
     extra["solver"] = seconds.pop("solver", "direct")

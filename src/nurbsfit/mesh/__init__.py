@@ -10,6 +10,7 @@ from ._types import TriMesh  # noqa: F401
 from .read import SUPPORTED_EXTENSIONS, MeshReadInfo, clean_faces, read_mesh, weld_vertices  # noqa: F401
 from .write import write_mesh  # noqa: F401
 from .normalise import bbox_diagonal, denormalise, normalise  # noqa: F401
+from .memory import estimate_fit_memory, require_memory, require_memory_for_file  # noqa: F401
 from .repair import orient_faces, split_components  # noqa: F401
 from .topology import (  # noqa: F401
     ComponentTopology,
@@ -43,6 +44,9 @@ __all__ = [
     "normalise",
     "denormalise",
     "bbox_diagonal",
+    "estimate_fit_memory",
+    "require_memory",
+    "require_memory_for_file",
     "orient_faces",
     "split_components",
 ]

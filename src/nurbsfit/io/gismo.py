@@ -303,6 +303,30 @@ def read_gismo_all(path) -> dict:
     dict with keys ``geometries`` ({id: SplineData}, file order), ``multipatches``
     (list of (patches, interfaces, boundaries)), ``matrices`` ({id: (rows, cols) array}).
     """
+    with _malformed(path):
+        return _read_gismo_all(path)
+
+
+_MALFORMED = (ValueError, TypeError, KeyError, IndexError, AttributeError, OverflowError, ZeroDivisionError)
+
+
+class _malformed:
+    """Turn what a corrupt file makes the parsing code raise into an InputError naming the file."""
+
+    def __init__(self, path):
+        self.path = path
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, kind, exc, tb):
+        if exc is None or isinstance(exc, InputError) or not isinstance(exc, _MALFORMED):
+            return False
+        raise _err(self.path, f"malformed content ({type(exc).__name__}: {' '.join(str(exc).split())[:120]}); "
+                              "the file is corrupt or not written by G+Smo") from None
+
+
+def _read_gismo_all(path) -> dict:
     root = _parse(path)
     geoms, mps, mats = {}, [], {}
     for k, node in enumerate(root):
@@ -346,6 +370,11 @@ def read_gismo(path):
     InputError
         For a missing or malformed file, naming the element that is wrong.
     """
+    with _malformed(path):
+        return _read_gismo(path)
+
+
+def _read_gismo(path):
     data = read_gismo_all(path)
     geoms, mps, mats = data["geometries"], data["multipatches"], data["matrices"]
 

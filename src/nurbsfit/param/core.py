@@ -270,12 +270,17 @@ def parametrize(mesh, *, method: str = "shape-preserving", corners=None, fix_col
     name = name or mesh.name
     seconds = {}
     t0 = time.perf_counter()
-    _require_disk(mesh)
     # the map is invariant under similarities: compute on coordinates in [-1, 1]^3 so that
     # meshes at 1e-300 or 1e300, or far from the origin, map like the same mesh at unit size
     xn, centre, scale = normalise(mesh.vertices, name=name)
     nmesh = TriMesh._unchecked(xn, mesh.faces, mesh.name)
-    info = _meshops.analyse(nmesh)
+    try:
+        info = _meshops.analyse(nmesh)
+    except InputError:
+        # the mesh package's full report gives the uniform message; it costs as much as
+        # analyse itself, so it runs only for meshes analyse refuses
+        _require_disk(mesh)
+        raise
     if corners is not None:
         cc = np.asarray(corners)
         if cc.shape == (4, 3) and np.issubdtype(cc.dtype, np.floating) and np.all(np.isfinite(cc)):

@@ -89,6 +89,9 @@ def _child(fmt: str, seconds: float, stats_path: Path, out: Path, engine: str, t
                 exc = e
         stats.record(data, exc)
 
+    # first call outside the fuzzer: lazy imports (trimesh for PLY) must not count as a slow input
+    case.write_bytes(seed)
+    reader(case)
     if engine == "atheris":
         corpus = Path(tempfile.mkdtemp(prefix=f"corpus-{fmt}-"))
         (corpus / f"seed{suffix}").write_bytes(seed)

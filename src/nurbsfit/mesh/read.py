@@ -148,7 +148,6 @@ def read_mesh(path, *, weld_tol: float = 1e-9, return_info: bool = False):
         raise MeshFileError(
             f"{name}: all {raw_f} triangles collapse to lines or points after welding vertices closer "
             f"than {dist:.3g}; pass a smaller weld_tol (now {weld_tol:g}) or repair the file")
-    _require_extent(vertices, faces, name)
     used = np.zeros(len(vertices), dtype=bool)
     used[faces.ravel()] = True
     n_unref = int(len(vertices) - used.sum())
@@ -156,6 +155,7 @@ def read_mesh(path, *, weld_tol: float = 1e-9, return_info: bool = False):
         remap = np.cumsum(used) - 1
         vertices = vertices[used]
         faces = remap[faces]
+    _require_extent(vertices, faces, name)
     mesh = TriMesh._unchecked(_readonly(np.ascontiguousarray(vertices, dtype=np.float64)),
                               _readonly(np.ascontiguousarray(faces, dtype=np.int64)), p.name)
     if not return_info:
@@ -278,21 +278,28 @@ def clean_faces(faces: np.ndarray) -> tuple[np.ndarray, int, int]:
 # --------------------------------------------------------------------------- checks
 
 def _require_extent(vertices: np.ndarray, faces: np.ndarray, name: str) -> None:
-    """Refuse a mesh whose triangles all have zero area (it collapsed to a point or a line)."""
+    """Refuse a mesh whose triangles all have zero area (it collapsed to a point or a line).
+
+    ``vertices`` are all used by ``faces``.
+    """
     from .normalise import normalise
 
-    used = vertices[np.unique(faces)]
-    if not (used.max(axis=0) != used.min(axis=0)).any():
-        raise MeshFileError(f"{name}: all {len(used)} vertices coincide at {used[0].tolist()} after welding: "
-                            "the mesh collapses to a point; pass a real surface (or a smaller weld_tol)")
+    if not (vertices.max(axis=0) != vertices.min(axis=0)).any():
+        raise MeshFileError(f"{name}: all {len(vertices)} vertices coincide at {vertices[0].tolist()} after "
+                            "welding: the mesh collapses to a point; pass a real surface (or a smaller weld_tol)")
     x, _, _ = normalise(vertices)   # no overflow at 1e300, no underflow at 1e-300
-    p0, p1, p2 = x[faces[:, 0]], x[faces[:, 1]], x[faces[:, 2]]
-    a, b = p1 - p0, p2 - p0
-    cr = np.stack([a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1], a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
-                   a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]], axis=1)
-    if not np.any(np.abs(cr).max(axis=1) > 1e-13 * np.maximum((a * a).sum(1), (b * b).sum(1))):
-        raise MeshFileError(f"{name}: all {len(faces)} triangles have zero area: the mesh collapses to a "
-                            "line (its vertices are collinear); pass a real surface")
+
+    def any_area(f):
+        p0, p1, p2 = x[f[:, 0]], x[f[:, 1]], x[f[:, 2]]
+        a, b = p1 - p0, p2 - p0
+        cr = np.stack([a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1], a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
+                       a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]], axis=1)
+        return bool(np.any(np.abs(cr).max(axis=1) > 1e-13 * np.maximum((a * a).sum(1), (b * b).sum(1))))
+
+    if any_area(faces[:4096]) or any_area(faces[4096:]):   # the first block settles real meshes
+        return
+    raise MeshFileError(f"{name}: all {len(faces)} triangles have zero area: the mesh collapses to a "
+                        "line (its vertices are collinear); pass a real surface")
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:

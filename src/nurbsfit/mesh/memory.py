@@ -16,7 +16,8 @@ from ..errors import InputError
 __all__ = ["BYTES_PER_TRIANGLE", "available_memory", "estimate_fit_memory", "require_memory",
            "triangles_in_file", "require_memory_for_file"]
 
-#: peak bytes per input triangle of a fixed surface fit (see the module docstring)
+#: peak bytes per input triangle of a fixed surface fit (see the module docstring; measured:
+#: 1.1 GiB at 1.08M triangles, so about 2x margin)
 BYTES_PER_TRIANGLE = 2500
 _BASE_BYTES = 300 * 2**20   # interpreter, numpy, scipy, numba
 

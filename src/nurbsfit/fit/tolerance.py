@@ -97,13 +97,20 @@ class _Fitter:
         return self.rel * self.problem.uniform_lambda(self.degrees, (len(iu), len(iv)))
 
     def solve(self, iu, iv, weights=None):
+        """The fit at these interior knots; where a knot span holds too few points for the
+        system to be regular at the small λ, λ grows (×100, three times at most)."""
         p, q = self.degrees
-        self.solves += 1
-        sol = self.problem.solve((p, q), (clamped_knots(p, iu), clamped_knots(q, iv)), weights=weights,
-                                 smoothing=self.lam(iu, iv), residual="fast", check=False)
-        if not np.all(np.isfinite(sol.control_points)):
-            return None, None
-        return sol, sol.surface()
+        knots = (clamped_knots(p, iu), clamped_knots(q, iv))
+        lam = self.lam(iu, iv)
+        for _ in range(4):
+            self.solves += 1
+            sol = self.problem.solve((p, q), knots, weights=weights, smoothing=lam, residual="fast", check=False)
+            if sol.ok and np.all(np.isfinite(sol.control_points)):
+                return sol, sol.surface()
+            if lam <= 0:
+                break
+            lam *= 100.0
+        return None, None
 
     def distances(self, surface):
         return closest_points(surface, self.problem.points, self.problem.uv)[0]
@@ -117,7 +124,8 @@ class _Fitter:
         return bool(d.max() <= tol), d
 
 
-def _split(iu, iv, uv, d, tol, grow):
+def _split(iu, iv, uv, d, tol, grow, min_points):
+    """Halve the spans with the most excess distance; a half must keep ``min_points`` parameters."""
     viol = d > tol
     ex = d[viol] - tol
     su = np.searchsorted(iu, uv[viol, 0], side="right")
@@ -128,7 +136,16 @@ def _split(iu, iv, uv, d, tol, grow):
     for interior, s in zip((iu, iv), score):
         edges = np.concatenate([[0.0], interior, [1.0]])
         k = max(1, int(grow * (len(interior) + 1)))
-        new = [0.5 * (edges[j] + edges[j + 1]) for j in np.argsort(-s, kind="stable")[:k] if s[j] >= 0.3 * top and s[j] > 0]
+        x = np.sort(uv[:, len(out)])
+        new = []
+        for j in np.argsort(-s, kind="stable")[:k]:
+            if not (s[j] >= 0.3 * top and s[j] > 0):
+                continue
+            a, m, b = edges[j], 0.5 * (edges[j] + edges[j + 1]), edges[j + 1]
+            left = np.searchsorted(x, m) - np.searchsorted(x, a)
+            right = np.searchsorted(x, b) - np.searchsorted(x, m)
+            if min(left, right) >= min_points:
+                new.append(m)
         out.append(np.sort(np.concatenate([interior, new])))
     return out[0], out[1]
 
@@ -184,7 +201,7 @@ def fit_to_tolerance(data, tolerance, uv=None, *, degrees=(3, 3), rel_smoothing=
         sol, surf = fitter.solve(iu, iv)
         ncp = (len(iu) + p + 1) * (len(iv) + q + 1)
         if surf is None:
-            note = f"the net {len(iu)}x{len(iv)} could not be solved (a knot span without points)"
+            note = f"the net {len(iu)}x{len(iv)} could not be solved (knot spans without points)"
             break
         d = fitter.distances(surf)
         if closest is None or d.max() < closest[4].max():
@@ -196,7 +213,7 @@ def fit_to_tolerance(data, tolerance, uv=None, *, degrees=(3, 3), rel_smoothing=
             note = (f"no net up to {cap} control points (max_control_points) meets it; the noise of the "
                     f"points may exceed the tolerance")
             break
-        iu2, iv2 = _split(iu, iv, problem.uv, d, tol, grow)
+        iu2, iv2 = _split(iu, iv, problem.uv, d, tol, grow, min_points=max(p, q) + 1)
         if len(iu2) == len(iu) and len(iv2) == len(iv):
             note = "no knot span can be split further"
             break

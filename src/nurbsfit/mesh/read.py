@@ -135,7 +135,9 @@ def read_mesh(path, *, weld_tol: float = 1e-9, return_info: bool = False):
     _check_arrays(vertices, faces, name, fmt)
     raw_v, raw_f = len(vertices), len(faces)
 
-    diag = float(np.linalg.norm(vertices.max(axis=0) - vertices.min(axis=0)))
+    from .normalise import bbox_diagonal
+
+    diag = bbox_diagonal(vertices)   # no overflow near 1e308
     dist = weld_tol * diag
     index, keep = weld_vertices(vertices, dist)
     welded = raw_v - len(keep)
@@ -153,6 +155,7 @@ def read_mesh(path, *, weld_tol: float = 1e-9, return_info: bool = False):
         remap = np.cumsum(used) - 1
         vertices = vertices[used]
         faces = remap[faces]
+    _require_extent(vertices, faces, name)
     mesh = TriMesh._unchecked(_readonly(np.ascontiguousarray(vertices, dtype=np.float64)),
                               _readonly(np.ascontiguousarray(faces, dtype=np.int64)), p.name)
     if not return_info:
@@ -216,7 +219,12 @@ def weld_vertices(points: np.ndarray, distance: float = 0.0) -> tuple[np.ndarray
         from scipy.sparse.csgraph import connected_components
         from scipy.spatial import cKDTree
 
-        pairs = cKDTree(pts[first]).query_pairs(r=distance, output_type="ndarray")
+        from .normalise import normalise
+
+        # distances in normalised coordinates: squared distances of points near 1e300
+        # overflow, near 1e-300 underflow
+        q, _, scale = normalise(pts[first])   # distinct points: scale > 0
+        pairs = cKDTree(q).query_pairs(r=distance / scale, output_type="ndarray")
         if len(pairs):
             k = len(first)
             graph = coo_array((np.ones(len(pairs), np.int8), (pairs[:, 0], pairs[:, 1])), shape=(k, k))
@@ -268,6 +276,31 @@ def clean_faces(faces: np.ndarray) -> tuple[np.ndarray, int, int]:
 
 
 # --------------------------------------------------------------------------- checks
+
+def _require_extent(vertices: np.ndarray, faces: np.ndarray, name: str) -> None:
+    """Refuse a mesh whose triangles all have zero area (it collapsed to a point or a line).
+
+    ``vertices`` are all used by ``faces``.
+    """
+    from .normalise import normalise
+
+    if not (vertices.max(axis=0) != vertices.min(axis=0)).any():
+        raise MeshFileError(f"{name}: all {len(vertices)} vertices coincide at {vertices[0].tolist()} after "
+                            "welding: the mesh collapses to a point; pass a real surface (or a smaller weld_tol)")
+    x, _, _ = normalise(vertices)   # no overflow at 1e300, no underflow at 1e-300
+
+    def any_area(f):
+        p0, p1, p2 = x[f[:, 0]], x[f[:, 1]], x[f[:, 2]]
+        a, b = p1 - p0, p2 - p0
+        cr = np.stack([a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1], a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
+                       a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]], axis=1)
+        return bool(np.any(np.abs(cr).max(axis=1) > 1e-13 * np.maximum((a * a).sum(1), (b * b).sum(1))))
+
+    if any_area(faces[:4096]) or any_area(faces[4096:]):   # the first block settles real meshes
+        return
+    raise MeshFileError(f"{name}: all {len(faces)} triangles have zero area: the mesh collapses to a "
+                        "line (its vertices are collinear); pass a real surface")
+
 
 def _readonly(a: np.ndarray) -> np.ndarray:
     a.setflags(write=False)

@@ -23,7 +23,8 @@ def _problem(n=600, seed=0):
     return LeastSquaresProblem(P, uv)
 
 
-SMALL = dict(degree_range=(2, 3), knot_range=(2, 5), population=16, generations=4, quiet=True)
+# these tests check the paper's formulation (Eq. 34); the scan objective: tests/test_fit_objective_scan.py
+SMALL = dict(degree_range=(2, 3), knot_range=(2, 5), population=16, generations=4, quiet=True, objective="paper")
 
 
 @pytest.fixture(scope="module")
@@ -76,7 +77,7 @@ def test_same_seed_same_surface_any_jobs():
 
 def test_fixed_degrees_and_knots_skip_the_search():
     prob = _problem(n=400, seed=2)
-    res = hybrid_fit(prob, degrees=(3, 2), knots=(4, 3), refine=False, quiet=True)
+    res = hybrid_fit(prob, degrees=(3, 2), knots=(4, 3), refine=False, quiet=True, objective="paper")
     assert [s["name"] for s in res.stages] == ["fixed"]
     ref = prob.solve((3, 2), (clamped_knots(3, np.arange(1, 5) / 5), clamped_knots(2, np.arange(1, 4) / 4)))
     np.testing.assert_allclose(res.solution.control_points, ref.control_points, rtol=1e-12)

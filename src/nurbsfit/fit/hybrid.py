@@ -35,7 +35,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import InputError
-from .search import Genotype, default_knot_range, erasmus
+from .objectives import check_objective, default_smoothing, objective_values, scan_problem, search_defaults
+from .search import Genotype, erasmus
 
 __all__ = ["HybridResult", "LSQFitness", "hybrid_fit", "write_hybrid_outputs"]
 
@@ -78,10 +79,11 @@ class LSQFitness:
     ``(inf, False, {"violation": number of empty spans})`` without a solve.
     """
 
-    def __init__(self, problem, smoothing="paper", screen=True):
+    def __init__(self, problem, smoothing="paper", screen=True, objective="paper"):
         self.problem = problem
         self.smoothing = smoothing
         self.screen = bool(screen)
+        self.objective = check_objective(objective)  # Φ of Eq. 34 or of the scan objective (fit.objectives)
 
     def __call__(self, g: Genotype):
         from ._gradients import clamped_knots
@@ -98,24 +100,34 @@ class LSQFitness:
                                              "seconds": time.perf_counter() - t0, "n_cp": n_cp}
         sol = self.problem.solve((p, q), knots, smoothing=self.smoothing, check=False)
         n_empty = len(sol.empty_spans.get("u", [])) + len(sol.empty_spans.get("v", []))
-        info = {"f_tilde": float(sol.f_tilde), "seconds": float(sol.seconds), "n_cp": sol.n_control_points}
+        ft, ph = _objective(self.objective, self.problem, sol)
+        info = {"f_tilde": ft, "seconds": float(sol.seconds), "n_cp": sol.n_control_points}
         if not sol.ok:
             info["violation"] = float(max(n_empty, 1))
-        return float(sol.phi), bool(sol.ok), info
+        return ph, bool(sol.ok), info
 
 
-def _stage(name, problem, sol, seconds, evaluations, reference, **extra):
+def _objective(objective, problem, sol):
+    """(f̃, Φ) of ``objective`` for a solution (:func:`nurbsfit.fit.objectives.objective_values`)."""
+    return objective_values(objective, f=sol.f, f_tilde_paper=sol.f_tilde, phi_paper=sol.phi,
+                            n_points=problem.n_points, l_max=problem.l_max, degrees=sol.degrees,
+                            interior=sol.interior_knots)
+
+
+def _stage(name, problem, sol, seconds, evaluations, reference, objective="paper", **extra):
     from .distance import point_distances
 
+    ft, ph = _objective(objective, problem, sol)
     st = {
         "name": name,
         "degrees": list(sol.degrees),
         "n_interior_knots": list(sol.interior_knots),
         "n_control_points": sol.n_control_points,
         "lambda": float(sol.lam),
-        "f_tilde": float(sol.f_tilde),
-        "phi": float(sol.phi),
-        "merit": float(sol.f_tilde / reference) if reference else 1.0,
+        "f_tilde": ft,
+        "phi": ph,
+        "merit": float(sol.f_tilde / reference) if reference else 1.0,  # Eq. 45; the same for both objectives
+        "objective": objective,
         "f_av": float(sol.f_av),
         "seconds": float(seconds),
         "evaluations": int(evaluations),
@@ -146,20 +158,21 @@ def _counts_or_values(knots):
     return (vals[0].size, vals[1].size), vals
 
 
-def hybrid_fit(problem, *, degree_range=(1, 6), knot_range=None, weight_range=(1.0, 10.0), population=200,
-               generations=150, jobs=None, seed=0, refine=True, smoothing="paper", quiet=False, degrees=None,
-               knots=None, executor=None, dop_max_iter=1000, screen=True) -> HybridResult:
+def hybrid_fit(problem, *, degree_range=None, knot_range=None, weight_range=(1.0, 10.0), population=200,
+               generations=150, jobs=None, seed=0, refine=True, smoothing=None, quiet=False, degrees=None,
+               knots=None, executor=None, dop_max_iter=1000, screen=True, objective="scan") -> HybridResult:
     """Fit a NURBS surface by the hybrid strategy of paper 1 §3.2 (MEP → DOP-I → DOP-II).
 
     Parameters
     ----------
     problem : LeastSquaresProblem
         Points (N, 3) and their parameters (N, 2), prepared once.
-    degree_range : (lo, hi)
-        Degree bounds for both directions (paper §5: [1, 6]).
+    degree_range : (lo, hi), optional
+        Degree bounds for both directions; default (2, 6) for ``objective="scan"``, (1, 6)
+        (paper §5) for ``"paper"`` (:func:`nurbsfit.fit.objectives.search_defaults`).
     knot_range : (lo, hi), optional
-        Bounds on the number of interior knots per direction; default from the rule of
-        paper §5 (:func:`nurbsfit.fit.search.default_knot_range`).
+        Bounds on the number of interior knots per direction; default: up to N/CP ≥ 8
+        (scan) or the rule of paper §5, N/CP ≥ 3 (:func:`nurbsfit.fit.search.default_knot_range`).
     weight_range : (lo, hi)
         Weight bounds of DOP-II (paper §5: [1, 10]).
     population, generations : int
@@ -170,8 +183,9 @@ def hybrid_fit(problem, *, degree_range=(1, 6), knot_range=None, weight_range=(1
         Seed of every random choice (same seed → same result for any ``jobs``).
     refine : bool
         Run DOP-I and DOP-II after the MEP.
-    smoothing : "paper", "uniform" or float
-        λ of Eq. 30 (varying with knots and weights, as the paper defines it), Eq. 30 at
+    smoothing : "paper", "uniform" or float, optional
+        Default: λ = λ̂ N for ``objective="scan"`` (:func:`nurbsfit.fit.objectives.scan_lambda`),
+        ``"paper"`` for ``objective="paper"``.  λ of Eq. 30 (varying with knots and weights, as the paper defines it), Eq. 30 at
         uniform knots of each species (:meth:`~nurbsfit.fit.lsq.LeastSquaresProblem.uniform_lambda`;
         fixed through the DOP), or a fixed value.
     quiet : bool
@@ -189,6 +203,11 @@ def hybrid_fit(problem, *, degree_range=(1, 6), knot_range=None, weight_range=(1
         1000) at ~0.05–0.13 s per iteration; 100 is the quick setting.
     screen : bool
         Give individuals with empty knot spans no solve in the MEP (:class:`LSQFitness`).
+    objective : "scan" or "paper"
+        What the search and the DOP minimise: the scale- and size-free Φ_s (default) or
+        Eq. 34 as published, the reproduction mode (:mod:`nurbsfit.fit.objectives`).
+        With ``"scan"`` the problem's K_max is replaced by 1/L_max² (the stages' f̃, Φ
+        are Φ_s's, ``merit`` is Eq. 45 in both modes).
 
     Returns
     -------
@@ -197,6 +216,14 @@ def hybrid_fit(problem, *, degree_range=(1, 6), knot_range=None, weight_range=(1
     from ._gradients import clamped_knots
     from .refine import model_for, refine_knots, refine_weights
 
+    objective = check_objective(objective)
+    if smoothing is None:
+        smoothing = default_smoothing(objective, problem.n_points)
+    defaults = search_defaults(objective, problem.n_points)
+    if degree_range is None:
+        degree_range = defaults["degree_range"]
+    if objective == "scan":
+        problem = scan_problem(problem)
     counts, values = _counts_or_values(knots)
     if degrees is not None:
         degrees = (int(degrees[0]), int(degrees[1]))
@@ -210,7 +237,7 @@ def hybrid_fit(problem, *, degree_range=(1, 6), knot_range=None, weight_range=(1
         p, q = degrees
         sol = problem.solve(degrees, (clamped_knots(p, values[0]), clamped_knots(q, values[1])), smoothing=smoothing)
         evaluations += 1
-        stages.append(_stage("fixed", problem, sol, time.perf_counter() - t0, 1, None))
+        stages.append(_stage("fixed", problem, sol, time.perf_counter() - t0, 1, None, objective))
     else:
         t0 = time.perf_counter()
         deg_b = ((degrees[0],) * 2, (degrees[1],) * 2) if degrees is not None else degree_range
@@ -219,10 +246,10 @@ def hybrid_fit(problem, *, degree_range=(1, 6), knot_range=None, weight_range=(1
         elif knot_range is not None:
             kn_b = knot_range
         else:
-            kn_b = default_knot_range(problem.n_points)
+            kn_b = defaults["knot_range"]
         # load the compiled kernels once here, so that forked workers inherit them (~0.3 s each otherwise)
         problem.solve((1, 1), (clamped_knots(1, []), clamped_knots(1, [])), smoothing=smoothing, check=False)
-        res = erasmus(LSQFitness(problem, smoothing, screen=screen), degree_range=deg_b, knot_range=kn_b, population=population,
+        res = erasmus(LSQFitness(problem, smoothing, screen=screen, objective=objective), degree_range=deg_b, knot_range=kn_b, population=population,
                       generations=generations, seed=seed, jobs=jobs, executor=executor, quiet=quiet, desc="MEP")
         if not res.feasible:
             raise InputError("the genetic search found no surface meeting the rank condition (paper 1 Eq. 35); "
@@ -233,7 +260,7 @@ def hybrid_fit(problem, *, degree_range=(1, 6), knot_range=None, weight_range=(1
         evaluations += res.evaluations
         history["mep"] = dict(res.history)
         history["mep"]["generation"] = list(range(len(res.history["best_phi"])))
-        stages.append(_stage("MEP", problem, sol, time.perf_counter() - t0, res.evaluations, None,
+        stages.append(_stage("MEP", problem, sol, time.perf_counter() - t0, res.evaluations, None, objective,
                              cache_hits=int(res.requests - res.evaluations), genotype=res.best.to_dict(),
                              profile={str(k): v for k, v in res.profile.items()}))
         values = (iu, iv)
@@ -251,7 +278,7 @@ def hybrid_fit(problem, *, degree_range=(1, 6), knot_range=None, weight_range=(1
             sol1, r1.interior = sol, values
         evaluations += r1.evaluations
         history["dop1"] = r1.history
-        stages.append(_stage("DOP-I", problem, sol1, r1.seconds, r1.evaluations, sol.f_tilde,
+        stages.append(_stage("DOP-I", problem, sol1, r1.seconds, r1.evaluations, sol.f_tilde, objective,
                              iterations=r1.iterations, message=r1.message))
         # DOP-II
         r2 = refine_weights(model, r1.interior, weight_range=weight_range, quiet=quiet, max_iter=dop_max_iter)
@@ -261,7 +288,7 @@ def hybrid_fit(problem, *, degree_range=(1, 6), knot_range=None, weight_range=(1
             sol2 = sol1
         evaluations += r2.evaluations
         history["dop2"] = r2.history
-        stages.append(_stage("DOP-II", problem, sol2, r2.seconds, r2.evaluations, sol1.f_tilde,
+        stages.append(_stage("DOP-II", problem, sol2, r2.seconds, r2.evaluations, sol1.f_tilde, objective,
                              iterations=r2.iterations, message=r2.message))
         sol = sol2
     return HybridResult(surface=sol.surface(), solution=sol, stages=stages, history=history, evaluations=evaluations)

@@ -1,4 +1,5 @@
-"""Objective functions and their normalisation constants (paper 1, Eq. 20, 34, 45, 46).
+"""Objective functions and their normalisation constants (paper 1, Eq. 20, 34, 45, 46),
+and the scale-free, size-free default objective of the search (``objective="scan"``).
 
 * ``f``      (Eq. 20): sum over x, y, z of the squared residuals plus ``lambda * J``.
 * ``f_tilde`` (Eq. 34): residuals divided by ``L_max`` plus ``lambda * J * K_max``.
@@ -9,6 +10,53 @@
 set, exact: the farthest pair lies on the convex hull); ``K_max`` the largest magnitude of
 the discrete Gaussian curvature of the tessellation (angle defect divided by the
 barycentric area, Meyer et al. 2003), over interior vertices.
+
+The two objectives of the search (``objective=`` of :func:`nurbsfit.fit.hybrid.hybrid_fit`)
+-----------------------------------------------------------------------------------------
+``"paper"`` (the reproduction mode) is Eq. 34 as written: f̃ *sums* the squared residuals
+over the N points, with λ of Eq. 30, degrees 1–6 and the knot bound N/CP ≥ 3 of paper 1 §5.
+On a scan of a few thousand points f̃ > 1 for any net that is not large, and then
+Φ = f̃^(1/(r1+r2)) *falls* as knots are added: the parsimony pressure inverts and the
+balance point moves to ever larger nets as N grows; λ of Eq. 30 falls as a knot span
+shrinks, so the search can switch the smoothing off (on the ear λ ≈ 2e-10).
+
+``"scan"`` (the default) keeps Eq. 34's data and smoothing terms and gives every term a meaning that
+does not depend on the number of points, on the unit of length or on the knot values:
+
+    f̃_s = ( Σ_k |S(u_k) − Q_k|² / N  +  λ̂ J ) / L_max²        (:func:`scan_f_tilde`)
+    Φ_s = f̃_s · n_CP^β,   β = 1/2                              (:func:`scan_phi`)
+
+* **Data term**: the *mean* squared residual over L_max² — a dimensionless accuracy that
+  converges as the sampling gets denser (4× the points of the same surface: the same
+  value), and is exactly invariant under a change of unit (points × s: residuals × s,
+  L_max × s).  It pulls the search towards nets that follow the shape.
+* **Smoothing term**: the thin-plate energy J (Eq. 21, 24; length² on the unit square)
+  with a fixed dimensionless weight λ̂ (:data:`SCAN_SMOOTHING`, 1e-7).  In the
+  least-squares solve (Eq. 27) this is λ = λ̂ N, the same for every knot vector and degree,
+  so the search cannot switch it off by narrowing a span (as it does with Eq. 30), and the
+  balance of fit against smoothness is the same for 1k and 100k points.  λ̂ = h⁴ damps
+  oscillations of parameter wavelength below h ≈ 0.018 (a thin plate's smoothing length;
+  a 5k-point scan has a point spacing of ~0.014 on the square): noise at the scale of the
+  points is smoothed, the shape is not.  It keeps large nets from chasing the noise
+  (the energy of a net that interpolates noise grows with the net).
+* **Parsimony**: the factor n_CP^β (:data:`SCAN_PARSIMONY`).  Minimising log f̃_s + β log n_CP,
+  a net grows while 1 % more control points lower f̃_s by more than β %: with β = 1/2, a
+  net of 4× the control points (half the knot spacing) must halve f̃_s.  A fit that
+  converges (smooth shape, error of order h^(p+1), f̃_s falling like n_CP^-(p+1), p + 1 ≥ 3)
+  passes easily; noise and parametrization error (f̃_s flat) do not, so the balance point
+  is where the error curve flattens, which depends on the shape, not on N or the unit.
+  Of two nets with the same error the smaller wins, and a degree costs control points
+  like a knot does.  *Why not the paper's exponent*: with f̃_s < 1 (always, for a mean
+  dimensionless error), f̃_s^(1/(r1+r2)) or f̃_s^(1/(n_u+n_v)) tends to 1 as the net grows
+  whatever the error, so the smallest net wins (measured on the ear, femur4_patch0 and
+  face_fran_cut with uniform knots: 16 control points, RMS 4 % of L_max on the ear); with
+  β = 1 (first-order convergence demanded) the ear and the femur patch also get 16.
+* Defaults that come with it (CAD grade, :func:`search_defaults`): degrees 2–6 (no creases
+  at the knots: at least C¹), and knot counts up to where N/CP ≥ 8
+  (:func:`nurbsfit.fit.search.default_knot_range` with ``points_per_cp=8, p_lb=2``).
+
+The search (MEP) and the refinement (DOP) minimise the same function: with K_max = 1/L_max²
+and λ = λ̂ N, Eq. 34's f̃ equals N f̃_s, a constant multiple at fixed data.
 """
 
 from __future__ import annotations
@@ -18,6 +66,8 @@ import numpy as np
 __all__ = [
     "diameter", "gaussian_curvature", "max_gaussian_curvature", "f_tilde", "phi", "f_av",
     "normalised_merit", "parse_k_max", "resolve_k_max",
+    "OBJECTIVES", "SCAN_SMOOTHING", "SCAN_PARSIMONY", "check_objective", "scan_lambda", "scan_f_tilde", "scan_phi",
+    "objective_values", "search_defaults", "default_smoothing", "smoothness", "scan_problem",
 ]
 
 
@@ -217,3 +267,140 @@ def f_av(f_tilde_value: float, n_points: int) -> float:
 def normalised_merit(f_tilde_value: float, reference: float) -> float:
     """Eq. 45: ``f_tilde / f_tilde_reference`` (the previous stage's optimum)."""
     return float(f_tilde_value) / float(reference) if reference else float("nan")
+
+
+# ---------------------------------------------------------------------- the scan objective
+#: the objectives of the search: ``"scan"`` (default, scale- and size-free), ``"paper"`` (Eq. 34 as written)
+OBJECTIVES = ("scan", "paper")
+
+#: λ̂ of the scan objective: the dimensionless thin-plate weight (λ = λ̂ N in Eq. 27)
+SCAN_SMOOTHING = 1e-7
+
+#: β of the scan objective: Φ_s = f̃_s · n_CP^β
+SCAN_PARSIMONY = 0.5
+
+
+def check_objective(objective) -> str:
+    """The objective's name, checked (``"scan"`` or ``"paper"``).
+
+    Raises
+    ------
+    InputError
+        for another value.
+    """
+    from ..errors import InputError
+
+    if objective not in OBJECTIVES:
+        raise InputError(f"objective must be one of {', '.join(OBJECTIVES)} (scan: the scale- and size-free "
+                         f"default; paper: Eq. 34 as published), got {objective!r}", parameter="objective")
+    return objective
+
+
+def scan_lambda(n_points: int, weight: float = SCAN_SMOOTHING) -> float:
+    """λ of Eq. 27 for the scan objective: ``λ̂ N``, so that ``f / N = mean residual² + λ̂ J``."""
+    return float(weight) * int(n_points)
+
+
+def default_smoothing(objective: str, n_points: int):
+    """The smoothing of Eq. 27 that goes with an objective: ``λ̂ N`` (scan) or ``"paper"`` (Eq. 30)."""
+    return scan_lambda(n_points) if check_objective(objective) == "scan" else "paper"
+
+
+def scan_f_tilde(f: float, n_points: int, l_max: float) -> float:
+    """f̃_s = f / (N L_max²), ``f`` = Σ residual² + λ J of Eq. 20 (module docstring).
+
+    With λ = λ̂ N (:func:`scan_lambda`) this is ``(mean residual² + λ̂ J) / L_max²``.
+    """
+    return float(f) / (max(int(n_points), 1) * float(l_max) ** 2)
+
+
+def scan_phi(f_tilde_value: float, degrees, interior, beta: float = SCAN_PARSIMONY) -> float:
+    """Φ_s = f̃_s · n_CP^β, ``n_CP = (r1 + p1 + 1)(r2 + p2 + 1)`` (module docstring)."""
+    n_cp = 1
+    for p, r in zip(degrees, interior):
+        n_cp *= int(r) + int(p) + 1
+    return float(f_tilde_value) * float(n_cp) ** float(beta)
+
+
+def objective_values(objective: str, *, f: float, f_tilde_paper: float, phi_paper: float, n_points: int,
+                     l_max: float, degrees, interior) -> tuple:
+    """(f̃, Φ) of an objective from what a least-squares solve returns.
+
+    Parameters
+    ----------
+    objective : "scan" or "paper"
+    f : float, Eq. 20 (``LSQSolution.f``)
+    f_tilde_paper, phi_paper : float, Eq. 34 as the solve computed them (returned for ``"paper"``)
+    n_points : int
+    l_max : float
+    degrees, interior : (p1, p2), (r1, r2)
+
+    Returns
+    -------
+    (float, float); ``(inf, inf)`` where the solve failed (``f`` not finite).
+    """
+    if objective == "paper":
+        return float(f_tilde_paper), float(phi_paper)
+    if not (np.isfinite(f) and np.isfinite(f_tilde_paper)) or f < 0:
+        return float("inf"), float("inf")
+    ft = scan_f_tilde(f, n_points, l_max)
+    return ft, scan_phi(ft, degrees, interior)
+
+
+def search_defaults(objective: str, n_points: int) -> dict:
+    """Default ``degree_range`` and ``knot_range`` of the search for an objective.
+
+    ``"paper"``: degrees 1–6, knots up to N/CP ≥ 3 (paper 1 §5); ``"scan"``: degrees 2–6
+    (at least C¹ at every knot, no creases) and knots up to N/CP ≥ 8.
+    """
+    from .search import default_knot_range
+
+    if check_objective(objective) == "paper":
+        return {"degree_range": (1, 6), "knot_range": default_knot_range(n_points)}
+    return {"degree_range": (2, 6), "knot_range": default_knot_range(n_points, points_per_cp=8, p_lb=2)}
+
+
+def smoothness(surface, energy: float | None, l_max: float) -> dict:
+    """How smooth a surface is, for summary.json: degrees, continuity at the knots, thin-plate energy.
+
+    Parameters
+    ----------
+    surface : BSplineSurface or NurbsSurface
+    energy : float or None, J = Σ over x, y, z of Xᵀ E X (Eq. 21, 24; ``LSQSolution.energy``)
+    l_max : float, L_max (for the dimensionless energy J / L_max²)
+
+    Returns
+    -------
+    dict: ``degrees``, ``continuity`` (per direction the order k of C^k at the interior knots,
+    ``p − m`` for the largest multiplicity m; ``p`` when there is no interior knot, meaning a
+    polynomial), ``thin_plate_energy`` and ``thin_plate_energy_rel`` (J / L_max²).
+    """
+    cont = []
+    for t, p in zip(surface.knots, surface.degrees):
+        t = np.asarray(t, dtype=float)
+        inner = t[p + 1:len(t) - p - 1]
+        if inner.size:
+            _, m = np.unique(inner, return_counts=True)
+            cont.append(int(p - m.max()))
+        else:
+            cont.append(int(p))
+    out = {"degrees": [int(d) for d in surface.degrees], "continuity": cont}
+    if energy is not None and np.isfinite(energy):
+        out["thin_plate_energy"] = float(energy)
+        out["thin_plate_energy_rel"] = float(energy) / float(l_max) ** 2
+    return out
+
+
+def scan_problem(problem):
+    """The same prepared least-squares problem with K_max = 1/L_max² (shared read-only data).
+
+    Its solves give Eq. 34's f̃ = f / L_max² = N f̃_s, so the DOP models built from it
+    (:func:`nurbsfit.fit.refine.model_for`) minimise the scan objective.
+    """
+    import copy
+
+    prob = copy.copy(problem)
+    prob.k_max = 1.0 / float(problem.l_max) ** 2
+    prob.__setstate__(prob.__getstate__())  # own work arrays and v-sorted cache
+    prob._uniform_lam = {}
+    return prob

@@ -221,24 +221,28 @@ def beta_from_knots(interior) -> np.ndarray:
     return d[1:] / (d[:-1] + d[1:])
 
 
-def default_knot_range(n_points: int, degrees_hi: int = 6) -> tuple:
+def default_knot_range(n_points: int, degrees_hi: int = 6, *, points_per_cp: float = 3.0, p_lb: int = 1) -> tuple:
     """Knot-count bounds from the rules of paper 1 §5 ("Discussion on the design variables bounds").
 
-    From 1 interior knot up to where the number of target points is still at least three
-    times the number of control points, ``N ≥ 3 (r + p_lb + 1)²`` with the smallest degree
-    ``p_lb = 1`` (square nets), and at least 1.
+    From 1 interior knot up to where the number of target points is still at least
+    ``points_per_cp`` times the number of control points, ``N ≥ k (r + p_lb + 1)²`` with the
+    smallest degree ``p_lb`` (square nets), and at least 1.  The paper: ``k = 3``,
+    ``p_lb = 1``; the scan objective (:func:`nurbsfit.fit.objectives.search_defaults`):
+    ``k = 8``, ``p_lb = 2``.
 
     Parameters
     ----------
     n_points : int
     degrees_hi : int
         Unused except for documenting the bound's meaning; kept for a future per-degree rule.
+    points_per_cp : float, keyword-only
+    p_lb : int, keyword-only
 
     Returns
     -------
     (lo, hi) : tuple of int
     """
-    hi = int(math.floor(math.sqrt(n_points / 3.0))) - 2
+    hi = int(math.floor(math.sqrt(n_points / float(points_per_cp)))) - int(p_lb) - 1
     return (1, max(1, hi))
 
 

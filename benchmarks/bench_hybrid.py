@@ -81,8 +81,9 @@ def run_one(rel, args):
     t1 = time.perf_counter()
     res = hybrid_fit(prob, population=args.population, generations=args.generations, jobs=args.jobs,
                      seed=args.seed, quiet=not args.progress, refine=not args.no_refine,
-                     degree_range=tuple(args.degree_range), dop_max_iter=args.dop_iterations,
-                     smoothing=args.smoothing, screen=not args.no_screen)
+                     degree_range=None if args.degree_range is None else tuple(args.degree_range),
+                     dop_max_iter=args.dop_iterations, smoothing=args.smoothing, screen=not args.no_screen,
+                     objective=args.objective)
     t_fit = time.perf_counter() - t1
     sol = res.solution
     p, q = sol.degrees
@@ -108,7 +109,7 @@ def run_one(rel, args):
 
 def print_report(rows, args):
     print(f"\nhybrid_fit: population {args.population}, generations {args.generations}, jobs {args.jobs}, "
-          f"seed {args.seed}, K_max rule {args.k_max}, smoothing {args.smoothing}, degrees {args.degree_range[0]}..{args.degree_range[1]}, "
+          f"seed {args.seed}, objective {args.objective}, K_max rule {args.k_max}, smoothing {args.smoothing}, degrees {args.degree_range}, "
           f"DOP iterations {args.dop_iterations}, screen {not args.no_screen}; OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')}\n")
     hdr = ("| mesh | N | stage | p | r | f̃ | Φ | merit | RMS dist | max dist | s | evals | evals/s |")
     print(hdr)
@@ -168,9 +169,13 @@ def main(argv=None):
     ap.add_argument("--no-refine", action="store_true")
     ap.add_argument("--no-screen", action="store_true",
                     help="solve individuals with empty knot spans too (hybrid_fit(screen=False))")
-    ap.add_argument("--smoothing", default="paper", type=lambda t: t if t in ("paper", "uniform") else float(t),
-                    help="λ: paper (Eq. 30, default), uniform (Eq. 30 at uniform knots per species) or a number")
-    ap.add_argument("--degree-range", type=int, nargs=2, default=(1, 6), metavar=("LO", "HI"))
+    ap.add_argument("--smoothing", default=None, type=lambda t: t if t in ("paper", "uniform") else float(t),
+                    help="λ: the objective's default (scan: λ̂ N; paper: Eq. 30), paper, uniform (Eq. 30 at "
+                         "uniform knots per species) or a number")
+    ap.add_argument("--degree-range", type=int, nargs=2, default=None, metavar=("LO", "HI"),
+                    help="default: the objective's (scan 2 6, paper 1 6)")
+    ap.add_argument("--objective", default="scan", choices=("scan", "paper"),
+                    help="what the search minimises (hybrid_fit(objective=...)); paper: Eq. 34 as published")
     ap.add_argument("--dop-iterations", type=int, default=1000, help="iteration limit per DOP step (Table 4: 1000)")
     ap.add_argument("--k-max", default="paper", help="K_max of Eq. 34: paper (default), length, qQ or a number")
     ap.add_argument("--progress", action="store_true")

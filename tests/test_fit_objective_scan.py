@@ -1,0 +1,157 @@
+"""The scan objective of :mod:`nurbsfit.fit.objectives` (issue 11, item 1): scale-free and size-free,
+and what each of its terms does to the search."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from nurbsfit.errors import InputError
+from nurbsfit.examples import carpet_sheet
+from nurbsfit.fit import objectives as O
+from nurbsfit.fit.hybrid import LSQFitness, hybrid_fit
+from nurbsfit.fit.lsq import LeastSquaresProblem, resolve_knots
+from nurbsfit.fit.search import Genotype
+
+
+def _subdivide(points, uv, faces):
+    """Midpoint subdivision (every triangle into 4), the new vertices' uv the edge midpoints'."""
+    F = np.asarray(faces)
+    e = np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1)
+    uniq, inv = np.unique(e, axis=0, return_inverse=True)
+    inv = inv.ravel()
+    n = len(points)
+    P = np.vstack([points, 0.5 * (points[uniq[:, 0]] + points[uniq[:, 1]])])
+    U = np.vstack([uv, 0.5 * (uv[uniq[:, 0]] + uv[uniq[:, 1]])])
+    m = len(F)
+    a, b, c = F[:, 0], F[:, 1], F[:, 2]
+    ab, bc, ca = n + inv[:m], n + inv[m:2 * m], n + inv[2 * m:]
+    F2 = np.vstack([np.c_[a, ab, ca], np.c_[ab, b, bc], np.c_[ca, bc, c], np.c_[ab, bc, ca]])
+    return P, U, F2
+
+
+def _scan(seed=0, n=28, noise=2e-3):
+    mesh, uv = carpet_sheet(n, seed, return_params=True)
+    P = np.array(mesh.vertices, dtype=float)
+    P[:, 2] += noise * np.random.default_rng(seed).standard_normal(len(P))
+    return P, np.array(uv), np.array(mesh.faces)
+
+
+def _grid_best(prob, degrees=range(2, 6), knots=range(1, 13)):
+    """argmin of Φ_s over square species with uniform knots (the objective alone, no GA noise)."""
+    N = prob.n_points
+    best = None
+    for p in degrees:
+        for r in knots:
+            s = prob.solve((p, p), resolve_knots((r, r), (p, p)), smoothing=O.scan_lambda(N), check=False)
+            if not s.ok:
+                continue
+            _, ph = O.objective_values("scan", f=s.f, f_tilde_paper=s.f_tilde, phi_paper=s.phi, n_points=N,
+                                       l_max=prob.l_max, degrees=(p, p), interior=(r, r))
+            if best is None or ph < best[0]:
+                best = (ph, p, r)
+    return best
+
+
+def test_four_times_the_points_same_species():
+    P, U, F = _scan()
+    P4, U4, F4 = _subdivide(P, U, F)
+    assert len(P4) > 3.8 * len(P)
+    a = _grid_best(LeastSquaresProblem(P, U, k_max="length"))
+    b = _grid_best(LeastSquaresProblem(P4, U4, k_max="length"))
+    n_cp = lambda t: (t[1] + t[2] + 1) ** 2  # noqa: E731
+    assert abs(b[1] - a[1]) <= 0.2 * a[1] + 1e-9 and abs(b[2] - a[2]) <= max(1, 0.2 * a[2]), (a, b)
+    assert abs(n_cp(b) - n_cp(a)) <= 0.2 * n_cp(a), (a, b)
+
+
+@pytest.mark.parametrize("scale", [1e-3, 1e3])
+def test_unit_of_length_changes_nothing(scale):
+    P, U, F = _scan(n=18)
+    kw = dict(population=16, generations=4, knot_range=(1, 6), jobs=1, seed=2, quiet=True, dop_max_iter=10)
+    a = hybrid_fit(LeastSquaresProblem(P, U, faces=F), **kw)
+    b = hybrid_fit(LeastSquaresProblem(P * scale, U, faces=F), **kw)
+    for sa, sb in zip(a.stages, b.stages):
+        assert sa["degrees"] == sb["degrees"] and sa["n_interior_knots"] == sb["n_interior_knots"]
+        np.testing.assert_allclose(sb["f_tilde"], sa["f_tilde"], rtol=1e-6)
+        np.testing.assert_allclose(sb["rms_distance"], scale * sa["rms_distance"], rtol=1e-6)
+
+
+def test_data_term_is_the_mean_dimensionless_residual():
+    P, U, F = _scan(n=14)
+    prob = LeastSquaresProblem(P, U, k_max="length")
+    kn = resolve_knots((3, 3), (3, 3))
+    s = prob.solve((3, 3), kn, smoothing=0.0, residual="exact")
+    surf = s.surface()
+    res = surf.evaluate(U) - P
+    ft = O.scan_f_tilde(s.f, prob.n_points, prob.l_max)
+    np.testing.assert_allclose(ft, np.mean(np.sum(res * res, axis=1)) / prob.l_max ** 2, rtol=1e-9)
+    # the parsimony factor: n_CP^β
+    np.testing.assert_allclose(O.scan_phi(ft, (3, 3), (3, 3)), ft * 49 ** O.SCAN_PARSIMONY, rtol=1e-12)
+
+
+def test_parsimony_term_lets_the_smaller_net_win_at_equal_error():
+    # data on an exact bicubic polynomial patch (no knots needed) plus small noise:
+    # every net has (nearly) the same error; the parsimony factor picks the smallest
+    rng = np.random.default_rng(4)
+    U = rng.random((1500, 2))
+    z = (U[:, 0] ** 3 - 0.5 * U[:, 1] ** 2 + U[:, 0] * U[:, 1])
+    P = np.c_[U, z + 1e-3 * rng.standard_normal(len(U))]
+    prob = LeastSquaresProblem(P, U, k_max="length")
+    best = _grid_best(prob, degrees=[3], knots=range(1, 9))
+    assert best[2] == 1
+    # without it (β = 0) a larger net wins: its error is a hair smaller (it fits more noise)
+    N = prob.n_points
+    ft = {r: O.scan_f_tilde(prob.solve((3, 3), resolve_knots((r, r), (3, 3)), smoothing=O.scan_lambda(N)).f, N,
+                            prob.l_max) for r in range(1, 9)}
+    assert min(ft, key=ft.get) > 1
+    assert max(ft.values()) / min(ft.values()) < 1.05  # "equal error"
+
+
+def test_smoothing_term_cannot_be_switched_off_by_the_knots():
+    P, U, F = _scan(n=20)
+    prob = LeastSquaresProblem(P, U, k_max="length")
+    N = prob.n_points
+    fit = LSQFitness(O.scan_problem(prob), O.scan_lambda(N), objective="scan")
+    # a span squeezed at the clamped end: Eq. 30's λ collapses, the scan objective's does not
+    g_uni = Genotype((3, 3), (np.full(4, 0.5), np.full(4, 0.5)))
+    g_sq = Genotype((3, 3), (np.r_[0.002, np.full(3, 0.5)], np.full(4, 0.5)))
+    lam_paper = [prob.solve((3, 3), (np.r_[[0.0] * 4, g.interior_knots()[0], [1.0] * 4],
+                                     np.r_[[0.0] * 4, g.interior_knots()[1], [1.0] * 4])).lam for g in (g_uni, g_sq)]
+    assert lam_paper[1] < 0.1 * lam_paper[0]
+    # with λ = λ̂ N the smoothing stays: on noisy data it lowers the thin-plate energy of the fit
+    kn = resolve_knots((10, 10), (3, 3))
+    on = prob.solve((3, 3), kn, smoothing=O.scan_lambda(N))
+    off = prob.solve((3, 3), kn, smoothing=0.0)
+    assert on.energy < off.energy
+    phi, ok, info = fit(g_uni)
+    assert ok and np.isfinite(phi)
+
+
+def test_defaults_are_cad_grade():
+    d = O.search_defaults("scan", 5000)
+    assert d["degree_range"] == (2, 6)
+    hi = d["knot_range"][1]
+    assert 5000 / (hi + 3) ** 2 >= 8 > 5000 / (hi + 4) ** 2
+    assert O.search_defaults("paper", 5000) == {"degree_range": (1, 6), "knot_range": (1, 38)}
+    with pytest.raises(InputError, match="objective"):
+        O.check_objective("fast")
+
+
+def test_paper_objective_reproduces_the_paper_formulation():
+    P, U, F = _scan(n=16)
+    prob = LeastSquaresProblem(P, U, faces=F)
+    kw = dict(population=12, generations=3, degree_range=(1, 4), jobs=1, seed=5, quiet=True, refine=False)
+    res = hybrid_fit(prob, objective="paper", **kw)
+    sol = res.solution
+    again = prob.solve(sol.degrees, sol.knots, smoothing="paper")
+    np.testing.assert_allclose(res.stages[0]["f_tilde"], again.f_tilde, rtol=1e-12)
+    np.testing.assert_allclose(res.stages[0]["phi"], again.f_tilde ** (1 / sum(sol.interior_knots)), rtol=1e-12)
+
+
+def test_smoothness_summary():
+    P, U, F = _scan(n=14)
+    prob = LeastSquaresProblem(P, U, k_max="length")
+    s = prob.solve((3, 2), resolve_knots(([0.3, 0.3, 0.6], [0.5]), (3, 2)), smoothing=0.0)
+    out = O.smoothness(s.surface(), s.energy, prob.l_max)
+    assert out["degrees"] == [3, 2] and out["continuity"] == [1, 1]
+    np.testing.assert_allclose(out["thin_plate_energy_rel"], s.energy / prob.l_max ** 2)

@@ -34,7 +34,8 @@ def _recompute(out):
 
 def test_fixed_fit_writes_every_output_and_consistent_summary(sheet_file, tmp_path):
     out = tmp_path / "out"
-    rc = main(["surface", str(sheet_file), "-o", str(out), "--degrees", "3", "2", "--knots", "3", "4", "--quiet"])
+    rc = main(["surface", str(sheet_file), "-o", str(out), "--degrees", "3", "2", "--knots", "3", "4", "--quiet",
+               "--objective", "paper"])
     assert rc == 0
     for name in ("surface.json", "parametrization.json", "summary.json", "deviation.png", "surface.vtk"):
         assert (out / name).stat().st_size > 0, name
@@ -115,7 +116,7 @@ def test_default_runs_the_hybrid_optimisation_with_the_options(sheet_file, tmp_p
     assert rc == 0
     assert seen == {"degree_range": (2, 4), "knot_range": (1, 3), "weight_range": (1.0, 5.0), "population": 12,
                     "generations": 3, "jobs": 1, "seed": 7, "refine": False, "smoothing": 0.01, "quiet": True,
-                    "degrees": None, "knots": None, "dop_max_iter": 17}
+                    "degrees": None, "knots": None, "dop_max_iter": 17, "objective": "scan"}
     s = json.loads((tmp_path / "summary.json").read_text())
     prep = [st for st in s["stages"] if st["stage"] == "prepare"][0]
     assert prep["k_max_rule"] == "length" and prep["k_max"] == pytest.approx(1.0 / prep["l_max"] ** 2)

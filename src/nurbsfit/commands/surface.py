@@ -52,8 +52,14 @@ def add_fit_options(p) -> None:
                    help="fix the degrees in u and v (1..6)")
     g.add_argument("--knots", type=int, nargs=2, metavar=("R1", "R2"), default=None,
                    help="fix the numbers of uniform interior knots in u and v")
-    g.add_argument("--smoothing", type=_smoothing, default="paper", metavar="paper|uniform|VALUE",
-                   help="thin-plate smoothing weight λ: 'paper' (‖G‖/‖E‖, Eq. 30, default), 'uniform' "
+    g.add_argument("--objective", choices=("scan", "paper"), default="scan",
+                   help="what the search minimises: 'scan' (default: mean dimensionless residual + fixed "
+                        "thin-plate weight, times n_CP^0.5; the same answer for any unit and sampling; degrees "
+                        "2-6, N/CP >= 8) or 'paper' (Eq. 34 as published, degrees 1-6, N/CP >= 3: the "
+                        "reproduction mode)")
+    g.add_argument("--smoothing", type=_smoothing, default=None, metavar="paper|uniform|VALUE",
+                   help="thin-plate smoothing weight λ (default: the objective's, 1e-7 N for scan, 'paper' for "
+                        "paper): 'paper' (‖G‖/‖E‖, Eq. 30), 'uniform' "
                         "(Eq. 30 at uniform knots of the same degrees and counts, so that knot values cannot "
                         "switch the smoothing off) or a number >= 0")
     g.add_argument("--k-max", type=_k_max, default="paper", metavar="paper|length|qQ|VALUE",
@@ -63,8 +69,8 @@ def add_fit_options(p) -> None:
     h = p.add_argument_group("hybrid optimisation (paper 1 §3.2; used unless --degrees and --knots are given)")
     h.add_argument("--population", type=int, default=200, help="individuals (default 200)")
     h.add_argument("--generations", type=int, default=150, help="generations (default 150)")
-    h.add_argument("--degree-range", type=int, nargs=2, metavar=("LO", "HI"), default=(1, 6),
-                   help="bounds of the degrees (default 1 6)")
+    h.add_argument("--degree-range", type=int, nargs=2, metavar=("LO", "HI"), default=None,
+                   help="bounds of the degrees (default 2 6; 1 6 with --objective paper)")
     h.add_argument("--knot-range", type=int, nargs=2, metavar=("LO", "HI"), default=None,
                    help="bounds of the numbers of interior knots (default: 1 up to where the points "
                         "number three times the control points)")
@@ -124,7 +130,7 @@ def _check_options(args, n_points):
         for r in args.knots:
             if r < 0:
                 raise InputError(f"--knots must be >= 0 interior knots, got {list(args.knots)}")
-    lo, hi = args.degree_range
+    lo, hi = args.degree_range if args.degree_range is not None else (1, 6)
     if not 1 <= lo <= hi <= 6:
         raise InputError(f"--degree-range must satisfy 1 <= LO <= HI <= 6, got {lo} {hi}")
     if args.knot_range is not None and not 0 <= args.knot_range[0] <= args.knot_range[1]:
@@ -176,6 +182,7 @@ def reconstruct(mesh, out, args, *, input_name, param=None) -> dict:
     from ..fit import LeastSquaresProblem, distance_metrics
     from ..fit.distance import closest_points
     from ..fit.lsq import resolve_knots, solution_metrics
+    from ..fit.objectives import objective_values, smoothness
     from ..param import parametrize, write_parametrization
     from ..spline.io import write_nurbsfit
     from ._common import say
@@ -192,6 +199,11 @@ def reconstruct(mesh, out, args, *, input_name, param=None) -> dict:
     faces = np.asarray(param.mesh.faces, dtype=np.int64)
     _check_options(args, len(pts))
     t0 = time.perf_counter()
+    from ..fit.objectives import default_smoothing
+
+    objective = getattr(args, "objective", "paper")
+    if getattr(args, "smoothing", None) is None:
+        args.smoothing = default_smoothing(objective, len(pts))
     problem = LeastSquaresProblem(pts, uv, faces=faces, k_max=getattr(args, "k_max", "paper"))
     stages.append({"stage": "prepare", "l_max": problem.l_max, "k_max": problem.k_max,
                    "k_max_rule": str(getattr(args, "k_max", "paper")),
@@ -205,7 +217,8 @@ def reconstruct(mesh, out, args, *, input_name, param=None) -> dict:
             hybrid_fit = None
     extra_written = []
     if hybrid_fit is not None:
-        res = hybrid_fit(problem, degree_range=tuple(args.degree_range),
+        res = hybrid_fit(problem, degree_range=None if args.degree_range is None else tuple(args.degree_range),
+                         objective=objective,
                          knot_range=None if args.knot_range is None else tuple(args.knot_range),
                          weight_range=tuple(args.weight_range), population=args.population,
                          generations=args.generations, jobs=args.jobs, seed=args.seed,
@@ -250,6 +263,9 @@ def reconstruct(mesh, out, args, *, input_name, param=None) -> dict:
         mode = "least squares"
     t0 = time.perf_counter()
     metrics = solution_metrics(sol, problem)
+    metrics["f_tilde"], metrics["phi"] = objective_values(
+        objective, f=sol.f, f_tilde_paper=sol.f_tilde, phi_paper=sol.phi, n_points=problem.n_points,
+        l_max=problem.l_max, degrees=sol.degrees, interior=sol.interior_knots)
     metrics.update(distance_metrics(surface, pts, uv, bbox_diagonal=problem.bbox_diagonal))
     dist, _ = closest_points(surface, pts, uv)
     written = [write_nurbsfit(surface, out / "surface.json"),
@@ -283,6 +299,8 @@ def reconstruct(mesh, out, args, *, input_name, param=None) -> dict:
                                    "max_distance", "rms_param_rel", "max_param_rel", "rms_distance_rel",
                                    "max_distance_rel", "bbox_diagonal", "l_max", "k_max", "ok", "reason")},
         "rational": bool(getattr(surface, "is_rational", False)),
+        "objective": objective,
+        "smoothness": smoothness(surface, sol.energy, problem.l_max),
         "seconds": time.perf_counter() - t_all,
         "seed": int(args.seed),
         "version": __version__,

@@ -1,0 +1,89 @@
+"""Parameter correction (fit.correction): foot points, refit, boundary sides, no flipped triangle."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from nurbsfit.errors import InputError
+from nurbsfit.fit.correction import boundary_sides_from_uv, correct_parameters, signed_areas
+from nurbsfit.fit.distance import param_residuals
+from nurbsfit.fit.lsq import LeastSquaresProblem, resolve_knots
+
+DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
+
+
+@pytest.fixture(scope="module", params=["open/ear_nefertiti.stl", "patches/femur4_patch0.stl",
+                                        "open/face_fran_cut.stl"])
+def fitted(request):
+    from nurbsfit.mesh import read_mesh
+    from nurbsfit.param import parametrize
+
+    path = DATA / request.param
+    if not path.exists():
+        pytest.skip(f"{path} not available")
+    par = parametrize(read_mesh(path))
+    P = np.asarray(par.mesh.vertices, dtype=float)
+    U = np.clip(np.asarray(par.uv, dtype=float), 0, 1)
+    F = np.asarray(par.mesh.faces)
+    prob = LeastSquaresProblem(P, U, k_max=0.0)
+    sol = prob.solve((3, 3), resolve_knots((8, 8), (3, 3)), smoothing=0.0)
+    return P, U, F, sol.surface()
+
+
+def test_correction_lowers_the_rms_of_the_refit(fitted):
+    P, U, F, surf = fitted
+    before = param_residuals(surf, P, U)
+    res = correct_parameters(surf, P, U, faces=F, rounds=2)
+    after = param_residuals(res.surface, P, res.uv)
+    rms_b, rms_a = np.sqrt(np.mean(before ** 2)), np.sqrt(np.mean(after ** 2))
+    assert rms_a < 0.95 * rms_b
+    h = [r["rms_param"] for r in res.history]
+    assert h[0] == pytest.approx(rms_b) and h[-1] == pytest.approx(rms_a)
+    assert all(b <= a * (1 + 1e-9) for a, b in zip(h, h[1:]))  # every round helps
+    assert res.surface.degrees == surf.degrees
+    for a, b in zip(res.surface.knots, surf.knots):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_boundary_points_stay_on_their_side_and_no_triangle_flips(fitted):
+    P, U, F, surf = fitted
+    res = correct_parameters(surf, P, U, faces=F, rounds=2)
+    fixed = boundary_sides_from_uv(U)
+    assert fixed.any()
+    np.testing.assert_array_equal(res.uv[fixed], U[fixed])
+    assert res.uv.min() >= 0.0 and res.uv.max() <= 1.0
+    s0, s1 = np.sign(signed_areas(U, F)), np.sign(signed_areas(res.uv, F))
+    assert np.all(s1 == s0)
+    assert res.history[-1]["moved"] > 0.5 * len(P)
+
+
+def test_flips_are_prevented_where_the_free_projection_would_cause_them():
+    # a fold: points of a thin strip mapped in reverse order, so free foot points would cross
+    rng = np.random.default_rng(0)
+    from nurbsfit.examples import carpet_sheet
+
+    mesh, uv = carpet_sheet(12, 0, return_params=True)
+    P = np.array(mesh.vertices)
+    U = np.array(uv)
+    F = np.array(mesh.faces)
+    interior = np.flatnonzero(~boundary_sides_from_uv(U).any(axis=1))
+    Uj = U.copy()
+    Uj[interior] += rng.uniform(-0.02, 0.02, (interior.size, 2))  # parameters off their foot points
+    prob = LeastSquaresProblem(P, U, k_max=0.0)
+    surf = prob.solve((3, 3), resolve_knots((3, 3), (3, 3)), smoothing=0.0).surface()
+    assert np.all(np.sign(signed_areas(Uj, F)) == np.sign(signed_areas(U, F)))
+    res = correct_parameters(surf, P, Uj, faces=F, rounds=1)
+    assert np.all(np.sign(signed_areas(res.uv, F)) == np.sign(signed_areas(Uj, F)))
+    # the surface is the one the points were sampled from (up to the fit): foot points land near U
+    assert np.abs(res.uv[interior] - U[interior]).mean() < np.abs(Uj[interior] - U[interior]).mean()
+
+
+def test_bad_input():
+    P = np.zeros((10, 3))
+    with pytest.raises(InputError, match="rounds"):
+        from nurbsfit.examples import saddle_bspline
+
+        correct_parameters(saddle_bspline(), P, np.zeros((10, 2)), rounds=0)

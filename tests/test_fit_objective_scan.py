@@ -70,6 +70,9 @@ def test_unit_of_length_changes_nothing(scale):
     kw = dict(population=16, generations=4, knot_range=(1, 6), jobs=1, seed=2, quiet=True, dop_max_iter=10)
     a = hybrid_fit(LeastSquaresProblem(P, U, faces=F), **kw)
     b = hybrid_fit(LeastSquaresProblem(P * scale, U, faces=F), **kw)
+    assert [st["name"] for st in a.stages] == ["MEP", "DOP-I", "DOP-II", "correction"]
+    c = a.stages[-1]
+    assert c["rounds"][-1]["rms_param"] < c["rounds"][0]["rms_param"]  # the correction lowered the residuals
     for sa, sb in zip(a.stages, b.stages):
         assert sa["degrees"] == sb["degrees"] and sa["n_interior_knots"] == sb["n_interior_knots"]
         np.testing.assert_allclose(sb["f_tilde"], sa["f_tilde"], rtol=1e-6)

@@ -78,6 +78,9 @@ def add_fit_options(p) -> None:
                    help="bounds of the weights in the weight refinement (default 1 10)")
     h.add_argument("--jobs", type=int, default=None, help="worker processes (default: the machine's cores)")
     h.add_argument("--no-refine", action="store_true", help="skip the knot and weight refinement (DOP)")
+    h.add_argument("--no-correction", action="store_true",
+                   help="skip the parameter correction after the refinement (foot points, refit; on by default "
+                        "with --objective scan)")
     h.add_argument("--dop-iterations", type=int, default=1000, metavar="N",
                    help="iteration limit of each refinement step (default 1000, the paper's Table 4; "
                         "100 is much quicker on large nets)")
@@ -225,7 +228,8 @@ def reconstruct(mesh, out, args, *, input_name, param=None) -> dict:
                          refine=not args.no_refine, smoothing=args.smoothing, quiet=args.quiet,
                          degrees=None if args.degrees is None else tuple(args.degrees),
                          knots=None if args.knots is None else tuple(args.knots),
-                         dop_max_iter=getattr(args, "dop_iterations", 1000))
+                         dop_max_iter=getattr(args, "dop_iterations", 1000),
+                         **({"correction": False} if getattr(args, "no_correction", False) else {}))
         surface = res.surface
         sol = res.solution
         if sol is None or not np.all(np.isfinite(sol.control_points)):

@@ -160,7 +160,8 @@ def _counts_or_values(knots):
 
 def hybrid_fit(problem, *, degree_range=None, knot_range=None, weight_range=(1.0, 10.0), population=200,
                generations=150, jobs=None, seed=0, refine=True, smoothing=None, quiet=False, degrees=None,
-               knots=None, executor=None, dop_max_iter=1000, screen=True, objective="scan") -> HybridResult:
+               knots=None, executor=None, dop_max_iter=1000, screen=True, objective="scan",
+               correction=None) -> HybridResult:
     """Fit a NURBS surface by the hybrid strategy of paper 1 §3.2 (MEP → DOP-I → DOP-II).
 
     Parameters
@@ -208,6 +209,11 @@ def hybrid_fit(problem, *, degree_range=None, knot_range=None, weight_range=(1.0
         Eq. 34 as published, the reproduction mode (:mod:`nurbsfit.fit.objectives`).
         With ``"scan"`` the problem's K_max is replaced by 1/L_max² (the stages' f̃, Φ
         are Φ_s's, ``merit`` is Eq. 45 in both modes).
+    correction : bool, optional
+        After the refinement, foot-point parameter correction with refits at fixed knots and
+        weights (:func:`nurbsfit.fit.correction.correct_parameters`, 3 rounds), a stage
+        ``"correction"``; kept where it lowers the RMS point-to-surface distance.  Default:
+        on for ``objective="scan"``, off for ``"paper"``.
 
     Returns
     -------
@@ -291,7 +297,27 @@ def hybrid_fit(problem, *, degree_range=None, knot_range=None, weight_range=(1.0
         stages.append(_stage("DOP-II", problem, sol2, r2.seconds, r2.evaluations, sol1.f_tilde, objective,
                              iterations=r2.iterations, message=r2.message))
         sol = sol2
-    return HybridResult(surface=sol.surface(), solution=sol, stages=stages, history=history, evaluations=evaluations)
+    surface = sol.surface() if np.all(np.isfinite(sol.control_points)) else None
+    if (objective == "scan" if correction is None else correction) and sol.ok:
+        from .correction import correct_parameters
+        from .distance import point_distances
+
+        t0 = time.perf_counter()
+        cr = correct_parameters(surface, problem.points, problem.uv, faces=problem.faces, smoothing=sol.lam,
+                                l_max=problem.l_max)
+        d = point_distances(cr.surface, problem.points, cr.uv)
+        ft, ph = _objective(objective, problem, cr.solution)
+        st = {"name": "correction", "degrees": list(sol.degrees), "n_interior_knots": list(sol.interior_knots),
+              "n_control_points": sol.n_control_points, "lambda": float(sol.lam), "f_tilde": ft, "phi": ph,
+              "rms_distance": float(np.sqrt(np.mean(d * d))), "max_distance": float(d.max()),
+              "seconds": time.perf_counter() - t0, "evaluations": len(cr.history) - 1, "rounds": cr.history,
+              "objective": objective, "ok": bool(cr.solution.ok)}
+        st["kept"] = bool(cr.solution.ok and st["rms_distance"] < stages[-1]["rms_distance"])
+        evaluations += st["evaluations"]
+        stages.append(st)
+        if st["kept"]:
+            surface, sol = cr.surface, cr.solution
+    return HybridResult(surface=surface, solution=sol, stages=stages, history=history, evaluations=evaluations)
 
 
 def write_hybrid_outputs(result: HybridResult, outdir) -> list:

@@ -119,7 +119,7 @@ def print_report(rows, args):
             eps = st["evaluations"] / st["seconds"] if st["seconds"] > 0 else float("nan")
             print(f"| {row['mesh']} | {row['n']} | {st['name']} | {st['degrees'][0]},{st['degrees'][1]} | "
                   f"{st['n_interior_knots'][0]},{st['n_interior_knots'][1]} | {st['f_tilde']:.6g} | {st['phi']:.6g} | "
-                  f"{st['merit']:.4f} | {st['rms_distance']:.4g} | {st['max_distance']:.4g} | {st['seconds']:.2f} | "
+                  f"{st.get('merit', float('nan')):.4f} | {st['rms_distance']:.4g} | {st['max_distance']:.4g} | {st['seconds']:.2f} | "
                   f"{st['evaluations']} | {eps:.0f} |")
     print("\nFinal surface vs uniform-knot least squares with the same degrees and control points on the same uv:"
           " λ = 0 (the issue's baseline; where a uniform span holds no parameter, the minimum-norm solution of the singular system) and λ of Eq. 30\n")
@@ -162,7 +162,7 @@ def print_report(rows, args):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--meshes", nargs="+", default=["open/ear_nefertiti.stl", "open/terrain_mountain.stl"])
-    ap.add_argument("--population", type=int, default=200)
+    ap.add_argument("--population", type=int, default=None, help="default: hybrid_fit's")
     ap.add_argument("--generations", type=int, default=150)
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)

@@ -67,7 +67,8 @@ def add_fit_options(p) -> None:
                         "default), 'length' (1/L_max²: distance and smoothing in one unit, recommended "
                         "for noisy scans), 'qQ' (the Q quantile of |K|, e.g. q0.99) or a number")
     h = p.add_argument_group("hybrid optimisation (paper 1 §3.2; used unless --degrees and --knots are given)")
-    h.add_argument("--population", type=int, default=200, help="individuals (default 200)")
+    h.add_argument("--population", type=int, default=None,
+                   help="individuals (default: 200 for --objective paper; from the species space, at most 200, for scan)")
     h.add_argument("--generations", type=int, default=150, help="generations (default 150)")
     h.add_argument("--degree-range", type=int, nargs=2, metavar=("LO", "HI"), default=None,
                    help="bounds of the degrees (default 2 6; 1 6 with --objective paper)")
@@ -152,7 +153,7 @@ def _check_options(args, n_points):
         from ..io.formats import parse_formats
 
         parse_formats(args.formats)  # an unknown name is bad input before any work is done
-    if args.population < 2 or args.generations < 1:
+    if (args.population is not None and args.population < 2) or args.generations < 1:
         raise InputError(f"--population must be >= 2 and --generations >= 1, got {args.population} "
                          f"and {args.generations}")
     if getattr(args, "dop_iterations", 1) < 1:

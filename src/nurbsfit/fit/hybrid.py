@@ -158,10 +158,10 @@ def _counts_or_values(knots):
     return (vals[0].size, vals[1].size), vals
 
 
-def hybrid_fit(problem, *, degree_range=None, knot_range=None, weight_range=(1.0, 10.0), population=200,
+def hybrid_fit(problem, *, degree_range=None, knot_range=None, weight_range=(1.0, 10.0), population=None,
                generations=150, jobs=None, seed=0, refine=True, smoothing=None, quiet=False, degrees=None,
                knots=None, executor=None, dop_max_iter=1000, screen=True, objective="scan",
-               correction=None) -> HybridResult:
+               correction=None, patience=None, screen_points=None) -> HybridResult:
     """Fit a NURBS surface by the hybrid strategy of paper 1 §3.2 (MEP → DOP-I → DOP-II).
 
     Parameters
@@ -177,7 +177,21 @@ def hybrid_fit(problem, *, degree_range=None, knot_range=None, weight_range=(1.0
     weight_range : (lo, hi)
         Weight bounds of DOP-II (paper §5: [1, 10]).
     population, generations : int
-        GA size (Table 3: 200, 150).
+        GA size (Table 3: 200, 150).  ``population`` default: 200 for ``objective="paper"``,
+        :func:`nurbsfit.fit.search.default_population` (≤ 200, from the species space) for
+        ``"scan"``.
+    patience : int, optional
+        Early stopping of the MEP after this many generations without a relative gain of
+        1e-4 in the best Φ (:func:`nurbsfit.fit.search.erasmus`); default 20 for ``"scan"``,
+        none for ``"paper"`` (0 also means none).
+    screen_points : int, optional
+        Multi-fidelity MEP (``"scan"`` with a numeric smoothing only, whose Φ_s is a mean and
+        so comparable between point sets): individuals are screened on a stratified
+        subsample of this many points (:func:`nurbsfit.fit.search.stratified_subsample`,
+        seeded by ``seed``; λ scaled with the sample) and the best 10 % of each generation
+        re-evaluated on all points.  Default ``max(4000, ⌈3N/8⌉)`` — at least 3 sample
+        points per control point for every net under the default knot bound — or off when
+        that is not below N; 0: off.
     jobs : int, optional
         Worker processes for the GA (default ``os.cpu_count()``).
     seed : int
@@ -255,8 +269,28 @@ def hybrid_fit(problem, *, degree_range=None, knot_range=None, weight_range=(1.0
             kn_b = defaults["knot_range"]
         # load the compiled kernels once here, so that forked workers inherit them (~0.3 s each otherwise)
         problem.solve((1, 1), (clamped_knots(1, []), clamped_knots(1, [])), smoothing=smoothing, check=False)
-        res = erasmus(LSQFitness(problem, smoothing, screen=screen, objective=objective), degree_range=deg_b, knot_range=kn_b, population=population,
-                      generations=generations, seed=seed, jobs=jobs, executor=executor, quiet=quiet, desc="MEP")
+        fitness = LSQFitness(problem, smoothing, screen=screen, objective=objective)
+        sub_fit, n_sub, idx = None, problem.n_points, None
+        if objective == "scan" and np.isscalar(smoothing) and not isinstance(smoothing, str):
+            n_sub = screen_points if screen_points is not None else max(4000, -(-3 * problem.n_points // 8))
+            if 0 < n_sub < problem.n_points:
+                from .lsq import LeastSquaresProblem
+                from .search import stratified_subsample
+
+                idx = stratified_subsample(problem.uv, n_sub, seed=seed)
+                sub = LeastSquaresProblem(problem.points[idx], problem.uv[idx], l_max=problem.l_max,
+                                          k_max=problem.k_max)
+                sub_fit = LSQFitness(sub, float(smoothing) * len(idx) / problem.n_points, screen=screen,
+                                     objective=objective)
+        if population is None:
+            from .search import default_population
+
+            population = 200 if objective == "paper" else default_population(deg_b, kn_b)
+        if patience is None:
+            patience = 20 if objective == "scan" else 0
+        res = erasmus(fitness, degree_range=deg_b, knot_range=kn_b, population=population,
+                      generations=generations, seed=seed, jobs=jobs, executor=executor, quiet=quiet, desc="MEP",
+                      patience=patience or None, screen_fitness=sub_fit)
         if not res.feasible:
             raise InputError("the genetic search found no surface meeting the rank condition (paper 1 Eq. 35); "
                              "narrow --knot-range (fewer knots) or check the parametrization")
@@ -268,7 +302,10 @@ def hybrid_fit(problem, *, degree_range=None, knot_range=None, weight_range=(1.0
         history["mep"]["generation"] = list(range(len(res.history["best_phi"])))
         stages.append(_stage("MEP", problem, sol, time.perf_counter() - t0, res.evaluations, None, objective,
                              cache_hits=int(res.requests - res.evaluations), genotype=res.best.to_dict(),
-                             profile={str(k): v for k, v in res.profile.items()}))
+                             profile={str(k): v for k, v in res.profile.items()}, population=int(population),
+                             generations_run=int(res.generations_run), stop_reason=res.stop_reason,
+                             patience=int(patience or 0), screen_points=int(len(idx) if idx is not None else 0),
+                             full_evaluations=int(res.full_evaluations)))
         values = (iu, iv)
     if refine and sol.ok:
         p, q = sol.degrees

@@ -103,6 +103,8 @@ __all__ = [
     "beta_from_knots",
     "erasmus",
     "default_knot_range",
+    "default_population",
+    "stratified_subsample",
 ]
 
 
@@ -246,6 +248,80 @@ def default_knot_range(n_points: int, degrees_hi: int = 6, *, points_per_cp: flo
     return (1, max(1, hi))
 
 
+def default_population(degree_range, knot_range, *, lo: int = 40, hi: int = 200, per_gene_value: int = 4) -> int:
+    """Default ``N_ind`` from the size of the species space, within ``[lo, hi]``.
+
+    ``per_gene_value`` individuals per admissible value of each integer gene of the standard
+    section (degrees and knot counts of both directions: the uniform crossover recombines
+    them gene by gene, so the population must hold each value a few times, not each of the
+    ``Π`` combinations): ``clip(k Σ_j (hi_j − lo_j + 1), lo, hi)``.  Table 3's 200 where the
+    space is large (the default knot bounds of a scan of a few thousand points); fewer for
+    fixed degrees or narrow knot ranges (e.g. 40 for degrees fixed and 1–8 knots).
+
+    Parameters
+    ----------
+    degree_range, knot_range : (lo, hi) or ((lo1, hi1), (lo2, hi2))
+        As for :func:`erasmus`.
+    lo, hi : int, keyword-only
+        Bounds of the result.
+    per_gene_value : int, keyword-only
+
+    Returns
+    -------
+    int
+    """
+    values = sum(b - a + 1 for a, b in _ranges(degree_range, "degree_range") + _ranges(knot_range, "knot_range"))
+    return int(min(max(per_gene_value * values, lo), hi))
+
+
+def stratified_subsample(uv, n: int, *, seed: int | None = 0, cells: int | None = None) -> np.ndarray:
+    """Indices of a stratified random subsample of about ``n`` parameter points.
+
+    The unit square is cut into ``g × g`` cells (``g = cells`` or ``⌊√(n/4)⌋``, about four
+    points a cell); each non-empty cell keeps ``c · n/N`` of its ``c`` points, rounded up or
+    down at random (unbiased) but at least one, drawn with ``numpy.random.default_rng(seed)``:
+    every non-empty cell is represented and the density of the sample follows the data's
+    (proportional allocation).  The size is ``n`` in expectation, plus the sparse cells
+    raised to one point; at most ``n`` + the number of cells.
+
+    Parameters
+    ----------
+    uv : (N, 2) array
+        Parameters in [0, 1]².
+    n : int
+        Target size; ``n >= N`` returns every index.
+    seed : int or None, keyword-only
+    cells : int, optional, keyword-only
+        Cells per direction.
+
+    Returns
+    -------
+    ndarray of int (m,)
+        Sorted indices into ``uv``.
+    """
+    U = np.asarray(uv, dtype=np.float64)
+    if U.ndim != 2 or U.shape[1] != 2:
+        raise InputError(f"uv must have shape (N, 2), got {U.shape}", parameter="uv")
+    N = len(U)
+    n = int(n)
+    if n < 1:
+        raise InputError(f"the subsample size must be >= 1, got {n}", parameter="n")
+    if n >= N:
+        return np.arange(N)
+    g = int(cells) if cells is not None else max(1, int(math.isqrt(max(n // 4, 1))))
+    ij = np.clip((np.clip(U, 0.0, 1.0) * g).astype(np.int64), 0, g - 1)
+    cell = ij[:, 0] * g + ij[:, 1]
+    rng = np.random.default_rng(seed)
+    perm = rng.permutation(N)
+    order = perm[np.argsort(cell[perm], kind="stable")]  # grouped by cell, random inside a cell
+    counts = np.bincount(cell, minlength=g * g)
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    # c·n/N rounded at random (unbiased: the sample's density follows the data's), at least 1
+    quota = np.maximum(np.floor(counts * (n / N) + rng.random(g * g)), counts > 0).astype(np.int64)
+    rank = np.arange(N) - starts[cell[order]]
+    return np.sort(order[rank < quota[cell[order]]])
+
+
 # ----------------------------------------------------------------------------- evaluation
 _WORKER_FITNESS = None
 
@@ -286,6 +362,17 @@ def _call_worker(genotype):
     return _WORKER_FITNESS(genotype)
 
 
+class _Levels:
+    """Picklable dispatcher over fitness levels: ``(level, genotype) -> fitnesses[level](genotype)``."""
+
+    def __init__(self, fitnesses):
+        self.fitnesses = tuple(fitnesses)
+
+    def __call__(self, item):
+        level, genotype = item
+        return self.fitnesses[level](genotype)
+
+
 _SINGLE_THREAD_ENV = {
     "OPENBLAS_NUM_THREADS": "1",
     "OMP_NUM_THREADS": "1",
@@ -312,9 +399,11 @@ class _Evaluator:
     """Evaluate genotypes with a cache, serially or through an Executor."""
 
     def __init__(self, fitness, jobs, executor):
+        # ``fitness`` is a _Levels dispatcher: items are (level, genotype), cached per level
         self.fitness = fitness
         self.cache: dict = {}
         self.evaluations = 0
+        self.level_evaluations: dict = {}
         self.requests = 0
         self.profile: dict = {}  # max degree -> [evaluations, seconds, control points] (info "seconds", "n_cp")
         self._own = None
@@ -349,19 +438,20 @@ class _Evaluator:
             self._own = None
         self._stack.close()
 
-    def __call__(self, genotypes: Sequence[Genotype]) -> list:
-        keys = [g.key() for g in genotypes]
+    def __call__(self, genotypes: Sequence[Genotype], level: int = 0) -> list:
+        keys = [(level, g.key()) for g in genotypes]
         self.requests += len(keys)
         todo, todo_keys, seen = [], [], set()
         for g, k in zip(genotypes, keys):
             if k not in self.cache and k not in seen:
                 seen.add(k)
-                todo.append(g)
+                todo.append((level, g))
                 todo_keys.append(k)
         if todo:
             results = self._map(todo)
             self.evaluations += len(todo)
-            for g, k, res in zip(todo, todo_keys, results):
+            self.level_evaluations[level] = self.level_evaluations.get(level, 0) + len(todo)
+            for (_, g), k, res in zip(todo, todo_keys, results):
                 phi, feas, info = res
                 info = dict(info or {})
                 self.cache[k] = (float(phi), bool(feas), info)
@@ -398,6 +488,12 @@ class SearchResult:
         Where the evaluations went: per larger degree ``max(p1, p2)``, ``evaluations``,
         ``seconds`` (the fitness's ``info["seconds"]``, summed over workers) and mean
         ``n_cp`` (``info["n_cp"]``; 0 when the fitness does not report them).
+    generations_run : int
+        Generations after the initial population (``generations`` unless stopped early).
+    stop_reason : str
+        ``"generations"`` (the limit) or ``"stalled"`` (early stopping, ``patience``).
+    full_evaluations : int
+        Evaluations of ``fitness`` itself (the rest went to ``screen_fitness``).
     """
 
     best: Genotype
@@ -409,6 +505,9 @@ class SearchResult:
     requests: int = 0
     seconds: float = 0.0
     profile: dict = field(default_factory=dict)
+    generations_run: int = 0
+    stop_reason: str = "generations"
+    full_evaluations: int = 0
 
 
 # ----------------------------------------------------------------------------- operators
@@ -580,6 +679,10 @@ def erasmus(
     quiet: bool = True,
     desc: str = "MEP",
     callback: Callable[[int, dict], None] | None = None,
+    patience: int | None = None,
+    stop_tol: float = 1e-4,
+    screen_fitness: Callable[[Genotype], tuple] | None = None,
+    elite_fraction: float = 0.1,
 ) -> SearchResult:
     """Minimise ``Φ`` over genotypes with the ERASMUS genetic algorithm (paper 1 Eq. 36, Table 3).
 
@@ -614,6 +717,23 @@ def erasmus(
         No progress bar.
     callback : callable, optional
         ``callback(generation, stats)`` after each generation.
+    patience : int, optional
+        Early stopping: end the search when the best Φ has not improved by more than
+        ``stop_tol`` (relative) for ``patience`` generations (``None``: run all
+        ``generations``).  ``SearchResult.stop_reason`` says which happened.
+    stop_tol : float
+        Relative improvement of the best Φ that counts as progress (1e-4).
+    screen_fitness : callable, optional
+        Multi-fidelity search: a cheaper estimate of ``fitness`` on the same scale (e.g. the
+        size-free objective on a stratified subsample of the points,
+        :func:`stratified_subsample`).  Every individual is ranked, selected and bred on
+        ``screen_fitness``; each generation the best ``elite_fraction`` of the population
+        (by the screened, penalised Φ; at least one) is re-evaluated with ``fitness``, and
+        only those full values make the best individual, the elite carried to the next
+        generation and the early-stopping test: the result's Φ is always a ``fitness``
+        value.
+    elite_fraction : float
+        Share of each generation re-evaluated with ``fitness`` (0.1) under ``screen_fitness``.
 
     Returns
     -------
@@ -647,11 +767,21 @@ def erasmus(
         jobs = os.cpu_count() or 1
     n_elite = max(0, min(int(n_elite), population))
 
+    if patience is not None and int(patience) < 1:
+        raise InputError(f"patience must be >= 1 generation (or None: no early stopping), got {patience}",
+                         parameter="patience")
+    if not (0.0 < float(elite_fraction) <= 1.0):
+        raise InputError(f"elite_fraction must lie in ]0, 1], got {elite_fraction}", parameter="elite_fraction")
+    multi = screen_fitness is not None
+    n_full = max(1, int(math.ceil(float(elite_fraction) * population))) if multi else population
+
     rng = np.random.default_rng(seed)
     ops = _Ops(rng, deg, kn, (blo, bhi), p_cross, p_mut, p_shift, p_mut_ch, init_spread)
-    evaluate = _Evaluator(fitness, jobs, executor)
+    # level 0: the fitness; level 1: the screening estimate
+    evaluate = _Evaluator(_Levels((fitness, screen_fitness) if multi else (fitness,)), jobs, executor)
     hist = {k: [] for k in ("best_phi", "mean_phi", "n_feasible", "n_species", "penalty", "evaluations")}
-    best = None  # (phi, feasible, genotype, info)
+    best = None  # (phi, feasible, genotype, info), from `fitness` values only
+    ref_phi, stall, stop_reason, gens_run = None, 0, "generations", 0
 
     def better(cand, cur):
         if cur is None:
@@ -664,17 +794,27 @@ def erasmus(
         pop = [ops.random_individual() for _ in range(population)]
         with progress(generations + 1, desc=desc, quiet=quiet, unit="gen") as bar:
             for gen in range(generations + 1):
-                res = evaluate(pop)
+                gens_run = gen
+                res = evaluate(pop, 1 if multi else 0)
                 phis = np.array([r[0] for r in res])
                 feas = np.array([r[1] for r in res])
                 viol = np.array([(r[2].get("violation", 1.0) if not r[1] else 0.0) for r in res], dtype=float)
                 viol[~feas & (viol <= 0)] = 1.0
                 penal, pen = _penalise(phis, feas, viol)
-                for i in range(population):
-                    if np.isfinite(phis[i]):
-                        cand = (phis[i], bool(feas[i]), pop[i], res[i][2])
-                        if better(cand, best):
-                            best = cand
+                if multi:  # re-evaluate the screened elite on the fitness itself
+                    top = np.argsort(penal, kind="stable")[:n_full]
+                    full = evaluate([pop[i] for i in top], 0)
+                    cands = [(full[k][0], full[k][1], pop[i], full[k][2]) for k, i in enumerate(top)]
+                else:
+                    cands = [(phis[i], bool(feas[i]), pop[i], res[i][2]) for i in range(population)]
+                for cand in cands:
+                    if np.isfinite(cand[0]) and better((float(cand[0]), bool(cand[1])) + cand[2:], best):
+                        best = (float(cand[0]), bool(cand[1])) + cand[2:]
+                if best is not None and best[1]:  # early stopping on the best feasible Φ
+                    if ref_phi is None or ref_phi - best[0] > float(stop_tol) * abs(ref_phi):
+                        ref_phi, stall = best[0], 0
+                    else:
+                        stall += 1
                 ok = feas & np.isfinite(phis)
                 stats = {
                     "best_phi": float(best[0]) if best is not None else float("nan"),
@@ -692,8 +832,21 @@ def erasmus(
                 bar.set_postfix_str(f"best Φ={stats['best_phi']:.6g}")
                 if gen == generations:
                     break
+                if patience is not None and stall >= int(patience):
+                    stop_reason = "stalled"
+                    break
                 order = np.argsort(penal, kind="stable")
-                new = [pop[i] for i in order[:n_elite]]
+                if multi:  # the elite: the best full-data individual, then the best screened ones
+                    new = [best[2]] if (best is not None and n_elite) else []
+                    keys = {g.key() for g in new}
+                    for i in order:
+                        if len(new) >= n_elite:
+                            break
+                        if pop[i].key() not in keys:
+                            new.append(pop[i])
+                            keys.add(pop[i].key())
+                else:
+                    new = [pop[i] for i in order[:n_elite]]
                 n_child = population - len(new)
                 parents = _roulette(rng, penal, 2 * ((n_child + 1) // 2))
                 for k in range(0, len(parents), 2):
@@ -709,5 +862,7 @@ def erasmus(
     return SearchResult(
         best=best[2], phi=float(best[0]), feasible=bool(best[1]), info=best[3], history=hist,
         evaluations=evaluate.evaluations, requests=evaluate.requests, seconds=time.perf_counter() - t0,
+        generations_run=gens_run, stop_reason=stop_reason,
+        full_evaluations=evaluate.level_evaluations.get(0, 0),
         profile={int(d): {"evaluations": n, "seconds": sec, "mean_n_cp": (ncp / n if n else 0.0)}
                  for d, (n, sec, ncp) in sorted(evaluate.profile.items())})

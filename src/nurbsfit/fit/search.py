@@ -71,6 +71,21 @@ for ERASMUS, is silent, the choice made here is marked *choice*)
   run (a cache).
 * Replacement: generational (elites + children fill the new population).
 
+Speed-ups (*choice*, not in the paper; used by default for the scan objective of
+:func:`nurbsfit.fit.hybrid.hybrid_fit`, off for its ``objective="paper"`` reproduction mode)
+---------------------------------------------------------------------------------------------
+* Early stopping (``patience``): the run ends when the best Φ has not fallen by more than a
+  relative ``stop_tol`` (1e-4) for ``patience`` generations; ``SearchResult.stop_reason``
+  and ``generations_run`` record it.  Up to the stop the run is the one without it (the
+  same draws).
+* Multi-fidelity screening (``screen_fitness``): the population is evaluated on a cheap
+  estimate of Φ (the size-free objective on a fixed stratified subsample of the points,
+  :func:`stratified_subsample`), and the best ``elite_fraction`` of each generation on Φ
+  itself.  Selection and breeding use the estimate; the best individual, the elite carried
+  over and the stopping test use full values only, so the result is always a full-data Φ.
+* Population (:func:`default_population`): a few individuals per admissible value of each
+  integer gene, at most Table 3's 200.
+
 Reproducibility: all random draws happen in the parent process from
 ``numpy.random.default_rng(seed)``; the fitness is deterministic and results come back
 in submission order, so the same seed gives the same run for any number of ``jobs``.

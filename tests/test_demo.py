@@ -1,4 +1,5 @@
-"""``nurbsfit demo``: reconstructs the generated carpet sheet and writes the outputs."""
+"""``nurbsfit demo``: reconstructs the generated scan and writes the outputs (a smaller scan, ``--n``,
+keeps the suite quick; the full 24k-point demo is timed by ``make demo``)."""
 
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ from nurbsfit.commands.surface import summary_keys
 
 def test_demo_writes_outputs_that_match_the_example(tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    rc = main(["demo"])
+    rc = main(["demo", "--n", "40"])
     assert rc == 0
     out = tmp_path / "demo-out"
     assert str(out) in capsys.readouterr().out
@@ -21,10 +22,10 @@ def test_demo_writes_outputs_that_match_the_example(tmp_path, capsys, monkeypatc
         assert (out / name).stat().st_size > 0, name
     s = json.loads((out / "summary.json").read_text())
     assert set(summary_keys) <= set(s)
-    from nurbsfit.examples import carpet_sheet
+    from nurbsfit.examples import scan_sheet
     from nurbsfit.spline.io import read_nurbsfit
 
-    mesh = carpet_sheet(n=12, seed=0)
+    mesh = scan_sheet(n_u=40, n_v=40, seed=0)
     assert s["n_points"] == mesh.n_vertices
     surf = read_nurbsfit(out / "surface.json")
     from nurbsfit.fit import point_distances
@@ -33,14 +34,17 @@ def test_demo_writes_outputs_that_match_the_example(tmp_path, capsys, monkeypatc
     param = read_parametrization(out / "parametrization.json")
     np.testing.assert_allclose(param.mesh.vertices, mesh.vertices)
     d = point_distances(surf, mesh.vertices, np.clip(param.uv, 0, 1))
-    assert s["rms_distance"] == pytest.approx(float(np.sqrt(np.mean(d ** 2))), rel=1e-9)
-    assert s["rms_distance_rel"] < 0.02          # a close reconstruction of the sheet
+    # the summary's Newton projections start from the corrected parameters, these from the map's:
+    # the same closest points to the projection's tolerance
+    assert s["rms_distance"] == pytest.approx(float(np.sqrt(np.mean(d ** 2))), rel=1e-6)
+    assert s["rms_distance_rel"] < 0.005         # a close reconstruction of the panel
+    assert min(s["degrees"]) >= 2 and s["n_points"] / s["n_control_points"] >= 8   # CAD-grade defaults
 
 
 def test_demo_runs_the_hybrid_main_job_and_beats_one_fixed_fit(tmp_path, capsys):
     hyb, lsq = tmp_path / "hyb", tmp_path / "lsq"
-    assert main(["demo", "-o", str(hyb), "--quiet"]) == 0
-    assert main(["demo", "-o", str(lsq), "--quiet", "--least-squares"]) == 0
+    assert main(["demo", "-o", str(hyb), "--quiet", "--n", "40"]) == 0
+    assert main(["demo", "-o", str(lsq), "--quiet", "--n", "40", "--least-squares", "--knots", "4", "4"]) == 0
     for name in ("convergence.png", "history.json"):
         assert (hyb / name).stat().st_size > 0
     s_h = json.loads((hyb / "summary.json").read_text())
@@ -48,7 +52,7 @@ def test_demo_runs_the_hybrid_main_job_and_beats_one_fixed_fit(tmp_path, capsys)
     assert [st["stage"] for st in s_h["stages"] if st["stage"] in ("MEP", "DOP-I", "DOP-II")] == \
         ["MEP", "DOP-I", "DOP-II"]
     f = [st["f_tilde"] for st in s_h["stages"] if st["stage"] in ("MEP", "DOP-I", "DOP-II")]
-    # the optimised surface is closer to the points than the demo's fixed 4x4-knot fit ...
+    # the optimised surface is closer to the points than a fixed 4x4-knot fit ...
     assert s_h["rms_distance"] < s_l["rms_distance"]
     # ... and than uniform knots with its own degrees and net (same objective, Eq. 30/34): the search paid off
     from nurbsfit.fit import LeastSquaresProblem, point_distances
@@ -56,9 +60,10 @@ def test_demo_runs_the_hybrid_main_job_and_beats_one_fixed_fit(tmp_path, capsys)
     from nurbsfit.io.parametrization import read_parametrization
 
     par = read_parametrization(hyb / "parametrization.json")
-    prob = LeastSquaresProblem(par.mesh.vertices, np.clip(par.uv, 0, 1), faces=par.mesh.faces)
+    prob = LeastSquaresProblem(par.mesh.vertices, np.clip(par.uv, 0, 1), k_max="length")
     degrees = tuple(s_h["degrees"])
-    uni = prob.solve(degrees, resolve_knots(tuple(s_h["interior_knots"]), degrees))
+    uni = prob.solve(degrees, resolve_knots(tuple(s_h["interior_knots"]), degrees), smoothing=s_h["lambda"])
     d = point_distances(uni.surface(), prob.points, prob.uv)
     assert s_h["rms_distance"] < float(np.sqrt(np.mean(d * d)))
-    assert f[2] < uni.f_tilde
+    # the scan objective's f̃_s = f / (N L_max²) of DOP-II (before the correction) beats uniform knots
+    assert f[2] < uni.f_tilde / prob.n_points

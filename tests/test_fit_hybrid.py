@@ -24,7 +24,8 @@ def _problem(n=600, seed=0):
     return LeastSquaresProblem(P, uv)
 
 
-SMALL = dict(degree_range=(2, 3), knot_range=(2, 5), population=16, generations=4, quiet=True)
+# these tests check the paper's formulation (Eq. 34); the scan objective: tests/test_fit_objective_scan.py
+SMALL = dict(degree_range=(2, 3), knot_range=(2, 5), population=16, generations=4, quiet=True, objective="paper")
 
 
 @pytest.fixture(scope="module")
@@ -98,7 +99,7 @@ def test_same_seed_same_surface_any_jobs():
 
 def test_fixed_degrees_and_knots_skip_the_search():
     prob = _problem(n=400, seed=2)
-    res = hybrid_fit(prob, degrees=(3, 2), n_knots=(4, 3), refine=False, quiet=True)
+    res = hybrid_fit(prob, degrees=(3, 2), n_knots=(4, 3), refine=False, quiet=True, objective="paper")
     assert [s.name for s in res.stages] == ["fixed"]
     ref = prob.solve((3, 2), (clamped_knots(3, np.arange(1, 5) / 5), clamped_knots(2, np.arange(1, 4) / 4)))
     np.testing.assert_allclose(res.solution.control_points, ref.control_points, rtol=1e-12)
@@ -199,3 +200,30 @@ def test_uniform_smoothing_keeps_one_lambda_through_every_stage():
     sol = res.solution
     again = prob.solve(sol.degrees, sol.knots, weights=sol.weights, smoothing=expected)
     np.testing.assert_allclose(again.f_tilde, res.stages[-1].f_tilde, rtol=1e-12)
+
+
+# Regression values recorded from the code before issue 11 (commit db5e5cb, the paper's objective
+# being the only one then): carpet_sheet(n=12, seed=0), population 40, 15 generations, seed 0,
+# one job, 50 DOP iterations.  objective="paper" must reproduce them.
+_RECORDED_PAPER_RUN = [
+    ("MEP", [6, 1], [1, 1], 24, 0.24603252659919833, 0.49601665959844365, 0.0011748228086525833),
+    ("DOP-I", [6, 1], [1, 1], 24, 0.18523074563968833, 0.43038441612085393, 1.475867396309562e-10),
+    ("DOP-II", [6, 1], [1, 1], 24, 0.17811595030020536, 0.422037854108142, 1.5448957691254295e-10),
+]
+
+
+def test_paper_objective_reproduces_the_recorded_run():
+    from nurbsfit.examples import carpet_sheet
+    from nurbsfit.param import parametrize
+
+    par = parametrize(carpet_sheet(n=12, seed=0))
+    prob = LeastSquaresProblem(par.mesh.vertices, np.clip(par.uv, 0, 1), faces=par.mesh.faces)
+    res = hybrid_fit(prob, population=40, generations=15, seed=0, jobs=1, quiet=True, dop_max_iter=50,
+                     objective="paper")
+    got = [(s.name, list(s.degrees), list(s.n_interior_knots), s.n_control_points, s.f_tilde, s.phi, s.lam)
+           for s in res.stages]
+    assert [g[:4] for g in got] == [r[:4] for r in _RECORDED_PAPER_RUN]
+    for g, r in zip(got, _RECORDED_PAPER_RUN):
+        assert g[4:] == pytest.approx(r[4:], rel=1e-6)
+    assert float(np.sum(res.surface.control_points)) == pytest.approx(26.321339835478405, rel=1e-6)
+    assert float(np.sum(res.surface.weights)) == pytest.approx(28.167394663133308, rel=1e-6)

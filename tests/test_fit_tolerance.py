@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 import nurbsfit
+import nurbsfit.examples
 from nurbsfit.errors import InputError, NurbsfitWarning
 from nurbsfit.fit import fit_to_tolerance, parse_tolerance, point_distances
 from nurbsfit.fit.tolerance import resolve_tolerance
@@ -24,9 +25,12 @@ def test_parse_tolerance():
 
 
 @pytest.mark.parametrize("rel, name", [(0.01, "open/ear_nefertiti.stl"), (0.005, "open/face_fran_cut.stl"),
-                                       (0.01, "patches/femur4_patch0.stl")])
-def test_meets_the_tolerance_on_shared_meshes_with_a_lighter_net_than_uniform(rel, name):
-    mesh = nurbsfit.read_mesh(data_path(name))
+                                       (0.003, "example:scan")])
+def test_meets_the_tolerance_on_three_meshes_with_a_lighter_net_than_uniform(rel, name):
+    if name == "example:scan":
+        mesh = nurbsfit.examples.scan_sheet(n_u=90, n_v=90)
+    else:
+        mesh = nurbsfit.read_mesh(data_path(name))
     par = nurbsfit.parametrize(mesh)
     res = fit_to_tolerance(par, f"{rel * 100}%")
     pts = np.asarray(par.points)

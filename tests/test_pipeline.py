@@ -66,7 +66,7 @@ _COMMANDS_SCRIPT = _BLOCK + textwrap.dedent("""
         "patches": ["patches", *inp["patches"], "-o", "patches", "--degrees", "2", "2", "--knots", "1", "1",
                     "--formats", "json"],
         "parametrize": ["parametrize", inp["sheet"], "-o", "param"],
-        "demo": ["demo", "-o", "demo", "--least-squares", "--n", "8"],
+        "demo": ["demo", "-o", "demo", "--least-squares", "--n", "20", "--knots", "2", "2"],
     }
     result = {}
     for name, argv in runs.items():
@@ -139,7 +139,7 @@ def test_stages_run_on_values_without_matplotlib_and_write_nothing(tmp_path):
     assert proc.returncode == 0, proc.stderr[-3000:]
     res = json.loads(proc.stdout.strip().splitlines()[-1])
     assert res["files"] == []                     # no stage wrote into the working folder
-    assert res["solid"] is True and res["hybrid_stages"] == ["MEP"]
+    assert res["solid"] is True and res["hybrid_stages"] == ["MEP", "correction"]
     assert res["loaded"] == ["matplotlib"]        # only the blocking entry: no report, pipeline or commands
 
 

@@ -8,7 +8,9 @@ orchestration layer (:mod:`nurbsfit.pipeline`) turns into one warning and a
 skipped picture, so that a bare install runs every command.  See
 ``docs/design.md``, "Files and pictures at the edge".
 
-* :func:`deviation_png` -- a mesh coloured by the point-to-surface distance;
+* :func:`surface_deviation_png` -- the fitted surface in 3-D from three views, coloured by the
+  distance of the points to it, with its knot lines (``nurbsfit surface``'s deviation.png);
+* :func:`deviation_png` -- a mesh coloured by the point-to-surface distance (poly-NURBS);
 * :func:`convergence_png` -- the hybrid optimisation's history (paper 1 §3.2, Eq. 45);
 * :func:`quality_png` -- histograms of the solid quality metrics (paper 2 §4.1);
 * :func:`parametrization_png` -- a 3-D mesh beside its uv mesh (paper 1 §2.2).
@@ -22,7 +24,7 @@ import numpy as np
 
 from .errors import MissingDependencyError
 
-__all__ = ["deviation_png", "convergence_png", "quality_png", "parametrization_png", "pyplot"]
+__all__ = ["deviation_png", "surface_deviation_png", "convergence_png", "quality_png", "parametrization_png", "pyplot"]
 
 
 def pyplot(what: str = "the PNG pictures"):
@@ -87,6 +89,89 @@ def deviation_png(points, faces, distances, path, *, title: str = "") -> Path:
     ax.set_ylabel("second principal direction")
     ax.set_title(f"{title}\nRMS {np.sqrt(np.mean(np.square(dist))):.3g}, max {np.max(dist):.3g}", fontsize=9)
     fig.tight_layout()
+    return _save(fig, path)
+
+
+def surface_deviation_png(surface, uv, dist, path, *, title: str = "", grid: int = 72,
+                          views=((25, -60), (25, 30), (70, -90))) -> Path:
+    """The fitted surface in 3-D from three views, coloured by the distance of the points to it.
+
+    Each facet of a ``grid x grid`` sampling of the surface gets the largest distance of the
+    data points whose (u, v) fall into it (grey where none do); the interior knot lines are
+    drawn in black, so creases, wiggles and the knot layout are visible together.
+
+    Parameters
+    ----------
+    surface : Surface (any dimension of control points: 3-D)
+    uv : (N, 2) parameters of the data points
+    dist : (N,) point-to-surface distances (model units)
+    path : output PNG path (written atomically)
+    """
+    plt = pyplot("deviation.png")
+    import matplotlib
+    from matplotlib import cm, colors
+    from scipy.spatial import cKDTree
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    uv = np.asarray(uv, dtype=np.float64)
+    dist = np.asarray(dist, dtype=np.float64)
+    (u0, u1), (v0, v1) = surface.domain
+    su = np.linspace(u0, u1, grid + 1)
+    sv = np.linspace(v0, v1, grid + 1)
+    U, V = np.meshgrid(su, sv, indexing="ij")
+    S = surface.evaluate(np.column_stack([U.ravel(), V.ravel()])).reshape(grid + 1, grid + 1, 3)
+    quads = np.stack([S[:-1, :-1], S[1:, :-1], S[1:, 1:], S[:-1, 1:]], axis=2).reshape(-1, 4, 3)
+    # each facet: the largest distance among the data points whose (u, v) fall into it, or
+    # the nearest point's where none do; grey where no point lies within two facets
+    iu = np.clip(((uv[:, 0] - u0) / (u1 - u0) * grid).astype(np.int64), 0, grid - 1)
+    iv = np.clip(((uv[:, 1] - v0) / (v1 - v0) * grid).astype(np.int64), 0, grid - 1)
+    cell = np.full(grid * grid, -1.0)
+    np.maximum.at(cell, iu * grid + iv, dist)
+    empty = cell < 0
+    if empty.any() and len(uv):
+        cu, cv = np.meshgrid((su[:-1] + su[1:]) / 2, (sv[:-1] + sv[1:]) / 2, indexing="ij")
+        centres = np.column_stack([cu.ravel(), cv.ravel()])[empty]
+        scale = np.array([u1 - u0, v1 - v0])
+        gap, nearest = cKDTree(uv / scale).query(centres / scale)
+        cell[empty] = np.where(gap <= 2.0 / grid, dist[nearest], np.nan)
+    vmax = float(np.max(dist)) if dist.size and np.max(dist) > 0 else 1.0
+    norm = colors.Normalize(0.0, vmax)
+    cmap = matplotlib.colormaps["viridis"]
+    face = cmap(norm(np.nan_to_num(cell)))
+    face[np.isnan(cell)] = (0.8, 0.8, 0.8, 1.0)
+    nrm = np.cross(quads[:, 2] - quads[:, 0], quads[:, 3] - quads[:, 1])
+    nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-300)
+    light = np.array([0.3, -0.4, 0.87])
+    face[:, :3] *= (0.55 + 0.45 * np.abs(nrm @ light))[:, None]
+    knot_lines = []
+    for d, t in enumerate(surface.knots):
+        p = surface.degrees[d]
+        for k in np.unique(np.asarray(t)[p + 1:len(t) - p - 1]):
+            s = np.linspace((v0, u0)[d], (v1, u1)[d], 200)
+            pts = np.column_stack([np.full_like(s, k), s]) if d == 0 else np.column_stack([s, np.full_like(s, k)])
+            knot_lines.append(surface.evaluate(pts))
+    lo, hi = S.reshape(-1, 3).min(0), S.reshape(-1, 3).max(0)
+    mid, half = (lo + hi) / 2, (hi - lo).max() / 2
+    fig = plt.figure(figsize=(4.6 * len(views) + 1.0, 5.0), dpi=100)
+    for i, (elev, azim) in enumerate(views):
+        ax = fig.add_axes((i / (len(views) + 0.25), 0.0, 1.0 / (len(views) + 0.25), 0.88), projection="3d")
+        ax.computed_zorder = False  # knot lines over the facets (mplot3d has no hidden-line removal)
+        ax.add_collection3d(Poly3DCollection(quads, facecolors=face, edgecolors="none", linewidths=0, zorder=1))
+        for line in knot_lines:
+            ax.plot(line[:, 0], line[:, 1], line[:, 2], color="k", linewidth=0.5, alpha=0.7, zorder=2)
+        ax.set_xlim(mid[0] - half, mid[0] + half)
+        ax.set_ylim(mid[1] - half, mid[1] + half)
+        ax.set_zlim(mid[2] - half, mid[2] + half)
+        ax.set_box_aspect((1, 1, 1))
+        ax.view_init(elev=elev, azim=azim)
+        ax.set_axis_off()
+    sm = cm.ScalarMappable(norm=norm, cmap=cmap)
+    cax = fig.add_axes((len(views) / (len(views) + 0.25) + 0.01, 0.15, 0.012, 0.6))
+    cb = fig.colorbar(sm, cax=cax)
+    cb.set_label("largest point distance per facet (model units); grey: no points")
+    rms = float(np.sqrt(np.mean(dist ** 2))) if dist.size else 0.0
+    fig.suptitle(f"{title}\ndegrees {tuple(surface.degrees)}, {len(knot_lines)} interior knot lines, "
+                 f"RMS {rms:.3g}, max {vmax:.3g}", fontsize=10)
     return _save(fig, path)
 
 

@@ -40,8 +40,18 @@ def add_fit_options(p) -> None:
                    help="fix the degrees in u and v (1..6)")
     g.add_argument("--knots", type=int, nargs=2, metavar=("R1", "R2"), default=None,
                    help="fix the numbers of uniform interior knots in u and v")
-    g.add_argument("--smoothing", type=smoothing_option, default="paper", metavar="paper|uniform|VALUE",
-                   help="thin-plate smoothing weight λ: 'paper' (‖G‖/‖E‖, Eq. 30, default), 'uniform' "
+    g.add_argument("--objective", choices=("scan", "paper"), default="scan",
+                   help="what the search minimises: 'scan' (default: mean dimensionless residual + fixed "
+                        "thin-plate weight, times n_CP^0.5; the same answer for any unit and sampling; degrees "
+                        "2-6, N/CP >= 8) or 'paper' (Eq. 34 as published, degrees 1-6, N/CP >= 3, no "
+                        "correction: the reproduction mode)")
+    g.add_argument("--tolerance", default=None, metavar="T",
+                   help="the surface with the fewest control points whose max point-to-surface distance is "
+                        "<= T: a length in the mesh's units, or a percentage of the bounding-box diagonal "
+                        "(e.g. 0.1%%); bicubic unless --degrees is given")
+    g.add_argument("--smoothing", type=smoothing_option, default=None, metavar="paper|uniform|VALUE",
+                   help="thin-plate smoothing weight λ (default: the objective's, 1e-7 N for scan, 'paper' for "
+                        "paper): 'paper' (‖G‖/‖E‖, Eq. 30), 'uniform' "
                         "(Eq. 30 at uniform knots of the same degrees and counts, so that knot values cannot "
                         "switch the smoothing off) or a number >= 0")
     g.add_argument("--k-max", type=_k_max, default="paper", metavar="paper|length|qQ|VALUE",
@@ -49,17 +59,22 @@ def add_fit_options(p) -> None:
                         "default), 'length' (1/L_max²: distance and smoothing in one unit, recommended "
                         "for noisy scans), 'qQ' (the Q quantile of |K|, e.g. q0.99) or a number")
     h = p.add_argument_group("hybrid optimisation (paper 1 §3.2; used unless --degrees and --knots are given)")
-    h.add_argument("--population", type=int, default=200, help="individuals (default 200)")
+    h.add_argument("--population", type=int, default=None,
+                   help="individuals (default: 200 for --objective paper; from the species space, at most 200, "
+                        "for scan)")
     h.add_argument("--generations", type=int, default=150, help="generations (default 150)")
-    h.add_argument("--degree-range", type=int, nargs=2, metavar=("LO", "HI"), default=(1, 6),
-                   help="bounds of the degrees (default 1 6)")
+    h.add_argument("--degree-range", type=int, nargs=2, metavar=("LO", "HI"), default=None,
+                   help="bounds of the degrees (default 2 6; 1 6 with --objective paper)")
     h.add_argument("--knot-range", type=int, nargs=2, metavar=("LO", "HI"), default=None,
                    help="bounds of the numbers of interior knots (default: 1 up to where the points "
-                        "number three times the control points)")
+                        "number eight times the control points; three times with --objective paper)")
     h.add_argument("--weight-range", type=float, nargs=2, metavar=("LO", "HI"), default=(1.0, 10.0),
                    help="bounds of the weights in the weight refinement (default 1 10)")
     h.add_argument("--jobs", type=int, default=None, help="worker processes (default: the machine's cores)")
     h.add_argument("--no-refine", action="store_true", help="skip the knot and weight refinement (DOP)")
+    h.add_argument("--no-correction", action="store_true",
+                   help="skip the parameter correction after the refinement (foot points, refit; on by default "
+                        "with --objective scan and in tolerance mode)")
     h.add_argument("--dop-iterations", type=int, default=1000, metavar="N",
                    help="iteration limit of each refinement step (default 1000, the paper's Table 4; "
                         "100 is much quicker on large nets)")
@@ -110,7 +125,9 @@ def fit_options(args) -> dict:
     tup = (lambda v: None if v is None else tuple(v))
     return {"degrees": tup(args.degrees), "knots": tup(args.knots), "smoothing": args.smoothing,
             "k_max": args.k_max, "population": args.population, "generations": args.generations,
-            "degree_range": tuple(args.degree_range), "knot_range": tup(args.knot_range),
+            "degree_range": tup(args.degree_range), "knot_range": tup(args.knot_range),
+            "objective": args.objective, "correction": False if args.no_correction else None,
+            "tolerance": args.tolerance,
             "weight_range": tuple(args.weight_range), "jobs": args.jobs, "refine": not args.no_refine,
             "dop_iterations": args.dop_iterations, "formats": getattr(args, "formats", ""),
             "seed": args.seed, "quiet": args.quiet}

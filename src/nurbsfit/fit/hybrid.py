@@ -32,12 +32,15 @@ from uniform knots (``n_knots``) or the given ones.
 
 from __future__ import annotations
 
+import dataclasses
 import time
+
 import numpy as np
 
 from ..errors import InputError
-from .lsq import FitResult, StageRecord, as_problem, solution_metrics
-from .search import Genotype, default_knot_range, erasmus
+from .lsq import FitResult, LeastSquaresProblem, StageRecord, as_problem, solution_metrics
+from .objectives import check_objective, default_smoothing, objective_values, scan_problem, search_defaults
+from .search import Genotype, erasmus
 
 __all__ = ["LSQFitness", "hybrid_fit"]
 
@@ -50,10 +53,11 @@ class LSQFitness:
     ``(inf, False, {"violation": number of empty spans})`` without a solve.
     """
 
-    def __init__(self, problem, smoothing="paper", screen=True):
+    def __init__(self, problem, smoothing="paper", screen=True, objective="paper"):
         self.problem = problem
         self.smoothing = smoothing
         self.screen = bool(screen)
+        self.objective = check_objective(objective)  # Φ of Eq. 34 or of the scan objective (fit.objectives)
 
     def __call__(self, g: Genotype):
         from ..spline.knots import clamped_knots
@@ -70,23 +74,39 @@ class LSQFitness:
                                              "seconds": time.perf_counter() - t0, "n_cp": n_cp}
         sol = self.problem.solve((p, q), knots, smoothing=self.smoothing, check=False)
         n_empty = len(sol.empty_spans.get("u", [])) + len(sol.empty_spans.get("v", []))
-        info = {"f_tilde": float(sol.f_tilde), "seconds": float(sol.seconds), "n_cp": sol.n_control_points}
+        ft, ph = _objective(self.objective, self.problem, sol)
+        info = {"f_tilde": ft, "seconds": float(sol.seconds), "n_cp": sol.n_control_points}
         if not sol.ok:
             info["violation"] = float(max(n_empty, 1))
-        return float(sol.phi), bool(sol.ok), info
+        return ph, bool(sol.ok), info
 
 
-def _stage(name, problem, sol, seconds, evaluations, reference, **kw) -> StageRecord:
-    """The StageRecord of a stage ending at ``sol``, with its true point-to-surface distances."""
+def _objective(objective, problem, sol):
+    """(f̃, Φ) of ``objective`` for a solution (:func:`nurbsfit.fit.objectives.objective_values`)."""
+    return objective_values(objective, f=sol.f, f_tilde_paper=sol.f_tilde, phi_paper=sol.phi,
+                            n_points=problem.n_points, l_max=problem.l_max, degrees=sol.degrees,
+                            interior=sol.interior_knots)
+
+
+def _stage(name, problem, sol, seconds, evaluations, reference, objective="paper", extra=None,
+           **kw) -> StageRecord:
+    """The StageRecord of a stage ending at ``sol``, with its true point-to-surface distances.
+
+    ``f_tilde``/``phi`` are the objective's (Eq. 34 or the scan objective); ``merit`` is Eq. 45
+    (the paper's f̃ over the previous stage's) in both modes.
+    """
     from .distance import point_distances
 
+    extra = {"objective": objective, **(extra or {})}
     try:
         d = point_distances(sol.surface(), problem.points, problem.uv)
+        rec = StageRecord.of_solution(name, sol, seconds, evaluations, reference=reference, extra=extra,
+                                      rms_distance=float(np.sqrt(np.mean(d * d))), max_distance=float(d.max()), **kw)
     except Exception as exc:  # a failed surface has no distances; keep the stage
-        return StageRecord.of_solution(name, sol, seconds, evaluations, reference=reference,
-                                       note=f"no distances: {exc}", **kw)
-    return StageRecord.of_solution(name, sol, seconds, evaluations, reference=reference,
-                                   rms_distance=float(np.sqrt(np.mean(d * d))), max_distance=float(d.max()), **kw)
+        rec = StageRecord.of_solution(name, sol, seconds, evaluations, reference=reference, extra=extra,
+                                      note=f"no distances: {exc}", **kw)
+    ft, ph = _objective(objective, problem, sol)
+    return dataclasses.replace(rec, f_tilde=float(ft), phi=float(ph))
 
 
 def _counts_or_values(n_knots, knots):
@@ -108,9 +128,10 @@ def _counts_or_values(n_knots, knots):
     return None, tuple(np.asarray(k, dtype=float).ravel() for k in knots)
 
 
-def hybrid_fit(data, *, degree_range=(1, 6), knot_range=None, weight_range=(1.0, 10.0), population=200,
-               generations=150, jobs=None, seed=0, refine=True, smoothing="paper", quiet=False, degrees=None,
-               n_knots=None, knots=None, executor=None, dop_max_iter=1000, screen=True, k_max=None) -> FitResult:
+def hybrid_fit(data, *, degree_range=None, knot_range=None, weight_range=(1.0, 10.0), population=None,
+               generations=150, jobs=None, seed=0, refine=True, smoothing=None, quiet=False, degrees=None,
+               n_knots=None, knots=None, executor=None, dop_max_iter=1000, screen=True, k_max=None,
+               objective="scan", correction=None, patience=None, screen_points=None) -> FitResult:
     """Fit a NURBS surface by the hybrid strategy of paper 1 §3.2 (MEP → DOP-I → DOP-II).
 
     Parameters
@@ -119,23 +140,38 @@ def hybrid_fit(data, *, degree_range=(1, 6), knot_range=None, weight_range=(1.0,
         Points (N, 3) with their parameters (N, 2): a Parametrization (from
         :func:`nurbsfit.parametrize`, or ``Parametrization.from_points``), or a problem
         prepared once (:class:`~nurbsfit.fit.lsq.LeastSquaresProblem`, e.g. from points and uv).
-    degree_range : (lo, hi)
-        Degree bounds for both directions (paper §5: [1, 6]).
+    degree_range : (lo, hi), optional
+        Degree bounds for both directions; default (2, 6) for ``objective="scan"``, (1, 6)
+        (paper §5) for ``"paper"`` (:func:`nurbsfit.fit.objectives.search_defaults`).
     knot_range : (lo, hi), optional
-        Bounds on the number of interior knots per direction; default from the rule of
-        paper §5 (:func:`nurbsfit.fit.search.default_knot_range`).
+        Bounds on the number of interior knots per direction; default: up to N/CP ≥ 8
+        (scan) or the rule of paper §5, N/CP ≥ 3 (:func:`nurbsfit.fit.search.default_knot_range`).
     weight_range : (lo, hi)
         Weight bounds of DOP-II (paper §5: [1, 10]).
     population, generations : int
-        GA size (Table 3: 200, 150).
+        GA size (Table 3: 200, 150).  ``population`` default: 200 for ``objective="paper"``,
+        :func:`nurbsfit.fit.search.default_population` (≤ 200, from the species space) for
+        ``"scan"``.
+    patience : int, optional
+        Early stopping of the MEP after this many generations without a relative gain of
+        1e-4 in the best Φ (:func:`nurbsfit.fit.search.erasmus`); default 20 for ``"scan"``,
+        none for ``"paper"`` (0 also means none).
+    screen_points : int, optional
+        Multi-fidelity MEP (``"scan"`` with a numeric smoothing only, whose Φ_s is a mean and
+        so comparable between point sets): individuals are screened on a stratified
+        subsample of this many points (:func:`nurbsfit.fit.search.stratified_subsample`,
+        seeded by ``seed``; λ scaled with the sample) and the best 10 % of each generation
+        re-evaluated on all points.  Default ``max(4000, ⌈3N/8⌉)``, off when that is not
+        below N; 0: off.
     jobs : int, optional
         Worker processes for the GA (default ``os.cpu_count()``).
     seed : int
         Seed of every random choice (same seed → same result for any ``jobs``).
     refine : bool
         Run DOP-I and DOP-II after the MEP.
-    smoothing : "paper", "uniform" or float
-        λ of Eq. 30 (varying with knots and weights, as the paper defines it), Eq. 30 at
+    smoothing : "paper", "uniform" or float, optional
+        Default: λ = λ̂ N for ``objective="scan"`` (:func:`nurbsfit.fit.objectives.scan_lambda`),
+        ``"paper"`` for ``objective="paper"``.  λ of Eq. 30 (varying with knots and weights, as the paper defines it), Eq. 30 at
         uniform knots of each species (:meth:`~nurbsfit.fit.lsq.LeastSquaresProblem.uniform_lambda`;
         fixed through the DOP), or a fixed value.
     quiet : bool
@@ -157,6 +193,15 @@ def hybrid_fit(data, *, degree_range=(1, 6), knot_range=None, weight_range=(1.0,
     screen : bool
         Give individuals with empty knot spans no solve in the MEP (:class:`LSQFitness`).
     k_max : K_max rule of Eq. 34 when ``data`` is a Parametrization (default "paper")
+    objective : "scan" or "paper"
+        What the search and the DOP minimise: the scale- and size-free Φ_s (default) or
+        Eq. 34 as published, the reproduction mode (:mod:`nurbsfit.fit.objectives`).
+        With ``"scan"`` the problem's K_max is replaced by 1/L_max² (the stages' f̃, Φ
+        are Φ_s's, ``merit`` is Eq. 45 in both modes).
+    correction : bool, optional
+        After the refinement, foot-point parameter correction with refits at fixed knots and
+        weights (:func:`nurbsfit.fit.correction.correct_parameters`, 3 rounds), a stage
+        ``"correction"``.  Default: on for ``objective="scan"``, off for ``"paper"``.
 
     Returns
     -------
@@ -171,6 +216,14 @@ def hybrid_fit(data, *, degree_range=(1, 6), knot_range=None, weight_range=(1.0,
 
     t_all = time.perf_counter()
     problem = as_problem(data, k_max=k_max)
+    objective = check_objective(objective)
+    if smoothing is None:
+        smoothing = default_smoothing(objective, problem.n_points)
+    defaults = search_defaults(objective, problem.n_points)
+    if degree_range is None:
+        degree_range = defaults["degree_range"]
+    if objective == "scan":
+        problem = scan_problem(problem)
     counts, values = _counts_or_values(n_knots, knots)
     if degrees is not None:
         degrees = (int(degrees[0]), int(degrees[1]))
@@ -191,7 +244,7 @@ def hybrid_fit(data, *, degree_range=(1, 6), knot_range=None, weight_range=(1.0,
         p, q = degrees
         sol = problem.solve(degrees, (clamped_knots(p, values[0]), clamped_knots(q, values[1])), smoothing=smoothing)
         evaluations += 1
-        stages.append(_stage("fixed", problem, sol, time.perf_counter() - t0, 1, None))
+        stages.append(_stage("fixed", problem, sol, time.perf_counter() - t0, 1, None, objective))
     else:
         t0 = time.perf_counter()
         deg_b = ((degrees[0],) * 2, (degrees[1],) * 2) if degrees is not None else degree_range
@@ -200,11 +253,30 @@ def hybrid_fit(data, *, degree_range=(1, 6), knot_range=None, weight_range=(1.0,
         elif knot_range is not None:
             kn_b = knot_range
         else:
-            kn_b = default_knot_range(problem.n_points)
+            kn_b = defaults["knot_range"]
         # load the compiled kernels once here, so that forked workers inherit them (~0.3 s each otherwise)
         problem.solve((1, 1), (clamped_knots(1, []), clamped_knots(1, [])), smoothing=smoothing, check=False)
-        res = erasmus(LSQFitness(problem, smoothing, screen=screen), degree_range=deg_b, knot_range=kn_b, population=population,
-                      generations=generations, seed=seed, jobs=jobs, executor=executor, quiet=quiet, desc="MEP")
+        fitness = LSQFitness(problem, smoothing, screen=screen, objective=objective)
+        sub_fit, n_sub, idx = None, problem.n_points, None
+        if objective == "scan" and np.isscalar(smoothing) and not isinstance(smoothing, str):
+            n_sub = screen_points if screen_points is not None else max(4000, -(-3 * problem.n_points // 8))
+            if 0 < n_sub < problem.n_points:
+                from .search import stratified_subsample
+
+                idx = stratified_subsample(problem.uv, n_sub, seed=seed)
+                sub = LeastSquaresProblem(problem.points[idx], problem.uv[idx], l_max=problem.l_max,
+                                          k_max=problem.k_max)
+                sub_fit = LSQFitness(sub, float(smoothing) * len(idx) / problem.n_points, screen=screen,
+                                     objective=objective)
+        if population is None:
+            from .search import default_population
+
+            population = 200 if objective == "paper" else default_population(deg_b, kn_b)
+        if patience is None:
+            patience = 20 if objective == "scan" else 0
+        res = erasmus(fitness, degree_range=deg_b, knot_range=kn_b, population=population,
+                      generations=generations, seed=seed, jobs=jobs, executor=executor, quiet=quiet, desc="MEP",
+                      patience=patience or None, screen_fitness=sub_fit)
         if not res.feasible:
             raise InputError("the genetic search found no surface meeting the rank condition (paper 1 Eq. 35); "
                              "narrow knot_range (fewer knots) or check the parametrization", parameter="knot_range")
@@ -214,10 +286,14 @@ def hybrid_fit(data, *, degree_range=(1, 6), knot_range=None, weight_range=(1.0,
         evaluations += res.evaluations
         history["mep"] = dict(res.history)
         history["mep"]["generation"] = list(range(len(res.history["best_phi"])))
-        stages.append(_stage("MEP", problem, sol, time.perf_counter() - t0, res.evaluations, None,
+        stages.append(_stage("MEP", problem, sol, time.perf_counter() - t0, res.evaluations, None, objective,
                              extra={"cache_hits": int(res.requests - res.evaluations),
                                     "genotype": res.best.to_dict(),
-                                    "profile": {str(k): v for k, v in res.profile.items()}}))
+                                    "profile": {str(k): v for k, v in res.profile.items()},
+                                    "population": int(population), "generations_run": int(res.generations_run),
+                                    "stop_reason": res.stop_reason, "patience": int(patience or 0),
+                                    "screen_points": int(len(idx) if idx is not None else 0),
+                                    "full_evaluations": int(res.full_evaluations)}))
         values = (iu, iv)
     if refine and sol.ok:
         p, q = sol.degrees
@@ -233,7 +309,7 @@ def hybrid_fit(data, *, degree_range=(1, 6), knot_range=None, weight_range=(1.0,
             sol1, r1.interior = sol, values
         evaluations += r1.evaluations
         history["dop1"] = r1.history
-        stages.append(_stage("DOP-I", problem, sol1, r1.seconds, r1.evaluations, sol.f_tilde,
+        stages.append(_stage("DOP-I", problem, sol1, r1.seconds, r1.evaluations, sol.f_tilde, objective,
                              iterations=r1.iterations, message=r1.message))
         # DOP-II
         r2 = refine_weights(model, r1.interior, weight_range=weight_range, quiet=quiet, max_iter=dop_max_iter)
@@ -243,12 +319,34 @@ def hybrid_fit(data, *, degree_range=(1, 6), knot_range=None, weight_range=(1.0,
             sol2 = sol1
         evaluations += r2.evaluations
         history["dop2"] = r2.history
-        stages.append(_stage("DOP-II", problem, sol2, r2.seconds, r2.evaluations, sol1.f_tilde,
+        stages.append(_stage("DOP-II", problem, sol2, r2.seconds, r2.evaluations, sol1.f_tilde, objective,
                              iterations=r2.iterations, message=r2.message))
         sol = sol2
+    surface = sol.surface() if np.all(np.isfinite(sol.control_points)) else None
+    final_uv = None
+    if (objective == "scan" if correction is None else correction) and sol.ok:
+        from .correction import correct_parameters
+        from .distance import point_distances
+
+        t0 = time.perf_counter()
+        cr = correct_parameters(surface, problem.points, problem.uv, faces=problem.faces, smoothing=sol.lam,
+                                l_max=problem.l_max)
+        d = point_distances(cr.surface, problem.points, cr.uv)
+        ft, ph = _objective(objective, problem, cr.solution)
+        rms = float(np.sqrt(np.mean(d * d)))
+        kept = bool(cr.solution.ok and rms < stages[-1].rms_distance)
+        rec = StageRecord.of_solution("correction", cr.solution, time.perf_counter() - t0, len(cr.history) - 1,
+                                      rms_distance=rms, max_distance=float(d.max()),
+                                      extra={"objective": objective, "rounds": cr.history, "kept": kept})
+        stages.append(dataclasses.replace(rec, f_tilde=float(ft), phi=float(ph)))
+        evaluations += len(cr.history) - 1
+        if kept:
+            surface, sol, final_uv = cr.surface, cr.solution, cr.uv
+            problem = LeastSquaresProblem(problem.points, cr.uv, l_max=problem.l_max, k_max=problem.k_max)
     metrics = solution_metrics(sol, problem)
-    metrics.update(rms_distance=stages[-1].rms_distance, max_distance=stages[-1].max_distance,
+    last = next(r for r in reversed(stages) if r.name != "correction" or r.extra.get("kept"))
+    metrics.update(rms_distance=last.rms_distance, max_distance=last.max_distance,
                    seconds=time.perf_counter() - t_all, evaluations=int(evaluations))
-    return FitResult(surface=sol.surface(), metrics=metrics, stages=tuple(stages), seed=seed, solution=sol,
-                     history=history, evaluations=int(evaluations))
+    return FitResult(surface=surface, metrics=metrics, stages=tuple(stages), seed=seed, solution=sol,
+                     history=history, evaluations=int(evaluations), uv=final_uv)
 

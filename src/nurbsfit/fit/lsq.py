@@ -287,6 +287,8 @@ class FitResult:
         mean_phi, n_feasible, n_species, penalty, evaluations, generation``), ``dop1``,
         ``dop2`` (f̃ per iteration, the start first); empty for a fixed fit
     evaluations : int, least-squares / objective evaluations of all stages
+    uv : (N, 2) array or None, the parameters of the final fit where a stage changed them
+        (parameter correction); None: the input's
     """
 
     surface: object
@@ -296,6 +298,7 @@ class FitResult:
     solution: LSQSolution | None = None
     history: dict = field(default_factory=dict)
     evaluations: int = 0
+    uv: np.ndarray | None = None
 
 
 class LeastSquaresProblem:

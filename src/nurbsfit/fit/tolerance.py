@@ -31,6 +31,7 @@ by its own fit and the search never assumes monotonicity.
 
 from __future__ import annotations
 
+import dataclasses
 import re
 import time
 import warnings
@@ -231,22 +232,27 @@ def fit_to_tolerance(data, tolerance, uv=None, *, degrees=(3, 3), rel_smoothing=
         if correct_parameters is not None:
             cres = correct_parameters(best[3], problem.points, problem.uv, faces=faces, rounds=2,
                                       smoothing=fitter.lam(best[0], best[1]))
-            problem = LeastSquaresProblem(problem.points, cres.uv, faces=faces, k_max="length")
-            fitter = _Fitter(problem, (p, q), rel_smoothing)
-            fitter.solves = n0
-            sol, surf = fitter.solve(best[0], best[1])
+            cprob = LeastSquaresProblem(problem.points, cres.uv, faces=faces, k_max="length")
+            cfit = _Fitter(cprob, (p, q), rel_smoothing)
+            cfit.solves = fitter.solves
+            sol, surf = cfit.solve(best[0], best[1])
+            kept = False
             if surf is not None:
-                d = fitter.distances(surf)
-                best = (best[0], best[1], sol, surf, d)
-            stages.append(_record("correction", best[2], best[4], time.perf_counter() - t0, fitter.solves - n0))
+                d = cfit.distances(surf)
+                # the correction lowers the residuals in the mean; where it pushes the max over T
+                # the map's parameters stay (T is the contract of this mode)
+                if d.max() <= tol:
+                    best, problem, fitter, kept = (best[0], best[1], sol, surf, d), cprob, cfit, True
+            fitter.solves = cfit.solves
+            rec = _record("correction", sol if kept else best[2], d if kept else best[4],
+                          time.perf_counter() - t0, fitter.solves - n0)
+            stages.append(dataclasses.replace(rec, extra={"kept": kept}))
 
     # 3. prune
     if best is not None and prune:
         t0 = time.perf_counter()
         n0 = fitter.solves
         iu, iv, sol, surf, d = best
-        if d.max() > tol:  # the correction moved it over T: grow back from the corrected parameters
-            pass
         changed = True
         while changed:
             changed = False
@@ -285,7 +291,7 @@ def fit_to_tolerance(data, tolerance, uv=None, *, degrees=(3, 3), rel_smoothing=
                                      f"with {sol.n_control_points} control points ({note})")
         warnings.warn(metrics["tolerance_note"], NurbsfitWarning, stacklevel=2)
     return FitResult(surface=surf, metrics=metrics, stages=tuple(stages), seed=None, solution=sol,
-                     evaluations=fitter.solves)
+                     evaluations=fitter.solves, uv=np.array(problem.uv))
 
 
 def _record(name, sol, d, seconds, evaluations):

@@ -129,11 +129,17 @@ def write_hybrid_outputs(result, outdir) -> list:
     return written
 
 
-def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=None, smoothing="paper",
-                k_max="paper", population: int = 200, generations: int = 150, degree_range=(1, 6),
+def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=None, smoothing=None,
+                k_max="paper", population=None, generations: int = 150, degree_range=None,
                 knot_range=None, weight_range=(1.0, 10.0), jobs=None, refine: bool = True,
-                dop_iterations: int = 1000, formats=None, seed: int = 0, quiet: bool = True) -> SurfaceRun:
+                dop_iterations: int = 1000, formats=None, seed: int = 0, quiet: bool = True,
+                objective: str = "scan", correction=None, tolerance=None) -> SurfaceRun:
     """Parametrize, fit and write every output into ``out``.
+
+    The fit runs in normalised coordinates (the bounding box centred, its largest half-side 1:
+    :func:`nurbsfit.mesh.normalise`), so that millimetres, metres, 1e300 or a mesh 1e6 away from
+    the origin give the same surface up to scale; the surface and every reported length are in
+    the mesh's units.
 
     Parameters
     ----------
@@ -144,10 +150,14 @@ def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=N
     degrees, knots : (2,) ints, optional
         Both given: one least-squares fit with uniform knots.  Otherwise the hybrid
         optimisation, with a given one fixed.
-    smoothing : "paper" | "uniform" | float >= 0, the thin-plate weight λ (Eq. 30)
+    smoothing : "paper" | "uniform" | float >= 0, the thin-plate weight λ; default: the objective's
     k_max : K_max rule of the objective (Eq. 34), see :func:`nurbsfit.fit.objectives.parse_k_max`
     population, generations, degree_range, knot_range, weight_range, jobs, refine, dop_iterations
         Options of :func:`nurbsfit.fit.hybrid.hybrid_fit` (``dop_iterations`` is its ``dop_max_iter``).
+    objective : "scan" (default) or "paper" (:mod:`nurbsfit.fit.objectives`)
+    correction : bool or None, parameter correction after the refinement (None: the objective's default)
+    tolerance : float or "F%", optional: tolerance mode (:func:`nurbsfit.fit.fit_to_tolerance`),
+        bicubic unless ``degrees`` is given
     formats : None (what is installed), "" (none) or a list of interchange formats
     seed : int, seed of every random choice
     quiet : bool, no progress bars
@@ -161,46 +171,80 @@ def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=N
     from ..fit import LeastSquaresProblem, distance_metrics
     from ..fit.distance import closest_points
     from ..fit.lsq import resolve_knots, solution_metrics
+    from ..fit.objectives import check_objective, default_smoothing, objective_values, smoothness
     from ..io import write_surface_vtk
     from ..io.parametrization import write_parametrization
+    from ..mesh import normalise
     from ..param import parametrize
-    from ..report import deviation_png
+    from ..report import surface_deviation_png
     from ..spline.io import write_nurbsfit
     from ._common import Pictures, write_interchange
 
     out = Path(out)
     input_name = str(mesh.name if input_name is None else input_name)
+    objective = check_objective(objective)
     t_all = time.perf_counter()
     stages = []
+    if tolerance is not None:
+        from ..fit.tolerance import parse_tolerance
+
+        parse_tolerance(tolerance)  # bad input before any work
     t0 = time.perf_counter()
     if param is None:
         param = parametrize(mesh)
     stages.append({"stage": "parametrize", "method": param.method, "flipped": int(param.flipped),
                    "seconds": time.perf_counter() - t0})
-    pts = np.asarray(param.mesh.vertices, dtype=np.float64)
+    pts_user = np.asarray(param.points, dtype=np.float64)
+    pts, centre, scale = normalise(pts_user, name=input_name)
     uv = np.clip(np.asarray(param.uv, dtype=np.float64), 0.0, 1.0)
     faces = np.asarray(param.mesh.faces, dtype=np.int64)
-    check_fit_options(len(pts), degrees=degrees, knots=knots, degree_range=degree_range, knot_range=knot_range,
-                      population=population, generations=generations, dop_iterations=dop_iterations,
-                      formats=formats)
+    check_fit_options(len(pts), degrees=degrees, knots=knots,
+                      degree_range=degree_range if degree_range is not None else (1, 6), knot_range=knot_range,
+                      population=population if population is not None else 200, generations=generations,
+                      dop_iterations=dop_iterations, formats=formats)
+    if smoothing is None:
+        smoothing = default_smoothing(objective, len(pts))
     t0 = time.perf_counter()
     problem = LeastSquaresProblem(pts, uv, faces=faces, k_max=k_max)
-    stages.append({"stage": "prepare", "l_max": problem.l_max, "k_max": problem.k_max,
+    stages.append({"stage": "prepare", "l_max": problem.l_max * scale, "k_max": problem.k_max / scale ** 2,
                    "k_max_rule": str(k_max), "seconds": time.perf_counter() - t0})
     extra_written = []
+    fit_uv = uv
+    tol_info = {}
     with Pictures() as pictures:
-        if degrees is None or knots is None:
+        if tolerance is not None:
+            from ..fit.tolerance import fit_to_tolerance, resolve_tolerance
+
+            tol = resolve_tolerance(tolerance, problem.bbox_diagonal * scale)
+            res = fit_to_tolerance(problem, tol / scale, degrees=tuple(degrees) if degrees else (3, 3),
+                                   correction=correction is not False, faces=faces, quiet=quiet)
+            surface, sol = res.surface, res.solution
+            fit_uv = res.uv if res.uv is not None else uv
+            for rec in res.stages:
+                st = rec.as_dict()
+                st["stage"] = st["name"]
+                for k in ("rms_distance", "max_distance"):
+                    st[k] *= scale
+                stages.append(st)
+            tol_info = {"tolerance": tol, "tolerance_met": bool(res.metrics["met"])}
+            if "tolerance_note" in res.metrics:
+                tol_info["tolerance_note"] = (f"tolerance {tol:.6g} not met: the closest was max distance "
+                                              f"{res.metrics['max_distance'] * scale:.6g} with "
+                                              f"{sol.n_control_points} control points")
+            mode = "tolerance"
+        elif degrees is None or knots is None:
             from ..fit import hybrid
 
-            res = hybrid.hybrid_fit(problem, degree_range=tuple(degree_range),
+            res = hybrid.hybrid_fit(problem, degree_range=None if degree_range is None else tuple(degree_range),
                                     knot_range=None if knot_range is None else tuple(knot_range),
                                     weight_range=tuple(weight_range), population=population,
                                     generations=generations, jobs=jobs, seed=seed, refine=refine,
-                                    smoothing=smoothing, quiet=quiet,
+                                    smoothing=smoothing, quiet=quiet, objective=objective, correction=correction,
                                     degrees=None if degrees is None else tuple(degrees),
                                     n_knots=None if knots is None else tuple(knots), dop_max_iter=dop_iterations)
             surface = res.surface
             sol = res.solution
+            fit_uv = res.uv if res.uv is not None else uv
             if sol is None or not np.all(np.isfinite(sol.control_points)):
                 w = np.asarray(surface.weights) if surface.rational else None
                 sol = problem.solve(surface.degrees, surface.knots, weights=w, smoothing=smoothing,
@@ -208,6 +252,8 @@ def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=N
             for rec in res.stages:
                 st = rec.as_dict()
                 st.setdefault("stage", st.get("name", "hybrid"))
+                for k in ("rms_distance", "max_distance"):
+                    st[k] *= scale
                 stages.append(st)
             extra_written = list(write_hybrid_outputs(res, out))
             mode = "hybrid optimisation"
@@ -224,16 +270,32 @@ def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=N
             surface = sol.surface()
             dm = distance_metrics(surface, pts, uv, bbox_diagonal=problem.bbox_diagonal)
             stages.append({"stage": "least-squares", "f_tilde": sol.f_tilde, "phi": sol.phi,
-                           "rms_distance": dm["rms_distance"], "max_distance": dm["max_distance"],
+                           "rms_distance": dm["rms_distance"] * scale, "max_distance": dm["max_distance"] * scale,
                            "seconds": time.perf_counter() - t0, "evaluations": 1})
             mode = "least squares"
         t0 = time.perf_counter()
-        metrics = solution_metrics(sol, problem)
-        metrics.update(distance_metrics(surface, pts, uv, bbox_diagonal=problem.bbox_diagonal))
-        dist, _ = closest_points(surface, pts, uv)
+        fit_problem = problem if fit_uv is uv else LeastSquaresProblem(pts, fit_uv, l_max=problem.l_max,
+                                                                       k_max=problem.k_max)
+        metrics = solution_metrics(sol, fit_problem)
+        metrics["f_tilde"], metrics["phi"] = objective_values(
+            objective, f=sol.f, f_tilde_paper=sol.f_tilde, phi_paper=sol.phi, n_points=problem.n_points,
+            l_max=problem.l_max, degrees=sol.degrees, interior=sol.interior_knots)
+        metrics.update(distance_metrics(surface, pts, fit_uv, bbox_diagonal=problem.bbox_diagonal))
+        dist, _ = closest_points(surface, pts, fit_uv)
+        smooth = smoothness(surface, sol.energy, problem.l_max)
+        # back to the mesh's units: lengths x scale, squared lengths x scale², K_max / scale²
+        for k in ("rms_param", "max_param", "rms_distance", "max_distance", "bbox_diagonal", "l_max"):
+            metrics[k] *= scale
+        for k in ("f", "data_term", "energy"):
+            metrics[k] *= scale ** 2
+        metrics["k_max"] /= scale ** 2
+        if "thin_plate_energy" in smooth:
+            smooth["thin_plate_energy"] *= scale ** 2
+        dist = dist * scale
+        surface = surface.with_control_points(np.asarray(surface.control_points) * scale + centre)
         written = [write_nurbsfit(surface, out / "surface.json"),
                    write_parametrization(param, out / "parametrization.json")]
-        png = pictures.draw(deviation_png, pts, faces, dist, out / "deviation.png",
+        png = pictures.draw(surface_deviation_png, surface, fit_uv, dist, out / "deviation.png",
                             title=f"{Path(input_name).name}: point-to-surface distance")
         if png is not None:
             written.append(png)
@@ -250,10 +312,15 @@ def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=N
                                        "max_distance", "rms_param_rel", "max_param_rel", "rms_distance_rel",
                                        "max_distance_rel", "bbox_diagonal", "l_max", "k_max", "ok", "reason")},
             "rational": bool(surface.rational),
+            "objective": objective,
+            "smoothness": smooth,
+            **tol_info,
             "seconds": time.perf_counter() - t_all,
             "seed": int(seed),
             "version": __version__,
             "stages": stages,
         }
+        if "tolerance_note" in tol_info:
+            notes = list(notes) + [tol_info["tolerance_note"]]
         written.insert(2, write_json(out / "summary.json", summary))
     return SurfaceRun(surface=surface, summary=summary, written=written + list(extra_written), notes=notes)

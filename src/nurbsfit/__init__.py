@@ -44,13 +44,13 @@ _LAZY = {
     # fitting
     **{name: "nurbsfit.fit" for name in (
         "fit_surface", "LeastSquaresProblem", "LSQSolution", "FitResult", "StageRecord", "point_distances",
-        "hybrid_fit", "fit_multipatch", "fit_patches", "find_layout")},
+        "hybrid_fit", "fit_to_tolerance", "fit_multipatch", "fit_patches", "find_layout")},
     # solids
     **{name: "nurbsfit.solid" for name in (
         "initialise", "make_valid", "improve_quality", "quality_metrics", "jacobian_bezier_coefficients",
         "min_bezier_coefficient", "sampled_min_det_j", "box_from_faces", "build_solid", "coefficients_and_gradient")},
     # generated examples
-    **{name: "nurbsfit.examples" for name in ("carpet_sheet", "deformed_box")},
+    **{name: "nurbsfit.examples" for name in ("carpet_sheet", "scan_sheet", "deformed_box")},
     # interchange
     **{name: "nurbsfit.io" for name in (
         "read_gismo", "write_gismo", "write_step", "write_iges", "read_step", "read_iges",

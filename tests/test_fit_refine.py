@@ -209,3 +209,70 @@ def test_dop_improves_on_its_own_start():
     s = prob.solve((2, 2), (clamped_knots(2, r1.interior[0]), clamped_knots(2, r1.interior[1])), weights=r2.weights,
                    residual="exact")
     np.testing.assert_allclose(s.f_tilde, r2.f_tilde, rtol=1e-7)
+
+
+# ---------------------------------------------------------------- stall rule (scan objective)
+def test_gain_stalled_property():
+    """gain_stalled is true exactly when the last `window` iterations gained less than `tol`
+    (relative, in total), and false while fewer than `window` iterations have run."""
+    from nurbsfit.fit.refine import gain_stalled
+
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        h = np.concatenate([[1.0], np.cumprod(1 - rng.uniform(0, 3e-3, rng.integers(1, 40)))])
+        w, tol = int(rng.integers(1, 15)), float(rng.uniform(1e-4, 1e-2))
+        got = gain_stalled(list(h), w, tol)
+        if len(h) <= w:
+            assert not got
+        else:
+            gain = (h[-1 - w] - h[-1]) / h[-1 - w]
+            assert got == (gain < tol)
+    assert gain_stalled([1.0] + [0.5] * 11, 10, 1e-3)            # flat for 10 iterations: stalled
+    assert not gain_stalled([1.0] + [0.5] * 10, 10, 1e-3)        # the window still holds the start
+    assert not gain_stalled([1.0] + [0.5] * 8, 10, 1e-3)         # too few iterations yet
+    assert not gain_stalled([1.0, 0.9, 0.8], 2, 1e-3)            # 20 % gained in 2 iterations
+
+
+def _slow_problem():
+    """A 12-D Rosenbrock valley, scaled to merit 1 at the start: L-BFGS-B gains for many iterations."""
+    from scipy.optimize import rosen, rosen_der
+
+    x0 = np.full(12, -1.2)
+    s = rosen(x0)
+    return (lambda x: (rosen(x) / s + 1e-3, rosen_der(x) / s, True)), x0, 1.0 + 1e-3
+
+
+def test_dop_stall_rule_stops_when_the_gain_falls_below_the_tolerance():
+    """With stall=(10, 1e-2) the optimiser stops at the first iteration where the last 10 gained
+    < 1 % in total (its history ends stalled, no earlier prefix is), and the run without the rule
+    goes on along the same iterates."""
+    from nurbsfit.fit.refine import _run_lbfgsb, gain_stalled
+
+    fun, x0, f0 = _slow_problem()
+
+    def run(stall):
+        F = lambda x: (lambda r: (r[0] / f0, r[1] / f0, r[2]))(fun(x))  # merit 1 at the start
+        return _run_lbfgsb(F, x0, [(-3, 3)] * x0.size, max_iter=500, max_fun=5000, tol=1e-12, desc="t",
+                           quiet=True, f0=1.0, stall=stall)
+
+    *_, hist_s, nit_s, _, ok_s, msg_s = run((10, 1e-2))
+    *_, hist_n, nit_n, _, _, _ = run(None)
+    assert ok_s and "gain of the last 10" in msg_s
+    assert gain_stalled(hist_s, 10, 1e-2)
+    assert not any(gain_stalled(hist_s[:k], 10, 1e-2) for k in range(1, len(hist_s)))
+    assert len(hist_n) > len(hist_s)                       # without the rule it goes on ...
+    np.testing.assert_allclose(hist_n[:len(hist_s)], hist_s, rtol=1e-12)  # ... along the same path
+    # and while the gain is above the tolerance it does not stop: every earlier window gained >= 1 %
+    for k in range(11, len(hist_s)):
+        assert (hist_s[k - 1 - 10] - hist_s[k - 1]) >= 1e-2 * hist_s[k - 1 - 10]
+
+
+def test_refine_stall_argument_checked():
+    from nurbsfit.errors import InputError
+
+    P, uv, _ = _data(n=200, seed=2)
+    m = model_for(LeastSquaresProblem(P, uv), (2, 2))
+    with pytest.raises(InputError, match="window"):
+        refine_knots(m, (np.array([0.5]), np.array([0.5])), stall=(0, 1e-3))
+    r = refine_knots(m, (np.array([0.3, 0.6]), np.array([0.5])), stall=(3, 1.0))  # tolerance 100 %: stops at iteration 3
+    assert r.iterations == 3 and "gain of the last 3" in r.message

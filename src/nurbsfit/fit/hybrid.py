@@ -131,7 +131,8 @@ def _counts_or_values(n_knots, knots):
 def hybrid_fit(data, *, degree_range=None, knot_range=None, weight_range=(1.0, 10.0), population=None,
                generations=150, jobs=None, seed=0, refine=True, smoothing=None, quiet=False, degrees=None,
                n_knots=None, knots=None, executor=None, dop_max_iter=1000, screen=True, k_max=None,
-               objective="scan", correction=None, patience=None, screen_points=None) -> FitResult:
+               objective="scan", correction=None, patience=None, screen_points=None,
+               dop_stall="auto") -> FitResult:
     """Fit a NURBS surface by the hybrid strategy of paper 1 §3.2 (MEP → DOP-I → DOP-II).
 
     Parameters
@@ -190,6 +191,11 @@ def hybrid_fit(data, *, degree_range=None, knot_range=None, weight_range=(1.0, 1
         tolerances: 1e-6 on f̃, x and the gradient, ``100 N_DV`` evaluations).  On the ear
         DOP-II still gains at 1000 iterations (f̃ ÷ start: 0.81 at 100, 0.69 at 400, 0.65 at
         1000) at ~0.05–0.13 s per iteration; 100 is the quick setting.
+    dop_stall : (window, tol), None or "auto"
+        Stall rule of each DOP step (:func:`nurbsfit.fit.refine.gain_stalled`): stop when the
+        last ``window`` iterations lowered f̃ by less than ``tol`` relative, in total.
+        ``"auto"`` (default): :data:`nurbsfit.fit.refine.SCAN_DOP_STALL` (10, 1e-3) for
+        ``objective="scan"``, none for ``"paper"`` (Table 4's tolerances only).
     screen : bool
         Give individuals with empty knot spans no solve in the MEP (:class:`LSQFitness`).
     k_max : K_max rule of Eq. 34 when ``data`` is a Parametrization (default "paper")
@@ -295,6 +301,13 @@ def hybrid_fit(data, *, degree_range=None, knot_range=None, weight_range=(1.0, 1
                                     "screen_points": int(len(idx) if idx is not None else 0),
                                     "full_evaluations": int(res.full_evaluations)}))
         values = (iu, iv)
+    if isinstance(dop_stall, str):
+        if dop_stall != "auto":
+            raise InputError(f"dop_stall must be 'auto', None or (window, tol), got {dop_stall!r}",
+                             parameter="dop_stall")
+        from .refine import SCAN_DOP_STALL
+
+        dop_stall = SCAN_DOP_STALL if objective == "scan" else None
     if refine and sol.ok:
         p, q = sol.degrees
         if smoothing == "uniform":
@@ -302,7 +315,7 @@ def hybrid_fit(data, *, degree_range=None, knot_range=None, weight_range=(1.0, 1
             smoothing = problem.uniform_lambda((p, q), sol.interior_knots)
         model = model_for(problem, (p, q), smoothing)
         # DOP-I
-        r1 = refine_knots(model, values, quiet=quiet, max_iter=dop_max_iter)
+        r1 = refine_knots(model, values, quiet=quiet, max_iter=dop_max_iter, stall=dop_stall)
         sol1 = problem.solve((p, q), (clamped_knots(p, r1.interior[0]), clamped_knots(q, r1.interior[1])),
                              smoothing=smoothing)
         if sol1.f_tilde > sol.f_tilde:  # identical up to rounding; never report an increase
@@ -312,7 +325,8 @@ def hybrid_fit(data, *, degree_range=None, knot_range=None, weight_range=(1.0, 1
         stages.append(_stage("DOP-I", problem, sol1, r1.seconds, r1.evaluations, sol.f_tilde, objective,
                              iterations=r1.iterations, message=r1.message))
         # DOP-II
-        r2 = refine_weights(model, r1.interior, weight_range=weight_range, quiet=quiet, max_iter=dop_max_iter)
+        r2 = refine_weights(model, r1.interior, weight_range=weight_range, quiet=quiet, max_iter=dop_max_iter,
+                            stall=dop_stall)
         w = r2.weights
         sol2 = problem.solve((p, q), sol1.knots, weights=w, smoothing=smoothing)
         if sol2.f_tilde > sol1.f_tilde:

@@ -29,7 +29,11 @@ from ..errors import ConvergenceWarning, InputError
 from ._gradients import SurfaceModel
 from .search import beta_from_knots, knots_from_beta, knots_from_beta_jacobian
 
-__all__ = ["RefineResult", "refine_knots", "refine_weights", "model_for"]
+__all__ = ["RefineResult", "refine_knots", "refine_weights", "model_for", "gain_stalled", "SCAN_DOP_STALL"]
+
+#: stall rule of the DOP for ``objective="scan"``: stop when the last 10 iterations lowered the merit by
+#: less than 1e-3 (relative, in total); docs/performance.md has the measurements behind it
+SCAN_DOP_STALL = (10, 1e-3)
 
 _PENALTY = 10.0  # merit of an evaluation failing the rank check (Remark 3.1), × the start value
 
@@ -80,7 +84,41 @@ def model_for(problem, degrees, smoothing="paper") -> SurfaceModel:
                         smoothing=smoothing, gauss_extra=getattr(problem, "rational_gauss_extra", 2))
 
 
-def _run_lbfgsb(fun, x0, bounds, *, max_iter, max_fun, tol, desc, quiet, f0, r_sum=0):
+def gain_stalled(history, window: int, tol: float) -> bool:
+    """Whether the last ``window`` iterations gained less than ``tol`` (relative, in total).
+
+    Parameters
+    ----------
+    history : sequence of float
+        The merit after each iteration, the start first (decreasing or flat).
+    window : int >= 1
+    tol : float >= 0
+
+    Returns
+    -------
+    bool: ``history[-1-window] - history[-1] < tol * |history[-1-window]|``; False while fewer
+    than ``window`` iterations have run.
+    """
+    if window is None or len(history) <= int(window):
+        return False
+    ref = float(history[-1 - int(window)])
+    return ref - float(history[-1]) < float(tol) * abs(ref)
+
+
+def _check_stall(stall):
+    if stall is None:
+        return None
+    try:
+        window, tol = int(stall[0]), float(stall[1])
+    except (TypeError, ValueError, IndexError):
+        raise InputError(f"stall must be None or (window, tol), e.g. (10, 1e-3), got {stall!r}",
+                         parameter="stall") from None
+    if window < 1 or not (tol >= 0):
+        raise InputError(f"stall=(window, tol) needs window >= 1 and tol >= 0, got {stall!r}", parameter="stall")
+    return window, tol
+
+
+def _run_lbfgsb(fun, x0, bounds, *, max_iter, max_fun, tol, desc, quiet, f0, r_sum=0, stall=None):
     from scipy.optimize import minimize
 
     from .._progress import progress
@@ -88,7 +126,7 @@ def _run_lbfgsb(fun, x0, bounds, *, max_iter, max_fun, tol, desc, quiet, f0, r_s
     hist = [1.0]
     best = {"F": 1.0, "x": np.array(x0, dtype=float)}
     nfev = [0]
-    state = {"x_prev": np.array(x0, dtype=float), "xchange": False}
+    state = {"x_prev": np.array(x0, dtype=float), "xchange": False, "stalled": False}
 
     def wrapped(x):
         nfev[0] += 1
@@ -104,6 +142,9 @@ def _run_lbfgsb(fun, x0, bounds, *, max_iter, max_fun, tol, desc, quiet, f0, r_s
             ft = best["F"] * f0
             phi = ft ** (1.0 / r_sum) if r_sum > 0 else ft
             bar.set_postfix_str(f"best Φ={phi:.6g} f̃/f̃₀={best['F']:.6g}")
+            if stall is not None and gain_stalled(hist, *stall):
+                state["stalled"] = True
+                raise StopIteration
             x = np.asarray(intermediate_result.x)
             if np.max(np.abs(x - state["x_prev"])) < tol:
                 state["xchange"] = True
@@ -114,13 +155,16 @@ def _run_lbfgsb(fun, x0, bounds, *, max_iter, max_fun, tol, desc, quiet, f0, r_s
             warnings.simplefilter("ignore", RuntimeWarning)
             res = minimize(wrapped, np.asarray(x0, dtype=float), jac=True, method="L-BFGS-B", bounds=bounds,
                            callback=cb, options={"maxiter": max_iter, "maxfun": max_fun, "ftol": tol, "gtol": tol})
-    msg = "design-variable change below tolerance" if state["xchange"] else str(res.message)
-    success = bool(res.success) or state["xchange"]
+    if state["stalled"]:
+        msg = f"gain of the last {stall[0]} iterations below {stall[1]:g}"
+    else:
+        msg = "design-variable change below tolerance" if state["xchange"] else str(res.message)
+    success = bool(res.success) or state["xchange"] or state["stalled"]
     return best["x"], best["F"], hist, int(res.nit), nfev[0], success, msg
 
 
 def refine_knots(model: SurfaceModel, interior, *, beta_range=(0.001, 0.999), max_iter=1000, max_fun=None,
-                 tol=1e-6, quiet=True, desc="DOP-I") -> RefineResult:
+                 tol=1e-6, quiet=True, desc="DOP-I", stall=None) -> RefineResult:
     """DOP-I (paper 1 Eq. 37): optimise the knot genes β at fixed degrees, knot counts, unit weights.
 
     Parameters
@@ -133,12 +177,17 @@ def refine_knots(model: SurfaceModel, interior, *, beta_range=(0.001, 0.999), ma
         Bounds on β.
     max_iter, max_fun, tol :
         Table 4 (``max_fun`` defaults to ``100 (r1 + r2)``).
+    stall : (window, tol), optional
+        Also stop when the last ``window`` iterations lowered the merit f̃/f̃_start by less
+        than ``tol`` relative, in total (:func:`gain_stalled`; :data:`SCAN_DOP_STALL` for the
+        scan objective).  None (default): Table 4's tolerances only.
 
     Returns
     -------
     RefineResult
     """
     t0 = time.perf_counter()
+    stall = _check_stall(stall)
     iu = np.asarray(interior[0], dtype=float)
     iv = np.asarray(interior[1], dtype=float)
     r1, r2 = iu.size, iv.size
@@ -163,7 +212,7 @@ def refine_knots(model: SurfaceModel, interior, *, beta_range=(0.001, 0.999), ma
 
     x, F, hist, nit, nfev, ok, msg = _run_lbfgsb(fun, b0, [(lo, hi)] * (r1 + r2), max_iter=max_iter,
                                                  max_fun=max_fun or 100 * (r1 + r2), tol=tol, desc=desc,
-                                                 quiet=quiet, f0=f0, r_sum=r1 + r2)
+                                                 quiet=quiet, f0=f0, r_sum=r1 + r2, stall=stall)
     v1, v2 = knots_from_beta(x[:r1]), knots_from_beta(x[r1:])
     if F >= 1.0:  # never worse than the start
         v1, v2 = iu, iv
@@ -175,7 +224,7 @@ def refine_knots(model: SurfaceModel, interior, *, beta_range=(0.001, 0.999), ma
 
 
 def refine_weights(model: SurfaceModel, interior, *, weights=None, weight_range=(1.0, 10.0), max_iter=1000,
-                   max_fun=None, tol=1e-6, quiet=True, desc="DOP-II") -> RefineResult:
+                   max_fun=None, tol=1e-6, quiet=True, desc="DOP-II", stall=None) -> RefineResult:
     """DOP-II (paper 1 Eq. 38): optimise the weights in ``weight_range`` at fixed knots.
 
     Parameters
@@ -189,12 +238,15 @@ def refine_weights(model: SurfaceModel, interior, *, weights=None, weight_range=
         Bounds (paper §5: [1, 10]).
     max_iter, max_fun, tol :
         Table 4 (``max_fun`` defaults to ``100 n_CP``).
+    stall : (window, tol), optional
+        As in :func:`refine_knots`.
 
     Returns
     -------
     RefineResult
     """
     t0 = time.perf_counter()
+    stall = _check_stall(stall)
     iu = np.asarray(interior[0], dtype=float)
     iv = np.asarray(interior[1], dtype=float)
     nu, nv = iu.size + model.p + 1, iv.size + model.q + 1
@@ -216,7 +268,7 @@ def refine_weights(model: SurfaceModel, interior, *, weights=None, weight_range=
 
     x, F, hist, nit, nfev, ok, msg = _run_lbfgsb(fun, w0.ravel(), [(lo, hi)] * (nu * nv), max_iter=max_iter,
                                                  max_fun=max_fun or 100 * nu * nv, tol=tol, desc=desc,
-                                                 quiet=quiet, f0=f0, r_sum=iu.size + iv.size)
+                                                 quiet=quiet, f0=f0, r_sum=iu.size + iv.size, stall=stall)
     w = x.reshape(nu, nv) if F < 1.0 else w0
     ev = model.weights(iu, iv, w, grad=False)
     if not ok:

@@ -147,9 +147,11 @@ def height_axis(mesh):
     return ax if n[:, ax].min() > 0.05 else None
 
 
-def scipy_smooth_fit(points, degrees, n_cp, axis=2, *, max_fits=10, max_seconds=120.0):
-    """SciPy's SmoothBivariateSpline h(a, b) (h the ``axis`` coordinate) with ``s`` bisected (in log)
-    towards ``n_cp`` control points (at most ``max_fits`` fits / ``max_seconds``).
+def scipy_smooth_fit(points, degrees, n_cp, axis=2, *, s0=None, max_fits=4, max_seconds=300.0):
+    """SciPy's SmoothBivariateSpline h(a, b) (h the ``axis`` coordinate) with ``s`` bisected (in log,
+    within s0·10^±3, first at ``s0``: default N var(h) / 1e4) towards ``n_cp`` control points (at most
+    ``max_fits`` fits; no new fit after ``max_seconds``).  FITPACK's knot placement is slow: one fit
+    on the 25.6k-point terrain takes minutes.
 
     Returns (Surface on the unit square, its uv (N, 2), note); the spline's control points
     are (Greville a, Greville b, coefficient) put back in the points' axis order, so that a and b are exact.
@@ -166,7 +168,8 @@ def scipy_smooth_fit(points, degrees, n_cp, axis=2, *, max_fits=10, max_seconds=
     kx, ky = min(int(degrees[0]), 5), min(int(degrees[1]), 5)
     t0 = time.perf_counter()
     n = len(P)
-    lo, hi = np.log(1e-8 * n * np.var(z) + 1e-300), np.log(n * np.var(z))
+    s0 = float(s0) if s0 else 1e-4 * n * float(np.var(z))
+    lo, hi = np.log(s0) - 3 * np.log(10), np.log(s0) + 3 * np.log(10)
     best, fits = None, 0
     for fits in range(1, max_fits + 1):
         s = float(np.exp(0.5 * (lo + hi)))
@@ -244,9 +247,13 @@ def run_one(rel, args):
             bases[key] = dict(rms=float("nan"), max=float("nan"), ok=False, f_tilde=float("nan"),
                               how="rank-deficient", energy=float("nan"))
     axis = None if args.no_scipy else height_axis(mesh)
-    if axis is not None:
+    if axis is not None and prob.n_points > args.scipy_max_points:
+        bases["scipy"] = f"n/a: N > --scipy-max-points {args.scipy_max_points}"
+    elif axis is not None:
         n_cp = (r1 + p + 1) * (r2 + q + 1)
-        surf, suv, note = scipy_smooth_fit(prob.points, (p, q), n_cp, axis)
+        # first s: the final surface's sum of squared distances (the residual it reaches)
+        surf, suv, note = scipy_smooth_fit(prob.points, (p, q), n_cp, axis, s0=prob.n_points * final["rms"] ** 2,
+                                           max_fits=args.scipy_fits)
         d = point_distances(surf, prob.points, suv)
         nx, ny = surf.control_points.shape[:2]
         bases["scipy"] = dict(rms=float(np.sqrt(np.mean(d * d))), max=float(d.max()), ok=True, how=note,
@@ -295,8 +302,10 @@ def print_report(rows, args):
         ratios = (fin["rms"] / b0["rms"], fin["max"] / b0["max"], fin["energy"] / b0["energy"])
         met = [ratios[0] <= 0.5, ratios[1] <= 0.7, ratios[2] <= 1.0]
         aims = "yes" if all(met) else "no: " + ", ".join(k for k, m in zip(("RMS", "max", "J"), met) if not m)
-        scipy_cells = ([str(bs["n_cp"]), g(bs["rms"]), g(bs["max"]), g(bs["energy"])] if bs is not None
-                       else ["n/a (not z(x, y))"] + ["—"] * 3)
+        if isinstance(bs, dict):
+            scipy_cells = [str(bs["n_cp"]), g(bs["rms"]), g(bs["max"]), g(bs["energy"])]
+        else:
+            scipy_cells = [bs or "n/a (not a height field)"] + ["—"] * 3
         cells = [row["mesh"], str(row["n"]), f"{p},{q}", f"{r1},{r2}", str(n_cp), f"{row['n'] / n_cp:.1f}",
                  f"{row['prep'] + row['fit']:.1f}", g(fin["rms"]), g(fin["max"]), g(fin["energy"]),
                  g(b0["rms"]) + (" (min-norm)" if b0["how"] == "min-norm" else ""), g(b0["max"]), g(b0["energy"]),
@@ -329,6 +338,9 @@ def main(argv=None):
                     help="mesh paths under the data folder, 'carpet', 'large' (default: all six inputs)")
     ap.add_argument("--no-large", action="store_true", help="skip the ~250k-point subdivided terrain")
     ap.add_argument("--no-scipy", action="store_true", help="skip the SmoothBivariateSpline reference")
+    ap.add_argument("--scipy-fits", type=int, default=4, help="SmoothBivariateSpline fits of the s bisection")
+    ap.add_argument("--scipy-max-points", type=int, default=30000,
+                    help="no SmoothBivariateSpline above this many points (FITPACK's knot search is slow)")
     ap.add_argument("--population", type=int, default=None, help="default: hybrid_fit's")
     ap.add_argument("--generations", type=int, default=150)
     ap.add_argument("--jobs", type=int, default=2)

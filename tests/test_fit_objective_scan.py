@@ -159,3 +159,42 @@ def test_smoothness_summary():
     out = O.smoothness(s.surface(), s.energy, prob.l_max)
     assert out["degrees"] == [3, 2] and out["continuity"] == [1, 1]
     np.testing.assert_allclose(out["thin_plate_energy_rel"], s.energy / prob.l_max ** 2)
+
+
+def _bump(n, seed=0):
+    rng = np.random.default_rng(seed)
+    uv = rng.random((n, 2))
+    z = np.exp(-((uv[:, 0] - 0.3) / 0.15) ** 2) * np.cos(2 * uv[:, 1]) + 1e-3 * rng.standard_normal(n)
+    return LeastSquaresProblem(np.c_[uv[:, 0] * 3, uv[:, 1] * 2, z], uv)
+
+
+def test_work_subsample_keeps_the_result_and_reports_on_all_points():
+    """hybrid_fit(work_points=n): the DOP runs on a stratified subsample, yet every stage is a solve
+    on all points (the least-squares core at the stage's knots and weights reproduces it) and the
+    final f̃_s is within 2 % of the fit on all points."""
+    from nurbsfit.spline import clamped_knots
+
+    prob = _bump(3000)
+    kw = dict(degrees=(3, 3), n_knots=(4, 3), quiet=True, dop_max_iter=40, correction=False, jobs=1)
+    full = hybrid_fit(prob, work_points=0, **kw)
+    sub = hybrid_fit(prob, work_points=1200, **kw)
+    sol = sub.solution
+    lam = O.scan_lambda(prob.n_points)
+    ref = O.scan_problem(prob).solve(sol.degrees, sol.knots, weights=sol.weights, smoothing=lam)
+    np.testing.assert_allclose(sol.control_points, ref.control_points, rtol=1e-9, atol=1e-12)
+    assert sub.stages[-1].f_tilde == pytest.approx(O.scan_f_tilde(ref.f, prob.n_points, prob.l_max), rel=1e-9)
+    assert sub.stages[-1].f_tilde <= sub.stages[0].f_tilde          # the guard: never worse than the start
+    assert sub.stages[-1].f_tilde <= 1.02 * full.stages[-1].f_tilde
+    with pytest.raises(InputError, match="work_points"):
+        hybrid_fit(prob, work_points=-1, **kw)
+
+
+def test_same_seed_same_surface_any_jobs_with_work_subsample():
+    """The subsampled search (work_points, screen_points) is seeded: same seed → same result for any jobs."""
+    prob = _bump(2500, seed=1)
+    kw = dict(degree_range=(2, 3), knot_range=(1, 4), population=12, generations=3, quiet=True, seed=5,
+              work_points=1500, screen_points=700, dop_max_iter=5, correction=False)
+    a, b = hybrid_fit(prob, jobs=1, **kw), hybrid_fit(prob, jobs=2, **kw)
+    np.testing.assert_array_equal(a.solution.control_points, b.solution.control_points)
+    assert a.history == b.history
+    assert a.stages[0].extra["work_points"] > 0

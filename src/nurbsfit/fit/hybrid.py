@@ -42,7 +42,10 @@ from .lsq import FitResult, LeastSquaresProblem, StageRecord, as_problem, soluti
 from .objectives import check_objective, default_smoothing, objective_values, scan_problem, search_defaults
 from .search import Genotype, erasmus
 
-__all__ = ["LSQFitness", "hybrid_fit"]
+__all__ = ["LSQFitness", "hybrid_fit", "SCAN_WORK_POINTS"]
+
+#: default ``work_points`` of :func:`hybrid_fit` for the scan objective (docs/performance.md)
+SCAN_WORK_POINTS = 40_000
 
 
 class LSQFitness:
@@ -132,7 +135,7 @@ def hybrid_fit(data, *, degree_range=None, knot_range=None, weight_range=(1.0, 1
                generations=150, jobs=None, seed=0, refine=True, smoothing=None, quiet=False, degrees=None,
                n_knots=None, knots=None, executor=None, dop_max_iter=1000, screen=True, k_max=None,
                objective="scan", correction=None, patience=None, screen_points=None,
-               dop_stall="auto") -> FitResult:
+               dop_stall="auto", work_points=None) -> FitResult:
     """Fit a NURBS surface by the hybrid strategy of paper 1 §3.2 (MEP → DOP-I → DOP-II).
 
     Parameters
@@ -155,7 +158,7 @@ def hybrid_fit(data, *, degree_range=None, knot_range=None, weight_range=(1.0, 1
         ``"scan"``.
     patience : int, optional
         Early stopping of the MEP after this many generations without a relative gain of
-        1e-4 in the best Φ (:func:`nurbsfit.fit.search.erasmus`); default 20 for ``"scan"``,
+        1e-4 in the best Φ (:func:`nurbsfit.fit.search.erasmus`); default 15 for ``"scan"``,
         none for ``"paper"`` (0 also means none).
     screen_points : int, optional
         Multi-fidelity MEP (``"scan"`` with a numeric smoothing only, whose Φ_s is a mean and
@@ -191,6 +194,12 @@ def hybrid_fit(data, *, degree_range=None, knot_range=None, weight_range=(1.0, 1
         tolerances: 1e-6 on f̃, x and the gradient, ``100 N_DV`` evaluations).  On the ear
         DOP-II still gains at 1000 iterations (f̃ ÷ start: 0.81 at 100, 0.69 at 400, 0.65 at
         1000) at ~0.05–0.13 s per iteration; 100 is the quick setting.
+    work_points : int, optional
+        Large scans (``"scan"`` with a numeric smoothing): the MEP and the DOP work on a
+        stratified subsample of this many points (:func:`nurbsfit.fit.search.stratified_subsample`,
+        seeded by ``seed``; λ scaled with it, so that Φ_s is the same mean); the stages' solves,
+        distances and the parameter correction use all points.  Default
+        :data:`SCAN_WORK_POINTS` (40,000: scans up to that size are fitted on all points); 0: off.
     dop_stall : (window, tol), None or "auto"
         Stall rule of each DOP step (:func:`nurbsfit.fit.refine.gain_stalled`): stop when the
         last ``window`` iterations lowered f̃ by less than ``tol`` relative, in total.
@@ -242,6 +251,21 @@ def hybrid_fit(data, *, degree_range=None, knot_range=None, weight_range=(1.0, 1
         counts = (values[0].size, values[1].size)
     stages, history = [], {}
     evaluations = 0
+    # the search and the DOP work on a stratified subsample of large scans (λ scaled with it, so
+    # that Φ_s, a mean, is the same function); every stage's solve and figures use all points
+    numeric_scan = objective == "scan" and np.isscalar(smoothing) and not isinstance(smoothing, str)
+    work, work_smoothing, n_work = problem, smoothing, 0
+    if work_points is None:
+        work_points = SCAN_WORK_POINTS if numeric_scan else 0
+    if int(work_points) < 0:
+        raise InputError(f"work_points must be >= 0 (0: all points), got {work_points}", parameter="work_points")
+    if numeric_scan and 0 < int(work_points) < problem.n_points:
+        from .search import stratified_subsample
+
+        widx = stratified_subsample(problem.uv, int(work_points), seed=seed)
+        work = LeastSquaresProblem(problem.points[widx], problem.uv[widx], l_max=problem.l_max, k_max=problem.k_max)
+        work_smoothing = float(smoothing) * len(widx) / problem.n_points
+        n_work = len(widx)
     fixed = degrees is not None and counts is not None
     if fixed:
         t0 = time.perf_counter()
@@ -262,16 +286,15 @@ def hybrid_fit(data, *, degree_range=None, knot_range=None, weight_range=(1.0, 1
             kn_b = defaults["knot_range"]
         # load the compiled kernels once here, so that forked workers inherit them (~0.3 s each otherwise)
         problem.solve((1, 1), (clamped_knots(1, []), clamped_knots(1, [])), smoothing=smoothing, check=False)
-        fitness = LSQFitness(problem, smoothing, screen=screen, objective=objective)
-        sub_fit, n_sub, idx = None, problem.n_points, None
-        if objective == "scan" and np.isscalar(smoothing) and not isinstance(smoothing, str):
-            n_sub = screen_points if screen_points is not None else max(4000, -(-3 * problem.n_points // 8))
-            if 0 < n_sub < problem.n_points:
+        fitness = LSQFitness(work, work_smoothing, screen=screen, objective=objective)
+        sub_fit, n_sub, idx = None, work.n_points, None
+        if numeric_scan:
+            n_sub = screen_points if screen_points is not None else max(4000, -(-3 * work.n_points // 8))
+            if 0 < n_sub < work.n_points:
                 from .search import stratified_subsample
 
-                idx = stratified_subsample(problem.uv, n_sub, seed=seed)
-                sub = LeastSquaresProblem(problem.points[idx], problem.uv[idx], l_max=problem.l_max,
-                                          k_max=problem.k_max)
+                idx = stratified_subsample(work.uv, n_sub, seed=seed)
+                sub = LeastSquaresProblem(work.points[idx], work.uv[idx], l_max=work.l_max, k_max=work.k_max)
                 sub_fit = LSQFitness(sub, float(smoothing) * len(idx) / problem.n_points, screen=screen,
                                      objective=objective)
         if population is None:
@@ -279,7 +302,7 @@ def hybrid_fit(data, *, degree_range=None, knot_range=None, weight_range=(1.0, 1
 
             population = 200 if objective == "paper" else default_population(deg_b, kn_b)
         if patience is None:
-            patience = 20 if objective == "scan" else 0
+            patience = 15 if objective == "scan" else 0
         res = erasmus(fitness, degree_range=deg_b, knot_range=kn_b, population=population,
                       generations=generations, seed=seed, jobs=jobs, executor=executor, quiet=quiet, desc="MEP",
                       patience=patience or None, screen_fitness=sub_fit)
@@ -299,6 +322,7 @@ def hybrid_fit(data, *, degree_range=None, knot_range=None, weight_range=(1.0, 1
                                     "population": int(population), "generations_run": int(res.generations_run),
                                     "stop_reason": res.stop_reason, "patience": int(patience or 0),
                                     "screen_points": int(len(idx) if idx is not None else 0),
+                                    "work_points": int(n_work),
                                     "full_evaluations": int(res.full_evaluations)}))
         values = (iu, iv)
     if isinstance(dop_stall, str):
@@ -313,7 +337,7 @@ def hybrid_fit(data, *, degree_range=None, knot_range=None, weight_range=(1.0, 1
         if smoothing == "uniform":
             # the species' λ, a number: the DOP objective is then the MEP's at fixed λ
             smoothing = problem.uniform_lambda((p, q), sol.interior_knots)
-        model = model_for(problem, (p, q), smoothing)
+        model = model_for(work, (p, q), work_smoothing if work is not problem else smoothing)
         # DOP-I
         r1 = refine_knots(model, values, quiet=quiet, max_iter=dop_max_iter, stall=dop_stall)
         sol1 = problem.solve((p, q), (clamped_knots(p, r1.interior[0]), clamped_knots(q, r1.interior[1])),

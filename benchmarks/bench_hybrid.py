@@ -203,6 +203,8 @@ def _fit_kw(args):
               degree_range=None if args.degree_range is None else tuple(args.degree_range),
               dop_max_iter=args.dop_iterations, smoothing=args.smoothing, screen=not args.no_screen,
               objective=args.objective)
+    if args.work_points is not None:
+        kw["work_points"] = args.work_points
     if args.dop_stall is not None:
         kw["dop_stall"] = None if args.dop_stall == "none" else tuple(float(t) for t in args.dop_stall.split(","))
     return kw
@@ -358,6 +360,8 @@ def main(argv=None):
     ap.add_argument("--dop-iterations", type=int, default=1000, help="iteration limit per DOP step (Table 4: 1000)")
     ap.add_argument("--dop-stall", default=None, metavar="W,TOL|none",
                     help="DOP stall rule hybrid_fit(dop_stall=(W, TOL)); none: off; default: the objective's")
+    ap.add_argument("--work-points", type=int, default=None,
+                    help="hybrid_fit(work_points=...): MEP and DOP on a subsample of this many points; 0: all")
     ap.add_argument("--k-max", default="paper", help="K_max of Eq. 34: paper (default), length, qQ or a number")
     ap.add_argument("--progress", action="store_true")
     ap.add_argument("--profile", action="store_true", help="cProfile the parent process, print the top entries")

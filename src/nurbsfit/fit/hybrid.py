@@ -338,6 +338,9 @@ def hybrid_fit(data, *, degree_range=None, knot_range=None, weight_range=(1.0, 1
             # the species' λ, a number: the DOP objective is then the MEP's at fixed λ
             smoothing = problem.uniform_lambda((p, q), sol.interior_knots)
         model = model_for(work, (p, q), work_smoothing if work is not problem else smoothing)
+        if work is not problem and not model.knots(np.asarray(values[0], float), np.asarray(values[1], float),
+                                                   grad=False).ok:
+            model = model_for(problem, (p, q), smoothing)  # a span empty in the subsample: all points
         # DOP-I
         r1 = refine_knots(model, values, quiet=quiet, max_iter=dop_max_iter, stall=dop_stall)
         sol1 = problem.solve((p, q), (clamped_knots(p, r1.interior[0]), clamped_knots(q, r1.interior[1])),

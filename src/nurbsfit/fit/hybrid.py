@@ -45,7 +45,7 @@ from .search import Genotype, erasmus
 __all__ = ["LSQFitness", "hybrid_fit", "SCAN_WORK_POINTS"]
 
 #: default ``work_points`` of :func:`hybrid_fit` for the scan objective (docs/performance.md)
-SCAN_WORK_POINTS = 40_000
+SCAN_WORK_POINTS = 30_000
 
 
 class LSQFitness:
@@ -199,7 +199,7 @@ def hybrid_fit(data, *, degree_range=None, knot_range=None, weight_range=(1.0, 1
         stratified subsample of this many points (:func:`nurbsfit.fit.search.stratified_subsample`,
         seeded by ``seed``; λ scaled with it, so that Φ_s is the same mean); the stages' solves,
         distances and the parameter correction use all points.  Default
-        :data:`SCAN_WORK_POINTS` (40,000: scans up to that size are fitted on all points); 0: off.
+        :data:`SCAN_WORK_POINTS` (30,000: scans up to that size are fitted on all points); 0: off.
     dop_stall : (window, tol), None or "auto"
         Stall rule of each DOP step (:func:`nurbsfit.fit.refine.gain_stalled`): stop when the
         last ``window`` iterations lowered f̃ by less than ``tol`` relative, in total.

@@ -386,6 +386,11 @@ def main(argv=None):
             rows.append(row)
             print(f"{row['mesh']}: {row['prep'] + row['fit']:.1f} s", flush=True)
     print_report(rows, args)
+    import resource
+
+    own = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    child = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+    print(f"\npeak RSS: this process {own:.0f} MiB, largest worker {child:.0f} MiB (Linux ru_maxrss)")
     return 0
 
 

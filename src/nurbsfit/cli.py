@@ -7,7 +7,9 @@ modules import heavy dependencies lazily inside their ``run`` function.
 Conventions for every command: ``-o/--output DIR``, ``--quiet``, ``--debug``,
 ``--seed``.  Exit codes: 0 success, 2 bad input (one line on stderr naming the file
 and what to fix), 3 an invalid result (e.g. a solid that cannot be made valid),
-1 a bug (traceback only with ``--debug``).
+1 a bug (traceback only with ``--debug``), 130 interrupted (Ctrl-C or SIGTERM: the work
+stops at once, no partial file is left; an interrupted hybrid optimisation first writes
+the best surface so far with ``"status": "interrupted"`` in ``summary.json``).
 """
 
 from __future__ import annotations
@@ -93,18 +95,30 @@ def _one_line_warnings(command):
 
 
 def _run(args, debug) -> int:
+    from ._signals import sigterm_as_interrupt
     from .errors import NurbsfitError
 
     try:
-        code = args.func(args) or 0
+        with sigterm_as_interrupt():
+            try:
+                code = args.func(args) or 0
+            finally:
+                for release in getattr(args, "_cleanup", ()):
+                    release()
     except NurbsfitError as exc:
         if debug:
             raise
         msg = _flag_names(" ".join(str(exc).split("\n")), exc, args)
         print(f"nurbsfit {args.command}: error: {msg}", file=sys.stderr)
         code = getattr(exc, "exit_code", 2)
-    except KeyboardInterrupt:
-        print("nurbsfit: interrupted", file=sys.stderr)
+    except KeyboardInterrupt as exc:
+        run = getattr(exc, "partial", None)
+        written = getattr(run, "written", None)
+        if written:
+            print(f"nurbsfit {args.command}: interrupted; wrote the best result so far: "
+                  f"{', '.join(str(w) for w in written)}", file=sys.stderr)
+        else:
+            print(f"nurbsfit {args.command}: interrupted; nothing written", file=sys.stderr)
         code = 130
     except Exception as exc:  # a bug
         if debug:
@@ -129,6 +143,12 @@ def _flag_names(msg: str, exc, args) -> str:
 
 def _exit(code: int, argv) -> int:
     if argv is None:  # called as a program
+        if code == 130:  # interrupted: the outputs are written; skip the interpreter's slow teardown
+            import os
+
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os._exit(code)
         sys.exit(code)
     return code
 

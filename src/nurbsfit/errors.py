@@ -20,6 +20,7 @@ __all__ = [
     "MissingDependencyError",
     "NurbsfitWarning",
     "ConvergenceWarning",
+    "FitInterrupted",
 ]
 
 
@@ -84,3 +85,18 @@ class NurbsfitWarning(UserWarning):
 
 class ConvergenceWarning(NurbsfitWarning):
     """An optimiser stopped without meeting its convergence criterion."""
+
+
+class FitInterrupted(KeyboardInterrupt):
+    """Ctrl-C or SIGTERM during a search or fit, carrying the best result found so far.
+
+    A :class:`KeyboardInterrupt`, so that code which does not know it stops as on any
+    Ctrl-C.  ``partial`` is the best so far: a :class:`~nurbsfit.fit.search.SearchResult`
+    (``stop_reason="interrupted"``) from :func:`~nurbsfit.fit.search.erasmus`, a
+    :class:`~nurbsfit.fit.lsq.FitResult` (``metrics["status"] == "interrupted"``) from
+    :func:`~nurbsfit.fit.hybrid.hybrid_fit`.
+    """
+
+    def __init__(self, message: str = "interrupted", *, partial=None):
+        super().__init__(message)
+        self.partial = partial

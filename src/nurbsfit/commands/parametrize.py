@@ -52,9 +52,10 @@ def run(args) -> int:
     from ..param import parametrize
     from ..pipeline._common import Pictures
     from ..report import parametrization_png
-    from ._common import output_dir, say
+    from ._common import check_memory, output_dir, say
 
     t0 = time.perf_counter()
+    check_memory(args.mesh)
     mesh = read_mesh(args.mesh, weld_tol=args.weld_tol)
     corners = args.corners
     if args.corner_points is not None:

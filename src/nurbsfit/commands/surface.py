@@ -109,8 +109,9 @@ def run(args) -> int:
 
     from ..mesh import read_mesh
     from ..pipeline.surface import reconstruct
-    from ._common import output_dir
+    from ._common import check_memory, output_dir
 
+    check_memory(args.mesh)
     mesh = read_mesh(args.mesh, weld_tol=args.weld_tol)
     out = output_dir(args, default=f"{Path(args.mesh).stem}_surface")
     report_run(args, reconstruct(mesh, out, input_name=str(args.mesh), **fit_options(args)))

@@ -32,7 +32,9 @@ from uniform knots (``n_knots``) or the given ones.
 
 from __future__ import annotations
 
+import contextvars
 import dataclasses
+import functools
 import time
 
 import numpy as np
@@ -128,6 +130,71 @@ def _counts_or_values(n_knots, knots):
     return None, tuple(np.asarray(k, dtype=float).ravel() for k in knots)
 
 
+#: what :func:`hybrid_fit` has so far (problem, stages, last solution), for an interrupt
+_SO_FAR: contextvars.ContextVar = contextvars.ContextVar("nurbsfit_hybrid_so_far")
+
+
+def _note(**kw) -> None:
+    so_far = _SO_FAR.get(None)
+    if so_far is not None:
+        so_far.update(kw)
+
+
+def _best_so_far_on_interrupt(fit):
+    """Ctrl-C / SIGTERM inside :func:`hybrid_fit` raises :class:`~nurbsfit.errors.FitInterrupted`
+    whose ``partial`` is a FitResult of the last finished stage (or of the MEP's best individual
+    so far), ``metrics["status"] == "interrupted"``; with nothing found yet, the plain interrupt."""
+
+    @functools.wraps(fit)
+    def wrapper(*args, **kwargs):
+        from ..errors import FitInterrupted
+
+        so_far: dict = {}
+        token = _SO_FAR.set(so_far)
+        try:
+            return fit(*args, **kwargs)
+        except KeyboardInterrupt as exc:
+            partial = _partial_result(so_far, exc)
+            if partial is None:
+                raise
+            raise FitInterrupted("hybrid fit interrupted", partial=partial) from exc
+        finally:
+            _SO_FAR.reset(token)
+
+    return wrapper
+
+
+def _partial_result(so_far, exc):
+    """FitResult of what ``so_far`` holds (see :func:`_best_so_far_on_interrupt`), or None."""
+    from ..spline.knots import clamped_knots
+
+    problem, stages = so_far.get("problem"), list(so_far.get("stages", ()))
+    sol = so_far.get("sol")
+    search = getattr(exc, "partial", None)
+    if problem is None:
+        return None
+    if sol is None and search is not None and search.feasible:  # interrupted in the MEP: its best so far
+        p, q = search.best.degrees
+        iu, iv = search.best.interior_knots()
+        t0 = time.perf_counter()
+        sol = problem.solve((p, q), (clamped_knots(p, iu), clamped_knots(q, iv)), smoothing=so_far["smoothing"])
+        so_far.setdefault("history", {})["mep"] = dict(search.history)
+        stages.append(_stage("MEP", problem, sol, time.perf_counter() - t0, search.evaluations, None,
+                             so_far.get("objective", "paper"),
+                             extra={"genotype": search.best.to_dict(), "stop_reason": "interrupted",
+                                    "generations_run": int(search.generations_run)}))
+    if sol is None or not sol.ok:
+        return None
+    metrics = solution_metrics(sol, problem)
+    if stages:
+        metrics.update(rms_distance=stages[-1].rms_distance, max_distance=stages[-1].max_distance)
+    metrics.update(status="interrupted", evaluations=int(sum(st.evaluations for st in stages)))
+    return FitResult(surface=sol.surface(), metrics=metrics, stages=tuple(stages), seed=so_far.get("seed", 0),
+                     solution=sol, history=dict(so_far.get("history", {})),
+                     evaluations=int(metrics["evaluations"]), uv=so_far.get("uv"))
+
+
+@_best_so_far_on_interrupt
 def hybrid_fit(data, *, degree_range=None, knot_range=None, weight_range=(1.0, 10.0), population=None,
                generations=150, jobs=None, seed=0, refine=True, smoothing=None, quiet=False, degrees=None,
                n_knots=None, knots=None, executor=None, dop_max_iter=1000, screen=True, k_max=None,
@@ -236,6 +303,7 @@ def hybrid_fit(data, *, degree_range=None, knot_range=None, weight_range=(1.0, 1
         counts = (values[0].size, values[1].size)
     stages, history = [], {}
     evaluations = 0
+    _note(problem=problem, smoothing=smoothing, stages=stages, history=history, seed=seed, objective=objective)
     fixed = degrees is not None and counts is not None
     if fixed:
         t0 = time.perf_counter()
@@ -245,6 +313,7 @@ def hybrid_fit(data, *, degree_range=None, knot_range=None, weight_range=(1.0, 1
         sol = problem.solve(degrees, (clamped_knots(p, values[0]), clamped_knots(q, values[1])), smoothing=smoothing)
         evaluations += 1
         stages.append(_stage("fixed", problem, sol, time.perf_counter() - t0, 1, None, objective))
+        _note(sol=sol)
     else:
         t0 = time.perf_counter()
         deg_b = ((degrees[0],) * 2, (degrees[1],) * 2) if degrees is not None else degree_range
@@ -294,6 +363,7 @@ def hybrid_fit(data, *, degree_range=None, knot_range=None, weight_range=(1.0, 1
                                     "stop_reason": res.stop_reason, "patience": int(patience or 0),
                                     "screen_points": int(len(idx) if idx is not None else 0),
                                     "full_evaluations": int(res.full_evaluations)}))
+        _note(sol=sol)
         values = (iu, iv)
     if refine and sol.ok:
         p, q = sol.degrees
@@ -311,6 +381,7 @@ def hybrid_fit(data, *, degree_range=None, knot_range=None, weight_range=(1.0, 1
         history["dop1"] = r1.history
         stages.append(_stage("DOP-I", problem, sol1, r1.seconds, r1.evaluations, sol.f_tilde, objective,
                              iterations=r1.iterations, message=r1.message))
+        _note(sol=sol1)
         # DOP-II
         r2 = refine_weights(model, r1.interior, weight_range=weight_range, quiet=quiet, max_iter=dop_max_iter)
         w = r2.weights
@@ -322,6 +393,7 @@ def hybrid_fit(data, *, degree_range=None, knot_range=None, weight_range=(1.0, 1
         stages.append(_stage("DOP-II", problem, sol2, r2.seconds, r2.evaluations, sol1.f_tilde, objective,
                              iterations=r2.iterations, message=r2.message))
         sol = sol2
+        _note(sol=sol)
     surface = sol.surface() if np.all(np.isfinite(sol.control_points)) else None
     final_uv = None
     if (objective == "scan" if correction is None else correction) and sol.ok:
@@ -343,6 +415,7 @@ def hybrid_fit(data, *, degree_range=None, knot_range=None, weight_range=(1.0, 1
         if kept:
             surface, sol, final_uv = cr.surface, cr.solution, cr.uv
             problem = LeastSquaresProblem(problem.points, cr.uv, l_max=problem.l_max, k_max=problem.k_max)
+            _note(sol=sol, uv=final_uv, problem=problem)
     metrics = solution_metrics(sol, problem)
     last = next(r for r in reversed(stages) if r.name != "correction" or r.extra.get("kept"))
     metrics.update(rms_distance=last.rms_distance, max_distance=last.max_distance,

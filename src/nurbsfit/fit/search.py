@@ -366,8 +366,11 @@ def _limit_blas_threads(n: int = 1) -> int:
     return done
 
 
-def _init_worker(fitness, env):
+def _init_worker(fitness, env, parent_pid=None):
     global _WORKER_FITNESS
+    from .._signals import init_pool_worker
+
+    init_pool_worker(parent_pid)  # SIGINT ignored (the parent stops us), dies with the parent
     os.environ.update(env)
     _limit_blas_threads(1)
     _WORKER_FITNESS = fitness
@@ -434,7 +437,7 @@ class _Evaluator:
             ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
             self._own = cf.ProcessPoolExecutor(
                 max_workers=jobs, mp_context=ctx, initializer=_init_worker,
-                initargs=(fitness, _SINGLE_THREAD_ENV))
+                initargs=(fitness, _SINGLE_THREAD_ENV, os.getpid()))
             self.executor = self._own
             n = jobs
 
@@ -447,9 +450,20 @@ class _Evaluator:
             self.executor = None
             self._map = lambda items: [fitness(g) for g in items]
 
-    def close(self):
+    def close(self, terminate: bool = False):
+        """Shut the own pool down; ``terminate``: at once (interrupt), killing the running tasks."""
         if self._own is not None:
-            self._own.shutdown(wait=True, cancel_futures=True)
+            if terminate:
+                procs = list((getattr(self._own, "_processes", None) or {}).values())
+                for proc in procs:
+                    with contextlib.suppress(Exception):
+                        proc.terminate()
+                self._own.shutdown(wait=False, cancel_futures=True)
+                for proc in procs:
+                    with contextlib.suppress(Exception):
+                        proc.join(1.0)
+            else:
+                self._own.shutdown(wait=True, cancel_futures=True)
             self._own = None
         self._stack.close()
 
@@ -506,7 +520,8 @@ class SearchResult:
     generations_run : int
         Generations after the initial population (``generations`` unless stopped early).
     stop_reason : str
-        ``"generations"`` (the limit) or ``"stalled"`` (early stopping, ``patience``).
+        ``"generations"`` (the limit) or ``"stalled"`` (early stopping, ``patience``);
+        ``"interrupted"`` in the partial result of :class:`~nurbsfit.errors.FitInterrupted`.
     full_evaluations : int
         Evaluations of ``fitness`` itself (the rest went to ``screen_fitness``).
     """
@@ -870,6 +885,17 @@ def erasmus(
                     if len(new) < population:
                         new.append(ops.mutate(c2))
                 pop = new
+    except KeyboardInterrupt as exc:  # Ctrl-C / SIGTERM: stop the workers now, hand back the best so far
+        evaluate.close(terminate=True)
+        if best is None:
+            raise
+        from ..errors import FitInterrupted
+
+        raise FitInterrupted("search interrupted", partial=SearchResult(
+            best=best[2], phi=float(best[0]), feasible=bool(best[1]), info=best[3], history=hist,
+            evaluations=evaluate.evaluations, requests=evaluate.requests, seconds=time.perf_counter() - t0,
+            generations_run=gens_run, stop_reason="interrupted",
+            full_evaluations=evaluate.level_evaluations.get(0, 0))) from exc
     finally:
         evaluate.close()
     if best is None:  # nothing finite at all

@@ -165,6 +165,15 @@ def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=N
     Returns
     -------
     SurfaceRun
+        ``summary["status"]`` is ``"complete"``.
+
+    Raises
+    ------
+    FitInterrupted
+        Ctrl-C / SIGTERM during the hybrid optimisation: the best surface so far was written
+        (``surface.json``, ``parametrization.json``, ``summary.json`` with ``"status": "interrupted"``,
+        ``history.json``; no pictures, no ``surface.vtk``, no interchange formats); ``partial`` is its
+        SurfaceRun.  An interrupt elsewhere is a plain KeyboardInterrupt and writes nothing more.
     """
     from .. import __version__
     from .._atomic import write_json
@@ -210,6 +219,7 @@ def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=N
                    "k_max_rule": str(k_max), "seconds": time.perf_counter() - t0})
     extra_written = []
     fit_uv = uv
+    interrupted = None  # the FitInterrupted of a stopped hybrid optimisation
     tol_info = {}
     with Pictures() as pictures:
         if tolerance is not None:
@@ -233,15 +243,19 @@ def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=N
                                               f"{sol.n_control_points} control points")
             mode = "tolerance"
         elif degrees is None or knots is None:
+            from ..errors import FitInterrupted
             from ..fit import hybrid
 
-            res = hybrid.hybrid_fit(problem, degree_range=None if degree_range is None else tuple(degree_range),
-                                    knot_range=None if knot_range is None else tuple(knot_range),
-                                    weight_range=tuple(weight_range), population=population,
-                                    generations=generations, jobs=jobs, seed=seed, refine=refine,
-                                    smoothing=smoothing, quiet=quiet, objective=objective, correction=correction,
-                                    degrees=None if degrees is None else tuple(degrees),
-                                    n_knots=None if knots is None else tuple(knots), dop_max_iter=dop_iterations)
+            try:
+                res = hybrid.hybrid_fit(problem, degree_range=None if degree_range is None else tuple(degree_range),
+                                        knot_range=None if knot_range is None else tuple(knot_range),
+                                        weight_range=tuple(weight_range), population=population,
+                                        generations=generations, jobs=jobs, seed=seed, refine=refine,
+                                        smoothing=smoothing, quiet=quiet, objective=objective, correction=correction,
+                                        degrees=None if degrees is None else tuple(degrees),
+                                        n_knots=None if knots is None else tuple(knots), dop_max_iter=dop_iterations)
+            except FitInterrupted as exc:  # Ctrl-C / SIGTERM: write the best so far, then stop (exit 130)
+                res, interrupted = exc.partial, exc
             surface = res.surface
             sol = res.solution
             fit_uv = res.uv if res.uv is not None else uv
@@ -255,7 +269,12 @@ def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=N
                 for k in ("rms_distance", "max_distance"):
                     st[k] *= scale
                 stages.append(st)
-            extra_written = list(write_hybrid_outputs(res, out))
+            if interrupted is None:
+                extra_written = list(write_hybrid_outputs(res, out))
+            else:  # no pictures: history.json only
+                hist = dict(res.history)
+                hist["stages"] = [st.as_dict() for st in res.stages]
+                extra_written = [write_json(out / "history.json", hist)]
             mode = "hybrid optimisation"
         else:
             degrees, knots = tuple(degrees), tuple(knots)
@@ -295,17 +314,23 @@ def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=N
         surface = surface.with_control_points(np.asarray(surface.control_points) * scale + centre)
         written = [write_nurbsfit(surface, out / "surface.json"),
                    write_parametrization(param, out / "parametrization.json")]
-        png = pictures.draw(surface_deviation_png, surface, fit_uv, dist, out / "deviation.png",
-                            title=f"{Path(input_name).name}: point-to-surface distance")
+        png = None if interrupted is not None else pictures.draw(
+            surface_deviation_png, surface, fit_uv, dist, out / "deviation.png",
+            title=f"{Path(input_name).name}: point-to-surface distance")
         if png is not None:
             written.append(png)
-        written.append(write_surface_vtk(surface, out / "surface.vtk"))
-        more, notes = write_interchange(surface, out, "surface", formats)
+        if interrupted is None:
+            written.append(write_surface_vtk(surface, out / "surface.vtk"))
+            more, notes = write_interchange(surface, out, "surface", formats)
+        else:  # stop within 2 s: only the files that hold the result
+            more, notes = [], ["interrupted: the best surface so far; pictures, surface.vtk and the interchange "
+                               "formats skipped"]
         written.extend(more)
         stages.append({"stage": "report", "seconds": time.perf_counter() - t0})
         summary = {
             "input": input_name,
             "mode": mode,
+            "status": "interrupted" if interrupted is not None else "complete",
             **{k: metrics[k] for k in ("n_points", "degrees", "interior_knots", "n_control_points")},
             "lambda": metrics["lambda"],
             **{k: metrics[k] for k in ("f", "f_tilde", "phi", "f_av", "rms_param", "max_param", "rms_distance",
@@ -323,4 +348,8 @@ def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=N
         if "tolerance_note" in tol_info:
             notes = list(notes) + [tol_info["tolerance_note"]]
         written.insert(2, write_json(out / "summary.json", summary))
+    if interrupted is not None:
+        interrupted.partial = SurfaceRun(surface=surface, summary=summary, written=written + list(extra_written),
+                                         notes=notes)
+        raise interrupted
     return SurfaceRun(surface=surface, summary=summary, written=written + list(extra_written), notes=notes)

@@ -226,3 +226,28 @@ def test_memory_estimate_refuses_a_mesh_too_large(tmp_path):
     assert require_memory_for_file(p, available=2**40) == estimate_fit_memory(1000)
     with pytest.raises(InputError, match="1,000 triangles"):
         require_memory_for_file(p, available=1)
+
+
+@pytest.mark.parametrize("command", ["surface", "parametrize"])  # solid reads no meshes
+def test_commands_refuse_a_mesh_too_large_before_reading_it(tmp_path, monkeypatch, capsys, command):
+    import nurbsfit.mesh
+    import nurbsfit.mesh.memory as memory
+    from nurbsfit.cli import main
+
+    p = tmp_path / "big.stl"  # a binary STL header saying 1000 triangles
+    p.write_bytes(b"\0" * 80 + (1000).to_bytes(4, "little") + b"\0" * 50 * 1000)
+    monkeypatch.setattr(memory, "available_memory", lambda: 2**20)  # 1 MiB left
+
+    def no_read(*a, **k):
+        raise RuntimeError("reader reached")
+
+    monkeypatch.setattr(nurbsfit.mesh, "read_mesh", no_read)
+    out = tmp_path / "out"
+    assert main([command, str(p), "-o", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "1,000 triangles need an estimated" in err and "GiB are available" in err and "decimate" in err
+    assert not out.exists()
+    # with enough memory the check passes and the (patched) reader is reached
+    monkeypatch.setattr(memory, "available_memory", lambda: 2**40)
+    assert main([command, str(p), "-o", str(out), "--quiet"]) == 1  # the RuntimeError: an "internal error"
+    assert "reader reached" in capsys.readouterr().err

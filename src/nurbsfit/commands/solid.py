@@ -61,9 +61,8 @@ def _techniques(text: str):
 def run(args) -> int:
     from ..errors import InputError, InvalidGeometryError
     from ..pipeline.solid import solid_from_source
-    from ._common import check_memory, output_dir, say
+    from ._common import output_dir, say
 
-    check_memory(args.input)
     techniques = _techniques(args.techniques)
     try:
         lambdas = tuple(float(x) for x in args.lambdas.split(","))

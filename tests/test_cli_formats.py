@@ -48,3 +48,24 @@ def _have_ocp():
     from nurbsfit.io.cad import have_ocp
 
     return have_ocp()
+
+
+@pytest.mark.parametrize("command", ["surface", "patches"])
+def test_step_without_the_cad_extra_is_refused_before_any_work(sheet, tmp_path, capsys, monkeypatch, command):
+    """Without OpenCascade, ``--formats step`` is refused at once, naming the extra; nothing is written."""
+    import sys
+
+    import nurbsfit.mesh
+
+    monkeypatch.setitem(sys.modules, "OCP", None)  # as on the bare install
+
+    def no_read(*a, **k):
+        raise AssertionError("the mesh was read before the formats were checked")
+
+    monkeypatch.setattr(nurbsfit.mesh, "read_mesh", no_read)
+    out = tmp_path / "o"
+    rc = main([command, str(sheet), "-o", str(out), "--quiet", "--degrees", "3", "3", "--knots", "2", "2",
+               "--formats", "xml,step"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "nurbsfit[cad]" in err and len(err.strip().splitlines()) == 1, err
+    assert not out.exists()

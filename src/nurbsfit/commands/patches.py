@@ -75,6 +75,10 @@ def run(args) -> int:
 
     opts = {"degrees": tuple(args.degrees), "knots": tuple(args.knots), "tol": args.tol, "collapse": args.collapse}
     check_patch_options(**opts)
+    if args.formats:
+        from ..io.formats import require_formats
+
+        require_formats(args.formats)  # a missing extra: refused before reading
     if args.labels is not None:
         if len(args.meshes) != 1:
             raise InputError(f"--labels needs exactly one mesh, got {len(args.meshes)}")

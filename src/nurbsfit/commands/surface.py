@@ -111,6 +111,10 @@ def run(args) -> int:
     from ..pipeline.surface import reconstruct
     from ._common import check_memory, output_dir
 
+    if getattr(args, "formats", None):
+        from ..io.formats import require_formats
+
+        require_formats(args.formats)  # a missing extra: refused before reading
     check_memory(args.mesh)
     mesh = read_mesh(args.mesh, weld_tol=args.weld_tol)
     out = output_dir(args, default=f"{Path(args.mesh).stem}_surface")

@@ -28,7 +28,7 @@ from ..errors import InputError
 from ..spline.tensor import SIDES
 from ._geom import PointCloud, as_spline, multipatch, patches_of
 
-__all__ = ["FORMATS", "write_formats", "read_any", "write_any", "parse_formats", "kind_of",
+__all__ = ["FORMATS", "write_formats", "read_any", "write_any", "parse_formats", "require_formats", "kind_of",
            "add_formats_argument"]
 
 #: format name -> file suffix written by :func:`write_formats`
@@ -58,6 +58,29 @@ def parse_formats(formats) -> list[str]:
                              f"{', '.join(FORMATS)} (comma separated, or 'all')")
         out.append(name)
     return list(dict.fromkeys(out))
+
+
+def require_formats(formats) -> list[str]:
+    """:func:`parse_formats`, refusing up front a format named explicitly whose extra is missing.
+
+    ``None`` (the default set) and ``""`` ask for nothing that needs an extra (STEP/IGES are
+    then skipped with a note).  Call it before any work, so that the run is refused at once.
+
+    Raises
+    ------
+    InputError
+        An unknown format name.
+    MissingDependencyError
+        ``step`` or ``iges`` asked for without OpenCascade (extra ``cad``).
+    """
+    if formats is None or formats == "":
+        return [] if formats == "" else list(FORMATS)
+    names = parse_formats(formats)
+    if {"step", "iges"} & set(names):
+        from .cad import _require
+
+        _require("STEP/IGES output")
+    return names
 
 
 def kind_of(obj) -> str:

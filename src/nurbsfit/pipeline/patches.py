@@ -112,6 +112,10 @@ def reconstruct_patches(meshes, out, *, names=None, degrees=(3, 3), knots=(6, 6)
     t0 = time.perf_counter()
     out = Path(out)
     check_patch_options(degrees=degrees, knots=knots, tol=tol, collapse=collapse)
+    if formats:
+        from ..io.formats import require_formats
+
+        require_formats(formats)  # an unknown name or a missing extra: refused before any work is done
     names = [str(m.name) for m in meshes] if names is None else [str(n) for n in names]
     with Pictures() as pictures, progress(5, desc="patches", quiet=quiet, unit="stage") as bar:
         res = fit_patches(meshes, degrees=tuple(degrees), knots=tuple(knots), continuity=continuity,

@@ -79,9 +79,9 @@ def check_fit_options(n_points: int, *, degrees=None, knots=None, degree_range=(
                 f"{max(0, side - degrees[1] - 1)} keeps about three points per control point, the paper's bound",
                 parameter="knots")
     if formats:
-        from ..io.formats import parse_formats
+        from ..io.formats import require_formats
 
-        parse_formats(formats)  # an unknown name is bad input before any work is done
+        require_formats(formats)  # an unknown name or a missing extra: refused before any work is done
     if population < 2:
         raise InputError(f"population must be >= 2, got {population}", parameter="population")
     if generations < 1:

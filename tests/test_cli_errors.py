@@ -60,3 +60,36 @@ def test_library_parameter_names_become_flags():
     assert msg == "--degree-range must hold two pairs; degree_range_extra stays"
     plain = InputError("degree_range is wrong")
     assert cli._flag_names(str(plain), plain, args) == "degree_range is wrong"
+
+
+def test_output_that_is_a_file_is_refused(tmp_path, capsys):
+    from nurbsfit.examples import carpet_sheet
+    from nurbsfit.mesh import write_mesh
+
+    mesh = write_mesh(carpet_sheet(8), tmp_path / "sheet.stl")
+    target = tmp_path / "taken"
+    target.write_text("keep me\n")
+    rc = main(["surface", str(mesh), "-o", str(target), "--degrees", "2", "2", "--knots", "1", "1", "--quiet"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "exists and is not a folder" in err and "-o/--output" in err
+    assert target.read_text() == "keep me\n"
+
+
+def test_a_bug_exits_1_with_one_line_and_debug_shows_it(tmp_path, capsys, monkeypatch):
+    import nurbsfit.mesh
+    from nurbsfit.examples import carpet_sheet
+    from nurbsfit.mesh import write_mesh
+
+    mesh = write_mesh(carpet_sheet(8), tmp_path / "sheet.stl")
+
+    def broken(*a, **k):
+        raise ZeroDivisionError("simulated bug")
+
+    monkeypatch.setattr(nurbsfit.mesh, "read_mesh", broken)
+    argv = ["inspect", str(mesh)]
+    assert main(argv) == 1
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "internal error (ZeroDivisionError: simulated bug)" in err
+    assert "--debug" in err
+    with pytest.raises(ZeroDivisionError):
+        main(argv + ["--debug"])

@@ -24,3 +24,18 @@ def data_dir() -> Path:
     if not DATA.is_dir():
         pytest.skip(f"test data folder {DATA} not found (expected ../shared/data beside the project root)")
     return DATA
+
+
+def have_matplotlib() -> bool:
+    """Whether the extra ``viz`` (matplotlib) is installed; without it the PNGs are skipped."""
+    import importlib.util
+
+    try:
+        return importlib.util.find_spec("matplotlib") is not None
+    except (ImportError, ValueError):
+        return False
+
+
+def pictures(*names: str) -> tuple:
+    """``names`` (PNG outputs) where matplotlib is installed, else none: the bare install skips them."""
+    return names if have_matplotlib() else ()

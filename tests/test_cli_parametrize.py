@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
-from conftest import data_path
+from conftest import data_path, have_matplotlib
 
 from nurbsfit.cli import main
 from nurbsfit.mesh import read_mesh
@@ -34,7 +34,10 @@ def test_parametrize_writes_json_png_and_summary(tmp_path, capsys):
     assert d["angle_distortion"]["mean"] == ref.quality.angle_distortion_mean
     uv = np.asarray(d["uv"])
     assert uv.min() >= 0 and uv.max() <= 1
-    assert (out / "parametrization.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    if have_matplotlib():
+        assert (out / "parametrization.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    else:  # the bare install: skipped (with one warning, tests/test_pipeline.py)
+        assert not (out / "parametrization.png").exists()
     text = capsys.readouterr().out
     assert "flipped triangles: 0" in text and "angle distortion" in text
     # the reader gives the same map back

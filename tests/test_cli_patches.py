@@ -7,6 +7,7 @@ import json
 import numpy as np
 import pytest
 
+from conftest import pictures
 from nurbsfit.cli import main
 from nurbsfit.examples.surfaces import saddle_surface
 from nurbsfit.mesh import TriMesh, write_mesh
@@ -35,7 +36,7 @@ def test_patches_cli_writes_outputs(tmp_path, patch_files, continuity):
     rc = main(["patches", *patch_files, "-o", str(out), "--degrees", "3", "3", "--knots", "2", "2",
                "--continuity", continuity, "--quiet", "--formats", "json,xml,vtk"])
     assert rc == 0
-    for name in ("surface.json", "summary.json", "deviation.png", "surface.xml", "surface.vtu"):
+    for name in ("surface.json", "summary.json", *pictures("deviation.png"), "surface.xml", "surface.vtu"):
         assert (out / name).stat().st_size > 0
     assert not list(out.glob(".*tmp*"))          # atomic writes leave no temporary files
     s = json.loads((out / "summary.json").read_text())

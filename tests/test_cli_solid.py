@@ -7,6 +7,7 @@ import json
 import numpy as np
 import pytest
 
+from conftest import pictures
 from nurbsfit.cli import main
 from nurbsfit.solid.boundary import SIDES
 from nurbsfit.spline import MultiPatch, Volume, greville, uniform_knots
@@ -17,7 +18,7 @@ def test_solid_example_writes_all_outputs(tmp_path):
     out = tmp_path / "out"
     rc = main(["solid", "example:twist:6", "-o", str(out), "--quiet", "--formats", "xml"])
     assert rc == 0
-    for name in ("volume.json", "volume.vtu", "quality.png", "summary.json"):
+    for name in ("volume.json", "volume.vtu", *pictures("quality.png"), "summary.json"):
         assert (out / name).stat().st_size > 0
     s = json.loads((out / "summary.json").read_text())
     assert s["is_valid"] and s["certified"]
@@ -95,7 +96,7 @@ def test_load_faces_from_gismo_xml_and_from_a_volume(tmp_path):
 
 def test_solid_from_a_step_box(tmp_path):
     """Six faces of a CAD box (STEP, the 'cad' extra) give the exact box."""
-    pytest.importorskip("OCP")
+    pytest.importorskip("OCP", reason="STEP needs the extra 'cad'")
     from OCP import STEPControl
     from OCP.BRepPrimAPI import BRepPrimAPI_MakeBox
     from OCP.gp import gp_Pnt

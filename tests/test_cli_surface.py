@@ -7,6 +7,7 @@ import json
 import numpy as np
 import pytest
 
+from conftest import pictures
 from nurbsfit.cli import main
 from nurbsfit.commands.surface import summary_keys
 
@@ -37,7 +38,7 @@ def test_fixed_fit_writes_every_output_and_consistent_summary(sheet_file, tmp_pa
     rc = main(["surface", str(sheet_file), "-o", str(out), "--degrees", "3", "2", "--knots", "3", "4", "--quiet",
                "--objective", "paper"])
     assert rc == 0
-    for name in ("surface.json", "parametrization.json", "summary.json", "deviation.png", "surface.vtk"):
+    for name in ("surface.json", "parametrization.json", "summary.json", *pictures("deviation.png"), "surface.vtk"):
         assert (out / name).stat().st_size > 0, name
     s = json.loads((out / "summary.json").read_text())
     assert set(summary_keys) <= set(s)

@@ -8,6 +8,7 @@ import json
 import numpy as np
 import pytest
 
+from conftest import pictures
 from nurbsfit.cli import main
 from nurbsfit.commands.surface import summary_keys
 
@@ -18,7 +19,7 @@ def test_demo_writes_outputs_that_match_the_example(tmp_path, capsys, monkeypatc
     assert rc == 0
     out = tmp_path / "demo-out"
     assert str(out) in capsys.readouterr().out
-    for name in ("surface.json", "parametrization.json", "summary.json", "deviation.png", "surface.vtk"):
+    for name in ("surface.json", "parametrization.json", "summary.json", *pictures("deviation.png"), "surface.vtk"):
         assert (out / name).stat().st_size > 0, name
     s = json.loads((out / "summary.json").read_text())
     assert set(summary_keys) <= set(s)
@@ -45,7 +46,7 @@ def test_demo_runs_the_hybrid_main_job_and_beats_one_fixed_fit(tmp_path, capsys)
     hyb, lsq = tmp_path / "hyb", tmp_path / "lsq"
     assert main(["demo", "-o", str(hyb), "--quiet", "--n", "40"]) == 0
     assert main(["demo", "-o", str(lsq), "--quiet", "--n", "40", "--least-squares", "--knots", "4", "4"]) == 0
-    for name in ("convergence.png", "history.json"):
+    for name in (*pictures("convergence.png"), "history.json"):
         assert (hyb / name).stat().st_size > 0
     s_h = json.loads((hyb / "summary.json").read_text())
     s_l = json.loads((lsq / "summary.json").read_text())

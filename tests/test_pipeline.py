@@ -192,7 +192,7 @@ def test_pictures_skip_and_warn_once_for_all_skipped(monkeypatch, tmp_path):
 
 def test_pictures_are_drawn_with_matplotlib(tmp_path):
     """With matplotlib the report functions write a PNG (magic bytes) atomically and return its path."""
-    pytest.importorskip("matplotlib")
+    pytest.importorskip("matplotlib", reason="the PNGs need the extra 'viz'")
     from nurbsfit import report
 
     rng = np.random.default_rng(0)

@@ -25,7 +25,7 @@ __all__ = ["SurfaceRun", "reconstruct", "check_fit_options", "default_knots", "w
            "SUMMARY_KEYS"]
 
 #: Keys every surface summary.json has (issue 4).
-SUMMARY_KEYS = ("input", "n_points", "degrees", "interior_knots", "n_control_points", "lambda", "f",
+SUMMARY_KEYS = ("input", "status", "n_points", "degrees", "interior_knots", "n_control_points", "lambda", "f",
                 "f_tilde", "phi", "f_av", "rms_param", "max_param", "rms_distance", "max_distance",
                 "bbox_diagonal", "seconds", "seed", "version", "stages")
 

@@ -126,3 +126,9 @@ def check_memory(path) -> None:
     p = Path(path)
     if p.suffix.lower() in MESH_SUFFIXES and p.is_file():
         require_memory_for_file(p)
+
+
+def add_weld_option(p, *, what: str = "vertices") -> None:
+    """``--weld-tol TOL`` of every command that reads meshes (:func:`nurbsfit.mesh.read_mesh`'s ``weld_tol``)."""
+    p.add_argument("--weld-tol", type=float, default=1e-9, metavar="TOL",
+                   help=f"weld {what} closer than TOL times the bounding-box diagonal (default 1e-9)")

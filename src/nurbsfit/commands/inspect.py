@@ -20,8 +20,9 @@ def register(subparsers):
     p.add_argument("mesh", metavar="MESH", help="mesh file (.stl, .obj, .ply, .off)")
     p.add_argument("--json", action="store_true",
                    help="print one JSON object instead of the summary")
-    p.add_argument("--weld-tol", type=float, default=1e-9, metavar="TOL",
-                   help="weld vertices closer than TOL times the bounding-box diagonal (default 1e-9)")
+    from ._common import add_weld_option
+
+    add_weld_option(p)
     from ..cli import add_common_options
 
     add_common_options(p)

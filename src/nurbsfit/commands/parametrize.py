@@ -34,8 +34,9 @@ def register(subparsers):
                    help="four 3-D points x0 y0 z0 ... x3 y3 z3 instead of --corners; each is replaced by "
                         "the nearest boundary vertex")
     p.add_argument("--no-png", action="store_true", help="do not draw parametrization.png")
-    p.add_argument("--weld-tol", type=float, default=1e-9, metavar="TOL",
-                   help="weld vertices closer than TOL times the bounding-box diagonal (default 1e-9)")
+    from ._common import add_weld_option
+
+    add_weld_option(p)
     from ..cli import add_common_options
 
     add_common_options(p)

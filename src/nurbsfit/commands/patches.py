@@ -52,8 +52,9 @@ def register(subparsers):
     p.add_argument("--collapse", type=float, default=0.02, metavar="FRAC",
                    help="seams shorter than FRAC of a patch's boundary length are collapsed into a corner "
                         "point (default 0.02)")
-    p.add_argument("--weld-tol", type=float, default=1e-9, metavar="TOL",
-                   help="weld vertices of each file closer than TOL times its bounding-box diagonal")
+    from ._common import add_weld_option
+
+    add_weld_option(p, what="vertices of each file")
     from ..io import add_formats_argument
 
     add_formats_argument(p)

@@ -95,8 +95,9 @@ def register(subparsers):
     from ..io import add_formats_argument
 
     add_formats_argument(p)
-    p.add_argument("--weld-tol", type=float, default=1e-9, metavar="TOL",
-                   help="weld vertices closer than TOL times the bounding-box diagonal (default 1e-9)")
+    from ._common import add_weld_option
+
+    add_weld_option(p)
     from ..cli import add_common_options
 
     add_common_options(p)

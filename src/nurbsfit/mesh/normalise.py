@@ -76,10 +76,17 @@ def bbox_diagonal(vertices) -> float:
     v = np.asarray(vertices, dtype=np.float64)
     if len(v) == 0:
         return 0.0
-    _, half = _centre_half(v)
-    if half == 0:
-        return 0.0
     lo = v.min(axis=0)
     hi = v.max(axis=0)
+    halves = hi / 2 - lo / 2          # halves first: hi - lo itself can overflow
+    half = float(np.max(halves))
+    if half == 0:
+        return 0.0
     with np.errstate(over="ignore"):
-        return float(2.0 * half * np.linalg.norm((hi / 2 - lo / 2) / half))
+        return float(2.0 * half * np.linalg.norm(halves / half))
+
+
+def moderate_scale(scale: float) -> bool:
+    """True where coordinates of this size square and sum without overflow or underflow
+    (1e-100 .. 1e100): there the plain coordinates serve and normalising can be skipped."""
+    return 1e-100 <= float(scale) <= 1e100

@@ -135,11 +135,12 @@ def read_mesh(path, *, weld_tol: float = 1e-9, return_info: bool = False):
     _check_arrays(vertices, faces, name, fmt)
     raw_v, raw_f = len(vertices), len(faces)
 
-    from .normalise import bbox_diagonal
+    from .normalise import _centre_half, bbox_diagonal
 
     diag = bbox_diagonal(vertices)   # no overflow near 1e308
     dist = weld_tol * diag
-    index, keep = weld_vertices(vertices, dist)
+    _, half = _centre_half(vertices)
+    index, keep = weld_vertices(vertices, dist, _half=half)
     welded = raw_v - len(keep)
     vertices = vertices[keep]
     faces = index[faces]
@@ -155,7 +156,7 @@ def read_mesh(path, *, weld_tol: float = 1e-9, return_info: bool = False):
         remap = np.cumsum(used) - 1
         vertices = vertices[used]
         faces = remap[faces]
-    _require_extent(vertices, faces, name)
+    _require_extent(vertices, faces, name, half=half)
     mesh = TriMesh._unchecked(_readonly(np.ascontiguousarray(vertices, dtype=np.float64)),
                               _readonly(np.ascontiguousarray(faces, dtype=np.int64)), p.name)
     if not return_info:
@@ -169,7 +170,7 @@ def read_mesh(path, *, weld_tol: float = 1e-9, return_info: bool = False):
 
 # --------------------------------------------------------------------------- welding
 
-def weld_vertices(points: np.ndarray, distance: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+def weld_vertices(points: np.ndarray, distance: float = 0.0, *, _half=None) -> tuple[np.ndarray, np.ndarray]:
     """Merge points closer than ``distance``.
 
     Bit-identical positions are merged by sorting (a lexsort of the bit patterns);
@@ -219,12 +220,17 @@ def weld_vertices(points: np.ndarray, distance: float = 0.0) -> tuple[np.ndarray
         from scipy.sparse.csgraph import connected_components
         from scipy.spatial import cKDTree
 
-        from .normalise import normalise
+        from .normalise import _centre_half, moderate_scale, normalise
 
-        # distances in normalised coordinates: squared distances of points near 1e300
-        # overflow, near 1e-300 underflow
-        q, _, scale = normalise(pts[first])   # distinct points: scale > 0
-        pairs = cKDTree(q).query_pairs(r=distance / scale, output_type="ndarray")
+        # distances in normalised coordinates where the size is extreme: squared distances of
+        # points near 1e300 overflow, near 1e-300 underflow
+        q = pts[first]
+        half = _centre_half(q)[1] if _half is None else _half   # the distinct points span the same box
+        if moderate_scale(half):
+            pairs = cKDTree(q).query_pairs(r=distance, output_type="ndarray")
+        else:
+            q, _, scale = normalise(q)   # distinct points: scale > 0
+            pairs = cKDTree(q).query_pairs(r=distance / scale, output_type="ndarray")
         if len(pairs):
             k = len(first)
             graph = coo_array((np.ones(len(pairs), np.int8), (pairs[:, 0], pairs[:, 1])), shape=(k, k))
@@ -277,17 +283,20 @@ def clean_faces(faces: np.ndarray) -> tuple[np.ndarray, int, int]:
 
 # --------------------------------------------------------------------------- checks
 
-def _require_extent(vertices: np.ndarray, faces: np.ndarray, name: str) -> None:
+def _require_extent(vertices: np.ndarray, faces: np.ndarray, name: str, *, half=None) -> None:
     """Refuse a mesh whose triangles all have zero area (it collapsed to a point or a line).
 
-    ``vertices`` are all used by ``faces``.
+    ``vertices`` are all used by ``faces``; ``half``: the largest half-side of their bounding box
+    (or of a box holding them), if known.
     """
-    from .normalise import normalise
+    from .normalise import _centre_half, moderate_scale, normalise
 
-    if not (vertices.max(axis=0) != vertices.min(axis=0)).any():
+    if half is None:
+        _, half = _centre_half(vertices)
+    if not half > 0:
         raise MeshFileError(f"{name}: all {len(vertices)} vertices coincide at {vertices[0].tolist()} after "
                             "welding: the mesh collapses to a point; pass a real surface (or a smaller weld_tol)")
-    x, _, _ = normalise(vertices)   # no overflow at 1e300, no underflow at 1e-300
+    x = vertices if moderate_scale(half) else normalise(vertices)[0]   # no overflow at 1e300, no underflow at 1e-300
 
     def any_area(f):
         p0, p1, p2 = x[f[:, 0]], x[f[:, 1]], x[f[:, 2]]
@@ -296,8 +305,11 @@ def _require_extent(vertices: np.ndarray, faces: np.ndarray, name: str) -> None:
                        a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]], axis=1)
         return bool(np.any(np.abs(cr).max(axis=1) > 1e-13 * np.maximum((a * a).sum(1), (b * b).sum(1))))
 
-    if any_area(faces[:4096]) or any_area(faces[4096:]):   # the first block settles real meshes
+    if any_area(faces[:64]) or any_area(faces[64:]):   # the first few faces settle real meshes
         return
+    if not (vertices.max(axis=0) != vertices.min(axis=0)).any():
+        raise MeshFileError(f"{name}: all {len(vertices)} vertices coincide at {vertices[0].tolist()} after "
+                            "welding: the mesh collapses to a point; pass a real surface (or a smaller weld_tol)")
     raise MeshFileError(f"{name}: all {len(faces)} triangles have zero area: the mesh collapses to a "
                         "line (its vertices are collinear); pass a real surface")
 

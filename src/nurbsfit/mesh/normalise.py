@@ -71,13 +71,15 @@ def denormalise(points, centre, scale) -> np.ndarray:
     return np.asarray(points, dtype=np.float64) * float(scale) + np.asarray(centre, dtype=np.float64)
 
 
-def bbox_diagonal(vertices) -> float:
-    """Length of the bounding-box diagonal, without overflow (``inf`` only beyond float64)."""
+def bbox_diagonal(vertices, *, bounds=None) -> float:
+    """Length of the bounding-box diagonal, without overflow (``inf`` only beyond float64).
+
+    ``bounds``: ``(lo, hi)`` of the points where already known (saves two passes).
+    """
     v = np.asarray(vertices, dtype=np.float64)
     if len(v) == 0:
         return 0.0
-    lo = v.min(axis=0)
-    hi = v.max(axis=0)
+    lo, hi = (v.min(axis=0), v.max(axis=0)) if bounds is None else bounds
     halves = hi / 2 - lo / 2          # halves first: hi - lo itself can overflow
     half = float(np.max(halves))
     if half == 0:

@@ -135,11 +135,12 @@ def read_mesh(path, *, weld_tol: float = 1e-9, return_info: bool = False):
     _check_arrays(vertices, faces, name, fmt)
     raw_v, raw_f = len(vertices), len(faces)
 
-    from .normalise import _centre_half, bbox_diagonal
+    from .normalise import bbox_diagonal
 
-    diag = bbox_diagonal(vertices)   # no overflow near 1e308
+    lo, hi = vertices.min(axis=0), vertices.max(axis=0)   # one pass each, shared below
+    diag = bbox_diagonal(vertices, bounds=(lo, hi))   # no overflow near 1e308
     dist = weld_tol * diag
-    _, half = _centre_half(vertices)
+    half = float(np.max(hi / 2 - lo / 2))
     index, keep = weld_vertices(vertices, dist, _half=half)
     welded = raw_v - len(keep)
     vertices = vertices[keep]

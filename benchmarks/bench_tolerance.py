@@ -4,7 +4,8 @@ For each mesh and tolerance T (a fraction of the bounding-box diagonal), prints 
 points, knot counts, max distance and seconds of :func:`nurbsfit.fit_to_tolerance` (bicubic,
 defaults), and — measured in the same run — the smallest uniform bicubic *square* net r x r
 (every r from 0 up to the first that meets T and a few beyond, since the max distance is not
-monotone in r; least squares with λ = 0 on the same map's uv) whose max point-to-surface distance
+monotone in r; least squares on the same map's uv with the same small thin-plate weight as
+tolerance mode, 1e-4 x Eq. 30's λ at uniform knots) whose max point-to-surface distance
 is ≤ T, and the ratio of control points (aim ≤ 0.7, issue 11).
 
 Usage::
@@ -36,7 +37,7 @@ def _mesh(name):
     import nurbsfit
 
     if name == "example:scan":
-        return nurbsfit.examples.scan_sheet()
+        return nurbsfit.scan_sheet()
     p = DATA / name
     if not p.exists():
         return None
@@ -52,13 +53,14 @@ def smallest_uniform(par, tol, *, r_max=120, beyond=4):
     found, r = None, 0
     while r <= r_max and (found is None or r <= found[0] + beyond):
         t = uniform_knots(3, r)
-        sol = prob.solve((3, 3), (t, t), smoothing=0.0, residual="fast", check=False)
-        if sol.ok and np.all(np.isfinite(sol.control_points)):
+        # the same small thin-plate weight as tolerance mode (1e-4 x Eq. 30 at uniform knots), so that
+        # fine uniform nets with a few empty spans are solvable too: the same rules for both sides
+        lam = 1e-4 * prob.uniform_lambda((3, 3), (r, r))
+        sol = prob.solve((3, 3), (t, t), smoothing=lam, residual="fast", check=False)
+        if np.all(np.isfinite(sol.control_points)):
             d = point_distances(sol.surface(), prob.points, prob.uv)
             if d.max() <= tol and (found is None or (r + 4) ** 2 < found[1]):
                 found = (r, (r + 4) ** 2, float(d.max()))
-        elif found is None and r > 3:
-            break  # empty spans from here on: no finer uniform net is solvable with λ = 0
         r += 1
     return found
 

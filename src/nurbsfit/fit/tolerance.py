@@ -139,14 +139,23 @@ def _split(iu, iv, uv, d, tol, grow, min_points):
         k = max(1, int(grow * (len(interior) + 1)))
         x = np.sort(uv[:, len(out)])
         new = []
-        for j in np.argsort(-s, kind="stable")[:k]:
-            if not (s[j] >= 0.3 * top and s[j] > 0):
-                continue
+        for j in np.argsort(-s, kind="stable"):
+            if len(new) >= k or not s[j] > 0:
+                break
+            if s[j] < 0.3 * top and new:
+                break
             a, m, b = edges[j], 0.5 * (edges[j] + edges[j + 1]), edges[j + 1]
-            left = np.searchsorted(x, m) - np.searchsorted(x, a)
-            right = np.searchsorted(x, b) - np.searchsorted(x, m)
-            if min(left, right) >= min_points:
-                new.append(m)
+            lo_i, hi_i = np.searchsorted(x, a), np.searchsorted(x, b)
+            left = np.searchsorted(x, m) - lo_i
+            right = hi_i - np.searchsorted(x, m)
+            if min(left, right) < min_points:
+                # crowded or sparse parameters: halve the span's points instead of its length
+                if hi_i - lo_i < 2 * min_points:
+                    continue
+                m = 0.5 * (x[(lo_i + hi_i) // 2 - 1] + x[(lo_i + hi_i) // 2])
+                if not (a < m < b) or min(m - a, b - m) < 1e-9:
+                    continue
+            new.append(m)
         out.append(np.sort(np.concatenate([interior, new])))
     return out[0], out[1]
 

@@ -251,3 +251,35 @@ def test_commands_refuse_a_mesh_too_large_before_reading_it(tmp_path, monkeypatc
     monkeypatch.setattr(memory, "available_memory", lambda: 2**40)
     assert main([command, str(p), "-o", str(out), "--quiet"]) == 1  # the RuntimeError: an "internal error"
     assert "reader reached" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("how", ["1e300", "1e-300", "shift1e6", "mm"])
+def test_surface_command_on_hostile_coordinates_gives_the_same_fit_up_to_scale(tmp_path, how):
+    """Issue 14 item 2 end to end: the CLI fits in normalised coordinates and reports in the mesh's
+    units; lengths scale with the mesh, relative figures agree, squared lengths that a float64 cannot
+    hold are reported as null instead of crashing."""
+    import json
+
+    from nurbsfit.cli import main
+    from nurbsfit.examples import carpet_sheet
+    from nurbsfit.mesh import TriMesh, write_mesh
+
+    base = carpet_sheet(n=14, seed=2)
+    v = np.asarray(base.vertices, dtype=float)
+    factor, shift = {"1e300": (1e300, 0.0), "1e-300": (1e-300, 0.0), "shift1e6": (1.0, 1e6), "mm": (1e3, 0.0)}[how]
+    runs = {}
+    for name, verts in (("ref", v), (how, v * factor + shift)):
+        path = tmp_path / f"{name}.obj"
+        write_mesh(TriMesh(verts, base.faces), path)
+        out = tmp_path / f"out_{name}"
+        assert main(["surface", str(path), "-o", str(out), "--degrees", "3", "3", "--knots", "3", "3",
+                     "--quiet", "--formats", "xml"]) == 0
+        runs[name] = json.loads((out / "summary.json").read_text())
+    a, b = runs["ref"], runs[how]
+    for k in ("rms_distance_rel", "max_distance_rel", "f_tilde", "phi"):
+        assert b[k] == pytest.approx(a[k], rel=1e-6, abs=1e-12), k
+    assert b["rms_distance"] == pytest.approx(a["rms_distance"] * factor, rel=1e-6)
+    if how in ("1e300", "1e-300"):
+        assert b["f"] is None and b["k_max"] is None       # squared lengths beyond float64: null, not inf
+    else:
+        assert b["f"] == pytest.approx(a["f"] * factor ** 2, rel=1e-6)

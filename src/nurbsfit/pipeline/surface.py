@@ -129,6 +129,21 @@ def write_hybrid_outputs(result, outdir) -> list:
     return written
 
 
+def _in_units(value, scale: float, power: int):
+    """``value * scale**power`` (a normalised quantity in the mesh's units), or None where the result
+    is not a float64 (squared lengths of a mesh at 1e300 overflow, at 1e-300 underflow); lengths
+    themselves always are."""
+    import math
+
+    if value is None or not math.isfinite(value) or value == 0:
+        return value
+    lg = math.log10(abs(value)) + power * math.log10(scale)
+    if not -307 < lg < 308:
+        return None
+    return float(value) * float(scale) ** power if -300 < power * math.log10(scale) < 300 else \
+        math.copysign(10.0 ** lg, value)
+
+
 def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=None, smoothing=None,
                 k_max="paper", population=None, generations: int = 150, degree_range=None,
                 knot_range=None, weight_range=(1.0, 10.0), jobs=None, refine: bool = True,
@@ -215,7 +230,8 @@ def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=N
         smoothing = default_smoothing(objective, len(pts))
     t0 = time.perf_counter()
     problem = LeastSquaresProblem(pts, uv, faces=faces, k_max=k_max)
-    stages.append({"stage": "prepare", "l_max": problem.l_max * scale, "k_max": problem.k_max / scale ** 2,
+    stages.append({"stage": "prepare", "l_max": _in_units(problem.l_max, scale, 1),
+                   "k_max": _in_units(problem.k_max, scale, -2),
                    "k_max_rule": str(k_max), "seconds": time.perf_counter() - t0})
     extra_written = []
     fit_uv = uv
@@ -306,10 +322,10 @@ def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=N
         for k in ("rms_param", "max_param", "rms_distance", "max_distance", "bbox_diagonal", "l_max"):
             metrics[k] *= scale
         for k in ("f", "data_term", "energy"):
-            metrics[k] *= scale ** 2
-        metrics["k_max"] /= scale ** 2
+            metrics[k] = _in_units(metrics[k], scale, 2)
+        metrics["k_max"] = _in_units(metrics["k_max"], scale, -2)
         if "thin_plate_energy" in smooth:
-            smooth["thin_plate_energy"] *= scale ** 2
+            smooth["thin_plate_energy"] = _in_units(smooth["thin_plate_energy"], scale, 2)
         dist = dist * scale
         surface = surface.with_control_points(np.asarray(surface.control_points) * scale + centre)
         written = [write_nurbsfit(surface, out / "surface.json"),

@@ -283,3 +283,28 @@ def test_surface_command_on_hostile_coordinates_gives_the_same_fit_up_to_scale(t
         assert b["f"] is None and b["k_max"] is None       # squared lengths beyond float64: null, not inf
     else:
         assert b["f"] == pytest.approx(a["f"] * factor ** 2, rel=1e-6)
+
+
+def test_surface_summary_counts_the_repairs_of_the_input(tmp_path):
+    """Duplicated and collapsed faces are dropped with a count in summary.json (issue 14 item 2)."""
+    import json
+
+    from nurbsfit.cli import main
+    from nurbsfit.examples import carpet_sheet
+
+    base = carpet_sheet(n=10, seed=1)
+    v, f = np.asarray(base.vertices), np.asarray(base.faces)
+    lines = [f"v {x:.17g} {y:.17g} {z:.17g}" for x, y, z in v]
+    lines.append(f"v {v[5, 0]:.17g} {v[5, 1]:.17g} {v[5, 2]:.17g}")        # a duplicate of vertex 5 (welded)
+    faces = [list(t) for t in f] + [list(f[3]), list(f[7])]                 # two duplicated faces
+    faces.append([5, len(v), 6])                                            # collapses when 5 and its copy weld
+    lines += [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in faces]
+    path = tmp_path / "dirty.obj"
+    path.write_text("\n".join(lines) + "\n")
+    out = tmp_path / "out"
+    assert main(["surface", str(path), "-o", str(out), "--degrees", "2", "2", "--knots", "2", "2", "--quiet",
+                 "--formats", "xml"]) == 0
+    rep = json.loads((out / "summary.json").read_text())["repairs"]
+    assert rep["welded_vertices"] == 1 and rep["duplicate_faces_removed"] == 2
+    assert rep["collapsed_faces_removed"] == 1
+    assert set(rep) >= {"collapsed_boundary_triangles", "edges_split", "unreferenced_vertices_removed"}

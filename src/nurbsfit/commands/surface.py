@@ -117,9 +117,12 @@ def run(args) -> int:
 
         require_formats(args.formats)  # a missing extra: refused before reading
     check_memory(args.mesh)
-    mesh = read_mesh(args.mesh, weld_tol=args.weld_tol)
+    mesh, info = read_mesh(args.mesh, weld_tol=args.weld_tol, return_info=True)
     out = output_dir(args, default=f"{Path(args.mesh).stem}_surface")
-    report_run(args, reconstruct(mesh, out, input_name=str(args.mesh), **fit_options(args)))
+    repairs = {"welded_vertices": info.welded_vertices, "duplicate_faces_removed": info.duplicate_faces,
+               "collapsed_faces_removed": info.collapsed_faces,
+               "unreferenced_vertices_removed": info.unreferenced_vertices}
+    report_run(args, reconstruct(mesh, out, input_name=str(args.mesh), repairs=repairs, **fit_options(args)))
     return 0
 
 

@@ -148,7 +148,7 @@ def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=N
                 k_max="paper", population=None, generations: int = 150, degree_range=None,
                 knot_range=None, weight_range=(1.0, 10.0), jobs=None, refine: bool = True,
                 dop_iterations: int = 1000, formats=None, seed: int = 0, quiet: bool = True,
-                objective: str = "scan", correction=None, tolerance=None) -> SurfaceRun:
+                objective: str = "scan", correction=None, tolerance=None, repairs=None) -> SurfaceRun:
     """Parametrize, fit and write every output into ``out``.
 
     The fit runs in normalised coordinates (the bounding box centred, its largest half-side 1:
@@ -171,6 +171,8 @@ def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=N
         Options of :func:`nurbsfit.fit.hybrid.hybrid_fit` (``dop_iterations`` is its ``dop_max_iter``).
     objective : "scan" (default) or "paper" (:mod:`nurbsfit.fit.objectives`)
     correction : bool or None, parameter correction after the refinement (None: the objective's default)
+    repairs : dict, optional: what reading the file repaired (welded vertices, duplicate and collapsed
+        faces removed, ...), reported in ``summary.json`` with the map's own repairs
     tolerance : float or "F%", optional: tolerance mode (:func:`nurbsfit.fit.fit_to_tolerance`),
         bicubic unless ``degrees`` is given
     formats : None (what is installed), "" (none) or a list of interchange formats
@@ -353,6 +355,8 @@ def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=N
                                        "max_distance", "rms_param_rel", "max_param_rel", "rms_distance_rel",
                                        "max_distance_rel", "bbox_diagonal", "l_max", "k_max", "ok", "reason")},
             "rational": bool(surface.rational),
+            "repairs": {**(repairs or {}), "collapsed_boundary_triangles": int(param.n_collapsed),
+                        "edges_split": int(param.n_split)},
             "objective": objective,
             "smoothness": smooth,
             **tol_info,

@@ -14,8 +14,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from nurbsfit.fit._gradients import Evaluation, empty_spans
-from nurbsfit.spline import basis_jet, clamped_knots
+from nurbsfit.fit._gradients import Evaluation
 
 _OPS = (((2, 0), 1.0), ((1, 1), 2.0), ((0, 2), 1.0))
 _DERIVS = ((0, 0), (1, 0), (0, 1), (2, 0), (1, 1), (0, 2))
@@ -70,17 +69,11 @@ def _band_from_dense(Hd, kd):
 def weights_numpy(self, interior_u, interior_v, w, *, grad=True) -> Evaluation:
     """Plain numpy reference of ``SurfaceModel.weights`` (``self``: the model; same results to rounding; slower)."""
     p, q = self.p, self.q
-    tu, tv = clamped_knots(p, interior_u), clamped_knots(q, interior_v)
-    nu, nv = len(tu) - p - 1, len(tv) - q - 1
+    setup = self._weights_setup(interior_u, interior_v, w)
+    if isinstance(setup, Evaluation):
+        return setup
+    tu, tv, nu, nv, w, D, cols, Nb, W = setup   # the same set-up as the compiled path; the oracle is what follows
     n = nu * nv
-    w = np.asarray(w, dtype=float).reshape(nu, nv)
-    eu_, ev_ = empty_spans(tu, p, self.uv[:, 0]), empty_spans(tv, q, self.uv[:, 1])
-    if eu_.size or ev_.size:
-        return Evaluation(np.inf, None, False, f"knot spans with no parameters: u {eu_.tolist()}, v {ev_.tolist()} (Eq. 35)",
-                          None, np.nan, np.nan, np.nan, np.nan)
-    su, bu0, _ = basis_jet(tu, p, self.uv[:, 0], 0, tangents=False)
-    sv, bv0, _ = basis_jet(tv, q, self.uv[:, 1], 0, tangents=False)
-    D, cols, Nb, W = self._design(su, bu0[:, :, 0], sv, bv0[:, :, 0], nu, nv, w)
     N, L = cols.shape
     Gd = (D.T @ D).toarray()
     bu, bv, eu, ev, ecols, om = self._elements(tu, tv, nu, nv)

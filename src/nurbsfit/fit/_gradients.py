@@ -331,6 +331,26 @@ class SurfaceModel:
 
     _KCHUNK = 32  # elements per block of the numba path
 
+    def _weights_setup(self, interior_u, interior_v, w):
+        """Knots, the weights as (nu, nv) and the rational design matrix of DOP-II at these knots, or
+        the infeasible :class:`Evaluation` where a knot span holds no parameters (Eq. 35).
+
+        Returns ``(tu, tv, nu, nv, w, D, cols, Nb, W)`` (see :meth:`_design`); shared by
+        :meth:`weights` and its numpy oracle in the tests.
+        """
+        p, q = self.p, self.q
+        tu, tv = clamped_knots(p, interior_u), clamped_knots(q, interior_v)
+        nu, nv = len(tu) - p - 1, len(tv) - q - 1
+        w = np.asarray(w, dtype=float).reshape(nu, nv)
+        eu_, ev_ = empty_spans(tu, p, self.uv[:, 0]), empty_spans(tv, q, self.uv[:, 1])
+        if eu_.size or ev_.size:
+            return Evaluation(np.inf, None, False, f"knot spans with no parameters: u {eu_.tolist()}, v {ev_.tolist()} (Eq. 35)",
+                              None, np.nan, np.nan, np.nan, np.nan)
+        su, bu0, _ = basis_jet(tu, p, self.uv[:, 0], 0, tangents=False)
+        sv, bv0, _ = basis_jet(tv, q, self.uv[:, 1], 0, tangents=False)
+        D, cols, Nb, W = self._design(su, bu0[:, :, 0], sv, bv0[:, :, 0], nu, nv, w)
+        return tu, tv, nu, nv, w, D, cols, Nb, W
+
     def weights(self, interior_u, interior_v, w, *, grad=True) -> Evaluation:
         """f̃ and ``∂f̃/∂w (nu, nv)`` at fixed knots (DOP-II, Eq. 38).
 
@@ -344,17 +364,11 @@ class SurfaceModel:
         from ._kernels import band_frobenius2
 
         p, q = self.p, self.q
-        tu, tv = clamped_knots(p, interior_u), clamped_knots(q, interior_v)
-        nu, nv = len(tu) - p - 1, len(tv) - q - 1
+        setup = self._weights_setup(interior_u, interior_v, w)
+        if isinstance(setup, Evaluation):
+            return setup
+        tu, tv, nu, nv, w, D, cols, Nb, W = setup
         n = nu * nv
-        w = np.asarray(w, dtype=float).reshape(nu, nv)
-        eu_, ev_ = empty_spans(tu, p, self.uv[:, 0]), empty_spans(tv, q, self.uv[:, 1])
-        if eu_.size or ev_.size:
-            return Evaluation(np.inf, None, False, f"knot spans with no parameters: u {eu_.tolist()}, v {ev_.tolist()} (Eq. 35)",
-                              None, np.nan, np.nan, np.nan, np.nan)
-        su, bu0, _ = basis_jet(tu, p, self.uv[:, 0], 0, tangents=False)
-        sv, bv0, _ = basis_jet(tv, q, self.uv[:, 1], 0, tangents=False)
-        D, cols, Nb, W = self._design(su, bu0[:, :, 0], sv, bv0[:, :, 0], nu, nv, w)
         N, L = cols.shape
         wf = np.ascontiguousarray(w.reshape(-1))
         cols = np.ascontiguousarray(cols, dtype=np.int64)

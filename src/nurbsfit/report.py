@@ -151,7 +151,10 @@ def surface_deviation_png(surface, uv, dist, path, *, title: str = "", grid: int
             pts = np.column_stack([np.full_like(s, k), s]) if d == 0 else np.column_stack([s, np.full_like(s, k)])
             knot_lines.append(surface.evaluate(pts))
     lo, hi = S.reshape(-1, 3).min(0), S.reshape(-1, 3).max(0)
-    mid, half = (lo + hi) / 2, (hi - lo).max() / 2
+    # the box fits the surface with one scale on all axes (no cube around a long, thin part);
+    # a flat axis keeps 5 % of the longest so that the view stays three-dimensional
+    ext = np.maximum(hi - lo, 0.05 * (hi - lo).max())
+    mid, half = (lo + hi) / 2, ext / 2
     fig = plt.figure(figsize=(4.6 * len(views) + 1.0, 5.0), dpi=100)
     for i, (elev, azim) in enumerate(views):
         ax = fig.add_axes((i / (len(views) + 0.25), 0.0, 1.0 / (len(views) + 0.25), 0.88), projection="3d")
@@ -159,10 +162,10 @@ def surface_deviation_png(surface, uv, dist, path, *, title: str = "", grid: int
         ax.add_collection3d(Poly3DCollection(quads, facecolors=face, edgecolors="none", linewidths=0, zorder=1))
         for line in knot_lines:
             ax.plot(line[:, 0], line[:, 1], line[:, 2], color="k", linewidth=0.5, alpha=0.7, zorder=2)
-        ax.set_xlim(mid[0] - half, mid[0] + half)
-        ax.set_ylim(mid[1] - half, mid[1] + half)
-        ax.set_zlim(mid[2] - half, mid[2] + half)
-        ax.set_box_aspect((1, 1, 1))
+        ax.set_xlim(mid[0] - half[0], mid[0] + half[0])
+        ax.set_ylim(mid[1] - half[1], mid[1] + half[1])
+        ax.set_zlim(mid[2] - half[2], mid[2] + half[2])
+        ax.set_box_aspect(tuple(ext))
         ax.view_init(elev=elev, azim=azim)
         ax.set_axis_off()
     sm = cm.ScalarMappable(norm=norm, cmap=cmap)

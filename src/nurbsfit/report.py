@@ -165,7 +165,7 @@ def surface_deviation_png(surface, uv, dist, path, *, title: str = "", grid: int
         ax.set_xlim(mid[0] - half[0], mid[0] + half[0])
         ax.set_ylim(mid[1] - half[1], mid[1] + half[1])
         ax.set_zlim(mid[2] - half[2], mid[2] + half[2])
-        ax.set_box_aspect(tuple(ext))
+        ax.set_box_aspect(tuple(ext / ext.max()))  # ratios only: matplotlib squares these
         ax.view_init(elev=elev, azim=azim)
         ax.set_axis_off()
     sm = cm.ScalarMappable(norm=norm, cmap=cmap)

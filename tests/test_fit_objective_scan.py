@@ -198,3 +198,44 @@ def test_same_seed_same_surface_any_jobs_with_work_subsample():
     np.testing.assert_array_equal(a.solution.control_points, b.solution.control_points)
     assert a.history == b.history
     assert a.stages[0].extra["work_points"] > 0
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_whole_search_four_times_the_points_same_result(seed):
+    """The whole hybrid search (MEP, DOP, correction) on a scan and on its 4× subdivision picks the
+    same degrees and knot counts within 20 % (issue 11, item 1), for more than one seed."""
+    P, U, F = _scan(n=20)
+    P4, U4, F4 = _subdivide(P, U, F)
+    out = []
+    for p_, u_, f_ in ((P, U, F), (P4, U4, F4)):
+        r = hybrid_fit(LeastSquaresProblem(p_, u_, faces=f_), jobs=1, seed=seed, quiet=True, dop_max_iter=30)
+        s = r.surface
+        out.append((s.degrees, tuple(len(k) - 2 * (d + 1) for k, d in zip(s.knots, s.degrees))))
+    (da, ra), (db, rb) = out
+    for j in (0, 1):
+        assert abs(db[j] - da[j]) <= 0.2 * da[j], out
+        assert abs(rb[j] - ra[j]) <= max(1, 0.2 * ra[j]), out
+
+
+def test_seeded_search_is_never_worse_than_the_best_uniform_species():
+    """species_sweep seeds the MEP: its Φ_s is at most that of the best uniform-knot species, and the
+    sweep's best is the grid minimum over the square species it visits."""
+    from nurbsfit.fit.search import species_sweep
+
+    P, U, F = _scan(n=22, seed=3)
+    prob = O.scan_problem(LeastSquaresProblem(P, U, faces=F))
+    fit = LSQFitness(prob, O.scan_lambda(prob.n_points), objective="scan")
+    seeds, n_eval = species_sweep(fit, (2, 5), (0, 6), keep=4)
+    assert 0 < len(seeds) <= 4 and n_eval > 20
+    phis = [fit(g)[0] for g in seeds]
+    assert phis == sorted(phis)
+    for p in range(2, 6):  # the coordinate search ends no worse than every square species
+        for r in (0, 1, 2, 3, 6):
+            g = Genotype((p, p), (np.full(r, 0.5), np.full(r, 0.5)))
+            ph, ok, _ = fit(g)
+            if ok:
+                assert phis[0] <= ph * (1 + 1e-12)
+    res = hybrid_fit(prob, degree_range=(2, 5), knot_range=(0, 6), jobs=1, seed=0, quiet=True, refine=False,
+                     correction=False, generations=3)
+    assert res.stages[0].phi <= phis[0] * (1 + 1e-9)
+    assert res.stages[0].as_dict()["sweep"]["evaluations"] > 20

@@ -202,7 +202,7 @@ def hybrid_fit(data, *, degree_range=None, knot_range=None, weight_range=(1.0, 1
                generations=150, jobs=None, seed=0, refine=True, smoothing=None, quiet=False, degrees=None,
                n_knots=None, knots=None, executor=None, dop_max_iter=1000, screen=True, k_max=None,
                objective="scan", correction=None, patience=None, screen_points=None,
-               dop_stall="auto", work_points=None) -> FitResult:
+               dop_stall="auto", work_points=None, sweep=None) -> FitResult:
     """Fit a NURBS surface by the hybrid strategy of paper 1 §3.2 (MEP → DOP-I → DOP-II).
 
     Parameters
@@ -284,6 +284,12 @@ def hybrid_fit(data, *, degree_range=None, knot_range=None, weight_range=(1.0, 1
         After the refinement, foot-point parameter correction with refits at fixed knots and
         weights (:func:`nurbsfit.fit.correction.correct_parameters`, 3 rounds), a stage
         ``"correction"``.  Default: on for ``objective="scan"``, off for ``"paper"``.
+    sweep : bool, optional
+        Seed the search with the best uniform-knot species of a deterministic coordinate
+        search (:func:`nurbsfit.fit.search.species_sweep`, on the screening subsample).  Default
+        on for ``"scan"`` (its result is then stable under resampling of the same shape and at
+        least as good as the best uniform species), off for ``"paper"`` (the paper's random
+        initial population).
 
     Returns
     -------
@@ -372,9 +378,17 @@ def hybrid_fit(data, *, degree_range=None, knot_range=None, weight_range=(1.0, 1
             population = 200 if objective == "paper" else default_population(deg_b, kn_b)
         if patience is None:
             patience = 15 if objective == "scan" else 0
+        if sweep is None:
+            sweep = objective == "scan"
+        seeds, n_sweep, t_sweep = [], 0, time.perf_counter()
+        if sweep:  # the best uniform-knot species seed the search (stable species choice, never worse)
+            from .search import species_sweep
+
+            seeds, n_sweep = species_sweep(sub_fit or fitness, deg_b, kn_b, keep=max(1, population // 10))
+        t_sweep = time.perf_counter() - t_sweep
         res = erasmus(fitness, degree_range=deg_b, knot_range=kn_b, population=population,
                       generations=generations, seed=seed, jobs=jobs, executor=executor, quiet=quiet, desc="MEP",
-                      patience=patience or None, screen_fitness=sub_fit)
+                      patience=patience or None, screen_fitness=sub_fit, initial=seeds)
         if not res.feasible:
             raise InputError("the genetic search found no surface meeting the rank condition (paper 1 Eq. 35); "
                              "narrow knot_range (fewer knots) or check the parametrization", parameter="knot_range")
@@ -392,7 +406,10 @@ def hybrid_fit(data, *, degree_range=None, knot_range=None, weight_range=(1.0, 1
                                     "stop_reason": res.stop_reason, "patience": int(patience or 0),
                                     "screen_points": int(len(idx) if idx is not None else 0),
                                     "work_points": int(n_work),
-                                    "full_evaluations": int(res.full_evaluations)}))
+                                    "full_evaluations": int(res.full_evaluations),
+                                    "sweep": {"evaluations": int(n_sweep), "seconds": float(t_sweep),
+                                              "seeds": [g.to_dict()["degrees"] + g.to_dict()["n_interior_knots"]
+                                                        for g in seeds]}}))
         _note(sol=sol)
         values = (iu, iv)
     if isinstance(dop_stall, str):

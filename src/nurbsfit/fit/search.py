@@ -117,6 +117,7 @@ __all__ = [
     "knots_from_beta_jacobian",
     "beta_from_knots",
     "erasmus",
+    "species_sweep",
     "default_knot_range",
     "default_population",
     "stratified_subsample",
@@ -540,6 +541,78 @@ class SearchResult:
     full_evaluations: int = 0
 
 
+def _in_ranges(g: Genotype, deg, kn) -> bool:
+    return all(lo <= d <= hi for d, (lo, hi) in zip(g.degrees, deg)) and \
+        all(lo <= r <= hi for r, (lo, hi) in zip(g.n_knots, kn))
+
+
+def _knot_grid(lo: int, hi: int, n: int = 9) -> list:
+    """About ``n`` interior-knot counts from ``lo`` to ``hi``, denser at the low end (geometric)."""
+    g = np.unique(np.round(np.geomspace(lo + 1, hi + 1, n)).astype(int) - 1)
+    return sorted(set(int(x) for x in g) | {int(lo), int(hi)})
+
+
+def species_sweep(fitness, degree_range, knot_range, *, keep: int = 8, rounds: int = 3):
+    """The best uniform-knot species by a deterministic coordinate search (seeds for :func:`erasmus`).
+
+    Every candidate is a genotype with all knot genes 0.5 (uniform interior knots, Eq. 31).
+    First the square species ``(p, p), (r, r)`` on a geometric grid of knot counts; then, from
+    the best, each direction in turn: every degree of its range times the grid and the
+    neighbours ``r ± 1, ± 2`` of the current count, the other direction fixed, until nothing
+    improves (at most ``rounds`` times).  A few hundred least-squares solves on the screening
+    subsample: cheap next to the search, and what makes the search's outcome stable where
+    many species have nearly the same Φ (the genetic search alone may settle on any of them,
+    depending on sampling and seed; seeded, it starts from the best uniform species and can
+    only improve on it by its knot values).
+
+    Parameters
+    ----------
+    fitness : callable, ``fitness(genotype) -> (phi, feasible, info)``
+    degree_range, knot_range : (lo, hi) or ((lo1, hi1), (lo2, hi2))
+    keep : int, how many of the best distinct feasible species to return
+    rounds : int, passes of the coordinate search
+
+    Returns
+    -------
+    (list of Genotype, best first; int, the evaluations made)
+    """
+    deg = _ranges(degree_range, "degree_range")
+    kn = _ranges(knot_range, "knot_range")
+    grids = [_knot_grid(lo, hi) for lo, hi in kn]
+    seen = {}
+
+    def ev(p, q, r1, r2):
+        key = (p, q, r1, r2)
+        if key not in seen:
+            g = Genotype((p, q), (np.full(r1, 0.5), np.full(r2, 0.5)))
+            phi, ok, _ = fitness(g)
+            seen[key] = (float(phi) if ok and np.isfinite(phi) else float("inf"), g)
+        return seen[key][0]
+
+    lo_d, hi_d = max(deg[0][0], deg[1][0]), min(deg[0][1], deg[1][1])
+    sq = [(p, p, r, r) for p in range(lo_d, hi_d + 1) for r in sorted(set(grids[0]) & set(grids[1]))]
+    if not sq:  # no common square species: the lower corner of the box
+        sq = [(deg[0][0], deg[1][0], kn[0][0], kn[1][0])]
+    best = min(sq, key=lambda k: ev(*k))
+    for _ in range(int(rounds)):
+        start = best
+        for j in (0, 1):
+            lo, hi = kn[j]
+            rj = best[2 + j]
+            rs = sorted({r for r in grids[j] + [rj - 2, rj - 1, rj + 1, rj + 2] if lo <= r <= hi})
+            cands = []
+            for d in range(deg[j][0], deg[j][1] + 1):
+                for r in rs:
+                    k = list(best)
+                    k[j], k[2 + j] = d, r
+                    cands.append(tuple(k))
+            best = min([best] + cands, key=lambda k: ev(*k))
+        if best == start:
+            break
+    ranked = sorted((v for v in seen.values() if np.isfinite(v[0])), key=lambda v: v[0])
+    return [g for _, g in ranked[:max(0, int(keep))]], len(seen)
+
+
 # ----------------------------------------------------------------------------- operators
 def _logit(x):
     return np.log(x) - np.log1p(-x)
@@ -713,6 +786,7 @@ def erasmus(
     stop_tol: float = 1e-4,
     screen_fitness: Callable[[Genotype], tuple] | None = None,
     elite_fraction: float = 0.1,
+    initial=None,
 ) -> SearchResult:
     """Minimise ``Φ`` over genotypes with the ERASMUS genetic algorithm (paper 1 Eq. 36, Table 3).
 
@@ -764,6 +838,11 @@ def erasmus(
         value.
     elite_fraction : float
         Share of each generation re-evaluated with ``fitness`` (0.1) under ``screen_fitness``.
+    initial : sequence of Genotype, optional
+        Individuals that take the first places of the initial population (e.g. the best
+        uniform-knot species of :func:`species_sweep`); those outside ``degree_range`` /
+        ``knot_range`` are left out.  The random individuals are drawn as without them, so the
+        random stream is the same.
 
     Returns
     -------
@@ -822,6 +901,8 @@ def erasmus(
 
     try:
         pop = [ops.random_individual() for _ in range(population)]
+        seeded = [g for g in (initial or ()) if _in_ranges(g, deg, kn)][:population]
+        pop[:len(seeded)] = seeded
         with progress(generations + 1, desc=desc, quiet=quiet, unit="gen") as bar:
             for gen in range(generations + 1):
                 gens_run = gen

@@ -195,3 +195,18 @@ def test_default_knot_range_three_points_per_control_point():
     lo, hi = search.default_knot_range(5630)
     assert lo == 1
     assert 5630 >= 3 * (hi + 2) ** 2 and 5630 < 3 * (hi + 3) ** 2
+
+
+def test_simplest_within_takes_the_conventional_smallest_species_among_near_ties():
+    from nurbsfit.fit.search import Genotype, simplest_within
+
+    def g(p, q, r1, r2):
+        return Genotype((p, q), (np.full(r1, 0.5), np.full(r2, 0.5)))
+
+    best = {(4, 3, 14, 14): (1.00, g(4, 3, 14, 14)), (3, 3, 14, 13): (1.05, g(3, 3, 14, 13)),
+            (3, 3, 20, 20): (1.02, g(3, 3, 20, 20)), (2, 2, 5, 5): (1.30, g(2, 2, 5, 5))}
+    assert simplest_within(best, 0.0)[1].degrees == (4, 3)  # no margin: the best itself
+    assert simplest_within(best, 0.03)[1].n_knots == (20, 20)  # bicubic first
+    assert simplest_within(best, 0.08)[1].n_knots == (14, 13)  # then the fewest control points
+    assert simplest_within(best, 0.5)[1].n_knots == (14, 13)  # degree 2 is not "simpler" than bicubic
+    assert simplest_within({}, 0.1) is None

@@ -48,6 +48,9 @@ __all__ = ["LSQFitness", "hybrid_fit", "SCAN_WORK_POINTS"]
 
 #: default ``work_points`` of :func:`hybrid_fit` for the scan objective (docs/performance.md)
 SCAN_WORK_POINTS = 30_000
+#: scan objective: species whose best Φ_s is within this relative margin of the best count as
+#: equal, and the simplest of them is taken (``hybrid_fit(species_tolerance=...)``)
+SCAN_SPECIES_TOLERANCE = 0.08
 
 
 class LSQFitness:
@@ -202,7 +205,8 @@ def hybrid_fit(data, *, degree_range=None, knot_range=None, weight_range=(1.0, 1
                generations=150, jobs=None, seed=0, refine=True, smoothing=None, quiet=False, degrees=None,
                n_knots=None, knots=None, executor=None, dop_max_iter=1000, screen=True, k_max=None,
                objective="scan", correction=None, patience=None, screen_points=None,
-               dop_stall="auto", work_points=None, sweep=None) -> FitResult:
+               dop_stall="auto", work_points=None, sweep=None,
+               species_tolerance=None) -> FitResult:
     """Fit a NURBS surface by the hybrid strategy of paper 1 §3.2 (MEP → DOP-I → DOP-II).
 
     Parameters
@@ -290,6 +294,12 @@ def hybrid_fit(data, *, degree_range=None, knot_range=None, weight_range=(1.0, 1
         on for ``"scan"`` (its result is then stable under resampling of the same shape and at
         least as good as the best uniform species), off for ``"paper"`` (the paper's random
         initial population).
+    species_tolerance : float, optional
+        The MEP's result is the simplest species (degrees closest to bicubic, then the fewest
+        control points) whose best Φ lies within this relative margin of the best Φ found
+        (:func:`nurbsfit.fit.search.simplest_within`); default
+        :data:`SCAN_SPECIES_TOLERANCE` for ``"scan"``, 0 (the best individual, as the paper)
+        for ``"paper"``.
 
     Returns
     -------
@@ -392,15 +402,28 @@ def hybrid_fit(data, *, degree_range=None, knot_range=None, weight_range=(1.0, 1
         if not res.feasible:
             raise InputError("the genetic search found no surface meeting the rank condition (paper 1 Eq. 35); "
                              "narrow knot_range (fewer knots) or check the parametrization", parameter="knot_range")
-        p, q = res.best.degrees
-        iu, iv = res.best.interior_knots()
+        if species_tolerance is None:
+            species_tolerance = SCAN_SPECIES_TOLERANCE if objective == "scan" else 0.0
+        chosen = res.best
+        if float(species_tolerance) > 0 and res.species_best:
+            from .search import simplest_within
+
+            pick = simplest_within(res.species_best, float(species_tolerance))
+            if pick is not None:
+                chosen = pick[1]
+        runners = sorted(res.species_best.items(), key=lambda kv: kv[1][0])[:8]
+        p, q = chosen.degrees
+        iu, iv = chosen.interior_knots()
         sol = problem.solve((p, q), (clamped_knots(p, iu), clamped_knots(q, iv)), smoothing=smoothing)
         evaluations += res.evaluations
         history["mep"] = dict(res.history)
         history["mep"]["generation"] = list(range(len(res.history["best_phi"])))
         stages.append(_stage("MEP", problem, sol, time.perf_counter() - t0, res.evaluations, None, objective,
                              extra={"cache_hits": int(res.requests - res.evaluations),
-                                    "genotype": res.best.to_dict(),
+                                    "genotype": chosen.to_dict(),
+                                    "species_tolerance": float(species_tolerance),
+                                    "best_species": [list(k) for k in ([res.best.degrees + res.best.n_knots])][0],
+                                    "runners_up": [{"species": list(k), "phi": float(v[0])} for k, v in runners],
                                     "profile": {str(k): v for k, v in res.profile.items()},
                                     "population": int(population), "generations_run": int(res.generations_run),
                                     "stop_reason": res.stop_reason, "patience": int(patience or 0),

@@ -118,6 +118,7 @@ __all__ = [
     "beta_from_knots",
     "erasmus",
     "species_sweep",
+    "simplest_within",
     "default_knot_range",
     "default_population",
     "stratified_subsample",
@@ -525,6 +526,10 @@ class SearchResult:
         ``"interrupted"`` in the partial result of :class:`~nurbsfit.errors.FitInterrupted`.
     full_evaluations : int
         Evaluations of ``fitness`` itself (the rest went to ``screen_fitness``).
+    species_best : dict
+        ``(p1, p2, r1, r2) -> (phi, Genotype)``: the best feasible ``fitness`` value found in
+        each species visited (for a choice among nearly equal species, see
+        :func:`simplest_within`).
     """
 
     best: Genotype
@@ -539,6 +544,35 @@ class SearchResult:
     generations_run: int = 0
     stop_reason: str = "generations"
     full_evaluations: int = 0
+    species_best: dict = field(default_factory=dict)
+
+
+def simplest_within(species_best: dict, rel: float):
+    """The simplest species whose best Φ is within ``rel`` (relative) of the best of all.
+
+    Simplest: degrees closest to bicubic (``|p1 − 3| + |p2 − 3|``, CAD's standard degree, C2 at
+    simple knots), then the fewest control points, then the lowest degrees and knot counts —
+    the one-standard-error rule of model selection: where the objective cannot tell nets
+    apart (on real scans many species lie within a few per cent, and which of them wins moves
+    when the same shape is sampled differently), take the conventional, smallest one.
+
+    Parameters
+    ----------
+    species_best : dict, :attr:`SearchResult.species_best`
+    rel : float >= 0
+
+    Returns
+    -------
+    (phi, Genotype) of the chosen species, or None when ``species_best`` is empty
+    """
+    items = [(k, v) for k, v in species_best.items() if np.isfinite(v[0])]
+    if not items:
+        return None
+    best = min(v[0] for _, v in items)
+    near = [(k, v) for k, v in items if v[0] <= best * (1.0 + float(rel)) or v[0] == best]
+    k, v = min(near, key=lambda kv: (abs(kv[0][0] - 3) + abs(kv[0][1] - 3),
+                                     (kv[0][0] + kv[0][2] + 1) * (kv[0][1] + kv[0][3] + 1), kv[0], kv[1][0]))
+    return v
 
 
 def _in_ranges(g: Genotype, deg, kn) -> bool:
@@ -890,6 +924,7 @@ def erasmus(
     evaluate = _Evaluator(_Levels((fitness, screen_fitness) if multi else (fitness,)), jobs, executor)
     hist = {k: [] for k in ("best_phi", "mean_phi", "n_feasible", "n_species", "penalty", "evaluations")}
     best = None  # (phi, feasible, genotype, info), from `fitness` values only
+    species = {}  # (p1, p2, r1, r2) -> (phi, genotype): the best full value per species
     ref_phi, stall, stop_reason, gens_run = None, 0, "generations", 0
 
     def better(cand, cur):
@@ -921,6 +956,10 @@ def erasmus(
                 for cand in cands:
                     if np.isfinite(cand[0]) and better((float(cand[0]), bool(cand[1])) + cand[2:], best):
                         best = (float(cand[0]), bool(cand[1])) + cand[2:]
+                    if cand[1] and np.isfinite(cand[0]):
+                        sk = cand[2].degrees + cand[2].n_knots
+                        if sk not in species or float(cand[0]) < species[sk][0]:
+                            species[sk] = (float(cand[0]), cand[2])
                 if best is not None and best[1]:  # early stopping on the best feasible Φ
                     if ref_phi is None or ref_phi - best[0] > float(stop_tol) * abs(ref_phi):
                         ref_phi, stall = best[0], 0
@@ -985,6 +1024,6 @@ def erasmus(
         best=best[2], phi=float(best[0]), feasible=bool(best[1]), info=best[3], history=hist,
         evaluations=evaluate.evaluations, requests=evaluate.requests, seconds=time.perf_counter() - t0,
         generations_run=gens_run, stop_reason=stop_reason,
-        full_evaluations=evaluate.level_evaluations.get(0, 0),
+        full_evaluations=evaluate.level_evaluations.get(0, 0), species_best=species,
         profile={int(d): {"evaluations": n, "seconds": sec, "mean_n_cp": (ncp / n if n else 0.0)}
                  for d, (n, sec, ncp) in sorted(evaluate.profile.items())})

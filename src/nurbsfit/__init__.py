@@ -45,6 +45,8 @@ _LAZY = {
     **{name: "nurbsfit.fit" for name in (
         "fit_surface", "LeastSquaresProblem", "LSQSolution", "FitResult", "StageRecord", "point_distances",
         "hybrid_fit", "fit_to_tolerance", "fit_multipatch", "fit_patches", "find_layout")},
+    # segmentation
+    **{name: "nurbsfit.segment" for name in ("segment", "Segmentation")},
     # solids
     **{name: "nurbsfit.solid" for name in (
         "initialise", "make_valid", "improve_quality", "quality_metrics", "jacobian_bezier_coefficients",

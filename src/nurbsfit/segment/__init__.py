@@ -1,0 +1,337 @@
+"""Automatic segmentation of a mesh into disk patches with four corners each (paper 1 §4, §6).
+
+:func:`segment` gives what :func:`nurbsfit.pipeline.patches.reconstruct_patches` consumes:
+a patch label per triangle (split with :func:`nurbsfit.fit.multipatch.split_by_labels`) and
+the four corners of every patch (vertex ids of the input mesh, counter-clockwise seen from
+the normal side, i.e. from outside for a closed mesh), plus the adjacency / ``M_conn`` as
+:func:`nurbsfit.fit.find_layout` defines it and the quality of each patch's shape-preserving
+map (paper 1 §2.2).
+
+Closed genus 0: six patches in a cube layout
+--------------------------------------------
+(:mod:`nurbsfit.segment._cube`.)  A harmonic function ``f`` between two poles (the ends of
+the first principal axis) and its harmonic conjugate ``θ`` map the surface onto a cylinder;
+two caps ``{f < a}``, ``{f > b}`` and four quarters of the band between them by ``θ`` are
+the six faces of a cube.  Why this method rather than normal-based polycube labelling with
+graph cuts: the *topology is guaranteed by construction* — with positive edge weights the
+discrete maximum principle leaves ``f`` without interior extrema, so on a sphere it has no
+saddle either (Morse: #min − #saddle + #max = 2) and every level set is a single loop;
+``θ`` level lines run from cap to cap without crossing.  Normal labelling needs a topology
+repair whose success depends on the shape (a femur's shaft has no axis-aligned faces at
+its ends, a mushroom's cap overhangs its stem).  Everything is two sparse symmetric
+positive definite solves (``scipy.sparse.linalg.splu``) and a Dijkstra on the dual graph
+(``scipy.sparse.csgraph``): no new dependency; libigl/gpytoolbox offer the same Laplacian
+but would add a compiled wheel for ~20 lines of numpy.  The cap size makes the caps
+square-like (area ≈ 1.5 (perimeter/4)², one sixth of a sphere), so long thin shapes get
+small end caps and four long sides, with the aspect ratio reported.  The face labels are
+cleaned (spikes, stray components) and the result is checked (six disks, four junctions
+each, eight corners shared by three patches); several placements of the quarter cuts are
+tried and the one with the smallest worst aspect ratio kept.
+
+Quality figures per patch
+-------------------------
+* ``aspect_ratio``: ``max(r, 1/r)``, ``r`` = (side 0 + side 2) / (side 1 + side 3), the side
+  lengths measured along the boundary between consecutive corners (1 for a square-like
+  patch; the square's map stretches a patch by about this much in one direction).
+* ``angle_distortion``: the area-weighted mean over the triangles of the mean absolute
+  change of their corner angles (degrees) in the shape-preserving map onto the unit
+  square with these corners (:mod:`nurbsfit.param.quality`); ``angle_distortion_max`` the
+  worst triangle.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import InputError, MeshTopologyError
+
+__all__ = ["Segmentation", "segment", "check_segmentable", "patch_meshes", "patch_corners_local"]
+
+#: side k of a patch runs from corner k to corner k+1 (as in nurbsfit.fit.find_layout)
+SIDE_NAMES = ("v0", "u1", "v1", "u0")
+
+
+@dataclass(frozen=True, eq=False)
+class Segmentation:
+    """Disk patches with four corners each, as :func:`segment` finds them.
+
+    Attributes
+    ----------
+    labels : (m,) int64, read-only
+        Patch of every triangle (0 .. n_patches - 1).
+    corners : (n_patches, 4) int64, read-only
+        Vertex ids (of the segmented mesh) of each patch's corners, counter-clockwise seen
+        from the normal side (outside): corner k maps to (0,0), (1,0), (1,1), (0,1).
+    side_neighbours : (n_patches, 4) int64, read-only
+        The patch across side k (from corner k to corner k+1), -1 for a free boundary.
+    m_conn : (n_patches, n_patches) int64, read-only
+        Paper 1 §4: entry ij = 1 + the side index of patch i shared with patch j (the first
+        one when they share several), 0 when not adjacent.
+    aspect_ratio, angle_distortion, angle_distortion_max : (n_patches,) float64
+        See the module docstring.
+    n_vertices, n_faces : (n_patches,) int64
+    method : str
+    notes : list of str
+    info : dict
+        Method details (poles, cap sizes, seconds, ...).
+    """
+
+    labels: np.ndarray
+    corners: np.ndarray
+    side_neighbours: np.ndarray
+    m_conn: np.ndarray
+    aspect_ratio: np.ndarray
+    angle_distortion: np.ndarray
+    angle_distortion_max: np.ndarray
+    n_vertices: np.ndarray
+    n_faces: np.ndarray
+    method: str
+    notes: list = field(default_factory=list)
+    info: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        for name, dt in (("labels", np.int64), ("corners", np.int64), ("side_neighbours", np.int64),
+                         ("m_conn", np.int64), ("aspect_ratio", np.float64), ("angle_distortion", np.float64),
+                         ("angle_distortion_max", np.float64), ("n_vertices", np.int64), ("n_faces", np.int64)):
+            a = np.array(getattr(self, name), dtype=dt)
+            a.setflags(write=False)
+            object.__setattr__(self, name, a)
+
+    @property
+    def n_patches(self) -> int:
+        return int(len(self.corners))
+
+    @property
+    def adjacency(self) -> list:
+        """Sorted ``[i, j]`` pairs (i < j) of patches that share at least one side."""
+        n = self.n_patches
+        return [[i, j] for i in range(n) for j in range(i + 1, n) if self.m_conn[i, j] or self.m_conn[j, i]]
+
+    def as_dict(self) -> dict:
+        """JSON-ready dictionary (labels and corners as lists of ints)."""
+        return {
+            "method": self.method,
+            "n_patches": self.n_patches,
+            "labels": self.labels.tolist(),
+            "corners": self.corners.tolist(),
+            "side_names": list(SIDE_NAMES),
+            "side_neighbours": self.side_neighbours.tolist(),
+            "adjacency": self.adjacency,
+            "m_conn": self.m_conn.tolist(),
+            "patches": [
+                {"patch": k, "vertices": int(self.n_vertices[k]), "faces": int(self.n_faces[k]),
+                 "corners": self.corners[k].tolist(), "neighbours": self.side_neighbours[k].tolist(),
+                 "aspect_ratio": float(self.aspect_ratio[k]),
+                 "angle_distortion_deg": {"mean": float(self.angle_distortion[k]),
+                                          "max": float(self.angle_distortion_max[k])}}
+                for k in range(self.n_patches)],
+            "worst": {"aspect_ratio": float(self.aspect_ratio.max()),
+                      "angle_distortion_deg": float(self.angle_distortion.max()),
+                      "min_vertices": int(self.n_vertices.min())},
+            "notes": list(self.notes),
+            "info": _jsonable(self.info),
+        }
+
+
+def _jsonable(v):
+    if isinstance(v, dict):
+        return {str(k): _jsonable(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_jsonable(x) for x in v]
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    if isinstance(v, np.integer):
+        return int(v)
+    if isinstance(v, np.floating):
+        return float(v)
+    return v
+
+
+def _fmt(p) -> str:
+    return "(" + ", ".join(f"{float(c):.6g}" for c in p) + ")"
+
+
+def check_segmentable(mesh):
+    """Refuse meshes that cannot be segmented; return the topology report.
+
+    Raises
+    ------
+    MeshTopologyError
+        Non-manifold edges or vertices (which vertices, where), several components (how
+        many, their sizes), a non-orientable surface, an empty mesh.
+    """
+    from ..mesh import topology
+
+    if mesh.n_faces == 0:
+        raise MeshTopologyError(f"{mesh.name}: the mesh has no triangles; give a triangle mesh")
+    rep = topology(mesh)
+    if len(rep.nonmanifold_edges):
+        e = rep.nonmanifold_edges[:5]
+        raise MeshTopologyError(
+            f"{mesh.name}: {len(rep.nonmanifold_edges)} non-manifold edge(s) (shared by three or more "
+            f"triangles), e.g. between vertices {', '.join(f'{a}-{b}' for a, b in e.tolist())} at "
+            f"{_fmt(rep.nonmanifold_edge_positions[0])}; a segmentation needs a manifold surface: repair "
+            "the mesh (remove duplicate or dangling triangles)")
+    if len(rep.nonmanifold_vertices):
+        v = rep.nonmanifold_vertices[:5]
+        raise MeshTopologyError(
+            f"{mesh.name}: {len(rep.nonmanifold_vertices)} non-manifold vertex/vertices (where separate fans "
+            f"of triangles touch), e.g. vertex {', '.join(str(int(a)) for a in v)} at "
+            f"{_fmt(rep.nonmanifold_vertex_positions[0])}; split these vertices or remove the touching parts")
+    if rep.n_components != 1:
+        sizes = sorted((int(c.faces) for c in rep.components), reverse=True)
+        shown = ", ".join(str(s) for s in sizes[:8]) + (", ..." if len(sizes) > 8 else "")
+        raise MeshTopologyError(
+            f"{mesh.name}: the mesh has {rep.n_components} separate components (triangles: {shown}); "
+            "segment one surface at a time: split it (nurbsfit.mesh.split_components) or delete the "
+            "small pieces")
+    return rep
+
+
+def patch_meshes(mesh, seg: Segmentation):
+    """The patches as separate meshes (``split_by_labels``) and their corners as local vertex ids."""
+    from ..fit.multipatch import split_by_labels
+
+    meshes = split_by_labels(mesh, seg.labels)
+    return meshes, patch_corners_local(mesh, seg)
+
+
+def patch_corners_local(mesh, seg: Segmentation) -> list:
+    """Corners of every patch as vertex ids of the patch mesh that ``split_by_labels`` makes."""
+    out = []
+    f = np.asarray(mesh.faces)
+    for k in range(seg.n_patches):
+        used = np.unique(f[seg.labels == k].reshape(-1))
+        out.append([int(np.searchsorted(used, c)) for c in seg.corners[k]])
+    return out
+
+
+def _measure(mesh, graph, labels, corners, method, notes, info) -> Segmentation:
+    """Side neighbours, M_conn, aspect ratios and the maps' angle distortion."""
+    from ..mesh import TriMesh
+    from ..param import parametrize
+    from ._cube import aspect_ratio, side_lengths
+    from ._meshgraph import patch_boundary
+
+    x = np.asarray(mesh.vertices)
+    f = np.asarray(mesh.faces)
+    n = len(corners)
+    sn = np.full((n, 4), -1, np.int64)
+    ar = np.zeros(n)
+    ad = np.zeros(n)
+    adm = np.zeros(n)
+    nv = np.zeros(n, np.int64)
+    nf = np.zeros(n, np.int64)
+    for k in range(n):
+        loop, nl = patch_boundary(graph, labels, k)[0]
+        pos = {int(v): i for i, v in enumerate(loop)}
+        for s in range(4):
+            i0 = pos[int(corners[k][s])]
+            i1 = pos[int(corners[k][(s + 1) % 4])]
+            cnt = (i1 - i0) % len(loop) or len(loop)
+            vals = nl[(i0 + np.arange(cnt)) % len(loop)]
+            u, c = np.unique(vals, return_counts=True)
+            sn[k, s] = int(u[np.argmax(c)])
+        ar[k] = aspect_ratio(side_lengths(x, graph, labels, k, corners[k]))
+        fk = f[labels == k]
+        used, inv = np.unique(fk.reshape(-1), return_inverse=True)
+        sub = TriMesh(x[used], inv.reshape(-1, 3), name=f"{mesh.name}[patch {k}]")
+        loc = [int(np.searchsorted(used, c)) for c in corners[k]]
+        par = parametrize(sub, corners=np.array(loc))
+        ad[k] = par.quality.angle_distortion_mean
+        adm[k] = par.quality.angle_distortion_max
+        nv[k] = len(used)
+        nf[k] = len(fk)
+    m_conn = np.zeros((n, n), np.int64)
+    for k in range(n):
+        for s in range(4):
+            j = sn[k, s]
+            if j >= 0 and m_conn[k, j] == 0:
+                m_conn[k, j] = s + 1
+    return Segmentation(labels=labels, corners=np.asarray(corners, np.int64), side_neighbours=sn, m_conn=m_conn,
+                        aspect_ratio=ar, angle_distortion=ad, angle_distortion_max=adm, n_vertices=nv,
+                        n_faces=nf, method=method, notes=notes, info=info)
+
+
+def segment(mesh, *, patches: int | None = None, seed: int = 0) -> Segmentation:
+    """Cut a mesh into disk patches with four corners each (see the module docstring).
+
+    Parameters
+    ----------
+    mesh : TriMesh (or a path, read with :func:`nurbsfit.mesh.read_mesh`)
+        One manifold component, closed or with boundary loops.  Its faces are oriented
+        consistently (outward for a closed mesh) first; the labels refer to its faces in
+        their order.
+    patches : int, optional, keyword-only
+        Number of patches asked for (default: as few as the topology and the map's
+        distortion allow; six for a closed genus-0 surface).
+    seed : int, keyword-only
+        Seed of every random choice (the methods are deterministic; recorded).
+
+    Returns
+    -------
+    Segmentation
+
+    Raises
+    ------
+    MeshTopologyError
+        Non-manifold, several components, a topology not handled, or no valid layout found.
+    InputError
+        ``patches`` not supported for this surface.
+    """
+    from ..mesh import TriMesh, orient_faces, read_mesh
+    from ._meshgraph import edge_graph
+
+    t0 = time.perf_counter()
+    if not isinstance(mesh, TriMesh):
+        if isinstance(mesh, (str, bytes)) or hasattr(mesh, "__fspath__"):
+            mesh = read_mesh(mesh)
+        else:
+            raise InputError(f"segment expects a nurbsfit.mesh.TriMesh or a mesh file path, got "
+                             f"{type(mesh).__name__}", parameter="mesh")
+    if patches is not None and (not isinstance(patches, (int, np.integer)) or patches < 1):
+        raise InputError(f"patches must be a positive integer, got {patches!r}", parameter="patches")
+    rep = check_segmentable(mesh)
+    mesh = orient_faces(mesh, outward=True)
+    graph = edge_graph(mesh)
+    n_b = len(rep.boundary_loops)
+    genus = rep.genus
+    notes = []
+    if n_b == 0 and genus == 0:
+        if patches is not None and patches != 6:
+            raise InputError(f"{mesh.name}: a closed genus-0 surface is cut into 6 patches (a cube layout); "
+                             f"{patches} patches are not supported: leave patches unset or give 6",
+                             parameter="patches")
+        from ._cube import cube_segmentation
+
+        labels, corners, info = cube_segmentation(mesh, graph, seed=seed)
+        method = "cube (harmonic cylinder map, 6 patches)"
+    else:
+        raise MeshTopologyError(
+            f"{mesh.name}: segmentation of a surface with genus {genus} and {n_b} boundary loop(s) is not "
+            "supported yet; closed genus-0 surfaces are")
+    info = dict(info)
+    info["genus"] = genus
+    info["boundary_loops"] = n_b
+    info["seed"] = int(seed)
+    seg = _measure(mesh, graph, labels, corners, method, notes, info)
+    seg.info["seconds"] = round(time.perf_counter() - t0, 3)
+    return seg
+
+
+# ``nurbsfit.segment`` is both this package and the function: once the package is imported the
+# import system sets the attribute ``nurbsfit.segment`` to the package, so the package is made
+# callable (``nurbsfit.segment(mesh)`` == ``nurbsfit.segment.segment(mesh)``) whichever it is.
+import sys as _sys
+import types as _types
+
+
+class _CallablePackage(_types.ModuleType):
+    def __call__(self, *args, **kwargs):
+        return segment(*args, **kwargs)
+
+
+_sys.modules[__name__].__class__ = _CallablePackage

@@ -22,7 +22,7 @@ import warnings
 __all__ = ["main", "add_common_options", "COMMANDS"]
 
 #: Sub-command modules (``nurbsfit.commands.<name>``) in display order.
-COMMANDS = ["demo", "inspect", "parametrize", "surface", "patches", "solid", "convert"]
+COMMANDS = ["demo", "inspect", "parametrize", "surface", "patches", "segment", "solid", "convert"]
 
 
 def add_common_options(parser: argparse.ArgumentParser, *, output: bool = True, seed: bool = True) -> None:

@@ -13,7 +13,8 @@ skipped picture, so that a bare install runs every command.  See
 * :func:`deviation_png` -- a mesh coloured by the point-to-surface distance (poly-NURBS);
 * :func:`convergence_png` -- the hybrid optimisation's history (paper 1 §3.2, Eq. 45);
 * :func:`quality_png` -- histograms of the solid quality metrics (paper 2 §4.1);
-* :func:`parametrization_png` -- a 3-D mesh beside its uv mesh (paper 1 §2.2).
+* :func:`parametrization_png` -- a 3-D mesh beside its uv mesh (paper 1 §2.2);
+* :func:`segments_png` -- a mesh coloured by patch from three views, corners marked (``nurbsfit segment``).
 """
 
 from __future__ import annotations
@@ -24,7 +25,8 @@ import numpy as np
 
 from .errors import MissingDependencyError
 
-__all__ = ["deviation_png", "surface_deviation_png", "convergence_png", "quality_png", "parametrization_png", "pyplot"]
+__all__ = ["deviation_png", "surface_deviation_png", "convergence_png", "quality_png", "parametrization_png", "segments_png",
+           "pyplot"]
 
 
 def pyplot(what: str = "the PNG pictures"):
@@ -369,3 +371,71 @@ def parametrization_png(param, path, *, title: str | None = None, max_edges: int
     fig.suptitle(title or f"{param.mesh.name}: parametrization onto the unit square")
     fig.tight_layout()
     return _save(fig, path, dpi=dpi)
+
+
+def segments_png(vertices, faces, labels, corners, path, *, title: str = "", max_faces: int = 60_000) -> Path:
+    """A mesh coloured by patch, seen from three directions, with the patch corners marked.
+
+    The views look along the mesh's third principal axis from both sides and along its
+    second; triangles are drawn back to front (painter's order) with Lambert shading, so
+    hidden patches stay hidden; corners are black dots where they face the viewer.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float array
+    faces : (m, 3) int array, oriented (counter-clockwise seen from outside)
+    labels : (m,) int array, the patch of every triangle
+    corners : (k, 4) int array, corner vertex ids per patch
+    path : str or os.PathLike, the PNG to write
+    title : str
+
+    Returns
+    -------
+    pathlib.Path
+    """
+    plt = pyplot("segments.png")
+    from matplotlib.collections import PolyCollection
+
+    x = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    lab = np.asarray(labels, dtype=np.int64)
+    if len(f) > max_faces:
+        keep = np.linspace(0, len(f) - 1, max_faces).astype(np.int64)
+        f, lab = f[keep], lab[keep]
+    c = x - x.mean(axis=0)
+    _, _, vt = np.linalg.svd(c[:: max(1, len(c) // 20000)], full_matrices=False)
+    n_lab = int(lab.max()) + 1 if lab.size else 1
+    cmap = plt.get_cmap("tab10" if n_lab <= 10 else "tab20")
+    base = np.array([cmap(k % cmap.N)[:3] for k in range(n_lab)])
+    tri = c[f]
+    nrm = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-300)
+    views = [("front", vt[0], vt[1], vt[2]), ("back", -vt[0], vt[1], -vt[2]), ("side", vt[2], vt[0], vt[1])]
+    fig, axes = plt.subplots(1, 3, figsize=(13.0, 4.8), dpi=100)
+    cid = np.unique(np.asarray(corners, dtype=np.int64).ravel()) if np.size(corners) else np.zeros(0, np.int64)
+    for ax, (name, ex, ey, ez) in zip(axes, views):
+        depth = tri @ ez
+        xy = np.stack([tri @ ex, tri @ ey], axis=-1)
+        order = np.argsort(depth.mean(axis=1))
+        shade = 0.35 + 0.65 * np.abs(nrm @ ez)
+        col = base[lab] * shade[:, None]
+        ax.add_collection(PolyCollection(xy[order], facecolors=col[order], edgecolors="none"))
+        if len(cid):
+            # a corner faces the viewer when it is (nearly) the frontmost point around it
+            zc = c[cid] @ ez
+            pc = np.stack([c[cid] @ ex, c[cid] @ ey], axis=1)
+            front = np.ones(len(cid), bool)
+            allxy = np.stack([c @ ex, c @ ey], axis=1)
+            allz = c @ ez
+            rad = 0.02 * float(np.ptp(allxy, axis=0).max() or 1.0)
+            for i, (p, z) in enumerate(zip(pc, zc)):
+                near = np.linalg.norm(allxy - p, axis=1) < rad
+                front[i] = z >= allz[near].max() - 2 * rad
+            ax.scatter(pc[front, 0], pc[front, 1], s=18, c="k", zorder=3)
+        ax.autoscale_view()
+        ax.set_aspect("equal")
+        ax.set_axis_off()
+        ax.set_title(name, fontsize=9)
+    fig.suptitle(title or f"{n_lab} patches", fontsize=10)
+    fig.tight_layout()
+    return _save(fig, path)

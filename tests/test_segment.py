@@ -134,3 +134,98 @@ def test_public_names():
     m = _ico(1)
     assert np.array_equal(nurbsfit.segment(m).labels, pkg.segment(m).labels)
     assert nurbsfit.Segmentation is Segmentation
+
+
+def _check_patches(mesh, seg: Segmentation):
+    """Every patch a disk with its four corners on its boundary, counter-clockwise; labels cover all faces."""
+    from nurbsfit.mesh import orient_faces
+
+    mesh = orient_faces(mesh, outward=True)
+    assert seg.labels.shape == (mesh.n_faces,)
+    assert set(np.unique(seg.labels).tolist()) == set(range(seg.n_patches))
+    meshes, loc = patch_meshes(mesh, seg)
+    for k, pm in enumerate(meshes):
+        rep = topology(pm)
+        assert rep.is_disk, (k, rep.euler, len(rep.boundary_loops))
+        loop = rep.boundary_loops[0]
+        pos = [int(np.flatnonzero(loop == c)[0]) for c in loc[k]]
+        r = pos.index(min(pos))
+        assert pos[r:] + pos[:r] == sorted(pos), (k, pos)
+    return meshes, loc
+
+
+def _cap_disk(n_theta=48, n_h=30, depth=1.0):
+    """A deep open cup (a disk whose one-patch map squeezes the bottom): a capped cylinder without its top."""
+    import trimesh
+
+    t = trimesh.creation.capsule(height=4.0 * depth, radius=1.0, count=[n_theta, n_h])
+    x = np.asarray(t.vertices)
+    f = np.asarray(t.faces)
+    keep = ~(x[f][:, :, 2].min(axis=1) > 2.0 * depth + 0.3)   # remove the top hemisphere: a deep cup
+    used, inv = np.unique(f[keep].reshape(-1), return_inverse=True)
+    return TriMesh(x[used], inv.reshape(-1, 3), name="cup")
+
+
+def _flat_disk():
+    import trimesh
+
+    t = trimesh.creation.icosphere(subdivisions=3)
+    x = np.asarray(t.vertices)
+    f = np.asarray(t.faces)
+    keep = x[f][:, :, 2].min(axis=1) > 0.3     # a spherical cap: a well-shaped disk
+    used, inv = np.unique(f[keep].reshape(-1), return_inverse=True)
+    return TriMesh(x[used], inv.reshape(-1, 3), name="cap")
+
+
+def test_well_shaped_disk_stays_one_patch():
+    m = _flat_disk()
+    seg = segment(m)
+    assert seg.n_patches == 1 and np.all(seg.labels == 0)
+    one = seg.info["one_patch_map"]
+    assert one["decision"] == "one patch" and one["angle_distortion_mean_deg"] < 20
+    _check_patches(m, seg)
+    assert np.all(seg.side_neighbours == -1)
+
+
+def test_deep_cup_is_split_into_five():
+    m = _cap_disk()
+    seg = segment(m)
+    assert seg.info["one_patch_map"]["decision"] == "split"
+    assert seg.n_patches == 5
+    _check_patches(m, seg)
+    # four patches around the boundary (one free side each) and a cap with four neighbours
+    free = (seg.side_neighbours == -1).sum(axis=1)
+    assert sorted(free.tolist()) == [0, 1, 1, 1, 1]
+    cap = int(np.flatnonzero(free == 0)[0])
+    assert sorted(seg.side_neighbours[cap].tolist()) == sorted(set(range(5)) - {cap})
+    # asked for one patch: one patch
+    assert segment(m, patches=1).n_patches == 1
+    with pytest.raises(Exception, match="patches"):
+        segment(m, patches=3)
+
+
+def test_annulus_four_patches():
+    th = np.linspace(0, 2 * np.pi, 48, endpoint=False)
+    z = np.linspace(0, 1.5, 12)
+    x = np.array([[np.cos(a), np.sin(a), h] for h in z for a in th])
+    f = []
+    for i in range(len(z) - 1):
+        for j in range(48):
+            a, b = i * 48 + j, i * 48 + (j + 1) % 48
+            f += [[a, b, b + 48], [a, b + 48, a + 48]]
+    m = TriMesh(x, np.array(f), name="tube")
+    seg = segment(m)
+    assert seg.n_patches == 4
+    _check_patches(m, seg)
+    assert np.all((seg.side_neighbours == -1).sum(axis=1) == 2)
+
+
+def test_femur_sack_is_split():
+    from nurbsfit.mesh import read_mesh
+
+    m = read_mesh(data_path("open/femur_sack.stl"))
+    seg = segment(m)
+    one = seg.info["one_patch_map"]
+    assert one["decision"] == "split" and one["area_distortion_mean"] > 10
+    assert seg.n_patches >= 5 and seg.n_vertices.min() >= 50
+    _check_patches(m, seg)

@@ -256,6 +256,56 @@ def _measure(mesh, graph, labels, corners, method, notes, info) -> Segmentation:
                         n_faces=nf, method=method, notes=notes, info=info)
 
 
+#: a disk is split when its one-patch map is this distorted (mean angle distortion, degrees) ...
+SPLIT_ANGLE_DISTORTION = 20.0
+#: ... or when the mean area distortion exceeds this (max(r, 1/r) of the triangle area shares)
+SPLIT_AREA_DISTORTION = 10.0
+
+
+def _allowed(mesh, patches, allowed, what):
+    if patches is not None and int(patches) not in allowed:
+        raise InputError(f"{mesh.name}: {what}; {patches} patches are not supported: leave patches unset or give "
+                         f"{' or '.join(str(a) for a in allowed)}", parameter="patches")
+
+
+def _oriented_loops(mesh):
+    from ..mesh import boundary_loops
+
+    return boundary_loops(mesh)
+
+
+def _disk(mesh, graph, rep, patches, notes):
+    """One patch, or five when the one-patch map is too distorted (or ``patches == 5``)."""
+    from ..param import parametrize
+    from ._cube import cylinder_segmentation, disk_poles
+
+    par = parametrize(mesh)
+    q = par.quality
+    too = q.angle_distortion_mean > SPLIT_ANGLE_DISTORTION or q.area_distortion_mean > SPLIT_AREA_DISTORTION
+    one = {"angle_distortion_mean_deg": float(q.angle_distortion_mean),
+           "angle_distortion_max_deg": float(q.angle_distortion_max),
+           "area_distortion_mean": float(q.area_distortion_mean), "area_distortion_max": float(q.area_distortion_max),
+           "split_if": f"angle distortion mean > {SPLIT_ANGLE_DISTORTION:g} deg or area distortion mean > "
+                       f"{SPLIT_AREA_DISTORTION:g}"}
+    split = too if patches is None else patches == 5
+    one["decision"] = ("split" if split else "one patch") + (" (asked)" if patches is not None else "")
+    notes.append(f"one-patch map: angle distortion mean {q.angle_distortion_mean:.3g} deg, area distortion mean "
+                 f"{q.area_distortion_mean:.3g} -> {one['decision']}")
+    if not split:
+        if par.n_split:
+            # parametrize split collapsing boundary triangles: its corners are still input vertex ids
+            pass
+        labels = np.zeros(mesh.n_faces, np.int64)
+        return labels, np.asarray(par.corners, np.int64)[None, :], {"one_patch_map": one}, \
+            "disk (one patch, shape-preserving map)"
+    loop = _oriented_loops(mesh)[0]
+    N = disk_poles(mesh, graph, loop)
+    labels, corners, info = cylinder_segmentation(mesh, graph, loop, [N], caps=(False, True),
+                                                  what="five patches (four around the boundary and a cap)")
+    info["one_patch_map"] = one
+    return labels, corners, info, "disk split (harmonic cylinder map from the boundary to a cap, 5 patches)"
+
+
 def segment(mesh, *, patches: int | None = None, seed: int = 0) -> Segmentation:
     """Cut a mesh into disk patches with four corners each (see the module docstring).
 
@@ -301,18 +351,37 @@ def segment(mesh, *, patches: int | None = None, seed: int = 0) -> Segmentation:
     genus = rep.genus
     notes = []
     if n_b == 0 and genus == 0:
-        if patches is not None and patches != 6:
-            raise InputError(f"{mesh.name}: a closed genus-0 surface is cut into 6 patches (a cube layout); "
-                             f"{patches} patches are not supported: leave patches unset or give 6",
-                             parameter="patches")
+        _allowed(mesh, patches, (6,), "a closed genus-0 surface is cut into 6 patches (a cube layout)")
         from ._cube import cube_segmentation
 
         labels, corners, info = cube_segmentation(mesh, graph, seed=seed)
         method = "cube (harmonic cylinder map, 6 patches)"
+    elif n_b == 1 and genus == 0:
+        _allowed(mesh, patches, (1, 5), "a disk stays one patch or is cut into 5 (four around its boundary "
+                 "and a cap)")
+        labels, corners, info, method = _disk(mesh, graph, rep, patches, notes)
+    elif n_b == 2 and genus == 0:
+        _allowed(mesh, patches, (4,), "an annulus is cut into 4 patches")
+        from ._cube import cylinder_segmentation
+
+        loops = _oriented_loops(mesh)
+        labels, corners, info = cylinder_segmentation(mesh, graph, loops[0], loops[1], caps=(False, False),
+                                                      what="four patches around the annulus")
+        method = "annulus (harmonic cylinder map between the two boundary loops, 4 patches)"
+    elif genus == 1 and n_b <= 1:
+        from ._torus import torus_segmentation
+
+        _allowed(mesh, patches, (4,) if n_b == 0 else (7,),
+                 "a closed genus-1 surface is cut into 4 patches (2 x 2)" if n_b == 0 else
+                 "a genus-1 surface with one hole is cut into 7 patches (2 x 2, the one with the hole in 4)")
+        labels, corners, info = torus_segmentation(mesh, graph, hole=_oriented_loops(mesh)[0] if n_b else None)
+        method = ("torus (harmonic 1-forms, 2 x 2 patches)" if n_b == 0 else
+                  "torus with a hole (harmonic 1-forms, 2 x 2 patches, the one with the hole cut in 4)")
     else:
         raise MeshTopologyError(
             f"{mesh.name}: segmentation of a surface with genus {genus} and {n_b} boundary loop(s) is not "
-            "supported yet; closed genus-0 surfaces are")
+            "supported; supported are closed or one-hole surfaces of genus 0 or 1 and annuli: cut the mesh "
+            "into such pieces first, or give the patches yourself (nurbsfit patches --labels)")
     info = dict(info)
     info["genus"] = genus
     info["boundary_loops"] = n_b

@@ -40,25 +40,31 @@ def _solve_spd(A, b):
     return lu.solve(b)
 
 
-def harmonic_cylinder(x, graph: EdgeGraph, S: int, N: int):
-    """``f`` (n,) and unwrapped per-face ``θ`` (m, 3 corners) of the map onto a cylinder (steps 2-3)."""
-    from scipy.sparse import coo_array
+def harmonic_cylinder(x, graph: EdgeGraph, S, N):
+    """``f`` (n,) and unwrapped per-face ``θ`` (m, 3 corners) of the map onto a cylinder (steps 2-3).
+
+    ``S`` and ``N`` are vertex id arrays: one vertex (a point pole, left out of ``θ``'s
+    unknowns) or a whole boundary loop (Dirichlet for ``f``, natural boundary for ``θ``).
+    """
+    from scipy.sparse import coo_array, diags_array
     from scipy.sparse.csgraph import dijkstra
 
+    S = np.atleast_1d(np.asarray(S, np.int64))
+    N = np.atleast_1d(np.asarray(N, np.int64))
     n = len(x)
     f = graph.faces
     m = len(f)
     W = cotan_weights(x, f)
     L = laplacian(W)
     # ---- f: Dirichlet at the poles
-    free = np.ones(n, bool)
-    free[[S, N]] = False
-    idx = np.flatnonzero(free)
-    Lff = L[idx][:, idx]
-    rhs = -(L[idx][:, [N]].toarray().ravel())
+    fixed = np.zeros(n, bool)
+    fixed[S] = True
+    fixed[N] = True
+    idx = np.flatnonzero(~fixed)
     fv = np.zeros(n)
     fv[N] = 1.0
-    fv[idx] = _solve_spd(Lff, rhs)
+    rhs = -(L[idx][:, N] @ np.ones(len(N)))
+    fv[idx] = _solve_spd(L[idx][:, idx], np.asarray(rhs).ravel())
     # ---- dual path from a face at S to a face at N
     cen = x[f].mean(axis=1)
     t = graph.he_twin
@@ -66,12 +72,22 @@ def harmonic_cylinder(x, graph: EdgeGraph, S: int, N: int):
     fa, fb = graph.he_face[he], graph.he_face[t[he]]
     wd = np.linalg.norm(cen[fa] - cen[fb], axis=1) + 1e-300
     D = coo_array((wd, (fa, fb)), shape=(m, m)).tocsr()
-    fS = int(np.flatnonzero((f == S).any(axis=1))[0])
-    fN = set(np.flatnonzero((f == N).any(axis=1)).tolist())
-    dist, pred = dijkstra(D, directed=True, indices=fS, return_predecessors=True)
-    end = min(fN, key=lambda k: dist[k])
+
+    def pole_faces(P):
+        inP = np.zeros(n, bool)
+        inP[P] = True
+        if len(P) == 1:
+            return np.flatnonzero(inP[f].any(axis=1)), None
+        hb = np.flatnonzero((t < 0) & inP[graph.he_src] & inP[graph.he_dst])
+        return graph.he_face[hb], hb
+
+    fS, hS = pole_faces(S)
+    fN, hN = pole_faces(N)
+    dist, pred = dijkstra(D, directed=True, indices=int(fS[0]), return_predecessors=True)
+    kN = int(np.argmin(dist[fN]))
+    end = int(fN[kN])
     path = [end]
-    while path[-1] != fS:
+    while path[-1] != int(fS[0]):
         path.append(int(pred[path[-1]]))
     path = path[::-1]
     c = np.zeros(3 * m)
@@ -80,21 +96,27 @@ def harmonic_cylinder(x, graph: EdgeGraph, S: int, N: int):
         h = hs[(t[hs] >= 0) & (graph.he_face[np.maximum(t[hs], 0)] == F2)][0]
         c[h] = 1.0
         c[t[h]] = -1.0
-    # ---- θ: unknowns all but the poles and one pinned vertex
+    if hS is not None:      # the path enters from the hole S through a boundary edge
+        c[hS[0]] -= 1.0
+    if hN is not None:      # ... and leaves into the hole N
+        c[hN[kN]] += 1.0
+    # ---- θ: unknowns all but point poles and one pinned vertex
+    free = np.ones(n, bool)
+    for P in (S, N):
+        if len(P) == 1:
+            free[P] = False
+    tidx = np.flatnonzero(free)
     src, dst = graph.he_src, graph.he_dst
     ok = free[src] & free[dst]
     w_he = np.asarray(W[src[ok], dst[ok]]).ravel()
     rhs_t = np.bincount(src[ok], weights=w_he * c[ok], minlength=n)
-    Wp = W[idx][:, idx]
-    from scipy.sparse import diags_array
-
+    Wp = W[tidx][:, tidx]
     Lp = (diags_array(np.asarray(Wp.sum(axis=1)).ravel()) - Wp).tocsr()
-    pin = 0
-    keep = np.arange(len(idx)) != pin
+    keep = np.arange(len(tidx)) != 0
     th = np.zeros(n)
-    th_idx = np.zeros(len(idx))
-    th_idx[keep] = _solve_spd(Lp[keep][:, keep], rhs_t[idx][keep])
-    th[idx] = th_idx
+    th_idx = np.zeros(len(tidx))
+    th_idx[keep] = _solve_spd(Lp[keep][:, keep], rhs_t[tidx][keep])
+    th[tidx] = th_idx
     # ---- unwrapped θ at the three corners of every face
     c3 = c.reshape(-1, 3)
     T = np.zeros((m, 3))
@@ -150,7 +172,7 @@ def cube_segmentation(mesh, graph: EdgeGraph, *, seed: int = 0, offsets: int = 4
     """Labels (m,) and corners (6, 4) of a cube layout of a closed genus-0 mesh (module docstring).
 
     Several placements of the first quarter cut (``offsets``, a quarter period apart / offsets)
-    are tried; the one whose worst side-length aspect ratio is smallest is kept.
+    and two cap shapes are tried; the one whose worst side-length aspect ratio is smallest is kept.
 
     Raises
     ------
@@ -158,64 +180,110 @@ def cube_segmentation(mesh, graph: EdgeGraph, *, seed: int = 0, offsets: int = 4
         No placement gives a valid cube layout (the message says what failed).
     """
     x = np.asarray(mesh.vertices, np.float64)
-    f = graph.faces
-    m = len(f)
     c0 = x.mean(axis=0)
     _, _, vt = np.linalg.svd(x - c0, full_matrices=False)
     p0 = (x - c0) @ vt[0]
     S, N = int(np.argmin(p0)), int(np.argmax(p0))
+    return cylinder_segmentation(mesh, graph, [S], [N], caps=(True, True), offsets=offsets, what="a cube layout")
+
+
+def disk_poles(mesh, graph: EdgeGraph, loop):
+    """The vertex farthest (along edges) from the boundary loop ``loop``."""
+    from scipy.sparse import coo_array
+    from scipy.sparse.csgraph import dijkstra
+
+    x = np.asarray(mesh.vertices)
+    e = graph.edges
+    w = np.linalg.norm(x[e[:, 0]] - x[e[:, 1]], axis=1) + 1e-300
+    n = len(x)
+    A = coo_array((np.concatenate([w, w]), (np.concatenate([e[:, 0], e[:, 1]]), np.concatenate([e[:, 1], e[:, 0]]))),
+                  shape=(n, n)).tocsr()
+    d = dijkstra(A, directed=False, indices=np.asarray(loop), min_only=True)
+    return int(np.argmax(d))
+
+
+def cylinder_segmentation(mesh, graph: EdgeGraph, S, N, *, caps=(True, True), offsets: int = 4,
+                          what: str = "patches", ratios=(1.5, 2.5)):
+    """Caps at the poles (where asked) and the band between them cut into four quarters.
+
+    ``S``, ``N``: a point pole (one vertex id) or a boundary loop each.  Labels: quarters
+    0..3, then the caps (S first).  Returns ``(labels, corners (k, 4), info)``.
+    """
+    x = np.asarray(mesh.vertices, np.float64)
+    f = graph.faces
+    m = len(f)
+    S = np.atleast_1d(np.asarray(S, np.int64))
+    N = np.atleast_1d(np.asarray(N, np.int64))
+    c0 = x.mean(axis=0)
+    _, _, vt = np.linalg.svd(x - c0, full_matrices=False)
     fv, T = harmonic_cylinder(x, graph, S, N)
     fc = fv[f].mean(axis=1)
     area = 0.5 * np.linalg.norm(np.cross(x[f[:, 1]] - x[f[:, 0]], x[f[:, 2]] - x[f[:, 0]]), axis=1)
     order = np.argsort(fc, kind="stable")
-    kS = _cap_size(graph, x, order, area)
-    kN = _cap_size(graph, x, order[::-1], area)
-    base = np.full(m, -1, np.int64)
-    base[order[:kS]] = 0
-    base[order[::-1][:kN]] = 5
-    base[(f == S).any(axis=1)] = 0
-    base[(f == N).any(axis=1)] = 5
     tc = T.mean(axis=1) % 1.0
-    # the quarter centred on the second principal direction: θ at the band vertex farthest along it
-    band_v = np.unique(f[base < 0])
-    p1 = (x[band_v] - c0) @ vt[1]
-    vb = band_v[int(np.argmax(p1))]
-    fvb = int(np.flatnonzero((f == vb).any(axis=1) & (base < 0))[0]) if np.any((f == vb).any(axis=1) & (base < 0)) \
-        else int(np.flatnonzero(base < 0)[0])
-    theta_ref = tc[fvb]
+    n_caps = int(caps[0]) + int(caps[1])
+    n_lab = 4 + n_caps
     best = None
     fails = []
-    for q in range(offsets):
-        th0 = theta_ref - 0.125 + 0.25 * q / offsets
-        lab = base.copy()
-        band = lab < 0
-        lab[band] = 1 + (np.floor(4.0 * ((tc[band] - th0) % 1.0)).astype(np.int64) % 4)
-        lab = clean_labels(graph, lab)
-        corners, nbrs, problems = layout_corners(graph, lab, 6)
-        if not problems:
-            for k in range(6):
-                if len(corners[k]) != 4 or len(set(nbrs[k])) != 4 or -1 in nbrs[k]:
-                    problems.append(f"patch {k} has {len(corners[k])} junctions with neighbours {nbrs[k]}")
-        if not problems:
-            allc = np.concatenate([np.asarray(c) for c in corners])
-            u, cnt = np.unique(allc, return_counts=True)
-            if len(u) != 8 or np.any(cnt != 3):
-                problems.append(f"{len(u)} corner points, patches per corner {sorted(cnt.tolist())}")
-        if problems:
-            fails.append("; ".join(problems))
+    tried = 0
+    for ratio in (ratios if n_caps else ratios[:1]):
+        base = np.full(m, -1, np.int64)
+        lab_S, lab_N = 4, 4 + int(caps[0])
+        kS = kN = 0
+        if caps[0]:
+            kS = _cap_size(graph, x, order, area, ratio=ratio)
+            base[order[:kS]] = lab_S
+            if len(S) == 1:
+                base[(f == S[0]).any(axis=1)] = lab_S
+        if caps[1]:
+            kN = _cap_size(graph, x, order[::-1], area, ratio=ratio)
+            base[order[::-1][:kN]] = lab_N
+            if len(N) == 1:
+                base[(f == N[0]).any(axis=1)] = lab_N
+        if not np.any(base < 0):
+            fails.append("the caps cover the whole surface")
             continue
-        ar = _worst_aspect(x, graph, lab, corners)
-        if best is None or ar < best[0]:
-            best = (ar, lab, corners)
+        # the quarter centred on the second principal direction: θ at the band face farthest along it
+        bf = np.flatnonzero(base < 0)
+        theta_ref = tc[bf[int(np.argmax((x[f[bf]].mean(axis=1) - c0) @ vt[1]))]]
+        for q in range(offsets):
+            tried += 1
+            th0 = theta_ref - 0.125 + 0.25 * q / offsets
+            lab = base.copy()
+            band = lab < 0
+            lab[band] = np.floor(4.0 * ((tc[band] - th0) % 1.0)).astype(np.int64) % 4
+            lab = clean_labels(graph, lab)
+            corners, problems = checked_corners(graph, lab, n_lab)
+            if problems:
+                fails.append("; ".join(problems))
+                continue
+            ar = _worst_aspect(x, graph, lab, corners)
+            if best is None or ar < best[0]:
+                best = (ar, lab, corners, ratio, kS, kN)
     if best is None:
         raise MeshTopologyError(
-            f"{mesh.name}: could not cut the closed surface into six patches in a cube layout ({fails[0]}); "
+            f"{mesh.name}: could not cut the surface into {what} ({fails[0] if fails else 'no placement'}); "
             "the mesh may have very thin parts or badly shaped triangles: remesh it (e.g. isotropic "
             "remeshing) or give the patches yourself (nurbsfit patches --labels)")
-    _, lab, corners = best
-    info = {"poles": [S, N], "cap_faces": [int(kS), int(kN)],
-            "placements_tried": offsets, "placements_valid": offsets - len(fails)}
+    _, lab, corners, ratio, kS, kN = best
+    info = {"poles": [S.tolist() if len(S) > 1 else int(S[0]), N.tolist() if len(N) > 1 else int(N[0])],
+            "cap_faces": [int(kS), int(kN)], "cap_ratio": ratio,
+            "placements_tried": tried, "placements_valid": tried - len(fails)}
     return lab, np.array(corners, np.int64), info
+
+
+def checked_corners(graph: EdgeGraph, labels, n_patches: int, *, cube: bool = False):
+    """Corners of every patch (run starts of its boundary), or the problems found.
+
+    Every patch must be a disk whose boundary has exactly four runs (maximal stretches with
+    one neighbour, or free), so that its four corners are the junctions.
+    """
+    corners, nbrs, problems = layout_corners(graph, labels, n_patches)
+    if not problems:
+        for k in range(n_patches):
+            if len(corners[k]) != 4:
+                problems.append(f"patch {k} has {len(corners[k])} junctions with neighbours {nbrs[k]}")
+    return corners, problems
 
 
 def side_lengths(x, graph, labels, k, corners_k):

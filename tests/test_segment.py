@@ -229,3 +229,42 @@ def test_femur_sack_is_split():
     assert one["decision"] == "split" and one["area_distortion_mean"] > 10
     assert seg.n_patches >= 5 and seg.n_vertices.min() >= 50
     _check_patches(m, seg)
+
+
+def _torus(R=1.0, r=0.4, nu=32, nv=16):
+    import trimesh
+
+    t = trimesh.creation.torus(R, r, major_sections=nu, minor_sections=nv)
+    return TriMesh(np.asarray(t.vertices), np.asarray(t.faces), name="torus")
+
+
+def test_closed_torus_two_by_two_and_fit():
+    """Genus 1: four patches, each with two neighbours sharing two seams each; find_layout and a C1 fit accept it."""
+    from nurbsfit.fit.multipatch import fit_patches
+
+    m = _torus()
+    seg = segment(m)
+    assert seg.n_patches == 4
+    _check_patches(m, seg)
+    for k in range(4):
+        sn = seg.side_neighbours[k].tolist()
+        assert sn[0] == sn[2] and sn[1] == sn[3] and len(set(sn)) == 2 and k not in sn
+    # every corner is shared by the four patches
+    u, cnt = np.unique(seg.corners, return_counts=True)
+    assert len(u) == 4 and np.all(cnt == 4)
+    meshes, loc = patch_meshes(m, seg)
+    res = fit_patches(meshes, degrees=(3, 3), knots=(2, 2), continuity="C1", corners=loc, samples=21)
+    assert len(res.layout.interfaces) == 8 and not res.layout.free_sides
+    assert max(s["max_gap"] for s in res.seams) <= 1e-9 * res.total_metrics["bbox_diagonal"]
+    assert res.total_metrics["rms_distance_rel"] < 0.02
+    # the long way round is cut in two, the short way in two: aspect about pi R / (pi r) / ... = R / r
+    assert seg.aspect_ratio.max() < 3.0
+
+
+def test_torus_oded():
+    from nurbsfit.mesh import read_mesh
+
+    m = read_mesh(data_path("genus1/torus_oded.stl"))
+    seg = segment(m)
+    assert seg.n_patches == 4 and seg.n_vertices.min() >= 50
+    _check_patches(m, seg)

@@ -253,6 +253,7 @@ def cylinder_segmentation(mesh, graph: EdgeGraph, S, N, *, caps=(True, True), of
             band = lab < 0
             lab[band] = np.floor(4.0 * ((tc[band] - th0) % 1.0)).astype(np.int64) % 4
             lab = clean_labels(graph, lab)
+            lab = fix_short_runs(graph, lab, n_lab)
             corners, problems = checked_corners(graph, lab, n_lab)
             if problems:
                 fails.append("; ".join(problems))
@@ -311,3 +312,55 @@ def aspect_ratio(sides) -> float:
 
 def _worst_aspect(x, graph, labels, corners):
     return max(aspect_ratio(side_lengths(x, graph, labels, k, corners[k])) for k in range(len(corners)))
+
+
+def fix_short_runs(graph: EdgeGraph, labels, n_patches: int, *, max_len: int = 3, passes: int = 20):
+    """Remove short seams where four patches nearly meet at one point.
+
+    A patch with more than four boundary runs whose shortest run is at most ``max_len``
+    edges (two diagonal patches touching along a few edges at a junction of four) gives the
+    faces along that run to the patch of the preceding run, so that the four patches meet at
+    one vertex.
+    """
+    lab = np.array(labels, np.int64)
+    n = graph.n_vertices
+    for _ in range(passes):
+        changed = False
+        for k in range(n_patches):
+            loops = patch_boundary(graph, lab, k)
+            if len(loops) != 1:
+                continue
+            loop, nl = loops[0]
+            b = len(nl)
+            starts = [i for i in range(b) if nl[i] != nl[i - 1]]
+            if len(starts) <= 4:
+                continue
+            runs = [(s, (starts[(j + 1) % len(starts)] - s) % b or b, int(nl[s])) for j, s in enumerate(starts)]
+            seams = [q for q in range(len(runs)) if runs[q][2] >= 0]      # free runs are kept
+            if not seams:
+                continue
+            j = min(seams, key=lambda q: runs[q][1])
+            s, ln, r = runs[j]
+            if ln > max_len:
+                continue
+            verts = loop[(s + np.arange(ln + 1)) % b]        # the run's vertices, in loop order
+            in_k = lab == k
+            trial = None
+            # give the patch's faces at the run's vertices (but its first / last) to the patch of the
+            # run after / before, so that the short seam ends in one junction of four
+            for vs, to in ((verts[1:], runs[(j + 1) % len(runs)][2]), (verts[:-1], runs[j - 1][2])):
+                if to < 0 or to == r:
+                    continue
+                faces = np.flatnonzero(in_k & np.isin(graph.faces, vs).any(axis=1))
+                cand = lab.copy()
+                cand[faces] = to
+                if patch_is_disk(graph, cand, k)[0] and patch_is_disk(graph, cand, to)[0]:
+                    trial = cand
+                    break
+            if trial is None:
+                continue
+            lab = trial
+            changed = True
+        if not changed:
+            break
+    return lab

@@ -346,17 +346,21 @@ def fix_short_runs(graph: EdgeGraph, labels, n_patches: int, *, max_len: int = 3
             verts = loop[(s + np.arange(ln + 1)) % b]        # the run's vertices, in loop order
             in_k = lab == k
             trial = None
+            now = _excess(graph, lab, n_patches)
             # give the patch's faces at the run's vertices (but its first / last) to the patch of the
-            # run after / before, so that the short seam ends in one junction of four
-            for vs, to in ((verts[1:], runs[(j + 1) % len(runs)][2]), (verts[:-1], runs[j - 1][2])):
-                if to < 0 or to == r:
-                    continue
+            # run after / before, so that the short seam ends in one junction of four; keep the
+            # choice that leaves the fewest junctions beyond four per patch
+            near = np.isin(graph.faces, verts).any(axis=1)
+            around = sorted(set(np.unique(lab[near]).tolist()) - {k, r})
+            cands = [(vs, to) for vs in (verts[1:], verts[:-1], verts) for to in around]
+            for vs, to in cands:
                 faces = np.flatnonzero(in_k & np.isin(graph.faces, vs).any(axis=1))
                 cand = lab.copy()
                 cand[faces] = to
                 if patch_is_disk(graph, cand, k)[0] and patch_is_disk(graph, cand, to)[0]:
-                    trial = cand
-                    break
+                    sc = _excess(graph, cand, n_patches)
+                    if sc < now:
+                        trial, now = cand, sc
             if trial is None:
                 continue
             lab = trial
@@ -364,3 +368,16 @@ def fix_short_runs(graph: EdgeGraph, labels, n_patches: int, *, max_len: int = 3
         if not changed:
             break
     return lab
+
+
+def _excess(graph, lab, n_patches) -> int:
+    """Junctions beyond four, summed over the patches (a patch that is not one loop counts 100)."""
+    tot = 0
+    for k in range(n_patches):
+        loops = patch_boundary(graph, lab, k)
+        if len(loops) != 1:
+            tot += 100
+            continue
+        nl = loops[0][1]
+        tot += max(0, int(np.count_nonzero(nl != np.roll(nl, 1))) - 4)
+    return tot

@@ -135,7 +135,7 @@ def _gauss_reduce(G):
     return M
 
 
-def torus_segmentation(mesh, graph: EdgeGraph, *, hole=None, offsets: int = 3):
+def torus_segmentation(mesh, graph: EdgeGraph, *, hole=None, offsets: int = 3, max_short: int = 8):
     """Labels and corners of a 2 x 2 layout of a genus-1 mesh (with at most one hole; module docstring)."""
     from ._cube import _worst_aspect, checked_corners, fix_short_runs
     from ._meshgraph import EdgeGraph as _EG
@@ -205,19 +205,19 @@ def torus_segmentation(mesh, graph: EdgeGraph, *, hole=None, offsets: int = 3):
         if hole is not None:
             cell = lab[fa_]
             inc = lab == cell
-            # position relative to the apex, unwrapped to the nearest copy
+            # position relative to the apex in φ, unwrapped to the nearest copy; the cell is cut
+            # along its diagonals (in φ) into four patches from the hole to the cell's corners
             dd = cen - pa
             dd -= np.round(dd)
             s1, s2 = dd[:, 0] + dd[:, 1], dd[:, 0] - dd[:, 1]
             sub = np.where(s1 >= 0, np.where(s2 >= 0, 0, 1), np.where(s2 >= 0, 3, 2))
-            lab = np.where(inc & (sub > 0), 3 + sub, lab)
+            lab = np.where(inc & (sub > 0), 3 + sub, lab)[real]
             n_lab = 7
-            lab = lab[real]
             gg = graph
         else:
             gg = g
         lab = clean_labels(gg, lab)
-        lab = fix_short_runs(gg, lab, n_lab)
+        lab = fix_short_runs(gg, lab, n_lab, max_len=max_short)
         corners, problems = checked_corners(gg, lab, n_lab)
         if len(np.unique(lab)) != n_lab:
             problems.append(f"{len(np.unique(lab))} patches instead of {n_lab}")
@@ -228,10 +228,13 @@ def torus_segmentation(mesh, graph: EdgeGraph, *, hole=None, offsets: int = 3):
         if best is None or ar < best[0]:
             best = (ar, lab, corners)
     if best is None:
+        what = ("a 2 x 2 grid of patches with the cell around the hole cut in four" if hole is not None
+                else "a 2 x 2 grid of patches")
         raise MeshTopologyError(
-            f"{mesh.name}: could not cut the genus-1 surface into a 2 x 2 grid of patches ({fails[0]}); remesh "
-            "it (e.g. isotropic remeshing) or give the patches yourself (nurbsfit patches --labels)")
+            f"{mesh.name}: could not cut the genus-1 surface into {what} ({fails[0]}); remesh it (e.g. "
+            "isotropic remeshing), or cut it into disks yourself and fit them with nurbsfit patches --labels")
     _, lab, corners = best
     info = {"basis_change": M.tolist(), "dirichlet_gram": (M @ G @ M.T).tolist(),
             "placements_tried": len(shifts), "placements_valid": len(shifts) - len(fails)}
     return lab, np.array(corners, np.int64), info
+

@@ -154,14 +154,14 @@ def _check_patches(mesh, seg: Segmentation):
     return meshes, loc
 
 
-def _cap_disk(n_theta=48, n_h=30, depth=1.0):
-    """A deep open cup (a disk whose one-patch map squeezes the bottom): a capped cylinder without its top."""
+def _cap_disk():
+    """A deep open cup (a disk whose one-patch map squeezes the bottom): a long ellipsoid without its top."""
     import trimesh
 
-    t = trimesh.creation.capsule(height=4.0 * depth, radius=1.0, count=[n_theta, n_h])
-    x = np.asarray(t.vertices)
+    t = trimesh.creation.icosphere(subdivisions=3)
+    x = np.asarray(t.vertices) * np.array([1.0, 1.0, 3.0])
     f = np.asarray(t.faces)
-    keep = ~(x[f][:, :, 2].min(axis=1) > 2.0 * depth + 0.3)   # remove the top hemisphere: a deep cup
+    keep = ~(x[f][:, :, 2].min(axis=1) > 2.4)
     used, inv = np.unique(f[keep].reshape(-1), return_inverse=True)
     return TriMesh(x[used], inv.reshape(-1, 3), name="cup")
 
@@ -268,3 +268,24 @@ def test_torus_oded():
     seg = segment(m)
     assert seg.n_patches == 4 and seg.n_vertices.min() >= 50
     _check_patches(m, seg)
+
+
+def test_rings_on_request():
+    """--patches 4k+2 on a closed surface: two caps and k rings of four; each patch four sides."""
+    m = _ico(3, scale=(3.0, 1.0, 1.0))
+    seg = segment(m, patches=10)
+    assert seg.n_patches == 10 and seg.info["rings"] == 2
+    _check_patches(m, seg)
+    assert np.all(seg.side_neighbours >= 0) and np.array_equal(seg.m_conn > 0, (seg.m_conn > 0).T)
+    # the long quarters are cut across: better aspect than the six-patch cube layout
+    assert seg.aspect_ratio.max() < segment(m).aspect_ratio.max()
+    with pytest.raises(Exception, match="4 k \\+ 2"):
+        segment(m, patches=7)
+
+
+def test_disk_rings_on_request():
+    m = _cap_disk()
+    seg = segment(m, patches=9)
+    assert seg.n_patches == 9
+    _check_patches(m, seg)
+    assert sorted((seg.side_neighbours == -1).sum(axis=1).tolist()) == [0] * 5 + [1] * 4

@@ -262,10 +262,21 @@ SPLIT_ANGLE_DISTORTION = 20.0
 SPLIT_AREA_DISTORTION = 10.0
 
 
+def _RINGS(extra):
+    """Patch counts 4 k + extra for k = 1 .. 25 rings."""
+    return tuple(4 * k + extra for k in range(1, 26))
+
+
+#: a split disk gets rings until its worst aspect ratio is at most this (at most MAX_RINGS rings)
+RING_ASPECT = 4.0
+MAX_RINGS = 8
+
+
 def _allowed(mesh, patches, allowed, what):
     if patches is not None and int(patches) not in allowed:
+        shown = ", ".join(str(a) for a in allowed[:6]) + (", ..." if len(allowed) > 6 else "")
         raise InputError(f"{mesh.name}: {what}; {patches} patches are not supported: leave patches unset or give "
-                         f"{' or '.join(str(a) for a in allowed)}", parameter="patches")
+                         f"one of {shown}", parameter="patches")
 
 
 def _oriented_loops(mesh):
@@ -287,7 +298,7 @@ def _disk(mesh, graph, rep, patches, notes):
            "area_distortion_mean": float(q.area_distortion_mean), "area_distortion_max": float(q.area_distortion_max),
            "split_if": f"angle distortion mean > {SPLIT_ANGLE_DISTORTION:g} deg or area distortion mean > "
                        f"{SPLIT_AREA_DISTORTION:g}"}
-    split = too if patches is None else patches == 5
+    split = too if patches is None else patches != 1
     one["decision"] = ("split" if split else "one patch") + (" (asked)" if patches is not None else "")
     notes.append(f"one-patch map: angle distortion mean {q.angle_distortion_mean:.3g} deg, area distortion mean "
                  f"{q.area_distortion_mean:.3g} -> {one['decision']}")
@@ -298,12 +309,32 @@ def _disk(mesh, graph, rep, patches, notes):
         labels = np.zeros(mesh.n_faces, np.int64)
         return labels, np.asarray(par.corners, np.int64)[None, :], {"one_patch_map": one}, \
             "disk (one patch, shape-preserving map)"
+    from ._cube import _worst_aspect
+
     loop = _oriented_loops(mesh)[0]
     N = disk_poles(mesh, graph, loop)
-    labels, corners, info = cylinder_segmentation(mesh, graph, loop, [N], caps=(False, True),
-                                                  what="five patches (four around the boundary and a cap)")
+    what = "patches (rings of four around the boundary and a cap)"
+    if patches is not None and patches != 1:
+        rings = (int(patches) - 1) // 4
+        labels, corners, info = cylinder_segmentation(mesh, graph, loop, [N], caps=(False, True), what=what,
+                                                      rings=rings)
+    else:
+        # rings until the worst aspect ratio is at most RING_ASPECT (the long quarters of a deep
+        # sack are cut across; each ring divides their length)
+        labels, corners, info = cylinder_segmentation(mesh, graph, loop, [N], caps=(False, True), what=what)
+        ar = _worst_aspect(np.asarray(mesh.vertices), graph, labels, corners)
+        one["aspect_ratio_one_ring"] = float(ar)
+        if ar > RING_ASPECT:
+            rings = int(min(MAX_RINGS, np.ceil(ar / RING_ASPECT)))
+            try:
+                labels, corners, info = cylinder_segmentation(mesh, graph, loop, [N], caps=(False, True), what=what,
+                                                              rings=rings, only=info["choice"])
+            except MeshTopologyError as exc:
+                notes.append(f"{rings} rings failed ({exc}); kept one ring")
     info["one_patch_map"] = one
-    return labels, corners, info, "disk split (harmonic cylinder map from the boundary to a cap, 5 patches)"
+    rings = info.get("rings", 1)
+    return labels, corners, info, (f"disk split (harmonic cylinder map from the boundary to a cap: {rings} ring(s) "
+                                   f"of four and a cap, {4 * rings + 1} patches)")
 
 
 def segment(mesh, *, patches: int | None = None, seed: int = 0) -> Segmentation:
@@ -351,22 +382,26 @@ def segment(mesh, *, patches: int | None = None, seed: int = 0) -> Segmentation:
     genus = rep.genus
     notes = []
     if n_b == 0 and genus == 0:
-        _allowed(mesh, patches, (6,), "a closed genus-0 surface is cut into 6 patches (a cube layout)")
+        _allowed(mesh, patches, _RINGS(2), "a closed genus-0 surface is cut into 6 patches (a cube layout), or "
+                 "4 k + 2 (k rings of four between two caps)")
         from ._cube import cube_segmentation
 
-        labels, corners, info = cube_segmentation(mesh, graph, seed=seed)
-        method = "cube (harmonic cylinder map, 6 patches)"
+        rings = 1 if patches is None else (int(patches) - 2) // 4
+        labels, corners, info = cube_segmentation(mesh, graph, seed=seed, rings=rings)
+        method = ("cube (harmonic cylinder map, 6 patches)" if rings == 1 else
+                  f"harmonic cylinder map, two caps and {rings} rings of four ({4 * rings + 2} patches)")
     elif n_b == 1 and genus == 0:
-        _allowed(mesh, patches, (1, 5), "a disk stays one patch or is cut into 5 (four around its boundary "
-                 "and a cap)")
+        _allowed(mesh, patches, (1,) + _RINGS(1), "a disk stays one patch or is cut into 4 k + 1 (k rings of "
+                 "four from its boundary, and a cap)")
         labels, corners, info, method = _disk(mesh, graph, rep, patches, notes)
     elif n_b == 2 and genus == 0:
-        _allowed(mesh, patches, (4,), "an annulus is cut into 4 patches")
+        _allowed(mesh, patches, _RINGS(0), "an annulus is cut into 4 k patches (k rings of four)")
         from ._cube import cylinder_segmentation
 
         loops = _oriented_loops(mesh)
+        rings = 1 if patches is None else int(patches) // 4
         labels, corners, info = cylinder_segmentation(mesh, graph, loops[0], loops[1], caps=(False, False),
-                                                      what="four patches around the annulus")
+                                                      what="four patches around the annulus", rings=rings)
         method = "annulus (harmonic cylinder map between the two boundary loops, 4 patches)"
     elif genus == 1 and n_b <= 1:
         from ._torus import torus_segmentation

@@ -168,7 +168,7 @@ def layout_corners(graph: EdgeGraph, labels, n_patches: int):
     return corners, nbrs, problems
 
 
-def cube_segmentation(mesh, graph: EdgeGraph, *, seed: int = 0, offsets: int = 4):
+def cube_segmentation(mesh, graph: EdgeGraph, *, seed: int = 0, offsets: int = 4, rings: int = 1):
     """Labels (m,) and corners (6, 4) of a cube layout of a closed genus-0 mesh (module docstring).
 
     Several placements of the first quarter cut (``offsets``, a quarter period apart / offsets)
@@ -184,7 +184,8 @@ def cube_segmentation(mesh, graph: EdgeGraph, *, seed: int = 0, offsets: int = 4
     _, _, vt = np.linalg.svd(x - c0, full_matrices=False)
     p0 = (x - c0) @ vt[0]
     S, N = int(np.argmin(p0)), int(np.argmax(p0))
-    return cylinder_segmentation(mesh, graph, [S], [N], caps=(True, True), offsets=offsets, what="a cube layout")
+    return cylinder_segmentation(mesh, graph, [S], [N], caps=(True, True), offsets=offsets, rings=rings,
+                                 what="a cube layout" if rings == 1 else f"two caps and {rings} rings of four")
 
 
 def disk_poles(mesh, graph: EdgeGraph, loop):
@@ -203,11 +204,13 @@ def disk_poles(mesh, graph: EdgeGraph, loop):
 
 
 def cylinder_segmentation(mesh, graph: EdgeGraph, S, N, *, caps=(True, True), offsets: int = 4,
-                          what: str = "patches", ratios=(1.5, 2.5)):
-    """Caps at the poles (where asked) and the band between them cut into four quarters.
+                          what: str = "patches", ratios=(1.5, 2.5), rings: int = 1, only=None):
+    """Caps at the poles (where asked) and the band between them cut into ``rings`` rings of four quarters.
 
-    ``S``, ``N``: a point pole (one vertex id) or a boundary loop each.  Labels: quarters
-    0..3, then the caps (S first).  Returns ``(labels, corners (k, 4), info)``.
+    ``S``, ``N``: a point pole (one vertex id) or a boundary loop each.  The rings are
+    equal intervals of ``f`` over the band (level sets of ``f``: loops).  Labels: ring j,
+    quarter q -> 4 j + q, then the caps (S first).  Returns ``(labels, corners (k, 4), info)``.
+    ``only=(ratio, q)`` tries just that cap shape and quarter placement (``info["choice"]`` of a run).
     """
     x = np.asarray(mesh.vertices, np.float64)
     f = graph.faces
@@ -222,13 +225,14 @@ def cylinder_segmentation(mesh, graph: EdgeGraph, S, N, *, caps=(True, True), of
     order = np.argsort(fc, kind="stable")
     tc = T.mean(axis=1) % 1.0
     n_caps = int(caps[0]) + int(caps[1])
-    n_lab = 4 + n_caps
+    rings = max(1, int(rings))
+    n_lab = 4 * rings + n_caps
     best = None
     fails = []
     tried = 0
-    for ratio in (ratios if n_caps else ratios[:1]):
+    for ratio in ((only[0],) if only else ratios if n_caps else ratios[:1]):
         base = np.full(m, -1, np.int64)
-        lab_S, lab_N = 4, 4 + int(caps[0])
+        lab_S, lab_N = 4 * rings, 4 * rings + int(caps[0])
         kS = kN = 0
         if caps[0]:
             kS = _cap_size(graph, x, order, area, ratio=ratio)
@@ -246,12 +250,17 @@ def cylinder_segmentation(mesh, graph: EdgeGraph, S, N, *, caps=(True, True), of
         # the quarter centred on the second principal direction: θ at the band face farthest along it
         bf = np.flatnonzero(base < 0)
         theta_ref = tc[bf[int(np.argmax((x[f[bf]].mean(axis=1) - c0) @ vt[1]))]]
-        for q in range(offsets):
+        for q in ((only[1],) if only else range(offsets)):
             tried += 1
             th0 = theta_ref - 0.125 + 0.25 * q / offsets
             lab = base.copy()
             band = lab < 0
             lab[band] = np.floor(4.0 * ((tc[band] - th0) % 1.0)).astype(np.int64) % 4
+            if rings > 1:
+                fb = fc[band]
+                lo_, hi_ = float(fb.min()), float(fb.max())
+                ring = np.clip(np.floor(rings * (fb - lo_) / max(hi_ - lo_, 1e-300)), 0, rings - 1).astype(np.int64)
+                lab[band] += 4 * ring
             lab = clean_labels(graph, lab)
             lab = fix_short_runs(graph, lab, n_lab)
             corners, problems = checked_corners(graph, lab, n_lab)
@@ -260,15 +269,15 @@ def cylinder_segmentation(mesh, graph: EdgeGraph, S, N, *, caps=(True, True), of
                 continue
             ar = _worst_aspect(x, graph, lab, corners)
             if best is None or ar < best[0]:
-                best = (ar, lab, corners, ratio, kS, kN)
+                best = (ar, lab, corners, ratio, kS, kN, q)
     if best is None:
         raise MeshTopologyError(
             f"{mesh.name}: could not cut the surface into {what} ({fails[0] if fails else 'no placement'}); "
             "the mesh may have very thin parts or badly shaped triangles: remesh it (e.g. isotropic "
             "remeshing) or give the patches yourself (nurbsfit patches --labels)")
-    _, lab, corners, ratio, kS, kN = best
+    _, lab, corners, ratio, kS, kN, qbest = best
     info = {"poles": [S.tolist() if len(S) > 1 else int(S[0]), N.tolist() if len(N) > 1 else int(N[0])],
-            "cap_faces": [int(kS), int(kN)], "cap_ratio": ratio,
+            "cap_faces": [int(kS), int(kN)], "cap_ratio": ratio, "rings": rings, "choice": [ratio, int(qbest)],
             "placements_tried": tried, "placements_valid": tried - len(fails)}
     return lab, np.array(corners, np.int64), info
 

@@ -130,8 +130,10 @@ def clean_labels(graph: EdgeGraph, labels, *, passes: int = 50) -> np.ndarray:
     """
     lab = np.array(labels, np.int64)
     nb = graph.face_neighbours()
+    history = []
     for _ in range(passes):
         changed = False
+        history = (history + [lab.copy()])[-2:]
         # spikes
         for _inner in range(5):
             nl = np.where(nb >= 0, lab[np.maximum(nb, 0)], -1)
@@ -146,27 +148,36 @@ def clean_labels(graph: EdgeGraph, labels, *, passes: int = 50) -> np.ndarray:
                 break
             lab = new
             changed = True
-        # components
+        # components: all but the largest of every label take the label most of their border has
         comp = label_components(graph, lab)
-        sizes = np.bincount(comp)
-        best = {}
-        for c in np.unique(comp):
-            l0 = lab[np.flatnonzero(comp == c)[0]]
-            if l0 not in best or sizes[c] > sizes[best[l0]]:
-                best[l0] = c
-        keep = set(best.values())
-        small = [c for c in np.unique(comp) if c not in keep]
-        if small:
-            for c in sorted(small, key=lambda c: sizes[c]):
-                fs = np.flatnonzero(comp == c)
-                nl = lab[np.maximum(nb[fs], 0)][nb[fs] >= 0]
-                own = lab[fs[0]]
-                nl = nl[nl != own]
-                if nl.size:
-                    lab[fs] = np.bincount(nl).argmax()
-                    changed = True
-        if not changed:
-            break
+        nc = int(comp.max()) + 1
+        sizes = np.bincount(comp, minlength=nc)
+        clab = np.zeros(nc, np.int64)
+        clab[comp] = lab
+        order = np.lexsort((-sizes, clab))                 # by label, largest first
+        first = np.ones(nc, bool)
+        first[1:] = clab[order][1:] != clab[order][:-1]
+        small = np.zeros(nc, bool)
+        small[order[~first]] = True
+        if small.any():
+            fs = np.flatnonzero(small[comp])
+            nbf = nb[fs]
+            ok = nbf >= 0
+            fsr = np.repeat(fs, 3).reshape(-1, 3)[ok]
+            other = nbf[ok]
+            diff = comp[other] != comp[fsr]
+            cc, ll = comp[fsr][diff], lab[other][diff]
+            if cc.size:
+                nl_ = int(lab.max()) + 1
+                key = cc * nl_ + ll
+                cnt = np.bincount(key, minlength=nc * nl_).reshape(nc, nl_)
+                has = cnt.sum(axis=1) > 0
+                target = cnt.argmax(axis=1)
+                move = small & has
+                lab = np.where(move[comp], target[comp], lab)
+                changed = changed or bool(move.any())
+        if not changed or any(np.array_equal(lab, h) for h in history):
+            break        # settled, or oscillating between two states (a checkerboard of spikes)
     return lab
 
 
@@ -211,11 +222,21 @@ def patch_is_disk(graph: EdgeGraph, labels, k) -> tuple[bool, str]:
     fs = graph.faces[lab == k]
     if len(fs) == 0:
         return False, "empty"
-    comp = label_components(graph, lab)
-    if len(np.unique(comp[lab == k])) != 1:
-        return False, f"{len(np.unique(comp[lab == k]))} components"
-    V = len(np.unique(fs))
+    from scipy.sparse import coo_array
+    from scipy.sparse.csgraph import connected_components
+
     he = np.flatnonzero(lab[graph.he_face] == k)
+    fidx = np.flatnonzero(lab == k)
+    loc = np.full(len(lab), -1, np.int64)
+    loc[fidx] = np.arange(len(fidx))
+    tw = graph.he_twin[he]
+    inner = (tw >= 0) & (lab[graph.he_face[np.maximum(tw, 0)]] == k)
+    a, b = loc[graph.he_face[he[inner]]], loc[graph.he_face[tw[inner]]]
+    ncomp, _ = connected_components(coo_array((np.ones(len(a)), (a, b)), shape=(len(fidx), len(fidx))),
+                                    directed=False)
+    if ncomp != 1:
+        return False, f"{ncomp} components"
+    V = len(np.unique(fs))
     E = len(np.unique(graph.edge_of_he[he]))
     chi = V - E + len(fs)
     # boundary half-edges: vertex with two outgoing boundary half-edges = pinched

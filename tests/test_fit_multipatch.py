@@ -511,3 +511,28 @@ def test_rigid_motion_invariance(saddle4, seed):
     for sa, sb in zip(a.multipatch.patches, b.multipatch.patches):
         ca = np.asarray(sa.control_points) @ Q.T + shift
         assert np.abs(ca - np.asarray(sb.control_points)).max() <= 1e-9 * (1 + np.abs(shift).max())
+
+
+def test_given_corners_any_first_corner_same_fit():
+    """Given corners whose first corner is not the first junction along the loop (a quarter turn of the
+    patch) must give the same layout sides and the same fit: find_layout is idempotent on its own corners
+    and a C0 fit of a closed six-patch sphere does not fold (regression: the side remap ignored the
+    preferred first corner, the seams paired wrong sides and the RMS rose tenfold with zero gap)."""
+    import trimesh
+
+    from nurbsfit.fit.multipatch import fit_patches
+    from nurbsfit.mesh import TriMesh
+    from nurbsfit.segment import patch_meshes, segment
+
+    t = trimesh.creation.icosphere(subdivisions=2)
+    m = TriMesh(np.asarray(t.vertices), np.asarray(t.faces))
+    seg = segment(m)
+    meshes, loc = patch_meshes(m, seg)
+    auto = fit_patches(meshes, degrees=(3, 3), knots=(2, 2), corners=None, samples=11)
+    for shift in (1, 2, 3):
+        rolled = [list(np.roll(c, -shift if k % 2 else 0)) for k, c in enumerate(loc)]
+        res = fit_patches(meshes, degrees=(3, 3), knots=(2, 2), corners=rolled, samples=11)
+        again = find_layout(meshes, corners=[list(c) for c in res.layout.corners])
+        np.testing.assert_array_equal(again.corners, res.layout.corners)
+        assert res.total_metrics["rms_distance_rel"] == pytest.approx(auto.total_metrics["rms_distance_rel"],
+                                                                       rel=1e-6)

@@ -498,8 +498,11 @@ def find_layout(meshes, *, tol: float = 1e-6, collapse: float = 0.02, corners=No
     rot = [-1] * n_p
     conflict = False
     adj: dict = {}
+    # side indices so far count from the first corner in loop order; a preferred first corner
+    # (given corners, choose_corners) shifts them by its position among the corners
+    shift = [corner_pos[i].index(start_pref[i]) if start_pref[i] is not None else 0 for i in range(n_p)]
     for (i, a, j, b, _, _) in pairs:
-        par = (_ALONG[a] ^ _ALONG[b])
+        par = (_ALONG[(a - shift[i]) % 4] ^ _ALONG[(b - shift[j]) % 4])
         adj.setdefault(i, []).append((j, par))
         adj.setdefault(j, []).append((i, par))
     for s in range(n_p):
@@ -534,7 +537,7 @@ def find_layout(meshes, *, tol: float = 1e-6, collapse: float = 0.02, corners=No
         corners[i] = loops[i][c]
         k0 = c[0]
         bnds.append(np.roll(loops[i], -k0))
-        remap.append(lambda a, r=r: (a - r) % 4)
+        remap.append(lambda a, r=r + shift[i]: (a - r) % 4)
     interfaces = []
     m_conn = np.zeros((n_p, n_p), np.int64)
     for (i, a, j, b, nshared, mism) in pairs:

@@ -69,7 +69,9 @@ class Segmentation:
         The patch across side k (from corner k to corner k+1), -1 for a free boundary.
     m_conn : (n_patches, n_patches) int64, read-only
         Paper 1 §4: entry ij = 1 + the side index of patch i shared with patch j (the first
-        one when they share several), 0 when not adjacent.
+        one when they share several), 0 when not adjacent: the ``m_conn`` of
+        :func:`nurbsfit.fit.find_layout` for these patches and corners (whose corner order,
+        up to quarter turns that make u run along u across the seams, ``corners`` adopts).
     aspect_ratio, angle_distortion, angle_distortion_max : (n_patches,) float64
         See the module docstring.
     n_vertices, n_faces : (n_patches,) int64
@@ -219,6 +221,22 @@ def _measure(mesh, graph, labels, corners, method, notes, info) -> Segmentation:
     x = np.asarray(mesh.vertices)
     f = np.asarray(mesh.faces)
     n = len(corners)
+    corners = np.array(corners, np.int64)
+    # the layout the poly-NURBS fit builds from these patches (nurbsfit.fit.find_layout): its
+    # corner order (quarter turns so that u runs along u across the seams) and M_conn are adopted
+    from ..fit.multipatch import split_by_labels
+    from ..fit import find_layout
+
+    meshes = split_by_labels(mesh, labels)
+    useds = [np.unique(f[labels == k].reshape(-1)) for k in range(n)]
+    loc = [[int(np.searchsorted(useds[k], c)) for c in corners[k]] for k in range(n)]
+    try:
+        lay = find_layout(meshes, corners=loc)
+    except MeshTopologyError as exc:
+        raise MeshTopologyError(f"{mesh.name}: the patches found are not a valid patch layout ({exc}); "
+                                "please report this mesh") from None
+    corners = np.array([useds[k][lay.corners[k]] for k in range(n)], np.int64)
+    notes.extend(lay.notes)
     sn = np.full((n, 4), -1, np.int64)
     ar = np.zeros(n)
     ad = np.zeros(n)
@@ -245,12 +263,7 @@ def _measure(mesh, graph, labels, corners, method, notes, info) -> Segmentation:
         adm[k] = par.quality.angle_distortion_max
         nv[k] = len(used)
         nf[k] = len(fk)
-    m_conn = np.zeros((n, n), np.int64)
-    for k in range(n):
-        for s in range(4):
-            j = sn[k, s]
-            if j >= 0 and m_conn[k, j] == 0:
-                m_conn[k, j] = s + 1
+    m_conn = np.asarray(lay.m_conn, np.int64)
     return Segmentation(labels=labels, corners=np.asarray(corners, np.int64), side_neighbours=sn, m_conn=m_conn,
                         aspect_ratio=ar, angle_distortion=ad, angle_distortion_max=adm, n_vertices=nv,
                         n_faces=nf, method=method, notes=notes, info=info)

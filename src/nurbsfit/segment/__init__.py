@@ -28,6 +28,29 @@ cleaned (spikes, stray components) and the result is checked (six disks, four ju
 each, eight corners shared by three patches); several placements of the quarter cuts are
 tried and the one with the smallest worst aspect ratio kept.
 
+Other topologies
+----------------
+* **Open disk** (one boundary loop, genus 0): mapped as one patch (``nurbsfit.param``); when
+  that map is too distorted (mean angle distortion > ``SPLIT_ANGLE_DISTORTION`` = 20° or mean
+  area distortion > ``SPLIT_AREA_DISTORTION`` = 10; the figures are in ``info["one_patch_map"]``)
+  it is split with the same cylinder map, the boundary loop as one pole (Dirichlet for ``f``,
+  natural for ``θ``) and the vertex farthest from it as the other: four quarters around the
+  boundary and a cap, and rings of four (equal ``f`` intervals) until the worst aspect ratio is
+  at most ``RING_ASPECT`` = 4.  A face scan (5.6°), an ear (10.8°) or a terrain (4.7°) stay one
+  patch; the femur with a small hole (28°, area distortion 8e8) is split.
+* **Annulus** (two loops, genus 0): the cylinder map between the two loops, four quarters.
+* **Genus 1** (closed): the Abel–Jacobi map onto a flat torus from two harmonic 1-forms
+  (tree–cotree generators, :mod:`nurbsfit.segment._torus`), Gauss-reduced, cut 2 × 2: four
+  patches, as few as disks with four corners allow; each shares two seams with each of its two
+  neighbours (``find_layout`` handles it).  Genus 1 with a hole is attempted as the 2 × 2 grid
+  with the cell around the hole cut in four (7 patches), but on ``torus_open_genus1.stl`` the
+  five-patch junctions at that cell's corners do not come out clean and it is refused.
+* ``patches=N`` asks for a number: 4 k + 2 (closed genus 0, k rings), 1 or 4 k + 1 (disks),
+  4 k (annuli).
+* After labelling, :func:`nurbsfit.fit.find_layout` is run on the patches with the corners
+  found (as the poly-NURBS fit will): a layout it refuses is an error here, and its corner
+  order (quarter turns) and ``M_conn`` are what :class:`Segmentation` reports.
+
 Quality figures per patch
 -------------------------
 * ``aspect_ratio``: ``max(r, 1/r)``, ``r`` = (side 0 + side 2) / (side 1 + side 3), the side

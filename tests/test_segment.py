@@ -289,3 +289,20 @@ def test_disk_rings_on_request():
     assert seg.n_patches == 9
     _check_patches(m, seg)
     assert sorted((seg.side_neighbours == -1).sum(axis=1).tolist()) == [0] * 5 + [1] * 4
+
+
+def test_torus_with_hole_seven_patches_and_fit():
+    """Genus 1 with one hole: the 2 x 2 grid, the cell around the hole cut in four; every patch a disk with
+    four corners, the hole split into four free sides, and find_layout + a C1 fit accept it (watertight)."""
+    from nurbsfit.fit.multipatch import fit_patches
+    from nurbsfit.mesh import read_mesh
+
+    m = read_mesh(data_path("genus1/torus_open_genus1.stl"))
+    seg = segment(m)
+    assert seg.n_patches == 7 and seg.n_vertices.min() >= 50
+    _check_patches(m, seg)
+    assert sorted((seg.side_neighbours == -1).sum(axis=1).tolist()) == [0, 0, 0, 1, 1, 1, 1]
+    meshes, loc = patch_meshes(m, seg)
+    res = fit_patches(meshes, degrees=(3, 3), knots=(2, 2), continuity="C1", corners=loc, samples=11)
+    assert len(res.layout.free_sides) == 4
+    assert max(s["max_gap"] for s in res.seams) <= 1e-9 * res.total_metrics["bbox_diagonal"]

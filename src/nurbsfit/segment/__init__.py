@@ -42,9 +42,13 @@ Other topologies
 * **Genus 1** (closed): the Abel–Jacobi map onto a flat torus from two harmonic 1-forms
   (tree–cotree generators, :mod:`nurbsfit.segment._torus`), Gauss-reduced, cut 2 × 2: four
   patches, as few as disks with four corners allow; each shares two seams with each of its two
-  neighbours (``find_layout`` handles it).  Genus 1 with a hole is attempted as the 2 × 2 grid
-  with the cell around the hole cut in four (7 patches), but on ``torus_open_genus1.stl`` the
-  five-patch junctions at that cell's corners do not come out clean and it is refused.
+  neighbours (``find_layout`` handles it).  Genus 1 with one hole: the same grid, shifted so
+  that the hole is at the centre of its cell, and that cell (an annulus) cut in four along
+  shortest edge paths from its corners to the hole (7 patches; each of the four has one free
+  side on the hole).  The cuts end exactly at the corners, so five patches meet there at one
+  vertex; a straight cut in the flat coordinates left a thin wedge there that face labels
+  could not resolve.  Fewer is not possible with a small hole: four patches would need the
+  hole at a grid vertex, which turns every cell into a pentagon.
 * ``patches=N`` asks for a number: 4 k + 2 (closed genus 0, k rings), 1 or 4 k + 1 (disks),
   4 k (annuli).
 * After labelling, :func:`nurbsfit.fit.find_layout` is run on the patches with the corners

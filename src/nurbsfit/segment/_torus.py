@@ -16,8 +16,9 @@ Method:
    lattice allows.
 5. Faces are labelled by ``(floor(2 φ₁), floor(2 φ₂))`` of their centroid: four cells.
    With a hole, the grid is shifted so that the hole is at the centre of its cell, and that
-   cell is cut along its diagonals (in φ) into four patches from the hole to the cell's
-   corners: each has one side on the hole.
+   cell is cut into four patches along shortest edge paths from its four corners to the hole
+   vertices in the corners' directions (:func:`_cut_hole_cell`): each has one side on the
+   hole, and five patches meet exactly at each of the cell's corners.
 """
 
 from __future__ import annotations
@@ -203,19 +204,27 @@ def torus_segmentation(mesh, graph: EdgeGraph, *, hole=None, offsets: int = 3, m
         lab = 2 * q[:, 0] + q[:, 1]
         n_lab = 4
         if hole is not None:
-            cell = lab[fa_]
-            inc = lab == cell
-            # position relative to the apex in φ, unwrapped to the nearest copy; the cell is cut
-            # along its diagonals (in φ) into four patches from the hole to the cell's corners
-            dd = cen - pa
-            dd -= np.round(dd)
-            s1, s2 = dd[:, 0] + dd[:, 1], dd[:, 0] - dd[:, 1]
-            sub = np.where(s1 >= 0, np.where(s2 >= 0, 0, 1), np.where(s2 >= 0, 3, 2))
-            lab = np.where(inc & (sub > 0), 3 + sub, lab)[real]
+            cell = int(lab[fa_])
+            lab = clean_labels(graph, lab[real])
+            lab = fix_short_runs(graph, lab, 4, max_len=max_short)
+            try:
+                lab = _cut_hole_cell(mesh, graph, lab, cell, hole, cen[real], pa, phic[real])
+            except MeshTopologyError as exc:
+                fails.append(str(exc))
+                continue
             n_lab = 7
-            gg = graph
-        else:
-            gg = g
+            lab = fix_short_runs(graph, lab, n_lab, max_len=max_short)
+            corners, problems = checked_corners(graph, lab, n_lab)
+            if len(np.unique(lab)) != n_lab:
+                problems.append(f"{len(np.unique(lab))} patches instead of {n_lab}")
+            if problems:
+                fails.append("; ".join(problems))
+                continue
+            ar = _worst_aspect(x0, graph, lab, corners)
+            if best is None or ar < best[0]:
+                best = (ar, lab, corners)
+            continue
+        gg = g
         lab = clean_labels(gg, lab)
         lab = fix_short_runs(gg, lab, n_lab, max_len=max_short)
         corners, problems = checked_corners(gg, lab, n_lab)
@@ -238,3 +247,98 @@ def torus_segmentation(mesh, graph: EdgeGraph, *, hole=None, offsets: int = 3, m
             "placements_tried": len(shifts), "placements_valid": len(shifts) - len(fails)}
     return lab, np.array(corners, np.int64), info
 
+
+
+def _cut_hole_cell(mesh, graph, lab, cell, hole, cen, pa, phic):
+    """Cut the annulus ``cell`` around the hole into four disks along shortest edge paths.
+
+    Each path runs from one of the cell's four corners (the junctions on its outer loop) to
+    the hole vertex whose direction from the hole's centre (in the flat coordinates φ) is
+    nearest that corner's, through the cell's interior, avoiding the earlier paths: the cuts
+    end exactly at the corners, so five patches meet there in one vertex.
+    """
+    from scipy.sparse import coo_array
+    from scipy.sparse.csgraph import connected_components, dijkstra
+
+    from ._meshgraph import patch_boundary
+
+    hole_set = set(np.asarray(hole).tolist())
+    f = graph.faces
+    lab = lab.copy()
+    for _ in range(8):
+        loops = patch_boundary(graph, lab, cell)
+        outer = [lp for lp in loops if not set(lp[0].tolist()) <= hole_set]
+        if len(loops) != 2 or len(outer) != 1:
+            raise MeshTopologyError(f"the cell around the hole has {len(loops)} boundary loops, expected 2")
+        loop, nl = outer[0]
+        starts = [i for i in range(len(nl)) if nl[i] != nl[i - 1]]
+        if len(starts) != 4:
+            raise MeshTopologyError(f"the cell around the hole has {len(starts)} corners, expected 4")
+        corners = loop[starts]
+        # a corner whose cell faces all lie on the boundary (a corner triangle) cannot start a cut
+        # along edges: that triangle goes to the neighbour before the corner, the corner moves on
+        bnd = set(loop.tolist()) | hole_set
+        moved = False
+        for si, c in zip(starts, corners):
+            fc_ = np.flatnonzero((lab == cell) & (f == c).any(axis=1))
+            if set(f[fc_].reshape(-1).tolist()) <= bnd:
+                lab[fc_] = int(nl[si - 1])
+                moved = True
+        if not moved:
+            break
+    x = np.asarray(mesh.vertices)
+    n = len(x)
+    infc = lab == cell
+    # φ of every vertex of the cell (from any face holding it), relative to the hole centre
+    vphi = np.full((n, 2), np.nan)
+    fk = np.flatnonzero(infc)
+    vphi[f[fk].reshape(-1)] = phic[fk].reshape(-1, 2)
+    rel = vphi - pa
+    rel -= np.round(rel)
+    ang = np.arctan2(rel[:, 1], rel[:, 0])
+    hole = np.asarray(hole)
+    # edges of the cell
+    he = np.flatnonzero(infc[graph.he_face])
+    e = np.unique(graph.edge_of_he[he])
+    ev = graph.edges[e]
+    outer_set = set(loop.tolist())
+    used = set()
+    cut_edges = set()
+    for c in corners:
+        target = hole[int(np.argmin(np.abs(np.angle(np.exp(1j * (ang[hole] - ang[c]))))))]
+        bad = (set(outer_set) | hole_set | used) - {int(c), int(target)}
+        ok = np.array([(a not in bad and b not in bad) for a, b in ev.tolist()], bool)
+        w = np.linalg.norm(x[ev[ok, 0]] - x[ev[ok, 1]], axis=1) + 1e-300
+        A = coo_array((np.concatenate([w, w]), (np.concatenate([ev[ok, 0], ev[ok, 1]]),
+                                                np.concatenate([ev[ok, 1], ev[ok, 0]]))), shape=(n, n)).tocsr()
+        dist, pred = dijkstra(A, directed=False, indices=int(c), return_predecessors=True)
+        if not np.isfinite(dist[target]):
+            nbr = set(ev[(ev[:, 0] == c)][:, 1].tolist()) | set(ev[(ev[:, 1] == c)][:, 0].tolist())
+            raise MeshTopologyError(f"no free path from a corner of the cell around the hole to the hole "
+                                    f"(corner {int(c)}: {len(nbr - set(outer_set))} interior neighbours, "
+                                    f"{len(used)} vertices on earlier cuts; target interior nbrs "
+                                    f"{len((set(ev[ev[:, 0] == target][:, 1].tolist()) | set(ev[ev[:, 1] == target][:, 0].tolist())) - hole_set - set(outer_set))})")
+        v = int(target)
+        path = [v]
+        while v != int(c):
+            v = int(pred[v])
+            path.append(v)
+        used |= set(path)
+        for a, b in zip(path[:-1], path[1:]):
+            cut_edges.add((min(a, b), max(a, b)))
+    # faces of the cell joined across edges that are not cut
+    t = graph.he_twin
+    hh = he[(t[he] >= 0)]
+    hh = hh[infc[graph.he_face[t[hh]]]]
+    src, dst = graph.he_src[hh], graph.he_dst[hh]
+    keep = np.array([(min(a, b), max(a, b)) not in cut_edges for a, b in zip(src.tolist(), dst.tolist())], bool)
+    loc = np.full(len(lab), -1, np.int64)
+    loc[fk] = np.arange(len(fk))
+    A = coo_array((np.ones(int(keep.sum())), (loc[graph.he_face[hh[keep]]], loc[graph.he_face[t[hh[keep]]]])),
+                  shape=(len(fk), len(fk)))
+    ncomp, comp = connected_components(A, directed=False)
+    if ncomp != 4:
+        raise MeshTopologyError(f"the cuts split the cell around the hole into {ncomp} pieces, expected 4")
+    new = lab.copy()
+    new[fk] = np.array([cell, 4, 5, 6])[comp]
+    return new

@@ -66,6 +66,7 @@ _COMMANDS_SCRIPT = _BLOCK + textwrap.dedent("""
         "patches": ["patches", *inp["patches"], "-o", "patches", "--degrees", "2", "2", "--knots", "1", "1",
                     "--formats", "json"],
         "parametrize": ["parametrize", inp["sheet"], "-o", "param"],
+        "segment": ["segment", inp["sheet"], "-o", "segment"],
         "demo": ["demo", "-o", "demo", "--least-squares", "--n", "20", "--knots", "2", "2"],
     }
     result = {}
@@ -92,6 +93,7 @@ def test_every_command_runs_without_matplotlib_and_warns_once(tmp_path, inputs):
         "solid": ({"volume.json", "volume.vtu", "summary.json"}, {"quality.png"}),
         "patches": ({"surface.json", "summary.json"}, {"deviation.png"}),
         "param": ({"parametrization.json"}, {"parametrization.png"}),
+        "segment": ({"segments.json"}, {"segments.png"}),
         "demo": ({"surface.json", "parametrization.json", "summary.json", "surface.vtk"}, {"deviation.png"}),
     }
     folders = {"parametrize": "param"}

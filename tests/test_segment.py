@@ -306,3 +306,17 @@ def test_torus_with_hole_seven_patches_and_fit():
     res = fit_patches(meshes, degrees=(3, 3), knots=(2, 2), continuity="C1", corners=loc, samples=11)
     assert len(res.layout.free_sides) == 4
     assert max(s["max_gap"] for s in res.seams) <= 1e-9 * res.total_metrics["bbox_diagonal"]
+
+
+def test_refuses_unsupported_topology_and_bad_patches():
+    m = _ico(2)
+    f = np.asarray(m.faces)
+    x = np.asarray(m.vertices)
+    c = x[f].mean(axis=1)
+    # three holes far apart: genus 0 with three boundary loops
+    drop = {int(np.argmax(c @ d)) for d in np.eye(3)}
+    holed = TriMesh(x, f[[i for i in range(len(f)) if i not in drop]], name="three-holes")
+    with pytest.raises(MeshTopologyError, match="genus 0 and 3 boundary loop"):
+        segment(holed)
+    with pytest.raises(Exception, match="patches must be a positive integer"):
+        segment(m, patches=0)

@@ -47,6 +47,8 @@ def _check_cube(mesh, seg: Segmentation):
     assert np.array_equal(seg.m_conn > 0, (seg.m_conn > 0).T)
     assert np.all((seg.m_conn > 0).sum(axis=1) == 4)
     assert np.all(seg.aspect_ratio >= 1) and np.all(np.isfinite(seg.angle_distortion))
+    for a, b in seg.info["opposite"]:       # opposite faces of the cube share no side
+        assert seg.m_conn[a, b] == 0 and b not in seg.side_neighbours[a]
 
 
 def test_sphere_cube_layout_and_shape():

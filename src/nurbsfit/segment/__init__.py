@@ -88,7 +88,9 @@ class Segmentation:
     Attributes
     ----------
     labels : (m,) int64, read-only
-        Patch of every triangle (0 .. n_patches - 1).
+        Patch of every triangle (0 .. n_patches - 1).  Cube layout: 0-3 the four patches around
+        the band (q borders q ± 1), 4 and 5 the caps; ``info["opposite"]`` pairs the opposite
+        faces of the cube, [[0, 2], [1, 3], [4, 5]].
     corners : (n_patches, 4) int64, read-only
         Vertex ids (of the segmented mesh) of each patch's corners, counter-clockwise seen
         from the normal side (outside): corner k maps to (0,0), (1,0), (1,1), (0,1).
@@ -458,6 +460,9 @@ def segment(mesh, *, patches: int | None = None, seed: int = 0) -> Segmentation:
             "supported; supported are closed or one-hole surfaces of genus 0 or 1 and annuli: cut the mesh "
             "into such pieces first, or give the patches yourself (nurbsfit patches --labels)")
     info = dict(info)
+    if method.startswith("cube"):
+        # labels 0-3 run around the band (quarter q borders q - 1 and q + 1), 4 and 5 are the caps
+        info["opposite"] = [[0, 2], [1, 3], [4, 5]]
     info["genus"] = genus
     info["boundary_loops"] = n_b
     info["seed"] = int(seed)

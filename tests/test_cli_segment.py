@@ -88,3 +88,12 @@ def test_segment_refuses_nonmanifold_edge(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "non-manifold edge" in err and f"vertices {min(e)}-{max(e)}" in err
     assert not out.exists()
+
+
+def test_segment_bad_patches_count_names_the_flag(tmp_path, capsys):
+    src = _ico_file(tmp_path, sub=1)
+    out = tmp_path / "out"
+    assert main(["segment", str(src), "-o", str(out), "--patches", "7"]) == 2
+    err = capsys.readouterr().err
+    assert "7 is not a supported number for --patches" in err and "6, 10, 14" in err
+    assert not out.exists()

@@ -317,8 +317,8 @@ MAX_RINGS = 8
 def _allowed(mesh, patches, allowed, what):
     if patches is not None and int(patches) not in allowed:
         shown = ", ".join(str(a) for a in allowed[:6]) + (", ..." if len(allowed) > 6 else "")
-        raise InputError(f"{mesh.name}: {what}; {patches} patches are not supported: leave patches unset or give "
-                         f"one of {shown}", parameter="patches")
+        raise InputError(f"{mesh.name}: {what}; {patches} is not a supported number for patches: leave patches "
+                         f"unset or give one of {shown}", parameter="patches")
 
 
 def _oriented_loops(mesh):
@@ -424,7 +424,7 @@ def segment(mesh, *, patches: int | None = None, seed: int = 0) -> Segmentation:
     genus = rep.genus
     notes = []
     if n_b == 0 and genus == 0:
-        _allowed(mesh, patches, _RINGS(2), "a closed genus-0 surface is cut into 6 patches (a cube layout), or "
+        _allowed(mesh, patches, _RINGS(2), "a closed genus-0 surface is cut into six pieces (a cube layout), or "
                  "4 k + 2 (k rings of four between two caps)")
         from ._cube import cube_segmentation
 
@@ -433,11 +433,11 @@ def segment(mesh, *, patches: int | None = None, seed: int = 0) -> Segmentation:
         method = ("cube (harmonic cylinder map, 6 patches)" if rings == 1 else
                   f"harmonic cylinder map, two caps and {rings} rings of four ({4 * rings + 2} patches)")
     elif n_b == 1 and genus == 0:
-        _allowed(mesh, patches, (1,) + _RINGS(1), "a disk stays one patch or is cut into 4 k + 1 (k rings of "
+        _allowed(mesh, patches, (1,) + _RINGS(1), "a disk stays one piece or is cut into 4 k + 1 (k rings of "
                  "four from its boundary, and a cap)")
         labels, corners, info, method = _disk(mesh, graph, rep, patches, notes)
     elif n_b == 2 and genus == 0:
-        _allowed(mesh, patches, _RINGS(0), "an annulus is cut into 4 k patches (k rings of four)")
+        _allowed(mesh, patches, _RINGS(0), "an annulus is cut into 4 k pieces (k rings of four)")
         from ._cube import cylinder_segmentation
 
         loops = _oriented_loops(mesh)
@@ -449,8 +449,8 @@ def segment(mesh, *, patches: int | None = None, seed: int = 0) -> Segmentation:
         from ._torus import torus_segmentation
 
         _allowed(mesh, patches, (4,) if n_b == 0 else (7,),
-                 "a closed genus-1 surface is cut into 4 patches (2 x 2)" if n_b == 0 else
-                 "a genus-1 surface with one hole is cut into 7 patches (2 x 2, the one with the hole in 4)")
+                 "a closed genus-1 surface is cut into 4 pieces (2 x 2)" if n_b == 0 else
+                 "a genus-1 surface with one hole is cut into 7 pieces (2 x 2, the one with the hole in 4)")
         labels, corners, info = torus_segmentation(mesh, graph, hole=_oriented_loops(mesh)[0] if n_b else None)
         method = ("torus (harmonic 1-forms, 2 x 2 patches)" if n_b == 0 else
                   "torus with a hole (harmonic 1-forms, 2 x 2 patches, the one with the hole cut in 4)")

@@ -19,8 +19,6 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
-
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 MESHES = ["closed/duck_gismo.stl", "closed/femur_gfx.stl", "closed/tooth_molar_t8.stl", "closed/penguin.stl",
           "closed/mushroom_gismo.off", "genus1/torus_oded.stl", "genus1/torus_open_genus1.stl",

@@ -43,8 +43,6 @@ def run(args) -> int:
     import time
     from pathlib import Path
 
-    import numpy as np
-
     from .. import __version__
     from .._atomic import write_json, write_text
     from ..mesh import orient_faces, read_mesh

@@ -345,9 +345,7 @@ def _disk(mesh, graph, rep, patches, notes):
     notes.append(f"one-patch map: angle distortion mean {q.angle_distortion_mean:.3g} deg, area distortion mean "
                  f"{q.area_distortion_mean:.3g} -> {one['decision']}")
     if not split:
-        if par.n_split:
-            # parametrize split collapsing boundary triangles: its corners are still input vertex ids
-            pass
+        # (parametrize may have split collapsing boundary triangles; its corners are input vertex ids)
         labels = np.zeros(mesh.n_faces, np.int64)
         return labels, np.asarray(par.corners, np.int64)[None, :], {"one_patch_map": one}, \
             "disk (one patch, shape-preserving map)"

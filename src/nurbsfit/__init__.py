@@ -56,6 +56,9 @@ _LAZY = {
         "read_gismo", "write_gismo", "write_step", "write_iges", "read_step", "read_iges",
         "write_surface_vtk", "write_volume_vtu", "write_mesh_vtk", "write_formats", "read_parametrization",
         "write_parametrization")},
+    # point clouds (issue 17)
+    **{name: "nurbsfit.io.points" for name in ("read_points", "PointSet")},
+    **{name: "nurbsfit.param.cloud" for name in ("parametrize_cloud",)},
 }
 
 _ERRORS = [

@@ -20,7 +20,7 @@ import argparse
 from ..pipeline.surface import SUMMARY_KEYS as summary_keys  # noqa: N811 - the name tests and users know
 from ._common import smoothing_option
 
-__all__ = ["register", "run", "fit_options", "report_run", "summary_keys", "add_fit_options"]
+__all__ = ["register", "run", "fit_options", "report_run", "summary_keys", "add_fit_options", "add_cloud_options"]
 
 
 def _k_max(text):
@@ -80,6 +80,15 @@ def add_fit_options(p) -> None:
                         "100 is much quicker on large nets)")
 
 
+def add_cloud_options(p) -> None:
+    """``--outliers``: what a raw point cloud drops before it is triangulated (issue 17)."""
+    g = p.add_argument_group("point clouds (raw: no triangles, no parameters)")
+    g.add_argument("--outliers", default="auto", metavar="auto|none|RATIO",
+                   help="drop points whose mean distance to their 8 nearest neighbours exceeds RATIO times their "
+                        "neighbours' (auto: 3) or 10 times the cloud's median; 'none' keeps all. The summary counts "
+                        "what was dropped. Given parameters (u v x y z) keep every point")
+
+
 def register(subparsers):
     p = subparsers.add_parser(
         "surface",
@@ -90,8 +99,11 @@ def register(subparsers):
             "uniform knots; otherwise the hybrid optimisation of degrees, knots and weights. Writes "
             "OUT/surface.json, parametrization.json, summary.json, deviation.png and surface.vtk."),
     )
-    p.add_argument("mesh", metavar="MESH", help="mesh file (.stl, .obj, .ply, .off) of an open disk")
+    p.add_argument("mesh", metavar="MESH", help="mesh file (.stl, .obj, .ply, .off) of an open disk, or a point "
+                   "cloud: with parameters (G+Smo .xml, .csv/.txt with columns u v x y z, .npz with uv) or raw "
+                   "(.xyz, .pts, .csv/.txt with x y z, .ply without faces, .las)")
     add_fit_options(p)
+    add_cloud_options(p)
     from ..io import add_formats_argument
 
     add_formats_argument(p)
@@ -117,6 +129,17 @@ def run(args) -> int:
 
         require_formats(args.formats)  # a missing extra: refused before reading
     check_memory(args.mesh)
+    from ..io.points import is_point_file
+
+    if is_point_file(args.mesh):
+        from ..io.points import read_points
+        from ..pipeline.points import reconstruct_points
+
+        cloud = read_points(args.mesh)
+        out = output_dir(args, default=f"{Path(args.mesh).stem}_surface")
+        opts = fit_options(args)
+        report_run(args, reconstruct_points(cloud, out, outliers=getattr(args, "outliers", "auto"), **opts))
+        return 0
     mesh, info = read_mesh(args.mesh, weld_tol=args.weld_tol, return_info=True)
     out = output_dir(args, default=f"{Path(args.mesh).stem}_surface")
     repairs = {"welded_vertices": info.welded_vertices, "duplicate_faces_removed": info.duplicate_faces,
@@ -147,7 +170,18 @@ def report_run(args, run) -> None:
     from ._common import say
 
     s = run.summary
-    say(args,
+    cloud = s.get("cloud")
+    cloud_lines = []
+    if cloud and cloud.get("kind") == "raw":
+        cloud_lines.append(f"  raw point cloud: {cloud['n_input']} points read, {cloud['dropped']} dropped "
+                           f"({cloud['outliers']} outliers, {cloud['duplicates']} duplicates, {cloud['disconnected']} "
+                           f"detached, {cloud['rim']} off the rim); triangulated into {cloud['triangles']} triangles "
+                           "and mapped shape-preserving"
+                           + ("; parameters corrected (3 rounds)" if "correction" in cloud else ""))
+    elif cloud and cloud.get("uv_scaled_from"):
+        (a, b), (c, d) = cloud["uv_scaled_from"]
+        cloud_lines.append(f"  given parameters on [{a:.6g}, {b:.6g}] x [{c:.6g}, {d:.6g}] mapped affinely onto [0, 1]²")
+    say(args, *cloud_lines,
         f"{s['input']}: {s['n_points']} points, {s['mode']}: degrees {s['degrees']}, "
         f"interior knots {s['interior_knots']}, {s['n_control_points']} control points",
         f"  distance to the points: RMS {s['rms_distance']:.4g}, max {s['max_distance']:.4g} "

@@ -30,7 +30,16 @@ KIND = "parametrization"
 
 
 def parametrization_to_dict(param) -> dict:
-    """The JSON object of a :class:`~nurbsfit.param.Parametrization` (plain lists)."""
+    """The JSON object of a :class:`~nurbsfit.param.Parametrization` (plain lists).
+
+    A point cloud with given parameters (no mesh) is written with its points as ``vertices``,
+    no ``faces`` and no distortion figures.
+    """
+    if param.mesh is None:
+        return {"format": FORMAT, "kind": KIND, "method": param.method, "name": str(param.info.get("name", "")),
+                "vertices": np.asarray(param.points).tolist(), "faces": [], "uv": np.asarray(param.uv).tolist(),
+                "boundary": [], "corners": np.asarray(param.corners).tolist(), "flipped": 0,
+                "collapsed_triangles": 0, "split_edges": 0}
     d = {
         "format": FORMAT,
         "kind": KIND,

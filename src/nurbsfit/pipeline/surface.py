@@ -148,7 +148,7 @@ def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=N
                 k_max="paper", population=None, generations: int = 150, degree_range=None,
                 knot_range=None, weight_range=(1.0, 10.0), jobs=None, refine: bool = True,
                 dop_iterations: int = 1000, formats=None, seed: int = 0, quiet: bool = True,
-                objective: str = "scan", correction=None, tolerance=None, repairs=None) -> SurfaceRun:
+                objective: str = "scan", correction=None, tolerance=None, repairs=None, cloud=None) -> SurfaceRun:
     """Parametrize, fit and write every output into ``out``.
 
     The fit runs in normalised coordinates (the bounding box centred, its largest half-side 1:
@@ -158,7 +158,8 @@ def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=N
 
     Parameters
     ----------
-    mesh : TriMesh, an open disk
+    mesh : TriMesh, an open disk, or None with ``param`` (a point cloud: ``Parametrization.from_points``
+        of given parameters, or :func:`nurbsfit.param.cloud.parametrize_cloud` of a raw cloud)
     out : str or Path, output folder (created with the first file)
     input_name : str, the input's name in the summary (default: the mesh's name)
     param : Parametrization, optional (default: :func:`nurbsfit.param.parametrize` of ``mesh``)
@@ -173,6 +174,8 @@ def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=N
     correction : bool or None, parameter correction after the refinement (None: the objective's default)
     repairs : dict, optional: what reading the file repaired (welded vertices, duplicate and collapsed
         faces removed, ...), reported in ``summary.json`` with the map's own repairs
+    cloud : dict, optional: what reading and parametrizing a point cloud did (format, parameter
+        scaling, outliers dropped, ...), written as ``summary["cloud"]``
     tolerance : float or "F%", optional: tolerance mode (:func:`nurbsfit.fit.fit_to_tolerance`),
         bicubic unless ``degrees`` is given
     formats : None (what is installed), "" (none) or a list of interchange formats
@@ -207,7 +210,9 @@ def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=N
     from ._common import Pictures, write_interchange
 
     out = Path(out)
-    input_name = str(mesh.name if input_name is None else input_name)
+    if input_name is None:
+        input_name = mesh.name if mesh is not None else (param.info.get("name", "<points>") if param else "<points>")
+    input_name = str(input_name)
     objective = check_objective(objective)
     t_all = time.perf_counter()
     stages = []
@@ -223,7 +228,7 @@ def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=N
     pts_user = np.asarray(param.points, dtype=np.float64)
     pts, centre, scale = normalise(pts_user, name=input_name)
     uv = np.clip(np.asarray(param.uv, dtype=np.float64), 0.0, 1.0)
-    faces = np.asarray(param.mesh.faces, dtype=np.int64)
+    faces = None if param.mesh is None else np.asarray(param.mesh.faces, dtype=np.int64)
     check_fit_options(len(pts), degrees=degrees, knots=knots,
                       degree_range=degree_range if degree_range is not None else (1, 6), knot_range=knot_range,
                       population=population if population is not None else 200, generations=generations,
@@ -360,6 +365,7 @@ def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=N
             "objective": objective,
             "smoothness": smooth,
             **tol_info,
+            **({"cloud": cloud} if cloud is not None else {}),
             "seconds": time.perf_counter() - t_all,
             "seed": int(seed),
             "version": __version__,

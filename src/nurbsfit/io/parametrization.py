@@ -107,6 +107,10 @@ def read_parametrization(path):
     if len(uv) != len(v) or corners.shape != (4,):
         raise MeshFileError(f"{p}: {len(uv)} uv rows for {len(v)} vertices and {len(corners)} corners; "
                             "expected one uv row per vertex and 4 corners")
+    if len(f) == 0:   # a point cloud with given parameters: no mesh
+        param = Parametrization.from_points(v, uv, method=str(d["method"]))
+        param.info["name"] = str(d.get("name", p.name))
+        return param
     try:
         mesh = TriMesh(v, f, name=str(d.get("name", p.name)))
     except InputError as exc:

@@ -217,3 +217,33 @@ def test_cli_refuses_bad_clouds_with_exit_2(tmp_path, capsys):
     np.savetxt(good, _sheet(5)[1])
     assert main(["surface", str(good), "-o", str(tmp_path / "o2"), "--outliers", "0.5"]) == 2
     assert "--outliers" in capsys.readouterr().err
+
+
+def test_cli_hybrid_search_on_a_parametrized_cloud_writes_its_history(tmp_path):
+    uv, P = _sheet(22)
+    path = tmp_path / "cloud.csv"
+    np.savetxt(path, np.column_stack([uv, P]))
+    out = tmp_path / "out"
+    assert main(["surface", str(path), "-o", str(out), "--population", "8", "--generations", "3",
+                 "--dop-iterations", "5", "--jobs", "1", "--quiet", "--formats", ""]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["mode"] == "hybrid optimisation" and (out / "history.json").exists()
+    assert s["rms_distance"] < 0.01 * s["bbox_diagonal"]
+
+
+def test_cli_inspect_and_parametrize_take_clouds(tmp_path, capsys):
+    uv, P = _sheet(24, noise=2e-3)
+    path = tmp_path / "raw.xyz"
+    np.savetxt(path, P)
+    assert main(["inspect", str(path), "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["points"] == len(P) and not d["parametrized"] and d["outliers"] == 0
+    # the noise estimate sees the planted noise (sigma 2e-3; the sheet's curvature adds a little)
+    assert 1e-3 < d["noise"] < 4e-3
+    np.testing.assert_allclose(d["bbox"]["min"], P.min(0))
+    out = tmp_path / "p"
+    assert main(["parametrize", str(path), "-o", str(out), "--quiet", "--no-png"]) == 0
+    from nurbsfit.io.parametrization import read_parametrization
+
+    param = read_parametrization(out / "parametrization.json")
+    assert param.mesh.n_vertices == len(P) and param.quality.flipped == 0

@@ -349,6 +349,7 @@ def parametrize_cloud(points, *, outliers="auto", rim: float = 3.0, neighbours=(
     idx = idx[used]
     mesh = TriMesh(P[idx], remap[F], name=name)
     param = parametrize(mesh)
+    object.__setattr__(param, "method", "cloud+" + param.method)
     info = {"n_input": int(len(P)), "duplicates": int(n_dup), "outliers": int(n_out), "disconnected": int(n_disc),
             "rim": n_rim, "kept": idx, "neighbours": int(k), "folds": folds, "triangles": int(len(F)),
             "outlier_ratio": ratio, "seconds": time.perf_counter() - t0}

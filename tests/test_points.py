@@ -247,3 +247,17 @@ def test_cli_inspect_and_parametrize_take_clouds(tmp_path, capsys):
 
     param = read_parametrization(out / "parametrization.json")
     assert param.mesh.n_vertices == len(P) and param.quality.flipped == 0
+
+
+def test_las_points_are_read_with_laspy(tmp_path):
+    laspy = pytest.importorskip("laspy", reason="laspy (extra 'las') not installed")
+    _, P = _sheet(6)
+    hdr = laspy.LasHeader(point_format=3, version="1.2")
+    hdr.scales = np.array([1e-6, 1e-6, 1e-6])
+    hdr.offsets = np.zeros(3)
+    las = laspy.LasData(hdr)
+    las.x, las.y, las.z = P[:, 0], P[:, 1], P[:, 2]
+    las.write(tmp_path / "c.las")
+    c = read_points(tmp_path / "c.las")
+    assert c.format == "las" and not c.parametrized
+    np.testing.assert_allclose(c.points, P, atol=1e-6)

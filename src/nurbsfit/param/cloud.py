@@ -15,13 +15,13 @@ gets the same parametrization a mesh of it would:
    reported (``info["outliers"]``, ``info["disconnected"]``).
 3. **An embedding into the plane** without connectivity: landmark Isomap (de Silva &
    Tenenbaum 2003) -- geodesic distances on the symmetric ``k``-nearest-neighbour graph from
-   128 farthest-point landmarks (``scipy.sparse.csgraph.dijkstra``), classical MDS of the
+   64 farthest-point landmarks (``scipy.sparse.csgraph.dijkstra``), classical MDS of the
    landmarks, the other points placed by distance triangulation.  A projection onto the best
    plane (PCA) folds curved sheets: on the shared scans it flips 8 % (ear), 2 % (face) and
    19 % (femur patch) of the true triangles against 1.4 %, 0.05 % and 4.6 % with Isomap
    (0 % on the terrain either way).  Isomap is tried with ``k`` = 10, 16 and 24 neighbours and
    the embedding whose triangulation folds least (share of edges where the 3-D normals of the
-   two triangles turn by more than 120°) is kept.
+   two triangles turn by more than 120°) is kept; a share <= 0.05 % stops the search.
 4. **Triangulation**: the 2-D Delaunay triangulation of the embedding, with the **rim peeled**:
    triangles on the boundary with an edge longer (in 3-D) than ``rim`` (default 3) times the
    local spacing ``d_k`` of its end points are removed repeatedly, so the boundary follows the
@@ -121,7 +121,7 @@ def largest_component(X, k: int = 10):
     return np.flatnonzero(lab == big)
 
 
-def embed_isomap(points, *, k: int = 10, landmarks: int = 128, seed: int = 0) -> np.ndarray:
+def embed_isomap(points, *, k: int = 10, landmarks: int = 64, seed: int = 0) -> np.ndarray:
     """(n, 2) landmark-Isomap coordinates of ``points`` (module docstring, step 3).
 
     The points must form one component of the ``k``-NN graph (:func:`largest_component`).
@@ -258,11 +258,17 @@ def rim_triangulation(points, Y, spacing, *, rim: float = 3.0):
     ln = np.stack([np.linalg.norm(X[F[:, i]] - X[F[:, (i + 1) % 3]], axis=1) for i in range(3)], axis=1)
     lim = np.stack([np.maximum(spacing[F[:, i]], spacing[F[:, (i + 1) % 3]]) for i in range(3)], axis=1) * rim
     long_ = (ln > lim).any(axis=1)
-    while True:
-        peel = long_ & _boundary_faces(F, n)
+    e = _edges_of(F)
+    _, eid = np.unique(e[:, 0] * np.int64(n) + e[:, 1], return_inverse=True)
+    eid = eid.reshape(3, -1).T                          # (m, 3) edge ids of each face
+    alive = np.ones(len(F), bool)
+    while True:                                          # peel long boundary triangles, outside in
+        cnt = np.bincount(eid[alive].ravel(), minlength=int(eid.max()) + 1)
+        peel = alive & long_ & (cnt[eid] == 1).any(axis=1)
         if not peel.any():
             break
-        F, long_ = F[~peel], long_[~peel]
+        alive &= ~peel
+    F = F[alive]
     F = _fix_pinches(F, n)
     nrm = np.cross(X[F[:, 1]] - X[F[:, 0]], X[F[:, 2]] - X[F[:, 0]])
     nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-300)
@@ -339,7 +345,7 @@ def parametrize_cloud(points, *, outliers="auto", rim: float = 3.0, neighbours=(
         F, folds = rim_triangulation(X, Y, spacing, rim=rim)
         if best is None or folds < best[2] - 1e-12:
             best = (k, F, folds)
-        if folds == 0.0:
+        if folds <= 5e-4:   # as good as it gets on noisy scans: skip the other graphs
             break
     k, F, folds = best
     used = np.zeros(len(X), bool)

@@ -103,6 +103,13 @@ def reconstruct_points(cloud, out, *, outliers="auto", correction=None, degrees=
     if fixed and info["kind"] == "raw" and correction is not False:
         run = _fixed_with_correction(run, param, out, degrees, knots, seed=seed, quiet=quiet, info=info,
                                      options=options, name=str(cloud.name))
+    # the whole job's time: reading aside, the cloud's parametrization (and the first fit) included
+    from pathlib import Path
+
+    from .._atomic import write_json
+
+    run.summary["seconds"] = time.perf_counter() - t0
+    write_json(Path(out) / "summary.json", run.summary)
     return run
 
 

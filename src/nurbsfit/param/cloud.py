@@ -31,8 +31,25 @@ gets the same parametrization a mesh of it would:
    triangle are reported as ``info["rim"]``.
 5. The **shape-preserving map** of that mesh (corners chosen automatically).
 
-Numbers (``benchmarks/bench_points.py``, the four shared open scans with their triangles
-thrown away) are in that benchmark's docstring.  Parameters from this map are as good as the
+Measured (``benchmarks/bench_points.py``; bicubic, fixed uniform knots, distances of the
+original mesh vertices to the surface as % of the bbox diagonal, RMS; 2 shared cores):
+
+=================  ========  ============  ============  ============  ==========
+scan (knots)       mesh      mesh + corr.  clean cloud   noisy cloud   cloud map s
+=================  ========  ============  ============  ============  ==========
+face (8 x 8)       0.572     0.467         0.481 (0.84)  0.480 (0.84)  1.1 / 1.4
+ear (10 x 10)      0.832     0.734         0.610 (0.73)  0.522 (0.63)  3.4 / 2.4
+femur patch (8x8)  1.117     1.014         0.300 (0.27)  0.478 (0.43)  1.1 / 1.1
+terrain (16 x 16)  0.242     0.227         0.220 (0.91)  0.219 (0.90)  12 / 25
+=================  ========  ============  ============  ============  ==========
+
+(in brackets: over the mesh-based RMS; the cloud fits include three correction rounds, the
+"mesh" column does not, "mesh + corr." does).  Noisy: Gaussian noise of 0.1 % of the diagonal
+and 0.5 % outliers; the outlier test dropped 6, 15, 12 and 107 points against 11, 26, 14 and
+128 planted (uniform in the box, so some land within a few spacings of the sheet, where they
+pass as noise).  The clouds' own rims
+and corners differ from the meshes' (the femur patch loses 9 rim points and gets other
+corners), which is most of the femur's gain, not better parameters as such.  Parameters from this map are as good as the
 triangulation; where the embedding folded, neighbouring points come in the wrong order, which
 the foot-point parameter correction (:func:`nurbsfit.fit.correction.correct_parameters`)
 repairs after the first fit; :func:`nurbsfit.pipeline.points.reconstruct_points` runs it by

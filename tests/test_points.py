@@ -261,3 +261,13 @@ def test_las_points_are_read_with_laspy(tmp_path):
     c = read_points(tmp_path / "c.las")
     assert c.format == "las" and not c.parametrized
     np.testing.assert_allclose(c.points, P, atol=1e-6)
+
+
+def test_a_raw_cloud_along_a_curve_is_refused_with_exit_2(tmp_path, capsys):
+    t = np.linspace(0, 1, 50)
+    path = tmp_path / "line.xyz"
+    np.savetxt(path, np.column_stack([t, 2 * t, np.sin(t)]))
+    assert main(["surface", str(path), "-o", str(tmp_path / "o"), "--degrees", "2", "2", "--knots", "1", "1"]) == 2
+    err = capsys.readouterr().err
+    assert "curve" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "o").exists()

@@ -268,7 +268,15 @@ def rim_triangulation(points, Y, spacing, *, rim: float = 3.0):
 
     X = np.asarray(points, dtype=np.float64)
     n = len(X)
-    F = np.asarray(Delaunay(Y).simplices, dtype=np.int64)
+    ext = np.ptp(Y, axis=0)
+    if not np.all(np.isfinite(Y)) or ext.min() <= 1e-9 * max(ext.max(), 1e-300):
+        raise InputError("the points lie along a curve, not on a surface (their embedding into the plane is flat); "
+                         "a surface needs a two-dimensional spread of points", parameter="points")
+    try:
+        F = np.asarray(Delaunay(Y).simplices, dtype=np.int64)
+    except Exception as exc:  # scipy's QhullError: a degenerate point set
+        raise InputError(f"the points cannot be triangulated ({type(exc).__name__}); they lie along a curve "
+                         "or coincide", parameter="points") from None
     a, b = Y[F[:, 1]] - Y[F[:, 0]], Y[F[:, 2]] - Y[F[:, 0]]
     ccw = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
     F = np.where((ccw < 0)[:, None], F[:, [0, 2, 1]], F)
@@ -298,6 +306,22 @@ def rim_triangulation(points, Y, spacing, *, rim: float = 3.0):
     cos = np.einsum("ij,ij->i", nrm[fs[:-1][same]], nrm[fs[1:][same]])
     folds = float(np.mean(cos < -0.5)) if cos.size else 0.0
     return F, folds
+
+
+def _require_sheet(X, name):
+    """Refuse points that lie along a curve: the local spread (second over first principal axis of
+    each point's 12 neighbours) is then near 0; on a sampled surface it is about 1 (median)."""
+    from scipy.spatial import cKDTree
+
+    k = min(12, len(X) - 1)
+    _, idx = cKDTree(X).query(X, k + 1)
+    nb = X[idx] - X[idx].mean(axis=1, keepdims=True)
+    ev = np.linalg.eigvalsh(np.einsum("nki,nkj->nij", nb, nb))
+    spread = float(np.median(np.sqrt(np.maximum(ev[:, 1], 0) / np.maximum(ev[:, 2], 1e-300))))
+    if spread < 0.1:
+        raise InputError(f"{name}: the points lie along a curve, not on a surface (local spread {spread:.2g}; "
+                         "a sampled surface has about 1); a surface needs points spread in two directions",
+                         parameter="points")
 
 
 def parametrize_cloud(points, *, outliers="auto", rim: float = 3.0, neighbours=(10, 16, 24), seed: int = 0,
@@ -355,6 +379,7 @@ def parametrize_cloud(points, *, outliers="auto", rim: float = 3.0, neighbours=(
         raise InputError(f"{name}: only {len(idx)} of {len(P)} points are left after dropping outliers; "
                          "pass outliers='none' or a larger ratio", parameter="outliers")
     X = Xn[idx]
+    _require_sheet(X, name)
     _, spacing = remove_outliers(X, ratio=None)
     best = None
     for k in neighbours:

@@ -33,7 +33,8 @@ def test_tables_npz_ply_round_trip_with_and_without_parameters(tmp_path):
     np.savetxt(tmp_path / "a.csv", np.column_stack([uv, P]), delimiter=",", header="u,v,x,y,z", comments="")
     np.savetxt(tmp_path / "b.txt", P)
     np.savetxt(tmp_path / "c.xyz", np.column_stack([P, np.ones((len(P), 3))]))       # normals ignored
-    (tmp_path / "d.pts").write_text(f"{len(P)}\n" + "\n".join(" ".join(repr(float(c)) for c in p) + " 7 1 2 3" for p in P))
+    rows = (" ".join(repr(float(c)) for c in p) + " 7 1 2 3" for p in P)   # Leica PTS: count, x y z i r g b
+    (tmp_path / "d.pts").write_text(f"{len(P)}\n" + "\n".join(rows))
     np.savez(tmp_path / "e.npz", uv=uv, points=P)
     np.savez(tmp_path / "f.npz", xyz=P.T)                                               # 3 x n, as G+Smo stores it
     import trimesh
@@ -65,7 +66,8 @@ def test_a_ply_mesh_is_not_a_point_cloud(tmp_path):
 @pytest.mark.parametrize("content, match", [
     ("1 2 3\n4 5 6\n7 8\n", r"line 3 has 2 columns"),
     ("1 2 3 4\n" * 12, r"has 4 columns; a table needs 3 .* or 5"),
-    ("".join(f"{k} {k * k} 1\n" for k in range(11)) + "nan 1 2\n1 inf 3\n", r"2 point\(s\) with NaN or inf at line 12, 13"),
+    ("".join(f"{k} {k * k} 1\n" for k in range(11)) + "nan 1 2\n1 inf 3\n",
+     r"2 point\(s\) with NaN or inf at line 12, 13"),
     ("1 2 3\n4 5 6\n", r"only 2 points"),
     ("# only a comment\n\n", r"no points"),
     ("x,y,z\n1,2,abc\n", r"line 2 is not numbers"),

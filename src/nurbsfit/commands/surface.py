@@ -180,7 +180,8 @@ def report_run(args, run) -> None:
                            + ("; parameters corrected (3 rounds)" if "correction" in cloud else ""))
     elif cloud and cloud.get("uv_scaled_from"):
         (a, b), (c, d) = cloud["uv_scaled_from"]
-        cloud_lines.append(f"  given parameters on [{a:.6g}, {b:.6g}] x [{c:.6g}, {d:.6g}] mapped affinely onto [0, 1]²")
+        cloud_lines.append(f"  given parameters on [{a:.6g}, {b:.6g}] x [{c:.6g}, {d:.6g}] mapped affinely "
+                           "onto [0, 1]²")
     say(args, *cloud_lines,
         f"{s['input']}: {s['n_points']} points, {s['mode']}: degrees {s['degrees']}, "
         f"interior knots {s['interior_knots']}, {s['n_control_points']} control points",

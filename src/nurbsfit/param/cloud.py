@@ -174,15 +174,6 @@ def _edges_of(F):
     return np.sort(e, axis=1)
 
 
-def _boundary_faces(F, n):
-    """Boolean per face: has an edge used by one face only."""
-    e = _edges_of(F)
-    key = e[:, 0] * np.int64(n) + e[:, 1]
-    _, inv, cnt = np.unique(key, return_inverse=True, return_counts=True)
-    single = (cnt[inv] == 1).reshape(3, -1)
-    return single.any(axis=0)
-
-
 def _face_components(F, n):
     """Label of each face by edge-connected component."""
     from scipy.sparse import coo_array

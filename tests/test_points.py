@@ -273,3 +273,34 @@ def test_a_raw_cloud_along_a_curve_is_refused_with_exit_2(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "curve" in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "o").exists()
+
+
+def _surface_of(uv):
+    u, v = uv[:, 0], uv[:, 1]
+    return np.column_stack([2 * u, 1.5 * v, 0.3 * np.sin(4 * u) * np.cos(2.25 * v)])
+
+
+@pytest.mark.parametrize("layout", ["uneven", "scan-lines"])
+def test_raw_clouds_of_uneven_density_and_far_apart_scan_lines_fit_like_their_true_parameters(tmp_path, layout):
+    from nurbsfit.pipeline.points import reconstruct_points
+
+    rng = np.random.default_rng(1)
+    if layout == "uneven":                       # 20x denser at u = 0 than at u = 1
+        uv = np.column_stack([rng.random(2500) ** 3, rng.random(2500)])
+    else:                                        # lines 10x farther apart than the points on them
+        U, V = np.meshgrid(np.linspace(0, 1, 100), np.linspace(0, 1, 11), indexing="ij")
+        uv = np.column_stack([U.ravel(), V.ravel()])
+    P = _surface_of(uv)
+    run = reconstruct_points(PointSet(points=P, name=layout), tmp_path / "o", degrees=(3, 3), knots=(4, 4),
+                             formats="")
+    s = run.summary
+    assert s["cloud"]["dropped"] == 0 and s["cloud"]["kept"] == len(P)
+    # against the same points meshed by their true parameters (Delaunay in uv), mapped and fitted
+    from scipy.spatial import Delaunay
+
+    from nurbsfit.mesh import TriMesh
+    from nurbsfit.pipeline.surface import reconstruct
+
+    mesh = TriMesh(P, Delaunay(uv).simplices, name=layout)
+    m = reconstruct(mesh, tmp_path / "m", degrees=(3, 3), knots=(4, 4), formats="").summary
+    assert s["rms_distance"] <= 1.2 * m["rms_distance"]

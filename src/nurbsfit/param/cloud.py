@@ -12,7 +12,9 @@ gets the same parametrization a mesh of it would:
    median of the whole cloud (a point far from everything, in a cluster of outliers).  A
    sparse region has large ``d_k`` with neighbours just as sparse, so it stays.  Points cut
    off from the largest component of the neighbour graph are dropped too.  Each count is
-   reported (``info["outliers"]``, ``info["disconnected"]``).
+   reported (``info["outliers"]``, ``info["disconnected"]``).  Where the largest component holds
+   less than 90 % of the points (scan lines farther apart than the spacing along them), the
+   neighbourhood is doubled until it joins them (up to 64), and that ``k`` is the least used below.
 3. **An embedding into the plane** without connectivity: landmark Isomap (de Silva &
    Tenenbaum 2003) -- geodesic distances on the symmetric ``k``-nearest-neighbour graph from
    64 farthest-point landmarks (``scipy.sparse.csgraph.dijkstra``), classical MDS of the
@@ -23,7 +25,7 @@ gets the same parametrization a mesh of it would:
    the embedding whose triangulation folds least (share of edges where the 3-D normals of the
    two triangles turn by more than 120°) is kept; a share <= 0.05 % stops the search.
 4. **Triangulation**: the 2-D Delaunay triangulation of the embedding, with the **rim peeled**:
-   triangles on the boundary with an edge longer (in 3-D) than ``rim`` (default 3) times the
+   triangles on the boundary with an edge longer (in 3-D) than ``rim`` (default 5) times the
    local spacing ``d_k`` of its end points are removed repeatedly, so the boundary follows the
    cloud's own rim (the convex hull of the embedding bridges every concave bay); vertices
    where the rim pinches (two fans touching at one vertex) keep their largest fan, and the
@@ -37,19 +39,22 @@ original mesh vertices to the surface as % of the bbox diagonal, RMS; 2 shared c
 =================  ========  ============  ============  ============  ==========
 scan (knots)       mesh      mesh + corr.  clean cloud   noisy cloud   cloud map s
 =================  ========  ============  ============  ============  ==========
-face (8 x 8)       0.572     0.467         0.481 (0.84)  0.480 (0.84)  1.1 / 1.4
-ear (10 x 10)      0.832     0.734         0.610 (0.73)  0.522 (0.63)  3.4 / 2.4
-femur patch (8x8)  1.117     1.014         0.300 (0.27)  0.478 (0.43)  1.1 / 1.1
-terrain (16 x 16)  0.242     0.227         0.220 (0.91)  0.219 (0.90)  12 / 25
+face (8 x 8)       0.572     0.467         0.480 (0.84)  0.476 (0.83)  0.9 / 0.8
+ear (10 x 10)      0.832     0.734         0.611 (0.73)  0.533 (0.64)  2.3 / 2.0
+femur patch (8x8)  1.117     1.014         0.305 (0.27)  0.344 (0.31)  1.3 / 1.4
+terrain (16 x 16)  0.242     0.227         0.224 (0.93)  0.224 (0.93)  16 / 15
 =================  ========  ============  ============  ============  ==========
 
 (in brackets: over the mesh-based RMS; the cloud fits include three correction rounds, the
 "mesh" column does not, "mesh + corr." does).  Noisy: Gaussian noise of 0.1 % of the diagonal
 and 0.5 % outliers; the outlier test dropped 6, 15, 12 and 107 points against 11, 26, 14 and
 128 planted (uniform in the box, so some land within a few spacings of the sheet, where they
-pass as noise).  The clouds' own rims
-and corners differ from the meshes' (the femur patch loses 9 rim points and gets other
-corners), which is most of the femur's gain, not better parameters as such.  Parameters from this map are as good as the
+pass as noise).  The clouds' triangulations and hence corners differ from the meshes' (on the
+femur patch, whose mesh map is badly distorted, that is most of the gain; it is not a claim
+that points beat triangles).  The rim factor 5 (not 3) is measured too: on a sheet sampled 20x
+more densely on one side than the other (``tests/test_points.py``), factor 3 peels the sparse
+side into a jagged rim and the fit's RMS is 2.0x that of the same points meshed by their true
+parameters; factor 5 gives 0.86x, and the four scans above keep every rim point.  Parameters from this map are as good as the
 triangulation; where the embedding folded, neighbouring points come in the wrong order, which
 the foot-point parameter correction (:func:`nurbsfit.fit.correction.correct_parameters`)
 repairs after the first fit; :func:`nurbsfit.pipeline.points.reconstruct_points` runs it by
@@ -129,13 +134,27 @@ def _knn_graph(X, k):
     return g.maximum(g.T)
 
 
-def largest_component(X, k: int = 10):
-    """Indices of the points in the largest connected component of the ``k``-NN graph."""
+def largest_component(X, k: int = 10, *, share: float = 0.9, k_max: int = 64):
+    """The points of the largest connected component of the ``k``-NN graph, and the ``k`` used.
+
+    While the largest component holds less than ``share`` of the points, ``k`` is doubled (up to
+    ``k_max``): scan lines farther apart than the spacing along them give a graph of separate
+    lines at small ``k``, which a larger neighbourhood joins; a clump of outliers stays apart.
+
+    Returns
+    -------
+    idx : (m,) int64 indices of the points kept
+    k : int, the neighbours that joined them
+    """
     from scipy.sparse.csgraph import connected_components
 
-    _, lab = connected_components(_knn_graph(X, k), directed=False)
-    big = np.argmax(np.bincount(lab))
-    return np.flatnonzero(lab == big)
+    while True:
+        _, lab = connected_components(_knn_graph(X, k), directed=False)
+        cnt = np.bincount(lab)
+        big = int(np.argmax(cnt))
+        if cnt[big] >= share * len(X) or 2 * k > min(k_max, len(X) - 1):
+            return np.flatnonzero(lab == big), k
+        k *= 2
 
 
 def embed_isomap(points, *, k: int = 10, landmarks: int = 64, seed: int = 0) -> np.ndarray:
@@ -240,7 +259,7 @@ def _fan_labels(sub, v):
     return lab
 
 
-def rim_triangulation(points, Y, spacing, *, rim: float = 3.0):
+def rim_triangulation(points, Y, spacing, *, rim: float = 5.0):
     """Delaunay triangles of the embedding ``Y`` with the rim peeled (module docstring, step 4).
 
     Parameters
@@ -299,23 +318,28 @@ def rim_triangulation(points, Y, spacing, *, rim: float = 3.0):
     return F, folds
 
 
-def _require_sheet(X, name):
+def _require_sheet(X, name, ks=(12, 48)):
     """Refuse points that lie along a curve: the local spread (second over first principal axis of
-    each point's 12 neighbours) is then near 0; on a sampled surface it is about 1 (median)."""
+    each point's ``k`` neighbours, median) is then near 0; on a sampled surface it is about 1.
+    The larger ``k`` serves scan lines far apart (each point's 12 neighbours on its own line)."""
     from scipy.spatial import cKDTree
 
-    k = min(12, len(X) - 1)
-    _, idx = cKDTree(X).query(X, k + 1)
-    nb = X[idx] - X[idx].mean(axis=1, keepdims=True)
-    ev = np.linalg.eigvalsh(np.einsum("nki,nkj->nij", nb, nb))
-    spread = float(np.median(np.sqrt(np.maximum(ev[:, 1], 0) / np.maximum(ev[:, 2], 1e-300))))
-    if spread < 0.1:
-        raise InputError(f"{name}: the points lie along a curve, not on a surface (local spread {spread:.2g}; "
-                         "a sampled surface has about 1); a surface needs points spread in two directions",
-                         parameter="points")
+    tree = cKDTree(X)
+    spread = 0.0
+    for k in ks:
+        k = min(k, len(X) - 1)
+        _, idx = tree.query(X, k + 1)
+        nb = X[idx] - X[idx].mean(axis=1, keepdims=True)
+        ev = np.linalg.eigvalsh(np.einsum("nki,nkj->nij", nb, nb))
+        spread = max(spread, float(np.median(np.sqrt(np.maximum(ev[:, 1], 0) / np.maximum(ev[:, 2], 1e-300)))))
+        if spread >= 0.1:
+            return
+    raise InputError(f"{name}: the points lie along a curve, not on a surface (local spread {spread:.2g}; "
+                     "a sampled surface has about 1); a surface needs points spread in two directions",
+                     parameter="points")
 
 
-def parametrize_cloud(points, *, outliers="auto", rim: float = 3.0, neighbours=(10, 16, 24), seed: int = 0,
+def parametrize_cloud(points, *, outliers="auto", rim: float = 5.0, neighbours=(10, 16, 24), seed: int = 0,
                       name: str = "<points>"):
     """Map a raw point cloud onto the unit square (module docstring).
 
@@ -363,7 +387,7 @@ def parametrize_cloud(points, *, outliers="auto", rim: float = 3.0, neighbours=(
     keep, dk = remove_outliers(Xn[idx], ratio=ratio)
     n_out = len(idx) - len(keep)
     idx = idx[keep]
-    comp = largest_component(Xn[idx])
+    comp, k_join = largest_component(Xn[idx])
     n_disc = len(idx) - len(comp)
     idx = idx[comp]
     if len(idx) < 10:
@@ -371,9 +395,10 @@ def parametrize_cloud(points, *, outliers="auto", rim: float = 3.0, neighbours=(
                          "pass outliers='none' or a larger ratio", parameter="outliers")
     X = Xn[idx]
     _require_sheet(X, name)
-    _, spacing = remove_outliers(X, ratio=None)
+    # the local spacing over as many neighbours as joined the graph (scan lines: across the lines too)
+    _, spacing = remove_outliers(X, ratio=None, k=max(_K, k_join))
     best = None
-    for k in neighbours:
+    for k in sorted({max(int(k), k_join) for k in neighbours}):
         Y = embed_isomap(X, k=k, seed=seed)
         F, folds = rim_triangulation(X, Y, spacing, rim=rim)
         if best is None or folds < best[2] - 1e-12:

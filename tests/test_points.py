@@ -193,19 +193,43 @@ def test_raw_cloud_parametrization_is_a_valid_disk_map_and_counts_the_outliers()
     assert info2["outliers"] == 0
 
 
-def test_cli_surface_on_a_raw_xyz_fits_as_well_as_the_mesh(tmp_path):
+@pytest.mark.parametrize("noisy", [False, True])
+def test_cli_surface_on_a_raw_xyz_fits_as_well_as_the_mesh(tmp_path, noisy):
+    """The issue's aims: from the clean points within 1.2x the mesh-based RMS, from noisy ones (0.1 % noise,
+    0.5 % outliers) within 2x, both measured at the original vertices."""
+    from nurbsfit.fit.distance import closest_points
     from nurbsfit.mesh import read_mesh
+    from nurbsfit.spline.io import read_nurbsfit
 
     mesh = read_mesh(data_path("open/face_fran_cut.stl"))
+    V = np.asarray(mesh.vertices)
+    X = V
+    if noisy:
+        rng = np.random.default_rng(0)
+        X = V + rng.normal(0, 1e-3 * np.linalg.norm(np.ptp(V, 0)), V.shape)
+        X = np.vstack([X, V.min(0) + rng.random((11, 3)) * np.ptp(V, 0)])
     path = tmp_path / "face.xyz"
-    np.savetxt(path, mesh.vertices)
+    np.savetxt(path, X)
     out, ref = tmp_path / "cloud", tmp_path / "mesh"
     opts = ["--degrees", "3", "3", "--knots", "6", "6", "--quiet", "--formats", ""]
     assert main(["surface", str(path), "-o", str(out), *opts]) == 0
     assert main(["surface", str(data_path("open/face_fran_cut.stl")), "-o", str(ref), *opts]) == 0
     s, m = (json.loads((d / "summary.json").read_text()) for d in (out, ref))
-    assert s["cloud"]["kind"] == "raw" and s["cloud"]["dropped"] == 0 and "correction" in s["cloud"]
-    assert s["rms_distance"] <= 1.2 * m["rms_distance"]
+    assert s["cloud"]["kind"] == "raw" and "correction" in s["cloud"]
+    assert s["cloud"]["dropped"] == (0 if not noisy else s["cloud"]["outliers"]) and s["cloud"]["outliers"] <= 11
+
+    def rms_at_vertices(d):   # distances of the original vertices, Newton from the nearest point's uv
+        from scipy.spatial import cKDTree
+
+        from nurbsfit.io.parametrization import read_parametrization
+
+        surf = read_nurbsfit(d / "surface.json")
+        param = read_parametrization(d / "parametrization.json")
+        _, j = cKDTree(param.points).query(V)
+        dist, _ = closest_points(surf, V, np.clip(param.uv[j], 0, 1))
+        return float(np.sqrt(np.mean(dist ** 2)))
+
+    assert rms_at_vertices(out) <= (2.0 if noisy else 1.2) * rms_at_vertices(ref)
 
 
 def test_cli_refuses_bad_clouds_with_exit_2(tmp_path, capsys):
@@ -304,3 +328,46 @@ def test_raw_clouds_of_uneven_density_and_far_apart_scan_lines_fit_like_their_tr
     mesh = TriMesh(P, Delaunay(uv).simplices, name=layout)
     m = reconstruct(mesh, tmp_path / "m", degrees=(3, 3), knots=(4, 4), formats="").summary
     assert s["rms_distance"] <= 1.2 * m["rms_distance"]
+
+
+def _cloud_seeds(tmp):
+    uv, P = _sheet(4)
+    np.savetxt(tmp / "s.csv", np.column_stack([uv, P]), delimiter=",", header="u,v,x,y,z", comments="")
+    np.savetxt(tmp / "s.xyz", P)
+    (tmp / "s.pts").write_text(f"{len(P)}\n" + "\n".join(" ".join(repr(float(c)) for c in p) for p in P))
+    np.savez(tmp / "s.npz", uv=uv, points=P)
+    from nurbsfit.io import write_gismo
+    from nurbsfit.io._geom import PointCloud
+
+    write_gismo(PointCloud(uv, P), tmp / "s.xml")
+    return {s: (tmp / f"s{s}").read_bytes() for s in (".csv", ".xyz", ".pts", ".npz", ".xml")}
+
+
+def test_mutated_cloud_files_raise_only_input_errors(tmp_path):
+    """Truncations, bit flips and random bytes of each format: an InputError or a valid cloud, nothing else."""
+    from nurbsfit.errors import InputError
+
+    seeds = _cloud_seeds(tmp_path)
+    rng = np.random.default_rng(17)
+    for suffix, data in seeds.items():
+        for trial in range(60):
+            b = bytearray(data)
+            kind = trial % 4
+            if kind == 0:
+                b = b[: int(rng.integers(0, len(b)))]
+            elif kind == 1:
+                for _ in range(int(rng.integers(1, 8))):
+                    b[int(rng.integers(len(b)))] ^= 1 << int(rng.integers(8))
+            elif kind == 2:
+                b = bytearray(rng.integers(0, 256, int(rng.integers(1, 400)), dtype=np.uint8).tobytes())
+            else:
+                i = int(rng.integers(len(b)))
+                b = b[:i] + b[i: i + int(rng.integers(1, 50))] * 3 + b[i:]
+            path = tmp_path / f"m{trial}{suffix}"
+            path.write_bytes(bytes(b))
+            try:
+                c = read_points(path)
+            except InputError as exc:
+                assert "\n" not in str(exc).strip(), (suffix, trial, str(exc))
+            else:
+                assert np.all(np.isfinite(c.points)) and c.n_points >= 10

@@ -20,6 +20,10 @@ the given parameters, seconds (best of 5).
 Run::
 
     PYTHONPATH=src OPENBLAS_NUM_THREADS=1 python benchmarks/bench_points.py [--quick]
+    PYTHONPATH=src OPENBLAS_NUM_THREADS=1 python benchmarks/bench_points.py --defaults --quick   # hybrid search
+
+``--defaults``: the same comparison for the default job (hybrid optimisation, scan objective,
+parameter correction) from triangles and from points; ``--quick`` leaves out the terrain.
 """
 
 from __future__ import annotations
@@ -132,6 +136,53 @@ def part1(quick=False):
         sys.stdout.flush()
 
 
+def part1_defaults(names):
+    """The default job (hybrid optimisation with the scan objective) from triangles and from points."""
+    import tempfile
+
+    from nurbsfit.io.points import PointSet
+    from nurbsfit.mesh import read_mesh
+    from nurbsfit.pipeline.points import reconstruct_points
+    from nurbsfit.pipeline.surface import reconstruct
+
+    print()
+    head = (f"{'defaults':<16} {'input':<8} {'N':>6} {'drop':>5} {'p,q':>5} {'r1,r2':>7} {'CP':>5} {'rms %':>8} "
+            f"{'max %':>8} {'ratio':>6} {'total s':>8}")
+    print(head)
+    print("-" * len(head))
+    for rel, _, _ in CASES:
+        if not any(n in rel for n in names):
+            continue
+        mesh = read_mesh(DATA / rel)
+        V = np.asarray(mesh.vertices)
+        diag = float(np.linalg.norm(np.ptp(V, axis=0)))
+        base = None
+        for kind in ("mesh", "clean", "noisy"):
+            out = Path(tempfile.mkdtemp(prefix="bench-points-"))
+            t0 = time.perf_counter()
+            if kind == "mesh":
+                run = reconstruct(mesh, out, formats="", quiet=True)
+                P, uv = np.asarray(mesh.vertices), None
+            else:
+                X = V if kind == "clean" else noisy_cloud(V)
+                run = reconstruct_points(PointSet(points=X, name=rel), out, formats="", quiet=True)
+            sec = time.perf_counter() - t0
+            from nurbsfit.io.parametrization import read_parametrization
+
+            param = read_parametrization(out / "parametrization.json")
+            P, uv = np.asarray(param.points), np.asarray(param.uv)
+            d = distances_to(run.surface, P, uv, V)
+            rms = float(np.sqrt(np.mean(d * d)))
+            base = rms if base is None else base
+            s = run.summary
+            drop = s.get("cloud", {}).get("dropped", 0)
+            print(f"{Path(rel).stem[:16]:<16} {kind:<8} {len(X) if kind != 'mesh' else len(V):>6} {drop:>5} "
+                  f"{s['degrees'][0]},{s['degrees'][1]:<3} {s['interior_knots'][0]:>3},{s['interior_knots'][1]:<3} "
+                  f"{s['n_control_points']:>5} {100 * rms / diag:8.4f} {100 * d.max() / diag:8.4f} {rms / base:6.2f} "
+                  f"{sec:8.1f}")
+            sys.stdout.flush()
+
+
 def gismo_fit(uv, P, degrees, knots):
     """gsFitting (λ = 0) on the parameters as given, uniform knots over their range.
 
@@ -227,6 +278,9 @@ def part2():
 
 def main():
     quick = "--quick" in sys.argv
+    if "--defaults" in sys.argv:   # the default job (hybrid search), minutes per scan
+        part1_defaults(("face", "ear", "femur") if quick else ("face", "ear", "femur", "terrain"))
+        return
     if "--part2" not in sys.argv:
         part1(quick)
     part2()

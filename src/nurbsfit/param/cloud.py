@@ -23,7 +23,7 @@ gets the same parametrization a mesh of it would:
    19 % (femur patch) of the true triangles against 1.4 %, 0.05 % and 4.6 % with Isomap
    (0 % on the terrain either way).  Isomap is tried with ``k`` = 10, 16 and 24 neighbours and
    the embedding whose triangulation folds least (share of edges where the 3-D normals of the
-   two triangles turn by more than 120°) is kept; a share <= 0.05 % stops the search.
+   two triangles turn by more than 120°) is kept; a share <= 0.1 % stops the search.
 4. **Triangulation**: the 2-D Delaunay triangulation of the embedding, with the **rim peeled**:
    triangles on the boundary with an edge longer (in 3-D) than ``rim`` (default 5) times the
    local spacing ``d_k`` of its end points are removed repeatedly, so the boundary follows the
@@ -403,7 +403,7 @@ def parametrize_cloud(points, *, outliers="auto", rim: float = 5.0, neighbours=(
         F, folds = rim_triangulation(X, Y, spacing, rim=rim)
         if best is None or folds < best[2] - 1e-12:
             best = (k, F, folds)
-        if folds <= 5e-4:   # as good as it gets on noisy scans: skip the other graphs
+        if folds <= 1e-3:   # as good as it gets on scans: skip the other graphs
             break
     k, F, folds = best
     used = np.zeros(len(X), bool)

@@ -42,16 +42,20 @@ scan (knots)       mesh      mesh + corr.  clean cloud   noisy cloud   cloud map
 face (8 x 8)       0.572     0.467         0.480 (0.84)  0.476 (0.83)  0.9 / 0.8
 ear (10 x 10)      0.832     0.734         0.611 (0.73)  0.533 (0.64)  2.3 / 2.0
 femur patch (8x8)  1.117     1.014         0.305 (0.27)  0.344 (0.31)  1.3 / 1.4
-terrain (16 x 16)  0.242     0.227         0.224 (0.93)  0.224 (0.93)  16 / 15
+terrain (16 x 16)  0.242     0.227         0.221 (0.91)  0.224 (0.93)  7.5 / 16
 =================  ========  ============  ============  ============  ==========
 
 (in brackets: over the mesh-based RMS; the cloud fits include three correction rounds, the
 "mesh" column does not, "mesh + corr." does).  Noisy: Gaussian noise of 0.1 % of the diagonal
 and 0.5 % outliers; the outlier test dropped 6, 15, 12 and 107 points against 11, 26, 14 and
 128 planted (uniform in the box, so some land within a few spacings of the sheet, where they
-pass as noise).  The clouds' triangulations and hence corners differ from the meshes' (on the
-femur patch, whose mesh map is badly distorted, that is most of the gain; it is not a claim
-that points beat triangles).  The rim factor 5 (not 3) is measured too: on a sheet sampled 20x
+pass as noise).  The clouds' triangulations and hence corners differ from the meshes': on the
+femur patch the mesh's boundary runs 436 vertices deep into the bone, the cloud's rim (96
+points) bridges those inlets, and its map is far less distorted (mean area distortion 18
+against 5100), which is the whole gain; it is not a claim that points beat triangles.
+The default job (hybrid search, ``--defaults``; RMS % / ratio): face 0.222 mesh, 0.237
+(1.07) clean, 0.251 (1.13) noisy; ear 0.385, 0.362 (0.94), 0.381 (0.99); femur patch 1.075
+(the search keeps 32 control points on the distorted mesh map), 0.225 (0.21), 0.237 (0.22).  The rim factor 5 (not 3) is measured too: on a sheet sampled 20x
 more densely on one side than the other (``tests/test_points.py``), factor 3 peels the sparse
 side into a jagged rim and the fit's RMS is 2.0x that of the same points meshed by their true
 parameters; factor 5 gives 0.86x, and the four scans above keep every rim point.  Parameters from this map are as good as the

@@ -30,7 +30,16 @@ KIND = "parametrization"
 
 
 def parametrization_to_dict(param) -> dict:
-    """The JSON object of a :class:`~nurbsfit.param.Parametrization` (plain lists)."""
+    """The JSON object of a :class:`~nurbsfit.param.Parametrization` (plain lists).
+
+    A point cloud with given parameters (no mesh) is written with its points as ``vertices``,
+    no ``faces`` and no distortion figures.
+    """
+    if param.mesh is None:
+        return {"format": FORMAT, "kind": KIND, "method": param.method, "name": str(param.info.get("name", "")),
+                "vertices": np.asarray(param.points).tolist(), "faces": [], "uv": np.asarray(param.uv).tolist(),
+                "boundary": [], "corners": np.asarray(param.corners).tolist(), "flipped": 0,
+                "collapsed_triangles": 0, "split_edges": 0}
     d = {
         "format": FORMAT,
         "kind": KIND,
@@ -98,6 +107,10 @@ def read_parametrization(path):
     if len(uv) != len(v) or corners.shape != (4,):
         raise MeshFileError(f"{p}: {len(uv)} uv rows for {len(v)} vertices and {len(corners)} corners; "
                             "expected one uv row per vertex and 4 corners")
+    if len(f) == 0:   # a point cloud with given parameters: no mesh
+        param = Parametrization.from_points(v, uv, method=str(d["method"]))
+        param.info["name"] = str(d.get("name", p.name))
+        return param
     try:
         mesh = TriMesh(v, f, name=str(d.get("name", p.name)))
     except InputError as exc:

@@ -90,7 +90,8 @@ def register(subparsers):
             "uniform knots; otherwise the hybrid optimisation of degrees, knots and weights. Writes "
             "OUT/surface.json, parametrization.json, summary.json, deviation.png and surface.vtk."),
     )
-    p.add_argument("mesh", metavar="MESH", help="mesh file (.stl, .obj, .ply, .off) of an open disk")
+    p.add_argument("mesh", metavar="MESH", help="mesh file (.stl, .obj, .ply, .off): an open disk, or a closed / genus-g mesh "
+                   "(segmented into patches and fitted as a C1 poly-NURBS)")
     add_fit_options(p)
     from ..io import add_formats_argument
 
@@ -147,6 +148,22 @@ def report_run(args, run) -> None:
     from ._common import say
 
     s = run.summary
+    if "n_patches" in s:  # a closed / genus-g mesh: the C1 poly-NURBS of pipeline/closed.py
+        say(args,
+            f"{s['input']}: {s['n_points']} points, genus {s['topology']['genus']}, "
+            f"{s['topology']['boundary_loops']} boundary loop(s): {s['n_patches']} patches, {s['mode']}, "
+            f"degrees {s['degrees']}, interior knots {s['interior_knots']}, {s['n_control_points']} control points",
+            f"  distance to the points: RMS {s['rms_distance']:.4g}, max {s['max_distance']:.4g} "
+            f"({100 * s['rms_distance_rel']:.3g} % / {100 * s['max_distance_rel']:.3g} % of the "
+            f"bounding-box diagonal {s['bbox_diagonal']:.4g})",
+            f"  seams (C1): max gap {s['max_seam_gap']:.3g}, max normal angle {s['max_normal_angle_deg']:.3g} deg "
+            f"away from the corners, {s['corner_normal_jump_near_deg']:.3g} deg at 1 % from the corners; "
+            f"{s['seconds']:.2f} s",
+            *([f"  STEP: {'valid' if s['step']['valid'] else 'INVALID'} "
+               f"{'closed' if s['step']['closed'] else 'open'} solid, volume error "
+               f"{100 * s['step']['volume_error']:.3g} %"] if s.get("step") else []),
+            f"  wrote {', '.join(str(w) for w in run.written)}", *(f"  note: {n}" for n in run.notes))
+        return
     say(args,
         f"{s['input']}: {s['n_points']} points, {s['mode']}: degrees {s['degrees']}, "
         f"interior knots {s['interior_knots']}, {s['n_control_points']} control points",

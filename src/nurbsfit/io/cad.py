@@ -6,6 +6,13 @@ has weights), so STEP files hold ``B_SPLINE_SURFACE_WITH_KNOTS`` (with
 hold entity 128 (rational B-spline surface).  A multipatch becomes a compound of
 faces (STEP) or one entity 128 per patch (IGES).
 
+Closed shells (issue 12): :func:`write_step_solid` sews the faces of a closed poly-NURBS
+(``BRepBuilderAPI_Sewing``: shared edges found by geometry within a tolerance, so the
+file holds one edge per seam and the faces reference it), makes a shell and a solid
+(``BRepBuilderAPI_MakeSolid``, oriented outward by ``ShapeFix_Solid``), checks it with
+``BRepCheck_Analyzer`` and writes that one B-rep; :func:`check_step_solid` reads a file
+back and reports validity, closedness and the enclosed volume (``BRepGProp``).
+
 Input: every face of the file whose surface is a B-spline surface is returned as a
 ``Surface`` (restricted to the face's parameter bounds);
 other analytic faces (planes, cylinders, spheres, ...) are converted to B-spline
@@ -31,7 +38,7 @@ from ..spline.tensor import Surface
 from ._geom import as_spline, multipatch, patches_of
 
 __all__ = ["write_step", "write_iges", "read_step", "read_iges", "have_ocp",
-           "to_occ_surface", "from_occ_surface"]
+           "to_occ_surface", "from_occ_surface", "sew_solid", "write_step_solid", "check_step_solid"]
 
 _PACKAGE, _EXTRA = "cadquery-ocp-novtk", "cad"
 
@@ -465,3 +472,136 @@ def read_cad_multipatch(path):
     suffix = Path(path).suffix.lower()
     surfaces = read_iges(path) if suffix in (".iges", ".igs") else read_step(path)
     return multipatch(surfaces, ())
+
+
+# --------------------------------------------------------------------------------------
+# closed shells and solids (issue 12)
+
+def _shape_facts(shape) -> dict:
+    """Validity, shells, solids, free edges and volume of an OCC shape."""
+    from OCP.BRep import BRep_Tool
+    from OCP.BRepCheck import BRepCheck_Analyzer
+    from OCP.BRepGProp import BRepGProp
+    from OCP.GProp import GProp_GProps
+    from OCP.TopAbs import TopAbs_FACE, TopAbs_SHELL, TopAbs_SOLID
+    from OCP.TopExp import TopExp_Explorer
+    from OCP.TopoDS import TopoDS
+
+    def count(kind):
+        exp, n = TopExp_Explorer(shape, kind), 0
+        while exp.More():
+            n += 1
+            exp.Next()
+        return n
+
+    exp = TopExp_Explorer(shape, TopAbs_SHELL)
+    closed = []
+    while exp.More():
+        closed.append(bool(_s(BRep_Tool, "IsClosed")(_s(TopoDS, "Shell")(exp.Current()))))
+        exp.Next()
+    props = GProp_GProps()
+    _s(BRepGProp, "VolumeProperties")(shape, props)
+    return {"valid": bool(BRepCheck_Analyzer(shape).IsValid()), "n_faces": count(TopAbs_FACE),
+            "n_shells": len(closed), "n_solids": count(TopAbs_SOLID),
+            "closed": bool(closed) and all(closed), "volume": float(props.Mass())}
+
+
+def sew_solid(obj, *, tolerance: float):
+    """Sew the faces of a closed multipatch into one closed shell and a solid.
+
+    Parameters
+    ----------
+    obj : MultiPatch of surfaces (or a list of surfaces) whose sides meet in pairs
+    tolerance : float, sewing tolerance (a length: edges closer than this are one edge)
+
+    Returns
+    -------
+    solid : TopoDS_Solid (outward oriented)
+    facts : dict ``valid``, ``closed``, ``n_faces``, ``n_shells``, ``n_solids``, ``volume``,
+        ``free_edges`` (edges the sewing left unpaired: 0 for a closed shell), ``multiple_edges``
+
+    Raises
+    ------
+    InvalidGeometryError
+        The faces do not sew into one closed shell (free edges, several shells).
+    """
+    from OCP.BRepBuilderAPI import BRepBuilderAPI_MakeSolid, BRepBuilderAPI_Sewing
+    from OCP.ShapeFix import ShapeFix_Solid
+    from OCP.TopAbs import TopAbs_SHELL
+    from OCP.TopExp import TopExp_Explorer
+    from OCP.TopoDS import TopoDS
+
+    from ..errors import InvalidGeometryError
+
+    _require("STEP output of a closed shell")
+    if not tolerance > 0:
+        raise InputError(f"tolerance must be > 0, got {tolerance}", parameter="tolerance")
+    sew = BRepBuilderAPI_Sewing(float(tolerance))
+    for f in _faces(obj):
+        sew.Add(f)
+    sew.Perform()
+    sewn = sew.SewedShape()
+    free, multiple = int(sew.NbFreeEdges()), int(sew.NbMultipleEdges())
+    shells = []
+    exp = TopExp_Explorer(sewn, TopAbs_SHELL)
+    while exp.More():
+        shells.append(_s(TopoDS, "Shell")(exp.Current()))
+        exp.Next()
+    if len(shells) != 1 or free:
+        raise InvalidGeometryError(
+            f"the {len(patches_of(obj))} faces sew into {len(shells)} shell(s) with {free} free edge(s) at "
+            f"tolerance {tolerance:.3g}; a closed shell needs every side shared by two faces: fit with C0 or C1 "
+            "seams (the seam gaps must be below the tolerance)")
+    mk = BRepBuilderAPI_MakeSolid(shells[0])
+    fix = ShapeFix_Solid(mk.Solid())
+    fix.Perform()
+    solid = fix.Solid()
+    facts = _shape_facts(solid)
+    facts.update(free_edges=free, multiple_edges=multiple)
+    return solid, facts
+
+
+def write_step_solid(obj, path, *, tolerance: float, schema="AP214"):
+    """Write a closed multipatch as one STEP solid (sewn shell), atomically.
+
+    Parameters
+    ----------
+    obj : MultiPatch of surfaces forming a closed surface
+    path : str or Path
+    tolerance : float, sewing tolerance (see :func:`sew_solid`)
+    schema : "AP214" or "AP203"
+
+    Returns
+    -------
+    path : Path
+    facts : dict of :func:`sew_solid` (validity, closedness, volume of what was written)
+    """
+    from OCP import STEPControl
+    from OCP.Interface import Interface_Static
+
+    solid, facts = sew_solid(obj, tolerance=tolerance)
+    _s(Interface_Static, "SetCVal")("write.step.schema", {"AP214": "AP214IS", "AP203": "AP203"}.get(schema, schema))
+    _s(Interface_Static, "SetCVal")("write.step.unit", "MM")
+    writer = STEPControl.STEPControl_Writer()
+    as_is = _enum(STEPControl, "STEPControl_StepModelType", "STEPControl_AsIs")
+    writer.Transfer(solid, as_is)
+    data = _step_bytes(writer.Model())
+    with atomic_path(os.fspath(path)) as tmp:
+        if data is not None:
+            Path(tmp).write_bytes(data)
+            _check_written(tmp, True, "STEP")
+        else:  # pragma: no cover - OCP builds without the StepData writer bindings
+            _check_written(tmp, writer.Write(str(tmp)), "STEP")
+    return Path(path), facts
+
+
+def check_step_solid(path) -> dict:
+    """Read a STEP file back (``STEPControl_Reader``) and report what OpenCascade finds.
+
+    Returns
+    -------
+    dict ``valid`` (``BRepCheck_Analyzer``), ``closed`` (every shell closed), ``n_faces``,
+    ``n_shells``, ``n_solids``, ``volume`` (enclosed volume in the file's units, millimetres)
+    """
+    shape, _ = _read_shape(path, "STEP")
+    return _shape_facts(shape)

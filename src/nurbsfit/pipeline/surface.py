@@ -158,7 +158,9 @@ def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=N
 
     Parameters
     ----------
-    mesh : TriMesh, an open disk
+    mesh : TriMesh, an open disk; a closed, genus-g or several-loop mesh goes to
+        :func:`nurbsfit.pipeline.closed.reconstruct_closed` (segmentation, C1 poly-NURBS) and the
+        result is a :class:`~nurbsfit.pipeline.closed.ClosedRun`
     out : str or Path, output folder (created with the first file)
     input_name : str, the input's name in the summary (default: the mesh's name)
     param : Parametrization, optional (default: :func:`nurbsfit.param.parametrize` of ``mesh``)
@@ -209,6 +211,18 @@ def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=N
     out = Path(out)
     input_name = str(mesh.name if input_name is None else input_name)
     objective = check_objective(objective)
+    if param is None:
+        from ..mesh import topology
+        from .closed import needs_patches
+
+        topo = topology(mesh)
+        if needs_patches(topo):  # closed, genus g, several loops: segment -> C1 poly-NURBS (issue 12)
+            from .closed import reconstruct_closed
+
+            return reconstruct_closed(mesh, out, input_name=input_name, degrees=degrees, knots=knots,
+                                      smoothing=smoothing if not isinstance(smoothing, str) else None,
+                                      formats=formats, seed=seed, quiet=quiet, repairs=repairs,
+                                      topology_report=topo, tolerance=tolerance)
     t_all = time.perf_counter()
     stages = []
     if tolerance is not None:

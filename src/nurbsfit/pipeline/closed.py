@@ -1,0 +1,444 @@
+"""A closed, genus-g or badly mapped mesh to a watertight C1 poly-NURBS (issue 12, paper 1 §4).
+
+:func:`reconstruct_closed` is the branch of ``nurbsfit surface`` for meshes that are not
+a disk (closed, genus g, several boundary loops) or whose one-patch map is too distorted:
+
+1. **segment** the mesh into disk patches with four corners each
+   (:func:`nurbsfit.segment`: a cube layout of six patches for a closed genus-0 surface);
+2. **split** it by the labels and lay the patches out (:func:`~nurbsfit.fit.multipatch.fit_patches`:
+   adjacency, the segmentation's corners, consistent chord-length seam parameters);
+3. **fit** all patches as one least-squares problem with **C1** constraints across every seam
+   (Eq. 39, master–slave elimination): the shared rows of control points are one set of
+   unknowns, so the seams are watertight to rounding (gaps ~1e-16 of the diagonal), and the
+   first inner rows on both sides lie on straight lines through them, so the normals agree
+   along the seams.  At a corner where three patches meet the C1 conditions of the three
+   seams force the corner's two parameter derivatives onto one line: the corner point of a
+   patch is then singular (no normal there), which is why the normal jump is reported apart
+   at the corners, exactly there and at 1 % of a side away;
+4. write ``surface.json`` (nurbsfit/1 multipatch with its interfaces), ``summary.json``,
+   ``deviation.png`` and the interchange formats; STEP is one sewn, closed shell and solid
+   (:func:`nurbsfit.io.cad.write_step_solid`) when the surface is closed.
+
+The fit runs in normalised coordinates (bounding box centred, largest half-side 1) so that
+any unit or offset gives the same surface; every length reported is in the mesh's units.
+
+Degrees and knots: ``degrees``/``knots`` given give one fixed fit.  Otherwise the default
+is bicubic with the most uniform interior knots that keep N/CP >= 8 on the smallest patch
+(the CAD-grade bound of ``search_defaults("scan")``), at most 20; the knot vectors are
+shared by all directions that the seams couple (a cube layout couples every u with v, so
+both directions get the same knots).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError, NurbsfitError
+
+__all__ = ["ClosedRun", "reconstruct_closed", "default_closed_knots", "needs_patches", "corner_normal_jumps",
+           "closed_surface_metrics"]
+
+
+@dataclass(frozen=True, eq=False)
+class ClosedRun:
+    """Outcome of :func:`reconstruct_closed`.
+
+    Attributes
+    ----------
+    surface : MultiPatch, the fitted poly-NURBS in the mesh's units
+    summary : dict, the contents of ``summary.json``
+    written : list of Path
+    notes : list of str
+    """
+
+    surface: object
+    summary: dict
+    written: list = field(default_factory=list)
+    notes: list = field(default_factory=list)
+
+
+def needs_patches(report) -> bool:
+    """Whether a mesh of this :class:`~nurbsfit.mesh.TopologyReport` must be cut into patches.
+
+    True for one manifold, consistently oriented component that is not a disk: closed
+    (no boundary loop), genus > 0, or several boundary loops.  Meshes that cannot be
+    segmented at all (several components, non-manifold) give False: the disk check then
+    refuses them with a message naming the components or vertices.
+    """
+    if report.n_components != 1 or not report.manifold or not report.oriented or report.n_faces == 0:
+        return False
+    return not report.is_disk
+
+
+def default_closed_knots(patch_sizes, degree: int = 3, *, points_per_cp: float = 8.0, r_max: int = 20) -> int:
+    """Interior knot count r with (p + 1 + r)² control points and N/CP >= ``points_per_cp`` on every patch.
+
+    Parameters
+    ----------
+    patch_sizes : sequence of int, points (vertices) per patch
+    degree : int
+    points_per_cp : float, the bound of points per control point (8: ``search_defaults("scan")``)
+    r_max : int, cap
+
+    Returns
+    -------
+    int >= 1
+    """
+    n_min = max(1, int(min(patch_sizes)))
+    side = int(math.floor(math.sqrt(n_min / float(points_per_cp))))
+    return int(max(1, min(r_max, side - degree - 1)))
+
+
+def _side_uv(k, t):
+    t = np.asarray(t, float)
+    z, o = np.zeros_like(t), np.ones_like(t)
+    return np.column_stack([(t, z), (o, t), (t, o), (z, t)][k])
+
+
+def corner_normal_jumps(multipatch, interfaces, *, offset: float = 0.01) -> dict:
+    """Normal angle across the seams at their ends (the corners) and at ``offset`` of a side from them.
+
+    Parameters
+    ----------
+    multipatch : MultiPatch of surfaces
+    interfaces : the layout's interfaces (``patches``, ``edges``, ``flip``)
+    offset : float, the along-side parameter distance from the corner of the second measure
+
+    Returns
+    -------
+    dict ``at_corners_deg`` (largest angle between the two patches' normals exactly at a seam end;
+    undefined normals — a singular corner — count as they come out), ``near_corners_deg``
+    (largest at ``offset`` from the ends), ``singular_corners`` (seam ends where a patch's
+    ``|S_u x S_v| < 1e-3 |S_u| |S_v|``)
+    """
+    from ..fit.multipatch import _ALONG, _edges_of, _flip_of  # noqa: F401 - shared conventions
+
+    at, near, sing = 0.0, 0.0, 0
+    for itf in interfaces:
+        i, j = (int(v) for v in itf["patches"])
+        ki, kj = _edges_of(itf)
+        flip = _flip_of(itf, ki)
+        t = np.array([0.0, offset, 1.0 - offset, 1.0])
+        di = multipatch.patches[i].derivatives(_side_uv(ki, t), order=1)
+        dj = multipatch.patches[j].derivatives(_side_uv(kj, 1.0 - t if flip else t), order=1)
+        ni, nj = np.cross(di[:, 1, 0], di[:, 0, 1]), np.cross(dj[:, 1, 0], dj[:, 0, 1])
+        ang = np.degrees(np.arctan2(np.linalg.norm(np.cross(ni, nj), axis=1), np.einsum("ij,ij->i", ni, nj)))
+        at = max(at, float(ang[[0, 3]].max()))
+        near = max(near, float(ang[[1, 2]].max()))
+        for d, n in ((di, ni), (dj, nj)):
+            s = np.linalg.norm(d[:, 1, 0], axis=1) * np.linalg.norm(d[:, 0, 1], axis=1)
+            sing += int(np.sum(np.linalg.norm(n[[0, 3]], axis=1) < 1e-3 * s[[0, 3]]))
+    return {"at_corners_deg": at, "near_corners_deg": near, "singular_corners": sing}
+
+
+def closed_surface_metrics(res, scale: float) -> dict:
+    """Figures of a :class:`~nurbsfit.fit.multipatch.PatchesResult` in the mesh's units.
+
+    Parameters
+    ----------
+    res : PatchesResult of normalised points
+    scale : float, the normalisation's scale (lengths times ``scale`` are in the mesh's units)
+
+    Returns
+    -------
+    dict with ``patches`` (per patch), the totals, ``max_seam_gap`` (absolute and relative to the
+    diagonal), ``max_normal_angle_deg`` (along the seams away from the corners), the corner jumps
+    (:func:`corner_normal_jumps`) and the seams.
+    """
+    from ..param import map_quality  # noqa: F401 - quality is in the params already
+
+    tot = res.total_metrics
+    diag = tot["bbox_diagonal"]
+    patches = []
+    for i, m in enumerate(res.patch_metrics):
+        q = res.params[i].quality
+        patches.append({"patch": i, "n_points": int(m["n_points"]),
+                        "rms_distance": m["rms_distance"] * scale, "max_distance": m["max_distance"] * scale,
+                        "rms_distance_rel": m["rms_distance_rel"], "max_distance_rel": m["max_distance_rel"],
+                        "flipped_triangles": int(m["flipped_triangles"]), "lambda": float(m["lambda"]),
+                        "map_quality": _jsonable(q)})
+    gaps = [s["max_gap"] for s in res.seams]
+    angles = [s["max_normal_angle_deg"] for s in res.seams if np.isfinite(s["max_normal_angle_deg"])]
+    corner = corner_normal_jumps(res.multipatch, res.layout.interfaces)
+    seams = [{**s, "max_gap": s["max_gap"] * scale,
+              "max_cross_derivative_mismatch": s["max_cross_derivative_mismatch"] * scale} for s in res.seams]
+    gap = float(max(gaps)) if gaps else 0.0
+    return {"patches": patches, "n_points": int(tot["n_points"]),
+            "rms_distance": tot["rms_distance"] * scale, "max_distance": tot["max_distance"] * scale,
+            "rms_distance_rel": tot["rms_distance_rel"], "max_distance_rel": tot["max_distance_rel"],
+            "bbox_diagonal": diag * scale, "max_seam_gap": gap * scale, "max_seam_gap_rel": gap / diag,
+            "max_normal_angle_deg": float(max(angles)) if angles else 0.0,
+            "corner_normal_jump_deg": corner["at_corners_deg"],
+            "corner_normal_jump_near_deg": corner["near_corners_deg"],
+            "singular_corners": corner["singular_corners"], "seams": seams}
+
+
+def _jsonable(q):
+    if q is None:
+        return None
+    if isinstance(q, dict):
+        d = q
+    elif hasattr(q, "as_dict"):
+        d = q.as_dict()
+    elif hasattr(q, "__dataclass_fields__"):
+        d = {k: getattr(q, k) for k in q.__dataclass_fields__}
+    else:
+        return None
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, (bool, np.bool_)):
+            out[k] = bool(v)
+        elif isinstance(v, (int, np.integer)):
+            out[k] = int(v)
+        elif isinstance(v, (float, np.floating)):
+            out[k] = float(v)
+    return out
+
+
+def _segmentation_of(mesh, segmentation, *, patches, seed):
+    """The segmentation to use: the one given, or :func:`nurbsfit.segment` of the mesh."""
+    if segmentation is not None:
+        return segmentation
+    import nurbsfit
+
+    try:
+        seg = nurbsfit.segment
+    except AttributeError:
+        seg = None
+    if not callable(seg):
+        raise NurbsfitError(
+            f"{mesh.name}: a closed or genus-g mesh must be cut into disk patches, and this build has no "
+            "automatic segmentation (nurbsfit.segment); cut it yourself and run `nurbsfit patches` with --labels")
+    return seg(mesh, patches=patches, seed=seed)
+
+
+def _seg_summary(seg) -> dict:
+    """The segmentation's own figures for summary.json (whatever it reports)."""
+    for name in ("summary", "figures", "metrics", "as_dict"):
+        v = getattr(seg, name, None)
+        if callable(v):
+            try:
+                v = v()
+            except TypeError:
+                v = None
+        if isinstance(v, dict):
+            return _json_tree(v)
+    return {}
+
+
+def _json_tree(v):
+    if isinstance(v, dict):
+        return {str(k): _json_tree(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_json_tree(x) for x in v]
+    if isinstance(v, np.ndarray):
+        return v.tolist() if v.size <= 10000 else f"array {v.shape}"
+    if isinstance(v, (np.integer,)):
+        return int(v)
+    if isinstance(v, (np.floating,)):
+        return float(v)
+    if isinstance(v, (np.bool_,)):
+        return bool(v)
+    if isinstance(v, (str, int, float, bool)) or v is None:
+        return v
+    return str(v)
+
+
+def check_closed_options(*, degrees, knots, tolerance=None) -> None:
+    """Refuse options that the poly-NURBS branch cannot honour (errors name the parameter)."""
+    if tolerance is not None:
+        raise InputError("tolerance mode fits one patch; a closed or genus-g mesh is fitted as several "
+                         "patches: drop --tolerance and give --degrees/--knots (or neither)", parameter="tolerance")
+    if degrees is not None:
+        if not all(1 <= int(d) <= 6 for d in degrees):
+            raise InputError(f"degrees must be between 1 and 6, got {list(degrees)}", parameter="degrees")
+    if knots is not None and not all(int(r) >= 0 for r in knots):
+        raise InputError(f"knots must be >= 0 (interior knot counts), got {list(knots)}", parameter="knots")
+
+
+def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name=None, degrees=None, knots=None,
+                       smoothing=None, formats=None, seed: int = 0, quiet: bool = True, repairs=None,
+                       topology_report=None, tolerance=None, search=None) -> ClosedRun:
+    """Segment, fit a C1 poly-NURBS and write every output into ``out`` (see the module docstring).
+
+    Parameters
+    ----------
+    mesh : TriMesh, one manifold oriented component (closed, genus g, or a badly mapped disk)
+    out : str or Path, output folder
+    segmentation : optional, an object with ``labels`` (one patch label per face of ``mesh``) and
+        ``corners`` (per patch four vertex ids of ``mesh``, or None); default :func:`nurbsfit.segment`
+    patches : int, optional, the number of patches asked of the segmentation
+    input_name : str, the input's name in the summary
+    degrees, knots : (2,) ints, optional: one fixed fit; default bicubic, knots from
+        :func:`default_closed_knots`
+    smoothing : None ("paper", Eq. 30 per patch) or a number >= 0
+    formats : None (what is installed), "" or a list of formats; ``step`` writes a sewn solid
+    seed : int, seed of the segmentation
+    quiet : bool, no progress bar
+    repairs : dict, what reading the file repaired (for the summary)
+    topology_report : TopologyReport of ``mesh``, optional (computed when missing)
+    tolerance : must be None (tolerance mode is one patch only)
+    search : reserved for the hybrid optimisation of the poly-NURBS (None: fixed fit)
+
+    Returns
+    -------
+    ClosedRun
+    """
+    from .. import __version__
+    from .._atomic import write_json
+    from .._progress import progress
+    from ..fit.multipatch import count_design_variables, fit_patches, seam_defects, split_by_labels
+    from ..mesh import TriMesh, normalise, topology
+    from ..report import deviation_png
+    from ..spline import MultiPatch
+    from ..spline.io import write_nurbsfit
+    from ._common import Pictures, write_interchange
+
+    t_all = time.perf_counter()
+    out = Path(out)
+    input_name = str(mesh.name if input_name is None else input_name)
+    check_closed_options(degrees=degrees, knots=knots, tolerance=tolerance)
+    want = []
+    if formats:
+        from ..io.formats import parse_formats, require_formats
+
+        require_formats(formats)
+        want = parse_formats(formats)
+    topo = topology_report if topology_report is not None else topology(mesh)
+    stages = []
+    pts_user = np.asarray(mesh.vertices, dtype=np.float64)
+    pts, centre, scale = normalise(pts_user, name=input_name)
+    nmesh = TriMesh(pts, np.asarray(mesh.faces), name=mesh.name)
+    notes = []
+    with Pictures() as pictures, progress(6, desc="closed surface", quiet=quiet, unit="stage") as bar:
+        t0 = time.perf_counter()
+        seg = _segmentation_of(nmesh, segmentation, patches=patches, seed=seed)
+        labels = np.asarray(seg.labels).ravel()
+        stages.append({"stage": "segment", "seconds": time.perf_counter() - t0})
+        bar.update(1)
+        pmeshes = split_by_labels(nmesh, labels)
+        uniq = np.unique(labels)
+        corners = None
+        seg_corners = getattr(seg, "corners", None)
+        if seg_corners is not None:
+            corners = []
+            for k, lab in enumerate(uniq):
+                c = seg_corners[int(lab)] if len(seg_corners) > int(lab) else None
+                corners.append(None if c is None else pts[np.asarray(c, dtype=np.int64)])
+        sizes = [m.n_vertices for m in pmeshes]
+        fixed = degrees is not None and knots is not None
+        deg = tuple(int(d) for d in degrees) if degrees is not None else (3, 3)
+        kn = tuple(int(r) for r in knots) if knots is not None else (default_closed_knots(sizes, max(deg)),) * 2
+        if not fixed:
+            notes.append(f"degrees {list(deg)} and interior knots {list(kn)} chosen for N/CP >= 8 on the smallest "
+                         f"patch ({min(sizes)} points); give --degrees and --knots for another fixed fit")
+        t0 = time.perf_counter()
+        res = fit_patches(pmeshes, degrees=deg, knots=kn, continuity="C1",
+                          smoothing="paper" if smoothing in (None, "paper") else float(smoothing),
+                          corners=corners, names=[f"patch {k}" for k in range(len(pmeshes))])
+        stages.append({"stage": "poly-NURBS least squares (C1)", "seconds": time.perf_counter() - t0,
+                       **{f"{k}_seconds": v for k, v in res.info["seconds"].items()}})
+        bar.update(1)
+        fig = closed_surface_metrics(res, scale)
+        mp_n = res.multipatch
+        mp = MultiPatch(patches=tuple(s.with_control_points(np.asarray(s.control_points) * scale + centre)
+                                      for s in mp_n.patches),
+                        interfaces=mp_n.interfaces, boundaries=mp_n.boundaries)
+        written = [write_nurbsfit(mp, out / "surface.json")]
+        bar.update(1)
+        allp = np.concatenate([np.asarray(p.mesh.vertices) * scale + centre for p in res.params])
+        offs = np.cumsum([0] + [p.mesh.n_vertices for p in res.params])
+        faces = np.concatenate([np.asarray(p.mesh.faces) + o for p, o in zip(res.params, offs)])
+        png = pictures.draw(deviation_png, allp, faces, np.concatenate(res.distances) * scale, out / "deviation.png",
+                            title=f"{Path(input_name).name}: {len(pmeshes)} C1 patches, point-to-surface distance")
+        if png is not None:
+            written.append(png)
+        bar.update(1)
+        # seams of the surface in the mesh's units: gaps after the scaling back
+        seams_user = seam_defects(mp, res.layout.interfaces, samples=51)
+        fig["max_seam_gap_written"] = float(max((s["max_gap"] for s in seams_user), default=0.0))
+        closed = not res.layout.free_sides
+        step_info = None
+        t0 = time.perf_counter()
+        fmt_names = want if formats else None
+        if closed and (formats is None or "step" in want):
+            from ..io.cad import have_ocp
+
+            if have_ocp():
+                from ..io.cad import write_step_solid
+
+                tol = max(1e-7 * fig["bbox_diagonal"], 10.0 * fig["max_seam_gap_written"])
+                path, facts = write_step_solid(mp, out / "surface.step", tolerance=tol)
+                written.append(path)
+                vol_mesh = _mesh_volume(pts_user, np.asarray(mesh.faces))
+                step_info = {**facts, "sewing_tolerance": tol, "mesh_volume": vol_mesh,
+                             "volume_error": abs(abs(facts["volume"]) - abs(vol_mesh)) / abs(vol_mesh)
+                             if vol_mesh else None}
+                fmt_names = [n for n in (want or _default_formats()) if n != "step"]
+        if formats == "":
+            more, fnotes = [], []
+        else:
+            more, fnotes = write_interchange(mp, out, "surface", fmt_names if fmt_names is not None else formats)
+        written.extend(more)
+        notes.extend(fnotes)
+        stages.append({"stage": "report", "seconds": time.perf_counter() - t0})
+        bar.update(1)
+        lay = res.layout
+        M = lay.direction_coupling()
+        summary = {
+            "input": input_name,
+            "mode": "poly-NURBS least squares" if fixed else "poly-NURBS least squares (default degrees and knots)",
+            "status": "complete",
+            "topology": {"closed": len(topo.boundary_loops) == 0, "genus": topo.genus,
+                         "boundary_loops": len(topo.boundary_loops), "n_vertices": int(topo.n_vertices),
+                         "n_faces": int(topo.n_faces)},
+            "n_patches": int(lay.n_patches),
+            "continuity": "C1",
+            "n_points": fig["n_points"],
+            "degrees": list(deg),
+            "interior_knots": list(kn),
+            "n_control_points": int(res.fit.n_all),
+            "n_independent_control_points": int(res.fit.n_free),
+            "points_per_control_point": fig["n_points"] / float(res.fit.n_free),
+            "design_variables_eq40": count_design_variables(M, np.array([kn[0]] * lay.n_patches
+                                                                        + [kn[1]] * lay.n_patches)),
+            **{k: fig[k] for k in ("rms_distance", "max_distance", "rms_distance_rel", "max_distance_rel",
+                                   "bbox_diagonal", "max_seam_gap", "max_seam_gap_rel", "max_seam_gap_written",
+                                   "max_normal_angle_deg", "corner_normal_jump_deg",
+                                   "corner_normal_jump_near_deg", "singular_corners")},
+            "patches": fig["patches"],
+            "seams": fig["seams"],
+            "segmentation": _seg_summary(seg),
+            "layout": {"interfaces": [dict(i) for i in lay.interfaces],
+                       "free_sides": [[int(a), ["v0", "u1", "v1", "u0"][int(k)]] for a, k in lay.free_sides],
+                       "m_conn": lay.m_conn.tolist(), "notes": list(lay.notes)},
+            "step": step_info,
+            "repairs": dict(repairs or {}),
+            "notes": notes,
+            "seconds": time.perf_counter() - t_all,
+            "seed": int(seed),
+            "version": __version__,
+            "stages": stages,
+        }
+        written.insert(1, write_json(out / "summary.json", summary))
+        bar.update(1)
+    return ClosedRun(surface=mp, summary=summary, written=written, notes=notes + list(lay.notes))
+
+
+def _default_formats():
+    from ..io.formats import FORMATS
+
+    return list(FORMATS)
+
+
+def _mesh_volume(vertices, faces) -> float:
+    """Enclosed volume of a closed triangle mesh (divergence theorem, as trimesh's ``mesh.volume``)."""
+    v = np.asarray(vertices, dtype=np.float64)
+    c = v.mean(axis=0)
+    a, b, d = (v[faces[:, k]] - c for k in range(3))
+    return float(np.einsum("ij,ij->i", a, np.cross(b, d)).sum() / 6.0)

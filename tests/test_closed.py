@@ -1,0 +1,170 @@
+"""Closed meshes to a watertight C1 poly-NURBS and a closed STEP solid (issue 12 items 2-4).
+
+The segmentation here is a stand-in made in the tests (a cube-sphere labelling of an
+ellipsoid by the dominant axis of the face centre on the unit sphere: six disks in a
+cube layout, four corners each); the pipeline takes any object with ``labels`` and
+``corners``.
+"""
+
+from __future__ import annotations
+
+import json
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+AXES = np.array([1.0, 0.7, 0.5])
+
+
+def _ellipsoid(subdivisions=4):
+    trimesh = pytest.importorskip("trimesh")
+    from nurbsfit.mesh import TriMesh
+
+    s = trimesh.creation.icosphere(subdivisions=subdivisions)
+    return TriMesh(np.asarray(s.vertices) * AXES, np.asarray(s.faces), name="ellipsoid"), s
+
+
+def _cube_sphere_labels(sphere):
+    """Label = 2 * axis + (sign > 0) of the face centre's dominant coordinate (a cube layout)."""
+    c = np.asarray(sphere.triangles_center)
+    ax = np.argmax(np.abs(c), axis=1)
+    return ax * 2 + (c[np.arange(len(c)), ax] > 0)
+
+
+@pytest.fixture(scope="module")
+def ellipsoid_run(tmp_path_factory):
+    from nurbsfit.pipeline.closed import reconstruct_closed
+
+    mesh, sphere = _ellipsoid(4)
+    seg = SimpleNamespace(labels=_cube_sphere_labels(sphere), corners=None)
+    out = tmp_path_factory.mktemp("ellipsoid")
+    run = reconstruct_closed(mesh, out, segmentation=seg, degrees=(3, 3), knots=(6, 6), formats="json")
+    return mesh, run, out
+
+
+def test_closed_fit_is_watertight_and_c1(ellipsoid_run):
+    mesh, run, out = ellipsoid_run
+    s = run.summary
+    assert s["n_patches"] == 6 and s["continuity"] == "C1"
+    # every patch side is a seam: a closed layout has no free side, 12 seams of a cube
+    assert s["layout"]["free_sides"] == [] and len(s["seams"]) == 12
+    assert s["max_seam_gap_rel"] <= 1e-9 and s["max_seam_gap_written"] <= 1e-9 * s["bbox_diagonal"]
+    assert s["max_normal_angle_deg"] < 1e-3           # normals continuous away from the corners
+    assert s["rms_distance_rel"] < 3e-3 and s["max_distance_rel"] < 2e-2
+    # an independent oracle for the distances: the exact ellipsoid is within the fit's reach
+    from nurbsfit.spline import read_nurbsfit
+
+    mp = read_nurbsfit(out / "surface.json")
+    uv = np.stack(np.meshgrid(np.linspace(0, 1, 15), np.linspace(0, 1, 15)), -1).reshape(-1, 2)
+    for surf in mp.patches:
+        x = surf.evaluate(uv)
+        r = np.linalg.norm(x / AXES, axis=1)            # 1 on the ellipsoid
+        assert np.max(np.abs(r - 1.0)) < 0.03
+    summ = json.loads((out / "summary.json").read_text())
+    assert summ["n_control_points"] == 6 * (3 + 6 + 1) ** 2
+    assert summ["n_independent_control_points"] < summ["n_control_points"]
+
+
+def test_written_seams_coincide_exactly(ellipsoid_run):
+    """Sampled seam points of the two patches meet (watertight), reading the file back."""
+    from nurbsfit.fit.multipatch import seam_defects
+    from nurbsfit.spline import read_nurbsfit
+
+    mesh, run, out = ellipsoid_run
+    mp = read_nurbsfit(out / "surface.json")
+    itf = run.summary["layout"]["interfaces"]
+    d = seam_defects(mp, itf, samples=101)
+    assert max(x["max_gap"] for x in d) <= 1e-9 * run.summary["bbox_diagonal"]
+
+
+def test_default_knots_keep_eight_points_per_control_point():
+    from nurbsfit.pipeline.closed import default_closed_knots
+
+    r = default_closed_knots([1676, 3252, 5312], 3)
+    assert (3 + 1 + r) ** 2 * 8 <= 1676 < (3 + 2 + r) ** 2 * 8
+    assert default_closed_knots([50], 3) == 1 and default_closed_knots([10 ** 7], 3) == 20
+
+
+def test_surface_refuses_tolerance_on_closed(tmp_path):
+    from nurbsfit.errors import InputError
+    from nurbsfit.pipeline.surface import reconstruct
+
+    mesh, _ = _ellipsoid(2)
+    with pytest.raises(InputError) as exc:
+        reconstruct(mesh, tmp_path / "o", tolerance="0.1%")
+    assert exc.value.parameter == "tolerance"
+    assert not (tmp_path / "o").exists()
+
+
+def test_mesh_volume_matches_trimesh():
+    trimesh = pytest.importorskip("trimesh")
+    from nurbsfit.pipeline.closed import _mesh_volume
+
+    mesh, s = _ellipsoid(3)
+    tm = trimesh.Trimesh(np.asarray(mesh.vertices) + 5.0, np.asarray(mesh.faces), process=False)
+    assert _mesh_volume(tm.vertices, tm.faces) == pytest.approx(tm.volume, rel=1e-12)
+
+
+# ------------------------------------------------------------------ STEP closed shell
+
+
+def test_step_solid_is_closed_valid_and_keeps_the_volume(tmp_path):
+    pytest.importorskip("OCP")
+    trimesh = pytest.importorskip("trimesh")
+    from nurbsfit.io.cad import check_step_solid
+    from nurbsfit.pipeline.closed import reconstruct_closed
+
+    mesh, sphere = _ellipsoid(4)
+    # far from the origin and in other units: the file must hold the mesh's coordinates
+    mesh = type(mesh)(np.asarray(mesh.vertices) * 40.0 + [1000.0, -20.0, 3.0], mesh.faces, name="ell")
+    seg = SimpleNamespace(labels=_cube_sphere_labels(sphere), corners=None)
+    run = reconstruct_closed(mesh, tmp_path, segmentation=seg, degrees=(3, 3), knots=(6, 6), formats="step")
+    assert (tmp_path / "surface.step").is_file()
+    facts = check_step_solid(tmp_path / "surface.step")    # read back with STEPControl_Reader
+    assert facts["valid"] and facts["closed"]
+    assert facts["n_solids"] == 1 and facts["n_shells"] == 1 and facts["n_faces"] == 6
+    vol = trimesh.Trimesh(mesh.vertices, mesh.faces, process=False).volume
+    assert abs(facts["volume"] - vol) <= 0.01 * vol
+    assert run.summary["step"]["valid"] and run.summary["step"]["volume_error"] < 0.01
+
+
+def test_step_solid_of_deformed_box_faces(tmp_path):
+    """The six faces of a deformed box (nurbsfit.examples.boxes) sew into a valid closed solid."""
+    pytest.importorskip("OCP")
+    from nurbsfit.examples import deformed_box
+    from nurbsfit.io.cad import check_step_solid, write_step_solid
+
+    box = deformed_box() if callable(deformed_box) else deformed_box
+    faces = _box_faces(box)
+    path, facts = write_step_solid(faces, tmp_path / "box.step", tolerance=1e-6)
+    back = check_step_solid(path)
+    assert facts["valid"] and back["valid"] and back["closed"] and back["n_faces"] == 6
+    assert back["volume"] == pytest.approx(facts["volume"], rel=1e-9) and back["volume"] > 0
+
+
+def _box_faces(box):
+    from nurbsfit.spline import Surface
+
+    if hasattr(box, "patches"):
+        return list(box.patches)
+    if isinstance(box, (list, tuple)):
+        return list(box)
+    if hasattr(box, "faces"):
+        f = box.faces
+        return list(f.values()) if isinstance(f, dict) else list(f)
+    if isinstance(box, dict):
+        return [v for v in box.values() if isinstance(v, Surface)]
+    raise TypeError(type(box))
+
+
+def test_open_faces_are_refused_by_sewing(tmp_path):
+    pytest.importorskip("OCP")
+    from nurbsfit.errors import InvalidGeometryError
+    from nurbsfit.examples import deformed_box
+    from nurbsfit.io.cad import write_step_solid
+
+    faces = _box_faces(deformed_box())[:5]
+    with pytest.raises(InvalidGeometryError, match="free edge"):
+        write_step_solid(faces, tmp_path / "open.step", tolerance=1e-6)
+    assert not (tmp_path / "open.step").exists()

@@ -168,3 +168,61 @@ def test_open_faces_are_refused_by_sewing(tmp_path):
     with pytest.raises(InvalidGeometryError, match="free edge"):
         write_step_solid(faces, tmp_path / "open.step", tolerance=1e-6)
     assert not (tmp_path / "open.step").exists()
+
+
+# ------------------------------------------------------------------ the poly-NURBS search (item 3)
+
+
+def _small_layout():
+    from nurbsfit.fit.multipatch import fit_patches, split_by_labels
+
+    mesh, sphere = _ellipsoid(3)
+    res = fit_patches(split_by_labels(mesh, _cube_sphere_labels(sphere)), degrees=(2, 2), knots=(2, 2),
+                      continuity="C1")
+    pts = [np.asarray(p.mesh.vertices, float) for p in res.params]
+    uvs = [np.clip(np.asarray(p.uv, float), 0, 1) for p in res.params]
+    return res, pts, uvs
+
+
+def test_poly_search_shares_knots_across_seams_and_beats_its_start():
+    from nurbsfit.fit.multipatch import continuity_map, direction_classes
+    from nurbsfit.fit.multipatch_search import PolyGenotype, poly_fitness, poly_nurbs_search
+
+    res, pts, uvs = _small_layout()
+    classes = direction_classes(res.layout)
+    assert len(classes) == 3                    # a cube layout: three belts of four directions
+    kw = dict(population=6, generations=3, patience=None, seed=3, start=(2, 2), points_per_cp=4.0)
+    a = poly_nurbs_search(pts, uvs, res.layout, **kw)
+    b = poly_nurbs_search(pts, uvs, res.layout, **kw)
+    assert a.best.key() == b.best.key() and a.phi == b.phi          # the seed fixes the run
+    start = PolyGenotype(degrees=(2, 2, 2), betas=tuple(np.full(2, 0.5) for _ in range(3)))
+    # elitism with the start seeded: never worse than the uniform start (same L_max: the diameter)
+    from nurbsfit.fit.objectives import diameter
+
+    phi0, _, _ = poly_fitness(start, points=pts, uv=uvs, classes=classes, interfaces=res.layout.interfaces,
+                              points_per_cp=4.0, l_max=diameter(np.concatenate(pts)))
+    assert a.phi <= phi0 * (1 + 1e-12)
+    # the per-patch knot vectors agree along every shared side: the C1 map builds without a mismatch
+    shapes = [(len(t[0]) - d[0] - 1, len(t[1]) - d[1] - 1) for t, d in zip(a.knots, a.degrees)]
+    continuity_map(shapes, a.degrees, a.knots, res.layout.interfaces, continuity="C1")
+    # N/CP >= 4 on every patch (the constraint of this run)
+    assert all(len(p) >= 4 * n[0] * n[1] for p, n in zip(pts, shapes))
+
+
+def test_poly_fitness_matches_a_direct_solve():
+    """Φ's data term is the multipatch least squares' residual (oracle: fit_multipatch)."""
+    from nurbsfit.fit.multipatch import direction_classes, expand_class_genes, fit_multipatch
+    from nurbsfit.fit.multipatch_search import PolyGenotype, poly_fitness
+
+    res, pts, uvs = _small_layout()
+    classes = direction_classes(res.layout)
+    g = PolyGenotype(degrees=(3, 2, 3), betas=(np.array([0.4]), np.array([0.5, 0.6]), np.array([])))
+    phi, feas, info = poly_fitness(g, points=pts, uv=uvs, classes=classes, interfaces=res.layout.interfaces,
+                                   points_per_cp=4.0, l_max=1.0, weight=0.0)
+    degs, kn = expand_class_genes(classes, 6, [3, 2, 3], g.interior_knots())
+    fit = fit_multipatch(pts, uvs, degrees=degs, knots=kn, interfaces=res.layout.interfaces, continuity="C1",
+                         smoothing=0.0)
+    n = sum(len(p) for p in pts)
+    assert info["n_free"] == fit.n_free
+    assert phi == pytest.approx(fit.f / n * fit.n_free ** 0.5, rel=1e-10)
+    assert feas

@@ -283,7 +283,9 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
     repairs : dict, what reading the file repaired (for the summary)
     topology_report : TopologyReport of ``mesh``, optional (computed when missing)
     tolerance : must be None (tolerance mode is one patch only)
-    search : reserved for the hybrid optimisation of the poly-NURBS (None: fixed fit)
+    search : None (default: when degrees or knots are missing, the search of
+        :func:`nurbsfit.fit.multipatch_search.poly_nurbs_search`, started from the default fit),
+        False (no search: the default fit), or a dict of options of that search
 
     Returns
     -------
@@ -334,16 +336,50 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
         fixed = degrees is not None and knots is not None
         deg = tuple(int(d) for d in degrees) if degrees is not None else (3, 3)
         kn = tuple(int(r) for r in knots) if knots is not None else (default_closed_knots(sizes, max(deg)),) * 2
-        if not fixed:
+        if not fixed and search is False:
             notes.append(f"degrees {list(deg)} and interior knots {list(kn)} chosen for N/CP >= 8 on the smallest "
                          f"patch ({min(sizes)} points); give --degrees and --knots for another fixed fit")
         t0 = time.perf_counter()
         res = fit_patches(pmeshes, degrees=deg, knots=kn, continuity="C1",
                           smoothing="paper" if smoothing in (None, "paper") else float(smoothing),
                           corners=corners, names=[f"patch {k}" for k in range(len(pmeshes))])
-        stages.append({"stage": "poly-NURBS least squares (C1)", "seconds": time.perf_counter() - t0,
+        stages.append({"stage": "poly-NURBS least squares (C1)", "degrees": list(deg), "interior_knots": list(kn),
+                       "rms_distance_rel": res.total_metrics["rms_distance_rel"],
+                       "max_distance_rel": res.total_metrics["max_distance_rel"],
+                       "seconds": time.perf_counter() - t0,
                        **{f"{k}_seconds": v for k, v in res.info["seconds"].items()}})
         bar.update(1)
+        search_info = None
+        if not fixed and search is not False:
+            from ..fit.multipatch_search import poly_nurbs_search
+
+            t0 = time.perf_counter()
+            pts_p = [np.asarray(p.mesh.vertices, float) for p in res.params]
+            uv_p = [np.clip(np.asarray(p.uv, float), 0.0, 1.0) for p in res.params]
+            opts = dict(search or {})
+            if degrees is not None:
+                if degrees[0] != degrees[1]:
+                    raise InputError(f"degrees {list(degrees)}: the seams of a closed layout couple u with v, so "
+                                     "both degrees must be equal", parameter="degrees")
+                opts["degree_range"] = (int(degrees[0]),) * 2
+            if knots is not None:
+                if knots[0] != knots[1]:
+                    raise InputError(f"knots {list(knots)}: the seams of a closed layout couple u with v, so both "
+                                     "knot counts must be equal", parameter="knots")
+                opts["knot_range"] = (int(knots[0]),) * 2
+            opts.setdefault("time_limit", 45.0)
+            sr = poly_nurbs_search(pts_p, uv_p, res.layout, seed=seed, start=(deg[0], kn[0]), **opts)
+            res = _refit(res, sr.degrees, sr.knots)
+            deg, kn = None, None
+            search_info = {"classes": [c["members"] for c in sr.classes], "best": sr.best.to_dict(),
+                           "phi": sr.phi, "evaluations": sr.evaluations, "generations_run": sr.generations_run,
+                           "stop_reason": sr.stop_reason, "history": sr.history, "seconds": sr.seconds}
+            stages.append({"stage": "poly-NURBS search (MEP, per class of coupled directions)",
+                           "evaluations": sr.evaluations, "generations": sr.generations_run,
+                           "stop_reason": sr.stop_reason, "phi": sr.phi,
+                           "rms_distance_rel": res.total_metrics["rms_distance_rel"],
+                           "max_distance_rel": res.total_metrics["max_distance_rel"],
+                           "seconds": time.perf_counter() - t0})
         fig = closed_surface_metrics(res, scale)
         mp_n = res.multipatch
         mp = MultiPatch(patches=tuple(s.with_control_points(np.asarray(s.control_points) * scale + centre)
@@ -392,7 +428,8 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
         M = lay.direction_coupling()
         summary = {
             "input": input_name,
-            "mode": "poly-NURBS least squares" if fixed else "poly-NURBS least squares (default degrees and knots)",
+            "mode": ("poly-NURBS least squares" if fixed else "poly-NURBS least squares (default degrees and knots)"
+                     if search is False else "poly-NURBS hybrid optimisation (MEP per class of coupled directions)"),
             "status": "complete",
             "topology": {"closed": len(topo.boundary_loops) == 0, "genus": topo.genus,
                          "boundary_loops": len(topo.boundary_loops), "n_vertices": int(topo.n_vertices),
@@ -400,13 +437,16 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
             "n_patches": int(lay.n_patches),
             "continuity": "C1",
             "n_points": fig["n_points"],
-            "degrees": list(deg),
-            "interior_knots": list(kn),
+            "degrees": list(deg) if deg is not None else [list(x.degrees) for x in mp.patches],
+            "interior_knots": list(kn) if kn is not None else [
+                [len(t) - 2 * p - 2 for t, p in zip(x.knots, x.degrees)] for x in mp.patches],
+            "search": search_info,
             "n_control_points": int(res.fit.n_all),
             "n_independent_control_points": int(res.fit.n_free),
             "points_per_control_point": fig["n_points"] / float(res.fit.n_free),
-            "design_variables_eq40": count_design_variables(M, np.array([kn[0]] * lay.n_patches
-                                                                        + [kn[1]] * lay.n_patches)),
+            "design_variables_eq40": count_design_variables(M, np.array(
+                [len(x.knots[0]) - 2 * x.degrees[0] - 2 for x in mp.patches]
+                + [len(x.knots[1]) - 2 * x.degrees[1] - 2 for x in mp.patches])),
             **{k: fig[k] for k in ("rms_distance", "max_distance", "rms_distance_rel", "max_distance_rel",
                                    "bbox_diagonal", "max_seam_gap", "max_seam_gap_rel", "max_seam_gap_written",
                                    "max_normal_angle_deg", "corner_normal_jump_deg",
@@ -428,6 +468,36 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
         written.insert(1, write_json(out / "summary.json", summary))
         bar.update(1)
     return ClosedRun(surface=mp, summary=summary, written=written, notes=notes + list(lay.notes))
+
+
+def _refit(res, degrees, knots):
+    """A PatchesResult of the same layout and maps, fitted with per-patch degrees and knot vectors."""
+    from ..fit.distance import distance_metrics, point_distances
+    from ..fit.multipatch import PatchesResult, fit_multipatch, seam_defects
+    from ..fit.objectives import SCAN_SMOOTHING
+
+    pts = [np.asarray(p.mesh.vertices, float) for p in res.params]
+    uvs = [np.clip(np.asarray(p.uv, float), 0.0, 1.0) for p in res.params]
+    n = sum(len(p) for p in pts)
+    fit = fit_multipatch(pts, uvs, degrees=list(degrees), knots=list(knots), interfaces=res.layout.interfaces,
+                         continuity="C1", smoothing=SCAN_SMOOTHING * n / len(pts), boundaries=res.layout.free_sides)
+    diag = res.total_metrics["bbox_diagonal"]
+    pm, dists = [], []
+    for i, s in enumerate(fit.multipatch.patches):
+        m = distance_metrics(s, pts[i], uvs[i], bbox_diagonal=diag)
+        m["n_points"] = len(pts[i])
+        m["flipped_triangles"] = int(res.params[i].flipped)
+        m["lambda"] = float(fit.lambdas[i])
+        pm.append(m)
+        dists.append(point_distances(s, pts[i], uvs[i]))
+    d = np.concatenate(dists)
+    total = {"n_points": int(len(d)), "rms_distance": float(np.sqrt(np.mean(d * d))),
+             "max_distance": float(d.max()), "bbox_diagonal": diag}
+    total["rms_distance_rel"] = total["rms_distance"] / diag
+    total["max_distance_rel"] = total["max_distance"] / diag
+    seams = seam_defects(fit.multipatch, res.layout.interfaces)
+    return PatchesResult(layout=res.layout, params=res.params, fit=fit, patch_metrics=pm, total_metrics=total,
+                         seams=seams, distances=dists, info=dict(res.info))
 
 
 def _default_formats():

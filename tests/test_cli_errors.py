@@ -42,7 +42,7 @@ def test_too_many_control_points_is_refused(tmp_path, capsys):
 def test_annulus_is_refused_with_the_topology(tmp_path, capsys):
     mesh = data_path("open/powerplant_annulus_gismo.stl")
     rc = main(["surface", str(mesh), "-o", str(tmp_path / "o"), "--degrees", "3", "3", "--knots", "4", "4"])
-    assert rc == 2 and "2 boundary loops" in capsys.readouterr().err
+    assert rc == 2 and "2 boundary loop" in capsys.readouterr().err
 
 
 def test_library_parameter_names_become_flags():

@@ -81,9 +81,12 @@ def test_written_seams_coincide_exactly(ellipsoid_run):
 def test_default_knots_keep_eight_points_per_control_point():
     from nurbsfit.pipeline.closed import default_closed_knots
 
-    r = default_closed_knots([1676, 3252, 5312], 3)
-    assert (3 + 1 + r) ** 2 * 8 <= 1676 < (3 + 2 + r) ** 2 * 8
-    assert default_closed_knots([50], 3) == 1 and default_closed_knots([10 ** 7], 3) == 20
+    sizes = [1676, 1676, 3252, 3252, 5312, 5312]
+    r = default_closed_knots(sizes, 3)
+    n = sum(sizes)
+    assert 6 * (3 + 1 + r) ** 2 * 8 <= n < 6 * (3 + 2 + r) ** 2 * 8
+    assert default_closed_knots([50] * 6, 3) == 2          # at least six control points per direction
+    assert default_closed_knots([10 ** 7] * 6, 3) == 20
 
 
 def test_surface_refuses_tolerance_on_closed(tmp_path):
@@ -191,22 +194,23 @@ def test_poly_search_shares_knots_across_seams_and_beats_its_start():
     res, pts, uvs = _small_layout()
     classes = direction_classes(res.layout)
     assert len(classes) == 3                    # a cube layout: three belts of four directions
-    kw = dict(population=6, generations=3, patience=None, seed=3, start=(2, 2), points_per_cp=4.0)
+    kw = dict(population=6, generations=3, patience=None, seed=3, start=(3, 2), points_per_cp=3.0)
     a = poly_nurbs_search(pts, uvs, res.layout, **kw)
     b = poly_nurbs_search(pts, uvs, res.layout, **kw)
     assert a.best.key() == b.best.key() and a.phi == b.phi          # the seed fixes the run
-    start = PolyGenotype(degrees=(2, 2, 2), betas=tuple(np.full(2, 0.5) for _ in range(3)))
+    start = PolyGenotype(degrees=(3, 3, 3), betas=tuple(np.full(2, 0.5) for _ in range(3)))
     # elitism with the start seeded: never worse than the uniform start (same L_max: the diameter)
     from nurbsfit.fit.objectives import diameter
 
-    phi0, _, _ = poly_fitness(start, points=pts, uv=uvs, classes=classes, interfaces=res.layout.interfaces,
-                              points_per_cp=4.0, l_max=diameter(np.concatenate(pts)))
-    assert a.phi <= phi0 * (1 + 1e-12)
+    phi0, feas0, _ = poly_fitness(start, points=pts, uv=uvs, classes=classes, interfaces=res.layout.interfaces,
+                                  points_per_cp=3.0, l_max=diameter(np.concatenate(pts)))
+    assert feas0 and a.phi <= phi0 * (1 + 1e-12)
     # the per-patch knot vectors agree along every shared side: the C1 map builds without a mismatch
     shapes = [(len(t[0]) - d[0] - 1, len(t[1]) - d[1] - 1) for t, d in zip(a.knots, a.degrees)]
     continuity_map(shapes, a.degrees, a.knots, res.layout.interfaces, continuity="C1")
-    # N/CP >= 4 on every patch (the constraint of this run)
-    assert all(len(p) >= 4 * n[0] * n[1] for p, n in zip(pts, shapes))
+    # the constraints of this run: N/CP >= 3 overall, N_i/CP_i >= 2, six rows per direction at least
+    assert sum(len(p) for p in pts) >= 3 * sum(n[0] * n[1] for n in shapes)
+    assert all(len(p) >= 2 * n[0] * n[1] and min(n) >= 6 for p, n in zip(pts, shapes))
 
 
 def test_poly_fitness_matches_a_direct_solve():
@@ -225,4 +229,5 @@ def test_poly_fitness_matches_a_direct_solve():
     n = sum(len(p) for p in pts)
     assert info["n_free"] == fit.n_free
     assert phi == pytest.approx(fit.f / n * fit.n_free ** 0.5, rel=1e-10)
-    assert feas
+    # nets of 5, 5 and 4 rows: below the six rows per direction a C1 net needs -> infeasible
+    assert not feas and info["violation"] >= 1 + 1 + 2

@@ -25,8 +25,9 @@ of the seam constraints (what the net really costs).
 Why not ``erasmus`` itself: its genotype has exactly two modular sections (u and v of one
 patch), and a layout has as many classes as it has (three for a cube, more for genus g).
 The operators here are erasmus's, generalised to ``n`` sections: the ADP penalty of the
-N/CP ≥ ``points_per_cp`` constraint on every patch and the roulette wheel are
-:mod:`nurbsfit.fit.search`'s own functions; crossover swaps whole class sections (uniform,
+constraints (N/CP >= ``points_per_cp`` over all points and more, see :func:`poly_fitness`)
+and the roulette wheel are :mod:`nurbsfit.fit.search`'s own functions; crossover swaps
+whole class sections (uniform,
 probability ½ each, *choice*: the sections of a class are one species gene); mutation moves
 a degree to a neighbouring value, a knot gene in logit space by N(0, 0.5²) and inserts or
 removes a knot (β = 0.5) with the chromosome-number probability.  Identical genotypes are
@@ -100,13 +101,18 @@ class PolySearchResult:
 
 
 def poly_fitness(genotype, *, points, uv, classes, interfaces, continuity="C1", points_per_cp=8.0,
-                 l_max=None, weight=None):
+                 l_max=None, weight=None, min_patch_points_per_cp=2.0, min_net=6):
     """Φ of one genotype: one constrained solve of all patches (module docstring).
+
+    Constraints (ADP penalty, summed violation): N / CP >= ``points_per_cp`` over all patches
+    (CP counted per patch), N_i / CP_i >= ``min_patch_points_per_cp`` on every patch, and at
+    least ``min_net`` control points per direction (a C1 net of 4-5 rows is all seam and
+    first inner rows: the corners fold).
 
     Returns
     -------
-    (phi, feasible, info) with ``info`` holding ``violation`` (patches' control points above
-    N_i / points_per_cp, relative), ``n_free``, ``rms`` (normalised units), ``f_tilde``
+    (phi, feasible, info) with ``info`` holding ``violation``, ``n_free``, ``rms`` (normalised
+    units), ``f_tilde``
     """
     from .lsq import energy_matrix
     from .multipatch import expand_class_genes, fit_multipatch
@@ -115,10 +121,14 @@ def poly_fitness(genotype, *, points, uv, classes, interfaces, continuity="C1", 
     n_p = len(points)
     degs, kn = expand_class_genes(classes, n_p, list(genotype.degrees), genotype.interior_knots())
     viol = 0.0
-    for i in range(n_p):
-        n_cp = (len(kn[i][0]) - degs[i][0] - 1) * (len(kn[i][1]) - degs[i][1] - 1)
-        viol += max(0.0, n_cp * points_per_cp / len(points[i]) - 1.0)
     n = sum(len(p) for p in points)
+    n_cp_all = 0
+    for i in range(n_p):
+        nu, nv = len(kn[i][0]) - degs[i][0] - 1, len(kn[i][1]) - degs[i][1] - 1
+        n_cp_all += nu * nv
+        viol += max(0.0, nu * nv * min_patch_points_per_cp / len(points[i]) - 1.0)   # each patch determined
+        viol += max(0, min_net - nu) + max(0, min_net - nv)                         # no all-seam nets
+    viol += max(0.0, n_cp_all * points_per_cp / n - 1.0)                            # N/CP over the poly-NURBS
     lam = float(SCAN_SMOOTHING if weight is None else weight) * n / n_p
     try:
         fit = fit_multipatch(points, uv, degrees=degs, knots=kn, interfaces=interfaces, continuity=continuity,
@@ -153,9 +163,9 @@ def poly_nurbs_search(points, uv, layout, *, degree_range=(2, 5), knot_range=Non
     layout : PatchLayout
     degree_range : (lo, hi), degrees of every class (default 2..5: at least C1 at the knots)
     knot_range : (lo, hi) interior knots per class; default 1 up to where the smallest member
-        patch keeps N/CP >= ``points_per_cp`` with the lowest degree
+        patch keeps N_i/CP_i >= 2, and at most 1.5 times the side of a net of N/CP = ``points_per_cp``
     population, generations, patience, stop_tol : the GA's size and stopping rule
-    points_per_cp : float, the constraint N_i / CP_i >= this on every patch (ADP penalty)
+    points_per_cp : float, the constraint N / CP >= this over all patches (ADP penalty)
     continuity : "C0" | "C1"
     seed : int, seed of ``numpy.random.default_rng``
     start : (degree, knots) of the individual seeded into the first generation (uniform knots)
@@ -182,10 +192,12 @@ def poly_nurbs_search(points, uv, layout, *, degree_range=(2, 5), knot_range=Non
     n_c = len(classes)
     n_i = [len(p) for p in points]
     r_hi = []
+    n_tot = sum(n_i)
     for cls in classes:
+        # upper bound: the members' patches keep N_i/CP_i >= 2 and the whole N/CP >= points_per_cp
         n_min = min(n_i[i] for (i, _, _) in cls["members"])
-        side = int(math.sqrt(n_min / points_per_cp))
-        r_hi.append(max(1, side - lo_p - 1))
+        side = int(min(math.sqrt(n_min / 2.0), math.sqrt(n_tot / (len(points) * points_per_cp)) * 1.5))
+        r_hi.append(max(1, min(30, side - lo_p - 1)))
     if knot_range is not None:
         klo, khi = int(knot_range[0]), int(knot_range[1])
         if not 0 <= klo <= khi:

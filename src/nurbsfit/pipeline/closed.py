@@ -23,8 +23,10 @@ The fit runs in normalised coordinates (bounding box centred, largest half-side 
 any unit or offset gives the same surface; every length reported is in the mesh's units.
 
 Degrees and knots: ``degrees``/``knots`` given give one fixed fit.  Otherwise the default
-is bicubic with the most uniform interior knots that keep N/CP >= 8 on the smallest patch
-(the CAD-grade bound of ``search_defaults("scan")``), at most 20; the knot vectors are
+is the search of :mod:`nurbsfit.fit.multipatch_search` started from bicubic with the most
+uniform interior knots that keep N/CP >= 8 over all points (the CAD-grade bound of
+``search_defaults("scan")``), at most 20, and at least 6 control points per direction
+(``default_closed_knots``; ``search=False`` keeps that fit); the knot vectors are
 shared by all directions that the seams couple (a cube layout couples every u with v, so
 both directions get the same knots).
 """
@@ -75,8 +77,14 @@ def needs_patches(report) -> bool:
     return not report.is_disk
 
 
-def default_closed_knots(patch_sizes, degree: int = 3, *, points_per_cp: float = 8.0, r_max: int = 20) -> int:
-    """Interior knot count r with (p + 1 + r)² control points and N/CP >= ``points_per_cp`` on every patch.
+def default_closed_knots(patch_sizes, degree: int = 3, *, points_per_cp: float = 8.0, r_max: int = 20,
+                         min_net: int = 6) -> int:
+    """Interior knot count r (the same on every patch) with N/CP >= ``points_per_cp`` over the poly-NURBS.
+
+    N is the number of points of all patches, CP = n_patches (p + 1 + r)² (counting the shared seam
+    rows once per patch, so the true N / independent CP is higher).  A patch smaller than the rest
+    (a cap) then gets fewer points per control point than the bound; the thin-plate smoothing keeps
+    it determined.
 
     Parameters
     ----------
@@ -84,14 +92,16 @@ def default_closed_knots(patch_sizes, degree: int = 3, *, points_per_cp: float =
     degree : int
     points_per_cp : float, the bound of points per control point (8: ``search_defaults("scan")``)
     r_max : int, cap
+    min_net : int, at least this many control points per direction (a net of 4 or 5 rows is all
+        seam and first inner rows under C1 on four sides: its corners fold)
 
     Returns
     -------
     int >= 1
     """
-    n_min = max(1, int(min(patch_sizes)))
-    side = int(math.floor(math.sqrt(n_min / float(points_per_cp))))
-    return int(max(1, min(r_max, side - degree - 1)))
+    sizes = [max(1, int(n)) for n in patch_sizes]
+    side = int(math.floor(math.sqrt(sum(sizes) / (len(sizes) * float(points_per_cp)))))
+    return int(max(1, min_net - degree - 1, min(r_max, side - degree - 1)))
 
 
 def _side_uv(k, t):
@@ -337,8 +347,8 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
         deg = tuple(int(d) for d in degrees) if degrees is not None else (3, 3)
         kn = tuple(int(r) for r in knots) if knots is not None else (default_closed_knots(sizes, max(deg)),) * 2
         if not fixed and search is False:
-            notes.append(f"degrees {list(deg)} and interior knots {list(kn)} chosen for N/CP >= 8 on the smallest "
-                         f"patch ({min(sizes)} points); give --degrees and --knots for another fixed fit")
+            notes.append(f"degrees {list(deg)} and interior knots {list(kn)} chosen for N/CP >= 8 over all "
+                         f"{sum(sizes)} points; give --degrees and --knots for another fixed fit")
         t0 = time.perf_counter()
         res = fit_patches(pmeshes, degrees=deg, knots=kn, continuity="C1",
                           smoothing="paper" if smoothing in (None, "paper") else float(smoothing),

@@ -231,3 +231,34 @@ def test_poly_fitness_matches_a_direct_solve():
     assert phi == pytest.approx(fit.f / n * fit.n_free ** 0.5, rel=1e-10)
     # nets of 5, 5 and 4 rows: below the six rows per direction a C1 net needs -> infeasible
     assert not feas and info["violation"] >= 1 + 1 + 2
+
+
+# ------------------------------------------------------------------ the CLI on a real closed scan
+
+
+def test_cli_surface_on_a_closed_scan_writes_a_watertight_c1_multipatch_and_a_valid_solid(tmp_path, capsys):
+    pytest.importorskip("OCP")
+    trimesh = pytest.importorskip("trimesh")
+    from conftest import data_path
+    from nurbsfit.cli import main
+    from nurbsfit.io.cad import check_step_solid
+    from nurbsfit.mesh import read_mesh
+    from nurbsfit.spline import read_nurbsfit
+
+    src = data_path("closed/tooth_molar_t8.stl")
+    out = tmp_path / "tooth"
+    rc = main(["surface", str(src), "-o", str(out), "--degrees", "3", "3", "--knots", "3", "3",
+               "--formats", "step", "--quiet"])
+    assert rc == 0, capsys.readouterr().err
+    s = json.loads((out / "summary.json").read_text())
+    assert s["n_patches"] == 6 and s["topology"]["closed"] and s["continuity"] == "C1"
+    assert s["max_seam_gap"] <= 1e-9 * s["bbox_diagonal"]
+    assert s["max_normal_angle_deg"] < 1e-3
+    assert s["segmentation"]["n_patches"] == 6 and "worst" in s["segmentation"]
+    mp = read_nurbsfit(out / "surface.json")
+    assert len(mp.patches) == 6 and len(mp.interfaces) == 12
+    mesh = read_mesh(src)
+    vol = abs(trimesh.Trimesh(mesh.vertices, mesh.faces, process=False).volume)
+    facts = check_step_solid(out / "surface.step")
+    assert facts["valid"] and facts["closed"] and facts["n_solids"] == 1
+    assert abs(abs(facts["volume"]) - vol) <= 0.01 * vol

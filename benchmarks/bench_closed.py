@@ -1,0 +1,114 @@
+"""Benchmark (issue 12): closed and genus-g scans to a watertight C1 poly-NURBS and a STEP solid.
+
+For every mesh: the segmentation (patches, worst aspect ratio and angle distortion), then
+``reconstruct`` (what ``nurbsfit surface`` runs) once with a fixed fit (bicubic, the
+default knots for N/CP >= 8: ``default_closed_knots``) and once with the default (the
+poly-NURBS search), each with ``--formats step``; the STEP file is read back with
+OpenCascade (``check_step_solid``: BRepCheck_Analyzer validity, closed shell, volume)
+and its volume compared with the mesh's enclosed volume (trimesh ``mesh.volume``).
+A mesh the segmentation does not handle yet is listed with the reason.
+
+Aims: RMS <= 0.3 % and max <= 2 % of the bounding-box diagonal at N/CP >= 8; seam gaps
+<= 1e-9 of the diagonal; STEP valid on every closed mesh with volume error < 1 %;
+fixed fit <= 10 s and default <= 90 s for a 10k-vertex mesh.
+
+    OPENBLAS_NUM_THREADS=1 PYTHONPATH=src .venv/bin/python benchmarks/bench_closed.py [--fixed-only] [NAME ...]
+"""
+
+from __future__ import annotations
+
+import sys
+import tempfile
+import time
+import warnings
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+DATA = ROOT.parent / "shared" / "data"
+MESHES = ["closed/duck_gismo.stl", "closed/femur_gfx.stl", "closed/tooth_molar_t8.stl", "closed/penguin.stl",
+          "closed/mushroom_gismo.off", "genus1/torus_oded.stl", "genus1/torus_open_genus1.stl"]
+
+
+def run_one(rel, mode):
+    import numpy as np
+    import trimesh
+
+    from nurbsfit.errors import NurbsfitError
+    from nurbsfit.io.cad import check_step_solid, have_ocp
+    from nurbsfit.mesh import read_mesh
+    from nurbsfit.pipeline.surface import reconstruct
+
+    mesh = read_mesh(DATA / rel)
+    row = {"mesh": Path(rel).stem, "mode": mode, "V": mesh.n_vertices}
+    out = Path(tempfile.mkdtemp(prefix="bench_closed_"))
+    kw = {"formats": "step" if have_ocp() else ""}
+    if mode == "fixed":
+        from nurbsfit.pipeline.closed import default_closed_knots
+
+        # the default knots for the mesh's size, given explicitly: one least-squares fit
+        r = default_closed_knots([mesh.n_vertices / 6.0] * 6, 3)
+        kw.update(degrees=(3, 3), knots=(r, r))
+    t0 = time.perf_counter()
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            run = reconstruct(mesh, out, quiet=True, **kw)
+    except NurbsfitError as exc:
+        row["error"] = str(exc).split(";")[0][:110]
+        return row
+    row["s"] = time.perf_counter() - t0
+    s = run.summary
+    seg = s.get("segmentation") or {}
+    worst = seg.get("worst", {})
+    row.update(patches=s["n_patches"], aspect=worst.get("aspect_ratio", float("nan")),
+               angle=worst.get("angle_distortion_deg", float("nan")), cp=s["n_control_points"],
+               n_per_cp=s["n_points"] / s["n_control_points"],
+               rms=100 * s["rms_distance_rel"], max=100 * s["max_distance_rel"], gap=s["max_seam_gap_rel"],
+               normal=s["max_normal_angle_deg"], corner=s["corner_normal_jump_near_deg"])
+    step = out / "surface.step"
+    if step.is_file():
+        f = check_step_solid(step)
+        vol = abs(trimesh.Trimesh(np.asarray(mesh.vertices), np.asarray(mesh.faces), process=False).volume)
+        row["step"] = "yes" if (f["valid"] and f["closed"] and f["n_solids"] == 1) else "NO"
+        row["vol_err"] = 100 * abs(abs(f["volume"]) - vol) / vol
+    else:
+        row["step"] = "-"
+    return row
+
+
+def main(argv):
+    fixed_only = "--fixed-only" in argv
+    names = [a for a in argv if not a.startswith("--")]
+    meshes = [m for m in MESHES if not names or any(n in m for n in names)]
+    head = (f"{'mesh':<18} {'mode':<7} {'V':>6} {'P':>2} {'aspect':>6} {'angle':>6} {'CP':>5} {'N/CP':>5} "
+            f"{'RMS%':>6} {'max%':>6} {'gap/diag':>9} {'n.ang°':>8} {'corner°':>8} {'STEP':>4} {'vol%':>6} {'s':>6}")
+    print(head)
+    rows = []
+    for rel in meshes:
+        if not (DATA / rel).exists():
+            print(f"{Path(rel).stem:<18} missing ({DATA / rel})")
+            continue
+        for mode in (("fixed",) if fixed_only else ("fixed", "default")):
+            r = run_one(rel, mode)
+            rows.append(r)
+            if "error" in r:
+                print(f"{r['mesh']:<18} {mode:<7} {r['V']:>6} not fitted: {r['error']}")
+                continue
+            print(f"{r['mesh']:<18} {mode:<7} {r['V']:>6} {r['patches']:>2} {r['aspect']:>6.2f} {r['angle']:>6.1f} "
+                  f"{r['cp']:>5} {r['n_per_cp']:>5.1f} {r['rms']:>6.3f} {r['max']:>6.2f} {r['gap']:>9.1e} "
+                  f"{r['normal']:>8.1e} {r['corner']:>8.1e} {r['step']:>4} "
+                  f"{r.get('vol_err', float('nan')):>6.3f} {r['s']:>6.1f}", flush=True)
+    ok = [r for r in rows if "error" not in r]
+    print(f"\naims: RMS <= 0.3 %: {sum(r['rms'] <= 0.3 for r in ok)}/{len(ok)}; max <= 2 %: "
+          f"{sum(r['max'] <= 2 for r in ok)}/{len(ok)}; gap <= 1e-9: {sum(r['gap'] <= 1e-9 for r in ok)}/{len(ok)}; "
+          f"STEP valid, volume < 1 %: {sum(r['step'] == 'yes' and r.get('vol_err', 99) < 1 for r in ok)}/{len(ok)}; "
+          f"not fitted: {len(rows) - len(ok)}")
+    for r in ok:
+        if r["V"] >= 9000:
+            lim = 10 if r["mode"] == "fixed" else 90
+            print(f"  {r['mesh']} ({r['V']} vertices) {r['mode']}: {r['s']:.1f} s (aim <= {lim} s): "
+                  f"{'OK' if r['s'] <= lim else 'MISSED'}")
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])

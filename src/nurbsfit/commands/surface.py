@@ -161,7 +161,8 @@ def report_run(args, run) -> None:
             f"{s['seconds']:.2f} s",
             *([f"  STEP: {'valid' if s['step']['valid'] else 'INVALID'} "
                f"{'closed' if s['step']['closed'] else 'open'} solid, volume error "
-               f"{100 * s['step']['volume_error']:.3g} %"] if s.get("step") else []),
+               f"{100 * s['step']['volume_error']:.3g} %"] if s.get("step") and s["step"].get("volume_error")
+              is not None else ["  STEP: the faces only, no solid (see the note)"] if s.get("step") else []),
             f"  wrote {', '.join(str(w) for w in run.written)}", *(f"  note: {n}" for n in run.notes))
         return
     say(args,

@@ -273,7 +273,7 @@ def check_closed_options(*, degrees, knots, tolerance=None) -> None:
 
 def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name=None, degrees=None, knots=None,
                        smoothing=None, formats=None, seed: int = 0, quiet: bool = True, repairs=None,
-                       topology_report=None, tolerance=None, search=None) -> ClosedRun:
+                       topology_report=None, tolerance=None, search=None, correction_rounds: int = 2) -> ClosedRun:
     """Segment, fit a C1 poly-NURBS and write every output into ``out`` (see the module docstring).
 
     Parameters
@@ -286,7 +286,10 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
     input_name : str, the input's name in the summary
     degrees, knots : (2,) ints, optional: one fixed fit; default bicubic, knots from
         :func:`default_closed_knots`
-    smoothing : None ("paper", Eq. 30 per patch) or a number >= 0
+    smoothing : None (λ = λ̂ N / n_patches, the scan objective's weight, ``SCAN_SMOOTHING``), "paper"
+        (Eq. 30 per patch) or a number >= 0
+    correction_rounds : int, rounds of parameter correction after the fit (foot points, seam points
+        kept; :mod:`nurbsfit.fit.multipatch_correction`); 0: none
     formats : None (what is installed), "" or a list of formats; ``step`` writes a sewn solid
     seed : int, seed of the segmentation
     quiet : bool, no progress bar
@@ -350,8 +353,11 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
             notes.append(f"degrees {list(deg)} and interior knots {list(kn)} chosen for N/CP >= 8 over all "
                          f"{sum(sizes)} points; give --degrees and --knots for another fixed fit")
         t0 = time.perf_counter()
-        res = fit_patches(pmeshes, degrees=deg, knots=kn, continuity="C1",
-                          smoothing="paper" if smoothing in (None, "paper") else float(smoothing),
+        from ..fit.objectives import SCAN_SMOOTHING
+
+        lam = (SCAN_SMOOTHING * sum(sizes) / len(sizes) if smoothing is None else
+               "paper" if smoothing == "paper" else float(smoothing))
+        res = fit_patches(pmeshes, degrees=deg, knots=kn, continuity="C1", smoothing=lam,
                           corners=corners, names=[f"patch {k}" for k in range(len(pmeshes))])
         stages.append({"stage": "poly-NURBS least squares (C1)", "degrees": list(deg), "interior_knots": list(kn),
                        "rms_distance_rel": res.total_metrics["rms_distance_rel"],
@@ -379,7 +385,7 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
                 opts["knot_range"] = (int(knots[0]),) * 2
             opts.setdefault("time_limit", 45.0)
             sr = poly_nurbs_search(pts_p, uv_p, res.layout, seed=seed, start=(deg[0], kn[0]), **opts)
-            res = _refit(res, sr.degrees, sr.knots)
+            res = _refit(res, sr.degrees, sr.knots, smoothing=lam, rounds=0)
             deg, kn = None, None
             search_info = {"classes": [c["members"] for c in sr.classes], "best": sr.best.to_dict(),
                            "phi": sr.phi, "evaluations": sr.evaluations, "generations_run": sr.generations_run,
@@ -390,6 +396,18 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
                            "rms_distance_rel": res.total_metrics["rms_distance_rel"],
                            "max_distance_rel": res.total_metrics["max_distance_rel"],
                            "seconds": time.perf_counter() - t0})
+        if correction_rounds:
+            t0 = time.perf_counter()
+            n_p = res.layout.n_patches
+            degs_p = [tuple(int(d) for d in x.degrees) for x in res.multipatch.patches]
+            kn_p = [tuple(np.asarray(t) for t in x.knots) for x in res.multipatch.patches]
+            before = (res.total_metrics["rms_distance_rel"], res.total_metrics["max_distance_rel"])
+            res = _refit(res, degs_p, kn_p, smoothing=lam, rounds=int(correction_rounds))
+            stages.append({"stage": f"parameter correction ({int(correction_rounds)} rounds, seam points kept)",
+                           "patches": n_p, "rms_distance_rel_before": before[0], "max_distance_rel_before": before[1],
+                           "rms_distance_rel": res.total_metrics["rms_distance_rel"],
+                           "max_distance_rel": res.total_metrics["max_distance_rel"],
+                           "history": res.info.get("correction", []), "seconds": time.perf_counter() - t0})
         fig = closed_surface_metrics(res, scale)
         mp_n = res.multipatch
         mp = MultiPatch(patches=tuple(s.with_control_points(np.asarray(s.control_points) * scale + centre)
@@ -416,15 +434,23 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
             from ..io.cad import have_ocp
 
             if have_ocp():
-                from ..io.cad import write_step_solid
+                from ..errors import InvalidGeometryError
+                from ..io.cad import write_step, write_step_solid
 
                 tol = max(1e-7 * fig["bbox_diagonal"], 10.0 * fig["max_seam_gap_written"])
-                path, facts = write_step_solid(mp, out / "surface.step", tolerance=tol)
-                written.append(path)
                 vol_mesh = _mesh_volume(pts_user, np.asarray(mesh.faces))
-                step_info = {**facts, "sewing_tolerance": tol, "mesh_volume": vol_mesh,
-                             "volume_error": abs(abs(facts["volume"]) - abs(vol_mesh)) / abs(vol_mesh)
-                             if vol_mesh else None}
+                try:
+                    path, facts = write_step_solid(mp, out / "surface.step", tolerance=tol)
+                    step_info = {**facts, "sewing_tolerance": tol, "mesh_volume": vol_mesh,
+                                 "volume_error": abs(abs(facts["volume"]) - abs(vol_mesh)) / abs(vol_mesh)
+                                 if vol_mesh else None}
+                except InvalidGeometryError as exc:
+                    # the faces are still worth having: write them as a compound, say why it is no solid
+                    path = write_step(mp, out / "surface.step")
+                    step_info = {"valid": False, "closed": False, "n_solids": 0, "sewing_tolerance": tol,
+                                 "mesh_volume": vol_mesh, "volume_error": None, "reason": str(exc)}
+                    notes.append(f"surface.step holds the {len(mp.patches)} faces, not a solid: {exc}")
+                written.append(path)
                 fmt_names = [n for n in (want or _default_formats()) if n != "step"]
         if formats == "":
             more, fnotes = [], []
@@ -480,17 +506,19 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
     return ClosedRun(surface=mp, summary=summary, written=written, notes=notes + list(lay.notes))
 
 
-def _refit(res, degrees, knots):
-    """A PatchesResult of the same layout and maps, fitted with per-patch degrees and knot vectors."""
+def _refit(res, degrees, knots, *, smoothing, rounds: int = 0):
+    """A PatchesResult of the same layout and maps, fitted with per-patch degrees and knot vectors,
+    after ``rounds`` of parameter correction (:func:`nurbsfit.fit.multipatch_correction.correct_multipatch`)."""
     from ..fit.distance import distance_metrics, point_distances
-    from ..fit.multipatch import PatchesResult, fit_multipatch, seam_defects
-    from ..fit.objectives import SCAN_SMOOTHING
+    from ..fit.multipatch import PatchesResult, seam_defects
+    from ..fit.multipatch_correction import correct_multipatch
 
     pts = [np.asarray(p.mesh.vertices, float) for p in res.params]
-    uvs = [np.clip(np.asarray(p.uv, float), 0.0, 1.0) for p in res.params]
-    n = sum(len(p) for p in pts)
-    fit = fit_multipatch(pts, uvs, degrees=list(degrees), knots=list(knots), interfaces=res.layout.interfaces,
-                         continuity="C1", smoothing=SCAN_SMOOTHING * n / len(pts), boundaries=res.layout.free_sides)
+    uv0 = [np.clip(np.asarray(p.uv, float), 0.0, 1.0) for p in res.params]
+    fit, uvs, hist = correct_multipatch(pts, uv0, [np.asarray(p.mesh.faces) for p in res.params],
+                                        degrees=list(degrees), knots=list(knots), interfaces=res.layout.interfaces,
+                                        continuity="C1", smoothing=smoothing, boundaries=res.layout.free_sides,
+                                        rounds=rounds)
     diag = res.total_metrics["bbox_diagonal"]
     pm, dists = [], []
     for i, s in enumerate(fit.multipatch.patches):
@@ -506,8 +534,11 @@ def _refit(res, degrees, knots):
     total["rms_distance_rel"] = total["rms_distance"] / diag
     total["max_distance_rel"] = total["max_distance"] / diag
     seams = seam_defects(fit.multipatch, res.layout.interfaces)
+    info = dict(res.info)
+    if rounds:
+        info["correction"] = hist
     return PatchesResult(layout=res.layout, params=res.params, fit=fit, patch_metrics=pm, total_metrics=total,
-                         seams=seams, distances=dists, info=dict(res.info))
+                         seams=seams, distances=dists, info=info)
 
 
 def _default_formats():

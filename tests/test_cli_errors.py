@@ -39,10 +39,18 @@ def test_too_many_control_points_is_refused(tmp_path, capsys):
     assert not out.exists()
 
 
-def test_annulus_is_refused_with_the_topology(tmp_path, capsys):
+def test_annulus_is_fitted_as_patches_not_refused(tmp_path, capsys):
+    """Issue 12: an annulus (2 boundary loops) is no longer refused: segmented into 4 C1 patches."""
+    import json
+
     mesh = data_path("open/powerplant_annulus_gismo.stl")
-    rc = main(["surface", str(mesh), "-o", str(tmp_path / "o"), "--degrees", "3", "3", "--knots", "4", "4"])
-    assert rc == 2 and "2 boundary loop" in capsys.readouterr().err
+    out = tmp_path / "o"
+    rc = main(["surface", str(mesh), "-o", str(out), "--degrees", "3", "3", "--knots", "4", "4", "--formats", "json",
+               "--quiet"])
+    assert rc == 0, capsys.readouterr().err
+    s = json.loads((out / "summary.json").read_text())
+    assert s["topology"]["boundary_loops"] == 2 and s["n_patches"] == 4
+    assert s["max_seam_gap"] <= 1e-9 * s["bbox_diagonal"]
 
 
 def test_library_parameter_names_become_flags():

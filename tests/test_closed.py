@@ -262,3 +262,36 @@ def test_cli_surface_on_a_closed_scan_writes_a_watertight_c1_multipatch_and_a_va
     facts = check_step_solid(out / "surface.step")
     assert facts["valid"] and facts["closed"] and facts["n_solids"] == 1
     assert abs(abs(facts["volume"]) - vol) <= 0.01 * vol
+
+
+def test_badly_mapped_disk_is_split_and_a_good_disk_stays_one_patch(tmp_path):
+    """femur_sack (a disk whose one-patch map squeezes the bone) goes to patches; the face stays one."""
+    from conftest import data_path
+    from nurbsfit.mesh import read_mesh
+    from nurbsfit.param import parametrize
+    from nurbsfit.pipeline.surface import _too_distorted
+
+    assert _too_distorted(parametrize(read_mesh(data_path("open/femur_sack.stl")))) is not None
+    assert _too_distorted(parametrize(read_mesh(data_path("open/face_fran_cut.stl")))) is None
+
+
+def test_genus_one_torus_gives_a_closed_valid_solid(tmp_path):
+    pytest.importorskip("OCP")
+    from conftest import data_path
+    from nurbsfit.mesh import read_mesh
+    from nurbsfit.pipeline.surface import reconstruct
+
+    mesh = read_mesh(data_path("genus1/torus_oded.stl"))
+    run = reconstruct(mesh, tmp_path, degrees=(3, 3), knots=(6, 6), formats="step")
+    s = run.summary
+    assert s["topology"]["genus"] == 1 and s["n_patches"] == 4 and s["layout"]["free_sides"] == []
+    assert s["max_seam_gap"] <= 1e-9 * s["bbox_diagonal"] and s["max_normal_angle_deg"] < 1e-3
+    # oracle: the exact torus (R = 1, r = 0.25 from the bounding box) 2 pi^2 R r^2; the coarse mesh's
+    # inscribed polyhedron holds 1.2 % less, the smooth surface follows the torus itself
+    from nurbsfit.io.cad import check_step_solid
+
+    f = check_step_solid(tmp_path / "surface.step")
+    assert f["valid"] and f["closed"] and f["n_faces"] == 4
+    exact = 2 * np.pi ** 2 * 1.0 * 0.25 ** 2
+    assert abs(abs(f["volume"]) - exact) <= 0.001 * exact
+    assert abs(abs(s["step"]["mesh_volume"]) - exact) <= 0.015 * exact

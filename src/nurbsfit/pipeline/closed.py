@@ -273,7 +273,8 @@ def check_closed_options(*, degrees, knots, tolerance=None) -> None:
 
 def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name=None, degrees=None, knots=None,
                        smoothing=None, formats=None, seed: int = 0, quiet: bool = True, repairs=None,
-                       topology_report=None, tolerance=None, search=None, correction_rounds: int = 2) -> ClosedRun:
+                       topology_report=None, tolerance=None, search=None, correction_rounds: int = 2,
+                       split_reason=None) -> ClosedRun:
     """Segment, fit a C1 poly-NURBS and write every output into ``out`` (see the module docstring).
 
     Parameters
@@ -288,6 +289,7 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
         :func:`default_closed_knots`
     smoothing : None (λ = λ̂ N / n_patches, the scan objective's weight, ``SCAN_SMOOTHING``), "paper"
         (Eq. 30 per patch) or a number >= 0
+    split_reason : str, optional: why an open disk is split (recorded in the summary and the notes)
     correction_rounds : int, rounds of parameter correction after the fit (foot points, seam points
         kept; :mod:`nurbsfit.fit.multipatch_correction`); 0: none
     formats : None (what is installed), "" or a list of formats; ``step`` writes a sewn solid
@@ -329,7 +331,7 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
     pts_user = np.asarray(mesh.vertices, dtype=np.float64)
     pts, centre, scale = normalise(pts_user, name=input_name)
     nmesh = TriMesh(pts, np.asarray(mesh.faces), name=mesh.name)
-    notes = []
+    notes = [split_reason] if split_reason else []
     with Pictures() as pictures, progress(6, desc="closed surface", quiet=quiet, unit="stage") as bar:
         t0 = time.perf_counter()
         seg = _segmentation_of(nmesh, segmentation, patches=patches, seed=seed)
@@ -490,6 +492,7 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
             "patches": fig["patches"],
             "seams": fig["seams"],
             "segmentation": _seg_summary(seg),
+            "split_reason": split_reason,
             "layout": {"interfaces": [dict(i) for i in lay.interfaces],
                        "free_sides": [[int(a), ["v0", "u1", "v1", "u0"][int(k)]] for a, k in lay.free_sides],
                        "m_conn": lay.m_conn.tolist(), "notes": list(lay.notes)},

@@ -144,6 +144,18 @@ def _in_units(value, scale: float, power: int):
         math.copysign(10.0 ** lg, value)
 
 
+def _too_distorted(param):
+    """Why a disk's one-patch map is too distorted to fit (the segmentation's rule), or None."""
+    from ..segment import SPLIT_ANGLE_DISTORTION, SPLIT_AREA_DISTORTION
+
+    q = param.quality
+    if q.angle_distortion_mean > SPLIT_ANGLE_DISTORTION or q.area_distortion_mean > SPLIT_AREA_DISTORTION:
+        return (f"the one-patch map of this disk is too distorted (angle distortion mean "
+                f"{q.angle_distortion_mean:.3g} deg > {SPLIT_ANGLE_DISTORTION:g} or area distortion mean "
+                f"{q.area_distortion_mean:.3g} > {SPLIT_AREA_DISTORTION:g}): fitted as several patches")
+    return None
+
+
 def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=None, smoothing=None,
                 k_max="paper", population=None, generations: int = 150, degree_range=None,
                 knot_range=None, weight_range=(1.0, 10.0), jobs=None, refine: bool = True,
@@ -158,9 +170,10 @@ def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=N
 
     Parameters
     ----------
-    mesh : TriMesh, an open disk; a closed, genus-g or several-loop mesh goes to
-        :func:`nurbsfit.pipeline.closed.reconstruct_closed` (segmentation, C1 poly-NURBS) and the
-        result is a :class:`~nurbsfit.pipeline.closed.ClosedRun`
+    mesh : TriMesh, an open disk; a closed, genus-g or several-loop mesh, or a disk whose
+        one-patch map is too distorted (the segmentation's thresholds, without ``param`` and
+        ``tolerance``), goes to :func:`nurbsfit.pipeline.closed.reconstruct_closed`
+        (segmentation, C1 poly-NURBS) and the result is a :class:`~nurbsfit.pipeline.closed.ClosedRun`
     out : str or Path, output folder (created with the first file)
     input_name : str, the input's name in the summary (default: the mesh's name)
     param : Parametrization, optional (default: :func:`nurbsfit.param.parametrize` of ``mesh``)
@@ -232,6 +245,15 @@ def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=N
     t0 = time.perf_counter()
     if param is None:
         param = parametrize(mesh)
+        reason = _too_distorted(param) if tolerance is None else None
+        if reason:  # a disk whose one-patch map squeezes it (issue 12): segment -> C1 poly-NURBS
+            from .closed import reconstruct_closed
+
+            run = reconstruct_closed(mesh, out, input_name=input_name, degrees=degrees, knots=knots,
+                                     smoothing=smoothing if not isinstance(smoothing, str) else None,
+                                     formats=formats, seed=seed, quiet=quiet, repairs=repairs,
+                                     split_reason=reason)
+            return run
     stages.append({"stage": "parametrize", "method": param.method, "flipped": int(param.flipped),
                    "seconds": time.perf_counter() - t0})
     pts_user = np.asarray(param.points, dtype=np.float64)

@@ -14,21 +14,28 @@ a disk (closed, genus g, several boundary loops) or whose one-patch map is too d
    along the seams.  At a corner where three patches meet the C1 conditions of the three
    seams force the corner's two parameter derivatives onto one line: the corner point of a
    patch is then singular (no normal there), which is why the normal jump is reported apart
-   at the corners, exactly there and at 1 % of a side away;
-4. write ``surface.json`` (nurbsfit/1 multipatch with its interfaces), ``summary.json``,
+   at the corners, exactly there and at 1 % of a side away.  The thin-plate weight is the
+   scan objective's λ = λ̂ N / n_patches (``SCAN_SMOOTHING``; Eq. 30's ‖G‖/‖E‖ smooths a
+   scan too much: duck RMS 0.31 % vs 0.22 % of the diagonal at 9 knots);
+4. **correct the parameters** (two rounds of foot points and refit, seam points kept:
+   :mod:`nurbsfit.fit.multipatch_correction`; duck max 2.3 % -> 1.6 %);
+5. write ``surface.json`` (nurbsfit/1 multipatch with its interfaces), ``summary.json``,
    ``deviation.png`` and the interchange formats; STEP is one sewn, closed shell and solid
-   (:func:`nurbsfit.io.cad.write_step_solid`) when the surface is closed.
+   (:func:`nurbsfit.io.cad.write_step_solid`) when the surface is closed (where the faces do
+   not sew, the faces as a compound, the reason in ``summary.json["step"]`` and a note).
 
-The fit runs in normalised coordinates (bounding box centred, largest half-side 1) so that
-any unit or offset gives the same surface; every length reported is in the mesh's units.
+Which meshes come here (:func:`nurbsfit.pipeline.surface.reconstruct` decides): one manifold,
+oriented component that is not a disk (:func:`needs_patches`), and disks whose one-patch map
+is too distorted by the segmentation's thresholds (``SPLIT_ANGLE_DISTORTION`` /
+``SPLIT_AREA_DISTORTION`` of :mod:`nurbsfit.segment`; e.g. ``femur_sack``).
 
 Degrees and knots: ``degrees``/``knots`` given give one fixed fit.  Otherwise the default
 is the search of :mod:`nurbsfit.fit.multipatch_search` started from bicubic with the most
 uniform interior knots that keep N/CP >= 8 over all points (the CAD-grade bound of
 ``search_defaults("scan")``), at most 20, and at least 6 control points per direction
-(``default_closed_knots``; ``search=False`` keeps that fit); the knot vectors are
-shared by all directions that the seams couple (a cube layout couples every u with v, so
-both directions get the same knots).
+(``default_closed_knots``; ``search=False`` keeps that fit).  The search gives each class
+of coupled directions its own degree and knot vector; a fixed fit gives one pair to all
+patches, and as a cube layout couples u with v, both numbers of a pair must then be equal.
 """
 
 from __future__ import annotations
@@ -126,7 +133,7 @@ def corner_normal_jumps(multipatch, interfaces, *, offset: float = 0.01) -> dict
     (largest at ``offset`` from the ends), ``singular_corners`` (seam ends where a patch's
     ``|S_u x S_v| < 1e-3 |S_u| |S_v|``)
     """
-    from ..fit.multipatch import _ALONG, _edges_of, _flip_of  # noqa: F401 - shared conventions
+    from ..fit.multipatch import _edges_of, _flip_of
 
     at, near, sing = 0.0, 0.0, 0
     for itf in interfaces:
@@ -160,8 +167,6 @@ def closed_surface_metrics(res, scale: float) -> dict:
     diagonal), ``max_normal_angle_deg`` (along the seams away from the corners), the corner jumps
     (:func:`corner_normal_jumps`) and the seams.
     """
-    from ..param import map_quality  # noqa: F401 - quality is in the params already
-
     tot = res.total_metrics
     diag = tot["bbox_diagonal"]
     patches = []
@@ -237,7 +242,8 @@ def _seg_summary(seg) -> dict:
             except TypeError:
                 v = None
         if isinstance(v, dict):
-            return _json_tree(v)
+            # the labels (one per face) belong in segments.json (``nurbsfit segment``), not in the summary
+            return _json_tree({k: x for k, x in v.items() if k != "labels"})
     return {}
 
 

@@ -69,7 +69,9 @@ class Segmentation:
         The patch across side k (from corner k to corner k+1), -1 for a free boundary.
     m_conn : (n_patches, n_patches) int64, read-only
         Paper 1 §4: entry ij = 1 + the side index of patch i shared with patch j (the first
-        one when they share several), 0 when not adjacent.
+        one when they share several), 0 when not adjacent: the ``m_conn`` of
+        :func:`nurbsfit.fit.find_layout` for these patches and corners (whose corner order,
+        up to quarter turns that make u run along u across the seams, ``corners`` adopts).
     aspect_ratio, angle_distortion, angle_distortion_max : (n_patches,) float64
         See the module docstring.
     n_vertices, n_faces : (n_patches,) int64
@@ -219,6 +221,22 @@ def _measure(mesh, graph, labels, corners, method, notes, info) -> Segmentation:
     x = np.asarray(mesh.vertices)
     f = np.asarray(mesh.faces)
     n = len(corners)
+    corners = np.array(corners, np.int64)
+    # the layout the poly-NURBS fit builds from these patches (nurbsfit.fit.find_layout): its
+    # corner order (quarter turns so that u runs along u across the seams) and M_conn are adopted
+    from ..fit.multipatch import split_by_labels
+    from ..fit import find_layout
+
+    meshes = split_by_labels(mesh, labels)
+    useds = [np.unique(f[labels == k].reshape(-1)) for k in range(n)]
+    loc = [[int(np.searchsorted(useds[k], c)) for c in corners[k]] for k in range(n)]
+    try:
+        lay = find_layout(meshes, corners=loc)
+    except MeshTopologyError as exc:
+        raise MeshTopologyError(f"{mesh.name}: the patches found are not a valid patch layout ({exc}); "
+                                "please report this mesh") from None
+    corners = np.array([useds[k][lay.corners[k]] for k in range(n)], np.int64)
+    notes.extend(lay.notes)
     sn = np.full((n, 4), -1, np.int64)
     ar = np.zeros(n)
     ad = np.zeros(n)
@@ -245,12 +263,7 @@ def _measure(mesh, graph, labels, corners, method, notes, info) -> Segmentation:
         adm[k] = par.quality.angle_distortion_max
         nv[k] = len(used)
         nf[k] = len(fk)
-    m_conn = np.zeros((n, n), np.int64)
-    for k in range(n):
-        for s in range(4):
-            j = sn[k, s]
-            if j >= 0 and m_conn[k, j] == 0:
-                m_conn[k, j] = s + 1
+    m_conn = np.asarray(lay.m_conn, np.int64)
     return Segmentation(labels=labels, corners=np.asarray(corners, np.int64), side_neighbours=sn, m_conn=m_conn,
                         aspect_ratio=ar, angle_distortion=ad, angle_distortion_max=adm, n_vertices=nv,
                         n_faces=nf, method=method, notes=notes, info=info)
@@ -262,10 +275,21 @@ SPLIT_ANGLE_DISTORTION = 20.0
 SPLIT_AREA_DISTORTION = 10.0
 
 
+def _RINGS(extra):
+    """Patch counts 4 k + extra for k = 1 .. 25 rings."""
+    return tuple(4 * k + extra for k in range(1, 26))
+
+
+#: a split disk gets rings until its worst aspect ratio is at most this (at most MAX_RINGS rings)
+RING_ASPECT = 4.0
+MAX_RINGS = 8
+
+
 def _allowed(mesh, patches, allowed, what):
     if patches is not None and int(patches) not in allowed:
+        shown = ", ".join(str(a) for a in allowed[:6]) + (", ..." if len(allowed) > 6 else "")
         raise InputError(f"{mesh.name}: {what}; {patches} patches are not supported: leave patches unset or give "
-                         f"{' or '.join(str(a) for a in allowed)}", parameter="patches")
+                         f"one of {shown}", parameter="patches")
 
 
 def _oriented_loops(mesh):
@@ -287,7 +311,7 @@ def _disk(mesh, graph, rep, patches, notes):
            "area_distortion_mean": float(q.area_distortion_mean), "area_distortion_max": float(q.area_distortion_max),
            "split_if": f"angle distortion mean > {SPLIT_ANGLE_DISTORTION:g} deg or area distortion mean > "
                        f"{SPLIT_AREA_DISTORTION:g}"}
-    split = too if patches is None else patches == 5
+    split = too if patches is None else patches != 1
     one["decision"] = ("split" if split else "one patch") + (" (asked)" if patches is not None else "")
     notes.append(f"one-patch map: angle distortion mean {q.angle_distortion_mean:.3g} deg, area distortion mean "
                  f"{q.area_distortion_mean:.3g} -> {one['decision']}")
@@ -298,12 +322,32 @@ def _disk(mesh, graph, rep, patches, notes):
         labels = np.zeros(mesh.n_faces, np.int64)
         return labels, np.asarray(par.corners, np.int64)[None, :], {"one_patch_map": one}, \
             "disk (one patch, shape-preserving map)"
+    from ._cube import _worst_aspect
+
     loop = _oriented_loops(mesh)[0]
     N = disk_poles(mesh, graph, loop)
-    labels, corners, info = cylinder_segmentation(mesh, graph, loop, [N], caps=(False, True),
-                                                  what="five patches (four around the boundary and a cap)")
+    what = "patches (rings of four around the boundary and a cap)"
+    if patches is not None and patches != 1:
+        rings = (int(patches) - 1) // 4
+        labels, corners, info = cylinder_segmentation(mesh, graph, loop, [N], caps=(False, True), what=what,
+                                                      rings=rings)
+    else:
+        # rings until the worst aspect ratio is at most RING_ASPECT (the long quarters of a deep
+        # sack are cut across; each ring divides their length)
+        labels, corners, info = cylinder_segmentation(mesh, graph, loop, [N], caps=(False, True), what=what)
+        ar = _worst_aspect(np.asarray(mesh.vertices), graph, labels, corners)
+        one["aspect_ratio_one_ring"] = float(ar)
+        if ar > RING_ASPECT:
+            rings = int(min(MAX_RINGS, np.ceil(ar / RING_ASPECT)))
+            try:
+                labels, corners, info = cylinder_segmentation(mesh, graph, loop, [N], caps=(False, True), what=what,
+                                                              rings=rings, only=info["choice"])
+            except MeshTopologyError as exc:
+                notes.append(f"{rings} rings failed ({exc}); kept one ring")
     info["one_patch_map"] = one
-    return labels, corners, info, "disk split (harmonic cylinder map from the boundary to a cap, 5 patches)"
+    rings = info.get("rings", 1)
+    return labels, corners, info, (f"disk split (harmonic cylinder map from the boundary to a cap: {rings} ring(s) "
+                                   f"of four and a cap, {4 * rings + 1} patches)")
 
 
 def segment(mesh, *, patches: int | None = None, seed: int = 0) -> Segmentation:
@@ -351,22 +395,26 @@ def segment(mesh, *, patches: int | None = None, seed: int = 0) -> Segmentation:
     genus = rep.genus
     notes = []
     if n_b == 0 and genus == 0:
-        _allowed(mesh, patches, (6,), "a closed genus-0 surface is cut into 6 patches (a cube layout)")
+        _allowed(mesh, patches, _RINGS(2), "a closed genus-0 surface is cut into 6 patches (a cube layout), or "
+                 "4 k + 2 (k rings of four between two caps)")
         from ._cube import cube_segmentation
 
-        labels, corners, info = cube_segmentation(mesh, graph, seed=seed)
-        method = "cube (harmonic cylinder map, 6 patches)"
+        rings = 1 if patches is None else (int(patches) - 2) // 4
+        labels, corners, info = cube_segmentation(mesh, graph, seed=seed, rings=rings)
+        method = ("cube (harmonic cylinder map, 6 patches)" if rings == 1 else
+                  f"harmonic cylinder map, two caps and {rings} rings of four ({4 * rings + 2} patches)")
     elif n_b == 1 and genus == 0:
-        _allowed(mesh, patches, (1, 5), "a disk stays one patch or is cut into 5 (four around its boundary "
-                 "and a cap)")
+        _allowed(mesh, patches, (1,) + _RINGS(1), "a disk stays one patch or is cut into 4 k + 1 (k rings of "
+                 "four from its boundary, and a cap)")
         labels, corners, info, method = _disk(mesh, graph, rep, patches, notes)
     elif n_b == 2 and genus == 0:
-        _allowed(mesh, patches, (4,), "an annulus is cut into 4 patches")
+        _allowed(mesh, patches, _RINGS(0), "an annulus is cut into 4 k patches (k rings of four)")
         from ._cube import cylinder_segmentation
 
         loops = _oriented_loops(mesh)
+        rings = 1 if patches is None else int(patches) // 4
         labels, corners, info = cylinder_segmentation(mesh, graph, loops[0], loops[1], caps=(False, False),
-                                                      what="four patches around the annulus")
+                                                      what="four patches around the annulus", rings=rings)
         method = "annulus (harmonic cylinder map between the two boundary loops, 4 patches)"
     elif genus == 1 and n_b <= 1:
         from ._torus import torus_segmentation

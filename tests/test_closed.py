@@ -295,3 +295,21 @@ def test_genus_one_torus_gives_a_closed_valid_solid(tmp_path):
     exact = 2 * np.pi ** 2 * 1.0 * 0.25 ** 2
     assert abs(abs(f["volume"]) - exact) <= 0.001 * exact
     assert abs(abs(s["step"]["mesh_volume"]) - exact) <= 0.015 * exact
+
+
+def test_two_components_are_refused_naming_them(tmp_path, capsys):
+    trimesh = pytest.importorskip("trimesh")
+    from nurbsfit.cli import main
+    from nurbsfit.mesh import TriMesh, write_mesh
+
+    a = trimesh.creation.icosphere(subdivisions=2)
+    b = trimesh.creation.icosphere(subdivisions=1)
+    v = np.vstack([a.vertices, np.asarray(b.vertices) + [3.0, 0, 0]])
+    f = np.vstack([a.faces, np.asarray(b.faces) + len(a.vertices)])
+    path = write_mesh(TriMesh(v, f, name="two"), tmp_path / "two.stl")
+    out = tmp_path / "o"
+    rc = main(["surface", str(path), "-o", str(out), "--degrees", "3", "3", "--knots", "2", "2"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and len(err.splitlines()) == 1
+    assert "2 separate components" in err and "320" in err and "80" in err     # their triangle counts
+    assert not out.exists()

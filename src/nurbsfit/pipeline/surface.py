@@ -229,6 +229,10 @@ def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=N
         from .closed import needs_patches
 
         topo = topology(mesh)
+        if not topo.is_disk and not needs_patches(topo):
+            from ..segment import check_segmentable
+
+            check_segmentable(mesh)  # non-manifold / several components: which vertices or components
         if needs_patches(topo):  # closed, genus g, several loops: segment -> C1 poly-NURBS (issue 12)
             from .closed import reconstruct_closed
 

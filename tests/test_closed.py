@@ -313,3 +313,18 @@ def test_two_components_are_refused_naming_them(tmp_path, capsys):
     assert rc == 2 and len(err.splitlines()) == 1
     assert "2 separate components" in err and "320" in err and "80" in err     # their triangle counts
     assert not out.exists()
+
+
+def test_patches_flag_splits_a_disk(tmp_path, capsys):
+    from conftest import data_path
+    from nurbsfit.cli import main
+
+    out = tmp_path / "face"
+    rc = main(["surface", str(data_path("open/face_fran_cut.stl")), "-o", str(out), "--patches", "5",
+               "--degrees", "3", "3", "--knots", "3", "3", "--formats", "json", "--quiet"])
+    assert rc == 0, capsys.readouterr().err
+    s = json.loads((out / "summary.json").read_text())
+    assert s["n_patches"] == 5 and len(s["layout"]["free_sides"]) == 4      # the disk's boundary: 4 sides
+    assert s["max_seam_gap"] <= 1e-9 * s["bbox_diagonal"] and s["step"] is None
+    rc = main(["surface", str(data_path("open/face_fran_cut.stl")), "-o", str(tmp_path / "x"), "--patches", "7"])
+    assert rc == 2 and "--patches" in capsys.readouterr().err and not (tmp_path / "x").exists()

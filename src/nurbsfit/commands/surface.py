@@ -90,8 +90,12 @@ def register(subparsers):
             "uniform knots; otherwise the hybrid optimisation of degrees, knots and weights. Writes "
             "OUT/surface.json, parametrization.json, summary.json, deviation.png and surface.vtk."),
     )
-    p.add_argument("mesh", metavar="MESH", help="mesh file (.stl, .obj, .ply, .off): an open disk, or a closed / genus-g mesh "
-                   "(segmented into patches and fitted as a C1 poly-NURBS)")
+    p.add_argument("--patches", type=int, default=None, metavar="N",
+                   help="cut the mesh into N patches (nurbsfit.segment) and fit a C1 poly-NURBS; default: one "
+                        "patch for a well-mapped disk, as few as the topology allows otherwise")
+    p.add_argument("mesh", metavar="MESH",
+                   help="mesh file (.stl, .obj, .ply, .off): an open disk, or a closed / genus-g mesh "
+                        "(segmented into patches and fitted as a C1 poly-NURBS)")
     add_fit_options(p)
     from ..io import add_formats_argument
 
@@ -123,7 +127,8 @@ def run(args) -> int:
     repairs = {"welded_vertices": info.welded_vertices, "duplicate_faces_removed": info.duplicate_faces,
                "collapsed_faces_removed": info.collapsed_faces,
                "unreferenced_vertices_removed": info.unreferenced_vertices}
-    report_run(args, reconstruct(mesh, out, input_name=str(args.mesh), repairs=repairs, **fit_options(args)))
+    report_run(args, reconstruct(mesh, out, input_name=str(args.mesh), repairs=repairs, patches=args.patches,
+                                 **fit_options(args)))
     return 0
 
 

@@ -160,7 +160,7 @@ def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=N
                 k_max="paper", population=None, generations: int = 150, degree_range=None,
                 knot_range=None, weight_range=(1.0, 10.0), jobs=None, refine: bool = True,
                 dop_iterations: int = 1000, formats=None, seed: int = 0, quiet: bool = True,
-                objective: str = "scan", correction=None, tolerance=None, repairs=None) -> SurfaceRun:
+                objective: str = "scan", correction=None, tolerance=None, repairs=None, patches=None) -> SurfaceRun:
     """Parametrize, fit and write every output into ``out``.
 
     The fit runs in normalised coordinates (the bounding box centred, its largest half-side 1:
@@ -188,6 +188,8 @@ def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=N
     correction : bool or None, parameter correction after the refinement (None: the objective's default)
     repairs : dict, optional: what reading the file repaired (welded vertices, duplicate and collapsed
         faces removed, ...), reported in ``summary.json`` with the map's own repairs
+    patches : int, optional: the number of patches asked of the segmentation (then always the
+        poly-NURBS branch)
     tolerance : float or "F%", optional: tolerance mode (:func:`nurbsfit.fit.fit_to_tolerance`),
         bicubic unless ``degrees`` is given
     formats : None (what is installed), "" (none) or a list of interchange formats
@@ -233,13 +235,13 @@ def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=N
             from ..segment import check_segmentable
 
             check_segmentable(mesh)  # non-manifold / several components: which vertices or components
-        if needs_patches(topo):  # closed, genus g, several loops: segment -> C1 poly-NURBS (issue 12)
+        if needs_patches(topo) or patches is not None:  # closed, genus g, several loops: patches (issue 12)
             from .closed import reconstruct_closed
 
             return reconstruct_closed(mesh, out, input_name=input_name, degrees=degrees, knots=knots,
                                       smoothing=smoothing if not isinstance(smoothing, str) else None,
                                       formats=formats, seed=seed, quiet=quiet, repairs=repairs,
-                                      topology_report=topo, tolerance=tolerance)
+                                      topology_report=topo, tolerance=tolerance, patches=patches)
     t_all = time.perf_counter()
     stages = []
     if tolerance is not None:

@@ -355,6 +355,11 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
                 corners.append(None if c is None else pts[np.asarray(c, dtype=np.int64)])
         sizes = [m.n_vertices for m in pmeshes]
         fixed = degrees is not None and knots is not None
+        for name, val in (("degrees", degrees), ("knots", knots)):
+            if val is not None and int(val[0]) != int(val[1]) and not fixed:
+                raise InputError(f"{name} {list(val)}: the seams of the patch layout couple u with v, so one pair "
+                                 f"for all patches must be equal (e.g. {val[0]} {val[0]}); or leave it out and the "
+                                 "search picks one per class of coupled directions", parameter=name)
         deg = tuple(int(d) for d in degrees) if degrees is not None else (3, 3)
         kn = tuple(int(r) for r in knots) if knots is not None else (default_closed_knots(sizes, max(deg)),) * 2
         if not fixed and search is False:
@@ -382,14 +387,8 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
             uv_p = [np.clip(np.asarray(p.uv, float), 0.0, 1.0) for p in res.params]
             opts = dict(search or {})
             if degrees is not None:
-                if degrees[0] != degrees[1]:
-                    raise InputError(f"degrees {list(degrees)}: the seams of a closed layout couple u with v, so "
-                                     "both degrees must be equal", parameter="degrees")
                 opts["degree_range"] = (int(degrees[0]),) * 2
             if knots is not None:
-                if knots[0] != knots[1]:
-                    raise InputError(f"knots {list(knots)}: the seams of a closed layout couple u with v, so both "
-                                     "knot counts must be equal", parameter="knots")
                 opts["knot_range"] = (int(knots[0]),) * 2
             opts.setdefault("time_limit", 45.0)
             sr = poly_nurbs_search(pts_p, uv_p, res.layout, seed=seed, start=(deg[0], kn[0]), **opts)

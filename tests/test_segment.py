@@ -47,6 +47,8 @@ def _check_cube(mesh, seg: Segmentation):
     assert np.array_equal(seg.m_conn > 0, (seg.m_conn > 0).T)
     assert np.all((seg.m_conn > 0).sum(axis=1) == 4)
     assert np.all(seg.aspect_ratio >= 1) and np.all(np.isfinite(seg.angle_distortion))
+    for a, b in seg.info["opposite"]:       # opposite faces of the cube share no side
+        assert seg.m_conn[a, b] == 0 and b not in seg.side_neighbours[a]
 
 
 def test_sphere_cube_layout_and_shape():
@@ -289,3 +291,34 @@ def test_disk_rings_on_request():
     assert seg.n_patches == 9
     _check_patches(m, seg)
     assert sorted((seg.side_neighbours == -1).sum(axis=1).tolist()) == [0] * 5 + [1] * 4
+
+
+def test_torus_with_hole_seven_patches_and_fit():
+    """Genus 1 with one hole: the 2 x 2 grid, the cell around the hole cut in four; every patch a disk with
+    four corners, the hole split into four free sides, and find_layout + a C1 fit accept it (watertight)."""
+    from nurbsfit.fit.multipatch import fit_patches
+    from nurbsfit.mesh import read_mesh
+
+    m = read_mesh(data_path("genus1/torus_open_genus1.stl"))
+    seg = segment(m)
+    assert seg.n_patches == 7 and seg.n_vertices.min() >= 50
+    _check_patches(m, seg)
+    assert sorted((seg.side_neighbours == -1).sum(axis=1).tolist()) == [0, 0, 0, 1, 1, 1, 1]
+    meshes, loc = patch_meshes(m, seg)
+    res = fit_patches(meshes, degrees=(3, 3), knots=(2, 2), continuity="C1", corners=loc, samples=11)
+    assert len(res.layout.free_sides) == 4
+    assert max(s["max_gap"] for s in res.seams) <= 1e-9 * res.total_metrics["bbox_diagonal"]
+
+
+def test_refuses_unsupported_topology_and_bad_patches():
+    m = _ico(2)
+    f = np.asarray(m.faces)
+    x = np.asarray(m.vertices)
+    c = x[f].mean(axis=1)
+    # three holes far apart: genus 0 with three boundary loops
+    drop = {int(np.argmax(c @ d)) for d in np.eye(3)}
+    holed = TriMesh(x, f[[i for i in range(len(f)) if i not in drop]], name="three-holes")
+    with pytest.raises(MeshTopologyError, match="genus 0 and 3 boundary loop"):
+        segment(holed)
+    with pytest.raises(Exception, match="patches must be a positive integer"):
+        segment(m, patches=0)

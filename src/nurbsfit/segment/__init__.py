@@ -28,6 +28,33 @@ cleaned (spikes, stray components) and the result is checked (six disks, four ju
 each, eight corners shared by three patches); several placements of the quarter cuts are
 tried and the one with the smallest worst aspect ratio kept.
 
+Other topologies
+----------------
+* **Open disk** (one boundary loop, genus 0): mapped as one patch (``nurbsfit.param``); when
+  that map is too distorted (mean angle distortion > ``SPLIT_ANGLE_DISTORTION`` = 20° or mean
+  area distortion > ``SPLIT_AREA_DISTORTION`` = 10; the figures are in ``info["one_patch_map"]``)
+  it is split with the same cylinder map, the boundary loop as one pole (Dirichlet for ``f``,
+  natural for ``θ``) and the vertex farthest from it as the other: four quarters around the
+  boundary and a cap, and rings of four (equal ``f`` intervals) until the worst aspect ratio is
+  at most ``RING_ASPECT`` = 4.  A face scan (5.6°), an ear (10.8°) or a terrain (4.7°) stay one
+  patch; the femur with a small hole (28°, area distortion 8e8) is split.
+* **Annulus** (two loops, genus 0): the cylinder map between the two loops, four quarters.
+* **Genus 1** (closed): the Abel–Jacobi map onto a flat torus from two harmonic 1-forms
+  (tree–cotree generators, :mod:`nurbsfit.segment._torus`), Gauss-reduced, cut 2 × 2: four
+  patches, as few as disks with four corners allow; each shares two seams with each of its two
+  neighbours (``find_layout`` handles it).  Genus 1 with one hole: the same grid, shifted so
+  that the hole is at the centre of its cell, and that cell (an annulus) cut in four along
+  shortest edge paths from its corners to the hole (7 patches; each of the four has one free
+  side on the hole).  The cuts end exactly at the corners, so five patches meet there at one
+  vertex; a straight cut in the flat coordinates left a thin wedge there that face labels
+  could not resolve.  Fewer is not possible with a small hole: four patches would need the
+  hole at a grid vertex, which turns every cell into a pentagon.
+* ``patches=N`` asks for a number: 4 k + 2 (closed genus 0, k rings), 1 or 4 k + 1 (disks),
+  4 k (annuli).
+* After labelling, :func:`nurbsfit.fit.find_layout` is run on the patches with the corners
+  found (as the poly-NURBS fit will): a layout it refuses is an error here, and its corner
+  order (quarter turns) and ``M_conn`` are what :class:`Segmentation` reports.
+
 Quality figures per patch
 -------------------------
 * ``aspect_ratio``: ``max(r, 1/r)``, ``r`` = (side 0 + side 2) / (side 1 + side 3), the side
@@ -61,7 +88,9 @@ class Segmentation:
     Attributes
     ----------
     labels : (m,) int64, read-only
-        Patch of every triangle (0 .. n_patches - 1).
+        Patch of every triangle (0 .. n_patches - 1).  Cube layout: 0-3 the four patches around
+        the band (q borders q ± 1), 4 and 5 the caps; ``info["opposite"]`` pairs the opposite
+        faces of the cube, [[0, 2], [1, 3], [4, 5]].
     corners : (n_patches, 4) int64, read-only
         Vertex ids (of the segmented mesh) of each patch's corners, counter-clockwise seen
         from the normal side (outside): corner k maps to (0,0), (1,0), (1,1), (0,1).
@@ -288,8 +317,8 @@ MAX_RINGS = 8
 def _allowed(mesh, patches, allowed, what):
     if patches is not None and int(patches) not in allowed:
         shown = ", ".join(str(a) for a in allowed[:6]) + (", ..." if len(allowed) > 6 else "")
-        raise InputError(f"{mesh.name}: {what}; {patches} patches are not supported: leave patches unset or give "
-                         f"one of {shown}", parameter="patches")
+        raise InputError(f"{mesh.name}: {what}; {patches} is not a supported number for patches: leave patches "
+                         f"unset or give one of {shown}", parameter="patches")
 
 
 def _oriented_loops(mesh):
@@ -316,9 +345,7 @@ def _disk(mesh, graph, rep, patches, notes):
     notes.append(f"one-patch map: angle distortion mean {q.angle_distortion_mean:.3g} deg, area distortion mean "
                  f"{q.area_distortion_mean:.3g} -> {one['decision']}")
     if not split:
-        if par.n_split:
-            # parametrize split collapsing boundary triangles: its corners are still input vertex ids
-            pass
+        # (parametrize may have split collapsing boundary triangles; its corners are input vertex ids)
         labels = np.zeros(mesh.n_faces, np.int64)
         return labels, np.asarray(par.corners, np.int64)[None, :], {"one_patch_map": one}, \
             "disk (one patch, shape-preserving map)"
@@ -395,7 +422,7 @@ def segment(mesh, *, patches: int | None = None, seed: int = 0) -> Segmentation:
     genus = rep.genus
     notes = []
     if n_b == 0 and genus == 0:
-        _allowed(mesh, patches, _RINGS(2), "a closed genus-0 surface is cut into 6 patches (a cube layout), or "
+        _allowed(mesh, patches, _RINGS(2), "a closed genus-0 surface is cut into six pieces (a cube layout), or "
                  "4 k + 2 (k rings of four between two caps)")
         from ._cube import cube_segmentation
 
@@ -404,11 +431,11 @@ def segment(mesh, *, patches: int | None = None, seed: int = 0) -> Segmentation:
         method = ("cube (harmonic cylinder map, 6 patches)" if rings == 1 else
                   f"harmonic cylinder map, two caps and {rings} rings of four ({4 * rings + 2} patches)")
     elif n_b == 1 and genus == 0:
-        _allowed(mesh, patches, (1,) + _RINGS(1), "a disk stays one patch or is cut into 4 k + 1 (k rings of "
+        _allowed(mesh, patches, (1,) + _RINGS(1), "a disk stays one piece or is cut into 4 k + 1 (k rings of "
                  "four from its boundary, and a cap)")
         labels, corners, info, method = _disk(mesh, graph, rep, patches, notes)
     elif n_b == 2 and genus == 0:
-        _allowed(mesh, patches, _RINGS(0), "an annulus is cut into 4 k patches (k rings of four)")
+        _allowed(mesh, patches, _RINGS(0), "an annulus is cut into 4 k pieces (k rings of four)")
         from ._cube import cylinder_segmentation
 
         loops = _oriented_loops(mesh)
@@ -420,8 +447,8 @@ def segment(mesh, *, patches: int | None = None, seed: int = 0) -> Segmentation:
         from ._torus import torus_segmentation
 
         _allowed(mesh, patches, (4,) if n_b == 0 else (7,),
-                 "a closed genus-1 surface is cut into 4 patches (2 x 2)" if n_b == 0 else
-                 "a genus-1 surface with one hole is cut into 7 patches (2 x 2, the one with the hole in 4)")
+                 "a closed genus-1 surface is cut into 4 pieces (2 x 2)" if n_b == 0 else
+                 "a genus-1 surface with one hole is cut into 7 pieces (2 x 2, the one with the hole in 4)")
         labels, corners, info = torus_segmentation(mesh, graph, hole=_oriented_loops(mesh)[0] if n_b else None)
         method = ("torus (harmonic 1-forms, 2 x 2 patches)" if n_b == 0 else
                   "torus with a hole (harmonic 1-forms, 2 x 2 patches, the one with the hole cut in 4)")
@@ -431,6 +458,9 @@ def segment(mesh, *, patches: int | None = None, seed: int = 0) -> Segmentation:
             "supported; supported are closed or one-hole surfaces of genus 0 or 1 and annuli: cut the mesh "
             "into such pieces first, or give the patches yourself (nurbsfit patches --labels)")
     info = dict(info)
+    if method.startswith("cube"):
+        # labels 0-3 run around the band (quarter q borders q - 1 and q + 1), 4 and 5 are the caps
+        info["opposite"] = [[0, 2], [1, 3], [4, 5]]
     info["genus"] = genus
     info["boundary_loops"] = n_b
     info["seed"] = int(seed)

@@ -462,7 +462,8 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
         if formats == "":
             more, fnotes = [], []
         else:
-            more, fnotes = write_interchange(mp, out, "surface", fmt_names if fmt_names is not None else formats)
+            more, fnotes = write_interchange(mp, out, "surface", fmt_names if fmt_names is not None else formats,
+                                             skip=("json",))
         written.extend(more)
         notes.extend(fnotes)
         stages.append({"stage": "report", "seconds": time.perf_counter() - t0})

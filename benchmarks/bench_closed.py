@@ -67,7 +67,9 @@ def run_one(rel, mode):
                normal=s["max_normal_angle_deg"], corner=s["corner_normal_jump_near_deg"],
                seg_s=sum(st["seconds"] for st in s["stages"] if st["stage"] == "segment"))
     step = out / "surface.step"
-    if step.is_file():
+    if s["topology"]["boundary_loops"]:
+        row["step"] = "open"       # a surface with holes: faces, no solid to check
+    elif step.is_file():
         f = check_step_solid(step)
         vol = abs(trimesh.Trimesh(np.asarray(mesh.vertices), np.asarray(mesh.faces), process=False).volume)
         row["step"] = "yes" if (f["valid"] and f["closed"] and f["n_solids"] == 1) else "NO"
@@ -105,7 +107,8 @@ def main(argv):
     ok = [r for r in rows if "error" not in r]
     print(f"\naims: RMS <= 0.3 %: {sum(r['rms'] <= 0.3 for r in ok)}/{len(ok)}; max <= 2 %: "
           f"{sum(r['max'] <= 2 for r in ok)}/{len(ok)}; gap <= 1e-9: {sum(r['gap'] <= 1e-9 for r in ok)}/{len(ok)}; "
-          f"STEP valid, volume < 1 %: {sum(r['step'] == 'yes' and r.get('vol_err', 99) < 1 for r in ok)}/{len(ok)}; "
+          f"STEP valid, volume < 1 %: {sum(r['step'] == 'yes' and r.get('vol_err', 99) < 1 for r in ok)}/"
+          f"{sum(r['step'] != 'open' for r in ok)} closed; "
           f"not fitted: {len(rows) - len(ok)}")
     for r in ok:
         if r["V"] >= 9000:

@@ -99,9 +99,14 @@ def register(subparsers):
             "uniform knots; otherwise the hybrid optimisation of degrees, knots and weights. Writes "
             "OUT/surface.json, parametrization.json, summary.json, deviation.png and surface.vtk."),
     )
-    p.add_argument("mesh", metavar="MESH", help="mesh file (.stl, .obj, .ply, .off) of an open disk, or a point "
-                   "cloud: with parameters (G+Smo .xml, .csv/.txt with columns u v x y z, .npz with uv) or raw "
-                   "(.xyz, .pts, .csv/.txt with x y z, .ply without faces, .las)")
+    p.add_argument("--patches", type=int, default=None, metavar="N",
+                   help="cut the mesh into N patches (nurbsfit.segment) and fit a C1 poly-NURBS; default: one "
+                        "patch for a well-mapped disk, as few as the topology allows otherwise")
+    p.add_argument("mesh", metavar="MESH",
+                   help="mesh file (.stl, .obj, .ply, .off): an open disk, or a closed / genus-g mesh "
+                        "(segmented into patches and fitted as a C1 poly-NURBS); or a point cloud: with "
+                        "parameters (G+Smo .xml, .csv/.txt with columns u v x y z, .npz with uv) or raw "
+                        "(.xyz, .pts, .csv/.txt with x y z, .ply without faces, .las)")
     add_fit_options(p)
     add_cloud_options(p)
     from ..io import add_formats_argument
@@ -145,7 +150,8 @@ def run(args) -> int:
     repairs = {"welded_vertices": info.welded_vertices, "duplicate_faces_removed": info.duplicate_faces,
                "collapsed_faces_removed": info.collapsed_faces,
                "unreferenced_vertices_removed": info.unreferenced_vertices}
-    report_run(args, reconstruct(mesh, out, input_name=str(args.mesh), repairs=repairs, **fit_options(args)))
+    report_run(args, reconstruct(mesh, out, input_name=str(args.mesh), repairs=repairs, patches=args.patches,
+                                 **fit_options(args)))
     return 0
 
 
@@ -170,6 +176,22 @@ def report_run(args, run) -> None:
     from ._common import say
 
     s = run.summary
+    if "n_patches" in s:  # a closed / genus-g mesh: the C1 poly-NURBS of pipeline/closed.py
+                f"{s['input']}: {s['n_points']} points, genus {s['topology']['genus']}, "
+            f"{s['topology']['boundary_loops']} boundary loop(s): {s['n_patches']} patches, {s['mode']}, "
+            f"degrees {s['degrees']}, interior knots {s['interior_knots']}, {s['n_control_points']} control points",
+            f"  distance to the points: RMS {s['rms_distance']:.4g}, max {s['max_distance']:.4g} "
+            f"({100 * s['rms_distance_rel']:.3g} % / {100 * s['max_distance_rel']:.3g} % of the "
+            f"bounding-box diagonal {s['bbox_diagonal']:.4g})",
+            f"  seams (C1): max gap {s['max_seam_gap']:.3g}, max normal angle {s['max_normal_angle_deg']:.3g} deg "
+            f"away from the corners, {s['corner_normal_jump_near_deg']:.3g} deg at 1 % from the corners; "
+            f"{s['seconds']:.2f} s",
+            *([f"  STEP: {'valid' if s['step']['valid'] else 'INVALID'} "
+               f"{'closed' if s['step']['closed'] else 'open'} solid, volume error "
+               f"{100 * s['step']['volume_error']:.3g} %"] if s.get("step") and s["step"].get("volume_error")
+              is not None else ["  STEP: the faces only, no solid (see the note)"] if s.get("step") else []),
+            f"  wrote {', '.join(str(w) for w in run.written)}", *(f"  note: {n}" for n in run.notes))
+        return
     cloud = s.get("cloud")
     cloud_lines = []
     if cloud and cloud.get("kind") == "raw":

@@ -144,11 +144,24 @@ def _in_units(value, scale: float, power: int):
         math.copysign(10.0 ** lg, value)
 
 
+def _too_distorted(param):
+    """Why a disk's one-patch map is too distorted to fit (the segmentation's rule), or None."""
+    from ..segment import SPLIT_ANGLE_DISTORTION, SPLIT_AREA_DISTORTION
+
+    q = param.quality
+    if q.angle_distortion_mean > SPLIT_ANGLE_DISTORTION or q.area_distortion_mean > SPLIT_AREA_DISTORTION:
+        return (f"the one-patch map of this disk is too distorted (angle distortion mean "
+                f"{q.angle_distortion_mean:.3g} deg > {SPLIT_ANGLE_DISTORTION:g} or area distortion mean "
+                f"{q.area_distortion_mean:.3g} > {SPLIT_AREA_DISTORTION:g}): fitted as several patches")
+    return None
+
+
 def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=None, smoothing=None,
                 k_max="paper", population=None, generations: int = 150, degree_range=None,
                 knot_range=None, weight_range=(1.0, 10.0), jobs=None, refine: bool = True,
                 dop_iterations: int = 1000, formats=None, seed: int = 0, quiet: bool = True,
-                objective: str = "scan", correction=None, tolerance=None, repairs=None, cloud=None) -> SurfaceRun:
+                objective: str = "scan", correction=None, tolerance=None, repairs=None, cloud=None,
+                patches=None) -> SurfaceRun:
     """Parametrize, fit and write every output into ``out``.
 
     The fit runs in normalised coordinates (the bounding box centred, its largest half-side 1:
@@ -159,7 +172,11 @@ def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=N
     Parameters
     ----------
     mesh : TriMesh, an open disk, or None with ``param`` (a point cloud: ``Parametrization.from_points``
-        of given parameters, or :func:`nurbsfit.param.cloud.parametrize_cloud` of a raw cloud)
+        of given parameters, or :func:`nurbsfit.param.cloud.parametrize_cloud` of a raw cloud);
+        a closed, genus-g or several-loop mesh, or a disk whose
+        one-patch map is too distorted (the segmentation's thresholds, without ``param`` and
+        ``tolerance``), goes to :func:`nurbsfit.pipeline.closed.reconstruct_closed`
+        (segmentation, C1 poly-NURBS) and the result is a :class:`~nurbsfit.pipeline.closed.ClosedRun`
     out : str or Path, output folder (created with the first file)
     input_name : str, the input's name in the summary (default: the mesh's name)
     param : Parametrization, optional (default: :func:`nurbsfit.param.parametrize` of ``mesh``)
@@ -176,6 +193,8 @@ def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=N
         faces removed, ...), reported in ``summary.json`` with the map's own repairs
     cloud : dict, optional: what reading and parametrizing a point cloud did (format, parameter
         scaling, outliers dropped, ...), written as ``summary["cloud"]``
+    patches : int, optional: the number of patches asked of the segmentation (then always the
+        poly-NURBS branch)
     tolerance : float or "F%", optional: tolerance mode (:func:`nurbsfit.fit.fit_to_tolerance`),
         bicubic unless ``degrees`` is given
     formats : None (what is installed), "" (none) or a list of interchange formats
@@ -214,6 +233,22 @@ def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=N
         input_name = mesh.name if mesh is not None else (param.info.get("name", "<points>") if param else "<points>")
     input_name = str(input_name)
     objective = check_objective(objective)
+    if param is None:
+        from ..mesh import topology
+        from .closed import needs_patches
+
+        topo = topology(mesh)
+        if not topo.is_disk and not needs_patches(topo):
+            from ..segment import check_segmentable
+
+            check_segmentable(mesh)  # non-manifold / several components: which vertices or components
+        if needs_patches(topo) or patches is not None:  # closed, genus g, several loops: patches (issue 12)
+            from .closed import reconstruct_closed
+
+            return reconstruct_closed(mesh, out, input_name=input_name, degrees=degrees, knots=knots,
+                                      smoothing=smoothing if not isinstance(smoothing, str) else None,
+                                      formats=formats, seed=seed, quiet=quiet, repairs=repairs,
+                                      topology_report=topo, tolerance=tolerance, patches=patches)
     t_all = time.perf_counter()
     stages = []
     if tolerance is not None:
@@ -223,6 +258,15 @@ def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=N
     t0 = time.perf_counter()
     if param is None:
         param = parametrize(mesh)
+        reason = _too_distorted(param) if tolerance is None else None
+        if reason:  # a disk whose one-patch map squeezes it (issue 12): segment -> C1 poly-NURBS
+            from .closed import reconstruct_closed
+
+            run = reconstruct_closed(mesh, out, input_name=input_name, degrees=degrees, knots=knots,
+                                     smoothing=smoothing if not isinstance(smoothing, str) else None,
+                                     formats=formats, seed=seed, quiet=quiet, repairs=repairs,
+                                     split_reason=reason)
+            return run
     stages.append({"stage": "parametrize", "method": param.method, "flipped": int(param.flipped),
                    "seconds": time.perf_counter() - t0})
     pts_user = np.asarray(param.points, dtype=np.float64)

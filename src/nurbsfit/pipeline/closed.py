@@ -1,0 +1,564 @@
+"""A closed, genus-g or badly mapped mesh to a watertight C1 poly-NURBS (issue 12, paper 1 §4).
+
+:func:`reconstruct_closed` is the branch of ``nurbsfit surface`` for meshes that are not
+a disk (closed, genus g, several boundary loops) or whose one-patch map is too distorted:
+
+1. **segment** the mesh into disk patches with four corners each
+   (:func:`nurbsfit.segment`: a cube layout of six patches for a closed genus-0 surface);
+2. **split** it by the labels and lay the patches out (:func:`~nurbsfit.fit.multipatch.fit_patches`:
+   adjacency, the segmentation's corners, consistent chord-length seam parameters);
+3. **fit** all patches as one least-squares problem with **C1** constraints across every seam
+   (Eq. 39, master–slave elimination): the shared rows of control points are one set of
+   unknowns, so the seams are watertight to rounding (gaps ~1e-16 of the diagonal), and the
+   first inner rows on both sides lie on straight lines through them, so the normals agree
+   along the seams.  At a corner where three patches meet the C1 conditions of the three
+   seams force the corner's two parameter derivatives onto one line: the corner point of a
+   patch is then singular (no normal there), which is why the normal jump is reported apart
+   at the corners, exactly there and at 1 % of a side away.  The thin-plate weight is the
+   scan objective's λ = λ̂ N / n_patches (``SCAN_SMOOTHING``; Eq. 30's ‖G‖/‖E‖ smooths a
+   scan too much: duck RMS 0.31 % vs 0.22 % of the diagonal at 9 knots);
+4. **correct the parameters** (two rounds of foot points and refit, seam points kept:
+   :mod:`nurbsfit.fit.multipatch_correction`; duck max 2.3 % -> 1.6 %);
+5. write ``surface.json`` (nurbsfit/1 multipatch with its interfaces), ``summary.json``,
+   ``deviation.png`` and the interchange formats; STEP is one sewn, closed shell and solid
+   (:func:`nurbsfit.io.cad.write_step_solid`) when the surface is closed (where the faces do
+   not sew, the faces as a compound, the reason in ``summary.json["step"]`` and a note).
+
+Which meshes come here (:func:`nurbsfit.pipeline.surface.reconstruct` decides): one manifold,
+oriented component that is not a disk (:func:`needs_patches`), and disks whose one-patch map
+is too distorted by the segmentation's thresholds (``SPLIT_ANGLE_DISTORTION`` /
+``SPLIT_AREA_DISTORTION`` of :mod:`nurbsfit.segment`; e.g. ``femur_sack``).
+
+Degrees and knots: ``degrees``/``knots`` given give one fixed fit.  Otherwise the default
+is the search of :mod:`nurbsfit.fit.multipatch_search` started from bicubic with the most
+uniform interior knots that keep N/CP >= 8 over all points (the CAD-grade bound of
+``search_defaults("scan")``), at most 20, and at least 6 control points per direction
+(``default_closed_knots``; ``search=False`` keeps that fit).  The search gives each class
+of coupled directions its own degree and knot vector; a fixed fit gives one pair to all
+patches, and as a cube layout couples u with v, both numbers of a pair must then be equal.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError, NurbsfitError
+
+__all__ = ["ClosedRun", "reconstruct_closed", "default_closed_knots", "needs_patches", "corner_normal_jumps",
+           "closed_surface_metrics"]
+
+
+@dataclass(frozen=True, eq=False)
+class ClosedRun:
+    """Outcome of :func:`reconstruct_closed`.
+
+    Attributes
+    ----------
+    surface : MultiPatch, the fitted poly-NURBS in the mesh's units
+    summary : dict, the contents of ``summary.json``
+    written : list of Path
+    notes : list of str
+    """
+
+    surface: object
+    summary: dict
+    written: list = field(default_factory=list)
+    notes: list = field(default_factory=list)
+
+
+def needs_patches(report) -> bool:
+    """Whether a mesh of this :class:`~nurbsfit.mesh.TopologyReport` must be cut into patches.
+
+    True for one manifold, consistently oriented component that is not a disk: closed
+    (no boundary loop), genus > 0, or several boundary loops.  Meshes that cannot be
+    segmented at all (several components, non-manifold) give False: the disk check then
+    refuses them with a message naming the components or vertices.
+    """
+    if report.n_components != 1 or not report.manifold or not report.oriented or report.n_faces == 0:
+        return False
+    return not report.is_disk
+
+
+def default_closed_knots(patch_sizes, degree: int = 3, *, points_per_cp: float = 8.0, r_max: int = 20,
+                         min_net: int = 6) -> int:
+    """Interior knot count r (the same on every patch) with N/CP >= ``points_per_cp`` over the poly-NURBS.
+
+    N is the number of points of all patches, CP = n_patches (p + 1 + r)² (counting the shared seam
+    rows once per patch, so the true N / independent CP is higher).  A patch smaller than the rest
+    (a cap) then gets fewer points per control point than the bound; the thin-plate smoothing keeps
+    it determined.
+
+    Parameters
+    ----------
+    patch_sizes : sequence of int, points (vertices) per patch
+    degree : int
+    points_per_cp : float, the bound of points per control point (8: ``search_defaults("scan")``)
+    r_max : int, cap
+    min_net : int, at least this many control points per direction (a net of 4 or 5 rows is all
+        seam and first inner rows under C1 on four sides: its corners fold)
+
+    Returns
+    -------
+    int >= 1
+    """
+    sizes = [max(1, int(n)) for n in patch_sizes]
+    side = int(math.floor(math.sqrt(sum(sizes) / (len(sizes) * float(points_per_cp)))))
+    return int(max(1, min_net - degree - 1, min(r_max, side - degree - 1)))
+
+
+def _side_uv(k, t):
+    t = np.asarray(t, float)
+    z, o = np.zeros_like(t), np.ones_like(t)
+    return np.column_stack([(t, z), (o, t), (t, o), (z, t)][k])
+
+
+def corner_normal_jumps(multipatch, interfaces, *, offset: float = 0.01) -> dict:
+    """Normal angle across the seams at their ends (the corners) and at ``offset`` of a side from them.
+
+    Parameters
+    ----------
+    multipatch : MultiPatch of surfaces
+    interfaces : the layout's interfaces (``patches``, ``edges``, ``flip``)
+    offset : float, the along-side parameter distance from the corner of the second measure
+
+    Returns
+    -------
+    dict ``at_corners_deg`` (largest angle between the two patches' normals exactly at a seam end;
+    undefined normals — a singular corner — count as they come out), ``near_corners_deg``
+    (largest at ``offset`` from the ends), ``singular_corners`` (seam ends where a patch's
+    ``|S_u x S_v| < 1e-3 |S_u| |S_v|``)
+    """
+    from ..fit.multipatch import _edges_of, _flip_of
+
+    at, near, sing = 0.0, 0.0, 0
+    for itf in interfaces:
+        i, j = (int(v) for v in itf["patches"])
+        ki, kj = _edges_of(itf)
+        flip = _flip_of(itf, ki)
+        t = np.array([0.0, offset, 1.0 - offset, 1.0])
+        di = multipatch.patches[i].derivatives(_side_uv(ki, t), order=1)
+        dj = multipatch.patches[j].derivatives(_side_uv(kj, 1.0 - t if flip else t), order=1)
+        ni, nj = np.cross(di[:, 1, 0], di[:, 0, 1]), np.cross(dj[:, 1, 0], dj[:, 0, 1])
+        ang = np.degrees(np.arctan2(np.linalg.norm(np.cross(ni, nj), axis=1), np.einsum("ij,ij->i", ni, nj)))
+        at = max(at, float(ang[[0, 3]].max()))
+        near = max(near, float(ang[[1, 2]].max()))
+        for d, n in ((di, ni), (dj, nj)):
+            s = np.linalg.norm(d[:, 1, 0], axis=1) * np.linalg.norm(d[:, 0, 1], axis=1)
+            sing += int(np.sum(np.linalg.norm(n[[0, 3]], axis=1) < 1e-3 * s[[0, 3]]))
+    return {"at_corners_deg": at, "near_corners_deg": near, "singular_corners": sing}
+
+
+def closed_surface_metrics(res, scale: float) -> dict:
+    """Figures of a :class:`~nurbsfit.fit.multipatch.PatchesResult` in the mesh's units.
+
+    Parameters
+    ----------
+    res : PatchesResult of normalised points
+    scale : float, the normalisation's scale (lengths times ``scale`` are in the mesh's units)
+
+    Returns
+    -------
+    dict with ``patches`` (per patch), the totals, ``max_seam_gap`` (absolute and relative to the
+    diagonal), ``max_normal_angle_deg`` (along the seams away from the corners), the corner jumps
+    (:func:`corner_normal_jumps`) and the seams.
+    """
+    tot = res.total_metrics
+    diag = tot["bbox_diagonal"]
+    patches = []
+    for i, m in enumerate(res.patch_metrics):
+        q = res.params[i].quality
+        patches.append({"patch": i, "n_points": int(m["n_points"]),
+                        "rms_distance": m["rms_distance"] * scale, "max_distance": m["max_distance"] * scale,
+                        "rms_distance_rel": m["rms_distance_rel"], "max_distance_rel": m["max_distance_rel"],
+                        "flipped_triangles": int(m["flipped_triangles"]), "lambda": float(m["lambda"]),
+                        "map_quality": _jsonable(q)})
+    gaps = [s["max_gap"] for s in res.seams]
+    angles = [s["max_normal_angle_deg"] for s in res.seams if np.isfinite(s["max_normal_angle_deg"])]
+    corner = corner_normal_jumps(res.multipatch, res.layout.interfaces)
+    seams = [{**s, "max_gap": s["max_gap"] * scale,
+              "max_cross_derivative_mismatch": s["max_cross_derivative_mismatch"] * scale} for s in res.seams]
+    gap = float(max(gaps)) if gaps else 0.0
+    return {"patches": patches, "n_points": int(tot["n_points"]),
+            "rms_distance": tot["rms_distance"] * scale, "max_distance": tot["max_distance"] * scale,
+            "rms_distance_rel": tot["rms_distance_rel"], "max_distance_rel": tot["max_distance_rel"],
+            "bbox_diagonal": diag * scale, "max_seam_gap": gap * scale, "max_seam_gap_rel": gap / diag,
+            "max_normal_angle_deg": float(max(angles)) if angles else 0.0,
+            "corner_normal_jump_deg": corner["at_corners_deg"],
+            "corner_normal_jump_near_deg": corner["near_corners_deg"],
+            "singular_corners": corner["singular_corners"], "seams": seams}
+
+
+def _jsonable(q):
+    if q is None:
+        return None
+    if isinstance(q, dict):
+        d = q
+    elif hasattr(q, "as_dict"):
+        d = q.as_dict()
+    elif hasattr(q, "__dataclass_fields__"):
+        d = {k: getattr(q, k) for k in q.__dataclass_fields__}
+    else:
+        return None
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, (bool, np.bool_)):
+            out[k] = bool(v)
+        elif isinstance(v, (int, np.integer)):
+            out[k] = int(v)
+        elif isinstance(v, (float, np.floating)):
+            out[k] = float(v)
+    return out
+
+
+def _segmentation_of(mesh, segmentation, *, patches, seed):
+    """The segmentation to use: the one given, or :func:`nurbsfit.segment` of the mesh."""
+    if segmentation is not None:
+        return segmentation
+    import nurbsfit
+
+    try:
+        seg = nurbsfit.segment
+    except AttributeError:
+        seg = None
+    if not callable(seg):
+        raise NurbsfitError(
+            f"{mesh.name}: a closed or genus-g mesh must be cut into disk patches, and this build has no "
+            "automatic segmentation (nurbsfit.segment); cut it yourself and run `nurbsfit patches` with --labels")
+    return seg(mesh, patches=patches, seed=seed)
+
+
+def _seg_summary(seg) -> dict:
+    """The segmentation's own figures for summary.json (whatever it reports)."""
+    for name in ("summary", "figures", "metrics", "as_dict"):
+        v = getattr(seg, name, None)
+        if callable(v):
+            try:
+                v = v()
+            except TypeError:
+                v = None
+        if isinstance(v, dict):
+            # the labels (one per face) belong in segments.json (``nurbsfit segment``), not in the summary
+            return _json_tree({k: x for k, x in v.items() if k != "labels"})
+    return {}
+
+
+def _json_tree(v):
+    if isinstance(v, dict):
+        return {str(k): _json_tree(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_json_tree(x) for x in v]
+    if isinstance(v, np.ndarray):
+        return v.tolist() if v.size <= 10000 else f"array {v.shape}"
+    if isinstance(v, (np.integer,)):
+        return int(v)
+    if isinstance(v, (np.floating,)):
+        return float(v)
+    if isinstance(v, (np.bool_,)):
+        return bool(v)
+    if isinstance(v, (str, int, float, bool)) or v is None:
+        return v
+    return str(v)
+
+
+def check_closed_options(*, degrees, knots, tolerance=None) -> None:
+    """Refuse options that the poly-NURBS branch cannot honour (errors name the parameter)."""
+    if tolerance is not None:
+        raise InputError("tolerance mode fits one patch; a closed or genus-g mesh is fitted as several "
+                         "patches: drop --tolerance and give --degrees/--knots (or neither)", parameter="tolerance")
+    if degrees is not None:
+        if not all(1 <= int(d) <= 6 for d in degrees):
+            raise InputError(f"degrees must be between 1 and 6, got {list(degrees)}", parameter="degrees")
+    if knots is not None and not all(int(r) >= 0 for r in knots):
+        raise InputError(f"knots must be >= 0 (interior knot counts), got {list(knots)}", parameter="knots")
+
+
+def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name=None, degrees=None, knots=None,
+                       smoothing=None, formats=None, seed: int = 0, quiet: bool = True, repairs=None,
+                       topology_report=None, tolerance=None, search=None, correction_rounds: int = 2,
+                       split_reason=None) -> ClosedRun:
+    """Segment, fit a C1 poly-NURBS and write every output into ``out`` (see the module docstring).
+
+    Parameters
+    ----------
+    mesh : TriMesh, one manifold oriented component (closed, genus g, or a badly mapped disk)
+    out : str or Path, output folder
+    segmentation : optional, an object with ``labels`` (one patch label per face of ``mesh``) and
+        ``corners`` (per patch four vertex ids of ``mesh``, or None); default :func:`nurbsfit.segment`
+    patches : int, optional, the number of patches asked of the segmentation
+    input_name : str, the input's name in the summary
+    degrees, knots : (2,) ints, optional: one fixed fit; default bicubic, knots from
+        :func:`default_closed_knots`
+    smoothing : None (λ = λ̂ N / n_patches, the scan objective's weight, ``SCAN_SMOOTHING``), "paper"
+        (Eq. 30 per patch) or a number >= 0
+    split_reason : str, optional: why an open disk is split (recorded in the summary and the notes)
+    correction_rounds : int, rounds of parameter correction after the fit (foot points, seam points
+        kept; :mod:`nurbsfit.fit.multipatch_correction`); 0: none
+    formats : None (what is installed), "" or a list of formats; ``step`` writes a sewn solid
+    seed : int, seed of the segmentation
+    quiet : bool, no progress bar
+    repairs : dict, what reading the file repaired (for the summary)
+    topology_report : TopologyReport of ``mesh``, optional (computed when missing)
+    tolerance : must be None (tolerance mode is one patch only)
+    search : None (default: when degrees or knots are missing, the search of
+        :func:`nurbsfit.fit.multipatch_search.poly_nurbs_search`, started from the default fit),
+        False (no search: the default fit), or a dict of options of that search
+
+    Returns
+    -------
+    ClosedRun
+    """
+    from .. import __version__
+    from .._atomic import write_json
+    from .._progress import progress
+    from ..fit.multipatch import count_design_variables, fit_patches, seam_defects, split_by_labels
+    from ..mesh import TriMesh, normalise, topology
+    from ..report import deviation_png
+    from ..spline import MultiPatch
+    from ..spline.io import write_nurbsfit
+    from ._common import Pictures, write_interchange
+
+    t_all = time.perf_counter()
+    out = Path(out)
+    input_name = str(mesh.name if input_name is None else input_name)
+    check_closed_options(degrees=degrees, knots=knots, tolerance=tolerance)
+    want = []
+    if formats:
+        from ..io.formats import parse_formats, require_formats
+
+        require_formats(formats)
+        want = parse_formats(formats)
+    topo = topology_report if topology_report is not None else topology(mesh)
+    stages = []
+    pts_user = np.asarray(mesh.vertices, dtype=np.float64)
+    pts, centre, scale = normalise(pts_user, name=input_name)
+    nmesh = TriMesh(pts, np.asarray(mesh.faces), name=mesh.name)
+    notes = [split_reason] if split_reason else []
+    with Pictures() as pictures, progress(6, desc="closed surface", quiet=quiet, unit="stage") as bar:
+        t0 = time.perf_counter()
+        seg = _segmentation_of(nmesh, segmentation, patches=patches, seed=seed)
+        labels = np.asarray(seg.labels).ravel()
+        stages.append({"stage": "segment", "seconds": time.perf_counter() - t0})
+        bar.update(1)
+        pmeshes = split_by_labels(nmesh, labels)
+        uniq = np.unique(labels)
+        corners = None
+        seg_corners = getattr(seg, "corners", None)
+        if seg_corners is not None:
+            corners = []
+            for k, lab in enumerate(uniq):
+                c = seg_corners[int(lab)] if len(seg_corners) > int(lab) else None
+                corners.append(None if c is None else pts[np.asarray(c, dtype=np.int64)])
+        sizes = [m.n_vertices for m in pmeshes]
+        fixed = degrees is not None and knots is not None
+        for name, val in (("degrees", degrees), ("knots", knots)):
+            if val is not None and int(val[0]) != int(val[1]) and not fixed:
+                raise InputError(f"{name} {list(val)}: the seams of the patch layout couple u with v, so one pair "
+                                 f"for all patches must be equal (e.g. {val[0]} {val[0]}); or leave it out and the "
+                                 "search picks one per class of coupled directions", parameter=name)
+        deg = tuple(int(d) for d in degrees) if degrees is not None else (3, 3)
+        kn = tuple(int(r) for r in knots) if knots is not None else (default_closed_knots(sizes, max(deg)),) * 2
+        if not fixed and search is False:
+            notes.append(f"degrees {list(deg)} and interior knots {list(kn)} chosen for N/CP >= 8 over all "
+                         f"{sum(sizes)} points; give --degrees and --knots for another fixed fit")
+        t0 = time.perf_counter()
+        from ..fit.objectives import SCAN_SMOOTHING
+
+        lam = (SCAN_SMOOTHING * sum(sizes) / len(sizes) if smoothing is None else
+               "paper" if smoothing == "paper" else float(smoothing))
+        res = fit_patches(pmeshes, degrees=deg, knots=kn, continuity="C1", smoothing=lam,
+                          corners=corners, names=[f"patch {k}" for k in range(len(pmeshes))])
+        stages.append({"stage": "poly-NURBS least squares (C1)", "degrees": list(deg), "interior_knots": list(kn),
+                       "rms_distance_rel": res.total_metrics["rms_distance_rel"],
+                       "max_distance_rel": res.total_metrics["max_distance_rel"],
+                       "seconds": time.perf_counter() - t0,
+                       **{f"{k}_seconds": v for k, v in res.info["seconds"].items()}})
+        bar.update(1)
+        search_info = None
+        if not fixed and search is not False:
+            from ..fit.multipatch_search import poly_nurbs_search
+
+            t0 = time.perf_counter()
+            pts_p = [np.asarray(p.mesh.vertices, float) for p in res.params]
+            uv_p = [np.clip(np.asarray(p.uv, float), 0.0, 1.0) for p in res.params]
+            opts = dict(search or {})
+            if degrees is not None:
+                opts["degree_range"] = (int(degrees[0]),) * 2
+            if knots is not None:
+                opts["knot_range"] = (int(knots[0]),) * 2
+            opts.setdefault("time_limit", 45.0)
+            sr = poly_nurbs_search(pts_p, uv_p, res.layout, seed=seed, start=(deg[0], kn[0]), **opts)
+            res = _refit(res, sr.degrees, sr.knots, smoothing=lam, rounds=0)
+            deg, kn = None, None
+            search_info = {"classes": [c["members"] for c in sr.classes], "best": sr.best.to_dict(),
+                           "phi": sr.phi, "evaluations": sr.evaluations, "generations_run": sr.generations_run,
+                           "stop_reason": sr.stop_reason, "history": sr.history, "seconds": sr.seconds}
+            stages.append({"stage": "poly-NURBS search (MEP, per class of coupled directions)",
+                           "evaluations": sr.evaluations, "generations": sr.generations_run,
+                           "stop_reason": sr.stop_reason, "phi": sr.phi,
+                           "rms_distance_rel": res.total_metrics["rms_distance_rel"],
+                           "max_distance_rel": res.total_metrics["max_distance_rel"],
+                           "seconds": time.perf_counter() - t0})
+        if correction_rounds:
+            t0 = time.perf_counter()
+            n_p = res.layout.n_patches
+            degs_p = [tuple(int(d) for d in x.degrees) for x in res.multipatch.patches]
+            kn_p = [tuple(np.asarray(t) for t in x.knots) for x in res.multipatch.patches]
+            before = (res.total_metrics["rms_distance_rel"], res.total_metrics["max_distance_rel"])
+            res = _refit(res, degs_p, kn_p, smoothing=lam, rounds=int(correction_rounds))
+            stages.append({"stage": f"parameter correction ({int(correction_rounds)} rounds, seam points kept)",
+                           "patches": n_p, "rms_distance_rel_before": before[0], "max_distance_rel_before": before[1],
+                           "rms_distance_rel": res.total_metrics["rms_distance_rel"],
+                           "max_distance_rel": res.total_metrics["max_distance_rel"],
+                           "history": res.info.get("correction", []), "seconds": time.perf_counter() - t0})
+        fig = closed_surface_metrics(res, scale)
+        mp_n = res.multipatch
+        mp = MultiPatch(patches=tuple(s.with_control_points(np.asarray(s.control_points) * scale + centre)
+                                      for s in mp_n.patches),
+                        interfaces=mp_n.interfaces, boundaries=mp_n.boundaries)
+        written = [write_nurbsfit(mp, out / "surface.json")]
+        bar.update(1)
+        allp = np.concatenate([np.asarray(p.mesh.vertices) * scale + centre for p in res.params])
+        offs = np.cumsum([0] + [p.mesh.n_vertices for p in res.params])
+        faces = np.concatenate([np.asarray(p.mesh.faces) + o for p, o in zip(res.params, offs)])
+        png = pictures.draw(deviation_png, allp, faces, np.concatenate(res.distances) * scale, out / "deviation.png",
+                            title=f"{Path(input_name).name}: {len(pmeshes)} C1 patches, point-to-surface distance")
+        if png is not None:
+            written.append(png)
+        bar.update(1)
+        # seams of the surface in the mesh's units: gaps after the scaling back
+        seams_user = seam_defects(mp, res.layout.interfaces, samples=51)
+        fig["max_seam_gap_written"] = float(max((s["max_gap"] for s in seams_user), default=0.0))
+        closed = not res.layout.free_sides
+        step_info = None
+        t0 = time.perf_counter()
+        fmt_names = want if formats else None
+        if closed and (formats is None or "step" in want):
+            from ..io.cad import have_ocp
+
+            if have_ocp():
+                from ..errors import InvalidGeometryError
+                from ..io.cad import write_step, write_step_solid
+
+                tol = max(1e-7 * fig["bbox_diagonal"], 10.0 * fig["max_seam_gap_written"])
+                vol_mesh = _mesh_volume(pts_user, np.asarray(mesh.faces))
+                try:
+                    path, facts = write_step_solid(mp, out / "surface.step", tolerance=tol)
+                    step_info = {**facts, "sewing_tolerance": tol, "mesh_volume": vol_mesh,
+                                 "volume_error": abs(abs(facts["volume"]) - abs(vol_mesh)) / abs(vol_mesh)
+                                 if vol_mesh else None}
+                except InvalidGeometryError as exc:
+                    # the faces are still worth having: write them as a compound, say why it is no solid
+                    path = write_step(mp, out / "surface.step")
+                    step_info = {"valid": False, "closed": False, "n_solids": 0, "sewing_tolerance": tol,
+                                 "mesh_volume": vol_mesh, "volume_error": None, "reason": str(exc)}
+                    notes.append(f"surface.step holds the {len(mp.patches)} faces, not a solid: {exc}")
+                written.append(path)
+                fmt_names = [n for n in (want or _default_formats()) if n != "step"]
+        if formats == "":
+            more, fnotes = [], []
+        else:
+            more, fnotes = write_interchange(mp, out, "surface", fmt_names if fmt_names is not None else formats,
+                                             skip=("json",))
+        written.extend(more)
+        notes.extend(fnotes)
+        stages.append({"stage": "report", "seconds": time.perf_counter() - t0})
+        bar.update(1)
+        lay = res.layout
+        M = lay.direction_coupling()
+        summary = {
+            "input": input_name,
+            "mode": ("poly-NURBS least squares" if fixed else "poly-NURBS least squares (default degrees and knots)"
+                     if search is False else "poly-NURBS hybrid optimisation (MEP per class of coupled directions)"),
+            "status": "complete",
+            "topology": {"closed": len(topo.boundary_loops) == 0, "genus": topo.genus,
+                         "boundary_loops": len(topo.boundary_loops), "n_vertices": int(topo.n_vertices),
+                         "n_faces": int(topo.n_faces)},
+            "n_patches": int(lay.n_patches),
+            "continuity": "C1",
+            "n_points": fig["n_points"],
+            "degrees": list(deg) if deg is not None else [list(x.degrees) for x in mp.patches],
+            "interior_knots": list(kn) if kn is not None else [
+                [len(t) - 2 * p - 2 for t, p in zip(x.knots, x.degrees)] for x in mp.patches],
+            "search": search_info,
+            "n_control_points": int(res.fit.n_all),
+            "n_independent_control_points": int(res.fit.n_free),
+            "points_per_control_point": fig["n_points"] / float(res.fit.n_free),
+            "design_variables_eq40": count_design_variables(M, np.array(
+                [len(x.knots[0]) - 2 * x.degrees[0] - 2 for x in mp.patches]
+                + [len(x.knots[1]) - 2 * x.degrees[1] - 2 for x in mp.patches])),
+            **{k: fig[k] for k in ("rms_distance", "max_distance", "rms_distance_rel", "max_distance_rel",
+                                   "bbox_diagonal", "max_seam_gap", "max_seam_gap_rel", "max_seam_gap_written",
+                                   "max_normal_angle_deg", "corner_normal_jump_deg",
+                                   "corner_normal_jump_near_deg", "singular_corners")},
+            "patches": fig["patches"],
+            "seams": fig["seams"],
+            "segmentation": _seg_summary(seg),
+            "split_reason": split_reason,
+            "layout": {"interfaces": [dict(i) for i in lay.interfaces],
+                       "free_sides": [[int(a), ["v0", "u1", "v1", "u0"][int(k)]] for a, k in lay.free_sides],
+                       "m_conn": lay.m_conn.tolist(), "notes": list(lay.notes)},
+            "step": step_info,
+            "repairs": dict(repairs or {}),
+            "notes": notes,
+            "seconds": time.perf_counter() - t_all,
+            "seed": int(seed),
+            "version": __version__,
+            "stages": stages,
+        }
+        written.insert(1, write_json(out / "summary.json", summary))
+        bar.update(1)
+    return ClosedRun(surface=mp, summary=summary, written=written, notes=notes + list(lay.notes))
+
+
+def _refit(res, degrees, knots, *, smoothing, rounds: int = 0):
+    """A PatchesResult of the same layout and maps, fitted with per-patch degrees and knot vectors,
+    after ``rounds`` of parameter correction (:func:`nurbsfit.fit.multipatch_correction.correct_multipatch`)."""
+    from ..fit.distance import distance_metrics, point_distances
+    from ..fit.multipatch import PatchesResult, seam_defects
+    from ..fit.multipatch_correction import correct_multipatch
+
+    pts = [np.asarray(p.mesh.vertices, float) for p in res.params]
+    uv0 = [np.clip(np.asarray(p.uv, float), 0.0, 1.0) for p in res.params]
+    fit, uvs, hist = correct_multipatch(pts, uv0, [np.asarray(p.mesh.faces) for p in res.params],
+                                        degrees=list(degrees), knots=list(knots), interfaces=res.layout.interfaces,
+                                        continuity="C1", smoothing=smoothing, boundaries=res.layout.free_sides,
+                                        rounds=rounds)
+    diag = res.total_metrics["bbox_diagonal"]
+    pm, dists = [], []
+    for i, s in enumerate(fit.multipatch.patches):
+        m = distance_metrics(s, pts[i], uvs[i], bbox_diagonal=diag)
+        m["n_points"] = len(pts[i])
+        m["flipped_triangles"] = int(res.params[i].flipped)
+        m["lambda"] = float(fit.lambdas[i])
+        pm.append(m)
+        dists.append(point_distances(s, pts[i], uvs[i]))
+    d = np.concatenate(dists)
+    total = {"n_points": int(len(d)), "rms_distance": float(np.sqrt(np.mean(d * d))),
+             "max_distance": float(d.max()), "bbox_diagonal": diag}
+    total["rms_distance_rel"] = total["rms_distance"] / diag
+    total["max_distance_rel"] = total["max_distance"] / diag
+    seams = seam_defects(fit.multipatch, res.layout.interfaces)
+    info = dict(res.info)
+    if rounds:
+        info["correction"] = hist
+    return PatchesResult(layout=res.layout, params=res.params, fit=fit, patch_metrics=pm, total_metrics=total,
+                         seams=seams, distances=dists, info=info)
+
+
+def _default_formats():
+    from ..io.formats import FORMATS
+
+    return list(FORMATS)
+
+
+def _mesh_volume(vertices, faces) -> float:
+    """Enclosed volume of a closed triangle mesh (divergence theorem, as trimesh's ``mesh.volume``)."""
+    v = np.asarray(vertices, dtype=np.float64)
+    c = v.mean(axis=0)
+    a, b, d = (v[faces[:, k]] - c for k in range(3))
+    return float(np.einsum("ij,ij->i", a, np.cross(b, d)).sum() / 6.0)

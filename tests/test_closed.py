@@ -1,0 +1,330 @@
+"""Closed meshes to a watertight C1 poly-NURBS and a closed STEP solid (issue 12 items 2-4).
+
+The segmentation here is a stand-in made in the tests (a cube-sphere labelling of an
+ellipsoid by the dominant axis of the face centre on the unit sphere: six disks in a
+cube layout, four corners each); the pipeline takes any object with ``labels`` and
+``corners``.
+"""
+
+from __future__ import annotations
+
+import json
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+AXES = np.array([1.0, 0.7, 0.5])
+
+
+def _ellipsoid(subdivisions=4):
+    trimesh = pytest.importorskip("trimesh")
+    from nurbsfit.mesh import TriMesh
+
+    s = trimesh.creation.icosphere(subdivisions=subdivisions)
+    return TriMesh(np.asarray(s.vertices) * AXES, np.asarray(s.faces), name="ellipsoid"), s
+
+
+def _cube_sphere_labels(sphere):
+    """Label = 2 * axis + (sign > 0) of the face centre's dominant coordinate (a cube layout)."""
+    c = np.asarray(sphere.triangles_center)
+    ax = np.argmax(np.abs(c), axis=1)
+    return ax * 2 + (c[np.arange(len(c)), ax] > 0)
+
+
+@pytest.fixture(scope="module")
+def ellipsoid_run(tmp_path_factory):
+    from nurbsfit.pipeline.closed import reconstruct_closed
+
+    mesh, sphere = _ellipsoid(4)
+    seg = SimpleNamespace(labels=_cube_sphere_labels(sphere), corners=None)
+    out = tmp_path_factory.mktemp("ellipsoid")
+    run = reconstruct_closed(mesh, out, segmentation=seg, degrees=(3, 3), knots=(6, 6), formats="json")
+    return mesh, run, out
+
+
+def test_closed_fit_is_watertight_and_c1(ellipsoid_run):
+    mesh, run, out = ellipsoid_run
+    s = run.summary
+    assert s["n_patches"] == 6 and s["continuity"] == "C1"
+    # every patch side is a seam: a closed layout has no free side, 12 seams of a cube
+    assert s["layout"]["free_sides"] == [] and len(s["seams"]) == 12
+    assert s["max_seam_gap_rel"] <= 1e-9 and s["max_seam_gap_written"] <= 1e-9 * s["bbox_diagonal"]
+    assert s["max_normal_angle_deg"] < 1e-3           # normals continuous away from the corners
+    assert s["rms_distance_rel"] < 3e-3 and s["max_distance_rel"] < 2e-2
+    # an independent oracle for the distances: the exact ellipsoid is within the fit's reach
+    from nurbsfit.spline import read_nurbsfit
+
+    mp = read_nurbsfit(out / "surface.json")
+    uv = np.stack(np.meshgrid(np.linspace(0, 1, 15), np.linspace(0, 1, 15)), -1).reshape(-1, 2)
+    for surf in mp.patches:
+        x = surf.evaluate(uv)
+        r = np.linalg.norm(x / AXES, axis=1)            # 1 on the ellipsoid
+        assert np.max(np.abs(r - 1.0)) < 0.03
+    summ = json.loads((out / "summary.json").read_text())
+    assert summ["n_control_points"] == 6 * (3 + 6 + 1) ** 2
+    assert summ["n_independent_control_points"] < summ["n_control_points"]
+
+
+def test_written_seams_coincide_exactly(ellipsoid_run):
+    """Sampled seam points of the two patches meet (watertight), reading the file back."""
+    from nurbsfit.fit.multipatch import seam_defects
+    from nurbsfit.spline import read_nurbsfit
+
+    mesh, run, out = ellipsoid_run
+    mp = read_nurbsfit(out / "surface.json")
+    itf = run.summary["layout"]["interfaces"]
+    d = seam_defects(mp, itf, samples=101)
+    assert max(x["max_gap"] for x in d) <= 1e-9 * run.summary["bbox_diagonal"]
+
+
+def test_default_knots_keep_eight_points_per_control_point():
+    from nurbsfit.pipeline.closed import default_closed_knots
+
+    sizes = [1676, 1676, 3252, 3252, 5312, 5312]
+    r = default_closed_knots(sizes, 3)
+    n = sum(sizes)
+    assert 6 * (3 + 1 + r) ** 2 * 8 <= n < 6 * (3 + 2 + r) ** 2 * 8
+    assert default_closed_knots([50] * 6, 3) == 2          # at least six control points per direction
+    assert default_closed_knots([10 ** 7] * 6, 3) == 20
+
+
+def test_surface_refuses_tolerance_on_closed(tmp_path):
+    from nurbsfit.errors import InputError
+    from nurbsfit.pipeline.surface import reconstruct
+
+    mesh, _ = _ellipsoid(2)
+    with pytest.raises(InputError) as exc:
+        reconstruct(mesh, tmp_path / "o", tolerance="0.1%")
+    assert exc.value.parameter == "tolerance"
+    assert not (tmp_path / "o").exists()
+
+
+def test_mesh_volume_matches_trimesh():
+    trimesh = pytest.importorskip("trimesh")
+    from nurbsfit.pipeline.closed import _mesh_volume
+
+    mesh, s = _ellipsoid(3)
+    tm = trimesh.Trimesh(np.asarray(mesh.vertices) + 5.0, np.asarray(mesh.faces), process=False)
+    assert _mesh_volume(tm.vertices, tm.faces) == pytest.approx(tm.volume, rel=1e-12)
+
+
+# ------------------------------------------------------------------ STEP closed shell
+
+
+def test_step_solid_is_closed_valid_and_keeps_the_volume(tmp_path):
+    pytest.importorskip("OCP")
+    trimesh = pytest.importorskip("trimesh")
+    from nurbsfit.io.cad import check_step_solid
+    from nurbsfit.pipeline.closed import reconstruct_closed
+
+    mesh, sphere = _ellipsoid(4)
+    # far from the origin and in other units: the file must hold the mesh's coordinates
+    mesh = type(mesh)(np.asarray(mesh.vertices) * 40.0 + [1000.0, -20.0, 3.0], mesh.faces, name="ell")
+    seg = SimpleNamespace(labels=_cube_sphere_labels(sphere), corners=None)
+    run = reconstruct_closed(mesh, tmp_path, segmentation=seg, degrees=(3, 3), knots=(6, 6), formats="step")
+    assert (tmp_path / "surface.step").is_file()
+    facts = check_step_solid(tmp_path / "surface.step")    # read back with STEPControl_Reader
+    assert facts["valid"] and facts["closed"]
+    assert facts["n_solids"] == 1 and facts["n_shells"] == 1 and facts["n_faces"] == 6
+    vol = trimesh.Trimesh(mesh.vertices, mesh.faces, process=False).volume
+    assert abs(facts["volume"] - vol) <= 0.01 * vol
+    assert run.summary["step"]["valid"] and run.summary["step"]["volume_error"] < 0.01
+
+
+def test_step_solid_of_deformed_box_faces(tmp_path):
+    """The six faces of a deformed box (nurbsfit.examples.boxes) sew into a valid closed solid."""
+    pytest.importorskip("OCP")
+    from nurbsfit.examples import deformed_box
+    from nurbsfit.io.cad import check_step_solid, write_step_solid
+
+    box = deformed_box() if callable(deformed_box) else deformed_box
+    faces = _box_faces(box)
+    path, facts = write_step_solid(faces, tmp_path / "box.step", tolerance=1e-6)
+    back = check_step_solid(path)
+    assert facts["valid"] and back["valid"] and back["closed"] and back["n_faces"] == 6
+    assert back["volume"] == pytest.approx(facts["volume"], rel=1e-9) and back["volume"] > 0
+
+
+def _box_faces(box):
+    from nurbsfit.spline import Surface
+
+    if hasattr(box, "patches"):
+        return list(box.patches)
+    if isinstance(box, (list, tuple)):
+        return list(box)
+    if hasattr(box, "faces"):
+        f = box.faces
+        return list(f.values()) if isinstance(f, dict) else list(f)
+    if isinstance(box, dict):
+        return [v for v in box.values() if isinstance(v, Surface)]
+    raise TypeError(type(box))
+
+
+def test_open_faces_are_refused_by_sewing(tmp_path):
+    pytest.importorskip("OCP")
+    from nurbsfit.errors import InvalidGeometryError
+    from nurbsfit.examples import deformed_box
+    from nurbsfit.io.cad import write_step_solid
+
+    faces = _box_faces(deformed_box())[:5]
+    with pytest.raises(InvalidGeometryError, match="free edge"):
+        write_step_solid(faces, tmp_path / "open.step", tolerance=1e-6)
+    assert not (tmp_path / "open.step").exists()
+
+
+# ------------------------------------------------------------------ the poly-NURBS search (item 3)
+
+
+def _small_layout():
+    from nurbsfit.fit.multipatch import fit_patches, split_by_labels
+
+    mesh, sphere = _ellipsoid(3)
+    res = fit_patches(split_by_labels(mesh, _cube_sphere_labels(sphere)), degrees=(2, 2), knots=(2, 2),
+                      continuity="C1")
+    pts = [np.asarray(p.mesh.vertices, float) for p in res.params]
+    uvs = [np.clip(np.asarray(p.uv, float), 0, 1) for p in res.params]
+    return res, pts, uvs
+
+
+def test_poly_search_shares_knots_across_seams_and_beats_its_start():
+    from nurbsfit.fit.multipatch import continuity_map, direction_classes
+    from nurbsfit.fit.multipatch_search import PolyGenotype, poly_fitness, poly_nurbs_search
+
+    res, pts, uvs = _small_layout()
+    classes = direction_classes(res.layout)
+    assert len(classes) == 3                    # a cube layout: three belts of four directions
+    kw = dict(population=6, generations=3, patience=None, seed=3, start=(3, 2), points_per_cp=3.0)
+    a = poly_nurbs_search(pts, uvs, res.layout, **kw)
+    b = poly_nurbs_search(pts, uvs, res.layout, **kw)
+    assert a.best.key() == b.best.key() and a.phi == b.phi          # the seed fixes the run
+    start = PolyGenotype(degrees=(3, 3, 3), betas=tuple(np.full(2, 0.5) for _ in range(3)))
+    # elitism with the start seeded: never worse than the uniform start (same L_max: the diameter)
+    from nurbsfit.fit.objectives import diameter
+
+    phi0, feas0, _ = poly_fitness(start, points=pts, uv=uvs, classes=classes, interfaces=res.layout.interfaces,
+                                  points_per_cp=3.0, l_max=diameter(np.concatenate(pts)))
+    assert feas0 and a.phi <= phi0 * (1 + 1e-12)
+    # the per-patch knot vectors agree along every shared side: the C1 map builds without a mismatch
+    shapes = [(len(t[0]) - d[0] - 1, len(t[1]) - d[1] - 1) for t, d in zip(a.knots, a.degrees)]
+    continuity_map(shapes, a.degrees, a.knots, res.layout.interfaces, continuity="C1")
+    # the constraints of this run: N/CP >= 3 overall, N_i/CP_i >= 2, six rows per direction at least
+    assert sum(len(p) for p in pts) >= 3 * sum(n[0] * n[1] for n in shapes)
+    assert all(len(p) >= 2 * n[0] * n[1] and min(n) >= 6 for p, n in zip(pts, shapes))
+
+
+def test_poly_fitness_matches_a_direct_solve():
+    """Φ's data term is the multipatch least squares' residual (oracle: fit_multipatch)."""
+    from nurbsfit.fit.multipatch import direction_classes, expand_class_genes, fit_multipatch
+    from nurbsfit.fit.multipatch_search import PolyGenotype, poly_fitness
+
+    res, pts, uvs = _small_layout()
+    classes = direction_classes(res.layout)
+    g = PolyGenotype(degrees=(3, 2, 3), betas=(np.array([0.4]), np.array([0.5, 0.6]), np.array([])))
+    phi, feas, info = poly_fitness(g, points=pts, uv=uvs, classes=classes, interfaces=res.layout.interfaces,
+                                   points_per_cp=4.0, l_max=1.0, weight=0.0)
+    degs, kn = expand_class_genes(classes, 6, [3, 2, 3], g.interior_knots())
+    fit = fit_multipatch(pts, uvs, degrees=degs, knots=kn, interfaces=res.layout.interfaces, continuity="C1",
+                         smoothing=0.0)
+    n = sum(len(p) for p in pts)
+    assert info["n_free"] == fit.n_free
+    assert phi == pytest.approx(fit.f / n * fit.n_free ** 0.5, rel=1e-10)
+    # nets of 5, 5 and 4 rows: below the six rows per direction a C1 net needs -> infeasible
+    assert not feas and info["violation"] >= 1 + 1 + 2
+
+
+# ------------------------------------------------------------------ the CLI on a real closed scan
+
+
+def test_cli_surface_on_a_closed_scan_writes_a_watertight_c1_multipatch_and_a_valid_solid(tmp_path, capsys):
+    pytest.importorskip("OCP")
+    trimesh = pytest.importorskip("trimesh")
+    from conftest import data_path
+    from nurbsfit.cli import main
+    from nurbsfit.io.cad import check_step_solid
+    from nurbsfit.mesh import read_mesh
+    from nurbsfit.spline import read_nurbsfit
+
+    src = data_path("closed/tooth_molar_t8.stl")
+    out = tmp_path / "tooth"
+    rc = main(["surface", str(src), "-o", str(out), "--degrees", "3", "3", "--knots", "3", "3",
+               "--formats", "step", "--quiet"])
+    assert rc == 0, capsys.readouterr().err
+    s = json.loads((out / "summary.json").read_text())
+    assert s["n_patches"] == 6 and s["topology"]["closed"] and s["continuity"] == "C1"
+    assert s["max_seam_gap"] <= 1e-9 * s["bbox_diagonal"]
+    assert s["max_normal_angle_deg"] < 1e-3
+    assert s["segmentation"]["n_patches"] == 6 and "worst" in s["segmentation"]
+    mp = read_nurbsfit(out / "surface.json")
+    assert len(mp.patches) == 6 and len(mp.interfaces) == 12
+    mesh = read_mesh(src)
+    vol = abs(trimesh.Trimesh(mesh.vertices, mesh.faces, process=False).volume)
+    facts = check_step_solid(out / "surface.step")
+    assert facts["valid"] and facts["closed"] and facts["n_solids"] == 1
+    assert abs(abs(facts["volume"]) - vol) <= 0.01 * vol
+
+
+def test_badly_mapped_disk_is_split_and_a_good_disk_stays_one_patch(tmp_path):
+    """femur_sack (a disk whose one-patch map squeezes the bone) goes to patches; the face stays one."""
+    from conftest import data_path
+    from nurbsfit.mesh import read_mesh
+    from nurbsfit.param import parametrize
+    from nurbsfit.pipeline.surface import _too_distorted
+
+    assert _too_distorted(parametrize(read_mesh(data_path("open/femur_sack.stl")))) is not None
+    assert _too_distorted(parametrize(read_mesh(data_path("open/face_fran_cut.stl")))) is None
+
+
+def test_genus_one_torus_gives_a_closed_valid_solid(tmp_path):
+    pytest.importorskip("OCP")
+    from conftest import data_path
+    from nurbsfit.mesh import read_mesh
+    from nurbsfit.pipeline.surface import reconstruct
+
+    mesh = read_mesh(data_path("genus1/torus_oded.stl"))
+    run = reconstruct(mesh, tmp_path, degrees=(3, 3), knots=(6, 6), formats="step")
+    s = run.summary
+    assert s["topology"]["genus"] == 1 and s["n_patches"] == 4 and s["layout"]["free_sides"] == []
+    assert s["max_seam_gap"] <= 1e-9 * s["bbox_diagonal"] and s["max_normal_angle_deg"] < 1e-3
+    # oracle: the exact torus (R = 1, r = 0.25 from the bounding box) 2 pi^2 R r^2; the coarse mesh's
+    # inscribed polyhedron holds 1.2 % less, the smooth surface follows the torus itself
+    from nurbsfit.io.cad import check_step_solid
+
+    f = check_step_solid(tmp_path / "surface.step")
+    assert f["valid"] and f["closed"] and f["n_faces"] == 4
+    exact = 2 * np.pi ** 2 * 1.0 * 0.25 ** 2
+    assert abs(abs(f["volume"]) - exact) <= 0.001 * exact
+    assert abs(abs(s["step"]["mesh_volume"]) - exact) <= 0.015 * exact
+
+
+def test_two_components_are_refused_naming_them(tmp_path, capsys):
+    trimesh = pytest.importorskip("trimesh")
+    from nurbsfit.cli import main
+    from nurbsfit.mesh import TriMesh, write_mesh
+
+    a = trimesh.creation.icosphere(subdivisions=2)
+    b = trimesh.creation.icosphere(subdivisions=1)
+    v = np.vstack([a.vertices, np.asarray(b.vertices) + [3.0, 0, 0]])
+    f = np.vstack([a.faces, np.asarray(b.faces) + len(a.vertices)])
+    path = write_mesh(TriMesh(v, f, name="two"), tmp_path / "two.stl")
+    out = tmp_path / "o"
+    rc = main(["surface", str(path), "-o", str(out), "--degrees", "3", "3", "--knots", "2", "2"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and len(err.splitlines()) == 1
+    assert "2 separate components" in err and "320" in err and "80" in err     # their triangle counts
+    assert not out.exists()
+
+
+def test_patches_flag_splits_a_disk(tmp_path, capsys):
+    from conftest import data_path
+    from nurbsfit.cli import main
+
+    out = tmp_path / "face"
+    rc = main(["surface", str(data_path("open/face_fran_cut.stl")), "-o", str(out), "--patches", "5",
+               "--degrees", "3", "3", "--knots", "3", "3", "--formats", "json", "--quiet"])
+    assert rc == 0, capsys.readouterr().err
+    s = json.loads((out / "summary.json").read_text())
+    assert s["n_patches"] == 5 and len(s["layout"]["free_sides"]) == 4      # the disk's boundary: 4 sides
+    assert s["max_seam_gap"] <= 1e-9 * s["bbox_diagonal"] and s["step"] is None
+    rc = main(["surface", str(data_path("open/face_fran_cut.stl")), "-o", str(tmp_path / "x"), "--patches", "7"])
+    assert rc == 2 and "--patches" in capsys.readouterr().err and not (tmp_path / "x").exists()

@@ -177,7 +177,8 @@ def report_run(args, run) -> None:
 
     s = run.summary
     if "n_patches" in s:  # a closed / genus-g mesh: the C1 poly-NURBS of pipeline/closed.py
-                f"{s['input']}: {s['n_points']} points, genus {s['topology']['genus']}, "
+        say(args,
+            f"{s['input']}: {s['n_points']} points, genus {s['topology']['genus']}, "
             f"{s['topology']['boundary_loops']} boundary loop(s): {s['n_patches']} patches, {s['mode']}, "
             f"degrees {s['degrees']}, interior knots {s['interior_knots']}, {s['n_control_points']} control points",
             f"  distance to the points: RMS {s['rms_distance']:.4g}, max {s['max_distance']:.4g} "

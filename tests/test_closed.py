@@ -273,6 +273,11 @@ def test_badly_mapped_disk_is_split_and_a_good_disk_stays_one_patch(tmp_path):
 
     assert _too_distorted(parametrize(read_mesh(data_path("open/femur_sack.stl")))) is not None
     assert _too_distorted(parametrize(read_mesh(data_path("open/face_fran_cut.stl")))) is None
+    # paper 1's own femur patches (BK4) are sheared (mean angle distortion 52-64 deg) but fit as one
+    # patch each, better than split (femur4_patch0: RMS 1.1 % of the diagonal as one patch, 2.9 % as
+    # five): shear alone is no reason to split
+    for k in range(4):
+        assert _too_distorted(parametrize(read_mesh(data_path(f"patches/femur4_patch{k}.stl")))) is None
 
 
 def test_genus_one_torus_gives_a_closed_valid_solid(tmp_path):

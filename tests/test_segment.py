@@ -190,9 +190,12 @@ def test_well_shaped_disk_stays_one_patch():
 
 
 def test_deep_cup_is_split_into_five():
+    # the cup's one-patch map (area distortion ~5) is no reason to split by itself: asked for five
+    # (femur_sack, split by the rule, is tested below on the real mesh)
     m = _cap_disk()
-    seg = segment(m)
-    assert seg.info["one_patch_map"]["decision"] == "split"
+    assert segment(m).n_patches == 1
+    seg = segment(m, patches=5)
+    assert seg.info["one_patch_map"]["decision"] == "split (asked)"
     assert seg.n_patches == 5
     _check_patches(m, seg)
     # four patches around the boundary (one free side each) and a cap with four neighbours

@@ -26,8 +26,8 @@ a disk (closed, genus g, several boundary loops) or whose one-patch map is too d
 
 Which meshes come here (:func:`nurbsfit.pipeline.surface.reconstruct` decides): one manifold,
 oriented component that is not a disk (:func:`needs_patches`), and disks whose one-patch map
-is too distorted by the segmentation's thresholds (``SPLIT_ANGLE_DISTORTION`` /
-``SPLIT_AREA_DISTORTION`` of :mod:`nurbsfit.segment`; e.g. ``femur_sack``).
+is too distorted by the segmentation's threshold (``SPLIT_AREA_DISTORTION`` of
+:mod:`nurbsfit.segment`; e.g. ``femur_sack``).
 
 Degrees and knots: ``degrees``/``knots`` given give one fixed fit.  Otherwise the default
 is the search of :mod:`nurbsfit.fit.multipatch_search` started from bicubic with the most

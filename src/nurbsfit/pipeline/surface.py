@@ -146,13 +146,13 @@ def _in_units(value, scale: float, power: int):
 
 def _too_distorted(param):
     """Why a disk's one-patch map is too distorted to fit (the segmentation's rule), or None."""
-    from ..segment import SPLIT_ANGLE_DISTORTION, SPLIT_AREA_DISTORTION
+    from ..segment import SPLIT_AREA_DISTORTION
 
     q = param.quality
-    if q.angle_distortion_mean > SPLIT_ANGLE_DISTORTION or q.area_distortion_mean > SPLIT_AREA_DISTORTION:
-        return (f"the one-patch map of this disk is too distorted (angle distortion mean "
-                f"{q.angle_distortion_mean:.3g} deg > {SPLIT_ANGLE_DISTORTION:g} or area distortion mean "
-                f"{q.area_distortion_mean:.3g} > {SPLIT_AREA_DISTORTION:g}): fitted as several patches")
+    if q.area_distortion_mean > SPLIT_AREA_DISTORTION:
+        return (f"the one-patch map of this disk is too distorted (area distortion mean "
+                f"{q.area_distortion_mean:.3g} > {SPLIT_AREA_DISTORTION:g}: part of the surface is squeezed "
+                "into a corner of the square): fitted as several patches")
     return None
 
 

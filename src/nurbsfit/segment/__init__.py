@@ -31,8 +31,12 @@ tried and the one with the smallest worst aspect ratio kept.
 Other topologies
 ----------------
 * **Open disk** (one boundary loop, genus 0): mapped as one patch (``nurbsfit.param``); when
-  that map is too distorted (mean angle distortion > ``SPLIT_ANGLE_DISTORTION`` = 20° or mean
-  area distortion > ``SPLIT_AREA_DISTORTION`` = 10; the figures are in ``info["one_patch_map"]``)
+  that map is too distorted (mean area distortion > ``SPLIT_AREA_DISTORTION`` = 1e5: a part of
+  the surface squeezed into a corner of the square, where no knot vector reaches it — femur_sack:
+  8e8; the figures, angle distortion included, are in ``info["one_patch_map"]``; angle
+  distortion alone is no reason: the least-squares fit tolerates shear, and paper 1's own femur
+  patches, 52–64° of mean angle distortion and area distortion up to 5e3, fit to about 1 % of the
+  diagonal as one patch each, better than split)
   it is split with the same cylinder map, the boundary loop as one pole (Dirichlet for ``f``,
   natural for ``θ``) and the vertex farthest from it as the other: four quarters around the
   boundary and a cap, and rings of four (equal ``f`` intervals) until the worst aspect ratio is
@@ -298,10 +302,9 @@ def _measure(mesh, graph, labels, corners, method, notes, info) -> Segmentation:
                         n_faces=nf, method=method, notes=notes, info=info)
 
 
-#: a disk is split when its one-patch map is this distorted (mean angle distortion, degrees) ...
-SPLIT_ANGLE_DISTORTION = 20.0
-#: ... or when the mean area distortion exceeds this (max(r, 1/r) of the triangle area shares)
-SPLIT_AREA_DISTORTION = 10.0
+#: a disk is split when the mean area distortion of its one-patch map (max(r, 1/r) of the triangle
+#: area shares) exceeds this; see the module docstring for why the angle distortion is not a reason
+SPLIT_AREA_DISTORTION = 1e5
 
 
 def _RINGS(extra):
@@ -334,12 +337,11 @@ def _disk(mesh, graph, rep, patches, notes):
 
     par = parametrize(mesh)
     q = par.quality
-    too = q.angle_distortion_mean > SPLIT_ANGLE_DISTORTION or q.area_distortion_mean > SPLIT_AREA_DISTORTION
+    too = q.area_distortion_mean > SPLIT_AREA_DISTORTION
     one = {"angle_distortion_mean_deg": float(q.angle_distortion_mean),
            "angle_distortion_max_deg": float(q.angle_distortion_max),
            "area_distortion_mean": float(q.area_distortion_mean), "area_distortion_max": float(q.area_distortion_max),
-           "split_if": f"angle distortion mean > {SPLIT_ANGLE_DISTORTION:g} deg or area distortion mean > "
-                       f"{SPLIT_AREA_DISTORTION:g}"}
+           "split_if": f"area distortion mean > {SPLIT_AREA_DISTORTION:g}"}
     split = too if patches is None else patches != 1
     one["decision"] = ("split" if split else "one patch") + (" (asked)" if patches is not None else "")
     notes.append(f"one-patch map: angle distortion mean {q.angle_distortion_mean:.3g} deg, area distortion mean "

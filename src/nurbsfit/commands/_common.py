@@ -132,3 +132,30 @@ def add_weld_option(p, *, what: str = "vertices") -> None:
     """``--weld-tol TOL`` of every command that reads meshes (:func:`nurbsfit.mesh.read_mesh`'s ``weld_tol``)."""
     p.add_argument("--weld-tol", type=float, default=1e-9, metavar="TOL",
                    help=f"weld {what} closer than TOL times the bounding-box diagonal (default 1e-9)")
+
+
+def add_scheduler_option(p, *, what: str = "the genetic search's population") -> None:
+    """``--scheduler ADDRESS|local:N`` (default ``$NURBSFIT_SCHEDULER``): run ``what`` on dask.distributed."""
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS|local:N",
+                   help=f"evaluate {what} on a dask.distributed cluster: the address of a running scheduler "
+                        "(tcp://HOST:8786) or local:N (start N local worker processes); default "
+                        "$NURBSFIT_SCHEDULER, else local processes (needs the extra: pip install 'nurbsfit[dist]')")
+
+
+def scheduler_of(args):
+    """The ``--scheduler`` value (or ``$NURBSFIT_SCHEDULER``), checked up front: None to run locally.
+
+    Raises
+    ------
+    MissingDependencyError
+        dask.distributed is not installed (extra ``dist``).
+    InputError
+        A malformed ``local:N``.
+    """
+    from ..fit.distributed import parse_scheduler, require_dask, resolve_scheduler
+
+    sched = resolve_scheduler(getattr(args, "scheduler", None))
+    if sched is not None:
+        require_dask()
+        parse_scheduler(sched)
+    return sched

@@ -98,6 +98,9 @@ def register(subparsers):
     from ._common import add_weld_option
 
     add_weld_option(p)
+    from ._common import add_scheduler_option
+
+    add_scheduler_option(p)
     from ..cli import add_common_options
 
     add_common_options(p)
@@ -106,23 +109,33 @@ def register(subparsers):
 
 
 def run(args) -> int:
+    import contextlib
     from pathlib import Path
 
     from ..mesh import read_mesh
     from ..pipeline.surface import reconstruct
-    from ._common import check_memory, output_dir
+    from ._common import check_memory, output_dir, scheduler_of
 
     if getattr(args, "formats", None):
         from ..io.formats import require_formats
 
         require_formats(args.formats)  # a missing extra: refused before reading
+    scheduler = scheduler_of(args)  # dask missing or a bad value: refused before reading
     check_memory(args.mesh)
     mesh, info = read_mesh(args.mesh, weld_tol=args.weld_tol, return_info=True)
     out = output_dir(args, default=f"{Path(args.mesh).stem}_surface")
     repairs = {"welded_vertices": info.welded_vertices, "duplicate_faces_removed": info.duplicate_faces,
                "collapsed_faces_removed": info.collapsed_faces,
                "unreferenced_vertices_removed": info.unreferenced_vertices}
-    report_run(args, reconstruct(mesh, out, input_name=str(args.mesh), repairs=repairs, **fit_options(args)))
+    with contextlib.ExitStack() as stack:
+        executor = None
+        if scheduler is not None:
+            from ..fit.distributed import dask_executor
+
+            executor = stack.enter_context(dask_executor(scheduler))
+        result = reconstruct(mesh, out, input_name=str(args.mesh), repairs=repairs, executor=executor,
+                          **fit_options(args))
+    report_run(args, result)
     return 0
 
 

@@ -148,7 +148,8 @@ def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=N
                 k_max="paper", population=None, generations: int = 150, degree_range=None,
                 knot_range=None, weight_range=(1.0, 10.0), jobs=None, refine: bool = True,
                 dop_iterations: int = 1000, formats=None, seed: int = 0, quiet: bool = True,
-                objective: str = "scan", correction=None, tolerance=None, repairs=None) -> SurfaceRun:
+                objective: str = "scan", correction=None, tolerance=None, repairs=None,
+                executor=None) -> SurfaceRun:
     """Parametrize, fit and write every output into ``out``.
 
     The fit runs in normalised coordinates (the bounding box centred, its largest half-side 1:
@@ -178,6 +179,8 @@ def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=N
     formats : None (what is installed), "" (none) or a list of interchange formats
     seed : int, seed of every random choice
     quiet : bool, no progress bars
+    executor : concurrent.futures.Executor, optional: evaluates the genetic search's population instead
+        of ``jobs`` local processes (e.g. :func:`nurbsfit.fit.distributed.dask_executor`); same result
 
     Returns
     -------
@@ -271,7 +274,8 @@ def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=N
                                         generations=generations, jobs=jobs, seed=seed, refine=refine,
                                         smoothing=smoothing, quiet=quiet, objective=objective, correction=correction,
                                         degrees=None if degrees is None else tuple(degrees),
-                                        n_knots=None if knots is None else tuple(knots), dop_max_iter=dop_iterations)
+                                        n_knots=None if knots is None else tuple(knots), dop_max_iter=dop_iterations,
+                                        executor=executor)
             except FitInterrupted as exc:  # Ctrl-C / SIGTERM: write the best so far, then stop (exit 130)
                 res, interrupted = exc.partial, exc
             surface = res.surface

@@ -7,7 +7,8 @@ modules import heavy dependencies lazily inside their ``run`` function.
 Conventions for every command: ``-o/--output DIR``, ``--quiet``, ``--debug``,
 ``--seed``.  Exit codes: 0 success, 2 bad input (one line on stderr naming the file
 and what to fix), 3 an invalid result (e.g. a solid that cannot be made valid),
-1 a bug (traceback only with ``--debug``), 130 interrupted (Ctrl-C or SIGTERM: the work
+1 a bug (traceback only with ``--debug``), 4 some meshes of a ``batch`` failed (the others are
+written), 130 interrupted (Ctrl-C or SIGTERM: the work
 stops at once, no partial file is left; an interrupted hybrid optimisation first writes
 the best surface so far with ``"status": "interrupted"`` in ``summary.json``).
 """
@@ -22,7 +23,7 @@ import warnings
 __all__ = ["main", "add_common_options", "COMMANDS"]
 
 #: Sub-command modules (``nurbsfit.commands.<name>``) in display order.
-COMMANDS = ["demo", "inspect", "parametrize", "surface", "patches", "solid", "convert"]
+COMMANDS = ["demo", "inspect", "parametrize", "surface", "patches", "solid", "convert", "batch"]
 
 
 def add_common_options(parser: argparse.ArgumentParser, *, output: bool = True, seed: bool = True) -> None:

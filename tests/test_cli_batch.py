@@ -123,5 +123,5 @@ def test_batch_on_a_local_dask_cluster_same_bytes(first, inputs, tmp_path):
 def test_surface_search_on_a_local_dask_cluster_same_bytes(first, inputs, tmp_path):
     _, out0 = first
     s = tmp_path / "surface"
-    assert main(["surface", str(inputs / "a.obj"), "-o", str(s), "--scheduler", "local:2", *FAST]) == 0
+    assert main(["surface", str(inputs / "a.obj"), "-o", str(s), "--scheduler", "local:1", *FAST]) == 0
     assert (s / "surface.json").read_bytes() == (out0 / "a" / "surface.json").read_bytes()

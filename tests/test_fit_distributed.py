@@ -145,3 +145,24 @@ def test_unreachable_scheduler_is_a_clear_error():
     with pytest.raises(InputError, match="cannot reach the dask scheduler"):
         with dask_executor("tcp://127.0.0.1:9", connect_timeout=1):
             pass
+
+
+def test_a_running_cluster_by_address_same_run():
+    """--scheduler ADDRESS: connect to a cluster someone else started (here an in-process one), check the
+    workers' nurbsfit version, leave the cluster running."""
+    with distributed.LocalCluster(n_workers=2, processes=False, threads_per_worker=1, dashboard_address=None) as cl:
+        with dask_executor(cl.scheduler_address) as e:
+            assert e.n_workers() == 2
+            b = erasmus(Synthetic(), executor=e, **KW)
+        assert len(cl.scheduler_info["workers"]) == 2  # not closed by us
+    assert b.history == erasmus(Synthetic(), jobs=1, **KW).history
+
+
+def test_workers_without_nurbsfit_or_another_version_are_refused(monkeypatch):
+    import nurbsfit.fit.distributed as d
+
+    monkeypatch.setattr(d, "_worker_version", lambda: "0.0.0-other")
+    with distributed.LocalCluster(n_workers=1, processes=False, dashboard_address=None) as cl:
+        with pytest.raises(InputError, match="another nurbsfit version"):
+            with dask_executor(cl.scheduler_address):
+                pass

@@ -87,7 +87,7 @@ def parse_scheduler(text: str) -> tuple:
     """
     text = str(text).strip()
     if not text:
-        raise InputError("scheduler is empty; pass local:N or the address of a dask scheduler "
+        raise InputError("scheduler is empty; pass local:N or the address of a running dask cluster "
                          "(tcp://HOST:8786)", parameter="scheduler")
     if text == "local" or text.startswith("local:"):
         n = text.partition(":")[2] or "2"
@@ -191,9 +191,9 @@ class DaskExecutor(cf.Executor):
             try:
                 self.client.wait_for_workers(1, timeout=self.wait_workers)
             except Exception as exc:  # distributed raises TimeoutError
-                raise InputError(f"the dask scheduler {self.client.scheduler.address} has no workers after "
+                raise InputError(f"the dask scheduler at {self.client.scheduler.address} has no workers after "
                                  f"{self.wait_workers:g} s; start some with: dask worker "
-                                 f"{self.client.scheduler.address}", parameter="scheduler") from exc
+                                 f"{self.client.scheduler.address}") from exc
             n = len(self.client.scheduler_info().get("workers", {}))
         return max(1, n)
 
@@ -347,9 +347,9 @@ def dask_executor(scheduler: str, *, processes: bool = True, check_version: bool
                 client = stack.enter_context(distributed.Client(value, timeout=f"{float(connect_timeout)}s",
                                                                  set_as_default=False))
             except (OSError, TimeoutError, ValueError) as exc:
-                raise InputError(f"cannot reach the dask scheduler {value!r} ({type(exc).__name__}: {exc}); start "
-                                 "one with `dask scheduler` and workers with `dask worker ADDRESS`, or pass "
-                                 "local:N", parameter="scheduler") from None
+                raise InputError(f"cannot reach the dask scheduler at {value!r} ({type(exc).__name__}: {exc}); "
+                                 "start one with `dask scheduler` and workers with `dask worker ADDRESS`, or pass "
+                                 "local:N to start workers on this machine") from None
         if check_version and kind == "address":
             from .. import __version__
 

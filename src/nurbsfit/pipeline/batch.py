@@ -140,7 +140,7 @@ def fit_mesh(mesh_name: str, data: bytes, options: dict, weld_tol: float = 1e-9)
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="nurbsfit-batch-") as tmp, warnings.catch_warnings(record=True) as rec:
         warnings.simplefilter("always")
-        src = Path(tmp) / f"input{Path(mesh_name).suffix.lower()}"
+        src = Path(tmp) / (Path(mesh_name).name or "input")  # the reader's messages name the input's file
         try:
             from ..commands._common import check_memory
             from ..mesh import read_mesh

@@ -190,17 +190,22 @@ def speedup(problem, n_points, population, generations):
 
     print(f"\n3. a search: {fit.problem.n_points} points, population {population}, {generations} generations "
           f"(fitness pickled: {len(pickle.dumps(fit)) / 1e6:.2f} MB)")
-    print(f"{'where':36s} {'seconds':>8s} {'speed-up':>9s} {'evals':>6s} {'same run':>9s}")
+    print("   cold: the first run on fresh workers (they import nurbsfit and load the compiled kernels; a forked "
+          "pool inherits them); warm: a second run on the same workers; speed-up of the warm run")
+    print(f"{'where':36s} {'cold s':>7s} {'warm s':>7s} {'speed-up':>9s} {'evals':>6s} {'same run':>9s}")
     ref, t_ref = None, None
     for label, cm in _executors() + [("dask local:2, fitness in every task", naive)]:
         with cm() as (jobs, ex):
-            t0 = time.perf_counter()
-            res = erasmus(fit, jobs=jobs, executor=ex, **kw)
-            sec = time.perf_counter() - t0
+            secs = []
+            for _ in range(2):
+                t0 = time.perf_counter()
+                res = erasmus(fit, jobs=jobs, executor=ex, **kw)
+                secs.append(time.perf_counter() - t0)
         if ref is None:
-            ref, t_ref = res, sec
+            ref, t_ref = res, secs[1]
         same = res.history["best_phi"] == ref.history["best_phi"] and res.best.key() == ref.best.key()
-        print(f"{label:36s} {sec:8.2f} {t_ref / sec:9.2f} {res.evaluations:6d} {str(same):>9s}")
+        print(f"{label:36s} {secs[0]:7.2f} {secs[1]:7.2f} {t_ref / secs[1]:9.2f} {res.evaluations:6d} "
+              f"{str(same):>9s}")
     return ref.evaluations / (generations + 1)
 
 
@@ -213,32 +218,40 @@ def batch(hybrid):
         opts = dict(generations=10, population=20, dop_iterations=50, formats="", seed=0)
     print(f"\n4. batch of {len(meshes)} shared open meshes ({', '.join(m.stem for m in meshes)}), "
           f"{'small hybrid fits' if hybrid else 'fixed fit: degrees 3 3, knots 8 8'}, no interchange formats")
-    print(f"{'where':18s} {'seconds':>8s} {'speed-up':>9s} {'done':>5s} {'failed':>7s}")
+    from nurbsfit.fit.distributed import dask_executor
+
+    print("   dask: the cluster's start (~5 s here) left out; cold = fresh workers, warm = the same batch again "
+          "(--force) on them")
+    print(f"{'where':24s} {'seconds':>8s} {'speed-up':>9s} {'done':>5s} {'failed':>7s}")
     t_ref = None
-    for label, kw in [("this process", dict(jobs=1)), ("2 processes", dict(jobs=2)),
-                      ("dask local:2", dict(scheduler="local:2"))]:
-        with tempfile.TemporaryDirectory() as tmp:
-            t0 = time.perf_counter()
-            t = run_batch(meshes, tmp, opts, **kw)
-            sec = time.perf_counter() - t0
-        t_ref = t_ref or sec
-        print(f"{label:18s} {sec:8.2f} {t_ref / sec:9.2f} {t['n_done']:5d} {t['n_failed']:7d}")
-        for r in t["meshes"]:
-            if r["status"] == "failed" and label == "this process":
-                print(f"   failed: {Path(r['mesh']).name}: {r['error'][:110]}")
+    runs = [("this process", dict(jobs=1)), ("2 processes (fork)", dict(jobs=2))]
+    with dask_executor("local:2") as ex:
+        ex.n_workers()
+        runs += [("dask local:2, cold", dict(executor=ex)), ("dask local:2, warm", dict(executor=ex))]
+        for label, kw in runs:
+            with tempfile.TemporaryDirectory() as tmp:
+                t0 = time.perf_counter()
+                t = run_batch(meshes, tmp, opts, force=True, **kw)
+                sec = time.perf_counter() - t0
+            t_ref = t_ref or sec
+            print(f"{label:24s} {sec:8.2f} {t_ref / sec:9.2f} {t['n_done']:5d} {t['n_failed']:7d}")
+            for r in t["meshes"]:
+                if r["status"] == "failed" and label == "this process":
+                    print(f"   failed: {r['error'][:120]}")
 
 
 def estimate(over, a, b, population):
     base = over["this process"]
     o1, o2 = over["dask local:1"] - base, over["dask local:2"] - base
-    slope = o2 - o1
+    slope = max(o2 - o1, 0.0)  # noise can make it negative; the overhead does not fall with more workers
+    o2 = max(o1, o2)
     print(f"\n5. estimate: N dask workers pay off (per generation of {population}) once "
           "P·c(n)·(1 − 1/N) > o_N")
     print(f"   o_1 = {1e3 * o1:.2f} ms, o_2 = {1e3 * o2:.2f} ms per generation (measured); "
           f"o_N ≈ o_2 + (N − 2)·{1e3 * slope:.2f} ms beyond (extrapolated)")
     print(f"{'N':>4s} {'o_N ms':>8s} {'c* ms/eval':>11s} {'n* points':>10s}")
     for n in (2, 4, 8, 16):
-        o = o2 + (n - 2) * max(slope, 0.0)
+        o = o2 + (n - 2) * slope
         c_star = o / (population * (1 - 1 / n))
         n_star = max(0.0, (c_star - a) / b) if b > 0 else float("nan")
         print(f"{n:4d} {1e3 * o:8.2f} {1e3 * c_star:11.3f} {n_star:10.0f}")

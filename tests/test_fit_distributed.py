@@ -48,7 +48,7 @@ KW = dict(degree_range=(1, 4), knot_range=(1, 5), population=24, generations=6, 
 
 @pytest.fixture(scope="module")
 def ex():
-    with dask_executor("local:2") as e:  # two worker processes, as `--scheduler local:2`
+    with dask_executor("local:2", timeout=120) as e:  # two worker processes, as `--scheduler local:2`
         yield e
 
 

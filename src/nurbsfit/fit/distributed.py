@@ -163,6 +163,8 @@ class DaskExecutor(cf.Executor):
         Resubmissions of a batch lost with its worker, beyond the scheduler's own (3).
     wait_workers : float
         Seconds to wait for a first worker before failing (60).
+    timeout : float, optional
+        Seconds a ``map`` call may take when it is given none (default: no limit).
 
     Attributes
     ----------
@@ -171,8 +173,10 @@ class DaskExecutor(cf.Executor):
         resubmitted after a loss), ``maps``.
     """
 
-    def __init__(self, client, *, batches_per_worker: int = 2, retries: int = 3, wait_workers: float = 60.0):
+    def __init__(self, client, *, batches_per_worker: int = 2, retries: int = 3, wait_workers: float = 60.0,
+                 timeout: float | None = None):
         self.client = client
+        self.timeout = timeout
         self.batches_per_worker = max(1, int(batches_per_worker))
         self.retries = int(retries)
         self.wait_workers = float(wait_workers)
@@ -181,10 +185,14 @@ class DaskExecutor(cf.Executor):
         self._token = uuid.uuid4().hex[:8]
         self._count = itertools.count()
         self.stats = {"scatters": 0, "tasks": 0, "resubmitted": 0, "maps": 0}
+        self._n_workers = None  # (time, count)
 
     # -- helpers
-    def n_workers(self) -> int:
-        """Workers now connected (waits up to ``wait_workers`` for the first)."""
+    def n_workers(self, max_age: float = 0.0) -> int:
+        """Workers now connected (waits up to ``wait_workers`` for the first); a count at most
+        ``max_age`` seconds old is reused (a round trip to the scheduler saved)."""
+        if self._n_workers is not None and time.monotonic() - self._n_workers[0] <= max_age:
+            return self._n_workers[1]
         info = self.client.scheduler_info()
         n = len(info.get("workers", {}))
         if n == 0:
@@ -195,6 +203,7 @@ class DaskExecutor(cf.Executor):
                                  f"{self.wait_workers:g} s; start some with: dask worker "
                                  f"{self.client.scheduler.address}") from exc
             n = len(self.client.scheduler_info().get("workers", {}))
+        self._n_workers = (time.monotonic(), max(1, n))
         return max(1, n)
 
     def _scattered(self, fn, force: bool = False):
@@ -235,13 +244,14 @@ class DaskExecutor(cf.Executor):
             return []
         self.stats["maps"] += 1
         gen = next(self._count)
-        n_batches = min(len(items), self.batches_per_worker * self.n_workers())
+        n_batches = min(len(items), self.batches_per_worker * self.n_workers(max_age=2.0))
         bounds = [round(k * len(items) / n_batches) for k in range(n_batches + 1)]
         batches = [items[a:b] for a, b in zip(bounds[:-1], bounds[1:])]
         fut_fn = self._scattered(target)
         futures = [self._submit_batch(fut_fn, b, f"{gen}-{k}-0") for k, b in enumerate(batches)]
         results = [None] * n_batches
         attempts = [0] * n_batches
+        timeout = self.timeout if timeout is None else timeout
         deadline = None if timeout is None else time.monotonic() + float(timeout)
         pending = set(range(n_batches))
         try:
@@ -249,19 +259,21 @@ class DaskExecutor(cf.Executor):
 
             while pending:
                 left = None if deadline is None else max(0.0, deadline - time.monotonic())
-                try:
+                try:  # one round trip for the whole generation (a lost worker's batch is re-run meanwhile)
                     with self.client.as_current():
-                        wait([futures[k] for k in pending], timeout=left, return_when="FIRST_COMPLETED")
+                        wait([futures[k] for k in pending], timeout=left, return_when="ALL_COMPLETED")
                 except Exception as exc:  # wait raises on cancelled futures (lost scattered data): see below
                     if not _is_loss(exc):
                         raise
                 lost = []
+                ready = [k for k in sorted(pending) if futures[k].status == "finished"]
+                if ready:  # and one more for the results
+                    for k, res in zip(ready, self.client.gather([futures[k] for k in ready])):
+                        results[k] = res
+                        pending.discard(k)
                 for k in sorted(pending):
                     f = futures[k]
-                    if f.status == "finished":
-                        results[k] = f.result()
-                        pending.discard(k)
-                    elif f.status in ("error", "cancelled", "lost"):
+                    if f.status in ("error", "cancelled", "lost"):
                         exc = f.exception() if f.status == "error" else cf.CancelledError(f.status)
                         if not _is_loss(exc) or attempts[k] >= self.retries:
                             raise exc

@@ -9,6 +9,8 @@ commands (:mod:`nurbsfit.commands`) only translate their flags into keyword opti
   (:func:`reconstruct`, ``nurbsfit surface`` and ``nurbsfit demo``);
 * :mod:`~nurbsfit.pipeline.patches` -- disk patches to a C0/C1 multipatch and its
   outputs (:func:`reconstruct_patches`, ``nurbsfit patches``);
+* :mod:`~nurbsfit.pipeline.batch` -- one surface per mesh for many meshes, on local
+  processes or dask (:func:`run_batch`, ``nurbsfit batch``);
 * :mod:`~nurbsfit.pipeline.solid` -- six faces from a file to a solid and its outputs
   (:func:`load_faces`, :func:`write_solid_outputs`, :func:`solid_from_source`,
   ``nurbsfit solid``).

@@ -203,7 +203,8 @@ def _done_before(out: Path, name: str):
 
 
 def run_batch(meshes, out, options: dict, *, scheduler: str | None = None, jobs: int | None = None,
-              force: bool = False, quiet: bool = True, weld_tol: float = 1e-9, on_row=None) -> dict:
+              force: bool = False, quiet: bool = True, weld_tol: float = 1e-9, on_row=None,
+              executor=None) -> dict:
     """Fit every mesh of ``meshes`` into ``out/NAME/`` and keep ``out/batch.json`` (module docstring).
 
     Parameters
@@ -228,6 +229,9 @@ def run_batch(meshes, out, options: dict, *, scheduler: str | None = None, jobs:
         As for :func:`nurbsfit.mesh.read_mesh`.
     on_row : callable, optional
         ``on_row(row)`` after each mesh (e.g. to print failures).
+    executor : DaskExecutor, optional
+        An open :class:`~nurbsfit.fit.distributed.DaskExecutor` to run the meshes on (instead of
+        ``scheduler``; left open).
 
     Returns
     -------
@@ -251,6 +255,8 @@ def run_batch(meshes, out, options: dict, *, scheduler: str | None = None, jobs:
         else:
             rows.append(_row(m, n))
             todo.append(i)
+    if executor is not None and scheduler is None:
+        scheduler = getattr(executor.client.scheduler, "address", "dask")
     where = (f"dask {scheduler}" if scheduler else
              f"{max(1, min(jobs or os.cpu_count() or 1, len(todo) or 1))} local process(es)")
     table = {"version": __version__, "where": where, "options": {k: v for k, v in opts.items() if k != "quiet"},
@@ -287,7 +293,7 @@ def run_batch(meshes, out, options: dict, *, scheduler: str | None = None, jobs:
 
     with progress(len(todo), desc="batch", quiet=quiet, unit="mesh") as bar:
         if todo and scheduler:
-            _on_dask(scheduler, todo, meshes, opts, weld_tol, finish, failed)
+            _on_dask(executor or scheduler, todo, meshes, opts, weld_tol, finish, failed)
         elif todo:
             n = max(1, min(jobs or os.cpu_count() or 1, len(todo)))
             if n == 1:
@@ -339,9 +345,11 @@ def _on_processes(n, todo, meshes, opts, weld_tol, finish, failed):
 
 
 def _on_dask(scheduler, todo, meshes, opts, weld_tol, finish, failed):
+    import contextlib
+
     from ..fit.distributed import dask_executor
 
-    with dask_executor(scheduler) as ex:
+    with (dask_executor(scheduler) if isinstance(scheduler, str) else contextlib.nullcontext(scheduler)) as ex:
         from distributed import as_completed
 
         client = ex.client

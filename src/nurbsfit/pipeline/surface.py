@@ -275,7 +275,7 @@ def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=N
                                         smoothing=smoothing, quiet=quiet, objective=objective, correction=correction,
                                         degrees=None if degrees is None else tuple(degrees),
                                         n_knots=None if knots is None else tuple(knots), dop_max_iter=dop_iterations,
-                                        executor=executor)
+                                        **({} if executor is None else {"executor": executor}))
             except FitInterrupted as exc:  # Ctrl-C / SIGTERM: write the best so far, then stop (exit 130)
                 res, interrupted = exc.partial, exc
             surface = res.surface

@@ -125,3 +125,28 @@ def test_surface_search_on_a_local_dask_cluster_same_bytes(first, inputs, tmp_pa
     s = tmp_path / "surface"
     assert main(["surface", str(inputs / "a.obj"), "-o", str(s), "--scheduler", "local:1", *FAST]) == 0
     assert (s / "surface.json").read_bytes() == (out0 / "a" / "surface.json").read_bytes()
+
+
+def test_a_worker_process_that_dies_fails_only_its_mesh(inputs, tmp_path, monkeypatch):
+    """A mesh whose local worker process dies (os._exit, as the OOM killer would) breaks the pool: the
+    other meshes are fitted again and done, the mesh that killed it twice is a failed row."""
+    import os
+
+    import nurbsfit.pipeline.batch as batch
+
+    real = batch.fit_mesh
+
+    def fit_mesh(mesh_name, data, options, weld_tol=1e-9):
+        if "crash" in mesh_name:
+            os._exit(1)
+        return real(mesh_name, data, options, weld_tol)
+
+    fit_mesh.__module__, fit_mesh.__qualname__ = real.__module__, real.__qualname__  # pickled by reference
+    monkeypatch.setattr(batch, "fit_mesh", fit_mesh)  # the forked workers inherit the patched module
+    shutil.copy(inputs / "b.obj", tmp_path / "crash.obj")
+    meshes = [inputs / "a.obj", tmp_path / "crash.obj", inputs / "b.obj"]
+    t = batch.run_batch(meshes, tmp_path / "out", {"degrees": (2, 2), "knots": (2, 2), "formats": ""}, jobs=2)
+    rows = {r["output"]: r for r in t["meshes"]}
+    assert rows["crash"]["status"] == "failed" and "died" in rows["crash"]["error"]
+    assert rows["a"]["status"] == rows["b"]["status"] == "done"
+    assert (tmp_path / "out" / "a" / "surface.json").exists() and not (tmp_path / "out" / "crash").exists()

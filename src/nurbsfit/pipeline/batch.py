@@ -11,9 +11,10 @@ parallel over meshes, which scales without communication, not inside one search.
 * Where: ``scheduler`` (``local:N`` or a scheduler address,
   :func:`nurbsfit.fit.distributed.dask_executor`) runs the meshes as dask tasks (the
   scheduler re-runs a task whose worker died; after its ``allowed-failures`` the mesh is
-  marked failed); without it, ``jobs`` local processes (dying with the parent; a pool
-  broken by a dead worker is started again and its unfinished meshes resubmitted, each
-  at most :data:`MAX_ATTEMPTS` times), or this process for ``jobs=1``.
+  marked failed); without it, ``jobs`` local processes (forked, dying with the parent; a
+  pool broken by a dead worker is left, and each of its unfinished meshes tried again
+  alone in a fresh process, where a second death marks that mesh failed), or this
+  process for ``jobs=1``.
 * ``OUT/NAME/`` per mesh (``NAME`` the file's stem; stems that repeat get their folder's
   name, then a number), replaced as a whole when the mesh finishes (the new files are
   written into a hidden folder beside it, then swapped in), so a folder holds one
@@ -45,7 +46,7 @@ __all__ = ["collect_meshes", "output_names", "fit_mesh", "run_batch", "ROW_KEYS"
 ROW_KEYS = ("mesh", "output", "status", "seconds", "n_control_points", "degrees", "rms_distance", "max_distance",
             "error", "reused")
 BATCH_FILE = "batch.json"
-#: tries of a mesh whose local worker process died (the pool is started again in between)
+#: tries of a mesh whose local worker process died: in the pool, then alone in a fresh process
 MAX_ATTEMPTS = 2
 _SUFFIXES = (".stl", ".obj", ".off", ".ply")
 
@@ -305,43 +306,43 @@ def run_batch(meshes, out, options: dict, *, scheduler: str | None = None, jobs:
 
 
 def _on_processes(n, todo, meshes, opts, weld_tol, finish, failed):
+    """Fit ``todo`` on ``n`` forked processes; a pool broken by a dead worker: its unfinished meshes again, alone."""
     import multiprocessing as mp
 
     from .._signals import init_pool_worker
     from ..fit.search import _SINGLE_THREAD_ENV, _env
 
     ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
-    attempts = dict.fromkeys(todo, 0)
-    left = list(todo)
-    while left:
+
+    def run_pool(indices, workers):
         with _env(_SINGLE_THREAD_ENV):
-            pool = cf.ProcessPoolExecutor(max_workers=min(n, len(left)), mp_context=ctx, initializer=init_pool_worker,
+            pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=init_pool_worker,
                                           initargs=(os.getpid(),))
         broken = []
         try:
-            futs = {pool.submit(fit_mesh, str(meshes[i]), meshes[i].read_bytes(), opts, weld_tol): i for i in left}
+            futs = {pool.submit(fit_mesh, str(meshes[i]), meshes[i].read_bytes(), opts, weld_tol): i
+                    for i in indices}
             for f in cf.as_completed(futs):
-                i = futs[f]
                 try:
                     res = f.result()
                 except cf.process.BrokenProcessPool:
-                    broken.append(i)
+                    broken.append(futs[f])
                     continue
-                finish(i, res)
+                finish(futs[f], res)
         except BaseException:
             for proc in list((getattr(pool, "_processes", None) or {}).values()):
                 proc.terminate()
             pool.shutdown(wait=False, cancel_futures=True)
             raise
         pool.shutdown(wait=True)
-        left = []
-        for i in broken:
-            attempts[i] += 1
-            if attempts[i] >= MAX_ATTEMPTS:
-                failed(i, f"the worker process died {attempts[i]} times while this mesh was in the pool (out of "
-                          "memory?); fit it alone with `nurbsfit surface`")
-            else:
-                left.append(i)
+        return sorted(broken)
+
+    # a dead worker breaks the whole pool: which mesh killed it is unknown, so each unfinished
+    # mesh gets a second try alone in a fresh process, where a death is its own
+    for i in run_pool(todo, min(n, len(todo))):
+        if run_pool([i], 1):
+            failed(i, f"the worker process fitting this mesh died ({MAX_ATTEMPTS} tries, the last alone; out of "
+                      "memory?); fit it alone with `nurbsfit surface` to see why")
 
 
 def _on_dask(scheduler, todo, meshes, opts, weld_tol, finish, failed):

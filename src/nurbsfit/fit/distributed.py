@@ -141,9 +141,10 @@ def _is_loss(exc) -> bool:
     if isinstance(exc, (cf.CancelledError, KilledWorker)):
         return True
     name = type(exc).__name__
-    return name in {"CancelledError", "FutureCancelledError", "KilledWorker", "CommClosedError",
-                    "FuturesCancelledError"} or \
-        "lost" in str(exc).lower() and "scatter" in str(exc).lower()
+    text = str(exc).lower()
+    return (name in {"CancelledError", "FutureCancelledError", "FuturesCancelledError", "KilledWorker",
+                     "CommClosedError"}
+            or ("lost" in text and "scatter" in text))
 
 
 # ----------------------------------------------------------------------------- executor

@@ -45,6 +45,8 @@ _LAZY = {
     **{name: "nurbsfit.fit" for name in (
         "fit_surface", "LeastSquaresProblem", "LSQSolution", "FitResult", "StageRecord", "point_distances",
         "hybrid_fit", "fit_to_tolerance", "fit_multipatch", "fit_patches", "find_layout")},
+    # segmentation
+    **{name: "nurbsfit.segment" for name in ("segment", "Segmentation")},
     # solids
     **{name: "nurbsfit.solid" for name in (
         "initialise", "make_valid", "improve_quality", "quality_metrics", "jacobian_bezier_coefficients",
@@ -56,6 +58,9 @@ _LAZY = {
         "read_gismo", "write_gismo", "write_step", "write_iges", "read_step", "read_iges",
         "write_surface_vtk", "write_volume_vtu", "write_mesh_vtk", "write_formats", "read_parametrization",
         "write_parametrization")},
+    # point clouds (issue 17)
+    **{name: "nurbsfit.io.points" for name in ("read_points", "PointSet")},
+    **{name: "nurbsfit.param.cloud" for name in ("parametrize_cloud",)},
 }
 
 _ERRORS = [

@@ -23,9 +23,11 @@ Method choices
   copy before the batches are resubmitted.
 * **Batches per generation.**  A generation's individuals are cut into
   ``batches_per_worker`` (2) contiguous batches per worker, one dask task each: a task
-  costs ~1 ms of scheduler round trip, an evaluation 0.1–50 ms, so one task per individual
-  would be dominated by overhead on small problems, and two batches per worker still
-  balance individuals of unequal cost (degree 6 vs 2) between workers.
+  costs a round trip through the scheduler (about 45 ms measured on the loaded 2-core
+  development machine, docs/distributed.md; dask documents ~1 ms on an idle one), an
+  evaluation 1–50 ms, so one task per individual would be dominated by overhead, and two
+  batches per worker still balance individuals of unequal cost (degree 6 vs 2).  A
+  generation costs one ``wait`` and one ``gather`` round trip, whatever its size.
 * **A lost worker does not lose the generation.**  The scheduler re-runs the batch that
   was running on a worker that died (its ``allowed-failures``); a batch that still fails
   for a lost worker (``KilledWorker``, cancelled, lost scattered data) is resubmitted here
@@ -35,7 +37,7 @@ Method choices
   (:func:`~nurbsfit.fit.search.erasmus`), the fitness is deterministic, each worker limits
   its BLAS to one thread (as the local pool does) and results are put back in submission
   order, so a seed gives the same surface on one process, a process pool or a cluster
-  (tests/test_fit_distributed.py compares FitResult numbers and surface.json bytes).
+  (tests/test_fit_distributed.py compares FitResult numbers, tests/test_cli_batch.py surface.json bytes).
 * **Workers.**  ``local:N`` workers are processes with one thread each (the least-squares
   core holds the GIL in parts; threads would serialise), BLAS single-threaded, no
   dashboard.  Remote workers must have the same nurbsfit version installed (the fitness

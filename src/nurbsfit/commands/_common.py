@@ -134,10 +134,10 @@ def add_weld_option(p, *, what: str = "vertices") -> None:
                    help=f"weld {what} closer than TOL times the bounding-box diagonal (default 1e-9)")
 
 
-def add_scheduler_option(p, *, what: str = "the genetic search's population") -> None:
-    """``--scheduler ADDRESS|local:N`` (default ``$NURBSFIT_SCHEDULER``): run ``what`` on dask.distributed."""
+def add_scheduler_option(p, *, what: str = "evaluate the genetic search's population") -> None:
+    """``--scheduler ADDRESS|local:N`` (default ``$NURBSFIT_SCHEDULER``): ``what`` on dask.distributed."""
     p.add_argument("--scheduler", default=None, metavar="ADDRESS|local:N",
-                   help=f"evaluate {what} on a dask.distributed cluster: the address of a running scheduler "
+                   help=f"{what} on a dask.distributed cluster: the address of a running scheduler "
                         "(tcp://HOST:8786) or local:N (start N local worker processes); default "
                         "$NURBSFIT_SCHEDULER, else local processes (needs the extra: pip install 'nurbsfit[dist]')")
 

@@ -45,7 +45,7 @@ def register(subparsers):
     from ._common import add_scheduler_option, add_weld_option
 
     add_weld_option(p)
-    add_scheduler_option(p, what="one task per mesh")
+    add_scheduler_option(p, what="fit the meshes (one task each)")
     p.add_argument("--force", action="store_true", help="fit again the meshes that an earlier run finished")
     from ..cli import add_common_options
 

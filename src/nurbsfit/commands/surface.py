@@ -115,6 +115,9 @@ def register(subparsers):
     from ._common import add_weld_option
 
     add_weld_option(p)
+    from ._common import add_scheduler_option
+
+    add_scheduler_option(p)
     from ..cli import add_common_options
 
     add_common_options(p)
@@ -123,35 +126,44 @@ def register(subparsers):
 
 
 def run(args) -> int:
+    import contextlib
     from pathlib import Path
 
     from ..mesh import read_mesh
     from ..pipeline.surface import reconstruct
-    from ._common import check_memory, output_dir
+    from ._common import check_memory, output_dir, scheduler_of
 
     if getattr(args, "formats", None):
         from ..io.formats import require_formats
 
         require_formats(args.formats)  # a missing extra: refused before reading
+    scheduler = scheduler_of(args)  # dask missing or a bad value: refused before reading
     check_memory(args.mesh)
     from ..io.points import is_point_file
 
-    if is_point_file(args.mesh):
-        from ..io.points import read_points
-        from ..pipeline.points import reconstruct_points
+    with contextlib.ExitStack() as stack:
+        executor = {}  # the search's population on dask (--scheduler), else local processes (--jobs)
+        if scheduler is not None:
+            from ..fit.distributed import dask_executor
 
-        cloud = read_points(args.mesh)
-        out = output_dir(args, default=f"{Path(args.mesh).stem}_surface")
-        opts = fit_options(args)
-        report_run(args, reconstruct_points(cloud, out, outliers=getattr(args, "outliers", "auto"), **opts))
-        return 0
-    mesh, info = read_mesh(args.mesh, weld_tol=args.weld_tol, return_info=True)
-    out = output_dir(args, default=f"{Path(args.mesh).stem}_surface")
-    repairs = {"welded_vertices": info.welded_vertices, "duplicate_faces_removed": info.duplicate_faces,
-               "collapsed_faces_removed": info.collapsed_faces,
-               "unreferenced_vertices_removed": info.unreferenced_vertices}
-    report_run(args, reconstruct(mesh, out, input_name=str(args.mesh), repairs=repairs, patches=args.patches,
-                                 **fit_options(args)))
+            executor = {"executor": stack.enter_context(dask_executor(scheduler))}
+        if is_point_file(args.mesh):
+            from ..io.points import read_points
+            from ..pipeline.points import reconstruct_points
+
+            cloud = read_points(args.mesh)
+            out = output_dir(args, default=f"{Path(args.mesh).stem}_surface")
+            opts = fit_options(args)
+            result = reconstruct_points(cloud, out, outliers=getattr(args, "outliers", "auto"), **opts, **executor)
+        else:
+            mesh, info = read_mesh(args.mesh, weld_tol=args.weld_tol, return_info=True)
+            out = output_dir(args, default=f"{Path(args.mesh).stem}_surface")
+            repairs = {"welded_vertices": info.welded_vertices, "duplicate_faces_removed": info.duplicate_faces,
+                       "collapsed_faces_removed": info.collapsed_faces,
+                       "unreferenced_vertices_removed": info.unreferenced_vertices}
+            result = reconstruct(mesh, out, input_name=str(args.mesh), repairs=repairs, patches=args.patches,
+                                 **fit_options(args), **executor)
+    report_run(args, result)
     return 0
 
 

@@ -26,7 +26,7 @@ demo: $(PY)
 	$(VENV)/bin/nurbsfit demo -o demo-out
 
 test: $(PY) $(BARE_PY)
-	$(PIP) install -e '.[test,viz,cad,gismo,iga,dist]'
+	$(PIP) install -e '.[test,viz,cad,gismo,iga,dist,las]'
 	OPENBLAS_NUM_THREADS=1 $(PY) -m pytest -q
 	$(BARE_PY) -m pip install -e '.[test-bare]'
 	OPENBLAS_NUM_THREADS=1 $(BARE_PY) -m pytest -q -p no:cacheprovider $(BARE_TESTS)

@@ -416,7 +416,7 @@ def _public_interfaces(interfaces, continuity):
 
 
 def fit_multipatch(points, uv, *, degrees, knots, interfaces, continuity: str = "C0",
-                   smoothing="paper", boundaries=()) -> MultiPatchFit:
+                   smoothing="paper", boundaries=(), linear_constraints=None) -> MultiPatchFit:
     """Fit all patches at once: least squares with thin-plate smoothing under C0/C1 constraints.
 
     Minimises ``Σ_i ( |D_i x_i - b_i|² + λ_i x_iᵀ E_i x_i )`` (paper 1 Eq. 20, 24, 27 per
@@ -434,6 +434,13 @@ def fit_multipatch(points, uv, *, degrees, knots, interfaces, continuity: str = 
     continuity : {"C0", "C1"}
     smoothing : "paper" (λ_i = ‖G_i‖_F / ‖E_i‖_F, Eq. 30, per patch) or a number ≥ 0 (all patches)
     boundaries : free sides, passed on to the MultiPatch
+    linear_constraints : optional ``(C, d)``: extra affine constraints ``C x = d`` that may
+        couple the coordinates, ``C`` sparse ``(n_c, 3 n_all)`` on all control points
+        flattened in C order (index ``3 i + coordinate`` of control point ``i`` in the
+        order of ``offsets``), ``d (n_c,)``.  Independent rows are required (no duplicates).
+        The system is then one Lagrange (KKT) solve in the ``3 n_free`` unknowns instead of
+        three right-hand sides (used by :func:`nurbsfit.solid.faces.fit_box_faces` to keep
+        the faces of a solid meeting at convex angles).
 
     Returns
     -------
@@ -499,7 +506,10 @@ def fit_multipatch(points, uv, *, degrees, knots, interfaces, continuity: str = 
             f"the multi-patch least-squares system ({A.shape[0]} independent control points) is singular "
             f"({exc}): some knot spans hold no parameters; use fewer knots or a smoothing > 0",
             parameter="knots") from None
-    y = lu.solve(np.ascontiguousarray(rhs))
+    if linear_constraints is None:
+        y = lu.solve(np.ascontiguousarray(rhs))
+    else:
+        y = _solve_with_constraints(A, rhs, T, linear_constraints)
     if not np.all(np.isfinite(y)):
         raise RankDeficientFitError("the multi-patch least-squares solution is not finite; use fewer knots "
                                     "or a smoothing > 0", parameter="knots")
@@ -520,6 +530,31 @@ def fit_multipatch(points, uv, *, degrees, knots, interfaces, continuity: str = 
     return MultiPatchFit(multipatch=mp, control_points=cps, lambdas=np.asarray(lams), f=f,
                          n_free=cmap.n_free, n_all=int(cmap.offsets[-1]), continuity=continuity,
                          seconds={"assemble": t1 - t0, "eliminate": t2 - t1, "solve": t3 - t2}, cmap=cmap)
+
+
+def _solve_with_constraints(A, rhs, T, linear_constraints):
+    """min ``Σ_c (y_cᵀ A y_c - 2 rhs_cᵀ y_c)`` s.t. ``C (T ⊗ I3) y = d``: the KKT system, one sparse LU."""
+    import scipy.sparse as sp
+    from scipy.sparse.linalg import splu
+
+    C, d = linear_constraints
+    C = sp.csr_array(C)
+    d = np.asarray(d, float).ravel()
+    n_free = A.shape[0]
+    if C.shape[1] != 3 * T.shape[0] or C.shape[0] != d.size:
+        raise InputError(f"linear_constraints: C must be (n_c, {3 * T.shape[0]}) and d (n_c,), got {C.shape} and "
+                         f"{d.shape}", parameter="linear_constraints")
+    A3 = sp.kron(A, sp.identity(3), format="csr")
+    B = (C @ sp.kron(T, sp.identity(3), format="csr")).tocsr()
+    K = sp.block_array([[A3, B.T], [B, None]], format="csc")
+    r = np.concatenate([np.asarray(rhs, float).reshape(-1), d])
+    try:
+        sol = splu(K).solve(r)
+    except RuntimeError as exc:
+        raise RankDeficientFitError(
+            f"the constrained multi-patch system ({K.shape[0]} unknowns) is singular ({exc}): the extra linear "
+            "constraints are dependent or the knot spans hold no parameters", parameter="linear_constraints") from None
+    return sol[:3 * n_free].reshape(n_free, 3)
 
 
 def _per_patch(value, n_p, name):

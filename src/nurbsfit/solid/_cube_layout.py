@@ -1,0 +1,352 @@
+"""Six-patch cube layout of a closed genus-0 triangulation (paper 2 §5, "boundary partition").
+
+Private helper of :mod:`nurbsfit.solid.faces`.
+
+How the six areas are found, and why
+------------------------------------
+A cube's surface is two caps (bottom, top) and a belt of four faces between them.  The
+same structure is found on the mesh with two harmonic functions, which need no
+assumption on the shape (no star shape, no convexity):
+
+1. ``f``: harmonic (positive clamped cotangent weights, so that the discrete maximum
+   principle holds) with ``f = 0`` on a small set of vertices at one end of the longest
+   principal axis and ``f = 1`` at the other end.  On a genus-0 surface such a function
+   has no interior extremum and (on the annulus between the two sets, Euler
+   characteristic 0) no saddle, so its sub- and super-level sets are disks and the
+   region between two levels is an annulus.  The caps are ``{f < a}`` and ``{f > b}``
+   with ``a, b`` chosen so that each cap holds ``cap_fraction`` of the area.
+2. ``g``: the angular coordinate of the belt: the belt is cut open along a steepest
+   ascent path of ``f`` (bottom loop to top loop) and a harmonic function is solved on
+   the cut disk with ``g = 0`` on one side of the cut, ``g = 1`` on the other and
+   natural (Neumann) conditions on the two loops.  Its level lines run from the bottom
+   loop to the top loop without crossing, so four quarters ``g in [k/4, (k+1)/4)`` are
+   four disks -- the four side faces.  The phase of the quarters puts the four vertical
+   edges at the diagonals of the cross-section (between the second and third principal
+   axes), where a box-like shape has its vertical ridges.
+
+Triangles get the label of the mean of their vertices' values; small disconnected
+fragments (from a zig-zag along a level line) are merged into the neighbour that shares
+most of their boundary.  The result is one label per triangle in ``0..5`` (bottom, top,
+four sides); :func:`nurbsfit.fit.find_layout` then finds the eight corners (where three
+labels meet) and the twelve shared sides.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import InputError, MeshTopologyError
+
+__all__ = ["cube_labels", "require_closed_genus0", "harmonic_weights"]
+
+
+def require_closed_genus0(mesh):
+    """Raise :class:`MeshTopologyError` unless the mesh is one closed, orientable genus-0 surface.
+
+    Returns the mesh oriented outward (:func:`nurbsfit.mesh.repair.orient_faces`).
+    """
+    from ..mesh import topology
+    from ..mesh.repair import orient_faces
+
+    rep = topology(mesh)
+    name = mesh.name
+    if rep.n_components != 1:
+        raise MeshTopologyError(f"{name}: the mesh has {rep.n_components} connected components; a solid needs one "
+                                "closed surface (split it or keep the largest component)")
+    if len(rep.boundary_loops):
+        raise MeshTopologyError(f"{name}: the mesh is not closed ({len(rep.boundary_loops)} boundary loop(s), "
+                                f"{sum(len(b) for b in rep.boundary_loops)} boundary vertices); a solid needs a "
+                                "closed (watertight) triangulation: fill the holes first")
+    if len(rep.nonmanifold_edges) or len(rep.nonmanifold_vertices):
+        raise MeshTopologyError(f"{name}: the mesh is non-manifold ({len(rep.nonmanifold_edges)} edge(s) on more than "
+                                f"two faces, {len(rep.nonmanifold_vertices)} pinched vertices); repair it first")
+    if rep.genus != 0:
+        raise MeshTopologyError(f"{name}: the closed mesh has genus {rep.genus} (Euler characteristic {rep.euler}); "
+                                "a six-faced solid (topological cube) needs genus 0, i.e. no handles or tunnels")
+    return orient_faces(mesh, outward=True)
+
+
+def harmonic_weights(vertices, faces, *, floor: float = 1e-2):
+    """Symmetric sparse cotangent weights, each clamped to ``>= floor * mean weight`` (positive).
+
+    Returns
+    -------
+    W : scipy.sparse.csr_array (n, n), zero diagonal
+    """
+    import scipy.sparse as sp
+
+    x = np.asarray(vertices, float)
+    f = np.asarray(faces, np.int64)
+    rows, cols, vals = [], [], []
+    for k in range(3):
+        i, j, o = f[:, (k + 1) % 3], f[:, (k + 2) % 3], f[:, k]
+        a, b = x[i] - x[o], x[j] - x[o]
+        cr = np.linalg.norm(np.cross(a, b), axis=1)
+        cot = np.einsum("ij,ij->i", a, b) / np.maximum(cr, 1e-300)
+        rows += [i, j]
+        cols += [j, i]
+        vals += [0.5 * cot, 0.5 * cot]
+    n = len(x)
+    W = sp.coo_array((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n)).tocsr()
+    W.sum_duplicates()
+    d = W.data
+    mean = float(np.mean(np.abs(d))) if d.size else 1.0
+    W.data = np.maximum(d, floor * mean)
+    return W
+
+
+def _solve_dirichlet(W, fixed, values):
+    """Harmonic extension: ``(D - W) f = 0`` on the free vertices, ``f = values`` on ``fixed``."""
+    import scipy.sparse as sp
+    from scipy.sparse.linalg import spsolve
+
+    n = W.shape[0]
+    L = (sp.diags_array(np.asarray(W.sum(axis=1)).ravel()) - W).tocsr()
+    free = np.setdiff1d(np.arange(n), fixed)
+    out = np.zeros(n)
+    out[fixed] = values
+    rhs = -L[free][:, fixed] @ out[fixed]
+    out[free] = spsolve(L[free][:, free].tocsc(), rhs)
+    return out
+
+
+def _face_adjacency(faces):
+    """Pairs of faces sharing an edge, and the edge: ``(fa, fb, va, vb)`` arrays."""
+    f = np.asarray(faces, np.int64)
+    m = len(f)
+    e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
+    owner = np.tile(np.arange(m), 3)
+    key = np.sort(e, axis=1)
+    order = np.lexsort((key[:, 1], key[:, 0]))
+    ks = key[order]
+    same = np.all(ks[1:] == ks[:-1], axis=1)
+    a = order[:-1][same]
+    b = order[1:][same]
+    return owner[a], owner[b], key[a, 0], key[a, 1]
+
+
+def _clean(labels, fa, fb, n_labels, areas):
+    """Keep the largest connected piece of each label; merge the other pieces into neighbours."""
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import connected_components
+
+    lab = labels.copy()
+    m = len(lab)
+    for _ in range(20):
+        same = lab[fa] == lab[fb]
+        G = sp.coo_array((np.ones(int(same.sum())), (fa[same], fb[same])), shape=(m, m))
+        nc, comp = connected_components(G, directed=False)
+        area = np.bincount(comp, weights=areas, minlength=nc)
+        comp_lab = np.zeros(nc, np.int64)
+        comp_lab[comp] = lab
+        keep = np.zeros(nc, bool)
+        for k in range(n_labels):
+            cs = np.flatnonzero(comp_lab == k)
+            if cs.size:
+                keep[cs[np.argmax(area[cs])]] = True
+        if keep.all():
+            return lab
+        # each dropped piece takes the label it shares most boundary edges with (a kept piece's)
+        changed = False
+        for c in np.flatnonzero(~keep):
+            inside = comp[fa] == c
+            other = np.concatenate([lab[fb][inside & (comp[fb] != c)], lab[fa][(comp[fb] == c) & (comp[fa] != c)]])
+            if other.size == 0:
+                continue
+            lab[comp == c] = np.bincount(other, minlength=n_labels).argmax()
+            changed = True
+        if not changed:
+            break
+    return lab
+
+
+def cube_labels(mesh, *, cap_fraction: float = 1.0 / 6.0, axis=None, phase: float = 0.125, pole_fraction=0.01):
+    """One label per triangle in ``0..5``: bottom cap, top cap and four side faces.
+
+    Parameters
+    ----------
+    mesh : TriMesh, closed genus 0, oriented outward
+    cap_fraction : area fraction of each cap (0 < cap_fraction < 0.4)
+    axis : (3,) direction from the bottom to the top cap (default: the longest principal axis)
+    phase : offset of the four quarters of the angular coordinate, in turns
+    pole_fraction : fraction of the axis extent held at f = 0 / f = 1 at each end
+
+    Returns
+    -------
+    labels : (m,) int64;  info : dict (axis, levels, per-label areas)
+    """
+    import scipy.sparse as sp
+
+    if not 0.0 < float(cap_fraction) < 0.4:
+        raise InputError(f"cap_fraction must be in (0, 0.4), got {cap_fraction!r}", parameter="cap_fraction")
+    x = np.asarray(mesh.vertices, float)
+    f = np.asarray(mesh.faces, np.int64)
+    n, m = len(x), len(f)
+    tri_area = 0.5 * np.linalg.norm(np.cross(x[f[:, 1]] - x[f[:, 0]], x[f[:, 2]] - x[f[:, 0]]), axis=1)
+    # area-weighted principal axes
+    vw = np.zeros(n)
+    np.add.at(vw, f.ravel(), np.repeat(tri_area / 3.0, 3))
+    c = (vw[:, None] * x).sum(0) / vw.sum()
+    C = ((x - c) * vw[:, None]).T @ (x - c)
+    evals, evecs = np.linalg.eigh(C)
+    e1, e2, e3 = evecs[:, 2], evecs[:, 1], evecs[:, 0]
+    if axis is not None:
+        e1 = np.asarray(axis, float) / np.linalg.norm(axis)
+        e2 = np.cross(e1, e3 if abs(e1 @ e3) < 0.9 else e2)
+        e2 /= np.linalg.norm(e2)
+        e3 = np.cross(e1, e2)
+    h = (x - c) @ e1
+    span = h.max() - h.min()
+    lo = np.flatnonzero(h <= h.min() + pole_fraction * span)
+    hi = np.flatnonzero(h >= h.max() - pole_fraction * span)
+    W = harmonic_weights(x, f)
+    fv = _solve_dirichlet(W, np.concatenate([lo, hi]), np.concatenate([np.zeros(len(lo)), np.ones(len(hi))]))
+    ft = fv[f].mean(axis=1)
+    order = np.argsort(ft)
+    cum = np.cumsum(tri_area[order]) / tri_area.sum()
+    a = ft[order][np.searchsorted(cum, cap_fraction)]
+    b = ft[order][np.searchsorted(cum, 1.0 - cap_fraction)]
+    labels = np.full(m, -1, np.int64)
+    labels[ft < a] = 0
+    labels[ft > b] = 1
+    fa, fb, va, vb = _face_adjacency(f)
+    labels = _caps_clean(labels, fa, fb, tri_area)
+    belt = np.flatnonzero(labels < 0)
+    if belt.size == 0:
+        raise MeshTopologyError(f"{mesh.name}: no belt between the two caps; use a smaller cap_fraction")
+    g = _angular(x, f, belt, labels, fv, W)
+    # phase: the first quarter starts at the direction e2 + e3 (a diagonal of the cross-section)
+    gt = g.mean(axis=1)
+    cen = x[f[belt]].mean(axis=1) - c
+    ang = np.arctan2(cen @ e3, cen @ e2) / (2 * np.pi)
+    # the belt's g and the geometric angle agree up to a shift and maybe a sign
+    sgn = 1.0 if np.mean(np.cos(2 * np.pi * (gt - ang))) ** 2 + np.mean(np.sin(2 * np.pi * (gt - ang))) ** 2 >= \
+        np.mean(np.cos(2 * np.pi * (gt + ang))) ** 2 + np.mean(np.sin(2 * np.pi * (gt + ang))) ** 2 else -1.0
+    d = gt - sgn * ang
+    shift = np.angle(np.mean(np.exp(2j * np.pi * d))) / (2 * np.pi)
+    q = np.floor(4.0 * np.mod(gt - shift - sgn * phase, 1.0)).astype(np.int64)
+    labels[belt] = 2 + np.clip(q, 0, 3)
+    labels = _clean(labels, fa, fb, 6, tri_area)
+    counts = np.bincount(labels, minlength=6)
+    if np.any(counts == 0):
+        raise MeshTopologyError(f"{mesh.name}: the cube layout lost a face (triangles per face {counts.tolist()}); "
+                                "the mesh is too coarse for six faces: refine it")
+    info = {"axis": e1.tolist(), "levels": [float(a), float(b)],
+            "face_area_fractions": (np.bincount(labels, weights=tri_area, minlength=6) / tri_area.sum()).tolist()}
+    return labels, info
+
+
+def _caps_clean(labels, fa, fb, areas):
+    """Caps: keep their largest piece, the rest of them goes back to the belt; fill holes in caps."""
+    lab = labels.copy()
+    tmp = lab.copy()
+    tmp[tmp < 0] = 2
+    tmp = _clean(tmp, fa, fb, 3, areas)
+    lab = np.where(tmp == 2, -1, tmp)
+    return lab
+
+
+def _angular(x, f, belt, labels, fv, W):
+    """Angular coordinate on the belt (harmonic with a unit jump across a cut), per belt triangle corner.
+
+    Returns
+    -------
+    (len(belt), 3) float array: g at the three corners of each belt triangle (continuous
+    inside every triangle; the jump sits on the cut)
+    """
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import connected_components
+
+    F = f[belt]
+    n = len(x)
+    used = np.unique(F)
+    # belt vertices on the bottom / top loops: those also used by a cap triangle
+    in_cap = np.zeros((2, n), bool)
+    for k in (0, 1):
+        in_cap[k, f[labels == k].ravel()] = True
+    bottom = np.flatnonzero(in_cap[0] & np.isin(np.arange(n), used))
+    top_set = in_cap[1]
+    # belt vertex graph
+    e = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
+    nb = [[] for _ in range(n)]
+    for a, b in np.unique(np.sort(e, axis=1), axis=0):
+        nb[a].append(b)
+        nb[b].append(a)
+    # steepest ascent of f from the bottom vertex nearest the phase start, until the top loop
+    start = bottom[np.argmin(fv[bottom])] if bottom.size else used[np.argmin(fv[used])]
+    path = [int(start)]
+    seen = {int(start)}
+    while not top_set[path[-1]]:
+        cand = [v for v in nb[path[-1]] if v not in seen and not in_cap[0, v] or (v not in seen and top_set[v])]
+        if not cand:
+            cand = [v for v in nb[path[-1]] if v not in seen]
+        if not cand:
+            raise MeshTopologyError("the belt of the cube layout could not be cut open (no path from the bottom to the "
+                                    "top loop); the mesh may be too coarse or not genus 0")
+        v = max(cand, key=lambda u: fv[u])
+        path.append(int(v))
+        seen.add(int(v))
+    path = np.array(path)
+    on_path = np.zeros(n, bool)
+    on_path[path] = True
+    # triangles on the right of each path edge (those traversing it backwards, b -> a)
+    right = np.zeros(len(F), bool)
+    pe = set()
+    for a, b in zip(path[:-1], path[1:]):
+        pe.add((int(a), int(b)))
+    for k in range(3):
+        s, t = F[:, k], F[:, (k + 1) % 3]
+        for idx in np.flatnonzero(on_path[s] & on_path[t]):
+            if (int(t[idx]), int(s[idx])) in pe:
+                right[idx] = True
+    # for each path vertex: its fan split by path edges; the part holding a 'right' triangle is right
+    Fd = F.copy()
+    dup = {}
+    nxt = n
+    tri_of = {}
+    for ti in np.flatnonzero(on_path[F].any(axis=1)):
+        for v in F[ti]:
+            if on_path[v]:
+                tri_of.setdefault(int(v), []).append(int(ti))
+    path_edges = {tuple(sorted(p)) for p in pe}
+    for v in path.tolist():
+        ts = tri_of.get(v, [])
+        if not ts:
+            continue
+        # adjacency within the fan through edges (v, w) that are not path edges
+        by_edge = {}
+        for ti in ts:
+            for w in F[ti]:
+                w = int(w)
+                if w != v and tuple(sorted((v, w))) not in path_edges:
+                    by_edge.setdefault(w, []).append(ti)
+        idx = {t: i for i, t in enumerate(ts)}
+        r, cc = [], []
+        for w, lst in by_edge.items():
+            if len(lst) == 2:
+                r.append(idx[lst[0]]), cc.append(idx[lst[1]])
+        G = sp.coo_array((np.ones(len(r)), (r, cc)), shape=(len(ts), len(ts)))
+        _, comp = connected_components(G, directed=False)
+        rcomp = {comp[idx[t]] for t in ts if right[t]}
+        if not rcomp:
+            continue
+        dup[v] = nxt
+        for t in ts:
+            if comp[idx[t]] in rcomp:
+                Fd[t][Fd[t] == v] = nxt
+        nxt += 1
+    if not dup:
+        raise MeshTopologyError("the belt of the cube layout could not be cut open; the mesh may be too coarse")
+    xd = np.vstack([x, x[list(dup.keys())]])
+    Wd = harmonic_weights(xd, Fd)
+    ud = np.unique(Fd)
+    # restrict to belt vertices
+    sub = np.full(len(xd), -1, np.int64)
+    sub[ud] = np.arange(len(ud))
+    Ws = Wd[ud][:, ud]
+    left_ids = np.array([v for v in dup.keys()])
+    right_ids = np.array([dup[v] for v in dup.keys()])
+    fixed = np.concatenate([sub[left_ids], sub[right_ids]])
+    vals = np.concatenate([np.zeros(len(left_ids)), np.ones(len(right_ids))])
+    gs = _solve_dirichlet(Ws, fixed, vals)
+    return gs[sub[Fd]]

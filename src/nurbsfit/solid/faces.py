@@ -1,0 +1,353 @@
+"""Six compatible boundary faces of a solid from a closed triangulation (paper 2 §5, Eq. 17-18).
+
+:func:`fit_box_faces` is paper 2's Figure 7 as one function:
+
+1. **Partition** the closed genus-0 mesh into six areas with the topology of a cube's
+   faces (:mod:`nurbsfit.solid._cube_layout`: two harmonic functions, no shape
+   assumption), split it into six disk meshes (:func:`nurbsfit.fit.multipatch.split_by_labels`).
+2. **Layout and maps**: :func:`nurbsfit.fit.find_layout` finds the eight corners and
+   the twelve shared sides; :func:`nurbsfit.fit.multipatch.parametrize_patches` maps
+   each area onto the unit square with the *same* chord-length parameters for the
+   shared vertices on both sides of every edge (paper 1 §4 step 2b; the paper's
+   harmonic parametrization, with shape-preserving weights).
+3. **One constrained fit** of the six surfaces (Eq. 17: data term + thin-plate
+   smoothing per face, the smoothing weight of paper 1 Eq. 30) with the same degree and
+   knot vector on every edge, the edge control points shared (Eq. 18 as C0 by
+   master-slave elimination, :func:`nurbsfit.fit.fit_multipatch`) -- the faces close
+   exactly.
+4. **Convex edges.**  On an edge of a tensor-product volume det J is
+   ``det[T, a, s]``: the edge tangent and the two faces' cross-boundary derivatives,
+   fixed by the faces alone.  Two faces fitted to a smooth part of the mesh meet at
+   about 180°, on either side of it by the fitting noise, and where they meet at a
+   reflex angle no interior control point can make det J positive.  The paper's answer
+   (G1 constraints, Eq. 18, degenerate edges) leaves det J = 0 on the edges, and its
+   simplified G1 conditions at the corners are a construction of their own.  Here the
+   fit is done twice: the first fit gives, at every edge control point ``b``, the
+   outward normal ``n`` (mean of the faces meeting there) and each face's first inner
+   control point ``m``; the second fit adds the linear constraints
+   ``n . (m - b) = -min(-n . (m - b)_1, tan(edge_angle) |(m - b)_1 tangential|)``:
+   every face leaves every edge (and every corner) at least ``edge_angle`` below the
+   tangent plane.  Then ``a`` and ``s`` point to opposite sides of the edge and both
+   below the plane, so ``det[T, a, s]`` has the sign of a convex edge wherever the
+   faces do not fold -- the edges become shallow ridges (dihedral about
+   ``180° - 2 edge_angle`` on smooth parts, sharper where the mesh has a ridge), at a
+   boundary deviation of order ``tan(edge_angle)`` times one control-point spacing.  At
+   a corner the three edges all leave below the tangent plane: a flat pyramid apex,
+   convex too.
+
+:func:`edge_dihedrals` reports the smallest interior dihedral angle per cube edge
+(sampled); :func:`box_faces_report` the per-face and total deviation from the mesh.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import InputError
+
+__all__ = ["BoxFacesFit", "fit_box_faces", "edge_dihedrals", "face_orientation"]
+
+_ALONG = (0, 1, 0, 1)
+_HIGH = (False, True, True, False)
+
+
+@dataclass(frozen=True, eq=False)
+class BoxFacesFit:
+    """Result of :func:`fit_box_faces`.
+
+    Attributes
+    ----------
+    multipatch : MultiPatch of six Surfaces (the faces; C0 interfaces)
+    labels : (m,) int64, face label 0..5 of every triangle of the (oriented) mesh
+    mesh : TriMesh, the input oriented outward
+    layout : PatchLayout;  params : list of Parametrization (per face)
+    face_metrics : list of dict per face (``rms_distance_rel``, ``max_distance_rel``, ...)
+    total_metrics : dict (all faces together)
+    edges : list of dict per cube edge (:func:`edge_dihedrals`)
+    info : dict (seconds, settings, layout info, largest gap on the edges)
+    """
+
+    multipatch: object
+    labels: np.ndarray
+    mesh: object
+    layout: object
+    params: list
+    face_metrics: list
+    total_metrics: dict
+    edges: list
+    info: dict = field(default_factory=dict)
+
+    def summary(self) -> dict:
+        """JSON-ready summary: settings, per-face and total deviation, per-edge dihedral angles."""
+        return {"faces": self.face_metrics, "total": self.total_metrics, "edges": self.edges,
+                "min_edge_dihedral_deg": min(e["min_dihedral_deg"] for e in self.edges),
+                "max_edge_dihedral_deg": max(e["max_dihedral_deg"] for e in self.edges),
+                **{k: v for k, v in self.info.items()}}
+
+
+def _as_pair(value, name):
+    if isinstance(value, (int, np.integer)):
+        return int(value), int(value)
+    try:
+        a, b = (int(v) for v in value)
+    except (TypeError, ValueError):
+        raise InputError(f"{name} must be an integer or a pair of equal integers, got {value!r}",
+                         parameter=name) from None
+    if a != b:
+        raise InputError(f"{name} must be equal in u and v ({a} != {b}): the cube layout couples the u direction "
+                         f"of some faces with the v direction of others; give one value like {name}={a}",
+                         parameter=name)
+    return a, b
+
+
+def face_orientation(multipatch, n: int = 24) -> float:
+    """+1 when ``S_u x S_v`` points out of the closed surface the faces bound, else -1.
+
+    Sign of the flux ``Σ_faces ∫ S . (S_u x S_v) du dv`` (three times the enclosed volume
+    for outward normals; divergence theorem).
+    """
+    return _orientation(multipatch, n)
+
+
+def _orientation(multipatch, n=24):
+    t = (np.arange(n) + 0.5) / n
+    U, V = np.meshgrid(t, t, indexing="ij")
+    uv = np.column_stack([U.ravel(), V.ravel()])
+    flux = 0.0
+    for s in multipatch.patches:
+        d = s.derivatives(uv, order=1)
+        flux += float(np.einsum("ij,ij->", d[:, 0, 0], np.cross(d[:, 1, 0], d[:, 0, 1])))
+    return 1.0 if flux >= 0 else -1.0
+
+
+def _side_uv(k, t):
+    t = np.asarray(t, float)
+    z, o = np.zeros_like(t), np.ones_like(t)
+    return np.column_stack([(t, z), (o, t), (t, o), (z, t)][k])
+
+
+def _edge_frames(surface, k, t, sign):
+    """Point, along-edge tangent, inward cross derivative and unit outward normal on side k at t."""
+    d = surface.derivatives(_side_uv(k, t), order=1)
+    su, sv = d[:, 1, 0], d[:, 0, 1]
+    along = su if _ALONG[k] == 0 else sv
+    cross = sv if _ALONG[k] == 0 else su
+    inward = -cross if _HIGH[k] else cross
+    nrm = sign * np.cross(su, sv)
+    ln = np.linalg.norm(nrm, axis=1, keepdims=True)
+    return d[:, 0, 0], along, inward, nrm / np.where(ln > 0, ln, 1.0)
+
+
+def edge_dihedrals(multipatch, interfaces, *, samples: int = 101, orientation: float | None = None) -> list:
+    """Interior dihedral angle between the two faces along every shared edge, sampled.
+
+    At each sample the two faces' inward cross-boundary derivatives (pointing from the
+    edge into each face) are projected onto the plane normal to the edge tangent; the
+    angle between them is the interior angle when the second face lies on the inner
+    side of the first face's tangent plane (convex, < 180°), else 360° minus it (reflex).
+
+    Parameters
+    ----------
+    multipatch : MultiPatch of the faces of a closed surface
+    interfaces : shared sides (``patches``, ``edges``, ``flip``), e.g. ``PatchLayout.interfaces``
+    samples : points per edge, corners included
+    orientation : +1/-1, sign that makes ``S_u x S_v`` outward (default: :func:`face_orientation`)
+
+    Returns
+    -------
+    list of dict per edge: ``patches``, ``sides``, ``min_dihedral_deg``, ``max_dihedral_deg``,
+    ``mean_dihedral_deg``, ``at_min`` (along-edge parameter on the first patch), ``n_reflex``
+    (samples over 180° + 1e-6°)
+    """
+    sign = _orientation(multipatch) if orientation is None else float(orientation)
+    t = np.linspace(0.0, 1.0, int(samples))
+    out = []
+    for itf in interfaces:
+        i, j = (int(v) for v in itf["patches"])
+        ki, kj = (int(v) for v in itf["edges"])
+        flip = bool(itf["flip"]) if not isinstance(itf["flip"], (list, tuple)) else bool(itf["flip"][_ALONG[ki]])
+        pi, Ti, ai, ni = _edge_frames(multipatch.patches[i], ki, t, sign)
+        pj, Tj, aj, nj = _edge_frames(multipatch.patches[j], kj, 1.0 - t if flip else t, sign)
+        T = Ti / np.maximum(np.linalg.norm(Ti, axis=1, keepdims=True), 1e-300)
+        ap = ai - np.einsum("ij,ij->i", ai, T)[:, None] * T
+        sp_ = aj - np.einsum("ij,ij->i", aj, T)[:, None] * T
+        phi = np.degrees(np.arctan2(np.linalg.norm(np.cross(ap, sp_), axis=1), np.einsum("ij,ij->i", ap, sp_)))
+        reflex = np.einsum("ij,ij->i", ni, sp_) > 0
+        ang = np.where(reflex, 360.0 - phi, phi)
+        out.append({"patches": [i, j], "sides": [str(itf.get("sides", ["?", "?"])[0]), str(itf.get("sides", ["?", "?"])[1])],
+                    "min_dihedral_deg": float(ang.min()), "max_dihedral_deg": float(ang.max()),
+                    "mean_dihedral_deg": float(ang.mean()), "at_min": float(t[np.argmin(ang)]),
+                    "n_reflex": int(np.count_nonzero(ang > 180.0 + 1e-6))})
+    return out
+
+
+def _greville(knots, degree):
+    t = np.asarray(knots, float)
+    p = int(degree)
+    n = len(t) - p - 1
+    return np.array([t[k + 1:k + p + 1].mean() for k in range(n)])
+
+
+def _convex_edge_constraints(fit, interfaces, edge_angle, sign):
+    """The linear constraints ``n . (m - b) = value`` of step 4 (module docstring), as ``(C, d)``."""
+    import scipy.sparse as sp
+
+    from ..fit.multipatch import side_indices
+
+    cmap = fit.cmap
+    T = cmap.T.tocsr()
+    nnz = np.diff(T.indptr)
+    if np.any(nnz != 1):
+        raise InputError("convex-edge constraints need a C0 layout (each control point equal to one independent "
+                         "point)", parameter="continuity")
+    col = T.indices[T.indptr[:-1]]
+    mp = fit.multipatch
+    xall = np.concatenate([c.reshape(-1, 3) for c in fit.control_points])
+    nsum = np.zeros((cmap.n_free, 3))
+    pairs = []
+    for itf in interfaces:
+        for (p, k) in ((int(itf["patches"][0]), int(itf["edges"][0])), (int(itf["patches"][1]), int(itf["edges"][1]))):
+            s = mp.patches[p]
+            shape = s.control_points.shape[:2]
+            b, m = side_indices(shape, k)
+            a = _ALONG[k]
+            g = _greville(s.knots[a], s.degrees[a])
+            _, _, _, nrm = _edge_frames(s, k, g, sign)
+            bg = b + cmap.offsets[p]
+            np.add.at(nsum, col[bg], nrm)
+            pairs += list(zip((m + cmap.offsets[p]).tolist(), bg.tolist()))
+    ln = np.linalg.norm(nsum, axis=1, keepdims=True)
+    nfree = nsum / np.where(ln > 0, ln, 1.0)
+    tan = np.tan(np.radians(edge_angle))
+    seen = set()
+    rows, cols, vals, d = [], [], [], []
+    for (mi, bi) in pairs:
+        key = (int(col[mi]), int(col[bi]))
+        if key in seen or key[0] == key[1]:
+            continue
+        seen.add(key)
+        n = nfree[col[bi]]
+        a = xall[mi] - xall[bi]
+        an = float(n @ a)
+        at = float(np.linalg.norm(a - an * n))
+        r = len(d)
+        for c in range(3):
+            rows += [r, r]
+            cols += [3 * mi + c, 3 * bi + c]
+            vals += [n[c], -n[c]]
+        d.append(min(an, -tan * at))
+    C = sp.csr_array((np.asarray(vals), (np.asarray(rows), np.asarray(cols))), shape=(len(d), 3 * T.shape[0]))
+    return C, np.asarray(d)
+
+
+def fit_box_faces(mesh, *, degrees=(3, 3), knots=(6, 6), smoothing="paper", edge_angle: float = 4.0,
+                  cap_fraction: float = 1.0 / 6.0, axis=None, method: str = "shape-preserving",
+                  samples: int = 101, quiet: bool = True) -> BoxFacesFit:
+    """Six faces of a topological box fitted together to a closed genus-0 triangulation.
+
+    Parameters
+    ----------
+    mesh : TriMesh, closed, manifold, genus 0 (oriented or not)
+    degrees : int or (p, p), the degree of every face in both directions
+    knots : int or (r, r), uniform interior knots of every face in both directions (the
+        cube layout couples u with v, so both must be equal)
+    smoothing : "paper" (paper 1 Eq. 30 per face) or a number >= 0: the thin-plate weight
+        (Eq. 17's stretching/bending term)
+    edge_angle : degrees >= 0; every face leaves every cube edge at least this far below
+        the tangent plane (0: plain C0 fit, edges may be reflex)
+    cap_fraction, axis : of the cube layout (:func:`nurbsfit.solid._cube_layout.cube_labels`)
+    method : parametrization weights of the maps onto the square
+    samples : points per edge for :func:`edge_dihedrals`
+    quiet : no progress bar
+
+    Returns
+    -------
+    BoxFacesFit (``multipatch`` goes straight into :func:`nurbsfit.solid.build_solid`)
+
+    Raises
+    ------
+    MeshTopologyError : the mesh is not one closed manifold genus-0 surface
+    InputError : bad options
+    """
+    from .._progress import progress
+    from ..fit import find_layout
+    from ..fit.distance import distance_metrics, point_distances
+    from ..fit.multipatch import fit_multipatch, parametrize_patches, seam_defects, split_by_labels
+    from ..mesh import TriMesh
+    from ._cube_layout import cube_labels, require_closed_genus0
+
+    if not isinstance(mesh, TriMesh):
+        raise InputError(f"mesh must be a TriMesh (read it with nurbsfit.read_mesh), got {type(mesh).__name__}",
+                         parameter="mesh")
+    p, _ = _as_pair(degrees, "degrees")
+    r, _ = _as_pair(knots, "knots")
+    if not 1 <= p <= 7:
+        raise InputError(f"degrees must be 1..7, got {p}", parameter="degrees")
+    if r < 0:
+        raise InputError(f"knots must be >= 0 interior knots, got {r}", parameter="knots")
+    if not (np.isfinite(edge_angle) and 0.0 <= float(edge_angle) < 45.0):
+        raise InputError(f"edge_angle must be in [0, 45) degrees, got {edge_angle!r}", parameter="edge_angle")
+    seconds = {}
+    t0 = time.perf_counter()
+    with progress(4, desc="faces", quiet=quiet) as bar:
+        m = require_closed_genus0(mesh)
+        labels, linfo = cube_labels(m, cap_fraction=cap_fraction, axis=axis)
+        parts = split_by_labels(m, labels)
+        layout = find_layout(parts)
+        if len(layout.interfaces) != 12 or layout.free_sides:
+            raise InputError(f"{mesh.name}: the six areas do not form a cube layout ({len(layout.interfaces)} shared "
+                             f"sides, {len(layout.free_sides)} free sides); try another cap_fraction or axis",
+                             parameter="cap_fraction")
+        seconds["layout"] = time.perf_counter() - t0
+        bar.update(1)
+        t = time.perf_counter()
+        params, pinfo = parametrize_patches(parts, layout, method=method)
+        seconds["parametrize"] = time.perf_counter() - t
+        bar.update(1)
+        t = time.perf_counter()
+        pts = [np.asarray(q.mesh.vertices, float) for q in params]
+        uvs = [np.clip(np.asarray(q.uv, float), 0.0, 1.0) for q in params]
+        kw = dict(degrees=(p, p), knots=(r, r), interfaces=layout.interfaces, continuity="C0",
+                  smoothing=smoothing)
+        fit = fit_multipatch(pts, uvs, **kw)
+        sign = _orientation(fit.multipatch)
+        n_constraints = 0
+        if edge_angle > 0:
+            C, d = _convex_edge_constraints(fit, layout.interfaces, float(edge_angle), sign)
+            n_constraints = int(C.shape[0])
+            fit = fit_multipatch(pts, uvs, linear_constraints=(C, d), **kw)
+        seconds["fit"] = time.perf_counter() - t
+        bar.update(1)
+        t = time.perf_counter()
+        allp = np.asarray(m.vertices, float)
+        diag = float(np.linalg.norm(allp.max(axis=0) - allp.min(axis=0)))
+        fm, dists = [], []
+        for i, s in enumerate(fit.multipatch.patches):
+            mt = distance_metrics(s, pts[i], uvs[i], bbox_diagonal=diag)
+            mt["n_points"] = int(len(pts[i]))
+            mt["lambda"] = float(fit.lambdas[i])
+            fm.append({k: (float(v) if isinstance(v, (float, np.floating)) else v) for k, v in mt.items()})
+            dists.append(point_distances(s, pts[i], uvs[i]))
+        dd = np.concatenate(dists)
+        total = {"n_points": int(len(dd)), "rms_distance": float(np.sqrt(np.mean(dd * dd))),
+                 "max_distance": float(dd.max()), "bbox_diagonal": diag}
+        total["rms_distance_rel"] = total["rms_distance"] / diag
+        total["max_distance_rel"] = total["max_distance"] / diag
+        seams = seam_defects(fit.multipatch, layout.interfaces, samples=samples)
+        edges = edge_dihedrals(fit.multipatch, layout.interfaces, samples=samples, orientation=sign)
+        for e, s in zip(edges, seams):
+            e["max_gap"] = float(s["max_gap"])
+        seconds["measure"] = time.perf_counter() - t
+        bar.update(1)
+    seconds["total"] = time.perf_counter() - t0
+    info = {"degrees": [p, p], "knots": [r, r], "n_control_per_face": list(fit.control_points[0].shape[:2]),
+            "edge_angle_deg": float(edge_angle), "n_edge_constraints": n_constraints,
+            "max_edge_gap": max(float(s["max_gap"]) for s in seams),
+            "max_edge_gap_rel": max(float(s["max_gap"]) for s in seams) / diag,
+            "layout": linfo, "seam_parameter_mismatch": float(pinfo["seam_parameter_mismatch"]),
+            "seconds": {k: round(float(v), 4) for k, v in seconds.items()}}
+    return BoxFacesFit(multipatch=fit.multipatch, labels=labels, mesh=m, layout=layout, params=params,
+                       face_metrics=fm, total_metrics=total, edges=edges, info=info)

@@ -141,7 +141,8 @@ def _edge_frames(surface, k, t, sign):
     return d[:, 0, 0], along, inward, nrm / np.where(ln > 0, ln, 1.0)
 
 
-def edge_dihedrals(multipatch, interfaces, *, samples: int = 101, orientation: float | None = None) -> list:
+def edge_dihedrals(multipatch, interfaces, *, samples: int = 101, orientation: float | None = None,
+                   _t=None) -> list:
     """Interior dihedral angle between the two faces along every shared edge, sampled.
 
     At each sample the two faces' inward cross-boundary derivatives (pointing from the
@@ -163,7 +164,7 @@ def edge_dihedrals(multipatch, interfaces, *, samples: int = 101, orientation: f
     (samples over 180° + 1e-6°)
     """
     sign = _orientation(multipatch) if orientation is None else float(orientation)
-    t = np.linspace(0.0, 1.0, int(samples))
+    t = np.linspace(0.0, 1.0, int(samples)) if _t is None else np.asarray(_t, float)
     out = []
     for itf in interfaces:
         i, j = (int(v) for v in itf["patches"])
@@ -181,6 +182,8 @@ def edge_dihedrals(multipatch, interfaces, *, samples: int = 101, orientation: f
                     "min_dihedral_deg": float(ang.min()), "max_dihedral_deg": float(ang.max()),
                     "mean_dihedral_deg": float(ang.mean()), "at_min": float(t[np.argmin(ang)]),
                     "n_reflex": int(np.count_nonzero(ang > 180.0 + 1e-6))})
+        if _t is not None:
+            out[-1]["_angles"] = ang
     return out
 
 
@@ -191,8 +194,13 @@ def _greville(knots, degree):
     return np.array([t[k + 1:k + p + 1].mean() for k in range(n)])
 
 
-def _convex_edge_constraints(fit, interfaces, edge_angle, sign):
-    """The linear constraints ``n . (m - b) = value`` of step 4 (module docstring), as ``(C, d)``."""
+def _convex_edge_constraints(fit, interfaces, edge_angle, sign, boost=None, ref=None):
+    """The linear constraints ``n . (m - b) = value`` of step 4 (module docstring), as ``(C, d)``.
+
+    ``boost`` (n_free,) multiplies ``tan(edge_angle)`` at each independent edge control point
+    (raised where a previous round left a reflex sample).  The normals come from ``fit``,
+    the cross vectors ``m - b`` from ``ref`` (the unconstrained fit; default ``fit``), so the
+    targets do not feed back on themselves."""
     import scipy.sparse as sp
 
     from ..fit.multipatch import side_indices
@@ -205,7 +213,7 @@ def _convex_edge_constraints(fit, interfaces, edge_angle, sign):
                          "point)", parameter="continuity")
     col = T.indices[T.indptr[:-1]]
     mp = fit.multipatch
-    xall = np.concatenate([c.reshape(-1, 3) for c in fit.control_points])
+    xall = np.concatenate([c.reshape(-1, 3) for c in (ref or fit).control_points])
     nsum = np.zeros((cmap.n_free, 3))
     pairs = []
     for itf in interfaces:
@@ -238,14 +246,51 @@ def _convex_edge_constraints(fit, interfaces, edge_angle, sign):
             rows += [r, r]
             cols += [3 * mi + c, 3 * bi + c]
             vals += [n[c], -n[c]]
-        d.append(min(an, -tan * at))
+        f = 1.0 if boost is None else float(boost[col[bi]])
+        d.append(min(an, -tan * f * at))
     C = sp.csr_array((np.asarray(vals), (np.asarray(rows), np.asarray(cols))), shape=(len(d), 3 * T.shape[0]))
     return C, np.asarray(d)
 
 
+def _reflex_boost(fit, interfaces, sign, boost, *, limit=179.0, per_span=8):
+    """Double ``boost`` at the edge control points whose basis functions carry a sample over ``limit``.
+
+    Returns the number of such samples (0: nothing to do)."""
+    from ..fit.multipatch import side_indices
+    from ..spline import basis_functions  # noqa: F401
+
+    cmap = fit.cmap
+    T = cmap.T.tocsr()
+    col = T.indices[T.indptr[:-1]]
+    mp = fit.multipatch
+    n_bad = 0
+    for itf in interfaces:
+        i, ki = int(itf["patches"][0]), int(itf["edges"][0])
+        s = mp.patches[i]
+        a = _ALONG[ki]
+        tk = np.asarray(s.knots[a], float)
+        p = int(s.degrees[a])
+        br = np.unique(tk)
+        t = np.unique(np.concatenate([np.linspace(x, y, per_span + 1) for x, y in zip(br[:-1], br[1:])]))
+        e = edge_dihedrals(mp, [itf], samples=2, orientation=sign, _t=t)[0]
+        bad_t = t[e["_angles"] > limit]
+        if bad_t.size == 0:
+            continue
+        n_bad += int(bad_t.size)
+        b, _ = side_indices(s.control_points.shape[:2], ki)
+        nb = len(b)
+        for tt in bad_t:
+            span = min(max(int(np.searchsorted(tk, tt, side="right")) - 1, p), nb - 1)
+            ks = np.arange(span - p, span + 1)
+            ks = ks[(ks >= 0) & (ks < nb)]
+            c = col[b[ks] + cmap.offsets[i]]
+            boost[c] = np.minimum(2.0 * boost[c], 16.0)
+    return n_bad
+
+
 def fit_box_faces(mesh, *, degrees=(3, 3), knots=(6, 6), smoothing="paper", edge_angle: float = 4.0,
                   cap_fraction: float = 1.0 / 6.0, axis=None, method: str = "shape-preserving",
-                  samples: int = 101, quiet: bool = True) -> BoxFacesFit:
+                  samples: int = 101, max_rounds: int = 6, quiet: bool = True) -> BoxFacesFit:
     """Six faces of a topological box fitted together to a closed genus-0 triangulation.
 
     Parameters
@@ -261,6 +306,8 @@ def fit_box_faces(mesh, *, degrees=(3, 3), knots=(6, 6), smoothing="paper", edge
     cap_fraction, axis : of the cube layout (:func:`nurbsfit.solid._cube_layout.cube_labels`)
     method : parametrization weights of the maps onto the square
     samples : points per edge for :func:`edge_dihedrals`
+    max_rounds : rounds of the convex-edge fit; after each, the tilt is doubled at the edge
+        control points whose basis functions carry a sample over 179° (8 per knot span)
     quiet : no progress bar
 
     Returns
@@ -315,10 +362,18 @@ def fit_box_faces(mesh, *, degrees=(3, 3), knots=(6, 6), smoothing="paper", edge
         fit = fit_multipatch(pts, uvs, **kw)
         sign = _orientation(fit.multipatch)
         n_constraints = 0
+        rounds = []
         if edge_angle > 0:
-            C, d = _convex_edge_constraints(fit, layout.interfaces, float(edge_angle), sign)
-            n_constraints = int(C.shape[0])
-            fit = fit_multipatch(pts, uvs, linear_constraints=(C, d), **kw)
+            boost = np.ones(fit.cmap.n_free)
+            first = fit
+            for _ in range(int(max_rounds)):
+                C, d = _convex_edge_constraints(fit, layout.interfaces, float(edge_angle), sign, boost, ref=first)
+                n_constraints = int(C.shape[0])
+                fit = fit_multipatch(pts, uvs, linear_constraints=(C, d), **kw)
+                n_bad = _reflex_boost(fit, layout.interfaces, sign, boost)
+                rounds.append(n_bad)
+                if n_bad == 0:
+                    break
         seconds["fit"] = time.perf_counter() - t
         bar.update(1)
         t = time.perf_counter()
@@ -345,6 +400,7 @@ def fit_box_faces(mesh, *, degrees=(3, 3), knots=(6, 6), smoothing="paper", edge
     seconds["total"] = time.perf_counter() - t0
     info = {"degrees": [p, p], "knots": [r, r], "n_control_per_face": list(fit.control_points[0].shape[:2]),
             "edge_angle_deg": float(edge_angle), "n_edge_constraints": n_constraints,
+            "edge_rounds_samples_over_179deg": rounds,
             "max_edge_gap": max(float(s["max_gap"]) for s in seams),
             "max_edge_gap_rel": max(float(s["max_gap"]) for s in seams) / diag,
             "layout": linfo, "seam_parameter_mismatch": float(pinfo["seam_parameter_mismatch"]),

@@ -19,8 +19,17 @@ def register(subparsers):
             "Exit code 3 when the solid cannot be made valid (summary.json says so; no volume.json)."),
     )
     p.add_argument("input", metavar="INPUT",
-                   help="nurbsfit/1 multipatch (.json), G+Smo XML (.xml), or example:KIND "
-                        "(plain, bulge, dent, twist, neck; example:KIND:N for N control points per direction)")
+                   help="nurbsfit/1 multipatch (.json), G+Smo XML (.xml), example:KIND "
+                        "(plain, bulge, dent, twist, neck; example:KIND:N for N control points per direction), "
+                        "or a closed genus-0 triangulation (.stl, .obj, .ply, .off): its six faces are fitted "
+                        "first (paper 2 §5; also writes OUT/faces.json)")
+    p.add_argument("--degrees", type=int, default=3, metavar="P",
+                   help="mesh input: degree of the fitted faces in both directions (default 3)")
+    p.add_argument("--knots", type=int, default=6, metavar="R",
+                   help="mesh input: uniform interior knots of every face in both directions (default 6)")
+    p.add_argument("--edge-angle", type=float, default=4.0, metavar="DEG",
+                   help="mesh input: every face leaves every cube edge at least DEG degrees below the tangent "
+                        "plane, so the edges are convex (default 4; 0: plain C0 fit)")
     p.add_argument("--init", choices=["elasticity", "coons", "poisson", "laplace"], default="elasticity",
                    help="initialisation (paper 2, §3.2.1; default elasticity)")
     p.add_argument("--techniques", default="D,C,H",
@@ -70,22 +79,50 @@ def run(args) -> int:
         raise InputError(f"--lambdas: expected two numbers like 1,1; got {args.lambdas!r}") from None
     if len(lambdas) != 2:
         raise InputError(f"--lambdas: expected two numbers like 1,1; got {args.lambdas!r}")
+    from pathlib import Path
+
+    from ..pipeline.solid import MESH_SUFFIXES, solid_from_mesh
+
+    is_mesh = Path(str(args.input)).suffix.lower() in MESH_SUFFIXES
+    if is_mesh and not Path(args.input).exists():
+        raise InputError(f"input '{args.input}' does not exist; give a closed mesh file (.stl, .obj, .ply, .off)",
+                         parameter="input")
+    if args.degrees < 1 or args.knots < 0:
+        raise InputError(f"--degrees must be >= 1 and --knots >= 0, got {args.degrees} and {args.knots}")
     out = output_dir(args, "solid-out")
-    result, written = solid_from_source(args.input, out, init=args.init, techniques=techniques,
-                                        improve=not args.no_improve, lambdas=lambdas,
-                                        poisson_ratio=args.poisson_ratio, parameters=args.parameters, tol=args.tol,
-                                        seed=args.seed, quiet=args.quiet)
+    opts = dict(init=args.init, techniques=techniques, improve=not args.no_improve, lambdas=lambdas,
+                poisson_ratio=args.poisson_ratio, parameters=args.parameters, tol=args.tol, seed=args.seed,
+                quiet=args.quiet)
+    fit = None
+    if is_mesh:
+        result, fit, written = solid_from_mesh(args.input, out, degrees=args.degrees, knots=args.knots,
+                                               edge_angle=args.edge_angle, **opts)
+    else:
+        result, written = solid_from_source(args.input, out, **opts)
     s = result.summary
+    if fit is not None:
+        ff = s["faces_fit"]
+        say(args, f"faces: {len(ff['faces'])} fitted to the mesh, deviation RMS {ff['total']['rms_distance_rel']:.3%} "
+                  f"max {ff['total']['max_distance_rel']:.3%} of the diagonal; edge dihedral angles "
+                  f"{ff['min_edge_dihedral_deg']:.1f}..{ff['max_edge_dihedral_deg']:.1f} deg; largest gap "
+                  f"{ff['max_edge_gap_rel']:.1e} of the diagonal")
     ini = s["initial"]
     say(args, f"faces: control net {tuple(s['n_control'])}, degrees {tuple(s['degrees'])}",
         f"initial ({args.init}): {ini['n_invalid_elements']} invalid Bezier elements of {ini['n_elements']}, "
         f"min Bezier coefficient {ini['min_bezier_coefficient']:.4g}")
     if not result.success:
         att = s.get("attempted") or ini
+        if fit is not None and s["faces_fit"]["max_edge_dihedral_deg"] > 180.0:
+            worst = max(s["faces_fit"]["edges"], key=lambda e: e["max_dihedral_deg"])
+            s_extra = (f"; the fitted faces {worst['patches'][0]} and {worst['patches'][1]} meet at a reflex angle "
+                       f"of up to {worst['max_dihedral_deg']:.1f} deg on their shared edge (try a larger "
+                       "--edge-angle or other --knots)")
+        else:
+            s_extra = ""
         raise InvalidGeometryError(
             f"the solid could not be made valid: {s['validity']['message']} "
             f"({att['n_invalid_elements']} invalid Bezier elements remain, min Bezier coefficient "
-            f"{att['min_bezier_coefficient']:.4g}); see {out / 'summary.json'}; no volume.json was written")
+            f"{att['min_bezier_coefficient']:.4g}){s_extra}; see {out / 'summary.json'}; no volume.json was written")
     if args.formats:
         from ..io import write_formats
 

@@ -19,7 +19,11 @@ import numpy as np
 
 from ..errors import InputError
 
-__all__ = ["load_faces", "write_solid_outputs", "solid_from_source", "element_means"]
+__all__ = ["load_faces", "write_solid_outputs", "solid_from_source", "element_means", "MESH_SUFFIXES",
+           "solid_from_mesh"]
+
+#: file types read as a closed triangulation (the faces are fitted first: ``fit_box_faces``)
+MESH_SUFFIXES = (".stl", ".obj", ".ply", ".off")
 
 
 def load_faces(source):
@@ -109,7 +113,7 @@ def element_means(metrics: dict) -> dict:
     return out
 
 
-def write_solid_outputs(result, outdir, *, samples: int = 2) -> list:
+def write_solid_outputs(result, outdir, *, samples: int = 2, extra_files=()) -> list:
     """Write ``summary.json`` and, for a valid result, ``volume.json``, ``volume.vtu`` and ``quality.png``.
 
     An invalid result gets ``summary.json`` (saying so), ``quality.png`` and a
@@ -121,6 +125,7 @@ def write_solid_outputs(result, outdir, *, samples: int = 2) -> list:
     result : SolidResult of :func:`nurbsfit.solid.build_solid`
     outdir : folder (created with the first file)
     samples : int, VTU sample points per element edge
+    extra_files : paths already written to ``outdir`` by the caller (listed in ``files``)
 
     Returns
     -------
@@ -155,7 +160,7 @@ def write_solid_outputs(result, outdir, *, samples: int = 2) -> list:
         secs = dict(summary.get("seconds", {}))
         secs["outputs"] = round(time.perf_counter() - t, 4)
         summary["seconds"] = secs
-        summary["files"] = [p.name for p in written] + ["summary.json"]
+        summary["files"] = [Path(p).name for p in extra_files] + [p.name for p in written] + ["summary.json"]
         written.append(write_json(out / "summary.json", summary))
     return written
 
@@ -184,3 +189,42 @@ def solid_from_source(source, outdir, *, samples: int = 2, **options):
     secs = result.summary.setdefault("seconds", {})
     secs["faces"] = round(float(secs.get("faces", 0.0)) + t_load, 4)  # reading belongs to the faces stage
     return result, write_solid_outputs(result, outdir, samples=samples)
+
+
+def solid_from_mesh(path, outdir, *, degrees=(3, 3), knots=(6, 6), edge_angle: float = 4.0, smoothing="paper",
+                    samples: int = 2, quiet: bool = True, **options):
+    """A solid from a closed triangulation: faces (:func:`nurbsfit.solid.fit_box_faces`), solid, outputs.
+
+    Writes ``faces.json`` (the six fitted faces, nurbsfit/1 multipatch) and everything
+    :func:`write_solid_outputs` writes; ``summary.json`` gets ``faces_fit`` (per-face and
+    total deviation from the mesh, relative to the bounding-box diagonal, and the
+    per-edge dihedral report) and ``seconds.fit_faces``.
+
+    Parameters
+    ----------
+    path : mesh file (.stl, .obj, .ply, .off), closed, genus 0
+    outdir : folder of the outputs
+    degrees, knots, edge_angle, smoothing : of :func:`nurbsfit.solid.fit_box_faces`
+    samples : VTU sample points per element edge
+    **options : of :func:`nurbsfit.solid.build_solid`
+
+    Returns
+    -------
+    (SolidResult, BoxFacesFit, list of written paths)
+    """
+    from ..mesh import read_mesh
+    from ..solid import build_solid
+    from ..solid.faces import fit_box_faces
+    from ..spline.io import write_nurbsfit
+
+    t = time.perf_counter()
+    mesh = read_mesh(path)
+    fit = fit_box_faces(mesh, degrees=degrees, knots=knots, edge_angle=edge_angle, smoothing=smoothing, quiet=quiet)
+    t_faces = time.perf_counter() - t
+    result = build_solid(fit.multipatch, name=str(path), quiet=quiet, **options)
+    s = result.summary
+    s["faces_fit"] = fit.summary()
+    s.setdefault("seconds", {})["fit_faces"] = round(t_faces, 4)
+    faces_path = write_nurbsfit(fit.multipatch, Path(outdir) / "faces.json")
+    written = write_solid_outputs(result, outdir, samples=samples, extra_files=[faces_path])
+    return result, fit, [faces_path] + written

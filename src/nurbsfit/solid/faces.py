@@ -159,9 +159,11 @@ def edge_dihedrals(multipatch, interfaces, *, samples: int = 101, orientation: f
 
     Returns
     -------
-    list of dict per edge: ``patches``, ``sides``, ``min_dihedral_deg``, ``max_dihedral_deg``,
-    ``mean_dihedral_deg``, ``at_min`` (along-edge parameter on the first patch), ``n_reflex``
-    (samples over 180° + 1e-6°)
+    list of dict per edge: ``patches``, ``sides``, ``min_dihedral_deg`` and ``mean_dihedral_deg``
+    (over the samples between the two corners: at a corner the angle between two faces is
+    ill-defined where a face's corner is flat), ``dihedral_at_corners_deg``,
+    ``max_dihedral_deg`` (all samples, corners included), ``at_min`` (along-edge parameter on
+    the first patch), ``n_reflex`` (samples over 180° + 1e-6°)
     """
     sign = _orientation(multipatch) if orientation is None else float(orientation)
     t = np.linspace(0.0, 1.0, int(samples)) if _t is None else np.asarray(_t, float)
@@ -178,9 +180,12 @@ def edge_dihedrals(multipatch, interfaces, *, samples: int = 101, orientation: f
         phi = np.degrees(np.arctan2(np.linalg.norm(np.cross(ap, sp_), axis=1), np.einsum("ij,ij->i", ap, sp_)))
         reflex = np.einsum("ij,ij->i", ni, sp_) > 0
         ang = np.where(reflex, 360.0 - phi, phi)
-        out.append({"patches": [i, j], "sides": [str(itf.get("sides", ["?", "?"])[0]), str(itf.get("sides", ["?", "?"])[1])],
-                    "min_dihedral_deg": float(ang.min()), "max_dihedral_deg": float(ang.max()),
-                    "mean_dihedral_deg": float(ang.mean()), "at_min": float(t[np.argmin(ang)]),
+        inner = ang[1:-1] if len(ang) > 2 else ang
+        sides = itf.get("sides", ["?", "?"])
+        out.append({"patches": [i, j], "sides": [str(sides[0]), str(sides[1])],
+                    "min_dihedral_deg": float(inner.min()), "max_dihedral_deg": float(ang.max()),
+                    "mean_dihedral_deg": float(inner.mean()), "at_min": float(t[1 + np.argmin(inner)] if len(ang) > 2 else t[np.argmin(ang)]),
+                    "dihedral_at_corners_deg": [float(ang[0]), float(ang[-1])],
                     "n_reflex": int(np.count_nonzero(ang > 180.0 + 1e-6))})
         if _t is not None:
             out[-1]["_angles"] = ang

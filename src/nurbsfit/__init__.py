@@ -48,7 +48,8 @@ _LAZY = {
     # solids
     **{name: "nurbsfit.solid" for name in (
         "initialise", "make_valid", "improve_quality", "quality_metrics", "jacobian_bezier_coefficients",
-        "min_bezier_coefficient", "sampled_min_det_j", "box_from_faces", "build_solid", "coefficients_and_gradient")},
+        "min_bezier_coefficient", "sampled_min_det_j", "box_from_faces", "build_solid", "coefficients_and_gradient",
+        "fit_box_faces", "edge_dihedrals")},
     # generated examples
     **{name: "nurbsfit.examples" for name in ("carpet_sheet", "scan_sheet", "deformed_box")},
     # interchange

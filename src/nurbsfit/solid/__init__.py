@@ -7,6 +7,8 @@
 * :mod:`~nurbsfit.solid.jacobian` -- det J in Bernstein / B-spline form (§2);
 * :mod:`~nurbsfit.solid.validity` -- make a solid valid (§3);
 * :mod:`~nurbsfit.solid.quality` -- quality metrics and improvement (§4);
+* :mod:`~nurbsfit.solid.faces` -- six compatible faces fitted to a closed triangulation
+  (:func:`fit_box_faces`, §5) with convex edges;
 * :mod:`~nurbsfit.solid.build` -- the whole chain on values (:func:`build_solid`); files in
   and out are :mod:`nurbsfit.pipeline.solid`'s.
 """
@@ -32,6 +34,7 @@ from .quality import (
     quality_table,
 )
 from .validity import ValidityResult, make_valid
+from .faces import BoxFacesFit, edge_dihedrals, fit_box_faces
 
 __all__ = [
     "SIDES", "BoxFaces", "box_from_faces",
@@ -41,4 +44,5 @@ __all__ = [
     "METRICS", "quality_metrics", "quality_table", "energy_matrices", "energies", "ImproveResult",
     "improve_quality", "improve_quality_result",
     "SolidResult", "build_solid",
+    "BoxFacesFit", "fit_box_faces", "edge_dihedrals",
 ]

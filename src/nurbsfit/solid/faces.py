@@ -293,6 +293,39 @@ def _reflex_boost(fit, interfaces, sign, boost, *, limit=179.0, per_span=8):
     return n_bad
 
 
+def _union_distances(multipatch, pts, uvs, *, n: int = 48):
+    """Distance of every face's mesh points to the union of the six faces (the solid's boundary).
+
+    Per point the smaller of: the closest point on its own face (Newton from its mapped
+    parameters) and the closest point on the face holding the nearest of ``n x n`` dense
+    samples per face (Newton from that sample).  The own face alone over-reports near the
+    edges, where the fitted edge curve may pass a seam vertex at another parameter or on
+    the neighbouring face's side.
+    """
+    from scipy.spatial import cKDTree
+
+    from ..fit.distance import closest_points
+
+    t = np.linspace(0.0, 1.0, n)
+    U, V = np.meshgrid(t, t, indexing="ij")
+    grid = np.column_stack([U.ravel(), V.ravel()])
+    samples = np.concatenate([s.evaluate(grid) for s in multipatch.patches])
+    owner = np.repeat(np.arange(len(multipatch.patches)), len(grid))
+    tree = cKDTree(samples)
+    out = []
+    for i, (P, uv) in enumerate(zip(pts, uvs)):
+        d_own, _ = closest_points(multipatch.patches[i], P, uv)
+        dn, k = tree.query(P)
+        best = np.minimum(d_own, dn)
+        face = owner[k]
+        for j in np.unique(face):
+            sel = np.flatnonzero(face == j)
+            dj, _ = closest_points(multipatch.patches[j], P[sel], grid[k[sel] - j * len(grid)])
+            best[sel] = np.minimum(best[sel], dj)
+        out.append(best)
+    return out
+
+
 def fit_box_faces(mesh, *, degrees=(3, 3), knots=(6, 6), smoothing="paper", edge_angle: float = 4.0,
                   cap_fraction: float = 1.0 / 6.0, axis=None, method: str = "shape-preserving",
                   samples: int = 101, max_rounds: int = 6, quiet: bool = True) -> BoxFacesFit:
@@ -326,7 +359,7 @@ def fit_box_faces(mesh, *, degrees=(3, 3), knots=(6, 6), smoothing="paper", edge
     """
     from .._progress import progress
     from ..fit import find_layout
-    from ..fit.distance import distance_metrics, point_distances
+    from ..fit.distance import param_residuals
     from ..fit.multipatch import fit_multipatch, parametrize_patches, seam_defects, split_by_labels
     from ..mesh import TriMesh
     from ._cube_layout import cube_labels, require_closed_genus0
@@ -384,13 +417,16 @@ def fit_box_faces(mesh, *, degrees=(3, 3), knots=(6, 6), smoothing="paper", edge
         t = time.perf_counter()
         allp = np.asarray(m.vertices, float)
         diag = float(np.linalg.norm(allp.max(axis=0) - allp.min(axis=0)))
-        fm, dists = [], []
-        for i, s in enumerate(fit.multipatch.patches):
-            mt = distance_metrics(s, pts[i], uvs[i], bbox_diagonal=diag)
-            mt["n_points"] = int(len(pts[i]))
-            mt["lambda"] = float(fit.lambdas[i])
-            fm.append({k: (float(v) if isinstance(v, (float, np.floating)) else v) for k, v in mt.items()})
-            dists.append(point_distances(s, pts[i], uvs[i]))
+        dists = _union_distances(fit.multipatch, pts, uvs)
+        fm = []
+        for i, dd in enumerate(dists):
+            rp = param_residuals(fit.multipatch.patches[i], pts[i], uvs[i])
+            mt = {"n_points": int(len(dd)), "rms_distance": float(np.sqrt(np.mean(dd * dd))),
+                  "max_distance": float(dd.max()), "rms_param": float(np.sqrt(np.mean(rp * rp))),
+                  "max_param": float(rp.max()), "lambda": float(fit.lambdas[i])}
+            for k in ("rms_distance", "max_distance", "rms_param", "max_param"):
+                mt[k + "_rel"] = mt[k] / diag
+            fm.append(mt)
         dd = np.concatenate(dists)
         total = {"n_points": int(len(dd)), "rms_distance": float(np.sqrt(np.mean(dd * dd))),
                  "max_distance": float(dd.max()), "bbox_diagonal": diag}

@@ -1,0 +1,273 @@
+"""Six faces of a solid fitted to a closed triangulation (paper 2 §5): fit_box_faces, dihedrals, CLI."""
+
+from __future__ import annotations
+
+import json
+import warnings
+
+import numpy as np
+import pytest
+
+from nurbsfit.errors import MeshTopologyError
+from nurbsfit.mesh import TriMesh
+
+AXES = np.array([1.5, 1.0, 0.8])
+
+
+def icosphere(level: int = 3):
+    """Unit icosphere (vertices, faces), faces counter-clockwise seen from outside."""
+    t = (1 + 5 ** 0.5) / 2
+    v = [[-1, t, 0], [1, t, 0], [-1, -t, 0], [1, -t, 0], [0, -1, t], [0, 1, t], [0, -1, -t], [0, 1, -t],
+         [t, 0, -1], [t, 0, 1], [-t, 0, -1], [-t, 0, 1]]
+    f = [[0, 11, 5], [0, 5, 1], [0, 1, 7], [0, 7, 10], [0, 10, 11], [1, 5, 9], [5, 11, 4], [11, 10, 2], [10, 7, 6],
+         [7, 1, 8], [3, 9, 4], [3, 4, 2], [3, 2, 6], [3, 6, 8], [3, 8, 9], [4, 9, 5], [2, 4, 11], [6, 2, 10],
+         [8, 6, 7], [9, 8, 1]]
+    v = [np.array(p, float) / np.linalg.norm(p) for p in v]
+    for _ in range(level):
+        cache, nf = {}, []
+
+        def mid(a, b):
+            k = (min(a, b), max(a, b))
+            if k not in cache:
+                p = v[a] + v[b]
+                v.append(p / np.linalg.norm(p))
+                cache[k] = len(v) - 1
+            return cache[k]
+
+        for a, b, c in f:
+            ab, bc, ca = mid(a, b), mid(b, c), mid(c, a)
+            nf += [[a, ab, ca], [b, bc, ab], [c, ca, bc], [ab, bc, ca]]
+        f = nf
+    return np.array(v), np.array(f, np.int64)
+
+
+def ellipsoid_mesh(level: int = 3) -> TriMesh:
+    v, f = icosphere(level)
+    return TriMesh(v * AXES, f, name="ellipsoid")
+
+
+def ellipsoid_distance(x):
+    """Distance of points to the ellipsoid x²/a² + y²/b² + z²/c² = 1 (dense oracle: 1-D root per point)."""
+    from scipy.optimize import brentq
+
+    a2 = AXES ** 2
+    out = np.empty(len(x))
+    for k, p in enumerate(np.asarray(x, float)):
+        def g(s, p=p):   # closest point q = p a² / (a² + s), on the ellipsoid where g(s) = 0
+            return float(np.sum(a2 * p * p / (a2 + s) ** 2) - 1.0)
+        lo, hi = -a2.min() + 1e-12, 10.0
+        lo_s = lo
+        if g(0.0) > 0:   # outside: root in (0, hi)
+            s = brentq(g, 0.0, hi)
+        else:
+            s = brentq(g, lo_s, 0.0)
+        q = p * a2 / (a2 + s)
+        out[k] = np.linalg.norm(p - q)
+    return out
+
+
+@pytest.fixture(scope="module")
+def ellipsoid_fit():
+    from nurbsfit.solid.faces import fit_box_faces
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return fit_box_faces(ellipsoid_mesh(3), degrees=3, knots=3)
+
+
+def test_faces_close_exactly(ellipsoid_fit):
+    from nurbsfit.fit.multipatch import side_indices
+
+    r = ellipsoid_fit
+    assert len(r.layout.interfaces) == 12 and not r.layout.free_sides
+    assert sorted(np.unique(r.labels).tolist()) == list(range(6))
+    for itf in r.layout.interfaces:
+        (i, j), (ki, kj) = itf["patches"], itf["edges"]
+        pi, pj = r.multipatch.patches[i].control_points, r.multipatch.patches[j].control_points
+        bi, _ = side_indices(pi.shape[:2], ki)
+        bj, _ = side_indices(pj.shape[:2], kj)
+        if itf["flip"]:
+            bj = bj[::-1]
+        xi = pi.reshape(-1, 3)[bi]
+        xj = pj.reshape(-1, 3)[bj]
+        assert np.array_equal(xi, xj)   # shared edge control points are the same numbers
+    assert r.info["max_edge_gap_rel"] < 1e-13
+
+
+def test_boundary_distance_against_the_exact_ellipsoid(ellipsoid_fit):
+    """Reported deviation (mesh vertices to the faces) against an oracle: dense samples of the
+    faces and their exact distance to the ellipsoid the mesh was taken from."""
+    r = ellipsoid_fit
+    diag = r.total_metrics["bbox_diagonal"]
+    assert diag == pytest.approx(2 * np.linalg.norm(AXES), rel=1e-3)
+    t = np.linspace(0, 1, 25)
+    U, V = np.meshgrid(t, t, indexing="ij")
+    uv = np.column_stack([U.ravel(), V.ravel()])
+    pts = np.concatenate([s.evaluate(uv) if hasattr(s, "evaluate") else s.derivatives(uv, order=0)[:, 0, 0]
+                          for s in r.multipatch.patches])
+    d = ellipsoid_distance(pts)
+    # the faces stay near the exact surface everywhere (not only at the mesh vertices) ...
+    assert d.max() / diag < 0.01
+    # ... and the reported figures agree with the oracle: both are deviations of the same
+    # fitted faces from the same ellipsoid; the mesh's own chord error (level 3) is ~0.2 %
+    chord = 1 - np.cos(np.pi / 40)   # generous bound of the flat-triangle error, relative to the radius
+    assert r.total_metrics["max_distance_rel"] <= d.max() / diag + chord * AXES.max() / diag + 1e-3
+    assert r.total_metrics["rms_distance_rel"] < 0.005
+    assert abs(r.total_metrics["rms_distance_rel"] - np.sqrt(np.mean(d ** 2)) / diag) < 0.003
+    for fm in r.face_metrics:
+        assert fm["rms_distance_rel"] <= r.total_metrics["max_distance_rel"] + 1e-12
+
+
+def test_ellipsoid_edges_convex_and_solid_valid(ellipsoid_fit):
+    from nurbsfit.solid import build_solid
+
+    r = ellipsoid_fit
+    s = r.summary()
+    assert len(s["edges"]) == 12
+    assert s["max_edge_dihedral_deg"] < 180.0        # no reflex edge: the convex-edge constraints hold
+    assert all(e["n_reflex"] == 0 for e in s["edges"])
+    res = build_solid(r.multipatch, improve=False, quiet=True)
+    assert res.success
+    assert res.summary["valid"]["min_bezier_coefficient"] > 0 or res.summary["valid"]["sampled_min_det_j"] > 0
+
+
+def test_edge_angle_tilts_every_edge():
+    """Every face leaves every edge at least edge_angle below the tangent plane: the dihedral
+    angles drop to about 180° - 2 edge_angle (the ellipsoid is convex already: ~168° plain)."""
+    from nurbsfit.solid.faces import fit_box_faces
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        plain = fit_box_faces(ellipsoid_mesh(3), degrees=3, knots=3, edge_angle=0.0).summary()
+        tilt = fit_box_faces(ellipsoid_mesh(3), degrees=3, knots=3, edge_angle=10.0).summary()
+    assert plain["n_edge_constraints"] == 0 and tilt["n_edge_constraints"] > 0
+    for a, b in zip(plain["edges"], tilt["edges"]):
+        assert b["max_dihedral_deg"] < a["max_dihedral_deg"]
+        assert b["max_dihedral_deg"] < 180.0 - 2 * 10.0 + 5.0
+
+
+def test_duck_plain_fit_is_reflex_somewhere_constrained_fit_is_not():
+    from conftest import data_path
+    from nurbsfit.mesh import read_mesh
+    from nurbsfit.solid.faces import fit_box_faces
+
+    mesh = read_mesh(data_path("closed/duck_gismo.stl"))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        plain = fit_box_faces(mesh, edge_angle=0.0).summary()
+        conv = fit_box_faces(mesh).summary()
+    assert plain["max_edge_dihedral_deg"] > 180.0
+    assert conv["max_edge_dihedral_deg"] < 180.0
+    assert all(e["n_reflex"] == 0 for e in conv["edges"])
+    assert conv["total"]["rms_distance_rel"] < 0.005
+
+
+def _box_faces():
+    """Six bilinear faces of the box [0,2]x[0,1]x[0,1] laid out by find_layout from triangulated squares."""
+    from nurbsfit.fit import find_layout
+    from nurbsfit.spline import MultiPatch, Surface
+
+    n = 4
+    g = np.linspace(0, 1, n + 1)
+    A, B = np.meshgrid(g, g, indexing="ij")
+    a, b = A.ravel(), B.ravel()
+    tri = []
+    for i in range(n):
+        for j in range(n):
+            k = i * (n + 1) + j
+            tri += [[k, k + n + 1, k + n + 2], [k, k + n + 2, k + 1]]
+    tri = np.array(tri)
+    one, zero = np.ones_like(a), np.zeros_like(a)
+    # (points, outward orientation by the order of the parameters)
+    faces = [np.column_stack([zero, b, a]), np.column_stack([one, a, b]), np.column_stack([a, zero, b]),
+             np.column_stack([b, one, a]), np.column_stack([b, a, zero]), np.column_stack([a, b, one])]
+    scale = np.array([2.0, 1.0, 1.0])
+    meshes = [TriMesh(p * scale, tri, name=f"face{k}") for k, p in enumerate(faces)]
+    lay = find_layout(meshes)
+    surfs = []
+    for k, m in enumerate(meshes):
+        c = np.asarray(m.vertices)[lay.corners[k]]
+        cp = np.array([[c[0], c[3]], [c[1], c[2]]])
+        surfs.append(Surface(knots=(np.array([0, 0, 1, 1.0]), np.array([0, 0, 1, 1.0])), degrees=(1, 1),
+                             control_points=cp))
+    return MultiPatch(patches=tuple(surfs)), lay
+
+
+def test_dihedral_of_a_box_is_90_degrees():
+    from nurbsfit.solid.faces import edge_dihedrals, face_orientation
+
+    mp, lay = _box_faces()
+    assert len(lay.interfaces) == 12
+    sign = face_orientation(mp)
+    e = edge_dihedrals(mp, lay.interfaces, samples=11)
+    for x in e:
+        assert x["min_dihedral_deg"] == pytest.approx(90.0, abs=1e-9)
+        assert x["max_dihedral_deg"] == pytest.approx(90.0, abs=1e-9)
+        assert x["n_reflex"] == 0
+    # seen from the other side (normals flipped: the complement of the solid) every edge is reflex
+    e2 = edge_dihedrals(mp, lay.interfaces, samples=11, orientation=-sign)
+    for x in e2:
+        assert x["min_dihedral_deg"] == pytest.approx(270.0, abs=1e-9)
+        assert x["n_reflex"] == 11
+
+
+def test_refuses_open_and_genus_one_meshes():
+    from nurbsfit.solid.faces import fit_box_faces
+
+    m = ellipsoid_mesh(2)
+    open_mesh = TriMesh(m.vertices, np.asarray(m.faces)[5:], name="holey")
+    with pytest.raises(MeshTopologyError, match="not closed"):
+        fit_box_faces(open_mesh)
+    # torus
+    nu, nv = 24, 12
+    u, v = np.meshgrid(np.arange(nu) * 2 * np.pi / nu, np.arange(nv) * 2 * np.pi / nv, indexing="ij")
+    x = np.column_stack([((2 + np.cos(v)) * np.cos(u)).ravel(), ((2 + np.cos(v)) * np.sin(u)).ravel(),
+                         np.sin(v).ravel()])
+    f = []
+    for i in range(nu):
+        for j in range(nv):
+            a, b, c, d = i * nv + j, ((i + 1) % nu) * nv + j, ((i + 1) % nu) * nv + (j + 1) % nv, i * nv + (j + 1) % nv
+            f += [[a, b, c], [a, c, d]]
+    with pytest.raises(MeshTopologyError, match="genus 1"):
+        fit_box_faces(TriMesh(x, np.array(f), name="torus"))
+
+
+def _write_stl(mesh, path):
+    from nurbsfit.mesh import write_mesh
+
+    write_mesh(mesh, path)
+    return path
+
+
+def test_cli_solid_from_a_mesh(tmp_path):
+    from nurbsfit.cli import main
+
+    src = _write_stl(ellipsoid_mesh(3), tmp_path / "ell.stl")
+    out = tmp_path / "out"
+    rc = main(["solid", str(src), "-o", str(out), "--quiet", "--knots", "2", "--no-improve"])
+    assert rc == 0
+    for name in ("faces.json", "volume.json", "volume.vtu", "summary.json"):
+        assert (out / name).exists()
+    s = json.loads((out / "summary.json").read_text())
+    assert s["is_valid"] is True
+    ff = s["faces_fit"]
+    assert len(ff["edges"]) == 12 and len(ff["faces"]) == 6
+    assert ff["max_edge_dihedral_deg"] < 180.0
+    assert ff["total"]["rms_distance_rel"] < 0.01
+    assert "faces.json" in s["files"]
+    from nurbsfit.spline.io import read_nurbsfit
+
+    faces = read_nurbsfit(out / "faces.json")
+    assert len(faces.patches) == 6 and faces.patches[0].degrees == (3, 3)
+
+
+def test_cli_refuses_open_mesh_with_exit_2(tmp_path, capsys):
+    from nurbsfit.cli import main
+
+    m = ellipsoid_mesh(2)
+    src = _write_stl(TriMesh(m.vertices, np.asarray(m.faces)[3:], name="holey"), tmp_path / "holey.stl")
+    out = tmp_path / "out"
+    rc = main(["solid", str(src), "-o", str(out), "--quiet"])
+    assert rc == 2
+    assert "not closed" in capsys.readouterr().err
+    assert not out.exists()

@@ -154,7 +154,7 @@ def test_duck_plain_fit_is_reflex_somewhere_constrained_fit_is_not():
     mesh = read_mesh(data_path("closed/duck_gismo.stl"))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        plain = fit_box_faces(mesh, edge_angle=0.0).summary()
+        plain = fit_box_faces(mesh, edge_angle=0.0, axis=0, corner_angle=30.0).summary()
         conv = fit_box_faces(mesh).summary()
     assert plain["max_edge_dihedral_deg"] > 180.0
     assert conv["max_edge_dihedral_deg"] < 180.0

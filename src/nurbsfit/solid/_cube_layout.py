@@ -160,16 +160,22 @@ def _clean(labels, fa, fb, n_labels, areas):
     return lab
 
 
-def cube_labels(mesh, *, cap_fraction: float = 1.0 / 6.0, axis=None, phase: float = 0.125, pole_fraction=0.01):
+def cube_labels(mesh, *, cap_fraction=1.0 / 6.0, axis=None, phase: float = 0.125, pole_fraction=0.01,
+                corner_angle: float = 30.0):
     """One label per triangle in ``0..5``: bottom cap, top cap and four side faces.
 
     Parameters
     ----------
     mesh : TriMesh, closed genus 0, oriented outward
-    cap_fraction : area fraction of each cap (0 < cap_fraction < 0.4)
+    cap_fraction : area fraction of each cap (0 < cap_fraction < 0.4), or "auto": per cap the
+        most disk-like one (largest ``L² / (4 π A)`` of its boundary length L and area A)
+        between 4 % and 1/6 of the area (a cap that is most of a ball on a neck maps onto
+        the square with a large distortion; the tip of the ball is flatter)
     axis : (3,) direction from the bottom to the top cap (default: the longest principal axis)
     phase : offset of the four quarters of the angular coordinate, in turns
     pole_fraction : fraction of the axis extent held at f = 0 / f = 1 at each end
+    corner_angle : degrees; the caps' boundaries turn by twice this at the corners (0: the caps are
+        level sets of f and meet the side seams at 180°)
 
     Returns
     -------
@@ -177,7 +183,7 @@ def cube_labels(mesh, *, cap_fraction: float = 1.0 / 6.0, axis=None, phase: floa
     """
     import scipy.sparse as sp
 
-    if not 0.0 < float(cap_fraction) < 0.4:
+    if cap_fraction != "auto" and not 0.0 < float(cap_fraction) < 0.4:
         raise InputError(f"cap_fraction must be in (0, 0.4), got {cap_fraction!r}", parameter="cap_fraction")
     x = np.asarray(mesh.vertices, float)
     f = np.asarray(mesh.faces, np.int64)
@@ -204,12 +210,29 @@ def cube_labels(mesh, *, cap_fraction: float = 1.0 / 6.0, axis=None, phase: floa
     ft = fv[f].mean(axis=1)
     order = np.argsort(ft)
     cum = np.cumsum(tri_area[order]) / tri_area.sum()
-    a = ft[order][np.searchsorted(cum, cap_fraction)]
-    b = ft[order][np.searchsorted(cum, 1.0 - cap_fraction)]
+    fa, fb, va, vb = _face_adjacency(f)
+    elen = np.linalg.norm(x[va] - x[vb], axis=1)
+    fracs = []
+    for end in (0, 1):
+        if cap_fraction != "auto":
+            fracs.append(float(cap_fraction))
+            continue
+        # the most disk-like cap (largest L^2 / (4 pi A), 1 for a flat disk) among 4 % .. 1/6 of the area
+        best, best_fr = -1.0, 1.0 / 6.0
+        for fr in np.linspace(0.04, 1.0 / 6.0, 13):
+            lev = ft[order][np.searchsorted(cum, fr if end == 0 else 1.0 - fr)]
+            inside = ft < lev if end == 0 else ft > lev
+            L = float(elen[inside[fa] != inside[fb]].sum())
+            A = float(tri_area[inside].sum())
+            score = L * L / (4 * np.pi * A) if A > 0 else 0.0
+            if score > best * 1.02:
+                best, best_fr = score, fr
+        fracs.append(best_fr)
+    a = ft[order][np.searchsorted(cum, fracs[0])]
+    b = ft[order][np.searchsorted(cum, 1.0 - fracs[1])]
     labels = np.full(m, -1, np.int64)
     labels[ft < a] = 0
     labels[ft > b] = 1
-    fa, fb, va, vb = _face_adjacency(f)
     labels = _caps_clean(labels, fa, fb, tri_area)
     belt = np.flatnonzero(labels < 0)
     if belt.size == 0:
@@ -224,16 +247,44 @@ def cube_labels(mesh, *, cap_fraction: float = 1.0 / 6.0, axis=None, phase: floa
         np.mean(np.cos(2 * np.pi * (gt + ang))) ** 2 + np.mean(np.sin(2 * np.pi * (gt + ang))) ** 2 else -1.0
     d = gt - sgn * ang
     shift = np.angle(np.mean(np.exp(2j * np.pi * d))) / (2 * np.pi)
-    q = np.floor(4.0 * np.mod(gt - shift - sgn * phase, 1.0)).astype(np.int64)
+    gq = np.mod(gt - shift - sgn * phase, 1.0)
+    q = np.floor(4.0 * gq).astype(np.int64)
     labels[belt] = 2 + np.clip(q, 0, 3)
+    if corner_angle > 0:
+        # corners with convex sectors: the caps grow towards the four corners of each loop
+        # (f < a + c (1 - |sin(4 pi g)|)), so that the cap's boundary turns there by about
+        # 2 * corner_angle and the cap and both side faces get ~(180 - 2 corner_angle, 90 + corner_angle)
+        # of the tangent plane each, instead of a flat cap corner (180 deg: det J ~ 0 at the corner)
+        gf = _grad_norm(x, f[belt], fv[f[belt]])
+        gg = _grad_norm(x, f[belt], g)
+        psi = 1.0 - np.abs(np.sin(4.0 * np.pi * gq))
+        tanb = np.tan(np.radians(corner_angle))
+        for k, lev, sgn_k in ((0, a, 1.0), (1, b, -1.0)):
+            near = (ft[belt] - lev) * sgn_k < 0.5 * (b - a)
+            ratio = float(np.median((gf / np.maximum(gg, 1e-300))[near])) if near.any() else 1.0
+            c_k = tanb * ratio / (4.0 * np.pi)   # slope of the threshold in f per unit g, in true angle
+            grow = sgn_k * (ft[belt] - lev) < c_k * psi
+            labels[belt[grow]] = k
     labels = _clean(labels, fa, fb, 6, tri_area)
     counts = np.bincount(labels, minlength=6)
     if np.any(counts == 0):
         raise MeshTopologyError(f"{mesh.name}: the cube layout lost a face (triangles per face {counts.tolist()}); "
                                 "the mesh is too coarse for six faces: refine it")
-    info = {"axis": e1.tolist(), "levels": [float(a), float(b)],
+    info = {"axis": e1.tolist(), "levels": [float(a), float(b)], "cap_fractions": [float(v) for v in fracs],
             "face_area_fractions": (np.bincount(labels, weights=tri_area, minlength=6) / tri_area.sum()).tolist()}
     return labels, info
+
+
+def _grad_norm(x, F, vals):
+    """|gradient| per triangle of the piecewise linear function with corner values ``vals (m, 3)``."""
+    p0, p1, p2 = x[F[:, 0]], x[F[:, 1]], x[F[:, 2]]
+    e1, e2 = p1 - p0, p2 - p0
+    nrm = np.cross(e1, e2)
+    A2 = np.einsum("ij,ij->i", nrm, nrm)
+    d1, d2 = vals[:, 1] - vals[:, 0], vals[:, 2] - vals[:, 0]
+    # gradient = (d1 (e2 x n) + d2 (n x e1)) / |n|^2
+    gvec = (d1[:, None] * np.cross(e2, nrm) + d2[:, None] * np.cross(nrm, e1)) / np.maximum(A2, 1e-300)[:, None]
+    return np.linalg.norm(gvec, axis=1)
 
 
 def _caps_clean(labels, fa, fb, areas):
@@ -266,26 +317,38 @@ def _angular(x, f, belt, labels, fv, W):
         in_cap[k, f[labels == k].ravel()] = True
     bottom = np.flatnonzero(in_cap[0] & np.isin(np.arange(n), used))
     top_set = in_cap[1]
-    # belt vertex graph
-    e = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
-    nb = [[] for _ in range(n)]
-    for a, b in np.unique(np.sort(e, axis=1), axis=0):
-        nb[a].append(b)
-        nb[b].append(a)
-    # steepest ascent of f from the bottom vertex nearest the phase start, until the top loop
-    start = bottom[np.argmin(fv[bottom])] if bottom.size else used[np.argmin(fv[used])]
-    path = [int(start)]
-    seen = {int(start)}
-    while not top_set[path[-1]]:
-        cand = [v for v in nb[path[-1]] if v not in seen and not in_cap[0, v] or (v not in seen and top_set[v])]
-        if not cand:
-            cand = [v for v in nb[path[-1]] if v not in seen]
-        if not cand:
-            raise MeshTopologyError("the belt of the cube layout could not be cut open (no path from the bottom to the "
-                                    "top loop); the mesh may be too coarse or not genus 0")
-        v = max(cand, key=lambda u: fv[u])
-        path.append(int(v))
-        seen.add(int(v))
+    # shortest path (edge lengths) through the belt's inner vertices from a bottom-loop vertex to the top loop
+    from scipy.sparse.csgraph import dijkstra
+
+    e = np.unique(np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1), axis=0)
+    loop = in_cap[0] | top_set
+    keep = ~(loop[e[:, 0]] & loop[e[:, 1]])          # no step along (or between) the loops
+    e = e[keep]
+    w = np.linalg.norm(x[e[:, 0]] - x[e[:, 1]], axis=1)
+    # directed: out of the bottom loop, into the top loop, both ways between inner vertices
+    src, dst, ww = [], [], []
+    for (u, v), wt in zip(e.tolist(), w.tolist()):
+        for (p, q) in ((u, v), (v, u)):
+            if in_cap[0, q] or top_set[p]:
+                continue
+            src.append(p), dst.append(q), ww.append(wt)
+    # a virtual source joined to every bottom-loop vertex: the shortest cut from the bottom to the top loop
+    src += [n] * len(bottom)
+    dst += bottom.tolist()
+    ww += [1e-30] * len(bottom)
+    G = sp.csr_array((np.asarray(ww), (np.asarray(src), np.asarray(dst))), shape=(n + 1, n + 1))
+    start = n
+    dist, pred = dijkstra(G, directed=True, indices=int(start), return_predecessors=True)
+    dist = dist[:n]
+    tops = np.flatnonzero(top_set & np.isfinite(dist))
+    if tops.size == 0:
+        raise MeshTopologyError("the belt of the cube layout could not be cut open (no path from the bottom to the "
+                                "top loop); the mesh may be too coarse or not genus 0")
+    end = int(tops[np.argmin(dist[tops])])
+    path = [end]
+    while int(pred[path[-1]]) != int(start):
+        path.append(int(pred[path[-1]]))
+    path = path[::-1]
     path = np.array(path)
     on_path = np.zeros(n, bool)
     on_path[path] = True
@@ -337,16 +400,27 @@ def _angular(x, f, belt, labels, fv, W):
         nxt += 1
     if not dup:
         raise MeshTopologyError("the belt of the cube layout could not be cut open; the mesh may be too coarse")
-    xd = np.vstack([x, x[list(dup.keys())]])
+    # periodic harmonic function: on the cut-open belt g_dup = g + 1 across the cut, g free on both
+    # sides (no condition along the cut, so its level lines do not depend on where the cut runs):
+    # minimise sum w_ab (g^_a - g^_b)^2 with g^ = P g + off, i.e. P^T L P g = -P^T L off, g(first) = 0
+    from scipy.sparse.linalg import spsolve
+
+    keys = np.array(list(dup.keys()), np.int64)
+    xd = np.vstack([x, x[keys]])
     Wd = harmonic_weights(xd, Fd)
+    Ld = (sp.diags_array(np.asarray(Wd.sum(axis=1)).ravel()) - Wd).tocsr()
+    nd = len(xd)
+    orig = np.concatenate([np.arange(n), keys])
+    off = np.concatenate([np.zeros(n), np.ones(len(keys))])
     ud = np.unique(Fd)
-    # restrict to belt vertices
-    sub = np.full(len(xd), -1, np.int64)
-    sub[ud] = np.arange(len(ud))
-    Ws = Wd[ud][:, ud]
-    left_ids = np.array([v for v in dup.keys()])
-    right_ids = np.array([dup[v] for v in dup.keys()])
-    fixed = np.concatenate([sub[left_ids], sub[right_ids]])
-    vals = np.concatenate([np.zeros(len(left_ids)), np.ones(len(right_ids))])
-    gs = _solve_dirichlet(Ws, fixed, vals)
-    return gs[sub[Fd]]
+    ub = np.unique(orig[ud])
+    col = np.full(n, -1, np.int64)
+    col[ub] = np.arange(len(ub))
+    P = sp.csr_array((np.ones(len(ud)), (ud, col[orig[ud]])), shape=(nd, len(ub)))
+    A = (P.T @ Ld @ P).tocsr()
+    rhs = -(P.T @ (Ld @ off))
+    gs = np.zeros(len(ub))
+    gs[1:] = spsolve(A[1:][:, 1:].tocsc(), rhs[1:])
+    gh = gs[col[orig]] + off
+    return gh[Fd]
+

@@ -46,7 +46,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import InputError
+from ..errors import InputError, MeshTopologyError, RankDeficientFitError
 
 __all__ = ["BoxFacesFit", "fit_box_faces", "edge_dihedrals", "face_orientation"]
 
@@ -326,9 +326,63 @@ def _union_distances(multipatch, pts, uvs, *, n: int = 48):
     return out
 
 
+def _attempt(m, ax, corner_angle, cap_fraction, method, p, r, smoothing, edge_angle, max_rounds, seconds):
+    """One layout (principal axis ``ax`` or a direction) and its constrained fit."""
+    from ..fit import find_layout
+    from ..fit.multipatch import fit_multipatch, parametrize_patches, split_by_labels
+    from ._cube_layout import cube_labels
+
+    t = time.perf_counter()
+    if ax is None or isinstance(ax, (int, np.integer)):
+        x = np.asarray(m.vertices, float)
+        c = x.mean(axis=0)
+        w, E = np.linalg.eigh((x - c).T @ (x - c))
+        direction = E[:, 2 - int(ax or 0)]
+    else:
+        direction = np.asarray(ax, float)
+    labels, linfo = cube_labels(m, cap_fraction=cap_fraction, axis=direction, corner_angle=corner_angle)
+    parts = split_by_labels(m, labels)
+    layout = find_layout(parts)
+    if len(layout.interfaces) != 12 or layout.free_sides:
+        raise InputError(f"{m.name}: the six areas do not form a cube layout ({len(layout.interfaces)} shared "
+                         f"sides, {len(layout.free_sides)} free sides); try another cap_fraction or axis",
+                         parameter="cap_fraction")
+    seconds["layout"] += time.perf_counter() - t
+    t = time.perf_counter()
+    params, pinfo = parametrize_patches(parts, layout, method=method)
+    seconds["parametrize"] += time.perf_counter() - t
+    t = time.perf_counter()
+    pts = [np.asarray(q.mesh.vertices, float) for q in params]
+    uvs = [np.clip(np.asarray(q.uv, float), 0.0, 1.0) for q in params]
+    kw = dict(degrees=(p, p), knots=(r, r), interfaces=layout.interfaces, continuity="C0", smoothing=smoothing)
+    fit = fit_multipatch(pts, uvs, **kw)
+    sign = _orientation(fit.multipatch)
+    n_constraints = 0
+    rounds = []
+    if edge_angle > 0:
+        boost = np.ones(fit.cmap.n_free)
+        first = fit
+        for _ in range(int(max_rounds)):
+            C, d = _convex_edge_constraints(fit, layout.interfaces, float(edge_angle), sign, boost, ref=first)
+            n_constraints = int(C.shape[0])
+            fit = fit_multipatch(pts, uvs, linear_constraints=(C, d), **kw)
+            n_bad = _reflex_boost(fit, layout.interfaces, sign, boost)
+            rounds.append(n_bad)
+            if n_bad == 0:
+                break
+    dense = []
+    for itf in layout.interfaces:
+        dense.append(edge_dihedrals(fit.multipatch, [itf], orientation=sign, _t=np.linspace(0, 1, 101))[0]["_angles"].max())
+    seconds["fit"] += time.perf_counter() - t
+    return {"labels": labels, "linfo": linfo, "layout": layout, "params": params, "pinfo": pinfo, "fit": fit,
+            "sign": sign, "n_constraints": n_constraints, "rounds": rounds, "max_dihedral": float(max(dense)),
+            "rms": float(np.sqrt(fit.f / sum(len(q) for q in pts)))}
+
+
 def fit_box_faces(mesh, *, degrees=(3, 3), knots=(6, 6), smoothing="paper", edge_angle: float = 4.0,
-                  cap_fraction: float = 1.0 / 6.0, axis=None, method: str = "shape-preserving",
-                  samples: int = 101, max_rounds: int = 6, quiet: bool = True) -> BoxFacesFit:
+                  cap_fraction=1.0 / 6.0, axis=None, method: str = "shape-preserving",
+                  samples: int = 101, max_rounds: int = 6, corner_angle=None, layouts: int = 6,
+                  quiet: bool = True) -> BoxFacesFit:
     """Six faces of a topological box fitted together to a closed genus-0 triangulation.
 
     Parameters
@@ -341,7 +395,12 @@ def fit_box_faces(mesh, *, degrees=(3, 3), knots=(6, 6), smoothing="paper", edge
         (Eq. 17's stretching/bending term)
     edge_angle : degrees >= 0; every face leaves every cube edge at least this far below
         the tangent plane (0: plain C0 fit, edges may be reflex)
-    cap_fraction, axis : of the cube layout (:func:`nurbsfit.solid._cube_layout.cube_labels`)
+    cap_fraction : of the cube layout (:func:`nurbsfit.solid._cube_layout.cube_labels`)
+    axis : direction from the bottom to the top cap, or 0/1/2 for a principal axis; with
+        ``corner_angle`` None as well, up to ``layouts`` layouts are tried -- principal axes
+        0, 1, 2, each with the caps' corners turned by 2 x 30° and with flat cap corners --
+        until one fit has no reflex sample (the one with the smallest largest dihedral is kept)
+    corner_angle : degrees, see ``cube_labels``
     method : parametrization weights of the maps onto the square
     samples : points per edge for :func:`edge_dihedrals`
     max_rounds : rounds of the convex-edge fit; after each, the tilt is doubled at the edge
@@ -379,41 +438,37 @@ def fit_box_faces(mesh, *, degrees=(3, 3), knots=(6, 6), smoothing="paper", edge
     t0 = time.perf_counter()
     with progress(4, desc="faces", quiet=quiet) as bar:
         m = require_closed_genus0(mesh)
-        labels, linfo = cube_labels(m, cap_fraction=cap_fraction, axis=axis)
-        parts = split_by_labels(m, labels)
-        layout = find_layout(parts)
-        if len(layout.interfaces) != 12 or layout.free_sides:
-            raise InputError(f"{mesh.name}: the six areas do not form a cube layout ({len(layout.interfaces)} shared "
-                             f"sides, {len(layout.free_sides)} free sides); try another cap_fraction or axis",
-                             parameter="cap_fraction")
-        seconds["layout"] = time.perf_counter() - t0
-        bar.update(1)
-        t = time.perf_counter()
-        params, pinfo = parametrize_patches(parts, layout, method=method)
-        seconds["parametrize"] = time.perf_counter() - t
-        bar.update(1)
-        t = time.perf_counter()
+        seconds["layout"] = seconds["parametrize"] = seconds["fit"] = 0.0
+        if axis is not None or corner_angle is not None:
+            cands = [(axis, 30.0 if corner_angle is None else float(corner_angle))]
+        else:
+            cands = [(k, ca) for k in (0, 1, 2) for ca in (30.0, 0.0)][:int(max(1, layouts))]
+        tried, best = [], None
+        for (ax, ca) in cands:
+            try:
+                att = _attempt(m, ax, ca, cap_fraction, method, p, r, smoothing, edge_angle, max_rounds, seconds)
+            except (InputError, RankDeficientFitError) as exc:
+                tried.append({"axis": ax if not hasattr(ax, "tolist") else list(map(float, ax)),
+                              "corner_angle_deg": ca, "error": str(exc)})
+                continue
+            tried.append({"axis": att["linfo"]["axis"], "corner_angle_deg": ca,
+                          "max_dihedral_deg": att["max_dihedral"], "rms_param": att["rms"]})
+            # no reflex edge first, then the smaller deviation
+            key = (att["max_dihedral"] >= 180.0, att["rms"])
+            if best is None or key < (best["max_dihedral"] >= 180.0, best["rms"]):
+                best = att
+            if att["max_dihedral"] < 180.0:
+                break
+        if best is None:
+            raise MeshTopologyError(f"{mesh.name}: no cube layout of the closed mesh could be fitted "
+                                    f"({'; '.join(t['error'] for t in tried)})")
+        labels, linfo, layout, params, pinfo, fit, sign = (best[k] for k in (
+            "labels", "linfo", "layout", "params", "pinfo", "fit", "sign"))
+        n_constraints, rounds = best["n_constraints"], best["rounds"]
         pts = [np.asarray(q.mesh.vertices, float) for q in params]
         uvs = [np.clip(np.asarray(q.uv, float), 0.0, 1.0) for q in params]
-        kw = dict(degrees=(p, p), knots=(r, r), interfaces=layout.interfaces, continuity="C0",
-                  smoothing=smoothing)
-        fit = fit_multipatch(pts, uvs, **kw)
-        sign = _orientation(fit.multipatch)
-        n_constraints = 0
-        rounds = []
-        if edge_angle > 0:
-            boost = np.ones(fit.cmap.n_free)
-            first = fit
-            for _ in range(int(max_rounds)):
-                C, d = _convex_edge_constraints(fit, layout.interfaces, float(edge_angle), sign, boost, ref=first)
-                n_constraints = int(C.shape[0])
-                fit = fit_multipatch(pts, uvs, linear_constraints=(C, d), **kw)
-                n_bad = _reflex_boost(fit, layout.interfaces, sign, boost)
-                rounds.append(n_bad)
-                if n_bad == 0:
-                    break
-        seconds["fit"] = time.perf_counter() - t
-        bar.update(1)
+        bar.update(3)
+
         t = time.perf_counter()
         allp = np.asarray(m.vertices, float)
         diag = float(np.linalg.norm(allp.max(axis=0) - allp.min(axis=0)))
@@ -444,7 +499,7 @@ def fit_box_faces(mesh, *, degrees=(3, 3), knots=(6, 6), smoothing="paper", edge
             "edge_rounds_samples_over_179deg": rounds,
             "max_edge_gap": max(float(s["max_gap"]) for s in seams),
             "max_edge_gap_rel": max(float(s["max_gap"]) for s in seams) / diag,
-            "layout": linfo, "seam_parameter_mismatch": float(pinfo["seam_parameter_mismatch"]),
+            "layout": linfo, "layouts_tried": tried, "seam_parameter_mismatch": float(pinfo["seam_parameter_mismatch"]),
             "seconds": {k: round(float(v), 4) for k, v in seconds.items()}}
     return BoxFacesFit(multipatch=fit.multipatch, labels=labels, mesh=m, layout=layout, params=params,
                        face_metrics=fm, total_metrics=total, edges=edges, info=info)

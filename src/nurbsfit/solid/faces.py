@@ -326,7 +326,43 @@ def _union_distances(multipatch, pts, uvs, *, n: int = 48):
     return out
 
 
-def _attempt(m, ax, corner_angle, cap_fraction, method, p, r, smoothing, edge_angle, max_rounds, seconds):
+def _class_knots(layout, params, p, r, anisotropic):
+    """Per-face degrees and knot vectors: ``r`` uniform interior knots for the median direction class.
+
+    The cube's three direction classes (four parallel edges each, :func:`direction_classes`)
+    get interior knot counts in proportion to their mean edge length when ``anisotropic``
+    (``(r + p + 1) L_c / L_median - p - 1``, at least 1 and at most ``3 r + 2``), so a long
+    shape (a femur) gets more control points along its length.
+    """
+    from ..fit.multipatch import _side_positions, direction_classes, expand_class_genes
+
+    classes = direction_classes(layout)
+    n_p = layout.n_patches
+    lengths = []
+    for cls in classes:
+        ls = []
+        for (i, d, _) in cls["members"]:
+            X = np.asarray(params[i].mesh.vertices)
+            for k in ((0, 2) if d == 0 else (1, 3)):
+                pos = _side_positions(layout, layout.boundaries[i], i, k)
+                P = X[layout.boundaries[i][pos]]
+                ls.append(float(np.linalg.norm(np.diff(P, axis=0), axis=1).sum()))
+        lengths.append(float(np.mean(ls)))
+    med = float(np.median(lengths))
+    counts = []
+    for L in lengths:
+        if anisotropic and med > 0:
+            c = int(round((r + p + 1) * L / med)) - p - 1
+            counts.append(int(min(max(c, 1 if r > 0 else 0), 3 * r + 2)))
+        else:
+            counts.append(int(r))
+    interior = [np.linspace(0.0, 1.0, c + 2)[1:-1] for c in counts]
+    degs, kns = expand_class_genes(classes, n_p, [p] * len(classes), interior)
+    return list(degs), list(kns), counts
+
+
+def _attempt(m, ax, corner_angle, cap_fraction, method, p, r, smoothing, edge_angle, max_rounds, seconds,
+             anisotropic=True):
     """One layout (principal axis ``ax`` or a direction) and its constrained fit."""
     from ..fit import find_layout
     from ..fit.multipatch import fit_multipatch, parametrize_patches, split_by_labels
@@ -354,7 +390,8 @@ def _attempt(m, ax, corner_angle, cap_fraction, method, p, r, smoothing, edge_an
     t = time.perf_counter()
     pts = [np.asarray(q.mesh.vertices, float) for q in params]
     uvs = [np.clip(np.asarray(q.uv, float), 0.0, 1.0) for q in params]
-    kw = dict(degrees=(p, p), knots=(r, r), interfaces=layout.interfaces, continuity="C0", smoothing=smoothing)
+    degs, kns, class_knots = _class_knots(layout, params, p, r, anisotropic)
+    kw = dict(degrees=degs, knots=kns, interfaces=layout.interfaces, continuity="C0", smoothing=smoothing)
     fit = fit_multipatch(pts, uvs, **kw)
     sign = _orientation(fit.multipatch)
     n_constraints = 0
@@ -376,12 +413,13 @@ def _attempt(m, ax, corner_angle, cap_fraction, method, p, r, smoothing, edge_an
     seconds["fit"] += time.perf_counter() - t
     return {"labels": labels, "linfo": linfo, "layout": layout, "params": params, "pinfo": pinfo, "fit": fit,
             "sign": sign, "n_constraints": n_constraints, "rounds": rounds, "max_dihedral": float(max(dense)),
-            "rms": float(np.sqrt(fit.f / sum(len(q) for q in pts)))}
+            "rms": float(np.sqrt(fit.f / sum(len(q) for q in pts))), "class_knots": class_knots}
 
 
 def fit_box_faces(mesh, *, degrees=(3, 3), knots=(6, 6), smoothing="paper", edge_angle: float = 4.0,
                   cap_fraction=1.0 / 6.0, axis=None, method: str = "shape-preserving",
                   samples: int = 101, max_rounds: int = 6, corner_angle=None, layouts: int = 6,
+                  anisotropic: bool = True,
                   quiet: bool = True) -> BoxFacesFit:
     """Six faces of a topological box fitted together to a closed genus-0 triangulation.
 
@@ -401,6 +439,8 @@ def fit_box_faces(mesh, *, degrees=(3, 3), knots=(6, 6), smoothing="paper", edge
         0, 1, 2, each with the caps' corners turned by 2 x 30° and with flat cap corners --
         until one fit has no reflex sample (the one with the smallest largest dihedral is kept)
     corner_angle : degrees, see ``cube_labels``
+    anisotropic : ``knots`` is the count of the median of the cube's three direction classes;
+        the others get counts in proportion to their edge lengths (False: ``knots`` everywhere)
     method : parametrization weights of the maps onto the square
     samples : points per edge for :func:`edge_dihedrals`
     max_rounds : rounds of the convex-edge fit; after each, the tilt is doubled at the edge
@@ -446,7 +486,8 @@ def fit_box_faces(mesh, *, degrees=(3, 3), knots=(6, 6), smoothing="paper", edge
         tried, best = [], None
         for (ax, ca) in cands:
             try:
-                att = _attempt(m, ax, ca, cap_fraction, method, p, r, smoothing, edge_angle, max_rounds, seconds)
+                att = _attempt(m, ax, ca, cap_fraction, method, p, r, smoothing, edge_angle, max_rounds, seconds,
+                               anisotropic=anisotropic)
             except (InputError, RankDeficientFitError) as exc:
                 tried.append({"axis": ax if not hasattr(ax, "tolist") else list(map(float, ax)),
                               "corner_angle_deg": ca, "error": str(exc)})
@@ -494,7 +535,8 @@ def fit_box_faces(mesh, *, degrees=(3, 3), knots=(6, 6), smoothing="paper", edge
         seconds["measure"] = time.perf_counter() - t
         bar.update(1)
     seconds["total"] = time.perf_counter() - t0
-    info = {"degrees": [p, p], "knots": [r, r], "n_control_per_face": list(fit.control_points[0].shape[:2]),
+    info = {"degrees": [p, p], "knots": [r, r], "knots_per_direction_class": best["class_knots"],
+            "n_control_per_face": [list(c.shape[:2]) for c in fit.control_points],
             "edge_angle_deg": float(edge_angle), "n_edge_constraints": n_constraints,
             "edge_rounds_samples_over_179deg": rounds,
             "max_edge_gap": max(float(s["max_gap"]) for s in seams),

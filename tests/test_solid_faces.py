@@ -258,7 +258,7 @@ def test_cli_solid_from_a_mesh(tmp_path):
     from nurbsfit.spline.io import read_nurbsfit
 
     faces = read_nurbsfit(out / "faces.json")
-    assert len(faces.patches) == 6 and faces.patches[0].degrees == (3, 3)
+    assert len(faces.patches) == 6 and faces.patches[0].degrees == (2, 2)
 
 
 def test_cli_refuses_open_mesh_with_exit_2(tmp_path, capsys):

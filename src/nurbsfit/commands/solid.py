@@ -23,10 +23,12 @@ def register(subparsers):
                         "(plain, bulge, dent, twist, neck; example:KIND:N for N control points per direction), "
                         "or a closed genus-0 triangulation (.stl, .obj, .ply, .off): its six faces are fitted "
                         "first (paper 2 §5; also writes OUT/faces.json)")
-    p.add_argument("--degrees", type=int, default=3, metavar="P",
-                   help="mesh input: degree of the fitted faces in both directions (default 3)")
+    p.add_argument("--degrees", type=int, default=2, metavar="P",
+                   help="mesh input: degree of the fitted faces (and of the solid) in every direction (default 2, "
+                        "as paper 2's duck and femur)")
     p.add_argument("--knots", type=int, default=6, metavar="R",
-                   help="mesh input: uniform interior knots of every face in both directions (default 6)")
+                   help="mesh input: uniform interior knots along the median of the solid's three directions; "
+                        "the other two get counts in proportion to their edge lengths (default 6)")
     p.add_argument("--edge-angle", type=float, default=4.0, metavar="DEG",
                    help="mesh input: every face leaves every cube edge at least DEG degrees below the tangent "
                         "plane, so the edges are convex (default 4; 0: plain C0 fit)")

@@ -191,7 +191,7 @@ def solid_from_source(source, outdir, *, samples: int = 2, **options):
     return result, write_solid_outputs(result, outdir, samples=samples)
 
 
-def solid_from_mesh(path, outdir, *, degrees=(3, 3), knots=(6, 6), edge_angle: float = 4.0, smoothing="paper",
+def solid_from_mesh(path, outdir, *, degrees=(2, 2), knots=(6, 6), edge_angle: float = 4.0, smoothing="paper",
                     samples: int = 2, quiet: bool = True, **options):
     """A solid from a closed triangulation: faces (:func:`nurbsfit.solid.fit_box_faces`), solid, outputs.
 

@@ -361,14 +361,35 @@ def _class_knots(layout, params, p, r, anisotropic):
     return list(degs), list(kns), counts
 
 
-def _attempt(m, ax, corner_angle, cap_fraction, method, p, r, smoothing, edge_angle, max_rounds, seconds,
-             anisotropic=True):
-    """One layout (principal axis ``ax`` or a direction) and its constrained fit."""
+def _corner_sectors(parts, layout, frac=0.15):
+    """(n_patches, 4) angle in degrees at every face corner between its two sides (chords to 15 % along)."""
+    from ..fit.multipatch import _side_positions
+
+    out = np.zeros((layout.n_patches, 4))
+    for i in range(layout.n_patches):
+        X = np.asarray(parts[i].vertices)
+        bnd = layout.boundaries[i]
+        for k in range(4):
+            pos_out = _side_positions(layout, bnd, i, k)
+            pos_in = _side_positions(layout, bnd, i, (k + 3) % 4)[::-1]
+            c = X[bnd[pos_out[0]]]
+            ends = []
+            for pos in (pos_out, pos_in):
+                P = X[bnd[pos]]
+                L = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(P, axis=0), axis=1))])
+                j = min(int(np.searchsorted(L, frac * L[-1])), len(P) - 1)
+                ends.append(P[j] - c)
+            a, b = ends
+            out[i, k] = np.degrees(np.arctan2(np.linalg.norm(np.cross(a, b)), float(a @ b)))
+    return out
+
+
+def _make_layout(m, ax, corner_angle, phase, cap_fraction):
+    """One cube layout (principal axis index ``ax`` or a direction): labels, parts, layout, corner sectors."""
     from ..fit import find_layout
-    from ..fit.multipatch import fit_multipatch, parametrize_patches, split_by_labels
+    from ..fit.multipatch import split_by_labels
     from ._cube_layout import cube_labels
 
-    t = time.perf_counter()
     if ax is None or isinstance(ax, (int, np.integer)):
         x = np.asarray(m.vertices, float)
         c = x.mean(axis=0)
@@ -376,14 +397,25 @@ def _attempt(m, ax, corner_angle, cap_fraction, method, p, r, smoothing, edge_an
         direction = E[:, 2 - int(ax or 0)]
     else:
         direction = np.asarray(ax, float)
-    labels, linfo = cube_labels(m, cap_fraction=cap_fraction, axis=direction, corner_angle=corner_angle)
+    labels, linfo = cube_labels(m, cap_fraction=cap_fraction, axis=direction, corner_angle=corner_angle,
+                                phase=phase)
     parts = split_by_labels(m, labels)
     layout = find_layout(parts)
     if len(layout.interfaces) != 12 or layout.free_sides:
         raise InputError(f"{m.name}: the six areas do not form a cube layout ({len(layout.interfaces)} shared "
                          f"sides, {len(layout.free_sides)} free sides); try another cap_fraction or axis",
                          parameter="cap_fraction")
-    seconds["layout"] += time.perf_counter() - t
+    sectors = _corner_sectors(parts, layout)
+    linfo = dict(linfo, corner_angle_deg=float(corner_angle), phase=float(phase),
+                 max_corner_sector_deg=float(sectors.max()), min_corner_sector_deg=float(sectors.min()))
+    return {"labels": labels, "linfo": linfo, "parts": parts, "layout": layout, "sectors": sectors}
+
+
+def _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds, anisotropic=True):
+    """The constrained fit of one layout (:func:`_make_layout`)."""
+    from ..fit.multipatch import fit_multipatch, parametrize_patches
+
+    labels, linfo, parts, layout = lay["labels"], lay["linfo"], lay["parts"], lay["layout"]
     t = time.perf_counter()
     params, pinfo = parametrize_patches(parts, layout, method=method)
     seconds["parametrize"] += time.perf_counter() - t
@@ -416,10 +448,10 @@ def _attempt(m, ax, corner_angle, cap_fraction, method, p, r, smoothing, edge_an
             "rms": float(np.sqrt(fit.f / sum(len(q) for q in pts))), "class_knots": class_knots}
 
 
-def fit_box_faces(mesh, *, degrees=(3, 3), knots=(6, 6), smoothing="paper", edge_angle: float = 4.0,
+def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge_angle: float = 4.0,
                   cap_fraction=1.0 / 6.0, axis=None, method: str = "shape-preserving",
                   samples: int = 101, max_rounds: int = 6, corner_angle=None, layouts: int = 6,
-                  anisotropic: bool = True,
+                  anisotropic: bool = True, good_rms: float = 0.008,
                   quiet: bool = True) -> BoxFacesFit:
     """Six faces of a topological box fitted together to a closed genus-0 triangulation.
 
@@ -435,9 +467,11 @@ def fit_box_faces(mesh, *, degrees=(3, 3), knots=(6, 6), smoothing="paper", edge
         the tangent plane (0: plain C0 fit, edges may be reflex)
     cap_fraction : of the cube layout (:func:`nurbsfit.solid._cube_layout.cube_labels`)
     axis : direction from the bottom to the top cap, or 0/1/2 for a principal axis; with
-        ``corner_angle`` None as well, up to ``layouts`` layouts are tried -- principal axes
-        0, 1, 2, each with the caps' corners turned by 2 x 30° and with flat cap corners --
-        until one fit has no reflex sample (the one with the smallest largest dihedral is kept)
+        ``corner_angle`` None as well, twelve layouts are made (principal axes 0, 1, 2; the
+        caps' corners turned by 2 x 30° or flat; two phases of the side faces), ordered by
+        their largest face-corner angle on the mesh, and up to ``layouts`` of them are fitted
+        until one fit has no reflex sample and a parameter-residual RMS <= ``good_rms`` times the
+        diagonal (else the best of them: no reflex edge first, then the smaller deviation)
     corner_angle : degrees, see ``cube_labels``
     anisotropic : ``knots`` is the count of the median of the cube's three direction classes;
         the others get counts in proportion to their edge lengths (False: ``knots`` everywhere)
@@ -480,25 +514,37 @@ def fit_box_faces(mesh, *, degrees=(3, 3), knots=(6, 6), smoothing="paper", edge
         m = require_closed_genus0(mesh)
         seconds["layout"] = seconds["parametrize"] = seconds["fit"] = 0.0
         if axis is not None or corner_angle is not None:
-            cands = [(axis, 30.0 if corner_angle is None else float(corner_angle))]
+            cands = [(axis, 30.0 if corner_angle is None else float(corner_angle), 0.125)]
         else:
-            cands = [(k, ca) for k in (0, 1, 2) for ca in (30.0, 0.0)][:int(max(1, layouts))]
-        tried, best = [], None
-        for (ax, ca) in cands:
+            cands = [(k, ca, ph) for k in (0, 1, 2) for ca in (30.0, 0.0) for ph in (0.125, 0.0)]
+            cands = cands[:int(max(1, layouts))]
+        tried, best, lays = [], None, []
+        x0 = np.asarray(m.vertices, float)
+        diag0 = float(np.linalg.norm(x0.max(axis=0) - x0.min(axis=0)))
+        t = time.perf_counter()
+        for (ax, ca, ph) in cands:
             try:
-                att = _attempt(m, ax, ca, cap_fraction, method, p, r, smoothing, edge_angle, max_rounds, seconds,
-                               anisotropic=anisotropic)
+                lays.append(_make_layout(m, ax, ca, ph, cap_fraction))
             except (InputError, RankDeficientFitError) as exc:
                 tried.append({"axis": ax if not hasattr(ax, "tolist") else list(map(float, ax)),
-                              "corner_angle_deg": ca, "error": str(exc)})
+                              "corner_angle_deg": ca, "phase": ph, "error": str(exc)})
+        seconds["layout"] = time.perf_counter() - t
+        # (kept in the order made: sorting by the corner sectors predicted the fits worse)
+        for lay in lays[:int(max(1, layouts))]:
+            try:
+                att = _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds,
+                               anisotropic=anisotropic)
+            except (InputError, RankDeficientFitError) as exc:
+                tried.append({**{k: lay["linfo"][k] for k in ("axis", "corner_angle_deg", "phase")}, "error": str(exc)})
                 continue
-            tried.append({"axis": att["linfo"]["axis"], "corner_angle_deg": ca,
+            tried.append({**{k: lay["linfo"][k] for k in ("axis", "corner_angle_deg", "phase",
+                                                          "max_corner_sector_deg")},
                           "max_dihedral_deg": att["max_dihedral"], "rms_param": att["rms"]})
             # no reflex edge first, then the smaller deviation
             key = (att["max_dihedral"] >= 180.0, att["rms"])
             if best is None or key < (best["max_dihedral"] >= 180.0, best["rms"]):
                 best = att
-            if att["max_dihedral"] < 180.0:
+            if att["max_dihedral"] < 180.0 and att["rms"] <= good_rms * diag0:
                 break
         if best is None:
             raise MeshTopologyError(f"{mesh.name}: no cube layout of the closed mesh could be fitted "

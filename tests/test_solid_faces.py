@@ -271,3 +271,49 @@ def test_cli_refuses_open_mesh_with_exit_2(tmp_path, capsys):
     assert rc == 2
     assert "not closed" in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_fit_multipatch_linear_constraints_are_met_and_optimal(ellipsoid_fit):
+    """The KKT solve: C x = d holds to rounding, and no feasible perturbation lowers Eq. 17."""
+    import scipy.sparse as sp
+
+    from nurbsfit.fit.lsq import energy_matrix
+    from nurbsfit.fit.multipatch import fit_multipatch
+    from nurbsfit.spline import surface_design_matrix
+
+    r = ellipsoid_fit
+    pts = [np.asarray(q.mesh.vertices, float) for q in r.params]
+    uvs = [np.clip(np.asarray(q.uv, float), 0, 1) for q in r.params]
+    kw = dict(degrees=(2, 2), knots=(2, 2), interfaces=r.layout.interfaces, smoothing="paper")
+    base = fit_multipatch(pts, uvs, **kw)
+    n_all = base.n_all
+    rng = np.random.default_rng(0)
+    rows = rng.integers(0, 3 * n_all, size=(5, 4))
+    C = sp.csr_array((rng.normal(size=20), (np.repeat(np.arange(5), 4), rows.ravel())), shape=(5, 3 * n_all))
+    d = rng.normal(size=5) * 0.01
+    fit = fit_multipatch(pts, uvs, linear_constraints=(C, d), **kw)
+    x = np.concatenate([c.reshape(-1, 3) for c in fit.control_points]).ravel()
+    assert np.allclose(C @ x, d, atol=1e-10)
+
+    def objective(xflat):
+        X = xflat.reshape(-1, 3)
+        tot = 0.0
+        for i, s in enumerate(fit.multipatch.patches):
+            Xi = X[base.cmap.offsets[i]:base.cmap.offsets[i + 1]]
+            D = surface_design_matrix(s.knots, s.degrees, uvs[i])
+            E = energy_matrix(s.knots, s.degrees)
+            tot += float(np.sum((D @ Xi - pts[i]) ** 2) + fit.lambdas[i] * np.sum(Xi * (E @ Xi)))
+        return tot
+
+    T3 = sp.kron(base.cmap.T, sp.identity(3)).tocsr()
+    B = (C @ T3).toarray()
+    _, sv, vt = np.linalg.svd(B)
+    null = vt[len(sv):]          # feasible directions in the independent unknowns
+    f0 = objective(x)
+    for k in range(5):
+        dy = null.T @ rng.normal(size=null.shape[0])
+        dx = T3 @ (1e-3 * dy / np.linalg.norm(dy))
+        assert objective(x + dx) >= f0 - 1e-12 * max(1.0, f0)
+        assert objective(x - dx) >= f0 - 1e-12 * max(1.0, f0)
+    xb = np.concatenate([c.reshape(-1, 3) for c in base.control_points]).ravel()
+    assert f0 >= objective(xb) - 1e-12 * max(1.0, f0)   # constraints cannot lower the unconstrained optimum

@@ -405,6 +405,14 @@ def _make_layout(m, ax, corner_angle, phase, cap_fraction):
         raise InputError(f"{m.name}: the six areas do not form a cube layout ({len(layout.interfaces)} shared "
                          f"sides, {len(layout.free_sides)} free sides); try another cap_fraction or axis",
                          parameter="cap_fraction")
+    cg = {}
+    for i in range(layout.n_patches):
+        for v in layout.corners[i]:
+            cg.setdefault(int(layout.gids[i][int(v)]), set()).add(i)
+    if len(cg) != 8 or any(len(ps) != 3 for ps in cg.values()):
+        raise InputError(f"{m.name}: the layout's face corners are not the 8 corners of a cube ({len(cg)} corner "
+                         f"points, faces per corner {sorted(len(ps) for ps in cg.values())})",
+                         parameter="cap_fraction")
     sectors = _corner_sectors(parts, layout)
     linfo = dict(linfo, corner_angle_deg=float(corner_angle), phase=float(phase),
                  max_corner_sector_deg=float(sectors.max()), min_corner_sector_deg=float(sectors.min()))

@@ -35,8 +35,23 @@
    a corner the three edges all leave below the tangent plane: a flat pyramid apex,
    convex too.
 
-:func:`edge_dihedrals` reports the smallest interior dihedral angle per cube edge
-(sampled); :func:`box_faces_report` the per-face and total deviation from the mesh.
+5. **Several layouts.**  The layout is cheap and the fit a few seconds, and whether a
+   layout admits convex edges depends on the shape (a face corner spanning nearly 180° of
+   the tangent plane folds), so up to ``layouts`` layouts (three principal axes, the caps'
+   corners turned by 2 x 30° or not, two phases of the side faces) are fitted in turn
+   until one has no reflex sample and a small residual.  Layouts whose face corners are
+   not the 8 three-face corners of a cube are skipped.
+6. **Knots per direction.**  The cube's three directions (four parallel edges each) get
+   interior knot counts in proportion to their edge lengths (``knots`` for the median
+   one), so a long bone gets more control points along its length (paper 2's femur net is
+   30 x 14 x 10).  Degree 2 by default, as paper 2's duck and femur: the Jacobian then has
+   degree 5 instead of 8 per direction and the validity stage has far fewer invalid
+   elements to repair.
+
+:func:`edge_dihedrals` reports the interior dihedral angle per cube edge (sampled;
+smallest over the edge's interior, largest over all samples).  The deviation from the
+mesh is measured from every mesh vertex to the union of the six faces (the solid's
+boundary), relative to the bounding-box diagonal.
 """
 
 from __future__ import annotations

@@ -117,6 +117,8 @@ __all__ = [
     "knots_from_beta_jacobian",
     "beta_from_knots",
     "erasmus",
+    "species_sweep",
+    "simplest_within",
     "default_knot_range",
     "default_population",
     "stratified_subsample",
@@ -524,6 +526,10 @@ class SearchResult:
         ``"interrupted"`` in the partial result of :class:`~nurbsfit.errors.FitInterrupted`.
     full_evaluations : int
         Evaluations of ``fitness`` itself (the rest went to ``screen_fitness``).
+    species_best : dict
+        ``(p1, p2, r1, r2) -> (phi, Genotype)``: the best feasible ``fitness`` value found in
+        each species visited (for a choice among nearly equal species, see
+        :func:`simplest_within`).
     """
 
     best: Genotype
@@ -538,6 +544,107 @@ class SearchResult:
     generations_run: int = 0
     stop_reason: str = "generations"
     full_evaluations: int = 0
+    species_best: dict = field(default_factory=dict)
+
+
+def simplest_within(species_best: dict, rel: float):
+    """The simplest species whose best Φ is within ``rel`` (relative) of the best of all.
+
+    Simplest: degrees closest to bicubic (``|p1 − 3| + |p2 − 3|``, CAD's standard degree, C2 at
+    simple knots), then the fewest control points, then the lowest degrees and knot counts —
+    the one-standard-error rule of model selection: where the objective cannot tell nets
+    apart (on real scans many species lie within a few per cent, and which of them wins moves
+    when the same shape is sampled differently), take the conventional, smallest one.
+
+    Parameters
+    ----------
+    species_best : dict, :attr:`SearchResult.species_best`
+    rel : float >= 0
+
+    Returns
+    -------
+    (phi, Genotype) of the chosen species, or None when ``species_best`` is empty
+    """
+    items = [(k, v) for k, v in species_best.items() if np.isfinite(v[0])]
+    if not items:
+        return None
+    best = min(v[0] for _, v in items)
+    near = [(k, v) for k, v in items if v[0] <= best * (1.0 + float(rel)) or v[0] == best]
+    k, v = min(near, key=lambda kv: (abs(kv[0][0] - 3) + abs(kv[0][1] - 3),
+                                     (kv[0][0] + kv[0][2] + 1) * (kv[0][1] + kv[0][3] + 1), kv[0], kv[1][0]))
+    return v
+
+
+def _in_ranges(g: Genotype, deg, kn) -> bool:
+    return all(lo <= d <= hi for d, (lo, hi) in zip(g.degrees, deg)) and \
+        all(lo <= r <= hi for r, (lo, hi) in zip(g.n_knots, kn))
+
+
+def _knot_grid(lo: int, hi: int, n: int = 9) -> list:
+    """About ``n`` interior-knot counts from ``lo`` to ``hi``, denser at the low end (geometric)."""
+    g = np.unique(np.round(np.geomspace(lo + 1, hi + 1, n)).astype(int) - 1)
+    return sorted(set(int(x) for x in g) | {int(lo), int(hi)})
+
+
+def species_sweep(fitness, degree_range, knot_range, *, keep: int = 8, rounds: int = 3):
+    """The best uniform-knot species by a deterministic coordinate search (seeds for :func:`erasmus`).
+
+    Every candidate is a genotype with all knot genes 0.5 (uniform interior knots, Eq. 31).
+    First the square species ``(p, p), (r, r)`` on a geometric grid of knot counts; then, from
+    the best, each direction in turn: every degree of its range times the grid and the
+    neighbours ``r ± 1, ± 2`` of the current count, the other direction fixed, until nothing
+    improves (at most ``rounds`` times).  A few hundred least-squares solves on the screening
+    subsample: cheap next to the search, and what makes the search's outcome stable where
+    many species have nearly the same Φ (the genetic search alone may settle on any of them,
+    depending on sampling and seed; seeded, it starts from the best uniform species and can
+    only improve on it by its knot values).
+
+    Parameters
+    ----------
+    fitness : callable, ``fitness(genotype) -> (phi, feasible, info)``
+    degree_range, knot_range : (lo, hi) or ((lo1, hi1), (lo2, hi2))
+    keep : int, how many of the best distinct feasible species to return
+    rounds : int, passes of the coordinate search
+
+    Returns
+    -------
+    (list of Genotype, best first; int, the evaluations made)
+    """
+    deg = _ranges(degree_range, "degree_range")
+    kn = _ranges(knot_range, "knot_range")
+    grids = [_knot_grid(lo, hi) for lo, hi in kn]
+    seen = {}
+
+    def ev(p, q, r1, r2):
+        key = (p, q, r1, r2)
+        if key not in seen:
+            g = Genotype((p, q), (np.full(r1, 0.5), np.full(r2, 0.5)))
+            phi, ok, _ = fitness(g)
+            seen[key] = (float(phi) if ok and np.isfinite(phi) else float("inf"), g)
+        return seen[key][0]
+
+    lo_d, hi_d = max(deg[0][0], deg[1][0]), min(deg[0][1], deg[1][1])
+    sq = [(p, p, r, r) for p in range(lo_d, hi_d + 1) for r in sorted(set(grids[0]) & set(grids[1]))]
+    if not sq:  # no common square species: the lower corner of the box
+        sq = [(deg[0][0], deg[1][0], kn[0][0], kn[1][0])]
+    best = min(sq, key=lambda k: ev(*k))
+    for _ in range(int(rounds)):
+        start = best
+        for j in (0, 1):
+            lo, hi = kn[j]
+            rj = best[2 + j]
+            rs = sorted({r for r in grids[j] + [rj - 2, rj - 1, rj + 1, rj + 2] if lo <= r <= hi})
+            cands = []
+            for d in range(deg[j][0], deg[j][1] + 1):
+                for r in rs:
+                    k = list(best)
+                    k[j], k[2 + j] = d, r
+                    cands.append(tuple(k))
+            best = min([best] + cands, key=lambda k: ev(*k))
+        if best == start:
+            break
+    ranked = sorted((v for v in seen.values() if np.isfinite(v[0])), key=lambda v: v[0])
+    return [g for _, g in ranked[:max(0, int(keep))]], len(seen)
 
 
 # ----------------------------------------------------------------------------- operators
@@ -713,6 +820,7 @@ def erasmus(
     stop_tol: float = 1e-4,
     screen_fitness: Callable[[Genotype], tuple] | None = None,
     elite_fraction: float = 0.1,
+    initial=None,
 ) -> SearchResult:
     """Minimise ``Φ`` over genotypes with the ERASMUS genetic algorithm (paper 1 Eq. 36, Table 3).
 
@@ -764,6 +872,11 @@ def erasmus(
         value.
     elite_fraction : float
         Share of each generation re-evaluated with ``fitness`` (0.1) under ``screen_fitness``.
+    initial : sequence of Genotype, optional
+        Individuals that take the first places of the initial population (e.g. the best
+        uniform-knot species of :func:`species_sweep`); those outside ``degree_range`` /
+        ``knot_range`` are left out.  The random individuals are drawn as without them, so the
+        random stream is the same.
 
     Returns
     -------
@@ -811,6 +924,7 @@ def erasmus(
     evaluate = _Evaluator(_Levels((fitness, screen_fitness) if multi else (fitness,)), jobs, executor)
     hist = {k: [] for k in ("best_phi", "mean_phi", "n_feasible", "n_species", "penalty", "evaluations")}
     best = None  # (phi, feasible, genotype, info), from `fitness` values only
+    species = {}  # (p1, p2, r1, r2) -> (phi, genotype): the best full value per species
     ref_phi, stall, stop_reason, gens_run = None, 0, "generations", 0
 
     def better(cand, cur):
@@ -822,6 +936,8 @@ def erasmus(
 
     try:
         pop = [ops.random_individual() for _ in range(population)]
+        seeded = [g for g in (initial or ()) if _in_ranges(g, deg, kn)][:population]
+        pop[:len(seeded)] = seeded
         with progress(generations + 1, desc=desc, quiet=quiet, unit="gen") as bar:
             for gen in range(generations + 1):
                 gens_run = gen
@@ -840,6 +956,10 @@ def erasmus(
                 for cand in cands:
                     if np.isfinite(cand[0]) and better((float(cand[0]), bool(cand[1])) + cand[2:], best):
                         best = (float(cand[0]), bool(cand[1])) + cand[2:]
+                    if cand[1] and np.isfinite(cand[0]):
+                        sk = cand[2].degrees + cand[2].n_knots
+                        if sk not in species or float(cand[0]) < species[sk][0]:
+                            species[sk] = (float(cand[0]), cand[2])
                 if best is not None and best[1]:  # early stopping on the best feasible Φ
                     if ref_phi is None or ref_phi - best[0] > float(stop_tol) * abs(ref_phi):
                         ref_phi, stall = best[0], 0
@@ -904,6 +1024,6 @@ def erasmus(
         best=best[2], phi=float(best[0]), feasible=bool(best[1]), info=best[3], history=hist,
         evaluations=evaluate.evaluations, requests=evaluate.requests, seconds=time.perf_counter() - t0,
         generations_run=gens_run, stop_reason=stop_reason,
-        full_evaluations=evaluate.level_evaluations.get(0, 0),
+        full_evaluations=evaluate.level_evaluations.get(0, 0), species_best=species,
         profile={int(d): {"evaluations": n, "seconds": sec, "mean_n_cp": (ncp / n if n else 0.0)}
                  for d, (n, sec, ncp) in sorted(evaluate.profile.items())})

@@ -1,0 +1,324 @@
+"""nurbsfit.segment: disk patches with four corners (cube layout of closed genus-0 meshes)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from nurbsfit.errors import MeshTopologyError
+from nurbsfit.mesh import TriMesh, topology
+from nurbsfit.segment import Segmentation, patch_meshes, segment
+
+from conftest import data_path
+
+
+def _ico(sub=3, scale=(1.0, 1.0, 1.0)):
+    import trimesh
+
+    t = trimesh.creation.icosphere(subdivisions=sub)
+    return TriMesh(np.asarray(t.vertices) * np.asarray(scale), np.asarray(t.faces), name="ico")
+
+
+def _check_cube(mesh, seg: Segmentation):
+    from nurbsfit.mesh import orient_faces
+
+    mesh = orient_faces(mesh, outward=True)
+    f = np.asarray(mesh.faces)
+    assert seg.labels.shape == (mesh.n_faces,)
+    assert seg.n_patches == 6
+    assert set(np.unique(seg.labels).tolist()) == set(range(6))
+    meshes, loc = patch_meshes(mesh, seg)
+    for k, pm in enumerate(meshes):
+        rep = topology(pm)
+        assert rep.is_disk, (k, rep.to_dict()["euler"], len(rep.boundary_loops))
+        loop = rep.boundary_loops[0]
+        # corners on the boundary, in the loop's (counter-clockwise) order
+        pos = [int(np.flatnonzero(loop == c)[0]) for c in loc[k]]
+        r = pos.index(min(pos))
+        assert pos[r:] + pos[:r] == sorted(pos), (k, pos)
+        # four distinct neighbours, each side shared with one of them
+        assert len(set(seg.side_neighbours[k].tolist())) == 4 and -1 not in seg.side_neighbours[k]
+    # every corner is a vertex of exactly three patches
+    u, cnt = np.unique(seg.corners, return_counts=True)
+    assert len(u) == 8 and np.all(cnt == 3)
+    for c in u:
+        assert len(np.unique(seg.labels[(f == c).any(axis=1)])) == 3
+    # M_conn as find_layout defines it: symmetric adjacency, four neighbours each
+    assert np.array_equal(seg.m_conn > 0, (seg.m_conn > 0).T)
+    assert np.all((seg.m_conn > 0).sum(axis=1) == 4)
+    assert np.all(seg.aspect_ratio >= 1) and np.all(np.isfinite(seg.angle_distortion))
+    for a, b in seg.info["opposite"]:       # opposite faces of the cube share no side
+        assert seg.m_conn[a, b] == 0 and b not in seg.side_neighbours[a]
+
+
+def test_sphere_cube_layout_and_shape():
+    m = _ico(3)
+    seg = segment(m)
+    _check_cube(m, seg)
+    # a sphere: six near-square patches of about the same size
+    assert seg.aspect_ratio.max() < 1.6
+    assert seg.n_faces.max() < 2.0 * seg.n_faces.min()
+    assert seg.angle_distortion.max() < 25.0
+
+
+def test_corners_counter_clockwise_seen_from_outside():
+    m = _ico(3)
+    seg = segment(m)
+    x = np.asarray(m.vertices)
+    for k in range(6):
+        c = x[seg.corners[k]]
+        n = np.cross(c[1] - c[0], c[2] - c[0]) + np.cross(c[2] - c[0], c[3] - c[0])
+        assert np.dot(n, c.mean(axis=0)) > 0      # outward on a sphere centred at the origin
+
+
+def test_ellipsoid_and_reproducible():
+    m = _ico(3, scale=(3.0, 1.0, 0.7))
+    a = segment(m, seed=1)
+    b = segment(m, seed=1)
+    _check_cube(m, a)
+    assert np.array_equal(a.labels, b.labels) and np.array_equal(a.corners, b.corners)
+    d = a.as_dict()
+    assert d["n_patches"] == 6 and len(d["labels"]) == m.n_faces and len(d["patches"]) == 6
+    import json
+
+    json.dumps(d)
+
+
+def test_patches_fit_c1_watertight_with_these_corners():
+    """The layout find_layout builds from the labels and corners is the cube, and a C1 fit is watertight."""
+    from nurbsfit.fit.multipatch import fit_patches
+
+    m = _ico(2)
+    seg = segment(m)
+    meshes, loc = patch_meshes(m, seg)
+    res = fit_patches(meshes, degrees=(3, 3), knots=(2, 2), continuity="C1", corners=loc, samples=21)
+    lay = res.layout
+    assert lay.n_patches == 6 and len(lay.interfaces) == 12 and not lay.free_sides
+    assert np.array_equal(lay.m_conn > 0, seg.m_conn > 0)
+    gap = max(s["max_gap"] for s in res.seams)
+    assert gap <= 1e-9 * res.total_metrics["bbox_diagonal"], gap
+    assert res.total_metrics["rms_distance_rel"] < 0.02
+
+
+def test_refuses_two_components():
+    a = _ico(1)
+    b = TriMesh(np.asarray(a.vertices) + 5.0, a.faces)
+    two = TriMesh(np.concatenate([a.vertices, b.vertices]), np.concatenate([a.faces, a.faces + a.n_vertices]),
+                  name="two")
+    with pytest.raises(MeshTopologyError, match=r"2 separate components \(triangles: 80, 80\)"):
+        segment(two)
+
+
+def test_refuses_nonmanifold_edge():
+    a = _ico(1)
+    f = np.asarray(a.faces)
+    e = f[0, :2]
+    x = np.concatenate([a.vertices, [[0.0, 0.0, 0.0]]])
+    bad = TriMesh(x, np.concatenate([f, [[e[0], e[1], len(x) - 1]]]), name="fin")
+    with pytest.raises(MeshTopologyError, match=rf"non-manifold edge.*vertices {min(e)}-{max(e)}"):
+        segment(bad)
+
+
+@pytest.mark.parametrize("name", ["closed/tooth_molar_t8.stl", "closed/penguin.stl"])
+def test_shared_closed_meshes(name):
+    from nurbsfit.mesh import read_mesh
+
+    m = read_mesh(data_path(name))
+    seg = segment(m)
+    _check_cube(m, seg)
+    assert seg.n_vertices.min() >= 50
+
+
+def test_public_names():
+    import nurbsfit
+    import nurbsfit.segment as pkg
+
+    m = _ico(1)
+    assert np.array_equal(nurbsfit.segment(m).labels, pkg.segment(m).labels)
+    assert nurbsfit.Segmentation is Segmentation
+
+
+def _check_patches(mesh, seg: Segmentation):
+    """Every patch a disk with its four corners on its boundary, counter-clockwise; labels cover all faces."""
+    from nurbsfit.mesh import orient_faces
+
+    mesh = orient_faces(mesh, outward=True)
+    assert seg.labels.shape == (mesh.n_faces,)
+    assert set(np.unique(seg.labels).tolist()) == set(range(seg.n_patches))
+    meshes, loc = patch_meshes(mesh, seg)
+    for k, pm in enumerate(meshes):
+        rep = topology(pm)
+        assert rep.is_disk, (k, rep.euler, len(rep.boundary_loops))
+        loop = rep.boundary_loops[0]
+        pos = [int(np.flatnonzero(loop == c)[0]) for c in loc[k]]
+        r = pos.index(min(pos))
+        assert pos[r:] + pos[:r] == sorted(pos), (k, pos)
+    return meshes, loc
+
+
+def _cap_disk():
+    """A deep open cup (a disk whose one-patch map squeezes the bottom): a long ellipsoid without its top."""
+    import trimesh
+
+    t = trimesh.creation.icosphere(subdivisions=3)
+    x = np.asarray(t.vertices) * np.array([1.0, 1.0, 3.0])
+    f = np.asarray(t.faces)
+    keep = ~(x[f][:, :, 2].min(axis=1) > 2.4)
+    used, inv = np.unique(f[keep].reshape(-1), return_inverse=True)
+    return TriMesh(x[used], inv.reshape(-1, 3), name="cup")
+
+
+def _flat_disk():
+    import trimesh
+
+    t = trimesh.creation.icosphere(subdivisions=3)
+    x = np.asarray(t.vertices)
+    f = np.asarray(t.faces)
+    keep = x[f][:, :, 2].min(axis=1) > 0.3     # a spherical cap: a well-shaped disk
+    used, inv = np.unique(f[keep].reshape(-1), return_inverse=True)
+    return TriMesh(x[used], inv.reshape(-1, 3), name="cap")
+
+
+def test_well_shaped_disk_stays_one_patch():
+    m = _flat_disk()
+    seg = segment(m)
+    assert seg.n_patches == 1 and np.all(seg.labels == 0)
+    one = seg.info["one_patch_map"]
+    assert one["decision"] == "one patch" and one["angle_distortion_mean_deg"] < 20
+    _check_patches(m, seg)
+    assert np.all(seg.side_neighbours == -1)
+
+
+def test_deep_cup_is_split_into_five():
+    m = _cap_disk()
+    seg = segment(m)
+    assert seg.info["one_patch_map"]["decision"] == "split"
+    assert seg.n_patches == 5
+    _check_patches(m, seg)
+    # four patches around the boundary (one free side each) and a cap with four neighbours
+    free = (seg.side_neighbours == -1).sum(axis=1)
+    assert sorted(free.tolist()) == [0, 1, 1, 1, 1]
+    cap = int(np.flatnonzero(free == 0)[0])
+    assert sorted(seg.side_neighbours[cap].tolist()) == sorted(set(range(5)) - {cap})
+    # asked for one patch: one patch
+    assert segment(m, patches=1).n_patches == 1
+    with pytest.raises(Exception, match="patches"):
+        segment(m, patches=3)
+
+
+def test_annulus_four_patches():
+    th = np.linspace(0, 2 * np.pi, 48, endpoint=False)
+    z = np.linspace(0, 1.5, 12)
+    x = np.array([[np.cos(a), np.sin(a), h] for h in z for a in th])
+    f = []
+    for i in range(len(z) - 1):
+        for j in range(48):
+            a, b = i * 48 + j, i * 48 + (j + 1) % 48
+            f += [[a, b, b + 48], [a, b + 48, a + 48]]
+    m = TriMesh(x, np.array(f), name="tube")
+    seg = segment(m)
+    assert seg.n_patches == 4
+    _check_patches(m, seg)
+    assert np.all((seg.side_neighbours == -1).sum(axis=1) == 2)
+
+
+def test_femur_sack_is_split():
+    from nurbsfit.mesh import read_mesh
+
+    m = read_mesh(data_path("open/femur_sack.stl"))
+    seg = segment(m)
+    one = seg.info["one_patch_map"]
+    assert one["decision"] == "split" and one["area_distortion_mean"] > 10
+    assert seg.n_patches >= 5 and seg.n_vertices.min() >= 50
+    _check_patches(m, seg)
+
+
+def _torus(R=1.0, r=0.4, nu=32, nv=16):
+    import trimesh
+
+    t = trimesh.creation.torus(R, r, major_sections=nu, minor_sections=nv)
+    return TriMesh(np.asarray(t.vertices), np.asarray(t.faces), name="torus")
+
+
+def test_closed_torus_two_by_two_and_fit():
+    """Genus 1: four patches, each with two neighbours sharing two seams each; find_layout and a C1 fit accept it."""
+    from nurbsfit.fit.multipatch import fit_patches
+
+    m = _torus()
+    seg = segment(m)
+    assert seg.n_patches == 4
+    _check_patches(m, seg)
+    for k in range(4):
+        sn = seg.side_neighbours[k].tolist()
+        assert sn[0] == sn[2] and sn[1] == sn[3] and len(set(sn)) == 2 and k not in sn
+    # every corner is shared by the four patches
+    u, cnt = np.unique(seg.corners, return_counts=True)
+    assert len(u) == 4 and np.all(cnt == 4)
+    meshes, loc = patch_meshes(m, seg)
+    res = fit_patches(meshes, degrees=(3, 3), knots=(2, 2), continuity="C1", corners=loc, samples=21)
+    assert len(res.layout.interfaces) == 8 and not res.layout.free_sides
+    assert max(s["max_gap"] for s in res.seams) <= 1e-9 * res.total_metrics["bbox_diagonal"]
+    assert res.total_metrics["rms_distance_rel"] < 0.02
+    # the long way round is cut in two, the short way in two: aspect about pi R / (pi r) / ... = R / r
+    assert seg.aspect_ratio.max() < 3.0
+
+
+def test_torus_oded():
+    from nurbsfit.mesh import read_mesh
+
+    m = read_mesh(data_path("genus1/torus_oded.stl"))
+    seg = segment(m)
+    assert seg.n_patches == 4 and seg.n_vertices.min() >= 50
+    _check_patches(m, seg)
+
+
+def test_rings_on_request():
+    """--patches 4k+2 on a closed surface: two caps and k rings of four; each patch four sides."""
+    m = _ico(3, scale=(3.0, 1.0, 1.0))
+    seg = segment(m, patches=10)
+    assert seg.n_patches == 10 and seg.info["rings"] == 2
+    _check_patches(m, seg)
+    assert np.all(seg.side_neighbours >= 0) and np.array_equal(seg.m_conn > 0, (seg.m_conn > 0).T)
+    # the long quarters are cut across: better aspect than the six-patch cube layout
+    assert seg.aspect_ratio.max() < segment(m).aspect_ratio.max()
+    with pytest.raises(Exception, match="4 k \\+ 2"):
+        segment(m, patches=7)
+
+
+def test_disk_rings_on_request():
+    m = _cap_disk()
+    seg = segment(m, patches=9)
+    assert seg.n_patches == 9
+    _check_patches(m, seg)
+    assert sorted((seg.side_neighbours == -1).sum(axis=1).tolist()) == [0] * 5 + [1] * 4
+
+
+def test_torus_with_hole_seven_patches_and_fit():
+    """Genus 1 with one hole: the 2 x 2 grid, the cell around the hole cut in four; every patch a disk with
+    four corners, the hole split into four free sides, and find_layout + a C1 fit accept it (watertight)."""
+    from nurbsfit.fit.multipatch import fit_patches
+    from nurbsfit.mesh import read_mesh
+
+    m = read_mesh(data_path("genus1/torus_open_genus1.stl"))
+    seg = segment(m)
+    assert seg.n_patches == 7 and seg.n_vertices.min() >= 50
+    _check_patches(m, seg)
+    assert sorted((seg.side_neighbours == -1).sum(axis=1).tolist()) == [0, 0, 0, 1, 1, 1, 1]
+    meshes, loc = patch_meshes(m, seg)
+    res = fit_patches(meshes, degrees=(3, 3), knots=(2, 2), continuity="C1", corners=loc, samples=11)
+    assert len(res.layout.free_sides) == 4
+    assert max(s["max_gap"] for s in res.seams) <= 1e-9 * res.total_metrics["bbox_diagonal"]
+
+
+def test_refuses_unsupported_topology_and_bad_patches():
+    m = _ico(2)
+    f = np.asarray(m.faces)
+    x = np.asarray(m.vertices)
+    c = x[f].mean(axis=1)
+    # three holes far apart: genus 0 with three boundary loops
+    drop = {int(np.argmax(c @ d)) for d in np.eye(3)}
+    holed = TriMesh(x, f[[i for i in range(len(f)) if i not in drop]], name="three-holes")
+    with pytest.raises(MeshTopologyError, match="genus 0 and 3 boundary loop"):
+        segment(holed)
+    with pytest.raises(Exception, match="patches must be a positive integer"):
+        segment(m, patches=0)

@@ -1,0 +1,616 @@
+"""Six compatible boundary faces of a solid from a closed triangulation (paper 2 §5, Eq. 17-18).
+
+:func:`fit_box_faces` is paper 2's Figure 7 as one function:
+
+1. **Partition** the closed genus-0 mesh into six areas with the topology of a cube's
+   faces (:mod:`nurbsfit.solid._cube_layout`: two harmonic functions, no shape
+   assumption), split it into six disk meshes (:func:`nurbsfit.fit.multipatch.split_by_labels`).
+2. **Layout and maps**: :func:`nurbsfit.fit.find_layout` finds the eight corners and
+   the twelve shared sides; :func:`nurbsfit.fit.multipatch.parametrize_patches` maps
+   each area onto the unit square with the *same* chord-length parameters for the
+   shared vertices on both sides of every edge (paper 1 §4 step 2b; the paper's
+   harmonic parametrization, with shape-preserving weights).
+3. **One constrained fit** of the six surfaces (Eq. 17: data term + thin-plate
+   smoothing per face, the smoothing weight of paper 1 Eq. 30) with the same degree and
+   knot vector on every edge, the edge control points shared (Eq. 18 as C0 by
+   master-slave elimination, :func:`nurbsfit.fit.fit_multipatch`) -- the faces close
+   exactly.
+4. **Convex edges.**  On an edge of a tensor-product volume det J is
+   ``det[T, a, s]``: the edge tangent and the two faces' cross-boundary derivatives,
+   fixed by the faces alone.  Two faces fitted to a smooth part of the mesh meet at
+   about 180°, on either side of it by the fitting noise, and where they meet at a
+   reflex angle no interior control point can make det J positive.  The paper's answer
+   (G1 constraints, Eq. 18, degenerate edges) leaves det J = 0 on the edges, and its
+   simplified G1 conditions at the corners are a construction of their own.  Here the
+   fit is done twice: the first fit gives, at every edge control point ``b``, the
+   outward normal ``n`` (mean of the faces meeting there) and each face's first inner
+   control point ``m``; the second fit adds the linear constraints
+   ``n . (m - b) = -min(-n . (m - b)_1, tan(edge_angle) |(m - b)_1 tangential|)``:
+   every face leaves every edge (and every corner) at least ``edge_angle`` below the
+   tangent plane.  Then ``a`` and ``s`` point to opposite sides of the edge and both
+   below the plane, so ``det[T, a, s]`` has the sign of a convex edge wherever the
+   faces do not fold -- the edges become shallow ridges (dihedral about
+   ``180° - 2 edge_angle`` on smooth parts, sharper where the mesh has a ridge), at a
+   boundary deviation of order ``tan(edge_angle)`` times one control-point spacing.  At
+   a corner the three edges all leave below the tangent plane: a flat pyramid apex,
+   convex too.
+
+5. **Several layouts.**  The layout is cheap and the fit a few seconds, and whether a
+   layout admits convex edges depends on the shape (a face corner spanning nearly 180° of
+   the tangent plane folds), so up to ``layouts`` layouts (three principal axes, the caps'
+   corners turned by 2 x 30° or not, two phases of the side faces) are fitted in turn
+   until one has no reflex sample and a small residual.  Layouts whose face corners are
+   not the 8 three-face corners of a cube are skipped.
+6. **Knots per direction.**  The cube's three directions (four parallel edges each) get
+   interior knot counts in proportion to their edge lengths (``knots`` for the median
+   one), so a long bone gets more control points along its length (paper 2's femur net is
+   30 x 14 x 10).  Degree 2 by default, as paper 2's duck and femur: the Jacobian then has
+   degree 5 instead of 8 per direction and the validity stage has far fewer invalid
+   elements to repair.
+
+:func:`edge_dihedrals` reports the interior dihedral angle per cube edge (sampled;
+smallest over the edge's interior, largest over all samples).  The deviation from the
+mesh is measured from every mesh vertex to the union of the six faces (the solid's
+boundary), relative to the bounding-box diagonal.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import InputError, MeshTopologyError, RankDeficientFitError
+
+__all__ = ["BoxFacesFit", "fit_box_faces", "edge_dihedrals", "face_orientation"]
+
+_ALONG = (0, 1, 0, 1)
+_HIGH = (False, True, True, False)
+
+
+@dataclass(frozen=True, eq=False)
+class BoxFacesFit:
+    """Result of :func:`fit_box_faces`.
+
+    Attributes
+    ----------
+    multipatch : MultiPatch of six Surfaces (the faces; C0 interfaces)
+    labels : (m,) int64, face label 0..5 of every triangle of the (oriented) mesh
+    mesh : TriMesh, the input oriented outward
+    layout : PatchLayout;  params : list of Parametrization (per face)
+    face_metrics : list of dict per face (``rms_distance_rel``, ``max_distance_rel``, ...)
+    total_metrics : dict (all faces together)
+    edges : list of dict per cube edge (:func:`edge_dihedrals`)
+    info : dict (seconds, settings, layout info, largest gap on the edges)
+    """
+
+    multipatch: object
+    labels: np.ndarray
+    mesh: object
+    layout: object
+    params: list
+    face_metrics: list
+    total_metrics: dict
+    edges: list
+    info: dict = field(default_factory=dict)
+
+    def summary(self) -> dict:
+        """JSON-ready summary: settings, per-face and total deviation, per-edge dihedral angles."""
+        return {"faces": self.face_metrics, "total": self.total_metrics, "edges": self.edges,
+                "min_edge_dihedral_deg": min(e["min_dihedral_deg"] for e in self.edges),
+                "max_edge_dihedral_deg": max(e["max_dihedral_deg"] for e in self.edges),
+                **{k: v for k, v in self.info.items()}}
+
+
+def _as_pair(value, name):
+    if isinstance(value, (int, np.integer)):
+        return int(value), int(value)
+    try:
+        a, b = (int(v) for v in value)
+    except (TypeError, ValueError):
+        raise InputError(f"{name} must be an integer or a pair of equal integers, got {value!r}",
+                         parameter=name) from None
+    if a != b:
+        raise InputError(f"{name} must be equal in u and v ({a} != {b}): the cube layout couples the u direction "
+                         f"of some faces with the v direction of others; give one value like {name}={a}",
+                         parameter=name)
+    return a, b
+
+
+def face_orientation(multipatch, n: int = 24) -> float:
+    """+1 when ``S_u x S_v`` points out of the closed surface the faces bound, else -1.
+
+    Sign of the flux ``Σ_faces ∫ S . (S_u x S_v) du dv`` (three times the enclosed volume
+    for outward normals; divergence theorem).
+    """
+    return _orientation(multipatch, n)
+
+
+def _orientation(multipatch, n=24):
+    t = (np.arange(n) + 0.5) / n
+    U, V = np.meshgrid(t, t, indexing="ij")
+    uv = np.column_stack([U.ravel(), V.ravel()])
+    flux = 0.0
+    for s in multipatch.patches:
+        d = s.derivatives(uv, order=1)
+        flux += float(np.einsum("ij,ij->", d[:, 0, 0], np.cross(d[:, 1, 0], d[:, 0, 1])))
+    return 1.0 if flux >= 0 else -1.0
+
+
+def _side_uv(k, t):
+    t = np.asarray(t, float)
+    z, o = np.zeros_like(t), np.ones_like(t)
+    return np.column_stack([(t, z), (o, t), (t, o), (z, t)][k])
+
+
+def _edge_frames(surface, k, t, sign):
+    """Point, along-edge tangent, inward cross derivative and unit outward normal on side k at t."""
+    d = surface.derivatives(_side_uv(k, t), order=1)
+    su, sv = d[:, 1, 0], d[:, 0, 1]
+    along = su if _ALONG[k] == 0 else sv
+    cross = sv if _ALONG[k] == 0 else su
+    inward = -cross if _HIGH[k] else cross
+    nrm = sign * np.cross(su, sv)
+    ln = np.linalg.norm(nrm, axis=1, keepdims=True)
+    return d[:, 0, 0], along, inward, nrm / np.where(ln > 0, ln, 1.0)
+
+
+def edge_dihedrals(multipatch, interfaces, *, samples: int = 101, orientation: float | None = None,
+                   _t=None) -> list:
+    """Interior dihedral angle between the two faces along every shared edge, sampled.
+
+    At each sample the two faces' inward cross-boundary derivatives (pointing from the
+    edge into each face) are projected onto the plane normal to the edge tangent; the
+    angle between them is the interior angle when the second face lies on the inner
+    side of the first face's tangent plane (convex, < 180°), else 360° minus it (reflex).
+
+    Parameters
+    ----------
+    multipatch : MultiPatch of the faces of a closed surface
+    interfaces : shared sides (``patches``, ``edges``, ``flip``), e.g. ``PatchLayout.interfaces``
+    samples : points per edge, corners included
+    orientation : +1/-1, sign that makes ``S_u x S_v`` outward (default: :func:`face_orientation`)
+
+    Returns
+    -------
+    list of dict per edge: ``patches``, ``sides``, ``min_dihedral_deg`` and ``mean_dihedral_deg``
+    (over the samples between the two corners: at a corner the angle between two faces is
+    ill-defined where a face's corner is flat), ``dihedral_at_corners_deg``,
+    ``max_dihedral_deg`` (all samples, corners included), ``at_min`` (along-edge parameter on
+    the first patch), ``n_reflex`` (samples over 180° + 1e-6°)
+    """
+    sign = _orientation(multipatch) if orientation is None else float(orientation)
+    t = np.linspace(0.0, 1.0, int(samples)) if _t is None else np.asarray(_t, float)
+    out = []
+    for itf in interfaces:
+        i, j = (int(v) for v in itf["patches"])
+        ki, kj = (int(v) for v in itf["edges"])
+        flip = bool(itf["flip"]) if not isinstance(itf["flip"], (list, tuple)) else bool(itf["flip"][_ALONG[ki]])
+        pi, Ti, ai, ni = _edge_frames(multipatch.patches[i], ki, t, sign)
+        pj, Tj, aj, nj = _edge_frames(multipatch.patches[j], kj, 1.0 - t if flip else t, sign)
+        T = Ti / np.maximum(np.linalg.norm(Ti, axis=1, keepdims=True), 1e-300)
+        ap = ai - np.einsum("ij,ij->i", ai, T)[:, None] * T
+        sp_ = aj - np.einsum("ij,ij->i", aj, T)[:, None] * T
+        phi = np.degrees(np.arctan2(np.linalg.norm(np.cross(ap, sp_), axis=1), np.einsum("ij,ij->i", ap, sp_)))
+        reflex = np.einsum("ij,ij->i", ni, sp_) > 0
+        ang = np.where(reflex, 360.0 - phi, phi)
+        inner = ang[1:-1] if len(ang) > 2 else ang
+        sides = itf.get("sides", ["?", "?"])
+        out.append({"patches": [i, j], "sides": [str(sides[0]), str(sides[1])],
+                    "min_dihedral_deg": float(inner.min()), "max_dihedral_deg": float(ang.max()),
+                    "mean_dihedral_deg": float(inner.mean()), "at_min": float(t[1 + np.argmin(inner)] if len(ang) > 2 else t[np.argmin(ang)]),
+                    "dihedral_at_corners_deg": [float(ang[0]), float(ang[-1])],
+                    "n_reflex": int(np.count_nonzero(ang > 180.0 + 1e-6))})
+        if _t is not None:
+            out[-1]["_angles"] = ang
+    return out
+
+
+def _greville(knots, degree):
+    t = np.asarray(knots, float)
+    p = int(degree)
+    n = len(t) - p - 1
+    return np.array([t[k + 1:k + p + 1].mean() for k in range(n)])
+
+
+def _convex_edge_constraints(fit, interfaces, edge_angle, sign, boost=None, ref=None):
+    """The linear constraints ``n . (m - b) = value`` of step 4 (module docstring), as ``(C, d)``.
+
+    ``boost`` (n_free,) multiplies ``tan(edge_angle)`` at each independent edge control point
+    (raised where a previous round left a reflex sample).  The normals come from ``fit``,
+    the cross vectors ``m - b`` from ``ref`` (the unconstrained fit; default ``fit``), so the
+    targets do not feed back on themselves."""
+    import scipy.sparse as sp
+
+    from ..fit.multipatch import side_indices
+
+    cmap = fit.cmap
+    T = cmap.T.tocsr()
+    nnz = np.diff(T.indptr)
+    if np.any(nnz != 1):
+        raise InputError("convex-edge constraints need a C0 layout (each control point equal to one independent "
+                         "point)", parameter="continuity")
+    col = T.indices[T.indptr[:-1]]
+    mp = fit.multipatch
+    xall = np.concatenate([c.reshape(-1, 3) for c in (ref or fit).control_points])
+    nsum = np.zeros((cmap.n_free, 3))
+    pairs = []
+    for itf in interfaces:
+        for (p, k) in ((int(itf["patches"][0]), int(itf["edges"][0])), (int(itf["patches"][1]), int(itf["edges"][1]))):
+            s = mp.patches[p]
+            shape = s.control_points.shape[:2]
+            b, m = side_indices(shape, k)
+            a = _ALONG[k]
+            g = _greville(s.knots[a], s.degrees[a])
+            _, _, _, nrm = _edge_frames(s, k, g, sign)
+            bg = b + cmap.offsets[p]
+            np.add.at(nsum, col[bg], nrm)
+            pairs += list(zip((m + cmap.offsets[p]).tolist(), bg.tolist()))
+    ln = np.linalg.norm(nsum, axis=1, keepdims=True)
+    nfree = nsum / np.where(ln > 0, ln, 1.0)
+    tan = np.tan(np.radians(edge_angle))
+    seen = set()
+    rows, cols, vals, d = [], [], [], []
+    for (mi, bi) in pairs:
+        key = (int(col[mi]), int(col[bi]))
+        if key in seen or key[0] == key[1]:
+            continue
+        seen.add(key)
+        n = nfree[col[bi]]
+        a = xall[mi] - xall[bi]
+        an = float(n @ a)
+        at = float(np.linalg.norm(a - an * n))
+        r = len(d)
+        for c in range(3):
+            rows += [r, r]
+            cols += [3 * mi + c, 3 * bi + c]
+            vals += [n[c], -n[c]]
+        f = 1.0 if boost is None else float(boost[col[bi]])
+        d.append(min(an, -tan * f * at))
+    C = sp.csr_array((np.asarray(vals), (np.asarray(rows), np.asarray(cols))), shape=(len(d), 3 * T.shape[0]))
+    return C, np.asarray(d)
+
+
+def _reflex_boost(fit, interfaces, sign, boost, *, limit=179.0, per_span=8):
+    """Double ``boost`` at the edge control points whose basis functions carry a sample over ``limit``.
+
+    Returns the number of such samples (0: nothing to do)."""
+    from ..fit.multipatch import side_indices
+    from ..spline import basis_functions  # noqa: F401
+
+    cmap = fit.cmap
+    T = cmap.T.tocsr()
+    col = T.indices[T.indptr[:-1]]
+    mp = fit.multipatch
+    n_bad = 0
+    for itf in interfaces:
+        i, ki = int(itf["patches"][0]), int(itf["edges"][0])
+        s = mp.patches[i]
+        a = _ALONG[ki]
+        tk = np.asarray(s.knots[a], float)
+        p = int(s.degrees[a])
+        br = np.unique(tk)
+        t = np.unique(np.concatenate([np.linspace(x, y, per_span + 1) for x, y in zip(br[:-1], br[1:])]))
+        e = edge_dihedrals(mp, [itf], samples=2, orientation=sign, _t=t)[0]
+        bad_t = t[e["_angles"] > limit]
+        if bad_t.size == 0:
+            continue
+        n_bad += int(bad_t.size)
+        b, _ = side_indices(s.control_points.shape[:2], ki)
+        nb = len(b)
+        for tt in bad_t:
+            span = min(max(int(np.searchsorted(tk, tt, side="right")) - 1, p), nb - 1)
+            ks = np.arange(span - p, span + 1)
+            ks = ks[(ks >= 0) & (ks < nb)]
+            c = col[b[ks] + cmap.offsets[i]]
+            boost[c] = np.minimum(2.0 * boost[c], 16.0)
+    return n_bad
+
+
+def _union_distances(multipatch, pts, uvs, *, n: int = 48):
+    """Distance of every face's mesh points to the union of the six faces (the solid's boundary).
+
+    Per point the smaller of: the closest point on its own face (Newton from its mapped
+    parameters) and the closest point on the face holding the nearest of ``n x n`` dense
+    samples per face (Newton from that sample).  The own face alone over-reports near the
+    edges, where the fitted edge curve may pass a seam vertex at another parameter or on
+    the neighbouring face's side.
+    """
+    from scipy.spatial import cKDTree
+
+    from ..fit.distance import closest_points
+
+    t = np.linspace(0.0, 1.0, n)
+    U, V = np.meshgrid(t, t, indexing="ij")
+    grid = np.column_stack([U.ravel(), V.ravel()])
+    samples = np.concatenate([s.evaluate(grid) for s in multipatch.patches])
+    owner = np.repeat(np.arange(len(multipatch.patches)), len(grid))
+    tree = cKDTree(samples)
+    out = []
+    for i, (P, uv) in enumerate(zip(pts, uvs)):
+        d_own, _ = closest_points(multipatch.patches[i], P, uv)
+        dn, k = tree.query(P)
+        best = np.minimum(d_own, dn)
+        face = owner[k]
+        for j in np.unique(face):
+            sel = np.flatnonzero(face == j)
+            dj, _ = closest_points(multipatch.patches[j], P[sel], grid[k[sel] - j * len(grid)])
+            best[sel] = np.minimum(best[sel], dj)
+        out.append(best)
+    return out
+
+
+def _class_knots(layout, params, p, r, anisotropic):
+    """Per-face degrees and knot vectors: ``r`` uniform interior knots for the median direction class.
+
+    The cube's three direction classes (four parallel edges each, :func:`direction_classes`)
+    get interior knot counts in proportion to their mean edge length when ``anisotropic``
+    (``(r + p + 1) L_c / L_median - p - 1``, at least 1 and at most ``3 r + 2``), so a long
+    shape (a femur) gets more control points along its length.
+    """
+    from ..fit.multipatch import _side_positions, direction_classes, expand_class_genes
+
+    classes = direction_classes(layout)
+    n_p = layout.n_patches
+    lengths = []
+    for cls in classes:
+        ls = []
+        for (i, d, _) in cls["members"]:
+            X = np.asarray(params[i].mesh.vertices)
+            for k in ((0, 2) if d == 0 else (1, 3)):
+                pos = _side_positions(layout, layout.boundaries[i], i, k)
+                P = X[layout.boundaries[i][pos]]
+                ls.append(float(np.linalg.norm(np.diff(P, axis=0), axis=1).sum()))
+        lengths.append(float(np.mean(ls)))
+    med = float(np.median(lengths))
+    counts = []
+    for L in lengths:
+        if anisotropic and med > 0:
+            c = int(round((r + p + 1) * L / med)) - p - 1
+            counts.append(int(min(max(c, 1 if r > 0 else 0), 3 * r + 2)))
+        else:
+            counts.append(int(r))
+    interior = [np.linspace(0.0, 1.0, c + 2)[1:-1] for c in counts]
+    degs, kns = expand_class_genes(classes, n_p, [p] * len(classes), interior)
+    return list(degs), list(kns), counts
+
+
+def _corner_sectors(parts, layout, frac=0.15):
+    """(n_patches, 4) angle in degrees at every face corner between its two sides (chords to 15 % along)."""
+    from ..fit.multipatch import _side_positions
+
+    out = np.zeros((layout.n_patches, 4))
+    for i in range(layout.n_patches):
+        X = np.asarray(parts[i].vertices)
+        bnd = layout.boundaries[i]
+        for k in range(4):
+            pos_out = _side_positions(layout, bnd, i, k)
+            pos_in = _side_positions(layout, bnd, i, (k + 3) % 4)[::-1]
+            c = X[bnd[pos_out[0]]]
+            ends = []
+            for pos in (pos_out, pos_in):
+                P = X[bnd[pos]]
+                L = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(P, axis=0), axis=1))])
+                j = min(int(np.searchsorted(L, frac * L[-1])), len(P) - 1)
+                ends.append(P[j] - c)
+            a, b = ends
+            out[i, k] = np.degrees(np.arctan2(np.linalg.norm(np.cross(a, b)), float(a @ b)))
+    return out
+
+
+def _make_layout(m, ax, corner_angle, phase, cap_fraction):
+    """One cube layout (principal axis index ``ax`` or a direction): labels, parts, layout, corner sectors."""
+    from ..fit import find_layout
+    from ..fit.multipatch import split_by_labels
+    from ._cube_layout import cube_labels
+
+    if ax is None or isinstance(ax, (int, np.integer)):
+        x = np.asarray(m.vertices, float)
+        c = x.mean(axis=0)
+        w, E = np.linalg.eigh((x - c).T @ (x - c))
+        direction = E[:, 2 - int(ax or 0)]
+    else:
+        direction = np.asarray(ax, float)
+    labels, linfo = cube_labels(m, cap_fraction=cap_fraction, axis=direction, corner_angle=corner_angle,
+                                phase=phase)
+    parts = split_by_labels(m, labels)
+    layout = find_layout(parts)
+    if len(layout.interfaces) != 12 or layout.free_sides:
+        raise InputError(f"{m.name}: the six areas do not form a cube layout ({len(layout.interfaces)} shared "
+                         f"sides, {len(layout.free_sides)} free sides); try another cap_fraction or axis",
+                         parameter="cap_fraction")
+    cg = {}
+    for i in range(layout.n_patches):
+        for v in layout.corners[i]:
+            cg.setdefault(int(layout.gids[i][int(v)]), set()).add(i)
+    if len(cg) != 8 or any(len(ps) != 3 for ps in cg.values()):
+        raise InputError(f"{m.name}: the layout's face corners are not the 8 corners of a cube ({len(cg)} corner "
+                         f"points, faces per corner {sorted(len(ps) for ps in cg.values())})",
+                         parameter="cap_fraction")
+    sectors = _corner_sectors(parts, layout)
+    linfo = dict(linfo, corner_angle_deg=float(corner_angle), phase=float(phase),
+                 max_corner_sector_deg=float(sectors.max()), min_corner_sector_deg=float(sectors.min()))
+    return {"labels": labels, "linfo": linfo, "parts": parts, "layout": layout, "sectors": sectors}
+
+
+def _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds, anisotropic=True):
+    """The constrained fit of one layout (:func:`_make_layout`)."""
+    from ..fit.multipatch import fit_multipatch, parametrize_patches
+
+    labels, linfo, parts, layout = lay["labels"], lay["linfo"], lay["parts"], lay["layout"]
+    t = time.perf_counter()
+    params, pinfo = parametrize_patches(parts, layout, method=method)
+    seconds["parametrize"] += time.perf_counter() - t
+    t = time.perf_counter()
+    pts = [np.asarray(q.mesh.vertices, float) for q in params]
+    uvs = [np.clip(np.asarray(q.uv, float), 0.0, 1.0) for q in params]
+    degs, kns, class_knots = _class_knots(layout, params, p, r, anisotropic)
+    kw = dict(degrees=degs, knots=kns, interfaces=layout.interfaces, continuity="C0", smoothing=smoothing)
+    fit = fit_multipatch(pts, uvs, **kw)
+    sign = _orientation(fit.multipatch)
+    n_constraints = 0
+    rounds = []
+    if edge_angle > 0:
+        boost = np.ones(fit.cmap.n_free)
+        first = fit
+        for _ in range(int(max_rounds)):
+            C, d = _convex_edge_constraints(fit, layout.interfaces, float(edge_angle), sign, boost, ref=first)
+            n_constraints = int(C.shape[0])
+            fit = fit_multipatch(pts, uvs, linear_constraints=(C, d), **kw)
+            n_bad = _reflex_boost(fit, layout.interfaces, sign, boost)
+            rounds.append(n_bad)
+            if n_bad == 0:
+                break
+    dense = []
+    for itf in layout.interfaces:
+        dense.append(edge_dihedrals(fit.multipatch, [itf], orientation=sign, _t=np.linspace(0, 1, 101))[0]["_angles"].max())
+    seconds["fit"] += time.perf_counter() - t
+    return {"labels": labels, "linfo": linfo, "layout": layout, "params": params, "pinfo": pinfo, "fit": fit,
+            "sign": sign, "n_constraints": n_constraints, "rounds": rounds, "max_dihedral": float(max(dense)),
+            "rms": float(np.sqrt(fit.f / sum(len(q) for q in pts))), "class_knots": class_knots}
+
+
+def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge_angle: float = 4.0,
+                  cap_fraction=1.0 / 6.0, axis=None, method: str = "shape-preserving",
+                  samples: int = 101, max_rounds: int = 6, corner_angle=None, layouts: int = 6,
+                  anisotropic: bool = True, good_rms: float = 0.008,
+                  quiet: bool = True) -> BoxFacesFit:
+    """Six faces of a topological box fitted together to a closed genus-0 triangulation.
+
+    Parameters
+    ----------
+    mesh : TriMesh, closed, manifold, genus 0 (oriented or not)
+    degrees : int or (p, p), the degree of every face in both directions
+    knots : int or (r, r), uniform interior knots of every face in both directions (the
+        cube layout couples u with v, so both must be equal)
+    smoothing : "paper" (paper 1 Eq. 30 per face) or a number >= 0: the thin-plate weight
+        (Eq. 17's stretching/bending term)
+    edge_angle : degrees >= 0; every face leaves every cube edge at least this far below
+        the tangent plane (0: plain C0 fit, edges may be reflex)
+    cap_fraction : of the cube layout (:func:`nurbsfit.solid._cube_layout.cube_labels`)
+    axis : direction from the bottom to the top cap, or 0/1/2 for a principal axis; with
+        ``corner_angle`` None as well, twelve layouts are made (principal axes 0, 1, 2; the
+        caps' corners turned by 2 x 30° or flat; two phases of the side faces), ordered by
+        their largest face-corner angle on the mesh, and up to ``layouts`` of them are fitted
+        until one fit has no reflex sample and a parameter-residual RMS <= ``good_rms`` times the
+        diagonal (else the best of them: no reflex edge first, then the smaller deviation)
+    corner_angle : degrees, see ``cube_labels``
+    anisotropic : ``knots`` is the count of the median of the cube's three direction classes;
+        the others get counts in proportion to their edge lengths (False: ``knots`` everywhere)
+    method : parametrization weights of the maps onto the square
+    samples : points per edge for :func:`edge_dihedrals`
+    max_rounds : rounds of the convex-edge fit; after each, the tilt is doubled at the edge
+        control points whose basis functions carry a sample over 179° (8 per knot span)
+    quiet : no progress bar
+
+    Returns
+    -------
+    BoxFacesFit (``multipatch`` goes straight into :func:`nurbsfit.solid.build_solid`)
+
+    Raises
+    ------
+    MeshTopologyError : the mesh is not one closed manifold genus-0 surface
+    InputError : bad options
+    """
+    from .._progress import progress
+    from ..fit import find_layout
+    from ..fit.distance import param_residuals
+    from ..fit.multipatch import fit_multipatch, parametrize_patches, seam_defects, split_by_labels
+    from ..mesh import TriMesh
+    from ._cube_layout import cube_labels, require_closed_genus0
+
+    if not isinstance(mesh, TriMesh):
+        raise InputError(f"mesh must be a TriMesh (read it with nurbsfit.read_mesh), got {type(mesh).__name__}",
+                         parameter="mesh")
+    p, _ = _as_pair(degrees, "degrees")
+    r, _ = _as_pair(knots, "knots")
+    if not 1 <= p <= 7:
+        raise InputError(f"degrees must be 1..7, got {p}", parameter="degrees")
+    if r < 0:
+        raise InputError(f"knots must be >= 0 interior knots, got {r}", parameter="knots")
+    if not (np.isfinite(edge_angle) and 0.0 <= float(edge_angle) < 45.0):
+        raise InputError(f"edge_angle must be in [0, 45) degrees, got {edge_angle!r}", parameter="edge_angle")
+    seconds = {}
+    t0 = time.perf_counter()
+    with progress(4, desc="faces", quiet=quiet) as bar:
+        m = require_closed_genus0(mesh)
+        seconds["layout"] = seconds["parametrize"] = seconds["fit"] = 0.0
+        if axis is not None or corner_angle is not None:
+            cands = [(axis, 30.0 if corner_angle is None else float(corner_angle), 0.125)]
+        else:
+            cands = [(k, ca, ph) for k in (0, 1, 2) for ca in (30.0, 0.0) for ph in (0.125, 0.0)]
+            cands = cands[:int(max(1, layouts))]
+        tried, best, lays = [], None, []
+        x0 = np.asarray(m.vertices, float)
+        diag0 = float(np.linalg.norm(x0.max(axis=0) - x0.min(axis=0)))
+        t = time.perf_counter()
+        for (ax, ca, ph) in cands:
+            try:
+                lays.append(_make_layout(m, ax, ca, ph, cap_fraction))
+            except (InputError, RankDeficientFitError) as exc:
+                tried.append({"axis": ax if not hasattr(ax, "tolist") else list(map(float, ax)),
+                              "corner_angle_deg": ca, "phase": ph, "error": str(exc)})
+        seconds["layout"] = time.perf_counter() - t
+        # (kept in the order made: sorting by the corner sectors predicted the fits worse)
+        for lay in lays[:int(max(1, layouts))]:
+            try:
+                att = _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds,
+                               anisotropic=anisotropic)
+            except (InputError, RankDeficientFitError) as exc:
+                tried.append({**{k: lay["linfo"][k] for k in ("axis", "corner_angle_deg", "phase")}, "error": str(exc)})
+                continue
+            tried.append({**{k: lay["linfo"][k] for k in ("axis", "corner_angle_deg", "phase",
+                                                          "max_corner_sector_deg")},
+                          "max_dihedral_deg": att["max_dihedral"], "rms_param": att["rms"]})
+            # no reflex edge first, then the smaller deviation
+            key = (att["max_dihedral"] >= 180.0, att["rms"])
+            if best is None or key < (best["max_dihedral"] >= 180.0, best["rms"]):
+                best = att
+            if att["max_dihedral"] < 180.0 and att["rms"] <= good_rms * diag0:
+                break
+        if best is None:
+            raise MeshTopologyError(f"{mesh.name}: no cube layout of the closed mesh could be fitted "
+                                    f"({'; '.join(t['error'] for t in tried)})")
+        labels, linfo, layout, params, pinfo, fit, sign = (best[k] for k in (
+            "labels", "linfo", "layout", "params", "pinfo", "fit", "sign"))
+        n_constraints, rounds = best["n_constraints"], best["rounds"]
+        pts = [np.asarray(q.mesh.vertices, float) for q in params]
+        uvs = [np.clip(np.asarray(q.uv, float), 0.0, 1.0) for q in params]
+        bar.update(3)
+
+        t = time.perf_counter()
+        allp = np.asarray(m.vertices, float)
+        diag = float(np.linalg.norm(allp.max(axis=0) - allp.min(axis=0)))
+        dists = _union_distances(fit.multipatch, pts, uvs)
+        fm = []
+        for i, dd in enumerate(dists):
+            rp = param_residuals(fit.multipatch.patches[i], pts[i], uvs[i])
+            mt = {"n_points": int(len(dd)), "rms_distance": float(np.sqrt(np.mean(dd * dd))),
+                  "max_distance": float(dd.max()), "rms_param": float(np.sqrt(np.mean(rp * rp))),
+                  "max_param": float(rp.max()), "lambda": float(fit.lambdas[i])}
+            for k in ("rms_distance", "max_distance", "rms_param", "max_param"):
+                mt[k + "_rel"] = mt[k] / diag
+            fm.append(mt)
+        dd = np.concatenate(dists)
+        total = {"n_points": int(len(dd)), "rms_distance": float(np.sqrt(np.mean(dd * dd))),
+                 "max_distance": float(dd.max()), "bbox_diagonal": diag}
+        total["rms_distance_rel"] = total["rms_distance"] / diag
+        total["max_distance_rel"] = total["max_distance"] / diag
+        seams = seam_defects(fit.multipatch, layout.interfaces, samples=samples)
+        edges = edge_dihedrals(fit.multipatch, layout.interfaces, samples=samples, orientation=sign)
+        for e, s in zip(edges, seams):
+            e["max_gap"] = float(s["max_gap"])
+        seconds["measure"] = time.perf_counter() - t
+        bar.update(1)
+    seconds["total"] = time.perf_counter() - t0
+    info = {"degrees": [p, p], "knots": [r, r], "knots_per_direction_class": best["class_knots"],
+            "n_control_per_face": [list(c.shape[:2]) for c in fit.control_points],
+            "edge_angle_deg": float(edge_angle), "n_edge_constraints": n_constraints,
+            "edge_rounds_samples_over_179deg": rounds,
+            "max_edge_gap": max(float(s["max_gap"]) for s in seams),
+            "max_edge_gap_rel": max(float(s["max_gap"]) for s in seams) / diag,
+            "layout": linfo, "layouts_tried": tried, "seam_parameter_mismatch": float(pinfo["seam_parameter_mismatch"]),
+            "seconds": {k: round(float(v), 4) for k, v in seconds.items()}}
+    return BoxFacesFit(multipatch=fit.multipatch, labels=labels, mesh=m, layout=layout, params=params,
+                       face_metrics=fm, total_metrics=total, edges=edges, info=info)

@@ -267,10 +267,15 @@ def write_step(obj, path, *, schema="AP214") -> Path:
         Without OCP: ``pip install 'nurbsfit[cad]'``.
     """
     _require("STEP/IGES output")
+    _write_step_shape(_compound(_faces(obj)), path, schema)
+    return Path(path)
+
+
+def _write_step_shape(shape, path, schema) -> None:
+    """Write one OpenCascade shape as a STEP file, atomically (``schema``: AP214 or AP203)."""
     from OCP import STEPControl
     from OCP.Interface import Interface_Static
 
-    shape = _compound(_faces(obj))
     _s(Interface_Static, "SetCVal")("write.step.schema", {"AP214": "AP214IS", "AP203": "AP203"}.get(schema, schema))
     _s(Interface_Static, "SetCVal")("write.step.unit", "MM")
     writer = STEPControl.STEPControl_Writer()
@@ -283,7 +288,6 @@ def write_step(obj, path, *, schema="AP214") -> Path:
             _check_written(tmp, True, "STEP")
         else:  # pragma: no cover - OCP builds without the StepData writer bindings
             _check_written(tmp, writer.Write(str(tmp)), "STEP")
-    return Path(path)
 
 
 def _step_bytes(model):
@@ -576,22 +580,8 @@ def write_step_solid(obj, path, *, tolerance: float, schema="AP214"):
     path : Path
     facts : dict of :func:`sew_solid` (validity, closedness, volume of what was written)
     """
-    from OCP import STEPControl
-    from OCP.Interface import Interface_Static
-
     solid, facts = sew_solid(obj, tolerance=tolerance)
-    _s(Interface_Static, "SetCVal")("write.step.schema", {"AP214": "AP214IS", "AP203": "AP203"}.get(schema, schema))
-    _s(Interface_Static, "SetCVal")("write.step.unit", "MM")
-    writer = STEPControl.STEPControl_Writer()
-    as_is = _enum(STEPControl, "STEPControl_StepModelType", "STEPControl_AsIs")
-    writer.Transfer(solid, as_is)
-    data = _step_bytes(writer.Model())
-    with atomic_path(os.fspath(path)) as tmp:
-        if data is not None:
-            Path(tmp).write_bytes(data)
-            _check_written(tmp, True, "STEP")
-        else:  # pragma: no cover - OCP builds without the StepData writer bindings
-            _check_written(tmp, writer.Write(str(tmp)), "STEP")
+    _write_step_shape(solid, path, schema)
     return Path(path), facts
 
 

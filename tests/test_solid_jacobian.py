@@ -245,3 +245,34 @@ def test_errors():
     # a NURBS volume with equal weights is a B-spline volume: accepted
     J = jacobian_bezier_coefficients(Volume(knots, (2, 2, 2), cp, np.full(cp.shape[:3], 3.0)))
     np.testing.assert_allclose(J, 1.0)
+
+
+# ------------------------------------------------------------- fast (interpolation) path
+@pytest.mark.parametrize("degrees, double_knot", [((2, 2, 2), False), ((1, 2, 3), False), ((3, 2, 2), True)])
+def test_interpolated_coefficients_match_the_product_formula(degrees, double_knot):
+    """det J at Chebyshev-Lobatto nodes converted to Bernstein form = the exact product formula.
+
+    The double knot makes the map C0 across a break (derivatives jump there), so the
+    element-wise one-sided evaluation is exercised.
+    """
+    rng = np.random.default_rng(11)
+    vol = _random_volume(rng, degrees, (5, 4, 6), 0.08, double_knot=double_knot)
+    J = jacobian_bezier_coefficients(vol)
+    Jf = jacobian_bezier_coefficients(vol, method="interpolation")
+    assert Jf.shape == J.shape
+    assert np.abs(Jf - J).max() <= 1e-11 * np.abs(J).max()
+    with pytest.raises(InputError, match="method"):
+        jacobian_bezier_coefficients(vol, method="fast")
+
+
+def test_edge_coefficients_are_exactly_the_gradient_free_ones():
+    """The structural edge mask = the zero rows of the exact gradient w.r.t. the interior points."""
+    from nurbsfit.solid.build import _fixed_coefficient_mask
+    from nurbsfit.solid.quality import _interior_mask, _varying_rows
+
+    rng = np.random.default_rng(5)
+    vol = _random_volume(rng, (2, 2, 2), (6, 5, 4), 0.05)
+    _, G = coefficients_and_gradient(vol, _interior_mask(tuple(vol.n_control)), form="bezier")
+    J, fixed = _fixed_coefficient_mask(vol)
+    assert np.array_equal(fixed.ravel(), ~_varying_rows(G))
+    assert np.allclose(J.ravel(), jacobian_bezier_coefficients(vol).ravel())

@@ -152,3 +152,19 @@ def test_active_set_and_trust_constr_reach_the_same_optimum():
     assert a.success and b.success
     assert b.energy_after == pytest.approx(a.energy_after, rel=1e-7)
     np.testing.assert_allclose(b.volume.control_points, a.volume.control_points, atol=1e-5)
+
+
+def test_banded_free_solve_matches_a_sparse_solve():
+    """The banded Cholesky solve of the free points equals SuperLU on the same system."""
+    from scipy.sparse.linalg import spsolve
+
+    from nurbsfit.solid.quality import _interior_mask, _quadratic_parts, _solve_free
+
+    vol = _random_volume(seed=2)
+    K, P = _quadratic_parts(vol, (1.0, 0.5))
+    free = _interior_mask(tuple(vol.n_control)).ravel()
+    free[np.flatnonzero(free)[::3]] = False  # gaps, as after blocking
+    fi, fx = np.flatnonzero(free), np.flatnonzero(~free)
+    X = _solve_free(K, P, fi, fx)
+    ref = spsolve(K[fi][:, fi].tocsc(), -(K[fi][:, fx] @ P[fx]))
+    assert np.allclose(X, ref, rtol=1e-9, atol=1e-12 * np.abs(ref).max())

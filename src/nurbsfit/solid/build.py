@@ -64,13 +64,24 @@ def _n_invalid(volume) -> int:
 
 
 def _fixed_coefficient_mask(volume):
-    """(n_el_u, n_el_v, n_el_w, M) bool: det J coefficients the interior control points cannot change."""
-    from .jacobian import coefficients_and_gradient, jacobian_bezier_coefficients
-    from .quality import _interior_mask, _varying_rows
+    """(n_el_u, n_el_v, n_el_w, M) bool: det J coefficients the interior control points cannot change.
 
-    J = jacobian_bezier_coefficients(volume)
-    _, G = coefficients_and_gradient(volume, _interior_mask(tuple(volume.n_control)), form="bezier")
-    return J.reshape(J.shape[:3] + (-1,)), ~_varying_rows(G).reshape(J.shape[:3] + (-1,))
+    These are the coefficients on the 12 edges of the volume (there the three tangents
+    depend on boundary control points only, paper 2 §3.1), read from the knot layout
+    instead of from the zero rows of the exact gradient (the same set on the duck, ~2 s
+    less per call).
+
+    Returns
+    -------
+    (J, fixed) : the Bézier coefficients of det J (product formula) and the mask, both
+    shaped (n_el_u, n_el_v, n_el_w, M)
+    """
+    from .jacobian import _model, _volume_data
+
+    knots, degrees, cp = _volume_data(volume)
+    m = _model(knots, degrees)
+    J = m.coefficients(cp).reshape(m.n_el + (-1,))
+    return J, m.edge_mask(np.arange(m.n_elements)).reshape(m.n_el + (-1,))
 
 
 def edge_min_det_j(volume, *, n_per_element: int = 16) -> float:

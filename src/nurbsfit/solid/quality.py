@@ -385,11 +385,65 @@ def _element_control_points(volume):
     return out
 
 
-def _improve_active_set(volume, *, lambdas, delta, max_iterations, time_limit, quiet):
+def _variable_mask(volume, model, interior, J):
+    """(n_el_u, n_el_v, n_el_w, S) bool: the det J coefficients the interior control points move.
+
+    Structurally these are all coefficients off the 12 edges of the volume (on an edge the
+    three tangents depend on boundary control points only, paper 2 §3.1), which costs
+    nothing.  The exact test -- a non-zero row of the sparse gradient
+    (:func:`~nurbsfit.solid.jacobian.coefficients_and_gradient`, ~2 s on the duck) -- is
+    only run when an off-edge coefficient is not positive, where a numerically constant
+    coefficient would otherwise be taken for a violated constraint.
+    """
+    from .jacobian import coefficients_and_gradient
+
+    nel = J.shape[:3]
+    var = ~model.edge_mask(np.arange(model.n_elements)).reshape(nel + (-1,))
+    Jf = J.reshape(nel + (-1,))
+    if var.any() and Jf[var].min() <= 0:
+        _, G = coefficients_and_gradient(volume, interior, form="bezier")
+        var = _varying_rows(G).reshape(nel + (-1,))
+    return var
+
+
+def _solve_free(K, P, fi, fx):
+    """Minimiser of the quadratic energy over the free points ``fi`` with the others fixed.
+
+    ``K[fi, fi] X = -K[fi, fx] P[fx]`` (three right-hand sides).  ``K[fi, fi]`` is symmetric
+    positive definite (a Kronecker sum of Gram matrices restricted to interior points) and,
+    in the C order of the control net, banded with half-bandwidth ``kd ~ p nv nw``: a banded
+    Cholesky factorisation (LAPACK ``pbtrf``, ``n kd^2`` flops) costs ~20x less than a dense
+    one and ~10x less than SuperLU on the 3-D stencil (duck: 1309 free points, kd ~ 170).
+    SuperLU is the fallback where the band is wide or the factorisation fails.
+    """
+    from scipy.linalg import cho_solve_banded, cholesky_banded
     from scipy.sparse.linalg import spsolve
 
+    A = sp.coo_array(K[fi][:, fi])
+    rhs = -(K[fi][:, fx] @ P[fx])
+    n = fi.size
+    up = A.col >= A.row
+    r, c, v = A.row[up], A.col[up], A.data[up]
+    kd = int((c - r).max()) if c.size else 0
+    if float(kd) ** 2 * n <= 2e9:
+        ab = np.zeros((kd + 1, n))
+        ab[kd + r - c, c] = v
+        try:
+            cb = cholesky_banded(ab, lower=False, check_finite=False)
+            return cho_solve_banded((cb, False), rhs, check_finite=False)
+        except np.linalg.LinAlgError:  # pragma: no cover - not positive definite: fall back
+            pass
+    X = spsolve(sp.csc_array(A), rhs)
+    return X.reshape(-1, 3) if X.ndim == 1 else X
+
+
+# values of a cubic at a = 0, 1/3, 2/3, 1 -> its power coefficients
+_CUBIC_FIT = np.linalg.inv(np.vander(np.array([0.0, 1.0 / 3.0, 2.0 / 3.0, 1.0]), 4, increasing=True))
+
+
+def _improve_active_set(volume, *, lambdas, delta, max_iterations, time_limit, quiet):
     from .._progress import progress
-    from .jacobian import coefficients_and_gradient, jacobian_bezier_coefficients
+    from .jacobian import _model, _volume_data
 
     t0 = time.perf_counter()
     shape = tuple(volume.n_control)
@@ -398,19 +452,18 @@ def _improve_active_set(volume, *, lambdas, delta, max_iterations, time_limit, q
     if not interior.any():
         return ImproveResult(volume, False, 0.0, 0.0, np.nan, np.nan, 0, 0.0, "no interior control points")
     K, P = _quadratic_parts(volume, lambdas)
+    knots, degrees, _ = _volume_data(volume)
+    model = _model(knots, degrees)
 
     def energy(Q):
         return float(np.einsum("ic,ic->", Q, K @ Q))
 
-    def coefs(Q):
-        return np.asarray(jacobian_bezier_coefficients(volume.with_control_points(Q.reshape(shape + (3,)))))
+    def coefs(Q):  # evaluation + Bernstein conversion (rounding-level equal to the product formula)
+        return model.coefficients_fast(Q.reshape(shape + (3,)))
 
-    _, G = coefficients_and_gradient(volume, interior, form="bezier")
-    varying = _varying_rows(G)
-    del G
-    J0 = coefs(P)
+    J0 = model.coefficients(P.reshape(shape + (3,))).reshape(model.n_el + model.coef_shape)
     nel = J0.shape[:3]
-    var = varying.reshape(nel + (-1,))
+    var = _variable_mask(volume, model, interior, J0)
     c_bez0 = float(J0.min())
     if not var.any():
         E = energy(P)
@@ -425,13 +478,18 @@ def _improve_active_set(volume, *, lambdas, delta, max_iterations, time_limit, q
     if d0 >= cv.min():
         raise InputError(f"delta {delta} must be below the smallest variable coefficient {cv.min():.6g}")
 
-    def feasible(Q):
-        J = coefs(Q).reshape(nel + (-1,))
-        return bool(np.all(J[var] > d0)), J
+    def along(Jv_now, fi, D):
+        """Power coefficients (4, M) of the variable coefficients along P + a D (exact: det J is cubic)."""
+        Y = [Jv_now] + [coefs(_moved(P, fi, D, a)).reshape(nel + (-1,))[var] for a in (1.0 / 3.0, 2.0 / 3.0, 1.0)]
+        return _CUBIC_FIT @ np.stack(Y)
+
+    def at(C, a):
+        return C[0] + a * (C[1] + a * (C[2] + a * C[3]))
 
     first = _element_control_points(volume)
     free = interior.copy()
     E0 = energy(P)
+    Jv = cv.copy()
     history = [{"iteration": 0, "energy": E0, "min_coefficient": c_bez0, "n_free": int(free.sum())}]
     msg = "converged: the unconstrained minimiser of the free points is valid"
     it = 0
@@ -445,29 +503,36 @@ def _improve_active_set(volume, *, lambdas, delta, max_iterations, time_limit, q
                 msg = "every interior control point is blocked by the constraints"
                 break
             fx = np.flatnonzero(~free.ravel())
-            A = sp.csc_array(K[fi][:, fi])
-            X = spsolve(A, -(K[fi][:, fx] @ P[fx]))
-            X = X.reshape(-1, 3) if X.ndim == 1 else X
-            D = X - P[fi]
-            ok, J = feasible(_moved(P, fi, D, 1.0))
+            D = _solve_free(K, P, fi, fx) - P[fi]
+            C = along(Jv, fi, D)
             it += 1
             bar.update(1)
-            if ok:
+            if np.all(at(C, 1.0) > d0):
                 P = _moved(P, fi, D, 1.0)
                 history.append({"iteration": it, "energy": energy(P), "step": 1.0, "n_free": int(fi.size)})
                 break
-            lo, hi, Jhi = 0.0, 1.0, J
+            # bisection on the step as before, on the exact cubic instead of 18 volume evaluations,
+            # over the coefficients whose cubic can reach d0 on [0, 1] (Bernstein bound)
+            b1 = C[0] + C[1] / 3.0
+            b2 = b1 + (C[1] + C[2]) / 3.0
+            near = np.minimum(np.minimum(C[0], b1), np.minimum(b2, C.sum(axis=0))) <= d0
+            Cn = C[:, near]
+            lo, hi = 0.0, 1.0
             for _ in range(18):
                 mid = 0.5 * (lo + hi)
-                ok, J = feasible(_moved(P, fi, D, mid))
-                if ok:
+                if np.all(at(Cn, mid) > d0):
                     lo = mid
                 else:
-                    hi, Jhi = mid, J
+                    hi = mid
+            # the cubic is exact up to rounding (~1e-12 of max |J|, far below d0); the final
+            # volume is checked with the product formula below
+            Jhi, Jv = at(C, hi), at(C, lo)
             P = _moved(P, fi, D, lo)
             history.append({"iteration": it, "energy": energy(P), "step": lo, "n_free": int(fi.size)})
             # elements that block the step: fix their control points
-            blocked = np.argwhere(np.where(var, Jhi, np.inf).min(axis=-1) <= d0)
+            Jfull = np.full(nel + (var.shape[-1],), np.inf)
+            Jfull[var] = Jhi
+            blocked = np.argwhere(Jfull.min(axis=-1) <= d0)
             before = int(free.sum())
             for eu, ev, ew in blocked:
                 iu, iv, iw = first[0][eu], first[1][ev], first[2][ew]
@@ -479,9 +544,9 @@ def _improve_active_set(volume, *, lambdas, delta, max_iterations, time_limit, q
             msg = "stopped after the iteration limit" if it >= max_iterations else msg
     E1 = energy(P)
     out = volume.with_control_points(P.reshape(shape + (3,)))
-    J1 = coefs(P)
+    J1 = model.coefficients(P.reshape(shape + (3,))).reshape(nel + (-1,))  # exact product formula
     c1 = float(J1.min())
-    okv = bool(np.all(J1.reshape(nel + (-1,))[var] > 0))
+    okv = bool(np.all(J1[var] > 0))
     success = E1 < E0 * (1 - 1e-12) and okv
     if not success:
         warnings.warn(f"quality improvement did not lower the energy ({msg}); the valid volume is kept",

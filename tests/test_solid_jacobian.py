@@ -247,22 +247,26 @@ def test_errors():
     np.testing.assert_allclose(J, 1.0)
 
 
-# ------------------------------------------------------------- fast (interpolation) path
+# ------------------------------------------------------------- compiled kernels
 @pytest.mark.parametrize("degrees, double_knot", [((2, 2, 2), False), ((1, 2, 3), False), ((3, 2, 2), True)])
-def test_interpolated_coefficients_match_the_product_formula(degrees, double_knot):
-    """det J at Chebyshev-Lobatto nodes converted to Bernstein form = the exact product formula.
+def test_compiled_kernels_match_the_numpy_reference(degrees, double_knot):
+    """The numba product and gradient kernels (solid/_kernels.py) = the numpy reference formulas."""
+    from nurbsfit.solid import _kernels
+    from nurbsfit.solid.jacobian import _conv_cross, _conv_dot
 
-    The double knot makes the map C0 across a break (derivatives jump there), so the
-    element-wise one-sided evaluation is exercised.
-    """
     rng = np.random.default_rng(11)
     vol = _random_volume(rng, degrees, (5, 4, 6), 0.08, double_knot=double_knot)
-    J = jacobian_bezier_coefficients(vol)
-    Jf = jacobian_bezier_coefficients(vol, method="interpolation")
-    assert Jf.shape == J.shape
-    assert np.abs(Jf - J).max() <= 1e-11 * np.abs(J).max()
-    with pytest.raises(InputError, match="method"):
-        jacobian_bezier_coefficients(vol, method="fast")
+    m = _model(vol.knots, vol.degrees)
+    els = np.arange(m.n_elements)
+    B = m.bezier_nets(np.asarray(vol.control_points), els)
+    Du, Dv, Dw = (np.ascontiguousarray(D) for D in m._scaled_derivative_nets(B, els))
+    X, Y, Z = _conv_cross(Dv, Dw), _conv_cross(Dw, Du), _conv_cross(Du, Dv)
+    scale = np.abs(X).max()
+    assert np.abs(_kernels.conv_cross(Dv, Dw) - X).max() <= 1e-13 * scale
+    J = _conv_dot(Du, X)
+    assert np.abs(_kernels.conv_dot(Du, X) - J).max() <= 1e-13 * np.abs(J).max()
+    G = m._gradient(els, X, Y, Z)
+    assert np.abs(m._gradient_separable(els, X, Y, Z) - G).max() <= 1e-12 * np.abs(G).max()
 
 
 def test_edge_coefficients_are_exactly_the_gradient_free_ones():

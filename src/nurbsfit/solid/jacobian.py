@@ -151,12 +151,6 @@ def _binomials(n: int) -> np.ndarray:
     return np.array([comb(n, i) for i in range(n + 1)], dtype=np.float64)
 
 
-def _bernstein_matrix(n: int, x: np.ndarray) -> np.ndarray:
-    """(len(x), n+1): the Bernstein polynomials of degree ``n`` at ``x`` in [0, 1]."""
-    x = np.asarray(x, dtype=np.float64)[:, None]
-    s = np.arange(n + 1)[None, :]
-    return _binomials(n)[None, :] * x ** s * (1.0 - x) ** (n - s)
-
 
 # ----------------------------------------------------------------------------------
 # the model: extraction + Bernstein product machinery for one knot/degree layout
@@ -242,76 +236,6 @@ class _JacobianModel:
         B = np.einsum("ebj,eajkd->eabkd", Cv, B)
         return np.einsum("eck,eabkd->eabcd", Cw, B)
 
-    # -- fast path: evaluate det J on a grid and convert to Bernstein form ------------------
-    def _grid_operators(self):
-        """Per direction: element-wise basis / derivative matrices at Chebyshev-Lobatto nodes.
-
-        Row ``(e, k)`` of ``E`` is the value of every B-spline basis function at node ``k``
-        of element ``e``, evaluated through the element's Bézier extraction (so one-sided
-        at the element ends, right even at C0 breaks); ``Dd`` is its parameter derivative;
-        ``Ainv`` maps the ``3p`` node values of a degree ``3p-1`` polynomial to its
-        Bernstein coefficients.
-        """
-        ops = getattr(self, "_grid_ops", None)
-        if ops is not None:
-            return ops
-        ops = []
-        for e in self.ext:
-            p, n = e.p, 3 * e.p - 1
-            nodes = 0.5 - 0.5 * np.cos(np.pi * np.arange(n + 1) / n)
-            A = _bernstein_matrix(n, nodes)
-            Bp = _bernstein_matrix(p, nodes)                                 # (n+1, p+1)
-            Bl = _bernstein_matrix(p - 1, nodes)                             # (n+1, p)
-            dB = p * (np.pad(Bl, ((0, 0), (1, 0))) - np.pad(Bl, ((0, 0), (0, 1))))
-            E = np.zeros((e.n_el, n + 1, e.n))
-            D = np.zeros_like(E)
-            for el in range(e.n_el):
-                cols = slice(int(e.first[el]), int(e.first[el]) + p + 1)
-                E[el][:, cols] = Bp @ e.C[el]
-                D[el][:, cols] = (dB @ e.C[el]) / e.h[el]
-            ops.append((E.reshape(-1, e.n), D.reshape(-1, e.n), np.linalg.inv(A)))
-        self._grid_ops = ops
-        return ops
-
-    def coefficients_fast(self, cp: np.ndarray) -> np.ndarray:
-        """Bernstein coefficients of det J of every element, by evaluation and conversion.
-
-        det J is a polynomial of degrees ``(3p-1, 3q-1, 3r-1)`` on each element, so its
-        values at ``3p x 3q x 3r`` Chebyshev-Lobatto nodes determine its Bernstein
-        coefficients (three small inverse collocation matrices, one per direction).  The
-        values come from three tensor contractions of the control net with element-wise
-        basis matrices, i.e. a few large BLAS calls instead of the per-term loops of the
-        product formula.  The result agrees with :meth:`coefficients` to rounding
-        (about ``1e-12`` relative to ``max |J|`` on the duck); the nodes include both ends
-        of every element, so coefficients on element edges and corners come from values
-        on those edges only (zero edge coefficients stay zero to rounding).  Used in the
-        inner loops of the quality improvement; the certificates use :meth:`coefficients`.
-
-        Returns
-        -------
-        (n_el_u, n_el_v, n_el_w, 3p, 3q, 3r) float array
-        """
-        (Eu, Du, Au), (Ev, Dv, Av), (Ew, Dw, Aw) = self._grid_operators()
-        cp = np.asarray(cp, dtype=np.float64)
-        A = np.tensordot(cp, Ew, axes=(2, 1))         # (nu, nv, 3, Gw)
-        Ad = np.tensordot(cp, Dw, axes=(2, 1))
-        Aw_ = np.tensordot(A, Ev, axes=(1, 1))        # (nu, 3, Gw, Gv)
-        Awd = np.tensordot(A, Dv, axes=(1, 1))
-        Adw = np.tensordot(Ad, Ev, axes=(1, 1))
-        Tu = np.tensordot(Du, Aw_, axes=(1, 0))       # (Gu, 3, Gw, Gv)
-        Tv = np.tensordot(Eu, Awd, axes=(1, 0))
-        Tw = np.tensordot(Eu, Adw, axes=(1, 0))
-        det = (Tu[:, 0] * (Tv[:, 1] * Tw[:, 2] - Tv[:, 2] * Tw[:, 1])
-               + Tu[:, 1] * (Tv[:, 2] * Tw[:, 0] - Tv[:, 0] * Tw[:, 2])
-               + Tu[:, 2] * (Tv[:, 0] * Tw[:, 1] - Tv[:, 1] * Tw[:, 0]))     # (Gu, Gw, Gv)
-        nu, nv, nw = self.n_el
-        a, b, c = self.coef_shape
-        Gu = det.shape[0]
-        X = det.reshape(-1, nv, b) @ Av.T                                    # v: last axis
-        X = np.matmul(Aw, X.reshape(Gu * nw, c, nv * b))                     # w
-        X = np.matmul(Au, X.reshape(nu, a, nw * c * nv * b))                 # u
-        return X.reshape(nu, a, nw, c, nv, b).transpose(0, 4, 2, 1, 5, 3)
-
     def _scaled_derivative_nets(self, B, elements):
         eu, ev, ew = self.element_ijk(elements)
         p, q, r = self.degrees
@@ -337,18 +261,44 @@ class _JacobianModel:
         if elements is None:
             elements = np.arange(self.n_elements)
         elements = np.asarray(elements, dtype=np.int64)
+        from ._kernels import conv_cross, conv_dot  # compiled _conv_cross / _conv_dot
+
         B = self.bezier_nets(cp, elements)
-        Du, Dv, Dw = self._scaled_derivative_nets(B, elements)
-        X = _conv_cross(Dv, Dw)                 # (ne, 2p+1, 2q, 2r, 3)
-        Jt = _conv_dot(Du, X)                   # (ne, 3p, 3q, 3r) scaled
+        Du, Dv, Dw = (np.ascontiguousarray(D) for D in self._scaled_derivative_nets(B, elements))
+        X = conv_cross(Dv, Dw)                  # (ne, 2p+1, 2q, 2r, 3)
+        Jt = conv_dot(Du, X)                    # (ne, 3p, 3q, 3r) scaled
         J = Jt / self._wJ
         if not gradient:
             return J
-        Y = _conv_cross(Dw, Du)                 # (ne, 2p, 2q+1, 2r, 3)
-        Z = _conv_cross(Du, Dv)                 # (ne, 2p, 2q, 2r+1, 3)
-        G = self._gradient(elements, X, Y, Z)   # (ne, S, 3, L) of the scaled J
+        Y = conv_cross(Dw, Du)                  # (ne, 2p, 2q+1, 2r, 3)
+        Z = conv_cross(Du, Dv)                  # (ne, 2p, 2q, 2r+1, 3)
+        G = self._gradient_separable(elements, X, Y, Z)   # (ne, S, 3, L) of the scaled J
         G /= self._wJ.reshape(1, -1, 1, 1)
         return J, G
+
+    def _gradient_separable(self, elements, X, Y, Z):
+        """d(scaled J) / d(element control points), as :meth:`_gradient`, by the compiled kernel.
+
+        The extraction kernel of each derivative net is a Kronecker product of 1-D matrices
+        (binomial weights and ``p / h`` folded into them), so the convolution runs as three
+        1-D convolutions (:func:`nurbsfit.solid._kernels.separable_gradient`).
+        """
+        from ._kernels import separable_gradient
+
+        eu, ev, ew = self.element_ijk(elements)
+        ne = elements.size
+        C = [self.ext[0].C[eu], self.ext[1].C[ev], self.ext[2].C[ew]]
+        idx = (eu, ev, ew)
+        plain = [C[d] * _binomials(self.degrees[d])[None, :, None] for d in range(3)]
+        S1, S2, S3 = self.coef_shape
+        G = np.zeros((ne, S1, S2, S3, 3) + self.local_shape)
+        for axis, F in enumerate((X, Y, Z)):
+            ks = list(plain)
+            pd = self.degrees[axis]
+            fac = pd / self.ext[axis].h[idx[axis]]
+            ks[axis] = np.diff(C[axis], axis=1) * _binomials(pd - 1)[None, :, None] * fac[:, None, None]
+            separable_gradient(np.ascontiguousarray(F), *(np.ascontiguousarray(k) for k in ks), G)
+        return G.reshape(ne, self.n_coef_el, 3, self.n_local)
 
     def _gradient(self, elements, X, Y, Z):
         """d(scaled J) / d(element control points): (ne, 3p*3q*3r, 3, (p+1)(q+1)(r+1)).
@@ -438,7 +388,7 @@ def _model(knots, degrees) -> _JacobianModel:
 # ----------------------------------------------------------------------------------
 # public functions
 # ----------------------------------------------------------------------------------
-def jacobian_bezier_coefficients(volume, *, method: str = "product") -> np.ndarray:
+def jacobian_bezier_coefficients(volume) -> np.ndarray:
     """Bernstein coefficients of det J on every Bézier element (paper 2, Eq. 3).
 
     Parameters
@@ -451,18 +401,9 @@ def jacobian_bezier_coefficients(volume, *, method: str = "product") -> np.ndarr
     coefficient of ``B_{s1,3p-1}(u') B_{s2,3q-1}(v') B_{s3,3r-1}(w')`` of element
     ``(eu, ev, ew)`` (local parameters ``u'`` in [0, 1] on the element).  Its minimum bounds
     ``min det J`` from below (Lemma 3).
-
-    method : "product" (default: the exact Bernstein product formula, used for every
-        certificate) or "interpolation" (det J at Chebyshev-Lobatto nodes converted to
-        Bernstein form, :meth:`_JacobianModel.coefficients_fast`: the same numbers to
-        about 1e-12 relative, 3-4x faster; used inside the quality improvement)
     """
     knots, degrees, cp = _volume_data(volume)
     m = _model(knots, degrees)
-    if method == "interpolation":
-        return m.coefficients_fast(cp)
-    if method != "product":
-        raise InputError(f"method must be 'product' or 'interpolation', got {method!r}", parameter="method")
     J = m.coefficients(cp)
     return J.reshape(m.n_el + m.coef_shape)
 

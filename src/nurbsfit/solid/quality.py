@@ -458,8 +458,8 @@ def _improve_active_set(volume, *, lambdas, delta, max_iterations, time_limit, q
     def energy(Q):
         return float(np.einsum("ic,ic->", Q, K @ Q))
 
-    def coefs(Q):  # evaluation + Bernstein conversion (rounding-level equal to the product formula)
-        return model.coefficients_fast(Q.reshape(shape + (3,)))
+    def coefs(Q):  # the exact product formula (compiled kernels, ~12 ms on the duck)
+        return model.coefficients(Q.reshape(shape + (3,)))
 
     J0 = model.coefficients(P.reshape(shape + (3,))).reshape(model.n_el + model.coef_shape)
     nel = J0.shape[:3]

@@ -8,7 +8,7 @@ Each run is a fresh ``python -m nurbsfit solid INPUT -o TMP --quiet`` process (i
 outputs included), alternating between the base tree and this one so both see the same
 machine load.  Printed per side: median wall seconds, median CPU seconds of the process
 (user + sys; on a shared machine wall time follows the load, CPU time much less), the
-median seconds per stage from ``summary.json``, and the figures that must not get worse:
+median wall (and, where reported, CPU) seconds per stage from ``summary.json``, and the figures that must not get worse:
 the certified minimum Bézier coefficient, sampled min det J and the Table 5 quality row of
 the final volume (they are deterministic, printed once per side).
 
@@ -53,7 +53,7 @@ def _one(tree: Path, source: str, extra) -> dict:
         s = json.loads((Path(tmp) / "summary.json").read_text())
     cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     fin = s.get("improved") or s.get("valid")
-    return {"wall": wall, "cpu": cpu, "seconds": s["seconds"], "final": fin, "certified": s.get("certified"),
+    return {"wall": wall, "cpu": cpu, "seconds": s["seconds"], "cpu_seconds": s.get("cpu_seconds", {}), "final": fin, "certified": s.get("certified"),
             "energy": (s.get("improvement") or {}).get("energy_after"), "n_control": s.get("n_control")}
 
 
@@ -82,6 +82,11 @@ def main(argv=None):
     if "base" in med:
         print(f"{'new/base':6s} " + " ".join(f"{med['new'].get(k, 0.0) / max(med['base'].get(k, 0.0), 1e-9):10.3f}"
                                             for k in keys))
+    stage_cpu = {name: {k: statistics.median(r["cpu_seconds"].get(k, float("nan")) for r in rs)
+                        for k in rs[0]["seconds"]} for name, rs in runs.items()}
+    print("CPU seconds per stage (summary.json cpu_seconds; nan: not reported by that revision)")
+    for name in runs:
+        print(f"{name:6s} " + " ".join(f"{stage_cpu[name].get(k, float('nan')):10.2f}" for k in keys[2:]))
     print("figures of the final volume (deterministic)")
     for name, rs in runs.items():
         r = rs[0]

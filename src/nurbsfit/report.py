@@ -270,7 +270,8 @@ def quality_png(metrics: dict, path) -> Path:
         ax.set_ylabel("density (Gauss points)")
         ax.legend(fontsize=8)
     fig.suptitle("paper 2 §4.1 metrics at the Gauss points, before / after improvement")
-    fig.tight_layout()
+    # fixed margins: tight_layout measured every tick label (~0.3 s of the solid command)
+    fig.subplots_adjust(left=0.08, right=0.98, bottom=0.06, top=0.9, wspace=0.28, hspace=0.32)
     return _save(fig, path, dpi=110)
 
 

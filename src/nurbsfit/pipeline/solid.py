@@ -134,7 +134,7 @@ def write_solid_outputs(result, outdir, *, samples: int = 2) -> list:
 
     out = Path(outdir)
     written = []
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     vol = result.volume if result.success else result.initial
     if result.success:
         written.append(write_nurbsfit(vol, out / "volume.json"))
@@ -155,6 +155,8 @@ def write_solid_outputs(result, outdir, *, samples: int = 2) -> list:
         secs = dict(summary.get("seconds", {}))
         secs["outputs"] = round(time.perf_counter() - t, 4)
         summary["seconds"] = secs
+        if "cpu_seconds" in summary:
+            summary["cpu_seconds"] = dict(summary["cpu_seconds"], outputs=round(time.process_time() - c, 4))
         summary["files"] = [p.name for p in written] + ["summary.json"]
         written.append(write_json(out / "summary.json", summary))
     return written

@@ -204,7 +204,7 @@ def build_solid(faces, *, name: str | None = None, init: str = "elasticity", tec
     if isinstance(faces, (str, bytes, os.PathLike)):
         raise InputError(f"faces must be six boundary surfaces (a MultiPatch or a sequence), got the path "
                          f"{str(faces)!r}; read it first with nurbsfit.pipeline.load_faces", parameter="faces")
-    seconds = {}
+    seconds, cpu = {}, {}  # wall and CPU (process) seconds per stage
     tech = techniques if isinstance(techniques, str) else "".join(techniques)
     summary = {"input": str(name) if name is not None else type(faces).__name__,
                "init": init, "parameters": parameters, "techniques": tech, "improve": bool(improve),
@@ -212,23 +212,25 @@ def build_solid(faces, *, name: str | None = None, init: str = "elasticity", tec
     metrics = {}
     stages = {}
     with progress(4, desc="solid", quiet=quiet) as bar:
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         bar.set_postfix_str("faces")
         box = box_from_faces(faces, tol=tol)
         seconds["faces"] = time.perf_counter() - t
+        cpu["faces"] = time.process_time() - c
         summary.update({"n_control": list(box.n_control), "degrees": list(box.degrees),
                         "faces": [dict(s) for s in box.sources]})
         bar.update(1)
 
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         bar.set_postfix_str(f"initialise ({init})")
         initial = initialise(box, init, poisson_ratio=poisson_ratio, parameters=parameters)
         seconds["initialise"] = time.perf_counter() - t
+        cpu["initialise"] = time.process_time() - c
         metrics["initial"] = quality_metrics(initial)
         stages["initial"] = stage_report(initial, metrics["initial"])
         bar.update(1)
 
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         bar.set_postfix_str("validity")
         valid = None
         if stages["initial"]["n_invalid_elements"] == 0 and stages["initial"]["sampled_min_det_j"] > 0:
@@ -267,13 +269,14 @@ def build_solid(faces, *, name: str | None = None, init: str = "elasticity", tec
                 valid = refined
                 summary["n_control"] = list(valid.n_control)
         seconds["validity"] = time.perf_counter() - t
+        cpu["validity"] = time.process_time() - c
         if valid is not None:
             metrics["valid"] = metrics["initial"] if valid is initial else quality_metrics(valid)
             stages["valid"] = stages["initial"] if valid is initial else stage_report(valid, metrics["valid"])
         bar.update(1)
 
         improved = None
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         if valid is not None and improve:
             bar.set_postfix_str("quality")
             with warnings.catch_warnings():
@@ -292,6 +295,7 @@ def build_solid(faces, *, name: str | None = None, init: str = "elasticity", tec
                 summary["improvement"]["success"] = False
                 summary["improvement"]["message"] += "; result not valid, the valid volume is kept"
         seconds["improve"] = time.perf_counter() - t
+        cpu["improve"] = time.process_time() - c
         bar.update(1)
 
     success = valid is not None
@@ -308,5 +312,6 @@ def build_solid(faces, *, name: str | None = None, init: str = "elasticity", tec
                                    for k in ("initial", "valid", "improved")}
     summary["metric_table"] = {k: stages[k]["quality"] for k in ("initial", "valid", "improved") if k in stages}
     summary["seconds"] = {k: round(float(v), 4) for k, v in seconds.items()}
+    summary["cpu_seconds"] = {k: round(float(v), 4) for k, v in cpu.items()}
     return SolidResult(box, initial, valid, improved, success, summary, metrics)
 

@@ -15,7 +15,8 @@ def register(subparsers):
             "Build a trivariate B-spline solid from six B-spline surfaces bounding a topological box "
             "(paper 2): match and orient the faces, initialise the interior control points, make the "
             "Jacobian positive (divide-and-conquer, KS aggregation, hierarchy) and improve the quality. "
-            "Writes OUT/volume.json, OUT/volume.vtu, OUT/quality.png and OUT/summary.json. "
+            "Writes OUT/volume.json, OUT/volume.vtu, OUT/quality.png and OUT/summary.json "
+            "(--check-iga adds the convergence of an IGA Poisson solve on the volume). "
             "Exit code 3 when the solid cannot be made valid (summary.json says so; no volume.json)."),
     )
     p.add_argument("input", metavar="INPUT",
@@ -38,6 +39,13 @@ def register(subparsers):
     p.add_argument("--formats", default=None, metavar="LIST",
                    help="also write the valid volume as OUT/volume.<suffix> in these formats "
                         "(comma-separated, e.g. xml for G+Smo; see nurbsfit.io.write_formats)")
+    p.add_argument("--check-iga", action="store_true",
+                   help="also solve a Poisson problem with a manufactured solution on the valid volume with nutils "
+                        "(extra 'iga') under h-refinement and report the L2/H1 errors and convergence rates in "
+                        "summary.json ('iga'); opt-in, nutils takes ~1-6 ms per element")
+    p.add_argument("--iga-levels", type=int, default=3, metavar="N",
+                   help="refinement levels of --check-iga: the volume's own knot spans and N-1 uniform "
+                        "refinements (default 3)")
     from ..cli import add_common_options
 
     add_common_options(p)
@@ -64,6 +72,12 @@ def run(args) -> int:
     from ._common import output_dir, say
 
     techniques = _techniques(args.techniques)
+    if args.check_iga:  # refused up front, before any work, when the extra is missing
+        from ..solid.iga import require_nutils
+
+        require_nutils("--check-iga")
+        if args.iga_levels < 1:
+            raise InputError(f"--iga-levels must be at least 1, got {args.iga_levels}")
     try:
         lambdas = tuple(float(x) for x in args.lambdas.split(","))
     except ValueError:
@@ -74,7 +88,8 @@ def run(args) -> int:
     result, written = solid_from_source(args.input, out, init=args.init, techniques=techniques,
                                         improve=not args.no_improve, lambdas=lambdas,
                                         poisson_ratio=args.poisson_ratio, parameters=args.parameters, tol=args.tol,
-                                        seed=args.seed, quiet=args.quiet)
+                                        seed=args.seed, quiet=args.quiet, check_iga=args.check_iga,
+                                        iga_levels=args.iga_levels)
     s = result.summary
     ini = s["initial"]
     say(args, f"faces: control net {tuple(s['n_control'])}, degrees {tuple(s['degrees'])}",
@@ -98,4 +113,11 @@ def run(args) -> int:
               f"Oddy {q['oddy_mean']:.3f}±{q['oddy_std']:.3f}, orthogonality "
               f"{q['orthogonality_mean']:.3f}±{q['orthogonality_std']:.3f}",
         f"wrote {out}/{', '.join(p.name for p in written)}")
+    iga = s.get("iga")
+    if iga and "rates" in iga:
+        errs = ", ".join(f"{r['l2_error']:.3g}" for r in iga["levels"])
+        l2 = ", ".join(f"{x:.2f}" for x in iga["rates"]["l2"])
+        h1 = ", ".join(f"{x:.2f}" for x in iga["rates"]["h1"])
+        say(args, f"IGA check (nutils, Poisson, degree {iga['degree']}): L2 errors {errs}; rates L2 {l2} "
+                  f"(optimal {iga['expected_rates']['l2']}), H1 {h1} (optimal {iga['expected_rates']['h1']})")
     return 0

@@ -162,7 +162,8 @@ def write_solid_outputs(result, outdir, *, samples: int = 2) -> list:
     return written
 
 
-def solid_from_source(source, outdir, *, samples: int = 2, **options):
+def solid_from_source(source, outdir, *, samples: int = 2, check_iga: bool = False, iga_levels: int = 3,
+                      **options):
     """Load the faces (:func:`load_faces`), build the solid and write its outputs.
 
     Parameters
@@ -170,6 +171,9 @@ def solid_from_source(source, outdir, *, samples: int = 2, **options):
     source : anything :func:`load_faces` accepts
     outdir : folder of the outputs
     samples : int, see :func:`write_solid_outputs`
+    check_iga : also run :func:`nurbsfit.solid.iga.poisson_convergence` on the valid volume
+        (extra ``iga``, refused up front without it) and put it in the summary as ``iga``
+    iga_levels : its refinement levels
     **options : keyword options of :func:`nurbsfit.solid.build_solid`
 
     Returns
@@ -178,6 +182,10 @@ def solid_from_source(source, outdir, *, samples: int = 2, **options):
     """
     from ..solid import build_solid
 
+    if check_iga:
+        from ..solid.iga import require_nutils
+
+        require_nutils("check_iga")
     t = time.perf_counter()
     faces = load_faces(source)
     t_load = time.perf_counter() - t
@@ -185,4 +193,15 @@ def solid_from_source(source, outdir, *, samples: int = 2, **options):
     result = build_solid(faces, name=name, **options)
     secs = result.summary.setdefault("seconds", {})
     secs["faces"] = round(float(secs.get("faces", 0.0)) + t_load, 4)  # reading belongs to the faces stage
+    if check_iga:
+        if result.success:
+            from ..solid.iga import poisson_convergence
+
+            t, c = time.perf_counter(), time.process_time()
+            result.summary["iga"] = poisson_convergence(result.volume, levels=iga_levels)  # nutils log off
+            secs["iga"] = round(time.perf_counter() - t, 4)
+            if "cpu_seconds" in result.summary:
+                result.summary["cpu_seconds"]["iga"] = round(time.process_time() - c, 4)
+        else:
+            result.summary["iga"] = {"skipped": "no valid volume"}
     return result, write_solid_outputs(result, outdir, samples=samples)

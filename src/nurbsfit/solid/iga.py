@@ -1,0 +1,204 @@
+"""Is the solid analysis-suitable?  A Poisson problem solved on it by a real IGA solver (nutils).
+
+Paper 2 builds volumes "for isogeometric analysis"; the proof offered here is the
+standard one: solve ``-Δu = f`` in the physical domain ``Ω = T([0, 1]^3)`` with
+``u = g`` on ``∂Ω`` for a *manufactured* solution ``u*`` (``f = -Δu*``, ``g = u*``), by
+Galerkin's method in the isoparametric spline space (the volume's own B-spline basis,
+push-forward by the geometry map ``T``), under uniform h-refinement, and check that the
+errors fall at the optimal rates of degree ``p``: ``||u - u_h||_L2 ~ h^(p+1)`` and
+``||u - u_h||_H1 ~ h^p`` (Bazilevs et al. 2006).  A folded or badly distorted map shows
+up as lost rates (or a singular system).
+
+Method choices:
+
+* The solver is `nutils <https://nutils.org>`_ (extra ``iga``): a structured topology
+  with one element per knot span, its ``spline`` basis with the volume's breaks and knot
+  multiplicities, the geometry ``x = sum_i N_i P_i`` as a nutils function of that basis
+  and nutils' own gradients, Jacobians, Gauss quadrature and direct solver.  Nothing of
+  nurbsfit's det J machinery is involved, so the check is independent.
+* Refinement is knot insertion at the midpoints of every knot span
+  (:meth:`nurbsfit.spline.Volume.refine`): the geometry is exactly the same map at every
+  level, each level is a fresh nutils topology with its own (finer) control net.  (nutils'
+  ``topology.refine`` on the coarse topology gave the same numbers but was ~3x slower per
+  element: the coarse geometry is then evaluated through transform chains.)
+* Dirichlet values: nutils' L2 projection of ``u*`` onto the boundary trace of the basis
+  (the usual IGA treatment; its error is of the same order as the interior's).
+* Manufactured solutions in the normalised coordinates ``y = (x - x_min) / d`` (``d`` the
+  diagonal of the control net's bounding box, so the problem is scale-free):
+  ``"smooth"`` ``u* = sin(2 y0 + 0.5) cos(1.5 y1 + 0.3) exp(y2)`` (``-Δu* = (2^2 + 1.5^2 - 1)
+  u* / d^2``, closed form), and ``"quadratic"`` ``u* = y0^2 + 2 y1^2 + y0 y2 + y1``
+  (``-Δu* = -6 / d^2``): on an affine volume of degree >= 2 it lies in the discrete space,
+  so the Galerkin solution is exact to rounding -- an oracle for the assembly.
+* Quadrature: ``2p + 1`` (stiffness and load) and ``2p + 2`` (errors) per direction.
+* Linear solve: nutils' direct solver up to 20k unknowns, above that conjugate gradients
+  with a diagonal preconditioner to a relative residual of 1e-11 (the stiffness is
+  symmetric positive definite; a sparse LU of the duck's finest level, ~97k unknowns with
+  125 entries a row, fills in far beyond the machine).
+
+Cost: nutils evaluates element by element (~1-6 ms per element and integral on this
+machine, depending on load), so the check is opt-in (``nurbsfit solid --check-iga``)
+and its level count is an option; the duck's finest of three levels has 84k elements.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from ..errors import InputError, MissingDependencyError
+
+__all__ = ["require_nutils", "poisson_convergence", "SOLUTIONS"]
+
+SOLUTIONS = ("smooth", "quadratic")
+_DIRECT_MAX_DOFS = 20000  # above: conjugate gradients (the sparse LU of a 3-D degree-2 stiffness fills in)
+_PACKAGE, _EXTRA = "nutils", "iga"
+
+
+def require_nutils(what: str = "the IGA check (--check-iga)"):
+    """Import nutils or raise :class:`MissingDependencyError` naming the ``iga`` extra.
+
+    Returns
+    -------
+    the ``nutils`` module
+    """
+    try:
+        import nutils  # noqa: F401
+        from nutils import function, mesh, solver  # noqa: F401
+    except ImportError:
+        raise MissingDependencyError(_PACKAGE, _EXTRA, what) from None
+    return nutils
+
+
+def _spans(t, p):
+    t = np.asarray(t, dtype=np.float64)
+    return np.unique(t[p: t.size - p])
+
+
+def _refined(volume):
+    """The same map with every knot span halved (knot insertion, The NURBS Book A5.4)."""
+    V = volume
+    for d in range(3):
+        br = _spans(V.knots[d], V.degrees[d])
+        V = V.refine(d, 0.5 * (br[:-1] + br[1:]))
+    return V
+
+
+def _space(volume):
+    """(topology, basis, geometry) of a volume in nutils: one element per knot span."""
+    from nutils import mesh
+
+    t, p = volume.knots, volume.degrees
+    breaks = [_spans(t[d], p[d]) for d in range(3)]
+    mults = [[int(c) for c in np.unique(np.asarray(t[d]), return_counts=True)[1]] for d in range(3)]
+    topo, _ = mesh.rectilinear([np.arange(len(b), dtype=float) for b in breaks])
+    basis = topo.basis("spline", degree=[int(x) for x in p], knotvalues=[list(map(float, b)) for b in breaks],
+                       knotmultiplicities=mults)
+    cp = np.asarray(volume.control_points, dtype=np.float64).reshape(-1, 3)
+    geom = (basis[:, None] * cp).sum(0)  # nutils orders the tensor dofs in C order, u slowest
+    return topo, basis, geom
+
+
+def _manufactured(kind, geom, lo, d):
+    """(u*, -Δu*) as nutils functions of the geometry."""
+    y = (geom - lo) / d
+    if kind == "smooth":
+        a, b, c = 2.0, 1.5, 1.0
+        u = np.sin(a * y[0] + 0.5) * np.cos(b * y[1] + 0.3) * np.exp(c * y[2])
+        return u, (a * a + b * b - c * c) / d ** 2 * u
+    u = y[0] ** 2 + 2.0 * y[1] ** 2 + y[0] * y[2] + y[1]
+    return u, -6.0 / d ** 2 + 0.0 * y[0]
+
+
+def poisson_convergence(volume, *, levels: int = 3, solution: str = "smooth", quiet: bool = True) -> dict:
+    """L2 and H1 errors of an IGA Poisson solve on ``volume`` under h-refinement, and their rates.
+
+    Parameters
+    ----------
+    volume : Volume (polynomial B-spline; a valid solid, e.g. ``build_solid(...).volume``)
+    levels : int >= 1, the volume's own knot spans and ``levels - 1`` uniform refinements
+        (each halves every span; 3 = the issue's "two h-refinements")
+    solution : "smooth" (default) or "quadratic" (exact on affine volumes), see the module docstring
+    quiet : no nutils log
+
+    Returns
+    -------
+    dict, JSON-ready: ``solution`` (formula), ``degree`` (min of the degrees),
+    ``expected_rates`` ``{"l2": p+1, "h1": p}``, ``levels`` (list per level of
+    ``n_elements``, ``n_dofs``, ``l2_error``, ``h1_error`` (full H1 norm of the error),
+    ``h1_seminorm_error``, ``seconds``), ``rates`` ``{"l2": [...], "h1": [...]}``
+    (``log2`` of successive error ratios), ``within_0.3`` (the last rates are within 0.3
+    of the expected ones, None with a single level) and ``seconds``.
+
+    Raises
+    ------
+    MissingDependencyError
+        nutils is not installed (extra ``iga``)
+    InputError
+        bad ``levels`` / ``solution``, or a rational volume with unequal weights
+    """
+    require_nutils("poisson_convergence (the IGA check)")
+    import contextlib
+
+    from nutils import function, solver
+
+    if solution not in SOLUTIONS:
+        raise InputError(f"solution must be one of {', '.join(SOLUTIONS)}, got {solution!r}", parameter="solution")
+    if int(levels) != levels or levels < 1:
+        raise InputError(f"levels must be a positive integer, got {levels!r}", parameter="levels")
+    w = getattr(volume, "weights", None)
+    if w is not None and np.ptp(np.asarray(w)) > 1e-12 * np.abs(np.asarray(w)).max():
+        raise InputError("the IGA check is implemented for polynomial B-spline volumes; this one has unequal "
+                         "weights", parameter="volume")
+    t_all = time.perf_counter()
+    p = min(int(x) for x in volume.degrees)
+    cp0 = np.asarray(volume.control_points, dtype=np.float64).reshape(-1, 3)
+    lo = cp0.min(axis=0)
+    d = float(np.linalg.norm(cp0.max(axis=0) - lo)) or 1.0
+    formula = ("sin(2 y0 + 0.5) cos(1.5 y1 + 0.3) exp(y2)" if solution == "smooth"
+               else "y0^2 + 2 y1^2 + y0 y2 + y1") + ", y = (x - x_min) / diagonal"
+    q = 2 * max(int(x) for x in volume.degrees) + 1
+    rows = []
+    V = volume
+    if quiet:
+        import treelog  # nutils logs through treelog (a nutils dependency)
+
+        ctx = treelog.set(treelog.NullLog())
+    else:
+        ctx = contextlib.nullcontext()
+    with ctx:
+        for k in range(int(levels)):
+            t0 = time.perf_counter()
+            if k:
+                V = _refined(V)
+            topo, basis, geom = _space(V)
+            u_ex, f = _manufactured(solution, geom, lo, d)
+            u = function.field("u", basis)
+            v = function.field("v", basis)
+            J = function.J(geom)
+            cons = topo.boundary.project(u_ex, onto=basis, geometry=geom, degree=q, droptol=1e-14)
+            res = topo.integral((function.grad(u, geom) @ function.grad(v, geom) - f * v) * J, degree=q)
+            lin = {} if basis.shape[0] <= _DIRECT_MAX_DOFS else {"linsolver": "cg", "linprecon": "diag",
+                                                                "linrtol": 1e-11}
+            args = solver.solve_linear("u:v", res, constrain={"u": cons}, **lin)
+            e = u - u_ex
+            ge = function.grad(u, geom) - function.grad(u_ex, geom)
+            l2sq, h1sq = topo.integrate([e * e * J, (ge @ ge) * J], degree=q + 1, arguments=args)
+            rows.append({"n_elements": int(np.prod([len(_spans(V.knots[i], V.degrees[i])) - 1 for i in range(3)])),
+                         "n_dofs": int(basis.shape[0]), "l2_error": float(np.sqrt(max(l2sq, 0.0))),
+                         "h1_error": float(np.sqrt(max(l2sq + h1sq, 0.0))),
+                         "h1_seminorm_error": float(np.sqrt(max(h1sq, 0.0))),
+                         "seconds": round(time.perf_counter() - t0, 3)})
+
+    def rates(key):
+        e = [r[key] for r in rows]
+        return [float(np.log2(a / b)) if a > 0 and b > 0 else float("nan") for a, b in zip(e[:-1], e[1:])]
+
+    out = {"solver": "nutils", "solution": formula, "degree": p, "expected_rates": {"l2": p + 1, "h1": p},
+           "levels": rows, "rates": {"l2": rates("l2_error"), "h1": rates("h1_error")}}
+    if len(rows) > 1:
+        out["within_0.3"] = bool(abs(out["rates"]["l2"][-1] - (p + 1)) <= 0.3 and abs(out["rates"]["h1"][-1] - p) <= 0.3)
+    else:
+        out["within_0.3"] = None
+    out["seconds"] = round(time.perf_counter() - t_all, 3)
+    return out

@@ -28,6 +28,14 @@ recompose into a C0 B-spline of degrees ``(3p-1, 3q-1, 3r-1)`` (§2.2) with
 The coefficients are trilinear in the control points, so their gradient with
 respect to the control points is exact and sparse (each coefficient depends on the
 ``(p+1)(q+1)(r+1)`` control points of its element only).
+
+The two convolutions of the product formula and the gradient run in compiled kernels
+(:mod:`nurbsfit.solid._kernels`, numba): the numpy loops over the terms cost ~0.1 s per
+evaluation of the duck's 1309 elements (the quality improvement needs dozens, the
+validity sub-problems hundreds), the kernels ~12 ms.  The gradient exploits that each
+derivative net's extraction kernel is a Kronecker product of 1-D matrices (three 1-D
+convolutions instead of one 3-D one).  The numpy versions (``_conv_cross``,
+``_conv_dot``, ``_JacobianModel._gradient``) stay as the tests' reference.
 """
 
 from __future__ import annotations

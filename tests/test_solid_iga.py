@@ -84,3 +84,18 @@ def test_cli_check_iga_reports_in_the_summary(tmp_path):
     assert iga["solver"] == "nutils" and len(iga["levels"]) == 1 and iga["rates"] == {"l2": [], "h1": []}
     assert 0 < iga["levels"][0]["l2_error"] < iga["levels"][0]["h1_error"]
     assert "iga" in s["seconds"]
+
+
+def test_conjugate_gradients_path_matches_the_direct_solve(monkeypatch):
+    """Large levels are solved by CG (the sparse LU fills in): same errors as nutils' direct solve."""
+    pytest.importorskip("nutils")
+    import nurbsfit.solid.iga as iga
+
+    kn, g = _box(0, deform=0.06)
+    V = Volume(kn, (2, 2, 2), g)
+    direct = iga.poisson_convergence(V, levels=2)
+    monkeypatch.setattr(iga, "_DIRECT_MAX_DOFS", 30)  # level 1 (64 unknowns) by CG
+    cg = iga.poisson_convergence(V, levels=2)
+    for a, b in zip(direct["levels"], cg["levels"]):
+        assert b["l2_error"] == pytest.approx(a["l2_error"], rel=1e-7)
+        assert b["h1_error"] == pytest.approx(a["h1_error"], rel=1e-7)

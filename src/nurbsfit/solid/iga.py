@@ -70,6 +70,34 @@ def require_nutils(what: str = "the IGA check (--check-iga)"):
     return nutils
 
 
+class _ConjugateGradients:
+    """A linear-solve method for ``nutils.solver.System.solve``: scipy's CG, diagonal preconditioner.
+
+    nutils' own ``Direct(solver="cg")`` forwards a ``symmetric`` keyword that scipy's ``cg``
+    refuses (nutils 9.2); this is the same method (assemble the Jacobian and residual
+    once, one linear solve) without it.
+    """
+
+    def __init__(self, rtol: float = 1e-11):
+        self.rtol = float(rtol)
+
+    @property
+    def __nutils_hash__(self):
+        from nutils import types
+
+        return types.nutils_hash(("nurbsfit.ConjugateGradients", self.rtol))
+
+    def __str__(self):
+        return "conjugate gradients"
+
+    def __call__(self, system, *, arguments={}, constrain={}):  # noqa: B006 - nutils' signature
+        arguments, x = system.deconstruct(arguments, constrain)
+        jac, res = system.assemble_jacobian_residual(arguments, x)
+        dx = jac.solve(res, solver="cg", precon="diag", rtol=self.rtol)
+        x -= dx
+        return system.construct(arguments, x), float(np.linalg.norm(res - jac @ dx))
+
+
 def _spans(t, p):
     t = np.asarray(t, dtype=np.float64)
     return np.unique(t[p: t.size - p])
@@ -178,9 +206,10 @@ def poisson_convergence(volume, *, levels: int = 3, solution: str = "smooth", qu
             J = function.J(geom)
             cons = topo.boundary.project(u_ex, onto=basis, geometry=geom, degree=q, droptol=1e-14)
             res = topo.integral((function.grad(u, geom) @ function.grad(v, geom) - f * v) * J, degree=q)
-            lin = {} if basis.shape[0] <= _DIRECT_MAX_DOFS else {"linsolver": "cg", "linprecon": "diag",
-                                                                "linrtol": 1e-11}
-            args = solver.solve_linear("u:v", res, constrain={"u": cons}, **lin)
+            if basis.shape[0] <= _DIRECT_MAX_DOFS:
+                args = solver.solve_linear("u:v", res, constrain={"u": cons})
+            else:
+                args = solver.System(res, "u", "v").solve(constrain={"u": cons}, method=_ConjugateGradients())
             e = u - u_ex
             ge = function.grad(u, geom) - function.grad(u_ex, geom)
             l2sq, h1sq = topo.integrate([e * e * J, (ge @ ge) * J], degree=q + 1, arguments=args)

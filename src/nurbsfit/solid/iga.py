@@ -73,9 +73,11 @@ def require_nutils(what: str = "the IGA check (--check-iga)"):
 class _ConjugateGradients:
     """A linear-solve method for ``nutils.solver.System.solve``: scipy's CG, diagonal preconditioner.
 
-    nutils' own ``Direct(solver="cg")`` forwards a ``symmetric`` keyword that scipy's ``cg``
-    refuses (nutils 9.2); this is the same method (assemble the Jacobian and residual
-    once, one linear solve) without it.
+    nutils assembles the (constrained) stiffness and residual; the matrix is exported to
+    scipy and solved by ``scipy.sparse.linalg.cg``.  nutils' own ``Direct(solver="cg")``
+    forwards a ``symmetric`` keyword that scipy's ``cg`` refuses (nutils 9.2), and its
+    CG wrapper broke down (``p.Ap = 0``) on the duck's 97k unknowns; this path agreed
+    with the direct solve to 7e-10 on the duck's 14k-unknown level.
     """
 
     def __init__(self, rtol: float = 1e-11):
@@ -92,10 +94,29 @@ class _ConjugateGradients:
 
     def __call__(self, system, *, arguments={}, constrain={}):  # noqa: B006 - nutils' signature
         arguments, x = system.deconstruct(arguments, constrain)
+        import scipy.sparse as sp
+        from scipy.sparse.linalg import LinearOperator, cg
+
         jac, res = system.assemble_jacobian_residual(arguments, x)
-        dx = jac.solve(res, solver="cg", precon="diag", rtol=self.rtol)
+        A = sp.csr_array(jac.export("csr"))
+        d = A.diagonal()
+        if not np.all(d > 0):
+            raise InputError("IGA check: the stiffness matrix has a non-positive diagonal entry (a degenerate "
+                             "basis function support); the volume is not analysis-suitable", parameter="volume")
+        M = LinearOperator(A.shape, matvec=lambda r: r / d, dtype=float)
+        it = [0]
+
+        def count(_xk):
+            it[0] += 1
+
+        dx, info = cg(A, res, rtol=self.rtol, atol=0.0, M=M, maxiter=20 * int(np.sqrt(A.shape[0])) + 1000,
+                      callback=count)
+        self.iterations = it[0]
+        if info != 0 or not np.all(np.isfinite(dx)):
+            raise InputError(f"IGA check: conjugate gradients did not converge ({it[0]} iterations, info {info})",
+                             parameter="volume")
         x -= dx
-        return system.construct(arguments, x), float(np.linalg.norm(res - jac @ dx))
+        return system.construct(arguments, x), float(np.linalg.norm(res - A @ dx))
 
 
 def _spans(t, p):

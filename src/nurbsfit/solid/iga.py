@@ -37,7 +37,10 @@ Method choices:
 
 Cost: nutils evaluates element by element (~1-6 ms per element and integral on this
 machine, depending on load), so the check is opt-in (``nurbsfit solid --check-iga``)
-and its level count is an option; the duck's finest of three levels has 84k elements.
+and its level count is an option; the duck's finest of three levels has 84k elements
+(measured: 1309 / 10472 / 83776 elements in 20 / 65 / 523 s on the loaded 2-core machine;
+L2 rates 3.38, 3.18 and H1 rates 2.44, 2.16 for degree 2; the deformed box
+``example:bulge:5``: L2 2.86, 3.13, H1 2.05, 2.06, see ``benchmarks/bench_solid_iga.py``).
 """
 
 from __future__ import annotations

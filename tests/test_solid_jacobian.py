@@ -245,3 +245,38 @@ def test_errors():
     # a NURBS volume with equal weights is a B-spline volume: accepted
     J = jacobian_bezier_coefficients(Volume(knots, (2, 2, 2), cp, np.full(cp.shape[:3], 3.0)))
     np.testing.assert_allclose(J, 1.0)
+
+
+# ------------------------------------------------------------- compiled kernels
+@pytest.mark.parametrize("degrees, double_knot", [((2, 2, 2), False), ((1, 2, 3), False), ((3, 2, 2), True)])
+def test_compiled_kernels_match_the_numpy_reference(degrees, double_knot):
+    """The numba product and gradient kernels (solid/_kernels.py) = the numpy reference formulas."""
+    from nurbsfit.solid import _kernels
+    from nurbsfit.solid.jacobian import _conv_cross, _conv_dot
+
+    rng = np.random.default_rng(11)
+    vol = _random_volume(rng, degrees, (5, 4, 6), 0.08, double_knot=double_knot)
+    m = _model(vol.knots, vol.degrees)
+    els = np.arange(m.n_elements)
+    B = m.bezier_nets(np.asarray(vol.control_points), els)
+    Du, Dv, Dw = (np.ascontiguousarray(D) for D in m._scaled_derivative_nets(B, els))
+    X, Y, Z = _conv_cross(Dv, Dw), _conv_cross(Dw, Du), _conv_cross(Du, Dv)
+    scale = np.abs(X).max()
+    assert np.abs(_kernels.conv_cross(Dv, Dw) - X).max() <= 1e-13 * scale
+    J = _conv_dot(Du, X)
+    assert np.abs(_kernels.conv_dot(Du, X) - J).max() <= 1e-13 * np.abs(J).max()
+    G = m._gradient(els, X, Y, Z)
+    assert np.abs(m._gradient_separable(els, X, Y, Z) - G).max() <= 1e-12 * np.abs(G).max()
+
+
+def test_edge_coefficients_are_exactly_the_gradient_free_ones():
+    """The structural edge mask = the zero rows of the exact gradient w.r.t. the interior points."""
+    from nurbsfit.solid.build import _fixed_coefficient_mask
+    from nurbsfit.solid.quality import _interior_mask, _varying_rows
+
+    rng = np.random.default_rng(5)
+    vol = _random_volume(rng, (2, 2, 2), (6, 5, 4), 0.05)
+    _, G = coefficients_and_gradient(vol, _interior_mask(tuple(vol.n_control)), form="bezier")
+    J, fixed = _fixed_coefficient_mask(vol)
+    assert np.array_equal(fixed.ravel(), ~_varying_rows(G))
+    assert np.allclose(J.ravel(), jacobian_bezier_coefficients(vol).ravel())

@@ -139,7 +139,7 @@ def write_solid_outputs(result, outdir, *, samples: int = 2, extra_files=()) -> 
 
     out = Path(outdir)
     written = []
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     vol = result.volume if result.success else result.initial
     if result.success:
         written.append(write_nurbsfit(vol, out / "volume.json"))
@@ -160,12 +160,15 @@ def write_solid_outputs(result, outdir, *, samples: int = 2, extra_files=()) -> 
         secs = dict(summary.get("seconds", {}))
         secs["outputs"] = round(time.perf_counter() - t, 4)
         summary["seconds"] = secs
+        if "cpu_seconds" in summary:
+            summary["cpu_seconds"] = dict(summary["cpu_seconds"], outputs=round(time.process_time() - c, 4))
         summary["files"] = [Path(p).name for p in extra_files] + [p.name for p in written] + ["summary.json"]
         written.append(write_json(out / "summary.json", summary))
     return written
 
 
-def solid_from_source(source, outdir, *, samples: int = 2, **options):
+def solid_from_source(source, outdir, *, samples: int = 2, check_iga: bool = False, iga_levels: int = 3,
+                      **options):
     """Load the faces (:func:`load_faces`), build the solid and write its outputs.
 
     Parameters
@@ -173,6 +176,9 @@ def solid_from_source(source, outdir, *, samples: int = 2, **options):
     source : anything :func:`load_faces` accepts
     outdir : folder of the outputs
     samples : int, see :func:`write_solid_outputs`
+    check_iga : also run :func:`nurbsfit.solid.iga.poisson_convergence` on the valid volume
+        (extra ``iga``, refused up front without it) and put it in the summary as ``iga``
+    iga_levels : its refinement levels
     **options : keyword options of :func:`nurbsfit.solid.build_solid`
 
     Returns
@@ -181,6 +187,10 @@ def solid_from_source(source, outdir, *, samples: int = 2, **options):
     """
     from ..solid import build_solid
 
+    if check_iga:
+        from ..solid.iga import require_nutils
+
+        require_nutils("check_iga")
     t = time.perf_counter()
     faces = load_faces(source)
     t_load = time.perf_counter() - t
@@ -188,11 +198,28 @@ def solid_from_source(source, outdir, *, samples: int = 2, **options):
     result = build_solid(faces, name=name, **options)
     secs = result.summary.setdefault("seconds", {})
     secs["faces"] = round(float(secs.get("faces", 0.0)) + t_load, 4)  # reading belongs to the faces stage
+    if check_iga:
+        _check_iga(result, iga_levels)
     return result, write_solid_outputs(result, outdir, samples=samples)
 
 
+def _check_iga(result, iga_levels: int) -> None:
+    """Poisson convergence rates on the valid volume into ``summary["iga"]`` (or why not)."""
+    secs = result.summary.setdefault("seconds", {})
+    if result.success:
+        from ..solid.iga import poisson_convergence
+
+        t, c = time.perf_counter(), time.process_time()
+        result.summary["iga"] = poisson_convergence(result.volume, levels=iga_levels)  # nutils log off
+        secs["iga"] = round(time.perf_counter() - t, 4)
+        if "cpu_seconds" in result.summary:
+            result.summary["cpu_seconds"]["iga"] = round(time.process_time() - c, 4)
+    else:
+        result.summary["iga"] = {"skipped": "no valid volume"}
+
+
 def solid_from_mesh(path, outdir, *, degrees=(2, 2), knots=(6, 6), edge_angle: float = 4.0, smoothing="paper",
-                    samples: int = 2, quiet: bool = True, **options):
+                    samples: int = 2, quiet: bool = True, check_iga: bool = False, iga_levels: int = 3, **options):
     """A solid from a closed triangulation: faces (:func:`nurbsfit.solid.fit_box_faces`), solid, outputs.
 
     Writes ``faces.json`` (the six fitted faces, nurbsfit/1 multipatch) and everything
@@ -206,12 +233,17 @@ def solid_from_mesh(path, outdir, *, degrees=(2, 2), knots=(6, 6), edge_angle: f
     outdir : folder of the outputs
     degrees, knots, edge_angle, smoothing : of :func:`nurbsfit.solid.fit_box_faces`
     samples : VTU sample points per element edge
+    check_iga, iga_levels : as for :func:`solid_from_source`
     **options : of :func:`nurbsfit.solid.build_solid`
 
     Returns
     -------
     (SolidResult, BoxFacesFit, list of written paths)
     """
+    if check_iga:
+        from ..solid.iga import require_nutils
+
+        require_nutils("check_iga")
     from ..mesh import read_mesh
     from ..solid import build_solid
     from ..solid.faces import fit_box_faces
@@ -225,6 +257,8 @@ def solid_from_mesh(path, outdir, *, degrees=(2, 2), knots=(6, 6), edge_angle: f
     s = result.summary
     s["faces_fit"] = fit.summary()
     s.setdefault("seconds", {})["fit_faces"] = round(t_faces, 4)
+    if check_iga:
+        _check_iga(result, iga_levels)
     faces_path = write_nurbsfit(fit.multipatch, Path(outdir) / "faces.json")
     written = write_solid_outputs(result, outdir, samples=samples, extra_files=[faces_path])
     return result, fit, [faces_path] + written

@@ -64,13 +64,24 @@ def _n_invalid(volume) -> int:
 
 
 def _fixed_coefficient_mask(volume):
-    """(n_el_u, n_el_v, n_el_w, M) bool: det J coefficients the interior control points cannot change."""
-    from .jacobian import coefficients_and_gradient, jacobian_bezier_coefficients
-    from .quality import _interior_mask, _varying_rows
+    """(n_el_u, n_el_v, n_el_w, M) bool: det J coefficients the interior control points cannot change.
 
-    J = jacobian_bezier_coefficients(volume)
-    _, G = coefficients_and_gradient(volume, _interior_mask(tuple(volume.n_control)), form="bezier")
-    return J.reshape(J.shape[:3] + (-1,)), ~_varying_rows(G).reshape(J.shape[:3] + (-1,))
+    These are the coefficients on the 12 edges of the volume (there the three tangents
+    depend on boundary control points only, paper 2 §3.1), read from the knot layout
+    instead of from the zero rows of the exact gradient (the same set on the duck, ~2 s
+    less per call).
+
+    Returns
+    -------
+    (J, fixed) : the Bézier coefficients of det J (product formula) and the mask, both
+    shaped (n_el_u, n_el_v, n_el_w, M)
+    """
+    from .jacobian import _model, _volume_data
+
+    knots, degrees, cp = _volume_data(volume)
+    m = _model(knots, degrees)
+    J = m.coefficients(cp).reshape(m.n_el + (-1,))
+    return J, m.edge_mask(np.arange(m.n_elements)).reshape(m.n_el + (-1,))
 
 
 def edge_min_det_j(volume, *, n_per_element: int = 16) -> float:
@@ -193,7 +204,7 @@ def build_solid(faces, *, name: str | None = None, init: str = "elasticity", tec
     if isinstance(faces, (str, bytes, os.PathLike)):
         raise InputError(f"faces must be six boundary surfaces (a MultiPatch or a sequence), got the path "
                          f"{str(faces)!r}; read it first with nurbsfit.pipeline.load_faces", parameter="faces")
-    seconds = {}
+    seconds, cpu = {}, {}  # wall and CPU (process) seconds per stage
     tech = techniques if isinstance(techniques, str) else "".join(techniques)
     summary = {"input": str(name) if name is not None else type(faces).__name__,
                "init": init, "parameters": parameters, "techniques": tech, "improve": bool(improve),
@@ -201,23 +212,25 @@ def build_solid(faces, *, name: str | None = None, init: str = "elasticity", tec
     metrics = {}
     stages = {}
     with progress(4, desc="solid", quiet=quiet) as bar:
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         bar.set_postfix_str("faces")
         box = box_from_faces(faces, tol=tol)
         seconds["faces"] = time.perf_counter() - t
+        cpu["faces"] = time.process_time() - c
         summary.update({"n_control": list(box.n_control), "degrees": list(box.degrees),
                         "faces": [dict(s) for s in box.sources]})
         bar.update(1)
 
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         bar.set_postfix_str(f"initialise ({init})")
         initial = initialise(box, init, poisson_ratio=poisson_ratio, parameters=parameters)
         seconds["initialise"] = time.perf_counter() - t
+        cpu["initialise"] = time.process_time() - c
         metrics["initial"] = quality_metrics(initial)
         stages["initial"] = stage_report(initial, metrics["initial"])
         bar.update(1)
 
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         bar.set_postfix_str("validity")
         valid = None
         if stages["initial"]["n_invalid_elements"] == 0 and stages["initial"]["sampled_min_det_j"] > 0:
@@ -256,13 +269,14 @@ def build_solid(faces, *, name: str | None = None, init: str = "elasticity", tec
                 valid = refined
                 summary["n_control"] = list(valid.n_control)
         seconds["validity"] = time.perf_counter() - t
+        cpu["validity"] = time.process_time() - c
         if valid is not None:
             metrics["valid"] = metrics["initial"] if valid is initial else quality_metrics(valid)
             stages["valid"] = stages["initial"] if valid is initial else stage_report(valid, metrics["valid"])
         bar.update(1)
 
         improved = None
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         if valid is not None and improve:
             bar.set_postfix_str("quality")
             with warnings.catch_warnings():
@@ -281,6 +295,7 @@ def build_solid(faces, *, name: str | None = None, init: str = "elasticity", tec
                 summary["improvement"]["success"] = False
                 summary["improvement"]["message"] += "; result not valid, the valid volume is kept"
         seconds["improve"] = time.perf_counter() - t
+        cpu["improve"] = time.process_time() - c
         bar.update(1)
 
     success = valid is not None
@@ -297,5 +312,6 @@ def build_solid(faces, *, name: str | None = None, init: str = "elasticity", tec
                                    for k in ("initial", "valid", "improved")}
     summary["metric_table"] = {k: stages[k]["quality"] for k in ("initial", "valid", "improved") if k in stages}
     summary["seconds"] = {k: round(float(v), 4) for k, v in seconds.items()}
+    summary["cpu_seconds"] = {k: round(float(v), 4) for k, v in cpu.items()}
     return SolidResult(box, initial, valid, improved, success, summary, metrics)
 

@@ -28,6 +28,14 @@ recompose into a C0 B-spline of degrees ``(3p-1, 3q-1, 3r-1)`` (§2.2) with
 The coefficients are trilinear in the control points, so their gradient with
 respect to the control points is exact and sparse (each coefficient depends on the
 ``(p+1)(q+1)(r+1)`` control points of its element only).
+
+The two convolutions of the product formula and the gradient run in compiled kernels
+(:mod:`nurbsfit.solid._kernels`, numba): the numpy loops over the terms cost ~0.1 s per
+evaluation of the duck's 1309 elements (the quality improvement needs dozens, the
+validity sub-problems hundreds), the kernels ~12 ms.  The gradient exploits that each
+derivative net's extraction kernel is a Kronecker product of 1-D matrices (three 1-D
+convolutions instead of one 3-D one).  The numpy versions (``_conv_cross``,
+``_conv_dot``, ``_JacobianModel._gradient``) stay as the tests' reference.
 """
 
 from __future__ import annotations
@@ -151,6 +159,7 @@ def _binomials(n: int) -> np.ndarray:
     return np.array([comb(n, i) for i in range(n + 1)], dtype=np.float64)
 
 
+
 # ----------------------------------------------------------------------------------
 # the model: extraction + Bernstein product machinery for one knot/degree layout
 # ----------------------------------------------------------------------------------
@@ -260,18 +269,44 @@ class _JacobianModel:
         if elements is None:
             elements = np.arange(self.n_elements)
         elements = np.asarray(elements, dtype=np.int64)
+        from ._kernels import conv_cross, conv_dot  # compiled _conv_cross / _conv_dot
+
         B = self.bezier_nets(cp, elements)
-        Du, Dv, Dw = self._scaled_derivative_nets(B, elements)
-        X = _conv_cross(Dv, Dw)                 # (ne, 2p+1, 2q, 2r, 3)
-        Jt = _conv_dot(Du, X)                   # (ne, 3p, 3q, 3r) scaled
+        Du, Dv, Dw = (np.ascontiguousarray(D) for D in self._scaled_derivative_nets(B, elements))
+        X = conv_cross(Dv, Dw)                  # (ne, 2p+1, 2q, 2r, 3)
+        Jt = conv_dot(Du, X)                    # (ne, 3p, 3q, 3r) scaled
         J = Jt / self._wJ
         if not gradient:
             return J
-        Y = _conv_cross(Dw, Du)                 # (ne, 2p, 2q+1, 2r, 3)
-        Z = _conv_cross(Du, Dv)                 # (ne, 2p, 2q, 2r+1, 3)
-        G = self._gradient(elements, X, Y, Z)   # (ne, S, 3, L) of the scaled J
+        Y = conv_cross(Dw, Du)                  # (ne, 2p, 2q+1, 2r, 3)
+        Z = conv_cross(Du, Dv)                  # (ne, 2p, 2q, 2r+1, 3)
+        G = self._gradient_separable(elements, X, Y, Z)   # (ne, S, 3, L) of the scaled J
         G /= self._wJ.reshape(1, -1, 1, 1)
         return J, G
+
+    def _gradient_separable(self, elements, X, Y, Z):
+        """d(scaled J) / d(element control points), as :meth:`_gradient`, by the compiled kernel.
+
+        The extraction kernel of each derivative net is a Kronecker product of 1-D matrices
+        (binomial weights and ``p / h`` folded into them), so the convolution runs as three
+        1-D convolutions (:func:`nurbsfit.solid._kernels.separable_gradient`).
+        """
+        from ._kernels import separable_gradient
+
+        eu, ev, ew = self.element_ijk(elements)
+        ne = elements.size
+        C = [self.ext[0].C[eu], self.ext[1].C[ev], self.ext[2].C[ew]]
+        idx = (eu, ev, ew)
+        plain = [C[d] * _binomials(self.degrees[d])[None, :, None] for d in range(3)]
+        S1, S2, S3 = self.coef_shape
+        G = np.zeros((ne, S1, S2, S3, 3) + self.local_shape)
+        for axis, F in enumerate((X, Y, Z)):
+            ks = list(plain)
+            pd = self.degrees[axis]
+            fac = pd / self.ext[axis].h[idx[axis]]
+            ks[axis] = np.diff(C[axis], axis=1) * _binomials(pd - 1)[None, :, None] * fac[:, None, None]
+            separable_gradient(np.ascontiguousarray(F), *(np.ascontiguousarray(k) for k in ks), G)
+        return G.reshape(ne, self.n_coef_el, 3, self.n_local)
 
     def _gradient(self, elements, X, Y, Z):
         """d(scaled J) / d(element control points): (ne, 3p*3q*3r, 3, (p+1)(q+1)(r+1)).

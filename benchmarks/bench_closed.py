@@ -13,6 +13,11 @@ Aims: RMS <= 0.3 % and max <= 2 % of the bounding-box diagonal at N/CP >= 8; sea
 fixed fit <= 10 s and default <= 90 s for a 10k-vertex mesh.
 
     OPENBLAS_NUM_THREADS=1 PYTHONPATH=src .venv/bin/python benchmarks/bench_closed.py [--fixed-only] [NAME ...]
+
+``--six``: the default run twice per mesh, first with the six-patch cube layout forced
+(``patches=6``, mode ``six``: what the surface pipeline did before the number of patches
+was chosen) and then as ``nurbsfit surface`` runs it (mode ``default``: rings of four while
+the worst aspect ratio > 4), so the before/after figures come from one run.
 """
 
 from __future__ import annotations
@@ -42,6 +47,8 @@ def run_one(rel, mode):
     row = {"mesh": Path(rel).stem, "mode": mode, "V": mesh.n_vertices}
     out = Path(tempfile.mkdtemp(prefix="bench_closed_"))
     kw = {"formats": "step" if have_ocp() else ""}
+    if mode == "six":
+        kw["patches"] = 6
     if mode == "fixed":
         from nurbsfit.pipeline.closed import default_closed_knots
 
@@ -94,7 +101,7 @@ def main(argv):
         if not (DATA / rel).exists():
             print(f"{Path(rel).stem:<18} missing ({DATA / rel})")
             continue
-        for mode in (("fixed",) if fixed_only else ("fixed", "default")):
+        for mode in (("fixed",) if fixed_only else ("six", "default") if "--six" in argv else ("fixed", "default")):
             r = run_one(rel, mode)
             rows.append(r)
             if "error" in r:
@@ -111,6 +118,8 @@ def main(argv):
           f"{sum(r['step'] != 'open' for r in ok)} closed; "
           f"not fitted: {len(rows) - len(ok)}")
     for r in ok:
+        if r["mode"] == "six":
+            continue
         if r["V"] >= 9000:
             lim = 10 if r["mode"] == "fixed" else 90
             print(f"  {r['mesh']} ({r['V']} vertices) {r['mode']}: {r['s']:.1f} s (aim <= {lim} s): "

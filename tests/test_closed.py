@@ -255,6 +255,8 @@ def test_cli_surface_on_a_closed_scan_writes_a_watertight_c1_multipatch_and_a_va
     assert s["max_seam_gap"] <= 1e-9 * s["bbox_diagonal"]
     assert s["max_normal_angle_deg"] < 1e-3
     assert s["segmentation"]["n_patches"] == 6 and "worst" in s["segmentation"]
+    # the number of patches was chosen (rings only above aspect 4) and the decision is recorded
+    assert s["patch_count"]["patches"] == 6 and "worst aspect ratio" in s["patch_count"]["decision"]
     mp = read_nurbsfit(out / "surface.json")
     assert len(mp.patches) == 6 and len(mp.interfaces) == 12
     mesh = read_mesh(src)
@@ -262,6 +264,27 @@ def test_cli_surface_on_a_closed_scan_writes_a_watertight_c1_multipatch_and_a_va
     facts = check_step_solid(out / "surface.step")
     assert facts["valid"] and facts["closed"] and facts["n_solids"] == 1
     assert abs(abs(facts["volume"]) - vol) <= 0.01 * vol
+
+
+def test_surface_of_a_long_closed_shape_gets_rings_and_stays_watertight(tmp_path):
+    """The surface pipeline chooses the number of patches: a capsule's six-patch layout has quarters of
+    aspect > 4, so rings of four are added; the poly-NURBS over them is still watertight and C1;
+    patches=6 forces the cube layout (the count is recorded as asked)."""
+    from test_segment import _capsule
+
+    from nurbsfit.pipeline.surface import reconstruct
+    from nurbsfit.segment import CLOSED_RING_ASPECT
+
+    mesh = _capsule(8.0, 0.25)
+    run = reconstruct(mesh, tmp_path / "auto", degrees=(3, 3), knots=(3, 3), formats="")
+    s = run.summary
+    pc = s["patch_count"]
+    assert s["n_patches"] == pc["patches"] > 6 and pc["tried"][0]["worst_aspect_ratio"] > CLOSED_RING_ASPECT
+    assert s["segmentation"]["worst"]["aspect_ratio"] <= CLOSED_RING_ASPECT
+    assert s["layout"]["free_sides"] == [] and s["max_seam_gap"] <= 1e-9 * s["bbox_diagonal"]
+    assert s["max_normal_angle_deg"] < 1e-3
+    six = reconstruct(mesh, tmp_path / "six", degrees=(3, 3), knots=(3, 3), formats="", patches=6).summary
+    assert six["n_patches"] == 6 and six["patch_count"]["decision"] == "asked (patches=6)"
 
 
 def test_badly_mapped_disk_is_split_and_a_good_disk_stays_one_patch(tmp_path):

@@ -322,3 +322,88 @@ def test_refuses_unsupported_topology_and_bad_patches():
         segment(holed)
     with pytest.raises(Exception, match="patches must be a positive integer"):
         segment(m, patches=0)
+
+
+def _revolution(profile, h):
+    """Closed surface of revolution about x: ``profile(s) -> (x, r)`` for s in [0, 1] (r = 0 at both ends),
+    rings about ``h`` apart along the profile with about 2 pi r / h vertices each: near-equilateral triangles."""
+    s = np.linspace(0.0, 1.0, 4001)
+    xr = np.array([profile(t) for t in s])
+    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(xr, axis=0), axis=1))])
+    k = max(2, int(round(arc[-1] / h)))
+    st = np.interp(np.linspace(0.0, arc[-1], k + 1), arc, s)[1:-1]
+    verts = [[profile(0.0)[0], 0.0, 0.0]]
+    rings = []
+    for i, t in enumerate(st):
+        x, r = profile(t)
+        n = max(3, int(round(2 * np.pi * r / h)))
+        a = 2 * np.pi * (np.arange(n) + 0.5 * (i % 2)) / n
+        rings.append((len(verts), a))
+        verts.extend(np.column_stack([np.full(n, x), r * np.cos(a), r * np.sin(a)]).tolist())
+    verts.append([profile(1.0)[0], 0.0, 0.0])
+    faces = []
+    o, a = rings[0]
+    faces += [[0, o + (j + 1) % len(a), o + j] for j in range(len(a))]
+    for (oa, aa), (ob, ab) in zip(rings[:-1], rings[1:]):
+        i = j = 0
+        na, nb = len(aa), len(ab)
+        while i < na or j < nb:
+            ta = aa[i % na] + 2 * np.pi * (i // na) if i < na else np.inf
+            tb = ab[j % nb] + 2 * np.pi * (j // nb) if j < nb else np.inf
+            nxa = aa[(i + 1) % na] + 2 * np.pi * ((i + 1) // na)
+            nxb = ab[(j + 1) % nb] + 2 * np.pi * ((j + 1) // nb)
+            if j >= nb or (i < na and nxa <= nxb):
+                faces.append([oa + i % na, oa + (i + 1) % na, ob + j % nb]); i += 1
+            else:
+                faces.append([oa + i % na, ob + (j + 1) % nb, ob + j % nb]); j += 1
+    o, a = rings[-1]
+    last = len(verts) - 1
+    faces += [[last, o + j, o + (j + 1) % len(a)] for j in range(len(a))]
+    return TriMesh(np.asarray(verts, float), np.asarray(faces, np.int64), name="revolution")
+
+def _capsule(length, h):
+    """A capsule (a cylinder of radius 1 and this length with hemispherical ends), triangles ~h wide."""
+    L = float(length)
+    half = np.pi / 2
+    tot = 2 * half + L
+    def prof(t):
+        u = t * tot
+        if u < half:
+            return (-L / 2 - np.cos(u), np.sin(u))
+        if u > half + L:
+            w = u - half - L
+            return (L / 2 + np.sin(w), np.cos(w))
+        return (-L / 2 + (u - half), 1.0)
+
+    return _revolution(prof, h)
+
+
+def test_auto_rings_long_shape_and_sphere_stays_six():
+    """patches="auto" (the surface pipeline's choice): a long capsule (a femur-like shaft) gets rings until its
+    worst aspect ratio is at most CLOSED_RING_ASPECT; a sphere keeps the six-patch cube layout.
+
+    (A capsule rather than a long ellipsoid: an ellipsoid's tapering ends make the caps reach far
+    along it, and its six patches are near-square already — aspect 1.9 at 6 : 1.)"""
+    from nurbsfit.segment import CLOSED_RING_ASPECT, MIN_PATCH_VERTICES
+
+    m = _capsule(8.0, 0.25)
+    rep = topology(m)
+    assert rep.manifold and rep.genus == 0 and not rep.boundary_loops and rep.n_components == 1
+    six = segment(m)
+    assert six.n_patches == 6 and six.aspect_ratio.max() > CLOSED_RING_ASPECT
+    auto = segment(m, patches="auto")
+    pc = auto.info["patch_count"]
+    assert auto.n_patches > 6 and (auto.n_patches - 2) % 4 == 0 and pc["patches"] == auto.n_patches
+    assert auto.aspect_ratio.max() <= CLOSED_RING_ASPECT < six.aspect_ratio.max()
+    assert auto.n_vertices.min() >= MIN_PATCH_VERTICES
+    _check_patches(m, auto)
+    # the candidates before the one kept were all above the bound (rings are added one at a time)
+    assert [t["patches"] for t in pc["tried"]] == list(range(6, auto.n_patches + 1, 4))
+    assert all(t["worst_aspect_ratio"] > CLOSED_RING_ASPECT for t in pc["tried"][:-1])
+    assert np.isclose(pc["tried"][-1]["worst_aspect_ratio"], auto.aspect_ratio.max())
+    s = _ico(3)
+    a = segment(s, patches="auto")
+    assert a.n_patches == 6 and np.array_equal(a.labels, segment(s).labels)
+    assert a.info["patch_count"]["rings"] == 1 and len(a.info["patch_count"]["tried"]) == 1
+    with pytest.raises(Exception, match="positive integer or 'auto'"):
+        segment(s, patches="many")

@@ -4,7 +4,9 @@
 a disk (closed, genus g, several boundary loops) or whose one-patch map is too distorted:
 
 1. **segment** the mesh into disk patches with four corners each
-   (:func:`nurbsfit.segment`: a cube layout of six patches for a closed genus-0 surface);
+   (:func:`nurbsfit.segment` with ``patches="auto"``: a closed genus-0 surface is a cube
+   layout of six patches, with rings of four added between the caps while the worst patch
+   aspect ratio is above 4, the decision in ``summary.json["patch_count"]``);
 2. **split** it by the labels and lay the patches out (:func:`~nurbsfit.fit.multipatch.fit_patches`:
    adjacency, the segmentation's corners, consistent chord-length seam parameters);
 3. **fit** all patches as one least-squares problem with **C1** constraints across every seam
@@ -229,7 +231,9 @@ def _segmentation_of(mesh, segmentation, *, patches, seed):
         raise NurbsfitError(
             f"{mesh.name}: a closed or genus-g mesh must be cut into disk patches, and this build has no "
             "automatic segmentation (nurbsfit.segment); cut it yourself and run `nurbsfit patches` with --labels")
-    return seg(mesh, patches=patches, seed=seed)
+    # no number asked: "auto" lets a closed genus-0 surface have rings of four where its six-patch
+    # cube layout has long quarters (nurbsfit.segment's CLOSED_RING_ASPECT rule; the solid keeps six)
+    return seg(mesh, patches="auto" if patches is None else patches, seed=seed)
 
 
 def _seg_summary(seg) -> dict:
@@ -245,6 +249,19 @@ def _seg_summary(seg) -> dict:
             # the labels (one per face) belong in segments.json (``nurbsfit segment``), not in the summary
             return _json_tree({k: x for k, x in v.items() if k != "labels"})
     return {}
+
+
+def _patch_count(seg, patches, segmentation) -> dict:
+    """How the number of patches was decided (for summary.json)."""
+    n = int(len(np.unique(np.asarray(seg.labels))))
+    if segmentation is not None:
+        return {"patches": n, "decision": "segmentation given"}
+    if patches is not None:
+        return {"patches": n, "decision": f"asked (patches={int(patches)})"}
+    pc = (getattr(seg, "info", None) or {}).get("patch_count")
+    if pc:
+        return _json_tree(pc)
+    return {"patches": n, "decision": f"as few as the topology and the map allow ({getattr(seg, 'method', '?')})"}
 
 
 def _json_tree(v):
@@ -498,6 +515,7 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
             "patches": fig["patches"],
             "seams": fig["seams"],
             "segmentation": _seg_summary(seg),
+            "patch_count": _patch_count(seg, patches, segmentation),
             "split_reason": split_reason,
             "layout": {"interfaces": [dict(i) for i in lay.interfaces],
                        "free_sides": [[int(a), ["v0", "u1", "v1", "u0"][int(k)]] for a, k in lay.free_sides],

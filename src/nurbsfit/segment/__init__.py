@@ -49,6 +49,18 @@ Other topologies
   vertex; a straight cut in the flat coordinates left a thin wedge there that face labels
   could not resolve.  Fewer is not possible with a small hole: four patches would need the
   hole at a grid vertex, which turns every cell into a pentagon.
+* **Closed genus 0, number of patches chosen** (``patches="auto"``, what ``nurbsfit surface``
+  uses; the default ``patches=None`` keeps the six of the cube layout, which the solid
+  needs): rings of four are added between the caps (6, 10, 14, ... patches) one at a time
+  while the worst patch aspect ratio is above ``CLOSED_RING_ASPECT`` = 4 (the bound of the
+  open-disk rule), at most ``MAX_CLOSED_RINGS`` = 8 rings, and only while every patch keeps
+  at least ``MIN_PATCH_VERTICES`` = 50 vertices; the candidate with the smallest worst aspect
+  ratio is kept (the first one at or under the bound).  Why the aspect ratio and not the
+  angle distortion: the aspect ratio is what rings cure (a quarter of the band is cut
+  across, its length divided), it costs no map, and it predicts the squeeze of the map; the
+  angle distortion also comes from curvature that no ring removes (femur_gfx: 64° at 6
+  patches, still 43° at 18 with aspect 3.6), so a rule on it would add rings without end.
+  The figures of every candidate and the decision are in ``info["patch_count"]``.
 * ``patches=N`` asks for a number: 4 k + 2 (closed genus 0, k rings), 1 or 4 k + 1 (disks),
   4 k (annuli).
 * After labelling, :func:`nurbsfit.fit.find_layout` is run on the patches with the corners
@@ -313,6 +325,66 @@ def _RINGS(extra):
 RING_ASPECT = 4.0
 MAX_RINGS = 8
 
+#: ``patches="auto"`` on a closed genus-0 surface: rings while the worst aspect ratio is above this ...
+CLOSED_RING_ASPECT = RING_ASPECT
+#: ... at most this many rings (4 * 8 + 2 = 34 patches) ...
+MAX_CLOSED_RINGS = 8
+#: ... and only while every patch keeps at least this many vertices
+MIN_PATCH_VERTICES = 50
+
+
+def _closed_auto(mesh, graph, seed, notes):
+    """Rings of a closed genus-0 surface chosen by the worst aspect ratio (``patches="auto"``)."""
+    from ._cube import _worst_aspect, cube_segmentation
+
+    x = np.asarray(mesh.vertices)
+    f = np.asarray(mesh.faces)
+    tried = []
+    best = None          # (worst aspect, rings, labels, corners, info)
+    stop = f"rings {MAX_CLOSED_RINGS} reached (the cap)"
+    ratios = (1.5, 2.5)
+    cache = {}           # the harmonic map is the same for every ring count
+    for rings in range(1, MAX_CLOSED_RINGS + 1):
+        try:
+            try:
+                # the cap shape of the six-patch layout (the caps do not change with the rings), every
+                # quarter placement; then (if none is valid) every cap shape
+                labels, corners, info = cube_segmentation(mesh, graph, seed=seed, rings=rings, ratios=ratios,
+                                                          cache=cache)
+            except MeshTopologyError:
+                if len(ratios) == 2:
+                    raise
+                labels, corners, info = cube_segmentation(mesh, graph, seed=seed, rings=rings, cache=cache)
+        except MeshTopologyError as exc:
+            if best is None:
+                raise
+            tried.append({"patches": 4 * rings + 2, "failed": str(exc)[:200]})
+            stop = f"{4 * rings + 2} patches could not be cut"
+            break
+        ar = float(_worst_aspect(x, graph, labels, corners))
+        nv = min(len(np.unique(f[labels == k].reshape(-1))) for k in range(4 * rings + 2))
+        tried.append({"patches": 4 * rings + 2, "worst_aspect_ratio": ar, "min_vertices": int(nv)})
+        if nv < MIN_PATCH_VERTICES and best is not None:
+            stop = f"{4 * rings + 2} patches would leave a patch with {nv} < {MIN_PATCH_VERTICES} vertices"
+            break
+        if best is None or ar < best[0]:
+            best = (ar, rings, labels, corners, info)
+        if rings == 1:
+            ratios = (info["choice"][0],)
+        if ar <= CLOSED_RING_ASPECT:
+            stop = f"worst aspect ratio {ar:.3g} <= {CLOSED_RING_ASPECT:g}"
+            break
+    ar, rings, labels, corners, info = best
+    rule = (f"rings of four between the caps (6, 10, 14, ... patches) while the worst aspect ratio > "
+            f"{CLOSED_RING_ASPECT:g}, at most {MAX_CLOSED_RINGS} rings, every patch >= {MIN_PATCH_VERTICES} "
+            "vertices; the smallest worst aspect ratio kept")
+    decision = f"{4 * rings + 2} patches ({rings} ring(s)): worst aspect ratio {ar:.3g}; stopped: {stop}"
+    notes.append(f"number of patches chosen: {decision}")
+    info = dict(info)
+    info["patch_count"] = {"rule": rule, "tried": tried, "decision": decision, "patches": 4 * rings + 2,
+                           "rings": rings}
+    return labels, corners, info, rings
+
 
 def _allowed(mesh, patches, allowed, what):
     if patches is not None and int(patches) not in allowed:
@@ -386,9 +458,11 @@ def segment(mesh, *, patches: int | None = None, seed: int = 0) -> Segmentation:
         One manifold component, closed or with boundary loops.  Its faces are oriented
         consistently (outward for a closed mesh) first; the labels refer to its faces in
         their order.
-    patches : int, optional, keyword-only
+    patches : int or "auto", optional, keyword-only
         Number of patches asked for (default: as few as the topology and the map's
-        distortion allow; six for a closed genus-0 surface).
+        distortion allow; six for a closed genus-0 surface).  ``"auto"``: as the default,
+        except that a closed genus-0 surface gets rings of four while its worst aspect ratio
+        is above ``CLOSED_RING_ASPECT`` (module docstring; the surface pipeline's choice).
     seed : int, keyword-only
         Seed of every random choice (the methods are deterministic; recorded).
 
@@ -413,8 +487,12 @@ def segment(mesh, *, patches: int | None = None, seed: int = 0) -> Segmentation:
         else:
             raise InputError(f"segment expects a nurbsfit.mesh.TriMesh or a mesh file path, got "
                              f"{type(mesh).__name__}", parameter="mesh")
-    if patches is not None and (not isinstance(patches, (int, np.integer)) or patches < 1):
-        raise InputError(f"patches must be a positive integer, got {patches!r}", parameter="patches")
+    auto = isinstance(patches, str) and patches == "auto"
+    if auto:
+        patches = None
+    if patches is not None and (isinstance(patches, (bool, np.bool_)) or not isinstance(patches, (int, np.integer))
+                                or patches < 1):
+        raise InputError(f"patches must be a positive integer or 'auto', got {patches!r}", parameter="patches")
     rep = check_segmentable(mesh)
     mesh = orient_faces(mesh, outward=True)
     graph = edge_graph(mesh)
@@ -426,8 +504,11 @@ def segment(mesh, *, patches: int | None = None, seed: int = 0) -> Segmentation:
                  "4 k + 2 (k rings of four between two caps)")
         from ._cube import cube_segmentation
 
-        rings = 1 if patches is None else (int(patches) - 2) // 4
-        labels, corners, info = cube_segmentation(mesh, graph, seed=seed, rings=rings)
+        if auto:
+            labels, corners, info, rings = _closed_auto(mesh, graph, seed, notes)
+        else:
+            rings = 1 if patches is None else (int(patches) - 2) // 4
+            labels, corners, info = cube_segmentation(mesh, graph, seed=seed, rings=rings)
         method = ("cube (harmonic cylinder map, 6 patches)" if rings == 1 else
                   f"harmonic cylinder map, two caps and {rings} rings of four ({4 * rings + 2} patches)")
     elif n_b == 1 and genus == 0:

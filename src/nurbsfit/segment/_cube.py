@@ -168,11 +168,14 @@ def layout_corners(graph: EdgeGraph, labels, n_patches: int):
     return corners, nbrs, problems
 
 
-def cube_segmentation(mesh, graph: EdgeGraph, *, seed: int = 0, offsets: int = 4, rings: int = 1):
+def cube_segmentation(mesh, graph: EdgeGraph, *, seed: int = 0, offsets: int = 4, rings: int = 1, only=None,
+                      ratios=(1.5, 2.5), cache=None):
     """Labels (m,) and corners (6, 4) of a cube layout of a closed genus-0 mesh (module docstring).
 
     Several placements of the first quarter cut (``offsets``, a quarter period apart / offsets)
-    and two cap shapes are tried; the one whose worst side-length aspect ratio is smallest is kept.
+    and two cap shapes are tried; the one whose worst side-length aspect ratio is smallest is kept
+    (``only=(ratio, q)``: just that one, ``ratios``: these cap shapes, ``cache``: a dict that keeps
+    the harmonic map between calls on the same mesh, as :func:`cylinder_segmentation`).
 
     Raises
     ------
@@ -184,8 +187,8 @@ def cube_segmentation(mesh, graph: EdgeGraph, *, seed: int = 0, offsets: int = 4
     _, _, vt = np.linalg.svd(x - c0, full_matrices=False)
     p0 = (x - c0) @ vt[0]
     S, N = int(np.argmin(p0)), int(np.argmax(p0))
-    return cylinder_segmentation(mesh, graph, [S], [N], caps=(True, True), offsets=offsets, rings=rings,
-                                 what="a cube layout" if rings == 1 else f"two caps and {rings} rings of four")
+    return cylinder_segmentation(mesh, graph, [S], [N], caps=(True, True), offsets=offsets, rings=rings, only=only,
+                                 ratios=ratios, cache=cache, what="a cube layout" if rings == 1 else f"two caps and {rings} rings of four")
 
 
 def disk_poles(mesh, graph: EdgeGraph, loop):
@@ -204,13 +207,14 @@ def disk_poles(mesh, graph: EdgeGraph, loop):
 
 
 def cylinder_segmentation(mesh, graph: EdgeGraph, S, N, *, caps=(True, True), offsets: int = 4,
-                          what: str = "patches", ratios=(1.5, 2.5), rings: int = 1, only=None):
+                          what: str = "patches", ratios=(1.5, 2.5), rings: int = 1, only=None, cache=None):
     """Caps at the poles (where asked) and the band between them cut into ``rings`` rings of four quarters.
 
     ``S``, ``N``: a point pole (one vertex id) or a boundary loop each.  The rings are
     equal intervals of ``f`` over the band (level sets of ``f``: loops).  Labels: ring j,
     quarter q -> 4 j + q, then the caps (S first).  Returns ``(labels, corners (k, 4), info)``.
     ``only=(ratio, q)`` tries just that cap shape and quarter placement (``info["choice"]`` of a run).
+    ``cache``: a dict (one per mesh and graph) that keeps the harmonic map of these poles between calls.
     """
     x = np.asarray(mesh.vertices, np.float64)
     f = graph.faces
@@ -219,7 +223,13 @@ def cylinder_segmentation(mesh, graph: EdgeGraph, S, N, *, caps=(True, True), of
     N = np.atleast_1d(np.asarray(N, np.int64))
     c0 = x.mean(axis=0)
     _, _, vt = np.linalg.svd(x - c0, full_matrices=False)
-    fv, T = harmonic_cylinder(x, graph, S, N)
+    key = ("cylinder", tuple(S.tolist()), tuple(N.tolist()))
+    if cache is not None and key in cache:
+        fv, T = cache[key]
+    else:
+        fv, T = harmonic_cylinder(x, graph, S, N)
+        if cache is not None:
+            cache[key] = (fv, T)
     fc = fv[f].mean(axis=1)
     area = 0.5 * np.linalg.norm(np.cross(x[f[:, 1]] - x[f[:, 0]], x[f[:, 2]] - x[f[:, 0]]), axis=1)
     order = np.argsort(fc, kind="stable")

@@ -101,7 +101,8 @@ def register(subparsers):
     )
     p.add_argument("--patches", type=int, default=None, metavar="N",
                    help="cut the mesh into N patches (nurbsfit.segment) and fit a C1 poly-NURBS; default: one "
-                        "patch for a well-mapped disk, as few as the topology allows otherwise")
+                        "patch for a well-mapped disk, as few as the topology allows otherwise (a closed genus-0 "
+                        "mesh: six, with rings of four added while the worst patch aspect ratio is above 4)")
     p.add_argument("mesh", metavar="MESH",
                    help="mesh file (.stl, .obj, .ply, .off): an open disk, or a closed / genus-g mesh "
                         "(segmented into patches and fitted as a C1 poly-NURBS); or a point cloud: with "

@@ -359,6 +359,9 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
         t0 = time.perf_counter()
         seg = _segmentation_of(nmesh, segmentation, patches=patches, seed=seed)
         labels = np.asarray(seg.labels).ravel()
+        pc = (getattr(seg, "info", None) or {}).get("patch_count") if segmentation is None and patches is None else None
+        if pc and pc.get("rings", 1) > 1:
+            notes.append(f"number of patches chosen: {pc['decision']} (give --patches 6 for the cube layout)")
         stages.append({"stage": "segment", "seconds": time.perf_counter() - t0})
         bar.update(1)
         pmeshes = split_by_labels(nmesh, labels)

@@ -97,3 +97,18 @@ def test_segment_bad_patches_count_names_the_flag(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "7 is not a supported number for --patches" in err and "6, 10, 14" in err
     assert not out.exists()
+
+
+def test_segment_patches_auto_keeps_six_on_a_sphere(tmp_path, capsys):
+    """--patches auto (the surface pipeline's choice) on a round mesh: the cube layout, the decision written."""
+    src = _ico_file(tmp_path, sub=2)
+    out = tmp_path / "out"
+    assert main(["segment", str(src), "-o", str(out), "--patches", "auto", "--no-png", "--quiet"]) == 0
+    d = json.loads((out / "segments.json").read_text())
+    assert d["n_patches"] == 6 and d["info"]["patch_count"]["patches"] == 6
+    import pytest
+
+    with pytest.raises(SystemExit) as exc:       # argparse: usage error, exit status 2
+        main(["segment", str(src), "-o", str(tmp_path / "o2"), "--patches", "many"])
+    assert exc.value.code == 2 and not (tmp_path / "o2").exists()
+    assert "whole number or 'auto'" in capsys.readouterr().err

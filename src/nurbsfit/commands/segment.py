@@ -24,8 +24,10 @@ def register(subparsers):
             "patch quality) and OUT/segments.png."),
     )
     p.add_argument("mesh", metavar="MESH", help="mesh file (.stl, .obj, .ply, .off)")
-    p.add_argument("--patches", type=int, default=None, metavar="N",
-                   help="number of patches (default: as few as the topology and the map's distortion allow)")
+    p.add_argument("--patches", type=_patches_arg, default=None, metavar="N",
+                   help="number of patches (default: as few as the topology and the map's distortion allow); "
+                        "'auto': as nurbsfit surface chooses it (a closed genus-0 mesh gets rings of four while "
+                        "the worst patch aspect ratio is above 4)")
     p.add_argument("--labels-txt", action="store_true",
                    help="also write OUT/labels.txt (one label per line, for nurbsfit patches --labels)")
     p.add_argument("--no-png", action="store_true", help="do not draw segments.png")
@@ -37,6 +39,18 @@ def register(subparsers):
     add_common_options(p)
     p.set_defaults(func=run)
     return p
+
+
+def _patches_arg(text):
+    """``--patches``: a whole number or ``auto``."""
+    import argparse
+
+    if text.strip().lower() == "auto":
+        return "auto"
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number or 'auto', got {text!r}") from None
 
 
 def run(args) -> int:

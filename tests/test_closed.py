@@ -256,7 +256,7 @@ def test_cli_surface_on_a_closed_scan_writes_a_watertight_c1_multipatch_and_a_va
     assert s["max_normal_angle_deg"] < 1e-3
     assert s["segmentation"]["n_patches"] == 6 and "worst" in s["segmentation"]
     # the number of patches was chosen (rings only above aspect 4) and the decision is recorded
-    assert s["patch_count"]["patches"] == 6 and "worst aspect ratio" in s["patch_count"]["decision"]
+    assert s["patch_count"]["patches"] == 6 and "as few as the topology" in s["patch_count"]["decision"]
     mp = read_nurbsfit(out / "surface.json")
     assert len(mp.patches) == 6 and len(mp.interfaces) == 12
     mesh = read_mesh(src)
@@ -267,8 +267,8 @@ def test_cli_surface_on_a_closed_scan_writes_a_watertight_c1_multipatch_and_a_va
 
 
 def test_surface_of_a_long_closed_shape_gets_rings_and_stays_watertight(tmp_path):
-    """The surface pipeline chooses the number of patches: a capsule's six-patch layout has quarters of
-    aspect > 4, so rings of four are added; the poly-NURBS over them is still watertight and C1;
+    """patches="auto": a capsule's six-patch layout has quarters of aspect > 4, so rings of four are
+    added (the default stays six); the poly-NURBS over them is still watertight and C1;
     patches=6 forces the cube layout (the count is recorded as asked)."""
     from test_segment import _capsule
 
@@ -276,7 +276,8 @@ def test_surface_of_a_long_closed_shape_gets_rings_and_stays_watertight(tmp_path
     from nurbsfit.segment import CLOSED_RING_ASPECT
 
     mesh = _capsule(8.0, 0.25)
-    run = reconstruct(mesh, tmp_path / "auto", degrees=(3, 3), knots=(3, 3), formats="")
+    assert reconstruct(mesh, tmp_path / "dflt", degrees=(3, 3), knots=(3, 3), formats="").summary["n_patches"] == 6
+    run = reconstruct(mesh, tmp_path / "auto", degrees=(3, 3), knots=(3, 3), formats="", patches="auto")
     s = run.summary
     pc = s["patch_count"]
     assert s["n_patches"] == pc["patches"] > 6 and pc["tried"][0]["worst_aspect_ratio"] > CLOSED_RING_ASPECT

@@ -99,10 +99,11 @@ def register(subparsers):
             "uniform knots; otherwise the hybrid optimisation of degrees, knots and weights. Writes "
             "OUT/surface.json, parametrization.json, summary.json, deviation.png and surface.vtk."),
     )
-    p.add_argument("--patches", type=int, default=None, metavar="N",
+    p.add_argument("--patches", type=_patches_option, default=None, metavar="N|auto",
                    help="cut the mesh into N patches (nurbsfit.segment) and fit a C1 poly-NURBS; default: one "
                         "patch for a well-mapped disk, as few as the topology allows otherwise (a closed genus-0 "
-                        "mesh: six, with rings of four added while the worst patch aspect ratio is above 4)")
+                        "mesh: six); auto: add rings of four to the six while the worst patch aspect ratio is "
+                        "above 4")
     p.add_argument("mesh", metavar="MESH",
                    help="mesh file (.stl, .obj, .ply, .off): an open disk, or a closed / genus-g mesh "
                         "(segmented into patches and fitted as a C1 poly-NURBS); or a point cloud: with "
@@ -124,6 +125,17 @@ def register(subparsers):
     add_common_options(p)
     p.set_defaults(func=run)
     return p
+
+
+def _patches_option(text):
+    import argparse
+
+    if text == "auto":
+        return text
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of patches or 'auto', got {text!r}") from None
 
 
 def run(args) -> int:

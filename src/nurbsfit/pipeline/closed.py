@@ -4,9 +4,10 @@
 a disk (closed, genus g, several boundary loops) or whose one-patch map is too distorted:
 
 1. **segment** the mesh into disk patches with four corners each
-   (:func:`nurbsfit.segment` with ``patches="auto"``: a closed genus-0 surface is a cube
-   layout of six patches, with rings of four added between the caps while the worst patch
-   aspect ratio is above 4, the decision in ``summary.json["patch_count"]``);
+   (:func:`nurbsfit.segment`: a closed genus-0 surface is a cube layout of six patches; with
+   ``patches="auto"`` (``--patches auto``) rings of four are added between the caps while the
+   worst patch aspect ratio is above 4 — not the default, it fits no better on the shared
+   meshes; the decision in ``summary.json["patch_count"]``);
 2. **split** it by the labels and lay the patches out (:func:`~nurbsfit.fit.multipatch.fit_patches`:
    adjacency, the segmentation's corners, consistent chord-length seam parameters);
 3. **fit** all patches as one least-squares problem with **C1** constraints across every seam
@@ -231,9 +232,12 @@ def _segmentation_of(mesh, segmentation, *, patches, seed):
         raise NurbsfitError(
             f"{mesh.name}: a closed or genus-g mesh must be cut into disk patches, and this build has no "
             "automatic segmentation (nurbsfit.segment); cut it yourself and run `nurbsfit patches` with --labels")
-    # no number asked: "auto" lets a closed genus-0 surface have rings of four where its six-patch
-    # cube layout has long quarters (nurbsfit.segment's CLOSED_RING_ASPECT rule; the solid keeps six)
-    return seg(mesh, patches="auto" if patches is None else patches, seed=seed)
+    # no number asked: as few patches as the topology allows (six for closed genus 0). "auto" (asked)
+    # adds rings of four where the cube layout has long quarters (nurbsfit.segment's
+    # CLOSED_RING_ASPECT rule); not the default: measured on femur_gfx the better-shaped 18
+    # patches fit worse at the same control points (RMS 0.139 -> 0.186 %, max 0.92 -> 1.43 % of the
+    # diagonal) and the penguin's 10 no better (3.20 -> 3.45 %), benchmarks/bench_closed.py --six
+    return seg(mesh, patches=patches, seed=seed)
 
 
 def _seg_summary(seg) -> dict:
@@ -256,8 +260,8 @@ def _patch_count(seg, patches, segmentation) -> dict:
     n = int(len(np.unique(np.asarray(seg.labels))))
     if segmentation is not None:
         return {"patches": n, "decision": "segmentation given"}
-    if patches is not None:
-        return {"patches": n, "decision": f"asked (patches={int(patches)})"}
+    if patches is not None and patches != "auto":
+        return {"patches": n, "decision": f"asked (patches={patches})"}
     pc = (getattr(seg, "info", None) or {}).get("patch_count")
     if pc:
         return _json_tree(pc)
@@ -359,7 +363,7 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
         t0 = time.perf_counter()
         seg = _segmentation_of(nmesh, segmentation, patches=patches, seed=seed)
         labels = np.asarray(seg.labels).ravel()
-        pc = (getattr(seg, "info", None) or {}).get("patch_count") if segmentation is None and patches is None else None
+        pc = (getattr(seg, "info", None) or {}).get("patch_count") if segmentation is None and patches == "auto" else None
         if pc and pc.get("rings", 1) > 1:
             notes.append(f"number of patches chosen: {pc['decision']} (give --patches 6 for the cube layout)")
         stages.append({"stage": "segment", "seconds": time.perf_counter() - t0})

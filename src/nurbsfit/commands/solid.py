@@ -32,6 +32,9 @@ def register(subparsers):
     p.add_argument("--edge-angle", type=float, default=4.0, metavar="DEG",
                    help="mesh input: every face leaves every cube edge at least DEG degrees below the tangent "
                         "plane, so the edges are convex (default 4; 0: plain C0 fit)")
+    p.add_argument("--no-fallback", action="store_true",
+                   help="mesh input: fit the faces with the given --knots/--edge-angle only (default: while an edge "
+                        "is reflex, try fewer knots and a larger edge angle; reported in summary.json)")
     p.add_argument("--init", choices=["elasticity", "coons", "poisson", "laplace"], default="elasticity",
                    help="initialisation (paper 2, §3.2.1; default elasticity)")
     p.add_argument("--techniques", default="D,C,H",
@@ -98,7 +101,8 @@ def run(args) -> int:
     fit = None
     if is_mesh:
         result, fit, written = solid_from_mesh(args.input, out, degrees=args.degrees, knots=args.knots,
-                                               edge_angle=args.edge_angle, **opts)
+                                               edge_angle=args.edge_angle,
+                                               fallback=not args.no_fallback, **opts)
     else:
         result, written = solid_from_source(args.input, out, **opts)
     s = result.summary

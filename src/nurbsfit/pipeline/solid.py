@@ -20,7 +20,8 @@ import numpy as np
 from ..errors import InputError
 
 __all__ = ["load_faces", "write_solid_outputs", "solid_from_source", "element_means", "MESH_SUFFIXES",
-           "solid_from_mesh"]
+           "solid_from_mesh",
+           "fit_faces_with_fallback", "fallback_ladder"]
 
 #: file types read as a closed triangulation (the faces are fitted first: ``fit_box_faces``)
 MESH_SUFFIXES = (".stl", ".obj", ".ply", ".off")
@@ -191,8 +192,66 @@ def solid_from_source(source, outdir, *, samples: int = 2, **options):
     return result, write_solid_outputs(result, outdir, samples=samples)
 
 
+def _first(value):
+    return int(value) if isinstance(value, (int, np.integer)) else int(list(value)[0])
+
+
+def fallback_ladder(knots, edge_angle: float) -> list:
+    """The (knots, edge_angle) rungs tried in turn while the fitted faces leave a reflex edge.
+
+    Fewer knots make stiffer faces that fold less over the edges, a larger edge angle
+    tilts them further below the tangent plane; each costs boundary deviation, so the
+    requested settings come first.  Rungs: as given; knots - 2 (at least 3) with the
+    edge angle doubled (at most 12°); 3 knots with 8° (at least the given angle).
+    """
+    r, a = _first(knots), float(edge_angle)
+    rungs = [(r, a), (max(3, r - 2), min(12.0, 2.0 * a) if a > 0 else 4.0), (min(r, 3), max(a, 8.0))]
+    out = []
+    for rung in rungs:
+        if rung not in out:
+            out.append(rung)
+    return out
+
+
+def fit_faces_with_fallback(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: float = 4.0, smoothing="paper",
+                            quiet: bool = True, fallback: bool = True, **options):
+    """:func:`nurbsfit.solid.fit_box_faces` down the :func:`fallback_ladder` until no edge is reflex.
+
+    Parameters
+    ----------
+    mesh : TriMesh;  degrees, knots, edge_angle, smoothing, **options : of ``fit_box_faces``
+    fallback : False: only the given settings
+
+    Returns
+    -------
+    (BoxFacesFit, list of dict per rung tried: ``knots``, ``edge_angle_deg``,
+    ``max_edge_dihedral_deg``, ``rms_distance_rel``, ``max_distance_rel``, ``seconds``,
+    ``chosen``) -- the first fit without a reflex edge, else the one with the smallest
+    largest dihedral angle.
+    """
+    from ..solid.faces import fit_box_faces
+
+    rungs = fallback_ladder(knots, edge_angle) if fallback else [(_first(knots), float(edge_angle))]
+    tried, fits = [], []
+    for r, a in rungs:
+        t = time.perf_counter()
+        f = fit_box_faces(mesh, degrees=degrees, knots=r, edge_angle=a, smoothing=smoothing, quiet=quiet, **options)
+        s = f.summary()
+        tried.append({"knots": r, "edge_angle_deg": a, "max_edge_dihedral_deg": float(s["max_edge_dihedral_deg"]),
+                      "rms_distance_rel": float(s["total"]["rms_distance_rel"]),
+                      "max_distance_rel": float(s["total"]["max_distance_rel"]),
+                      "seconds": round(time.perf_counter() - t, 3), "chosen": False})
+        fits.append(f)
+        if s["max_edge_dihedral_deg"] < 180.0:
+            break
+    k = next((i for i, e in enumerate(tried) if e["max_edge_dihedral_deg"] < 180.0),
+             int(np.argmin([e["max_edge_dihedral_deg"] for e in tried])))
+    tried[k]["chosen"] = True
+    return fits[k], tried
+
+
 def solid_from_mesh(path, outdir, *, degrees=(2, 2), knots=(6, 6), edge_angle: float = 4.0, smoothing="paper",
-                    samples: int = 2, quiet: bool = True, **options):
+                    samples: int = 2, quiet: bool = True, fallback: bool = True, **options):
     """A solid from a closed triangulation: faces (:func:`nurbsfit.solid.fit_box_faces`), solid, outputs.
 
     Writes ``faces.json`` (the six fitted faces, nurbsfit/1 multipatch) and everything
@@ -205,6 +264,8 @@ def solid_from_mesh(path, outdir, *, degrees=(2, 2), knots=(6, 6), edge_angle: f
     path : mesh file (.stl, .obj, .ply, .off), closed, genus 0
     outdir : folder of the outputs
     degrees, knots, edge_angle, smoothing : of :func:`nurbsfit.solid.fit_box_faces`
+    fallback : while the faces leave a reflex edge, fit again with fewer knots / a larger
+        edge angle (:func:`fit_faces_with_fallback`; ``summary.json`` ``faces_fit.fallback``)
     samples : VTU sample points per element edge
     **options : of :func:`nurbsfit.solid.build_solid`
 
@@ -219,11 +280,13 @@ def solid_from_mesh(path, outdir, *, degrees=(2, 2), knots=(6, 6), edge_angle: f
 
     t = time.perf_counter()
     mesh = read_mesh(path)
-    fit = fit_box_faces(mesh, degrees=degrees, knots=knots, edge_angle=edge_angle, smoothing=smoothing, quiet=quiet)
+    fit, ladder = fit_faces_with_fallback(mesh, degrees=degrees, knots=knots, edge_angle=edge_angle,
+                                          smoothing=smoothing, quiet=quiet, fallback=fallback)
     t_faces = time.perf_counter() - t
     result = build_solid(fit.multipatch, name=str(path), quiet=quiet, **options)
     s = result.summary
     s["faces_fit"] = fit.summary()
+    s["faces_fit"]["fallback"] = ladder
     s.setdefault("seconds", {})["fit_faces"] = round(t_faces, 4)
     faces_path = write_nurbsfit(fit.multipatch, Path(outdir) / "faces.json")
     written = write_solid_outputs(result, outdir, samples=samples, extra_files=[faces_path])

@@ -41,7 +41,14 @@
    corners turned by 2 x 30° or not, two phases of the side faces) are fitted in turn
    until one has no reflex sample and a small residual.  Layouts whose face corners are
    not the 8 three-face corners of a cube are skipped.
-6. **Knots per direction.**  The cube's three directions (four parallel edges each) get
+6. **Small meshes are refined first.**  A mesh with fewer than ``min_vertices``
+   vertices (the mushroom: 226) is split by midpoint subdivision (every triangle into
+   four, the new vertices on the old edges: the surface is unchanged) until it has that
+   many.  With ~40 vertices per face and 8 x 8 control points the fit is carried by the
+   smoothing term alone between the data, and the faces fold over the edges (dihedral
+   angles near 360°) whatever ``edge_angle`` says; the denser samples of the same
+   piecewise-linear surface hold the faces to it.
+7. **Knots per direction.**  The cube's three directions (four parallel edges each) get
    interior knot counts in proportion to their edge lengths (``knots`` for the median
    one), so a long bone gets more control points along its length (paper 2's femur net is
    30 x 14 x 10).  Degree 2 by default, as paper 2's duck and femur: the Jacobian then has
@@ -63,7 +70,7 @@ import numpy as np
 
 from ..errors import InputError, MeshTopologyError, RankDeficientFitError
 
-__all__ = ["BoxFacesFit", "fit_box_faces", "edge_dihedrals", "face_orientation"]
+__all__ = ["BoxFacesFit", "fit_box_faces", "edge_dihedrals", "face_orientation", "midpoint_subdivide"]
 
 _ALONG = (0, 1, 0, 1)
 _HIGH = (False, True, True, False)
@@ -399,6 +406,31 @@ def _corner_sectors(parts, layout, frac=0.15):
     return out
 
 
+def midpoint_subdivide(mesh):
+    """Split every triangle into four at its edge midpoints (the surface is unchanged).
+
+    Parameters
+    ----------
+    mesh : TriMesh
+
+    Returns
+    -------
+    TriMesh with ``n_vertices + n_edges`` vertices and ``4 n_faces`` triangles, the same
+    orientation; the old vertices keep their indices.
+    """
+    from ..mesh import TriMesh
+
+    V = np.asarray(mesh.vertices, float)
+    F = np.asarray(mesh.faces, np.int64)
+    e = np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1)
+    uniq, inv = np.unique(e, axis=0, return_inverse=True)
+    ab, bc, ca = len(V) + inv.ravel().reshape(3, -1)
+    a, b, c = F.T
+    V2 = np.vstack([V, 0.5 * (V[uniq[:, 0]] + V[uniq[:, 1]])])
+    F2 = np.concatenate([np.c_[a, ab, ca], np.c_[ab, b, bc], np.c_[ca, bc, c], np.c_[ab, bc, ca]])
+    return TriMesh(V2, F2, name=mesh.name)
+
+
 def _make_layout(m, ax, corner_angle, phase, cap_fraction):
     """One cube layout (principal axis index ``ax`` or a direction): labels, parts, layout, corner sectors."""
     from ..fit import find_layout
@@ -474,7 +506,7 @@ def _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds, a
 def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge_angle: float = 4.0,
                   cap_fraction=1.0 / 6.0, axis=None, method: str = "shape-preserving",
                   samples: int = 101, max_rounds: int = 6, corner_angle=None, layouts: int = 6,
-                  anisotropic: bool = True, good_rms: float = 0.008,
+                  anisotropic: bool = True, good_rms: float = 0.008, min_vertices: int = 1000,
                   quiet: bool = True) -> BoxFacesFit:
     """Six faces of a topological box fitted together to a closed genus-0 triangulation.
 
@@ -499,6 +531,9 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
     anisotropic : ``knots`` is the count of the median of the cube's three direction classes;
         the others get counts in proportion to their edge lengths (False: ``knots`` everywhere)
     method : parametrization weights of the maps onto the square
+    min_vertices : a mesh with fewer vertices is refined by :func:`midpoint_subdivide`
+        (surface unchanged) until it has at least this many (0: never); ``mesh`` of the
+        result is then the refined mesh and ``info["subdivisions"]`` says how often
     samples : points per edge for :func:`edge_dihedrals`
     max_rounds : rounds of the convex-edge fit; after each, the tilt is doubled at the edge
         control points whose basis functions carry a sample over 179° (8 per knot span)
@@ -535,6 +570,10 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
     t0 = time.perf_counter()
     with progress(4, desc="faces", quiet=quiet) as bar:
         m = require_closed_genus0(mesh)
+        n_sub = 0
+        while m.n_vertices < int(min_vertices) and n_sub < 6:
+            m = midpoint_subdivide(m)
+            n_sub += 1
         seconds["layout"] = seconds["parametrize"] = seconds["fit"] = 0.0
         if axis is not None or corner_angle is not None:
             cands = [(axis, 30.0 if corner_angle is None else float(corner_angle), 0.125)]
@@ -606,7 +645,8 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
     seconds["total"] = time.perf_counter() - t0
     info = {"degrees": [p, p], "knots": [r, r], "knots_per_direction_class": best["class_knots"],
             "n_control_per_face": [list(c.shape[:2]) for c in fit.control_points],
-            "edge_angle_deg": float(edge_angle), "n_edge_constraints": n_constraints,
+            "edge_angle_deg": float(edge_angle), "subdivisions": n_sub, "n_vertices_fitted": int(m.n_vertices),
+            "n_edge_constraints": n_constraints,
             "edge_rounds_samples_over_179deg": rounds,
             "max_edge_gap": max(float(s["max_gap"]) for s in seams),
             "max_edge_gap_rel": max(float(s["max_gap"]) for s in seams) / diag,

@@ -317,3 +317,53 @@ def test_fit_multipatch_linear_constraints_are_met_and_optimal(ellipsoid_fit):
         assert objective(x - dx) >= f0 - 1e-12 * max(1.0, f0)
     xb = np.concatenate([c.reshape(-1, 3) for c in base.control_points]).ravel()
     assert f0 >= objective(xb) - 1e-12 * max(1.0, f0)   # constraints cannot lower the unconstrained optimum
+
+
+def test_midpoint_subdivide_keeps_the_surface_and_orientation():
+    from nurbsfit.solid.faces import midpoint_subdivide
+
+    m = ellipsoid_mesh(1)
+    s = midpoint_subdivide(m)
+    V, F = np.asarray(m.vertices), np.asarray(m.faces)
+    V2, F2 = np.asarray(s.vertices), np.asarray(s.faces)
+    n_edges = len(F) * 3 // 2
+    assert len(V2) == len(V) + n_edges and len(F2) == 4 * len(F)
+    assert np.array_equal(V2[:len(V)], V)
+
+    def area_volume(v, f):
+        a, b, c = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
+        cr = np.cross(b - a, c - a)
+        return 0.5 * np.linalg.norm(cr, axis=1).sum(), np.einsum("ij,ij->", a, np.cross(b, c)) / 6.0
+
+    (a0, vol0), (a1, vol1) = area_volume(V, F), area_volume(V2, F2)
+    assert a1 == pytest.approx(a0, rel=1e-12) and vol1 == pytest.approx(vol0, rel=1e-12) and vol0 > 0
+    # closed manifold still: every edge in exactly two triangles, with opposite directions
+    e = np.concatenate([F2[:, [0, 1]], F2[:, [1, 2]], F2[:, [2, 0]]])
+    assert len({tuple(x) for x in e}) == len(e)
+    assert {tuple(x) for x in e} == {tuple(x) for x in e[:, ::-1]}
+
+
+def test_fallback_ladder_rungs_and_first_rung_kept_when_convex():
+    from nurbsfit.pipeline.solid import fallback_ladder, fit_faces_with_fallback
+
+    assert fallback_ladder(6, 4.0) == [(6, 4.0), (4, 8.0), (3, 8.0)]
+    assert fallback_ladder(3, 8.0) == [(3, 8.0), (3, 12.0)]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        fit, tried = fit_faces_with_fallback(ellipsoid_mesh(2), degrees=2, knots=2)
+    assert len(tried) == 1 and tried[0]["chosen"] and tried[0]["max_edge_dihedral_deg"] < 180.0
+    assert fit.info["knots"] == [2, 2]
+
+
+def test_small_mesh_is_refined_and_mushroom_has_no_reflex_edge():
+    from conftest import data_path
+    from nurbsfit.mesh import read_mesh
+    from nurbsfit.solid.faces import fit_box_faces
+
+    path = data_path("closed/mushroom_gismo.off")
+    m = read_mesh(path)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        s = fit_box_faces(m).summary()
+    assert s["subdivisions"] == 2 and s["n_vertices_fitted"] > 1000
+    assert s["max_edge_dihedral_deg"] < 180.0   # 359 deg (folded faces) on the 226 vertices as read

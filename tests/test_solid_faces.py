@@ -364,6 +364,6 @@ def test_small_mesh_is_refined_and_mushroom_has_no_reflex_edge():
     m = read_mesh(path)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        s = fit_box_faces(m).summary()
+        s = fit_box_faces(m, layouts=1).summary()   # the first layout (and segment's, if needed)
     assert s["subdivisions"] == 2 and s["n_vertices_fitted"] > 1000
     assert s["max_edge_dihedral_deg"] < 180.0   # 359 deg (folded faces) on the 226 vertices as read

@@ -40,7 +40,11 @@
    the tangent plane folds), so up to ``layouts`` layouts (three principal axes, the caps'
    corners turned by 2 x 30° or not, two phases of the side faces) are fitted in turn
    until one has no reflex sample and a small residual.  Layouts whose face corners are
-   not the 8 three-face corners of a cube are skipped.
+   not the 8 three-face corners of a cube are skipped.  The layout of
+   :func:`nurbsfit.segment` (a harmonic cylinder map, its own caps) is one more candidate,
+   tried last (on the penguin, whose caps by the principal axis hold both feet and the
+   head with the beak, it halves the deviation of the plain fit, 4.4 % -> 2.0 % RMS, but
+   its side edges still fold).
 6. **Small meshes are refined first.**  A mesh with fewer than ``min_vertices``
    vertices (the mushroom: 226) is split by midpoint subdivision (every triangle into
    four, the new vertices on the old edges: the surface is unchanged) until it has that
@@ -431,21 +435,39 @@ def midpoint_subdivide(mesh):
     return TriMesh(V2, F2, name=mesh.name)
 
 
+def _tri_areas(m):
+    x = np.asarray(m.vertices, float)
+    f = np.asarray(m.faces, np.int64)
+    return 0.5 * np.linalg.norm(np.cross(x[f[:, 1]] - x[f[:, 0]], x[f[:, 2]] - x[f[:, 0]]), axis=1)
+
+
 def _make_layout(m, ax, corner_angle, phase, cap_fraction):
     """One cube layout (principal axis index ``ax`` or a direction): labels, parts, layout, corner sectors."""
     from ..fit import find_layout
     from ..fit.multipatch import split_by_labels
     from ._cube_layout import cube_labels
 
-    if ax is None or isinstance(ax, (int, np.integer)):
+    if isinstance(ax, str) and ax == "segment":  # nurbsfit.segment's harmonic cylinder map
+        from ..segment import segment
+
+        seg = segment(m)
+        if len(np.unique(seg.labels)) != 6:
+            raise InputError(f"{m.name}: nurbsfit.segment gave {len(np.unique(seg.labels))} patches, not a cube's six",
+                             parameter="axis")
+        labels = np.asarray(seg.labels, np.int64)
+        areas = np.bincount(labels, weights=_tri_areas(m), minlength=6)
+        linfo = {"axis": "segment", "method": seg.method, "face_area_fractions": (areas / areas.sum()).tolist()}
+        corner_angle, phase = 0.0, 0.0
+    elif ax is None or isinstance(ax, (int, np.integer)):
         x = np.asarray(m.vertices, float)
         c = x.mean(axis=0)
         w, E = np.linalg.eigh((x - c).T @ (x - c))
         direction = E[:, 2 - int(ax or 0)]
-    else:
+    elif not isinstance(ax, str):
         direction = np.asarray(ax, float)
-    labels, linfo = cube_labels(m, cap_fraction=cap_fraction, axis=direction, corner_angle=corner_angle,
-                                phase=phase)
+    if not isinstance(ax, str):
+        labels, linfo = cube_labels(m, cap_fraction=cap_fraction, axis=direction, corner_angle=corner_angle,
+                                    phase=phase)
     parts = split_by_labels(m, labels)
     layout = find_layout(parts)
     if len(layout.interfaces) != 12 or layout.free_sides:
@@ -521,10 +543,11 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
     edge_angle : degrees >= 0; every face leaves every cube edge at least this far below
         the tangent plane (0: plain C0 fit, edges may be reflex)
     cap_fraction : of the cube layout (:func:`nurbsfit.solid._cube_layout.cube_labels`)
-    axis : direction from the bottom to the top cap, or 0/1/2 for a principal axis; with
+    axis : direction from the bottom to the top cap, 0/1/2 for a principal axis, or
+        ``"segment"`` for the layout of :func:`nurbsfit.segment`; with
         ``corner_angle`` None as well, twelve layouts are made (principal axes 0, 1, 2; the
-        caps' corners turned by 2 x 30° or flat; two phases of the side faces), ordered by
-        their largest face-corner angle on the mesh, and up to ``layouts`` of them are fitted
+        caps' corners turned by 2 x 30° or flat; two phases of the side faces), up to
+        ``layouts`` of them and then the ``"segment"`` layout are fitted
         until one fit has no reflex sample and a parameter-residual RMS <= ``good_rms`` times the
         diagonal (else the best of them: no reflex edge first, then the smaller deviation)
     corner_angle : degrees, see ``cube_labels``
@@ -580,6 +603,7 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
         else:
             cands = [(k, ca, ph) for k in (0, 1, 2) for ca in (30.0, 0.0) for ph in (0.125, 0.0)]
             cands = cands[:int(max(1, layouts))]
+            cands.append(("segment", 0.0, 0.0))  # nurbsfit.segment's layout, after the others
         tried, best, lays = [], None, []
         x0 = np.asarray(m.vertices, float)
         diag0 = float(np.linalg.norm(x0.max(axis=0) - x0.min(axis=0)))
@@ -592,7 +616,7 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
                               "corner_angle_deg": ca, "phase": ph, "error": str(exc)})
         seconds["layout"] = time.perf_counter() - t
         # (kept in the order made: sorting by the corner sectors predicted the fits worse)
-        for lay in lays[:int(max(1, layouts))]:
+        for lay in lays[:int(max(1, layouts)) + 1]:
             try:
                 att = _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds,
                                anisotropic=anisotropic)

@@ -12,7 +12,9 @@ times it, reads ``OUT/summary.json`` and prints
   not finished or refused);
 * the result: valid or not, certified min Bezier coefficient and sampled min det J of the
   final volume, boundary RMS / max deviation of the faces from the mesh (relative to the
-  bounding-box diagonal), smallest and largest edge dihedral angle, whole-command seconds.
+  bounding-box diagonal), smallest and largest edge dihedral angle, whole-command seconds,
+  the fallback rung chosen (knots / edge angle), the layout (a principal axis or
+  ``segment``) and the midpoint subdivisions of a small mesh.
 
 Aims (issue 13): every one valid, boundary RMS <= 0.5 % and max <= 3 % of the diagonal,
 whole command <= 60 s each.
@@ -124,6 +126,11 @@ def main(argv=None) -> int:
                     "t_faces": s.get("seconds", {}).get("fit_faces"), "t_validity": s.get("seconds", {}).get("validity"),
                     "t_improve": s.get("seconds", {}).get("improve"),
                     "inv_init": (s.get("invalid_elements") or {}).get("initial"),
+                    "rung": next((f"{e['knots']}/{e['edge_angle_deg']:g}" for e in ff.get("fallback", [])
+                                  if e.get("chosen")), "-"),
+                    "layout": str((ff.get("layout") or {}).get("axis", "-"))[:7] if isinstance(
+                        (ff.get("layout") or {}).get("axis"), str) else "axis",
+                    "subdiv": ff.get("subdivisions", 0),
                 })
                 if (out / "faces.json").exists():
                     if not a.no_init_table:
@@ -157,13 +164,15 @@ def main(argv=None) -> int:
               f"{(f(r.get('t_validity'), '.1f') if r.get('valid') else '/'):>7s}")
     print("\nResult (aims: valid; RMS <= 0.5 %, max <= 3 % of the diagonal; command <= 60 s)")
     print(f"{'mesh':22s} {'valid':>5s} {'min Bez':>10s} {'min detJ':>10s} {'RMS %':>6s} {'max %':>6s} "
-          f"{'dih min':>7s} {'dih max':>7s} {'faces s':>7s} {'valid s':>7s} {'impr s':>7s} {'cmd s':>6s}")
+          f"{'dih min':>7s} {'dih max':>7s} {'faces s':>7s} {'valid s':>7s} {'impr s':>7s} {'cmd s':>6s} "
+          f"{'knots/ang':>9s} {'layout':>7s} {'subdiv':>6s}")
     for r in rows:
         print(f"{r['mesh']:22s} {('yes' if r.get('valid') else 'NO'):>5s} {f(r.get('min_bez'), '.3g'):>10s} "
               f"{f(r.get('min_det'), '.3g'):>10s} {f(None if r.get('rms') is None else 100 * r['rms'], '.2f'):>6s} "
               f"{f(None if r.get('max') is None else 100 * r['max'], '.2f'):>6s} {f(r.get('dih_min'), '.1f'):>7s} "
               f"{f(r.get('dih_max'), '.1f'):>7s} {f(r.get('t_faces'), '.1f'):>7s} {f(r.get('t_validity'), '.1f'):>7s} "
-              f"{f(r.get('t_improve'), '.1f'):>7s} {r['seconds']:6.1f}")
+              f"{f(r.get('t_improve'), '.1f'):>7s} {r['seconds']:6.1f} {r.get('rung', '-'):>9s} "
+              f"{r.get('layout', '-'):>7s} {r.get('subdiv', 0):>6d}")
     return 0
 
 

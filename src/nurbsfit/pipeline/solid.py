@@ -226,8 +226,8 @@ def fit_faces_with_fallback(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: f
     -------
     (BoxFacesFit, list of dict per rung tried: ``knots``, ``edge_angle_deg``,
     ``max_edge_dihedral_deg``, ``rms_distance_rel``, ``max_distance_rel``, ``seconds``,
-    ``chosen``) -- the first fit without a reflex edge, else the one with the smallest
-    largest dihedral angle.
+    ``chosen``) -- the first fit without a reflex edge, else the first one (the requested
+    settings).
     """
     from ..solid.faces import fit_box_faces
 
@@ -244,8 +244,9 @@ def fit_faces_with_fallback(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: f
         fits.append(f)
         if s["max_edge_dihedral_deg"] < 180.0:
             break
-    k = next((i for i, e in enumerate(tried) if e["max_edge_dihedral_deg"] < 180.0),
-             int(np.argmin([e["max_edge_dihedral_deg"] for e in tried])))
+    # none convex: the requested settings (every reflex edge defeats the solid alike; the
+    # first rung has the smallest deviation)
+    k = next((i for i, e in enumerate(tried) if e["max_edge_dihedral_deg"] < 180.0), 0)
     tried[k]["chosen"] = True
     return fits[k], tried
 

@@ -40,8 +40,19 @@
    the tangent plane folds), so up to ``layouts`` layouts (three principal axes, the caps'
    corners turned by 2 x 30° or not, two phases of the side faces) are fitted in turn
    until one has no reflex sample and a small residual.  Layouts whose face corners are
-   not the 8 three-face corners of a cube are skipped.
-6. **Knots per direction.**  The cube's three directions (four parallel edges each) get
+   not the 8 three-face corners of a cube are skipped.  The layout of
+   :func:`nurbsfit.segment` (a harmonic cylinder map, its own caps) is one more candidate,
+   tried last (on the penguin, whose caps by the principal axis hold both feet and the
+   head with the beak, it halves the deviation of the plain fit, 4.4 % -> 2.0 % RMS, but
+   its side edges still fold).
+6. **Small meshes are refined first.**  A mesh with fewer than ``min_vertices``
+   vertices (the mushroom: 226) is split by midpoint subdivision (every triangle into
+   four, the new vertices on the old edges: the surface is unchanged) until it has that
+   many.  With ~40 vertices per face and 8 x 8 control points the fit is carried by the
+   smoothing term alone between the data, and the faces fold over the edges (dihedral
+   angles near 360°) whatever ``edge_angle`` says; the denser samples of the same
+   piecewise-linear surface hold the faces to it.
+7. **Knots per direction.**  The cube's three directions (four parallel edges each) get
    interior knot counts in proportion to their edge lengths (``knots`` for the median
    one), so a long bone gets more control points along its length (paper 2's femur net is
    30 x 14 x 10).  Degree 2 by default, as paper 2's duck and femur: the Jacobian then has
@@ -63,7 +74,7 @@ import numpy as np
 
 from ..errors import InputError, MeshTopologyError, RankDeficientFitError
 
-__all__ = ["BoxFacesFit", "fit_box_faces", "edge_dihedrals", "face_orientation"]
+__all__ = ["BoxFacesFit", "fit_box_faces", "edge_dihedrals", "face_orientation", "midpoint_subdivide"]
 
 _ALONG = (0, 1, 0, 1)
 _HIGH = (False, True, True, False)
@@ -399,21 +410,64 @@ def _corner_sectors(parts, layout, frac=0.15):
     return out
 
 
+def midpoint_subdivide(mesh):
+    """Split every triangle into four at its edge midpoints (the surface is unchanged).
+
+    Parameters
+    ----------
+    mesh : TriMesh
+
+    Returns
+    -------
+    TriMesh with ``n_vertices + n_edges`` vertices and ``4 n_faces`` triangles, the same
+    orientation; the old vertices keep their indices.
+    """
+    from ..mesh import TriMesh
+
+    V = np.asarray(mesh.vertices, float)
+    F = np.asarray(mesh.faces, np.int64)
+    e = np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1)
+    uniq, inv = np.unique(e, axis=0, return_inverse=True)
+    ab, bc, ca = len(V) + inv.ravel().reshape(3, -1)
+    a, b, c = F.T
+    V2 = np.vstack([V, 0.5 * (V[uniq[:, 0]] + V[uniq[:, 1]])])
+    F2 = np.concatenate([np.c_[a, ab, ca], np.c_[ab, b, bc], np.c_[ca, bc, c], np.c_[ab, bc, ca]])
+    return TriMesh(V2, F2, name=mesh.name)
+
+
+def _tri_areas(m):
+    x = np.asarray(m.vertices, float)
+    f = np.asarray(m.faces, np.int64)
+    return 0.5 * np.linalg.norm(np.cross(x[f[:, 1]] - x[f[:, 0]], x[f[:, 2]] - x[f[:, 0]]), axis=1)
+
+
 def _make_layout(m, ax, corner_angle, phase, cap_fraction):
     """One cube layout (principal axis index ``ax`` or a direction): labels, parts, layout, corner sectors."""
     from ..fit import find_layout
     from ..fit.multipatch import split_by_labels
     from ._cube_layout import cube_labels
 
-    if ax is None or isinstance(ax, (int, np.integer)):
+    if isinstance(ax, str) and ax == "segment":  # nurbsfit.segment's harmonic cylinder map
+        from ..segment import segment
+
+        seg = segment(m)
+        if len(np.unique(seg.labels)) != 6:
+            raise InputError(f"{m.name}: nurbsfit.segment gave {len(np.unique(seg.labels))} patches, not a cube's six",
+                             parameter="axis")
+        labels = np.asarray(seg.labels, np.int64)
+        areas = np.bincount(labels, weights=_tri_areas(m), minlength=6)
+        linfo = {"axis": "segment", "method": seg.method, "face_area_fractions": (areas / areas.sum()).tolist()}
+        corner_angle, phase = 0.0, 0.0
+    elif ax is None or isinstance(ax, (int, np.integer)):
         x = np.asarray(m.vertices, float)
         c = x.mean(axis=0)
         w, E = np.linalg.eigh((x - c).T @ (x - c))
         direction = E[:, 2 - int(ax or 0)]
-    else:
+    elif not isinstance(ax, str):
         direction = np.asarray(ax, float)
-    labels, linfo = cube_labels(m, cap_fraction=cap_fraction, axis=direction, corner_angle=corner_angle,
-                                phase=phase)
+    if not isinstance(ax, str):
+        labels, linfo = cube_labels(m, cap_fraction=cap_fraction, axis=direction, corner_angle=corner_angle,
+                                    phase=phase)
     parts = split_by_labels(m, labels)
     layout = find_layout(parts)
     if len(layout.interfaces) != 12 or layout.free_sides:
@@ -474,7 +528,7 @@ def _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds, a
 def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge_angle: float = 4.0,
                   cap_fraction=1.0 / 6.0, axis=None, method: str = "shape-preserving",
                   samples: int = 101, max_rounds: int = 6, corner_angle=None, layouts: int = 6,
-                  anisotropic: bool = True, good_rms: float = 0.008,
+                  anisotropic: bool = True, good_rms: float = 0.008, min_vertices: int = 1000,
                   quiet: bool = True) -> BoxFacesFit:
     """Six faces of a topological box fitted together to a closed genus-0 triangulation.
 
@@ -489,16 +543,20 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
     edge_angle : degrees >= 0; every face leaves every cube edge at least this far below
         the tangent plane (0: plain C0 fit, edges may be reflex)
     cap_fraction : of the cube layout (:func:`nurbsfit.solid._cube_layout.cube_labels`)
-    axis : direction from the bottom to the top cap, or 0/1/2 for a principal axis; with
+    axis : direction from the bottom to the top cap, 0/1/2 for a principal axis, or
+        ``"segment"`` for the layout of :func:`nurbsfit.segment`; with
         ``corner_angle`` None as well, twelve layouts are made (principal axes 0, 1, 2; the
-        caps' corners turned by 2 x 30° or flat; two phases of the side faces), ordered by
-        their largest face-corner angle on the mesh, and up to ``layouts`` of them are fitted
+        caps' corners turned by 2 x 30° or flat; two phases of the side faces), up to
+        ``layouts`` of them and then the ``"segment"`` layout are fitted
         until one fit has no reflex sample and a parameter-residual RMS <= ``good_rms`` times the
         diagonal (else the best of them: no reflex edge first, then the smaller deviation)
     corner_angle : degrees, see ``cube_labels``
     anisotropic : ``knots`` is the count of the median of the cube's three direction classes;
         the others get counts in proportion to their edge lengths (False: ``knots`` everywhere)
     method : parametrization weights of the maps onto the square
+    min_vertices : a mesh with fewer vertices is refined by :func:`midpoint_subdivide`
+        (surface unchanged) until it has at least this many (0: never); ``mesh`` of the
+        result is then the refined mesh and ``info["subdivisions"]`` says how often
     samples : points per edge for :func:`edge_dihedrals`
     max_rounds : rounds of the convex-edge fit; after each, the tilt is doubled at the edge
         control points whose basis functions carry a sample over 179° (8 per knot span)
@@ -535,12 +593,17 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
     t0 = time.perf_counter()
     with progress(4, desc="faces", quiet=quiet) as bar:
         m = require_closed_genus0(mesh)
+        n_sub = 0
+        while m.n_vertices < int(min_vertices) and n_sub < 6:
+            m = midpoint_subdivide(m)
+            n_sub += 1
         seconds["layout"] = seconds["parametrize"] = seconds["fit"] = 0.0
         if axis is not None or corner_angle is not None:
             cands = [(axis, 30.0 if corner_angle is None else float(corner_angle), 0.125)]
         else:
             cands = [(k, ca, ph) for k in (0, 1, 2) for ca in (30.0, 0.0) for ph in (0.125, 0.0)]
             cands = cands[:int(max(1, layouts))]
+            cands.append(("segment", 0.0, 0.0))  # nurbsfit.segment's layout, after the others
         tried, best, lays = [], None, []
         x0 = np.asarray(m.vertices, float)
         diag0 = float(np.linalg.norm(x0.max(axis=0) - x0.min(axis=0)))
@@ -553,7 +616,7 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
                               "corner_angle_deg": ca, "phase": ph, "error": str(exc)})
         seconds["layout"] = time.perf_counter() - t
         # (kept in the order made: sorting by the corner sectors predicted the fits worse)
-        for lay in lays[:int(max(1, layouts))]:
+        for lay in lays[:int(max(1, layouts)) + 1]:
             try:
                 att = _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds,
                                anisotropic=anisotropic)
@@ -606,7 +669,8 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
     seconds["total"] = time.perf_counter() - t0
     info = {"degrees": [p, p], "knots": [r, r], "knots_per_direction_class": best["class_knots"],
             "n_control_per_face": [list(c.shape[:2]) for c in fit.control_points],
-            "edge_angle_deg": float(edge_angle), "n_edge_constraints": n_constraints,
+            "edge_angle_deg": float(edge_angle), "subdivisions": n_sub, "n_vertices_fitted": int(m.n_vertices),
+            "n_edge_constraints": n_constraints,
             "edge_rounds_samples_over_179deg": rounds,
             "max_edge_gap": max(float(s["max_gap"]) for s in seams),
             "max_edge_gap_rel": max(float(s["max_gap"]) for s in seams) / diag,

@@ -161,7 +161,7 @@ def _clean(labels, fa, fb, n_labels, areas):
 
 
 def cube_labels(mesh, *, cap_fraction=1.0 / 6.0, axis=None, phase: float = 0.125, pole_fraction=0.01,
-                corner_angle: float = 30.0):
+                corner_angle: float = 30.0, poles: str = "extreme", balance: bool = False):
     """One label per triangle in ``0..5``: bottom cap, top cap and four side faces.
 
     Parameters
@@ -176,6 +176,14 @@ def cube_labels(mesh, *, cap_fraction=1.0 / 6.0, axis=None, phase: float = 0.125
     pole_fraction : fraction of the axis extent held at f = 0 / f = 1 at each end
     corner_angle : degrees; the caps' boundaries turn by twice this at the corners (0: the caps are
         level sets of f and meet the side seams at 180°)
+    poles : "extreme": f = 0 / 1 on the vertices within ``pole_fraction`` of the axis extent of
+        either end (the extremal points along the axis: on a shape with protrusions, their
+        tips); "ray": on the vertices within ``3 pole_fraction`` of the axis extent of the
+        outermost vertex near the axis line through the centroid, on either side (the
+        middle of the shape's end, not the tip of a protrusion)
+    balance : the four side faces are quarters of the belt's *area* (the angular coordinate
+        reparametrized by its cumulative area, which keeps its level lines) instead of
+        quarters of the angular coordinate's range (uneven where the belt has protrusions)
 
     Returns
     -------
@@ -203,8 +211,24 @@ def cube_labels(mesh, *, cap_fraction=1.0 / 6.0, axis=None, phase: float = 0.125
         e3 = np.cross(e1, e2)
     h = (x - c) @ e1
     span = h.max() - h.min()
-    lo = np.flatnonzero(h <= h.min() + pole_fraction * span)
-    hi = np.flatnonzero(h >= h.max() - pole_fraction * span)
+    if poles == "ray":
+        rad = np.linalg.norm((x - c) - np.outer(h, e1), axis=1)
+        ends = []
+        for side in (-1.0, 1.0):
+            r0 = 0.02 * span
+            while True:
+                cand = np.flatnonzero((rad <= r0) & (side * h > 0))
+                if cand.size >= 3 or r0 > span:
+                    break
+                r0 *= 2.0
+            ends.append(int(cand[np.argmax(side * h[cand])]))
+        lo = np.flatnonzero(np.linalg.norm(x - x[ends[0]], axis=1) <= 3 * pole_fraction * span)
+        hi = np.flatnonzero(np.linalg.norm(x - x[ends[1]], axis=1) <= 3 * pole_fraction * span)
+    elif poles == "extreme":
+        lo = np.flatnonzero(h <= h.min() + pole_fraction * span)
+        hi = np.flatnonzero(h >= h.max() - pole_fraction * span)
+    else:
+        raise InputError(f"poles must be 'extreme' or 'ray', got {poles!r}", parameter="poles")
     W = harmonic_weights(x, f)
     fv = _solve_dirichlet(W, np.concatenate([lo, hi]), np.concatenate([np.zeros(len(lo)), np.ones(len(hi))]))
     ft = fv[f].mean(axis=1)
@@ -238,6 +262,16 @@ def cube_labels(mesh, *, cap_fraction=1.0 / 6.0, axis=None, phase: float = 0.125
     if belt.size == 0:
         raise MeshTopologyError(f"{mesh.name}: no belt between the two caps; use a smaller cap_fraction")
     g = _angular(x, f, belt, labels, fv, W)
+    if balance:
+        # G(g): the belt's area fraction below g (periodic, monotone): same level lines, even quarters
+        gm = np.mod(g.mean(axis=1), 1.0)
+        o = np.argsort(gm)
+        ba = tri_area[belt][o]
+        cumb = (np.cumsum(ba) - 0.5 * ba) / ba.sum()
+        xp = np.concatenate([[0.0], gm[o], [1.0]])
+        fp = np.concatenate([[0.0], cumb, [1.0]])
+        fl = np.floor(g)
+        g = fl + np.interp(g - fl, xp, fp)
     # phase: the first quarter starts at the direction e2 + e3 (a diagonal of the cross-section)
     gt = g.mean(axis=1)
     cen = x[f[belt]].mean(axis=1) - c
@@ -270,7 +304,7 @@ def cube_labels(mesh, *, cap_fraction=1.0 / 6.0, axis=None, phase: float = 0.125
     if np.any(counts == 0):
         raise MeshTopologyError(f"{mesh.name}: the cube layout lost a face (triangles per face {counts.tolist()}); "
                                 "the mesh is too coarse for six faces: refine it")
-    info = {"axis": e1.tolist(), "levels": [float(a), float(b)], "cap_fractions": [float(v) for v in fracs],
+    info = {"axis": e1.tolist(), "poles": poles, "balance": bool(balance), "levels": [float(a), float(b)], "cap_fractions": [float(v) for v in fracs],
             "face_area_fractions": (np.bincount(labels, weights=tri_area, minlength=6) / tri_area.sum()).tolist()}
     return labels, info
 

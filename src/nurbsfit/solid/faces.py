@@ -441,7 +441,7 @@ def _tri_areas(m):
     return 0.5 * np.linalg.norm(np.cross(x[f[:, 1]] - x[f[:, 0]], x[f[:, 2]] - x[f[:, 0]]), axis=1)
 
 
-def _make_layout(m, ax, corner_angle, phase, cap_fraction):
+def _make_layout(m, ax, corner_angle, phase, cap_fraction, poles="extreme", balance=False):
     """One cube layout (principal axis index ``ax`` or a direction): labels, parts, layout, corner sectors."""
     from ..fit import find_layout
     from ..fit.multipatch import split_by_labels
@@ -467,7 +467,7 @@ def _make_layout(m, ax, corner_angle, phase, cap_fraction):
         direction = np.asarray(ax, float)
     if not isinstance(ax, str):
         labels, linfo = cube_labels(m, cap_fraction=cap_fraction, axis=direction, corner_angle=corner_angle,
-                                    phase=phase)
+                                    phase=phase, poles=poles, balance=balance)
     parts = split_by_labels(m, labels)
     layout = find_layout(parts)
     if len(layout.interfaces) != 12 or layout.free_sides:
@@ -488,13 +488,63 @@ def _make_layout(m, ax, corner_angle, phase, cap_fraction):
     return {"labels": labels, "linfo": linfo, "parts": parts, "layout": layout, "sectors": sectors}
 
 
-def _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds, anisotropic=True):
+def _stretch_reweight(q, iters: int = 5, power: float = 0.5):
+    """Spread a crushed map: Floater weights divided by the local area stretch, boundary fixed.
+
+    Yoshizawa, Belyaev & Seidel (2004) style: each round divides the convex-combination
+    weight of neighbour ``j`` by ``sigma_j ** power``, ``sigma_j`` the (area-weighted)
+    ratio of 3D to parameter area around ``j`` (normalised by the totals), and re-solves
+    with the same boundary parameters -- shared edges keep their parameters.  The rows
+    stay positive convex combinations, so the map stays one-to-one (Floater); a
+    protrusion whose triangles the harmonic map shrank to ~0 gets parameter area back.
+    """
+    import dataclasses
+
+    import scipy.sparse as sp
+    from scipy.sparse.linalg import spsolve
+
+    from ._cube_layout import harmonic_weights
+
+    X = np.asarray(q.mesh.vertices, float)
+    F = np.asarray(q.mesh.faces, np.int64)
+    U = np.array(q.uv, float)
+    n = len(X)
+    bnd = np.asarray(q.boundary, np.int64)
+    inner = np.setdiff1d(np.arange(n), bnd)
+    if inner.size == 0:
+        return q
+    W0 = harmonic_weights(X, F).tocsr()
+    A3 = 0.5 * np.linalg.norm(np.cross(X[F[:, 1]] - X[F[:, 0]], X[F[:, 2]] - X[F[:, 0]]), axis=1)
+    A3 /= A3.sum()
+    scale = np.ones(n)
+    for _ in range(int(iters)):
+        d1, d2 = U[F[:, 1]] - U[F[:, 0]], U[F[:, 2]] - U[F[:, 0]]
+        A2 = 0.5 * np.abs(d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0])
+        A2 = np.maximum(A2 / A2.sum(), 1e-12)
+        st = A3 / A2                                   # > 1: crushed
+        num = np.zeros(n)
+        den = np.zeros(n)
+        np.add.at(num, F.ravel(), np.repeat(A3 * st, 3))
+        np.add.at(den, F.ravel(), np.repeat(A3, 3))
+        sig = np.sqrt(num / np.maximum(den, 1e-300))
+        scale = scale / np.maximum(sig / np.median(sig), 1e-6) ** power
+        W = (W0 @ sp.diags_array(scale)).tocsr()
+        L = (sp.diags_array(np.asarray(W.sum(axis=1)).ravel()) - W).tocsr()
+        A = L[inner][:, inner].tocsc()
+        rhs = -(L[inner][:, bnd] @ U[bnd])
+        U[inner] = np.column_stack([spsolve(A, rhs[:, k]) for k in range(2)])
+    return dataclasses.replace(q, uv=U)
+
+
+def _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds, anisotropic=True, reweight=0):
     """The constrained fit of one layout (:func:`_make_layout`)."""
     from ..fit.multipatch import fit_multipatch, parametrize_patches
 
     labels, linfo, parts, layout = lay["labels"], lay["linfo"], lay["parts"], lay["layout"]
     t = time.perf_counter()
     params, pinfo = parametrize_patches(parts, layout, method=method)
+    if reweight:
+        params = [_stretch_reweight(q, int(reweight)) for q in params]
     seconds["parametrize"] += time.perf_counter() - t
     t = time.perf_counter()
     pts = [np.asarray(q.mesh.vertices, float) for q in params]

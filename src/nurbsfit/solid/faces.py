@@ -579,7 +579,7 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
                   cap_fraction=1.0 / 6.0, axis=None, method: str = "shape-preserving",
                   samples: int = 101, max_rounds: int = 6, corner_angle=None, layouts: int = 6,
                   anisotropic: bool = True, good_rms: float = 0.008, min_vertices: int = 1000,
-                  quiet: bool = True) -> BoxFacesFit:
+                  reweight: int = 0, quiet: bool = True) -> BoxFacesFit:
     """Six faces of a topological box fitted together to a closed genus-0 triangulation.
 
     Parameters
@@ -604,6 +604,10 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
     anisotropic : ``knots`` is the count of the median of the cube's three direction classes;
         the others get counts in proportion to their edge lengths (False: ``knots`` everywhere)
     method : parametrization weights of the maps onto the square
+    reweight : rounds of stretch reweighting of every face's map (:func:`_stretch_reweight`;
+        0: none).  Harmonic maps shrink protrusions (the penguin's flippers, beak, feet) to
+        ~0 parameter area; 20 rounds bring the penguin's median map/mesh area ratio from
+        0.09 to 0.93 and its plain-fit RMS from 7 % to 2 % (knots 6) or 0.8 % (knots 12)
     min_vertices : a mesh with fewer vertices is refined by :func:`midpoint_subdivide`
         (surface unchanged) until it has at least this many (0: never); ``mesh`` of the
         result is then the refined mesh and ``info["subdivisions"]`` says how often
@@ -669,7 +673,7 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
         for lay in lays[:int(max(1, layouts)) + 1]:
             try:
                 att = _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds,
-                               anisotropic=anisotropic)
+                               anisotropic=anisotropic, reweight=reweight)
             except (InputError, RankDeficientFitError) as exc:
                 tried.append({**{k: lay["linfo"][k] for k in ("axis", "corner_angle_deg", "phase")}, "error": str(exc)})
                 continue
@@ -719,7 +723,7 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
     seconds["total"] = time.perf_counter() - t0
     info = {"degrees": [p, p], "knots": [r, r], "knots_per_direction_class": best["class_knots"],
             "n_control_per_face": [list(c.shape[:2]) for c in fit.control_points],
-            "edge_angle_deg": float(edge_angle), "subdivisions": n_sub, "n_vertices_fitted": int(m.n_vertices),
+            "edge_angle_deg": float(edge_angle), "reweight_rounds": int(reweight), "subdivisions": n_sub, "n_vertices_fitted": int(m.n_vertices),
             "n_edge_constraints": n_constraints,
             "edge_rounds_samples_over_179deg": rounds,
             "max_edge_gap": max(float(s["max_gap"]) for s in seams),

@@ -1,0 +1,62 @@
+"""Stretch reweighting of a face map and the balanced / ray-pole cube layouts (solid.faces)."""
+
+import numpy as np
+import pytest
+
+
+def _bump_disk(n=24, height=3.0):
+    """A unit square grid with a tall narrow Gaussian protrusion in the middle (a finger)."""
+    from nurbsfit.mesh import TriMesh
+
+    t = np.linspace(0.0, 1.0, n + 1)
+    U, V = np.meshgrid(t, t, indexing="ij")
+    Z = height * np.exp(-((U - 0.5) ** 2 + (V - 0.5) ** 2) / 0.01)
+    X = np.column_stack([U.ravel(), V.ravel(), Z.ravel()])
+    idx = np.arange((n + 1) ** 2).reshape(n + 1, n + 1)
+    a, b, c, d = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()
+    F = np.concatenate([np.column_stack([a, b, c]), np.column_stack([a, c, d])])
+    return TriMesh(X, F, name="bump")
+
+
+def _area_ratio(q):
+    X = np.asarray(q.mesh.vertices)
+    F = np.asarray(q.mesh.faces)
+    U = np.asarray(q.uv)
+    A3 = 0.5 * np.linalg.norm(np.cross(X[F[:, 1]] - X[F[:, 0]], X[F[:, 2]] - X[F[:, 0]]), axis=1)
+    d1, d2 = U[F[:, 1]] - U[F[:, 0]], U[F[:, 2]] - U[F[:, 0]]
+    A2 = 0.5 * (d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0])
+    return (A2 / np.abs(A2).sum()) / (A3 / A3.sum())
+
+
+def test_stretch_reweight_spreads_a_crushed_protrusion_and_keeps_the_boundary():
+    from nurbsfit.param import parametrize
+    from nurbsfit.solid.faces import _stretch_reweight
+
+    q = parametrize(_bump_disk(), method="shape-preserving")
+    r0 = _area_ratio(q)
+    q2 = _stretch_reweight(q, 10)
+    r2 = _area_ratio(q2)
+    bnd = np.asarray(q.boundary)
+    assert np.array_equal(np.asarray(q2.uv)[bnd], np.asarray(q.uv)[bnd])   # shared-edge parameters unchanged
+    sgn = np.sign(np.median(r0))
+    assert np.all(sgn * r2 > 0)                                             # no flipped triangle
+    assert np.min(sgn * r2) > 3.0 * np.min(sgn * r0)                        # the crushed top gets area back
+    assert np.mean(np.abs(np.log(np.abs(r2)))) < 0.7 * np.mean(np.abs(np.log(np.abs(r0))))
+
+
+def test_balanced_belt_quarters_have_equal_area():
+    from conftest import data_path
+
+    import nurbsfit
+    from nurbsfit.solid._cube_layout import cube_labels, require_closed_genus0
+
+    m = require_closed_genus0(nurbsfit.read_mesh(data_path("closed/penguin.stl")))
+    x = np.asarray(m.vertices)
+    c = x.mean(0)
+    E = np.linalg.eigh((x - c).T @ (x - c))[1]
+    _, plain = cube_labels(m, axis=E[:, 1], corner_angle=0.0)
+    _, bal = cube_labels(m, axis=E[:, 1], corner_angle=0.0, poles="ray", balance=True)
+    assert min(plain["face_area_fractions"][2:]) < 0.05          # the angular coordinate's quarters: 2 % .. 49 %
+    assert np.allclose(bal["face_area_fractions"][2:], 1.0 / 6.0, atol=0.03)
+    with pytest.raises(nurbsfit.errors.InputError):
+        cube_labels(m, poles="tips")

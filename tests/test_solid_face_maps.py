@@ -60,3 +60,32 @@ def test_balanced_belt_quarters_have_equal_area():
     assert np.allclose(bal["face_area_fractions"][2:], 1.0 / 6.0, atol=0.03)
     with pytest.raises(nurbsfit.errors.InputError):
         cube_labels(m, poles="tips")
+
+
+def test_convex_caps_end_on_a_more_convex_band_than_fixed_area_caps():
+    """The penguin's 1/6 caps end at the neck and the ankles (concave); "convex" caps do not."""
+    from conftest import data_path
+
+    import nurbsfit
+    from nurbsfit.solid._cube_layout import _face_adjacency, _signed_bending, cube_labels, require_closed_genus0
+
+    m = require_closed_genus0(nurbsfit.read_mesh(data_path("closed/penguin.stl")))
+    x, f = np.asarray(m.vertices), np.asarray(m.faces)
+    fa, fb, va, vb = _face_adjacency(f)
+    w = np.linalg.norm(x[va] - x[vb], axis=1) * _signed_bending(x, f, fa, fb, va, vb)
+    c = x.mean(0)
+    E = np.linalg.eigh((x - c).T @ (x - c))[1]
+
+    def rim_bending(cf):
+        lab, info = cube_labels(m, axis=E[:, 2], corner_angle=0.0, cap_fraction=cf)
+        out = []
+        for k in (0, 1):
+            rim = (lab[fa] == k) != (lab[fb] == k)
+            out.append(w[rim].sum() / np.linalg.norm(x[va] - x[vb], axis=1)[rim].sum())
+        return np.array(out), info
+
+    fixed, _ = rim_bending(1.0 / 6.0)
+    convex, info = rim_bending("convex")
+    assert all(0.06 <= fr <= 0.30 for fr in info["cap_fractions"])
+    assert fixed.min() < -0.05          # a 1/6 cap ends at a concave groove (measured: -0.11 rad mean bending)
+    assert convex.min() > 0.1           # both "convex" rims bend outward (measured: 0.16, 0.16)

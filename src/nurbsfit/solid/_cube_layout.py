@@ -170,7 +170,13 @@ def cube_labels(mesh, *, cap_fraction=1.0 / 6.0, axis=None, phase: float = 0.125
     cap_fraction : area fraction of each cap (0 < cap_fraction < 0.4), or "auto": per cap the
         most disk-like one (largest ``L² / (4 π A)`` of its boundary length L and area A)
         between 4 % and 1/6 of the area (a cap that is most of a ball on a neck maps onto
-        the square with a large distortion; the tip of the ball is flatter)
+        the square with a large distortion; the tip of the ball is flatter), or "convex": per
+        cap the fraction between 6 % and 30 % whose boundary loop crosses the most convex band
+        of the surface (largest length-weighted mean signed bending of the mesh edges the
+        level lines of a +-2 % area band cross).  A cap of fixed area that holds a
+        protrusion (a head on a neck, feet on legs) ends at the neck, a concave groove, and
+        the cap and belt faces then meet at a reflex angle all along that edge (no valid
+        volume); the shoulders or the round bottom of the body above the legs are convex.
     axis : (3,) direction from the bottom to the top cap (default: the longest principal axis)
     phase : offset of the four quarters of the angular coordinate, in turns
     pole_fraction : fraction of the axis extent held at f = 0 / f = 1 at each end
@@ -191,7 +197,7 @@ def cube_labels(mesh, *, cap_fraction=1.0 / 6.0, axis=None, phase: float = 0.125
     """
     import scipy.sparse as sp
 
-    if cap_fraction != "auto" and not 0.0 < float(cap_fraction) < 0.4:
+    if cap_fraction not in ("auto", "convex") and not 0.0 < float(cap_fraction) < 0.4:
         raise InputError(f"cap_fraction must be in (0, 0.4), got {cap_fraction!r}", parameter="cap_fraction")
     x = np.asarray(mesh.vertices, float)
     f = np.asarray(mesh.faces, np.int64)
@@ -237,7 +243,12 @@ def cube_labels(mesh, *, cap_fraction=1.0 / 6.0, axis=None, phase: float = 0.125
     fa, fb, va, vb = _face_adjacency(f)
     elen = np.linalg.norm(x[va] - x[vb], axis=1)
     fracs = []
+    if cap_fraction == "convex":
+        bend = _signed_bending(x, f, fa, fb, va, vb)
     for end in (0, 1):
+        if cap_fraction == "convex":
+            fracs.append(_convex_fraction(ft, order, cum, fa, fb, elen * bend, elen, end))
+            continue
         if cap_fraction != "auto":
             fracs.append(float(cap_fraction))
             continue
@@ -307,6 +318,35 @@ def cube_labels(mesh, *, cap_fraction=1.0 / 6.0, axis=None, phase: float = 0.125
     info = {"axis": e1.tolist(), "poles": poles, "balance": bool(balance), "levels": [float(a), float(b)], "cap_fractions": [float(v) for v in fracs],
             "face_area_fractions": (np.bincount(labels, weights=tri_area, minlength=6) / tri_area.sum()).tolist()}
     return labels, info
+
+
+def _signed_bending(x, f, fa, fb, va, vb):
+    """Signed angle between the normals of the two triangles at every interior edge (> 0: convex)."""
+    p0, p1, p2 = x[f[:, 0]], x[f[:, 1]], x[f[:, 2]]
+    nrm = np.cross(p1 - p0, p2 - p0)
+    nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-300)
+    ang = np.arccos(np.clip(np.einsum("ij,ij->i", nrm[fa], nrm[fb]), -1.0, 1.0))
+    # the vertex of fb off the edge: below fa's plane for a convex edge (outward normals)
+    opp = f[fb].sum(axis=1) - va - vb
+    side = np.einsum("ij,ij->i", x[opp] - x[va], nrm[fa])
+    return np.where(side <= 0, ang, -ang)
+
+
+def _convex_fraction(ft, order, cum, fa, fb, wbend, elen, end, lo=0.06, hi=0.30, band=0.02):
+    """Cap area fraction in [lo, hi] whose boundary band is the most convex (see ``cube_labels``)."""
+    best, best_fr = -np.inf, 1.0 / 6.0
+    for fr in np.linspace(lo, hi, 25):
+        a = ft[order][np.searchsorted(cum, max(fr - band, 1e-6) if end == 0 else 1.0 - fr - band)]
+        b = ft[order][np.minimum(np.searchsorted(cum, fr + band if end == 0 else 1.0 - fr + band), len(cum) - 1)]
+        # mesh edges between a triangle below and one above some level in [a, b]
+        lo_t, hi_t = np.minimum(ft[fa], ft[fb]), np.maximum(ft[fa], ft[fb])
+        cross = (hi_t >= a) & (lo_t <= b) & (hi_t > lo_t)
+        if not cross.any():
+            continue
+        score = float(wbend[cross].sum() / elen[cross].sum())
+        if score > best:
+            best, best_fr = score, float(fr)
+    return best_fr
 
 
 def _grad_norm(x, F, vals):

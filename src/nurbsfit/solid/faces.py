@@ -579,7 +579,8 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
                   cap_fraction=1.0 / 6.0, axis=None, method: str = "shape-preserving",
                   samples: int = 101, max_rounds: int = 6, corner_angle=None, layouts: int = 6,
                   anisotropic: bool = True, good_rms: float = 0.008, min_vertices: int = 1000,
-                  reweight: int = 0, quiet: bool = True) -> BoxFacesFit:
+                  reweight: int = 0, poles: str = "extreme", balance: bool = False,
+                  quiet: bool = True) -> BoxFacesFit:
     """Six faces of a topological box fitted together to a closed genus-0 triangulation.
 
     Parameters
@@ -611,6 +612,8 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
     min_vertices : a mesh with fewer vertices is refined by :func:`midpoint_subdivide`
         (surface unchanged) until it has at least this many (0: never); ``mesh`` of the
         result is then the refined mesh and ``info["subdivisions"]`` says how often
+    poles, balance : of :func:`nurbsfit.solid._cube_layout.cube_labels` (where the caps' poles sit:
+        axis extremes or the middle of either end; side faces of equal area)
     samples : points per edge for :func:`edge_dihedrals`
     max_rounds : rounds of the convex-edge fit; after each, the tilt is doubled at the edge
         control points whose basis functions carry a sample over 179° (8 per knot span)
@@ -664,7 +667,7 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
         t = time.perf_counter()
         for (ax, ca, ph) in cands:
             try:
-                lays.append(_make_layout(m, ax, ca, ph, cap_fraction))
+                lays.append(_make_layout(m, ax, ca, ph, cap_fraction, poles=poles, balance=balance))
             except (InputError, RankDeficientFitError) as exc:
                 tried.append({"axis": ax if not hasattr(ax, "tolist") else list(map(float, ax)),
                               "corner_angle_deg": ca, "phase": ph, "error": str(exc)})

@@ -58,6 +58,22 @@
    30 x 14 x 10).  Degree 2 by default, as paper 2's duck and femur: the Jacobian then has
    degree 5 instead of 8 per direction and the validity stage has far fewer invalid
    elements to repair.
+8. **Crushed protrusions (options, off by default).**  A convex-combination map of a
+   face that holds a protrusion (the penguin's flippers, beak, feet, tail) gives its
+   triangles ~0 parameter area (penguin, principal-axis layout: median map/mesh area
+   ratio 0.09, 43 % of the triangles under 1/100 of their share), so no control points
+   go there and the fit is ~4-7 % of the diagonal off.  ``reweight=n`` re-solves every
+   face map ``n`` times with its weights divided by the local area stretch (boundary
+   parameters fixed, so the shared edges keep theirs; the rows stay convex combinations,
+   so the map stays one-to-one): 20 rounds give a median ratio 0.93, plain-fit RMS 1.1 %
+   (knots 6) and, constrained, 0.50 % RMS / 2.5 % max (knots 12).  ``cap_fraction=
+   "convex"`` ends each cap on the most convex band between 6 % and 30 % of the area
+   (the 1/6 caps end at the penguin's neck and ankles, concave grooves where the faces
+   meet at a reflex angle all along the edge), ``balance`` makes the four side faces of
+   equal area and ``poles="ray"`` puts the caps' poles at the middle of either end
+   instead of the tip of a protrusion.  None of them gives the penguin a layout without
+   reflex samples yet: the side edges cross the flippers and the faces flip there
+   (isolated samples at ~0° / ~360°), so they are not tried by default.
 
 :func:`edge_dihedrals` reports the interior dihedral angle per cube edge (sampled;
 smallest over the edge's interior, largest over all samples).  The deviation from the

@@ -58,6 +58,22 @@
    30 x 14 x 10).  Degree 2 by default, as paper 2's duck and femur: the Jacobian then has
    degree 5 instead of 8 per direction and the validity stage has far fewer invalid
    elements to repair.
+8. **Crushed protrusions (options, off by default).**  A convex-combination map of a
+   face that holds a protrusion (the penguin's flippers, beak, feet, tail) gives its
+   triangles ~0 parameter area (penguin, principal-axis layout: median map/mesh area
+   ratio 0.09, 43 % of the triangles under 1/100 of their share), so no control points
+   go there and the fit is ~4-7 % of the diagonal off.  ``reweight=n`` re-solves every
+   face map ``n`` times with its weights divided by the local area stretch (boundary
+   parameters fixed, so the shared edges keep theirs; the rows stay convex combinations,
+   so the map stays one-to-one): 20 rounds give a median ratio 0.93, plain-fit RMS 1.1 %
+   (knots 6) and, constrained, 0.50 % RMS / 2.5 % max (knots 12).  ``cap_fraction=
+   "convex"`` ends each cap on the most convex band between 6 % and 30 % of the area
+   (the 1/6 caps end at the penguin's neck and ankles, concave grooves where the faces
+   meet at a reflex angle all along the edge), ``balance`` makes the four side faces of
+   equal area and ``poles="ray"`` puts the caps' poles at the middle of either end
+   instead of the tip of a protrusion.  None of them gives the penguin a layout without
+   reflex samples yet: the side edges cross the flippers and the faces flip there
+   (isolated samples at ~0° / ~360°), so they are not tried by default.
 
 :func:`edge_dihedrals` reports the interior dihedral angle per cube edge (sampled;
 smallest over the edge's interior, largest over all samples).  The deviation from the
@@ -441,7 +457,7 @@ def _tri_areas(m):
     return 0.5 * np.linalg.norm(np.cross(x[f[:, 1]] - x[f[:, 0]], x[f[:, 2]] - x[f[:, 0]]), axis=1)
 
 
-def _make_layout(m, ax, corner_angle, phase, cap_fraction):
+def _make_layout(m, ax, corner_angle, phase, cap_fraction, poles="extreme", balance=False):
     """One cube layout (principal axis index ``ax`` or a direction): labels, parts, layout, corner sectors."""
     from ..fit import find_layout
     from ..fit.multipatch import split_by_labels
@@ -467,7 +483,7 @@ def _make_layout(m, ax, corner_angle, phase, cap_fraction):
         direction = np.asarray(ax, float)
     if not isinstance(ax, str):
         labels, linfo = cube_labels(m, cap_fraction=cap_fraction, axis=direction, corner_angle=corner_angle,
-                                    phase=phase)
+                                    phase=phase, poles=poles, balance=balance)
     parts = split_by_labels(m, labels)
     layout = find_layout(parts)
     if len(layout.interfaces) != 12 or layout.free_sides:
@@ -488,13 +504,63 @@ def _make_layout(m, ax, corner_angle, phase, cap_fraction):
     return {"labels": labels, "linfo": linfo, "parts": parts, "layout": layout, "sectors": sectors}
 
 
-def _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds, anisotropic=True):
+def _stretch_reweight(q, iters: int = 5, power: float = 0.5):
+    """Spread a crushed map: Floater weights divided by the local area stretch, boundary fixed.
+
+    Yoshizawa, Belyaev & Seidel (2004) style: each round divides the convex-combination
+    weight of neighbour ``j`` by ``sigma_j ** power``, ``sigma_j`` the (area-weighted)
+    ratio of 3D to parameter area around ``j`` (normalised by the totals), and re-solves
+    with the same boundary parameters -- shared edges keep their parameters.  The rows
+    stay positive convex combinations, so the map stays one-to-one (Floater); a
+    protrusion whose triangles the harmonic map shrank to ~0 gets parameter area back.
+    """
+    import dataclasses
+
+    import scipy.sparse as sp
+    from scipy.sparse.linalg import spsolve
+
+    from ._cube_layout import harmonic_weights
+
+    X = np.asarray(q.mesh.vertices, float)
+    F = np.asarray(q.mesh.faces, np.int64)
+    U = np.array(q.uv, float)
+    n = len(X)
+    bnd = np.asarray(q.boundary, np.int64)
+    inner = np.setdiff1d(np.arange(n), bnd)
+    if inner.size == 0:
+        return q
+    W0 = harmonic_weights(X, F).tocsr()
+    A3 = 0.5 * np.linalg.norm(np.cross(X[F[:, 1]] - X[F[:, 0]], X[F[:, 2]] - X[F[:, 0]]), axis=1)
+    A3 /= A3.sum()
+    scale = np.ones(n)
+    for _ in range(int(iters)):
+        d1, d2 = U[F[:, 1]] - U[F[:, 0]], U[F[:, 2]] - U[F[:, 0]]
+        A2 = 0.5 * np.abs(d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0])
+        A2 = np.maximum(A2 / A2.sum(), 1e-12)
+        st = A3 / A2                                   # > 1: crushed
+        num = np.zeros(n)
+        den = np.zeros(n)
+        np.add.at(num, F.ravel(), np.repeat(A3 * st, 3))
+        np.add.at(den, F.ravel(), np.repeat(A3, 3))
+        sig = np.sqrt(num / np.maximum(den, 1e-300))
+        scale = scale / np.maximum(sig / np.median(sig), 1e-6) ** power
+        W = (W0 @ sp.diags_array(scale)).tocsr()
+        L = (sp.diags_array(np.asarray(W.sum(axis=1)).ravel()) - W).tocsr()
+        A = L[inner][:, inner].tocsc()
+        rhs = -(L[inner][:, bnd] @ U[bnd])
+        U[inner] = np.column_stack([spsolve(A, rhs[:, k]) for k in range(2)])
+    return dataclasses.replace(q, uv=U)
+
+
+def _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds, anisotropic=True, reweight=0):
     """The constrained fit of one layout (:func:`_make_layout`)."""
     from ..fit.multipatch import fit_multipatch, parametrize_patches
 
     labels, linfo, parts, layout = lay["labels"], lay["linfo"], lay["parts"], lay["layout"]
     t = time.perf_counter()
     params, pinfo = parametrize_patches(parts, layout, method=method)
+    if reweight:
+        params = [_stretch_reweight(q, int(reweight)) for q in params]
     seconds["parametrize"] += time.perf_counter() - t
     t = time.perf_counter()
     pts = [np.asarray(q.mesh.vertices, float) for q in params]
@@ -529,6 +595,7 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
                   cap_fraction=1.0 / 6.0, axis=None, method: str = "shape-preserving",
                   samples: int = 101, max_rounds: int = 6, corner_angle=None, layouts: int = 6,
                   anisotropic: bool = True, good_rms: float = 0.008, min_vertices: int = 1000,
+                  reweight: int = 0, poles: str = "extreme", balance: bool = False,
                   quiet: bool = True) -> BoxFacesFit:
     """Six faces of a topological box fitted together to a closed genus-0 triangulation.
 
@@ -554,9 +621,15 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
     anisotropic : ``knots`` is the count of the median of the cube's three direction classes;
         the others get counts in proportion to their edge lengths (False: ``knots`` everywhere)
     method : parametrization weights of the maps onto the square
+    reweight : rounds of stretch reweighting of every face's map (:func:`_stretch_reweight`;
+        0: none).  Harmonic maps shrink protrusions (the penguin's flippers, beak, feet) to
+        ~0 parameter area; 20 rounds bring the penguin's median map/mesh area ratio from
+        0.09 to 0.93 and its plain-fit RMS from 7 % to 2 % (knots 6) or 0.8 % (knots 12)
     min_vertices : a mesh with fewer vertices is refined by :func:`midpoint_subdivide`
         (surface unchanged) until it has at least this many (0: never); ``mesh`` of the
         result is then the refined mesh and ``info["subdivisions"]`` says how often
+    poles, balance : of :func:`nurbsfit.solid._cube_layout.cube_labels` (where the caps' poles sit:
+        axis extremes or the middle of either end; side faces of equal area)
     samples : points per edge for :func:`edge_dihedrals`
     max_rounds : rounds of the convex-edge fit; after each, the tilt is doubled at the edge
         control points whose basis functions carry a sample over 179° (8 per knot span)
@@ -610,7 +683,7 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
         t = time.perf_counter()
         for (ax, ca, ph) in cands:
             try:
-                lays.append(_make_layout(m, ax, ca, ph, cap_fraction))
+                lays.append(_make_layout(m, ax, ca, ph, cap_fraction, poles=poles, balance=balance))
             except (InputError, RankDeficientFitError) as exc:
                 tried.append({"axis": ax if not hasattr(ax, "tolist") else list(map(float, ax)),
                               "corner_angle_deg": ca, "phase": ph, "error": str(exc)})
@@ -619,7 +692,7 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
         for lay in lays[:int(max(1, layouts)) + 1]:
             try:
                 att = _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds,
-                               anisotropic=anisotropic)
+                               anisotropic=anisotropic, reweight=reweight)
             except (InputError, RankDeficientFitError) as exc:
                 tried.append({**{k: lay["linfo"][k] for k in ("axis", "corner_angle_deg", "phase")}, "error": str(exc)})
                 continue
@@ -669,7 +742,7 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
     seconds["total"] = time.perf_counter() - t0
     info = {"degrees": [p, p], "knots": [r, r], "knots_per_direction_class": best["class_knots"],
             "n_control_per_face": [list(c.shape[:2]) for c in fit.control_points],
-            "edge_angle_deg": float(edge_angle), "subdivisions": n_sub, "n_vertices_fitted": int(m.n_vertices),
+            "edge_angle_deg": float(edge_angle), "reweight_rounds": int(reweight), "subdivisions": n_sub, "n_vertices_fitted": int(m.n_vertices),
             "n_edge_constraints": n_constraints,
             "edge_rounds_samples_over_179deg": rounds,
             "max_edge_gap": max(float(s["max_gap"]) for s in seams),

@@ -35,8 +35,8 @@ evaluated once.  Early stopping after ``patience`` generations without a relativ
 ``stop_tol``.  The individuals of the first generation include the uniform-knot fit of the
 default degrees and knots, so the search never returns worse than the fixed default.
 
-Not done here (yet): the deterministic phase (knot and weight refinement with gradients,
-DOP-I/II) on the multi-patch variables; the result keeps the knot values of the search.
+The deterministic phase (DOP-I, the knot values refined with the counts kept) is
+:mod:`nurbsfit.fit.multipatch_refine` on :func:`poly_objective`; weights (DOP-II) are not refined.
 """
 
 from __future__ import annotations
@@ -49,7 +49,7 @@ import numpy as np
 
 from ..errors import InputError
 
-__all__ = ["PolyGenotype", "PolySearchResult", "poly_nurbs_search", "poly_fitness"]
+__all__ = ["PolyGenotype", "PolySearchResult", "poly_nurbs_search", "poly_fitness", "poly_objective"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -114,9 +114,8 @@ def poly_fitness(genotype, *, points, uv, classes, interfaces, continuity="C1", 
     (phi, feasible, info) with ``info`` holding ``violation``, ``n_free``, ``rms`` (normalised
     units), ``f_tilde``
     """
-    from .lsq import energy_matrix
-    from .multipatch import expand_class_genes, fit_multipatch
-    from .objectives import SCAN_PARSIMONY, SCAN_SMOOTHING
+    from .multipatch import expand_class_genes
+    from .objectives import SCAN_PARSIMONY
 
     n_p = len(points)
     degs, kn = expand_class_genes(classes, n_p, list(genotype.degrees), genotype.interior_knots())
@@ -129,12 +128,25 @@ def poly_fitness(genotype, *, points, uv, classes, interfaces, continuity="C1", 
         viol += max(0.0, nu * nv * min_patch_points_per_cp / len(points[i]) - 1.0)   # each patch determined
         viol += max(0, min_net - nu) + max(0, min_net - nv)                         # no all-seam nets
     viol += max(0.0, n_cp_all * points_per_cp / n - 1.0)                            # N/CP over the poly-NURBS
-    lam = float(SCAN_SMOOTHING if weight is None else weight) * n / n_p
     try:
-        fit = fit_multipatch(points, uv, degrees=degs, knots=kn, interfaces=interfaces, continuity=continuity,
-                             smoothing=lam)
+        ft, info = _objective_of(points, uv, degs, kn, interfaces, continuity, weight, l_max)
     except Exception as exc:  # a singular system: infeasible, not an error of the search
         return float("inf"), False, {"violation": viol + 1.0, "reason": str(exc)[:200]}
+    phi = ft * float(info["n_free"]) ** SCAN_PARSIMONY
+    return phi, viol == 0.0, {"violation": viol, **info}
+
+
+def _objective_of(points, uv, degs, kn, interfaces, continuity, weight, l_max):
+    """f̃ and its figures of per-patch degrees and knot vectors: one constrained solve (module docstring)."""
+    from .lsq import energy_matrix
+    from .multipatch import fit_multipatch
+    from .objectives import SCAN_SMOOTHING
+
+    n_p = len(points)
+    n = sum(len(p) for p in points)
+    lam = float(SCAN_SMOOTHING if weight is None else weight) * n / n_p
+    fit = fit_multipatch(points, uv, degrees=degs, knots=kn, interfaces=interfaces, continuity=continuity,
+                         smoothing=lam)
     J = 0.0
     for i in range(n_p):
         E = energy_matrix(kn[i], degs[i])
@@ -142,9 +154,24 @@ def poly_fitness(genotype, *, points, uv, classes, interfaces, continuity="C1", 
         J += float(np.einsum("ij,ij->", X, E @ X))
     L = float(l_max) if l_max else 1.0
     ft = (fit.f / n + lam / n * J) / (L * L)
-    phi = ft * float(fit.n_free) ** SCAN_PARSIMONY
-    return phi, viol == 0.0, {"violation": viol, "n_free": int(fit.n_free), "rms": math.sqrt(fit.f / n),
-                              "f_tilde": ft}
+    return ft, {"n_free": int(fit.n_free), "rms": math.sqrt(fit.f / n), "f_tilde": ft}
+
+
+def poly_objective(degrees, interior_knots, *, points, uv, classes, interfaces, continuity="C1", weight=None,
+                   l_max=None):
+    """f̃ of one degree and interior knot vector per class (no constraints, no parsimony factor).
+
+    The objective of the knot refinement (:mod:`nurbsfit.fit.multipatch_refine`): Φ's f̃ of
+    :func:`poly_fitness` for the knots given directly (not as knot genes).
+
+    Returns
+    -------
+    (f_tilde, info) with ``info`` holding ``n_free``, ``rms`` (normalised units), ``f_tilde``
+    """
+    from .multipatch import expand_class_genes
+
+    degs, kn = expand_class_genes(classes, len(points), [int(p) for p in degrees], list(interior_knots))
+    return _objective_of(points, uv, degs, kn, interfaces, continuity, weight, l_max)
 
 
 def _logit(x):

@@ -52,6 +52,9 @@ import numpy as np
 
 from ..errors import InputError, NurbsfitError
 
+DOP_TIME_LIMIT = 5.0
+"""Seconds of the DOP-I knot refinement after the search (``dop={"time_limit": ...}`` for another)."""
+
 __all__ = ["ClosedRun", "reconstruct_closed", "default_closed_knots", "needs_patches", "corner_normal_jumps",
            "closed_surface_metrics"]
 
@@ -301,7 +304,7 @@ def check_closed_options(*, degrees, knots, tolerance=None) -> None:
 def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name=None, degrees=None, knots=None,
                        smoothing=None, formats=None, seed: int = 0, quiet: bool = True, repairs=None,
                        topology_report=None, tolerance=None, search=None, correction_rounds: int = 2,
-                       split_reason=None) -> ClosedRun:
+                       split_reason=None, dop=None) -> ClosedRun:
     """Segment, fit a C1 poly-NURBS and write every output into ``out`` (see the module docstring).
 
     Parameters
@@ -328,6 +331,9 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
     search : None (default: when degrees or knots are missing, the search of
         :func:`nurbsfit.fit.multipatch_search.poly_nurbs_search`, started from the default fit),
         False (no search: the default fit), or a dict of options of that search
+    dop : None (default: after the search, DOP-I refines the knot values per class of coupled
+        directions for ``DOP_TIME_LIMIT`` seconds, :func:`nurbsfit.fit.multipatch_refine.refine_poly_knots`
+        on the search's objective), False (keep the search's knots), or a dict of its options
 
     Returns
     -------
@@ -427,6 +433,11 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
                            "rms_distance_rel": res.total_metrics["rms_distance_rel"],
                            "max_distance_rel": res.total_metrics["max_distance_rel"],
                            "seconds": time.perf_counter() - t0})
+            if dop is not False:
+                res, dop_stage = _dop_stage(res, sr, pts_p, uv_p, lam=lam, options=dop)
+                stages.append(dop_stage)
+                search_info["dop"] = {k: dop_stage[k] for k in ("interior_knots", "f_tilde_before", "f_tilde",
+                                                                 "evaluations", "stop_reason")}
         if correction_rounds:
             t0 = time.perf_counter()
             n_p = res.layout.n_patches
@@ -538,6 +549,33 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
         written.insert(1, write_json(out / "summary.json", summary))
         bar.update(1)
     return ClosedRun(surface=mp, summary=summary, written=written, notes=notes + list(lay.notes))
+
+
+def _dop_stage(res, sr, pts, uvs, *, lam, options):
+    """DOP-I after the search: the knot values per class refined (:mod:`nurbsfit.fit.multipatch_refine`).
+
+    Returns the refitted PatchesResult (the search's when nothing was gained) and the stage's figures.
+    """
+    from ..fit.multipatch_refine import refine_poly_knots
+    from ..fit.objectives import diameter
+
+    t0 = time.perf_counter()
+    opts = dict(options) if isinstance(options, dict) else {}
+    opts.setdefault("time_limit", DOP_TIME_LIMIT)
+    before = (res.total_metrics["rms_distance_rel"], res.total_metrics["max_distance_rel"])
+    rr = refine_poly_knots(pts, uvs, classes=sr.classes, interfaces=res.layout.interfaces,
+                           degrees=list(sr.best.degrees), interior_knots=sr.best.interior_knots(), continuity="C1",
+                           weight=None, l_max=diameter(np.concatenate(pts)), **opts)
+    if rr.f_tilde < rr.f_tilde_before:
+        res = _refit(res, rr.degrees, rr.knots, smoothing=lam, rounds=0)
+    stage = {"stage": "DOP-I (knot values per class of coupled directions)",
+             "f_tilde_before": rr.f_tilde_before, "f_tilde": rr.f_tilde, "gain": rr.gain,
+             "rms_distance_rel_before": before[0], "max_distance_rel_before": before[1],
+             "rms_distance_rel": res.total_metrics["rms_distance_rel"],
+             "max_distance_rel": res.total_metrics["max_distance_rel"],
+             "interior_knots": [k.tolist() for k in rr.interior_knots], "evaluations": rr.evaluations,
+             "sweeps": rr.sweeps, "stop_reason": rr.stop_reason, "seconds": time.perf_counter() - t0}
+    return res, stage
 
 
 def _refit(res, degrees, knots, *, smoothing, rounds: int = 0):

@@ -1,0 +1,65 @@
+"""DOP-I of a poly-NURBS (issue 12 item 3): the knot values per class of coupled directions refined."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from test_closed import _small_layout
+
+
+@pytest.fixture(scope="module")
+def layout():
+    return _small_layout()
+
+
+def test_refined_knots_lower_the_objective_and_stay_shared_and_watertight(layout):
+    from nurbsfit.fit.multipatch import continuity_map, direction_classes, fit_multipatch, seam_defects
+    from nurbsfit.fit.multipatch_refine import refine_poly_knots
+    from nurbsfit.fit.multipatch_search import poly_objective
+
+    res, pts, uvs = layout
+    classes = direction_classes(res.layout)
+    # a poor start: the knots of every class bunched towards one end
+    start = [np.array([0.15, 0.3]), np.array([0.6, 0.85]), np.array([0.2, 0.4])]
+    start = [1.0 - k[::-1] if c["symmetric"] else k for k, c in zip(start, classes)]
+    start = [np.array([0.3, 0.7]) if c["symmetric"] else k for k, c in zip(start, classes)]
+    r = refine_poly_knots(pts, uvs, classes=classes, interfaces=res.layout.interfaces, degrees=[3, 3, 3],
+                          interior_knots=start, time_limit=None, max_sweeps=3, stall_tol=1e-4)
+    f0, _ = poly_objective([3, 3, 3], start, points=pts, uv=uvs, classes=classes, interfaces=res.layout.interfaces)
+    f1, _ = poly_objective([3, 3, 3], r.interior_knots, points=pts, uv=uvs, classes=classes,
+                           interfaces=res.layout.interfaces)
+    assert r.f_tilde_before == pytest.approx(f0, rel=1e-12) and r.f_tilde == pytest.approx(f1, rel=1e-12)
+    assert f1 < 0.97 * f0                                   # a real gain from the bunched start
+    assert r.history == sorted(r.history, reverse=True)     # only improvements accepted
+    for k, c in zip(r.interior_knots, classes):
+        assert len(k) == 2 and np.all(np.diff(k) > 0) and 0 < k[0] and k[-1] < 1
+        if c["symmetric"]:
+            assert np.allclose(k, 1.0 - k[::-1], atol=1e-14)
+    # one knot vector per class: every member direction has it (mirrored where reversed)
+    for k, c in zip(r.interior_knots, classes):
+        for (i, d, rev) in c["members"]:
+            p = r.degrees[i][d]
+            inner = np.asarray(r.knots[i][d])[p + 1:-p - 1]
+            assert np.allclose(inner, 1.0 - k[::-1] if rev else k, atol=1e-15)
+    # the seams of the refined fit stay watertight (C1 map builds: shared sides agree)
+    shapes = [(len(t[0]) - d[0] - 1, len(t[1]) - d[1] - 1) for t, d in zip(r.knots, r.degrees)]
+    continuity_map(shapes, r.degrees, r.knots, res.layout.interfaces, continuity="C1")
+    fit = fit_multipatch(pts, uvs, degrees=r.degrees, knots=r.knots, interfaces=res.layout.interfaces,
+                         continuity="C1", smoothing=0.0)
+    assert max(s["max_gap"] for s in seam_defects(fit.multipatch, res.layout.interfaces, samples=21)) < 1e-12
+
+
+def test_refinement_keeps_a_stationary_start_and_honours_the_time_limit(layout):
+    from nurbsfit.fit.multipatch import direction_classes
+    from nurbsfit.fit.multipatch_refine import refine_poly_knots
+
+    res, pts, uvs = layout
+    classes = direction_classes(res.layout)
+    kw = dict(classes=classes, interfaces=res.layout.interfaces, degrees=[2, 2, 2])
+    r = refine_poly_knots(pts, uvs, interior_knots=[np.array([0.5])] * 3, time_limit=0.0, **kw)
+    assert r.stop_reason == "time_limit" and r.evaluations == 1 and r.f_tilde == r.f_tilde_before
+    from nurbsfit.errors import InputError
+
+    with pytest.raises(InputError, match="increase strictly"):
+        refine_poly_knots(pts, uvs, interior_knots=[np.array([0.6, 0.4])] * 3, **kw)

@@ -18,6 +18,10 @@ fixed fit <= 10 s and default <= 90 s for a 10k-vertex mesh.
 (``patches=6``, mode ``six``: what the surface pipeline did before the number of patches
 was chosen) and then as ``nurbsfit surface`` runs it (mode ``default``: rings of four while
 the worst aspect ratio > 4), so the before/after figures come from one run.
+
+``--dop``: the search twice per mesh, mode ``search`` without the DOP-I knot refinement after it
+(``reconstruct_closed(dop=False)``) and mode ``dop`` with it (the default), with a line of the DOP-I
+stage's own figures (f̃, RMS and max before/after it, solves, seconds).
 """
 
 from __future__ import annotations
@@ -49,6 +53,11 @@ def run_one(rel, mode):
     kw = {"formats": "step" if have_ocp() else ""}
     if mode == "six":
         kw["patches"] = 6
+    if mode in ("search", "dop"):
+        # the search without (mode search) and with (mode dop) the DOP-I knot refinement after it
+        from nurbsfit.pipeline.closed import reconstruct_closed as reconstruct
+
+        kw["dop"] = False if mode == "search" else None
     if mode == "fixed":
         from nurbsfit.pipeline.closed import default_closed_knots
 
@@ -73,6 +82,13 @@ def run_one(rel, mode):
                rms=100 * s["rms_distance_rel"], max=100 * s["max_distance_rel"], gap=s["max_seam_gap_rel"],
                normal=s["max_normal_angle_deg"], corner=s["corner_normal_jump_near_deg"],
                seg_s=sum(st["seconds"] for st in s["stages"] if st["stage"] == "segment"))
+    dop = [st for st in s["stages"] if st["stage"].startswith("DOP-I")]
+    if dop:
+        d = dop[0]
+        row["dop"] = (f"   DOP-I: f~ {d['f_tilde_before']:.4e} -> {d['f_tilde']:.4e} ({100 * d['gain']:.1f} %), "
+                      f"RMS% {100 * d['rms_distance_rel_before']:.4f} -> {100 * d['rms_distance_rel']:.4f}, "
+                      f"max% {100 * d['max_distance_rel_before']:.3f} -> {100 * d['max_distance_rel']:.3f} "
+                      f"(before the correction), {d['evaluations']} solves, {d['seconds']:.1f} s, {d['stop_reason']}")
     step = out / "surface.step"
     if s["topology"]["boundary_loops"]:
         row["step"] = "open"       # a surface with holes: faces, no solid to check
@@ -101,7 +117,9 @@ def main(argv):
         if not (DATA / rel).exists():
             print(f"{Path(rel).stem:<18} missing ({DATA / rel})")
             continue
-        for mode in (("fixed",) if fixed_only else ("six", "default") if "--six" in argv else ("fixed", "default")):
+        modes = (("fixed",) if fixed_only else ("six", "default") if "--six" in argv else ("search", "dop")
+                 if "--dop" in argv else ("fixed", "default"))
+        for mode in modes:
             r = run_one(rel, mode)
             rows.append(r)
             if "error" in r:
@@ -111,6 +129,8 @@ def main(argv):
                   f"{r['cp']:>5} {r['n_per_cp']:>5.1f} {r['rms']:>6.3f} {r['max']:>6.2f} {r['gap']:>9.1e} "
                   f"{r['normal']:>8.1e} {r['corner']:>8.1e} {r['step']:>4} "
                   f"{r.get('vol_err', float('nan')):>6.3f} {r['s']:>6.1f} {r['seg_s']:>6.1f}", flush=True)
+            if "dop" in r:
+                print(r["dop"], flush=True)
     ok = [r for r in rows if "error" not in r]
     print(f"\naims: RMS <= 0.3 %: {sum(r['rms'] <= 0.3 for r in ok)}/{len(ok)}; max <= 2 %: "
           f"{sum(r['max'] <= 2 for r in ok)}/{len(ok)}; gap <= 1e-9: {sum(r['gap'] <= 1e-9 for r in ok)}/{len(ok)}; "

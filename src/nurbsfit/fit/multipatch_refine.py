@@ -26,7 +26,9 @@ coordinate search with an adaptive step per knot costs about as many solves per 
 finite-difference gradient, but every solve can be accepted at once.  Per knot ``k`` between its
 neighbours ``a < k < b`` the trial points are ``k ± s (min(k − a, b − k))`` with a step factor
 ``s`` (start ``step``, ×1.5 after a success, ×0.5 after a failure, at most 0.9 so that the
-ordering is kept with a margin); the better trial is accepted when it lowers f̃.
+ordering is kept with a margin); the knot's last successful direction is tried first and
+accepted at once when it lowers f̃, the opposite one only when it does not (one solve per
+knot where the descent direction persists, two otherwise).
 Stopping: ``time_limit`` seconds (checked before every solve), ``max_sweeps``, or a sweep whose
 relative gain is below ``stall_tol`` (the gain-stall rule).  It never returns worse than its
 start (only improvements are accepted).
@@ -142,6 +144,7 @@ def refine_poly_knots(points, uv, *, classes, interfaces, degrees, interior_knot
     f0, info0 = objective(ks)
     f, info = f0, info0
     steps = {(c, j): float(step) for c, ik in enumerate(ks) for j in _free_indices(len(ik), classes[c]["symmetric"])}
+    signs: dict = {}
     hist, reason, sweep = [], "max_sweeps", 0
     out_of_time = False
     for sweep in range(1, int(max_sweeps) + 1):
@@ -159,15 +162,18 @@ def refine_poly_knots(points, uv, *, classes, interfaces, degrees, interior_knot
                     b = 0.5
             h = s * min(ik[j] - a, b - ik[j])
             best = None
-            for cand in (ik[j] + h, ik[j] - h):
+            sign = signs.get((c, j), 1.0)
+            for dirn in (sign, -sign):       # the last successful direction first; the other only if it fails
                 if time_limit is not None and time.perf_counter() - t0 > time_limit:
                     out_of_time = True
                     break
                 trial = list(ks)
-                trial[c] = _set_knot(ik, j, cand, classes[c]["symmetric"])
+                trial[c] = _set_knot(ik, j, ik[j] + dirn * h, classes[c]["symmetric"])
                 ft, it = objective(trial)
-                if ft < f and (best is None or ft < best[0]):
+                if ft < f:
                     best = (ft, it, trial)
+                    signs[(c, j)] = dirn
+                    break
             if best is not None:
                 f, info, ks = best[0], best[1], best[2]
                 steps[(c, j)] = min(0.9, s * 1.5)

@@ -63,3 +63,30 @@ def test_refinement_keeps_a_stationary_start_and_honours_the_time_limit(layout):
 
     with pytest.raises(InputError, match="increase strictly"):
         refine_poly_knots(pts, uvs, interior_knots=[np.array([0.6, 0.4])] * 3, **kw)
+
+
+def test_closed_pipeline_records_the_dop_stage_and_stays_watertight(tmp_path):
+    import json
+    from types import SimpleNamespace
+
+    from test_closed import _cube_sphere_labels, _ellipsoid
+
+    from nurbsfit.pipeline.closed import reconstruct_closed
+
+    mesh, sphere = _ellipsoid(3)
+    seg = SimpleNamespace(labels=_cube_sphere_labels(sphere), corners=None)
+    run = reconstruct_closed(mesh, tmp_path, segmentation=seg, formats="json", correction_rounds=0,
+                             search={"population": 4, "generations": 1, "points_per_cp": 3.0},
+                             dop={"time_limit": 3.0, "max_sweeps": 1})
+    s = json.loads((tmp_path / "summary.json").read_text())
+    st = [x for x in s["stages"] if x["stage"].startswith("DOP-I")]
+    assert len(st) == 1 and st[0]["f_tilde"] <= st[0]["f_tilde_before"] and st[0]["evaluations"] >= 1
+    assert s["search"]["dop"]["interior_knots"] == st[0]["interior_knots"]
+    # the written surface carries the refined knots (class 0's reference member) and stays watertight
+    c0 = s["search"]["classes"][0][0]
+    p = run.surface.patches[c0[0]]
+    inner = np.asarray(p.knots[c0[1]])[p.degrees[c0[1]] + 1:-p.degrees[c0[1]] - 1]
+    k0 = np.asarray(st[0]["interior_knots"][0])
+    assert np.allclose(inner, 1.0 - k0[::-1] if c0[2] else k0, atol=1e-12)
+    assert s["max_seam_gap_rel"] < 1e-12
+    assert s["rms_distance_rel"] == pytest.approx(st[0]["rms_distance_rel"], rel=1e-12)   # no correction after

@@ -20,6 +20,11 @@ a disk (closed, genus g, several boundary loops) or whose one-patch map is too d
    at the corners, exactly there and at 1 % of a side away.  The thin-plate weight is the
    scan objective's λ = λ̂ N / n_patches (``SCAN_SMOOTHING``; Eq. 30's ‖G‖/‖E‖ smooths a
    scan too much: duck RMS 0.31 % vs 0.22 % of the diagonal at 9 knots);
+3b. **refine the knot values** (DOP-I, after the search only): the interior knots of every class
+   of coupled directions by a coordinate search on the search's objective, one knot vector per
+   class so the seams stay exact (:mod:`nurbsfit.fit.multipatch_refine`, ``DOP_TIME_LIMIT``
+   seconds; ``dop=False`` skips it); the stage "DOP-I" in ``summary.json`` holds f̃, RMS and
+   max before and after it;
 4. **correct the parameters** (two rounds of foot points and refit, seam points kept:
    :mod:`nurbsfit.fit.multipatch_correction`; duck max 2.3 % -> 1.6 %);
 5. write ``surface.json`` (nurbsfit/1 multipatch with its interfaces), ``summary.json``,

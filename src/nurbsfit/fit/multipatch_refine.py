@@ -32,6 +32,13 @@ knot where the descent direction persists, two otherwise).
 Stopping: ``time_limit`` seconds (checked before every solve), ``max_sweeps``, or a sweep whose
 relative gain is below ``stall_tol`` (the gain-stall rule).  It never returns worse than its
 start (only improvements are accepted).
+
+Measured (``benchmarks/bench_closed.py --dop``, search without / with DOP-I in one run, 5 s,
+2-core machine under load): f̃ gain duck 10.5 % (39 solves, 5.7 s), femur_gfx 9.7 % (41, 5.5 s),
+tooth_molar_t8 37.5 % (32, 2.4 s, 4 sweeps), torus_oded 18.0 % (99, 4.8 s, 4 sweeps); after the
+parameter correction RMS / max % of the diagonal 0.165/1.56 -> 0.155/1.53 (duck),
+0.138/0.95 -> 0.125/0.90 (femur), 0.605/4.23 -> 0.515/2.22 (tooth), 0.022/0.14 -> 0.019/0.10
+(torus); seams watertight (gaps <= 3e-16 of the diagonal), STEP solids valid.
 """
 
 from __future__ import annotations
@@ -94,7 +101,7 @@ def _set_knot(ik, j, value, symmetric):
 
 
 def refine_poly_knots(points, uv, *, classes, interfaces, degrees, interior_knots, continuity: str = "C1",
-                      weight=None, l_max=None, time_limit: float | None = 5.0, max_sweeps: int = 4,
+                      weight=None, l_max=None, time_limit: float | None = 5.0, max_sweeps: int = 10,
                       stall_tol: float = 1e-3, step: float = 0.3) -> PolyRefineResult:
     """Refine the interior knot values of every class of coupled directions (module docstring).
 

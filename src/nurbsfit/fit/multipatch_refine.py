@@ -43,7 +43,6 @@ parameter correction RMS / max % of the diagonal 0.165/1.56 -> 0.155/1.53 (duck)
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass, field
 

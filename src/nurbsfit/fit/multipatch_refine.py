@@ -34,11 +34,12 @@ relative gain is below ``stall_tol`` (the gain-stall rule).  It never returns wo
 start (only improvements are accepted).
 
 Measured (``benchmarks/bench_closed.py --dop``, search without / with DOP-I in one run, 5 s,
-2-core machine under load): f̃ gain duck 10.5 % (39 solves, 5.7 s), femur_gfx 9.7 % (41, 5.5 s),
-tooth_molar_t8 37.5 % (32, 2.4 s, 4 sweeps), torus_oded 18.0 % (99, 4.8 s, 4 sweeps); after the
-parameter correction RMS / max % of the diagonal 0.165/1.56 -> 0.155/1.53 (duck),
-0.138/0.95 -> 0.125/0.90 (femur), 0.605/4.23 -> 0.515/2.22 (tooth), 0.022/0.14 -> 0.019/0.10
-(torus); seams watertight (gaps <= 3e-16 of the diagonal), STEP solids valid.
+2-core machine under load): f̃ gain duck 10.7 % (41 solves, 5.7 s), femur_gfx 9.3 % (39, 5.5 s),
+tooth_molar_t8 37.5 % (41, 3.8 s, stalled), torus_oded 17.8 % (75, 5.2 s); after the parameter
+correction RMS / max % of the diagonal 0.165/1.56 -> 0.154/1.40 (duck), 0.138/0.95 -> 0.126/0.90
+(femur), 0.605/4.23 -> 0.506/2.20 (tooth), 0.022/0.14 -> 0.019/0.10 (torus); seams watertight
+(gaps <= 3e-16 of the diagonal), STEP solids valid (volume error < 1.3 %, tooth 0.18 -> 0.49 %).
+The time limit makes the result depend on the machine's speed (as the search's own limit does).
 """
 
 from __future__ import annotations

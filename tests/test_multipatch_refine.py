@@ -59,6 +59,11 @@ def test_refinement_keeps_a_stationary_start_and_honours_the_time_limit(layout):
     kw = dict(classes=classes, interfaces=res.layout.interfaces, degrees=[2, 2, 2])
     r = refine_poly_knots(pts, uvs, interior_knots=[np.array([0.5])] * 3, time_limit=0.0, **kw)
     assert r.stop_reason == "time_limit" and r.evaluations == 1 and r.f_tilde == r.f_tilde_before
+    # a budget of solves instead: the same knots twice, whatever the machine's speed
+    a, b = (refine_poly_knots(pts, uvs, interior_knots=[np.array([0.3])] * 3, time_limit=None, max_evaluations=5,
+                              **kw) for _ in range(2))
+    assert a.evaluations == 5 and a.stop_reason == "evaluations" and a.f_tilde < a.f_tilde_before
+    assert all(np.array_equal(x, y) for x, y in zip(a.interior_knots, b.interior_knots))
     from nurbsfit.errors import InputError
 
     with pytest.raises(InputError, match="increase strictly"):
@@ -90,3 +95,18 @@ def test_closed_pipeline_records_the_dop_stage_and_stays_watertight(tmp_path):
     assert np.allclose(inner, 1.0 - k0[::-1] if c0[2] else k0, atol=1e-12)
     assert s["max_seam_gap_rel"] < 1e-12
     assert s["rms_distance_rel"] == pytest.approx(st[0]["rms_distance_rel"], rel=1e-12)   # no correction after
+
+
+def test_a_symmetric_class_moves_its_knots_in_mirrored_pairs(layout):
+    from nurbsfit.fit.multipatch import direction_classes
+    from nurbsfit.fit.multipatch_refine import refine_poly_knots
+
+    res, pts, uvs = layout
+    classes = [dict(c) for c in direction_classes(res.layout)]
+    classes[0]["symmetric"] = True          # as a class reversed onto itself by a cycle of seams
+    start = [np.array([0.2, 0.5, 0.8]), np.array([0.3, 0.6]), np.array([0.5])]
+    r = refine_poly_knots(pts, uvs, classes=classes, interfaces=res.layout.interfaces, degrees=[3, 3, 3],
+                          interior_knots=start, time_limit=None, max_evaluations=8)
+    k = r.interior_knots[0]
+    assert np.allclose(k, 1.0 - k[::-1], atol=1e-15) and k[1] == 0.5 and 0 < k[0] < 0.5
+    assert r.f_tilde <= r.f_tilde_before

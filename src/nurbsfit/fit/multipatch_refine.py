@@ -29,7 +29,8 @@ neighbours ``a < k < b`` the trial points are ``k ± s (min(k − a, b − k))``
 ordering is kept with a margin); the knot's last successful direction is tried first and
 accepted at once when it lowers f̃, the opposite one only when it does not (one solve per
 knot where the descent direction persists, two otherwise).
-Stopping: ``time_limit`` seconds (checked before every solve), ``max_sweeps``, or a sweep whose
+Stopping: ``time_limit`` seconds (checked before every solve; or a budget of solves,
+``max_evaluations``), ``max_sweeps``, or a sweep whose
 relative gain is below ``stall_tol`` (the gain-stall rule).  It never returns worse than its
 start (only improvements are accepted).
 
@@ -102,7 +103,8 @@ def _set_knot(ik, j, value, symmetric):
 
 def refine_poly_knots(points, uv, *, classes, interfaces, degrees, interior_knots, continuity: str = "C1",
                       weight=None, l_max=None, time_limit: float | None = 5.0, max_sweeps: int = 10,
-                      stall_tol: float = 1e-3, step: float = 0.3) -> PolyRefineResult:
+                      stall_tol: float = 1e-3, step: float = 0.3, max_evaluations: int | None = None
+                      ) -> PolyRefineResult:
     """Refine the interior knot values of every class of coupled directions (module docstring).
 
     Parameters
@@ -116,6 +118,8 @@ def refine_poly_knots(points, uv, *, classes, interfaces, degrees, interior_knot
     time_limit : float seconds or None (no solve starts after it);  max_sweeps : int
     stall_tol : stop after a sweep of relative gain below this
     step : initial step factor (fraction of the smaller neighbouring gap)
+    max_evaluations : int or None, a budget of solves (the start's included) instead of or with the
+        time limit: with ``time_limit=None`` the result does not depend on the machine's speed
 
     Returns
     -------
@@ -148,6 +152,10 @@ def refine_poly_knots(points, uv, *, classes, interfaces, degrees, interior_knot
         except Exception as exc:  # a singular system: not an acceptable move
             return float("inf"), {"reason": str(exc)[:200]}
 
+    def over():
+        return ((time_limit is not None and time.perf_counter() - t0 > time_limit)
+                or (max_evaluations is not None and n_eval[0] >= int(max_evaluations)))
+
     f0, info0 = objective(ks)
     f, info = f0, info0
     steps = {(c, j): float(step) for c, ik in enumerate(ks) for j in _free_indices(len(ik), classes[c]["symmetric"])}
@@ -157,7 +165,7 @@ def refine_poly_knots(points, uv, *, classes, interfaces, degrees, interior_knot
     for sweep in range(1, int(max_sweeps) + 1):
         f_start = f
         for (c, j), s in list(steps.items()):
-            if time_limit is not None and time.perf_counter() - t0 > time_limit:
+            if over():
                 out_of_time = True
                 break
             ik = ks[c]
@@ -171,7 +179,7 @@ def refine_poly_knots(points, uv, *, classes, interfaces, degrees, interior_knot
             best = None
             sign = signs.get((c, j), 1.0)
             for dirn in (sign, -sign):       # the last successful direction first; the other only if it fails
-                if time_limit is not None and time.perf_counter() - t0 > time_limit:
+                if over():
                     out_of_time = True
                     break
                 trial = list(ks)
@@ -190,7 +198,7 @@ def refine_poly_knots(points, uv, *, classes, interfaces, degrees, interior_knot
                 break
         hist.append(float(f))
         if out_of_time:
-            reason = "time_limit"
+            reason = "time_limit" if time_limit is not None and time.perf_counter() - t0 > time_limit else "evaluations"
             break
         if not f < f_start * (1.0 - stall_tol):
             reason = "stall"

@@ -110,3 +110,21 @@ def test_a_symmetric_class_moves_its_knots_in_mirrored_pairs(layout):
     k = r.interior_knots[0]
     assert np.allclose(k, 1.0 - k[::-1], atol=1e-15) and k[1] == 0.5 and 0 < k[0] < 0.5
     assert r.f_tilde <= r.f_tilde_before
+
+
+def test_closed_pipeline_defaults_are_reproducible(tmp_path):
+    """The closed search and its DOP-I end on budgets of solves, not seconds: the same input and seed
+    give the same surface.json bytes (the brief: every result reproducible)."""
+    from types import SimpleNamespace
+
+    from test_closed import _cube_sphere_labels, _ellipsoid
+
+    from nurbsfit.pipeline.closed import reconstruct_closed
+
+    mesh, sphere = _ellipsoid(3)
+    seg = SimpleNamespace(labels=_cube_sphere_labels(sphere), corners=None)
+    kw = dict(segmentation=seg, formats="json", correction_rounds=0,
+              search={"population": 4, "generations": 1, "points_per_cp": 3.0}, dop={"max_sweeps": 1})
+    reconstruct_closed(mesh, tmp_path / "a", **kw)
+    reconstruct_closed(mesh, tmp_path / "b", **kw)
+    assert (tmp_path / "a" / "surface.json").read_bytes() == (tmp_path / "b" / "surface.json").read_bytes()

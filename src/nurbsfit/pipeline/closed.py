@@ -22,8 +22,8 @@ a disk (closed, genus g, several boundary loops) or whose one-patch map is too d
    scan too much: duck RMS 0.31 % vs 0.22 % of the diagonal at 9 knots);
 3b. **refine the knot values** (DOP-I, after the search only): the interior knots of every class
    of coupled directions by a coordinate search on the search's objective, one knot vector per
-   class so the seams stay exact (:mod:`nurbsfit.fit.multipatch_refine`, ``DOP_TIME_LIMIT``
-   seconds; ``dop=False`` skips it); the stage "DOP-I" in ``summary.json`` holds f̃, RMS and
+   class so the seams stay exact (:mod:`nurbsfit.fit.multipatch_refine`, ``DOP_MAX_EVALUATIONS``
+   solves; ``dop=False`` skips it); the stage "DOP-I" in ``summary.json`` holds f̃, RMS and
    max before and after it;
 4. **correct the parameters** (two rounds of foot points and refit, seam points kept:
    :mod:`nurbsfit.fit.multipatch_correction`; duck max 2.3 % -> 1.6 %);
@@ -57,8 +57,10 @@ import numpy as np
 
 from ..errors import InputError, NurbsfitError
 
-DOP_TIME_LIMIT = 5.0
-"""Seconds of the DOP-I knot refinement after the search (``dop={"time_limit": ...}`` for another)."""
+DOP_MAX_EVALUATIONS = 60
+"""Solves of the DOP-I knot refinement after the search (``dop={"max_evaluations": ...}`` for another):
+a budget in solves, not seconds, so that the same input and seed give the same surface on any
+machine and under any load (about 5 s on the duck here; measured 39-75 solves per 5 s)."""
 
 __all__ = ["ClosedRun", "reconstruct_closed", "default_closed_knots", "needs_patches", "corner_normal_jumps",
            "closed_surface_metrics"]
@@ -337,7 +339,7 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
         :func:`nurbsfit.fit.multipatch_search.poly_nurbs_search`, started from the default fit),
         False (no search: the default fit), or a dict of options of that search
     dop : None (default: after the search, DOP-I refines the knot values per class of coupled
-        directions for ``DOP_TIME_LIMIT`` seconds, :func:`nurbsfit.fit.multipatch_refine.refine_poly_knots`
+        directions with ``DOP_MAX_EVALUATIONS`` solves, :func:`nurbsfit.fit.multipatch_refine.refine_poly_knots`
         on the search's objective), False (keep the search's knots), or a dict of its options
 
     Returns
@@ -425,7 +427,9 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
                 opts["degree_range"] = (int(degrees[0]),) * 2
             if knots is not None:
                 opts["knot_range"] = (int(knots[0]),) * 2
-            opts.setdefault("time_limit", 45.0)
+            # no time limit: the search's own bounds (generations, patience) end it, so that the result
+            # does not depend on the machine's speed or load
+            opts.setdefault("time_limit", None)
             sr = poly_nurbs_search(pts_p, uv_p, res.layout, seed=seed, start=(deg[0], kn[0]), **opts)
             res = _refit(res, sr.degrees, sr.knots, smoothing=lam, rounds=0)
             deg, kn = None, None
@@ -566,7 +570,8 @@ def _dop_stage(res, sr, pts, uvs, *, lam, options):
 
     t0 = time.perf_counter()
     opts = dict(options) if isinstance(options, dict) else {}
-    opts.setdefault("time_limit", DOP_TIME_LIMIT)
+    opts.setdefault("time_limit", None)
+    opts.setdefault("max_evaluations", DOP_MAX_EVALUATIONS)
     before = (res.total_metrics["rms_distance_rel"], res.total_metrics["max_distance_rel"])
     rr = refine_poly_knots(pts, uvs, classes=sr.classes, interfaces=res.layout.interfaces,
                            degrees=list(sr.best.degrees), interior_knots=sr.best.interior_knots(), continuity="C1",

@@ -367,3 +367,34 @@ def test_small_mesh_is_refined_and_mushroom_has_no_reflex_edge():
         s = fit_box_faces(m, layouts=1).summary()   # the first layout (and segment's, if needed)
     assert s["subdivisions"] == 2 and s["n_vertices_fitted"] > 1000
     assert s["max_edge_dihedral_deg"] < 180.0   # 359 deg (folded faces) on the 226 vertices as read
+
+
+def test_cli_reweight_reaches_the_face_maps(tmp_path):
+    """``--reweight N`` is passed to every face map (recorded, and the faces change); off by default."""
+    from nurbsfit.cli import main
+    from nurbsfit.spline.io import read_nurbsfit
+
+    src = _write_stl(ellipsoid_mesh(3), tmp_path / "ell.stl")
+    nets = {}
+    for n in (0, 3):
+        out = tmp_path / f"out{n}"
+        args = ["solid", str(src), "-o", str(out), "--quiet", "--knots", "2", "--no-improve", "--no-fallback"]
+        rc = main(args + (["--reweight", str(n)] if n else []))
+        assert rc == 0
+        s = json.loads((out / "summary.json").read_text())
+        assert s["faces_fit"]["reweight_rounds"] == n
+        assert s["is_valid"] is True
+        nets[n] = np.concatenate([np.asarray(p.control_points).ravel()
+                                  for p in read_nurbsfit(out / "faces.json").patches])
+    assert nets[0].shape == nets[3].shape and not np.allclose(nets[0], nets[3])
+
+
+def test_cli_refuses_negative_reweight_with_exit_2(tmp_path, capsys):
+    from nurbsfit.cli import main
+
+    src = _write_stl(ellipsoid_mesh(2), tmp_path / "ell.stl")
+    out = tmp_path / "out"
+    rc = main(["solid", str(src), "-o", str(out), "--quiet", "--reweight", "-1"])
+    assert rc == 2
+    assert "--reweight" in capsys.readouterr().err
+    assert not out.exists()

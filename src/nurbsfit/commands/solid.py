@@ -33,6 +33,9 @@ def register(subparsers):
     p.add_argument("--edge-angle", type=float, default=4.0, metavar="DEG",
                    help="mesh input: every face leaves every cube edge at least DEG degrees below the tangent "
                         "plane, so the edges are convex (default 4; 0: plain C0 fit)")
+    p.add_argument("--reweight", type=int, default=0, metavar="N",
+                   help="mesh input: rounds of area-stretch reweighting of every face's map onto the square "
+                        "(spreads protrusions a harmonic map crushes; default 0: off)")
     p.add_argument("--no-fallback", action="store_true",
                    help="mesh input: fit the faces with the given --knots/--edge-angle only (default: while an edge "
                         "is reflex, try fewer knots and a larger edge angle; reported in summary.json)")
@@ -106,6 +109,8 @@ def run(args) -> int:
     if is_mesh and not Path(args.input).exists():
         raise InputError(f"input '{args.input}' does not exist; give a closed mesh file (.stl, .obj, .ply, .off)",
                          parameter="input")
+    if args.reweight < 0:
+        raise InputError(f"--reweight must be >= 0 rounds (0: off), got {args.reweight}", parameter="reweight")
     if args.degrees < 1 or args.knots < 0:
         raise InputError(f"--degrees must be >= 1 and --knots >= 0, got {args.degrees} and {args.knots}")
     out = output_dir(args, "solid-out")
@@ -115,7 +120,7 @@ def run(args) -> int:
     fit = None
     if is_mesh:
         result, fit, written = solid_from_mesh(args.input, out, degrees=args.degrees, knots=args.knots,
-                                               edge_angle=args.edge_angle,
+                                               edge_angle=args.edge_angle, reweight=args.reweight,
                                                fallback=not args.no_fallback, **opts)
     else:
         result, written = solid_from_source(args.input, out, **opts)

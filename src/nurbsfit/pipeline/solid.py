@@ -280,7 +280,7 @@ def fit_faces_with_fallback(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: f
 
 def solid_from_mesh(path, outdir, *, degrees=(2, 2), knots=(6, 6), edge_angle: float = 4.0, smoothing="paper",
                     samples: int = 2, quiet: bool = True, fallback: bool = True, check_iga: bool = False,
-                    iga_levels: int = 3, **options):
+                    iga_levels: int = 3, reweight: int = 0, **options):
     """A solid from a closed triangulation: faces (:func:`nurbsfit.solid.fit_box_faces`), solid, outputs.
 
     Writes ``faces.json`` (the six fitted faces, nurbsfit/1 multipatch) and everything
@@ -292,7 +292,7 @@ def solid_from_mesh(path, outdir, *, degrees=(2, 2), knots=(6, 6), edge_angle: f
     ----------
     path : mesh file (.stl, .obj, .ply, .off), closed, genus 0
     outdir : folder of the outputs
-    degrees, knots, edge_angle, smoothing : of :func:`nurbsfit.solid.fit_box_faces`
+    degrees, knots, edge_angle, smoothing, reweight : of :func:`nurbsfit.solid.fit_box_faces`
     fallback : while the faces leave a reflex edge, fit again with fewer knots / a larger
         edge angle (:func:`fit_faces_with_fallback`; ``summary.json`` ``faces_fit.fallback``)
     samples : VTU sample points per element edge
@@ -314,7 +314,8 @@ def solid_from_mesh(path, outdir, *, degrees=(2, 2), knots=(6, 6), edge_angle: f
     t = time.perf_counter()
     mesh = read_mesh(path)
     fit, ladder = fit_faces_with_fallback(mesh, degrees=degrees, knots=knots, edge_angle=edge_angle,
-                                          smoothing=smoothing, quiet=quiet, fallback=fallback)
+                                          smoothing=smoothing, quiet=quiet, fallback=fallback,
+                                          reweight=reweight)
     t_faces = time.perf_counter() - t
     result = build_solid(fit.multipatch, name=str(path), quiet=quiet, **options)
     s = result.summary

@@ -20,7 +20,8 @@ Aims (issue 13): every one valid, boundary RMS <= 0.5 % and max <= 3 % of the di
 whole command <= 60 s each.
 
 Run: ``OPENBLAS_NUM_THREADS=1 python benchmarks/bench_solid_mesh.py``
-(``--meshes duck_gismo.stl,tooth_molar_t8.stl``; ``--args "--knots 8"`` passed to the command).
+(``--meshes duck_gismo.stl,tooth_molar_t8.stl``; ``--args "--knots 8"`` passed to the command;
+``--args "--reweight 20"`` for the face-map reweighting, its table in ``nurbsfit.solid.faces``).
 """
 
 from __future__ import annotations

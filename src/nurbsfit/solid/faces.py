@@ -75,6 +75,34 @@
    reflex samples yet: the side edges cross the flippers and the faces flip there
    (isolated samples at ~0° / ~360°), so they are not tried by default.
 
+   **Why reweighting stays off by default** (``nurbsfit solid MESH --reweight N``,
+   whole command with the fallback ladder, ``benchmarks/bench_solid_mesh.py --args
+   "--reweight N"``; 2 loaded cores, two benches at once, so the seconds are inflated;
+   RMS / max deviation in % of the diagonal, dihedral min..max in degrees, rung =
+   knots/edge angle chosen by the ladder)::
+
+       mesh        N   valid  RMS   max   dihedral      rung  s
+       duck        0   yes    0.45  3.62   24.8..175.0  6/4   118
+       duck        10  yes    1.23  5.32   45.6..176.1  4/8    87
+       duck        20  yes    1.27  5.57   46.1..175.6  4/8   153
+       femur_gfx   0   yes    0.96  4.11   26.7..176.9  6/4    43
+       femur_gfx   10  NO     0.77  3.12   79.1..171.3  3/8    64
+       femur_gfx   20  yes    0.68  3.13   60.9..175.3  4/8    81
+       tooth       0   yes    0.40  2.54  131.7..176.7  6/4    12
+       tooth       10  yes    0.31  1.54  121.8..178.4  6/4     6
+       tooth       20  yes    0.30  1.46  109.0..178.9  6/4     8
+       mushroom    0   yes    1.48  5.06  134.6..175.6  6/4    37
+       mushroom    10  yes    1.44  5.29   25.8..177.3  6/4    18
+       mushroom    20  NO     0.98  3.49   23.7..176.7  6/4    36
+       penguin     20  NO     0.94  4.91    3.5..359.8  6/4    83   (no rung convex)
+
+   Reweighting lowers the deviation where the fit keeps its knots (tooth; mushroom at
+   N = 20), and the femur gains even at 4 knots, but on the duck and the femur the first
+   rung (6 knots, 4°) gets a reflex edge, so the ladder falls to 4 or 3 knots (duck: RMS
+   0.45 -> 1.2 %), and femur (N = 10) and mushroom (N = 20) end with interior Bezier
+   coefficients the validity stage cannot raise (exit 3).  No N keeps all four valid,
+   hence opt-in.
+
 :func:`edge_dihedrals` reports the interior dihedral angle per cube edge (sampled;
 smallest over the edge's interior, largest over all samples).  The deviation from the
 mesh is measured from every mesh vertex to the union of the six faces (the solid's

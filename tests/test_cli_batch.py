@@ -150,3 +150,23 @@ def test_a_worker_process_that_dies_fails_only_its_mesh(inputs, tmp_path, monkey
     assert rows["crash"]["status"] == "failed" and "died" in rows["crash"]["error"]
     assert rows["a"]["status"] == rows["b"]["status"] == "done"
     assert (tmp_path / "out" / "a" / "surface.json").exists() and not (tmp_path / "out" / "crash").exists()
+
+
+def test_batch_takes_point_clouds_like_surface(tmp_path):
+    """A point-cloud file in a batch is fitted as `nurbsfit surface CLOUD` fits it: same bytes."""
+    import numpy as np
+
+    from nurbsfit.examples import carpet_sheet
+
+    mesh, uv = carpet_sheet(n=12, seed=5, return_params=True)
+    cloud = tmp_path / "c.csv"
+    np.savetxt(cloud, np.column_stack([np.asarray(uv), np.asarray(mesh.vertices)]), delimiter=",",
+               header="u,v,x,y,z", comments="")
+    fixed = ["--degrees", "3", "3", "--knots", "2", "2", "--formats", "json", "--quiet"]
+    out = tmp_path / "out"
+    assert main(["batch", str(cloud), "-o", str(out), "--jobs", "1", *fixed]) == 0
+    row = _table(out)["meshes"][0]
+    assert row["status"] == "done" and row["n_control_points"] == 36
+    ref = tmp_path / "ref"
+    assert main(["surface", str(cloud), "-o", str(ref), *fixed]) == 0
+    assert (ref / "surface.json").read_bytes() == (out / "c" / "surface.json").read_bytes()

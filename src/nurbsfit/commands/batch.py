@@ -33,8 +33,13 @@ def register(subparsers):
             "run in --jobs local processes, or as tasks on a dask cluster with --scheduler. A failed mesh "
             "does not stop the others (exit 4 at the end); a rerun skips the meshes already done."),
     )
-    p.add_argument("inputs", metavar="INPUT", nargs="+", help="mesh files (.stl, .obj, .ply, .off) or folders of them")
+    p.add_argument("inputs", metavar="INPUT", nargs="+",
+                   help="mesh files (.stl, .obj, .ply, .off) or folders of them, or point-cloud files (as for "
+                        "`nurbsfit surface`: .xml, .csv, .txt, .npz, .xyz, .pts, .ply without faces, .las)")
     add_fit_options(p)
+    from .surface import add_cloud_options
+
+    add_cloud_options(p)
     for action in p._actions:  # same flag, one meaning per command: here meshes at once
         if action.dest == "jobs":
             action.help = ("meshes fitted at once in local processes, each search in its own process (default: "
@@ -69,6 +74,7 @@ def run(args) -> int:
     scheduler = scheduler_of(args)  # dask missing or a bad value: refused before any work
     meshes = collect_meshes(args.inputs)
     opts = fit_options(args)
+    opts["outliers"] = args.outliers
     # the options that do not depend on the mesh: refused once, up front, not once per mesh
     check_fit_options(10 ** 9, degrees=opts["degrees"], knots=None,
                       degree_range=opts["degree_range"] or (1, 6), knot_range=opts["knot_range"],

@@ -147,14 +147,24 @@ def fit_mesh(mesh_name: str, data: bytes, options: dict, weld_tol: float = 1e-9)
             from ..mesh import read_mesh
             from .surface import reconstruct
 
+            from ..io.points import is_point_file
+
             src.write_bytes(data)
             check_memory(src)
-            mesh, info = read_mesh(src, weld_tol=weld_tol, return_info=True)
-            repairs = {"welded_vertices": info.welded_vertices, "duplicate_faces_removed": info.duplicate_faces,
-                       "collapsed_faces_removed": info.collapsed_faces,
-                       "unreferenced_vertices_removed": info.unreferenced_vertices}
             out = Path(tmp) / "out"
-            run = reconstruct(mesh, out, input_name=mesh_name, repairs=repairs, **options)
+            opts = dict(options)
+            outliers = opts.pop("outliers", "auto")  # of a raw point cloud only
+            if is_point_file(src):  # a point cloud given as a file: as `surface CLOUD` does (issue 17)
+                from ..io.points import read_points
+                from .points import reconstruct_points
+
+                run = reconstruct_points(read_points(src), out, outliers=outliers, **opts)
+            else:
+                mesh, info = read_mesh(src, weld_tol=weld_tol, return_info=True)
+                repairs = {"welded_vertices": info.welded_vertices, "duplicate_faces_removed": info.duplicate_faces,
+                           "collapsed_faces_removed": info.collapsed_faces,
+                           "unreferenced_vertices_removed": info.unreferenced_vertices}
+                run = reconstruct(mesh, out, input_name=mesh_name, repairs=repairs, **opts)
             files = {p.name: p.read_bytes() for p in sorted(out.iterdir()) if p.is_file() and
                      not p.name.startswith(".")}
             row = _row_from_summary(mesh_name, None, run.summary, seconds=time.perf_counter() - t0)

@@ -43,7 +43,7 @@ __all__ = [
     "PatchLayout", "find_layout", "parametrize_patches", "split_by_labels", "continuity_map",
     "ContinuityMap", "fit_multipatch", "MultiPatchFit", "seam_defects", "fit_patches",
     "PatchesResult", "count_design_variables", "count_independent_design_variables",
-    "side_indices", "direction_classes", "expand_class_genes",
+    "side_indices", "direction_classes", "expand_class_genes", "patch_metrics",
 ]
 
 _ALONG = (0, 1, 0, 1)        # parameter direction along side k
@@ -819,7 +819,6 @@ def fit_patches(meshes, *, degrees=(3, 3), knots=(4, 4), continuity: str = "C0",
     -------
     PatchesResult
     """
-    from .distance import distance_metrics, point_distances
 
     t0 = time.perf_counter()
     seconds = {}
@@ -840,6 +839,33 @@ def fit_patches(meshes, *, degrees=(3, 3), knots=(4, 4), continuity: str = "C0",
     t = time.perf_counter()
     allp = np.concatenate(pts)
     diag = float(np.linalg.norm(allp.max(axis=0) - allp.min(axis=0)))
+    pm, total, dists = patch_metrics(fit, pts, uvs, params, diag)
+    seams = seam_defects(fit.multipatch, layout.interfaces, samples=samples)
+    seconds["measure"] = time.perf_counter() - t
+    _tick(bar)
+    seconds["total"] = time.perf_counter() - t0
+    info = dict(pinfo)
+    info["seconds"] = seconds
+    return PatchesResult(layout=layout, params=params, fit=fit, patch_metrics=pm, total_metrics=total,
+                         seams=seams, distances=dists, info=info)
+
+
+def patch_metrics(fit, pts, uvs, params, diag):
+    """Per-patch and total point-to-surface figures of a multipatch fit.
+
+    Parameters
+    ----------
+    fit : MultiPatchFit (``multipatch``, ``lambdas``)
+    pts, uvs : lists of (N_i, 3) points and their (N_i, 2) parameters per patch
+    params : per-patch parametrizations (their ``flipped`` counts are reported)
+    diag : float, the bounding-box diagonal the relative figures divide by
+
+    Returns
+    -------
+    (list of dict per patch, dict of the totals, list of (N_i,) distance arrays)
+    """
+    from .distance import distance_metrics, point_distances
+
     pm, dists = [], []
     for i, s in enumerate(fit.multipatch.patches):
         m = distance_metrics(s, pts[i], uvs[i], bbox_diagonal=diag)
@@ -853,14 +879,7 @@ def fit_patches(meshes, *, degrees=(3, 3), knots=(4, 4), continuity: str = "C0",
              "max_distance": float(d.max()), "bbox_diagonal": diag}
     total["rms_distance_rel"] = total["rms_distance"] / diag
     total["max_distance_rel"] = total["max_distance"] / diag
-    seams = seam_defects(fit.multipatch, layout.interfaces, samples=samples)
-    seconds["measure"] = time.perf_counter() - t
-    _tick(bar)
-    seconds["total"] = time.perf_counter() - t0
-    info = dict(pinfo)
-    info["seconds"] = seconds
-    return PatchesResult(layout=layout, params=params, fit=fit, patch_metrics=pm, total_metrics=total,
-                         seams=seams, distances=dists, info=info)
+    return pm, total, dists
 
 
 def _tick(bar):

@@ -591,8 +591,7 @@ def _dop_stage(res, sr, pts, uvs, *, lam, options):
 def _refit(res, degrees, knots, *, smoothing, rounds: int = 0):
     """A PatchesResult of the same layout and maps, fitted with per-patch degrees and knot vectors,
     after ``rounds`` of parameter correction (:func:`nurbsfit.fit.multipatch_correction.correct_multipatch`)."""
-    from ..fit.distance import distance_metrics, point_distances
-    from ..fit.multipatch import PatchesResult, seam_defects
+    from ..fit.multipatch import PatchesResult, patch_metrics, seam_defects
     from ..fit.multipatch_correction import correct_multipatch
 
     pts = [np.asarray(p.mesh.vertices, float) for p in res.params]
@@ -602,19 +601,7 @@ def _refit(res, degrees, knots, *, smoothing, rounds: int = 0):
                                         continuity="C1", smoothing=smoothing, boundaries=res.layout.free_sides,
                                         rounds=rounds)
     diag = res.total_metrics["bbox_diagonal"]
-    pm, dists = [], []
-    for i, s in enumerate(fit.multipatch.patches):
-        m = distance_metrics(s, pts[i], uvs[i], bbox_diagonal=diag)
-        m["n_points"] = len(pts[i])
-        m["flipped_triangles"] = int(res.params[i].flipped)
-        m["lambda"] = float(fit.lambdas[i])
-        pm.append(m)
-        dists.append(point_distances(s, pts[i], uvs[i]))
-    d = np.concatenate(dists)
-    total = {"n_points": int(len(d)), "rms_distance": float(np.sqrt(np.mean(d * d))),
-             "max_distance": float(d.max()), "bbox_diagonal": diag}
-    total["rms_distance_rel"] = total["rms_distance"] / diag
-    total["max_distance_rel"] = total["max_distance"] / diag
+    pm, total, dists = patch_metrics(fit, pts, uvs, res.params, diag)
     seams = seam_defects(fit.multipatch, res.layout.interfaces)
     info = dict(res.info)
     if rounds:

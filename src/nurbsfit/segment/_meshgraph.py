@@ -61,13 +61,8 @@ def edge_graph(mesh) -> EdgeGraph:
     return EdgeGraph(mesh.faces, mesh.n_vertices)
 
 
-def cotan_weights(vertices, faces, *, floor: float = 1e-3):
-    """Symmetric edge weights ``(cot α + cot β) / 2`` clamped below at ``floor`` times their mean.
-
-    Clamping keeps every weight positive, so that the discrete maximum principle holds
-    (a harmonic function has no interior extremum, hence on a sphere with two poles no
-    saddle and every level set is one loop) while keeping the cotangent Laplacian's
-    near-conformality on well-shaped triangles.
+def cotan_matrix(vertices, faces):
+    """Symmetric cotangent edge weights ``(cot α + cot β) / 2``, unclamped (may be <= 0 on obtuse triangles).
 
     Returns
     -------
@@ -89,6 +84,22 @@ def cotan_weights(vertices, faces, *, floor: float = 1e-3):
         vals += [0.5 * cot, 0.5 * cot]
     W = coo_array((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n)).tocsr()
     W.sum_duplicates()
+    return W
+
+
+def cotan_weights(vertices, faces, *, floor: float = 1e-3):
+    """Symmetric edge weights ``(cot α + cot β) / 2`` clamped below at ``floor`` times their mean.
+
+    Clamping keeps every weight positive, so that the discrete maximum principle holds
+    (a harmonic function has no interior extremum, hence on a sphere with two poles no
+    saddle and every level set is one loop) while keeping the cotangent Laplacian's
+    near-conformality on well-shaped triangles.
+
+    Returns
+    -------
+    scipy.sparse.csr_array (n, n) with the weights off the diagonal (zero diagonal)
+    """
+    W = cotan_matrix(vertices, faces)
     pos = W.data[W.data > 0]
     lo = floor * (float(pos.mean()) if pos.size else 1.0)
     W.data = np.maximum(W.data, lo)

@@ -213,19 +213,10 @@ def torus_segmentation(mesh, graph: EdgeGraph, *, hole=None, offsets: int = 3, m
                 fails.append(str(exc))
                 continue
             n_lab = 7
-            lab = fix_short_runs(graph, lab, n_lab, max_len=max_short)
-            corners, problems = checked_corners(graph, lab, n_lab)
-            if len(np.unique(lab)) != n_lab:
-                problems.append(f"{len(np.unique(lab))} patches instead of {n_lab}")
-            if problems:
-                fails.append("; ".join(problems))
-                continue
-            ar = _worst_aspect(x0, graph, lab, corners)
-            if best is None or ar < best[0]:
-                best = (ar, lab, corners)
-            continue
-        gg = g
-        lab = clean_labels(gg, lab)
+            gg = graph
+        else:
+            gg = g
+            lab = clean_labels(gg, lab)
         lab = fix_short_runs(gg, lab, n_lab, max_len=max_short)
         corners, problems = checked_corners(gg, lab, n_lab)
         if len(np.unique(lab)) != n_lab:

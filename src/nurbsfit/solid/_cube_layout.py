@@ -73,22 +73,9 @@ def harmonic_weights(vertices, faces, *, floor: float = 1e-2):
     -------
     W : scipy.sparse.csr_array (n, n), zero diagonal
     """
-    import scipy.sparse as sp
+    from ..segment._meshgraph import cotan_matrix
 
-    x = np.asarray(vertices, float)
-    f = np.asarray(faces, np.int64)
-    rows, cols, vals = [], [], []
-    for k in range(3):
-        i, j, o = f[:, (k + 1) % 3], f[:, (k + 2) % 3], f[:, k]
-        a, b = x[i] - x[o], x[j] - x[o]
-        cr = np.linalg.norm(np.cross(a, b), axis=1)
-        cot = np.einsum("ij,ij->i", a, b) / np.maximum(cr, 1e-300)
-        rows += [i, j]
-        cols += [j, i]
-        vals += [0.5 * cot, 0.5 * cot]
-    n = len(x)
-    W = sp.coo_array((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n)).tocsr()
-    W.sum_duplicates()
+    W = cotan_matrix(vertices, faces)
     d = W.data
     mean = float(np.mean(np.abs(d))) if d.size else 1.0
     W.data = np.maximum(d, floor * mean)

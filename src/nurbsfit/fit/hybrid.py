@@ -422,7 +422,7 @@ def hybrid_fit(data, *, degree_range=None, knot_range=None, weight_range=(1.0, 1
                              extra={"cache_hits": int(res.requests - res.evaluations),
                                     "genotype": chosen.to_dict(),
                                     "species_tolerance": float(species_tolerance),
-                                    "best_species": [list(k) for k in ([res.best.degrees + res.best.n_knots])][0],
+                                    "best_species": list(res.best.degrees + res.best.n_knots),
                                     "runners_up": [{"species": list(k), "phi": float(v[0])} for k, v in runners],
                                     "profile": {str(k): v for k, v in res.profile.items()},
                                     "population": int(population), "generations_run": int(res.generations_run),
@@ -431,8 +431,7 @@ def hybrid_fit(data, *, degree_range=None, knot_range=None, weight_range=(1.0, 1
                                     "work_points": int(n_work),
                                     "full_evaluations": int(res.full_evaluations),
                                     "sweep": {"evaluations": int(n_sweep), "seconds": float(t_sweep),
-                                              "seeds": [g.to_dict()["degrees"] + g.to_dict()["n_interior_knots"]
-                                                        for g in seeds]}}))
+                                              "seeds": [list(g.degrees + g.n_knots) for g in seeds]}}))
         _note(sol=sol)
         values = (iu, iv)
     if isinstance(dop_stall, str):

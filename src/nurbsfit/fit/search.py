@@ -570,7 +570,7 @@ def simplest_within(species_best: dict, rel: float):
         return None
     best = min(v[0] for _, v in items)
     near = [(k, v) for k, v in items if v[0] <= best * (1.0 + float(rel)) or v[0] == best]
-    k, v = min(near, key=lambda kv: (abs(kv[0][0] - 3) + abs(kv[0][1] - 3),
+    _, v = min(near, key=lambda kv: (abs(kv[0][0] - 3) + abs(kv[0][1] - 3),
                                      (kv[0][0] + kv[0][2] + 1) * (kv[0][1] + kv[0][3] + 1), kv[0], kv[1][0]))
     return v
 

@@ -337,13 +337,22 @@ MIN_PATCH_VERTICES = 50
 
 
 def _closed_auto(mesh, graph, seed, notes):
-    """Rings of a closed genus-0 surface chosen by the worst aspect ratio (``patches="auto"``)."""
+    """Rings of a closed genus-0 surface chosen by the worst aspect ratio, insets for squeezed patches.
+
+    ``patches="auto"`` (module docstring): ring counts 1, 2, ... are tried; a candidate whose worst
+    aspect ratio is at most ``CLOSED_RING_ASPECT`` gets its squeezed patches split by insets
+    (:func:`_inset_squeezed`) and is taken when no patch is left above ``INSET_AREA_DISTORTION``;
+    otherwise rings go on (at most ``AREA_EXTRA_RINGS`` beyond the first candidate within the
+    aspect bound), and the candidate with the smallest worst mean area distortion is kept.
+    """
     from ._cube import _worst_aspect, cube_segmentation
 
     x = np.asarray(mesh.vertices)
     f = np.asarray(mesh.faces)
     tried = []
-    best = None          # (worst aspect, rings, labels, corners, info)
+    best = None          # (worst aspect, rings, labels, corners, info): the aspect rule's choice
+    best_area = None     # (worst area distortion, rings, labels, corners, info, inset record, aspect)
+    first_ok = None      # rings of the first candidate within the aspect bound
     stop = f"rings {MAX_CLOSED_RINGS} reached (the cap)"
     ratios = (1.5, 2.5)
     cache = {}           # the harmonic map is the same for every ring count
@@ -375,18 +384,140 @@ def _closed_auto(mesh, graph, seed, notes):
         if rings == 1:
             ratios = (info["choice"][0],)
         if ar <= CLOSED_RING_ASPECT:
-            stop = f"worst aspect ratio {ar:.3g} <= {CLOSED_RING_ASPECT:g}"
-            break
-    ar, rings, labels, corners, info = best
+            first_ok = rings if first_ok is None else first_ok
+            lab_i, cor_i, inset = _inset_squeezed(mesh, graph, labels, corners, [])
+            worst = max(inset["area_distortion_mean_after"])
+            tried[-1].update(worst_area_distortion_mean=worst, inset_splits=inset["splits"],
+                             patches_after_insets=len(cor_i))
+            if best_area is None or worst < best_area[0]:
+                best_area = (worst, rings, lab_i, cor_i, info, inset, ar)
+            if worst <= INSET_AREA_DISTORTION:
+                stop = (f"worst aspect ratio {ar:.3g} <= {CLOSED_RING_ASPECT:g}, worst mean area distortion "
+                        f"{worst:.3g} <= {INSET_AREA_DISTORTION:g}")
+                break
+            if rings >= first_ok + AREA_EXTRA_RINGS:
+                stop = (f"worst mean area distortion still {best_area[0]:.3g} > {INSET_AREA_DISTORTION:g} after "
+                        f"{AREA_EXTRA_RINGS} more ring(s)")
+                break
+    if best_area is not None:
+        worst, rings, labels, corners, info, inset, ar = best_area
+    else:
+        ar, rings, labels, corners, info = best
+        labels, corners, inset = _inset_squeezed(mesh, graph, labels, corners, [])
+        worst = max(inset["area_distortion_mean_after"])
+    if inset["splits"]:
+        ar = float(_worst_aspect(x, graph, labels, corners))
     rule = (f"rings of four between the caps (6, 10, 14, ... patches) while the worst aspect ratio > "
-            f"{CLOSED_RING_ASPECT:g}, at most {MAX_CLOSED_RINGS} rings, every patch >= {MIN_PATCH_VERTICES} "
-            "vertices; the smallest worst aspect ratio kept")
-    decision = f"{4 * rings + 2} patches ({rings} ring(s)): worst aspect ratio {ar:.3g}; stopped: {stop}"
+            f"{CLOSED_RING_ASPECT:g} or (after inset splits of the squeezed patches) the worst mean area "
+            f"distortion > {INSET_AREA_DISTORTION:g}, at most {MAX_CLOSED_RINGS} rings and {AREA_EXTRA_RINGS} "
+            f"more for the area, every patch >= {MIN_PATCH_VERTICES} vertices; kept: the smallest worst area "
+            "distortion among those within the aspect bound, else the smallest worst aspect ratio")
+    n_p = len(corners)
+    decision = (f"{n_p} patches ({rings} ring(s)" + (f", {inset['splits']} inset split(s)" if inset["splits"] else "")
+                + f"): worst aspect ratio {ar:.3g}, worst mean area distortion {worst:.3g}; stopped: {stop}")
     notes.append(f"number of patches chosen: {decision}")
+    if inset["tried"]:
+        notes.append(f"squeezed patches: {inset['splits']} inset split(s) of {len(inset['tried'])} tried; worst "
+                     f"mean area distortion {max(inset['area_distortion_mean_before']):.3g} -> {worst:.3g}")
     info = dict(info)
-    info["patch_count"] = {"rule": rule, "tried": tried, "decision": decision, "patches": 4 * rings + 2,
-                           "rings": rings}
+    info["patch_count"] = {"rule": rule, "tried": tried, "decision": decision, "patches": n_p, "rings": rings,
+                           "inset_splits": inset["splits"]}
+    info["inset"] = inset
     return labels, corners, info, rings
+
+
+#: ``patches="auto"``: a patch whose map's mean area distortion exceeds this is split by an inset
+#: (:mod:`nurbsfit.segment._inset`: a cap around the squeezed protrusion and a frame of four) ...
+INSET_AREA_DISTORTION = 50.0
+#: ... at most this many times (each split adds four patches); rings go on for the area distortion at
+#: most this many beyond the first ring count within the aspect bound
+MAX_INSETS = 6
+AREA_EXTRA_RINGS = 2
+
+
+def _layout_ok(mesh, labels, corners) -> bool:
+    from ..fit import find_layout
+    from ..fit.multipatch import split_by_labels
+
+    f = np.asarray(mesh.faces)
+    n = len(corners)
+    try:
+        meshes = split_by_labels(mesh, labels)
+        loc = [[int(np.searchsorted(np.unique(f[labels == k].reshape(-1)), c)) for c in corners[k]] for k in range(n)]
+        find_layout(meshes, corners=loc)
+    except MeshTopologyError:
+        return False
+    return True
+
+
+def _inset_squeezed(mesh, graph, labels, corners, notes):
+    """Split the patches whose map squeezes a protrusion (mean area distortion > ``INSET_AREA_DISTORTION``).
+
+    The worst patch first, one inset at a time (:func:`nurbsfit.segment._inset.inset_split`);
+    a split is kept when the layout stays valid (disks, four corners each, ``find_layout``
+    accepts it), every new patch keeps ``MIN_PATCH_VERTICES`` vertices and the worst new mean
+    area distortion is below the split patch's.  Returns ``(labels, corners, record)``.
+    """
+    from ._cube import checked_corners
+    from ._inset import inset_split, patch_area_distortion
+
+    x = np.asarray(mesh.vertices, np.float64)
+    f = np.asarray(mesh.faces)
+    labels = np.asarray(labels, np.int64)
+    corners = [list(map(int, c)) for c in corners]
+    n = len(corners)
+    dist = {k: patch_area_distortion(x, f, labels, k, corners[k]) for k in range(n)}
+    before = [dist[k][0] for k in range(n)]
+    tried, failed, splits = [], set(), 0
+    while splits < MAX_INSETS:
+        cand = [k for k in range(n) if dist[k][0] > INSET_AREA_DISTORTION and k not in failed]
+        if not cand:
+            break
+        k = max(cand, key=lambda j: dist[j][0])
+        rec = {"patch": int(k), "area_distortion_mean": round(dist[k][0], 4)}
+        tried.append(rec)
+        new_ids = [n, n + 1, n + 2, n + 3]
+        lab2, why = inset_split(x, graph, labels, k, corners[k], new_ids, uv=dist[k][3], ratio=dist[k][4],
+                                 min_vertices=MIN_PATCH_VERTICES + 10)
+        if lab2 is not None:
+            cor2, problems = checked_corners(graph, lab2, n + 4)
+            if problems:
+                lab2, why = None, "; ".join(problems)[:160]
+        if lab2 is not None:
+            nv = [len(np.unique(f[lab2 == j].reshape(-1))) for j in [k] + new_ids]
+            if min(nv) < MIN_PATCH_VERTICES:
+                lab2, why = None, f"a new patch would have {min(nv)} < {MIN_PATCH_VERTICES} vertices"
+        if lab2 is not None:
+            new = {j: patch_area_distortion(x, f, lab2, j, cor2[j]) for j in [k] + new_ids}
+            worst = max(d[0] for d in new.values())
+            rec["new_area_distortion_mean"] = [round(new[j][0], 4) for j in [k] + new_ids]
+            if worst >= dist[k][0]:
+                lab2, why = None, f"no gain (worst new mean area distortion {worst:.3g})"
+            elif not _layout_ok(mesh, lab2, cor2):
+                lab2, why = None, "the layout would not be valid"
+        if lab2 is None:
+            rec["rejected"] = why
+            failed.add(k)
+            continue
+        rec["new_patches"] = [int(k)] + new_ids
+        # a neighbour that gave a corner fan to the split patch has a new map
+        grew = sorted(set(np.unique(labels[lab2 != labels]).tolist()) - {int(k)})
+        if grew:
+            rec["neighbours_changed"] = grew
+        labels, corners = lab2, [list(map(int, c)) for c in cor2]
+        dist.update(new)
+        for j in grew:
+            dist[j] = patch_area_distortion(x, f, labels, j, corners[j])
+            failed.discard(j)          # a changed patch may split now
+        n += 4
+        splits += 1
+    record = {"rule": f"split a patch whose mean area distortion > {INSET_AREA_DISTORTION:g} into a cap around "
+                      f"the squeezed protrusion and a frame of four (at most {MAX_INSETS} splits, each patch >= "
+                      f"{MIN_PATCH_VERTICES} vertices, kept only if the worst new mean area distortion is smaller)",
+              "area_distortion_mean_before": [round(a, 4) for a in before],
+              "area_distortion_mean_after": [round(dist[k][0], 4) for k in range(n)],
+              "tried": tried, "splits": splits}
+    return labels, np.array(corners, np.int64), record
 
 
 def _allowed(mesh, patches, allowed, what):
@@ -513,6 +644,9 @@ def segment(mesh, *, patches: int | None = None, seed: int = 0) -> Segmentation:
             labels, corners, info = cube_segmentation(mesh, graph, seed=seed, rings=rings)
         method = ("cube (harmonic cylinder map, 6 patches)" if rings == 1 else
                   f"harmonic cylinder map, two caps and {rings} rings of four ({4 * rings + 2} patches)")
+        if len(corners) != 4 * rings + 2:
+            method = (f"harmonic cylinder map, two caps and {rings} ring(s) of four, {(len(corners) - 4 * rings - 2) // 4}"
+                      f" squeezed patch(es) split into a cap and a frame of four ({len(corners)} patches)")
     elif n_b == 1 and genus == 0:
         _allowed(mesh, patches, (1,) + _RINGS(1), "a disk stays one piece or is cut into 4 k + 1 (k rings of "
                  "four from its boundary, and a cap)")

@@ -1,0 +1,308 @@
+"""Split a squeezed patch into five four-sided patches: a cap and a frame (private helper of :mod:`nurbsfit.segment`).
+
+Why: a protrusion inside a patch (a penguin's flipper or foot inside a face of the cube
+layout) is squeezed by the patch's shape-preserving map into a tiny part of the square
+(mean area distortion 1e3-1e4, single triangles 1e5): no knot vector reaches it, and no
+choice of poles or rings removes it (the protrusion stays inside some face).  Splitting
+only that patch must keep the layout conforming: every patch a disk with four corners and
+no T-junction on a neighbour.  The *inset* does so: the patch ``P`` becomes
+
+* a **cap** around the protrusion's tip: the superlevel set ``{g > c}`` of the harmonic
+  function ``g`` with ``g = 0`` on ``P``'s boundary and ``g = 1`` at the tip (a disk by the
+  maximum principle), its size by the square-like rule of the cube caps
+  (area ≈ 1.5 (perimeter / 4)²);
+* four **frame** patches between ``P``'s sides and the cap: the annulus ``P \\ cap`` cut
+  along shortest edge paths from ``P``'s four corners to four points of the cap's boundary
+  (equal arc length apart, turned to match the corners' directions in ``P``'s map).
+
+``P``'s four sides stay whole (each is the outer side of one frame patch), so every
+neighbour keeps its corners; ``P``'s corners gain one patch each, the cap's corners are
+shared by three.  The tip is the point of the squeezed region (triangles whose share of
+the square is below 1/100 of their share of the surface) farthest (along edges) from
+``P``'s boundary.  A split is kept only when every new patch is a disk with four corners,
+has at least ``min_vertices`` vertices and a smaller mean area distortion than ``P``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ._meshgraph import EdgeGraph, cotan_weights, laplacian, patch_boundary, patch_is_disk
+
+__all__ = ["patch_area_distortion", "inset_split"]
+
+
+def _sub(x, f, lab, k):
+    from ..mesh import TriMesh
+
+    fk = f[lab == k]
+    used, inv = np.unique(fk.reshape(-1), return_inverse=True)
+    return TriMesh(x[used], inv.reshape(-1, 3), name=f"patch {k}"), used
+
+
+def patch_area_distortion(x, f, lab, k, corners_k):
+    """Mean and max area distortion of patch ``k``'s map onto the square, and the map itself.
+
+    Returns ``(mean, max, used (vertex ids), uv of those vertices, per-face ratio uv share /
+    surface share)`` (the ratio of the patch's faces in the order of ``f[lab == k]``).
+    """
+    from ..param import parametrize
+
+    sub, used = _sub(x, f, lab, k)
+    loc = np.array([int(np.searchsorted(used, c)) for c in corners_k])
+    par = parametrize(sub, corners=loc)
+    q = par.quality
+    uv = np.asarray(par.uv)[: len(used)]
+    fl = np.asarray(sub.faces)
+    a3 = 0.5 * np.linalg.norm(np.cross(sub.vertices[fl[:, 1]] - sub.vertices[fl[:, 0]],
+                                       sub.vertices[fl[:, 2]] - sub.vertices[fl[:, 0]]), axis=1)
+    d1, d2 = uv[fl[:, 1]] - uv[fl[:, 0]], uv[fl[:, 2]] - uv[fl[:, 0]]
+    auv = np.abs(0.5 * (d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]))
+    ratio = (auv / max(auv.sum(), 1e-300)) / np.maximum(a3 / max(a3.sum(), 1e-300), 1e-300)
+    return float(q.area_distortion_mean), float(q.area_distortion_max), used, uv, ratio
+
+
+def _junctions(graph, lab, k) -> int:
+    loops = patch_boundary(graph, lab, k)
+    if len(loops) != 1:
+        return -1
+    nl = loops[0][1]
+    return int(np.count_nonzero(nl != np.roll(nl, 1)))
+
+
+def _edge_csr(xl, edges, keep=None):
+    from scipy.sparse import coo_array
+
+    e = edges if keep is None else edges[keep]
+    n = len(xl)
+    w = np.linalg.norm(xl[e[:, 0]] - xl[e[:, 1]], axis=1) + 1e-300
+    return coo_array((np.concatenate([w, w]), (np.concatenate([e[:, 0], e[:, 1]]),
+                                              np.concatenate([e[:, 1], e[:, 0]]))), shape=(n, n)).tocsr()
+
+
+def inset_split(x, graph: EdgeGraph, lab, k, corners_k, new_ids, *, uv=None, ratio=None, squeeze=1e-2,
+                min_vertices: int = 0):
+    """Labels with patch ``k`` split into a frame of four (``k`` and ``new_ids[:3]``) and a cap (``new_ids[3]``).
+
+    Returns ``(labels, why)``: the new labels (None when the split is not possible) and a short
+    reason when it is not.  At a corner of ``k`` without a neighbour inside ``k`` (a corner
+    triangle) ``k`` first grows by the fan of a seam vertex next to it (see the comment), so that
+    a cut can start there; the neighbour that gives the fan changes too.
+    """
+    from scipy.sparse.csgraph import connected_components, dijkstra
+
+    from ._cube import _cap_size
+
+    f = graph.faces
+    lab = np.array(lab, np.int64)
+    # a corner without a neighbour inside the patch (a corner triangle: all its faces' vertices on the
+    # boundary) cannot start a cut along edges; giving the corner away would move it and break the
+    # layout at a corner of four patches, so the patch grows instead: it takes the fan of one of the
+    # corner's neighbours on a seam (all that vertex's faces of the one patch across that seam),
+    # which puts that vertex inside the patch; kept when both patches stay disks with four corners
+    for _ in range(8):
+        loops = patch_boundary(graph, lab, k)
+        if len(loops) != 1:
+            return None, "not one boundary loop"
+        loop, nbl = loops[0]
+        starts = [i for i in range(len(nbl)) if nbl[i] != nbl[i - 1]]
+        if len(starts) != 4:
+            return None, f"{len(starts)} corners"
+        bset = np.zeros(graph.n_vertices, bool)
+        bset[loop] = True
+        cset = {int(loop[i]) for i in starts}
+        changed = False
+        fans = {int(loop[si]): sorted(set(f[(lab == k) & (f == loop[si]).any(axis=1)].reshape(-1).tolist())
+                                      - {int(loop[si])}) for si in starts}
+        inner_of = {c: {v for v in fan if not bset[v]} for c, fan in fans.items()}
+        for si in starts:
+            c = int(loop[si])
+            fan = fans[c]
+            # no neighbour inside, or one that another corner needs as its only one too
+            shared = len(inner_of[c]) == 1 and any(inner_of[c] == inner_of[c2] for c2 in inner_of if c2 != c)
+            if inner_of[c] and not shared:
+                continue
+            fixed_c = False
+            for v in fan:
+                if v in cset or not bset[v]:
+                    continue
+                nf = np.flatnonzero((lab != k) & (f == v).any(axis=1))
+                other = np.unique(lab[nf])
+                if len(nf) == 0 or len(other) != 1:
+                    continue
+                cand = lab.copy()
+                cand[nf] = k
+                o = int(other[0])
+                if (patch_is_disk(graph, cand, k)[0] and patch_is_disk(graph, cand, o)[0]
+                        and _junctions(graph, cand, k) == 4 and _junctions(graph, cand, o) == 4):
+                    lab = cand
+                    fixed_c = changed = True
+                    break
+            if not fixed_c:
+                return None, f"corner {c} has no neighbour inside the patch and the patch cannot grow there"
+            break        # the boundary changed: look again
+        if not changed:
+            break
+        uv = ratio = None
+    corners_k = [int(loop[i]) for i in starts]
+    fidx = np.flatnonzero(lab == k)
+    fk = f[fidx]
+    used, inv = np.unique(fk.reshape(-1), return_inverse=True)
+    fl = inv.reshape(-1, 3)
+    xl = x[used]
+    nl = len(used)
+    gl = EdgeGraph(fl, nl)
+    loops = patch_boundary(graph, lab, k)
+    if len(loops) != 1:
+        return None, "not one boundary loop"
+    outer = np.searchsorted(used, loops[0][0])
+    on_b = np.zeros(nl, bool)
+    on_b[outer] = True
+    cl = np.array([int(np.searchsorted(used, c)) for c in corners_k])
+    if uv is None or ratio is None:
+        _, _, _, uv, ratio = patch_area_distortion(x, f, lab, k, corners_k)
+    # ---- the tip: the squeezed vertex farthest from the boundary
+    A = _edge_csr(xl, gl.edges)
+    dist = dijkstra(A, directed=False, indices=outer, min_only=True)
+    sq = fl[ratio < squeeze].reshape(-1)
+    if sq.size == 0:
+        sq = fl[int(np.argmin(ratio))]
+    tip = int(sq[np.argmax(dist[sq])])
+    if on_b[tip]:
+        return None, "the squeezed region touches the patch boundary"
+    # ---- g: harmonic, 0 on the boundary, 1 at the tip; the cap {g > c}
+    from scipy.sparse.linalg import splu
+
+    L = laplacian(cotan_weights(xl, fl))
+    fixed = on_b.copy()
+    fixed[tip] = True
+    idx = np.flatnonzero(~fixed)
+    g = np.zeros(nl)
+    g[tip] = 1.0
+    if idx.size:
+        rhs = -np.asarray(L[idx][:, [tip]] @ np.ones(1)).ravel()
+        g[idx] = splu(L[idx][:, idx].tocsc()).solve(rhs)
+    fg = g[fl].mean(axis=1)
+    order = np.argsort(-fg, kind="stable")
+    area = 0.5 * np.linalg.norm(np.cross(xl[fl[:, 1]] - xl[fl[:, 0]], xl[fl[:, 2]] - xl[fl[:, 0]]), axis=1)
+    kc = _cap_size(gl, xl, order, area, ratio=1.5, lo=0.02, hi=0.25)
+    # ... and at least min_vertices vertices (the vertex count grows about half as fast as the faces)
+    while kc < len(order) // 2 and len(np.unique(fl[order[:kc]].reshape(-1))) < min_vertices:
+        kc += max(1, (min_vertices - len(np.unique(fl[order[:kc]].reshape(-1)))))
+    loc = np.zeros(len(fl), np.int64)      # 0 annulus, 1 cap
+    loc[order[:kc]] = 1
+    loc[(fl == tip).any(axis=1)] = 1
+    if not patch_is_disk(gl, loc, 1)[0]:
+        return None, "the cap is not a disk"
+    capv = np.unique(fl[loc == 1].reshape(-1))
+    if on_b[capv].any():
+        return None, "the cap reaches the patch boundary"
+    ann = patch_boundary(gl, loc, 0)
+    inner = [lp for lp in ann if not on_b[lp[0]].all()]
+    if len(ann) != 2 or len(inner) != 1:
+        return None, f"the frame has {len(ann)} boundary loops, expected 2"
+    iloop = inner[0][0]
+    # ---- four targets on the cap boundary: equal arc length, turned to the corners' directions in uv
+    seg = np.linalg.norm(xl[np.roll(iloop, -1)] - xl[iloop], axis=1)
+    s = np.concatenate([[0.0], np.cumsum(seg)])[:-1] / seg.sum()
+    c_uv = uv[iloop].mean(axis=0)
+    ang_c = np.arctan2(*(uv[cl] - c_uv).T[::-1])
+    ang_l = np.arctan2(*(uv[iloop] - c_uv).T[::-1])
+    # edges of the frame; a target needs a neighbour inside the frame (off both loops) to end a cut
+    ann_f = loc == 0
+    he = np.flatnonzero(ann_f[gl.he_face])
+    e = np.unique(gl.edge_of_he[he])
+    ev = gl.edges[e]
+    on_i = np.zeros(nl, bool)
+    on_i[iloop] = True
+    inside = ~on_b & ~on_i
+    n_in = (np.bincount(ev[:, 0], weights=inside[ev[:, 1]], minlength=nl)
+            + np.bincount(ev[:, 1], weights=inside[ev[:, 0]], minlength=nl))
+    good = np.flatnonzero(n_in[iloop] > 0)
+    if len(good) < 4:
+        return None, "the cap boundary is too short for four corners"
+    best = None
+    for sign in (1.0, -1.0):
+        for i0 in good:
+            pos = [int(good[np.argmin(np.abs(((s[good] - s[i0]) - sign * j / 4.0 + 0.5) % 1.0 - 0.5))])
+                   for j in range(4)]
+            err = float(np.sum(np.abs(np.angle(np.exp(1j * (ang_l[pos] - ang_c))))))
+            if len(set(pos)) == 4 and (best is None or err < best[0]):
+                best = (err, pos)
+    if best is None:
+        return None, "the cap boundary is too short for four corners"
+    targets = iloop[best[1]]
+    # ---- shortest paths from the corners to the targets through the frame, not touching each other
+    def inner_nbrs(v):
+        return (set(ev[ev[:, 0] == v][:, 1].tolist()) | set(ev[ev[:, 1] == v][:, 0].tolist())) & \
+            set(np.flatnonzero(inside).tolist())
+
+    nb_ends = [(inner_nbrs(c), inner_nbrs(t)) for c, t in zip(cl, targets)]
+
+    def cuts(todo, reserve):
+        """The four paths in this order (None if one has no way); each keeps off the inner
+        neighbours of the ends still to come that have at most ``reserve`` of them, and one
+        (not its own) of each other end still to come."""
+        blocked = on_b | on_i
+        cut = set()
+        for jj, j in enumerate(todo):
+            c, t = cl[j], targets[j]
+            bad = blocked.copy()
+            mine = nb_ends[j][0] | nb_ends[j][1]
+            for j2 in todo[jj + 1:]:
+                for nb in nb_ends[j2]:
+                    if len(nb) <= reserve:
+                        bad[list(nb)] = True
+                    elif nb - mine:
+                        bad[min(nb - mine)] = True      # one way in kept free for that end
+            bad[c] = bad[t] = False
+            ok = ~bad[ev[:, 0]] & ~bad[ev[:, 1]]
+            # an edge along either loop is no cut through the frame
+            ok &= ~((on_b[ev[:, 0]] & on_b[ev[:, 1]]) | (on_i[ev[:, 0]] & on_i[ev[:, 1]]))
+            d, pred = dijkstra(_edge_csr(xl, ev, ok), directed=False, indices=int(c), return_predecessors=True)
+            if not np.isfinite(d[t]):
+                return None
+            v = int(t)
+            path = [v]
+            while v != int(c):
+                v = int(pred[v])
+                path.append(v)
+            blocked[path] = True
+            cut |= {(min(a, b), max(a, b)) for a, b in zip(path[:-1], path[1:])}
+        return cut
+
+    # the most constrained ends first; then the other orders until one gives four free paths
+    from itertools import permutations
+
+    first = sorted(range(4), key=lambda j: min(len(nb_ends[j][0]), len(nb_ends[j][1])))
+    cut = None
+    for reserve in (2, 1, 0):
+        for todo in [first] + [list(q) for q in permutations(range(4)) if list(q) != first]:
+            cut = cuts(todo, reserve)
+            if cut is not None:
+                break
+        if cut is not None:
+            break
+    if cut is None:
+        return None, "no four separate paths from the corners to the cap"
+    # ---- the frame's pieces
+    from scipy.sparse import coo_array
+
+    t_ = gl.he_twin
+    hh = he[t_[he] >= 0]
+    hh = hh[ann_f[gl.he_face[t_[hh]]]]
+    keep = np.array([(min(a, b), max(a, b)) not in cut for a, b in zip(gl.he_src[hh].tolist(), gl.he_dst[hh].tolist())],
+                    bool)
+    fa = np.flatnonzero(ann_f)
+    pos_ = np.full(len(fl), -1, np.int64)
+    pos_[fa] = np.arange(len(fa))
+    Ad = coo_array((np.ones(int(keep.sum())), (pos_[gl.he_face[hh[keep]]], pos_[gl.he_face[t_[hh[keep]]]])),
+                   shape=(len(fa), len(fa)))
+    ncomp, comp = connected_components(Ad, directed=False)
+    if ncomp != 4:
+        return None, f"the cuts split the frame into {ncomp} pieces, expected 4"
+    ids = np.array([k] + list(new_ids[:3]), np.int64)
+    out = np.array(lab, np.int64).copy()
+    out[fidx[fa]] = ids[comp]
+    out[fidx[loc == 1]] = int(new_ids[3])
+    return out, ""

@@ -111,4 +111,4 @@ def test_segment_patches_auto_keeps_six_on_a_sphere(tmp_path, capsys):
     with pytest.raises(SystemExit) as exc:       # argparse: usage error, exit status 2
         main(["segment", str(src), "-o", str(tmp_path / "o2"), "--patches", "many"])
     assert exc.value.code == 2 and not (tmp_path / "o2").exists()
-    assert "whole number or 'auto'" in capsys.readouterr().err
+    assert "whole number, 'fit' or 'auto'" in capsys.readouterr().err

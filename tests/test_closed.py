@@ -255,8 +255,9 @@ def test_cli_surface_on_a_closed_scan_writes_a_watertight_c1_multipatch_and_a_va
     assert s["max_seam_gap"] <= 1e-9 * s["bbox_diagonal"]
     assert s["max_normal_angle_deg"] < 1e-3
     assert s["segmentation"]["n_patches"] == 6 and "worst" in s["segmentation"]
-    # the number of patches was chosen (rings only above aspect 4) and the decision is recorded
-    assert s["patch_count"]["patches"] == 6 and "as few as the topology" in s["patch_count"]["decision"]
+    # the number of patches was chosen (patches="fit": more only where a map squeezes) and the decision recorded
+    assert s["patch_count"]["patches"] == 6 and "area distortion" in s["patch_count"]["decision"]
+    assert s["segmentation"]["info"]["inset"]["splits"] == 0
     mp = read_nurbsfit(out / "surface.json")
     assert len(mp.patches) == 6 and len(mp.interfaces) == 12
     mesh = read_mesh(src)

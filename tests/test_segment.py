@@ -408,5 +408,70 @@ def test_auto_rings_long_shape_and_sphere_stays_six():
     a = segment(s, patches="auto")
     assert a.n_patches == 6 and np.array_equal(a.labels, segment(s).labels)
     assert a.info["patch_count"]["rings"] == 1 and len(a.info["patch_count"]["tried"]) == 1
-    with pytest.raises(Exception, match="positive integer or 'auto'"):
+    with pytest.raises(Exception, match="positive integer, 'auto' or 'fit'"):
         segment(s, patches="many")
+
+
+def test_fit_mode_splits_the_penguins_squeezed_patches():
+    """patches="fit" (what nurbsfit surface uses): the penguin's six-patch maps squeeze a flipper and the feet
+    (mean area distortion > 1e3); rings and inset splits (a cap and a frame of four) leave no patch above
+    INSET_AREA_DISTORTION, every patch a disk with four corners in a valid layout, and the record says so."""
+    from nurbsfit.mesh import orient_faces, read_mesh
+    from nurbsfit.segment import INSET_AREA_DISTORTION, MIN_PATCH_VERTICES
+    from nurbsfit.segment._inset import patch_area_distortion
+
+    mesh = read_mesh(data_path("closed/penguin.stl"))
+    om = orient_faces(mesh, outward=True)
+    x, f = np.asarray(om.vertices), np.asarray(om.faces)
+    six = segment(mesh)
+    before = [patch_area_distortion(x, f, six.labels, k, six.corners[k])[0] for k in range(6)]
+    assert max(before) > 1e3 > INSET_AREA_DISTORTION
+    seg = segment(mesh, patches="fit")
+    assert seg.n_patches > 6 and seg.info["inset"]["splits"] >= 1
+    _check_patches(mesh, seg)
+    # four junctions per patch, M_conn symmetric: the layout find_layout accepted
+    assert np.array_equal(seg.m_conn > 0, (seg.m_conn > 0).T)
+    after = [patch_area_distortion(x, f, seg.labels, k, seg.corners[k])[0] for k in range(seg.n_patches)]
+    assert max(after) <= INSET_AREA_DISTORTION
+    assert np.allclose(sorted(after), sorted(seg.info["inset"]["area_distortion_mean_after"]), rtol=0, atol=1e-4)
+    assert seg.n_vertices.min() >= MIN_PATCH_VERTICES
+    pc = seg.info["patch_count"]
+    assert pc["patches"] == seg.n_patches and pc["inset_splits"] == seg.info["inset"]["splits"]
+    assert "inset" in pc["decision"] and "area distortion" in pc["rule"]
+
+
+def test_fit_mode_keeps_a_well_mapped_cube_layout():
+    """A sphere and a long capsule map well: "fit" keeps the six patches of the default, label for label
+    (rings for the aspect ratio only with "auto")."""
+    for m in (_ico(3), _capsule(8.0, 0.25)):
+        a = segment(m, patches="fit")
+        assert a.n_patches == 6 and np.array_equal(a.labels, segment(m).labels)
+        assert a.info["inset"]["splits"] == 0 and a.info["patch_count"]["rings"] == 1
+
+
+def test_inset_split_keeps_the_neighbours_corners():
+    """An inset split of one patch of a sphere's cube layout (forced, the sphere is not squeezed): five
+    disks with four corners each where the patch was, and every other patch keeps its corners."""
+    from nurbsfit.mesh import orient_faces
+    from nurbsfit.segment._cube import checked_corners
+    from nurbsfit.segment._inset import inset_split
+    from nurbsfit.segment._meshgraph import edge_graph
+
+    m = orient_faces(_ico(4), outward=True)
+    g = edge_graph(m)
+    seg = segment(m)
+    lab, why = inset_split(np.asarray(m.vertices), g, np.asarray(seg.labels), 0, seg.corners[0], [6, 7, 8, 9],
+                           squeeze=2.0)
+    assert lab is not None, why
+    assert set(np.unique(lab).tolist()) == set(range(10))
+    assert np.all(np.isin(np.flatnonzero(lab != seg.labels), np.flatnonzero(seg.labels == 0)))
+    corners, problems = checked_corners(g, lab, 10)
+    assert not problems
+    for k in range(1, 6):
+        assert sorted(corners[k]) == sorted(seg.corners[k].tolist())
+    # the frame patches' outer corners are the old patch's corners; the cap's four are new, three patches each
+    frame_corners = set().union(*(set(corners[k]) for k in (0, 6, 7, 8)))
+    assert set(seg.corners[0].tolist()) <= frame_corners
+    f = np.asarray(m.faces)
+    for c in corners[9]:
+        assert c not in seg.corners[0] and len(np.unique(lab[(f == c).any(axis=1)])) == 3

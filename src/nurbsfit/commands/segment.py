@@ -24,10 +24,12 @@ def register(subparsers):
             "patch quality) and OUT/segments.png."),
     )
     p.add_argument("mesh", metavar="MESH", help="mesh file (.stl, .obj, .ply, .off)")
-    p.add_argument("--patches", type=_patches_arg, default=None, metavar="N",
+    p.add_argument("--patches", type=_patches_arg, default=None, metavar="N|fit|auto",
                    help="number of patches (default: as few as the topology and the map's distortion allow); "
-                        "'auto': as nurbsfit surface chooses it (a closed genus-0 mesh gets rings of four while "
-                        "the worst patch aspect ratio is above 4)")
+                        "'fit': as nurbsfit surface chooses it (a closed genus-0 mesh keeps the six of the cube "
+                        "unless a patch's map squeezes a protrusion: then rings and inset splits until no mean "
+                        "area distortion is above 50); 'auto': 'fit' plus rings of four while the worst patch "
+                        "aspect ratio is above 4")
     p.add_argument("--labels-txt", action="store_true",
                    help="also write OUT/labels.txt (one label per line, for nurbsfit patches --labels)")
     p.add_argument("--no-png", action="store_true", help="do not draw segments.png")
@@ -42,15 +44,15 @@ def register(subparsers):
 
 
 def _patches_arg(text):
-    """``--patches``: a whole number or ``auto``."""
+    """``--patches``: a whole number, ``fit`` or ``auto``."""
     import argparse
 
-    if text.strip().lower() == "auto":
-        return "auto"
+    if text.strip().lower() in ("auto", "fit"):
+        return text.strip().lower()
     try:
         return int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number or 'auto', got {text!r}") from None
+        raise argparse.ArgumentTypeError(f"expected a whole number, 'fit' or 'auto', got {text!r}") from None
 
 
 def run(args) -> int:

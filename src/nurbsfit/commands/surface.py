@@ -102,8 +102,9 @@ def register(subparsers):
     p.add_argument("--patches", type=_patches_option, default=None, metavar="N|auto",
                    help="cut the mesh into N patches (nurbsfit.segment) and fit a C1 poly-NURBS; default: one "
                         "patch for a well-mapped disk, as few as the topology allows otherwise (a closed genus-0 "
-                        "mesh: six); auto: add rings of four to the six while the worst patch aspect ratio is "
-                        "above 4")
+                        "mesh: six, more where a patch's map squeezes a protrusion: rings and inset splits until "
+                        "no patch's mean area distortion is above 50); auto: also rings of four while the worst "
+                        "patch aspect ratio is above 4")
     p.add_argument("mesh", metavar="MESH",
                    help="mesh file (.stl, .obj, .ply, .off): an open disk, or a closed / genus-g mesh "
                         "(segmented into patches and fitted as a C1 poly-NURBS); or a point cloud: with "

@@ -247,7 +247,9 @@ def _segmentation_of(mesh, segmentation, *, patches, seed):
     # CLOSED_RING_ASPECT rule); not the default: measured on femur_gfx the better-shaped 18
     # patches fit worse at the same control points (RMS 0.139 -> 0.186 %, max 0.92 -> 1.43 % of the
     # diagonal) and the penguin's 10 no better (3.20 -> 3.45 %), benchmarks/bench_closed.py --six
-    return seg(mesh, patches=patches, seed=seed)
+    # none asked: "fit", the six unless a patch's map squeezes a protrusion (then rings and inset splits
+    # until no patch's mean area distortion is above nurbsfit.segment's INSET_AREA_DISTORTION; penguin)
+    return seg(mesh, patches="fit" if patches is None else patches, seed=seed)
 
 
 def _seg_summary(seg) -> dict:
@@ -376,8 +378,9 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
         t0 = time.perf_counter()
         seg = _segmentation_of(nmesh, segmentation, patches=patches, seed=seed)
         labels = np.asarray(seg.labels).ravel()
-        pc = (getattr(seg, "info", None) or {}).get("patch_count") if segmentation is None and patches == "auto" else None
-        if pc and pc.get("rings", 1) > 1:
+        pc = ((getattr(seg, "info", None) or {}).get("patch_count") if segmentation is None
+              and patches in ("auto", None) else None)
+        if pc and (pc.get("rings", 1) > 1 or pc.get("inset_splits")):
             notes.append(f"number of patches chosen: {pc['decision']} (give --patches 6 for the cube layout)")
         stages.append({"stage": "segment", "seconds": time.perf_counter() - t0})
         bar.update(1)

@@ -336,17 +336,19 @@ MAX_CLOSED_RINGS = 8
 MIN_PATCH_VERTICES = 50
 
 
-def _closed_auto(mesh, graph, seed, notes):
+def _closed_auto(mesh, graph, seed, notes, *, aspect_bound=None):
     """Rings of a closed genus-0 surface chosen by the worst aspect ratio, insets for squeezed patches.
 
     ``patches="auto"`` (module docstring): ring counts 1, 2, ... are tried; a candidate whose worst
-    aspect ratio is at most ``CLOSED_RING_ASPECT`` gets its squeezed patches split by insets
+    aspect ratio is at most ``aspect_bound`` (default ``CLOSED_RING_ASPECT``; ``patches="fit"``:
+    infinite, rings only for the area distortion) gets its squeezed patches split by insets
     (:func:`_inset_squeezed`) and is taken when no patch is left above ``INSET_AREA_DISTORTION``;
     otherwise rings go on (at most ``AREA_EXTRA_RINGS`` beyond the first candidate within the
     aspect bound), and the candidate with the smallest worst mean area distortion is kept.
     """
     from ._cube import _worst_aspect, cube_segmentation
 
+    bound = CLOSED_RING_ASPECT if aspect_bound is None else float(aspect_bound)
     x = np.asarray(mesh.vertices)
     f = np.asarray(mesh.faces)
     tried = []
@@ -383,7 +385,7 @@ def _closed_auto(mesh, graph, seed, notes):
             best = (ar, rings, labels, corners, info)
         if rings == 1:
             ratios = (info["choice"][0],)
-        if ar <= CLOSED_RING_ASPECT:
+        if ar <= bound:
             first_ok = rings if first_ok is None else first_ok
             lab_i, cor_i, inset = _inset_squeezed(mesh, graph, labels, corners, [])
             worst = max(inset["area_distortion_mean_after"])
@@ -392,8 +394,8 @@ def _closed_auto(mesh, graph, seed, notes):
             if best_area is None or worst < best_area[0]:
                 best_area = (worst, rings, lab_i, cor_i, info, inset, ar)
             if worst <= INSET_AREA_DISTORTION:
-                stop = (f"worst aspect ratio {ar:.3g} <= {CLOSED_RING_ASPECT:g}, worst mean area distortion "
-                        f"{worst:.3g} <= {INSET_AREA_DISTORTION:g}")
+                stop = ((f"worst aspect ratio {ar:.3g} <= {bound:g}, " if np.isfinite(bound) else "")
+                        + f"worst mean area distortion {worst:.3g} <= {INSET_AREA_DISTORTION:g}")
                 break
             if rings >= first_ok + AREA_EXTRA_RINGS:
                 stop = (f"worst mean area distortion still {best_area[0]:.3g} > {INSET_AREA_DISTORTION:g} after "
@@ -407,11 +409,12 @@ def _closed_auto(mesh, graph, seed, notes):
         worst = max(inset["area_distortion_mean_after"])
     if inset["splits"]:
         ar = float(_worst_aspect(x, graph, labels, corners))
-    rule = (f"rings of four between the caps (6, 10, 14, ... patches) while the worst aspect ratio > "
-            f"{CLOSED_RING_ASPECT:g} or (after inset splits of the squeezed patches) the worst mean area "
-            f"distortion > {INSET_AREA_DISTORTION:g}, at most {MAX_CLOSED_RINGS} rings and {AREA_EXTRA_RINGS} "
-            f"more for the area, every patch >= {MIN_PATCH_VERTICES} vertices; kept: the smallest worst area "
-            "distortion among those within the aspect bound, else the smallest worst aspect ratio")
+    within = f" the worst aspect ratio > {bound:g} or" if np.isfinite(bound) else ""
+    rule = (f"rings of four between the caps (6, 10, 14, ... patches) while{within} (after inset splits of the "
+            f"squeezed patches) the worst mean area distortion > {INSET_AREA_DISTORTION:g}, at most "
+            f"{MAX_CLOSED_RINGS} rings and {AREA_EXTRA_RINGS} more for the area, every patch >= "
+            f"{MIN_PATCH_VERTICES} vertices; kept: the smallest worst area distortion among those within the "
+            "aspect bound, else the smallest worst aspect ratio")
     n_p = len(corners)
     decision = (f"{n_p} patches ({rings} ring(s)" + (f", {inset['splits']} inset split(s)" if inset["splits"] else "")
                 + f"): worst aspect ratio {ar:.3g}, worst mean area distortion {worst:.3g}; stopped: {stop}")
@@ -620,12 +623,13 @@ def segment(mesh, *, patches: int | None = None, seed: int = 0) -> Segmentation:
         else:
             raise InputError(f"segment expects a nurbsfit.mesh.TriMesh or a mesh file path, got "
                              f"{type(mesh).__name__}", parameter="mesh")
-    auto = isinstance(patches, str) and patches == "auto"
+    mode = patches if isinstance(patches, str) and patches in ("auto", "fit") else None
+    auto = mode is not None
     if auto:
         patches = None
     if patches is not None and (isinstance(patches, (bool, np.bool_)) or not isinstance(patches, (int, np.integer))
                                 or patches < 1):
-        raise InputError(f"patches must be a positive integer or 'auto', got {patches!r}", parameter="patches")
+        raise InputError(f"patches must be a positive integer, 'auto' or 'fit', got {patches!r}", parameter="patches")
     rep = check_segmentable(mesh)
     mesh = orient_faces(mesh, outward=True)
     graph = edge_graph(mesh)
@@ -638,7 +642,8 @@ def segment(mesh, *, patches: int | None = None, seed: int = 0) -> Segmentation:
         from ._cube import cube_segmentation
 
         if auto:
-            labels, corners, info, rings = _closed_auto(mesh, graph, seed, notes)
+            labels, corners, info, rings = _closed_auto(mesh, graph, seed, notes,
+                                                        aspect_bound=np.inf if mode == "fit" else None)
         else:
             rings = 1 if patches is None else (int(patches) - 2) // 4
             labels, corners, info = cube_segmentation(mesh, graph, seed=seed, rings=rings)

@@ -10,7 +10,10 @@ skipped picture, so that a bare install runs every command.  See
 
 * :func:`surface_deviation_png` -- the fitted surface in 3-D from three views, coloured by the
   distance of the points to it, with its knot lines (``nurbsfit surface``'s deviation.png);
-* :func:`deviation_png` -- a mesh coloured by the point-to-surface distance (poly-NURBS);
+* :func:`multipatch_deviation_png` -- a poly-NURBS from four views, coloured by the distance of the
+  points to it, its seams and knot lines drawn where they face the viewer (``nurbsfit surface`` on a
+  closed / genus-g mesh, ``nurbsfit patches``);
+* :func:`deviation_png` -- a mesh coloured by the point-to-surface distance (a mesh, no surface);
 * :func:`convergence_png` -- the hybrid optimisation's history (paper 1 §3.2, Eq. 45);
 * :func:`quality_png` -- histograms of the solid quality metrics (paper 2 §4.1);
 * :func:`parametrization_png` -- a 3-D mesh beside its uv mesh (paper 1 §2.2);
@@ -25,7 +28,7 @@ import numpy as np
 
 from .errors import MissingDependencyError
 
-__all__ = ["deviation_png", "surface_deviation_png", "convergence_png", "quality_png", "parametrization_png", "segments_png",
+__all__ = ["deviation_png", "surface_deviation_png", "multipatch_deviation_png", "visible_points", "convergence_png", "quality_png", "parametrization_png", "segments_png",
            "pyplot"]
 
 
@@ -439,4 +442,183 @@ def segments_png(vertices, faces, labels, corners, path, *, title: str = "", max
         ax.set_title(name, fontsize=9)
     fig.suptitle(title or f"{n_lab} patches", fontsize=10)
     fig.tight_layout()
+    return _save(fig, path)
+
+
+def _patch_samples(surface, grid: int):
+    """A ``grid x grid`` sampling of one patch: quads (g², 4, 3), their outward-ish normals (g², 3),
+    the four boundary curves (list of (g + 1, 3) arrays: v = v0, u = u1, v = v1, u = u0) and the
+    interior knot lines (list of (m, 3) arrays)."""
+    (u0, u1), (v0, v1) = surface.domain
+    su = np.linspace(u0, u1, grid + 1)
+    sv = np.linspace(v0, v1, grid + 1)
+    U, V = np.meshgrid(su, sv, indexing="ij")
+    S = surface.evaluate(np.column_stack([U.ravel(), V.ravel()])).reshape(grid + 1, grid + 1, 3)
+    quads = np.stack([S[:-1, :-1], S[1:, :-1], S[1:, 1:], S[:-1, 1:]], axis=2).reshape(-1, 4, 3)
+    nrm = np.cross(quads[:, 2] - quads[:, 0], quads[:, 3] - quads[:, 1])
+    nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-300)
+    sides = [S[:, 0], S[-1, :], S[::-1, -1], S[0, ::-1]]
+    knot_lines = []
+    for d, t in enumerate(surface.knots):
+        p = surface.degrees[d]
+        for k in np.unique(np.asarray(t)[p + 1:len(t) - p - 1]):
+            s = np.linspace((v0, u0)[d], (v1, u1)[d], 4 * grid + 1)
+            pts = np.column_stack([np.full_like(s, k), s]) if d == 0 else np.column_stack([s, np.full_like(s, k)])
+            knot_lines.append(surface.evaluate(pts))
+    return quads, nrm, sides, knot_lines
+
+
+#: colour of the patch boundaries in :func:`multipatch_deviation_png` (red: apart from viridis)
+SEAM_COLOUR = (0.85, 0.1, 0.1, 1.0)
+
+
+def visible_points(points_xy, depth, surface_xy, surface_depth, *, bins: int = 120, tol: float = 0.03):
+    """Which points face the viewer: not behind the sampled surface (a coarse depth buffer).
+
+    The surface samples' largest depth (towards the viewer) is kept per cell of a ``bins x bins``
+    grid over the picture; a point is visible when its depth is at least that of its cell and
+    the eight around it, less ``tol`` times the picture's extent.  (matplotlib's 3-D axes have
+    no hidden-line removal: seams and knot lines on the far side would show through.)
+
+    Parameters
+    ----------
+    points_xy : (n, 2), depth : (n,) -- the points, projected, depth growing towards the viewer
+    surface_xy : (m, 2), surface_depth : (m,) -- the surface samples, projected the same way
+
+    Returns
+    -------
+    (n,) bool
+    """
+    pxy = np.asarray(points_xy, np.float64)
+    sxy = np.asarray(surface_xy, np.float64)
+    lo = np.minimum(sxy.min(axis=0), pxy.min(axis=0)) if len(pxy) else sxy.min(axis=0)
+    hi = np.maximum(sxy.max(axis=0), pxy.max(axis=0)) if len(pxy) else sxy.max(axis=0)
+    ext = float(max((hi - lo).max(), 1e-300))
+
+    def cells(xy):
+        return np.clip(((xy - lo) / ext * bins).astype(np.int64), 0, bins - 1)
+
+    zb = np.full((bins + 2, bins + 2), -np.inf)
+    cs = cells(sxy) + 1
+    np.maximum.at(zb, (cs[:, 0], cs[:, 1]), np.asarray(surface_depth, np.float64))
+    # the largest depth over each cell and its eight neighbours (a sample may fall just across a border)
+    zn = zb.copy()
+    for di in (-1, 0, 1):
+        for dj in (-1, 0, 1):
+            zn[1:-1, 1:-1] = np.maximum(zn[1:-1, 1:-1], zb[1 + di:bins + 1 + di, 1 + dj:bins + 1 + dj])
+    cp = cells(pxy) + 1
+    return np.asarray(depth, np.float64) >= zn[cp[:, 0], cp[:, 1]] - tol * ext
+
+
+def multipatch_deviation_png(patches, points, distances, path, *, title: str = "", max_quads: int = 14_000,
+                             interfaces=None) -> Path:
+    """A poly-NURBS seen from four directions, coloured by the distance of the points to it.
+
+    Every patch is sampled on a grid (about ``max_quads`` facets in all) and drawn back to front
+    (painter's order, Lambert shading) in an orthographic view along the principal axes of the
+    surface: front and back (along the third axis), and both sides (along the second).  Each
+    facet gets the largest distance of the data points nearest to it (grey where no point lies
+    within two facet sizes); the patch boundaries (seams) are drawn in red, the interior knot
+    lines thin and white, both only where they face the viewer (:func:`visible_points`).
+
+    Parameters
+    ----------
+    patches : sequence of Surface (or a MultiPatch: its ``patches``)
+    points : (N, 3) data points
+    distances : (N,) their distances to the surface (model units)
+    path : output PNG path (written atomically)
+    title : str, first title line
+    interfaces : optional, the seams (``MultiPatch.interfaces``): counted in the title
+
+    Returns
+    -------
+    pathlib.Path
+    """
+    plt = pyplot("deviation.png")
+    import matplotlib
+    from matplotlib import cm, colors
+    from matplotlib.collections import LineCollection, PolyCollection
+    from scipy.spatial import cKDTree
+
+    if interfaces is None and hasattr(patches, "interfaces"):
+        interfaces = patches.interfaces
+    patches = list(getattr(patches, "patches", patches))
+    P = np.asarray(points, np.float64).reshape(-1, 3)
+    dist = np.asarray(distances, np.float64).ravel()
+    grid = int(np.clip(np.sqrt(max_quads / max(len(patches), 1)), 4, 48))
+    quads, nrms, seams, knots = [], [], [], []
+    for s in patches:
+        q, n, sides, kl = _patch_samples(s, grid)
+        quads.append(q)
+        nrms.append(n)
+        seams.extend(sides)
+        knots.extend(kl)
+    quads = np.concatenate(quads)
+    nrm = np.concatenate(nrms)
+    cen = quads.mean(axis=1)
+    # each facet: the largest distance among the points nearest to it; else the nearest point's, if near
+    cell = np.full(len(quads), -1.0)
+    tree = cKDTree(cen)
+    if len(P):
+        _, near = tree.query(P)
+        np.maximum.at(cell, near, dist)
+        empty = cell < 0
+        if empty.any():
+            size = float(np.median(np.linalg.norm(quads[:, 2] - quads[:, 0], axis=1)))
+            gap, nearest = cKDTree(P).query(cen[empty])
+            cell[empty] = np.where(gap <= 2.0 * size, dist[nearest], np.nan)
+    else:
+        cell[:] = np.nan
+    vmax = float(np.max(dist)) if dist.size and np.max(dist) > 0 else 1.0
+    norm = colors.Normalize(0.0, vmax)
+    cmap = matplotlib.colormaps["viridis"]
+    face = cmap(norm(np.nan_to_num(cell)))
+    face[np.isnan(cell)] = (0.8, 0.8, 0.8, 1.0)
+    allpts = quads.reshape(-1, 3)
+    c0 = allpts.mean(axis=0)
+    _, _, vt = np.linalg.svd(allpts[:: max(1, len(allpts) // 20000)] - c0, full_matrices=False)
+    views = [("front", vt[0], vt[1], vt[2]), ("back", -vt[0], vt[1], -vt[2]),
+             ("side", vt[2], vt[0], vt[1]), ("other side", -vt[2], vt[0], -vt[1])]
+    fig, axes = plt.subplots(1, 4, figsize=(17.0, 4.9), dpi=100)
+    fig.subplots_adjust(left=0.01, right=0.92, bottom=0.02, top=0.84, wspace=0.02)
+    qc = quads - c0
+    seam_c = [s - c0 for s in seams]
+    knot_c = [k - c0 for k in knots]
+
+    def lines(curves, ex, ey, ez, sxy, sdep):
+        segs = []
+        for cv in curves:
+            xy = np.stack([cv @ ex, cv @ ey], axis=1)
+            ok = visible_points(xy, cv @ ez, sxy, sdep)
+            both = ok[:-1] & ok[1:]
+            segs.extend(np.stack([xy[:-1][both], xy[1:][both]], axis=1))
+        return segs
+
+    for ax, (name, ex, ey, ez) in zip(axes, views):
+        depth = qc @ ez                                   # (g², 4), towards the viewer
+        xy = np.stack([qc @ ex, qc @ ey], axis=-1)
+        order = np.argsort(depth.mean(axis=1))
+        shade = 0.4 + 0.6 * np.abs(nrm @ ez)
+        col = face.copy()
+        col[:, :3] *= shade[:, None]
+        ax.add_collection(PolyCollection(xy[order], facecolors=col[order], edgecolors=col[order], linewidths=0.2))
+        sxy, sdep = xy.reshape(-1, 2), depth.ravel()
+        ks = lines(knot_c, ex, ey, ez, sxy, sdep)
+        if ks:
+            ax.add_collection(LineCollection(ks, colors=(1.0, 1.0, 1.0, 0.45), linewidths=0.4))
+        ss = lines(seam_c, ex, ey, ez, sxy, sdep)
+        if ss:
+            ax.add_collection(LineCollection(ss, colors=SEAM_COLOUR, linewidths=1.3))
+        ax.autoscale_view()
+        ax.set_aspect("equal")
+        ax.set_axis_off()
+        ax.set_title(name, fontsize=9)
+    sm = cm.ScalarMappable(norm=norm, cmap=cmap)
+    cax = fig.add_axes((0.93, 0.15, 0.012, 0.6))
+    cb = fig.colorbar(sm, cax=cax)
+    cb.set_label("largest point distance per facet (model units); grey: no points", fontsize=8)
+    rms = float(np.sqrt(np.mean(dist ** 2))) if dist.size else 0.0
+    n_seams = f", {len(interfaces)} seams" if interfaces is not None else ""
+    fig.suptitle(f"{title}\n{len(patches)} patches{n_seams} (red: patch boundaries, white: knot lines), "
+                 f"RMS {rms:.3g}, max {vmax:.3g}", fontsize=10)
     return _save(fig, path)

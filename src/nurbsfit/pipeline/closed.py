@@ -353,7 +353,7 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
     from .._progress import progress
     from ..fit.multipatch import count_design_variables, fit_patches, seam_defects, split_by_labels
     from ..mesh import TriMesh, normalise, topology
-    from ..report import deviation_png
+    from ..report import multipatch_deviation_png
     from ..spline import MultiPatch
     from ..spline.io import write_nurbsfit
     from ._common import Pictures, write_interchange
@@ -470,9 +470,8 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
         written = [write_nurbsfit(mp, out / "surface.json")]
         bar.update(1)
         allp = np.concatenate([np.asarray(p.mesh.vertices) * scale + centre for p in res.params])
-        offs = np.cumsum([0] + [p.mesh.n_vertices for p in res.params])
-        faces = np.concatenate([np.asarray(p.mesh.faces) + o for p, o in zip(res.params, offs)])
-        png = pictures.draw(deviation_png, allp, faces, np.concatenate(res.distances) * scale, out / "deviation.png",
+        png = pictures.draw(multipatch_deviation_png, mp, allp, np.concatenate(res.distances) * scale,
+                            out / "deviation.png",
                             title=f"{Path(input_name).name}: {len(pmeshes)} C1 patches, point-to-surface distance")
         if png is not None:
             written.append(png)

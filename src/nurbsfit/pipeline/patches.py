@@ -105,7 +105,7 @@ def reconstruct_patches(meshes, out, *, names=None, degrees=(3, 3), knots=(6, 6)
     from .._progress import progress
     from ..fit.multipatch import count_design_variables, count_independent_design_variables, fit_patches
     from ..io import write_formats
-    from ..report import deviation_png
+    from ..report import multipatch_deviation_png
     from ..spline.io import write_nurbsfit
     from ._common import Pictures
 
@@ -123,9 +123,7 @@ def reconstruct_patches(meshes, out, *, names=None, degrees=(3, 3), knots=(6, 6)
         mp = res.multipatch
         written = [write_nurbsfit(mp, out / "surface.json")]
         pts = np.concatenate([np.asarray(p.mesh.vertices) for p in res.params])
-        offs = np.cumsum([0] + [p.mesh.n_vertices for p in res.params])
-        faces = np.concatenate([np.asarray(p.mesh.faces) + o for p, o in zip(res.params, offs)])
-        png = pictures.draw(deviation_png, pts, faces, np.concatenate(res.distances), out / "deviation.png",
+        png = pictures.draw(multipatch_deviation_png, mp, pts, np.concatenate(res.distances), out / "deviation.png",
                             title=f"{len(meshes)} patches, {continuity}: point-to-surface distance")
         if png is not None:
             written.append(png)

@@ -476,9 +476,11 @@ def visible_points(points_xy, depth, surface_xy, surface_depth, *, bins: int = 1
     """Which points face the viewer: not behind the sampled surface (a coarse depth buffer).
 
     The surface samples' largest depth (towards the viewer) is kept per cell of a ``bins x bins``
-    grid over the picture; a point is visible when its depth is at least that of its cell and
-    the eight around it, less ``tol`` times the picture's extent.  (matplotlib's 3-D axes have
-    no hidden-line removal: seams and knot lines on the far side would show through.)
+    grid over the picture (``bins`` across); a point is visible when its depth is at least the
+    largest over its cell and the eight around it, less ``tol`` times the picture's extent (visible
+    where none holds a sample).  Near a silhouette, where the surface turns away steeply, a
+    visible point may be taken for hidden.  matplotlib has no hidden-line removal: seams and knot lines on
+    the far side of a closed surface would show through.
 
     Parameters
     ----------
@@ -489,25 +491,23 @@ def visible_points(points_xy, depth, surface_xy, surface_depth, *, bins: int = 1
     -------
     (n,) bool
     """
-    pxy = np.asarray(points_xy, np.float64)
-    sxy = np.asarray(surface_xy, np.float64)
-    lo = np.minimum(sxy.min(axis=0), pxy.min(axis=0)) if len(pxy) else sxy.min(axis=0)
-    hi = np.maximum(sxy.max(axis=0), pxy.max(axis=0)) if len(pxy) else sxy.max(axis=0)
+    pxy = np.asarray(points_xy, np.float64).reshape(-1, 2)
+    sxy = np.asarray(surface_xy, np.float64).reshape(-1, 2)
+    pts = np.concatenate([sxy, pxy])
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
     ext = float(max((hi - lo).max(), 1e-300))
 
     def cells(xy):
-        return np.clip(((xy - lo) / ext * bins).astype(np.int64), 0, bins - 1)
+        c = np.clip(((xy - lo) / ext * bins).astype(np.int64), 0, bins - 1)
+        return c[:, 0] * bins + c[:, 1]
 
-    zb = np.full((bins + 2, bins + 2), -np.inf)
-    cs = cells(sxy) + 1
-    np.maximum.at(zb, (cs[:, 0], cs[:, 1]), np.asarray(surface_depth, np.float64))
-    # the largest depth over each cell and its eight neighbours (a sample may fall just across a border)
-    zn = zb.copy()
-    for di in (-1, 0, 1):
-        for dj in (-1, 0, 1):
-            zn[1:-1, 1:-1] = np.maximum(zn[1:-1, 1:-1], zb[1 + di:bins + 1 + di, 1 + dj:bins + 1 + dj])
-    cp = cells(pxy) + 1
-    return np.asarray(depth, np.float64) >= zn[cp[:, 0], cp[:, 1]] - tol * ext
+    zb = np.full(bins * bins, -np.inf)
+    np.maximum.at(zb, cells(sxy), np.asarray(surface_depth, np.float64).ravel())
+    # the largest depth over each cell and the eight around it (a sample just across a border counts)
+    pad = np.pad(zb.reshape(bins, bins), 1, constant_values=-np.inf)
+    zb = np.max([pad[1 + di:bins + 1 + di, 1 + dj:bins + 1 + dj] for di in (-1, 0, 1) for dj in (-1, 0, 1)],
+                axis=0).ravel()
+    return np.asarray(depth, np.float64).ravel() >= zb[cells(pxy)] - tol * ext
 
 
 def multipatch_deviation_png(patches, points, distances, path, *, title: str = "", max_quads: int = 14_000,
@@ -516,7 +516,8 @@ def multipatch_deviation_png(patches, points, distances, path, *, title: str = "
 
     Every patch is sampled on a grid (about ``max_quads`` facets in all) and drawn back to front
     (painter's order, Lambert shading) in an orthographic view along the principal axes of the
-    surface: front and back (along the third axis), and both sides (along the second).  Each
+    surface, the first axis across: front and back (along the third axis), and both sides (along
+    the second); one row of four, or four rows for a long shape (first extent > 2 x the second).  Each
     facet gets the largest distance of the data points nearest to it (grey where no point lies
     within two facet sizes); the patch boundaries (seams) are drawn in red, the interior knot
     lines thin and white, both only where they face the viewer (:func:`visible_points`).
@@ -577,10 +578,19 @@ def multipatch_deviation_png(patches, points, distances, path, *, title: str = "
     allpts = quads.reshape(-1, 3)
     c0 = allpts.mean(axis=0)
     _, _, vt = np.linalg.svd(allpts[:: max(1, len(allpts) // 20000)] - c0, full_matrices=False)
+    # the first principal axis across every view; a long shape gets one view per row
     views = [("front", vt[0], vt[1], vt[2]), ("back", -vt[0], vt[1], -vt[2]),
-             ("side", vt[2], vt[0], vt[1]), ("other side", -vt[2], vt[0], -vt[1])]
-    fig, axes = plt.subplots(1, 4, figsize=(17.0, 4.9), dpi=100)
-    fig.subplots_adjust(left=0.01, right=0.92, bottom=0.02, top=0.84, wspace=0.02)
+             ("side", vt[0], vt[2], -vt[1]), ("other side", -vt[0], vt[2], vt[1])]
+    ext = np.ptp((allpts - c0) @ vt.T, axis=0)
+    elong = float(ext[0] / max(ext[1], 1e-300))
+    if elong > 2.0:
+        row_h = float(np.clip(12.0 / elong, 1.4, 4.0))
+        fig, axes = plt.subplots(4, 1, figsize=(13.0, 4 * (row_h + 0.35) + 0.9), dpi=100)
+        fig.subplots_adjust(left=0.01, right=0.9, bottom=0.01, top=1.0 - 0.9 / (4 * (row_h + 0.35) + 0.9),
+                            hspace=0.15)
+    else:
+        fig, axes = plt.subplots(1, 4, figsize=(17.0, 4.9), dpi=100)
+        fig.subplots_adjust(left=0.01, right=0.92, bottom=0.02, top=0.84, wspace=0.02)
     qc = quads - c0
     seam_c = [s - c0 for s in seams]
     knot_c = [k - c0 for k in knots]
@@ -614,7 +624,7 @@ def multipatch_deviation_png(patches, points, distances, path, *, title: str = "
         ax.set_axis_off()
         ax.set_title(name, fontsize=9)
     sm = cm.ScalarMappable(norm=norm, cmap=cmap)
-    cax = fig.add_axes((0.93, 0.15, 0.012, 0.6))
+    cax = fig.add_axes((0.93 if elong <= 2.0 else 0.92, 0.15, 0.012, 0.6))
     cb = fig.colorbar(sm, cax=cax)
     cb.set_label("largest point distance per facet (model units); grey: no points", fontsize=8)
     rms = float(np.sqrt(np.mean(dist ** 2))) if dist.size else 0.0

@@ -33,7 +33,8 @@ def _box(size=(1.0, 1.0, 1.0)):
 
 
 def test_visible_points_front_hemisphere_only():
-    """On a sampled sphere seen along +z, points of the near half are visible (but near the rim), those of the far half not."""
+    """On a sampled sphere seen along +z, points of the near half are visible (but near the rim), those of the
+    far half not."""
     from nurbsfit.report import visible_points
 
     rng = np.random.default_rng(0)

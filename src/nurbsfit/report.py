@@ -28,7 +28,8 @@ import numpy as np
 
 from .errors import MissingDependencyError
 
-__all__ = ["deviation_png", "surface_deviation_png", "multipatch_deviation_png", "visible_points", "convergence_png", "quality_png", "parametrization_png", "segments_png",
+__all__ = ["deviation_png", "surface_deviation_png", "multipatch_deviation_png", "visible_points", "convergence_png",
+           "quality_png", "parametrization_png", "segments_png",
            "pyplot"]
 
 

@@ -65,6 +65,24 @@ Other topologies
   angle distortion also comes from curvature that no ring removes (femur_gfx: 64° at 6
   patches, still 43° at 18 with aspect 3.6), so a rule on it would add rings without end.
   The figures of every candidate and the decision are in ``info["patch_count"]``.
+* **Squeezed patches** (``patches="fit"``, what ``nurbsfit surface`` uses, and ``"auto"``): a
+  protrusion inside a patch (the penguin's flippers and feet) is squeezed by the patch's map into a
+  tiny part of the square (mean area distortion 3e3-3e4, single triangles 2e5; the fit then misses
+  it: RMS 3.1 %, max 15 % of the diagonal), and no choice of poles or rings alone removes it (tried:
+  the three principal axes, 1-3 rings).  Such a patch (mean area distortion >
+  ``INSET_AREA_DISTORTION`` = 50; the well-mapped meshes stay below 7) is split by an *inset*
+  (:mod:`nurbsfit.segment._inset`): a cap around the protrusion's tip and a frame of four
+  four-sided patches between it and the patch's sides, so that the layout stays conforming (every
+  neighbour keeps its corners, no T-junction).  Splits are greedy, worst patch first, at most
+  ``MAX_INSETS``, and kept only when the layout stays valid and the worst mean area distortion (or
+  the squeezed area) falls.  A cut cannot always be placed (a corner whose patch holds one
+  triangle there that no fan can widen, two corners sharing their only inner neighbour), so the
+  ring count is chosen with the insets: ``"fit"`` tries 1, 2, ... rings (up to ``AREA_EXTRA_RINGS``
+  = 2 more than the first) and takes the first whose patches are all at most 50 after insets
+  (penguin: 3 rings + 3 insets = 26 patches, worst 4.8; every other mesh of bench_closed keeps its
+  six, label for label, since none exceeds 50); ``"auto"`` does the same among the ring counts
+  within the aspect bound.  The decision and every split are in ``info["patch_count"]`` and
+  ``info["inset"]`` (in summary.json and segments.json).
 * ``patches=N`` asks for a number: 4 k + 2 (closed genus 0, k rings), 1 or 4 k + 1 (disks),
   4 k (annuli).
 * After labelling, :func:`nurbsfit.fit.find_layout` is run on the patches with the corners
@@ -438,6 +456,21 @@ MAX_INSETS = 6
 AREA_EXTRA_RINGS = 2
 
 
+#: ... or when the squeezed area (faces whose share of the square is below 1/100 of their share of the
+#: surface) falls to this fraction
+SQUEEZE_GAIN = 0.67
+
+
+def _squeezed_area(x, f, labels, patches, dists) -> float:
+    """Surface area of the faces of ``patches`` squeezed by their maps (ratio < 1e-2, see ``_inset``)."""
+    tot = 0.0
+    for k in patches:
+        fk = f[labels == k]
+        a3 = 0.5 * np.linalg.norm(np.cross(x[fk[:, 1]] - x[fk[:, 0]], x[fk[:, 2]] - x[fk[:, 0]]), axis=1)
+        tot += float(a3[dists[k][4] < 1e-2].sum())
+    return tot
+
+
 def _layout_ok(mesh, labels, corners) -> bool:
     from ..fit import find_layout
     from ..fit.multipatch import split_by_labels
@@ -494,8 +527,14 @@ def _inset_squeezed(mesh, graph, labels, corners, notes):
             new = {j: patch_area_distortion(x, f, lab2, j, cor2[j]) for j in [k] + new_ids}
             worst = max(d[0] for d in new.values())
             rec["new_area_distortion_mean"] = [round(new[j][0], 4) for j in [k] + new_ids]
-            if worst >= dist[k][0]:
-                lab2, why = None, f"no gain (worst new mean area distortion {worst:.3g})"
+            # a gain: a smaller worst mean area distortion, or (a patch with two protrusions: the cap
+            # takes one, a frame patch keeps the other and is split next) a third less squeezed area
+            sq_old = _squeezed_area(x, f, labels, [k], {k: dist[k]})
+            sq_new = _squeezed_area(x, f, lab2, [k] + new_ids, new)
+            rec["squeezed_area"] = [round(sq_old, 6), round(sq_new, 6)]
+            if worst >= dist[k][0] and not sq_new <= SQUEEZE_GAIN * sq_old:
+                lab2, why = None, (f"no gain (worst new mean area distortion {worst:.3g}, squeezed area "
+                                   f"{sq_old:.3g} -> {sq_new:.3g})")
             elif not _layout_ok(mesh, lab2, cor2):
                 lab2, why = None, "the layout would not be valid"
         if lab2 is None:
@@ -594,11 +633,13 @@ def segment(mesh, *, patches: int | None = None, seed: int = 0) -> Segmentation:
         One manifold component, closed or with boundary loops.  Its faces are oriented
         consistently (outward for a closed mesh) first; the labels refer to its faces in
         their order.
-    patches : int or "auto", optional, keyword-only
+    patches : int, "fit" or "auto", optional, keyword-only
         Number of patches asked for (default: as few as the topology and the map's
-        distortion allow; six for a closed genus-0 surface).  ``"auto"``: as the default,
-        except that a closed genus-0 surface gets rings of four while its worst aspect ratio
-        is above ``CLOSED_RING_ASPECT`` (module docstring; the surface pipeline's choice).
+        distortion allow; six for a closed genus-0 surface, the cube layout the solid needs).
+        ``"fit"`` (the surface pipeline's choice): as the default, except that a closed genus-0
+        surface whose patch maps squeeze a protrusion gets rings and inset splits (module
+        docstring).  ``"auto"``: ``"fit"`` plus rings of four while the worst aspect ratio is
+        above ``CLOSED_RING_ASPECT``.
     seed : int, keyword-only
         Seed of every random choice (the methods are deterministic; recorded).
 
@@ -650,8 +691,9 @@ def segment(mesh, *, patches: int | None = None, seed: int = 0) -> Segmentation:
         method = ("cube (harmonic cylinder map, 6 patches)" if rings == 1 else
                   f"harmonic cylinder map, two caps and {rings} rings of four ({4 * rings + 2} patches)")
         if len(corners) != 4 * rings + 2:
-            method = (f"harmonic cylinder map, two caps and {rings} ring(s) of four, {(len(corners) - 4 * rings - 2) // 4}"
-                      f" squeezed patch(es) split into a cap and a frame of four ({len(corners)} patches)")
+            n_in = (len(corners) - 4 * rings - 2) // 4
+            method = (f"harmonic cylinder map, two caps and {rings} ring(s) of four, {n_in} squeezed patch(es) "
+                      f"split into a cap and a frame of four ({len(corners)} patches)")
     elif n_b == 1 and genus == 0:
         _allowed(mesh, patches, (1,) + _RINGS(1), "a disk stays one piece or is cut into 4 k + 1 (k rings of "
                  "four from its boundary, and a cap)")

@@ -511,7 +511,7 @@ def visible_points(points_xy, depth, surface_xy, surface_depth, *, bins: int = 1
     return np.asarray(depth, np.float64).ravel() >= zb[cells(pxy)] - tol * ext
 
 
-def multipatch_deviation_png(patches, points, distances, path, *, title: str = "", max_quads: int = 14_000,
+def multipatch_deviation_png(patches, points, distances, path, *, title: str = "", max_quads: int = 10_000,
                              interfaces=None) -> Path:
     """A poly-NURBS seen from four directions, coloured by the distance of the points to it.
 
@@ -597,13 +597,17 @@ def multipatch_deviation_png(patches, points, distances, path, *, title: str = "
     knot_c = [k - c0 for k in knots]
 
     def lines(curves, ex, ey, ez, sxy, sdep):
-        segs = []
-        for cv in curves:
-            xy = np.stack([cv @ ex, cv @ ey], axis=1)
-            ok = visible_points(xy, cv @ ez, sxy, sdep)
-            both = ok[:-1] & ok[1:]
-            segs.extend(np.stack([xy[:-1][both], xy[1:][both]], axis=1))
-        return segs
+        """The visible segments of these polylines (one depth buffer for all of them)."""
+        if not curves:
+            return []
+        allc = np.concatenate(curves)
+        xy = np.stack([allc @ ex, allc @ ey], axis=1)
+        ok = visible_points(xy, allc @ ez, sxy, sdep)
+        ends = np.cumsum([len(cv) for cv in curves])
+        # a segment joins two consecutive points of one curve, both visible
+        both = ok[:-1] & ok[1:]
+        both[ends[:-1] - 1] = False
+        return list(np.stack([xy[:-1][both], xy[1:][both]], axis=1))
 
     for ax, (name, ex, ey, ez) in zip(axes, views):
         depth = qc @ ez                                   # (g², 4), towards the viewer
@@ -620,7 +624,11 @@ def multipatch_deviation_png(patches, points, distances, path, *, title: str = "
         ss = lines(seam_c, ex, ey, ez, sxy, sdep)
         if ss:
             ax.add_collection(LineCollection(ss, colors=SEAM_COLOUR, linewidths=1.3))
-        ax.autoscale_view()
+        # limits from the samples (autoscaling over the collections costs more than the drawing)
+        lo, hi = sxy.min(axis=0), sxy.max(axis=0)
+        pad = 0.02 * float((hi - lo).max() or 1.0)
+        ax.set_xlim(lo[0] - pad, hi[0] + pad)
+        ax.set_ylim(lo[1] - pad, hi[1] + pad)
         ax.set_aspect("equal")
         ax.set_axis_off()
         ax.set_title(name, fontsize=9)

@@ -15,9 +15,11 @@ fixed fit <= 10 s and default <= 90 s for a 10k-vertex mesh.
     OPENBLAS_NUM_THREADS=1 PYTHONPATH=src .venv/bin/python benchmarks/bench_closed.py [--fixed-only] [NAME ...]
 
 ``--six``: the default run twice per mesh, first with the six-patch cube layout forced
-(``patches=6``, mode ``six``: what the surface pipeline did before the number of patches
-was chosen) and then as ``nurbsfit surface`` runs it (mode ``default``: rings of four while
-the worst aspect ratio > 4), so the before/after figures come from one run.
+(``patches=6``, mode ``six``) and then as ``nurbsfit surface`` runs it (mode ``default``:
+``nurbsfit.segment(patches="fit")``, the six unless a patch's map squeezes a protrusion, then
+rings and inset splits: the penguin), so the before/after figures come from one run.  The
+``fixed`` mode takes its knots for six patches (``default_closed_knots`` of V/6 each), so on a
+mesh that gets more patches its N/CP is below 8.
 
 ``--dop``: the search twice per mesh, mode ``search`` without the DOP-I knot refinement after it
 (``reconstruct_closed(dop=False)``) and mode ``dop`` with it (the default), with a line of the DOP-I

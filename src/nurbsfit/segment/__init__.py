@@ -75,7 +75,8 @@ Other topologies
   four-sided patches between it and the patch's sides, so that the layout stays conforming (every
   neighbour keeps its corners, no T-junction).  Splits are greedy, worst patch first, at most
   ``MAX_INSETS``, and kept only when the layout stays valid and the worst mean area distortion (or
-  the squeezed area) falls.  A cut cannot always be placed (a corner whose patch holds one
+  the squeezed area: faces whose share of the square is below 1/100 of their share of the surface)
+  falls; of the states passed, the one with the least squeezed area in all is kept.  A cut cannot always be placed (a corner whose patch holds one
   triangle there that no fan can widen, two corners sharing their only inner neighbour), so the
   ring count is chosen with the insets: ``"fit"`` tries 1, 2, ... rings (up to ``AREA_EXTRA_RINGS``
   = 2 more than the first) and takes the first whose patches are all at most 50 after insets
@@ -505,6 +506,13 @@ def _inset_squeezed(mesh, graph, labels, corners, notes):
     dist = {k: patch_area_distortion(x, f, labels, k, corners[k]) for k in range(n)}
     before = [dist[k][0] for k in range(n)]
     tried, failed, splits = [], set(), 0
+    # the state with the least squeezed area in all (a split kept for the squeezed area of its patch
+    # may leave a patch that cannot be split further: then the splits after that state are undone)
+
+    def squeezed_total():
+        return _squeezed_area(x, f, labels, range(n), dist)
+
+    best = (squeezed_total(), labels, corners, dict(dist), 0)
     while splits < MAX_INSETS:
         cand = [k for k in range(n) if dist[k][0] > INSET_AREA_DISTORTION and k not in failed]
         if not cand:
@@ -553,9 +561,18 @@ def _inset_squeezed(mesh, graph, labels, corners, notes):
             failed.discard(j)          # a changed patch may split now
         n += 4
         splits += 1
+        sq = squeezed_total()
+        if sq < best[0]:
+            best = (sq, labels, corners, dict(dist), splits)
+    if best[4] < splits:
+        tried.append({"undone": f"the last {splits - best[4]} split(s): the squeezed area was smallest "
+                                f"({best[0]:.3g}) after {best[4]}"})
+        _, labels, corners, dist, splits = best
+        n = len(corners)
     record = {"rule": f"split a patch whose mean area distortion > {INSET_AREA_DISTORTION:g} into a cap around "
                       f"the squeezed protrusion and a frame of four (at most {MAX_INSETS} splits, each patch >= "
-                      f"{MIN_PATCH_VERTICES} vertices, kept only if the worst new mean area distortion is smaller)",
+                      f"{MIN_PATCH_VERTICES} vertices, kept only if the worst new mean area distortion or the squeezed area "
+                      f"falls; the state with the least squeezed area kept)",
               "area_distortion_mean_before": [round(a, 4) for a in before],
               "area_distortion_mean_after": [round(dist[k][0], 4) for k in range(n)],
               "tried": tried, "splits": splits}

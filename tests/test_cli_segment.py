@@ -100,12 +100,18 @@ def test_segment_bad_patches_count_names_the_flag(tmp_path, capsys):
 
 
 def test_segment_patches_auto_keeps_six_on_a_sphere(tmp_path, capsys):
-    """--patches auto (the surface pipeline's choice) on a round mesh: the cube layout, the decision written."""
+    """--patches auto and fit (the surface pipeline's choice) on a round mesh: the cube layout, the decision
+    written."""
     src = _ico_file(tmp_path, sub=2)
     out = tmp_path / "out"
     assert main(["segment", str(src), "-o", str(out), "--patches", "auto", "--no-png", "--quiet"]) == 0
     d = json.loads((out / "segments.json").read_text())
     assert d["n_patches"] == 6 and d["info"]["patch_count"]["patches"] == 6
+    # --patches fit (nurbsfit surface's default): no map squeezes, the six kept, the inset record written
+    assert main(["segment", str(src), "-o", str(tmp_path / "fit"), "--patches", "fit", "--no-png", "--quiet"]) == 0
+    d = json.loads((tmp_path / "fit" / "segments.json").read_text())
+    assert d["n_patches"] == 6 and d["info"]["inset"]["splits"] == 0
+    assert max(d["info"]["inset"]["area_distortion_mean_after"]) <= 50
     import pytest
 
     with pytest.raises(SystemExit) as exc:       # argparse: usage error, exit status 2

@@ -275,10 +275,12 @@ def patch_corners_local(mesh, seg: Segmentation) -> list:
     return out
 
 
-def _measure(mesh, graph, labels, corners, method, notes, info) -> Segmentation:
-    """Side neighbours, M_conn, aspect ratios and the maps' angle distortion."""
+def _measure(mesh, graph, labels, corners, method, notes, info, *, maps=None) -> Segmentation:
+    """Side neighbours, M_conn, aspect ratios and the maps' angle distortion (``maps``: the map cache of
+    :func:`nurbsfit.segment._inset.patch_area_distortion`, maps already made)."""
     from ..mesh import TriMesh
     from ..param import parametrize
+    from ._inset import map_key
     from ._cube import aspect_ratio, side_lengths
     from ._meshgraph import patch_boundary
 
@@ -322,9 +324,11 @@ def _measure(mesh, graph, labels, corners, method, notes, info) -> Segmentation:
         used, inv = np.unique(fk.reshape(-1), return_inverse=True)
         sub = TriMesh(x[used], inv.reshape(-1, 3), name=f"{mesh.name}[patch {k}]")
         loc = [int(np.searchsorted(used, c)) for c in corners[k]]
-        par = parametrize(sub, corners=np.array(loc))
-        ad[k] = par.quality.angle_distortion_mean
-        adm[k] = par.quality.angle_distortion_max
+        q = (maps or {}).get(map_key(f, labels, k, corners[k]))
+        if q is None:
+            q = parametrize(sub, corners=np.array(loc)).quality
+        ad[k] = q.angle_distortion_mean
+        adm[k] = q.angle_distortion_max
         nv[k] = len(used)
         nf[k] = len(fk)
     m_conn = np.asarray(lay.m_conn, np.int64)
@@ -355,7 +359,7 @@ MAX_CLOSED_RINGS = 8
 MIN_PATCH_VERTICES = 50
 
 
-def _closed_auto(mesh, graph, seed, notes, *, aspect_bound=None):
+def _closed_auto(mesh, graph, seed, notes, *, aspect_bound=None, maps=None):
     """Rings of a closed genus-0 surface chosen by the worst aspect ratio, insets for squeezed patches.
 
     ``patches="auto"`` (module docstring): ring counts 1, 2, ... are tried; a candidate whose worst
@@ -406,7 +410,7 @@ def _closed_auto(mesh, graph, seed, notes, *, aspect_bound=None):
             ratios = (info["choice"][0],)
         if ar <= bound:
             first_ok = rings if first_ok is None else first_ok
-            lab_i, cor_i, inset = _inset_squeezed(mesh, graph, labels, corners, [])
+            lab_i, cor_i, inset = _inset_squeezed(mesh, graph, labels, corners, [], maps=maps)
             worst = max(inset["area_distortion_mean_after"])
             tried[-1].update(worst_area_distortion_mean=worst, inset_splits=inset["splits"],
                              patches_after_insets=len(cor_i))
@@ -424,7 +428,7 @@ def _closed_auto(mesh, graph, seed, notes, *, aspect_bound=None):
         worst, rings, labels, corners, info, inset, ar = best_area
     else:
         ar, rings, labels, corners, info = best
-        labels, corners, inset = _inset_squeezed(mesh, graph, labels, corners, [])
+        labels, corners, inset = _inset_squeezed(mesh, graph, labels, corners, [], maps=maps)
         worst = max(inset["area_distortion_mean_after"])
     if inset["splits"]:
         ar = float(_worst_aspect(x, graph, labels, corners))
@@ -487,7 +491,7 @@ def _layout_ok(mesh, labels, corners) -> bool:
     return True
 
 
-def _inset_squeezed(mesh, graph, labels, corners, notes):
+def _inset_squeezed(mesh, graph, labels, corners, notes, *, maps=None):
     """Split the patches whose map squeezes a protrusion (mean area distortion > ``INSET_AREA_DISTORTION``).
 
     The worst patch first, one inset at a time (:func:`nurbsfit.segment._inset.inset_split`);
@@ -503,7 +507,7 @@ def _inset_squeezed(mesh, graph, labels, corners, notes):
     labels = np.asarray(labels, np.int64)
     corners = [list(map(int, c)) for c in corners]
     n = len(corners)
-    dist = {k: patch_area_distortion(x, f, labels, k, corners[k]) for k in range(n)}
+    dist = {k: patch_area_distortion(x, f, labels, k, corners[k], cache=maps) for k in range(n)}
     before = [dist[k][0] for k in range(n)]
     tried, failed, splits = [], set(), 0
     # the state with the least squeezed area in all (a split kept for the squeezed area of its patch
@@ -532,7 +536,7 @@ def _inset_squeezed(mesh, graph, labels, corners, notes):
             if min(nv) < MIN_PATCH_VERTICES:
                 lab2, why = None, f"a new patch would have {min(nv)} < {MIN_PATCH_VERTICES} vertices"
         if lab2 is not None:
-            new = {j: patch_area_distortion(x, f, lab2, j, cor2[j]) for j in [k] + new_ids}
+            new = {j: patch_area_distortion(x, f, lab2, j, cor2[j], cache=maps) for j in [k] + new_ids}
             worst = max(d[0] for d in new.values())
             rec["new_area_distortion_mean"] = [round(new[j][0], 4) for j in [k] + new_ids]
             # a gain: a smaller worst mean area distortion, or (a patch with two protrusions: the cap
@@ -557,7 +561,7 @@ def _inset_squeezed(mesh, graph, labels, corners, notes):
         labels, corners = lab2, [list(map(int, c)) for c in cor2]
         dist.update(new)
         for j in grew:
-            dist[j] = patch_area_distortion(x, f, labels, j, corners[j])
+            dist[j] = patch_area_distortion(x, f, labels, j, corners[j], cache=maps)
             failed.discard(j)          # a changed patch may split now
         n += 4
         splits += 1
@@ -694,6 +698,7 @@ def segment(mesh, *, patches: int | None = None, seed: int = 0) -> Segmentation:
     n_b = len(rep.boundary_loops)
     genus = rep.genus
     notes = []
+    maps = {}            # the maps made while choosing the patches (their quality), for _measure
     if n_b == 0 and genus == 0:
         _allowed(mesh, patches, _RINGS(2), "a closed genus-0 surface is cut into six pieces (a cube layout), or "
                  "4 k + 2 (k rings of four between two caps)")
@@ -701,7 +706,7 @@ def segment(mesh, *, patches: int | None = None, seed: int = 0) -> Segmentation:
 
         if auto:
             labels, corners, info, rings = _closed_auto(mesh, graph, seed, notes,
-                                                        aspect_bound=np.inf if mode == "fit" else None)
+                                                        aspect_bound=np.inf if mode == "fit" else None, maps=maps)
         else:
             rings = 1 if patches is None else (int(patches) - 2) // 4
             labels, corners, info = cube_segmentation(mesh, graph, seed=seed, rings=rings)
@@ -745,7 +750,7 @@ def segment(mesh, *, patches: int | None = None, seed: int = 0) -> Segmentation:
     info["genus"] = genus
     info["boundary_loops"] = n_b
     info["seed"] = int(seed)
-    seg = _measure(mesh, graph, labels, corners, method, notes, info)
+    seg = _measure(mesh, graph, labels, corners, method, notes, info, maps=maps)
     seg.info["seconds"] = round(time.perf_counter() - t0, 3)
     return seg
 

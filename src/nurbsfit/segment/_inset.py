@@ -29,7 +29,7 @@ import numpy as np
 
 from ._meshgraph import EdgeGraph, cotan_weights, laplacian, patch_boundary, patch_is_disk
 
-__all__ = ["patch_area_distortion", "inset_split"]
+__all__ = ["patch_area_distortion", "inset_split", "map_key"]
 
 
 def _sub(x, f, lab, k):
@@ -40,11 +40,18 @@ def _sub(x, f, lab, k):
     return TriMesh(x[used], inv.reshape(-1, 3), name=f"patch {k}"), used
 
 
-def patch_area_distortion(x, f, lab, k, corners_k):
+def map_key(f, lab, k, corners_k):
+    """Key of patch ``k``'s map in a cache: its faces and its corners (any turn of them: the same map)."""
+    return (hash(np.flatnonzero(np.asarray(lab) == k).tobytes()), frozenset(int(c) for c in corners_k))
+
+
+def patch_area_distortion(x, f, lab, k, corners_k, *, cache=None):
     """Mean and max area distortion of patch ``k``'s map onto the square, and the map itself.
 
     Returns ``(mean, max, used (vertex ids), uv of those vertices, per-face ratio uv share /
-    surface share)`` (the ratio of the patch's faces in the order of ``f[lab == k]``).
+    surface share)`` (the ratio of the patch's faces in the order of ``f[lab == k]``).  ``cache``:
+    a dict (one per mesh) that keeps each map's quality (:class:`nurbsfit.param.MapQuality`) under
+    :func:`map_key`, for the segmentation's own figures later.
     """
     from ..param import parametrize
 
@@ -52,6 +59,8 @@ def patch_area_distortion(x, f, lab, k, corners_k):
     loc = np.array([int(np.searchsorted(used, c)) for c in corners_k])
     par = parametrize(sub, corners=loc)
     q = par.quality
+    if cache is not None:
+        cache[map_key(f, lab, k, corners_k)] = q
     uv = np.asarray(par.uv)[: len(used)]
     fl = np.asarray(sub.faces)
     a3 = 0.5 * np.linalg.norm(np.cross(sub.vertices[fl[:, 1]] - sub.vertices[fl[:, 0]],

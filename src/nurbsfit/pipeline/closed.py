@@ -7,7 +7,9 @@ a disk (closed, genus g, several boundary loops) or whose one-patch map is too d
    (:func:`nurbsfit.segment`: a closed genus-0 surface is a cube layout of six patches; with
    ``patches="auto"`` (``--patches auto``) rings of four are added between the caps while the
    worst patch aspect ratio is above 4 — not the default, it fits no better on the shared
-   meshes; the decision in ``summary.json["patch_count"]``);
+   meshes; the default ``patches="fit"`` keeps the six unless a patch's map squeezes a
+   protrusion, then rings and inset splits (the penguin: 26 patches, RMS 3.08 -> 0.57 %); the
+   decision in ``summary.json["patch_count"]``);
 2. **split** it by the labels and lay the patches out (:func:`~nurbsfit.fit.multipatch.fit_patches`:
    adjacency, the segmentation's corners, consistent chord-length seam parameters);
 3. **fit** all patches as one least-squares problem with **C1** constraints across every seam

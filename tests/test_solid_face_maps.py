@@ -89,3 +89,75 @@ def test_convex_caps_end_on_a_more_convex_band_than_fixed_area_caps():
     assert all(0.06 <= fr <= 0.30 for fr in info["cap_fractions"])
     assert fixed.min() < -0.05          # a 1/6 cap ends at a concave groove (measured: -0.11 rad mean bending)
     assert convex.min() > 0.1           # both "convex" rims bend outward (measured: 0.16, 0.16)
+
+
+def _flippered_ellipsoid(angle_deg=45.0):
+    """An upright ellipsoid (long axis z) with a flipper-like bump on its side at ``angle_deg``.
+
+    The bump's base is a concave groove; at 45 deg it sits on a diagonal of the cross-section,
+    where the quarter cuts of the belt put a vertical cube edge.
+    """
+    from test_solid_faces import icosphere
+
+    from nurbsfit.mesh import TriMesh
+
+    v, f = icosphere(4)
+    th = np.arctan2(v[:, 1], v[:, 0])
+    dth = np.angle(np.exp(1j * (th - np.radians(angle_deg))))
+    bump = 0.6 * np.exp(-(dth / 0.3) ** 2 - (v[:, 2] / 0.35) ** 2)
+    return TriMesh(v * (1.0 + bump)[:, None] * np.array([1.0, 0.8, 2.0]), f, name="flippered")
+
+
+def test_dihedral_cuts_move_the_vertical_edges_off_a_protrusion():
+    """Quarter cuts run through the flipper's groove (a reflex edge predicted); "dihedral" cuts do not."""
+    from nurbsfit.solid._cube_layout import cube_labels, layout_bends, require_closed_genus0
+
+    m = require_closed_genus0(_flippered_ellipsoid(45.0))
+    lab_q, info_q = cube_labels(m, axis=[0.0, 0.0, 1.0], corner_angle=0.0)
+    lab_d, info_d = cube_labels(m, axis=[0.0, 0.0, 1.0], corner_angle=0.0, cuts="dihedral")
+    bq, bd = layout_bends(m, lab_q), layout_bends(m, lab_d)
+    side_pairs = [k for k in bd if k != "min" and min(k) >= 2]
+    assert len(side_pairs) == 4                                   # still four vertical edges
+    assert bq["min"] < -5.0                                       # measured: -9.3 deg (a quarter cut on the groove)
+    assert bd["min"] > 0.0                                        # measured: 3.5 deg, every side convex
+    assert min(bd[k] for k in side_pairs) > max(min(bq[k] for k in side_pairs), 0.0)
+    gaps = np.diff(np.r_[info_d["cuts"], info_d["cuts"][0] + 1.0])
+    assert np.all((gaps >= 0.15 - 1e-9) & (gaps <= 0.40 + 1e-9))  # no sliver and no half-belt face
+    assert np.allclose(info_q["cuts"], [0.0, 0.25, 0.5, 0.75])
+
+
+def test_predicted_bend_signs_on_a_box_edge_and_a_groove():
+    """A cube's edge bends by +90 deg; the inside corner of an L-shaped prism by -90 deg."""
+    from nurbsfit.solid._cube_layout import _face_adjacency, predicted_bends
+
+    # a unit cube, two triangles per face, split into the top face (side 0) and the +x face (side 1)
+    x = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [0, 0, 1], [1, 0, 1], [1, 1, 1], [0, 1, 1]], float)
+    f = np.array([[0, 2, 1], [0, 3, 2], [4, 5, 6], [4, 6, 7], [0, 1, 5], [0, 5, 4], [1, 2, 6], [1, 6, 5],
+                  [2, 3, 7], [2, 7, 6], [3, 0, 4], [3, 4, 7]], np.int64)
+    fa, fb, _, _ = _face_adjacency(f)
+    side = np.full(len(f), -1)
+    side[[2, 3]] = 0                       # z = 1
+    side[[6, 7]] = 1                       # x = 1
+    bends, on = predicted_bends(x, f, side, fa, fb, radius=1.0)
+    assert on.size == 1 and np.isclose(bends[0], 90.0)
+    # the same two faces seen from inside (normals flipped): a groove
+    bends_in, _ = predicted_bends(x, f[:, ::-1], side, *_face_adjacency(f[:, ::-1])[:2], radius=1.0)
+    assert np.isclose(bends_in[0], -90.0)
+
+
+def test_crushed_fraction_of_the_penguin_face_maps_and_after_reweighting():
+    """The penguin's face maps crush its protrusions (what switches on the automatic reweighting)."""
+    from conftest import data_path
+
+    import nurbsfit
+    from nurbsfit.fit.multipatch import parametrize_patches
+    from nurbsfit.solid._cube_layout import require_closed_genus0
+    from nurbsfit.solid.faces import _CRUSHED_LIMIT, _crushed_fraction, _make_layout, _stretch_reweight
+
+    m = require_closed_genus0(nurbsfit.read_mesh(data_path("closed/penguin.stl")))
+    lay = _make_layout(m, 0, 30.0, 0.125, 1.0 / 6.0)
+    params, _ = parametrize_patches(lay["parts"], lay["layout"], method="shape-preserving")
+    c0 = max(_crushed_fraction(q) for q in params)
+    c1 = max(_crushed_fraction(_stretch_reweight(q, 20)) for q in params)
+    assert c0 > 4 * _CRUSHED_LIMIT      # measured 0.47: most of a face's triangles get ~no parameter area
+    assert c1 < 0.5 * c0

@@ -148,13 +148,16 @@ def _clean(labels, fa, fb, n_labels, areas):
 
 
 def cube_labels(mesh, *, cap_fraction=1.0 / 6.0, axis=None, phase: float = 0.125, pole_fraction=0.01,
-                corner_angle: float = 30.0, poles: str = "extreme", balance: bool = False):
+                corner_angle: float = 30.0, poles: str = "extreme", balance: bool = False, cuts=None,
+                bend_radius: float = 0.03):
     """One label per triangle in ``0..5``: bottom cap, top cap and four side faces.
 
     Parameters
     ----------
     mesh : TriMesh, closed genus 0, oriented outward
-    cap_fraction : area fraction of each cap (0 < cap_fraction < 0.4), or "auto": per cap the
+    cap_fraction : area fraction of each cap (0 < cap_fraction < 0.4), "dihedral": per cap the
+        fraction between 4 % and 30 % whose rim's smallest :func:`predicted_bends` bend
+        is largest, or "auto": per cap the
         most disk-like one (largest ``L² / (4 π A)`` of its boundary length L and area A)
         between 4 % and 1/6 of the area (a cap that is most of a ball on a neck maps onto
         the square with a large distortion; the tip of the ball is flatter), or "convex": per
@@ -177,6 +180,12 @@ def cube_labels(mesh, *, cap_fraction=1.0 / 6.0, axis=None, phase: float = 0.125
     balance : the four side faces are quarters of the belt's *area* (the angular coordinate
         reparametrized by its cumulative area, which keeps its level lines) instead of
         quarters of the angular coordinate's range (uneven where the belt has protrusions)
+    cuts : where the four side faces meet (the vertical edges), in turns of the angular
+        coordinate from ``phase``: None (quarters), four numbers, or "dihedral": the four
+        level lines, from 48 candidates with gaps of 0.15 .. 0.40 turns, whose smallest
+        :func:`predicted_bends` bend is largest (the vertical edges on the convex parts of
+        the belt, away from a protrusion's grooves, e.g. a penguin's flippers)
+    bend_radius : of the "dihedral" choices (caps and cuts), times the axis extent
 
     Returns
     -------
@@ -184,7 +193,7 @@ def cube_labels(mesh, *, cap_fraction=1.0 / 6.0, axis=None, phase: float = 0.125
     """
     import scipy.sparse as sp
 
-    if cap_fraction not in ("auto", "convex") and not 0.0 < float(cap_fraction) < 0.4:
+    if cap_fraction not in ("auto", "convex", "dihedral") and not 0.0 < float(cap_fraction) < 0.4:
         raise InputError(f"cap_fraction must be in (0, 0.4), got {cap_fraction!r}", parameter="cap_fraction")
     x = np.asarray(mesh.vertices, float)
     f = np.asarray(mesh.faces, np.int64)
@@ -233,6 +242,9 @@ def cube_labels(mesh, *, cap_fraction=1.0 / 6.0, axis=None, phase: float = 0.125
     if cap_fraction == "convex":
         bend = _signed_bending(x, f, fa, fb, va, vb)
     for end in (0, 1):
+        if cap_fraction == "dihedral":
+            fracs.append(_dihedral_fraction(x, f, ft, order, cum, fa, fb, end, radius=bend_radius * span))
+            continue
         if cap_fraction == "convex":
             fracs.append(_convex_fraction(ft, order, cum, fa, fb, elen * bend, elen, end))
             continue
@@ -280,8 +292,16 @@ def cube_labels(mesh, *, cap_fraction=1.0 / 6.0, axis=None, phase: float = 0.125
     d = gt - sgn * ang
     shift = np.angle(np.mean(np.exp(2j * np.pi * d))) / (2 * np.pi)
     gq = np.mod(gt - shift - sgn * phase, 1.0)
-    q = np.floor(4.0 * gq).astype(np.int64)
-    labels[belt] = 2 + np.clip(q, 0, 3)
+    if cuts is None:
+        cut_at = np.arange(4) / 4.0
+    elif isinstance(cuts, str) and cuts == "dihedral":
+        cut_at, cut_scores = _dihedral_cuts(x, f, belt, gq, fa, fb, radius=bend_radius * span)
+    else:
+        cut_at = np.sort(np.mod(np.asarray(cuts, float).ravel(), 1.0))
+        if cut_at.size != 4:
+            raise InputError(f"cuts must be four positions in turns or 'dihedral', got {cuts!r}", parameter="cuts")
+    q = np.mod(np.searchsorted(cut_at, gq, side="right") - 1, 4)
+    labels[belt] = 2 + q
     if corner_angle > 0:
         # corners with convex sectors: the caps grow towards the four corners of each loop
         # (f < a + c (1 - |sin(4 pi g)|)), so that the cap's boundary turns there by about
@@ -289,7 +309,8 @@ def cube_labels(mesh, *, cap_fraction=1.0 / 6.0, axis=None, phase: float = 0.125
         # of the tangent plane each, instead of a flat cap corner (180 deg: det J ~ 0 at the corner)
         gf = _grad_norm(x, f[belt], fv[f[belt]])
         gg = _grad_norm(x, f[belt], g)
-        psi = 1.0 - np.abs(np.sin(4.0 * np.pi * gq))
+        dcut = np.abs(np.mod(gq[:, None] - cut_at[None, :] + 0.5, 1.0) - 0.5).min(axis=1)
+        psi = 1.0 - np.sin(4.0 * np.pi * np.minimum(dcut, 0.125))   # 1 at a cut, 0 from 1/8 turn away
         tanb = np.tan(np.radians(corner_angle))
         for k, lev, sgn_k in ((0, a, 1.0), (1, b, -1.0)):
             near = (ft[belt] - lev) * sgn_k < 0.5 * (b - a)
@@ -302,7 +323,7 @@ def cube_labels(mesh, *, cap_fraction=1.0 / 6.0, axis=None, phase: float = 0.125
     if np.any(counts == 0):
         raise MeshTopologyError(f"{mesh.name}: the cube layout lost a face (triangles per face {counts.tolist()}); "
                                 "the mesh is too coarse for six faces: refine it")
-    info = {"axis": e1.tolist(), "poles": poles, "balance": bool(balance), "levels": [float(a), float(b)], "cap_fractions": [float(v) for v in fracs],
+    info = {"axis": e1.tolist(), "poles": poles, "cuts": [float(v) for v in cut_at], "balance": bool(balance), "levels": [float(a), float(b)], "cap_fractions": [float(v) for v in fracs],
             "face_area_fractions": (np.bincount(labels, weights=tri_area, minlength=6) / tri_area.sum()).tolist()}
     return labels, info
 
@@ -485,3 +506,151 @@ def _angular(x, f, belt, labels, fv, W):
     gh = gs[col[orig]] + off
     return gh[Fd]
 
+
+
+def _tri_geometry(x, f):
+    """Per triangle: centroid (m, 3), unit outward normal (m, 3), area (m,)."""
+    p0, p1, p2 = x[f[:, 0]], x[f[:, 1]], x[f[:, 2]]
+    nrm = np.cross(p1 - p0, p2 - p0)
+    area = 0.5 * np.linalg.norm(nrm, axis=1)
+    return (p0 + p1 + p2) / 3.0, nrm / np.maximum(2.0 * area, 1e-300)[:, None], area
+
+
+def predicted_bends(x, f, side, fa, fb, *, radius, geometry=None, tree=None):
+    """Signed bend (degrees, > 0 convex) across the curve between two triangle sets, per mesh edge on it.
+
+    ``side`` (m,) is 0 / 1 for the triangles of the two sides and -1 for the others; the
+    curve is made of the mesh edges ``(fa, fb)`` between a side-0 and a side-1 triangle.
+    At each such edge the two sides' area-weighted mean normals over the triangles
+    within ``radius`` (Gaussian weights, ``exp(-(d / radius)^2)`` out to ``2 radius``)
+    give the bend: the angle between the normals, positive where the mean centroids
+    move apart in the direction the normals do (a ridge), negative in a groove.  Two
+    faces fitted to the mesh on either side meet at about ``180° - bend`` (before the
+    convex-edge tilt), so the smallest bend along a cube edge predicts its smallest
+    fitted dihedral without a fit (radius ~ one control-point spacing: the fit does not
+    follow finer detail).
+
+    Returns
+    -------
+    (k,) float bends, (k,) int indices into ``fa`` / ``fb`` of the edges on the curve
+    """
+    from scipy.spatial import cKDTree
+
+    cen, nrm, area = geometry if geometry is not None else _tri_geometry(x, f)
+    on = np.flatnonzero((side[fa] >= 0) & (side[fb] >= 0) & (side[fa] != side[fb]))
+    if on.size == 0:
+        return np.zeros(0), on
+    if tree is None:
+        tree = cKDTree(cen)
+    va = x[f[fa[on]]].mean(axis=1)
+    vb = x[f[fb[on]]].mean(axis=1)
+    mid = 0.5 * (va + vb)
+    nb = tree.query_ball_point(mid, 2.0 * radius)
+    out = np.zeros(on.size)
+    for k, (p, idx) in enumerate(zip(mid, nb)):
+        idx = np.asarray(idx, np.int64)
+        s = side[idx]
+        w = area[idx] * np.exp(-np.sum((cen[idx] - p) ** 2, axis=1) / radius ** 2)
+        sel0, sel1 = s == 0, s == 1
+        w0, w1 = w[sel0].sum(), w[sel1].sum()
+        if w0 <= 0 or w1 <= 0:
+            continue
+        n0 = (w[sel0, None] * nrm[idx[sel0]]).sum(0)
+        n1 = (w[sel1, None] * nrm[idx[sel1]]).sum(0)
+        c0 = (w[sel0, None] * cen[idx[sel0]]).sum(0) / w0
+        c1 = (w[sel1, None] * cen[idx[sel1]]).sum(0) / w1
+        n0 /= max(np.linalg.norm(n0), 1e-300)
+        n1 /= max(np.linalg.norm(n1), 1e-300)
+        ang = np.degrees(np.arccos(np.clip(n0 @ n1, -1.0, 1.0)))
+        out[k] = ang if (c1 - c0) @ (n1 - n0) >= 0 else -ang
+    return out, on
+
+
+def layout_bends(mesh, labels, *, radius=None) -> dict:
+    """Smallest :func:`predicted_bends` bend (degrees) along each of the shared sides of a labelling.
+
+    Returns
+    -------
+    dict ``{(a, b): min bend}`` over the label pairs that share mesh edges (a < b), and
+    ``"min"``: the smallest of them
+    """
+    x = np.asarray(mesh.vertices, float)
+    f = np.asarray(mesh.faces, np.int64)
+    fa, fb, _, _ = _face_adjacency(f)
+    if radius is None:
+        radius = 0.04 * float(np.linalg.norm(x.max(axis=0) - x.min(axis=0)))
+    geo = _tri_geometry(x, f)
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(geo[0])
+    lab = np.asarray(labels, np.int64)
+    out = {}
+    for a in range(int(lab.max()) + 1):
+        for b in range(a + 1, int(lab.max()) + 1):
+            if not np.any(((lab[fa] == a) & (lab[fb] == b)) | ((lab[fa] == b) & (lab[fb] == a))):
+                continue
+            side = np.where(lab == a, 0, np.where(lab == b, 1, -1))
+            bends, _ = predicted_bends(x, f, side, fa, fb, radius=radius, geometry=geo, tree=tree)
+            out[(a, b)] = float(bends.min()) if bends.size else 0.0
+    out["min"] = min(v for v in out.values()) if out else 0.0
+    return out
+
+
+def _dihedral_fraction(x, f, ft, order, cum, fa, fb, end, *, radius, lo=0.04, hi=0.30, n=14):
+    """Cap area fraction in [lo, hi] whose rim (a level line of f) has the largest smallest bend."""
+    geo = _tri_geometry(x, f)
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(geo[0])
+    best, best_fr = -np.inf, 1.0 / 6.0
+    for fr in np.linspace(lo, hi, n):
+        lev = ft[order][np.searchsorted(cum, fr if end == 0 else 1.0 - fr)]
+        side = (ft < lev if end == 0 else ft > lev).astype(np.int64)
+        bends, _ = predicted_bends(x, f, side, fa, fb, radius=radius, geometry=geo, tree=tree)
+        score = float(bends.min()) if bends.size else -np.inf
+        if score > best + 0.5:          # ties (half a degree): the smaller cap
+            best, best_fr = score, float(fr)
+    return best_fr
+
+
+def _dihedral_cuts(x, f, belt, gq, fa, fb, *, radius, n=48, min_gap=0.15, max_gap=0.40, half=0.12):
+    """Four cut positions of the belt's angular coordinate ``gq`` (turns) on its most convex level lines.
+
+    Each of ``n`` candidate positions ``c`` is scored by the smallest :func:`predicted_bends`
+    bend along the level line ``gq = c`` (the belt triangles within ``half`` a turn on
+    either side are the two sides); the four positions with gaps in ``[min_gap, max_gap]``
+    whose smallest score is largest are kept (ties: the gaps closest to quarters).
+
+    Returns
+    -------
+    (4,) sorted cut positions in [0, 1), (n,) candidate scores
+    """
+    import itertools
+
+    from scipy.spatial import cKDTree
+
+    geo = _tri_geometry(x, f)
+    tree = cKDTree(geo[0])
+    m = len(f)
+    cand = np.arange(n) / n
+    score = np.full(n, -np.inf)
+    for k, c in enumerate(cand):
+        d = np.mod(gq - c + 0.5, 1.0) - 0.5
+        side = np.full(m, -1, np.int64)
+        side[belt[(d < 0) & (d > -half)]] = 0
+        side[belt[(d >= 0) & (d < half)]] = 1
+        bends, _ = predicted_bends(x, f, side, fa, fb, radius=radius, geometry=geo, tree=tree)
+        if bends.size:
+            score[k] = float(bends.min())
+    lo, hi = int(np.ceil(min_gap * n - 1e-9)), int(np.floor(max_gap * n + 1e-9))
+    best, best_key = None, None
+    for i0 in range(int(np.ceil(n / 4))):          # the first cut in the first quarter (rotations alike)
+        for g1, g2, g3 in itertools.product(range(lo, hi + 1), repeat=3):
+            g4 = n - g1 - g2 - g3
+            if not lo <= g4 <= hi:
+                continue
+            idx = np.array([i0, i0 + g1, i0 + g1 + g2, i0 + g1 + g2 + g3]) % n
+            key = (float(score[idx].min()), -float(np.abs(np.array([g1, g2, g3, g4]) - n / 4).sum()))
+            if best_key is None or key > best_key:
+                best, best_key = idx, key
+    return np.sort(cand[best]), score

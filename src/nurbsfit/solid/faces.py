@@ -485,7 +485,7 @@ def _tri_areas(m):
     return 0.5 * np.linalg.norm(np.cross(x[f[:, 1]] - x[f[:, 0]], x[f[:, 2]] - x[f[:, 0]]), axis=1)
 
 
-def _make_layout(m, ax, corner_angle, phase, cap_fraction, poles="extreme", balance=False):
+def _make_layout(m, ax, corner_angle, phase, cap_fraction, poles="extreme", balance=False, cuts=None):
     """One cube layout (principal axis index ``ax`` or a direction): labels, parts, layout, corner sectors."""
     from ..fit import find_layout
     from ..fit.multipatch import split_by_labels
@@ -511,7 +511,7 @@ def _make_layout(m, ax, corner_angle, phase, cap_fraction, poles="extreme", bala
         direction = np.asarray(ax, float)
     if not isinstance(ax, str):
         labels, linfo = cube_labels(m, cap_fraction=cap_fraction, axis=direction, corner_angle=corner_angle,
-                                    phase=phase, poles=poles, balance=balance)
+                                    phase=phase, poles=poles, balance=balance, cuts=cuts)
     parts = split_by_labels(m, labels)
     layout = find_layout(parts)
     if len(layout.interfaces) != 12 or layout.free_sides:
@@ -530,6 +530,26 @@ def _make_layout(m, ax, corner_angle, phase, cap_fraction, poles="extreme", bala
     linfo = dict(linfo, corner_angle_deg=float(corner_angle), phase=float(phase),
                  max_corner_sector_deg=float(sectors.max()), min_corner_sector_deg=float(sectors.min()))
     return {"labels": labels, "linfo": linfo, "parts": parts, "layout": layout, "sectors": sectors}
+
+
+#: rounds of stretch reweighting of a "dihedral" layout's face maps when they crush a protrusion
+_AUTO_REWEIGHT = 20
+#: ... i.e. when more than this fraction of a face's triangles gets under 1/100 of its fair parameter area
+_CRUSHED_LIMIT = 0.05
+
+
+def _crushed_fraction(q) -> float:
+    """Fraction of a face map's triangles with under 1/100 of their share of parameter area."""
+    X = np.asarray(q.mesh.vertices, float)
+    F = np.asarray(q.mesh.faces, np.int64)
+    U = np.asarray(q.uv, float)
+    A3 = 0.5 * np.linalg.norm(np.cross(X[F[:, 1]] - X[F[:, 0]], X[F[:, 2]] - X[F[:, 0]]), axis=1)
+    d1, d2 = U[F[:, 1]] - U[F[:, 0]], U[F[:, 2]] - U[F[:, 0]]
+    A2 = 0.5 * np.abs(d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0])
+    if A3.sum() <= 0 or A2.sum() <= 0:
+        return 0.0
+    ratio = (A2 / A2.sum()) / np.maximum(A3 / A3.sum(), 1e-300)
+    return float(np.mean(ratio < 0.01))
 
 
 def _stretch_reweight(q, iters: int = 5, power: float = 0.5):
@@ -587,6 +607,9 @@ def _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds, a
     labels, linfo, parts, layout = lay["labels"], lay["linfo"], lay["parts"], lay["layout"]
     t = time.perf_counter()
     params, pinfo = parametrize_patches(parts, layout, method=method)
+    crushed = max(_crushed_fraction(q) for q in params)
+    if reweight == "auto":
+        reweight = _AUTO_REWEIGHT if crushed > _CRUSHED_LIMIT else 0
     if reweight:
         params = [_stretch_reweight(q, int(reweight)) for q in params]
     seconds["parametrize"] += time.perf_counter() - t
@@ -616,15 +639,16 @@ def _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds, a
     seconds["fit"] += time.perf_counter() - t
     return {"labels": labels, "linfo": linfo, "layout": layout, "params": params, "pinfo": pinfo, "fit": fit,
             "sign": sign, "n_constraints": n_constraints, "rounds": rounds, "max_dihedral": float(max(dense)),
-            "rms": float(np.sqrt(fit.f / sum(len(q) for q in pts))), "class_knots": class_knots}
+            "rms": float(np.sqrt(fit.f / sum(len(q) for q in pts))), "class_knots": class_knots,
+            "reweight": int(reweight), "crushed_fraction": float(crushed)}
 
 
 def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge_angle: float = 4.0,
                   cap_fraction=1.0 / 6.0, axis=None, method: str = "shape-preserving",
                   samples: int = 101, max_rounds: int = 6, corner_angle=None, layouts: int = 6,
                   anisotropic: bool = True, good_rms: float = 0.008, min_vertices: int = 1000,
-                  reweight: int = 0, poles: str = "extreme", balance: bool = False,
-                  quiet: bool = True) -> BoxFacesFit:
+                  reweight: int = 0, poles: str = "extreme", balance: bool = False, cuts=None,
+                  dihedral_layouts: int = 3, quiet: bool = True) -> BoxFacesFit:
     """Six faces of a topological box fitted together to a closed genus-0 triangulation.
 
     Parameters
@@ -677,7 +701,7 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
     from ..fit.distance import param_residuals
     from ..fit.multipatch import fit_multipatch, parametrize_patches, seam_defects, split_by_labels
     from ..mesh import TriMesh
-    from ._cube_layout import cube_labels, require_closed_genus0
+    from ._cube_layout import cube_labels, layout_bends, require_closed_genus0
 
     if not isinstance(mesh, TriMesh):
         raise InputError(f"mesh must be a TriMesh (read it with nurbsfit.read_mesh), got {type(mesh).__name__}",
@@ -711,7 +735,7 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
         t = time.perf_counter()
         for (ax, ca, ph) in cands:
             try:
-                lays.append(_make_layout(m, ax, ca, ph, cap_fraction, poles=poles, balance=balance))
+                lays.append(_make_layout(m, ax, ca, ph, cap_fraction, poles=poles, balance=balance, cuts=cuts))
             except (InputError, RankDeficientFitError) as exc:
                 tried.append({"axis": ax if not hasattr(ax, "tolist") else list(map(float, ax)),
                               "corner_angle_deg": ca, "phase": ph, "error": str(exc)})
@@ -733,6 +757,39 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
                 best = att
             if att["max_dihedral"] < 180.0 and att["rms"] <= good_rms * diag0:
                 break
+        if (best is None or best["max_dihedral"] >= 180.0) and dihedral_layouts and axis is None \
+                and corner_angle is None and cuts is None:
+            t = time.perf_counter()
+            dls = []
+            for ax in (0, 1, 2):
+                for ca in (30.0, 0.0):
+                    try:
+                        lay = _make_layout(m, ax, ca, 0.0, "dihedral", poles="ray", balance=False, cuts="dihedral")
+                    except (InputError, RankDeficientFitError, MeshTopologyError) as exc:
+                        tried.append({"axis": ax, "corner_angle_deg": ca, "layout": "dihedral", "error": str(exc)})
+                        continue
+                    lay["linfo"]["predicted_min_bend_deg"] = float(layout_bends(m, lay["labels"])["min"])
+                    dls.append(lay)
+            seconds["layout"] += time.perf_counter() - t
+            # the largest predicted smallest bend first (a prediction of the smallest fitted dihedral)
+            dls.sort(key=lambda d: -d["linfo"]["predicted_min_bend_deg"])
+            for lay in dls[:int(dihedral_layouts)]:
+                try:
+                    att = _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds,
+                                   anisotropic=anisotropic, reweight=reweight or "auto")
+                except (InputError, RankDeficientFitError, MeshTopologyError) as exc:
+                    tried.append({**{k: lay["linfo"][k] for k in ("axis", "corner_angle_deg")}, "layout": "dihedral",
+                                  "error": str(exc)})
+                    continue
+                tried.append({**{k: lay["linfo"][k] for k in ("axis", "corner_angle_deg", "max_corner_sector_deg",
+                                                              "predicted_min_bend_deg", "cuts", "cap_fractions")},
+                              "layout": "dihedral", "reweight_rounds": att["reweight"],
+                              "max_dihedral_deg": att["max_dihedral"], "rms_param": att["rms"]})
+                key = (att["max_dihedral"] >= 180.0, att["rms"])
+                if best is None or key < (best["max_dihedral"] >= 180.0, best["rms"]):
+                    best = att
+                if att["max_dihedral"] < 180.0:
+                    break
         if best is None:
             raise MeshTopologyError(f"{mesh.name}: no cube layout of the closed mesh could be fitted "
                                     f"({'; '.join(t['error'] for t in tried)})")
@@ -770,7 +827,8 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
     seconds["total"] = time.perf_counter() - t0
     info = {"degrees": [p, p], "knots": [r, r], "knots_per_direction_class": best["class_knots"],
             "n_control_per_face": [list(c.shape[:2]) for c in fit.control_points],
-            "edge_angle_deg": float(edge_angle), "reweight_rounds": int(reweight), "subdivisions": n_sub, "n_vertices_fitted": int(m.n_vertices),
+            "edge_angle_deg": float(edge_angle), "reweight_rounds": int(best["reweight"]),
+            "crushed_fraction": best["crushed_fraction"], "subdivisions": n_sub, "n_vertices_fitted": int(m.n_vertices),
             "n_edge_constraints": n_constraints,
             "edge_rounds_samples_over_179deg": rounds,
             "max_edge_gap": max(float(s["max_gap"]) for s in seams),

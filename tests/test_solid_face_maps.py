@@ -161,3 +161,24 @@ def test_crushed_fraction_of_the_penguin_face_maps_and_after_reweighting():
     c1 = max(_crushed_fraction(_stretch_reweight(q, 20)) for q in params)
     assert c0 > 4 * _CRUSHED_LIMIT      # measured 0.47: most of a face's triangles get ~no parameter area
     assert c1 < 0.5 * c0
+
+
+def test_face_folds_finds_a_fold_and_not_a_tight_regular_turn():
+    """x = (u - 1/2)^2 folds along u = 1/2 (S_u x S_v changes sign); a half-turn bend does not fold."""
+    from types import SimpleNamespace
+
+    from nurbsfit.solid.faces import face_folds
+    from nurbsfit.spline import Surface
+
+    tu, tv = np.array([0.0, 0, 0, 1, 1, 1]), np.array([0.0, 0, 1, 1])
+
+    def surf(xs, zs):
+        cp = np.array([[[x, v, z] for v in (0.0, 1.0)] for x, z in zip(xs, zs)], float)
+        return Surface(knots=(tu, tv), degrees=(2, 1), control_points=cp)
+
+    folded = surf([0.25, -0.25, 0.25], [0.0, 0.0, 0.0])      # x(u) = (u - 1/2)^2, back and forth
+    bent = surf([0.0, 0.5, 0.0], [0.0, 0.5, 1.0])            # a parabola turning by ~180 deg
+    res = face_folds(SimpleNamespace(patches=(folded, bent)), n=41, orientation=1.0)
+    assert res[0]["n_folded_samples"] >= 41                   # the sample column on u = 1/2 (at least)
+    assert abs(res[0]["at"][0] - 0.0) < 0.01                  # ... at x = (1/2 - 1/2)^2 = 0
+    assert res[1]["n_folded_samples"] == 0 and res[1]["at"] is None

@@ -133,7 +133,8 @@ def run(args) -> int:
                   f"{ff['max_edge_gap_rel']:.1e} of the diagonal")
     ini = s["initial"]
     say(args, f"faces: control net {tuple(s['n_control'])}, degrees {tuple(s['degrees'])}",
-        f"initial ({args.init}): {ini['n_invalid_elements']} invalid Bezier elements of {ini['n_elements']}, "
+        f"initial ({s.get('init', args.init)}): {ini['n_invalid_elements']} invalid Bezier elements of "
+        f"{ini['n_elements']}, "
         f"min Bezier coefficient {ini['min_bezier_coefficient']:.4g}")
     if not result.success:
         att = s.get("attempted") or ini
@@ -142,6 +143,13 @@ def run(args) -> int:
             s_extra = (f"; the fitted faces {worst['patches'][0]} and {worst['patches'][1]} meet at a reflex angle "
                        f"of up to {worst['max_dihedral_deg']:.1f} deg on their shared edge (try a larger "
                        "--edge-angle or other --knots)")
+        elif fit is not None and s["faces_fit"].get("n_folded_samples", 0):
+            worst = max(range(len(s["faces_fit"]["faces"])),
+                        key=lambda i: s["faces_fit"]["faces"][i]["n_folded_samples"])
+            at = s["faces_fit"]["faces"][worst]["fold_at"]
+            s_extra = (f"; the fitted face {worst} folds over itself near ({at[0]:.4g}, {at[1]:.4g}, {at[2]:.4g}) "
+                       "(a thin protrusion its control points cannot wrap), so det J changes sign on it whatever "
+                       "the interior: try other --knots, or thicken or remove the protrusion")
         else:
             s_extra = ""
         raise InvalidGeometryError(

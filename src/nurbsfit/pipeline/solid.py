@@ -23,6 +23,12 @@ __all__ = ["load_faces", "write_solid_outputs", "solid_from_source", "element_me
            "solid_from_mesh",
            "fit_faces_with_fallback", "fallback_ladder"]
 
+#: initialisations tried in turn when the requested one leaves the interior invalid (mesh input)
+_INIT_FALLBACK = ("laplace", "coons", "poisson", "elasticity")
+
+#: seconds of the validity stage when a fitted face folds over itself (no valid volume possible)
+_FOLDED_VALIDITY_SECONDS = 20.0
+
 #: file types read as a closed triangulation (the faces are fitted first: ``fit_box_faces``)
 MESH_SUFFIXES = (".stl", ".obj", ".ply", ".off")
 
@@ -294,7 +300,9 @@ def solid_from_mesh(path, outdir, *, degrees=(2, 2), knots=(6, 6), edge_angle: f
     outdir : folder of the outputs
     degrees, knots, edge_angle, smoothing, reweight : of :func:`nurbsfit.solid.fit_box_faces`
     fallback : while the faces leave a reflex edge, fit again with fewer knots / a larger
-        edge angle (:func:`fit_faces_with_fallback`; ``summary.json`` ``faces_fit.fallback``)
+        edge angle (:func:`fit_faces_with_fallback`; ``summary.json`` ``faces_fit.fallback``);
+        and when faces without a reflex edge or a fold still give no valid volume, build it
+        again from the other initialisations in turn (``summary.json`` ``init_fallback``)
     samples : VTU sample points per element edge
     check_iga, iga_levels : as for :func:`solid_from_source`
     **options : of :func:`nurbsfit.solid.build_solid`
@@ -317,8 +325,31 @@ def solid_from_mesh(path, outdir, *, degrees=(2, 2), knots=(6, 6), edge_angle: f
                                           smoothing=smoothing, quiet=quiet, fallback=fallback,
                                           reweight=reweight)
     t_faces = time.perf_counter() - t
+    if fit.info.get("n_folded_samples", 0) and "validity_time_limit" not in options:
+        # a face folded over itself (solid.faces.face_folds) leaves det J <= 0 on it whatever the
+        # interior: the validity stage cannot succeed, so it gets a short try only
+        options = dict(options, validity_time_limit=_FOLDED_VALIDITY_SECONDS)
     result = build_solid(fit.multipatch, name=str(path), quiet=quiet, **options)
+    tried_inits = []
+    if fallback and not result.success and not fit.info.get("n_folded_samples", 0) \
+            and fit.summary()["max_edge_dihedral_deg"] < 180.0:
+        # faces that admit a valid volume (no reflex edge, no fold) but an interior the validity
+        # stage could not repair from this initialisation: the other initialisations in turn
+        # (penguin: elasticity and Poisson stall at -0.03 / -0.06, Laplace and Coons are valid)
+        used = options.get("init", "elasticity")
+        att = result.summary.get("attempted", {})
+        tried_inits.append({"init": used, "success": False, "min_bezier_coefficient": att.get("min_bezier_coefficient")})
+        for init in _INIT_FALLBACK:
+            if init == used:
+                continue
+            r2 = build_solid(fit.multipatch, name=str(path), quiet=quiet, **dict(options, init=init))
+            tried_inits.append({"init": init, "success": bool(r2.success)})
+            if r2.success:
+                result = r2
+                break
     s = result.summary
+    if tried_inits:
+        s["init_fallback"] = tried_inits
     s["faces_fit"] = fit.summary()
     s["faces_fit"]["fallback"] = ladder
     s.setdefault("seconds", {})["fit_faces"] = round(t_faces, 4)

@@ -24,6 +24,16 @@ assumption on the shape (no star shape, no convexity):
    edges at the diagonals of the cross-section (between the second and third principal
    axes), where a box-like shape has its vertical ridges.
 
+3. Optionally (``cap_fraction="dihedral"``, ``cuts="dihedral"``) the two cap levels and
+   the four cut positions are chosen where the surface is most convex across them: the
+   fitted faces meet at about ``180° - bend`` where the mesh bends by ``bend`` across a
+   cube edge, so a cube edge in a groove (a neck, the base of a flipper) is reflex before
+   any fit.  :func:`predicted_bends` measures the bend across a curve as the signed angle
+   between the two sides' area-weighted mean normals within a radius (~ one control-point
+   spacing, because the fit does not follow finer detail); each candidate level line is
+   scored by its smallest bend, and the cap fractions (4-30 %) and the four cuts (48
+   candidates, gaps 0.15-0.40 turns) with the largest smallest score are kept.
+
 Triangles get the label of the mean of their vertices' values; small disconnected
 fragments (from a zig-zag along a level line) are merged into the neighbour that shares
 most of their boundary.  The result is one label per triangle in ``0..5`` (bottom, top,
@@ -37,7 +47,7 @@ import numpy as np
 
 from ..errors import InputError, MeshTopologyError
 
-__all__ = ["cube_labels", "require_closed_genus0", "harmonic_weights"]
+__all__ = ["cube_labels", "require_closed_genus0", "harmonic_weights", "predicted_bends", "layout_bends"]
 
 
 def require_closed_genus0(mesh):
@@ -546,23 +556,24 @@ def predicted_bends(x, f, side, fa, fb, *, radius, geometry=None, tree=None):
     vb = x[f[fb[on]]].mean(axis=1)
     mid = 0.5 * (va + vb)
     nb = tree.query_ball_point(mid, 2.0 * radius)
-    out = np.zeros(on.size)
-    for k, (p, idx) in enumerate(zip(mid, nb)):
-        idx = np.asarray(idx, np.int64)
-        s = side[idx]
-        w = area[idx] * np.exp(-np.sum((cen[idx] - p) ** 2, axis=1) / radius ** 2)
-        sel0, sel1 = s == 0, s == 1
-        w0, w1 = w[sel0].sum(), w[sel1].sum()
-        if w0 <= 0 or w1 <= 0:
-            continue
-        n0 = (w[sel0, None] * nrm[idx[sel0]]).sum(0)
-        n1 = (w[sel1, None] * nrm[idx[sel1]]).sum(0)
-        c0 = (w[sel0, None] * cen[idx[sel0]]).sum(0) / w0
-        c1 = (w[sel1, None] * cen[idx[sel1]]).sum(0) / w1
-        n0 /= max(np.linalg.norm(n0), 1e-300)
-        n1 /= max(np.linalg.norm(n1), 1e-300)
-        ang = np.degrees(np.arccos(np.clip(n0 @ n1, -1.0, 1.0)))
-        out[k] = ang if (c1 - c0) @ (n1 - n0) >= 0 else -ang
+    lens = np.fromiter((len(v) for v in nb), np.int64, count=len(nb))
+    cols = np.fromiter((j for v in nb for j in v), np.int64, count=int(lens.sum()))
+    rows = np.repeat(np.arange(on.size), lens)
+    w = area[cols] * np.exp(-np.sum((cen[cols] - mid[rows]) ** 2, axis=1) / radius ** 2)
+    s = side[cols]
+    acc = {}
+    for k in (0, 1):
+        wk = np.where(s == k, w, 0.0)
+        W = np.bincount(rows, weights=wk, minlength=on.size)
+        N = np.stack([np.bincount(rows, weights=wk * nrm[cols, c], minlength=on.size) for c in range(3)], axis=1)
+        C = np.stack([np.bincount(rows, weights=wk * cen[cols, c], minlength=on.size) for c in range(3)], axis=1)
+        acc[k] = (W, N / np.maximum(np.linalg.norm(N, axis=1, keepdims=True), 1e-300),
+                  C / np.maximum(W, 1e-300)[:, None])
+    (w0, n0, c0), (w1, n1, c1) = acc[0], acc[1]
+    ang = np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", n0, n1), -1.0, 1.0)))
+    convex = np.einsum("ij,ij->i", c1 - c0, n1 - n0) >= 0
+    out = np.where(convex, ang, -ang)
+    out[(w0 <= 0) | (w1 <= 0)] = 0.0
     return out, on
 
 

@@ -103,6 +103,26 @@
    coefficients the validity stage cannot raise (exit 3).  No N keeps all four valid,
    hence opt-in.
 
+9. **Layouts by predicted dihedral, for shapes with protrusions (automatic).**  When every
+   layout above leaves a reflex edge (the penguin: feet, flippers, beak), up to
+   ``dihedral_layouts`` more are made and fitted: per principal axis and cap-corner turn,
+   the caps end on the level line of ``f`` and the four vertical edges run along the level
+   lines of the angular coordinate whose smallest *predicted bend* is largest
+   (``cap_fraction="dihedral"``, ``cuts="dihedral"`` of
+   :func:`nurbsfit.solid._cube_layout.cube_labels`; the bend across a curve is the angle
+   between the two sides' mean normals within ~3 % of the diagonal, no fit needed, so the
+   choice is cheap), poles at the middle of either end (``poles="ray"``); they are fitted
+   in the order of that prediction.  Their face maps are stretch-reweighted (20 rounds)
+   when a face map crushes a protrusion (over 5 % of a face's triangles under 1/100 of
+   their fair parameter area: measured, penguin 47 %), and a face that folds over itself
+   (:func:`face_folds`: on a thin protrusion -- the flippers -- a few control points fold
+   the surface into a fin, and det J then changes sign on the face whatever the interior)
+   is refitted with the mesh data within 8 % of the diagonal of the fold left to the
+   smoothing term, up to 8 times: the face bridges the protrusion.  The deviation is
+   still measured on all mesh points.  Penguin (knots 6, 4°): no reflex edge (dihedral
+   54..178°) and no fold, where every principal-axis layout and ``nurbsfit.segment``'s
+   fold at ~359°.  Meshes whose first layouts are convex never get here.
+
 :func:`edge_dihedrals` reports the interior dihedral angle per cube edge (sampled;
 smallest over the edge's interior, largest over all samples).  The deviation from the
 mesh is measured from every mesh vertex to the union of the six faces (the solid's
@@ -118,7 +138,7 @@ import numpy as np
 
 from ..errors import InputError, MeshTopologyError, RankDeficientFitError
 
-__all__ = ["BoxFacesFit", "fit_box_faces", "edge_dihedrals", "face_orientation", "midpoint_subdivide"]
+__all__ = ["BoxFacesFit", "fit_box_faces", "edge_dihedrals", "face_folds", "face_orientation", "midpoint_subdivide"]
 
 _ALONG = (0, 1, 0, 1)
 _HIGH = (False, True, True, False)
@@ -259,6 +279,48 @@ def edge_dihedrals(multipatch, interfaces, *, samples: int = 101, orientation: f
                     "n_reflex": int(np.count_nonzero(ang > 180.0 + 1e-6))})
         if _t is not None:
             out[-1]["_angles"] = ang
+    return out
+
+
+def _fold_points(multipatch, sign, n):
+    """Per face the (k, 3) sample points next to a fold (see :func:`face_folds`)."""
+    t = np.linspace(0.0, 1.0, int(n))
+    U, V = np.meshgrid(t, t, indexing="ij")
+    uv = np.column_stack([U.ravel(), V.ravel()])
+    out = []
+    for s in multipatch.patches:
+        d = s.derivatives(uv, order=1)
+        nrm = sign * np.cross(d[:, 1, 0], d[:, 0, 1])
+        ln = np.linalg.norm(nrm, axis=1)
+        bad = (ln <= 1e-12 * max(float(np.median(ln)), 1e-300)).reshape(n, n)   # a sample on the fold itself
+        nrm = (nrm / np.maximum(ln, 1e-300)[:, None]).reshape(n, n, 3)
+        fu = np.einsum("ijk,ijk->ij", nrm[1:], nrm[:-1]) < 0
+        fv = np.einsum("ijk,ijk->ij", nrm[:, 1:], nrm[:, :-1]) < 0
+        bad[1:] |= fu
+        bad[:-1] |= fu
+        bad[:, 1:] |= fv
+        bad[:, :-1] |= fv
+        out.append(d[:, 0, 0].reshape(n, n, 3)[bad])
+    return out
+
+
+def face_folds(multipatch, *, n: int = 121, orientation: float | None = None) -> list:
+    """Samples of every face next to a fold: the unit normals of two neighbouring samples > 90° apart.
+
+    On an ``n x n`` grid per face the normals ``S_u x S_v`` of neighbouring samples (1 / (n - 1)
+    apart) turn by more than 90° (or a sample's normal is zero) only where the face folds over
+    itself (a cusp: ``S_u x S_v`` passes through zero) -- on a thin protrusion (a penguin's flipper) that the face's few
+    control points cannot wrap, they fold it into a fin.  On a folded face ``det J`` is <= 0
+    somewhere on the face whatever the interior control points: no valid volume.
+
+    Returns
+    -------
+    list of dict per face: ``n_folded_samples`` and ``at`` (the 3-D mean of those samples, or None)
+    """
+    sign = _orientation(multipatch) if orientation is None else float(orientation)
+    out = []
+    for P in _fold_points(multipatch, sign, n):
+        out.append({"n_folded_samples": int(len(P)), "at": P.mean(axis=0).tolist() if len(P) else None})
     return out
 
 
@@ -534,6 +596,10 @@ def _make_layout(m, ax, corner_angle, phase, cap_fraction, poles="extreme", bala
 
 #: rounds of stretch reweighting of a "dihedral" layout's face maps when they crush a protrusion
 _AUTO_REWEIGHT = 20
+#: rounds of leaving the data near a fold to the smoothing term (a "dihedral" layout's fit)
+_UNFOLD_ROUNDS = 8
+#: ... of the data within this fraction of the diagonal of a fold
+_UNFOLD_RADIUS = 0.08
 #: ... i.e. when more than this fraction of a face's triangles gets under 1/100 of its fair parameter area
 _CRUSHED_LIMIT = 0.05
 
@@ -600,7 +666,8 @@ def _stretch_reweight(q, iters: int = 5, power: float = 0.5):
     return dataclasses.replace(q, uv=U)
 
 
-def _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds, anisotropic=True, reweight=0):
+def _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds, anisotropic=True, reweight=0,
+             unfold=0, unfold_radius=0.04):
     """The constrained fit of one layout (:func:`_make_layout`)."""
     from ..fit.multipatch import fit_multipatch, parametrize_patches
 
@@ -618,29 +685,55 @@ def _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds, a
     uvs = [np.clip(np.asarray(q.uv, float), 0.0, 1.0) for q in params]
     degs, kns, class_knots = _class_knots(layout, params, p, r, anisotropic)
     kw = dict(degrees=degs, knots=kns, interfaces=layout.interfaces, continuity="C0", smoothing=smoothing)
-    fit = fit_multipatch(pts, uvs, **kw)
-    sign = _orientation(fit.multipatch)
-    n_constraints = 0
-    rounds = []
-    if edge_angle > 0:
-        boost = np.ones(fit.cmap.n_free)
-        first = fit
-        for _ in range(int(max_rounds)):
-            C, d = _convex_edge_constraints(fit, layout.interfaces, float(edge_angle), sign, boost, ref=first)
-            n_constraints = int(C.shape[0])
-            fit = fit_multipatch(pts, uvs, linear_constraints=(C, d), **kw)
-            n_bad = _reflex_boost(fit, layout.interfaces, sign, boost)
-            rounds.append(n_bad)
-            if n_bad == 0:
-                break
+    sign = None
+
+    def constrained(pts_, uvs_):
+        nonlocal sign
+        fit_ = fit_multipatch(pts_, uvs_, **kw)
+        if sign is None:
+            sign = _orientation(fit_.multipatch)
+        n_c, rounds_ = 0, []
+        if edge_angle > 0:
+            boost = np.ones(fit_.cmap.n_free)
+            first = fit_
+            for _ in range(int(max_rounds)):
+                C, d = _convex_edge_constraints(fit_, layout.interfaces, float(edge_angle), sign, boost, ref=first)
+                n_c = int(C.shape[0])
+                fit_ = fit_multipatch(pts_, uvs_, linear_constraints=(C, d), **kw)
+                n_bad = _reflex_boost(fit_, layout.interfaces, sign, boost)
+                rounds_.append(n_bad)
+                if n_bad == 0:
+                    break
+        return fit_, n_c, rounds_
+
+    fit, n_constraints, rounds = constrained(pts, uvs)
+    # folds (face_folds): the data of a folded face within unfold_radius of the fold are left to the
+    # smoothing term (the face bridges the thin protrusion instead of folding it into a fin)
+    n_dropped = 0
+    diag = float(np.linalg.norm(np.concatenate(pts).max(axis=0) - np.concatenate(pts).min(axis=0)))
+    keep = [np.ones(len(q), bool) for q in pts]
+    for _ in range(int(unfold)):
+        fpts = _fold_points(fit.multipatch, sign, 61)
+        if not any(len(fp) for fp in fpts):
+            break
+        from scipy.spatial import cKDTree
+
+        for i, fp in enumerate(fpts):
+            if len(fp):
+                dd, _ = cKDTree(fp).query(pts[i])
+                keep[i] &= dd > unfold_radius * diag
+        n_dropped = int(sum((~k).sum() for k in keep))
+        fit, n_constraints, rounds = constrained([q[k] for q, k in zip(pts, keep)], [q[k] for q, k in zip(uvs, keep)])
     dense = []
     for itf in layout.interfaces:
         dense.append(edge_dihedrals(fit.multipatch, [itf], orientation=sign, _t=np.linspace(0, 1, 101))[0]["_angles"].max())
+    folds = sum(f["n_folded_samples"] for f in face_folds(fit.multipatch, n=61, orientation=sign))
     seconds["fit"] += time.perf_counter() - t
-    return {"labels": labels, "linfo": linfo, "layout": layout, "params": params, "pinfo": pinfo, "fit": fit,
+    return {"folds": int(folds), "labels": labels, "linfo": linfo, "layout": layout, "params": params,
+            "pinfo": pinfo, "fit": fit,
             "sign": sign, "n_constraints": n_constraints, "rounds": rounds, "max_dihedral": float(max(dense)),
             "rms": float(np.sqrt(fit.f / sum(len(q) for q in pts))), "class_knots": class_knots,
-            "reweight": int(reweight), "crushed_fraction": float(crushed)}
+            "reweight": int(reweight), "crushed_fraction": float(crushed), "n_unfold_dropped": n_dropped}
 
 
 def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge_angle: float = 4.0,
@@ -682,6 +775,10 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
         result is then the refined mesh and ``info["subdivisions"]`` says how often
     poles, balance : of :func:`nurbsfit.solid._cube_layout.cube_labels` (where the caps' poles sit:
         axis extremes or the middle of either end; side faces of equal area)
+    cuts : of :func:`nurbsfit.solid._cube_layout.cube_labels` (where the vertical edges run)
+    dihedral_layouts : how many "dihedral" layouts (module docstring, step 9) are fitted at most
+        when every other layout leaves a reflex edge (0: none); only without ``axis``,
+        ``corner_angle`` and ``cuts``
     samples : points per edge for :func:`edge_dihedrals`
     max_rounds : rounds of the convex-edge fit; after each, the tilt is doubled at the edge
         control points whose basis functions carry a sample over 179° (8 per knot span)
@@ -773,10 +870,13 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
             seconds["layout"] += time.perf_counter() - t
             # the largest predicted smallest bend first (a prediction of the smallest fitted dihedral)
             dls.sort(key=lambda d: -d["linfo"]["predicted_min_bend_deg"])
+            # a predicted groove (bend < 0) gives a reflex edge: such layouts only when there is no other
+            dls = [d for d in dls if d["linfo"]["predicted_min_bend_deg"] > 0.0] or dls[:1]
             for lay in dls[:int(dihedral_layouts)]:
                 try:
                     att = _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds,
-                                   anisotropic=anisotropic, reweight=reweight or "auto")
+                                   anisotropic=anisotropic, reweight=reweight or "auto", unfold=_UNFOLD_ROUNDS,
+                                   unfold_radius=_UNFOLD_RADIUS)
                 except (InputError, RankDeficientFitError, MeshTopologyError) as exc:
                     tried.append({**{k: lay["linfo"][k] for k in ("axis", "corner_angle_deg")}, "layout": "dihedral",
                                   "error": str(exc)})
@@ -784,11 +884,13 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
                 tried.append({**{k: lay["linfo"][k] for k in ("axis", "corner_angle_deg", "max_corner_sector_deg",
                                                               "predicted_min_bend_deg", "cuts", "cap_fractions")},
                               "layout": "dihedral", "reweight_rounds": att["reweight"],
-                              "max_dihedral_deg": att["max_dihedral"], "rms_param": att["rms"]})
-                key = (att["max_dihedral"] >= 180.0, att["rms"])
-                if best is None or key < (best["max_dihedral"] >= 180.0, best["rms"]):
+                              "max_dihedral_deg": att["max_dihedral"], "folded_samples": att["folds"],
+                              "unfold_dropped_points": att["n_unfold_dropped"],
+                              "rms_param": att["rms"]})
+                key = (att["max_dihedral"] >= 180.0, att["folds"] > 0, att["rms"])
+                if best is None or key < (best["max_dihedral"] >= 180.0, best["folds"] > 0, best["rms"]):
                     best = att
-                if att["max_dihedral"] < 180.0:
+                if att["max_dihedral"] < 180.0 and att["folds"] == 0:
                     break
         if best is None:
             raise MeshTopologyError(f"{mesh.name}: no cube layout of the closed mesh could be fitted "
@@ -820,6 +922,9 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
         total["max_distance_rel"] = total["max_distance"] / diag
         seams = seam_defects(fit.multipatch, layout.interfaces, samples=samples)
         edges = edge_dihedrals(fit.multipatch, layout.interfaces, samples=samples, orientation=sign)
+        folds = face_folds(fit.multipatch, orientation=sign)
+        for mt, fo in zip(fm, folds):
+            mt["n_folded_samples"], mt["fold_at"] = fo["n_folded_samples"], fo["at"]
         for e, s in zip(edges, seams):
             e["max_gap"] = float(s["max_gap"])
         seconds["measure"] = time.perf_counter() - t
@@ -830,6 +935,7 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
             "edge_angle_deg": float(edge_angle), "reweight_rounds": int(best["reweight"]),
             "crushed_fraction": best["crushed_fraction"], "subdivisions": n_sub, "n_vertices_fitted": int(m.n_vertices),
             "n_edge_constraints": n_constraints,
+            "n_folded_samples": int(sum(fo["n_folded_samples"] for fo in folds)),
             "edge_rounds_samples_over_179deg": rounds,
             "max_edge_gap": max(float(s["max_gap"]) for s in seams),
             "max_edge_gap_rel": max(float(s["max_gap"]) for s in seams) / diag,

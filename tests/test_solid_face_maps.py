@@ -182,3 +182,36 @@ def test_face_folds_finds_a_fold_and_not_a_tight_regular_turn():
     assert res[0]["n_folded_samples"] >= 41                   # the sample column on u = 1/2 (at least)
     assert abs(res[0]["at"][0] - 0.0) < 0.01                  # ... at x = (1/2 - 1/2)^2 = 0
     assert res[1]["n_folded_samples"] == 0 and res[1]["at"] is None
+
+
+def test_mesh_solid_retries_other_initialisations_when_the_first_stalls(tmp_path, monkeypatch):
+    """Faces without a reflex edge or a fold: a failed initialisation is followed by the others."""
+    import dataclasses
+
+    from test_solid_faces import ellipsoid_mesh
+
+    import nurbsfit.solid
+    from nurbsfit.mesh import write_mesh
+    from nurbsfit.pipeline.solid import _INIT_FALLBACK, solid_from_mesh
+
+    path = write_mesh(ellipsoid_mesh(3), tmp_path / "ell.stl")
+    real = nurbsfit.solid.build_solid
+    calls = []
+
+    def stalls_unless_coons(faces, **kw):          # as the penguin's elasticity / Poisson inits stall
+        calls.append(kw.get("init", "elasticity"))
+        r = real(faces, **dict(kw, improve=False))
+        if kw.get("init", "elasticity") != "coons":
+            r = dataclasses.replace(r, success=False, valid=None, improved=None)
+        return r
+
+    monkeypatch.setattr(nurbsfit.solid, "build_solid", stalls_unless_coons)
+    res, fit, written = solid_from_mesh(path, tmp_path / "out", knots=3, improve=False)
+    assert fit.summary()["max_edge_dihedral_deg"] < 180.0 and fit.info["n_folded_samples"] == 0
+    order = [i for i in _INIT_FALLBACK if i != "elasticity"]
+    assert calls == ["elasticity"] + order[:order.index("coons") + 1]
+    assert res.success and res.summary["init_fallback"][-1] == {"init": "coons", "success": True}
+    assert (tmp_path / "out" / "volume.json").exists()
+    calls.clear()
+    res2, _, _ = solid_from_mesh(path, tmp_path / "out2", knots=3, fallback=False, improve=False)
+    assert calls == ["elasticity"] and not res2.success and "init_fallback" not in res2.summary

@@ -119,9 +119,14 @@
    the surface into a fin, and det J then changes sign on the face whatever the interior)
    is refitted with the mesh data within 8 % of the diagonal of the fold left to the
    smoothing term, up to 8 times: the face bridges the protrusion.  The deviation is
-   still measured on all mesh points.  Penguin (knots 6, 4°): no reflex edge (dihedral
-   54..178°) and no fold, where every principal-axis layout and ``nurbsfit.segment``'s
-   fold at ~359°.  Meshes whose first layouts are convex never get here.
+   still measured on all mesh points.  Penguin (knots 6, 4°): the first such layout
+   (longest axis, caps 24 % / 8 %, cap corners turned) has no reflex edge (dihedral
+   55..178.5°) and, after 8 rounds (1131 of 3362 points left out: both flippers), no fold,
+   where every principal-axis layout and ``nurbsfit.segment``'s fold at ~359°; the price
+   is the deviation at the bridged flippers (RMS 1.98 %, max 6.4 % of the diagonal).  Its
+   solid is valid from the Laplace initialisation (``nurbsfit.pipeline.solid`` tries the
+   other initialisations when the faces admit a valid volume; elasticity stalls at a
+   min coefficient of -0.03).  Meshes whose first layouts are convex never get here.
 
 :func:`edge_dihedrals` reports the interior dihedral angle per cube edge (sampled;
 smallest over the edge's interior, largest over all samples).  The deviation from the

@@ -210,7 +210,8 @@ def test_mesh_solid_retries_other_initialisations_when_the_first_stalls(tmp_path
     assert fit.summary()["max_edge_dihedral_deg"] < 180.0 and fit.info["n_folded_samples"] == 0
     order = [i for i in _INIT_FALLBACK if i != "elasticity"]
     assert calls == ["elasticity"] + order[:order.index("coons") + 1]
-    assert res.success and res.summary["init_fallback"][-1] == {"init": "coons", "success": True}
+    last = res.summary["init_fallback"][-1]
+    assert res.success and last["init"] == "coons" and last["success"] is True
     assert (tmp_path / "out" / "volume.json").exists()
     calls.clear()
     res2, _, _ = solid_from_mesh(path, tmp_path / "out2", knots=3, fallback=False, improve=False)

@@ -26,6 +26,9 @@ __all__ = ["load_faces", "write_solid_outputs", "solid_from_source", "element_me
 #: initialisations tried in turn when the requested one leaves the interior invalid (mesh input)
 _INIT_FALLBACK = ("laplace", "coons", "poisson", "elasticity")
 
+#: at most this many seconds of the validity stage for each of those initialisations
+_FALLBACK_VALIDITY_SECONDS = 60.0
+
 #: seconds of the validity stage when a fitted face folds over itself (no valid volume possible)
 _FOLDED_VALIDITY_SECONDS = 20.0
 
@@ -329,6 +332,7 @@ def solid_from_mesh(path, outdir, *, degrees=(2, 2), knots=(6, 6), edge_angle: f
         # a face folded over itself (solid.faces.face_folds) leaves det J <= 0 on it whatever the
         # interior: the validity stage cannot succeed, so it gets a short try only
         options = dict(options, validity_time_limit=_FOLDED_VALIDITY_SECONDS)
+    t_build = time.perf_counter()
     result = build_solid(fit.multipatch, name=str(path), quiet=quiet, **options)
     tried_inits = []
     if fallback and not result.success and not fit.info.get("n_folded_samples", 0) \
@@ -338,12 +342,18 @@ def solid_from_mesh(path, outdir, *, degrees=(2, 2), knots=(6, 6), edge_angle: f
         # (penguin: elasticity and Poisson stall at -0.03 / -0.06, Laplace and Coons are valid)
         used = options.get("init", "elasticity")
         att = result.summary.get("attempted", {})
-        tried_inits.append({"init": used, "success": False, "min_bezier_coefficient": att.get("min_bezier_coefficient")})
+        tried_inits.append({"init": used, "success": False, "min_bezier_coefficient": att.get("min_bezier_coefficient"),
+                            "seconds": round(time.perf_counter() - t_build, 3)})
+        limit = options.get("validity_time_limit", _FALLBACK_VALIDITY_SECONDS)
+        limit = _FALLBACK_VALIDITY_SECONDS if limit is None else min(float(limit), _FALLBACK_VALIDITY_SECONDS)
         for init in _INIT_FALLBACK:
             if init == used:
                 continue
-            r2 = build_solid(fit.multipatch, name=str(path), quiet=quiet, **dict(options, init=init))
-            tried_inits.append({"init": init, "success": bool(r2.success)})
+            t2 = time.perf_counter()
+            r2 = build_solid(fit.multipatch, name=str(path), quiet=quiet,
+                             **dict(options, init=init, validity_time_limit=limit))
+            tried_inits.append({"init": init, "success": bool(r2.success),
+                                "seconds": round(time.perf_counter() - t2, 3)})
             if r2.success:
                 result = r2
                 break

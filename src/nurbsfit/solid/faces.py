@@ -309,7 +309,7 @@ def _fold_points(multipatch, sign, n):
     return out
 
 
-def face_folds(multipatch, *, n: int = 121, orientation: float | None = None) -> list:
+def face_folds(multipatch, *, n: int = 61, orientation: float | None = None) -> list:
     """Samples of every face next to a fold: the unit normals of two neighbouring samples > 90° apart.
 
     On an ``n x n`` grid per face the normals ``S_u x S_v`` of neighbouring samples (1 / (n - 1)
@@ -732,7 +732,8 @@ def _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds, a
     dense = []
     for itf in layout.interfaces:
         dense.append(edge_dihedrals(fit.multipatch, [itf], orientation=sign, _t=np.linspace(0, 1, 101))[0]["_angles"].max())
-    folds = sum(f["n_folded_samples"] for f in face_folds(fit.multipatch, n=61, orientation=sign))
+    # (only where they decide: the "dihedral" layouts; the others are chosen by their edges alone)
+    folds = sum(f["n_folded_samples"] for f in face_folds(fit.multipatch, orientation=sign)) if unfold else 0
     seconds["fit"] += time.perf_counter() - t
     return {"folds": int(folds), "labels": labels, "linfo": linfo, "layout": layout, "params": params,
             "pinfo": pinfo, "fit": fit,
@@ -861,9 +862,10 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
                 break
         if (best is None or best["max_dihedral"] >= 180.0) and dihedral_layouts and axis is None \
                 and corner_angle is None and cuts is None:
-            t = time.perf_counter()
-            dls = []
-            for ax in (0, 1, 2):
+            n_fitted, done, spare = 0, False, []
+            for ax in (0, 1, 2):          # made per axis (longest first), only as far as needed
+                t = time.perf_counter()
+                dls = []
                 for ca in (30.0, 0.0):
                     try:
                         lay = _make_layout(m, ax, ca, 0.0, "dihedral", poles="ray", balance=False, cuts="dihedral")
@@ -872,30 +874,39 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
                         continue
                     lay["linfo"]["predicted_min_bend_deg"] = float(layout_bends(m, lay["labels"])["min"])
                     dls.append(lay)
-            seconds["layout"] += time.perf_counter() - t
-            # the largest predicted smallest bend first (a prediction of the smallest fitted dihedral)
-            dls.sort(key=lambda d: -d["linfo"]["predicted_min_bend_deg"])
-            # a predicted groove (bend < 0) gives a reflex edge: such layouts only when there is no other
-            dls = [d for d in dls if d["linfo"]["predicted_min_bend_deg"] > 0.0] or dls[:1]
-            for lay in dls[:int(dihedral_layouts)]:
-                try:
-                    att = _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds,
-                                   anisotropic=anisotropic, reweight=reweight or "auto", unfold=_UNFOLD_ROUNDS,
-                                   unfold_radius=_UNFOLD_RADIUS)
-                except (InputError, RankDeficientFitError, MeshTopologyError) as exc:
-                    tried.append({**{k: lay["linfo"][k] for k in ("axis", "corner_angle_deg")}, "layout": "dihedral",
-                                  "error": str(exc)})
-                    continue
-                tried.append({**{k: lay["linfo"][k] for k in ("axis", "corner_angle_deg", "max_corner_sector_deg",
-                                                              "predicted_min_bend_deg", "cuts", "cap_fractions")},
-                              "layout": "dihedral", "reweight_rounds": att["reweight"],
-                              "max_dihedral_deg": att["max_dihedral"], "folded_samples": att["folds"],
-                              "unfold_dropped_points": att["n_unfold_dropped"],
-                              "rms_param": att["rms"]})
-                key = (att["max_dihedral"] >= 180.0, att["folds"] > 0, att["rms"])
-                if best is None or key < (best["max_dihedral"] >= 180.0, best["folds"] > 0, best["rms"]):
-                    best = att
-                if att["max_dihedral"] < 180.0 and att["folds"] == 0:
+                seconds["layout"] += time.perf_counter() - t
+                # the largest predicted smallest bend first (a prediction of the smallest fitted dihedral);
+                # a predicted groove (bend < 0) gives a reflex edge: such layouts only when there is no other
+                dls.sort(key=lambda d: -d["linfo"]["predicted_min_bend_deg"])
+                spare += [d for d in dls if d["linfo"]["predicted_min_bend_deg"] <= 0.0]
+                todo = [d for d in dls if d["linfo"]["predicted_min_bend_deg"] > 0.0]
+                if ax == 2 and n_fitted == 0 and not todo and spare:
+                    todo = [max(spare, key=lambda d: d["linfo"]["predicted_min_bend_deg"])]
+                for lay in todo:
+                    if n_fitted >= int(dihedral_layouts):
+                        break
+                    n_fitted += 1
+                    try:
+                        att = _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds,
+                                       anisotropic=anisotropic, reweight=reweight or "auto", unfold=_UNFOLD_ROUNDS,
+                                       unfold_radius=_UNFOLD_RADIUS)
+                    except (InputError, RankDeficientFitError, MeshTopologyError) as exc:
+                        tried.append({**{k: lay["linfo"][k] for k in ("axis", "corner_angle_deg")},
+                                      "layout": "dihedral", "error": str(exc)})
+                        continue
+                    tried.append({**{k: lay["linfo"][k] for k in ("axis", "corner_angle_deg", "max_corner_sector_deg",
+                                                                  "predicted_min_bend_deg", "cuts", "cap_fractions")},
+                                  "layout": "dihedral", "reweight_rounds": att["reweight"],
+                                  "max_dihedral_deg": att["max_dihedral"], "folded_samples": att["folds"],
+                                  "unfold_dropped_points": att["n_unfold_dropped"],
+                                  "rms_param": att["rms"]})
+                    key = (att["max_dihedral"] >= 180.0, att["folds"] > 0, att["rms"])
+                    if best is None or key < (best["max_dihedral"] >= 180.0, best["folds"] > 0, best["rms"]):
+                        best = att
+                    if att["max_dihedral"] < 180.0 and att["folds"] == 0:
+                        done = True
+                        break
+                if done or n_fitted >= int(dihedral_layouts):
                     break
         if best is None:
             raise MeshTopologyError(f"{mesh.name}: no cube layout of the closed mesh could be fitted "
@@ -927,7 +938,7 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
         total["max_distance_rel"] = total["max_distance"] / diag
         seams = seam_defects(fit.multipatch, layout.interfaces, samples=samples)
         edges = edge_dihedrals(fit.multipatch, layout.interfaces, samples=samples, orientation=sign)
-        folds = face_folds(fit.multipatch, orientation=sign)
+        folds = face_folds(fit.multipatch, n=61, orientation=sign)
         for mt, fo in zip(fm, folds):
             mt["n_folded_samples"], mt["fold_at"] = fo["n_folded_samples"], fo["at"]
         for e, s in zip(edges, seams):

@@ -103,6 +103,31 @@
    coefficients the validity stage cannot raise (exit 3).  No N keeps all four valid,
    hence opt-in.
 
+9. **Layouts by predicted dihedral, for shapes with protrusions (automatic).**  When every
+   layout above leaves a reflex edge (the penguin: feet, flippers, beak), up to
+   ``dihedral_layouts`` more are made and fitted: per principal axis and cap-corner turn,
+   the caps end on the level line of ``f`` and the four vertical edges run along the level
+   lines of the angular coordinate whose smallest *predicted bend* is largest
+   (``cap_fraction="dihedral"``, ``cuts="dihedral"`` of
+   :func:`nurbsfit.solid._cube_layout.cube_labels`; the bend across a curve is the angle
+   between the two sides' mean normals within ~3 % of the diagonal, no fit needed, so the
+   choice is cheap), poles at the middle of either end (``poles="ray"``); they are fitted
+   in the order of that prediction.  Their face maps are stretch-reweighted (20 rounds)
+   when a face map crushes a protrusion (over 5 % of a face's triangles under 1/100 of
+   their fair parameter area: measured, penguin 47 %), and a face that folds over itself
+   (:func:`face_folds`: on a thin protrusion -- the flippers -- a few control points fold
+   the surface into a fin, and det J then changes sign on the face whatever the interior)
+   is refitted with the mesh data within 8 % of the diagonal of the fold left to the
+   smoothing term, up to 8 times: the face bridges the protrusion.  The deviation is
+   still measured on all mesh points.  Penguin (knots 6, 4°): the first such layout
+   (longest axis, caps 24 % / 8 %, cap corners turned) has no reflex edge (dihedral
+   55..178.5°) and, after 8 rounds (1131 of 3362 points left out: both flippers), no fold,
+   where every principal-axis layout and ``nurbsfit.segment``'s fold at ~359°; the price
+   is the deviation at the bridged flippers (RMS 1.98 %, max 6.4 % of the diagonal).  Its
+   solid is valid from the Laplace initialisation (``nurbsfit.pipeline.solid`` tries the
+   other initialisations when the faces admit a valid volume; elasticity stalls at a
+   min coefficient of -0.03).  Meshes whose first layouts are convex never get here.
+
 :func:`edge_dihedrals` reports the interior dihedral angle per cube edge (sampled;
 smallest over the edge's interior, largest over all samples).  The deviation from the
 mesh is measured from every mesh vertex to the union of the six faces (the solid's
@@ -118,7 +143,7 @@ import numpy as np
 
 from ..errors import InputError, MeshTopologyError, RankDeficientFitError
 
-__all__ = ["BoxFacesFit", "fit_box_faces", "edge_dihedrals", "face_orientation", "midpoint_subdivide"]
+__all__ = ["BoxFacesFit", "fit_box_faces", "edge_dihedrals", "face_folds", "face_orientation", "midpoint_subdivide"]
 
 _ALONG = (0, 1, 0, 1)
 _HIGH = (False, True, True, False)
@@ -259,6 +284,48 @@ def edge_dihedrals(multipatch, interfaces, *, samples: int = 101, orientation: f
                     "n_reflex": int(np.count_nonzero(ang > 180.0 + 1e-6))})
         if _t is not None:
             out[-1]["_angles"] = ang
+    return out
+
+
+def _fold_points(multipatch, sign, n):
+    """Per face the (k, 3) sample points next to a fold (see :func:`face_folds`)."""
+    t = np.linspace(0.0, 1.0, int(n))
+    U, V = np.meshgrid(t, t, indexing="ij")
+    uv = np.column_stack([U.ravel(), V.ravel()])
+    out = []
+    for s in multipatch.patches:
+        d = s.derivatives(uv, order=1)
+        nrm = sign * np.cross(d[:, 1, 0], d[:, 0, 1])
+        ln = np.linalg.norm(nrm, axis=1)
+        bad = (ln <= 1e-12 * max(float(np.median(ln)), 1e-300)).reshape(n, n)   # a sample on the fold itself
+        nrm = (nrm / np.maximum(ln, 1e-300)[:, None]).reshape(n, n, 3)
+        fu = np.einsum("ijk,ijk->ij", nrm[1:], nrm[:-1]) < 0
+        fv = np.einsum("ijk,ijk->ij", nrm[:, 1:], nrm[:, :-1]) < 0
+        bad[1:] |= fu
+        bad[:-1] |= fu
+        bad[:, 1:] |= fv
+        bad[:, :-1] |= fv
+        out.append(d[:, 0, 0].reshape(n, n, 3)[bad])
+    return out
+
+
+def face_folds(multipatch, *, n: int = 61, orientation: float | None = None) -> list:
+    """Samples of every face next to a fold: the unit normals of two neighbouring samples > 90° apart.
+
+    On an ``n x n`` grid per face the normals ``S_u x S_v`` of neighbouring samples (1 / (n - 1)
+    apart) turn by more than 90° (or a sample's normal is zero) only where the face folds over
+    itself (a cusp: ``S_u x S_v`` passes through zero) -- on a thin protrusion (a penguin's flipper) that the face's few
+    control points cannot wrap, they fold it into a fin.  On a folded face ``det J`` is <= 0
+    somewhere on the face whatever the interior control points: no valid volume.
+
+    Returns
+    -------
+    list of dict per face: ``n_folded_samples`` and ``at`` (the 3-D mean of those samples, or None)
+    """
+    sign = _orientation(multipatch) if orientation is None else float(orientation)
+    out = []
+    for P in _fold_points(multipatch, sign, n):
+        out.append({"n_folded_samples": int(len(P)), "at": P.mean(axis=0).tolist() if len(P) else None})
     return out
 
 
@@ -485,7 +552,7 @@ def _tri_areas(m):
     return 0.5 * np.linalg.norm(np.cross(x[f[:, 1]] - x[f[:, 0]], x[f[:, 2]] - x[f[:, 0]]), axis=1)
 
 
-def _make_layout(m, ax, corner_angle, phase, cap_fraction, poles="extreme", balance=False):
+def _make_layout(m, ax, corner_angle, phase, cap_fraction, poles="extreme", balance=False, cuts=None):
     """One cube layout (principal axis index ``ax`` or a direction): labels, parts, layout, corner sectors."""
     from ..fit import find_layout
     from ..fit.multipatch import split_by_labels
@@ -511,7 +578,7 @@ def _make_layout(m, ax, corner_angle, phase, cap_fraction, poles="extreme", bala
         direction = np.asarray(ax, float)
     if not isinstance(ax, str):
         labels, linfo = cube_labels(m, cap_fraction=cap_fraction, axis=direction, corner_angle=corner_angle,
-                                    phase=phase, poles=poles, balance=balance)
+                                    phase=phase, poles=poles, balance=balance, cuts=cuts)
     parts = split_by_labels(m, labels)
     layout = find_layout(parts)
     if len(layout.interfaces) != 12 or layout.free_sides:
@@ -530,6 +597,30 @@ def _make_layout(m, ax, corner_angle, phase, cap_fraction, poles="extreme", bala
     linfo = dict(linfo, corner_angle_deg=float(corner_angle), phase=float(phase),
                  max_corner_sector_deg=float(sectors.max()), min_corner_sector_deg=float(sectors.min()))
     return {"labels": labels, "linfo": linfo, "parts": parts, "layout": layout, "sectors": sectors}
+
+
+#: rounds of stretch reweighting of a "dihedral" layout's face maps when they crush a protrusion
+_AUTO_REWEIGHT = 20
+#: rounds of leaving the data near a fold to the smoothing term (a "dihedral" layout's fit)
+_UNFOLD_ROUNDS = 8
+#: ... of the data within this fraction of the diagonal of a fold
+_UNFOLD_RADIUS = 0.08
+#: ... i.e. when more than this fraction of a face's triangles gets under 1/100 of its fair parameter area
+_CRUSHED_LIMIT = 0.05
+
+
+def _crushed_fraction(q) -> float:
+    """Fraction of a face map's triangles with under 1/100 of their share of parameter area."""
+    X = np.asarray(q.mesh.vertices, float)
+    F = np.asarray(q.mesh.faces, np.int64)
+    U = np.asarray(q.uv, float)
+    A3 = 0.5 * np.linalg.norm(np.cross(X[F[:, 1]] - X[F[:, 0]], X[F[:, 2]] - X[F[:, 0]]), axis=1)
+    d1, d2 = U[F[:, 1]] - U[F[:, 0]], U[F[:, 2]] - U[F[:, 0]]
+    A2 = 0.5 * np.abs(d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0])
+    if A3.sum() <= 0 or A2.sum() <= 0:
+        return 0.0
+    ratio = (A2 / A2.sum()) / np.maximum(A3 / A3.sum(), 1e-300)
+    return float(np.mean(ratio < 0.01))
 
 
 def _stretch_reweight(q, iters: int = 5, power: float = 0.5):
@@ -580,13 +671,17 @@ def _stretch_reweight(q, iters: int = 5, power: float = 0.5):
     return dataclasses.replace(q, uv=U)
 
 
-def _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds, anisotropic=True, reweight=0):
+def _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds, anisotropic=True, reweight=0,
+             unfold=0, unfold_radius=0.04):
     """The constrained fit of one layout (:func:`_make_layout`)."""
     from ..fit.multipatch import fit_multipatch, parametrize_patches
 
     labels, linfo, parts, layout = lay["labels"], lay["linfo"], lay["parts"], lay["layout"]
     t = time.perf_counter()
     params, pinfo = parametrize_patches(parts, layout, method=method)
+    crushed = max(_crushed_fraction(q) for q in params)
+    if reweight == "auto":
+        reweight = _AUTO_REWEIGHT if crushed > _CRUSHED_LIMIT else 0
     if reweight:
         params = [_stretch_reweight(q, int(reweight)) for q in params]
     seconds["parametrize"] += time.perf_counter() - t
@@ -595,36 +690,64 @@ def _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds, a
     uvs = [np.clip(np.asarray(q.uv, float), 0.0, 1.0) for q in params]
     degs, kns, class_knots = _class_knots(layout, params, p, r, anisotropic)
     kw = dict(degrees=degs, knots=kns, interfaces=layout.interfaces, continuity="C0", smoothing=smoothing)
-    fit = fit_multipatch(pts, uvs, **kw)
-    sign = _orientation(fit.multipatch)
-    n_constraints = 0
-    rounds = []
-    if edge_angle > 0:
-        boost = np.ones(fit.cmap.n_free)
-        first = fit
-        for _ in range(int(max_rounds)):
-            C, d = _convex_edge_constraints(fit, layout.interfaces, float(edge_angle), sign, boost, ref=first)
-            n_constraints = int(C.shape[0])
-            fit = fit_multipatch(pts, uvs, linear_constraints=(C, d), **kw)
-            n_bad = _reflex_boost(fit, layout.interfaces, sign, boost)
-            rounds.append(n_bad)
-            if n_bad == 0:
-                break
+    sign = None
+
+    def constrained(pts_, uvs_):
+        nonlocal sign
+        fit_ = fit_multipatch(pts_, uvs_, **kw)
+        if sign is None:
+            sign = _orientation(fit_.multipatch)
+        n_c, rounds_ = 0, []
+        if edge_angle > 0:
+            boost = np.ones(fit_.cmap.n_free)
+            first = fit_
+            for _ in range(int(max_rounds)):
+                C, d = _convex_edge_constraints(fit_, layout.interfaces, float(edge_angle), sign, boost, ref=first)
+                n_c = int(C.shape[0])
+                fit_ = fit_multipatch(pts_, uvs_, linear_constraints=(C, d), **kw)
+                n_bad = _reflex_boost(fit_, layout.interfaces, sign, boost)
+                rounds_.append(n_bad)
+                if n_bad == 0:
+                    break
+        return fit_, n_c, rounds_
+
+    fit, n_constraints, rounds = constrained(pts, uvs)
+    # folds (face_folds): the data of a folded face within unfold_radius of the fold are left to the
+    # smoothing term (the face bridges the thin protrusion instead of folding it into a fin)
+    n_dropped = 0
+    diag = float(np.linalg.norm(np.concatenate(pts).max(axis=0) - np.concatenate(pts).min(axis=0)))
+    keep = [np.ones(len(q), bool) for q in pts]
+    for _ in range(int(unfold)):
+        fpts = _fold_points(fit.multipatch, sign, 61)
+        if not any(len(fp) for fp in fpts):
+            break
+        from scipy.spatial import cKDTree
+
+        for i, fp in enumerate(fpts):
+            if len(fp):
+                dd, _ = cKDTree(fp).query(pts[i])
+                keep[i] &= dd > unfold_radius * diag
+        n_dropped = int(sum((~k).sum() for k in keep))
+        fit, n_constraints, rounds = constrained([q[k] for q, k in zip(pts, keep)], [q[k] for q, k in zip(uvs, keep)])
     dense = []
     for itf in layout.interfaces:
         dense.append(edge_dihedrals(fit.multipatch, [itf], orientation=sign, _t=np.linspace(0, 1, 101))[0]["_angles"].max())
+    # (only where they decide: the "dihedral" layouts; the others are chosen by their edges alone)
+    folds = sum(f["n_folded_samples"] for f in face_folds(fit.multipatch, orientation=sign)) if unfold else 0
     seconds["fit"] += time.perf_counter() - t
-    return {"labels": labels, "linfo": linfo, "layout": layout, "params": params, "pinfo": pinfo, "fit": fit,
+    return {"folds": int(folds), "labels": labels, "linfo": linfo, "layout": layout, "params": params,
+            "pinfo": pinfo, "fit": fit,
             "sign": sign, "n_constraints": n_constraints, "rounds": rounds, "max_dihedral": float(max(dense)),
-            "rms": float(np.sqrt(fit.f / sum(len(q) for q in pts))), "class_knots": class_knots}
+            "rms": float(np.sqrt(fit.f / sum(len(q) for q in pts))), "class_knots": class_knots,
+            "reweight": int(reweight), "crushed_fraction": float(crushed), "n_unfold_dropped": n_dropped}
 
 
 def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge_angle: float = 4.0,
                   cap_fraction=1.0 / 6.0, axis=None, method: str = "shape-preserving",
                   samples: int = 101, max_rounds: int = 6, corner_angle=None, layouts: int = 6,
                   anisotropic: bool = True, good_rms: float = 0.008, min_vertices: int = 1000,
-                  reweight: int = 0, poles: str = "extreme", balance: bool = False,
-                  quiet: bool = True) -> BoxFacesFit:
+                  reweight: int = 0, poles: str = "extreme", balance: bool = False, cuts=None,
+                  dihedral_layouts: int = 3, quiet: bool = True) -> BoxFacesFit:
     """Six faces of a topological box fitted together to a closed genus-0 triangulation.
 
     Parameters
@@ -658,6 +781,10 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
         result is then the refined mesh and ``info["subdivisions"]`` says how often
     poles, balance : of :func:`nurbsfit.solid._cube_layout.cube_labels` (where the caps' poles sit:
         axis extremes or the middle of either end; side faces of equal area)
+    cuts : of :func:`nurbsfit.solid._cube_layout.cube_labels` (where the vertical edges run)
+    dihedral_layouts : how many "dihedral" layouts (module docstring, step 9) are fitted at most
+        when every other layout leaves a reflex edge (0: none); only without ``axis``,
+        ``corner_angle`` and ``cuts``
     samples : points per edge for :func:`edge_dihedrals`
     max_rounds : rounds of the convex-edge fit; after each, the tilt is doubled at the edge
         control points whose basis functions carry a sample over 179° (8 per knot span)
@@ -677,7 +804,7 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
     from ..fit.distance import param_residuals
     from ..fit.multipatch import fit_multipatch, parametrize_patches, seam_defects, split_by_labels
     from ..mesh import TriMesh
-    from ._cube_layout import cube_labels, require_closed_genus0
+    from ._cube_layout import cube_labels, layout_bends, require_closed_genus0
 
     if not isinstance(mesh, TriMesh):
         raise InputError(f"mesh must be a TriMesh (read it with nurbsfit.read_mesh), got {type(mesh).__name__}",
@@ -711,7 +838,7 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
         t = time.perf_counter()
         for (ax, ca, ph) in cands:
             try:
-                lays.append(_make_layout(m, ax, ca, ph, cap_fraction, poles=poles, balance=balance))
+                lays.append(_make_layout(m, ax, ca, ph, cap_fraction, poles=poles, balance=balance, cuts=cuts))
             except (InputError, RankDeficientFitError) as exc:
                 tried.append({"axis": ax if not hasattr(ax, "tolist") else list(map(float, ax)),
                               "corner_angle_deg": ca, "phase": ph, "error": str(exc)})
@@ -733,6 +860,54 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
                 best = att
             if att["max_dihedral"] < 180.0 and att["rms"] <= good_rms * diag0:
                 break
+        if (best is None or best["max_dihedral"] >= 180.0) and dihedral_layouts and axis is None \
+                and corner_angle is None and cuts is None:
+            n_fitted, done, spare = 0, False, []
+            for ax in (0, 1, 2):          # made per axis (longest first), only as far as needed
+                t = time.perf_counter()
+                dls = []
+                for ca in (30.0, 0.0):
+                    try:
+                        lay = _make_layout(m, ax, ca, 0.0, "dihedral", poles="ray", balance=False, cuts="dihedral")
+                    except (InputError, RankDeficientFitError, MeshTopologyError) as exc:
+                        tried.append({"axis": ax, "corner_angle_deg": ca, "layout": "dihedral", "error": str(exc)})
+                        continue
+                    lay["linfo"]["predicted_min_bend_deg"] = float(layout_bends(m, lay["labels"])["min"])
+                    dls.append(lay)
+                seconds["layout"] += time.perf_counter() - t
+                # the largest predicted smallest bend first (a prediction of the smallest fitted dihedral);
+                # a predicted groove (bend < 0) gives a reflex edge: such layouts only when there is no other
+                dls.sort(key=lambda d: -d["linfo"]["predicted_min_bend_deg"])
+                spare += [d for d in dls if d["linfo"]["predicted_min_bend_deg"] <= 0.0]
+                todo = [d for d in dls if d["linfo"]["predicted_min_bend_deg"] > 0.0]
+                if ax == 2 and n_fitted == 0 and not todo and spare:
+                    todo = [max(spare, key=lambda d: d["linfo"]["predicted_min_bend_deg"])]
+                for lay in todo:
+                    if n_fitted >= int(dihedral_layouts):
+                        break
+                    n_fitted += 1
+                    try:
+                        att = _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds,
+                                       anisotropic=anisotropic, reweight=reweight or "auto", unfold=_UNFOLD_ROUNDS,
+                                       unfold_radius=_UNFOLD_RADIUS)
+                    except (InputError, RankDeficientFitError, MeshTopologyError) as exc:
+                        tried.append({**{k: lay["linfo"][k] for k in ("axis", "corner_angle_deg")},
+                                      "layout": "dihedral", "error": str(exc)})
+                        continue
+                    tried.append({**{k: lay["linfo"][k] for k in ("axis", "corner_angle_deg", "max_corner_sector_deg",
+                                                                  "predicted_min_bend_deg", "cuts", "cap_fractions")},
+                                  "layout": "dihedral", "reweight_rounds": att["reweight"],
+                                  "max_dihedral_deg": att["max_dihedral"], "folded_samples": att["folds"],
+                                  "unfold_dropped_points": att["n_unfold_dropped"],
+                                  "rms_param": att["rms"]})
+                    key = (att["max_dihedral"] >= 180.0, att["folds"] > 0, att["rms"])
+                    if best is None or key < (best["max_dihedral"] >= 180.0, best["folds"] > 0, best["rms"]):
+                        best = att
+                    if att["max_dihedral"] < 180.0 and att["folds"] == 0:
+                        done = True
+                        break
+                if done or n_fitted >= int(dihedral_layouts):
+                    break
         if best is None:
             raise MeshTopologyError(f"{mesh.name}: no cube layout of the closed mesh could be fitted "
                                     f"({'; '.join(t['error'] for t in tried)})")
@@ -763,6 +938,9 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
         total["max_distance_rel"] = total["max_distance"] / diag
         seams = seam_defects(fit.multipatch, layout.interfaces, samples=samples)
         edges = edge_dihedrals(fit.multipatch, layout.interfaces, samples=samples, orientation=sign)
+        folds = face_folds(fit.multipatch, n=61, orientation=sign)
+        for mt, fo in zip(fm, folds):
+            mt["n_folded_samples"], mt["fold_at"] = fo["n_folded_samples"], fo["at"]
         for e, s in zip(edges, seams):
             e["max_gap"] = float(s["max_gap"])
         seconds["measure"] = time.perf_counter() - t
@@ -770,8 +948,10 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
     seconds["total"] = time.perf_counter() - t0
     info = {"degrees": [p, p], "knots": [r, r], "knots_per_direction_class": best["class_knots"],
             "n_control_per_face": [list(c.shape[:2]) for c in fit.control_points],
-            "edge_angle_deg": float(edge_angle), "reweight_rounds": int(reweight), "subdivisions": n_sub, "n_vertices_fitted": int(m.n_vertices),
+            "edge_angle_deg": float(edge_angle), "reweight_rounds": int(best["reweight"]),
+            "crushed_fraction": best["crushed_fraction"], "subdivisions": n_sub, "n_vertices_fitted": int(m.n_vertices),
             "n_edge_constraints": n_constraints,
+            "n_folded_samples": int(sum(fo["n_folded_samples"] for fo in folds)),
             "edge_rounds_samples_over_179deg": rounds,
             "max_edge_gap": max(float(s["max_gap"]) for s in seams),
             "max_edge_gap_rel": max(float(s["max_gap"]) for s in seams) / diag,

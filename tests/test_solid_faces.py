@@ -378,7 +378,8 @@ def test_cli_reweight_reaches_the_face_maps(tmp_path):
     nets = {}
     for n in (0, 3):
         out = tmp_path / f"out{n}"
-        args = ["solid", str(src), "-o", str(out), "--quiet", "--knots", "2", "--no-improve", "--no-fallback"]
+        args = ["solid", str(src), "-o", str(out), "--quiet", "--knots", "2", "--no-improve", "--no-fallback",
+                "--no-refine"]
         rc = main(args + (["--reweight", str(n)] if n else []))
         assert rc == 0
         s = json.loads((out / "summary.json").read_text())

@@ -39,6 +39,13 @@ def register(subparsers):
     p.add_argument("--no-fallback", action="store_true",
                    help="mesh input: fit the faces with the given --knots/--edge-angle only (default: while an edge "
                         "is reflex, try fewer knots and a larger edge angle; reported in summary.json)")
+    p.add_argument("--no-refine", action="store_true",
+                   help="mesh input: keep the first convex faces (default: while their deviation from the mesh misses "
+                        "RMS 0.5 %% / max 3 %% of the diagonal, fit the same layout again with 3 and 6 more knots "
+                        "within --time-budget; reported in summary.json faces_fit.accuracy)")
+    p.add_argument("--time-budget", type=float, default=60.0, metavar="S",
+                   help="mesh input: seconds for the faces and solid stages together that bound the refinement "
+                        "(default 60)")
     p.add_argument("--init", choices=["elasticity", "coons", "poisson", "laplace"], default="elasticity",
                    help="initialisation (paper 2, §3.2.1; default elasticity)")
     p.add_argument("--techniques", default="D,C,H",
@@ -121,7 +128,8 @@ def run(args) -> int:
     if is_mesh:
         result, fit, written = solid_from_mesh(args.input, out, degrees=args.degrees, knots=args.knots,
                                                edge_angle=args.edge_angle, reweight=args.reweight,
-                                               fallback=not args.no_fallback, **opts)
+                                               fallback=not args.no_fallback, accuracy=not args.no_refine,
+                                               time_budget=args.time_budget, **opts)
     else:
         result, written = solid_from_source(args.input, out, **opts)
     s = result.summary

@@ -6,6 +6,25 @@ works on the values; :func:`write_solid_outputs` writes ``volume.json`` (only fo
 valid volume), ``volume.vtu``, ``quality.png`` and ``summary.json``;
 :func:`solid_from_source` does the three.  See ``docs/design.md``, "Files and
 pictures at the edge".
+
+From a closed mesh (:func:`solid_from_mesh`) the faces are fitted first, on two ladders:
+
+* **convexity** (:func:`fit_faces_with_fallback`): while the faces leave a reflex edge,
+  fewer knots and a larger edge angle (stiffer faces fold less over the edges);
+* **accuracy** (:func:`fit_faces_accurate`): while the boundary deviation misses the aims
+  (:data:`DEVIATION_AIMS`, issue 13: RMS <= 0.5 %, max <= 3 % of the bounding-box
+  diagonal), the same cube layout fitted again with more knots (:func:`accuracy_rungs`:
+  +3, +6), within a time budget.  The worst points sit near the cube's corners and edges,
+  where the convex-edge constraints cost deviation of order ``tan(edge_angle)`` times one
+  control-point spacing and the maps onto the square crowd; more knots shrink both.  A
+  refined rung is kept only when its edges stay convex (on the duck the refined faces fold
+  over an edge where the map crowds, so it keeps 6 knots), and the solid is built from the
+  best convex rung; when that solid cannot be made valid, from the next one (down to the
+  first).  Graded knots at the ends (``fit_box_faces(end_knots=...)``) and the full layout
+  search per rung were measured too: the first folds the duck's, femur's and mushroom's
+  edges (reflex), the second costs 60-70 s per rung on the duck and the femur.
+  ``summary.json`` ``faces_fit.accuracy`` lists every rung (knots, deviation, dihedral,
+  seconds, whether it met the aims, the solid's status where one was built, the chosen one).
 """
 
 from __future__ import annotations
@@ -21,7 +40,8 @@ from ..errors import InputError
 
 __all__ = ["load_faces", "write_solid_outputs", "solid_from_source", "element_means", "MESH_SUFFIXES",
            "solid_from_mesh",
-           "fit_faces_with_fallback", "fallback_ladder"]
+           "fit_faces_with_fallback", "fallback_ladder", "DEVIATION_AIMS", "meets_aims", "accuracy_rungs",
+           "fit_faces_accurate"]
 
 #: file types read as a closed triangulation (the faces are fitted first: ``fit_box_faces``)
 MESH_SUFFIXES = (".stl", ".obj", ".ply", ".off")
@@ -280,7 +300,8 @@ def fit_faces_with_fallback(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: f
 
 def solid_from_mesh(path, outdir, *, degrees=(2, 2), knots=(6, 6), edge_angle: float = 4.0, smoothing="paper",
                     samples: int = 2, quiet: bool = True, fallback: bool = True, check_iga: bool = False,
-                    iga_levels: int = 3, reweight: int = 0, **options):
+                    iga_levels: int = 3, reweight: int = 0, accuracy: bool = True, time_budget: float = 60.0,
+                    **options):
     """A solid from a closed triangulation: faces (:func:`nurbsfit.solid.fit_box_faces`), solid, outputs.
 
     Writes ``faces.json`` (the six fitted faces, nurbsfit/1 multipatch) and everything
@@ -295,6 +316,11 @@ def solid_from_mesh(path, outdir, *, degrees=(2, 2), knots=(6, 6), edge_angle: f
     degrees, knots, edge_angle, smoothing, reweight : of :func:`nurbsfit.solid.fit_box_faces`
     fallback : while the faces leave a reflex edge, fit again with fewer knots / a larger
         edge angle (:func:`fit_faces_with_fallback`; ``summary.json`` ``faces_fit.fallback``)
+    accuracy : while the deviation misses :data:`DEVIATION_AIMS`, fit again with more knots
+        (:func:`fit_faces_accurate`; ``summary.json`` ``faces_fit.accuracy``); the solid is
+        built from the best convex rung, and from the next one where it cannot be made valid
+    time_budget : CPU seconds for the faces and solid stages together: the accuracy rungs
+        get half of it, and a further solid is only tried while the time spent is under it
     samples : VTU sample points per element edge
     check_iga, iga_levels : as for :func:`solid_from_source`
     **options : of :func:`nurbsfit.solid.build_solid`
@@ -311,19 +337,139 @@ def solid_from_mesh(path, outdir, *, degrees=(2, 2), knots=(6, 6), edge_angle: f
     from ..solid import build_solid
     from ..spline.io import write_nurbsfit
 
-    t = time.perf_counter()
+    t, c_start = time.perf_counter(), time.process_time()
     mesh = read_mesh(path)
-    fit, ladder = fit_faces_with_fallback(mesh, degrees=degrees, knots=knots, edge_angle=edge_angle,
-                                          smoothing=smoothing, quiet=quiet, fallback=fallback,
-                                          reweight=reweight)
+    fits, rungs, ladder = fit_faces_accurate(mesh, degrees=degrees, knots=knots, edge_angle=edge_angle,
+                                             smoothing=smoothing, quiet=quiet, fallback=fallback, accuracy=accuracy,
+                                             budget=0.5 * float(time_budget), reweight=reweight)
     t_faces = time.perf_counter() - t
-    result = build_solid(fit.multipatch, name=str(path), quiet=quiet, **options)
+    t_solid = 0.0
+    for k, fit in enumerate(fits):
+        ts, cs = time.perf_counter(), time.process_time()
+        result = build_solid(fit.multipatch, name=str(path), quiet=quiet, **options)
+        t_solid += time.perf_counter() - ts
+        rungs[k]["solid"] = result.summary.get("status")
+        spent = time.process_time() - c_start  # CPU seconds: the same choice on a loaded machine
+        if result.success or k + 1 >= len(fits) or rungs[k + 1].get("max_edge_dihedral_deg", 360.0) >= 180.0 \
+                or spent + (time.process_time() - cs) > float(time_budget):
+            break
+    for e in rungs:
+        e["chosen"] = False
+    rungs[k]["chosen"] = True
     s = result.summary
     s["faces_fit"] = fit.summary()
     s["faces_fit"]["fallback"] = ladder
+    s["faces_fit"]["accuracy"] = rungs
+    s["faces_fit"]["aims"] = dict(DEVIATION_AIMS)
+    s["faces_fit"]["meets_aims"] = bool(rungs[k].get("meets_aims"))
     s.setdefault("seconds", {})["fit_faces"] = round(t_faces, 4)
+    if k:
+        s["seconds"]["solids_tried"] = round(t_solid, 4)
     if check_iga:
         _check_iga(result, iga_levels)
     faces_path = write_nurbsfit(fit.multipatch, Path(outdir) / "faces.json")
     written = write_solid_outputs(result, outdir, samples=samples, extra_files=[faces_path])
     return result, fit, [faces_path] + written
+
+
+#: boundary deviation aims of issue 13, relative to the bounding-box diagonal
+DEVIATION_AIMS = {"rms": 0.005, "max": 0.03}
+
+
+def meets_aims(entry: dict, aims=None) -> bool:
+    """Whether a faces rung (``rms_distance_rel``, ``max_distance_rel``) meets the deviation aims.
+
+    Parameters
+    ----------
+    entry : dict with ``rms_distance_rel`` and ``max_distance_rel`` (fractions of the diagonal)
+    aims : dict ``rms``, ``max`` (default :data:`DEVIATION_AIMS`)
+    """
+    a = DEVIATION_AIMS if aims is None else aims
+    return bool(entry["rms_distance_rel"] <= a["rms"] and entry["max_distance_rel"] <= a["max"])
+
+
+def accuracy_rungs(knots, steps=(3, 6)) -> list:
+    """Knot counts of the accuracy ladder: the given one, then ``knots + step`` per step (rising)."""
+    r = _first(knots)
+    out = [r]
+    for st in steps:
+        if r + int(st) not in out and int(st) > 0:
+            out.append(r + int(st))
+    return out
+
+
+def _rung_score(entry, aims):
+    """Sort key of a faces rung: convex first, then meeting the aims, then the worse of the two ratios."""
+    a = DEVIATION_AIMS if aims is None else aims
+    ratio = max(entry["rms_distance_rel"] / a["rms"], entry["max_distance_rel"] / a["max"])
+    return (entry["max_edge_dihedral_deg"] >= 180.0, not meets_aims(entry, a), ratio)
+
+
+def fit_faces_accurate(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: float = 4.0, smoothing="paper",
+                       quiet: bool = True, fallback: bool = True, accuracy: bool = True, aims=None,
+                       steps=(3, 6), budget: float = 30.0, **options):
+    """Faces on the convexity ladder, then refitted with more knots while the deviation misses the aims.
+
+    The first rung is :func:`fit_faces_with_fallback`; while its deviation misses ``aims``
+    (and it is convex), the same cube layout (axis, corner angle, phase of the first fit) is
+    fitted again with :func:`accuracy_rungs` knots, stopping at the first rung that is
+    convex and meets the aims, or when the next rung would pass ``budget`` CPU seconds (its
+    cost estimated as 1.5 x the last rung's; CPU time, so that a loaded machine makes the
+    same choice as an idle one).
+
+    Parameters
+    ----------
+    mesh : TriMesh;  degrees, knots, edge_angle, smoothing, fallback, **options : of
+        :func:`fit_faces_with_fallback`
+    accuracy : False: the first rung only
+    aims : dict ``rms``, ``max`` (default :data:`DEVIATION_AIMS`)
+    steps : extra knots per accuracy rung
+    budget : seconds for all rungs together
+
+    Returns
+    -------
+    (list of BoxFacesFit, list of dict per rung, list of dict of the convexity ladder) -- the
+    fits and their rung entries sorted best first (convex, meeting the aims, smaller
+    deviation ratio); each entry has ``knots``, ``end_knots``, ``edge_angle_deg``,
+    ``rms_distance_rel``, ``max_distance_rel``, ``max_edge_dihedral_deg``, ``meets_aims``,
+    ``seconds``, ``rung`` (order tried).
+    """
+    from ..solid.faces import fit_box_faces
+
+    t0, c0 = time.perf_counter(), time.process_time()
+    first, ladder = fit_faces_with_fallback(mesh, degrees=degrees, knots=knots, edge_angle=edge_angle,
+                                            smoothing=smoothing, quiet=quiet, fallback=fallback, **options)
+    chosen = next(e for e in ladder if e["chosen"])
+    entries = [{"rung": 0, "knots": chosen["knots"], "end_knots": 0, "edge_angle_deg": chosen["edge_angle_deg"],
+                "rms_distance_rel": chosen["rms_distance_rel"], "max_distance_rel": chosen["max_distance_rel"],
+                "max_edge_dihedral_deg": chosen["max_edge_dihedral_deg"],
+                "seconds": round(time.perf_counter() - t0, 3)}]
+    entries[0]["meets_aims"] = meets_aims(entries[0], aims)
+    fits = [first]
+    lay = first.info["layout"]
+    last = time.process_time() - c0
+    if accuracy and not entries[0]["meets_aims"] and entries[0]["max_edge_dihedral_deg"] < 180.0:
+        for r in accuracy_rungs(chosen["knots"], steps)[1:]:
+            if time.process_time() - c0 + 1.5 * last > budget:
+                entries.append({"rung": len(entries), "knots": r, "skipped": f"time budget {budget:g} CPU s"})
+                break
+            t, c = time.perf_counter(), time.process_time()
+            f = fit_box_faces(mesh, degrees=degrees, knots=r, edge_angle=chosen["edge_angle_deg"], smoothing=smoothing,
+                              quiet=quiet, axis=lay["axis"], corner_angle=lay.get("corner_angle_deg"),
+                              phase=lay.get("phase"), **options)
+            s = f.summary()
+            e = {"rung": len(entries), "knots": r, "end_knots": 0, "edge_angle_deg": chosen["edge_angle_deg"],
+                 "rms_distance_rel": float(s["total"]["rms_distance_rel"]),
+                 "max_distance_rel": float(s["total"]["max_distance_rel"]),
+                 "max_edge_dihedral_deg": float(s["max_edge_dihedral_deg"]),
+                 "seconds": round(time.perf_counter() - t, 3)}
+            e["meets_aims"] = meets_aims(e, aims)
+            last = time.process_time() - c
+            entries.append(e)
+            fits.append(f)
+            if e["meets_aims"] and e["max_edge_dihedral_deg"] < 180.0:
+                break
+    done = [i for i, e in enumerate(entries) if "skipped" not in e]
+    order = sorted(done, key=lambda i: _rung_score(entries[i], aims))
+    skipped = [e for e in entries if "skipped" in e]
+    return [fits[i] for i in order], [entries[i] for i in order] + skipped, ladder

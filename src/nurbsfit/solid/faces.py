@@ -396,7 +396,7 @@ def _union_distances(multipatch, pts, uvs, *, n: int = 48):
     return out
 
 
-def _class_knots(layout, params, p, r, anisotropic):
+def _class_knots(layout, params, p, r, anisotropic, end_knots=0):
     """Per-face degrees and knot vectors: ``r`` uniform interior knots for the median direction class.
 
     The cube's three direction classes (four parallel edges each, :func:`direction_classes`)
@@ -427,6 +427,13 @@ def _class_knots(layout, params, p, r, anisotropic):
         else:
             counts.append(int(r))
     interior = [np.linspace(0.0, 1.0, c + 2)[1:-1] for c in counts]
+    if end_knots:  # graded ends: the first and last spans split again end_knots times (halving)
+        graded = []
+        for u in interior:
+            h = 1.0 / (len(u) + 1)
+            extra = [h * 0.5 ** j for j in range(1, int(end_knots) + 1)]
+            graded.append(np.sort(np.concatenate([u, extra, 1.0 - np.asarray(extra)])))
+        interior = graded
     degs, kns = expand_class_genes(classes, n_p, [p] * len(classes), interior)
     return list(degs), list(kns), counts
 
@@ -580,7 +587,8 @@ def _stretch_reweight(q, iters: int = 5, power: float = 0.5):
     return dataclasses.replace(q, uv=U)
 
 
-def _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds, anisotropic=True, reweight=0):
+def _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds, anisotropic=True, reweight=0,
+             end_knots=0):
     """The constrained fit of one layout (:func:`_make_layout`)."""
     from ..fit.multipatch import fit_multipatch, parametrize_patches
 
@@ -593,7 +601,7 @@ def _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds, a
     t = time.perf_counter()
     pts = [np.asarray(q.mesh.vertices, float) for q in params]
     uvs = [np.clip(np.asarray(q.uv, float), 0.0, 1.0) for q in params]
-    degs, kns, class_knots = _class_knots(layout, params, p, r, anisotropic)
+    degs, kns, class_knots = _class_knots(layout, params, p, r, anisotropic, end_knots)
     kw = dict(degrees=degs, knots=kns, interfaces=layout.interfaces, continuity="C0", smoothing=smoothing)
     fit = fit_multipatch(pts, uvs, **kw)
     sign = _orientation(fit.multipatch)
@@ -624,7 +632,7 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
                   samples: int = 101, max_rounds: int = 6, corner_angle=None, layouts: int = 6,
                   anisotropic: bool = True, good_rms: float = 0.008, min_vertices: int = 1000,
                   reweight: int = 0, poles: str = "extreme", balance: bool = False,
-                  quiet: bool = True) -> BoxFacesFit:
+                  quiet: bool = True, phase=None, end_knots: int = 0) -> BoxFacesFit:
     """Six faces of a topological box fitted together to a closed genus-0 triangulation.
 
     Parameters
@@ -662,6 +670,11 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
     max_rounds : rounds of the convex-edge fit; after each, the tilt is doubled at the edge
         control points whose basis functions carry a sample over 179° (8 per knot span)
     quiet : no progress bar
+    phase : of the side faces, with ``axis`` given (None: 0.125); with ``axis`` and
+        ``corner_angle`` the ``layout`` of an earlier fit's ``info`` is made again
+    end_knots : extra interior knots per end of every knot vector, each halving the end
+        span again (0: uniform): control points gathered at the cube's edges and corners,
+        where the convex-edge constraints cost the most deviation
 
     Returns
     -------
@@ -700,7 +713,8 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
             n_sub += 1
         seconds["layout"] = seconds["parametrize"] = seconds["fit"] = 0.0
         if axis is not None or corner_angle is not None:
-            cands = [(axis, 30.0 if corner_angle is None else float(corner_angle), 0.125)]
+            cands = [(axis, 30.0 if corner_angle is None else float(corner_angle),
+                      0.125 if phase is None else float(phase))]
         else:
             cands = [(k, ca, ph) for k in (0, 1, 2) for ca in (30.0, 0.0) for ph in (0.125, 0.0)]
             cands = cands[:int(max(1, layouts))]
@@ -720,7 +734,7 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
         for lay in lays[:int(max(1, layouts)) + 1]:
             try:
                 att = _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds,
-                               anisotropic=anisotropic, reweight=reweight)
+                               anisotropic=anisotropic, reweight=reweight, end_knots=end_knots)
             except (InputError, RankDeficientFitError) as exc:
                 tried.append({**{k: lay["linfo"][k] for k in ("axis", "corner_angle_deg", "phase")}, "error": str(exc)})
                 continue
@@ -770,7 +784,7 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
     seconds["total"] = time.perf_counter() - t0
     info = {"degrees": [p, p], "knots": [r, r], "knots_per_direction_class": best["class_knots"],
             "n_control_per_face": [list(c.shape[:2]) for c in fit.control_points],
-            "edge_angle_deg": float(edge_angle), "reweight_rounds": int(reweight), "subdivisions": n_sub, "n_vertices_fitted": int(m.n_vertices),
+            "edge_angle_deg": float(edge_angle), "end_knots": int(end_knots), "reweight_rounds": int(reweight), "subdivisions": n_sub, "n_vertices_fitted": int(m.n_vertices),
             "n_edge_constraints": n_constraints,
             "edge_rounds_samples_over_179deg": rounds,
             "max_edge_gap": max(float(s["max_gap"]) for s in seams),

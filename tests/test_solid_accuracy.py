@@ -1,0 +1,94 @@
+"""The accuracy ladder of the solid from a mesh (issue 13): rungs, choice, graded knots, CLI record."""
+
+from __future__ import annotations
+
+import json
+import warnings
+
+import numpy as np
+import pytest
+
+from test_solid_faces import _write_stl, ellipsoid_mesh
+
+
+def test_rungs_aims_and_order():
+    from nurbsfit.pipeline.solid import DEVIATION_AIMS, _rung_score, accuracy_rungs, meets_aims
+
+    assert accuracy_rungs(6) == [6, 9, 12]
+    assert accuracy_rungs((4, 4), steps=(2,)) == [4, 6]
+    assert DEVIATION_AIMS == {"rms": 0.005, "max": 0.03}
+    ok = {"rms_distance_rel": 0.004, "max_distance_rel": 0.029, "max_edge_dihedral_deg": 176.0}
+    assert meets_aims(ok) and not meets_aims(dict(ok, max_distance_rel=0.031))
+    assert not meets_aims(dict(ok, rms_distance_rel=0.0051))
+    # a reflex rung never beats a convex one, however accurate; among convex ones the aims first
+    reflex = dict(ok, rms_distance_rel=1e-4, max_distance_rel=1e-3, max_edge_dihedral_deg=190.0)
+    coarse = dict(ok, rms_distance_rel=0.01, max_distance_rel=0.05)
+    finer = dict(ok, rms_distance_rel=0.006, max_distance_rel=0.031)
+    rungs = [reflex, coarse, finer, ok]
+    order = sorted(range(4), key=lambda i: _rung_score(rungs[i], None))
+    assert order == [3, 2, 1, 0]
+
+
+@pytest.fixture(scope="module")
+def ladder_fits():
+    from nurbsfit.pipeline.solid import fit_faces_accurate
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        loose = fit_faces_accurate(ellipsoid_mesh(2), knots=2, aims={"rms": 0.05, "max": 0.2})
+        tight = fit_faces_accurate(ellipsoid_mesh(2), knots=2, aims={"rms": 1e-6, "max": 1e-6}, steps=(2, 4))
+    return loose, tight
+
+
+def test_first_rung_kept_when_it_meets_the_aims(ladder_fits):
+    fits, rungs, ladder = ladder_fits[0]
+    assert len(fits) == 1 and len(rungs) == 1
+    assert rungs[0]["rung"] == 0 and rungs[0]["meets_aims"] and rungs[0]["knots"] == 2
+    assert fits[0].info["knots"] == [2, 2] and ladder[0]["chosen"]
+
+
+def test_more_knots_on_the_same_layout_deviate_less(ladder_fits):
+    fits, rungs, _ = ladder_fits[1]
+    by_rung = sorted(zip(rungs, fits), key=lambda rf: rf[0]["rung"])
+    assert [r["knots"] for r, _ in by_rung] == [2, 4, 6]
+    assert not any(r["meets_aims"] for r, _ in by_rung)
+    rms = [r["rms_distance_rel"] for r, _ in by_rung]
+    assert rms[2] < rms[1] < rms[0]                         # a smooth ellipsoid: refinement pays
+    lay = [f.info["layout"] for _, f in by_rung]
+    assert all(np.allclose(lay[0]["axis"], x["axis"]) and x["phase"] == lay[0]["phase"] for x in lay)
+    # best first: all convex here, none meets the aims, so the smallest deviation ratio leads
+    assert rungs[0]["knots"] == 6 and all(r["max_edge_dihedral_deg"] < 180.0 for r in rungs)
+
+
+def test_graded_end_knots():
+    from nurbsfit.solid.faces import _class_knots  # noqa: F401  (the hook under test)
+    from nurbsfit.solid.faces import fit_box_faces
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        f = fit_box_faces(ellipsoid_mesh(2), knots=3, end_knots=1, anisotropic=False)
+    for s in f.multipatch.patches:
+        for k in s.knots:
+            inner = np.unique(np.asarray(k, float))[1:-1]
+            assert np.allclose(inner, [0.125, 0.25, 0.5, 0.75, 0.875])   # h = 1/4, halved at both ends
+    assert f.info["end_knots"] == 1
+
+
+def test_cli_records_every_rung_and_no_refine(tmp_path):
+    from nurbsfit.cli import main
+
+    src = _write_stl(ellipsoid_mesh(2), tmp_path / "ell.stl")
+    for extra, n_rungs in (([], None), (["--no-refine"], 1)):
+        out = tmp_path / ("out" + str(len(extra)))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            rc = main(["solid", str(src), "-o", str(out), "--quiet", "--knots", "2", "--no-improve", *extra])
+        assert rc == 0
+        ff = json.loads((out / "summary.json").read_text())["faces_fit"]
+        acc = ff["accuracy"]
+        assert sum(e["chosen"] for e in acc) == 1
+        chosen = next(e for e in acc if e["chosen"])
+        assert chosen["solid"] == "valid" and ff["meets_aims"] == chosen["meets_aims"]
+        assert ff["knots"][0] == chosen["knots"]
+        if n_rungs is not None:
+            assert len(acc) == n_rungs

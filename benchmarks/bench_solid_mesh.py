@@ -7,13 +7,16 @@ times it, reads ``OUT/summary.json`` and prints
 * Table 1: degrees, control net, Bezier elements;
 * Table 2: invalid Bezier elements after each of the four initialisations (Coons,
   elasticity, Poisson, Laplace) of the fitted faces (``OUT/faces.json``);
-* Table 4: seconds of the validity stage by technique (D+C+H from the command; D and D+C
-  with ``--techniques``, O with ``--with-o``, each limited to ``--time-limit`` s, '/' when
-  not finished or refused);
+* Table 4: seconds to a valid solid by technique, O / D / D+C / D+C+H, each from the same
+  start (the elasticity initialisation of the command's faces, edges certified as
+  ``build_solid`` does) and limited to ``--time-limit`` s: '/' when not valid in time,
+  "refused: memory (X GB)" where O's dense problem exceeds ``make_valid``'s memory limit
+  (the paper's "memory insufficient"); the command's own validity seconds beside them;
 * the result: valid or not, certified min Bezier coefficient and sampled min det J of the
   final volume, boundary RMS / max deviation of the faces from the mesh (relative to the
   bounding-box diagonal), smallest and largest edge dihedral angle, whole-command seconds,
-  the fallback rung chosen (knots / edge angle), the layout (a principal axis or
+  whether the deviation aims are met, the rung chosen (knots / edge angle) and the knots of
+  every accuracy rung tried (``faces_fit.accuracy``), the layout (a principal axis or
   ``segment``) and the midpoint subdivisions of a small mesh.
 
 Aims (issue 13): every one valid, boundary RMS <= 0.5 % and max <= 3 % of the diagonal,
@@ -21,6 +24,7 @@ whole command <= 60 s each.
 
 Run: ``OPENBLAS_NUM_THREADS=1 python benchmarks/bench_solid_mesh.py``
 (``--meshes duck_gismo.stl,tooth_molar_t8.stl``; ``--args "--knots 8"`` passed to the command;
+``--quick``: no Table 4 runs besides the command's; ``--no-init-table``: no Table 2;
 ``--args "--reweight 20"`` for the face-map reweighting, its table in ``nurbsfit.solid.faces``).
 """
 
@@ -44,6 +48,8 @@ import numpy as np  # noqa: E402
 DATA = Path(os.environ.get("NURBSFIT_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"))
 MESHES = ["duck_gismo.stl", "femur_gfx.stl", "tooth_molar_t8.stl", "penguin.stl", "mushroom_gismo.off"]
 INITS = ["coons", "elasticity", "poisson", "laplace"]
+TECH = {"O": ("O",), "D": ("D",), "DC": ("D", "C"), "DCH": ("D", "C", "H")}
+LABEL = {"O": "O", "D": "D", "DC": "D+C", "DCH": "D+C+H"}
 
 
 def run_command(mesh: Path, out: Path, extra: list) -> tuple[float, int, str]:
@@ -70,26 +76,50 @@ def init_counts(faces_path: Path) -> dict:
     return out
 
 
+def _cell(res, dt: float) -> str:
+    """Table 4 cell: seconds, or why not (memory refusal, time limit, failure)."""
+    if res is None:
+        return "/ (error)"
+    if res.success:
+        return f"{dt:.1f}"
+    msg = str(res.message)
+    if "memory insufficient" in msg:
+        gb = msg.split("need ~")[1].split(" GB")[0] if "need ~" in msg else "?"
+        return f"refused: memory ({gb} GB)"
+    if "time limit" in msg:
+        return f"/ (> {dt:.0f} s)"
+    return f"/ (failed {dt:.0f} s)"
+
+
 def technique_seconds(faces_path: Path, techniques: list, limit: float) -> dict:
+    """Seconds of ``make_valid`` per technique from the same start (elasticity, certified edges).
+
+    The start is what ``build_solid`` hands to the validity stage; every technique
+    gets ``limit`` seconds and the default memory limit of ``make_valid`` (dense
+    problems beyond it are refused, as the paper's "memory insufficient" for O).
+    """
     from nurbsfit.solid import initialise, make_valid
     from nurbsfit.solid.build import certify_by_refinement
     from nurbsfit.spline.io import read_nurbsfit
 
     faces = read_nurbsfit(faces_path)
-    v0 = initialise(faces, "elasticity")
-    v0, _ = certify_by_refinement(v0, fixed_only=True)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        v0 = initialise(faces, "elasticity")
+        v0, _ = certify_by_refinement(v0, fixed_only=True)
     out = {}
     for tech in techniques:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             t = time.perf_counter()
             try:
-                r = make_valid(v0, techniques=tuple(tech) if tech != "O" else ("O",), quiet=True, time_limit=limit)
-                ok = bool(r.success)
-            except Exception:   # noqa: BLE001 - refused (memory) or failed: reported as '/'
-                ok = False
-            dt = time.perf_counter() - t
-        out[tech] = f"{dt:.1f}" if ok else "/"
+                res = make_valid(v0, techniques=TECH[tech], quiet=True, time_limit=limit)
+            except MemoryError:
+                res = None
+            except Exception as exc:   # noqa: BLE001 - reported in the cell, the table goes on
+                print(f"  {faces_path.parent.name} {tech}: {type(exc).__name__}: {exc}", flush=True)
+                res = None
+            out[tech] = _cell(res, time.perf_counter() - t)
     return out
 
 
@@ -97,9 +127,10 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--meshes", default=",".join(MESHES))
     ap.add_argument("--args", default="", help="extra arguments of the solid command, e.g. '--knots 8'")
-    ap.add_argument("--techniques", action="store_true", help="also time D and D+C (Table 4)")
-    ap.add_argument("--with-o", action="store_true", help="also time O (direct optimisation, Table 4)")
-    ap.add_argument("--time-limit", type=float, default=60.0)
+    ap.add_argument("--techniques", default="O,D,DC,DCH",
+                    help="Table 4 columns timed on the command's faces (default O,D,DC,DCH; '' for none)")
+    ap.add_argument("--quick", action="store_true", help="Table 4: only D+C+H (the command's own seconds)")
+    ap.add_argument("--time-limit", type=float, default=60.0, help="seconds per Table 4 cell (default 60)")
     ap.add_argument("--no-init-table", action="store_true", help="skip Table 2 (the four initialisations)")
     a = ap.parse_args(argv)
     rows = []
@@ -127,8 +158,12 @@ def main(argv=None) -> int:
                     "t_faces": s.get("seconds", {}).get("fit_faces"), "t_validity": s.get("seconds", {}).get("validity"),
                     "t_improve": s.get("seconds", {}).get("improve"),
                     "inv_init": (s.get("invalid_elements") or {}).get("initial"),
-                    "rung": next((f"{e['knots']}/{e['edge_angle_deg']:g}" for e in ff.get("fallback", [])
-                                  if e.get("chosen")), "-"),
+                    "rung": next((f"{e['knots']}/{e['edge_angle_deg']:g}" for e in ff.get("accuracy", [])
+                                  if e.get("chosen")), None) or next(
+                        (f"{e['knots']}/{e['edge_angle_deg']:g}" for e in ff.get("fallback", []) if e.get("chosen")), "-"),
+                    "rungs": "+".join(str(e["knots"]) for e in sorted(
+                        (e for e in ff.get("accuracy", []) if "skipped" not in e), key=lambda e: e["rung"])) or "-",
+                    "meets": ff.get("meets_aims"),
                     "layout": str((ff.get("layout") or {}).get("axis", "-"))[:7] if isinstance(
                         (ff.get("layout") or {}).get("axis"), str) else "axis",
                     "subdiv": ff.get("subdivisions", 0),
@@ -136,7 +171,7 @@ def main(argv=None) -> int:
                 if (out / "faces.json").exists():
                     if not a.no_init_table:
                         row["inits"] = init_counts(out / "faces.json")
-                    techs = (["O"] if a.with_o else []) + (["D", "DC"] if a.techniques else [])
+                    techs = [] if a.quick else [t for t in a.techniques.split(",") if t]
                     if techs:
                         row["tech"] = technique_seconds(out / "faces.json", techs, a.time_limit)
             rows.append(row)
@@ -157,22 +192,25 @@ def main(argv=None) -> int:
         for r in rows:
             if "inits" in r:
                 print(f"{r['mesh']:22s} " + " ".join(f"{r['inits'][m]:>10d}" for m in INITS))
-    print("\nTable 4 (seconds of the validity stage by technique; elasticity initialisation)")
-    print(f"{'mesh':22s} {'O':>7s} {'D':>7s} {'D+C':>7s} {'D+C+H':>7s}")
+    print("\nTable 4 (seconds to a valid solid by technique, elasticity initialisation of the command's faces; "
+          f"'/' = not valid within {a.time_limit:g} s, 'refused: memory' = the dense problem of O exceeds "
+          "make_valid's memory limit, as the paper's 'memory insufficient')")
+    print(f"{'mesh':22s} {'O':>24s} {'D':>12s} {'D+C':>12s} {'D+C+H':>12s} {'command D+C+H':>14s}")
     for r in rows:
         t = r.get("tech", {})
-        print(f"{r['mesh']:22s} {t.get('O', '-'):>7s} {t.get('D', '-'):>7s} {t.get('DC', '-'):>7s} "
-              f"{(f(r.get('t_validity'), '.1f') if r.get('valid') else '/'):>7s}")
+        print(f"{r['mesh']:22s} {t.get('O', '-'):>24s} {t.get('D', '-'):>12s} {t.get('DC', '-'):>12s} "
+              f"{t.get('DCH', '-'):>12s} {(f(r.get('t_validity'), '.1f') if r.get('valid') else '/'):>14s}")
     print("\nResult (aims: valid; RMS <= 0.5 %, max <= 3 % of the diagonal; command <= 60 s)")
     print(f"{'mesh':22s} {'valid':>5s} {'min Bez':>10s} {'min detJ':>10s} {'RMS %':>6s} {'max %':>6s} "
-          f"{'dih min':>7s} {'dih max':>7s} {'faces s':>7s} {'valid s':>7s} {'impr s':>7s} {'cmd s':>6s} "
-          f"{'knots/ang':>9s} {'layout':>7s} {'subdiv':>6s}")
+          f"{'aims':>4s} {'dih min':>7s} {'dih max':>7s} {'faces s':>7s} {'valid s':>7s} {'impr s':>7s} "
+          f"{'cmd s':>6s} {'knots/ang':>9s} {'rungs':>8s} {'layout':>7s} {'subdiv':>6s}")
     for r in rows:
         print(f"{r['mesh']:22s} {('yes' if r.get('valid') else 'NO'):>5s} {f(r.get('min_bez'), '.3g'):>10s} "
               f"{f(r.get('min_det'), '.3g'):>10s} {f(None if r.get('rms') is None else 100 * r['rms'], '.2f'):>6s} "
-              f"{f(None if r.get('max') is None else 100 * r['max'], '.2f'):>6s} {f(r.get('dih_min'), '.1f'):>7s} "
+              f"{f(None if r.get('max') is None else 100 * r['max'], '.2f'):>6s} "
+              f"{('-' if r.get('meets') is None else ('yes' if r['meets'] else 'no')):>4s} {f(r.get('dih_min'), '.1f'):>7s} "
               f"{f(r.get('dih_max'), '.1f'):>7s} {f(r.get('t_faces'), '.1f'):>7s} {f(r.get('t_validity'), '.1f'):>7s} "
-              f"{f(r.get('t_improve'), '.1f'):>7s} {r['seconds']:6.1f} {r.get('rung', '-'):>9s} "
+              f"{f(r.get('t_improve'), '.1f'):>7s} {r['seconds']:6.1f} {r.get('rung', '-'):>9s} {r.get('rungs', '-'):>8s} "
               f"{r.get('layout', '-'):>7s} {r.get('subdiv', 0):>6d}")
     return 0
 

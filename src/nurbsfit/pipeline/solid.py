@@ -14,7 +14,8 @@ From a closed mesh (:func:`solid_from_mesh`) the faces are fitted first, on two 
 * **accuracy** (:func:`fit_faces_accurate`): while the boundary deviation misses the aims
   (:data:`DEVIATION_AIMS`, issue 13: RMS <= 0.5 %, max <= 3 % of the bounding-box
   diagonal), the same cube layout fitted again with more knots (:func:`accuracy_rungs`:
-  +3, +6), within a time budget.  The worst points sit near the cube's corners and edges,
+  +1 ... +6, about a second each on the same layout), within a CPU-time budget, ending
+  after two reflex rungs in a row.  The worst points sit near the cube's corners and edges,
   where the convex-edge constraints cost deviation of order ``tan(edge_angle)`` times one
   control-point spacing and the maps onto the square crowd; more knots shrink both.  A
   refined rung is kept only when its edges stay convex (on the duck the refined faces fold
@@ -388,7 +389,7 @@ def meets_aims(entry: dict, aims=None) -> bool:
     return bool(entry["rms_distance_rel"] <= a["rms"] and entry["max_distance_rel"] <= a["max"])
 
 
-def accuracy_rungs(knots, steps=(3, 6)) -> list:
+def accuracy_rungs(knots, steps=(1, 2, 3, 4, 5, 6)) -> list:
     """Knot counts of the accuracy ladder: the given one, then ``knots + step`` per step (rising)."""
     r = _first(knots)
     out = [r]
@@ -407,13 +408,14 @@ def _rung_score(entry, aims):
 
 def fit_faces_accurate(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: float = 4.0, smoothing="paper",
                        quiet: bool = True, fallback: bool = True, accuracy: bool = True, aims=None,
-                       steps=(3, 6), budget: float = 30.0, **options):
+                       steps=(1, 2, 3, 4, 5, 6), budget: float = 30.0, max_reflex: int = 2, **options):
     """Faces on the convexity ladder, then refitted with more knots while the deviation misses the aims.
 
     The first rung is :func:`fit_faces_with_fallback`; while its deviation misses ``aims``
     (and it is convex), the same cube layout (axis, corner angle, phase of the first fit) is
     fitted again with :func:`accuracy_rungs` knots, stopping at the first rung that is
-    convex and meets the aims, or when the next rung would pass ``budget`` CPU seconds (its
+    convex and meets the aims, after ``max_reflex`` reflex rungs in a row (finer faces
+    fold more, not less), or when the next rung would pass ``budget`` CPU seconds (its
     cost estimated as 1.5 x the last rung's; CPU time, so that a loaded machine makes the
     same choice as an idle one).
 
@@ -424,7 +426,8 @@ def fit_faces_accurate(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: float 
     accuracy : False: the first rung only
     aims : dict ``rms``, ``max`` (default :data:`DEVIATION_AIMS`)
     steps : extra knots per accuracy rung
-    budget : seconds for all rungs together
+    budget : CPU seconds for all rungs together
+    max_reflex : reflex rungs in a row that end the climb
 
     Returns
     -------
@@ -448,6 +451,7 @@ def fit_faces_accurate(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: float 
     fits = [first]
     lay = first.info["layout"]
     last = time.process_time() - c0
+    n_reflex = 0
     if accuracy and not entries[0]["meets_aims"] and entries[0]["max_edge_dihedral_deg"] < 180.0:
         for r in accuracy_rungs(chosen["knots"], steps)[1:]:
             if time.process_time() - c0 + 1.5 * last > budget:
@@ -468,6 +472,9 @@ def fit_faces_accurate(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: float 
             entries.append(e)
             fits.append(f)
             if e["meets_aims"] and e["max_edge_dihedral_deg"] < 180.0:
+                break
+            n_reflex = n_reflex + 1 if e["max_edge_dihedral_deg"] >= 180.0 else 0
+            if n_reflex >= int(max_reflex):
                 break
     done = [i for i, e in enumerate(entries) if "skipped" not in e]
     order = sorted(done, key=lambda i: _rung_score(entries[i], aims))

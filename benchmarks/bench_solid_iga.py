@@ -10,15 +10,20 @@ within 0.3 at the finest pair).
 
 Cases: ``box`` = ``example:bulge:5`` (a deformed box, 3 x 3 x 3 elements), ``duck`` =
 ``../shared/data/splines/duck_brep_gismo.xml`` (17 x 11 x 7 elements after the edge
-refinement; its third level has 84k elements and takes tens of minutes in nutils).
+refinement; its third level has 84k elements and takes tens of minutes in nutils),
+``tooth`` = a volume *produced from a mesh*, ``../shared/data/closed/tooth_molar_t8.stl``
+through the whole mesh pipeline as ``nurbsfit solid tooth_molar_t8.stl --check-iga`` runs it
+(:func:`nurbsfit.pipeline.solid.solid_from_mesh`: faces fitted with the accuracy ladder,
+elasticity, D+C+H, improvement).
 
-Run: ``OPENBLAS_NUM_THREADS=1 python benchmarks/bench_solid_iga.py --cases box,duck --levels 3``
+Run: ``OPENBLAS_NUM_THREADS=1 python benchmarks/bench_solid_iga.py --cases box,duck,tooth --levels 3``
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import tempfile
 import time
 from pathlib import Path
 
@@ -26,21 +31,29 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 HERE = Path(__file__).resolve().parents[1]
 DATA = Path(os.environ.get("NURBSFIT_DATA", HERE.parent / "shared" / "data"))
-CASES = {"box": "example:bulge:5", "duck": str(DATA / "splines" / "duck_brep_gismo.xml")}
+CASES = {"box": "example:bulge:5", "duck": str(DATA / "splines" / "duck_brep_gismo.xml"),
+         "tooth": str(DATA / "closed" / "tooth_molar_t8.stl")}
 
 
 def main(argv=None):
-    from nurbsfit.pipeline.solid import load_faces
+    from nurbsfit.pipeline.solid import MESH_SUFFIXES, load_faces, solid_from_mesh
     from nurbsfit.solid import build_solid
     from nurbsfit.solid.iga import poisson_convergence
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--cases", default="box,duck")
+    ap.add_argument("--cases", default="box,duck,tooth")
     ap.add_argument("--levels", type=int, default=3)
     a = ap.parse_args(argv)
     for case in a.cases.split(","):
         t = time.perf_counter()
-        res = build_solid(load_faces(CASES[case]))
+        if not Path(CASES[case]).exists() and not CASES[case].startswith("example:"):
+            print(f"{case}: {CASES[case]} not found; skipped")
+            continue
+        if Path(CASES[case]).suffix.lower() in MESH_SUFFIXES:   # produced from a mesh, as the command does
+            with tempfile.TemporaryDirectory() as tmp:
+                res, _, _ = solid_from_mesh(CASES[case], tmp, quiet=True)
+        else:
+            res = build_solid(load_faces(CASES[case]))
         if not res.success:
             print(f"{case}: no valid volume ({res.summary['validity']['message']})")
             continue

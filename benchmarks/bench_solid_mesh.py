@@ -14,7 +14,9 @@ times it, reads ``OUT/summary.json`` and prints
   (the paper's "memory insufficient"); the command's own validity seconds beside them;
 * the result: valid or not, certified min Bezier coefficient and sampled min det J of the
   final volume, boundary RMS / max deviation of the faces from the mesh (relative to the
-  bounding-box diagonal), smallest and largest edge dihedral angle, whole-command seconds,
+  bounding-box diagonal), smallest and largest edge dihedral angle, whole-command seconds
+  (wall and the child's CPU seconds: the machine is shared, CPU seconds are what an idle
+  single core would take),
   whether the deviation aims are met, the rung chosen (knots / edge angle) and the knots of
   every accuracy rung tried (``faces_fit.accuracy``), the layout (a principal axis or
   ``segment``) and the midpoint subdivisions of a small mesh.
@@ -33,6 +35,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -52,14 +55,27 @@ TECH = {"O": ("O",), "D": ("D",), "DC": ("D", "C"), "DCH": ("D", "C", "H")}
 LABEL = {"O": "O", "D": "D", "DC": "D+C", "DCH": "D+C+H"}
 
 
-def run_command(mesh: Path, out: Path, extra: list) -> tuple[float, int, str]:
+def run_command(mesh: Path, out: Path, extra: list) -> tuple[float, float, int, str]:
+    """Run the whole command; (wall seconds, CPU seconds of the child, exit code, last stderr line)."""
     env = dict(os.environ)
     src = str(Path(__file__).resolve().parents[1] / "src")
     env["PYTHONPATH"] = src + os.pathsep + env.get("PYTHONPATH", "")
+    r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t = time.perf_counter()
     p = subprocess.run([sys.executable, "-m", "nurbsfit", "solid", str(mesh), "-o", str(out), "--quiet", *extra],
                        env=env, capture_output=True, text=True)
-    return time.perf_counter() - t, p.returncode, (p.stderr or "").strip().splitlines()[-1:] and p.stderr.strip().splitlines()[-1] or ""
+    secs = time.perf_counter() - t
+    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
+    err = (p.stderr or "").strip().splitlines()[-1:] and p.stderr.strip().splitlines()[-1] or ""
+    return secs, cpu, p.returncode, err
+
+
+def _rungs(knots: list) -> str:
+    """Knot counts of the accuracy rungs tried, e.g. '6..12' (7 rungs) or '6' (one)."""
+    if not knots:
+        return "-"
+    return str(knots[0]) if len(knots) == 1 else f"{knots[0]}..{knots[-1]}"
 
 
 def init_counts(faces_path: Path) -> dict:
@@ -141,8 +157,8 @@ def main(argv=None) -> int:
             continue
         with tempfile.TemporaryDirectory() as tmp:
             out = Path(tmp) / "out"
-            secs, rc, err = run_command(mesh, out, a.args.split())
-            row = {"mesh": name, "rc": rc, "seconds": secs, "error": err}
+            secs, cpu, rc, err = run_command(mesh, out, a.args.split())
+            row = {"mesh": name, "rc": rc, "seconds": secs, "cpu": cpu, "error": err}
             sp = out / "summary.json"
             if sp.exists():
                 s = json.loads(sp.read_text())
@@ -161,8 +177,8 @@ def main(argv=None) -> int:
                     "rung": next((f"{e['knots']}/{e['edge_angle_deg']:g}" for e in ff.get("accuracy", [])
                                   if e.get("chosen")), None) or next(
                         (f"{e['knots']}/{e['edge_angle_deg']:g}" for e in ff.get("fallback", []) if e.get("chosen")), "-"),
-                    "rungs": "+".join(str(e["knots"]) for e in sorted(
-                        (e for e in ff.get("accuracy", []) if "skipped" not in e), key=lambda e: e["rung"])) or "-",
+                    "rungs": _rungs([e["knots"] for e in sorted(
+                        (e for e in ff.get("accuracy", []) if "skipped" not in e), key=lambda e: e["rung"])]),
                     "meets": ff.get("meets_aims"),
                     "layout": str((ff.get("layout") or {}).get("axis", "-"))[:7] if isinstance(
                         (ff.get("layout") or {}).get("axis"), str) else "axis",
@@ -175,7 +191,7 @@ def main(argv=None) -> int:
                     if techs:
                         row["tech"] = technique_seconds(out / "faces.json", techs, a.time_limit)
             rows.append(row)
-            print(f"{name}: rc {rc}, {secs:.1f} s" + (f" ({err})" if rc else ""), flush=True)
+            print(f"{name}: rc {rc}, {secs:.1f} s ({cpu:.1f} CPU s)" + (f" ({err})" if rc else ""), flush=True)
 
     def f(v, fmt):
         return "-" if v is None else format(v, fmt)
@@ -203,14 +219,14 @@ def main(argv=None) -> int:
     print("\nResult (aims: valid; RMS <= 0.5 %, max <= 3 % of the diagonal; command <= 60 s)")
     print(f"{'mesh':22s} {'valid':>5s} {'min Bez':>10s} {'min detJ':>10s} {'RMS %':>6s} {'max %':>6s} "
           f"{'aims':>4s} {'dih min':>7s} {'dih max':>7s} {'faces s':>7s} {'valid s':>7s} {'impr s':>7s} "
-          f"{'cmd s':>6s} {'knots/ang':>9s} {'rungs':>8s} {'layout':>7s} {'subdiv':>6s}")
+          f"{'cmd s':>6s} {'CPU s':>6s} {'knots/ang':>9s} {'rungs':>8s} {'layout':>7s} {'subdiv':>6s}")
     for r in rows:
         print(f"{r['mesh']:22s} {('yes' if r.get('valid') else 'NO'):>5s} {f(r.get('min_bez'), '.3g'):>10s} "
               f"{f(r.get('min_det'), '.3g'):>10s} {f(None if r.get('rms') is None else 100 * r['rms'], '.2f'):>6s} "
               f"{f(None if r.get('max') is None else 100 * r['max'], '.2f'):>6s} "
               f"{('-' if r.get('meets') is None else ('yes' if r['meets'] else 'no')):>4s} {f(r.get('dih_min'), '.1f'):>7s} "
               f"{f(r.get('dih_max'), '.1f'):>7s} {f(r.get('t_faces'), '.1f'):>7s} {f(r.get('t_validity'), '.1f'):>7s} "
-              f"{f(r.get('t_improve'), '.1f'):>7s} {r['seconds']:6.1f} {r.get('rung', '-'):>9s} {r.get('rungs', '-'):>8s} "
+              f"{f(r.get('t_improve'), '.1f'):>7s} {r['seconds']:6.1f} {r['cpu']:6.1f} {r.get('rung', '-'):>9s} {r.get('rungs', '-'):>8s} "
               f"{r.get('layout', '-'):>7s} {r.get('subdiv', 0):>6d}")
     return 0
 

@@ -343,7 +343,7 @@ def solid_from_mesh(path, outdir, *, degrees=(2, 2), knots=(6, 6), edge_angle: f
     fits, rungs, ladder = fit_faces_accurate(mesh, degrees=degrees, knots=knots, edge_angle=edge_angle,
                                              smoothing=smoothing, quiet=quiet, fallback=fallback, accuracy=accuracy,
                                              budget=0.5 * float(time_budget), reweight=reweight)
-    t_faces = time.perf_counter() - t
+    t_faces, c_faces = time.perf_counter() - t, time.process_time() - c_start
     t_solid = 0.0
     for k, fit in enumerate(fits):
         ts, cs = time.perf_counter(), time.process_time()
@@ -364,6 +364,8 @@ def solid_from_mesh(path, outdir, *, degrees=(2, 2), knots=(6, 6), edge_angle: f
     s["faces_fit"]["aims"] = dict(DEVIATION_AIMS)
     s["faces_fit"]["meets_aims"] = bool(rungs[k].get("meets_aims"))
     s.setdefault("seconds", {})["fit_faces"] = round(t_faces, 4)
+    if "cpu_seconds" in s:
+        s["cpu_seconds"]["fit_faces"] = round(c_faces, 4)
     if k:
         s["seconds"]["solids_tried"] = round(t_solid, 4)
     if check_iga:

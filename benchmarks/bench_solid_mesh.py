@@ -11,7 +11,9 @@ times it, reads ``OUT/summary.json`` and prints
   start (the elasticity initialisation of the command's faces, edges certified as
   ``build_solid`` does) and limited to ``--time-limit`` s: '/' when not valid in time,
   "refused: memory (X GB)" where O's dense problem exceeds ``make_valid``'s memory limit
-  (the paper's "memory insufficient"); the command's own validity seconds beside them;
+  (the paper's "memory insufficient"), "/ (edges)" where det J is negative on the volume's
+  edges (fixed by the faces: no technique can help); the command's own validity seconds
+  beside them;
 * the result: valid or not, certified min Bezier coefficient and sampled min det J of the
   final volume, boundary RMS / max deviation of the faces from the mesh (relative to the
   bounding-box diagonal), smallest and largest edge dihedral angle, whole-command seconds
@@ -102,6 +104,8 @@ def _cell(res, dt: float) -> str:
     if "memory insufficient" in msg:
         gb = msg.split("need ~")[1].split(" GB")[0] if "need ~" in msg else "?"
         return f"refused: memory ({gb} GB)"
+    if "along the volume's edges" in msg:
+        return "/ (edges)"   # det J < 0 on the edges: fixed by the faces, no technique can help
     if "time limit" in msg:
         return f"/ (> {dt:.0f} s)"
     return f"/ (failed {dt:.0f} s)"
@@ -146,7 +150,7 @@ def main(argv=None) -> int:
     ap.add_argument("--techniques", default="O,D,DC,DCH",
                     help="Table 4 columns timed on the command's faces (default O,D,DC,DCH; '' for none)")
     ap.add_argument("--quick", action="store_true", help="Table 4: only D+C+H (the command's own seconds)")
-    ap.add_argument("--time-limit", type=float, default=60.0, help="seconds per Table 4 cell (default 60)")
+    ap.add_argument("--time-limit", type=float, default=120.0, help="seconds per Table 4 cell (default 120)")
     ap.add_argument("--no-init-table", action="store_true", help="skip Table 2 (the four initialisations)")
     a = ap.parse_args(argv)
     rows = []

@@ -14,7 +14,7 @@ from test_solid_faces import _write_stl, ellipsoid_mesh
 def test_rungs_aims_and_order():
     from nurbsfit.pipeline.solid import DEVIATION_AIMS, _rung_score, accuracy_rungs, meets_aims
 
-    assert accuracy_rungs(6) == [6, 7, 8, 9, 10, 11, 12]
+    assert accuracy_rungs(6) == [6, 8, 10, 11, 12]
     assert accuracy_rungs((4, 4), steps=(2,)) == [4, 6]
     assert DEVIATION_AIMS == {"rms": 0.005, "max": 0.03}
     ok = {"rms_distance_rel": 0.004, "max_distance_rel": 0.029, "max_edge_dihedral_deg": 176.0}

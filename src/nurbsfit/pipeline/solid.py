@@ -14,8 +14,12 @@ From a closed mesh (:func:`solid_from_mesh`) the faces are fitted first, on two 
 * **accuracy** (:func:`fit_faces_accurate`): while the boundary deviation misses the aims
   (:data:`DEVIATION_AIMS`, issue 13: RMS <= 0.5 %, max <= 3 % of the bounding-box
   diagonal), the same cube layout fitted again with more knots (:func:`accuracy_rungs`:
-  +1 ... +6, about a second each on the same layout), within a CPU-time budget, ending
-  after two reflex rungs in a row.  The worst points sit near the cube's corners and edges,
+  +2, +4, +5, +6, one to a few seconds each on the same layout), within a CPU-time budget,
+  ending after two reflex rungs in a row.  Measured on the four meshes: the mushroom
+  meets the aims at 12 knots (6: 1.48 % / 5.06 %), the femur comes to 0.54 % / 2.97 % at 11
+  (12 folds), the duck keeps 6 (every refined rung folds an edge; a uniform thin-plate
+  weight of 0.01 instead of paper 1's Eq. 30 unfolds them but holds the max at 3.15-3.2 %
+  for 9-12 knots), the tooth meets them at 6.  The worst points sit near the cube's corners and edges,
   where the convex-edge constraints cost deviation of order ``tan(edge_angle)`` times one
   control-point spacing and the maps onto the square crowd; more knots shrink both.  A
   refined rung is kept only when its edges stay convex (on the duck the refined faces fold
@@ -391,7 +395,7 @@ def meets_aims(entry: dict, aims=None) -> bool:
     return bool(entry["rms_distance_rel"] <= a["rms"] and entry["max_distance_rel"] <= a["max"])
 
 
-def accuracy_rungs(knots, steps=(1, 2, 3, 4, 5, 6)) -> list:
+def accuracy_rungs(knots, steps=(2, 4, 5, 6)) -> list:
     """Knot counts of the accuracy ladder: the given one, then ``knots + step`` per step (rising)."""
     r = _first(knots)
     out = [r]
@@ -410,7 +414,7 @@ def _rung_score(entry, aims):
 
 def fit_faces_accurate(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: float = 4.0, smoothing="paper",
                        quiet: bool = True, fallback: bool = True, accuracy: bool = True, aims=None,
-                       steps=(1, 2, 3, 4, 5, 6), budget: float = 30.0, max_reflex: int = 2, **options):
+                       steps=(2, 4, 5, 6), budget: float = 30.0, max_reflex: int = 2, **options):
     """Faces on the convexity ladder, then refitted with more knots while the deviation misses the aims.
 
     The first rung is :func:`fit_faces_with_fallback`; while its deviation misses ``aims``

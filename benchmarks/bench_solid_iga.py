@@ -16,6 +16,17 @@ through the whole mesh pipeline as ``nurbsfit solid tooth_molar_t8.stl --check-i
 (:func:`nurbsfit.pipeline.solid.solid_from_mesh`: faces fitted with the accuracy ladder,
 elasticity, D+C+H, improvement).
 
+Measured (2 loaded cores, degree 2, the smooth solution; rates of the two refinements):
+
+    case   net        elements (levels)      L2 rates     H1 rates     IGA s
+    box    5x5x5      27 / 216 / 1728        2.86, 3.13   2.05, 2.06
+    duck   18x12x8    1309 / 10472 / 83776   3.38, 3.18   2.44, 2.16   608
+    tooth  8x9x9      294 / 2352 / 18816     3.23, 3.16   2.76, 2.32   255
+
+The tooth (a volume produced from a mesh) meets the 0.3 aim in L2 (3.16 vs 3) and misses it in
+H1 by 0.02 (2.32 vs 2): pre-asymptotic from above, falling by 0.44 per level; a fourth level
+(150k elements, ~8x the third's 215 s) is beyond this machine.
+
 Run: ``OPENBLAS_NUM_THREADS=1 python benchmarks/bench_solid_iga.py --cases box,duck,tooth --levels 3``
 """
 

@@ -40,7 +40,11 @@ machine, depending on load), so the check is opt-in (``nurbsfit solid --check-ig
 and its level count is an option; the duck's finest of three levels has 84k elements
 (measured: 1309 / 10472 / 83776 elements in 20 / 65 / 523 s on the loaded 2-core machine;
 L2 rates 3.38, 3.18 and H1 rates 2.44, 2.16 for degree 2; the deformed box
-``example:bulge:5``: L2 2.86, 3.13, H1 2.05, 2.06, see ``benchmarks/bench_solid_iga.py``).
+``example:bulge:5``: L2 2.86, 3.13, H1 2.05, 2.06; the tooth *produced from its mesh* by
+``nurbsfit solid tooth_molar_t8.stl``, net 8 x 9 x 9: 294 / 2352 / 18816 elements in 8 / 31 /
+215 s, L2 rates 3.23, 3.16 and H1 rates 2.76, 2.32 -- L2 within 0.3 of optimal, H1 0.32 above
+it at the finest pair, falling towards 2 from above like the duck's; a fourth level, 150k
+elements, is beyond this machine; see ``benchmarks/bench_solid_iga.py``).
 """
 
 from __future__ import annotations

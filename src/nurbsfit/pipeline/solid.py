@@ -422,8 +422,8 @@ def fit_faces_accurate(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: float 
     fitted again with :func:`accuracy_rungs` knots, stopping at the first rung that is
     convex and meets the aims, after ``max_reflex`` reflex rungs in a row (finer faces
     fold more, not less), or when the next rung would pass ``budget`` CPU seconds (its
-    cost estimated as 1.5 x the last rung's; CPU time, so that a loaded machine makes the
-    same choice as an idle one).
+    cost estimated as 1.5 x the last rung's, the first refit's from the first rung's per
+    layout fitted; CPU time, so that a loaded machine makes the same choice as an idle one).
 
     Parameters
     ----------
@@ -456,7 +456,9 @@ def fit_faces_accurate(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: float 
     entries[0]["meets_aims"] = meets_aims(entries[0], aims)
     fits = [first]
     lay = first.info["layout"]
-    last = time.process_time() - c0
+    # the first rung searched up to seven layouts; a refit on its layout costs about one of them
+    n_fitted = sum(1 for x in first.info.get("layouts_tried", []) if "error" not in x) or 1
+    last = (time.process_time() - c0) / n_fitted
     n_reflex = 0
     if accuracy and not entries[0]["meets_aims"] and entries[0]["max_edge_dihedral_deg"] < 180.0:
         for r in accuracy_rungs(chosen["knots"], steps)[1:]:

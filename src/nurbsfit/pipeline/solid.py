@@ -26,8 +26,12 @@ From a closed mesh (:func:`solid_from_mesh`) the faces are fitted first, on two 
   over an edge where the map crowds, so it keeps 6 knots), and the solid is built from the
   best convex rung; when that solid cannot be made valid, from the next one (down to the
   first).  Graded knots at the ends (``fit_box_faces(end_knots=...)``) and the full layout
-  search per rung were measured too: the first folds the duck's, femur's and mushroom's
-  edges (reflex), the second costs 60-70 s per rung on the duck and the femur.
+  search per rung were measured too: one extra knot per end (6 knots) gains no more than two
+  uniform knots (femur 0.75 % / 3.47 %, mushroom 0.91 % / 3.66 %, vs 8 knots 0.76 / 3.35 and
+  0.90 / 3.49) and folds the duck's edges, two fold all three; the full search costs 60-70 s
+  per rung on the duck and the femur (and at 9 knots only the duck's segment layout stays
+  convex, 0.34 % / 3.25 %).  The edge angle costs no deviation at these knots (femur and
+  mushroom at 11 knots: the same figures at 2°, 3°, 4°).
   ``summary.json`` ``faces_fit.accuracy`` lists every rung (knots, deviation, dihedral,
   seconds, whether it met the aims, the solid's status where one was built, the chosen one).
 """

@@ -6,6 +6,34 @@ works on the values; :func:`write_solid_outputs` writes ``volume.json`` (only fo
 valid volume), ``volume.vtu``, ``quality.png`` and ``summary.json``;
 :func:`solid_from_source` does the three.  See ``docs/design.md``, "Files and
 pictures at the edge".
+
+From a closed mesh (:func:`solid_from_mesh`) the faces are fitted first, on two ladders:
+
+* **convexity** (:func:`fit_faces_with_fallback`): while the faces leave a reflex edge,
+  fewer knots and a larger edge angle (stiffer faces fold less over the edges);
+* **accuracy** (:func:`fit_faces_accurate`): while the boundary deviation misses the aims
+  (:data:`DEVIATION_AIMS`, issue 13: RMS <= 0.5 %, max <= 3 % of the bounding-box
+  diagonal), the same cube layout fitted again with more knots (:func:`accuracy_rungs`:
+  +2, +4, +5, +6, one to a few seconds each on the same layout), within a CPU-time budget,
+  ending after two reflex rungs in a row.  Measured on the four meshes: the mushroom
+  meets the aims at 12 knots (6: 1.48 % / 5.06 %), the femur comes to 0.54 % / 2.97 % at 11
+  (12 folds), the duck keeps 6 (every refined rung folds an edge; a uniform thin-plate
+  weight of 0.01 instead of paper 1's Eq. 30 unfolds them but holds the max at 3.15-3.2 %
+  for 9-12 knots), the tooth meets them at 6.  The worst points sit near the cube's corners and edges,
+  where the convex-edge constraints cost deviation of order ``tan(edge_angle)`` times one
+  control-point spacing and the maps onto the square crowd; more knots shrink both.  A
+  refined rung is kept only when its edges stay convex (on the duck the refined faces fold
+  over an edge where the map crowds, so it keeps 6 knots), and the solid is built from the
+  best convex rung; when that solid cannot be made valid, from the next one (down to the
+  first).  Graded knots at the ends (``fit_box_faces(end_knots=...)``) and the full layout
+  search per rung were measured too: one extra knot per end (6 knots) gains no more than two
+  uniform knots (femur 0.75 % / 3.47 %, mushroom 0.91 % / 3.66 %, vs 8 knots 0.76 / 3.35 and
+  0.90 / 3.49) and folds the duck's edges, two fold all three; the full search costs 60-70 s
+  per rung on the duck and the femur (and at 9 knots only the duck's segment layout stays
+  convex, 0.34 % / 3.25 %).  The edge angle costs no deviation at these knots (femur and
+  mushroom at 11 knots: the same figures at 2°, 3°, 4°).
+  ``summary.json`` ``faces_fit.accuracy`` lists every rung (knots, deviation, dihedral,
+  seconds, whether it met the aims, the solid's status where one was built, the chosen one).
 """
 
 from __future__ import annotations
@@ -21,7 +49,8 @@ from ..errors import InputError
 
 __all__ = ["load_faces", "write_solid_outputs", "solid_from_source", "element_means", "MESH_SUFFIXES",
            "solid_from_mesh",
-           "fit_faces_with_fallback", "fallback_ladder"]
+           "fit_faces_with_fallback", "fallback_ladder", "DEVIATION_AIMS", "meets_aims", "accuracy_rungs",
+           "fit_faces_accurate"]
 
 #: initialisations tried in turn when the requested one leaves the interior invalid (mesh input)
 _INIT_FALLBACK = ("laplace", "coons", "poisson", "elasticity")
@@ -287,59 +316,28 @@ def fit_faces_with_fallback(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: f
     return fits[k], tried
 
 
-def solid_from_mesh(path, outdir, *, degrees=(2, 2), knots=(6, 6), edge_angle: float = 4.0, smoothing="paper",
-                    samples: int = 2, quiet: bool = True, fallback: bool = True, check_iga: bool = False,
-                    iga_levels: int = 3, reweight: int = 0, **options):
-    """A solid from a closed triangulation: faces (:func:`nurbsfit.solid.fit_box_faces`), solid, outputs.
+def _build_with_init_fallback(fit, path, quiet, fallback, options):
+    """``build_solid`` on fitted faces, then the other initialisations where it stays invalid.
 
-    Writes ``faces.json`` (the six fitted faces, nurbsfit/1 multipatch) and everything
-    :func:`write_solid_outputs` writes; ``summary.json`` gets ``faces_fit`` (per-face and
-    total deviation from the mesh, relative to the bounding-box diagonal, and the
-    per-edge dihedral report) and ``seconds.fit_faces``.
-
-    Parameters
-    ----------
-    path : mesh file (.stl, .obj, .ply, .off), closed, genus 0
-    outdir : folder of the outputs
-    degrees, knots, edge_angle, smoothing, reweight : of :func:`nurbsfit.solid.fit_box_faces`
-    fallback : while the faces leave a reflex edge, fit again with fewer knots / a larger
-        edge angle (:func:`fit_faces_with_fallback`; ``summary.json`` ``faces_fit.fallback``);
-        and when faces without a reflex edge or a fold still give no valid volume, build it
-        again from the other initialisations in turn (``summary.json`` ``init_fallback``)
-    samples : VTU sample points per element edge
-    check_iga, iga_levels : as for :func:`solid_from_source`
-    **options : of :func:`nurbsfit.solid.build_solid`
+    A face folded over itself (:func:`nurbsfit.solid.faces.face_folds`) leaves det J <= 0 on
+    it whatever the interior, so the validity stage gets a short try only. Faces that admit
+    a valid volume (no reflex edge, no fold) whose interior the validity stage could not
+    repair from the requested initialisation are built again from the others in turn (the
+    penguin: elasticity and Poisson stall at -0.03 / -0.06, Laplace and Coons are valid).
 
     Returns
     -------
-    (SolidResult, BoxFacesFit, list of written paths)
+    (SolidResult, list of dict per initialisation tried after the first; empty if none)
     """
-    if check_iga:
-        from ..solid.iga import require_nutils
-
-        require_nutils("check_iga")
-    from ..mesh import read_mesh
     from ..solid import build_solid
-    from ..spline.io import write_nurbsfit
 
-    t = time.perf_counter()
-    mesh = read_mesh(path)
-    fit, ladder = fit_faces_with_fallback(mesh, degrees=degrees, knots=knots, edge_angle=edge_angle,
-                                          smoothing=smoothing, quiet=quiet, fallback=fallback,
-                                          reweight=reweight)
-    t_faces = time.perf_counter() - t
-    if fit.info.get("n_folded_samples", 0) and "validity_time_limit" not in options:
-        # a face folded over itself (solid.faces.face_folds) leaves det J <= 0 on it whatever the
-        # interior: the validity stage cannot succeed, so it gets a short try only
+    folded = bool(fit.info.get("n_folded_samples", 0))
+    if folded and "validity_time_limit" not in options:
         options = dict(options, validity_time_limit=_FOLDED_VALIDITY_SECONDS)
     t_build = time.perf_counter()
     result = build_solid(fit.multipatch, name=str(path), quiet=quiet, **options)
     tried_inits = []
-    if fallback and not result.success and not fit.info.get("n_folded_samples", 0) \
-            and fit.summary()["max_edge_dihedral_deg"] < 180.0:
-        # faces that admit a valid volume (no reflex edge, no fold) but an interior the validity
-        # stage could not repair from this initialisation: the other initialisations in turn
-        # (penguin: elasticity and Poisson stall at -0.03 / -0.06, Laplace and Coons are valid)
+    if fallback and not result.success and not folded and fit.summary()["max_edge_dihedral_deg"] < 180.0:
         used = options.get("init", "elasticity")
         att = result.summary.get("attempted", {})
         tried_inits.append({"init": used, "success": False, "min_bezier_coefficient": att.get("min_bezier_coefficient"),
@@ -357,14 +355,200 @@ def solid_from_mesh(path, outdir, *, degrees=(2, 2), knots=(6, 6), edge_angle: f
             if r2.success:
                 result = r2
                 break
+    return result, tried_inits
+
+
+def solid_from_mesh(path, outdir, *, degrees=(2, 2), knots=(6, 6), edge_angle: float = 4.0, smoothing="paper",
+                    samples: int = 2, quiet: bool = True, fallback: bool = True, check_iga: bool = False,
+                    iga_levels: int = 3, reweight: int = 0, accuracy: bool = True, time_budget: float = 60.0,
+                    **options):
+    """A solid from a closed triangulation: faces (:func:`nurbsfit.solid.fit_box_faces`), solid, outputs.
+
+    Writes ``faces.json`` (the six fitted faces, nurbsfit/1 multipatch) and everything
+    :func:`write_solid_outputs` writes; ``summary.json`` gets ``faces_fit`` (per-face and
+    total deviation from the mesh, relative to the bounding-box diagonal, and the
+    per-edge dihedral report) and ``seconds.fit_faces``.
+
+    Parameters
+    ----------
+    path : mesh file (.stl, .obj, .ply, .off), closed, genus 0
+    outdir : folder of the outputs
+    degrees, knots, edge_angle, smoothing, reweight : of :func:`nurbsfit.solid.fit_box_faces`
+    fallback : while the faces leave a reflex edge, fit again with fewer knots / a larger
+        edge angle (:func:`fit_faces_with_fallback`; ``summary.json`` ``faces_fit.fallback``);
+        and when faces without a reflex edge or a fold still give no valid volume, build it
+        again from the other initialisations in turn (``summary.json`` ``init_fallback``)
+    accuracy : while the deviation misses :data:`DEVIATION_AIMS`, fit again with more knots
+        (:func:`fit_faces_accurate`; ``summary.json`` ``faces_fit.accuracy``); the solid is
+        built from the best convex rung, and from the next one where it cannot be made valid
+    time_budget : CPU seconds for the faces and solid stages together: the accuracy rungs
+        get half of it, and a further solid is only tried while the time spent is under it
+    samples : VTU sample points per element edge
+    check_iga, iga_levels : as for :func:`solid_from_source`
+    **options : of :func:`nurbsfit.solid.build_solid`
+
+    Returns
+    -------
+    (SolidResult, BoxFacesFit, list of written paths)
+    """
+    if check_iga:
+        from ..solid.iga import require_nutils
+
+        require_nutils("check_iga")
+    from ..mesh import read_mesh
+    from ..spline.io import write_nurbsfit
+
+    t, c_start = time.perf_counter(), time.process_time()
+    mesh = read_mesh(path)
+    fits, rungs, ladder = fit_faces_accurate(mesh, degrees=degrees, knots=knots, edge_angle=edge_angle,
+                                             smoothing=smoothing, quiet=quiet, fallback=fallback, accuracy=accuracy,
+                                             budget=0.5 * float(time_budget), reweight=reweight)
+    t_faces, c_faces = time.perf_counter() - t, time.process_time() - c_start
+    t_solid = 0.0
+    for k, fit in enumerate(fits):
+        ts, cs = time.perf_counter(), time.process_time()
+        result, tried_inits = _build_with_init_fallback(fit, path, quiet, fallback, options)
+        t_solid += time.perf_counter() - ts
+        rungs[k]["solid"] = result.summary.get("status")
+        spent = time.process_time() - c_start  # CPU seconds: the same choice on a loaded machine
+        if result.success or k + 1 >= len(fits) or rungs[k + 1].get("max_edge_dihedral_deg", 360.0) >= 180.0 \
+                or spent + (time.process_time() - cs) > float(time_budget):
+            break
+    for e in rungs:
+        e["chosen"] = False
+    rungs[k]["chosen"] = True
     s = result.summary
     if tried_inits:
         s["init_fallback"] = tried_inits
     s["faces_fit"] = fit.summary()
     s["faces_fit"]["fallback"] = ladder
+    s["faces_fit"]["accuracy"] = rungs
+    s["faces_fit"]["aims"] = dict(DEVIATION_AIMS)
+    s["faces_fit"]["meets_aims"] = bool(rungs[k].get("meets_aims"))
     s.setdefault("seconds", {})["fit_faces"] = round(t_faces, 4)
+    if "cpu_seconds" in s:
+        s["cpu_seconds"]["fit_faces"] = round(c_faces, 4)
+    if k:
+        s["seconds"]["solids_tried"] = round(t_solid, 4)
     if check_iga:
         _check_iga(result, iga_levels)
     faces_path = write_nurbsfit(fit.multipatch, Path(outdir) / "faces.json")
     written = write_solid_outputs(result, outdir, samples=samples, extra_files=[faces_path])
     return result, fit, [faces_path] + written
+
+
+#: boundary deviation aims of issue 13, relative to the bounding-box diagonal
+DEVIATION_AIMS = {"rms": 0.005, "max": 0.03}
+
+
+def meets_aims(entry: dict, aims=None) -> bool:
+    """Whether a faces rung (``rms_distance_rel``, ``max_distance_rel``) meets the deviation aims.
+
+    Parameters
+    ----------
+    entry : dict with ``rms_distance_rel`` and ``max_distance_rel`` (fractions of the diagonal)
+    aims : dict ``rms``, ``max`` (default :data:`DEVIATION_AIMS`)
+    """
+    a = DEVIATION_AIMS if aims is None else aims
+    return bool(entry["rms_distance_rel"] <= a["rms"] and entry["max_distance_rel"] <= a["max"])
+
+
+def accuracy_rungs(knots, steps=(2, 4, 5, 6)) -> list:
+    """Knot counts of the accuracy ladder: the given one, then ``knots + step`` per step (rising)."""
+    r = _first(knots)
+    out = [r]
+    for st in steps:
+        if r + int(st) not in out and int(st) > 0:
+            out.append(r + int(st))
+    return out
+
+
+def _rung_score(entry, aims):
+    """Sort key of a faces rung: convex first, then meeting the aims, then the worse of the two ratios."""
+    a = DEVIATION_AIMS if aims is None else aims
+    ratio = max(entry["rms_distance_rel"] / a["rms"], entry["max_distance_rel"] / a["max"])
+    return (entry["max_edge_dihedral_deg"] >= 180.0, not meets_aims(entry, a), ratio)
+
+
+def fit_faces_accurate(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: float = 4.0, smoothing="paper",
+                       quiet: bool = True, fallback: bool = True, accuracy: bool = True, aims=None,
+                       steps=(2, 4, 5, 6), budget: float = 30.0, max_reflex: int = 2, **options):
+    """Faces on the convexity ladder, then refitted with more knots while the deviation misses the aims.
+
+    The first rung is :func:`fit_faces_with_fallback`; while its deviation misses ``aims``
+    (and it is convex), the same cube layout (axis, corner angle, phase of the first fit) is
+    fitted again with :func:`accuracy_rungs` knots, stopping at the first rung that is
+    convex and meets the aims, after ``max_reflex`` reflex rungs in a row (finer faces
+    fold more, not less), or when the next rung would pass ``budget`` CPU seconds (its
+    cost estimated as 1.5 x the last rung's, the first refit's from the first rung's per
+    layout fitted; CPU time, so that a loaded machine makes the same choice as an idle one).
+
+    Parameters
+    ----------
+    mesh : TriMesh;  degrees, knots, edge_angle, smoothing, fallback, **options : of
+        :func:`fit_faces_with_fallback`
+    accuracy : False: the first rung only
+    aims : dict ``rms``, ``max`` (default :data:`DEVIATION_AIMS`)
+    steps : extra knots per accuracy rung
+    budget : CPU seconds for all rungs together
+    max_reflex : reflex rungs in a row that end the climb
+
+    Returns
+    -------
+    (list of BoxFacesFit, list of dict per rung, list of dict of the convexity ladder) -- the
+    fits and their rung entries sorted best first (convex, meeting the aims, smaller
+    deviation ratio); each entry has ``knots``, ``end_knots``, ``edge_angle_deg``,
+    ``rms_distance_rel``, ``max_distance_rel``, ``max_edge_dihedral_deg``, ``meets_aims``,
+    ``seconds``, ``rung`` (order tried).
+    """
+    from ..solid.faces import fit_box_faces
+
+    t0, c0 = time.perf_counter(), time.process_time()
+    first, ladder = fit_faces_with_fallback(mesh, degrees=degrees, knots=knots, edge_angle=edge_angle,
+                                            smoothing=smoothing, quiet=quiet, fallback=fallback, **options)
+    chosen = next(e for e in ladder if e["chosen"])
+    entries = [{"rung": 0, "knots": chosen["knots"], "end_knots": 0, "edge_angle_deg": chosen["edge_angle_deg"],
+                "rms_distance_rel": chosen["rms_distance_rel"], "max_distance_rel": chosen["max_distance_rel"],
+                "max_edge_dihedral_deg": chosen["max_edge_dihedral_deg"],
+                "seconds": round(time.perf_counter() - t0, 3)}]
+    entries[0]["meets_aims"] = meets_aims(entries[0], aims)
+    fits = [first]
+    lay = first.info["layout"]
+    # the first rung searched up to seven layouts; a refit on its layout costs about one of them
+    n_fitted = sum(1 for x in first.info.get("layouts_tried", []) if "error" not in x) or 1
+    last = (time.process_time() - c0) / n_fitted
+    n_reflex = 0
+    # a layout of the dihedral family (solid.faces: ray poles, cuts on convex level lines,
+    # reweighted maps, folds bridged) cannot be refitted by axis / corner angle / phase, and
+    # more knots fold it more: such faces stay at their first rung
+    refit = first.info.get("layout_family", "principal") != "dihedral"
+    if not refit:
+        entries.append({"rung": len(entries), "skipped": "dihedral layout: refitting needs its own search"})
+    if accuracy and refit and not entries[0]["meets_aims"] and entries[0]["max_edge_dihedral_deg"] < 180.0:
+        for r in accuracy_rungs(chosen["knots"], steps)[1:]:
+            if time.process_time() - c0 + 1.5 * last > budget:
+                entries.append({"rung": len(entries), "knots": r, "skipped": f"time budget {budget:g} CPU s"})
+                break
+            t, c = time.perf_counter(), time.process_time()
+            f = fit_box_faces(mesh, degrees=degrees, knots=r, edge_angle=chosen["edge_angle_deg"], smoothing=smoothing,
+                              quiet=quiet, axis=lay["axis"], corner_angle=lay.get("corner_angle_deg"),
+                              phase=lay.get("phase"), **options)
+            s = f.summary()
+            e = {"rung": len(entries), "knots": r, "end_knots": 0, "edge_angle_deg": chosen["edge_angle_deg"],
+                 "rms_distance_rel": float(s["total"]["rms_distance_rel"]),
+                 "max_distance_rel": float(s["total"]["max_distance_rel"]),
+                 "max_edge_dihedral_deg": float(s["max_edge_dihedral_deg"]),
+                 "seconds": round(time.perf_counter() - t, 3)}
+            e["meets_aims"] = meets_aims(e, aims)
+            last = time.process_time() - c
+            entries.append(e)
+            fits.append(f)
+            if e["meets_aims"] and e["max_edge_dihedral_deg"] < 180.0:
+                break
+            n_reflex = n_reflex + 1 if e["max_edge_dihedral_deg"] >= 180.0 else 0
+            if n_reflex >= int(max_reflex):
+                break
+    done = [i for i, e in enumerate(entries) if "skipped" not in e]
+    order = sorted(done, key=lambda i: _rung_score(entries[i], aims))
+    skipped = [e for e in entries if "skipped" in e]
+    return [fits[i] for i in order], [entries[i] for i in order] + skipped, ladder

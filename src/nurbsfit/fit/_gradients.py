@@ -50,7 +50,7 @@ from ..spline.gram import gram_1d
 from ..spline.knots import clamped_knots, find_spans
 from .lsq import factor_banded, merit_tilde, smoothing_weight, solve_banded
 
-__all__ = ["SurfaceModel", "Evaluation", "empty_spans"]
+__all__ = ["SurfaceModel", "Evaluation", "WeightSystem", "empty_spans"]
 
 
 def empty_spans(t, p, x) -> np.ndarray:
@@ -351,14 +351,13 @@ class SurfaceModel:
         D, cols, Nb, W = self._design(su, bu0[:, :, 0], sv, bv0[:, :, 0], nu, nv, w)
         return tu, tv, nu, nv, w, D, cols, Nb, W
 
-    def weights(self, interior_u, interior_v, w, *, grad=True) -> Evaluation:
-        """f̃ and ``∂f̃/∂w (nu, nv)`` at fixed knots (DOP-II, Eq. 38).
+    def weights_system(self, interior_u, interior_v, w):
+        """The pieces of DOP-II at these weights: the rational D, G = DᵀD and E (Eq. 22, element-wise Gauss).
 
-        E is integrated element by element (2-D Gauss, degree + 1 + gauss_extra points per
-        direction) into a dense matrix; the gradient's E terms use the element blocks of E.
-        The per-Gauss-point work runs in the numba kernels of
-        :mod:`nurbsfit.fit._gradients_kernels`, the dense element products ``E_el = Σ ω c RᵀR``
-        and ``∂R · E_el`` in batched BLAS (a plain numpy oracle is in the tests).
+        Returns a :class:`WeightSystem` (its ``gradient`` contracts an adjoint into ∂f̃/∂w), or the
+        infeasible :class:`Evaluation` where a knot span holds no parameters (Eq. 35).  Shared by
+        :meth:`weights` (one patch) and the poly-NURBS DOP-II
+        (:mod:`nurbsfit.fit.multipatch_weights`, one coupled solve of all patches).
         """
         from . import _gradients_kernels as gk
         from ._kernels import band_frobenius2
@@ -369,75 +368,133 @@ class SurfaceModel:
             return setup
         tu, tv, nu, nv, w, D, cols, Nb, W = setup
         n = nu * nv
-        N, L = cols.shape
         wf = np.ascontiguousarray(w.reshape(-1))
         cols = np.ascontiguousarray(cols, dtype=np.int64)
         Rl = np.ascontiguousarray(Nb * (wf[cols] / W[:, None]))  # D's values on its pattern
         kd = p * nv + q
         Gb = gk.gram_band(cols, Rl, n, kd)         # G and E in upper band form (O(n kd), not n²)
         bu, bv, eu, ev, ecols, om = self._elements(tu, tv, nu, nv)
-        bu, bv = np.ascontiguousarray(bu), np.ascontiguousarray(bv)
-        eu, ev = np.ascontiguousarray(eu, dtype=np.int64), np.ascontiguousarray(ev, dtype=np.int64)
-        ecols = np.ascontiguousarray(ecols, dtype=np.int64)
-        om = np.ascontiguousarray(om)
-        nel, nq = om.shape
-        C0 = max(1, min(self._KCHUNK, nel))
-        glo = np.empty((C0, nq, 3, L))
-        ghi = np.empty((C0, nq, 3, L))
-        hs = np.empty((C0, nq, 3, L))
-        chunks = [(i, min(i + C0, nel)) for i in range(0, nel, C0)]
-
-        def basis(e0, e1, assemble):
-            C = e1 - e0
-            gk.rational_element_basis(bu, bv, eu, ev, ecols, wf, om, e0, e1, glo, ghi, hs, assemble)
-            return glo[:C], ghi[:C], hs[:C]
-
+        sysw = WeightSystem(model=self, nu=nu, nv=nv, kd=kd, D=D, cols=cols, Nb=Nb, W=W, wf=wf, Rl=Rl, Gb=Gb,
+                            Eb=np.zeros((n, kd + 1)), bu=np.ascontiguousarray(bu), bv=np.ascontiguousarray(bv),
+                            eu=np.ascontiguousarray(eu, dtype=np.int64), ev=np.ascontiguousarray(ev, dtype=np.int64),
+                            ecols=np.ascontiguousarray(ecols, dtype=np.int64), om=np.ascontiguousarray(om))
         # E = Σ_el diag(w) (Σ_k ω_k Σ_o c_o g_o g_oᵀ) diag(w)   (Eq. 22, element-wise Gauss)
-        Eb = np.zeros((n, kd + 1))
-        for e0, e1 in chunks:
+        for e0, e1 in sysw.chunks:
             C = e1 - e0
-            _, ghi_, hs_ = basis(e0, e1, True)
-            F = np.matmul(hs_.reshape(C, 3 * nq, L).transpose(0, 2, 1), ghi_.reshape(C, 3 * nq, L))
-            gk.scatter_blocks_band(Eb, ecols, wf, F, e0)
-        G2 = band_frobenius2(Gb)
-        E2 = band_frobenius2(Eb)
-        lam = self._lam(G2, E2)
+            _, ghi_, hs_ = sysw.basis(e0, e1, True)
+            F = np.matmul(hs_.reshape(C, 3 * sysw.nq, -1).transpose(0, 2, 1), ghi_.reshape(C, 3 * sysw.nq, -1))
+            gk.scatter_blocks_band(sysw.Eb, sysw.ecols, wf, F, e0)
+        sysw.G2 = band_frobenius2(Gb)
+        sysw.E2 = band_frobenius2(sysw.Eb)
+        return sysw
+
+    def weights(self, interior_u, interior_v, w, *, grad=True) -> Evaluation:
+        """f̃ and ``∂f̃/∂w (nu, nv)`` at fixed knots (DOP-II, Eq. 38).
+
+        E is integrated element by element (2-D Gauss, degree + 1 + gauss_extra points per
+        direction) into a dense matrix; the gradient's E terms use the element blocks of E.
+        The per-Gauss-point work runs in the numba kernels of
+        :mod:`nurbsfit.fit._gradients_kernels`, the dense element products ``E_el = Σ ω c RᵀR``
+        and ``∂R · E_el`` in batched BLAS (a plain numpy oracle is in the tests).
+        """
+        from . import _gradients_kernels as gk
+
+        sysw = self.weights_system(interior_u, interior_v, w)
+        if isinstance(sysw, Evaluation):
+            return sysw
+        nu, nv, D, Eb = sysw.nu, sysw.nv, sysw.D, sysw.Eb
+        lam = self._lam(sysw.G2, sysw.E2)
         DtQ = D.T @ self.Q
-        cf, reason = self._solve_rowband(Gb + lam * Eb)
+        cf, reason = self._solve_rowband(sysw.Gb + lam * Eb)
         if cf is None:
             return Evaluation(np.inf, None, False, reason, None, lam, np.nan, np.nan, np.nan)
         X, r, EX, res2, J, ft, f = self._fit_at(cf, D, DtQ, lambda X_: gk.band_symm(Eb, np.ascontiguousarray(X_)), lam)
         if not grad:
             return Evaluation(ft, None, True, "", X.reshape(nu, nv, 3), lam, f, res2, J)
         Y = self._adjoint(cf, D, r, EX, lam)
+        lam_var = isinstance(self.smoothing, str) and lam > 0
+        gw = sysw.gradient(X, Y, r, EX, J, lam, lam_var=lam_var)
+        return Evaluation(ft, gw.reshape(nu, nv), True, "", X.reshape(nu, nv, 3), lam, f, res2, J)
+
+
+class WeightSystem:
+    """DOP-II pieces of one patch at one set of weights (built by :meth:`SurfaceModel.weights_system`).
+
+    Attributes
+    ----------
+    D : sparse (N, nu nv), the rational design matrix;  Gb, Eb : (n, kd+1) row-major upper bands of
+    G = DᵀD and of the thin-plate matrix E;  G2, E2 : their squared Frobenius norms;  nu, nv, kd
+    """
+
+    def __init__(self, *, model, nu, nv, kd, D, cols, Nb, W, wf, Rl, Gb, Eb, bu, bv, eu, ev, ecols, om):
+        self.model, self.nu, self.nv, self.kd = model, nu, nv, kd
+        self.D, self.cols, self.Nb, self.W, self.wf, self.Rl, self.Gb, self.Eb = D, cols, Nb, W, wf, Rl, Gb, Eb
+        self.bu, self.bv, self.eu, self.ev, self.ecols, self.om = bu, bv, eu, ev, ecols, om
+        self.G2 = self.E2 = float("nan")
+        nel, self.nq = om.shape
+        L = cols.shape[1]
+        self.C0 = max(1, min(SurfaceModel._KCHUNK, nel))
+        self._glo = np.empty((self.C0, self.nq, 3, L))
+        self._ghi = np.empty((self.C0, self.nq, 3, L))
+        self._hs = np.empty((self.C0, self.nq, 3, L))
+        self.chunks = [(i, min(i + self.C0, nel)) for i in range(0, nel, self.C0)]
+
+    def basis(self, e0, e1, assemble):
+        """Rational basis (and second derivatives) at the Gauss points of elements ``e0:e1``."""
+        from . import _gradients_kernels as gk
+
+        C = e1 - e0
+        gk.rational_element_basis(self.bu, self.bv, self.eu, self.ev, self.ecols, self.wf, self.om, e0, e1,
+                                  self._glo, self._ghi, self._hs, assemble)
+        return self._glo[:C], self._ghi[:C], self._hs[:C]
+
+    def E_times(self, X):
+        """``E X`` for X (n, 3)."""
+        from . import _gradients_kernels as gk
+
+        return gk.band_symm(self.Eb, np.ascontiguousarray(X))
+
+    def gradient(self, X, Y, r, EX, J, lam, *, lam_var=False):
+        """∂f̃/∂w (n,) from the solution X, the adjoint Y (``H Y = ∂f̃/∂X``), r = D X − Q, E X and J = ⟨X, E X⟩.
+
+        The adjoint form of the module docstring with the model's a = 1/L_max², c = K_max;
+        ``lam_var``: λ = ‖G‖/‖E‖ (Eq. 30) moves with the weights (its dλ term added).
+        With several patches coupled by ``x = T y`` the same formula holds per patch with
+        ``Y`` the patch's rows of ``T Y_free`` (:mod:`nurbsfit.fit.multipatch_weights`).
+        """
+        from . import _gradients_kernels as gk
+
+        m = self.model
+        n, L = self.nu * self.nv, self.cols.shape[1]
+        D, cols, wf, Rl, ecols, om, nq = self.D, self.cols, self.wf, self.Rl, self.ecols, self.om, self.nq
         DY = D @ Y
-        gb = np.ascontiguousarray(Nb / W[:, None])  # (N, L) = N_b / W at the points
+        gb = np.ascontiguousarray(self.Nb / self.W[:, None])  # (N, L) = N_b / W at the points
         # Σ_k (N_b/W) Z_k · (Xp_b − (D Xp)_k)      (A.8 through g_b = N_b / W)
         gw = np.zeros(n)
-        gk.design_weight_contract(cols, gb, Rl, np.ascontiguousarray(2 * self.a * r - DY), np.ascontiguousarray(X), gw)
+        gk.design_weight_contract(cols, gb, Rl, np.ascontiguousarray(2 * m.a * r - DY), np.ascontiguousarray(X), gw)
         gk.design_weight_contract(cols, gb, Rl, np.ascontiguousarray(-r), np.ascontiguousarray(Y), gw)
-        lam_var = isinstance(self.smoothing, str) and lam > 0
         gE = np.zeros(n)
         dE2 = np.zeros(n)
         Xc, Yc = np.ascontiguousarray(X), np.ascontiguousarray(Y)
         XY = np.concatenate([X, Y], axis=1)
+        C0 = self.C0
         cf_lo = np.empty((C0, nq, 3, 8))
         cf_hi = np.empty((C0, nq, 3, 8))
         vterm = np.empty((C0, L))
         Vdummy = np.zeros((C0, nq, 3, L)) if not lam_var else None
-        for e0, e1 in chunks:
+        for e0, e1 in self.chunks:
             C = e1 - e0
-            glo_, ghi_, _ = basis(e0, e1, False)
+            glo_, ghi_, _ = self.basis(e0, e1, False)
             c_ = ecols[e0:e1]
             WXY = XY[c_] * wf[c_][:, :, None]  # (C, L, 6)
             S_lo = np.matmul(glo_.reshape(C, 3 * nq, L), WXY).reshape(C, nq, 3, 6)
             S_hi = np.matmul(ghi_.reshape(C, 3 * nq, L), WXY).reshape(C, nq, 3, 6)
             if lam_var:
-                Ebw = gk.gather_blocks_band(Eb, ecols, wf, e0, e1)  # (C, L, L): w_l E[l, m]
+                Ebw = gk.gather_blocks_band(self.Eb, ecols, wf, e0, e1)  # (C, L, L): w_l E[l, m]
                 V = np.matmul(ghi_.reshape(C, 3 * nq, L), Ebw).reshape(C, nq, 3, L)
             else:
                 V = Vdummy[:C]
-            gk.gradient_coefficients(glo_, ghi_, ecols, wf, e0, S_lo, S_hi, V, om, self.c, lam, lam_var,
+            gk.gradient_coefficients(glo_, ghi_, ecols, wf, e0, S_lo, S_hi, V, om, m.c, lam, lam_var,
                                      cf_lo[:C], cf_hi[:C], vterm[:C])
             out = (np.matmul(glo_.reshape(C, 3 * nq, L).transpose(0, 2, 1), cf_lo[:C].reshape(C, 3 * nq, 8))
                    + np.matmul(ghi_.reshape(C, 3 * nq, L).transpose(0, 2, 1), cf_hi[:C].reshape(C, 3 * nq, 8)))
@@ -445,11 +502,11 @@ class SurfaceModel:
         gw += gE
         if lam_var:
             YEX = float(np.sum(Y * EX))
-            coef = self.c * J - YEX
+            coef = m.c * J - YEX
             # <G, dG> = 2 <DG, dD>; (DG)_{k,a} = Σ_{c ∈ supp k} G_{a c} R_{k c} on D's pattern
-            M = gk.dg_pattern_band(Gb, cols, Rl)
+            M = gk.dg_pattern_band(self.Gb, cols, Rl)
             dG2 = np.zeros(n)
             gk.pattern_weight_contract(cols, gb, Rl, M, 4.0, dG2)
-            dl = lam * 0.5 * (dG2 / G2 - dE2 / E2)
+            dl = lam * 0.5 * (dG2 / self.G2 - dE2 / self.E2)
             gw += dl * coef
-        return Evaluation(ft, gw.reshape(nu, nv), True, "", X.reshape(nu, nv, 3), lam, f, res2, J)
+        return gw

@@ -19,6 +19,9 @@ fixed fit <= 10 s and default <= 90 s for a 10k-vertex mesh.
 was chosen) and then as ``nurbsfit surface`` runs it (mode ``default``: rings of four while
 the worst aspect ratio > 4), so the before/after figures come from one run.
 
+``--dop2``: the default run twice per mesh, mode ``bspline`` without the DOP-II weights after DOP-I
+(``reconstruct_closed(dop2=False)``) and mode ``dop2`` with them, with a line of the DOP-II stage's figures.
+
 ``--dop``: the search twice per mesh, mode ``search`` without the DOP-I knot refinement after it
 (``reconstruct_closed(dop=False)``) and mode ``dop`` with it (the default), with a line of the DOP-I
 stage's own figures (f̃, RMS and max before/after it, solves, seconds).
@@ -53,11 +56,13 @@ def run_one(rel, mode):
     kw = {"formats": "step" if have_ocp() else ""}
     if mode == "six":
         kw["patches"] = 6
-    if mode in ("search", "dop"):
-        # the search without (mode search) and with (mode dop) the DOP-I knot refinement after it
+    if mode in ("search", "dop", "bspline", "dop2"):
+        # the search without (mode search) and with (mode dop) the DOP-I knot refinement after it;
+        # --dop2: without (mode bspline) and with (mode dop2) the DOP-II weights after DOP-I
         from nurbsfit.pipeline.closed import reconstruct_closed as reconstruct
 
         kw["dop"] = False if mode == "search" else None
+        kw["dop2"] = None if mode == "dop2" else False
     if mode == "fixed":
         from nurbsfit.pipeline.closed import default_closed_knots
 
@@ -89,6 +94,15 @@ def run_one(rel, mode):
                       f"RMS% {100 * d['rms_distance_rel_before']:.4f} -> {100 * d['rms_distance_rel']:.4f}, "
                       f"max% {100 * d['max_distance_rel_before']:.3f} -> {100 * d['max_distance_rel']:.3f} "
                       f"(before the correction), {d['evaluations']} solves, {d['seconds']:.1f} s, {d['stop_reason']}")
+    dop2 = [st for st in s["stages"] if st["stage"].startswith("DOP-II")]
+    if dop2:
+        d = dop2[0]
+        row["dop"] = (row.get("dop", "") + "\n" if "dop" in row else "") + (
+            f"   DOP-II: f~ {d['f_tilde_before']:.4e} -> {d['f_tilde']:.4e} ({100 * d['gain']:.1f} %), "
+            f"RMS% {100 * d['rms_distance_rel_before']:.4f} -> {100 * d['rms_distance_rel']:.4f}, "
+            f"max% {100 * d['max_distance_rel_before']:.3f} -> {100 * d['max_distance_rel']:.3f} "
+            f"(before the correction), {d['n_variables']} weights in {d['weight_range']} "
+            f"(result {d['weights_min']:.3f}..{d['weights_max']:.3f}), {d['evaluations']} solves, {d['seconds']:.1f} s")
     step = out / "surface.step"
     if s["topology"]["boundary_loops"]:
         row["step"] = "open"       # a surface with holes: faces, no solid to check
@@ -118,7 +132,7 @@ def main(argv):
             print(f"{Path(rel).stem:<18} missing ({DATA / rel})")
             continue
         modes = (("fixed",) if fixed_only else ("six", "default") if "--six" in argv else ("search", "dop")
-                 if "--dop" in argv else ("fixed", "default"))
+                 if "--dop" in argv else ("bspline", "dop2") if "--dop2" in argv else ("fixed", "default"))
         for mode in modes:
             r = run_one(rel, mode)
             rows.append(r)

@@ -331,7 +331,7 @@ class SurfaceModel:
 
     _KCHUNK = 32  # elements per block of the numba path
 
-    def _weights_setup(self, interior_u, interior_v, w):
+    def _weights_setup(self, interior_u, interior_v, w, check_spans=True):
         """Knots, the weights as (nu, nv) and the rational design matrix of DOP-II at these knots, or
         the infeasible :class:`Evaluation` where a knot span holds no parameters (Eq. 35).
 
@@ -343,7 +343,7 @@ class SurfaceModel:
         nu, nv = len(tu) - p - 1, len(tv) - q - 1
         w = np.asarray(w, dtype=float).reshape(nu, nv)
         eu_, ev_ = empty_spans(tu, p, self.uv[:, 0]), empty_spans(tv, q, self.uv[:, 1])
-        if eu_.size or ev_.size:
+        if check_spans and (eu_.size or ev_.size):
             return Evaluation(np.inf, None, False, f"knot spans with no parameters: u {eu_.tolist()}, v {ev_.tolist()} (Eq. 35)",
                               None, np.nan, np.nan, np.nan, np.nan)
         su, bu0, _ = basis_jet(tu, p, self.uv[:, 0], 0, tangents=False)
@@ -351,11 +351,12 @@ class SurfaceModel:
         D, cols, Nb, W = self._design(su, bu0[:, :, 0], sv, bv0[:, :, 0], nu, nv, w)
         return tu, tv, nu, nv, w, D, cols, Nb, W
 
-    def weights_system(self, interior_u, interior_v, w):
+    def weights_system(self, interior_u, interior_v, w, *, check_spans=True):
         """The pieces of DOP-II at these weights: the rational D, G = DᵀD and E (Eq. 22, element-wise Gauss).
 
         Returns a :class:`WeightSystem` (its ``gradient`` contracts an adjoint into ∂f̃/∂w), or the
-        infeasible :class:`Evaluation` where a knot span holds no parameters (Eq. 35).  Shared by
+        infeasible :class:`Evaluation` where a knot span holds no parameters (Eq. 35; ``check_spans=False``:
+        no such check, for a system that the smoothing keeps determined).  Shared by
         :meth:`weights` (one patch) and the poly-NURBS DOP-II
         (:mod:`nurbsfit.fit.multipatch_weights`, one coupled solve of all patches).
         """
@@ -363,7 +364,7 @@ class SurfaceModel:
         from ._kernels import band_frobenius2
 
         p, q = self.p, self.q
-        setup = self._weights_setup(interior_u, interior_v, w)
+        setup = self._weights_setup(interior_u, interior_v, w, check_spans)
         if isinstance(setup, Evaluation):
             return setup
         tu, tv, nu, nv, w, D, cols, Nb, W = setup

@@ -416,7 +416,7 @@ def _public_interfaces(interfaces, continuity):
 
 
 def fit_multipatch(points, uv, *, degrees, knots, interfaces, continuity: str = "C0",
-                   smoothing="paper", boundaries=(), linear_constraints=None) -> MultiPatchFit:
+                   smoothing="paper", boundaries=(), linear_constraints=None, weights=None) -> MultiPatchFit:
     """Fit all patches at once: least squares with thin-plate smoothing under C0/C1 constraints.
 
     Minimises ``Σ_i ( |D_i x_i - b_i|² + λ_i x_iᵀ E_i x_i )`` (paper 1 Eq. 20, 24, 27 per
@@ -441,6 +441,11 @@ def fit_multipatch(points, uv, *, degrees, knots, interfaces, continuity: str = 
         The system is then one Lagrange (KKT) solve in the ``3 n_free`` unknowns instead of
         three right-hand sides (used by :func:`nurbsfit.solid.faces.fit_box_faces` to keep
         the faces of a solid meeting at convex angles).
+    weights : optional list of (nu, nv) arrays or None per patch: rational patches (the design
+        matrix and the thin-plate matrix of the rational basis,
+        :func:`nurbsfit.fit.multipatch_weights.rational_patch_matrices`).  The seam constraints are
+        those of the control points, so the weights of the shared rows and of the first inner rows
+        next to every seam must be 1 for the seams to stay C0/C1 (DOP-II keeps them so).
 
     Returns
     -------
@@ -465,6 +470,9 @@ def fit_multipatch(points, uv, *, degrees, knots, interfaces, continuity: str = 
     kn = _per_patch(knots, n_p, "knots")
     degs = [(int(d[0]), int(d[1])) for d in degs]
     kn = [tuple(np.asarray(t, float) for t in resolve_knots(k, d)) for k, d in zip(kn, degs)]
+    if weights is not None and len(weights) != n_p:
+        raise InputError(f"weights must be a list of one (nu, nv) array or None per patch ({n_p}), got {len(weights)}",
+                         parameter="weights")
     if isinstance(smoothing, str) and smoothing != "paper":
         raise InputError(f"smoothing must be 'paper' or a number >= 0, got {smoothing!r}")
     if not isinstance(smoothing, str) and not float(smoothing) >= 0:
@@ -477,9 +485,21 @@ def fit_multipatch(points, uv, *, degrees, knots, interfaces, continuity: str = 
         U = np.asarray(uv[i], float)
         if P.ndim != 2 or P.shape[1] != 3 or U.shape != (len(P), 2):
             raise InputError(f"patch {i}: points must be (N, 3) and uv (N, 2), got {P.shape} and {U.shape}")
-        D = surface_design_matrix(kn[i], degs[i], np.clip(U, 0.0, 1.0))
+        w_i = None if weights is None else weights[i]
+        if w_i is not None and np.all(np.asarray(w_i) == 1.0):
+            w_i = None
+        if w_i is None:
+            D = surface_design_matrix(kn[i], degs[i], np.clip(U, 0.0, 1.0))
+            E = energy_matrix(kn[i], degs[i])
+        else:
+            from .multipatch_weights import rational_patch_matrices
+
+            w_i = np.asarray(w_i, float).reshape(shapes[i])
+            if not np.all(w_i > 0):
+                raise InputError(f"patch {i}: weights must be > 0, got a smallest of {float(w_i.min())}",
+                                 parameter="weights")
+            D, E = rational_patch_matrices(P, U, degs[i], kn[i], w_i)
         G = (D.T @ D).tocsr()
-        E = energy_matrix(kn[i], degs[i])
         if isinstance(smoothing, str):
             ne = float(sp.linalg.norm(E, "fro"))
             lam = float(sp.linalg.norm(G, "fro")) / ne if ne > 0 else 0.0
@@ -522,7 +542,9 @@ def fit_multipatch(points, uv, *, degrees, knots, interfaces, continuity: str = 
         X = x[cmap.offsets[i]:cmap.offsets[i + 1]]
         cps.append(X.reshape(shapes[i][0], shapes[i][1], 3))
         f += float(np.sum((Ds[i] @ X - np.asarray(points[i], float)) ** 2))
-        surfaces.append(Surface(knots=kn[i], degrees=degs[i], control_points=cps[i]))
+        w_i = None if weights is None or weights[i] is None else np.asarray(weights[i], float).reshape(shapes[i])
+        surfaces.append(Surface(knots=kn[i], degrees=degs[i], control_points=cps[i],
+                                weights=None if w_i is None or np.all(w_i == 1.0) else w_i))
     bnds = tuple({"patch": int(a), "side": SIDE_NAMES[int(k)] if not isinstance(k, str) else k}
                  for (a, k) in boundaries)
     mp = MultiPatch(patches=tuple(surfaces), interfaces=tuple(_public_interfaces(interfaces, continuity)),

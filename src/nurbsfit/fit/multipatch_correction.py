@@ -26,7 +26,7 @@ __all__ = ["correct_multipatch"]
 
 
 def correct_multipatch(points, uv, faces, *, degrees, knots, interfaces, continuity="C1", smoothing=0.0,
-                       boundaries=(), fit=None, rounds: int = 2):
+                       boundaries=(), fit=None, rounds: int = 2, weights=None):
     """Project-and-refit rounds for all patches (module docstring).
 
     Parameters
@@ -35,6 +35,7 @@ def correct_multipatch(points, uv, faces, *, degrees, knots, interfaces, continu
     degrees, knots, interfaces, continuity, smoothing, boundaries : as for ``fit_multipatch``
     fit : MultiPatchFit at ``uv``, optional (fitted here when missing)
     rounds : int >= 0
+    weights : optional list of (nu, nv) weights or None per patch (rational patches, e.g. after DOP-II)
 
     Returns
     -------
@@ -48,7 +49,7 @@ def correct_multipatch(points, uv, faces, *, degrees, knots, interfaces, continu
 
     U = [np.clip(np.asarray(u, dtype=np.float64), 0.0, 1.0) for u in uv]
     kw = dict(degrees=degrees, knots=knots, interfaces=interfaces, continuity=continuity, smoothing=smoothing,
-              boundaries=boundaries)
+              boundaries=boundaries, weights=weights)
     if fit is None:
         fit = fit_multipatch(points, U, **kw)
     history = []

@@ -62,6 +62,12 @@ DOP_MAX_EVALUATIONS = 60
 a budget in solves, not seconds, so that the same input and seed give the same surface on any
 machine and under any load (about 5 s on the duck here; measured 39-75 solves per 5 s)."""
 
+DOP2_MAX_EVALUATIONS = 30
+"""Objective evaluations (coupled solves, each with its adjoint) of the DOP-II weight refinement after DOP-I."""
+
+DOP2_WEIGHT_RANGE = (0.5, 2.0)
+"""Bounds of the free weights of DOP-II (the seam rows keep weight 1)."""
+
 __all__ = ["ClosedRun", "reconstruct_closed", "default_closed_knots", "needs_patches", "corner_normal_jumps",
            "closed_surface_metrics"]
 
@@ -311,7 +317,7 @@ def check_closed_options(*, degrees, knots, tolerance=None) -> None:
 def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name=None, degrees=None, knots=None,
                        smoothing=None, formats=None, seed: int = 0, quiet: bool = True, repairs=None,
                        topology_report=None, tolerance=None, search=None, correction_rounds: int = 2,
-                       split_reason=None, dop=None) -> ClosedRun:
+                       split_reason=None, dop=None, dop2=None) -> ClosedRun:
     """Segment, fit a C1 poly-NURBS and write every output into ``out`` (see the module docstring).
 
     Parameters
@@ -341,6 +347,10 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
     dop : None (default: after the search, DOP-I refines the knot values per class of coupled
         directions with ``DOP_MAX_EVALUATIONS`` solves, :func:`nurbsfit.fit.multipatch_refine.refine_poly_knots`
         on the search's objective), False (keep the search's knots), or a dict of its options
+    dop2 : None (default: after DOP-I, DOP-II optimises the weights of all patches with
+        ``DOP2_MAX_EVALUATIONS`` coupled solves in ``DOP2_WEIGHT_RANGE``,
+        :func:`nurbsfit.fit.multipatch_weights.refine_poly_weights`), False (B-spline patches),
+        or a dict of its options (``max_evaluations``, ``weight_range``)
 
     Returns
     -------
@@ -447,13 +457,20 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
                 stages.append(dop_stage)
                 search_info["dop"] = {k: dop_stage[k] for k in ("interior_knots", "f_tilde_before", "f_tilde",
                                                                  "evaluations", "stop_reason")}
+            if dop2 is not False:
+                res, dop2_stage = _dop2_stage(res, pts_p, uv_p, lam=lam, options=dop2)
+                stages.append(dop2_stage)
+                search_info["dop2"] = {k: dop2_stage[k] for k in ("f_tilde_before", "f_tilde", "n_variables",
+                                                                  "evaluations", "weight_range", "message")}
         if correction_rounds:
             t0 = time.perf_counter()
             n_p = res.layout.n_patches
             degs_p = [tuple(int(d) for d in x.degrees) for x in res.multipatch.patches]
             kn_p = [tuple(np.asarray(t) for t in x.knots) for x in res.multipatch.patches]
+            w_p = [x.weights for x in res.multipatch.patches]
             before = (res.total_metrics["rms_distance_rel"], res.total_metrics["max_distance_rel"])
-            res = _refit(res, degs_p, kn_p, smoothing=lam, rounds=int(correction_rounds))
+            res = _refit(res, degs_p, kn_p, smoothing=lam, rounds=int(correction_rounds),
+                         weights=None if all(w is None for w in w_p) else w_p)
             stages.append({"stage": f"parameter correction ({int(correction_rounds)} rounds, seam points kept)",
                            "patches": n_p, "rms_distance_rel_before": before[0], "max_distance_rel_before": before[1],
                            "rms_distance_rel": res.total_metrics["rms_distance_rel"],
@@ -588,7 +605,40 @@ def _dop_stage(res, sr, pts, uvs, *, lam, options):
     return res, stage
 
 
-def _refit(res, degrees, knots, *, smoothing, rounds: int = 0):
+def _dop2_stage(res, pts, uvs, *, lam, options):
+    """DOP-II after DOP-I: the weights of all patches (:mod:`nurbsfit.fit.multipatch_weights`).
+
+    Returns the refitted PatchesResult (rational patches; the input's when nothing was gained)
+    and the stage's figures.
+    """
+    from ..fit.multipatch_weights import refine_poly_weights
+    from ..fit.objectives import diameter
+
+    t0 = time.perf_counter()
+    opts = dict(options) if isinstance(options, dict) else {}
+    opts.setdefault("max_evaluations", DOP2_MAX_EVALUATIONS)
+    opts.setdefault("weight_range", DOP2_WEIGHT_RANGE)
+    degs = [tuple(int(d) for d in x.degrees) for x in res.multipatch.patches]
+    kn = [tuple(np.asarray(t) for t in x.knots) for x in res.multipatch.patches]
+    before = (res.total_metrics["rms_distance_rel"], res.total_metrics["max_distance_rel"])
+    rw = refine_poly_weights(pts, uvs, degrees=degs, knots=kn, interfaces=res.layout.interfaces, continuity="C1",
+                             smoothing=float(lam), l_max=diameter(np.concatenate(pts)), **opts)
+    if rw.f_tilde < rw.f_tilde_before:
+        res = _refit(res, degs, kn, smoothing=lam, rounds=0, weights=rw.weights)
+    wall = np.concatenate([np.ravel(w) for w in rw.weights])
+    stage = {"stage": "DOP-II (weights of all patches; the seam rows and the rows next to them kept at 1)",
+             "f_tilde_before": rw.f_tilde_before, "f_tilde": rw.f_tilde, "gain": rw.gain,
+             "rms_distance_rel_before": before[0], "max_distance_rel_before": before[1],
+             "rms_distance_rel": res.total_metrics["rms_distance_rel"],
+             "max_distance_rel": res.total_metrics["max_distance_rel"],
+             "n_variables": rw.n_variables, "weight_range": [float(v) for v in opts["weight_range"]],
+             "weights_min": float(wall.min()), "weights_max": float(wall.max()),
+             "evaluations": rw.evaluations, "iterations": rw.iterations, "message": rw.message,
+             "seconds": time.perf_counter() - t0}
+    return res, stage
+
+
+def _refit(res, degrees, knots, *, smoothing, rounds: int = 0, weights=None):
     """A PatchesResult of the same layout and maps, fitted with per-patch degrees and knot vectors,
     after ``rounds`` of parameter correction (:func:`nurbsfit.fit.multipatch_correction.correct_multipatch`)."""
     from ..fit.multipatch import PatchesResult, patch_metrics, seam_defects
@@ -599,7 +649,7 @@ def _refit(res, degrees, knots, *, smoothing, rounds: int = 0):
     fit, uvs, hist = correct_multipatch(pts, uv0, [np.asarray(p.mesh.faces) for p in res.params],
                                         degrees=list(degrees), knots=list(knots), interfaces=res.layout.interfaces,
                                         continuity="C1", smoothing=smoothing, boundaries=res.layout.free_sides,
-                                        rounds=rounds)
+                                        rounds=rounds, weights=weights)
     diag = res.total_metrics["bbox_diagonal"]
     pm, total, dists = patch_metrics(fit, pts, uvs, res.params, diag)
     seams = seam_defects(fit.multipatch, res.layout.interfaces)

@@ -68,7 +68,11 @@ DOP2_MAX_EVALUATIONS = 30
 DOP2_WEIGHT_RANGE = (0.5, 2.0)
 """Bounds of the free weights of DOP-II (the seam rows keep weight 1)."""
 
-__all__ = ["ClosedRun", "reconstruct_closed", "default_closed_knots", "needs_patches", "corner_normal_jumps",
+SAMPLE_POINTS_PER_CP = 8.0
+"""Points per control point the closed defaults keep: a smaller mesh is fitted to points on its triangles
+(:func:`sample_small_mesh`)."""
+
+__all__ = ["ClosedRun", "closed_cp_floor", "sample_small_mesh", "reconstruct_closed", "default_closed_knots", "needs_patches", "corner_normal_jumps",
            "closed_surface_metrics"]
 
 
@@ -128,6 +132,56 @@ def default_closed_knots(patch_sizes, degree: int = 3, *, points_per_cp: float =
     sizes = [max(1, int(n)) for n in patch_sizes]
     side = int(math.floor(math.sqrt(sum(sizes) / (len(sizes) * float(points_per_cp)))))
     return int(max(1, min_net - degree - 1, min(r_max, side - degree - 1)))
+
+
+def closed_cp_floor(n_vertices, n_patches, degree: int = 3, *, knots=None,
+                    points_per_cp: float | None = None) -> int:
+    """Control points of the smallest default fit: ``n_patches`` nets of ``p + 1 + r`` rows per direction.
+
+    ``r`` is the interior knot count given, or :func:`default_closed_knots`' for ``n_vertices`` (at
+    least its ``min_net`` = 6 rows: fewer fold the corners of a patch with seams on four sides).
+    """
+    ppcp = SAMPLE_POINTS_PER_CP if points_per_cp is None else float(points_per_cp)
+    n_p = max(1, int(n_patches))
+    n = max(1, int(n_vertices))
+    r = default_closed_knots([n / n_p] * n_p, int(degree), points_per_cp=ppcp) if knots is None else int(knots)
+    return n_p * (int(degree) + 1 + r) ** 2
+
+
+def sample_small_mesh(mesh, labels, n_patches, degree: int = 3, *, knots=None, points_per_cp: float | None = None,
+                      max_levels: int = 3):
+    """Points on the triangles of a mesh too small for N/CP >= ``points_per_cp`` at the smallest default nets.
+
+    A mesh with fewer vertices than ``points_per_cp`` times :func:`closed_cp_floor` is refined by
+    midpoint subdivision (every triangle into four, :func:`nurbsfit.solid.faces.midpoint_subdivide`:
+    the surface is unchanged, the mesh IS the surface) until it has enough, at most
+    ``max_levels`` times (64 times the vertices).  The original vertices keep their indices (the
+    first ``mesh.n_vertices``), so the figures on them can be reported apart; every child
+    triangle keeps its parent's patch label.
+
+    Parameters
+    ----------
+    mesh : TriMesh;  labels : (n_faces,) patch label per face;  n_patches : int
+    degree : the (largest) degree;  knots : the interior knot count given, or None
+    points_per_cp : the bound (default ``SAMPLE_POINTS_PER_CP``);  max_levels : int >= 0
+
+    Returns
+    -------
+    (mesh, labels, levels): the refined mesh and its face labels (the inputs when ``levels == 0``)
+    """
+    from ..solid.faces import midpoint_subdivide
+
+    ppcp = SAMPLE_POINTS_PER_CP if points_per_cp is None else float(points_per_cp)
+    if not ppcp > 0:
+        return mesh, np.asarray(labels).ravel(), 0
+    want = ppcp * closed_cp_floor(mesh.n_vertices, n_patches, degree, knots=knots, points_per_cp=ppcp)
+    lab = np.asarray(labels).ravel()
+    k = 0
+    while k < int(max_levels) and mesh.n_vertices < want:
+        mesh = midpoint_subdivide(mesh)       # the children in four blocks of the parents' order
+        lab = np.tile(lab, 4)
+        k += 1
+    return mesh, lab, k
 
 
 def _side_uv(k, t):
@@ -391,7 +445,18 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
             notes.append(f"number of patches chosen: {pc['decision']} (give --patches 6 for the cube layout)")
         stages.append({"stage": "segment", "seconds": time.perf_counter() - t0})
         bar.update(1)
-        pmeshes = split_by_labels(nmesh, labels)
+        # the defaults only (no --knots given): a small mesh is fitted to points on its triangles
+        fmesh, flabels, n_levels = sample_small_mesh(
+            nmesh, labels, len(np.unique(labels)), 3 if degrees is None else max(int(d) for d in degrees),
+            points_per_cp=SAMPLE_POINTS_PER_CP if knots is None else 0.0)
+        if n_levels:
+            notes.append(f"{nmesh.n_vertices} vertices are too few for N/CP >= {SAMPLE_POINTS_PER_CP:g} at the "
+                         f"smallest default nets: fitted to {fmesh.n_vertices} points on the triangles "
+                         f"({n_levels} midpoint subdivisions); the figures on the mesh vertices are in summary.json")
+        pmeshes = split_by_labels(fmesh, flabels)
+        # which patch points are vertices of the mesh (midpoint subdivision keeps their indices first)
+        vert_of = [np.unique(np.asarray(fmesh.faces)[flabels == lab].ravel()) < nmesh.n_vertices
+                   for lab in np.unique(flabels)]
         uniq = np.unique(labels)
         corners = None
         seg_corners = getattr(seg, "corners", None)
@@ -408,7 +473,9 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
                                  f"for all patches must be equal (e.g. {val[0]} {val[0]}); or leave it out and the "
                                  "search picks one per class of coupled directions", parameter=name)
         deg = tuple(int(d) for d in degrees) if degrees is not None else (3, 3)
-        kn = tuple(int(r) for r in knots) if knots is not None else (default_closed_knots(sizes, max(deg)),) * 2
+        # a sampled small mesh: the default knots of its vertices (the samples add no detail)
+        kn = tuple(int(r) for r in knots) if knots is not None else (default_closed_knots(
+            [nmesh.n_vertices / len(sizes)] * len(sizes) if n_levels else sizes, max(deg)),) * 2
         if not fixed and search is False:
             notes.append(f"degrees {list(deg)} and interior knots {list(kn)} chosen for N/CP >= 8 over all "
                          f"{sum(sizes)} points; give --degrees and --knots for another fixed fit")
@@ -440,6 +507,11 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
             # no time limit: the search's own bounds (generations, patience) end it, so that the result
             # does not depend on the machine's speed or load
             opts.setdefault("time_limit", None)
+            if n_levels:
+                # fitted to samples of a small mesh: no more control points than the smallest default
+                # nets, however many samples (they hold the surface between the vertices, no more detail)
+                opts.setdefault("knot_range", (1, int(kn[0])))
+                opts.setdefault("degree_range", (2, int(deg[0])))
             sr = poly_nurbs_search(pts_p, uv_p, res.layout, seed=seed, start=(deg[0], kn[0]), **opts)
             res = _refit(res, sr.degrees, sr.knots, smoothing=lam, rounds=0)
             deg, kn = None, None
@@ -457,26 +529,31 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
                 stages.append(dop_stage)
                 search_info["dop"] = {k: dop_stage[k] for k in ("interior_knots", "f_tilde_before", "f_tilde",
                                                                  "evaluations", "stop_reason")}
-            if dop2 is not False:
-                res, dop2_stage = _dop2_stage(res, pts_p, uv_p, lam=lam, options=dop2)
-                stages.append(dop2_stage)
-                search_info["dop2"] = {k: dop2_stage[k] for k in ("f_tilde_before", "f_tilde", "n_variables",
-                                                                  "evaluations", "weight_range", "message")}
         if correction_rounds:
             t0 = time.perf_counter()
             n_p = res.layout.n_patches
             degs_p = [tuple(int(d) for d in x.degrees) for x in res.multipatch.patches]
             kn_p = [tuple(np.asarray(t) for t in x.knots) for x in res.multipatch.patches]
-            w_p = [x.weights for x in res.multipatch.patches]
             before = (res.total_metrics["rms_distance_rel"], res.total_metrics["max_distance_rel"])
-            res = _refit(res, degs_p, kn_p, smoothing=lam, rounds=int(correction_rounds),
-                         weights=None if all(w is None for w in w_p) else w_p)
+            res = _refit(res, degs_p, kn_p, smoothing=lam, rounds=int(correction_rounds))
             stages.append({"stage": f"parameter correction ({int(correction_rounds)} rounds, seam points kept)",
                            "patches": n_p, "rms_distance_rel_before": before[0], "max_distance_rel_before": before[1],
                            "rms_distance_rel": res.total_metrics["rms_distance_rel"],
                            "max_distance_rel": res.total_metrics["max_distance_rel"],
                            "history": res.info.get("correction", []), "seconds": time.perf_counter() - t0})
+        if search_info is not None and dop2 is not False:
+            # DOP-II last, on the parameters the correction left: its f̃ is the final fit's
+            res, dop2_stage = _dop2_stage(res, lam=lam, options=dop2)
+            stages.append(dop2_stage)
+            search_info["dop2"] = {k: dop2_stage[k] for k in ("f_tilde_before", "f_tilde", "n_variables",
+                                                              "evaluations", "weight_range", "message")}
         fig = closed_surface_metrics(res, scale)
+        dv = np.concatenate([d[:len(m)][m] for d, m in zip(res.distances, vert_of)])
+        sampling = {"n_mesh_vertices": int(nmesh.n_vertices), "subdivisions": int(n_levels),
+                    "n_samples": int(fmesh.n_vertices), "points_per_cp_rule": SAMPLE_POINTS_PER_CP,
+                    "n_points_vertices": int(dv.size),
+                    "rms_distance_rel_vertices": float(np.sqrt(np.mean(dv * dv)) / fig["bbox_diagonal"] * scale),
+                    "max_distance_rel_vertices": float(dv.max() / fig["bbox_diagonal"] * scale)}
         mp_n = res.multipatch
         mp = MultiPatch(patches=tuple(s.with_control_points(np.asarray(s.control_points) * scale + centre)
                                       for s in mp_n.patches),
@@ -549,6 +626,8 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
             "n_control_points": int(res.fit.n_all),
             "n_independent_control_points": int(res.fit.n_free),
             "points_per_control_point": fig["n_points"] / float(res.fit.n_free),
+            "vertices_per_control_point": nmesh.n_vertices / float(res.fit.n_free),
+            "sampling": sampling,
             "design_variables_eq40": count_design_variables(M, np.array(
                 [len(x.knots[0]) - 2 * x.degrees[0] - 2 for x in mp.patches]
                 + [len(x.knots[1]) - 2 * x.degrees[1] - 2 for x in mp.patches])),
@@ -605,8 +684,9 @@ def _dop_stage(res, sr, pts, uvs, *, lam, options):
     return res, stage
 
 
-def _dop2_stage(res, pts, uvs, *, lam, options):
-    """DOP-II after DOP-I: the weights of all patches (:mod:`nurbsfit.fit.multipatch_weights`).
+def _dop2_stage(res, *, lam, options):
+    """DOP-II after the parameter correction: the weights of all patches (:mod:`nurbsfit.fit.multipatch_weights`)
+    at the parameters of ``res`` (``info["uv"]``, the maps when there was no correction).
 
     Returns the refitted PatchesResult (rational patches; the input's when nothing was gained)
     and the stage's figures.
@@ -621,10 +701,12 @@ def _dop2_stage(res, pts, uvs, *, lam, options):
     degs = [tuple(int(d) for d in x.degrees) for x in res.multipatch.patches]
     kn = [tuple(np.asarray(t) for t in x.knots) for x in res.multipatch.patches]
     before = (res.total_metrics["rms_distance_rel"], res.total_metrics["max_distance_rel"])
+    pts = [np.asarray(p.mesh.vertices, float) for p in res.params]
+    uvs = res.info.get("uv") or [np.clip(np.asarray(p.uv, float), 0.0, 1.0) for p in res.params]
     rw = refine_poly_weights(pts, uvs, degrees=degs, knots=kn, interfaces=res.layout.interfaces, continuity="C1",
                              smoothing=float(lam), l_max=diameter(np.concatenate(pts)), **opts)
     if rw.f_tilde < rw.f_tilde_before:
-        res = _refit(res, degs, kn, smoothing=lam, rounds=0, weights=rw.weights)
+        res = _refit(res, degs, kn, smoothing=lam, rounds=0, weights=rw.weights, uv=uvs)
     wall = np.concatenate([np.ravel(w) for w in rw.weights])
     stage = {"stage": "DOP-II (weights of all patches; the seam rows and the rows next to them kept at 1)",
              "f_tilde_before": rw.f_tilde_before, "f_tilde": rw.f_tilde, "gain": rw.gain,
@@ -638,14 +720,15 @@ def _dop2_stage(res, pts, uvs, *, lam, options):
     return res, stage
 
 
-def _refit(res, degrees, knots, *, smoothing, rounds: int = 0, weights=None):
-    """A PatchesResult of the same layout and maps, fitted with per-patch degrees and knot vectors,
-    after ``rounds`` of parameter correction (:func:`nurbsfit.fit.multipatch_correction.correct_multipatch`)."""
+def _refit(res, degrees, knots, *, smoothing, rounds: int = 0, weights=None, uv=None):
+    """A PatchesResult of the same layout and maps, fitted with per-patch degrees and knot vectors (and
+    weights), at the maps' parameters (or ``uv``) after ``rounds`` of parameter correction
+    (:func:`nurbsfit.fit.multipatch_correction.correct_multipatch`); ``info["uv"]``: the parameters used."""
     from ..fit.multipatch import PatchesResult, patch_metrics, seam_defects
     from ..fit.multipatch_correction import correct_multipatch
 
     pts = [np.asarray(p.mesh.vertices, float) for p in res.params]
-    uv0 = [np.clip(np.asarray(p.uv, float), 0.0, 1.0) for p in res.params]
+    uv0 = uv if uv is not None else [np.clip(np.asarray(p.uv, float), 0.0, 1.0) for p in res.params]
     fit, uvs, hist = correct_multipatch(pts, uv0, [np.asarray(p.mesh.faces) for p in res.params],
                                         degrees=list(degrees), knots=list(knots), interfaces=res.layout.interfaces,
                                         continuity="C1", smoothing=smoothing, boundaries=res.layout.free_sides,
@@ -654,6 +737,7 @@ def _refit(res, degrees, knots, *, smoothing, rounds: int = 0, weights=None):
     pm, total, dists = patch_metrics(fit, pts, uvs, res.params, diag)
     seams = seam_defects(fit.multipatch, res.layout.interfaces)
     info = dict(res.info)
+    info["uv"] = uvs
     if rounds:
         info["correction"] = hist
     return PatchesResult(layout=res.layout, params=res.params, fit=fit, patch_metrics=pm, total_metrics=total,

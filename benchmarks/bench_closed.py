@@ -87,7 +87,7 @@ def run_one(rel, mode):
                rms=100 * s["rms_distance_rel"], max=100 * s["max_distance_rel"], gap=s["max_seam_gap_rel"],
                normal=s["max_normal_angle_deg"], corner=s["corner_normal_jump_near_deg"],
                seg_s=sum(st["seconds"] for st in s["stages"] if st["stage"] == "segment"))
-    dop = [st for st in s["stages"] if st["stage"].startswith("DOP-I")]
+    dop = [st for st in s["stages"] if st["stage"].startswith("DOP-I (")]
     if dop:
         d = dop[0]
         row["dop"] = (f"   DOP-I: f~ {d['f_tilde_before']:.4e} -> {d['f_tilde']:.4e} ({100 * d['gain']:.1f} %), "
@@ -101,8 +101,10 @@ def run_one(rel, mode):
             f"   DOP-II: f~ {d['f_tilde_before']:.4e} -> {d['f_tilde']:.4e} ({100 * d['gain']:.1f} %), "
             f"RMS% {100 * d['rms_distance_rel_before']:.4f} -> {100 * d['rms_distance_rel']:.4f}, "
             f"max% {100 * d['max_distance_rel_before']:.3f} -> {100 * d['max_distance_rel']:.3f} "
-            f"(before the correction), {d['n_variables']} weights in {d['weight_range']} "
-            f"(result {d['weights_min']:.3f}..{d['weights_max']:.3f}), {d['evaluations']} solves, {d['seconds']:.1f} s")
+            f"(after the correction: the final fit), {d['n_variables']} weights in {d['weight_range']} "
+            f"(result {d['weights_min']:.3f}..{d['weights_max']:.3f}), {d['evaluations']} solves, {d['seconds']:.1f} s;"
+            f" {d['decision']} (weighted: RMS% {100 * d['rms_distance_rel_weighted']:.4f}, "
+            f"max% {100 * d['max_distance_rel_weighted']:.3f})")
     step = out / "surface.step"
     if s["topology"]["boundary_loops"]:
         row["step"] = "open"       # a surface with holes: faces, no solid to check

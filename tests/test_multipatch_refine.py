@@ -82,9 +82,9 @@ def test_closed_pipeline_records_the_dop_stage_and_stays_watertight(tmp_path):
     seg = SimpleNamespace(labels=_cube_sphere_labels(sphere), corners=None)
     run = reconstruct_closed(mesh, tmp_path, segmentation=seg, formats="json", correction_rounds=0,
                              search={"population": 4, "generations": 1, "points_per_cp": 3.0},
-                             dop={"time_limit": 3.0, "max_sweeps": 1})
+                             dop={"time_limit": 3.0, "max_sweeps": 1}, dop2=False)
     s = json.loads((tmp_path / "summary.json").read_text())
-    st = [x for x in s["stages"] if x["stage"].startswith("DOP-I")]
+    st = [x for x in s["stages"] if x["stage"].startswith("DOP-I (")]
     assert len(st) == 1 and st[0]["f_tilde"] <= st[0]["f_tilde_before"] and st[0]["evaluations"] >= 1
     assert s["search"]["dop"]["interior_knots"] == st[0]["interior_knots"]
     # the written surface carries the refined knots (class 0's reference member) and stays watertight

@@ -123,5 +123,7 @@ def test_closed_pipeline_dop2_stage_and_small_mesh_sampling(tmp_path):
     assert len(st) == 1 and st[0]["f_tilde"] <= st[0]["f_tilde_before"] and st[0]["weights_min"] > 0
     assert s["max_seam_gap_rel"] < 1e-9 and s["max_normal_angle_deg"] < 1e-3
     assert s["rms_distance_rel"] == pytest.approx(st[0]["rms_distance_rel"], rel=1e-12)   # the last stage
-    if st[0]["f_tilde"] < st[0]["f_tilde_before"]:
-        assert any(p.weights is not None for p in run.surface.patches)
+    # kept only when f̃ is lower and the max distance no larger; the written surface says which
+    assert st[0]["kept"] == (st[0]["f_tilde"] < st[0]["f_tilde_before"]
+                             and st[0]["max_distance_rel_weighted"] <= st[0]["max_distance_rel_before"])
+    assert any(p.weights is not None for p in run.surface.patches) == st[0]["kept"]

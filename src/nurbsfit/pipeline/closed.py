@@ -27,6 +27,12 @@ a disk (closed, genus g, several boundary loops) or whose one-patch map is too d
    max before and after it;
 4. **correct the parameters** (two rounds of foot points and refit, seam points kept:
    :mod:`nurbsfit.fit.multipatch_correction`; duck max 2.3 % -> 1.6 %);
+4b. **refine the weights** (DOP-II, after the search only, last, on the corrected parameters):
+   the patches become rational, their weights optimised on the same f̃ with the exact adjoint
+   gradient of the coupled solve, the weights of the seam rows and of the rows next to them kept
+   at 1 so that the seam constraints stay those of the control points and the seams stay
+   watertight and C1 (:mod:`nurbsfit.fit.multipatch_weights`, ``DOP2_MAX_EVALUATIONS`` solves in
+   ``DOP2_WEIGHT_RANGE``; ``dop2=False`` skips it); the stage "DOP-II" in ``summary.json``;
 5. write ``surface.json`` (nurbsfit/1 multipatch with its interfaces), ``summary.json``,
    ``deviation.png`` and the interchange formats; STEP is one sewn, closed shell and solid
    (:func:`nurbsfit.io.cad.write_step_solid`) when the surface is closed (where the faces do
@@ -36,6 +42,13 @@ Which meshes come here (:func:`nurbsfit.pipeline.surface.reconstruct` decides): 
 oriented component that is not a disk (:func:`needs_patches`), and disks whose one-patch map
 is too distorted by the segmentation's threshold (``SPLIT_AREA_DISTORTION`` of
 :mod:`nurbsfit.segment`; e.g. ``femur_sack``).
+
+Small meshes: where the vertices are fewer than ``SAMPLE_POINTS_PER_CP`` (8) per control point
+of the smallest default nets (six rows per direction and patch), the defaults fit points on the
+triangles instead (midpoint subdivision, :func:`sample_small_mesh`: the mesh is the surface), and
+the search is kept to the nets of the vertices' default knots; ``summary.json["sampling"]`` gives
+the vertex and the sample counts, the vertices per control point and the distances on the mesh
+vertices apart.  Not done when ``knots`` are given (a fixed fit is fitted to the vertices).
 
 Degrees and knots: ``degrees``/``knots`` given give one fixed fit.  Otherwise the default
 is the search of :mod:`nurbsfit.fit.multipatch_search` started from bicubic with the most
@@ -404,7 +417,8 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
     dop2 : None (default: after DOP-I, DOP-II optimises the weights of all patches with
         ``DOP2_MAX_EVALUATIONS`` coupled solves in ``DOP2_WEIGHT_RANGE``,
         :func:`nurbsfit.fit.multipatch_weights.refine_poly_weights`), False (B-spline patches),
-        or a dict of its options (``max_evaluations``, ``weight_range``)
+        or a dict of its options (``max_evaluations``, ``weight_range``; ``keep_max=False`` keeps a result
+        that lowers f̃ but raises the max distance, which is refused by default)
 
     Returns
     -------
@@ -698,6 +712,7 @@ def _dop2_stage(res, *, lam, options):
     opts = dict(options) if isinstance(options, dict) else {}
     opts.setdefault("max_evaluations", DOP2_MAX_EVALUATIONS)
     opts.setdefault("weight_range", DOP2_WEIGHT_RANGE)
+    guard = bool(opts.pop("keep_max", True))
     degs = [tuple(int(d) for d in x.degrees) for x in res.multipatch.patches]
     kn = [tuple(np.asarray(t) for t in x.knots) for x in res.multipatch.patches]
     before = (res.total_metrics["rms_distance_rel"], res.total_metrics["max_distance_rel"])
@@ -705,14 +720,25 @@ def _dop2_stage(res, *, lam, options):
     uvs = res.info.get("uv") or [np.clip(np.asarray(p.uv, float), 0.0, 1.0) for p in res.params]
     rw = refine_poly_weights(pts, uvs, degrees=degs, knots=kn, interfaces=res.layout.interfaces, continuity="C1",
                              smoothing=float(lam), l_max=diameter(np.concatenate(pts)), **opts)
-    if rw.f_tilde < rw.f_tilde_before:
-        res = _refit(res, degs, kn, smoothing=lam, rounds=0, weights=rw.weights, uv=uvs)
+    cand = _refit(res, degs, kn, smoothing=lam, rounds=0, weights=rw.weights, uv=uvs) \
+        if rw.f_tilde < rw.f_tilde_before else res
+    after = (cand.total_metrics["rms_distance_rel"], cand.total_metrics["max_distance_rel"])
+    # f̃ is a least-squares measure: a lower f̃ may come with a larger largest distance (measured on the
+    # tooth and the torus); the max is one of the aims, so such a result is not kept (keep_max=False keeps it)
+    kept = rw.f_tilde < rw.f_tilde_before and (not guard or after[1] <= before[1])
+    if kept:
+        res = cand
     wall = np.concatenate([np.ravel(w) for w in rw.weights])
     stage = {"stage": "DOP-II (weights of all patches; the seam rows and the rows next to them kept at 1)",
              "f_tilde_before": rw.f_tilde_before, "f_tilde": rw.f_tilde, "gain": rw.gain,
              "rms_distance_rel_before": before[0], "max_distance_rel_before": before[1],
              "rms_distance_rel": res.total_metrics["rms_distance_rel"],
              "max_distance_rel": res.total_metrics["max_distance_rel"],
+             "kept": bool(kept), "rms_distance_rel_weighted": after[0], "max_distance_rel_weighted": after[1],
+             "decision": ("rational patches kept: lower f̃" + (" and no larger max distance" if guard else "")
+                          if kept else "B-spline patches kept: " + (
+                              "no lower f̃" if not rw.f_tilde < rw.f_tilde_before else
+                              "the weights lower f̃ but raise the max distance")),
              "n_variables": rw.n_variables, "weight_range": [float(v) for v in opts["weight_range"]],
              "weights_min": float(wall.min()), "weights_max": float(wall.max()),
              "evaluations": rw.evaluations, "iterations": rw.iterations, "message": rw.message,

@@ -19,8 +19,10 @@ fixed fit <= 10 s and default <= 90 s for a 10k-vertex mesh.
 was chosen) and then as ``nurbsfit surface`` runs it (mode ``default``: rings of four while
 the worst aspect ratio > 4), so the before/after figures come from one run.
 
-``--dop2``: the default run twice per mesh, mode ``bspline`` without the DOP-II weights after DOP-I
-(``reconstruct_closed(dop2=False)``) and mode ``dop2`` with them, with a line of the DOP-II stage's figures.
+``--dop2``: the default run three times per mesh: mode ``bspline`` without the DOP-II weights
+(``reconstruct_closed(dop2=False)``), mode ``cr3`` the same with three rounds of parameter correction
+(as many as the DOP-II run does: two, DOP-II, one more), and mode ``dop2`` with them (the default), with
+a line of the DOP-II stage's figures.
 
 ``--dop``: the search twice per mesh, mode ``search`` without the DOP-I knot refinement after it
 (``reconstruct_closed(dop=False)``) and mode ``dop`` with it (the default), with a line of the DOP-I
@@ -56,13 +58,15 @@ def run_one(rel, mode):
     kw = {"formats": "step" if have_ocp() else ""}
     if mode == "six":
         kw["patches"] = 6
-    if mode in ("search", "dop", "bspline", "dop2"):
+    if mode in ("search", "dop", "bspline", "cr3", "dop2"):
         # the search without (mode search) and with (mode dop) the DOP-I knot refinement after it;
         # --dop2: without (mode bspline) and with (mode dop2) the DOP-II weights after DOP-I
         from nurbsfit.pipeline.closed import reconstruct_closed as reconstruct
 
         kw["dop"] = False if mode == "search" else None
         kw["dop2"] = None if mode == "dop2" else False
+        if mode == "cr3":        # the B-spline with as many correction rounds as DOP-II's run (2 + 1)
+            kw["correction_rounds"] = 3
     if mode == "fixed":
         from nurbsfit.pipeline.closed import default_closed_knots
 
@@ -134,7 +138,7 @@ def main(argv):
             print(f"{Path(rel).stem:<18} missing ({DATA / rel})")
             continue
         modes = (("fixed",) if fixed_only else ("six", "default") if "--six" in argv else ("search", "dop")
-                 if "--dop" in argv else ("bspline", "dop2") if "--dop2" in argv else ("fixed", "default"))
+                 if "--dop" in argv else ("bspline", "cr3", "dop2") if "--dop2" in argv else ("fixed", "default"))
         for mode in modes:
             r = run_one(rel, mode)
             rows.append(r)

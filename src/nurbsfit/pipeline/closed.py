@@ -81,9 +81,18 @@ DOP2_MAX_EVALUATIONS = 30
 DOP2_WEIGHT_RANGE = (0.5, 2.0)
 """Bounds of the free weights of DOP-II (the seam rows keep weight 1)."""
 
+DOP2_CORRECTION_ROUNDS = 1
+"""Rounds of parameter correction of the rational patches after DOP-II (foot points moved by the new
+weights; measured on the tooth: RMS / max 0.486 / 2.54 % of the diagonal without, 0.475 / 2.15 % with
+one, against 0.497 / 2.18 % for the B-spline with three rounds)."""
+
 SAMPLE_POINTS_PER_CP = 8.0
 """Points per control point the closed defaults keep: a smaller mesh is fitted to points on its triangles
 (:func:`sample_small_mesh`)."""
+
+SAMPLE_KEEP_VERTEX_NETS = True
+"""A sampled small mesh keeps the nets of its vertices' default knots (the search capped there); False: the
+samples' own defaults and an uncapped search (more control points than vertices allow)."""
 
 __all__ = ["ClosedRun", "closed_cp_floor", "sample_small_mesh", "reconstruct_closed", "default_closed_knots", "needs_patches", "corner_normal_jumps",
            "closed_surface_metrics"]
@@ -417,7 +426,8 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
     dop2 : None (default: after DOP-I, DOP-II optimises the weights of all patches with
         ``DOP2_MAX_EVALUATIONS`` coupled solves in ``DOP2_WEIGHT_RANGE``,
         :func:`nurbsfit.fit.multipatch_weights.refine_poly_weights`), False (B-spline patches),
-        or a dict of its options (``max_evaluations``, ``weight_range``; ``keep_max=False`` keeps a result
+        or a dict of its options (``max_evaluations``, ``weight_range``, ``correction_rounds`` after it, default
+        ``DOP2_CORRECTION_ROUNDS``; ``keep_max=False`` keeps a result
         that lowers f̃ but raises the max distance, which is refused by default)
 
     Returns
@@ -489,7 +499,8 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
         deg = tuple(int(d) for d in degrees) if degrees is not None else (3, 3)
         # a sampled small mesh: the default knots of its vertices (the samples add no detail)
         kn = tuple(int(r) for r in knots) if knots is not None else (default_closed_knots(
-            [nmesh.n_vertices / len(sizes)] * len(sizes) if n_levels else sizes, max(deg)),) * 2
+            [nmesh.n_vertices / len(sizes)] * len(sizes) if n_levels and SAMPLE_KEEP_VERTEX_NETS else sizes,
+            max(deg)),) * 2
         if not fixed and search is False:
             notes.append(f"degrees {list(deg)} and interior knots {list(kn)} chosen for N/CP >= 8 over all "
                          f"{sum(sizes)} points; give --degrees and --knots for another fixed fit")
@@ -521,7 +532,7 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
             # no time limit: the search's own bounds (generations, patience) end it, so that the result
             # does not depend on the machine's speed or load
             opts.setdefault("time_limit", None)
-            if n_levels:
+            if n_levels and SAMPLE_KEEP_VERTEX_NETS:
                 # fitted to samples of a small mesh: no more control points than the smallest default
                 # nets, however many samples (they hold the surface between the vertices, no more detail)
                 opts.setdefault("knot_range", (1, int(kn[0])))
@@ -713,6 +724,7 @@ def _dop2_stage(res, *, lam, options):
     opts.setdefault("max_evaluations", DOP2_MAX_EVALUATIONS)
     opts.setdefault("weight_range", DOP2_WEIGHT_RANGE)
     guard = bool(opts.pop("keep_max", True))
+    extra = int(opts.pop("correction_rounds", DOP2_CORRECTION_ROUNDS))
     degs = [tuple(int(d) for d in x.degrees) for x in res.multipatch.patches]
     kn = [tuple(np.asarray(t) for t in x.knots) for x in res.multipatch.patches]
     before = (res.total_metrics["rms_distance_rel"], res.total_metrics["max_distance_rel"])
@@ -720,7 +732,7 @@ def _dop2_stage(res, *, lam, options):
     uvs = res.info.get("uv") or [np.clip(np.asarray(p.uv, float), 0.0, 1.0) for p in res.params]
     rw = refine_poly_weights(pts, uvs, degrees=degs, knots=kn, interfaces=res.layout.interfaces, continuity="C1",
                              smoothing=float(lam), l_max=diameter(np.concatenate(pts)), **opts)
-    cand = _refit(res, degs, kn, smoothing=lam, rounds=0, weights=rw.weights, uv=uvs) \
+    cand = _refit(res, degs, kn, smoothing=lam, rounds=extra, weights=rw.weights, uv=uvs) \
         if rw.f_tilde < rw.f_tilde_before else res
     after = (cand.total_metrics["rms_distance_rel"], cand.total_metrics["max_distance_rel"])
     # f̃ is a least-squares measure: a lower f̃ may come with a larger largest distance (measured on the

@@ -116,7 +116,8 @@ def test_closed_pipeline_dop2_stage_and_small_mesh_sampling(tmp_path):
     s = json.loads((tmp_path / "summary.json").read_text())
     sm = s["sampling"]
     assert sm["n_mesh_vertices"] == 162 and sm["subdivisions"] >= 1 and sm["n_samples"] > 162
-    assert sm["n_samples"] / s["n_control_points"] >= 8.0        # N/CP counted on the samples ...
+    # the search's N/CP >= 8 bound counts the samples (seam points on both sides, as the search does) ...
+    assert s["n_points"] / s["n_control_points"] >= 8.0 and s["n_points"] >= sm["n_samples"]
     assert s["vertices_per_control_point"] == pytest.approx(162 / s["n_independent_control_points"])  # ... and not
     assert sm["n_points_vertices"] >= 162 and 0 < sm["rms_distance_rel_vertices"] <= sm["max_distance_rel_vertices"]
     st = [x for x in s["stages"] if x["stage"].startswith("DOP-II")]

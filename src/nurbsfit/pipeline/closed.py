@@ -46,7 +46,7 @@ is too distorted by the segmentation's threshold (``SPLIT_AREA_DISTORTION`` of
 Small meshes: where the vertices are fewer than ``SAMPLE_POINTS_PER_CP`` (8) per control point
 of the smallest default nets (six rows per direction and patch), the defaults fit points on the
 triangles instead (midpoint subdivision, :func:`sample_small_mesh`: the mesh is the surface), and
-the search is kept to the nets of the vertices' default knots; ``summary.json["sampling"]`` gives
+the search's N/CP >= 8 bound counts the samples; ``summary.json["sampling"]`` gives
 the vertex and the sample counts, the vertices per control point and the distances on the mesh
 vertices apart.  Not done when ``knots`` are given (a fixed fit is fitted to the vertices).
 
@@ -90,9 +90,12 @@ SAMPLE_POINTS_PER_CP = 8.0
 """Points per control point the closed defaults keep: a smaller mesh is fitted to points on its triangles
 (:func:`sample_small_mesh`)."""
 
-SAMPLE_KEEP_VERTEX_NETS = True
-"""A sampled small mesh keeps the nets of its vertices' default knots (the search capped there); False: the
-samples' own defaults and an uncapped search (more control points than vertices allow)."""
+SAMPLE_KEEP_VERTEX_NETS = False
+"""True: a sampled small mesh keeps the nets of its vertices' default knots (the search capped there).
+False (default): the samples' own defaults and the search's N/CP >= 8 bound on the samples.  Measured
+(``benchmarks/bench_small_meshes.py``, % of the diagonal, surface grid to the triangles / triangles to the
+surface, max): annulus capped 0.72 / 0.83, uncapped 0.75 / 0.61; mushroom capped 8.9 / 6.5, uncapped
+1.7 / 1.9 (the capped 80 control points cannot follow the cap's rim)."""
 
 __all__ = ["ClosedRun", "closed_cp_floor", "sample_small_mesh", "reconstruct_closed", "default_closed_knots", "needs_patches", "corner_normal_jumps",
            "closed_surface_metrics"]

@@ -124,7 +124,8 @@ def test_closed_pipeline_defaults_are_reproducible(tmp_path):
     mesh, sphere = _ellipsoid(3)
     seg = SimpleNamespace(labels=_cube_sphere_labels(sphere), corners=None)
     kw = dict(segmentation=seg, formats="json", correction_rounds=0,
-              search={"population": 4, "generations": 1, "points_per_cp": 3.0}, dop={"max_sweeps": 1})
+              search={"population": 4, "generations": 1, "points_per_cp": 3.0, "knot_range": (1, 3)},
+              dop={"max_sweeps": 1}, dop2={"max_evaluations": 4})
     reconstruct_closed(mesh, tmp_path / "a", **kw)
     reconstruct_closed(mesh, tmp_path / "b", **kw)
     assert (tmp_path / "a" / "surface.json").read_bytes() == (tmp_path / "b" / "surface.json").read_bytes()

@@ -38,6 +38,16 @@ Optimiser: SciPy's L-BFGS-B with bounds ``weight_range`` on the free weights (th
 DOP-II's driver, :func:`nurbsfit.fit.refine._run_lbfgsb`), a budget of objective evaluations
 (``max_evaluations``) so that the result does not depend on the machine's speed; the best
 feasible point seen is returned (never worse than the start).
+
+Measured (``benchmarks/bench_closed.py --dop2``, one run per mesh and mode on the loaded 2-core
+machine; in the closed pipeline DOP-II runs last, on the corrected parameters, 30 evaluations,
+weights in [0.5, 2], then one more correction round): f̃ gain duck 9.9 %, femur_gfx 2.8 %,
+tooth_molar_t8 4.7 %, torus_oded 0.9 %; final RMS / max % of the diagonal, B-spline with 2 rounds
+-> B-spline with 3 rounds -> DOP-II: duck 0.150/1.23 -> 0.144/1.18 -> 0.126/1.07, tooth
+0.506/2.20 -> 0.497/2.18 -> 0.475/2.15, torus 0.019/0.11 -> 0.017/0.10 -> 0.016/0.11 (max 0.113 ->
+0.107), femur 0.122/0.91 -> 0.120/0.88 -> (0.114/0.913: max up by 0.001, not kept).  Seams stay
+watertight (gaps <= 2e-16 of the diagonal), normals C1 (<= 1e-9 degrees), STEP solids valid.
+An evaluation costs about 0.16 s on the duck (6 patches of 13 x 13, 486 free weights).
 """
 
 from __future__ import annotations

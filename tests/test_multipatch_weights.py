@@ -81,6 +81,13 @@ def test_dop2_refuses_bad_bounds(problem):
     with pytest.raises(InputError, match="weight_range"):
         refine_poly_weights(pts, uvs, degrees=degs, knots=kn, interfaces=res.layout.interfaces, smoothing=lam,
                             weight_range=(1.5, 3.0))
+    from nurbsfit.fit.multipatch import fit_multipatch
+
+    w = [np.ones((7, 7)) for _ in pts]
+    w[2][3, 3] = -1.0
+    with pytest.raises(InputError, match="patch 2: weights must be > 0"):
+        fit_multipatch(pts, uvs, degrees=degs, knots=kn, interfaces=res.layout.interfaces, continuity="C1",
+                       smoothing=lam, weights=w)
 
 
 def test_small_mesh_rule_samples_until_eight_points_per_control_point():

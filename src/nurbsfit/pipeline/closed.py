@@ -7,7 +7,9 @@ a disk (closed, genus g, several boundary loops) or whose one-patch map is too d
    (:func:`nurbsfit.segment`: a closed genus-0 surface is a cube layout of six patches; with
    ``patches="auto"`` (``--patches auto``) rings of four are added between the caps while the
    worst patch aspect ratio is above 4 — not the default, it fits no better on the shared
-   meshes; the decision in ``summary.json["patch_count"]``);
+   meshes; the default ``patches="fit"`` keeps the six unless a patch's map squeezes a
+   protrusion, then rings and inset splits (the penguin: 26 patches, RMS 3.08 -> 0.57 %); the
+   decision in ``summary.json["patch_count"]``);
 2. **split** it by the labels and lay the patches out (:func:`~nurbsfit.fit.multipatch.fit_patches`:
    adjacency, the segmentation's corners, consistent chord-length seam parameters);
 3. **fit** all patches as one least-squares problem with **C1** constraints across every seam
@@ -332,7 +334,9 @@ def _segmentation_of(mesh, segmentation, *, patches, seed):
     # CLOSED_RING_ASPECT rule); not the default: measured on femur_gfx the better-shaped 18
     # patches fit worse at the same control points (RMS 0.139 -> 0.186 %, max 0.92 -> 1.43 % of the
     # diagonal) and the penguin's 10 no better (3.20 -> 3.45 %), benchmarks/bench_closed.py --six
-    return seg(mesh, patches=patches, seed=seed)
+    # none asked: "fit", the six unless a patch's map squeezes a protrusion (then rings and inset splits
+    # until no patch's mean area distortion is above nurbsfit.segment's INSET_AREA_DISTORTION; penguin)
+    return seg(mesh, patches="fit" if patches is None else patches, seed=seed)
 
 
 def _seg_summary(seg) -> dict:
@@ -442,7 +446,7 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
     from .._progress import progress
     from ..fit.multipatch import count_design_variables, fit_patches, seam_defects, split_by_labels
     from ..mesh import TriMesh, normalise, topology
-    from ..report import deviation_png
+    from ..report import multipatch_deviation_png
     from ..spline import MultiPatch
     from ..spline.io import write_nurbsfit
     from ._common import Pictures, write_interchange
@@ -467,8 +471,9 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
         t0 = time.perf_counter()
         seg = _segmentation_of(nmesh, segmentation, patches=patches, seed=seed)
         labels = np.asarray(seg.labels).ravel()
-        pc = (getattr(seg, "info", None) or {}).get("patch_count") if segmentation is None and patches == "auto" else None
-        if pc and pc.get("rings", 1) > 1:
+        pc = ((getattr(seg, "info", None) or {}).get("patch_count") if segmentation is None
+              and patches in ("auto", None) else None)
+        if pc and (pc.get("rings", 1) > 1 or pc.get("inset_splits")):
             notes.append(f"number of patches chosen: {pc['decision']} (give --patches 6 for the cube layout)")
         stages.append({"stage": "segment", "seconds": time.perf_counter() - t0})
         bar.update(1)
@@ -589,9 +594,8 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
         written = [write_nurbsfit(mp, out / "surface.json")]
         bar.update(1)
         allp = np.concatenate([np.asarray(p.mesh.vertices) * scale + centre for p in res.params])
-        offs = np.cumsum([0] + [p.mesh.n_vertices for p in res.params])
-        faces = np.concatenate([np.asarray(p.mesh.faces) + o for p, o in zip(res.params, offs)])
-        png = pictures.draw(deviation_png, allp, faces, np.concatenate(res.distances) * scale, out / "deviation.png",
+        png = pictures.draw(multipatch_deviation_png, mp, allp, np.concatenate(res.distances) * scale,
+                            out / "deviation.png",
                             title=f"{Path(input_name).name}: {len(pmeshes)} C1 patches, point-to-surface distance")
         if png is not None:
             written.append(png)

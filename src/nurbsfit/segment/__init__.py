@@ -65,6 +65,25 @@ Other topologies
   angle distortion also comes from curvature that no ring removes (femur_gfx: 64° at 6
   patches, still 43° at 18 with aspect 3.6), so a rule on it would add rings without end.
   The figures of every candidate and the decision are in ``info["patch_count"]``.
+* **Squeezed patches** (``patches="fit"``, what ``nurbsfit surface`` uses, and ``"auto"``): a
+  protrusion inside a patch (the penguin's flippers and feet) is squeezed by the patch's map into a
+  tiny part of the square (mean area distortion 3e3-3e4, single triangles 2e5; the fit then misses
+  it: RMS 3.1 %, max 15 % of the diagonal), and no choice of poles or rings alone removes it (tried:
+  the three principal axes, 1-3 rings).  Such a patch (mean area distortion >
+  ``INSET_AREA_DISTORTION`` = 50; the well-mapped meshes stay below 7) is split by an *inset*
+  (:mod:`nurbsfit.segment._inset`): a cap around the protrusion's tip and a frame of four
+  four-sided patches between it and the patch's sides, so that the layout stays conforming (every
+  neighbour keeps its corners, no T-junction).  Splits are greedy, worst patch first, at most
+  ``MAX_INSETS``, and kept only when the layout stays valid and the worst mean area distortion (or
+  the squeezed area: faces whose share of the square is below 1/100 of their share of the surface)
+  falls; of the states passed, the one with the least squeezed area in all is kept.  A cut cannot always be placed (a corner whose patch holds one
+  triangle there that no fan can widen, two corners sharing their only inner neighbour), so the
+  ring count is chosen with the insets: ``"fit"`` tries 1, 2, ... rings (up to ``AREA_EXTRA_RINGS``
+  = 2 more than the first) and takes the first whose patches are all at most 50 after insets
+  (penguin: 3 rings + 3 insets = 26 patches, worst 4.8; every other mesh of bench_closed keeps its
+  six, label for label, since none exceeds 50); ``"auto"`` does the same among the ring counts
+  within the aspect bound.  The decision and every split are in ``info["patch_count"]`` and
+  ``info["inset"]`` (in summary.json and segments.json).
 * ``patches=N`` asks for a number: 4 k + 2 (closed genus 0, k rings), 1 or 4 k + 1 (disks),
   4 k (annuli).
 * After labelling, :func:`nurbsfit.fit.find_layout` is run on the patches with the corners
@@ -256,10 +275,12 @@ def patch_corners_local(mesh, seg: Segmentation) -> list:
     return out
 
 
-def _measure(mesh, graph, labels, corners, method, notes, info) -> Segmentation:
-    """Side neighbours, M_conn, aspect ratios and the maps' angle distortion."""
+def _measure(mesh, graph, labels, corners, method, notes, info, *, maps=None) -> Segmentation:
+    """Side neighbours, M_conn, aspect ratios and the maps' angle distortion (``maps``: the map cache of
+    :func:`nurbsfit.segment._inset.patch_area_distortion`, maps already made)."""
     from ..mesh import TriMesh
     from ..param import parametrize
+    from ._inset import map_key
     from ._cube import aspect_ratio, side_lengths
     from ._meshgraph import patch_boundary
 
@@ -303,9 +324,11 @@ def _measure(mesh, graph, labels, corners, method, notes, info) -> Segmentation:
         used, inv = np.unique(fk.reshape(-1), return_inverse=True)
         sub = TriMesh(x[used], inv.reshape(-1, 3), name=f"{mesh.name}[patch {k}]")
         loc = [int(np.searchsorted(used, c)) for c in corners[k]]
-        par = parametrize(sub, corners=np.array(loc))
-        ad[k] = par.quality.angle_distortion_mean
-        adm[k] = par.quality.angle_distortion_max
+        q = (maps or {}).get(map_key(f, labels, k, corners[k]))
+        if q is None:
+            q = parametrize(sub, corners=np.array(loc)).quality
+        ad[k] = q.angle_distortion_mean
+        adm[k] = q.angle_distortion_max
         nv[k] = len(used)
         nf[k] = len(fk)
     m_conn = np.asarray(lay.m_conn, np.int64)
@@ -336,14 +359,25 @@ MAX_CLOSED_RINGS = 8
 MIN_PATCH_VERTICES = 50
 
 
-def _closed_auto(mesh, graph, seed, notes):
-    """Rings of a closed genus-0 surface chosen by the worst aspect ratio (``patches="auto"``)."""
+def _closed_auto(mesh, graph, seed, notes, *, aspect_bound=None, maps=None):
+    """Rings of a closed genus-0 surface chosen by the worst aspect ratio, insets for squeezed patches.
+
+    ``patches="auto"`` (module docstring): ring counts 1, 2, ... are tried; a candidate whose worst
+    aspect ratio is at most ``aspect_bound`` (default ``CLOSED_RING_ASPECT``; ``patches="fit"``:
+    infinite, rings only for the area distortion) gets its squeezed patches split by insets
+    (:func:`_inset_squeezed`) and is taken when no patch is left above ``INSET_AREA_DISTORTION``;
+    otherwise rings go on (at most ``AREA_EXTRA_RINGS`` beyond the first candidate within the
+    aspect bound), and the candidate with the smallest worst mean area distortion is kept.
+    """
     from ._cube import _worst_aspect, cube_segmentation
 
+    bound = CLOSED_RING_ASPECT if aspect_bound is None else float(aspect_bound)
     x = np.asarray(mesh.vertices)
     f = np.asarray(mesh.faces)
     tried = []
-    best = None          # (worst aspect, rings, labels, corners, info)
+    best = None          # (worst aspect, rings, labels, corners, info): the aspect rule's choice
+    best_area = None     # (worst area distortion, rings, labels, corners, info, inset record, aspect)
+    first_ok = None      # rings of the first candidate within the aspect bound
     stop = f"rings {MAX_CLOSED_RINGS} reached (the cap)"
     ratios = (1.5, 2.5)
     cache = {}           # the harmonic map is the same for every ring count
@@ -374,19 +408,179 @@ def _closed_auto(mesh, graph, seed, notes):
             best = (ar, rings, labels, corners, info)
         if rings == 1:
             ratios = (info["choice"][0],)
-        if ar <= CLOSED_RING_ASPECT:
-            stop = f"worst aspect ratio {ar:.3g} <= {CLOSED_RING_ASPECT:g}"
-            break
-    ar, rings, labels, corners, info = best
-    rule = (f"rings of four between the caps (6, 10, 14, ... patches) while the worst aspect ratio > "
-            f"{CLOSED_RING_ASPECT:g}, at most {MAX_CLOSED_RINGS} rings, every patch >= {MIN_PATCH_VERTICES} "
-            "vertices; the smallest worst aspect ratio kept")
-    decision = f"{4 * rings + 2} patches ({rings} ring(s)): worst aspect ratio {ar:.3g}; stopped: {stop}"
+        if ar <= bound:
+            first_ok = rings if first_ok is None else first_ok
+            lab_i, cor_i, inset = _inset_squeezed(mesh, graph, labels, corners, [], maps=maps)
+            worst = max(inset["area_distortion_mean_after"])
+            tried[-1].update(worst_area_distortion_mean=worst, inset_splits=inset["splits"],
+                             patches_after_insets=len(cor_i))
+            if best_area is None or worst < best_area[0]:
+                best_area = (worst, rings, lab_i, cor_i, info, inset, ar)
+            if worst <= INSET_AREA_DISTORTION:
+                stop = ((f"worst aspect ratio {ar:.3g} <= {bound:g}, " if np.isfinite(bound) else "")
+                        + f"worst mean area distortion {worst:.3g} <= {INSET_AREA_DISTORTION:g}")
+                break
+            if rings >= first_ok + AREA_EXTRA_RINGS:
+                stop = (f"worst mean area distortion still {best_area[0]:.3g} > {INSET_AREA_DISTORTION:g} after "
+                        f"{AREA_EXTRA_RINGS} more ring(s)")
+                break
+    if best_area is not None:
+        worst, rings, labels, corners, info, inset, ar = best_area
+    else:
+        ar, rings, labels, corners, info = best
+        labels, corners, inset = _inset_squeezed(mesh, graph, labels, corners, [], maps=maps)
+        worst = max(inset["area_distortion_mean_after"])
+    if inset["splits"]:
+        ar = float(_worst_aspect(x, graph, labels, corners))
+    within = f" the worst aspect ratio > {bound:g} or" if np.isfinite(bound) else ""
+    rule = (f"rings of four between the caps (6, 10, 14, ... patches) while{within} (after inset splits of the "
+            f"squeezed patches) the worst mean area distortion > {INSET_AREA_DISTORTION:g}, at most "
+            f"{MAX_CLOSED_RINGS} rings and {AREA_EXTRA_RINGS} more for the area, every patch >= "
+            f"{MIN_PATCH_VERTICES} vertices; kept: the smallest worst area distortion among those within the "
+            "aspect bound, else the smallest worst aspect ratio")
+    n_p = len(corners)
+    decision = (f"{n_p} patches ({rings} ring(s)" + (f", {inset['splits']} inset split(s)" if inset["splits"] else "")
+                + f"): worst aspect ratio {ar:.3g}, worst mean area distortion {worst:.3g}; stopped: {stop}")
     notes.append(f"number of patches chosen: {decision}")
+    if inset["tried"]:
+        notes.append(f"squeezed patches: {inset['splits']} inset split(s) of {len(inset['tried'])} tried; worst "
+                     f"mean area distortion {max(inset['area_distortion_mean_before']):.3g} -> {worst:.3g}")
     info = dict(info)
-    info["patch_count"] = {"rule": rule, "tried": tried, "decision": decision, "patches": 4 * rings + 2,
-                           "rings": rings}
+    info["patch_count"] = {"rule": rule, "tried": tried, "decision": decision, "patches": n_p, "rings": rings,
+                           "inset_splits": inset["splits"]}
+    info["inset"] = inset
     return labels, corners, info, rings
+
+
+#: ``patches="auto"``: a patch whose map's mean area distortion exceeds this is split by an inset
+#: (:mod:`nurbsfit.segment._inset`: a cap around the squeezed protrusion and a frame of four) ...
+INSET_AREA_DISTORTION = 50.0
+#: ... at most this many times (each split adds four patches); rings go on for the area distortion at
+#: most this many beyond the first ring count within the aspect bound
+MAX_INSETS = 6
+AREA_EXTRA_RINGS = 2
+
+
+#: ... or when the squeezed area (faces whose share of the square is below 1/100 of their share of the
+#: surface) falls to this fraction
+SQUEEZE_GAIN = 0.67
+
+
+def _squeezed_area(x, f, labels, patches, dists) -> float:
+    """Surface area of the faces of ``patches`` squeezed by their maps (ratio < 1e-2, see ``_inset``)."""
+    tot = 0.0
+    for k in patches:
+        fk = f[labels == k]
+        a3 = 0.5 * np.linalg.norm(np.cross(x[fk[:, 1]] - x[fk[:, 0]], x[fk[:, 2]] - x[fk[:, 0]]), axis=1)
+        tot += float(a3[dists[k][4] < 1e-2].sum())
+    return tot
+
+
+def _layout_ok(mesh, labels, corners) -> bool:
+    from ..fit import find_layout
+    from ..fit.multipatch import split_by_labels
+
+    f = np.asarray(mesh.faces)
+    n = len(corners)
+    try:
+        meshes = split_by_labels(mesh, labels)
+        loc = [[int(np.searchsorted(np.unique(f[labels == k].reshape(-1)), c)) for c in corners[k]] for k in range(n)]
+        find_layout(meshes, corners=loc)
+    except MeshTopologyError:
+        return False
+    return True
+
+
+def _inset_squeezed(mesh, graph, labels, corners, notes, *, maps=None):
+    """Split the patches whose map squeezes a protrusion (mean area distortion > ``INSET_AREA_DISTORTION``).
+
+    The worst patch first, one inset at a time (:func:`nurbsfit.segment._inset.inset_split`);
+    a split is kept when the layout stays valid (disks, four corners each, ``find_layout``
+    accepts it), every new patch keeps ``MIN_PATCH_VERTICES`` vertices and the worst new mean
+    area distortion is below the split patch's.  Returns ``(labels, corners, record)``.
+    """
+    from ._cube import checked_corners
+    from ._inset import inset_split, patch_area_distortion
+
+    x = np.asarray(mesh.vertices, np.float64)
+    f = np.asarray(mesh.faces)
+    labels = np.asarray(labels, np.int64)
+    corners = [list(map(int, c)) for c in corners]
+    n = len(corners)
+    dist = {k: patch_area_distortion(x, f, labels, k, corners[k], cache=maps) for k in range(n)}
+    before = [dist[k][0] for k in range(n)]
+    tried, failed, splits = [], set(), 0
+    # the state with the least squeezed area in all (a split kept for the squeezed area of its patch
+    # may leave a patch that cannot be split further: then the splits after that state are undone)
+
+    def squeezed_total():
+        return _squeezed_area(x, f, labels, range(n), dist)
+
+    best = (squeezed_total(), labels, corners, dict(dist), 0)
+    while splits < MAX_INSETS:
+        cand = [k for k in range(n) if dist[k][0] > INSET_AREA_DISTORTION and k not in failed]
+        if not cand:
+            break
+        k = max(cand, key=lambda j: dist[j][0])
+        rec = {"patch": int(k), "area_distortion_mean": round(dist[k][0], 4)}
+        tried.append(rec)
+        new_ids = [n, n + 1, n + 2, n + 3]
+        lab2, why = inset_split(x, graph, labels, k, corners[k], new_ids, uv=dist[k][3], ratio=dist[k][4],
+                                 min_vertices=MIN_PATCH_VERTICES + 10)
+        if lab2 is not None:
+            cor2, problems = checked_corners(graph, lab2, n + 4)
+            if problems:
+                lab2, why = None, "; ".join(problems)[:160]
+        if lab2 is not None:
+            nv = [len(np.unique(f[lab2 == j].reshape(-1))) for j in [k] + new_ids]
+            if min(nv) < MIN_PATCH_VERTICES:
+                lab2, why = None, f"a new patch would have {min(nv)} < {MIN_PATCH_VERTICES} vertices"
+        if lab2 is not None:
+            new = {j: patch_area_distortion(x, f, lab2, j, cor2[j], cache=maps) for j in [k] + new_ids}
+            worst = max(d[0] for d in new.values())
+            rec["new_area_distortion_mean"] = [round(new[j][0], 4) for j in [k] + new_ids]
+            # a gain: a smaller worst mean area distortion, or (a patch with two protrusions: the cap
+            # takes one, a frame patch keeps the other and is split next) a third less squeezed area
+            sq_old = _squeezed_area(x, f, labels, [k], {k: dist[k]})
+            sq_new = _squeezed_area(x, f, lab2, [k] + new_ids, new)
+            rec["squeezed_area"] = [round(sq_old, 6), round(sq_new, 6)]
+            if worst >= dist[k][0] and not sq_new <= SQUEEZE_GAIN * sq_old:
+                lab2, why = None, (f"no gain (worst new mean area distortion {worst:.3g}, squeezed area "
+                                   f"{sq_old:.3g} -> {sq_new:.3g})")
+            elif not _layout_ok(mesh, lab2, cor2):
+                lab2, why = None, "the layout would not be valid"
+        if lab2 is None:
+            rec["rejected"] = why
+            failed.add(k)
+            continue
+        rec["new_patches"] = [int(k)] + new_ids
+        # a neighbour that gave a corner fan to the split patch has a new map
+        grew = sorted(set(np.unique(labels[lab2 != labels]).tolist()) - {int(k)})
+        if grew:
+            rec["neighbours_changed"] = grew
+        labels, corners = lab2, [list(map(int, c)) for c in cor2]
+        dist.update(new)
+        for j in grew:
+            dist[j] = patch_area_distortion(x, f, labels, j, corners[j], cache=maps)
+            failed.discard(j)          # a changed patch may split now
+        n += 4
+        splits += 1
+        sq = squeezed_total()
+        if sq < best[0]:
+            best = (sq, labels, corners, dict(dist), splits)
+    if best[4] < splits:
+        tried.append({"undone": f"the last {splits - best[4]} split(s): the squeezed area was smallest "
+                                f"({best[0]:.3g}) after {best[4]}"})
+        _, labels, corners, dist, splits = best
+        n = len(corners)
+    record = {"rule": f"split a patch whose mean area distortion > {INSET_AREA_DISTORTION:g} into a cap around "
+                      f"the squeezed protrusion and a frame of four (at most {MAX_INSETS} splits, each patch >= "
+                      f"{MIN_PATCH_VERTICES} vertices, kept only if the worst new mean area distortion or the squeezed area "
+                      f"falls; the state with the least squeezed area kept)",
+              "area_distortion_mean_before": [round(a, 4) for a in before],
+              "area_distortion_mean_after": [round(dist[k][0], 4) for k in range(n)],
+              "tried": tried, "splits": splits}
+    return labels, np.array(corners, np.int64), record
 
 
 def _allowed(mesh, patches, allowed, what):
@@ -460,11 +654,13 @@ def segment(mesh, *, patches: int | None = None, seed: int = 0) -> Segmentation:
         One manifold component, closed or with boundary loops.  Its faces are oriented
         consistently (outward for a closed mesh) first; the labels refer to its faces in
         their order.
-    patches : int or "auto", optional, keyword-only
+    patches : int, "fit" or "auto", optional, keyword-only
         Number of patches asked for (default: as few as the topology and the map's
-        distortion allow; six for a closed genus-0 surface).  ``"auto"``: as the default,
-        except that a closed genus-0 surface gets rings of four while its worst aspect ratio
-        is above ``CLOSED_RING_ASPECT`` (module docstring; the surface pipeline's choice).
+        distortion allow; six for a closed genus-0 surface, the cube layout the solid needs).
+        ``"fit"`` (the surface pipeline's choice): as the default, except that a closed genus-0
+        surface whose patch maps squeeze a protrusion gets rings and inset splits (module
+        docstring).  ``"auto"``: ``"fit"`` plus rings of four while the worst aspect ratio is
+        above ``CLOSED_RING_ASPECT``.
     seed : int, keyword-only
         Seed of every random choice (the methods are deterministic; recorded).
 
@@ -489,30 +685,37 @@ def segment(mesh, *, patches: int | None = None, seed: int = 0) -> Segmentation:
         else:
             raise InputError(f"segment expects a nurbsfit.mesh.TriMesh or a mesh file path, got "
                              f"{type(mesh).__name__}", parameter="mesh")
-    auto = isinstance(patches, str) and patches == "auto"
+    mode = patches if isinstance(patches, str) and patches in ("auto", "fit") else None
+    auto = mode is not None
     if auto:
         patches = None
     if patches is not None and (isinstance(patches, (bool, np.bool_)) or not isinstance(patches, (int, np.integer))
                                 or patches < 1):
-        raise InputError(f"patches must be a positive integer or 'auto', got {patches!r}", parameter="patches")
+        raise InputError(f"patches must be a positive integer, 'auto' or 'fit', got {patches!r}", parameter="patches")
     rep = check_segmentable(mesh)
     mesh = orient_faces(mesh, outward=True)
     graph = edge_graph(mesh)
     n_b = len(rep.boundary_loops)
     genus = rep.genus
     notes = []
+    maps = {}            # the maps made while choosing the patches (their quality), for _measure
     if n_b == 0 and genus == 0:
         _allowed(mesh, patches, _RINGS(2), "a closed genus-0 surface is cut into six pieces (a cube layout), or "
                  "4 k + 2 (k rings of four between two caps)")
         from ._cube import cube_segmentation
 
         if auto:
-            labels, corners, info, rings = _closed_auto(mesh, graph, seed, notes)
+            labels, corners, info, rings = _closed_auto(mesh, graph, seed, notes,
+                                                        aspect_bound=np.inf if mode == "fit" else None, maps=maps)
         else:
             rings = 1 if patches is None else (int(patches) - 2) // 4
             labels, corners, info = cube_segmentation(mesh, graph, seed=seed, rings=rings)
         method = ("cube (harmonic cylinder map, 6 patches)" if rings == 1 else
                   f"harmonic cylinder map, two caps and {rings} rings of four ({4 * rings + 2} patches)")
+        if len(corners) != 4 * rings + 2:
+            n_in = (len(corners) - 4 * rings - 2) // 4
+            method = (f"harmonic cylinder map, two caps and {rings} ring(s) of four, {n_in} squeezed patch(es) "
+                      f"split into a cap and a frame of four ({len(corners)} patches)")
     elif n_b == 1 and genus == 0:
         _allowed(mesh, patches, (1,) + _RINGS(1), "a disk stays one piece or is cut into 4 k + 1 (k rings of "
                  "four from its boundary, and a cap)")
@@ -547,7 +750,7 @@ def segment(mesh, *, patches: int | None = None, seed: int = 0) -> Segmentation:
     info["genus"] = genus
     info["boundary_loops"] = n_b
     info["seed"] = int(seed)
-    seg = _measure(mesh, graph, labels, corners, method, notes, info)
+    seg = _measure(mesh, graph, labels, corners, method, notes, info, maps=maps)
     seg.info["seconds"] = round(time.perf_counter() - t0, 3)
     return seg
 

@@ -29,6 +29,12 @@ a disk (closed, genus g, several boundary loops) or whose one-patch map is too d
    max before and after it;
 4. **correct the parameters** (two rounds of foot points and refit, seam points kept:
    :mod:`nurbsfit.fit.multipatch_correction`; duck max 2.3 % -> 1.6 %);
+4b. **refine the weights** (DOP-II, after the search only, last, on the corrected parameters):
+   the patches become rational, their weights optimised on the same f̃ with the exact adjoint
+   gradient of the coupled solve, the weights of the seam rows and of the rows next to them kept
+   at 1 so that the seam constraints stay those of the control points and the seams stay
+   watertight and C1 (:mod:`nurbsfit.fit.multipatch_weights`, ``DOP2_MAX_EVALUATIONS`` solves in
+   ``DOP2_WEIGHT_RANGE``; ``dop2=False`` skips it); the stage "DOP-II" in ``summary.json``;
 5. write ``surface.json`` (nurbsfit/1 multipatch with its interfaces), ``summary.json``,
    ``deviation.png`` and the interchange formats; STEP is one sewn, closed shell and solid
    (:func:`nurbsfit.io.cad.write_step_solid`) when the surface is closed (where the faces do
@@ -38,6 +44,13 @@ Which meshes come here (:func:`nurbsfit.pipeline.surface.reconstruct` decides): 
 oriented component that is not a disk (:func:`needs_patches`), and disks whose one-patch map
 is too distorted by the segmentation's threshold (``SPLIT_AREA_DISTORTION`` of
 :mod:`nurbsfit.segment`; e.g. ``femur_sack``).
+
+Small meshes: where the vertices are fewer than ``SAMPLE_POINTS_PER_CP`` (8) per control point
+of the smallest default nets (six rows per direction and patch), the defaults fit points on the
+triangles instead (midpoint subdivision, :func:`sample_small_mesh`: the mesh is the surface), and
+the search's N/CP >= 8 bound counts the samples; ``summary.json["sampling"]`` gives
+the vertex and the sample counts, the vertices per control point and the distances on the mesh
+vertices apart.  Not done when ``knots`` are given (a fixed fit is fitted to the vertices).
 
 Degrees and knots: ``degrees``/``knots`` given give one fixed fit.  Otherwise the default
 is the search of :mod:`nurbsfit.fit.multipatch_search` started from bicubic with the most
@@ -64,7 +77,29 @@ DOP_MAX_EVALUATIONS = 60
 a budget in solves, not seconds, so that the same input and seed give the same surface on any
 machine and under any load (about 5 s on the duck here; measured 39-75 solves per 5 s)."""
 
-__all__ = ["ClosedRun", "reconstruct_closed", "default_closed_knots", "needs_patches", "corner_normal_jumps",
+DOP2_MAX_EVALUATIONS = 30
+"""Objective evaluations (coupled solves, each with its adjoint) of the DOP-II weight refinement after DOP-I."""
+
+DOP2_WEIGHT_RANGE = (0.5, 2.0)
+"""Bounds of the free weights of DOP-II (the seam rows keep weight 1)."""
+
+DOP2_CORRECTION_ROUNDS = 1
+"""Rounds of parameter correction of the rational patches after DOP-II (foot points moved by the new
+weights; measured on the tooth: RMS / max 0.486 / 2.54 % of the diagonal without, 0.475 / 2.15 % with
+one, against 0.497 / 2.18 % for the B-spline with three rounds)."""
+
+SAMPLE_POINTS_PER_CP = 8.0
+"""Points per control point the closed defaults keep: a smaller mesh is fitted to points on its triangles
+(:func:`sample_small_mesh`)."""
+
+SAMPLE_KEEP_VERTEX_NETS = False
+"""True: a sampled small mesh keeps the nets of its vertices' default knots (the search capped there).
+False (default): the samples' own defaults and the search's N/CP >= 8 bound on the samples.  Measured
+(``benchmarks/bench_small_meshes.py``, % of the diagonal, surface grid to the triangles / triangles to the
+surface, max): annulus capped 0.72 / 0.83, uncapped 0.75 / 0.61; mushroom capped 8.9 / 6.5, uncapped
+1.7 / 1.9 (the capped 80 control points cannot follow the cap's rim)."""
+
+__all__ = ["ClosedRun", "closed_cp_floor", "sample_small_mesh", "reconstruct_closed", "default_closed_knots", "needs_patches", "corner_normal_jumps",
            "closed_surface_metrics"]
 
 
@@ -124,6 +159,56 @@ def default_closed_knots(patch_sizes, degree: int = 3, *, points_per_cp: float =
     sizes = [max(1, int(n)) for n in patch_sizes]
     side = int(math.floor(math.sqrt(sum(sizes) / (len(sizes) * float(points_per_cp)))))
     return int(max(1, min_net - degree - 1, min(r_max, side - degree - 1)))
+
+
+def closed_cp_floor(n_vertices, n_patches, degree: int = 3, *, knots=None,
+                    points_per_cp: float | None = None) -> int:
+    """Control points of the smallest default fit: ``n_patches`` nets of ``p + 1 + r`` rows per direction.
+
+    ``r`` is the interior knot count given, or :func:`default_closed_knots`' for ``n_vertices`` (at
+    least its ``min_net`` = 6 rows: fewer fold the corners of a patch with seams on four sides).
+    """
+    ppcp = SAMPLE_POINTS_PER_CP if points_per_cp is None else float(points_per_cp)
+    n_p = max(1, int(n_patches))
+    n = max(1, int(n_vertices))
+    r = default_closed_knots([n / n_p] * n_p, int(degree), points_per_cp=ppcp) if knots is None else int(knots)
+    return n_p * (int(degree) + 1 + r) ** 2
+
+
+def sample_small_mesh(mesh, labels, n_patches, degree: int = 3, *, knots=None, points_per_cp: float | None = None,
+                      max_levels: int = 3):
+    """Points on the triangles of a mesh too small for N/CP >= ``points_per_cp`` at the smallest default nets.
+
+    A mesh with fewer vertices than ``points_per_cp`` times :func:`closed_cp_floor` is refined by
+    midpoint subdivision (every triangle into four, :func:`nurbsfit.solid.faces.midpoint_subdivide`:
+    the surface is unchanged, the mesh IS the surface) until it has enough, at most
+    ``max_levels`` times (64 times the vertices).  The original vertices keep their indices (the
+    first ``mesh.n_vertices``), so the figures on them can be reported apart; every child
+    triangle keeps its parent's patch label.
+
+    Parameters
+    ----------
+    mesh : TriMesh;  labels : (n_faces,) patch label per face;  n_patches : int
+    degree : the (largest) degree;  knots : the interior knot count given, or None
+    points_per_cp : the bound (default ``SAMPLE_POINTS_PER_CP``);  max_levels : int >= 0
+
+    Returns
+    -------
+    (mesh, labels, levels): the refined mesh and its face labels (the inputs when ``levels == 0``)
+    """
+    from ..solid.faces import midpoint_subdivide
+
+    ppcp = SAMPLE_POINTS_PER_CP if points_per_cp is None else float(points_per_cp)
+    if not ppcp > 0:
+        return mesh, np.asarray(labels).ravel(), 0
+    want = ppcp * closed_cp_floor(mesh.n_vertices, n_patches, degree, knots=knots, points_per_cp=ppcp)
+    lab = np.asarray(labels).ravel()
+    k = 0
+    while k < int(max_levels) and mesh.n_vertices < want:
+        mesh = midpoint_subdivide(mesh)       # the children in four blocks of the parents' order
+        lab = np.tile(lab, 4)
+        k += 1
+    return mesh, lab, k
 
 
 def _side_uv(k, t):
@@ -315,7 +400,7 @@ def check_closed_options(*, degrees, knots, tolerance=None) -> None:
 def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name=None, degrees=None, knots=None,
                        smoothing=None, formats=None, seed: int = 0, quiet: bool = True, repairs=None,
                        topology_report=None, tolerance=None, search=None, correction_rounds: int = 2,
-                       split_reason=None, dop=None) -> ClosedRun:
+                       split_reason=None, dop=None, dop2=None) -> ClosedRun:
     """Segment, fit a C1 poly-NURBS and write every output into ``out`` (see the module docstring).
 
     Parameters
@@ -345,6 +430,12 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
     dop : None (default: after the search, DOP-I refines the knot values per class of coupled
         directions with ``DOP_MAX_EVALUATIONS`` solves, :func:`nurbsfit.fit.multipatch_refine.refine_poly_knots`
         on the search's objective), False (keep the search's knots), or a dict of its options
+    dop2 : None (default: after DOP-I, DOP-II optimises the weights of all patches with
+        ``DOP2_MAX_EVALUATIONS`` coupled solves in ``DOP2_WEIGHT_RANGE``,
+        :func:`nurbsfit.fit.multipatch_weights.refine_poly_weights`), False (B-spline patches),
+        or a dict of its options (``max_evaluations``, ``weight_range``, ``correction_rounds`` after it, default
+        ``DOP2_CORRECTION_ROUNDS``; ``keep_max=False`` keeps a result
+        that lowers f̃ but raises the max distance, which is refused by default)
 
     Returns
     -------
@@ -386,7 +477,18 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
             notes.append(f"number of patches chosen: {pc['decision']} (give --patches 6 for the cube layout)")
         stages.append({"stage": "segment", "seconds": time.perf_counter() - t0})
         bar.update(1)
-        pmeshes = split_by_labels(nmesh, labels)
+        # the defaults only (no --knots given): a small mesh is fitted to points on its triangles
+        fmesh, flabels, n_levels = sample_small_mesh(
+            nmesh, labels, len(np.unique(labels)), 3 if degrees is None else max(int(d) for d in degrees),
+            points_per_cp=SAMPLE_POINTS_PER_CP if knots is None else 0.0)
+        if n_levels:
+            notes.append(f"{nmesh.n_vertices} vertices are too few for N/CP >= {SAMPLE_POINTS_PER_CP:g} at the "
+                         f"smallest default nets: fitted to {fmesh.n_vertices} points on the triangles "
+                         f"({n_levels} midpoint subdivisions); the figures on the mesh vertices are in summary.json")
+        pmeshes = split_by_labels(fmesh, flabels)
+        # which patch points are vertices of the mesh (midpoint subdivision keeps their indices first)
+        vert_of = [np.unique(np.asarray(fmesh.faces)[flabels == lab].ravel()) < nmesh.n_vertices
+                   for lab in np.unique(flabels)]
         uniq = np.unique(labels)
         corners = None
         seg_corners = getattr(seg, "corners", None)
@@ -403,7 +505,10 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
                                  f"for all patches must be equal (e.g. {val[0]} {val[0]}); or leave it out and the "
                                  "search picks one per class of coupled directions", parameter=name)
         deg = tuple(int(d) for d in degrees) if degrees is not None else (3, 3)
-        kn = tuple(int(r) for r in knots) if knots is not None else (default_closed_knots(sizes, max(deg)),) * 2
+        # a sampled small mesh: the default knots of its vertices (the samples add no detail)
+        kn = tuple(int(r) for r in knots) if knots is not None else (default_closed_knots(
+            [nmesh.n_vertices / len(sizes)] * len(sizes) if n_levels and SAMPLE_KEEP_VERTEX_NETS else sizes,
+            max(deg)),) * 2
         if not fixed and search is False:
             notes.append(f"degrees {list(deg)} and interior knots {list(kn)} chosen for N/CP >= 8 over all "
                          f"{sum(sizes)} points; give --degrees and --knots for another fixed fit")
@@ -435,6 +540,11 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
             # no time limit: the search's own bounds (generations, patience) end it, so that the result
             # does not depend on the machine's speed or load
             opts.setdefault("time_limit", None)
+            if n_levels and SAMPLE_KEEP_VERTEX_NETS:
+                # fitted to samples of a small mesh: no more control points than the smallest default
+                # nets, however many samples (they hold the surface between the vertices, no more detail)
+                opts.setdefault("knot_range", (1, int(kn[0])))
+                opts.setdefault("degree_range", (2, int(deg[0])))
             sr = poly_nurbs_search(pts_p, uv_p, res.layout, seed=seed, start=(deg[0], kn[0]), **opts)
             res = _refit(res, sr.degrees, sr.knots, smoothing=lam, rounds=0)
             deg, kn = None, None
@@ -464,7 +574,19 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
                            "rms_distance_rel": res.total_metrics["rms_distance_rel"],
                            "max_distance_rel": res.total_metrics["max_distance_rel"],
                            "history": res.info.get("correction", []), "seconds": time.perf_counter() - t0})
+        if search_info is not None and dop2 is not False:
+            # DOP-II last, on the parameters the correction left: its f̃ is the final fit's
+            res, dop2_stage = _dop2_stage(res, lam=lam, options=dop2)
+            stages.append(dop2_stage)
+            search_info["dop2"] = {k: dop2_stage[k] for k in ("f_tilde_before", "f_tilde", "n_variables",
+                                                              "evaluations", "weight_range", "message")}
         fig = closed_surface_metrics(res, scale)
+        dv = np.concatenate([d[:len(m)][m] for d, m in zip(res.distances, vert_of)])
+        sampling = {"n_mesh_vertices": int(nmesh.n_vertices), "subdivisions": int(n_levels),
+                    "n_samples": int(fmesh.n_vertices), "points_per_cp_rule": SAMPLE_POINTS_PER_CP,
+                    "n_points_vertices": int(dv.size),
+                    "rms_distance_rel_vertices": float(np.sqrt(np.mean(dv * dv)) / fig["bbox_diagonal"] * scale),
+                    "max_distance_rel_vertices": float(dv.max() / fig["bbox_diagonal"] * scale)}
         mp_n = res.multipatch
         mp = MultiPatch(patches=tuple(s.with_control_points(np.asarray(s.control_points) * scale + centre)
                                       for s in mp_n.patches),
@@ -536,6 +658,8 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
             "n_control_points": int(res.fit.n_all),
             "n_independent_control_points": int(res.fit.n_free),
             "points_per_control_point": fig["n_points"] / float(res.fit.n_free),
+            "vertices_per_control_point": nmesh.n_vertices / float(res.fit.n_free),
+            "sampling": sampling,
             "design_variables_eq40": count_design_variables(M, np.array(
                 [len(x.knots[0]) - 2 * x.degrees[0] - 2 for x in mp.patches]
                 + [len(x.knots[1]) - 2 * x.degrees[1] - 2 for x in mp.patches])),
@@ -592,22 +716,73 @@ def _dop_stage(res, sr, pts, uvs, *, lam, options):
     return res, stage
 
 
-def _refit(res, degrees, knots, *, smoothing, rounds: int = 0):
-    """A PatchesResult of the same layout and maps, fitted with per-patch degrees and knot vectors,
-    after ``rounds`` of parameter correction (:func:`nurbsfit.fit.multipatch_correction.correct_multipatch`)."""
+def _dop2_stage(res, *, lam, options):
+    """DOP-II after the parameter correction: the weights of all patches (:mod:`nurbsfit.fit.multipatch_weights`)
+    at the parameters of ``res`` (``info["uv"]``, the maps when there was no correction).
+
+    Returns the refitted PatchesResult (rational patches; the input's when nothing was gained)
+    and the stage's figures.
+    """
+    from ..fit.multipatch_weights import refine_poly_weights
+    from ..fit.objectives import diameter
+
+    t0 = time.perf_counter()
+    opts = dict(options) if isinstance(options, dict) else {}
+    opts.setdefault("max_evaluations", DOP2_MAX_EVALUATIONS)
+    opts.setdefault("weight_range", DOP2_WEIGHT_RANGE)
+    guard = bool(opts.pop("keep_max", True))
+    extra = int(opts.pop("correction_rounds", DOP2_CORRECTION_ROUNDS))
+    degs = [tuple(int(d) for d in x.degrees) for x in res.multipatch.patches]
+    kn = [tuple(np.asarray(t) for t in x.knots) for x in res.multipatch.patches]
+    before = (res.total_metrics["rms_distance_rel"], res.total_metrics["max_distance_rel"])
+    pts = [np.asarray(p.mesh.vertices, float) for p in res.params]
+    uvs = res.info.get("uv") or [np.clip(np.asarray(p.uv, float), 0.0, 1.0) for p in res.params]
+    rw = refine_poly_weights(pts, uvs, degrees=degs, knots=kn, interfaces=res.layout.interfaces, continuity="C1",
+                             smoothing=float(lam), l_max=diameter(np.concatenate(pts)), **opts)
+    cand = _refit(res, degs, kn, smoothing=lam, rounds=extra, weights=rw.weights, uv=uvs) \
+        if rw.f_tilde < rw.f_tilde_before else res
+    after = (cand.total_metrics["rms_distance_rel"], cand.total_metrics["max_distance_rel"])
+    # f̃ is a least-squares measure: a lower f̃ may come with a larger largest distance (measured on the
+    # tooth and the torus); the max is one of the aims, so such a result is not kept (keep_max=False keeps it)
+    kept = rw.f_tilde < rw.f_tilde_before and (not guard or after[1] <= before[1])
+    if kept:
+        res = cand
+    wall = np.concatenate([np.ravel(w) for w in rw.weights])
+    stage = {"stage": "DOP-II (weights of all patches; the seam rows and the rows next to them kept at 1)",
+             "f_tilde_before": rw.f_tilde_before, "f_tilde": rw.f_tilde, "gain": rw.gain,
+             "rms_distance_rel_before": before[0], "max_distance_rel_before": before[1],
+             "rms_distance_rel": res.total_metrics["rms_distance_rel"],
+             "max_distance_rel": res.total_metrics["max_distance_rel"],
+             "kept": bool(kept), "rms_distance_rel_weighted": after[0], "max_distance_rel_weighted": after[1],
+             "decision": ("rational patches kept: lower f̃" + (" and no larger max distance" if guard else "")
+                          if kept else "B-spline patches kept: " + (
+                              "no lower f̃" if not rw.f_tilde < rw.f_tilde_before else
+                              "the weights lower f̃ but raise the max distance")),
+             "n_variables": rw.n_variables, "weight_range": [float(v) for v in opts["weight_range"]],
+             "weights_min": float(wall.min()), "weights_max": float(wall.max()),
+             "evaluations": rw.evaluations, "iterations": rw.iterations, "message": rw.message,
+             "seconds": time.perf_counter() - t0}
+    return res, stage
+
+
+def _refit(res, degrees, knots, *, smoothing, rounds: int = 0, weights=None, uv=None):
+    """A PatchesResult of the same layout and maps, fitted with per-patch degrees and knot vectors (and
+    weights), at the maps' parameters (or ``uv``) after ``rounds`` of parameter correction
+    (:func:`nurbsfit.fit.multipatch_correction.correct_multipatch`); ``info["uv"]``: the parameters used."""
     from ..fit.multipatch import PatchesResult, patch_metrics, seam_defects
     from ..fit.multipatch_correction import correct_multipatch
 
     pts = [np.asarray(p.mesh.vertices, float) for p in res.params]
-    uv0 = [np.clip(np.asarray(p.uv, float), 0.0, 1.0) for p in res.params]
+    uv0 = uv if uv is not None else [np.clip(np.asarray(p.uv, float), 0.0, 1.0) for p in res.params]
     fit, uvs, hist = correct_multipatch(pts, uv0, [np.asarray(p.mesh.faces) for p in res.params],
                                         degrees=list(degrees), knots=list(knots), interfaces=res.layout.interfaces,
                                         continuity="C1", smoothing=smoothing, boundaries=res.layout.free_sides,
-                                        rounds=rounds)
+                                        rounds=rounds, weights=weights)
     diag = res.total_metrics["bbox_diagonal"]
     pm, total, dists = patch_metrics(fit, pts, uvs, res.params, diag)
     seams = seam_defects(fit.multipatch, res.layout.interfaces)
     info = dict(res.info)
+    info["uv"] = uvs
     if rounds:
         info["correction"] = hist
     return PatchesResult(layout=res.layout, params=res.params, fit=fit, patch_metrics=pm, total_metrics=total,

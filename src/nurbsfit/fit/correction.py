@@ -14,6 +14,18 @@ of :func:`correct_parameters`
    ``max_halvings`` times, then keeps its old parameter;
 4. refits with the same degrees, knots and weights (paper 1 Eq. 27).
 
+Alternating projection and refit converges linearly and slowly (each refit moves the
+surface only a little along the tangential residual the projection removed): on the ear
+the final RMS distance, relative to the uniform-knot λ = 0 fit, is 0.579 after 3 rounds,
+0.559 after 10, 0.542 after 30, with the thin-plate energy falling too (0.606, 0.580,
+0.549 of that fit's); on the carpet 0.454, 0.247, 0.18.  A round costs one vectorised
+projection and one solve (~0.07 s on the ear's 5.3k points), so ``tol`` runs rounds
+until one lowers the RMS residual by less than ``tol`` relative (``rounds`` the cap)
+instead of a fixed few (:data:`CORRECTION_TOL`, :data:`CORRECTION_MAX_ROUNDS`: the
+hybrid fit's default).  Over-relaxed steps (ω = 1.5–3 times the foot-point step) were
+tried and rejected: the residual stops falling monotonically and the rule stops early at
+a worse fit on the ear, the face and the femur patch.
+
 This is the parameter correction of G+Smo's ``gsHFitting`` and PCL's B-spline fitting
 ("apply parameter correction" after each refinement level).
 """
@@ -27,7 +39,14 @@ import numpy as np
 
 from ..errors import InputError
 
-__all__ = ["CorrectionResult", "correct_parameters", "boundary_sides_from_uv", "signed_areas"]
+__all__ = ["CorrectionResult", "correct_parameters", "boundary_sides_from_uv", "signed_areas",
+           "CORRECTION_TOL", "CORRECTION_MAX_ROUNDS"]
+
+#: default stopping rule of the hybrid fit's correction: stop after a round that lowered the
+#: RMS parameter residual by less than this, relative (``correct_parameters(tol=...)``) ...
+CORRECTION_TOL = 1e-3
+#: ... or after this many rounds
+CORRECTION_MAX_ROUNDS = 30
 
 
 @dataclass
@@ -77,7 +96,8 @@ def _residuals(surface, points, uv):
 
 
 def correct_parameters(surface, points, uv, *, faces=None, boundary_sides="auto", rounds: int = 3,
-                       smoothing=0.0, l_max=None, max_halvings: int = 5, max_iter: int = 30) -> CorrectionResult:
+                       smoothing=0.0, l_max=None, max_halvings: int = 5, max_iter: int = 30,
+                       tol=None) -> CorrectionResult:
     """Foot-point parameter correction with refits at fixed knots and weights (module docstring).
 
     Parameters
@@ -93,7 +113,7 @@ def correct_parameters(surface, points, uv, *, faces=None, boundary_sides="auto"
         Which parameter coordinate of each point is fixed (``"auto"``: the coordinates at
         0 or 1, :func:`boundary_sides_from_uv`).
     rounds : int >= 1
-        Project-and-refit rounds.
+        Project-and-refit rounds (with ``tol``: at most this many).
     smoothing : float or "paper"
         λ of the refits (Eq. 27; the fit's own λ, e.g. λ̂ N of the scan objective).
     l_max : float, optional
@@ -102,6 +122,9 @@ def correct_parameters(surface, points, uv, *, faces=None, boundary_sides="auto"
         Step halvings for a point whose move would flip a triangle.
     max_iter : int
         Newton iterations of the projection.
+    tol : float, optional
+        Stop after the first round that lowered the RMS parameter residual by less than
+        ``tol`` relative to the round before (or raised it); None: always ``rounds`` rounds.
 
     Returns
     -------
@@ -122,6 +145,8 @@ def correct_parameters(surface, points, uv, *, faces=None, boundary_sides="auto"
         raise InputError(f"points must be (N, 3) and uv (N, 2); got {P.shape} and {np.shape(uv)}", parameter="uv")
     if int(rounds) < 1:
         raise InputError(f"rounds must be >= 1, got {rounds}", parameter="rounds")
+    if tol is not None and not float(tol) >= 0:
+        raise InputError(f"tol must be a number >= 0 or None, got {tol!r}", parameter="tol")
     if isinstance(boundary_sides, str):
         if boundary_sides != "auto":
             raise InputError(f"boundary_sides must be 'auto' or an (N, 2) bool array, got {boundary_sides!r}",
@@ -183,4 +208,8 @@ def correct_parameters(surface, points, uv, *, faces=None, boundary_sides="auto"
         r = _residuals(surface, P, U)
         history.append({"round": rnd, "rms_param": float(np.sqrt(np.mean(r * r))), "max_param": float(r.max()),
                         "moved": moved, "held": int(held.sum())})
+        if tol is not None:
+            prev, cur = history[-2]["rms_param"], history[-1]["rms_param"]
+            if not cur < prev * (1.0 - float(tol)):
+                break
     return CorrectionResult(surface=surface, uv=U, solution=sol, history=history, seconds=time.perf_counter() - t0)

@@ -286,8 +286,9 @@ def hybrid_fit(data, *, degree_range=None, knot_range=None, weight_range=(1.0, 1
         are Φ_s's, ``merit`` is Eq. 45 in both modes).
     correction : bool, optional
         After the refinement, foot-point parameter correction with refits at fixed knots and
-        weights (:func:`nurbsfit.fit.correction.correct_parameters`, 3 rounds), a stage
-        ``"correction"``.  Default: on for ``objective="scan"``, off for ``"paper"``.
+        weights (:func:`nurbsfit.fit.correction.correct_parameters`, rounds until one gains
+        less than :data:`~nurbsfit.fit.correction.CORRECTION_TOL` relative, at most
+        :data:`~nurbsfit.fit.correction.CORRECTION_MAX_ROUNDS`), a stage ``"correction"``.  Default: on for ``objective="scan"``, off for ``"paper"``.
     sweep : bool, optional
         Seed the search with the best uniform-knot species of a deterministic coordinate
         search (:func:`nurbsfit.fit.search.species_sweep`, on the screening subsample).  Default
@@ -477,12 +478,12 @@ def hybrid_fit(data, *, degree_range=None, knot_range=None, weight_range=(1.0, 1
     surface = sol.surface() if np.all(np.isfinite(sol.control_points)) else None
     final_uv = None
     if (objective == "scan" if correction is None else correction) and sol.ok:
-        from .correction import correct_parameters
+        from .correction import CORRECTION_MAX_ROUNDS, CORRECTION_TOL, correct_parameters
         from .distance import point_distances
 
         t0 = time.perf_counter()
         cr = correct_parameters(surface, problem.points, problem.uv, faces=problem.faces, smoothing=sol.lam,
-                                l_max=problem.l_max)
+                                l_max=problem.l_max, rounds=CORRECTION_MAX_ROUNDS, tol=CORRECTION_TOL)
         d = point_distances(cr.surface, problem.points, cr.uv)
         ft, ph = _objective(objective, problem, cr.solution)
         rms = float(np.sqrt(np.mean(d * d)))

@@ -585,7 +585,7 @@ class LeastSquaresProblem:
             gxa, gwa = _GAUSS[min(pa + self.rational_gauss_extra, _MAXDEG)]
             gxb, gwb = _GAUSS[min(pb + self.rational_gauss_extra, _MAXDEG)]
             eband = np.zeros_like(band) if keep_factor else work.get("eband", band.shape)
-            K.assemble_rational_energy(ta, pa, tb, pb, Wi, gxa, gwa, gxb, gwb, eband)
+            _rational_energy(ta, pa, tb, pb, Wi, gxa, gwa, gxb, gwb, eband)
         return NormalEquations(band=band, rhs=rhs, cnt=cnt, ga=ga, gb=gb, eband=eband, weights=Wi,
                                swapped=swapped, knots=(tu, tv), degrees=(p, q), inner=(ta, pa, taba, tb, pb, tabb),
                                shape=(na, nb), sorted_points=(a, b, xyz))
@@ -909,6 +909,23 @@ class _Workspace:
         if zero:
             a.fill(0)
         return a
+
+
+#: the last rational energy band (key, band): E depends on knots, degrees and weights only, so
+#: repeated solves at fixed knots and weights with other parameters (the parameter correction's
+#: rounds, each a new problem) reuse it instead of the 2-D quadrature (~17 ms on the ear's net)
+_LAST_ENERGY: list = [None, None]
+
+
+def _rational_energy(ta, pa, tb, pb, Wi, gxa, gwa, gxb, gwb, eband):
+    """``K.assemble_rational_energy`` into the zeroed ``eband``, reusing the last result for the same input."""
+    key = (pa, pb, gxa.size, gxb.size, ta.tobytes(), tb.tobytes(), Wi.shape, Wi.tobytes())
+    last_key, last = _LAST_ENERGY
+    if last_key == key and last.shape == eband.shape:
+        np.copyto(eband, last)
+        return
+    K.assemble_rational_energy(ta, pa, tb, pb, Wi, gxa, gwa, gxb, gwb, eband)
+    _LAST_ENERGY[0], _LAST_ENERGY[1] = key, eband.copy()
 
 
 def _assemble_band(mu, cnt, cua, cub, pa, pb, na, nb, band, work=None):

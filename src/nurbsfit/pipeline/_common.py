@@ -8,7 +8,7 @@ from pathlib import Path
 
 from ..errors import MissingDependencyError, NurbsfitWarning
 
-__all__ = ["Pictures", "draw", "write_interchange"]
+__all__ = ["Pictures", "draw", "write_interchange", "start_interchange"]
 
 #: the Pictures contexts entered (innermost last)
 _ACTIVE: ContextVar[tuple] = ContextVar("nurbsfit_pictures", default=())
@@ -90,3 +90,127 @@ def write_interchange(obj, out, stem: str, formats, *, skip=("json", "vtk")):
         return [], notes
     written, more = write_formats(obj, out, stem, names)
     return list(written), notes + list(more)
+
+
+class _Inline:
+    """:func:`start_interchange` without a child process: the formats are written at :meth:`result`."""
+
+    def __init__(self, *args, **kwargs):
+        self._call = (args, kwargs)
+
+    def result(self):
+        args, kwargs = self._call
+        return write_interchange(*args, **kwargs)
+
+    def cancel(self):
+        pass
+
+
+class _Forked:
+    """The interchange formats written by a forked child process (:func:`start_interchange`)."""
+
+    def __init__(self, obj, out, stem, formats, skip):
+        import os
+
+        self._call = ((obj, out, stem, formats), {"skip": skip})
+        r, w = os.pipe()
+        self._pid = os.fork()
+        if self._pid == 0:  # the child: write, send (written, notes, warnings) or the error, leave
+            os.close(r)
+            try:
+                _child_write(w, *self._call)
+            finally:
+                os._exit(0)
+        os.close(w)
+        self._fd = r
+
+    def result(self):
+        """(written paths, notes) as :func:`write_interchange` returns them; its error re-raised.
+
+        The warnings the child recorded are issued here; a child that died without an answer
+        (killed) is replaced by writing inline.
+        """
+        import os
+        import pickle
+
+        chunks = []
+        with os.fdopen(self._fd, "rb") as f:
+            while True:
+                b = f.read(1 << 16)
+                if not b:
+                    break
+                chunks.append(b)
+        os.waitpid(self._pid, 0)
+        self._pid = None
+        if not chunks:
+            args, kwargs = self._call
+            return write_interchange(*args, **kwargs)
+        kind, value, caught = pickle.loads(b"".join(chunks))
+        for category, message in caught:
+            warnings.warn(message, category, stacklevel=2)
+        if kind == "error":
+            raise value
+        return value
+
+    def cancel(self):
+        """Stop the child (an interrupt in the parent): killed and reaped."""
+        import os
+        import signal
+
+        if self._pid is not None:
+            try:
+                os.kill(self._pid, signal.SIGKILL)
+                os.waitpid(self._pid, 0)
+            except OSError:
+                pass
+            self._pid = None
+            try:
+                os.close(self._fd)
+            except OSError:
+                pass
+
+
+def _child_write(fd, args, kwargs):
+    """In the forked child: :func:`write_interchange`, its answer pickled to ``fd``."""
+    import os
+    import pickle
+
+    from .._signals import init_pool_worker
+
+    init_pool_worker()
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            answer = ("ok", write_interchange(*args, **kwargs))
+        except Exception as exc:  # re-raised in the parent
+            answer = ("error", exc)
+    rec = [(w.category, str(w.message)) for w in caught]
+    try:
+        data = pickle.dumps(answer + (rec,))
+    except Exception as exc:  # an error that cannot be pickled: its text
+        data = pickle.dumps(("error", RuntimeError(f"writing the interchange formats failed: {exc}"), rec))
+    with os.fdopen(fd, "wb") as f:
+        f.write(data)
+
+
+def start_interchange(obj, out, stem: str, formats, *, skip=("json", "vtk")):
+    """:func:`write_interchange` started in a forked child process, so that its OpenCascade
+    import and STEP/IGES writing (~1.5 s for one surface, most of it the import) overlap
+    with what the caller does meanwhile (the pictures); ``.result()`` returns what
+    :func:`write_interchange` returns (or raises its error), ``.cancel()`` stops it.
+
+    Without ``os.fork`` (Windows), or when no STEP/IGES would be written (OpenCascade not
+    installed or not asked for), the formats are written inline at ``.result()``.
+    The child writes every file atomically (:mod:`nurbsfit._atomic`), as inline.
+    """
+    import importlib.util
+    import os
+
+    if formats == "":
+        return _Inline(obj, out, stem, formats, skip=skip)
+    from ..io.formats import parse_formats
+
+    cad = {"step", "iges"} & set(parse_formats(formats))
+    if not hasattr(os, "fork") or not cad or importlib.util.find_spec("OCP") is None:
+        return _Inline(obj, out, stem, formats, skip=skip)
+    return _Forked(obj, out, stem, formats, skip)

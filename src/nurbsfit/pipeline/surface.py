@@ -228,7 +228,7 @@ def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=N
     from ..param import parametrize
     from ..report import surface_deviation_png
     from ..spline.io import write_nurbsfit
-    from ._common import Pictures, write_interchange
+    from ._common import Pictures, start_interchange
 
     out = Path(out)
     if input_name is None:
@@ -287,6 +287,7 @@ def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=N
                    "k_max": _in_units(problem.k_max, scale, -2),
                    "k_max_rule": str(k_max), "seconds": time.perf_counter() - t0})
     extra_written = []
+    hybrid_res = None  # a finished hybrid optimisation: history.json and convergence.png at the report
     fit_uv = uv
     interrupted = None  # the FitInterrupted of a stopped hybrid optimisation
     tol_info = {}
@@ -340,7 +341,7 @@ def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=N
                     st[k] *= scale
                 stages.append(st)
             if interrupted is None:
-                extra_written = list(write_hybrid_outputs(res, out))
+                hybrid_res = res
             else:  # no pictures: history.json only
                 hist = dict(res.history)
                 hist["stages"] = [st.as_dict() for st in res.stages]
@@ -384,14 +385,21 @@ def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=N
         surface = surface.with_control_points(np.asarray(surface.control_points) * scale + centre)
         written = [write_nurbsfit(surface, out / "surface.json"),
                    write_parametrization(param, out / "parametrization.json")]
-        png = None if interrupted is not None else pictures.draw(
-            surface_deviation_png, surface, fit_uv, dist, out / "deviation.png",
-            title=f"{Path(input_name).name}: point-to-surface distance")
-        if png is not None:
-            written.append(png)
         if interrupted is None:
-            written.append(write_surface_vtk(surface, out / "surface.vtk"))
-            more, notes = write_interchange(surface, out, "surface", formats)
+            # STEP/IGES (OpenCascade's import most of it) in a child process while the pictures are drawn
+            cad = start_interchange(surface, out, "surface", formats)
+            try:
+                if hybrid_res is not None:
+                    extra_written = list(write_hybrid_outputs(hybrid_res, out))
+                png = pictures.draw(surface_deviation_png, surface, fit_uv, dist, out / "deviation.png",
+                                    title=f"{Path(input_name).name}: point-to-surface distance")
+                if png is not None:
+                    written.append(png)
+                written.append(write_surface_vtk(surface, out / "surface.vtk"))
+                more, notes = cad.result()
+            except BaseException:
+                cad.cancel()
+                raise
         else:  # stop within 2 s: only the files that hold the result
             more, notes = [], ["interrupted: the best surface so far; pictures, surface.vtk and the interchange "
                                "formats skipped"]

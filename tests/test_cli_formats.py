@@ -69,3 +69,36 @@ def test_step_without_the_cad_extra_is_refused_before_any_work(sheet, tmp_path, 
     err = capsys.readouterr().err
     assert rc == 2 and "nurbsfit[cad]" in err and len(err.strip().splitlines()) == 1, err
     assert not out.exists()
+
+
+def test_interchange_written_by_the_forked_child_equals_inline(tmp_path):
+    """pipeline._common.start_interchange (a child process writes STEP/IGES while the pictures are
+    drawn): the same files, byte for byte, as write_interchange inline; its errors reach the caller."""
+    if not _have_ocp():
+        pytest.skip("OpenCascade (extra cad) not installed")
+    from nurbsfit.examples import saddle_bspline
+    from nurbsfit.pipeline._common import _Forked, start_interchange, write_interchange
+
+    surf = saddle_bspline()
+    a, b = tmp_path / "a", tmp_path / "b"
+    a.mkdir()
+    b.mkdir()
+    job = start_interchange(surf, a, "surface", "iges,xml")
+    assert isinstance(job, _Forked)
+    got, notes = job.result()
+    want, notes2 = write_interchange(surf, b, "surface", "iges,xml")
+    assert [p.name for p in got] == [p.name for p in want] == ["surface.iges", "surface.xml"]
+    assert notes == notes2
+    for p, q in zip(got, want):
+        ta, tb = p.read_bytes(), q.read_bytes()
+        if p.suffix == ".iges":  # IGES holds the date and the file name in its start/global sections
+            ta, tb = ta.split(b"\n")[4:], tb.split(b"\n")[4:]
+        assert ta == tb
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    job = start_interchange(surf, blocker, "surface", "iges")
+    with pytest.raises(Exception) as forked:
+        job.result()
+    with pytest.raises(Exception) as inline:
+        write_interchange(surf, blocker, "surface", "iges")
+    assert type(forked.value) is type(inline.value)

@@ -100,3 +100,43 @@ def test_a_rational_surface_keeps_its_weights_through_the_refit(fitted):
     assert res.surface.rational
     np.testing.assert_array_equal(res.surface.weights, w)
     assert res.history[-1]["rms_param"] < res.history[0]["rms_param"]
+
+
+def test_tol_stops_at_the_first_round_that_gains_less_and_equals_that_many_fixed_rounds(fitted):
+    P, U, F, surf = fitted
+    tol = 5e-3
+    res = correct_parameters(surf, P, U, faces=F, rounds=12, tol=tol)
+    h = [r["rms_param"] for r in res.history]
+    n = len(h) - 1
+    assert 1 <= n <= 12
+    gains = [1 - b / a for a, b in zip(h, h[1:])]
+    assert all(g >= tol for g in gains[:-1])  # every round before the last gained at least tol
+    assert n == 12 or gains[-1] < tol
+    fixed = correct_parameters(surf, P, U, faces=F, rounds=n)  # the oracle: the same rounds, no rule
+    np.testing.assert_array_equal(res.uv, fixed.uv)
+    np.testing.assert_array_equal(res.surface.control_points, fixed.surface.control_points)
+    with pytest.raises(InputError, match="tol"):
+        correct_parameters(surf, P, U, rounds=2, tol=-1.0)
+
+
+def test_the_reused_rational_energy_is_the_energy_of_those_weights(fitted):
+    """lsq reuses the last rational energy band for the same knots and weights: solves on other
+    parameters, and with other weights in between, equal solves with the cache emptied."""
+    from nurbsfit.fit import lsq
+
+    P, U, F, surf = fitted
+    rng = np.random.default_rng(1)
+    w1, w2 = (rng.uniform(1.0, 3.0, size=surf.control_points.shape[:2]) for _ in range(2))
+    U2 = np.clip(U + rng.normal(0, 1e-4, U.shape), 0, 1)
+    probs = [LeastSquaresProblem(P, U, k_max=0.0), LeastSquaresProblem(P, U2, k_max=0.0)]
+
+    def cp(prob, w):
+        return prob.solve(surf.degrees, surf.knots, weights=w, smoothing=1e-3).control_points
+
+    got = [cp(probs[0], w1), cp(probs[1], w1), cp(probs[1], w2), cp(probs[0], w2)]
+    want = []
+    for prob, w in [(probs[0], w1), (probs[1], w1), (probs[1], w2), (probs[0], w2)]:
+        lsq._LAST_ENERGY[:] = [None, None]
+        want.append(cp(prob, w))
+    for a, b in zip(got, want):
+        np.testing.assert_array_equal(a, b)

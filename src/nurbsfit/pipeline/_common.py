@@ -211,6 +211,10 @@ def start_interchange(obj, out, stem: str, formats, *, skip=("json", "vtk")):
     from ..io.formats import parse_formats
 
     cad = {"step", "iges"} & set(parse_formats(formats))
-    if not hasattr(os, "fork") or not cad or importlib.util.find_spec("OCP") is None:
+    try:
+        ocp = importlib.util.find_spec("OCP") is not None
+    except (ImportError, ValueError):  # e.g. sys.modules["OCP"] = None
+        ocp = False
+    if not hasattr(os, "fork") or not cad or not ocp:
         return _Inline(obj, out, stem, formats, skip=skip)
     return _Forked(obj, out, stem, formats, skip)

@@ -140,3 +140,19 @@ def test_the_reused_rational_energy_is_the_energy_of_those_weights(fitted):
         want.append(cp(prob, w))
     for a, b in zip(got, want):
         np.testing.assert_array_equal(a, b)
+
+
+def test_default_round_cap_keeps_the_work_of_the_subsample_size():
+    """hybrid_fit's correction cap: 30 rounds up to SCAN_WORK_POINTS points, then rounds x points
+    within that of 30 rounds on SCAN_WORK_POINTS (half a round of rounding), never below 3."""
+    from nurbsfit.fit.correction import CORRECTION_MAX_ROUNDS
+    from nurbsfit.fit.hybrid import SCAN_WORK_POINTS, correction_rounds
+
+    budget = CORRECTION_MAX_ROUNDS * SCAN_WORK_POINTS
+    ns = [1, 144, 5273, SCAN_WORK_POINTS, 45_000, 250_000, 10**6, 10**8]
+    caps = [correction_rounds(n) for n in ns]
+    assert caps[:4] == [CORRECTION_MAX_ROUNDS] * 4
+    assert all(a >= b for a, b in zip(caps, caps[1:]))
+    for n, c in zip(ns, caps):
+        assert c >= 3
+        assert c == 3 or (c - 0.5) * n <= budget

@@ -44,10 +44,25 @@ from .lsq import FitResult, LeastSquaresProblem, StageRecord, as_problem, soluti
 from .objectives import check_objective, default_smoothing, objective_values, scan_problem, search_defaults
 from .search import Genotype, erasmus
 
-__all__ = ["LSQFitness", "hybrid_fit", "SCAN_WORK_POINTS"]
+__all__ = ["LSQFitness", "hybrid_fit", "SCAN_WORK_POINTS", "correction_rounds"]
 
 #: default ``work_points`` of :func:`hybrid_fit` for the scan objective (docs/performance.md)
 SCAN_WORK_POINTS = 30_000
+
+
+def correction_rounds(n_points: int) -> int:
+    """Round cap of the default parameter correction for ``n_points`` points.
+
+    :data:`~nurbsfit.fit.correction.CORRECTION_MAX_ROUNDS` rounds up to
+    :data:`SCAN_WORK_POINTS` points, then the same work (rounds × points) at most, never
+    fewer than 3 rounds: a round costs a projection and a solve on all points (~3 s on a
+    250k-point scan, where 23 rounds doubled the whole fit's time), while the search and the
+    DOP work on the subsample.
+    """
+    from .correction import CORRECTION_MAX_ROUNDS
+
+    n = max(int(n_points), 1)
+    return int(min(CORRECTION_MAX_ROUNDS, max(3, round(CORRECTION_MAX_ROUNDS * SCAN_WORK_POINTS / n))))
 #: scan objective: species whose best Φ_s is within this relative margin of the best count as
 #: equal, and the simplest of them is taken (``hybrid_fit(species_tolerance=...)``)
 SCAN_SPECIES_TOLERANCE = 0.08
@@ -288,7 +303,7 @@ def hybrid_fit(data, *, degree_range=None, knot_range=None, weight_range=(1.0, 1
         After the refinement, foot-point parameter correction with refits at fixed knots and
         weights (:func:`nurbsfit.fit.correction.correct_parameters`, rounds until one gains
         less than :data:`~nurbsfit.fit.correction.CORRECTION_TOL` relative, at most
-        :data:`~nurbsfit.fit.correction.CORRECTION_MAX_ROUNDS`), a stage ``"correction"``.  Default: on for ``objective="scan"``, off for ``"paper"``.
+        :func:`correction_rounds`), a stage ``"correction"``.  Default: on for ``objective="scan"``, off for ``"paper"``.
     sweep : bool, optional
         Seed the search with the best uniform-knot species of a deterministic coordinate
         search (:func:`nurbsfit.fit.search.species_sweep`, on the screening subsample).  Default
@@ -478,12 +493,13 @@ def hybrid_fit(data, *, degree_range=None, knot_range=None, weight_range=(1.0, 1
     surface = sol.surface() if np.all(np.isfinite(sol.control_points)) else None
     final_uv = None
     if (objective == "scan" if correction is None else correction) and sol.ok:
-        from .correction import CORRECTION_MAX_ROUNDS, CORRECTION_TOL, correct_parameters
+        from .correction import CORRECTION_TOL, correct_parameters
         from .distance import point_distances
 
         t0 = time.perf_counter()
         cr = correct_parameters(surface, problem.points, problem.uv, faces=problem.faces, smoothing=sol.lam,
-                                l_max=problem.l_max, rounds=CORRECTION_MAX_ROUNDS, tol=CORRECTION_TOL)
+                                l_max=problem.l_max, rounds=correction_rounds(problem.n_points),
+                                tol=CORRECTION_TOL)
         d = point_distances(cr.surface, problem.points, cr.uv)
         ft, ph = _objective(objective, problem, cr.solution)
         rms = float(np.sqrt(np.mean(d * d)))

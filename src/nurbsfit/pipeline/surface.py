@@ -8,6 +8,12 @@ otherwise the hybrid optimisation :func:`nurbsfit.fit.hybrid.hybrid_fit`), then 
 ``surface.vtk``, the interchange formats and, for the hybrid optimisation,
 ``history.json`` and ``convergence.png``.  The stages take and return values; this
 module does the files and pictures (``docs/design.md``, "Files and pictures at the edge").
+
+STEP and IGES are written by a forked child process
+(:func:`nurbsfit.pipeline._common.start_interchange`) while this process draws the two
+pictures and writes ``surface.vtk``: OpenCascade's import alone takes ~1.4 s and the
+pictures ~2 s, one core each instead of one after the other (the command's wall time on
+the ear falls by about the import; the files are the same bytes as written inline).
 """
 
 from __future__ import annotations

@@ -102,3 +102,23 @@ def test_interchange_written_by_the_forked_child_equals_inline(tmp_path):
     with pytest.raises(Exception) as inline:
         write_interchange(surf, blocker, "surface", "iges")
     assert type(forked.value) is type(inline.value)
+
+
+def test_interchange_is_written_inline_beside_other_threads(tmp_path):
+    """No fork while another (non-daemon) thread runs: a forked child could wait for its locks."""
+    import threading
+
+    from nurbsfit.examples import saddle_bspline
+    from nurbsfit.pipeline._common import _Inline, start_interchange
+
+    stop = threading.Event()
+    t = threading.Thread(target=stop.wait)
+    t.start()
+    try:
+        job = start_interchange(saddle_bspline(), tmp_path, "surface", "iges,xml")
+        assert isinstance(job, _Inline)
+        written, _ = job.result()
+    finally:
+        stop.set()
+        t.join()
+    assert sorted(p.name for p in written) == ["surface.iges", "surface.xml"]

@@ -199,8 +199,9 @@ def start_interchange(obj, out, stem: str, formats, *, skip=("json", "vtk")):
     with what the caller does meanwhile (the pictures); ``.result()`` returns what
     :func:`write_interchange` returns (or raises its error), ``.cancel()`` stops it.
 
-    Without ``os.fork`` (Windows), or when no STEP/IGES would be written (OpenCascade not
-    installed or not asked for), the formats are written inline at ``.result()``.
+    Without ``os.fork`` (Windows), when no STEP/IGES would be written (OpenCascade not
+    installed or not asked for), or when other non-daemon threads run (a thread pool), the
+    formats are written inline at ``.result()``.
     The child writes every file atomically (:mod:`nurbsfit._atomic`), as inline.
     """
     import importlib.util
@@ -215,6 +216,11 @@ def start_interchange(obj, out, stem: str, formats, *, skip=("json", "vtk")):
         ocp = importlib.util.find_spec("OCP") is not None
     except (ImportError, ValueError):  # e.g. sys.modules["OCP"] = None
         ocp = False
-    if not hasattr(os, "fork") or not cad or not ocp:
+    # fork only where no other non-daemon thread runs (a thread pool, a dask worker): a child forked
+    # while another thread holds an import or I/O lock could wait for it for ever
+    import threading
+
+    others = [t for t in threading.enumerate() if t is not threading.current_thread() and not t.daemon]
+    if not hasattr(os, "fork") or not cad or not ocp or others:
         return _Inline(obj, out, stem, formats, skip=skip)
     return _Forked(obj, out, stem, formats, skip)

@@ -122,11 +122,7 @@ def surface_deviation_png(surface, uv, dist, path, *, title: str = "", grid: int
     uv = np.asarray(uv, dtype=np.float64)
     dist = np.asarray(dist, dtype=np.float64)
     (u0, u1), (v0, v1) = surface.domain
-    su = np.linspace(u0, u1, grid + 1)
-    sv = np.linspace(v0, v1, grid + 1)
-    U, V = np.meshgrid(su, sv, indexing="ij")
-    S = surface.evaluate(np.column_stack([U.ravel(), V.ravel()])).reshape(grid + 1, grid + 1, 3)
-    quads = np.stack([S[:-1, :-1], S[1:, :-1], S[1:, 1:], S[:-1, 1:]], axis=2).reshape(-1, 4, 3)
+    S, quads = _surface_quads(surface, grid)
     # each facet: the largest distance among the data points whose (u, v) fall into it, or
     # the nearest point's where none do; grey where no point lies within two facets
     iu = np.clip(((uv[:, 0] - u0) / (u1 - u0) * grid).astype(np.int64), 0, grid - 1)
@@ -135,7 +131,8 @@ def surface_deviation_png(surface, uv, dist, path, *, title: str = "", grid: int
     np.maximum.at(cell, iu * grid + iv, dist)
     empty = cell < 0
     if empty.any() and len(uv):
-        cu, cv = np.meshgrid((su[:-1] + su[1:]) / 2, (sv[:-1] + sv[1:]) / 2, indexing="ij")
+        cu, cv = np.meshgrid(u0 + (np.arange(grid) + 0.5) * (u1 - u0) / grid,
+                             v0 + (np.arange(grid) + 0.5) * (v1 - v0) / grid, indexing="ij")
         centres = np.column_stack([cu.ravel(), cv.ravel()])[empty]
         scale = np.array([u1 - u0, v1 - v0])
         gap, nearest = cKDTree(uv / scale).query(centres / scale)
@@ -446,16 +443,22 @@ def segments_png(vertices, faces, labels, corners, path, *, title: str = "", max
     return _save(fig, path)
 
 
+def _surface_quads(surface, grid: int):
+    """The surface on a ``(grid + 1) x (grid + 1)`` uniform parameter grid (array (g+1, g+1, 3))
+    and its ``grid²`` quads (array (g², 4, 3), corners counter-clockwise in (u, v))."""
+    (u0, u1), (v0, v1) = surface.domain
+    U, V = np.meshgrid(np.linspace(u0, u1, grid + 1), np.linspace(v0, v1, grid + 1), indexing="ij")
+    S = surface.evaluate(np.column_stack([U.ravel(), V.ravel()])).reshape(grid + 1, grid + 1, 3)
+    quads = np.stack([S[:-1, :-1], S[1:, :-1], S[1:, 1:], S[:-1, 1:]], axis=2).reshape(-1, 4, 3)
+    return S, quads
+
+
 def _patch_samples(surface, grid: int):
     """A ``grid x grid`` sampling of one patch: quads (g², 4, 3), their outward-ish normals (g², 3),
     the four boundary curves (list of (g + 1, 3) arrays: v = v0, u = u1, v = v1, u = u0) and the
     interior knot lines (list of (m, 3) arrays)."""
     (u0, u1), (v0, v1) = surface.domain
-    su = np.linspace(u0, u1, grid + 1)
-    sv = np.linspace(v0, v1, grid + 1)
-    U, V = np.meshgrid(su, sv, indexing="ij")
-    S = surface.evaluate(np.column_stack([U.ravel(), V.ravel()])).reshape(grid + 1, grid + 1, 3)
-    quads = np.stack([S[:-1, :-1], S[1:, :-1], S[1:, 1:], S[:-1, 1:]], axis=2).reshape(-1, 4, 3)
+    S, quads = _surface_quads(surface, grid)
     nrm = np.cross(quads[:, 2] - quads[:, 0], quads[:, 3] - quads[:, 1])
     nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-300)
     sides = [S[:, 0], S[-1, :], S[::-1, -1], S[0, ::-1]]

@@ -210,3 +210,33 @@ def test_simplest_within_takes_the_conventional_smallest_species_among_near_ties
     assert simplest_within(best, 0.08)[1].n_knots == (14, 13)  # then the fewest control points
     assert simplest_within(best, 0.5)[1].n_knots == (14, 13)  # degree 2 is not "simpler" than bicubic
     assert simplest_within({}, 0.1) is None
+
+
+def test_search_simpler_finds_an_unvisited_simpler_species_within_the_tolerance():
+    """A simpler species the GA never saw, within 8 % only with its own knot search, is found."""
+    from nurbsfit.fit.search import Genotype, search_simpler, simplest_within
+
+    base = {(2, 3, 1, 1): 1.05, (2, 3, 1, 2): 1.04, (2, 3, 1, 4): 1.00}
+    calls = []
+
+    def fitness(g):  # Φ = species base + squared distance of the genes from 0.8 (0.09 per gene at uniform)
+        k = g.degrees + g.n_knots
+        calls.append(k)
+        phi = base.get(k, 2.0) + sum(float(np.sum((b - 0.8) ** 2)) for b in g.betas)
+        return phi, True, {}
+
+    def g(k, beta):
+        return Genotype(k[:2], (np.full(k[2], beta), np.full(k[3], beta)))
+
+    seen = {(2, 3, 1, 4): (1.0, g((2, 3, 1, 4), 0.8))}  # all the GA visited
+    assert simplest_within(seen, 0.08)[1].n_knots == (1, 4)
+    calls.clear()
+    out, n = search_simpler(fitness, seen, 0.08, (2, 3), (1, 4))
+    assert n == len(calls) and n > 0
+    phi, pick = simplest_within(out, 0.08)
+    assert pick.n_knots == (1, 1) and pick.degrees == (2, 3)  # the simplest within 8 %, after its search
+    assert phi <= 1.08 and phi == pytest.approx(fitness(pick)[0])
+    assert (3, 3, 1, 1) in out and out[(3, 3, 1, 1)][0] > 1.08  # bicubic came first, is out of reach
+    # deterministic, and nothing to do without a tolerance
+    assert search_simpler(fitness, seen, 0.08, (2, 3), (1, 4))[0].keys() == out.keys()
+    assert search_simpler(fitness, seen, 0.0, (2, 3), (1, 4)) == (seen, 0)

@@ -420,11 +420,17 @@ def hybrid_fit(data, *, degree_range=None, knot_range=None, weight_range=(1.0, 1
                              "narrow knot_range (fewer knots) or check the parametrization", parameter="knot_range")
         if species_tolerance is None:
             species_tolerance = SCAN_SPECIES_TOLERANCE if objective == "scan" else 0.0
-        chosen = res.best
+        chosen, simpler = res.best, None
         if float(species_tolerance) > 0 and res.species_best:
-            from .search import simplest_within
+            from .search import search_simpler, simplest_within
 
-            pick = simplest_within(res.species_best, float(species_tolerance))
+            t_simpler = time.perf_counter()
+            species_best, n_simpler = search_simpler(fitness, res.species_best, float(species_tolerance),
+                                                     deg_b, kn_b)
+            res.species_best = species_best
+            evaluations += n_simpler
+            simpler = {"evaluations": int(n_simpler), "seconds": float(time.perf_counter() - t_simpler)}
+            pick = simplest_within(species_best, float(species_tolerance))
             if pick is not None:
                 chosen = pick[1]
         runners = sorted(res.species_best.items(), key=lambda kv: kv[1][0])[:8]
@@ -438,6 +444,7 @@ def hybrid_fit(data, *, degree_range=None, knot_range=None, weight_range=(1.0, 1
                              extra={"cache_hits": int(res.requests - res.evaluations),
                                     "genotype": chosen.to_dict(),
                                     "species_tolerance": float(species_tolerance),
+                                    "simpler_search": simpler,
                                     "best_species": list(res.best.degrees + res.best.n_knots),
                                     "runners_up": [{"species": list(k), "phi": float(v[0])} for k, v in runners],
                                     "profile": {str(k): v for k, v in res.profile.items()},

@@ -575,6 +575,101 @@ def simplest_within(species_best: dict, rel: float):
     return v
 
 
+def _species_key(k) -> tuple:
+    """Simplicity order of :func:`simplest_within` for a species ``(p1, p2, r1, r2)``."""
+    return (abs(k[0] - 3) + abs(k[1] - 3), (k[0] + k[2] + 1) * (k[1] + k[3] + 1), tuple(k))
+
+
+def search_simpler(fitness, species_best: dict, rel: float, degree_range, knot_range, *,
+                   steps=(0.2, 0.1, 0.05), max_species: int = 24, max_searched: int = 4):
+    """Give the species simpler than :func:`simplest_within`'s pick a search of their own.
+
+    :func:`simplest_within` compares the best individual *seen* of each species; the genetic
+    search spends its evaluations near the best Φ, so a simpler species within the tolerance
+    may never be visited, or only with poor knots, and which one is depends on the sampling
+    (on femur4_patch0 subdivided 4×, the GA never visited the (2, 3) species with 1 × 1 or
+    1 × 2 knots that it had found within 8 % on the original).  Here every species of the
+    box that is simpler than the pick (order of :func:`simplest_within`) and has fewer
+    control points gets, simplest first, a deterministic search: its uniform-knot individual
+    (all genes 0.5) and, from the better of that and its best seen, a coordinate search of
+    the knot genes (each gene ± each of ``steps``, first improvement kept; one pass per
+    step).  The coordinate search is run only where it can reach the tolerance: where the
+    uniform Φ divided by the gain the knot search gave the best species (its uniform Φ over
+    its best Φ) is within ``rel`` of the best.  The first species that reaches the tolerance
+    ends the search (it is the simplest within it, the one :func:`simplest_within` picks).
+
+    Deterministic (no random draws), so the choice depends only on the data and the box.
+
+    Parameters
+    ----------
+    fitness : callable, ``fitness(genotype) -> (phi, feasible, info)`` (the one that
+        produced ``species_best``)
+    species_best : dict, :attr:`SearchResult.species_best`
+    rel : float >= 0, the tolerance of :func:`simplest_within`
+    degree_range, knot_range : (lo, hi) or ((lo1, hi1), (lo2, hi2))
+    steps : sequence of float, the gene steps of the coordinate search
+    max_species : int, at most this many species get their uniform individual (the simplest)
+    max_searched : int, at most this many of them get the coordinate search
+
+    Returns
+    -------
+    (dict, int)
+        ``species_best`` with the values found (a copy), and the evaluations made.
+    """
+    out = dict(species_best)
+    pick = simplest_within(out, rel)
+    if pick is None or rel <= 0:
+        return out, 0
+    deg = _ranges(degree_range, "degree_range")
+    kn = _ranges(knot_range, "knot_range")
+    best_phi = min(v[0] for v in out.values() if np.isfinite(v[0]))
+    target = best_phi * (1.0 + float(rel))
+    pk = pick[1].degrees + pick[1].n_knots
+    n_eval, n_searched = 0, 0
+
+    def ev(g):
+        nonlocal n_eval
+        n_eval += 1
+        phi, ok, _ = fitness(g)
+        return float(phi) if ok and np.isfinite(phi) else float("inf")
+
+    def uniform(k):
+        return Genotype(k[:2], (np.full(k[2], 0.5), np.full(k[3], 0.5)))
+
+    bk = min(out, key=lambda k: out[k][0])
+    gain = max(1.0, ev(uniform(bk)) / best_phi) if np.isfinite(best_phi) and best_phi > 0 else 1.0
+    cands = [(p1, p2, r1, r2) for p1 in range(deg[0][0], deg[0][1] + 1) for p2 in range(deg[1][0], deg[1][1] + 1)
+             for r1 in range(kn[0][0], kn[0][1] + 1) for r2 in range(kn[1][0], kn[1][1] + 1)]
+    cands = sorted((k for k in cands if _species_key(k) < _species_key(pk)
+                    and _species_key(k)[1] < _species_key(pk)[1]), key=_species_key)[:max(0, int(max_species))]
+    for k in cands:
+        gu = uniform(k)
+        phi_u = ev(gu)
+        cur = (phi_u, gu)
+        if k in out and out[k][0] < cur[0]:
+            cur = out[k]
+        if np.isfinite(cur[0]) and cur[0] > target and phi_u / gain <= target and n_searched < max_searched:
+            n_searched += 1
+            for h in steps:  # coordinate search of the knot genes
+                for j in (0, 1):
+                    for i in range(k[2 + j]):
+                        for sgn in (1.0, -1.0):
+                            b = [np.array(x) for x in cur[1].betas]
+                            b[j][i] = float(np.clip(b[j][i] + sgn * h, 0.02, 0.98))
+                            g = Genotype(k[:2], tuple(b))
+                            phi = ev(g)
+                            if phi < cur[0]:
+                                cur = (phi, g)
+                                break
+                if cur[0] <= target:
+                    break
+        if np.isfinite(cur[0]) and (k not in out or cur[0] < out[k][0]):
+            out[k] = cur
+        if cur[0] <= target:
+            break
+    return out, n_eval
+
+
 def _in_ranges(g: Genotype, deg, kn) -> bool:
     return all(lo <= d <= hi for d, (lo, hi) in zip(g.degrees, deg)) and \
         all(lo <= r <= hi for r, (lo, hi) in zip(g.n_knots, kn))

@@ -17,6 +17,13 @@ prepared :class:`nurbsfit.fit.lsq.LeastSquaresProblem`) and returns a
   (*choice*; ``screen=False`` solves it anyway and penalises its Φ).  On the ear this
   halves the MEP's time (infeasible individuals were ~55 % of the evaluations, most of
   them at the upper knot counts) and the search ends at a better Φ.
+* Species choice (scan objective): the simplest species within
+  :data:`SCAN_SPECIES_TOLERANCE` of the best Φ (:func:`~nurbsfit.fit.search.simplest_within`),
+  after :func:`~nurbsfit.fit.search.search_simpler` has given every simpler species with
+  fewer control points its uniform-knot individual and, where it can reach the tolerance, a
+  deterministic knot search.  Without it the rule's input was "best individual *seen*",
+  which depends on where the GA happened to go: femur4_patch0 went from 1,2 to 1,4 knots
+  under 4× subdivision because the GA never visited (2, 3) with 1 × 1 or 1 × 2 knots there.
 * DOP-I / DOP-II: :mod:`nurbsfit.fit.refine` with exact gradients.
 * Every stage is reported with f̃, Φ, the normalised merit of Eq. 45 (f̃ over the previous
   stage's f̃; 1 for the first stage), RMS and max true point-to-surface distance, seconds
@@ -315,7 +322,12 @@ def hybrid_fit(data, *, degree_range=None, knot_range=None, weight_range=(1.0, 1
         control points) whose best Φ lies within this relative margin of the best Φ found
         (:func:`nurbsfit.fit.search.simplest_within`); default
         :data:`SCAN_SPECIES_TOLERANCE` for ``"scan"``, 0 (the best individual, as the paper)
-        for ``"paper"``.
+        for ``"paper"``.  Before the choice, the species simpler than the pick get a short
+        deterministic search of their own on all (work) points
+        (:func:`nurbsfit.fit.search.search_simpler`: uniform knots, then a coordinate search
+        of the knot genes where the tolerance is within reach), so that the rule compares
+        species that were all searched, not only those the GA happened to visit (the MEP
+        stage's ``extra["simpler_search"]``: evaluations and seconds).
 
     Returns
     -------

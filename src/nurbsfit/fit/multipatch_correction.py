@@ -6,9 +6,15 @@ so the residual holds a tangential part no control net removes.  Each round
 
 1. projects every point of every patch onto its patch (Newton on ``|S(u) − Q|²`` from the
    current parameter, :func:`nurbsfit.fit.distance.closest_points`), clamped to [0, 1]²;
-2. keeps the boundary points (seams and corners) where they are: their parameters are the
-   chord-length parameters shared by the two sides of a seam (paper 1 §4 step 2b), and
-   moving them independently on the two sides would make the seam's data disagree;
+2. keeps the corners where they are and lets the other boundary points (seams, free rims) slide
+   only along their side (``slide_boundary``, default): the parameter across the side stays 0 or 1
+   and the one along it is the foot point on the boundary curve (1-D Newton from the current
+   value, :func:`_slide_along_sides`).  The two sides of a seam share that curve (the same
+   control row and knots: the seam is exact), so the same point projected from the same start
+   lands on the same curve point on both sides and the seam's data stay consistent; the
+   chord-length parameters of the seam (paper 1 §4 step 2b) are only the start.  Without the
+   slide the seam points keep their chord-length parameters and pull the surface tangentially
+   (the tooth's and the torus rim's largest distances lie on seams and free rims);
 3. keeps each patch's map injective: the vertices of a triangle whose uv orientation would
    flip keep their old parameters (repeated until no triangle flips);
 4. refits all patches at once with the same degrees, knots and constraints
@@ -26,7 +32,7 @@ __all__ = ["correct_multipatch"]
 
 
 def correct_multipatch(points, uv, faces, *, degrees, knots, interfaces, continuity="C1", smoothing=0.0,
-                       boundaries=(), fit=None, rounds: int = 2, weights=None):
+                       boundaries=(), fit=None, rounds: int = 2, weights=None, slide_boundary: bool = True):
     """Project-and-refit rounds for all patches (module docstring).
 
     Parameters
@@ -36,6 +42,8 @@ def correct_multipatch(points, uv, faces, *, degrees, knots, interfaces, continu
     fit : MultiPatchFit at ``uv``, optional (fitted here when missing)
     rounds : int >= 0
     weights : optional list of (nu, nv) weights or None per patch (rational patches, e.g. after DOP-II)
+    slide_boundary : bool, the boundary points (not the corners) move along their side (module docstring);
+        False: all boundary points keep their parameters
 
     Returns
     -------
@@ -60,6 +68,8 @@ def correct_multipatch(points, uv, faces, *, degrees, knots, interfaces, continu
             V = np.clip(V, 0.0, 1.0)
             bnd = np.any((U[i] <= 1e-12) | (U[i] >= 1.0 - 1e-12), axis=1)
             V[bnd] = U[i][bnd]
+            if slide_boundary:
+                V[bnd] = _slide_along_sides(srf, np.asarray(points[i], float)[bnd], U[i][bnd])
             F = np.asarray(faces[i], dtype=np.int64)
             s0 = np.sign(signed_areas(U[i], F))
             bad = np.sign(signed_areas(V, F)) != s0
@@ -74,3 +84,53 @@ def correct_multipatch(points, uv, faces, *, degrees, knots, interfaces, continu
         fit = fit_multipatch(points, U, **kw)
         history.append({"moved": moved, "held": held})
     return fit, U, history
+
+
+def _slide_along_sides(surface, points, uv, *, iterations: int = 8):
+    """Foot points of boundary points on their side's curve: the across parameter kept, Newton along.
+
+    A point with exactly one parameter at 0 or 1 moves along the other one (clamped to [0, 1]);
+    corners (both at 0 or 1) stay.  Newton on ``f(t) = (S - Q)·S_t``, ``f' = S_t·S_t + (S - Q)·S_tt``,
+    a step only where it lowers the distance.
+    """
+    from . import _kernels as K
+    from .distance import _surface_arrays
+
+    U = np.array(uv, dtype=np.float64)
+    if not len(U):
+        return U
+    on = (U <= 1e-12) | (U >= 1.0 - 1e-12)
+    along = np.where(on[:, 0] & ~on[:, 1], 1, np.where(on[:, 1] & ~on[:, 0], 0, -1))
+    idx = np.flatnonzero(along >= 0)
+    if not idx.size:
+        return U
+    tu, p, tv, q, Pw = _surface_arrays(surface)
+    Q = np.asarray(points, float)[idx]
+    a = along[idx]
+
+    def ev(W):
+        out = np.zeros((len(W), 3, 3, 3))
+        K.evaluate_surface_ders(tu, p, tv, q, Pw, np.ascontiguousarray(W[:, 0]), np.ascontiguousarray(W[:, 1]),
+                                2, out)
+        S = out[:, 0, 0]
+        St = np.where((a == 0)[:, None], out[:, 1, 0], out[:, 0, 1])
+        Stt = np.where((a == 0)[:, None], out[:, 2, 0], out[:, 0, 2])
+        return S, St, Stt
+
+    W = U[idx].copy()
+    rows = np.arange(len(idx))
+    for _ in range(int(iterations)):
+        S, St, Stt = ev(W)
+        r = S - Q
+        f = np.einsum("ij,ij->i", r, St)
+        fp = np.einsum("ij,ij->i", St, St) + np.einsum("ij,ij->i", r, Stt)
+        fp = np.where(fp > 1e-14, fp, np.einsum("ij,ij->i", St, St) + 1e-14)
+        Wn = W.copy()
+        Wn[rows, a] = np.clip(W[rows, a] - f / fp, 0.0, 1.0)
+        Sn = ev(Wn)[0]
+        better = np.linalg.norm(Sn - Q, axis=1) < np.linalg.norm(r, axis=1)
+        W[better] = Wn[better]
+        if not better.any():
+            break
+    U[idx] = W
+    return U

@@ -1,0 +1,63 @@
+"""The boundary slide of the poly-NURBS parameter correction (fit/multipatch_correction.py)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from nurbsfit.fit.distance import param_residuals
+from nurbsfit.fit.multipatch_correction import _slide_along_sides
+from nurbsfit.spline.tensor import Surface
+
+
+def _surface():
+    rng = np.random.default_rng(3)
+    t = np.array([0, 0, 0, 0, 0.4, 1, 1, 1, 1.0])
+    g = np.linspace(0, 1, 5)
+    cp = np.stack(list(np.meshgrid(g, g, indexing="ij")) + [np.zeros((5, 5))], axis=-1)
+    cp[..., 2] = 0.3 * rng.standard_normal((5, 5))
+    return Surface(knots=(t, t), degrees=(3, 3), control_points=cp)
+
+
+def test_slide_is_the_foot_point_on_the_side_curve_and_keeps_corners():
+    srf = _surface()
+    rng = np.random.default_rng(0)
+    n = 40
+    s = rng.uniform(0.05, 0.95, n)
+    side = rng.integers(0, 4, n)
+    uv = np.where(side[:, None] == 0, np.c_[np.zeros(n), s], np.where(side[:, None] == 1, np.c_[np.ones(n), s],
+                  np.where(side[:, None] == 2, np.c_[s, np.zeros(n)], np.c_[s, np.ones(n)])))
+    # targets near the side curve at a shifted parameter, off the surface
+    true = uv.copy()
+    shift = rng.uniform(-0.04, 0.04, n)
+    true[side < 2, 1] += shift[side < 2]
+    true[side >= 2, 0] += shift[side >= 2]
+    Q = srf.evaluate(true) + 0.01 * rng.standard_normal((n, 3))
+    corners = np.array([[0.0, 0.0], [1.0, 1.0]])
+    Qc = srf.evaluate(corners) + 0.05
+    out = _slide_along_sides(srf, np.r_[Q, Qc], np.r_[uv, corners])
+    np.testing.assert_array_equal(out[n:], corners)                         # corners stay
+    across = np.where(side < 2, 0, 1)
+    np.testing.assert_array_equal(out[np.arange(n), across], uv[np.arange(n), across])   # stay on the side
+    # oracle: dense search along the side curve
+    grid = np.linspace(0, 1, 20001)
+    for k in range(n):
+        W = np.repeat(uv[k][None], grid.size, axis=0)
+        W[:, 1 - across[k]] = grid
+        d = np.linalg.norm(srf.evaluate(W) - Q[k], axis=1)
+        assert abs(out[k, 1 - across[k]] - grid[np.argmin(d)]) < 2e-4
+    assert np.all(param_residuals(srf, Q, out[:n]) <= param_residuals(srf, Q, uv) + 1e-15)
+
+
+def test_slide_gives_the_same_point_on_both_sides_of_a_seam():
+    """The same curve run backwards (the other side of a reversed seam): the same curve point."""
+    srf = _surface()
+    cp = np.asarray(srf.control_points)
+    tu, tv = srf.knots
+    rev = Surface(knots=(1.0 - np.asarray(tu)[::-1], tv), degrees=srf.degrees, control_points=cp[::-1].copy())   # u -> 1 - u
+    t = np.array([0.2, 0.5, 0.7])
+    uv_a = np.c_[t, np.zeros(3)]
+    uv_b = np.c_[1 - t, np.zeros(3)]
+    Q = srf.evaluate(uv_a + [0.03, 0.0]) + [0.0, 0.0, 0.02]
+    a = _slide_along_sides(srf, Q, uv_a)
+    b = _slide_along_sides(rev, Q, uv_b)
+    np.testing.assert_allclose(srf.evaluate(a), rev.evaluate(b), atol=1e-10)

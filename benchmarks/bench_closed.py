@@ -93,6 +93,14 @@ def run_one(rel, mode):
                rms=100 * s["rms_distance_rel"], max=100 * s["max_distance_rel"], gap=s["max_seam_gap_rel"],
                normal=s["max_normal_angle_deg"], corner=s["corner_normal_jump_near_deg"],
                seg_s=sum(st["seconds"] for st in s["stages"] if st["stage"] == "segment"))
+    sm = s.get("sampling") or {}
+    if sm.get("subdivisions"):
+        # the small-mesh rule: N/CP above is on the samples; here the counts on what was fitted and on the vertices
+        row["sampled"] = (f"   sampled: {sm['n_mesh_vertices']} vertices -> {sm['n_samples']} points on the triangles "
+                          f"({sm['subdivisions']} subdivisions); samples / independent CP "
+                          f"{sm['n_samples'] / s['n_independent_control_points']:.1f}, vertices / independent CP "
+                          f"{s['vertices_per_control_point']:.1f}; on the vertices RMS% "
+                          f"{100 * sm['rms_distance_rel_vertices']:.3f}, max% {100 * sm['max_distance_rel_vertices']:.2f}")
     dop = [st for st in s["stages"] if st["stage"].startswith("DOP-I (")]
     if dop:
         d = dop[0]
@@ -151,6 +159,8 @@ def main(argv):
                   f"{r['cp']:>5} {r['n_per_cp']:>5.1f} {r['rms']:>6.3f} {r['max']:>6.2f} {r['gap']:>9.1e} "
                   f"{r['normal']:>8.1e} {r['corner']:>8.1e} {r['step']:>4} "
                   f"{r.get('vol_err', float('nan')):>6.3f} {r['s']:>6.1f} {r['seg_s']:>6.1f}", flush=True)
+            if "sampled" in r:
+                print(r["sampled"], flush=True)
             if "dop" in r:
                 print(r["dop"], flush=True)
     ok = [r for r in rows if "error" not in r]

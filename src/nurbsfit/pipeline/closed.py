@@ -27,8 +27,11 @@ a disk (closed, genus g, several boundary loops) or whose one-patch map is too d
    class so the seams stay exact (:mod:`nurbsfit.fit.multipatch_refine`, ``DOP_MAX_EVALUATIONS``
    solves; ``dop=False`` skips it); the stage "DOP-I" in ``summary.json`` holds f̃, RMS and
    max before and after it;
-4. **correct the parameters** (two rounds of foot points and refit, seam points kept:
-   :mod:`nurbsfit.fit.multipatch_correction`; duck max 2.3 % -> 1.6 %);
+4. **correct the parameters** (two rounds of foot points and refit, the corners kept and the seam and
+   rim points sliding only along their side, the same curve point on both sides of a seam:
+   :mod:`nurbsfit.fit.multipatch_correction`; duck max 2.3 % -> 1.6 %; the slide: tooth RMS / max
+   0.475 / 2.15 % -> 0.450 / 2.12 %, penguin 0.302 / 2.58 % -> 0.265 / 2.54 %,
+   torus_open_genus1 (rim points) 0.215 / 2.14 % -> 0.185 / 1.65 % of the diagonal);
 4b. **refine the weights** (DOP-II, after the search only, last, on the corrected parameters):
    the patches become rational, their weights optimised on the same f̃ with the exact adjoint
    gradient of the coupled solve, the weights of the seam rows and of the rows next to them kept
@@ -569,7 +572,7 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
             kn_p = [tuple(np.asarray(t) for t in x.knots) for x in res.multipatch.patches]
             before = (res.total_metrics["rms_distance_rel"], res.total_metrics["max_distance_rel"])
             res = _refit(res, degs_p, kn_p, smoothing=lam, rounds=int(correction_rounds))
-            stages.append({"stage": f"parameter correction ({int(correction_rounds)} rounds, seam points kept)",
+            stages.append({"stage": f"parameter correction ({int(correction_rounds)} rounds, corners kept, seam points along the seams)",
                            "patches": n_p, "rms_distance_rel_before": before[0], "max_distance_rel_before": before[1],
                            "rms_distance_rel": res.total_metrics["rms_distance_rel"],
                            "max_distance_rel": res.total_metrics["max_distance_rel"],

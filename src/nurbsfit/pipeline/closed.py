@@ -31,7 +31,8 @@ a disk (closed, genus g, several boundary loops) or whose one-patch map is too d
    rim points sliding only along their side, the same curve point on both sides of a seam:
    :mod:`nurbsfit.fit.multipatch_correction`; duck max 2.3 % -> 1.6 %; the slide: tooth RMS / max
    0.475 / 2.15 % -> 0.450 / 2.12 %, penguin 0.302 / 2.58 % -> 0.265 / 2.54 %,
-   torus_open_genus1 (rim points) 0.215 / 2.14 % -> 0.185 / 1.65 % of the diagonal);
+   torus_open_genus1 (rim points) 0.215 / 2.14 % -> 0.185 / 1.65 %, femur_gfx 0.122 / 0.91 % ->
+   0.112 / 0.82 %, torus_oded unchanged, duck 0.126 / 1.07 % -> 0.124 / 1.18 % of the diagonal);
 4b. **refine the weights** (DOP-II, after the search only, last, on the corrected parameters):
    the patches become rational, their weights optimised on the same f̃ with the exact adjoint
    gradient of the coupled solve, the weights of the seam rows and of the rows next to them kept

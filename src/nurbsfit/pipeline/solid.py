@@ -50,7 +50,7 @@ from ..errors import InputError
 __all__ = ["load_faces", "write_solid_outputs", "solid_from_source", "element_means", "MESH_SUFFIXES",
            "solid_from_mesh",
            "fit_faces_with_fallback", "fallback_ladder", "DEVIATION_AIMS", "meets_aims", "accuracy_rungs",
-           "fit_faces_accurate"]
+           "fit_faces_accurate", "REFOLD_SMOOTHING"]
 
 #: initialisations tried in turn when the requested one leaves the interior invalid (mesh input)
 _INIT_FALLBACK = ("laplace", "coons", "poisson", "elasticity")
@@ -437,6 +437,10 @@ def solid_from_mesh(path, outdir, *, degrees=(2, 2), knots=(6, 6), edge_angle: f
     return result, fit, [faces_path] + written
 
 
+#: thin-plate weights of the refit of an accuracy rung that folds an edge (duck, 10 knots:
+#: paper 1 Eq. 30 folds at 358.8°, 0.003 is convex at 178.7° with 0.29 % / 2.66 %)
+REFOLD_SMOOTHING = (0.003,)
+
 #: boundary deviation aims of issue 13, relative to the bounding-box diagonal
 DEVIATION_AIMS = {"rms": 0.005, "max": 0.03}
 
@@ -472,7 +476,8 @@ def _rung_score(entry, aims):
 
 def fit_faces_accurate(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: float = 4.0, smoothing="paper",
                        quiet: bool = True, fallback: bool = True, accuracy: bool = True, aims=None,
-                       steps=(2, 4, 5, 6), budget: float = 30.0, max_reflex: int = 2, **options):
+                       steps=(2, 4, 5, 6), budget: float = 30.0, max_reflex: int = 2,
+                       refold_smoothing=REFOLD_SMOOTHING, **options):
     """Faces on the convexity ladder, then refitted with more knots while the deviation misses the aims.
 
     The first rung is :func:`fit_faces_with_fallback`; while its deviation misses ``aims``
@@ -491,13 +496,15 @@ def fit_faces_accurate(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: float 
     aims : dict ``rms``, ``max`` (default :data:`DEVIATION_AIMS`)
     steps : extra knots per accuracy rung
     budget : CPU seconds for all rungs together
-    max_reflex : reflex rungs in a row that end the climb
+    max_reflex : knot counts in a row whose every fit folds an edge that end the climb
+    refold_smoothing : thin-plate weights (numbers) tried in turn, at the same knots, when a
+        rung fitted with ``smoothing="paper"`` folds an edge (empty: none)
 
     Returns
     -------
     (list of BoxFacesFit, list of dict per rung, list of dict of the convexity ladder) -- the
     fits and their rung entries sorted best first (convex, meeting the aims, smaller
-    deviation ratio); each entry has ``knots``, ``end_knots``, ``edge_angle_deg``,
+    deviation ratio); each entry has ``knots``, ``end_knots``, ``edge_angle_deg``, ``smoothing``,
     ``rms_distance_rel``, ``max_distance_rel``, ``max_edge_dihedral_deg``, ``meets_aims``,
     ``seconds``, ``rung`` (order tried).
     """
@@ -508,6 +515,7 @@ def fit_faces_accurate(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: float 
                                             smoothing=smoothing, quiet=quiet, fallback=fallback, **options)
     chosen = next(e for e in ladder if e["chosen"])
     entries = [{"rung": 0, "knots": chosen["knots"], "end_knots": 0, "edge_angle_deg": chosen["edge_angle_deg"],
+                "smoothing": smoothing,
                 "rms_distance_rel": chosen["rms_distance_rel"], "max_distance_rel": chosen["max_distance_rel"],
                 "max_edge_dihedral_deg": chosen["max_edge_dihedral_deg"],
                 "seconds": round(time.perf_counter() - t0, 3)}]
@@ -525,27 +533,39 @@ def fit_faces_accurate(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: float 
     if not refit:
         entries.append({"rung": len(entries), "skipped": "dihedral layout: refitting needs its own search"})
     if accuracy and refit and not entries[0]["meets_aims"] and entries[0]["max_edge_dihedral_deg"] < 180.0:
+        stop = False
         for r in accuracy_rungs(chosen["knots"], steps)[1:]:
-            if time.process_time() - c0 + 1.5 * last > budget:
-                entries.append({"rung": len(entries), "knots": r, "skipped": f"time budget {budget:g} CPU s"})
+            # a rung that folds an edge is fitted again with the thin-plate weights of
+            # ``refold_smoothing`` (stiffer faces over the crowded corner), same knots
+            tries = [smoothing] + ([w for w in refold_smoothing if w != smoothing] if smoothing == "paper" else [])
+            folded = True
+            for w in tries:
+                if time.process_time() - c0 + 1.5 * last > budget:
+                    entries.append({"rung": len(entries), "knots": r, "smoothing": w,
+                                    "skipped": f"time budget {budget:g} CPU s"})
+                    stop = True
+                    break
+                t, c = time.perf_counter(), time.process_time()
+                f = fit_box_faces(mesh, degrees=degrees, knots=r, edge_angle=chosen["edge_angle_deg"], smoothing=w,
+                                  quiet=quiet, axis=lay["axis"], corner_angle=lay.get("corner_angle_deg"),
+                                  phase=lay.get("phase"), **options)
+                s = f.summary()
+                e = {"rung": len(entries), "knots": r, "end_knots": 0, "edge_angle_deg": chosen["edge_angle_deg"],
+                     "smoothing": w, "rms_distance_rel": float(s["total"]["rms_distance_rel"]),
+                     "max_distance_rel": float(s["total"]["max_distance_rel"]),
+                     "max_edge_dihedral_deg": float(s["max_edge_dihedral_deg"]),
+                     "seconds": round(time.perf_counter() - t, 3)}
+                e["meets_aims"] = meets_aims(e, aims)
+                last = time.process_time() - c
+                entries.append(e)
+                fits.append(f)
+                if e["max_edge_dihedral_deg"] < 180.0:
+                    folded = False
+                    stop = e["meets_aims"]
+                    break
+            if stop:
                 break
-            t, c = time.perf_counter(), time.process_time()
-            f = fit_box_faces(mesh, degrees=degrees, knots=r, edge_angle=chosen["edge_angle_deg"], smoothing=smoothing,
-                              quiet=quiet, axis=lay["axis"], corner_angle=lay.get("corner_angle_deg"),
-                              phase=lay.get("phase"), **options)
-            s = f.summary()
-            e = {"rung": len(entries), "knots": r, "end_knots": 0, "edge_angle_deg": chosen["edge_angle_deg"],
-                 "rms_distance_rel": float(s["total"]["rms_distance_rel"]),
-                 "max_distance_rel": float(s["total"]["max_distance_rel"]),
-                 "max_edge_dihedral_deg": float(s["max_edge_dihedral_deg"]),
-                 "seconds": round(time.perf_counter() - t, 3)}
-            e["meets_aims"] = meets_aims(e, aims)
-            last = time.process_time() - c
-            entries.append(e)
-            fits.append(f)
-            if e["meets_aims"] and e["max_edge_dihedral_deg"] < 180.0:
-                break
-            n_reflex = n_reflex + 1 if e["max_edge_dihedral_deg"] >= 180.0 else 0
+            n_reflex = n_reflex + 1 if folded else 0
             if n_reflex >= int(max_reflex):
                 break
     done = [i for i, e in enumerate(entries) if "skipped" not in e]

@@ -92,3 +92,36 @@ def test_cli_records_every_rung_and_no_refine(tmp_path):
         assert ff["knots"][0] == chosen["knots"]
         if n_rungs is not None:
             assert len(acc) == n_rungs
+
+
+class _FakeFit:
+    """Stands in for a BoxFacesFit: deviation 0.04/k RMS, 0.2/k max; the paper weights fold at k > 6."""
+
+    def __init__(self, knots, smoothing, **_):
+        self.knots, self.smoothing = int(knots), smoothing
+        fold = smoothing == "paper" and self.knots > 6
+        grow = 1.0 if smoothing == "paper" else 1.1
+        self._s = {"max_edge_dihedral_deg": 359.0 if fold else 175.0,
+                   "total": {"rms_distance_rel": grow * 0.04 / self.knots, "max_distance_rel": grow * 0.2 / self.knots}}
+        self.info = {"layout": {"axis": 0, "corner_angle_deg": None, "phase": 0.125}, "layouts_tried": [{}]}
+
+    def summary(self):
+        return self._s
+
+
+def test_folding_rung_refitted_with_thin_plate_weight(monkeypatch):
+    import nurbsfit.solid.faces as faces
+    from nurbsfit.pipeline.solid import REFOLD_SMOOTHING, fit_faces_accurate
+
+    monkeypatch.setattr(faces, "fit_box_faces", lambda mesh, **kw: _FakeFit(**kw))
+    fits, rungs, _ = fit_faces_accurate(None, knots=6, steps=(2, 4, 6), budget=1e9)
+    tried = [(e["knots"], e["smoothing"]) for e in sorted(rungs, key=lambda e: e["rung"])]
+    w = REFOLD_SMOOTHING[0]
+    # 8: paper folds, w is convex but misses (0.0055 RMS); 10: paper folds, w meets the aims: stop
+    assert tried == [(6, "paper"), (8, "paper"), (8, w), (10, "paper"), (10, w)]
+    assert (rungs[0]["knots"], rungs[0]["smoothing"]) == (10, w) and rungs[0]["meets_aims"]
+    assert fits[0].knots == 10 and fits[0].smoothing == w
+    # without the refit every refined rung folds: two in a row end the climb, the first rung is kept
+    fits, rungs, _ = fit_faces_accurate(None, knots=6, steps=(2, 4, 6), budget=1e9, refold_smoothing=())
+    assert [e["knots"] for e in sorted(rungs, key=lambda e: e["rung"])] == [6, 8, 10]
+    assert rungs[0]["knots"] == 6 and fits[0].knots == 6

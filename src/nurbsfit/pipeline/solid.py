@@ -14,21 +14,31 @@ From a closed mesh (:func:`solid_from_mesh`) the faces are fitted first, on two 
 * **accuracy** (:func:`fit_faces_accurate`): while the boundary deviation misses the aims
   (:data:`DEVIATION_AIMS`, issue 13: RMS <= 0.5 %, max <= 3 % of the bounding-box
   diagonal), the same cube layout fitted again with more knots (:func:`accuracy_rungs`:
-  +2, +4, +5, +6, one to a few seconds each on the same layout), within a CPU-time budget,
-  ending after two reflex rungs in a row.  Measured on the four meshes: the mushroom
-  meets the aims at 12 knots (6: 1.48 % / 5.06 %), the femur comes to 0.54 % / 2.97 % at 11
-  (12 folds), the duck keeps 6 (every refined rung folds an edge; a uniform thin-plate
-  weight of 0.01 instead of paper 1's Eq. 30 unfolds them but holds the max at 3.15-3.2 %
-  for 9-12 knots), the tooth meets them at 6.  The worst points sit near the cube's corners and edges,
+  +2, +4, +5, +6, one to a few seconds each on the same layout), within a CPU-time budget
+  (half the command's), ending after two knot counts in a row whose every fit folds an edge.
+  A rung fitted with paper 1's Eq. 30 weights that folds an edge is fitted again at the same
+  knots with the uniform thin-plate weight :data:`REFOLD_SMOOTHING` (0.003): on the duck
+  every refined Eq.-30 rung folds the three edges at one cube corner (faces 0, 2, 5, where the
+  maps crowd; dihedral 347-359°, more convex-edge rounds do not converge), 0.003 keeps 10 and
+  12 knots convex (178.7° / 175.8°) at 0.29 % / 2.66 % and 0.26 % / 2.35 % (the solid valid
+  both times); 0.006 is convex too but holds the max at 3.09 % (10) and 0.01 at 3.15-3.2 %.
+  On the femur the weight does not unfold (12 knots: 0.003 / 0.006 / 0.02 fold; 11 knots with
+  0.003 / 0.01 / 0.02 fold too).  13 knots with Eq. 30 are convex at 0.465 % / 2.75 % where
+  12 fold, and the solid is valid, but a +7 rung was measured at 69.8 CPU s for the whole
+  command (60 s aim; its improvement stage alone ~45 s wall) with a 3.1° smallest edge
+  dihedral (a near-cusp), so it is not on the ladder: the femur keeps 11.  Measured
+  before this: the mushroom meets the aims at 12 knots (6: 1.48 % / 5.06 %), the femur came to
+  0.54 % / 2.97 % at 11, the duck kept 6 (0.45 % / 3.62 %), the tooth meets them at 6.
+  The worst points sit near the cube's corners and edges,
   where the convex-edge constraints cost deviation of order ``tan(edge_angle)`` times one
   control-point spacing and the maps onto the square crowd; more knots shrink both.  A
-  refined rung is kept only when its edges stay convex (on the duck the refined faces fold
-  over an edge where the map crowds, so it keeps 6 knots), and the solid is built from the
+  refined rung is kept only when its edges stay convex, and the solid is built from the
   best convex rung; when that solid cannot be made valid, from the next one (down to the
   first).  Graded knots at the ends (``fit_box_faces(end_knots=...)``) and the full layout
   search per rung were measured too: one extra knot per end (6 knots) gains no more than two
   uniform knots (femur 0.75 % / 3.47 %, mushroom 0.91 % / 3.66 %, vs 8 knots 0.76 / 3.35 and
-  0.90 / 3.49) and folds the duck's edges, two fold all three; the full search costs 60-70 s
+  0.90 / 3.49) and folds the duck's edges (8 knots + 1 per end: 347.5°; femur 11 + 1: 359.8°
+  at 0.43 % / 2.59 %), two fold all three; the full search costs 60-70 s
   per rung on the duck and the femur (and at 9 knots only the duck's segment layout stays
   convex, 0.34 % / 3.25 %).  The edge angle costs no deviation at these knots (femur and
   mushroom at 11 knots: the same figures at 2°, 3°, 4°).

@@ -114,11 +114,12 @@ def test_folding_rung_refitted_with_thin_plate_weight(monkeypatch):
     from nurbsfit.pipeline.solid import REFOLD_SMOOTHING, fit_faces_accurate
 
     monkeypatch.setattr(faces, "fit_box_faces", lambda mesh, **kw: _FakeFit(**kw))
-    fits, rungs, _ = fit_faces_accurate(None, knots=6, steps=(2, 4, 6), budget=1e9)
+    fits, rungs, _ = fit_faces_accurate(None, knots=6, steps=(1, 2, 4, 6), budget=1e9)
     tried = [(e["knots"], e["smoothing"]) for e in sorted(rungs, key=lambda e: e["rung"])]
     w = REFOLD_SMOOTHING[0]
-    # 8: paper folds, w is convex but misses (0.0055 RMS); 10: paper folds, w meets the aims: stop
-    assert tried == [(6, "paper"), (8, "paper"), (8, w), (10, "paper"), (10, w)]
+    # 7: paper folds and misses (0.0057 RMS): not refitted; 8: paper folds but meets, w is convex
+    # and misses (0.0055 RMS); 10: paper folds, w meets the aims: stop
+    assert tried == [(6, "paper"), (7, "paper"), (8, "paper"), (8, w), (10, "paper"), (10, w)]
     assert (rungs[0]["knots"], rungs[0]["smoothing"]) == (10, w) and rungs[0]["meets_aims"]
     assert fits[0].knots == 10 and fits[0].smoothing == w
     # without the refit every refined rung folds: two in a row end the climb, the first rung is kept

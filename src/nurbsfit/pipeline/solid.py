@@ -16,7 +16,7 @@ From a closed mesh (:func:`solid_from_mesh`) the faces are fitted first, on two 
   diagonal), the same cube layout fitted again with more knots (:func:`accuracy_rungs`:
   +2, +4, +5, +6, one to a few seconds each on the same layout), within a CPU-time budget
   (half the command's), ending after two knot counts in a row whose every fit folds an edge.
-  A rung fitted with paper 1's Eq. 30 weights that folds an edge is fitted again at the same
+  A rung fitted with paper 1's Eq. 30 weights that folds an edge but meets the aims is fitted again at the same
   knots with the uniform thin-plate weight :data:`REFOLD_SMOOTHING` (0.003): on the duck
   every refined Eq.-30 rung folds the three edges at one cube corner (faces 0, 2, 5, where the
   maps crowd; dihedral 347-359°, more convex-edge rounds do not converge), 0.003 keeps 10 and
@@ -508,7 +508,9 @@ def fit_faces_accurate(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: float 
     budget : CPU seconds for all rungs together
     max_reflex : knot counts in a row whose every fit folds an edge that end the climb
     refold_smoothing : thin-plate weights (numbers) tried in turn, at the same knots, when a
-        rung fitted with ``smoothing="paper"`` folds an edge (empty: none)
+        rung fitted with ``smoothing="paper"`` folds an edge but meets the aims (the refit
+        costs deviation, so a rung that misses anyway would only spend the budget; the
+        femur's 12, 0.53 % / 2.68 %, is not refitted); empty: none
 
     Returns
     -------
@@ -545,8 +547,8 @@ def fit_faces_accurate(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: float 
     if accuracy and refit and not entries[0]["meets_aims"] and entries[0]["max_edge_dihedral_deg"] < 180.0:
         stop = False
         for r in accuracy_rungs(chosen["knots"], steps)[1:]:
-            # a rung that folds an edge is fitted again with the thin-plate weights of
-            # ``refold_smoothing`` (stiffer faces over the crowded corner), same knots
+            # a rung that folds an edge but meets the aims is fitted again with the thin-plate
+            # weights of ``refold_smoothing`` (stiffer faces over the crowded corner), same knots
             tries = [smoothing] + ([w for w in refold_smoothing if w != smoothing] if smoothing == "paper" else [])
             folded = True
             for w in tries:
@@ -572,6 +574,8 @@ def fit_faces_accurate(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: float 
                 if e["max_edge_dihedral_deg"] < 180.0:
                     folded = False
                     stop = e["meets_aims"]
+                    break
+                if not e["meets_aims"]:  # the refit costs deviation: only where the fold alone misses
                     break
             if stop:
                 break

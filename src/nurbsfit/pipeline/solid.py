@@ -14,21 +14,31 @@ From a closed mesh (:func:`solid_from_mesh`) the faces are fitted first, on two 
 * **accuracy** (:func:`fit_faces_accurate`): while the boundary deviation misses the aims
   (:data:`DEVIATION_AIMS`, issue 13: RMS <= 0.5 %, max <= 3 % of the bounding-box
   diagonal), the same cube layout fitted again with more knots (:func:`accuracy_rungs`:
-  +2, +4, +5, +6, one to a few seconds each on the same layout), within a CPU-time budget,
-  ending after two reflex rungs in a row.  Measured on the four meshes: the mushroom
-  meets the aims at 12 knots (6: 1.48 % / 5.06 %), the femur comes to 0.54 % / 2.97 % at 11
-  (12 folds), the duck keeps 6 (every refined rung folds an edge; a uniform thin-plate
-  weight of 0.01 instead of paper 1's Eq. 30 unfolds them but holds the max at 3.15-3.2 %
-  for 9-12 knots), the tooth meets them at 6.  The worst points sit near the cube's corners and edges,
+  +2, +4, +5, +6, one to a few seconds each on the same layout), within a CPU-time budget
+  (half the command's), ending after two knot counts in a row whose every fit folds an edge.
+  A rung fitted with paper 1's Eq. 30 weights that folds an edge but meets the aims is fitted again at the same
+  knots with the uniform thin-plate weight :data:`REFOLD_SMOOTHING` (0.003): on the duck
+  every refined Eq.-30 rung folds the three edges at one cube corner (faces 0, 2, 5, where the
+  maps crowd; dihedral 347-359°, more convex-edge rounds do not converge), 0.003 keeps 10 and
+  12 knots convex (178.7° / 175.8°) at 0.29 % / 2.66 % and 0.26 % / 2.35 % (the solid valid
+  both times); 0.006 is convex too but holds the max at 3.09 % (10) and 0.01 at 3.15-3.2 %.
+  On the femur the weight does not unfold (12 knots: 0.003 / 0.006 / 0.02 fold; 11 knots with
+  0.003 / 0.01 / 0.02 fold too).  13 knots with Eq. 30 are convex at 0.465 % / 2.75 % where
+  12 fold, and the solid is valid, but a +7 rung was measured at 69.8 CPU s for the whole
+  command (60 s aim; its improvement stage alone ~45 s wall) with a 3.1° smallest edge
+  dihedral (a near-cusp), so it is not on the ladder: the femur keeps 11.  Measured
+  before this: the mushroom meets the aims at 12 knots (6: 1.48 % / 5.06 %), the femur came to
+  0.54 % / 2.97 % at 11, the duck kept 6 (0.45 % / 3.62 %), the tooth meets them at 6.
+  The worst points sit near the cube's corners and edges,
   where the convex-edge constraints cost deviation of order ``tan(edge_angle)`` times one
   control-point spacing and the maps onto the square crowd; more knots shrink both.  A
-  refined rung is kept only when its edges stay convex (on the duck the refined faces fold
-  over an edge where the map crowds, so it keeps 6 knots), and the solid is built from the
+  refined rung is kept only when its edges stay convex, and the solid is built from the
   best convex rung; when that solid cannot be made valid, from the next one (down to the
   first).  Graded knots at the ends (``fit_box_faces(end_knots=...)``) and the full layout
   search per rung were measured too: one extra knot per end (6 knots) gains no more than two
   uniform knots (femur 0.75 % / 3.47 %, mushroom 0.91 % / 3.66 %, vs 8 knots 0.76 / 3.35 and
-  0.90 / 3.49) and folds the duck's edges, two fold all three; the full search costs 60-70 s
+  0.90 / 3.49) and folds the duck's edges (8 knots + 1 per end: 347.5°; femur 11 + 1: 359.8°
+  at 0.43 % / 2.59 %), two fold all three; the full search costs 60-70 s
   per rung on the duck and the femur (and at 9 knots only the duck's segment layout stays
   convex, 0.34 % / 3.25 %).  The edge angle costs no deviation at these knots (femur and
   mushroom at 11 knots: the same figures at 2°, 3°, 4°).
@@ -50,7 +60,7 @@ from ..errors import InputError
 __all__ = ["load_faces", "write_solid_outputs", "solid_from_source", "element_means", "MESH_SUFFIXES",
            "solid_from_mesh",
            "fit_faces_with_fallback", "fallback_ladder", "DEVIATION_AIMS", "meets_aims", "accuracy_rungs",
-           "fit_faces_accurate"]
+           "fit_faces_accurate", "REFOLD_SMOOTHING"]
 
 #: initialisations tried in turn when the requested one leaves the interior invalid (mesh input)
 _INIT_FALLBACK = ("laplace", "coons", "poisson", "elasticity")
@@ -437,6 +447,10 @@ def solid_from_mesh(path, outdir, *, degrees=(2, 2), knots=(6, 6), edge_angle: f
     return result, fit, [faces_path] + written
 
 
+#: thin-plate weights of the refit of an accuracy rung that folds an edge (duck, 10 knots:
+#: paper 1 Eq. 30 folds at 358.8°, 0.003 is convex at 178.7° with 0.29 % / 2.66 %)
+REFOLD_SMOOTHING = (0.003,)
+
 #: boundary deviation aims of issue 13, relative to the bounding-box diagonal
 DEVIATION_AIMS = {"rms": 0.005, "max": 0.03}
 
@@ -472,7 +486,8 @@ def _rung_score(entry, aims):
 
 def fit_faces_accurate(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: float = 4.0, smoothing="paper",
                        quiet: bool = True, fallback: bool = True, accuracy: bool = True, aims=None,
-                       steps=(2, 4, 5, 6), budget: float = 30.0, max_reflex: int = 2, **options):
+                       steps=(2, 4, 5, 6), budget: float = 30.0, max_reflex: int = 2,
+                       refold_smoothing=REFOLD_SMOOTHING, **options):
     """Faces on the convexity ladder, then refitted with more knots while the deviation misses the aims.
 
     The first rung is :func:`fit_faces_with_fallback`; while its deviation misses ``aims``
@@ -491,13 +506,17 @@ def fit_faces_accurate(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: float 
     aims : dict ``rms``, ``max`` (default :data:`DEVIATION_AIMS`)
     steps : extra knots per accuracy rung
     budget : CPU seconds for all rungs together
-    max_reflex : reflex rungs in a row that end the climb
+    max_reflex : knot counts in a row whose every fit folds an edge that end the climb
+    refold_smoothing : thin-plate weights (numbers) tried in turn, at the same knots, when a
+        rung fitted with ``smoothing="paper"`` folds an edge but meets the aims (the refit
+        costs deviation, so a rung that misses anyway would only spend the budget; the
+        femur's 12, 0.53 % / 2.68 %, is not refitted); empty: none
 
     Returns
     -------
     (list of BoxFacesFit, list of dict per rung, list of dict of the convexity ladder) -- the
     fits and their rung entries sorted best first (convex, meeting the aims, smaller
-    deviation ratio); each entry has ``knots``, ``end_knots``, ``edge_angle_deg``,
+    deviation ratio); each entry has ``knots``, ``end_knots``, ``edge_angle_deg``, ``smoothing``,
     ``rms_distance_rel``, ``max_distance_rel``, ``max_edge_dihedral_deg``, ``meets_aims``,
     ``seconds``, ``rung`` (order tried).
     """
@@ -508,6 +527,7 @@ def fit_faces_accurate(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: float 
                                             smoothing=smoothing, quiet=quiet, fallback=fallback, **options)
     chosen = next(e for e in ladder if e["chosen"])
     entries = [{"rung": 0, "knots": chosen["knots"], "end_knots": 0, "edge_angle_deg": chosen["edge_angle_deg"],
+                "smoothing": smoothing,
                 "rms_distance_rel": chosen["rms_distance_rel"], "max_distance_rel": chosen["max_distance_rel"],
                 "max_edge_dihedral_deg": chosen["max_edge_dihedral_deg"],
                 "seconds": round(time.perf_counter() - t0, 3)}]
@@ -525,27 +545,41 @@ def fit_faces_accurate(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: float 
     if not refit:
         entries.append({"rung": len(entries), "skipped": "dihedral layout: refitting needs its own search"})
     if accuracy and refit and not entries[0]["meets_aims"] and entries[0]["max_edge_dihedral_deg"] < 180.0:
+        stop = False
         for r in accuracy_rungs(chosen["knots"], steps)[1:]:
-            if time.process_time() - c0 + 1.5 * last > budget:
-                entries.append({"rung": len(entries), "knots": r, "skipped": f"time budget {budget:g} CPU s"})
+            # a rung that folds an edge but meets the aims is fitted again with the thin-plate
+            # weights of ``refold_smoothing`` (stiffer faces over the crowded corner), same knots
+            tries = [smoothing] + ([w for w in refold_smoothing if w != smoothing] if smoothing == "paper" else [])
+            folded = True
+            for w in tries:
+                if time.process_time() - c0 + 1.5 * last > budget:
+                    entries.append({"rung": len(entries), "knots": r, "smoothing": w,
+                                    "skipped": f"time budget {budget:g} CPU s"})
+                    stop = True
+                    break
+                t, c = time.perf_counter(), time.process_time()
+                f = fit_box_faces(mesh, degrees=degrees, knots=r, edge_angle=chosen["edge_angle_deg"], smoothing=w,
+                                  quiet=quiet, axis=lay["axis"], corner_angle=lay.get("corner_angle_deg"),
+                                  phase=lay.get("phase"), **options)
+                s = f.summary()
+                e = {"rung": len(entries), "knots": r, "end_knots": 0, "edge_angle_deg": chosen["edge_angle_deg"],
+                     "smoothing": w, "rms_distance_rel": float(s["total"]["rms_distance_rel"]),
+                     "max_distance_rel": float(s["total"]["max_distance_rel"]),
+                     "max_edge_dihedral_deg": float(s["max_edge_dihedral_deg"]),
+                     "seconds": round(time.perf_counter() - t, 3)}
+                e["meets_aims"] = meets_aims(e, aims)
+                last = time.process_time() - c
+                entries.append(e)
+                fits.append(f)
+                if e["max_edge_dihedral_deg"] < 180.0:
+                    folded = False
+                    stop = e["meets_aims"]
+                    break
+                if not e["meets_aims"]:  # the refit costs deviation: only where the fold alone misses
+                    break
+            if stop:
                 break
-            t, c = time.perf_counter(), time.process_time()
-            f = fit_box_faces(mesh, degrees=degrees, knots=r, edge_angle=chosen["edge_angle_deg"], smoothing=smoothing,
-                              quiet=quiet, axis=lay["axis"], corner_angle=lay.get("corner_angle_deg"),
-                              phase=lay.get("phase"), **options)
-            s = f.summary()
-            e = {"rung": len(entries), "knots": r, "end_knots": 0, "edge_angle_deg": chosen["edge_angle_deg"],
-                 "rms_distance_rel": float(s["total"]["rms_distance_rel"]),
-                 "max_distance_rel": float(s["total"]["max_distance_rel"]),
-                 "max_edge_dihedral_deg": float(s["max_edge_dihedral_deg"]),
-                 "seconds": round(time.perf_counter() - t, 3)}
-            e["meets_aims"] = meets_aims(e, aims)
-            last = time.process_time() - c
-            entries.append(e)
-            fits.append(f)
-            if e["meets_aims"] and e["max_edge_dihedral_deg"] < 180.0:
-                break
-            n_reflex = n_reflex + 1 if e["max_edge_dihedral_deg"] >= 180.0 else 0
+            n_reflex = n_reflex + 1 if folded else 0
             if n_reflex >= int(max_reflex):
                 break
     done = [i for i, e in enumerate(entries) if "skipped" not in e]

@@ -35,6 +35,7 @@ from __future__ import annotations
 import contextvars
 import dataclasses
 import functools
+import os
 import time
 
 import numpy as np
@@ -410,7 +411,9 @@ def hybrid_fit(data, *, degree_range=None, knot_range=None, weight_range=(1.0, 1
         if sweep:  # the best uniform-knot species seed the search (stable species choice, never worse)
             from .search import species_sweep
 
-            seeds, n_sweep = species_sweep(sub_fit or fitness, deg_b, kn_b, keep=max(1, population // 10))
+            seeds, n_sweep = species_sweep(sub_fit or fitness, deg_b, kn_b, keep=max(1, population // 10),
+                                           jobs=(os.cpu_count() or 1) if jobs is None else jobs,
+                                           executor=executor)
         t_sweep = time.perf_counter() - t_sweep
         res = erasmus(fitness, degree_range=deg_b, knot_range=kn_b, population=population,
                       generations=generations, seed=seed, jobs=jobs, executor=executor, quiet=quiet, desc="MEP",

@@ -415,6 +415,19 @@ def _env(vars_):
                 os.environ[k] = v
 
 
+_CHUNKS_PER_WORKER = 12  # chunks per worker and batch: balance (many) against the per-task overhead (few)
+
+
+def _cost(g) -> float:
+    """Relative cost estimate of a least-squares fitness: control points times the basis support.
+
+    The collocation block has ``(p + 1)(q + 1)`` nonzeros per point row and the normal equations
+    ``n_cp`` unknowns; only the order of the tasks depends on it, never a result.
+    """
+    (p, q), (r1, r2) = g.degrees, g.n_knots
+    return float((p + 1) * (q + 1) * (p + 1 + r1) * (q + 1 + r2))
+
+
 class _Evaluator:
     """Evaluate genotypes with a cache, serially or through an Executor."""
 
@@ -444,8 +457,15 @@ class _Evaluator:
             n = jobs
 
             def _m(items):
-                chunk = max(1, len(items) // (4 * n))
-                return list(self._own.map(_call_worker, items, chunksize=chunk))
+                # longest first (LPT): the tasks go out in order of an estimated cost, in small
+                # chunks, so that the generation's barrier waits on a short, cheap tail only;
+                # the results are put back into the order of ``items`` (same values, same order)
+                order = sorted(range(len(items)), key=lambda i: -_cost(items[i][1]))
+                chunk = max(1, len(items) // (_CHUNKS_PER_WORKER * n))
+                out = [None] * len(items)
+                for i, res in zip(order, self._own.map(_call_worker, [items[i] for i in order], chunksize=chunk)):
+                    out[i] = res
+                return out
 
             self._map = _m
         else:
@@ -586,7 +606,8 @@ def _knot_grid(lo: int, hi: int, n: int = 9) -> list:
     return sorted(set(int(x) for x in g) | {int(lo), int(hi)})
 
 
-def species_sweep(fitness, degree_range, knot_range, *, keep: int = 8, rounds: int = 3):
+def species_sweep(fitness, degree_range, knot_range, *, keep: int = 8, rounds: int = 3,
+                  jobs: int | None = None, executor: cf.Executor | None = None):
     """The best uniform-knot species by a deterministic coordinate search (seeds for :func:`erasmus`).
 
     Every candidate is a genotype with all knot genes 0.5 (uniform interior knots, Eq. 31).
@@ -605,6 +626,12 @@ def species_sweep(fitness, degree_range, knot_range, *, keep: int = 8, rounds: i
     degree_range, knot_range : (lo, hi) or ((lo1, hi1), (lo2, hi2))
     keep : int, how many of the best distinct feasible species to return
     rounds : int, passes of the coordinate search
+    jobs : int, optional
+        Worker processes (as in :func:`erasmus`); each batch of candidates (the square species,
+        then each direction's) is evaluated at once.  The outcome does not depend on it: the
+        minimum is taken over the same values in the same order.
+    executor : concurrent.futures.Executor, optional
+        Use this executor instead.
 
     Returns
     -------
@@ -614,20 +641,33 @@ def species_sweep(fitness, degree_range, knot_range, *, keep: int = 8, rounds: i
     kn = _ranges(knot_range, "knot_range")
     grids = [_knot_grid(lo, hi) for lo, hi in kn]
     seen = {}
+    evaluate = _Evaluator(_Levels((fitness,)), jobs, executor)
+
+    def batch(keys):  # evaluate the new ones of ``keys`` together (in the pool where there is one)
+        new = [k for k in dict.fromkeys(keys) if k not in seen]
+        gs = [Genotype((p, q), (np.full(r1, 0.5), np.full(r2, 0.5))) for p, q, r1, r2 in new]
+        for key, g, (phi, ok, _) in zip(new, gs, evaluate(gs) if gs else []):
+            seen[key] = (float(phi) if ok and np.isfinite(phi) else float("inf"), g)
 
     def ev(p, q, r1, r2):
-        key = (p, q, r1, r2)
-        if key not in seen:
-            g = Genotype((p, q), (np.full(r1, 0.5), np.full(r2, 0.5)))
-            phi, ok, _ = fitness(g)
-            seen[key] = (float(phi) if ok and np.isfinite(phi) else float("inf"), g)
-        return seen[key][0]
+        return seen[(p, q, r1, r2)][0]
 
     lo_d, hi_d = max(deg[0][0], deg[1][0]), min(deg[0][1], deg[1][1])
     sq = [(p, p, r, r) for p in range(lo_d, hi_d + 1) for r in sorted(set(grids[0]) & set(grids[1]))]
     if not sq:  # no common square species: the lower corner of the box
         sq = [(deg[0][0], deg[1][0], kn[0][0], kn[1][0])]
-    best = min(sq, key=lambda k: ev(*k))
+    try:
+        batch(sq)
+        best = min(sq, key=lambda k: ev(*k))
+        best = _sweep_rounds(best, batch, ev, deg, kn, grids, rounds)
+    finally:
+        evaluate.close()
+    ranked = sorted((v for v in seen.values() if np.isfinite(v[0])), key=lambda v: v[0])
+    return [g for _, g in ranked[:max(0, int(keep))]], len(seen)
+
+
+def _sweep_rounds(best, batch, ev, deg, kn, grids, rounds):
+    """The coordinate passes of :func:`species_sweep` from ``best``; returns the best key."""
     for _ in range(int(rounds)):
         start = best
         for j in (0, 1):
@@ -640,11 +680,11 @@ def species_sweep(fitness, degree_range, knot_range, *, keep: int = 8, rounds: i
                     k = list(best)
                     k[j], k[2 + j] = d, r
                     cands.append(tuple(k))
+            batch(cands)
             best = min([best] + cands, key=lambda k: ev(*k))
         if best == start:
             break
-    ranked = sorted((v for v in seen.values() if np.isfinite(v[0])), key=lambda v: v[0])
-    return [g for _, g in ranked[:max(0, int(keep))]], len(seen)
+    return best
 
 
 # ----------------------------------------------------------------------------- operators

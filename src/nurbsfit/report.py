@@ -30,7 +30,7 @@ from .errors import MissingDependencyError
 
 __all__ = ["deviation_png", "surface_deviation_png", "multipatch_deviation_png", "visible_points", "convergence_png",
            "quality_png", "parametrization_png", "segments_png",
-           "pyplot"]
+           "pyplot", "preload"]
 
 
 def pyplot(what: str = "the PNG pictures"):
@@ -49,6 +49,18 @@ def pyplot(what: str = "the PNG pictures"):
     import matplotlib.pyplot as plt
 
     return plt
+
+
+def preload() -> None:
+    """Import ``matplotlib.pyplot`` (Agg) now, if installed; for a background thread (``nurbsfit._idle``).
+
+    The import takes ~1 s (of the ear command's ~2 s of pictures); done while the search's
+    workers compute, it is off the command's critical path.  Nothing else is drawn or set.
+    """
+    try:
+        pyplot()
+    except MissingDependencyError:
+        pass
 
 
 def _save(fig, path, **kwargs) -> Path:

@@ -431,7 +431,7 @@ def _cost(g) -> float:
 class _Evaluator:
     """Evaluate genotypes with a cache, serially or through an Executor."""
 
-    def __init__(self, fitness, jobs, executor):
+    def __init__(self, fitness, jobs, executor, idle: bool = False):
         # ``fitness`` is a _Levels dispatcher: items are (level, genotype), cached per level
         self.fitness = fitness
         self.cache: dict = {}
@@ -463,7 +463,12 @@ class _Evaluator:
                 order = sorted(range(len(items)), key=lambda i: -_cost(items[i][1]))
                 chunk = max(1, len(items) // (_CHUNKS_PER_WORKER * n))
                 out = [None] * len(items)
-                for i, res in zip(order, self._own.map(_call_worker, [items[i] for i in order], chunksize=chunk)):
+                results = self._own.map(_call_worker, [items[i] for i in order], chunksize=chunk)
+                if idle:  # the workers are forked now (at the first submit): the parent's idle tasks
+                    from .. import _idle
+
+                    _idle.start()
+                for i, res in zip(order, results):
                     out[i] = res
                 return out
 
@@ -961,7 +966,7 @@ def erasmus(
     rng = np.random.default_rng(seed)
     ops = _Ops(rng, deg, kn, (blo, bhi), p_cross, p_mut, p_shift, p_mut_ch, init_spread)
     # level 0: the fitness; level 1: the screening estimate
-    evaluate = _Evaluator(_Levels((fitness, screen_fitness) if multi else (fitness,)), jobs, executor)
+    evaluate = _Evaluator(_Levels((fitness, screen_fitness) if multi else (fitness,)), jobs, executor, idle=True)
     hist = {k: [] for k in ("best_phi", "mean_phi", "n_feasible", "n_species", "penalty", "evaluations")}
     best = None  # (phi, feasible, genotype, info), from `fitness` values only
     species = {}  # (p1, p2, r1, r2) -> (phi, genotype): the best full value per species

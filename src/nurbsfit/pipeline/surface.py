@@ -319,9 +319,12 @@ def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=N
                                               f"{sol.n_control_points} control points")
             mode = "tolerance"
         elif degrees is None or knots is None:
+            from .. import _idle
             from ..errors import FitInterrupted
             from ..fit import hybrid
+            from ..report import preload
 
+            _idle.when_idle(preload)  # the pictures' pyplot import while the search's workers compute
             try:
                 res = hybrid.hybrid_fit(problem, degree_range=None if degree_range is None else tuple(degree_range),
                                         knot_range=None if knot_range is None else tuple(knot_range),
@@ -333,6 +336,8 @@ def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=N
                                         **({} if executor is None else {"executor": executor}))
             except FitInterrupted as exc:  # Ctrl-C / SIGTERM: write the best so far, then stop (exit 130)
                 res, interrupted = exc.partial, exc
+            finally:
+                _idle.clear()
             surface = res.surface
             sol = res.solution
             fit_uv = res.uv if res.uv is not None else uv

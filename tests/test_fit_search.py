@@ -210,3 +210,59 @@ def test_simplest_within_takes_the_conventional_smallest_species_among_near_ties
     assert simplest_within(best, 0.08)[1].n_knots == (14, 13)  # then the fewest control points
     assert simplest_within(best, 0.5)[1].n_knots == (14, 13)  # degree 2 is not "simpler" than bicubic
     assert simplest_within({}, 0.1) is None
+
+
+def test_species_sweep_same_seeds_any_jobs():
+    """The sweep's batches in the pool: the same seeds, in the same order, and the same count as serially."""
+    from nurbsfit.fit.search import species_sweep
+
+    a, na = species_sweep(Synthetic(), (1, 4), (1, 8), keep=6, jobs=1)
+    b, nb = species_sweep(Synthetic(), (1, 4), (1, 8), keep=6, jobs=2)
+    assert na == nb > 20
+    assert [g.key() for g in a] == [g.key() for g in b]
+    # the serial sweep's best is the best of every uniform species it saw: brute force over the box
+    brute = min((Synthetic()(Genotype((p, q), (np.full(r1, 0.5), np.full(r2, 0.5))))[0], (p, q, r1, r2))
+                for p in range(1, 5) for q in range(1, 5) for r1 in range(1, 9) for r2 in range(1, 9))
+    assert Synthetic()(a[0])[0] <= brute[0] + 1e-12
+
+
+def test_lpt_order_keeps_results_in_item_order():
+    """Cost-ordered dispatch: the pool's results come back in the order of the genotypes asked for."""
+    gs = [Genotype((p, 1), (np.full(r, 0.5), np.full(1, 0.3))) for p, r in [(1, 1), (4, 7), (2, 3), (4, 1), (1, 7)]]
+    ev = search._Evaluator(search._Levels((Synthetic(),)), 2, None)
+    try:
+        got = ev(gs)
+    finally:
+        ev.close()
+    assert [r[0] for r in got] == [Synthetic()(g)[0] for g in gs]
+    assert search._cost(gs[1]) > search._cost(gs[0])
+
+
+def test_idle_task_runs_during_pool_and_fork_waits_for_it():
+    """A registered idle task runs once the search's pool is busy; a fork waits for it (no held import lock)."""
+    import os
+    import time
+
+    from nurbsfit import _idle
+
+    done = []
+
+    def task():
+        time.sleep(0.3)
+        done.append(time.perf_counter())
+
+    _idle.when_idle(task)
+    kw = dict(degree_range=(1, 3), knot_range=(1, 3), population=10, generations=1, seed=2)
+    erasmus(Synthetic(), jobs=2, **kw)
+    pid = os.fork()
+    if pid == 0:
+        os._exit(0)
+    t_fork = time.perf_counter()
+    os.waitpid(pid, 0)
+    assert len(done) == 1 and done[0] <= t_fork  # finished before the fork went ahead
+    _idle.clear()
+    # no pool (jobs=1): the task is not started
+    _idle.when_idle(lambda: done.append(0))
+    erasmus(Synthetic(), jobs=1, **kw)
+    assert len(done) == 1
+    _idle.clear()

@@ -31,10 +31,9 @@ def when_idle(task) -> None:
 
 
 def clear() -> None:
-    """Forget the tasks not started yet and wait for the started ones."""
+    """Forget the tasks not started yet (a started one goes on; an interrupted run does not wait for it)."""
     with _lock:
         _pending.clear()
-    join()
 
 
 def _run(tasks):

@@ -39,7 +39,11 @@ def run_once(tree: Path, mesh: Path, out: Path, extra) -> tuple:
     proc.returncode = os.waitstatus_to_exitcode(status)
     if proc.returncode != 0:
         raise SystemExit(f"{' '.join(cmd)} failed with exit {proc.returncode}")
-    return wall, ru.ru_utime + ru.ru_stime, (out / "surface.json").read_bytes()
+    import json
+
+    stages = {st.get("stage", st.get("name")): st["seconds"] for st in
+              json.loads((out / "summary.json").read_text())["stages"]}
+    return wall, ru.ru_utime + ru.ru_stime, (out / "surface.json").read_bytes(), stages
 
 
 def main(argv=None) -> int:
@@ -56,12 +60,13 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         for i in range(a.runs + (0 if a.no_warmup else 1)):
             for name, tree in trees.items():
-                wall, cpu, data = run_once(tree, a.mesh, Path(tmp) / f"{name}{i}", a.extra)
+                wall, cpu, data, stages = run_once(tree, a.mesh, Path(tmp) / f"{name}{i}", a.extra)
                 ref = data if ref is None else ref
                 same = data == ref
                 counted = a.no_warmup or i > 0
                 print(f"{name:4s} run {i}: {wall:7.2f} s wall {cpu:7.2f} s CPU "
-                      f"{'same' if same else 'DIFFERENT'}{'' if counted else ' (warm-up)'}", flush=True)
+                      f"{'same' if same else 'DIFFERENT'}{'' if counted else ' (warm-up)'}; stages s: "
+                      + " ".join(f"{k} {v:.2f}" for k, v in stages.items()), flush=True)
                 if counted:
                     rows[name].append((wall, cpu, same))
     print(f"{'tree':4s} {'median wall s':>14s} {'median CPU s':>13s} {'min wall s':>11s} {'max wall s':>11s} identical")

@@ -53,6 +53,19 @@ def _require(what: str):
     _quiet()
 
 
+def preload() -> None:
+    """Import OpenCascade's libraries now, if installed (~1.5 s); for a background thread (``nurbsfit._idle``).
+
+    Done while the search's workers compute, the STEP/IGES child forked afterwards finds them loaded.
+    Nothing is written or set.
+    """
+    try:
+        import OCP  # noqa: F401
+        from OCP.Geom import Geom_BSplineSurface  # noqa: F401
+    except ImportError:
+        pass
+
+
 def have_ocp() -> bool:
     """Whether OpenCascade (OCP) can be imported."""
     try:

@@ -135,6 +135,16 @@ def write_hybrid_outputs(result, outdir) -> list:
     return written
 
 
+def _wants_cad(formats) -> bool:
+    """Whether ``formats`` asks for STEP or IGES (a bad value: False, it is refused where it is used)."""
+    from ..io.formats import parse_formats
+
+    try:
+        return bool({"step", "iges"} & set(parse_formats(formats)))
+    except Exception:  # noqa: BLE001
+        return False
+
+
 def _in_units(value, scale: float, power: int):
     """``value * scale**power`` (a normalised quantity in the mesh's units), or None where the result
     is not a float64 (squared lengths of a mesh at 1e300 overflow, at 1e-300 underflow); lengths
@@ -325,6 +335,10 @@ def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=N
             from ..report import preload
 
             _idle.when_idle(preload)  # the pictures' pyplot import while the search's workers compute
+            if formats != "" and _wants_cad(formats):  # and OpenCascade's, for the STEP/IGES child
+                from ..io.cad import preload as cad_preload
+
+                _idle.when_idle(cad_preload)
             try:
                 res = hybrid.hybrid_fit(problem, degree_range=None if degree_range is None else tuple(degree_range),
                                         knot_range=None if knot_range is None else tuple(knot_range),

@@ -423,9 +423,11 @@ def hybrid_fit(data, *, degree_range=None, knot_range=None, weight_range=(1.0, 1
         if sweep:  # the best uniform-knot species seed the search (stable species choice, never worse)
             from .search import species_sweep
 
+            # in local worker processes; with a given executor (a dask cluster) in this process, as
+            # before, so that the cluster gets the prepared problem once per run (the MEP's scatter)
             seeds, n_sweep = species_sweep(sub_fit or fitness, deg_b, kn_b, keep=max(1, population // 10),
-                                           jobs=(os.cpu_count() or 1) if jobs is None else jobs,
-                                           executor=executor)
+                                           jobs=1 if executor is not None else
+                                           (os.cpu_count() or 1) if jobs is None else jobs)
         t_sweep = time.perf_counter() - t_sweep
         res = erasmus(fitness, degree_range=deg_b, knot_range=kn_b, population=population,
                       generations=generations, seed=seed, jobs=jobs, executor=executor, quiet=quiet, desc="MEP",

@@ -108,6 +108,8 @@ def test_interchange_is_written_inline_beside_other_threads(tmp_path):
     """No fork while another (non-daemon) thread runs: a forked child could wait for its locks."""
     import threading
 
+    pytest.importorskip("OCP", reason="IGES output needs the 'cad' extra (cadquery-ocp-novtk)")
+
     from nurbsfit.examples import saddle_bspline
     from nurbsfit.pipeline._common import _Inline, start_interchange
 

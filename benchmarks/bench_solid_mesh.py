@@ -26,18 +26,20 @@ times it, reads ``OUT/summary.json`` and prints
 Aims (issue 13): every one valid, boundary RMS <= 0.5 % and max <= 3 % of the diagonal,
 whole command <= 60 s each.
 
-Measured (defaults: degree 2, knots 6 + the accuracy ladder, edge angle 4°; 2 shared cores
-at load 4-7, so wall seconds run ~1.5-2.5x the CPU seconds; Table 4 cells 120 s each)::
+Measured (defaults: degree 2, knots 6 + the accuracy ladder, edge angle 4°; 2 cores, quiet,
+2026-12-17; Table 4 cells 120 s each)::
 
-    mesh      net (el.)        inv. C/E/P/L        O          D      D+C  D+C+H  valid RMS%  max%  dih min  knots  cmd s (CPU)
-    duck      8x17x9  (630)    224/79/156/158      mem 2.5GB  92.1   5.7  4.1    yes   0.45  3.62  24.8     6      39.5 (18.4)
-    femur     14x38x10 (3456)  1535/50/105/104     mem 75GB   12.2   3.9  5.8    yes   0.54  2.97  74.4     11     48.4 (40.3)
-    tooth     8x9x9   (294)    64/0/27/28          0.0        0.0    0.0  0.0    yes   0.40  2.54  131.7    6       6.7 (4.9)
-    penguin   9x8x23  (882)    426/98/158/158      / (edges: reflex faces)       NO    2.06  8.89  0.6      6      43.9 (27.4)
-    mushroom  15x15x15 (2197)  1474/224/729/730    mem 30GB   mem    /    38.1   yes   0.44  2.25  20.1     12     87.0 (51.5)
+    mesh      net (el.)         inv. C/E/P/L       O          D      D+C    D+C+H  valid RMS%  max%  dih min  knots  cmd s (CPU)
+    duck      12x25x13 (2530)   772/135/414/402    mem 40GB   41.2   2.7    2.5    yes   0.29  2.66  41.7     10     20.7 (20.6)
+    femur     14x38x10 (3456)   1535/50/105/104    mem 75GB   6.0    2.0    4.3    yes   0.54  2.97  74.4     11     29.8 (29.8)
+    tooth     8x9x9   (294)     64/0/27/28         0.0        0.0    0.0    0.0    yes   0.40  2.54  131.7    6       4.3 (4.1)
+    penguin   9x23x9  (1029)    349/60/108/106     mem 6.8GB  10.1   /      /      yes   1.98  6.38  55.0     6      25.3 (25.2)
+    mushroom  15x15x15 (2197)   1474/224/729/730   mem 30GB   mem    /      18.0   yes   0.44  2.25  20.1     12     31.5 (31.2)
 
 (knots 6 before the ladder: duck 0.45/3.62, femur 0.96/4.11, mushroom 1.48/5.06; the duck's
-refined rungs 8 and 10 fold an edge, the femur's 12 folds, so 11 is kept.)
+rungs above 6 knots fold an edge with the paper's smoothing, its 10-knot rung refitted with
+thin-plate weight 0.003 is convex; the femur's 12 folds, so 11 is kept; the penguin's
+D+C / D+C+H from elasticity fail, the command's Laplace init fallback is valid in 2.1 s.)
 
 Run: ``OPENBLAS_NUM_THREADS=1 python benchmarks/bench_solid_mesh.py``
 (``--meshes duck_gismo.stl,tooth_molar_t8.stl``; ``--args "--knots 8"`` passed to the command;

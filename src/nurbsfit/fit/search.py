@@ -572,6 +572,11 @@ class SearchResult:
     species_best: dict = field(default_factory=dict)
 
 
+def _species_key(k) -> tuple:
+    """Simplicity order of :func:`simplest_within` and :func:`search_simpler` for a species ``(p1, p2, r1, r2)``."""
+    return (abs(k[0] - 3) + abs(k[1] - 3), (k[0] + k[2] + 1) * (k[1] + k[3] + 1), tuple(k))
+
+
 def simplest_within(species_best: dict, rel: float):
     """The simplest species whose best Φ is within ``rel`` (relative) of the best of all.
 
@@ -595,14 +600,8 @@ def simplest_within(species_best: dict, rel: float):
         return None
     best = min(v[0] for _, v in items)
     near = [(k, v) for k, v in items if v[0] <= best * (1.0 + float(rel)) or v[0] == best]
-    _, v = min(near, key=lambda kv: (abs(kv[0][0] - 3) + abs(kv[0][1] - 3),
-                                     (kv[0][0] + kv[0][2] + 1) * (kv[0][1] + kv[0][3] + 1), kv[0], kv[1][0]))
+    _, v = min(near, key=lambda kv: _species_key(kv[0]))  # keys are distinct: no tie
     return v
-
-
-def _species_key(k) -> tuple:
-    """Simplicity order of :func:`simplest_within` for a species ``(p1, p2, r1, r2)``."""
-    return (abs(k[0] - 3) + abs(k[1] - 3), (k[0] + k[2] + 1) * (k[1] + k[3] + 1), tuple(k))
 
 
 def search_simpler(fitness, species_best: dict, rel: float, degree_range, knot_range, *,

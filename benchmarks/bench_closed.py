@@ -45,6 +45,13 @@ MESHES = ["closed/duck_gismo.stl", "closed/femur_gfx.stl", "closed/tooth_molar_t
           "closed/mushroom_gismo.off", "genus1/torus_oded.stl", "genus1/torus_open_genus1.stl"]
 
 
+def _gain_text(d) -> str:
+    """f̃, RMS and max of a refinement stage before -> after (one line of the DOP report)."""
+    return (f"f~ {d['f_tilde_before']:.4e} -> {d['f_tilde']:.4e} ({100 * d['gain']:.1f} %), "
+            f"RMS% {100 * d['rms_distance_rel_before']:.4f} -> {100 * d['rms_distance_rel']:.4f}, "
+            f"max% {100 * d['max_distance_rel_before']:.3f} -> {100 * d['max_distance_rel']:.3f}")
+
+
 def run_one(rel, mode):
     import numpy as np
     import trimesh
@@ -101,24 +108,19 @@ def run_one(rel, mode):
                           f"{sm['n_samples'] / s['n_independent_control_points']:.1f}, vertices / independent CP "
                           f"{s['vertices_per_control_point']:.1f}; on the vertices RMS% "
                           f"{100 * sm['rms_distance_rel_vertices']:.3f}, max% {100 * sm['max_distance_rel_vertices']:.2f}")
-    dop = [st for st in s["stages"] if st["stage"].startswith("DOP-I (")]
-    if dop:
-        d = dop[0]
-        row["dop"] = (f"   DOP-I: f~ {d['f_tilde_before']:.4e} -> {d['f_tilde']:.4e} ({100 * d['gain']:.1f} %), "
-                      f"RMS% {100 * d['rms_distance_rel_before']:.4f} -> {100 * d['rms_distance_rel']:.4f}, "
-                      f"max% {100 * d['max_distance_rel_before']:.3f} -> {100 * d['max_distance_rel']:.3f} "
-                      f"(before the correction), {d['evaluations']} solves, {d['seconds']:.1f} s, {d['stop_reason']}")
-    dop2 = [st for st in s["stages"] if st["stage"].startswith("DOP-II")]
-    if dop2:
-        d = dop2[0]
-        row["dop"] = (row.get("dop", "") + "\n" if "dop" in row else "") + (
-            f"   DOP-II: f~ {d['f_tilde_before']:.4e} -> {d['f_tilde']:.4e} ({100 * d['gain']:.1f} %), "
-            f"RMS% {100 * d['rms_distance_rel_before']:.4f} -> {100 * d['rms_distance_rel']:.4f}, "
-            f"max% {100 * d['max_distance_rel_before']:.3f} -> {100 * d['max_distance_rel']:.3f} "
-            f"(after the correction: the final fit), {d['n_variables']} weights in {d['weight_range']} "
-            f"(result {d['weights_min']:.3f}..{d['weights_max']:.3f}), {d['evaluations']} solves, {d['seconds']:.1f} s;"
-            f" {d['decision']} (weighted: RMS% {100 * d['rms_distance_rel_weighted']:.4f}, "
-            f"max% {100 * d['max_distance_rel_weighted']:.3f})")
+    lines = []
+    d = next((st for st in s["stages"] if st["stage"].startswith("DOP-I (")), None)
+    if d:
+        lines.append(f"   DOP-I: {_gain_text(d)} (before the correction), {d['evaluations']} solves, "
+                     f"{d['seconds']:.1f} s, {d['stop_reason']}")
+    d = next((st for st in s["stages"] if st["stage"].startswith("DOP-II")), None)
+    if d:
+        lines.append(f"   DOP-II: {_gain_text(d)} (after the correction: the final fit), {d['n_variables']} weights in "
+                     f"{d['weight_range']} (result {d['weights_min']:.3f}..{d['weights_max']:.3f}), "
+                     f"{d['evaluations']} solves, {d['seconds']:.1f} s; {d['decision']} (weighted: RMS% "
+                     f"{100 * d['rms_distance_rel_weighted']:.4f}, max% {100 * d['max_distance_rel_weighted']:.3f})")
+    if lines:
+        row["dop"] = "\n".join(lines)
     step = out / "surface.step"
     if s["topology"]["boundary_loops"]:
         row["step"] = "open"       # a surface with holes: faces, no solid to check

@@ -97,11 +97,11 @@ def test_cli_records_every_rung_and_no_refine(tmp_path):
 class _FakeFit:
     """Stands in for a BoxFacesFit: deviation 0.04/k RMS, 0.2/k max; the paper weights fold at k > 6."""
 
-    def __init__(self, knots, smoothing, **_):
-        self.knots, self.smoothing = int(knots), smoothing
+    def __init__(self, knots, smoothing, **kw):
+        self.knots, self.smoothing, self.kw = int(knots), smoothing, kw
         fold = smoothing == "paper" and self.knots > 6
         grow = 1.0 if smoothing == "paper" else 1.1
-        self._s = {"max_edge_dihedral_deg": 359.0 if fold else 175.0,
+        self._s = {"max_edge_dihedral_deg": 359.0 if fold else 175.0, "min_edge_dihedral_deg": 60.0,
                    "total": {"rms_distance_rel": grow * 0.04 / self.knots, "max_distance_rel": grow * 0.2 / self.knots}}
         self.info = {"layout": {"axis": 0, "corner_angle_deg": None, "phase": 0.125}, "layouts_tried": [{}]}
 
@@ -126,3 +126,46 @@ def test_folding_rung_refitted_with_thin_plate_weight(monkeypatch):
     fits, rungs, _ = fit_faces_accurate(None, knots=6, steps=(2, 4, 6), budget=1e9, refold_smoothing=())
     assert [e["knots"] for e in sorted(rungs, key=lambda e: e["rung"])] == [6, 8, 10]
     assert rungs[0]["knots"] == 6 and fits[0].knots == 6
+
+
+class _CrushedFit(_FakeFit):
+    """Never folds; one face map crushed (share 0.4); a near-cusp (5°) edge at 8 knots."""
+
+    def __init__(self, knots, smoothing, **kw):
+        super().__init__(knots, smoothing, **kw)
+        self._s["max_edge_dihedral_deg"] = 175.0
+        self._s["min_edge_dihedral_deg"] = 5.0 if self.knots == 8 else 60.0
+        self.info["crushed_area_shares"] = [0.4, 0.0, 0.0, 0.0, 0.0, 0.0]
+        self.info["reweighted_faces"] = [0] if kw.get("reweight") else []
+
+
+def test_crushed_faces_reweighted_on_refits_and_near_cusp_climbs_on(monkeypatch):
+    import nurbsfit.solid.faces as faces
+    from nurbsfit.pipeline.solid import (CRUSHED_AREA_LIMIT, CRUSHED_REWEIGHT_ROUNDS, NEAR_CUSP_DEG, _rung_score,
+                                         fit_faces_accurate)
+
+    made = []
+
+    def fake(mesh, **kw):
+        made.append(_CrushedFit(**kw))
+        return made[-1]
+
+    monkeypatch.setattr(faces, "fit_box_faces", fake)
+    # deviation 0.04/k: 8 knots meets the aims (0.005) but has a 5° edge, 10 meets them without one
+    fits, rungs, _ = fit_faces_accurate(None, knots=6, steps=(2, 4, 6), budget=1e9)
+    assert [f.knots for f in made] == [6, 8, 10]
+    assert not made[0].kw.get("reweight")                    # the first rung (layout search) as before
+    for f in made[1:]:                                       # refits: the crushed faces' maps spread
+        assert f.kw["reweight"] == CRUSHED_REWEIGHT_ROUNDS and f.kw["reweight_crushed"] == CRUSHED_AREA_LIMIT
+    assert fits[0].knots == 10 and rungs[0]["reweighted_faces"] == [0]
+    assert [e["knots"] for e in rungs] == [10, 8, 6]         # the near-cusp rung only as a fallback
+    assert 5.0 < NEAR_CUSP_DEG < 20.0
+    # a user-given reweighting is left alone (every face, as asked)
+    made.clear()
+    fit_faces_accurate(None, knots=6, steps=(2,), budget=1e9, reweight=5)
+    assert all(f.kw["reweight"] == 5 and "reweight_crushed" not in f.kw for f in made)
+    # a near-cusp rung meeting the aims still beats rungs that miss them
+    ok = {"rms_distance_rel": 0.004, "max_distance_rel": 0.02, "max_edge_dihedral_deg": 175.0}
+    cusp, miss = dict(ok, min_edge_dihedral_deg=4.0), dict(ok, rms_distance_rel=0.006, min_edge_dihedral_deg=60.0)
+    assert _rung_score(cusp, None) < _rung_score(miss, None)
+    assert _rung_score(dict(ok, min_edge_dihedral_deg=60.0), None) < _rung_score(cusp, None)

@@ -44,6 +44,41 @@ def test_stretch_reweight_spreads_a_crushed_protrusion_and_keeps_the_boundary():
     assert np.mean(np.abs(np.log(np.abs(r2)))) < 0.7 * np.mean(np.abs(np.log(np.abs(r0))))
 
 
+def test_crushed_area_share_and_keep_best_rounds():
+    """The share of 3-D area under 1/10 of its fair parameter area; keep_best = the best of the rounds
+    (here the first round, from the cotangent weights, crushes the finger more: 0.03 -> 0.55 -> 0.23 -> 0.01)."""
+    from nurbsfit.param import parametrize
+    from nurbsfit.solid.faces import _crushed_area_share, _stretch_reweight
+
+    q = parametrize(_bump_disk(), method="shape-preserving")
+    r = _area_ratio(q)
+    X, F = np.asarray(q.mesh.vertices), np.asarray(q.mesh.faces)
+    A3 = 0.5 * np.linalg.norm(np.cross(X[F[:, 1]] - X[F[:, 0]], X[F[:, 2]] - X[F[:, 0]]), axis=1)
+    assert np.isclose(_crushed_area_share(q), A3[np.abs(r) < 0.1].sum() / A3.sum())
+    assert _crushed_area_share(q) > 0.02                      # the finger: partly crushed (0.032)
+    shares = [_crushed_area_share(_stretch_reweight(q, k)) if k else _crushed_area_share(q) for k in range(4)]
+    best = _crushed_area_share(_stretch_reweight(q, 3, keep_best=True))
+    assert np.isclose(best, min(shares)) and best < shares[0]
+    flat = parametrize(_bump_disk(height=0.0), method="shape-preserving")
+    assert _crushed_area_share(flat) == 0.0
+
+
+def test_face_folds_ignores_a_degenerate_corner():
+    """A bilinear quad whose corner spans 180°: S_u x S_v = 0 there only (det = u + v), no fold."""
+    from types import SimpleNamespace
+
+    from nurbsfit.solid.faces import face_folds
+    from nurbsfit.spline import Surface
+
+    t = np.array([0.0, 0, 1, 1])
+    cp = np.array([[[0.0, 0, 0], [-1.0, 0, 0]], [[1.0, 0, 0], [1.0, 1, 0]]])   # cp[i][j]: u index i, v index j
+    s = Surface(knots=(t, t), degrees=(1, 1), control_points=cp)
+    d = s.derivatives(np.array([[0.0, 0.0], [0.5, 0.5]]), order=1)
+    n = np.cross(d[:, 1, 0], d[:, 0, 1])
+    assert np.allclose(n[0], 0.0) and n[1, 2] > 0             # degenerate at the corner, regular inside
+    assert face_folds(SimpleNamespace(patches=(s,)), n=21, orientation=1.0)[0]["n_folded_samples"] == 0
+
+
 def test_balanced_belt_quarters_have_equal_area():
     from conftest import data_path
 

@@ -313,6 +313,7 @@ def fit_faces_with_fallback(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: f
         f = fit_box_faces(mesh, degrees=degrees, knots=r, edge_angle=a, smoothing=smoothing, quiet=quiet, **options)
         s = f.summary()
         tried.append({"knots": r, "edge_angle_deg": a, "max_edge_dihedral_deg": float(s["max_edge_dihedral_deg"]),
+                      "min_edge_dihedral_deg": float(s["min_edge_dihedral_deg"]),
                       "rms_distance_rel": float(s["total"]["rms_distance_rel"]),
                       "max_distance_rel": float(s["total"]["max_distance_rel"]),
                       "seconds": round(time.perf_counter() - t, 3), "chosen": False})
@@ -451,6 +452,18 @@ def solid_from_mesh(path, outdir, *, degrees=(2, 2), knots=(6, 6), edge_angle: f
 #: paper 1 Eq. 30 folds at 358.8°, 0.003 is convex at 178.7° with 0.29 % / 2.66 %)
 REFOLD_SMOOTHING = (0.003,)
 
+#: a face map that leaves more than this share of the face's 3-D area under 1/10 of its fair
+#: parameter area is "crushed" (solid.faces._crushed_area_share; femur's head cap 0.44, mushroom's
+#: cap 0.24, duck and tooth <= 0.02 on every face)
+CRUSHED_AREA_LIMIT = 0.1
+
+#: rounds of stretch reweighting of a crushed face's map on the accuracy rungs (the best round kept)
+CRUSHED_REWEIGHT_ROUNDS = 2
+
+#: an edge whose smallest dihedral is under this many degrees is a near-cusp: the two faces almost
+#: fold onto each other there (no scanned shape here has such a ridge; the rung-0 fits have >= 20°)
+NEAR_CUSP_DEG = 10.0
+
 #: boundary deviation aims of issue 13, relative to the bounding-box diagonal
 DEVIATION_AIMS = {"rms": 0.005, "max": 0.03}
 
@@ -477,11 +490,17 @@ def accuracy_rungs(knots, steps=(2, 4, 5, 6)) -> list:
     return out
 
 
+def _near_cusp(entry) -> bool:
+    """Whether a faces rung's smallest edge dihedral is under :data:`NEAR_CUSP_DEG` (faces almost folded)."""
+    return float(entry.get("min_edge_dihedral_deg", 180.0)) < NEAR_CUSP_DEG
+
+
 def _rung_score(entry, aims):
-    """Sort key of a faces rung: convex first, then meeting the aims, then the worse of the two ratios."""
+    """Sort key of a faces rung: convex first, then meeting the aims, then no near-cusp edge, then
+    the worse of the two deviation ratios."""
     a = DEVIATION_AIMS if aims is None else aims
     ratio = max(entry["rms_distance_rel"] / a["rms"], entry["max_distance_rel"] / a["max"])
-    return (entry["max_edge_dihedral_deg"] >= 180.0, not meets_aims(entry, a), ratio)
+    return (entry["max_edge_dihedral_deg"] >= 180.0, not meets_aims(entry, a), _near_cusp(entry), ratio)
 
 
 def fit_faces_accurate(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: float = 4.0, smoothing="paper",
@@ -530,6 +549,7 @@ def fit_faces_accurate(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: float 
                 "smoothing": smoothing,
                 "rms_distance_rel": chosen["rms_distance_rel"], "max_distance_rel": chosen["max_distance_rel"],
                 "max_edge_dihedral_deg": chosen["max_edge_dihedral_deg"],
+                "min_edge_dihedral_deg": chosen["min_edge_dihedral_deg"],
                 "seconds": round(time.perf_counter() - t0, 3)}]
     entries[0]["meets_aims"] = meets_aims(entries[0], aims)
     fits = [first]
@@ -542,6 +562,12 @@ def fit_faces_accurate(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: float 
     # reweighted maps, folds bridged) cannot be refitted by axis / corner angle / phase, and
     # more knots fold it more: such faces stay at their first rung
     refit = first.info.get("layout_family", "principal") != "dihedral"
+    # faces whose map crushes part of them (the femur's head) get their maps spread on the refits
+    # (solid.faces._stretch_reweight, only those faces, the best round kept): with the shared edge
+    # parameters fixed, the edges' convexity is decided as before and the data reach the control points
+    ropts = dict(options)
+    if not options.get("reweight") and max(first.info.get("crushed_area_shares") or [0.0]) > CRUSHED_AREA_LIMIT:
+        ropts.update(reweight=CRUSHED_REWEIGHT_ROUNDS, reweight_crushed=CRUSHED_AREA_LIMIT)
     if not refit:
         entries.append({"rung": len(entries), "skipped": "dihedral layout: refitting needs its own search"})
     if accuracy and refit and not entries[0]["meets_aims"] and entries[0]["max_edge_dihedral_deg"] < 180.0:
@@ -560,12 +586,14 @@ def fit_faces_accurate(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: float 
                 t, c = time.perf_counter(), time.process_time()
                 f = fit_box_faces(mesh, degrees=degrees, knots=r, edge_angle=chosen["edge_angle_deg"], smoothing=w,
                                   quiet=quiet, axis=lay["axis"], corner_angle=lay.get("corner_angle_deg"),
-                                  phase=lay.get("phase"), **options)
+                                  phase=lay.get("phase"), **ropts)
                 s = f.summary()
                 e = {"rung": len(entries), "knots": r, "end_knots": 0, "edge_angle_deg": chosen["edge_angle_deg"],
-                     "smoothing": w, "rms_distance_rel": float(s["total"]["rms_distance_rel"]),
+                     "smoothing": w, "reweighted_faces": list(f.info.get("reweighted_faces", [])),
+                     "rms_distance_rel": float(s["total"]["rms_distance_rel"]),
                      "max_distance_rel": float(s["total"]["max_distance_rel"]),
                      "max_edge_dihedral_deg": float(s["max_edge_dihedral_deg"]),
+                     "min_edge_dihedral_deg": float(s["min_edge_dihedral_deg"]),
                      "seconds": round(time.perf_counter() - t, 3)}
                 e["meets_aims"] = meets_aims(e, aims)
                 last = time.process_time() - c
@@ -573,7 +601,9 @@ def fit_faces_accurate(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: float 
                 fits.append(f)
                 if e["max_edge_dihedral_deg"] < 180.0:
                     folded = False
-                    stop = e["meets_aims"]
+                    # a near-cusp (two faces almost folded onto each other) meets the aims only
+                    # as a fallback: the climb goes on for a rung without one
+                    stop = e["meets_aims"] and not _near_cusp(e)
                     break
                 if not e["meets_aims"]:  # the refit costs deviation: only where the fold alone misses
                     break

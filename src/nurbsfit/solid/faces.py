@@ -301,6 +301,11 @@ def _fold_points(multipatch, sign, n):
         nrm = (nrm / np.maximum(ln, 1e-300)[:, None]).reshape(n, n, 3)
         fu = np.einsum("ijk,ijk->ij", nrm[1:], nrm[:-1]) < 0
         fv = np.einsum("ijk,ijk->ij", nrm[:, 1:], nrm[:, :-1]) < 0
+        # at a face's corner S_u x S_v is the cross product of the two edge tangents, ill-defined
+        # where the corner spans nearly 180° (as in edge_dihedrals): the corner samples decide nothing
+        bad[[0, 0, -1, -1], [0, -1, 0, -1]] = False
+        fu[[0, 0, -1, -1], [0, -1, 0, -1]] = False
+        fv[[0, -1, 0, -1], [0, 0, -1, -1]] = False
         bad[1:] |= fu
         bad[:-1] |= fu
         bad[:, 1:] |= fv
@@ -630,7 +635,27 @@ def _crushed_fraction(q) -> float:
     return float(np.mean(ratio < 0.01))
 
 
-def _stretch_reweight(q, iters: int = 5, power: float = 0.5):
+def _crushed_area_share(q, factor: float = 0.1) -> float:
+    """Share of a face's 3-D area whose map onto the square has under ``factor`` of its fair parameter area.
+
+    Area-weighted (unlike :func:`_crushed_fraction`, which counts triangles): the part of the
+    surface that the face's control points cannot reach, because its data sit in a sliver
+    of the parameter square (the femur's head: 44 % of its cap under 1/10; the duck and the
+    tooth: <= 2 % on every face).
+    """
+    X = np.asarray(q.mesh.vertices, float)
+    F = np.asarray(q.mesh.faces, np.int64)
+    U = np.asarray(q.uv, float)
+    A3 = 0.5 * np.linalg.norm(np.cross(X[F[:, 1]] - X[F[:, 0]], X[F[:, 2]] - X[F[:, 0]]), axis=1)
+    d1, d2 = U[F[:, 1]] - U[F[:, 0]], U[F[:, 2]] - U[F[:, 0]]
+    A2 = 0.5 * np.abs(d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0])
+    if A3.sum() <= 0 or A2.sum() <= 0:
+        return 0.0
+    ratio = (A2 / A2.sum()) / np.maximum(A3 / A3.sum(), 1e-300)
+    return float(A3[ratio < factor].sum() / A3.sum())
+
+
+def _stretch_reweight(q, iters: int = 5, power: float = 0.5, keep_best: bool = False):
     """Spread a crushed map: Floater weights divided by the local area stretch, boundary fixed.
 
     Yoshizawa, Belyaev & Seidel (2004) style: each round divides the convex-combination
@@ -639,6 +664,12 @@ def _stretch_reweight(q, iters: int = 5, power: float = 0.5):
     with the same boundary parameters -- shared edges keep their parameters.  The rows
     stay positive convex combinations, so the map stays one-to-one (Floater); a
     protrusion whose triangles the harmonic map shrank to ~0 gets parameter area back.
+
+    The rounds start from the cotangent weights, not from the map's own (shape-preserving)
+    ones, and do not always spread: ``keep_best`` returns, of the input and the map after
+    every round, the one with the smallest :func:`_crushed_area_share` (the femur's head
+    cap: 0.44 -> 0.10 -> 0.001 in two rounds; the mushroom's cap: 0.24 -> 0.75, so the
+    input is kept).
     """
     import dataclasses
 
@@ -659,6 +690,7 @@ def _stretch_reweight(q, iters: int = 5, power: float = 0.5):
     A3 = 0.5 * np.linalg.norm(np.cross(X[F[:, 1]] - X[F[:, 0]], X[F[:, 2]] - X[F[:, 0]]), axis=1)
     A3 /= A3.sum()
     scale = np.ones(n)
+    best_share, best_uv = (_crushed_area_share(q), U.copy()) if keep_best else (None, None)
     for _ in range(int(iters)):
         d1, d2 = U[F[:, 1]] - U[F[:, 0]], U[F[:, 2]] - U[F[:, 0]]
         A2 = 0.5 * np.abs(d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0])
@@ -675,11 +707,15 @@ def _stretch_reweight(q, iters: int = 5, power: float = 0.5):
         A = L[inner][:, inner].tocsc()
         rhs = -(L[inner][:, bnd] @ U[bnd])
         U[inner] = np.column_stack([spsolve(A, rhs[:, k]) for k in range(2)])
-    return dataclasses.replace(q, uv=U)
+        if keep_best:
+            share = _crushed_area_share(dataclasses.replace(q, uv=U))
+            if share < best_share:
+                best_share, best_uv = share, U.copy()
+    return dataclasses.replace(q, uv=best_uv if keep_best else U)
 
 
 def _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds, anisotropic=True, reweight=0,
-             unfold=0, unfold_radius=0.04, end_knots=0):
+             unfold=0, unfold_radius=0.04, end_knots=0, reweight_crushed=None):
     """The constrained fit of one layout (:func:`_make_layout`)."""
     from ..fit.multipatch import fit_multipatch, parametrize_patches
 
@@ -689,8 +725,17 @@ def _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds, a
     crushed = max(_crushed_fraction(q) for q in params)
     if reweight == "auto":
         reweight = _AUTO_REWEIGHT if crushed > _CRUSHED_LIMIT else 0
-    if reweight:
+    shares = [_crushed_area_share(q) for q in params]
+    if reweight and reweight_crushed is not None:   # only the faces whose maps crush part of them
+        new = [_stretch_reweight(q, int(reweight), keep_best=True) if sh > float(reweight_crushed) else q
+               for q, sh in zip(params, shares)]
+        changed = [i for i, (a, b) in enumerate(zip(params, new)) if a is not b and not np.array_equal(a.uv, b.uv)]
+        params = new
+    elif reweight:
         params = [_stretch_reweight(q, int(reweight)) for q in params]
+        changed = list(range(len(params)))
+    else:
+        changed = []
     seconds["parametrize"] += time.perf_counter() - t
     t = time.perf_counter()
     pts = [np.asarray(q.mesh.vertices, float) for q in params]
@@ -746,7 +791,9 @@ def _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds, a
             "pinfo": pinfo, "fit": fit,
             "sign": sign, "n_constraints": n_constraints, "rounds": rounds, "max_dihedral": float(max(dense)),
             "rms": float(np.sqrt(fit.f / sum(len(q) for q in pts))), "class_knots": class_knots,
-            "reweight": int(reweight), "crushed_fraction": float(crushed), "n_unfold_dropped": n_dropped}
+            "reweight": int(reweight), "crushed_fraction": float(crushed), "n_unfold_dropped": n_dropped,
+            "crushed_area_shares": [float(x) for x in shares],
+            "reweighted_faces": changed}
 
 
 def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge_angle: float = 4.0,
@@ -755,7 +802,7 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
                   anisotropic: bool = True, good_rms: float = 0.008, min_vertices: int = 1000,
                   reweight: int = 0, poles: str = "extreme", balance: bool = False, cuts=None,
                   dihedral_layouts: int = 3, quiet: bool = True, phase=None,
-                  end_knots: int = 0) -> BoxFacesFit:
+                  end_knots: int = 0, reweight_crushed=None) -> BoxFacesFit:
     """Six faces of a topological box fitted together to a closed genus-0 triangulation.
 
     Parameters
@@ -861,7 +908,8 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
         for lay in lays[:int(max(1, layouts)) + 1]:
             try:
                 att = _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds,
-                               anisotropic=anisotropic, reweight=reweight, end_knots=end_knots)
+                               anisotropic=anisotropic, reweight=reweight, end_knots=end_knots,
+                               reweight_crushed=reweight_crushed)
             except (InputError, RankDeficientFitError) as exc:
                 tried.append({**{k: lay["linfo"][k] for k in ("axis", "corner_angle_deg", "phase")}, "error": str(exc)})
                 continue
@@ -964,7 +1012,8 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
     info = {"degrees": [p, p], "knots": [r, r], "knots_per_direction_class": best["class_knots"],
             "n_control_per_face": [list(c.shape[:2]) for c in fit.control_points],
             "edge_angle_deg": float(edge_angle), "end_knots": int(end_knots), "reweight_rounds": int(best["reweight"]),
-            "crushed_fraction": best["crushed_fraction"], "subdivisions": n_sub, "n_vertices_fitted": int(m.n_vertices),
+            "crushed_fraction": best["crushed_fraction"], "crushed_area_shares": best["crushed_area_shares"],
+            "reweighted_faces": best["reweighted_faces"], "subdivisions": n_sub, "n_vertices_fitted": int(m.n_vertices),
             "n_edge_constraints": n_constraints,
             "n_folded_samples": int(sum(fo["n_folded_samples"] for fo in folds)),
             "edge_rounds_samples_over_179deg": rounds,

@@ -169,3 +169,69 @@ def test_crushed_faces_reweighted_on_refits_and_near_cusp_climbs_on(monkeypatch)
     cusp, miss = dict(ok, min_edge_dihedral_deg=4.0), dict(ok, rms_distance_rel=0.006, min_edge_dihedral_deg=60.0)
     assert _rung_score(cusp, None) < _rung_score(miss, None)
     assert _rung_score(dict(ok, min_edge_dihedral_deg=60.0), None) < _rung_score(cusp, None)
+
+
+class _DihedralFit(_FakeFit):
+    """A "dihedral"-family first rung; its refits fold a face when ``fold_refit``."""
+
+    fold_refit = False
+
+    def __init__(self, knots, smoothing, **kw):
+        super().__init__(knots, smoothing, **kw)
+        self._s["max_edge_dihedral_deg"] = 178.0
+        self.info.update(layout_family="dihedral",
+                         n_folded_samples=7 if (self.fold_refit and "unfold" in kw) else 0)
+
+
+def test_dihedral_layout_refitted_on_its_own_layout(monkeypatch):
+    import nurbsfit.solid.faces as faces
+    from nurbsfit.pipeline.solid import DIHEDRAL_STEPS, REFOLD_SMOOTHING, fit_faces_accurate
+
+    made = []
+
+    def fake(mesh, **kw):
+        made.append(_DihedralFit(**kw))
+        return made[-1]
+
+    monkeypatch.setattr(faces, "fit_box_faces", fake)
+    fits, rungs, _ = fit_faces_accurate(None, knots=6, budget=1e9)
+    assert [f.knots for f in made] == [6, 6 + DIHEDRAL_STEPS[0]]
+    kw = made[1].kw
+    assert (kw["cap_fraction"], kw["cuts"], kw["poles"], kw["reweight"]) == ("dihedral", "dihedral", "ray", "auto")
+    assert kw["unfold"] == faces._UNFOLD_ROUNDS and made[1].smoothing == REFOLD_SMOOTHING[0]
+    assert fits[0] is made[1] and rungs[0]["knots"] == 10 and rungs[0]["folds"] == 0   # 0.004 < 0.0067 RMS
+    # a refit that folds a face loses to the unfolded first rung, however close it fits
+    made.clear()
+    monkeypatch.setattr(_DihedralFit, "fold_refit", True)
+    fits, rungs, _ = fit_faces_accurate(None, knots=6, budget=1e9)
+    assert len(made) == 2 and fits[0] is made[0] and rungs[0]["rung"] == 0 and rungs[1]["folds"] == 7
+
+
+def test_out_of_budget_the_first_rung_still_gets_its_solid(tmp_path, monkeypatch):
+    """Best rung's solid invalid and no time left: the first rung's faces are built, not the ones between."""
+    import dataclasses
+
+    import nurbsfit.pipeline.solid as ps
+    from nurbsfit.mesh import write_mesh
+    from nurbsfit.solid.faces import fit_box_faces
+
+    path = write_mesh(ellipsoid_mesh(2), tmp_path / "ell.stl")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        f = fit_box_faces(ellipsoid_mesh(2), knots=2)
+    rungs = [{"rung": r, "knots": 2 + r, "max_edge_dihedral_deg": 175.0, "meets_aims": False} for r in (2, 1, 0)]
+    monkeypatch.setattr(ps, "fit_faces_accurate", lambda mesh, **kw: ([f, f, f], [dict(e) for e in rungs], []))
+    real, built = ps._build_with_init_fallback, []
+
+    def build(fit, path_, quiet, fallback, options):
+        built.append(len(built))
+        r, tried = real(fit, path_, quiet, False, dict(options, improve=False))
+        return (r if len(built) == 2 else dataclasses.replace(r, success=False)), tried
+
+    monkeypatch.setattr(ps, "_build_with_init_fallback", build)
+    res, _, _ = ps.solid_from_mesh(path, tmp_path / "out", time_budget=0.0)
+    acc = json.loads((tmp_path / "out" / "summary.json").read_text())["faces_fit"]["accuracy"]
+    assert len(built) == 2 and res.success
+    chosen = [e for e in acc if e["chosen"]]
+    assert len(chosen) == 1 and chosen[0]["rung"] == 0
+    assert "solid" in next(e for e in acc if e["rung"] == 2) and "solid" not in next(e for e in acc if e["rung"] == 1)

@@ -416,15 +416,22 @@ def solid_from_mesh(path, outdir, *, degrees=(2, 2), knots=(6, 6), edge_angle: f
                                              budget=0.5 * float(time_budget), reweight=reweight)
     t_faces, c_faces = time.perf_counter() - t, time.process_time() - c_start
     t_solid = 0.0
-    for k, fit in enumerate(fits):
+    order = list(range(len(fits)))
+    k0 = next((i for i, e in enumerate(rungs) if e.get("rung") == 0), 0)   # the first rung's fit
+    while order:
+        k = order.pop(0)
+        fit = fits[k]
         ts, cs = time.perf_counter(), time.process_time()
         result, tried_inits = _build_with_init_fallback(fit, path, quiet, fallback, options)
         t_solid += time.perf_counter() - ts
         rungs[k]["solid"] = result.summary.get("status")
         spent = time.process_time() - c_start  # CPU seconds: the same choice on a loaded machine
-        if result.success or k + 1 >= len(fits) or rungs[k + 1].get("max_edge_dihedral_deg", 360.0) >= 180.0 \
-                or spent + (time.process_time() - cs) > float(time_budget):
+        if result.success or not order or rungs[order[0]].get("max_edge_dihedral_deg", 360.0) >= 180.0:
             break
+        if spent + (time.process_time() - cs) > float(time_budget):
+            # out of time: the first rung's faces still get their solid (what the command without
+            # the accuracy ladder would build), the other rungs not
+            order = [k0] if k0 in order else []
     for e in rungs:
         e["chosen"] = False
     rungs[k]["chosen"] = True
@@ -464,6 +471,10 @@ CRUSHED_REWEIGHT_ROUNDS = 2
 #: fold onto each other there (no scanned shape here has such a ridge; the rung-0 fits have >= 20°)
 NEAR_CUSP_DEG = 10.0
 
+#: extra knots of the refits of a "dihedral" layout (solid.faces step 9; one refit: each costs
+#: 5-18 CPU s with its unfold rounds, penguin)
+DIHEDRAL_STEPS = (4,)
+
 #: boundary deviation aims of issue 13, relative to the bounding-box diagonal
 DEVIATION_AIMS = {"rms": 0.005, "max": 0.03}
 
@@ -490,6 +501,20 @@ def accuracy_rungs(knots, steps=(2, 4, 5, 6)) -> list:
     return out
 
 
+def _rung_entry(f, rung, knots, edge_angle, smoothing, t, aims) -> dict:
+    """The ``faces_fit.accuracy`` entry of a refitted rung (``t``: its start, perf_counter)."""
+    s = f.summary()
+    e = {"rung": rung, "knots": knots, "end_knots": 0, "edge_angle_deg": edge_angle, "smoothing": smoothing,
+         "reweighted_faces": list(f.info.get("reweighted_faces", [])),
+         "rms_distance_rel": float(s["total"]["rms_distance_rel"]),
+         "max_distance_rel": float(s["total"]["max_distance_rel"]),
+         "max_edge_dihedral_deg": float(s["max_edge_dihedral_deg"]),
+         "min_edge_dihedral_deg": float(s["min_edge_dihedral_deg"]),
+         "seconds": round(time.perf_counter() - t, 3)}
+    e["meets_aims"] = meets_aims(e, aims)
+    return e
+
+
 def _near_cusp(entry) -> bool:
     """Whether a faces rung's smallest edge dihedral is under :data:`NEAR_CUSP_DEG` (faces almost folded)."""
     return float(entry.get("min_edge_dihedral_deg", 180.0)) < NEAR_CUSP_DEG
@@ -500,13 +525,14 @@ def _rung_score(entry, aims):
     the worse of the two deviation ratios."""
     a = DEVIATION_AIMS if aims is None else aims
     ratio = max(entry["rms_distance_rel"] / a["rms"], entry["max_distance_rel"] / a["max"])
-    return (entry["max_edge_dihedral_deg"] >= 180.0, not meets_aims(entry, a), _near_cusp(entry), ratio)
+    bad = entry["max_edge_dihedral_deg"] >= 180.0 or bool(entry.get("folds", 0))
+    return (bad, not meets_aims(entry, a), _near_cusp(entry), ratio)
 
 
 def fit_faces_accurate(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: float = 4.0, smoothing="paper",
                        quiet: bool = True, fallback: bool = True, accuracy: bool = True, aims=None,
                        steps=(2, 4, 5, 6), budget: float = 30.0, max_reflex: int = 2,
-                       refold_smoothing=REFOLD_SMOOTHING, **options):
+                       refold_smoothing=REFOLD_SMOOTHING, dihedral_steps=None, **options):
     """Faces on the convexity ladder, then refitted with more knots while the deviation misses the aims.
 
     The first rung is :func:`fit_faces_with_fallback`; while its deviation misses ``aims``
@@ -541,6 +567,7 @@ def fit_faces_accurate(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: float 
     """
     from ..solid.faces import fit_box_faces
 
+    dihedral_steps = DIHEDRAL_STEPS if dihedral_steps is None else dihedral_steps
     t0, c0 = time.perf_counter(), time.process_time()
     first, ladder = fit_faces_with_fallback(mesh, degrees=degrees, knots=knots, edge_angle=edge_angle,
                                             smoothing=smoothing, quiet=quiet, fallback=fallback, **options)
@@ -569,7 +596,40 @@ def fit_faces_accurate(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: float 
     if not options.get("reweight") and max(first.info.get("crushed_area_shares") or [0.0]) > CRUSHED_AREA_LIMIT:
         ropts.update(reweight=CRUSHED_REWEIGHT_ROUNDS, reweight_crushed=CRUSHED_AREA_LIMIT)
     if not refit:
-        entries.append({"rung": len(entries), "skipped": "dihedral layout: refitting needs its own search"})
+        entries[0]["folds"] = int(first.info.get("n_folded_samples", 0))
+    if accuracy and not refit and not entries[0]["meets_aims"] and entries[0]["max_edge_dihedral_deg"] < 180.0 \
+            and not entries[0]["folds"]:
+        # the dihedral family refitted on its own layout (same axis, corner turn, caps on the same
+        # level lines, cuts, ray poles), its maps reweighted and its folds bridged as in the first
+        # fit, at DIHEDRAL_STEPS more knots with the thin-plate weights of ``refold_smoothing``
+        # (Eq. 30's weights fold or deviate more at finer nets); a rung that folds a face counts
+        # as reflex (a folded face defeats the solid alike)
+        from ..solid.faces import _UNFOLD_ROUNDS
+
+        dopts = dict(options, cap_fraction="dihedral", cuts="dihedral", poles="ray",
+                     reweight=options.get("reweight") or "auto", unfold=_UNFOLD_ROUNDS)
+        for r in accuracy_rungs(chosen["knots"], dihedral_steps)[1:]:
+            done_r = False
+            for w in refold_smoothing:
+                if time.process_time() - c0 + 1.5 * last > budget:
+                    entries.append({"rung": len(entries), "knots": r, "smoothing": w,
+                                    "skipped": f"time budget {budget:g} CPU s"})
+                    done_r = True
+                    break
+                t, c = time.perf_counter(), time.process_time()
+                f = fit_box_faces(mesh, degrees=degrees, knots=r, edge_angle=chosen["edge_angle_deg"], smoothing=w,
+                                  quiet=quiet, axis=lay["axis"], corner_angle=lay.get("corner_angle_deg"),
+                                  phase=lay.get("phase"), **dopts)
+                e = _rung_entry(f, len(entries), r, chosen["edge_angle_deg"], w, t, aims)
+                e["folds"] = int(f.info.get("n_folded_samples", 0))
+                last = time.process_time() - c
+                entries.append(e)
+                fits.append(f)
+                if e["max_edge_dihedral_deg"] < 180.0 and not e["folds"]:
+                    done_r = e["meets_aims"] and not _near_cusp(e)
+                    break
+            if done_r:
+                break
     if accuracy and refit and not entries[0]["meets_aims"] and entries[0]["max_edge_dihedral_deg"] < 180.0:
         stop = False
         for r in accuracy_rungs(chosen["knots"], steps)[1:]:
@@ -587,15 +647,7 @@ def fit_faces_accurate(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: float 
                 f = fit_box_faces(mesh, degrees=degrees, knots=r, edge_angle=chosen["edge_angle_deg"], smoothing=w,
                                   quiet=quiet, axis=lay["axis"], corner_angle=lay.get("corner_angle_deg"),
                                   phase=lay.get("phase"), **ropts)
-                s = f.summary()
-                e = {"rung": len(entries), "knots": r, "end_knots": 0, "edge_angle_deg": chosen["edge_angle_deg"],
-                     "smoothing": w, "reweighted_faces": list(f.info.get("reweighted_faces", [])),
-                     "rms_distance_rel": float(s["total"]["rms_distance_rel"]),
-                     "max_distance_rel": float(s["total"]["max_distance_rel"]),
-                     "max_edge_dihedral_deg": float(s["max_edge_dihedral_deg"]),
-                     "min_edge_dihedral_deg": float(s["min_edge_dihedral_deg"]),
-                     "seconds": round(time.perf_counter() - t, 3)}
-                e["meets_aims"] = meets_aims(e, aims)
+                e = _rung_entry(f, len(entries), r, chosen["edge_angle_deg"], w, t, aims)
                 last = time.process_time() - c
                 entries.append(e)
                 fits.append(f)

@@ -802,7 +802,7 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
                   anisotropic: bool = True, good_rms: float = 0.008, min_vertices: int = 1000,
                   reweight: int = 0, poles: str = "extreme", balance: bool = False, cuts=None,
                   dihedral_layouts: int = 3, quiet: bool = True, phase=None,
-                  end_knots: int = 0, reweight_crushed=None) -> BoxFacesFit:
+                  end_knots: int = 0, reweight_crushed=None, unfold: int = 0) -> BoxFacesFit:
     """Six faces of a topological box fitted together to a closed genus-0 triangulation.
 
     Parameters
@@ -846,6 +846,12 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
     quiet : no progress bar
     phase : of the side faces, with ``axis`` given (None: 0.125); with ``axis`` and
         ``corner_angle`` the ``layout`` of an earlier fit's ``info`` is made again
+    reweight_crushed : with ``reweight`` rounds: only the faces whose map leaves more than this
+        share of their 3-D area under 1/10 of its fair parameter area (:func:`_crushed_area_share`)
+        are reweighted, the best round kept (None: every face, all rounds)
+    unfold : rounds of leaving the data near a fold to the smoothing term (step 9; 0: none), for
+        a refit of a "dihedral" layout (``axis``, ``corner_angle``, ``cap_fraction="dihedral"``,
+        ``cuts="dihedral"``, ``poles="ray"``, ``reweight="auto"``)
     end_knots : extra interior knots per end of every knot vector, each halving the end
         span again (0: uniform): control points gathered at the cube's edges and corners,
         where the convex-edge constraints cost the most deviation
@@ -909,7 +915,7 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
             try:
                 att = _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds,
                                anisotropic=anisotropic, reweight=reweight, end_knots=end_knots,
-                               reweight_crushed=reweight_crushed)
+                               reweight_crushed=reweight_crushed, unfold=int(unfold), unfold_radius=_UNFOLD_RADIUS)
             except (InputError, RankDeficientFitError) as exc:
                 tried.append({**{k: lay["linfo"][k] for k in ("axis", "corner_angle_deg", "phase")}, "error": str(exc)})
                 continue

@@ -223,9 +223,9 @@ def test_out_of_budget_the_first_rung_still_gets_its_solid(tmp_path, monkeypatch
     monkeypatch.setattr(ps, "fit_faces_accurate", lambda mesh, **kw: ([f, f, f], [dict(e) for e in rungs], []))
     real, built = ps._build_with_init_fallback, []
 
-    def build(fit, path_, quiet, fallback, options):
+    def build(fit, path_, quiet, fallback, options, load=1.0):
         built.append(len(built))
-        r, tried = real(fit, path_, quiet, False, dict(options, improve=False))
+        r, tried = real(fit, path_, quiet, False, dict(options, improve=False), load=load)
         return (r if len(built) == 2 else dataclasses.replace(r, success=False)), tried
 
     monkeypatch.setattr(ps, "_build_with_init_fallback", build)
@@ -235,3 +235,27 @@ def test_out_of_budget_the_first_rung_still_gets_its_solid(tmp_path, monkeypatch
     chosen = [e for e in acc if e["chosen"]]
     assert len(chosen) == 1 and chosen[0]["rung"] == 0
     assert "solid" in next(e for e in acc if e["rung"] == 2) and "solid" not in next(e for e in acc if e["rung"] == 1)
+
+
+def test_short_validity_limits_stretched_by_the_load(monkeypatch):
+    """The validity stage counts wall seconds: a folded face's short try gets 20 s x load (at most 4)."""
+    from types import SimpleNamespace
+
+    import nurbsfit.solid
+    from nurbsfit.pipeline.solid import _FOLDED_VALIDITY_SECONDS, _MAX_LOAD, _build_with_init_fallback
+
+    seen = []
+
+    def fake(faces, **kw):
+        seen.append(kw.get("validity_time_limit"))
+        return SimpleNamespace(success=True, summary={})
+
+    monkeypatch.setattr(nurbsfit.solid, "build_solid", fake)
+    folded = SimpleNamespace(info={"n_folded_samples": 3}, multipatch=None)
+    for load, want in ((0.5, 1.0), (2.5, 2.5), (9.0, _MAX_LOAD)):
+        _build_with_init_fallback(folded, "x", True, True, {}, load=load)
+        assert seen[-1] == pytest.approx(_FOLDED_VALIDITY_SECONDS * want)
+    _build_with_init_fallback(folded, "x", True, True, {"validity_time_limit": 7.0}, load=3.0)
+    assert seen[-1] == 7.0                                   # a given limit is the user's
+    _build_with_init_fallback(SimpleNamespace(info={}, multipatch=None), "x", True, True, {}, load=3.0)
+    assert seen[-1] is None                                  # unfolded faces: build_solid's own default

@@ -44,6 +44,42 @@ From a closed mesh (:func:`solid_from_mesh`) the faces are fitted first, on two 
   mushroom at 11 knots: the same figures at 2°, 3°, 4°).
   ``summary.json`` ``faces_fit.accuracy`` lists every rung (knots, deviation, dihedral,
   seconds, whether it met the aims, the solid's status where one was built, the chosen one).
+
+  **Crushed face maps** (where the femur's deviation sat).  Profiled, a femur refit costs
+  1.5-2 CPU s (the constrained solves ~1 s, the deviation measure 0.2 s, the layout and maps
+  0.5 s); the first rung's layout search is 12-19 s and the rest of the command the solid.  So
+  cheaper rungs would not have bought much; the deviation did not come from the knots
+  either: at 11 knots 93 % of the squared deviation lay in the interior of one face (the cap
+  holding the femoral head, 1.14 % RMS, every other face <= 0.31 %), whose map puts 44 % of
+  its area under 1/10 of its fair share of the square (:func:`nurbsfit.solid.faces.
+  _crushed_area_share`; duck and tooth <= 2 % on every face).  On the refits (not the first
+  rung's layout search) the maps of such faces (share > :data:`CRUSHED_AREA_LIMIT`) are
+  stretch-reweighted, :data:`CRUSHED_REWEIGHT_ROUNDS` rounds, the round with the smallest
+  share kept (the mushroom's cap, 0.24, gets worse with every round: its map is kept); the
+  other faces and every edge parameter stay, so the edges' convexity is decided as before.
+  Femur (Eq. 30 weights, same layout; RMS / max % of the diagonal, smallest dihedral)::
+
+      knots   map as is              crushed cap reweighted
+      8       0.76 / 3.35            0.32 / 1.30   5.7°  (near-cusp)
+      10      0.60 / 3.24  74°       0.23 / 1.10   74°
+      11      0.54 / 2.97  74°       0.20 / 1.10   74°
+      12      reflex (358.9°)        reflex
+
+  Every face reweighted (the ``--reweight`` option, 3-20 rounds) folds the femur's edges at 8-11 knots.
+  A rung meeting the aims whose smallest edge dihedral is under :data:`NEAR_CUSP_DEG` (10°;
+  two faces almost folded onto each other; every first rung here has >= 20°) is kept only
+  as a fallback and the climb goes on: the femur ends at 10 knots.  :func:`nurbsfit.solid.
+  faces.face_folds` no longer counts a face's four corner samples (S_u x S_v there is the
+  cross product of the two edge tangents), which flagged the femur's 10-knot faces as folded
+  and cut their validity stage to 20 s.
+* **the dihedral family** (the penguin) is refitted once on its own layout, at
+  :data:`DIHEDRAL_STEPS` (+4) knots, with the maps reweighted and the folds bridged as in its
+  first fit, and with the thin-plate weight of :data:`REFOLD_SMOOTHING` (Eq. 30's weights
+  deviate more at finer nets: 8 knots 2.14 % / 7.36 %, 10 knots 1.87 % / 7.90 %; 0.003: 8
+  knots folds a face, 10 knots 1.24 % / 5.02 %, valid from the elasticity initialisation,
+  vs 1.98 % / 6.38 % at the first rung).  A rung that folds a face counts as reflex.  When the
+  solid of the best rung cannot be made valid and the time budget is spent, the first rung's
+  faces still get their solid (what the command without the ladder builds).
 """
 
 from __future__ import annotations
@@ -70,6 +106,9 @@ _FALLBACK_VALIDITY_SECONDS = 60.0
 
 #: seconds of the validity stage when a fitted face folds over itself (no valid volume possible)
 _FOLDED_VALIDITY_SECONDS = 20.0
+
+#: those two limits are stretched by the machine's load (wall / CPU seconds so far) up to this factor
+_MAX_LOAD = 4.0
 
 #: file types read as a closed triangulation (the faces are fitted first: ``fit_box_faces``)
 MESH_SUFFIXES = (".stl", ".obj", ".ply", ".off")
@@ -327,7 +366,7 @@ def fit_faces_with_fallback(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: f
     return fits[k], tried
 
 
-def _build_with_init_fallback(fit, path, quiet, fallback, options):
+def _build_with_init_fallback(fit, path, quiet, fallback, options, load: float = 1.0):
     """``build_solid`` on fitted faces, then the other initialisations where it stays invalid.
 
     A face folded over itself (:func:`nurbsfit.solid.faces.face_folds`) leaves det J <= 0 on
@@ -336,6 +375,11 @@ def _build_with_init_fallback(fit, path, quiet, fallback, options):
     repair from the requested initialisation are built again from the others in turn (the
     penguin: elasticity and Poisson stall at -0.03 / -0.06, Laplace and Coons are valid).
 
+    ``load`` (>= 1: wall over CPU seconds of the command so far) stretches those two short
+    limits, which the validity stage counts in wall seconds, so that a loaded machine gets the
+    CPU seconds an idle one gets (the mushroom's 12-knot faces, flagged folded by two samples
+    next to a corner, need 18 s on an idle machine and failed the 20-s try on a loaded one).
+
     Returns
     -------
     (SolidResult, list of dict per initialisation tried after the first; empty if none)
@@ -343,8 +387,9 @@ def _build_with_init_fallback(fit, path, quiet, fallback, options):
     from ..solid import build_solid
 
     folded = bool(fit.info.get("n_folded_samples", 0))
+    load = min(max(float(load), 1.0), _MAX_LOAD)
     if folded and "validity_time_limit" not in options:
-        options = dict(options, validity_time_limit=_FOLDED_VALIDITY_SECONDS)
+        options = dict(options, validity_time_limit=_FOLDED_VALIDITY_SECONDS * load)
     t_build = time.perf_counter()
     result = build_solid(fit.multipatch, name=str(path), quiet=quiet, **options)
     tried_inits = []
@@ -354,7 +399,8 @@ def _build_with_init_fallback(fit, path, quiet, fallback, options):
         tried_inits.append({"init": used, "success": False, "min_bezier_coefficient": att.get("min_bezier_coefficient"),
                             "seconds": round(time.perf_counter() - t_build, 3)})
         limit = options.get("validity_time_limit", _FALLBACK_VALIDITY_SECONDS)
-        limit = _FALLBACK_VALIDITY_SECONDS if limit is None else min(float(limit), _FALLBACK_VALIDITY_SECONDS)
+        short = _FALLBACK_VALIDITY_SECONDS * load
+        limit = short if limit is None else min(float(limit), short)
         for init in _INIT_FALLBACK:
             if init == used:
                 continue
@@ -422,7 +468,8 @@ def solid_from_mesh(path, outdir, *, degrees=(2, 2), knots=(6, 6), edge_angle: f
         k = order.pop(0)
         fit = fits[k]
         ts, cs = time.perf_counter(), time.process_time()
-        result, tried_inits = _build_with_init_fallback(fit, path, quiet, fallback, options)
+        load = (time.perf_counter() - t) / max(time.process_time() - c_start, 1e-9)
+        result, tried_inits = _build_with_init_fallback(fit, path, quiet, fallback, options, load=load)
         t_solid += time.perf_counter() - ts
         rungs[k]["solid"] = result.summary.get("status")
         spent = time.process_time() - c_start  # CPU seconds: the same choice on a loaded machine
@@ -542,6 +589,9 @@ def fit_faces_accurate(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: float 
     fold more, not less), or when the next rung would pass ``budget`` CPU seconds (its
     cost estimated as 1.5 x the last rung's, the first refit's from the first rung's per
     layout fitted; CPU time, so that a loaded machine makes the same choice as an idle one).
+    On the refits the maps of crushed faces are reweighted (module docstring); a rung
+    meeting the aims with a near-cusp edge (:data:`NEAR_CUSP_DEG`) does not end the climb.
+    A first rung of the "dihedral" family is refitted at ``dihedral_steps`` more knots.
 
     Parameters
     ----------
@@ -552,6 +602,8 @@ def fit_faces_accurate(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: float 
     steps : extra knots per accuracy rung
     budget : CPU seconds for all rungs together
     max_reflex : knot counts in a row whose every fit folds an edge that end the climb
+    dihedral_steps : extra knots of the refits of a "dihedral"-family first rung (default
+        :data:`DIHEDRAL_STEPS`), each fitted with the ``refold_smoothing`` weights
     refold_smoothing : thin-plate weights (numbers) tried in turn, at the same knots, when a
         rung fitted with ``smoothing="paper"`` folds an edge but meets the aims (the refit
         costs deviation, so a rung that misses anyway would only spend the budget; the

@@ -101,7 +101,10 @@
    rung (6 knots, 4°) gets a reflex edge, so the ladder falls to 4 or 3 knots (duck: RMS
    0.45 -> 1.2 %), and femur (N = 10) and mushroom (N = 20) end with interior Bezier
    coefficients the validity stage cannot raise (exit 3).  No N keeps all four valid,
-   hence opt-in.
+   hence opt-in.  ``reweight_crushed=share`` reweights only the faces whose map leaves more
+   than ``share`` of their area under 1/10 of its fair parameter area, keeping the best
+   round: the accuracy ladder of :mod:`nurbsfit.pipeline.solid` does so on its refits (the
+   femur's head cap: 0.54 % -> 0.20 % RMS at 11 knots, edges as before).
 
 9. **Layouts by predicted dihedral, for shapes with protrusions (automatic).**  When every
    layout above leaves a reflex edge (the penguin: feet, flippers, beak), up to

@@ -41,6 +41,22 @@ rungs above 6 knots fold an edge with the paper's smoothing, its 10-knot rung re
 thin-plate weight 0.003 is convex; the femur's 12 folds, so 11 is kept; the penguin's
 D+C / D+C+H from elasticity fail, the command's Laplace init fallback is valid in 2.1 s.)
 
+After the crushed-map refits, the near-cusp rule and the dihedral-family refit
+(``nurbsfit.pipeline.solid``; ``--quick --no-init-table``, the main branch before them run
+just before in the same conditions: 2 cores at load 6-7, so wall seconds are inflated ~2x and
+the CPU seconds are the comparable figure)::
+
+    mesh      before: RMS%  max%  knots  CPU s     after: RMS%  max%  dih min  knots  CPU s  valid
+    duck              0.29  2.66  10     22.6             0.29  2.66  41.7     10     20.8   yes
+    femur             0.54  2.97  11     28.3             0.23  1.10  74.1     10     33.2   yes
+    tooth             0.40  2.54  6       3.9             0.40  2.54  131.7    6       3.8   yes
+    penguin           1.98  6.38  6      26.5             1.23  5.02  16.8     10     43.7   yes
+    mushroom          0.50  2.64  11     28.2             0.44  2.25  20.1     12     30.2   yes
+
+(the mushroom's 12-knot faces need ~18 s of validity, on a loaded machine more than the
+20 wall seconds a face flagged as folded used to get: 11 knots before; with the limit
+stretched by the load, 12 at load ~2.)
+
 Run: ``OPENBLAS_NUM_THREADS=1 python benchmarks/bench_solid_mesh.py``
 (``--meshes duck_gismo.stl,tooth_molar_t8.stl``; ``--args "--knots 8"`` passed to the command;
 ``--quick``: no Table 4 runs besides the command's; ``--no-init-table``: no Table 2;

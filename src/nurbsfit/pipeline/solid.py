@@ -96,7 +96,8 @@ from ..errors import InputError
 __all__ = ["load_faces", "write_solid_outputs", "solid_from_source", "element_means", "MESH_SUFFIXES",
            "solid_from_mesh",
            "fit_faces_with_fallback", "fallback_ladder", "DEVIATION_AIMS", "meets_aims", "accuracy_rungs",
-           "fit_faces_accurate", "REFOLD_SMOOTHING"]
+           "fit_faces_accurate", "REFOLD_SMOOTHING", "CRUSHED_AREA_LIMIT", "CRUSHED_REWEIGHT_ROUNDS", "NEAR_CUSP_DEG",
+           "DIHEDRAL_STEPS"]
 
 #: initialisations tried in turn when the requested one leaves the interior invalid (mesh input)
 _INIT_FALLBACK = ("laplace", "coons", "poisson", "elasticity")

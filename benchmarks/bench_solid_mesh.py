@@ -50,7 +50,7 @@ the CPU seconds are the comparable figure)::
     duck              0.29  2.66  10     22.6             0.29  2.66  41.7     10     20.8   yes
     femur             0.54  2.97  11     28.3             0.23  1.10  74.1     10     33.2   yes
     tooth             0.40  2.54  6       3.9             0.40  2.54  131.7    6       3.8   yes
-    penguin           1.98  6.38  6      26.5             1.23  5.02  16.8     10     43.7   yes
+    penguin           1.98  6.38  6      26.5             1.23  5.02  16.8     10     43.7   yes  (49.9 in a later run)
     mushroom          0.50  2.64  11     28.2             0.44  2.25  20.1     12     30.2   yes
 
 (the mushroom's 12-knot faces need ~18 s of validity, on a loaded machine more than the

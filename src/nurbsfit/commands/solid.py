@@ -182,5 +182,5 @@ def run(args) -> int:
         l2 = ", ".join(f"{x:.2f}" for x in iga["rates"]["l2"])
         h1 = ", ".join(f"{x:.2f}" for x in iga["rates"]["h1"])
         say(args, f"IGA check (nutils, Poisson, degree {iga['degree']}): L2 errors {errs}; rates L2 {l2} "
-                  f"(optimal {iga['expected_rates']['l2']}), H1 {h1} (optimal {iga['expected_rates']['h1']})")
+                  f"(optimal {iga['expected_rates']['l2']}), H1 seminorm {h1} (optimal {iga['expected_rates']['h1']})")
     return 0

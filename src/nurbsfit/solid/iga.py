@@ -57,7 +57,7 @@ from ..errors import InputError, MissingDependencyError
 
 __all__ = ["require_nutils", "poisson_convergence", "SOLUTIONS"]
 
-SOLUTIONS = ("smooth", "quadratic")
+SOLUTIONS = ("smooth", "sines", "quadratic")
 _DIRECT_MAX_DOFS = 20000  # above: conjugate gradients (the sparse LU of a 3-D degree-2 stiffness fills in)
 _PACKAGE, _EXTRA = "nutils", "iga"
 
@@ -78,26 +78,32 @@ def require_nutils(what: str = "the IGA check (--check-iga)"):
 
 
 class _ConjugateGradients:
-    """A linear-solve method for ``nutils.solver.System.solve``: scipy's CG, diagonal preconditioner.
+    """A linear-solve method for ``nutils.solver.System.solve``: scipy's CG, AMG or diagonal preconditioner.
 
     nutils assembles the (constrained) stiffness and residual; the matrix is exported to
     scipy and solved by ``scipy.sparse.linalg.cg``.  nutils' own ``Direct(solver="cg")``
     forwards a ``symmetric`` keyword that scipy's ``cg`` refuses (nutils 9.2), and its
     CG wrapper broke down (``p.Ap = 0``) on the duck's 97k unknowns; this path agreed
     with the direct solve to 7e-10 on the duck's 14k-unknown level.
+
+    ``preconditioner="amg"`` (default): one V-cycle of pyamg's smoothed-aggregation
+    hierarchy of the stiffness (pyamg is a core dependency); ``"jacobi"``: the diagonal.
     """
 
-    def __init__(self, rtol: float = 1e-11):
+    def __init__(self, rtol: float = 1e-11, preconditioner: str = "amg"):
         self.rtol = float(rtol)
+        self.preconditioner = str(preconditioner)
+        self.iterations = 0
+        self.seconds = 0.0
 
     @property
     def __nutils_hash__(self):
         from nutils import types
 
-        return types.nutils_hash(("nurbsfit.ConjugateGradients", self.rtol))
+        return types.nutils_hash(("nurbsfit.ConjugateGradients", self.rtol, self.preconditioner))
 
     def __str__(self):
-        return "conjugate gradients"
+        return f"conjugate gradients ({self.preconditioner})"
 
     def __call__(self, system, *, arguments={}, constrain={}):  # noqa: B006 - nutils' signature
         arguments, x = system.deconstruct(arguments, constrain)
@@ -105,12 +111,19 @@ class _ConjugateGradients:
         from scipy.sparse.linalg import LinearOperator, cg
 
         jac, res = system.assemble_jacobian_residual(arguments, x)
+        t0 = time.perf_counter()
         A = sp.csr_array(jac.export("csr"))
         d = A.diagonal()
         if not np.all(d > 0):
             raise InputError("IGA check: the stiffness matrix has a non-positive diagonal entry (a degenerate "
                              "basis function support); the volume is not analysis-suitable", parameter="volume")
-        M = LinearOperator(A.shape, matvec=lambda r: r / d, dtype=float)
+        if self.preconditioner == "amg":
+            import pyamg
+
+            M = pyamg.smoothed_aggregation_solver(sp.csr_matrix(A), symmetry="symmetric",
+                                                  max_coarse=500).aspreconditioner(cycle="V")
+        else:
+            M = LinearOperator(A.shape, matvec=lambda r: r / d, dtype=float)
         it = [0]
 
         def count(_xk):
@@ -119,6 +132,7 @@ class _ConjugateGradients:
         dx, info = cg(A, res, rtol=self.rtol, atol=0.0, M=M, maxiter=20 * int(np.sqrt(A.shape[0])) + 1000,
                       callback=count)
         self.iterations = it[0]
+        self.seconds = time.perf_counter() - t0
         if info != 0 or not np.all(np.isfinite(dx)):
             raise InputError(f"IGA check: conjugate gradients did not converge ({it[0]} iterations, info {info})",
                              parameter="volume")
@@ -155,6 +169,11 @@ def _space(volume):
     return topo, basis, geom
 
 
+_FORMULAS = {"smooth": "sin(2 y0 + 0.5) cos(1.5 y1 + 0.3) exp(y2)",
+             "sines": "sin(pi y0) sin(pi y1) sin(pi y2)",
+             "quadratic": "y0^2 + 2 y1^2 + y0 y2 + y1"}
+
+
 def _manufactured(kind, geom, lo, d):
     """(u*, -Δu*) as nutils functions of the geometry."""
     y = (geom - lo) / d
@@ -162,11 +181,71 @@ def _manufactured(kind, geom, lo, d):
         a, b, c = 2.0, 1.5, 1.0
         u = np.sin(a * y[0] + 0.5) * np.cos(b * y[1] + 0.3) * np.exp(c * y[2])
         return u, (a * a + b * b - c * c) / d ** 2 * u
+    if kind == "sines":
+        u = np.sin(np.pi * y[0]) * np.sin(np.pi * y[1]) * np.sin(np.pi * y[2])
+        return u, 3.0 * np.pi ** 2 / d ** 2 * u
     u = y[0] ** 2 + 2.0 * y[1] ** 2 + y[0] * y[2] + y[1]
     return u, -6.0 / d ** 2 + 0.0 * y[0]
 
 
-def poisson_convergence(volume, *, levels: int = 3, solution: str = "smooth", quiet: bool = True) -> dict:
+def _level(V, solution, lo, d, q, *, preconditioner, element_errors):
+    """Solve one level on the volume ``V``; one row of :func:`poisson_convergence`'s ``levels``."""
+    from nutils import function, solver
+
+    wall, cpu = [time.perf_counter()], [time.process_time()]
+
+    def tick():
+        wall.append(time.perf_counter())
+        cpu.append(time.process_time())
+
+    topo, basis, geom = _space(V)
+    u_ex, f = _manufactured(solution, geom, lo, d)
+    u = function.field("u", basis)
+    v = function.field("v", basis)
+    J = function.J(geom)
+    # droptol relative to the size: a basis function is constrained where its boundary mass row
+    # has an entry above droptol; an interior function's trace is zero up to rounding, which
+    # scales with the area (an absolute 1e-14 constrained interior functions of a 100x box)
+    cons = topo.boundary.project(u_ex, onto=basis, geometry=geom, degree=q, droptol=1e-12 * d * d)
+    n = [int(m) for m in V.n_control]
+    n_boundary = int(np.prod(n) - np.prod([max(m - 2, 0) for m in n]))
+    if int(np.sum(~np.isnan(cons))) != n_boundary:
+        raise InputError(f"IGA check: the Dirichlet projection constrained {int(np.sum(~np.isnan(cons)))} "
+                         f"basis functions, the volume has {n_boundary} on its boundary (a degenerate boundary "
+                         "face?)", parameter="volume")
+    tick()
+    res = topo.integral((function.grad(u, geom) @ function.grad(v, geom) - f * v) * J, degree=q)
+    cg = None
+    if basis.shape[0] <= _DIRECT_MAX_DOFS:
+        args = solver.solve_linear("u:v", res, constrain={"u": cons})
+    else:
+        cg = _ConjugateGradients(preconditioner=preconditioner)
+        args = solver.System(res, "u", "v").solve(constrain={"u": cons}, method=cg)
+    tick()
+    e = u - u_ex
+    ge = function.grad(u, geom) - function.grad(u_ex, geom)
+    el2, eh1 = topo.integrate_elementwise([e * e * J, (ge @ ge) * J], degree=q + 1, arguments=args)
+    tick()
+    l2sq, h1sq = float(np.sum(el2)), float(np.sum(eh1))
+    shape = [len(_spans(V.knots[i], V.degrees[i])) - 1 for i in range(3)]
+    row = {"n_elements": int(np.prod(shape)), "n_dofs": int(basis.shape[0]),
+           "l2_error": float(np.sqrt(max(l2sq, 0.0))), "h1_error": float(np.sqrt(max(l2sq + h1sq, 0.0))),
+           "h1_seminorm_error": float(np.sqrt(max(h1sq, 0.0))),
+           "solver": "direct" if cg is None else str(cg), "cg_iterations": None if cg is None else cg.iterations,
+           "cg_seconds": None if cg is None else round(cg.seconds, 3),
+           "seconds_by_phase": {k: round(wall[i + 1] - wall[i], 3) for i, k in enumerate(_PHASES)},
+           "cpu_seconds": round(cpu[-1] - cpu[0], 3), "seconds": round(wall[-1] - wall[0], 3)}
+    if element_errors:  # per element, nutils' element order = C order of the (u, v, w) knot spans
+        row["element_l2_sq"] = np.asarray(el2, dtype=np.float64).reshape(shape)
+        row["element_h1_seminorm_sq"] = np.asarray(eh1, dtype=np.float64).reshape(shape)
+    return row
+
+
+_PHASES = ("boundary", "solve", "errors")
+
+
+def poisson_convergence(volume, *, levels: int = 3, solution: str = "smooth", quiet: bool = True,
+                        nprocs: int = 1, preconditioner: str = "amg", element_errors: bool = False) -> dict:
     """L2 and H1 errors of an IGA Poisson solve on ``volume`` under h-refinement, and their rates.
 
     Parameters
@@ -174,34 +253,53 @@ def poisson_convergence(volume, *, levels: int = 3, solution: str = "smooth", qu
     volume : Volume (polynomial B-spline; a valid solid, e.g. ``build_solid(...).volume``)
     levels : int >= 1, the volume's own knot spans and ``levels - 1`` uniform refinements
         (each halves every span; 3 = the issue's "two h-refinements")
-    solution : "smooth" (default) or "quadratic" (exact on affine volumes), see the module docstring
+    solution : "smooth" (default), "sines" (``sin(pi y0) sin(pi y1) sin(pi y2)``) or
+        "quadratic" (exact on affine volumes), see the module docstring
     quiet : no nutils log
+    nprocs : int >= 1, nutils' element loops forked over this many processes
+        (``nutils.parallel.maxprocs``; 1 = serial; only worth it on idle cores)
+    preconditioner : "amg" (default) or "jacobi", of the conjugate gradients used above
+        20k unknowns
+    element_errors : also return, per level, the squared errors per element
+        (``element_l2_sq``, ``element_h1_seminorm_sq``: float arrays of the knot-span grid's
+        shape; not JSON-ready), for locating where the error concentrates
 
     Returns
     -------
     dict, JSON-ready: ``solution`` (formula), ``degree`` (min of the degrees),
     ``expected_rates`` ``{"l2": p+1, "h1": p}``, ``levels`` (list per level of
     ``n_elements``, ``n_dofs``, ``l2_error``, ``h1_error`` (full H1 norm of the error),
-    ``h1_seminorm_error``, ``seconds``), ``rates`` ``{"l2": [...], "h1": [...]}``
-    (``log2`` of successive error ratios), ``within_0.3`` (the last rates are within 0.3
-    of the expected ones, None with a single level) and ``seconds``.
+    ``h1_seminorm_error``, ``solver``, ``cg_iterations``, ``seconds_by_phase``
+    (``boundary``: topology and Dirichlet projection, ``solve``: assembly and solve,
+    ``errors``: the error integrals), ``cpu_seconds`` and ``seconds`` (wall)),
+    ``rates`` ``{"l2": [...], "h1": [...], "h1_full": [...]}`` (``log2`` of successive
+    error ratios; ``h1`` of the H1 *seminorm* error, the energy norm of the problem,
+    ``h1_full`` of the full H1 norm ``sqrt(L2^2 + seminorm^2)`` in the volume's units),
+    ``within_0.3`` (the last L2 and H1-seminorm rates are within 0.3 of the expected ones,
+    None with a single level) and ``seconds``.
 
     Raises
     ------
     MissingDependencyError
         nutils is not installed (extra ``iga``)
     InputError
-        bad ``levels`` / ``solution``, or a rational volume with unequal weights
+        bad ``levels`` / ``solution`` / ``nprocs`` / ``preconditioner``, or a rational volume
+        with unequal weights
     """
     require_nutils("poisson_convergence (the IGA check)")
     import contextlib
 
-    from nutils import function, solver
+    from nutils import parallel
 
     if solution not in SOLUTIONS:
         raise InputError(f"solution must be one of {', '.join(SOLUTIONS)}, got {solution!r}", parameter="solution")
     if int(levels) != levels or levels < 1:
         raise InputError(f"levels must be a positive integer, got {levels!r}", parameter="levels")
+    if not isinstance(nprocs, (int, np.integer)) or isinstance(nprocs, bool) or nprocs < 1:
+        raise InputError(f"nprocs must be a positive integer (1 = serial), got {nprocs!r}", parameter="nprocs")
+    if preconditioner not in ("amg", "jacobi"):
+        raise InputError(f"preconditioner must be 'amg' or 'jacobi', got {preconditioner!r}",
+                         parameter="preconditioner")
     w = getattr(volume, "weights", None)
     if w is not None and np.ptp(np.asarray(w)) > 1e-12 * np.abs(np.asarray(w)).max():
         raise InputError("the IGA check is implemented for polynomial B-spline volumes; this one has unequal "
@@ -211,8 +309,7 @@ def poisson_convergence(volume, *, levels: int = 3, solution: str = "smooth", qu
     cp0 = np.asarray(volume.control_points, dtype=np.float64).reshape(-1, 3)
     lo = cp0.min(axis=0)
     d = float(np.linalg.norm(cp0.max(axis=0) - lo)) or 1.0
-    formula = ("sin(2 y0 + 0.5) cos(1.5 y1 + 0.3) exp(y2)" if solution == "smooth"
-               else "y0^2 + 2 y1^2 + y0 y2 + y1") + ", y = (x - x_min) / diagonal"
+    formula = _FORMULAS[solution] + ", y = (x - x_min) / diagonal"
     q = 2 * max(int(x) for x in volume.degrees) + 1
     rows = []
     V = volume
@@ -222,37 +319,24 @@ def poisson_convergence(volume, *, levels: int = 3, solution: str = "smooth", qu
         ctx = treelog.set(treelog.NullLog())
     else:
         ctx = contextlib.nullcontext()
-    with ctx:
+    with ctx, parallel.maxprocs(int(nprocs)):
         for k in range(int(levels)):
             t0 = time.perf_counter()
             if k:
                 V = _refined(V)
-            topo, basis, geom = _space(V)
-            u_ex, f = _manufactured(solution, geom, lo, d)
-            u = function.field("u", basis)
-            v = function.field("v", basis)
-            J = function.J(geom)
-            cons = topo.boundary.project(u_ex, onto=basis, geometry=geom, degree=q, droptol=1e-14)
-            res = topo.integral((function.grad(u, geom) @ function.grad(v, geom) - f * v) * J, degree=q)
-            if basis.shape[0] <= _DIRECT_MAX_DOFS:
-                args = solver.solve_linear("u:v", res, constrain={"u": cons})
-            else:
-                args = solver.System(res, "u", "v").solve(constrain={"u": cons}, method=_ConjugateGradients())
-            e = u - u_ex
-            ge = function.grad(u, geom) - function.grad(u_ex, geom)
-            l2sq, h1sq = topo.integrate([e * e * J, (ge @ ge) * J], degree=q + 1, arguments=args)
-            rows.append({"n_elements": int(np.prod([len(_spans(V.knots[i], V.degrees[i])) - 1 for i in range(3)])),
-                         "n_dofs": int(basis.shape[0]), "l2_error": float(np.sqrt(max(l2sq, 0.0))),
-                         "h1_error": float(np.sqrt(max(l2sq + h1sq, 0.0))),
-                         "h1_seminorm_error": float(np.sqrt(max(h1sq, 0.0))),
-                         "seconds": round(time.perf_counter() - t0, 3)})
+            rows.append(_level(V, solution, lo, d, q, preconditioner=preconditioner, element_errors=element_errors))
+            rows[-1]["seconds"] = round(time.perf_counter() - t0, 3)
 
     def rates(key):
         e = [r[key] for r in rows]
         return [float(np.log2(a / b)) if a > 0 and b > 0 else float("nan") for a, b in zip(e[:-1], e[1:])]
 
+    # "h1": the H1 seminorm (the energy norm, scale-free); "h1_full": the full H1 norm in the
+    # physical units, whose L2 part (rate p + 1) is not negligible at coarse levels on a large
+    # domain (see the module docstring)
     out = {"solver": "nutils", "solution": formula, "degree": p, "expected_rates": {"l2": p + 1, "h1": p},
-           "levels": rows, "rates": {"l2": rates("l2_error"), "h1": rates("h1_error")}}
+           "levels": rows, "rates": {"l2": rates("l2_error"), "h1": rates("h1_seminorm_error"),
+                                     "h1_full": rates("h1_error")}}
     if len(rows) > 1:
         out["within_0.3"] = bool(abs(out["rates"]["l2"][-1] - (p + 1)) <= 0.3 and abs(out["rates"]["h1"][-1] - p) <= 0.3)
     else:

@@ -38,6 +38,8 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 HERE = Path(__file__).resolve().parents[1]
@@ -46,14 +48,68 @@ CASES = {"box": "example:bulge:5", "duck": str(DATA / "splines" / "duck_brep_gis
          "tooth": str(DATA / "closed" / "tooth_molar_t8.stl")}
 
 
+_LAYERS = ("interior", "face", "edge", "corner")
+
+
+def _layer(shape, k):
+    """Per element of level k: 0 interior, 1 face, 2 edge, 3 corner layer of the *coarse* net
+    (the 2^k elements of level k nearest to each side of the parameter cube)."""
+    f = 2 ** k
+    idx = np.indices(shape)
+    return sum(((idx[i] < f) | (idx[i] >= shape[i] - f)).astype(int) for i in range(3))
+
+
+def _parents(a):
+    s = a.shape
+    return a.reshape(s[0] // 2, 2, s[1] // 2, 2, s[2] // 2, 2).sum(axis=(1, 3, 5))
+
+
+def where_the_error_is(volume, r):
+    """Print where the H1-seminorm error lies per level and the rates restricted to each layer."""
+    from nurbsfit.solid.iga import _refined
+    from nurbsfit.solid.quality import quality_metrics
+
+    V = volume
+    print("where the H1 seminorm error lies (layers of the coarse net: interior / face / edge / corner), "
+          "and the rates restricted to each layer:")
+    prev = None
+    for k, lv in enumerate(r["levels"]):
+        if k:
+            V = _refined(V)
+        h1, l2 = lv["element_h1_seminorm_sq"], lv["element_l2_sq"]
+        m = quality_metrics(V, n_gauss=3)
+        vol = (m["det_j"] * m["weights"]).sum(axis=(3, 4, 5))
+        cond = m["condition"].max(axis=(3, 4, 5))
+        lay = _layer(h1.shape, k)
+        worst = np.argsort(h1.ravel())[::-1][: max(1, h1.size // 100)]
+        corr = np.corrcoef(np.log(cond.ravel()), np.log((h1 / vol).ravel()))[0, 1]
+        print(f"  level {k}: worst 1% of elements hold {h1.ravel()[worst].sum() / h1.sum():.0%} of the H1^2 error "
+              f"(their median condition number {np.median(cond.ravel()[worst]):.1f}, all {np.median(cond):.1f}; "
+              f"corr(log cond, log error density) {corr:.2f})")
+        shares = ", ".join(f"{_LAYERS[j]} {vol[lay == j].sum() / vol.sum():.0%} -> {h1[lay == j].sum() / h1.sum():.0%}"
+                           for j in range(4))
+        print(f"    share of volume -> of H1^2 error: {shares}")
+        if prev is not None:
+            ph1, pl2, play = prev
+            c1, c2 = _parents(h1), _parents(l2)
+            rates = ", ".join(f"{_LAYERS[j]} {0.5 * np.log2(ph1[play == j].sum() / c1[play == j].sum()):.2f}"
+                              f"/{0.5 * np.log2(pl2[play == j].sum() / c2[play == j].sum()):.2f}" for j in range(4))
+            print(f"    rates {k - 1}->{k} by layer (H1 seminorm/L2): {rates}")
+        prev = (h1, l2, lay)
+
+
 def main(argv=None):
     from nurbsfit.pipeline.solid import MESH_SUFFIXES, load_faces, solid_from_mesh
     from nurbsfit.solid import build_solid
-    from nurbsfit.solid.iga import poisson_convergence
+    from nurbsfit.solid.iga import SOLUTIONS, poisson_convergence
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--cases", default="box,duck,tooth")
     ap.add_argument("--levels", type=int, default=3)
+    ap.add_argument("--solution", default="smooth", choices=SOLUTIONS)
+    ap.add_argument("--nprocs", type=int, default=1, help="nutils' element loops forked over N processes")
+    ap.add_argument("--preconditioner", default="amg", choices=("amg", "jacobi"))
+    ap.add_argument("--where", action="store_true", help="also print where the H1 error lies (per element)")
     a = ap.parse_args(argv)
     for case in a.cases.split(","):
         t = time.perf_counter()
@@ -68,18 +124,24 @@ def main(argv=None):
         if not res.success:
             print(f"{case}: no valid volume ({res.summary['validity']['message']})")
             continue
-        r = poisson_convergence(res.volume, levels=a.levels)
+        r = poisson_convergence(res.volume, levels=a.levels, solution=a.solution, nprocs=a.nprocs,
+                                preconditioner=a.preconditioner, element_errors=a.where)
         print(f"{case}: net {tuple(res.volume.n_control)}, degree {r['degree']}, {r['solution']} "
               f"(solid {time.perf_counter() - t - r['seconds']:.1f} s, IGA {r['seconds']:.1f} s)")
-        print(f"{'level':>5s} {'elements':>9s} {'dofs':>8s} {'L2 error':>11s} {'H1 error':>11s} "
-              f"{'rate L2':>8s} {'rate H1':>8s} {'seconds':>8s}")
+        print(f"{'level':>5s} {'elements':>9s} {'dofs':>8s} {'L2 error':>10s} {'H1semi err':>10s} {'H1 error':>10s} "
+              f"{'rate L2':>7s} {'H1semi':>6s} {'H1full':>6s}   seconds: boundary solve (CG) errors = wall (cpu)")
         for k, lv in enumerate(r["levels"]):
-            rl = f"{r['rates']['l2'][k - 1]:8.2f}" if k else f"{'':8s}"
-            rh = f"{r['rates']['h1'][k - 1]:8.2f}" if k else f"{'':8s}"
-            print(f"{k:5d} {lv['n_elements']:9d} {lv['n_dofs']:8d} {lv['l2_error']:11.4e} {lv['h1_error']:11.4e} "
-                  f"{rl} {rh} {lv['seconds']:8.1f}")
+            rr = (f"{r['rates']['l2'][k - 1]:7.2f} {r['rates']['h1'][k - 1]:6.2f} {r['rates']['h1_full'][k - 1]:6.2f}"
+                  if k else f"{'':7s} {'':6s} {'':6s}")
+            ph = lv["seconds_by_phase"]
+            cg = f"({lv['cg_seconds']:.1f}, {lv['cg_iterations']} it)" if lv["cg_iterations"] else "(direct)"
+            print(f"{k:5d} {lv['n_elements']:9d} {lv['n_dofs']:8d} {lv['l2_error']:10.3e} "
+                  f"{lv['h1_seminorm_error']:10.3e} {lv['h1_error']:10.3e} {rr}   {ph['boundary']:.1f} "
+                  f"{ph['solve']:.1f} {cg} {ph['errors']:.1f} = {lv['seconds']:.1f} ({lv['cpu_seconds']:.1f})")
         print(f"optimal rates L2 {r['expected_rates']['l2']}, H1 {r['expected_rates']['h1']}; "
-              f"finest pair within 0.3: {r['within_0.3']}")
+              f"finest pair within 0.3 (L2, H1 seminorm): {r['within_0.3']}")
+        if a.where:
+            where_the_error_is(res.volume, r)
 
 
 if __name__ == "__main__":

@@ -22,18 +22,36 @@ Method choices:
   ``topology.refine`` on the coarse topology gave the same numbers but was ~3x slower per
   element: the coarse geometry is then evaluated through transform chains.)
 * Dirichlet values: nutils' L2 projection of ``u*`` onto the boundary trace of the basis
-  (the usual IGA treatment; its error is of the same order as the interior's).
+  (the usual IGA treatment; its error is of the same order as the interior's).  Its drop
+  tolerance is relative to ``d^2`` (an interior function's trace is zero up to rounding that
+  scales with the area; an absolute 1e-14 constrained interior functions of a box 100 units
+  wide), and the count of constrained functions is checked against the boundary's.
 * Manufactured solutions in the normalised coordinates ``y = (x - x_min) / d`` (``d`` the
   diagonal of the control net's bounding box, so the problem is scale-free):
   ``"smooth"`` ``u* = sin(2 y0 + 0.5) cos(1.5 y1 + 0.3) exp(y2)`` (``-Δu* = (2^2 + 1.5^2 - 1)
-  u* / d^2``, closed form), and ``"quadratic"`` ``u* = y0^2 + 2 y1^2 + y0 y2 + y1``
+  u* / d^2``, closed form), ``"sines"`` ``u* = sin(pi y0) sin(pi y1) sin(pi y2)`` (the
+  textbook one, ``-Δu* = 3 pi^2 u* / d^2``; a second smooth solution, to see that the rates
+  do not hinge on the choice), and ``"quadratic"`` ``u* = y0^2 + 2 y1^2 + y0 y2 + y1``
   (``-Δu* = -6 / d^2``): on an affine volume of degree >= 2 it lies in the discrete space,
   so the Galerkin solution is exact to rounding -- an oracle for the assembly.
-* Quadrature: ``2p + 1`` (stiffness and load) and ``2p + 2`` (errors) per direction.
+* Which H1 error: the rate ``rates["h1"]`` is that of the H1 *seminorm* ``|u - u_h|_1``, the
+  energy norm of this problem (the one Galerkin's method minimises) and scale-free like the
+  L2 rate; ``rates["h1_full"]`` is that of the full norm ``sqrt(||e||^2 + |e|_1^2)`` in the
+  volume's units.  The full norm adds a length-squared (L2) and a length-free (seminorm)
+  quantity, so its rate depends on the units: on the tooth (diagonal 135 mm) the L2 part is
+  74 % of the seminorm at the second level and converges at rate 3, which lifted the full
+  norm's rate to 2.76 and 2.32 while the seminorm's were 2.11 and 2.09 (measured; the same
+  with ``"sines"``: full 2.66, 2.35, seminorm 2.11, 2.09).  Both tend to ``p``; the full norm
+  only once ``||e|| << |e|_1``.
+* Quadrature: ``2p + 1`` (stiffness and load) and ``2p + 2`` (errors) per direction
+  (``2p + 2``: the square of the leading ``h^(p+1)`` error term is integrated exactly).
+  The errors are integrated per element (``element_errors=True`` returns them, to locate
+  where the error lies; ``benchmarks/bench_solid_iga.py --where``).
 * Linear solve: nutils' direct solver up to 20k unknowns, above that conjugate gradients
-  with a diagonal preconditioner to a relative residual of 1e-11 (the stiffness is
-  symmetric positive definite; a sparse LU of the duck's finest level, ~97k unknowns with
-  125 entries a row, fills in far beyond the machine).
+  to a relative residual of 1e-11, preconditioned by one V-cycle of pyamg's smoothed
+  aggregation (default; 22 iterations on the tooth's 23k unknowns) or the diagonal
+  (the stiffness is symmetric positive definite; a sparse LU of the duck's finest level,
+  ~97k unknowns with 125 entries a row, fills in far beyond the machine).
 
 Cost: nutils evaluates element by element (~1-6 ms per element and integral on this
 machine, depending on load), so the check is opt-in (``nurbsfit solid --check-iga``)

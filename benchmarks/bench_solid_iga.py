@@ -72,13 +72,14 @@ def where_the_error_is(volume, r):
     V = volume
     print("where the H1 seminorm error lies (layers of the coarse net: interior / face / edge / corner), "
           "and the rates restricted to each layer:")
-    prev = None
+    prev, vols = None, []
     for k, lv in enumerate(r["levels"]):
         if k:
             V = _refined(V)
         h1, l2 = lv["element_h1_seminorm_sq"], lv["element_l2_sq"]
         m = quality_metrics(V, n_gauss=3)
         vol = (m["det_j"] * m["weights"]).sum(axis=(3, 4, 5))
+        vols.append(vol)
         cond = m["condition"].max(axis=(3, 4, 5))
         lay = _layer(h1.shape, k)
         worst = np.argsort(h1.ravel())[::-1][: max(1, h1.size // 100)]
@@ -96,6 +97,58 @@ def where_the_error_is(volume, r):
                               f"/{0.5 * np.log2(pl2[play == j].sum() / c2[play == j].sum()):.2f}" for j in range(4))
             print(f"    rates {k - 1}->{k} by layer (H1 seminorm/L2): {rates}")
         prev = (h1, l2, lay)
+    edges_table(volume, r, vols)
+
+
+def _edge_dihedral(volume, a, sb, sc, n=201):
+    """Largest and median interior dihedral angle (degrees) along the parameter-cube edge of
+    direction ``a`` at sides ``(sb, sc)`` of the other two directions (180 = a degenerate edge)."""
+    b, c = [x for x in range(3) if x != a]
+    P = np.zeros((n, 3))
+    P[:, a] = np.linspace(0.0, 1.0, n)
+    P[:, b], P[:, c] = sb, sc
+    D = volume.derivatives(P, 1)
+
+    def d(i):
+        return D[(slice(None),) + tuple(1 if j == i else 0 for j in range(3))]
+
+    ta = d(a) / np.linalg.norm(d(a), axis=1, keepdims=True)
+    pb = (d(b) - (d(b) * ta).sum(1, keepdims=True) * ta) * (1 if sb == 0 else -1)  # inward, across the edge
+    pc = (d(c) - (d(c) * ta).sum(1, keepdims=True) * ta) * (1 if sc == 0 else -1)
+    ang = np.degrees(np.arccos(np.clip((pb * pc).sum(1) / np.linalg.norm(pb, axis=1) / np.linalg.norm(pc, axis=1),
+                                       -1.0, 1.0)))
+    return float(ang.max()), float(np.median(ang))
+
+
+def _edge_mask(shape, k, a, sb, sc):
+    b, c = [x for x in range(3) if x != a]
+    f, idx = 2 ** k, np.indices(shape)
+    mb = idx[b] < f if sb == 0 else idx[b] >= shape[b] - f
+    mc = idx[c] < f if sc == 0 else idx[c] >= shape[c] - f
+    return mb & mc
+
+
+def edges_table(volume, r, vols):
+    """Per cube edge: its dihedral angle and the H1-seminorm error density of the coarse elements along it."""
+    import itertools
+
+    L = len(r["levels"])
+    print("  per edge of the cube (sorted by the largest dihedral): dihedral max/median, H1^2 error density "
+          "relative to the mean per level, local H1 seminorm rates")
+    rows = []
+    for a in range(3):
+        for sb, sc in itertools.product((0, 1), (0, 1)):
+            mx, md = _edge_dihedral(volume, a, sb, sc)
+            dens, err = [], []
+            for k, lv in enumerate(r["levels"]):
+                h1 = lv["element_h1_seminorm_sq"]
+                m = _edge_mask(h1.shape, k, a, sb, sc)
+                dens.append((h1[m].sum() / h1.sum()) / (vols[k][m].sum() / vols[k].sum()))
+                err.append(h1[m].sum())
+            rows.append((mx, md, a, sb, sc, dens, [0.5 * np.log2(err[k - 1] / err[k]) for k in range(1, L)]))
+    for mx, md, a, sb, sc, dens, rates in sorted(rows, reverse=True):
+        print(f"    dir {a} sides ({sb},{sc}): {mx:6.1f} / {md:6.1f} deg   density "
+              + " ".join(f"{x:5.2f}" for x in dens) + "   rates " + " ".join(f"{x:.2f}" for x in rates))
 
 
 def main(argv=None):

@@ -10,24 +10,38 @@ within 0.3 at the finest pair).
 
 Cases: ``box`` = ``example:bulge:5`` (a deformed box, 3 x 3 x 3 elements), ``duck`` =
 ``../shared/data/splines/duck_brep_gismo.xml`` (17 x 11 x 7 elements after the edge
-refinement; its third level has 84k elements and takes tens of minutes in nutils),
+refinement; its third level has 84k elements and takes ~15 minutes in nutils here),
 ``tooth`` = a volume *produced from a mesh*, ``../shared/data/closed/tooth_molar_t8.stl``
 through the whole mesh pipeline as ``nurbsfit solid tooth_molar_t8.stl --check-iga`` runs it
 (:func:`nurbsfit.pipeline.solid.solid_from_mesh`: faces fitted with the accuracy ladder,
 elasticity, D+C+H, improvement).
 
-Measured (2 loaded cores, degree 2, the smooth solution; rates of the two refinements):
+Measured (degree 2, the smooth solution; rates of successive levels; a 2-core machine shared
+by 4 engineers, load 3-6, so the CPU seconds are the comparable figures):
 
-    case   net        elements (levels)      L2 rates     H1 rates     IGA s
-    box    5x5x5      27 / 216 / 1728        2.86, 3.13   2.05, 2.06
-    duck   18x12x8    1309 / 10472 / 83776   3.38, 3.18   2.44, 2.16   608
-    tooth  8x9x9      294 / 2352 / 18816     3.23, 3.16   2.76, 2.32   255
+    case   net       elements (levels)               L2 rates          H1 seminorm       H1 full           IGA s CPU (wall)
+    box    5x5x5     27 / 216 / 1728                 2.86, 3.13        2.05, 2.06        2.05, 2.06        9 (27)
+    duck   19x13x9   1309 / 10472 / 83776            3.38, 3.18        2.44, 2.16        2.44, 2.16        290 (1068)
+    tooth  8x9x9     294 / 2352 / 18816 / 150528     3.23, 3.16, 3.10  2.25, 2.09, 2.04  2.76, 2.32, 2.11  497 (1554)
 
-The tooth (a volume produced from a mesh) meets the 0.3 aim in L2 (3.16 vs 3) and misses it in
-H1 by 0.02 (2.32 vs 2): pre-asymptotic from above, falling by 0.44 per level; a fourth level
-(150k elements, ~8x the third's 215 s) is beyond this machine.
+The tooth (a volume produced from a mesh, 135 mm across) and the duck meet the 0.3 aim at the
+finest pair in L2 and in the H1 seminorm (the energy norm, ``rates["h1"]``) with three levels.
+The tooth's *full* H1 norm (L2 and seminorm summed in mm units) was 2.32 at three levels
+because its L2 part, 74 % of the seminorm at level 1 and converging at rate 3, is not yet
+negligible; the fourth level (150k elements, 168k unknowns, AMG-CG 28 iterations, 433 s CPU,
+1378 s wall, 6.3 GB) brings it to 2.11.  The same with ``--solution sines`` (three levels):
+L2 3.10, 3.16, seminorm 2.11, 2.09, full 2.66, 2.35.  ``--where`` (per element, tooth, four
+levels): the coarse edge layer (12 % of the volume) holds 31 % of the seminorm error; the
+error density follows the condition number (log correlation 0.66-0.74); the layer rates are
+2.15-2.57 at the first pair, 2.06-2.10 at the second, 2.03-2.05 at the third (the edge and
+corner layers pre-asymptotic at the first pair only); the duck's near-180° edges hold more
+(worst 1 % of elements: 38-49 % of the error), layer rates 2.13-2.23 at its finest pair.
+Per-level seconds (boundary / assembly+solve / errors) are printed; see the
+:mod:`nurbsfit.solid.iga` docstring for the cost analysis (no speed-up found: nutils' time is
+its per-element numpy kernels; fork parallelism needs idle cores).
 
-Run: ``OPENBLAS_NUM_THREADS=1 python benchmarks/bench_solid_iga.py --cases box,duck,tooth --levels 3``
+Run: ``OPENBLAS_NUM_THREADS=1 python benchmarks/bench_solid_iga.py --cases box,duck,tooth --levels 3 [--where]``
+(the tooth's fourth level: ``--cases tooth --levels 4``, ~25 min on the loaded machine)
 """
 
 from __future__ import annotations

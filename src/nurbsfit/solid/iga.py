@@ -53,16 +53,41 @@ Method choices:
   (the stiffness is symmetric positive definite; a sparse LU of the duck's finest level,
   ~97k unknowns with 125 entries a row, fills in far beyond the machine).
 
-Cost: nutils evaluates element by element (~1-6 ms per element and integral on this
-machine, depending on load), so the check is opt-in (``nurbsfit solid --check-iga``)
-and its level count is an option; the duck's finest of three levels has 84k elements
-(measured: 1309 / 10472 / 83776 elements in 20 / 65 / 523 s on the loaded 2-core machine;
-L2 rates 3.38, 3.18 and H1 rates 2.44, 2.16 for degree 2; the deformed box
-``example:bulge:5``: L2 2.86, 3.13, H1 2.05, 2.06; the tooth *produced from its mesh* by
-``nurbsfit solid tooth_molar_t8.stl``, net 8 x 9 x 9: 294 / 2352 / 18816 elements in 8 / 31 /
-215 s, L2 rates 3.23, 3.16 and H1 rates 2.76, 2.32 -- L2 within 0.3 of optimal, H1 0.32 above
-it at the finest pair, falling towards 2 from above like the duck's; a fourth level, 150k
-elements, is beyond this machine; see ``benchmarks/bench_solid_iga.py``).
+Where the error lies (``benchmarks/bench_solid_iga.py --where``, per element; the smooth
+solution): on the tooth the coarse net's edge layer (12 % of the volume) holds 31 % of the
+H1-seminorm error at every level, and the error density follows the element's condition
+number (correlation of the logs 0.66-0.74; the worst 1 % of elements, 22 % of the error,
+have a median condition number of 11 against 4 overall); along one cube edge the density
+is 15 times the mean, but the edges nearest 180° (dihedral up to 177°) are not the worst
+ones.  The distortion raises the constant, not the rate: restricted to the interior / face /
+edge / corner layers, the seminorm rates are 2.15 / 2.21 / 2.32 / 2.57 at the first pair
+(edge and corner elements pre-asymptotic there), 2.06 / 2.10 / 2.08 / 2.07 at the second
+and 2.03 / 2.05 / 2.03 / 2.04 at the third (each of the 12 edge layers 2.01-2.08).  The
+duck, whose 12 edges are all near-degenerate (G1 faces, dihedral 179.5-179.8°),
+concentrates more: its worst 1 % of elements (1.7 % of the volume, along two edges at 20
+and 36 times the mean density) hold 38-49 % of the error; layer rates 2.27-3.66 at the
+first pair, 2.13-2.23 at the second.
+
+Cost: nutils evaluates element by element and the time goes into its numpy kernels per
+element and point (the tooth's level 1: 0.9 / 1.6 / 2.7 ms CPU per element for 27 / 64 /
+125 points of the error integrand, 0.9 ms for the stiffness; a ``basis @ P`` geometry, or
+element-wise integration, the same), and there is no redundant pass to drop: the stiffness
+and the load are one pass, the errors a second at ``2p + 2`` points (the identity
+``|e|_1^2 = |u*|_1^2 - 2 a(u*, u_h) + u^T K u`` reuses the stiffness but still needs a volume
+pass of ``u*``, and cancels digits).  nutils' fork parallelism (``nprocs`` here,
+``nutils.parallel.maxprocs``, env ``NUTILS_NPROCS``) needs idle cores: on this shared 2-core
+machine it was slower (2.8 -> 3.8 s for a level-1 stiffness at load 4).  The linear solve
+is a small part (see ``preconditioner``).  Before / after on the tooth's three levels, the
+same machine minutes apart: 1.8 / 7.8 / 60 s wall, 64 s CPU (the previous code) against
+2.0 / 9.5 / 59 s CPU, 71 s CPU in all (this one) -- no speed-up to report; nutils cannot be
+made much faster here.  A fourth level is affordable anyway, if slowly, and shows the
+asymptotic rates: the tooth *produced from its mesh* (``nurbsfit solid
+tooth_molar_t8.stl``, net 8 x 9 x 9), 294 / 2352 / 18816 / 150528 elements, 1.9 / 8.7 / 54 /
+433 s CPU (3.7 / 29 / 144 / 1378 s wall: a 2-core machine shared by 4 engineers, load ~6;
+6.3 GB peak), L2 rates 3.23, 3.16, 3.10, H1 seminorm 2.25, 2.09, 2.04, full H1 norm 2.76,
+2.32, 2.11.  The duck (1309 / 10472 / 83776 elements, 5 / 36 / 249 s CPU, 17 / 142 / 909 s
+wall): L2 3.38, 3.18, H1 seminorm (= full, its L2 part is 1 %) 2.44, 2.16.  The check is
+opt-in (``nurbsfit solid --check-iga``) and its level count an option.
 """
 
 from __future__ import annotations

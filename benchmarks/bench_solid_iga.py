@@ -28,9 +28,11 @@ The tooth (a volume produced from a mesh, 135 mm across) and the duck meet the 0
 finest pair in L2 and in the H1 seminorm (the energy norm, ``rates["h1"]``) with three levels.
 The tooth's *full* H1 norm (L2 and seminorm summed in mm units) was 2.32 at three levels
 because its L2 part, 74 % of the seminorm at level 1 and converging at rate 3, is not yet
-negligible; the fourth level (150k elements, 168k unknowns, AMG-CG 28 iterations, 433 s CPU,
-1378 s wall, 6.3 GB) brings it to 2.11.  The same with ``--solution sines`` (three levels):
-L2 3.10, 3.16, seminorm 2.11, 2.09, full 2.66, 2.35.  ``--where`` (per element, tooth, four
+negligible; the fourth level (150k elements, 168k unknowns, 433 s CPU, 1378 s wall, 6.3 GB)
+brings it to 2.11.  (The duck and tooth rows ran with ``--preconditioner amg``, then the
+default: 19 and 28 CG iterations, 13 and 32 s at the finest levels; the diagonal, now the
+default, took 1.8 s on the duck's, see :mod:`nurbsfit.solid.iga`.)  The same with
+``--solution sines`` (three levels): L2 3.10, 3.16, seminorm 2.11, 2.09, full 2.66, 2.35.  ``--where`` (per element, tooth, four
 levels): the coarse edge layer (12 % of the volume) holds 31 % of the seminorm error; the
 error density follows the condition number (log correlation 0.66-0.74); the layer rates are
 2.15-2.57 at the first pair, 2.06-2.10 at the second, 2.03-2.05 at the third (the edge and
@@ -175,7 +177,7 @@ def main(argv=None):
     ap.add_argument("--levels", type=int, default=3)
     ap.add_argument("--solution", default="smooth", choices=SOLUTIONS)
     ap.add_argument("--nprocs", type=int, default=1, help="nutils' element loops forked over N processes")
-    ap.add_argument("--preconditioner", default="amg", choices=("amg", "jacobi"))
+    ap.add_argument("--preconditioner", default="jacobi", choices=("jacobi", "amg"))
     ap.add_argument("--where", action="store_true", help="also print where the H1 error lies (per element)")
     a = ap.parse_args(argv)
     for case in a.cases.split(","):

@@ -40,7 +40,7 @@ Method choices:
   volume's units.  The full norm adds a length-squared (L2) and a length-free (seminorm)
   quantity, so its rate depends on the units: on the tooth (diagonal 135 mm) the L2 part is
   74 % of the seminorm at the second level and converges at rate 3, which lifted the full
-  norm's rate to 2.76 and 2.32 while the seminorm's were 2.11 and 2.09 (measured; the same
+  norm's rate to 2.76 and 2.32 while the seminorm's were 2.25 and 2.09 (measured; the same
   with ``"sines"``: full 2.66, 2.35, seminorm 2.11, 2.09).  Both tend to ``p``; the full norm
   only once ``||e|| << |e|_1``.
 * Quadrature: ``2p + 1`` (stiffness and load) and ``2p + 2`` (errors) per direction
@@ -48,10 +48,13 @@ Method choices:
   The errors are integrated per element (``element_errors=True`` returns them, to locate
   where the error lies; ``benchmarks/bench_solid_iga.py --where``).
 * Linear solve: nutils' direct solver up to 20k unknowns, above that conjugate gradients
-  to a relative residual of 1e-11, preconditioned by one V-cycle of pyamg's smoothed
-  aggregation (default; 22 iterations on the tooth's 23k unknowns) or the diagonal
-  (the stiffness is symmetric positive definite; a sparse LU of the duck's finest level,
-  ~97k unknowns with 125 entries a row, fills in far beyond the machine).
+  to a relative residual of 1e-11 (the stiffness is symmetric positive definite; a sparse
+  LU of the duck's finest level, ~97k unknowns with 125 entries a row, fills in far beyond
+  the machine), preconditioned by the diagonal (default) or by one V-cycle of pyamg's
+  smoothed aggregation (``preconditioner="amg"``).  Measured on the same assembled systems:
+  diagonal 101 / 152 iterations in 0.26 / 1.8 s on the tooth's 23k and the duck's 97k
+  unknowns, AMG 22 / 19 iterations but 0.83 / 4.3 s with its setup (28 iterations, 32 s on
+  the tooth's 168k): the solve is a small part of a level either way, the diagonal wins.
 
 Where the error lies (``benchmarks/bench_solid_iga.py --where``, per element; the smooth
 solution): on the tooth the coarse net's edge layer (12 % of the volume) holds 31 % of the
@@ -77,9 +80,9 @@ and the load are one pass, the errors a second at ``2p + 2`` points (the identit
 pass of ``u*``, and cancels digits).  nutils' fork parallelism (``nprocs`` here,
 ``nutils.parallel.maxprocs``, env ``NUTILS_NPROCS``) needs idle cores: on this shared 2-core
 machine it was slower (2.8 -> 3.8 s for a level-1 stiffness at load 4).  The linear solve
-is a small part (see ``preconditioner``).  Before / after on the tooth's three levels, the
+is a small part (above).  Before / after on the tooth's three levels, the
 same machine minutes apart: 1.8 / 7.8 / 60 s wall, 64 s CPU (the previous code) against
-2.0 / 9.5 / 59 s CPU, 71 s CPU in all (this one) -- no speed-up to report; nutils cannot be
+2.0 / 9.5 / 59 s CPU, 71 s CPU in all (this one, with the AMG preconditioner) -- no speed-up to report; nutils cannot be
 made much faster here.  A fourth level is affordable anyway, if slowly, and shows the
 asymptotic rates: the tooth *produced from its mesh* (``nurbsfit solid
 tooth_molar_t8.stl``, net 8 x 9 x 9), 294 / 2352 / 18816 / 150528 elements, 1.9 / 8.7 / 54 /
@@ -129,11 +132,12 @@ class _ConjugateGradients:
     CG wrapper broke down (``p.Ap = 0``) on the duck's 97k unknowns; this path agreed
     with the direct solve to 7e-10 on the duck's 14k-unknown level.
 
-    ``preconditioner="amg"`` (default): one V-cycle of pyamg's smoothed-aggregation
-    hierarchy of the stiffness (pyamg is a core dependency); ``"jacobi"``: the diagonal.
+    ``preconditioner="jacobi"`` (default): the diagonal; ``"amg"``: one V-cycle of pyamg's
+    smoothed-aggregation hierarchy of the stiffness (pyamg is a core dependency; fewer
+    iterations, but its setup made it slower here, see the module docstring).
     """
 
-    def __init__(self, rtol: float = 1e-11, preconditioner: str = "amg"):
+    def __init__(self, rtol: float = 1e-11, preconditioner: str = "jacobi"):
         self.rtol = float(rtol)
         self.preconditioner = str(preconditioner)
         self.iterations = 0
@@ -288,7 +292,7 @@ _PHASES = ("boundary", "solve", "errors")
 
 
 def poisson_convergence(volume, *, levels: int = 3, solution: str = "smooth", quiet: bool = True,
-                        nprocs: int = 1, preconditioner: str = "amg", element_errors: bool = False) -> dict:
+                        nprocs: int = 1, preconditioner: str = "jacobi", element_errors: bool = False) -> dict:
     """L2 and H1 errors of an IGA Poisson solve on ``volume`` under h-refinement, and their rates.
 
     Parameters
@@ -301,8 +305,8 @@ def poisson_convergence(volume, *, levels: int = 3, solution: str = "smooth", qu
     quiet : no nutils log
     nprocs : int >= 1, nutils' element loops forked over this many processes
         (``nutils.parallel.maxprocs``; 1 = serial; only worth it on idle cores)
-    preconditioner : "amg" (default) or "jacobi", of the conjugate gradients used above
-        20k unknowns
+    preconditioner : "jacobi" (default, the diagonal) or "amg", of the conjugate gradients
+        used above 20k unknowns
     element_errors : also return, per level, the squared errors per element
         (``element_l2_sq``, ``element_h1_seminorm_sq``: float arrays of the knot-span grid's
         shape; not JSON-ready), for locating where the error concentrates
@@ -340,8 +344,8 @@ def poisson_convergence(volume, *, levels: int = 3, solution: str = "smooth", qu
         raise InputError(f"levels must be a positive integer, got {levels!r}", parameter="levels")
     if not isinstance(nprocs, (int, np.integer)) or isinstance(nprocs, bool) or nprocs < 1:
         raise InputError(f"nprocs must be a positive integer (1 = serial), got {nprocs!r}", parameter="nprocs")
-    if preconditioner not in ("amg", "jacobi"):
-        raise InputError(f"preconditioner must be 'amg' or 'jacobi', got {preconditioner!r}",
+    if preconditioner not in ("jacobi", "amg"):
+        raise InputError(f"preconditioner must be 'jacobi' or 'amg', got {preconditioner!r}",
                          parameter="preconditioner")
     w = getattr(volume, "weights", None)
     if w is not None and np.ptp(np.asarray(w)) > 1e-12 * np.abs(np.asarray(w)).max():

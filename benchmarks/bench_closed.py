@@ -97,7 +97,8 @@ def run_one(rel, mode):
     row.update(patches=s["n_patches"], aspect=worst.get("aspect_ratio", float("nan")),
                angle=worst.get("angle_distortion_deg", float("nan")), cp=s["n_control_points"],
                n_per_cp=s["n_points"] / s["n_control_points"],
-               rms=100 * s["rms_distance_rel"], max=100 * s["max_distance_rel"], gap=s["max_seam_gap_rel"],
+               rms=100 * s["rms_distance_rel"], max=100 * s["max_distance_rel"],
+               own=100 * s.get("max_distance_own_patch_rel", s["max_distance_rel"]), gap=s["max_seam_gap_rel"],
                normal=s["max_normal_angle_deg"], corner=s["corner_normal_jump_near_deg"],
                seg_s=sum(st["seconds"] for st in s["stages"] if st["stage"] == "segment"))
     sm = s.get("sampling") or {}
@@ -139,10 +140,12 @@ def main(argv):
     names = [a for a in argv if not a.startswith("--")]
     meshes = [m for m in MESHES if not names or any(n in m for n in names)]
     head = (f"{'mesh':<18} {'mode':<7} {'V':>6} {'P':>2} {'aspect':>6} {'angle':>6} {'CP':>5} {'N/CP':>5} "
-            f"{'RMS%':>6} {'max%':>6} {'gap/diag':>9} {'n.ang°':>8} {'corner°':>8} {'STEP':>4} {'vol%':>6} {'s':>6} "
+            f"{'RMS%':>6} {'max%':>6} {'own%':>6} {'gap/diag':>9} {'n.ang°':>8} {'corner°':>8} {'STEP':>4} {'vol%':>6} {'s':>6} "
             f"{'seg s':>6}")
     print(head)
-    print("(n.ang°: max normal angle across the seams away from the corners; corner°: at 1 % of a side from the\n"
+    print("(RMS%, max%: point to the poly-NURBS (own patch and the patches across its seams), own%: the max to\n"
+          " the own patch alone, Newton from the point's parameters (the figure before 12/2026: larger at the seams);\n"
+          " n.ang°: max normal angle across the seams away from the corners; corner°: at 1 % of a side from the\n"
           " corners where three patches meet; s: the whole run, seg s: its segmentation part)")
     rows = []
     for rel in meshes:
@@ -158,7 +161,7 @@ def main(argv):
                 print(f"{r['mesh']:<18} {mode:<7} {r['V']:>6} not fitted: {r['error']}")
                 continue
             print(f"{r['mesh']:<18} {mode:<7} {r['V']:>6} {r['patches']:>2} {r['aspect']:>6.2f} {r['angle']:>6.1f} "
-                  f"{r['cp']:>5} {r['n_per_cp']:>5.1f} {r['rms']:>6.3f} {r['max']:>6.2f} {r['gap']:>9.1e} "
+                  f"{r['cp']:>5} {r['n_per_cp']:>5.1f} {r['rms']:>6.3f} {r['max']:>6.2f} {r['own']:>6.2f} {r['gap']:>9.1e} "
                   f"{r['normal']:>8.1e} {r['corner']:>8.1e} {r['step']:>4} "
                   f"{r.get('vol_err', float('nan')):>6.3f} {r['s']:>6.1f} {r['seg_s']:>6.1f}", flush=True)
             if "sampled" in r:

@@ -62,6 +62,11 @@ def test_closed_fit_is_watertight_and_c1(ellipsoid_run):
         r = np.linalg.norm(x / AXES, axis=1)            # 1 on the ellipsoid
         assert np.max(np.abs(r - 1.0)) < 0.03
     summ = json.loads((out / "summary.json").read_text())
+    # the distances are to the poly-NURBS (own patch and the patches across its seams): at most the
+    # own-patch figure, and per patch the max of the distances of its points
+    assert s["max_distance_rel"] <= s["max_distance_own_patch_rel"] + 1e-15
+    assert all(p["max_distance_rel"] <= p["max_distance_own_patch_rel"] + 1e-15 for p in s["patches"])
+    assert s["max_distance_rel"] == pytest.approx(max(p["max_distance_rel"] for p in s["patches"]), rel=1e-12)
     assert summ["n_control_points"] == 6 * (3 + 6 + 1) ** 2
     assert summ["n_independent_control_points"] < summ["n_control_points"]
 

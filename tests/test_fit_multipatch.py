@@ -536,3 +536,30 @@ def test_given_corners_any_first_corner_same_fit():
         np.testing.assert_array_equal(again.corners, res.layout.corners)
         assert res.total_metrics["rms_distance_rel"] == pytest.approx(auto.total_metrics["rms_distance_rel"],
                                                                        rel=1e-6)
+
+
+def test_union_distances_see_the_neighbour_across_the_seam_only():
+    """A seam point beside the fitted seam is measured to the surface, not to its own patch's side;
+    a patch that shares no seam (a thin part's other side) is not searched."""
+    from nurbsfit.fit.multipatch import union_distances
+    from nurbsfit.spline import MultiPatch
+    from nurbsfit.spline.tensor import Surface
+
+    t = np.array([0.0, 0.0, 1.0, 1.0])
+
+    def plane(x0, z):
+        cp = np.array([[[x0, 0.0, z], [x0, 1.0, z]], [[x0 + 1.0, 0.0, z], [x0 + 1.0, 1.0, z]]])
+        return Surface(knots=(t, t), degrees=(1, 1), control_points=cp)
+
+    mp = MultiPatch(patches=(plane(0.0, 0.0), plane(1.0, 0.0), plane(0.0, -0.3)),
+                    interfaces=({"patches": [0, 1], "sides": ["u1", "u0"]},))
+    pts = [np.array([[1.1, 0.5, 0.02], [0.5, 0.5, -0.2], [0.25, 0.75, 0.05]]), np.zeros((0, 3)),
+           np.array([[0.5, 0.5, -0.25]])]
+    uvs = [np.array([[1.0, 0.5], [0.5, 0.5], [0.2, 0.7]]), np.zeros((0, 2)), np.array([[0.5, 0.5]])]
+    union, own = union_distances(mp, pts, uvs)
+    # own patch: the seam point's foot is the side u = 1 (clamped), 0.1 beside and 0.02 above it
+    np.testing.assert_allclose(own[0], [np.hypot(0.1, 0.02), 0.2, 0.05], atol=1e-9)
+    # the surface: 0.02 above patch 1; the thin part's other side (patch 2, 0.1 away) is no neighbour
+    np.testing.assert_allclose(union[0], [0.02, 0.2, 0.05], atol=1e-9)
+    np.testing.assert_allclose(union[2], [0.05], atol=1e-9)
+    assert union[1].shape == (0,)

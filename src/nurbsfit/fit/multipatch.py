@@ -43,7 +43,7 @@ __all__ = [
     "PatchLayout", "find_layout", "parametrize_patches", "split_by_labels", "continuity_map",
     "ContinuityMap", "fit_multipatch", "MultiPatchFit", "seam_defects", "fit_patches",
     "PatchesResult", "count_design_variables", "count_independent_design_variables",
-    "side_indices", "direction_classes", "expand_class_genes", "patch_metrics",
+    "side_indices", "direction_classes", "expand_class_genes", "patch_metrics", "union_distances",
 ]
 
 _ALONG = (0, 1, 0, 1)        # parameter direction along side k
@@ -825,7 +825,7 @@ class PatchesResult:
 
 def fit_patches(meshes, *, degrees=(3, 3), knots=(4, 4), continuity: str = "C0", smoothing="paper",
                 tol: float = 1e-6, collapse: float = 0.02, method: str = "shape-preserving",
-                samples: int = 201, names=None, corners=None, bar=None) -> PatchesResult:
+                samples: int = 201, names=None, corners=None, bar=None, distances: str = "own") -> PatchesResult:
     """Paper 1 §4 end to end: layout, maps, one constrained fit, distances and seam measures.
 
     Parameters
@@ -835,6 +835,7 @@ def fit_patches(meshes, *, degrees=(3, 3), knots=(4, 4), continuity: str = "C0",
     continuity : {"C0", "C1"};  smoothing : "paper" or a number ≥ 0
     tol, collapse, corners : see :func:`find_layout`;  method : parametrization weights
     samples : points per side for :func:`seam_defects`
+    distances : "own" (each point to its own patch) or "union" (to the poly-NURBS), see :func:`patch_metrics`
     bar : optional progress bar (``update(1)`` after each of 4 stages)
 
     Returns
@@ -861,7 +862,8 @@ def fit_patches(meshes, *, degrees=(3, 3), knots=(4, 4), continuity: str = "C0",
     t = time.perf_counter()
     allp = np.concatenate(pts)
     diag = float(np.linalg.norm(allp.max(axis=0) - allp.min(axis=0)))
-    pm, total, dists = patch_metrics(fit, pts, uvs, params, diag)
+    pm, total, dists = patch_metrics(fit, pts, uvs, params, diag, interfaces=layout.interfaces,
+                                     distances=distances)
     seams = seam_defects(fit.multipatch, layout.interfaces, samples=samples)
     seconds["measure"] = time.perf_counter() - t
     _tick(bar)
@@ -872,8 +874,84 @@ def fit_patches(meshes, *, degrees=(3, 3), knots=(4, 4), continuity: str = "C0",
                          seams=seams, distances=dists, info=info)
 
 
-def patch_metrics(fit, pts, uvs, params, diag):
+def union_distances(multipatch, pts, uvs, *, interfaces=None, samples: int = 48):
+    """Distance of every patch's points to the poly-NURBS: its own patch and the patches across its seams.
+
+    Per point the smallest of: the closest point on its own patch by Newton from its parameters
+    (:func:`nurbsfit.fit.distance.closest_points`), and the closest point on the patch (its own or
+    one that shares a seam with it) holding the nearest of ``samples x samples`` samples per
+    patch, by Newton from that sample.  Why: the own patch alone over-reports at the seams.  A
+    seam point's parameter across the seam is 0 or 1 (the two sides share its chord-length
+    parameter), and where the fitted seam curve runs a little beside the mesh's seam (the
+    segmentation's seam is a mesh path, the fitted one a smooth curve) the point's foot point
+    lies inside its own patch or on the neighbour's side.  The Newton from the seam parameter is
+    clamped to the domain and stops at the side: measured on tooth_molar_t8, its worst seam
+    vertices were 2.1 % of the diagonal from their own patch's seam curve and 0.04-0.5 % from the
+    surface.  Only the patches across the seams are searched, not all: a thin part's other side
+    (a flipper, a thin wall) does not stand in for a badly fitted side.  The same definition as
+    the solid faces' deviation (:mod:`nurbsfit.solid.faces`, the distance to the union of the faces).
+
+    Parameters
+    ----------
+    multipatch : MultiPatch of surfaces
+    pts, uvs : lists of (N_i, 3) points and (N_i, 2) parameters per patch
+    interfaces : the layout's interfaces (``patches`` pairs); default ``multipatch.interfaces``
+    samples : int, samples per direction and patch for the start points
+
+    Returns
+    -------
+    (list of (N_i,) union distances, list of (N_i,) own-patch distances)
+    """
+    from scipy.spatial import cKDTree
+
+    from .distance import closest_points
+
+    surfs = multipatch.patches
+    n_p = len(surfs)
+    itfs = multipatch.interfaces if interfaces is None else interfaces
+    nbrs = [{i} for i in range(n_p)]
+    for itf in itfs:
+        a, b = (int(v) for v in itf["patches"])
+        nbrs[a].add(b)
+        nbrs[b].add(a)
+    t = np.linspace(0.0, 1.0, int(samples))
+    U, V = np.meshgrid(t, t, indexing="ij")
+    grid = np.column_stack([U.ravel(), V.ravel()])
+    trees, reach = [], []
+    for s in surfs:
+        X = np.asarray(s.evaluate(grid), float).reshape(len(t), len(t), 3)
+        trees.append(cKDTree(X.reshape(-1, 3)))
+        # the longest sample spacing: a point nearer to the patch than ``best`` has a sample within best + reach
+        reach.append(float(max(np.linalg.norm(np.diff(X, axis=0), axis=2).max(),
+                               np.linalg.norm(np.diff(X, axis=1), axis=2).max())))
+    union, own = [], []
+    for i, (P, uv) in enumerate(zip(pts, uvs)):
+        P = np.asarray(P, float)
+        d_own, _ = closest_points(surfs[i], P, np.asarray(uv, float))
+        own.append(d_own)
+        best = d_own.copy()
+        for j in sorted(nbrs[i]):
+            if not len(P):
+                break
+            dn, k = trees[j].query(P)
+            # a sample within reach of the best so far: Newton on patch j from it (a seam's samples lie on
+            # both patches, so every candidate patch is tried from its own nearest sample)
+            sel = np.flatnonzero(dn < best + reach[j])
+            if sel.size:
+                dj, _ = closest_points(surfs[j], P[sel], grid[k[sel]])
+                best[sel] = np.minimum(best[sel], np.minimum(dj, dn[sel]))
+        union.append(best)
+    return union, own
+
+
+def patch_metrics(fit, pts, uvs, params, diag, *, interfaces=None, distances: str = "own"):
     """Per-patch and total point-to-surface figures of a multipatch fit.
+
+    ``distances="own"`` (default): each point's distance to its own patch, Newton from its
+    parameters.  ``"union"`` (the closed-surface pipeline): the distance to the poly-NURBS
+    (:func:`union_distances`: the own patch and the patches across its seams), with
+    ``max_distance_own_patch`` (per patch and in the totals) keeping the own-patch figure (an
+    upper bound, larger at the seams).
 
     Parameters
     ----------
@@ -881,6 +959,8 @@ def patch_metrics(fit, pts, uvs, params, diag):
     pts, uvs : lists of (N_i, 3) points and their (N_i, 2) parameters per patch
     params : per-patch parametrizations (their ``flipped`` counts are reported)
     diag : float, the bounding-box diagonal the relative figures divide by
+    interfaces : the layout's interfaces (default ``fit.multipatch.interfaces``)
+    distances : "own" or "union"
 
     Returns
     -------
@@ -888,20 +968,38 @@ def patch_metrics(fit, pts, uvs, params, diag):
     """
     from .distance import distance_metrics, point_distances
 
-    pm, dists = [], []
+    if distances == "union":
+        union, own = union_distances(fit.multipatch, pts, uvs, interfaces=interfaces)
+    elif distances == "own":
+        own = [point_distances(s, pts[i], uvs[i]) for i, s in enumerate(fit.multipatch.patches)]
+        union = own
+    else:
+        raise InputError(f"distances must be 'own' or 'union', got {distances!r}", parameter="distances")
+    pm = []
     for i, s in enumerate(fit.multipatch.patches):
         m = distance_metrics(s, pts[i], uvs[i], bbox_diagonal=diag)
+        d = union[i]
+        m["max_distance_own_patch"] = m["max_distance"]
+        m["max_distance_own_patch_rel"] = m["max_distance_rel"]
+        if len(d):
+            m["rms_distance"] = float(np.sqrt(np.mean(d * d)))
+            m["max_distance"] = float(d.max())
+            m["rms_distance_rel"] = m["rms_distance"] / diag
+            m["max_distance_rel"] = m["max_distance"] / diag
         m["n_points"] = len(pts[i])
         m["flipped_triangles"] = int(params[i].flipped)
         m["lambda"] = float(fit.lambdas[i])
         pm.append(m)
-        dists.append(point_distances(s, pts[i], uvs[i]))
-    d = np.concatenate(dists)
+    d = np.concatenate(union)
+    do = np.concatenate(own)
     total = {"n_points": int(len(d)), "rms_distance": float(np.sqrt(np.mean(d * d))),
-             "max_distance": float(d.max()), "bbox_diagonal": diag}
+             "max_distance": float(d.max()), "bbox_diagonal": diag,
+             "max_distance_own_patch": float(do.max()), "rms_distance_own_patch": float(np.sqrt(np.mean(do * do)))}
     total["rms_distance_rel"] = total["rms_distance"] / diag
     total["max_distance_rel"] = total["max_distance"] / diag
-    return pm, total, dists
+    total["max_distance_own_patch_rel"] = total["max_distance_own_patch"] / diag
+    total["rms_distance_own_patch_rel"] = total["rms_distance_own_patch"] / diag
+    return pm, total, union
 
 
 def _tick(bar):

@@ -279,6 +279,7 @@ def closed_surface_metrics(res, scale: float) -> dict:
         patches.append({"patch": i, "n_points": int(m["n_points"]),
                         "rms_distance": m["rms_distance"] * scale, "max_distance": m["max_distance"] * scale,
                         "rms_distance_rel": m["rms_distance_rel"], "max_distance_rel": m["max_distance_rel"],
+                        "max_distance_own_patch_rel": m.get("max_distance_own_patch_rel", m["max_distance_rel"]),
                         "flipped_triangles": int(m["flipped_triangles"]), "lambda": float(m["lambda"]),
                         "map_quality": _jsonable(q)})
     gaps = [s["max_gap"] for s in res.seams]
@@ -290,6 +291,7 @@ def closed_surface_metrics(res, scale: float) -> dict:
     return {"patches": patches, "n_points": int(tot["n_points"]),
             "rms_distance": tot["rms_distance"] * scale, "max_distance": tot["max_distance"] * scale,
             "rms_distance_rel": tot["rms_distance_rel"], "max_distance_rel": tot["max_distance_rel"],
+            "max_distance_own_patch_rel": tot.get("max_distance_own_patch_rel", tot["max_distance_rel"]),
             "bbox_diagonal": diag * scale, "max_seam_gap": gap * scale, "max_seam_gap_rel": gap / diag,
             "max_normal_angle_deg": float(max(angles)) if angles else 0.0,
             "corner_normal_jump_deg": corner["at_corners_deg"],
@@ -522,7 +524,7 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
         lam = (SCAN_SMOOTHING * sum(sizes) / len(sizes) if smoothing is None else
                "paper" if smoothing == "paper" else float(smoothing))
         res = fit_patches(pmeshes, degrees=deg, knots=kn, continuity="C1", smoothing=lam,
-                          corners=corners, names=[f"patch {k}" for k in range(len(pmeshes))])
+                          corners=corners, names=[f"patch {k}" for k in range(len(pmeshes))], distances="union")
         stages.append({"stage": "poly-NURBS least squares (C1)", "degrees": list(deg), "interior_knots": list(kn),
                        "rms_distance_rel": res.total_metrics["rms_distance_rel"],
                        "max_distance_rel": res.total_metrics["max_distance_rel"],
@@ -668,7 +670,7 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
                 [len(x.knots[0]) - 2 * x.degrees[0] - 2 for x in mp.patches]
                 + [len(x.knots[1]) - 2 * x.degrees[1] - 2 for x in mp.patches])),
             **{k: fig[k] for k in ("rms_distance", "max_distance", "rms_distance_rel", "max_distance_rel",
-                                   "bbox_diagonal", "max_seam_gap", "max_seam_gap_rel", "max_seam_gap_written",
+                                   "max_distance_own_patch_rel", "bbox_diagonal", "max_seam_gap", "max_seam_gap_rel", "max_seam_gap_written",
                                    "max_normal_angle_deg", "corner_normal_jump_deg",
                                    "corner_normal_jump_near_deg", "singular_corners")},
             "patches": fig["patches"],
@@ -783,7 +785,8 @@ def _refit(res, degrees, knots, *, smoothing, rounds: int = 0, weights=None, uv=
                                         continuity="C1", smoothing=smoothing, boundaries=res.layout.free_sides,
                                         rounds=rounds, weights=weights)
     diag = res.total_metrics["bbox_diagonal"]
-    pm, total, dists = patch_metrics(fit, pts, uvs, res.params, diag)
+    pm, total, dists = patch_metrics(fit, pts, uvs, res.params, diag, interfaces=res.layout.interfaces,
+                                     distances="union")
     seams = seam_defects(fit.multipatch, res.layout.interfaces)
     info = dict(res.info)
     info["uv"] = uvs

@@ -61,3 +61,38 @@ def test_slide_gives_the_same_point_on_both_sides_of_a_seam():
     a = _slide_along_sides(srf, Q, uv_a)
     b = _slide_along_sides(rev, Q, uv_b)
     np.testing.assert_allclose(srf.evaluate(a), rev.evaluate(b), atol=1e-10)
+
+
+def test_correction_gives_every_point_its_foot_point_unless_the_map_must_stay_injective():
+    """Points whose foot points cross each other (tangential jitter of a flat grid): by default every
+    inner point takes its foot point on the fit it was projected onto (oracle: the projection done
+    here), folding the uv map; ``keep_injective=True`` holds the points of the flipped triangles."""
+    from nurbsfit.examples.surfaces import grid_triangles
+    from nurbsfit.fit.correction import signed_areas
+    from nurbsfit.fit.distance import closest_points
+    from nurbsfit.fit.multipatch import fit_multipatch
+    from nurbsfit.fit.multipatch_correction import correct_multipatch
+
+    n = 13
+    g = np.linspace(0.0, 1.0, n)
+    U0 = np.stack(np.meshgrid(g, g, indexing="ij"), -1).reshape(-1, 2)
+    inner = np.all((U0 > 0) & (U0 < 1), axis=1)
+    rng = np.random.default_rng(1)
+    Q = np.c_[U0, np.zeros(len(U0))]
+    Q[inner, :2] += rng.uniform(-0.7, 0.7, (int(inner.sum()), 2)) / (n - 1)
+    Q[:, 2] = 0.05 * np.sin(3.0 * Q[:, 0]) * np.cos(2.0 * Q[:, 1])
+    F = grid_triangles(n, n)
+    kw = dict(degrees=(3, 3), knots=(3, 3), interfaces=[], continuity="C1", smoothing=0.0)
+    start = fit_multipatch([Q], [U0], **kw)
+    _, foot = closest_points(start.multipatch.patches[0], Q, U0)
+    fit, U, hist = correct_multipatch([Q], [U0], [F], rounds=1, **kw)
+    np.testing.assert_allclose(U[0][inner], np.clip(foot, 0, 1)[inner], atol=1e-12)
+    assert hist[0]["held"] == 0
+    assert np.any(np.sign(signed_areas(U[0], F)) != np.sign(signed_areas(U0, F)))     # the map folded
+    fit_i, U_i, hist_i = correct_multipatch([Q], [U0], [F], rounds=1, keep_injective=True, **kw)
+    assert hist_i[0]["held"] > 0
+    assert np.all(np.sign(signed_areas(U_i[0], F)) == np.sign(signed_areas(U0, F)))
+    # the free foot points fit the data at least as well as the held ones (same knots, one refit)
+    r = param_residuals(fit.multipatch.patches[0], Q, U[0])
+    r_i = param_residuals(fit_i.multipatch.patches[0], Q, U_i[0])
+    assert np.sqrt(np.mean(r * r)) <= np.sqrt(np.mean(r_i * r_i))

@@ -28,7 +28,9 @@ a disk (closed, genus g, several boundary loops) or whose one-patch map is too d
    solves; ``dop=False`` skips it); the stage "DOP-I" in ``summary.json`` holds f̃, RMS and
    max before and after it;
 4. **correct the parameters** (two rounds of foot points and refit, the corners kept and the seam and
-   rim points sliding only along their side, the same curve point on both sides of a seam:
+   rim points sliding only along their side, the same curve point on both sides of a seam, the other
+   points free to fold the uv map where a squeezed part of it must open up (penguin RMS / max 0.223 /
+   2.10 -> 0.140 / 1.71 % of the diagonal):
    :mod:`nurbsfit.fit.multipatch_correction`; duck max 2.3 % -> 1.6 %; the slide: tooth RMS / max
    0.475 / 2.15 % -> 0.450 / 2.12 %, penguin 0.302 / 2.58 % -> 0.265 / 2.54 %,
    torus_open_genus1 (rim points) 0.215 / 2.14 % -> 0.185 / 1.65 %, femur_gfx 0.122 / 0.91 % ->
@@ -43,6 +45,20 @@ a disk (closed, genus g, several boundary loops) or whose one-patch map is too d
    ``deviation.png`` and the interchange formats; STEP is one sewn, closed shell and solid
    (:func:`nurbsfit.io.cad.write_step_solid`) when the surface is closed (where the faces do
    not sew, the faces as a compound, the reason in ``summary.json["step"]`` and a note).
+
+Distances (RMS, max, the deviation picture, the DOP-II guard): from every point to the poly-NURBS,
+i.e. the nearest of its own patch and the patches across its seams
+(:func:`nurbsfit.fit.multipatch.union_distances`, ``patch_metrics(distances="union")``), as the solid
+faces measure theirs.  The own patch alone over-reports at the seams: a seam point keeps the parameter 0
+or 1 across its seam, and where the fitted seam curve runs beside the mesh's seam (a path of mesh edges)
+the surface passes it inside its own patch or on the neighbour's side, while the Newton from the seam
+parameter stops at the side.  Measured (bench_closed, default run): the worst points of the tooth were
+all such seam points, 2.12 % of the diagonal from their own patch and 0.04-0.5 % from the surface; its
+max is now 1.34 %, in the middle of the two caps (crown and root ends, the fit at the N/CP >= 8 bound).
+``max_distance_own_patch_rel`` (summary.json, per patch and in all) keeps the own-patch figure.  The
+other direction, surface to mesh, was measured apart on the tooth (dense samples of the surface to a
+3-times-subdivided mesh): at most 1.25 % of the diagonal, 1.1 % on the seams, so the seams hide no fin
+that the points do not see.
 
 Which meshes come here (:func:`nurbsfit.pipeline.surface.reconstruct` decides): one manifold,
 oriented component that is not a disk (:func:`needs_patches`), and disks whose one-patch map

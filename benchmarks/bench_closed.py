@@ -52,6 +52,37 @@ def _gain_text(d) -> str:
             f"max% {100 * d['max_distance_rel_before']:.3f} -> {100 * d['max_distance_rel']:.3f}")
 
 
+def surface_to_mesh(surface_json, mesh, *, samples=61, resolution=1e-3):
+    """Max and RMS distance from the fitted surface to the mesh, relative to the mesh's diagonal.
+
+    The other direction than the fit points': ``samples x samples`` points per patch, each to the
+    nearest vertex of the mesh refined by midpoint subdivision until its mean edge is below
+    ``resolution`` of the diagonal (an upper bound of the distance to the triangles, by at most
+    about that much).  It sees what the points cannot: a part of a patch that bulges away from the
+    mesh between the points (a squeezed part of a map, where few points hold the surface).
+    """
+    import numpy as np
+    from scipy.spatial import cKDTree
+
+    from nurbsfit.solid.faces import midpoint_subdivide
+    from nurbsfit.spline.io import read_nurbsfit
+
+    x = np.asarray(mesh.vertices, float)
+    diag = float(np.linalg.norm(x.max(axis=0) - x.min(axis=0)))
+    m = mesh
+    f = np.asarray(m.faces)
+    edge = float(np.mean(np.linalg.norm(x[f[:, 0]] - x[f[:, 1]], axis=1)))
+    while edge > resolution * diag and m.n_vertices < 2_000_000:
+        m = midpoint_subdivide(m)
+        edge *= 0.5
+    tree = cKDTree(np.asarray(m.vertices, float))
+    t = np.linspace(0.0, 1.0, samples)
+    uv = np.stack(np.meshgrid(t, t, indexing="ij"), -1).reshape(-1, 2)
+    d = np.concatenate([tree.query(np.asarray(srf.evaluate(uv), float))[0]
+                        for srf in read_nurbsfit(surface_json).patches])
+    return 100 * float(d.max()) / diag, 100 * float(np.sqrt(np.mean(d * d))) / diag
+
+
 def run_one(rel, mode):
     import numpy as np
     import trimesh
@@ -101,6 +132,7 @@ def run_one(rel, mode):
                own=100 * s.get("max_distance_own_patch_rel", s["max_distance_rel"]), gap=s["max_seam_gap_rel"],
                normal=s["max_normal_angle_deg"], corner=s["corner_normal_jump_near_deg"],
                seg_s=sum(st["seconds"] for st in s["stages"] if st["stage"] == "segment"))
+    row["s2m"], row["s2m_rms"] = surface_to_mesh(out / "surface.json", mesh)
     sm = s.get("sampling") or {}
     if sm.get("subdivisions"):
         # the small-mesh rule: N/CP above is on the samples; here the counts on what was fitted and on the vertices
@@ -140,11 +172,12 @@ def main(argv):
     names = [a for a in argv if not a.startswith("--")]
     meshes = [m for m in MESHES if not names or any(n in m for n in names)]
     head = (f"{'mesh':<18} {'mode':<7} {'V':>6} {'P':>2} {'aspect':>6} {'angle':>6} {'CP':>5} {'N/CP':>5} "
-            f"{'RMS%':>6} {'max%':>6} {'own%':>6} {'gap/diag':>9} {'n.ang°':>8} {'corner°':>8} {'STEP':>4} {'vol%':>6} {'s':>6} "
+            f"{'RMS%':>6} {'max%':>6} {'own%':>6} {'s>m%':>6} {'gap/diag':>9} {'n.ang°':>8} {'corner°':>8} {'STEP':>4} {'vol%':>6} {'s':>6} "
             f"{'seg s':>6}")
     print(head)
     print("(RMS%, max%: point to the poly-NURBS (own patch and the patches across its seams), own%: the max to\n"
           " the own patch alone, Newton from the point's parameters (the figure before 12/2026: larger at the seams);\n"
+          " s>m%: max from the surface (61 x 61 samples per patch) to the mesh, an upper bound (surface_to_mesh);\n"
           " n.ang°: max normal angle across the seams away from the corners; corner°: at 1 % of a side from the\n"
           " corners where three patches meet; s: the whole run, seg s: its segmentation part)")
     rows = []
@@ -161,7 +194,7 @@ def main(argv):
                 print(f"{r['mesh']:<18} {mode:<7} {r['V']:>6} not fitted: {r['error']}")
                 continue
             print(f"{r['mesh']:<18} {mode:<7} {r['V']:>6} {r['patches']:>2} {r['aspect']:>6.2f} {r['angle']:>6.1f} "
-                  f"{r['cp']:>5} {r['n_per_cp']:>5.1f} {r['rms']:>6.3f} {r['max']:>6.2f} {r['own']:>6.2f} {r['gap']:>9.1e} "
+                  f"{r['cp']:>5} {r['n_per_cp']:>5.1f} {r['rms']:>6.3f} {r['max']:>6.2f} {r['own']:>6.2f} {r['s2m']:>6.2f} {r['gap']:>9.1e} "
                   f"{r['normal']:>8.1e} {r['corner']:>8.1e} {r['step']:>4} "
                   f"{r.get('vol_err', float('nan')):>6.3f} {r['s']:>6.1f} {r['seg_s']:>6.1f}", flush=True)
             if "sampled" in r:

@@ -63,10 +63,11 @@ def test_slide_gives_the_same_point_on_both_sides_of_a_seam():
     np.testing.assert_allclose(srf.evaluate(a), rev.evaluate(b), atol=1e-10)
 
 
-def test_correction_gives_every_point_its_foot_point_unless_the_map_must_stay_injective():
-    """Points whose foot points cross each other (tangential jitter of a flat grid): by default every
-    inner point takes its foot point on the fit it was projected onto (oracle: the projection done
-    here), folding the uv map; ``keep_injective=True`` holds the points of the flipped triangles."""
+def test_correction_keeps_the_map_injective_unless_told_not_to():
+    """Points whose foot points cross each other (tangential jitter of a flat grid): with
+    ``keep_injective=False`` every inner point takes its foot point on the fit it was projected onto
+    (oracle: the projection done here), folding the uv map; by default the points of the flipped
+    triangles are held and no triangle flips."""
     from nurbsfit.examples.surfaces import grid_triangles
     from nurbsfit.fit.correction import signed_areas
     from nurbsfit.fit.distance import closest_points
@@ -85,11 +86,11 @@ def test_correction_gives_every_point_its_foot_point_unless_the_map_must_stay_in
     kw = dict(degrees=(3, 3), knots=(3, 3), interfaces=[], continuity="C1", smoothing=0.0)
     start = fit_multipatch([Q], [U0], **kw)
     _, foot = closest_points(start.multipatch.patches[0], Q, U0)
-    fit, U, hist = correct_multipatch([Q], [U0], [F], rounds=1, **kw)
+    fit, U, hist = correct_multipatch([Q], [U0], [F], rounds=1, keep_injective=False, **kw)
     np.testing.assert_allclose(U[0][inner], np.clip(foot, 0, 1)[inner], atol=1e-12)
     assert hist[0]["held"] == 0
     assert np.any(np.sign(signed_areas(U[0], F)) != np.sign(signed_areas(U0, F)))     # the map folded
-    fit_i, U_i, hist_i = correct_multipatch([Q], [U0], [F], rounds=1, keep_injective=True, **kw)
+    fit_i, U_i, hist_i = correct_multipatch([Q], [U0], [F], rounds=1, **kw)
     assert hist_i[0]["held"] > 0
     assert np.all(np.sign(signed_areas(U_i[0], F)) == np.sign(signed_areas(U0, F)))
     # the free foot points fit the data at least as well as the held ones (same knots, one refit)

@@ -15,16 +15,19 @@ so the residual holds a tangential part no control net removes.  Each round
    chord-length parameters of the seam (paper 1 §4 step 2b) are only the start.  Without the
    slide the seam points keep their chord-length parameters and pull the surface tangentially
    (the tooth's and the torus rim's largest distances lie on seams and free rims);
-3. lets the parameters fold: every point takes its foot point even where that flips a triangle of
-   the patch's uv map (``keep_injective=True`` holds the vertices of such a triangle at their old
-   parameters instead, repeated until no triangle flips, as the one-patch correction does).  Why:
-   the least-squares fit needs one parameter per point, not an injective map, and where a patch's
-   map squeezes a protrusion into a tiny part of the square the foot points must leave it: there the
-   guard held every point (penguin patch 7, 9 % of its surface in 0.4 % of the square: its worst
-   points did not move at all, and they stayed 2.1 % of the diagonal from the surface).  Measured
-   (default run, % of the diagonal, RMS / max to the poly-NURBS, guard -> no guard): penguin 0.223 /
-   2.10 -> 0.140 / 1.71, duck 0.100 / 1.05 -> 0.096 / 1.05, femur_gfx 0.095 / 0.48 -> 0.094 / 0.47,
-   tooth 0.329 / 1.34 -> 0.325 / 1.35;
+3. keeps each patch's map injective: the vertices of a triangle whose uv orientation would
+   flip keep their old parameters (repeated until no triangle flips).  ``keep_injective=False``
+   lets every point take its foot point instead (the fit needs one parameter per point, not an
+   injective map).  Where a map squeezes a protrusion into a tiny part of the square the guard
+   holds every point there (penguin patch 7: 9 % of its surface in 0.4 % of the square; its worst
+   points did not move at all) and without it they leave that part.  Measured (default run, % of
+   the diagonal; fit points to the poly-NURBS RMS / max, and the surface to the mesh max; guard ->
+   no guard): penguin 0.223 / 2.10, 3.21 -> 0.140 / 1.71, 4.07; mushroom 0.305 / 1.93, 1.63 ->
+   0.300 / 1.88, 1.79; duck 0.100 / 1.05, 1.13 -> 0.096 / 1.05, 1.16; tooth 0.329 / 1.34, 1.25 ->
+   0.325 / 1.35, 1.26.  The points gain, but the part of the square they leave is then held by the
+   smoothing alone and the surface there moves away from the mesh (the penguin's bulge 3.2 -> 4.1 %),
+   so the guard stays the default; the cure is a split of the squeezed patch (the segmentation's
+   inset, which the penguin's patch 7 cannot take: a corner where six patches meet, one triangle each);
 4. refits all patches at once with the same degrees, knots and constraints
    (:func:`nurbsfit.fit.multipatch.fit_multipatch`).
 
@@ -41,7 +44,7 @@ __all__ = ["correct_multipatch"]
 
 def correct_multipatch(points, uv, faces, *, degrees, knots, interfaces, continuity="C1", smoothing=0.0,
                        boundaries=(), fit=None, rounds: int = 2, weights=None, slide_boundary: bool = True,
-                       keep_injective: bool = False):
+                       keep_injective: bool = True):
     """Project-and-refit rounds for all patches (module docstring).
 
     Parameters
@@ -53,8 +56,8 @@ def correct_multipatch(points, uv, faces, *, degrees, knots, interfaces, continu
     weights : optional list of (nu, nv) weights or None per patch (rational patches, e.g. after DOP-II)
     slide_boundary : bool, the boundary points (not the corners) move along their side (module docstring);
         False: all boundary points keep their parameters
-    keep_injective : bool, the points of a triangle whose uv orientation would flip keep their old
-        parameters (each patch's map stays injective); False (default): every point takes its foot point
+    keep_injective : bool, True (default): the points of a triangle whose uv orientation would flip keep
+        their old parameters (each patch's map stays injective); False: every point takes its foot point
         (module docstring, step 3)
 
     Returns

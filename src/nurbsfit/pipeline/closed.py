@@ -28,9 +28,7 @@ a disk (closed, genus g, several boundary loops) or whose one-patch map is too d
    solves; ``dop=False`` skips it); the stage "DOP-I" in ``summary.json`` holds f̃, RMS and
    max before and after it;
 4. **correct the parameters** (two rounds of foot points and refit, the corners kept and the seam and
-   rim points sliding only along their side, the same curve point on both sides of a seam, the other
-   points free to fold the uv map where a squeezed part of it must open up (penguin RMS / max 0.223 /
-   2.10 -> 0.140 / 1.71 % of the diagonal):
+   rim points sliding only along their side, the same curve point on both sides of a seam:
    :mod:`nurbsfit.fit.multipatch_correction`; duck max 2.3 % -> 1.6 %; the slide: tooth RMS / max
    0.475 / 2.15 % -> 0.450 / 2.12 %, penguin 0.302 / 2.58 % -> 0.265 / 2.54 %,
    torus_open_genus1 (rim points) 0.215 / 2.14 % -> 0.185 / 1.65 %, femur_gfx 0.122 / 0.91 % ->

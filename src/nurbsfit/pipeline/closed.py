@@ -53,6 +53,8 @@ the surface passes it inside its own patch or on the neighbour's side, while the
 parameter stops at the side.  Measured (bench_closed, default run): the worst points of the tooth were
 all such seam points, 2.12 % of the diagonal from their own patch and 0.04-0.5 % from the surface; its
 max is now 1.34 %, in the middle of the two caps (crown and root ends, the fit at the N/CP >= 8 bound).
+The DOP-II guard judges the max so too: on the mushroom the weights lower the true max (2.26 -> 1.93 %)
+where the own-patch figure rose at the seams (4.08 -> 4.23 %) and refused them (RMS 0.50 -> 0.31 %).
 ``max_distance_own_patch_rel`` (summary.json, per patch and in all) keeps the own-patch figure.  The
 other direction, surface to mesh, was measured apart on the tooth (dense samples of the surface to a
 3-times-subdivided mesh): at most 1.25 % of the diagonal, 1.1 % on the seams, so the seams hide no fin

@@ -44,6 +44,22 @@ a disk (closed, genus g, several boundary loops) or whose one-patch map is too d
    (:func:`nurbsfit.io.cad.write_step_solid`) when the surface is closed (where the faces do
    not sew, the faces as a compound, the reason in ``summary.json["step"]`` and a note).
 
+Distances (RMS, max, the deviation picture, the DOP-II guard): from every point to the poly-NURBS,
+i.e. the nearest of its own patch and the patches across its seams
+(:func:`nurbsfit.fit.multipatch.union_distances`, ``patch_metrics(distances="union")``), as the solid
+faces measure theirs.  The own patch alone over-reports at the seams: a seam point keeps the parameter 0
+or 1 across its seam, and where the fitted seam curve runs beside the mesh's seam (a path of mesh edges)
+the surface passes it inside its own patch or on the neighbour's side, while the Newton from the seam
+parameter stops at the side.  Measured (bench_closed, default run): the worst points of the tooth were
+all such seam points, 2.12 % of the diagonal from their own patch and 0.04-0.5 % from the surface; its
+max is now 1.34 %, in the middle of the two caps (crown and root ends, the fit at the N/CP >= 8 bound).
+The DOP-II guard judges the max so too: on the mushroom the weights lower the true max (2.26 -> 1.93 %)
+where the own-patch figure rose at the seams (4.08 -> 4.23 %) and refused them (RMS 0.50 -> 0.31 %).
+``max_distance_own_patch_rel`` (summary.json, per patch and in all) keeps the own-patch figure.  The
+other direction, surface to mesh, was measured apart on the tooth (dense samples of the surface to a
+3-times-subdivided mesh): at most 1.25 % of the diagonal, 1.1 % on the seams, so the seams hide no fin
+that the points do not see.
+
 Which meshes come here (:func:`nurbsfit.pipeline.surface.reconstruct` decides): one manifold,
 oriented component that is not a disk (:func:`needs_patches`), and disks whose one-patch map
 is too distorted by the segmentation's threshold (``SPLIT_AREA_DISTORTION`` of
@@ -279,6 +295,7 @@ def closed_surface_metrics(res, scale: float) -> dict:
         patches.append({"patch": i, "n_points": int(m["n_points"]),
                         "rms_distance": m["rms_distance"] * scale, "max_distance": m["max_distance"] * scale,
                         "rms_distance_rel": m["rms_distance_rel"], "max_distance_rel": m["max_distance_rel"],
+                        "max_distance_own_patch_rel": m.get("max_distance_own_patch_rel", m["max_distance_rel"]),
                         "flipped_triangles": int(m["flipped_triangles"]), "lambda": float(m["lambda"]),
                         "map_quality": _jsonable(q)})
     gaps = [s["max_gap"] for s in res.seams]
@@ -290,6 +307,7 @@ def closed_surface_metrics(res, scale: float) -> dict:
     return {"patches": patches, "n_points": int(tot["n_points"]),
             "rms_distance": tot["rms_distance"] * scale, "max_distance": tot["max_distance"] * scale,
             "rms_distance_rel": tot["rms_distance_rel"], "max_distance_rel": tot["max_distance_rel"],
+            "max_distance_own_patch_rel": tot.get("max_distance_own_patch_rel", tot["max_distance_rel"]),
             "bbox_diagonal": diag * scale, "max_seam_gap": gap * scale, "max_seam_gap_rel": gap / diag,
             "max_normal_angle_deg": float(max(angles)) if angles else 0.0,
             "corner_normal_jump_deg": corner["at_corners_deg"],
@@ -522,7 +540,7 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
         lam = (SCAN_SMOOTHING * sum(sizes) / len(sizes) if smoothing is None else
                "paper" if smoothing == "paper" else float(smoothing))
         res = fit_patches(pmeshes, degrees=deg, knots=kn, continuity="C1", smoothing=lam,
-                          corners=corners, names=[f"patch {k}" for k in range(len(pmeshes))])
+                          corners=corners, names=[f"patch {k}" for k in range(len(pmeshes))], distances="union")
         stages.append({"stage": "poly-NURBS least squares (C1)", "degrees": list(deg), "interior_knots": list(kn),
                        "rms_distance_rel": res.total_metrics["rms_distance_rel"],
                        "max_distance_rel": res.total_metrics["max_distance_rel"],
@@ -668,7 +686,7 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
                 [len(x.knots[0]) - 2 * x.degrees[0] - 2 for x in mp.patches]
                 + [len(x.knots[1]) - 2 * x.degrees[1] - 2 for x in mp.patches])),
             **{k: fig[k] for k in ("rms_distance", "max_distance", "rms_distance_rel", "max_distance_rel",
-                                   "bbox_diagonal", "max_seam_gap", "max_seam_gap_rel", "max_seam_gap_written",
+                                   "max_distance_own_patch_rel", "bbox_diagonal", "max_seam_gap", "max_seam_gap_rel", "max_seam_gap_written",
                                    "max_normal_angle_deg", "corner_normal_jump_deg",
                                    "corner_normal_jump_near_deg", "singular_corners")},
             "patches": fig["patches"],
@@ -783,7 +801,8 @@ def _refit(res, degrees, knots, *, smoothing, rounds: int = 0, weights=None, uv=
                                         continuity="C1", smoothing=smoothing, boundaries=res.layout.free_sides,
                                         rounds=rounds, weights=weights)
     diag = res.total_metrics["bbox_diagonal"]
-    pm, total, dists = patch_metrics(fit, pts, uvs, res.params, diag)
+    pm, total, dists = patch_metrics(fit, pts, uvs, res.params, diag, interfaces=res.layout.interfaces,
+                                     distances="union")
     seams = seam_defects(fit.multipatch, res.layout.interfaces)
     info = dict(res.info)
     info["uv"] = uvs

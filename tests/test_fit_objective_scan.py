@@ -175,7 +175,9 @@ def test_work_subsample_keeps_the_result_and_reports_on_all_points():
     from nurbsfit.spline import clamped_knots
 
     prob = _bump(3000)
-    kw = dict(degrees=(3, 3), n_knots=(4, 3), quiet=True, dop_max_iter=40, correction=False, jobs=1)
+    # at the search's λ throughout (the roughness cap re-chooses λ per fit: checked at the end)
+    kw = dict(degrees=(3, 3), n_knots=(4, 3), quiet=True, dop_max_iter=40, correction=False, jobs=1,
+              roughness_cap=False)
     full = hybrid_fit(prob, work_points=0, **kw)
     sub = hybrid_fit(prob, work_points=1200, **kw)
     sol = sub.solution
@@ -185,6 +187,11 @@ def test_work_subsample_keeps_the_result_and_reports_on_all_points():
     assert sub.stages[-1].f_tilde == pytest.approx(O.scan_f_tilde(ref.f, prob.n_points, prob.l_max), rel=1e-9)
     assert sub.stages[-1].f_tilde <= sub.stages[0].f_tilde          # the guard: never worse than the start
     assert sub.stages[-1].f_tilde <= 1.02 * full.stages[-1].f_tilde
+    # with the roughness cap: still a solve on all points, at the λ the cap chose
+    capped = hybrid_fit(prob, work_points=1200, **{**kw, "roughness_cap": True})
+    sol = capped.solution
+    ref = O.scan_problem(prob).solve(sol.degrees, sol.knots, weights=sol.weights, smoothing=sol.lam)
+    np.testing.assert_allclose(sol.control_points, ref.control_points, rtol=1e-9, atol=1e-12)
     with pytest.raises(InputError, match="work_points"):
         hybrid_fit(prob, work_points=-1, **kw)
 

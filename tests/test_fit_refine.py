@@ -276,3 +276,44 @@ def test_refine_stall_argument_checked():
         refine_knots(m, (np.array([0.5]), np.array([0.5])), stall=(0, 1e-3))
     r = refine_knots(m, (np.array([0.3, 0.6]), np.array([0.5])), stall=(3, 1.0))  # tolerance 100 %: stops at iteration 3
     assert r.iterations == 3 and "gain of the last 3" in r.message
+
+
+# ---------------------------------------------------------------- the roughness cap's λ
+def test_capped_lambda_meets_the_cap_from_below_on_an_analytic_energy():
+    """J(λ) = 3 λ^-0.7 + 1 (falling, not a power law): the returned λ has J within the tolerance
+    below the cap, agrees with the analytic inverse, and the bounds are honoured both ways."""
+    from nurbsfit.fit.refine import capped_lambda
+
+    J = lambda lam: (3.0 * lam ** -0.7 + 1.0, lam)  # noqa: E731
+    for cap, start in ((5.0, 1.0), (5.0, 1e-3), (1.5, 10.0), (40.0, 3.0)):
+        lam, j, payload, fits = capped_lambda(J, cap, start, lo=1e-6, hi=1e6, rtol=0.01)
+        exact = (3.0 / (cap - 1.0)) ** (1 / 0.7)
+        assert cap * 0.99 <= j <= cap and payload == lam and fits <= 12
+        assert lam == pytest.approx(exact, rel=0.03)
+    # not binding at lo: lo itself; not reachable at hi: hi (the smoothest)
+    lam, j, _, _ = capped_lambda(J, 1e9, 1.0, lo=1e-3, hi=1e3)
+    assert lam == pytest.approx(1e-3) and j < 1e9
+    lam, j, _, _ = capped_lambda(J, 1.0, 1.0, lo=1e-3, hi=1e3)
+    assert lam == pytest.approx(1e3) and j > 1.0
+
+
+def test_capped_lambda_gives_the_most_accurate_fit_no_rougher_than_the_cap():
+    """On a real least-squares problem: the capped fit's energy is ≤ the cap and its residual is the
+    smallest of all fits on a λ grid whose energy is ≤ the cap (the residual rises with λ)."""
+    from nurbsfit.fit.refine import capped_lambda
+
+    P, uv, _ = _data(n=900)
+    prob = LeastSquaresProblem(P, uv)
+    kn = (clamped_knots(3, [0.2, 0.3, 0.7]), clamped_knots(3, [0.5, 0.6]))
+    J0 = prob.solve((3, 3), kn, smoothing=0.0).energy
+    cap = 0.5 * J0
+
+    def at(lam):
+        s = prob.solve((3, 3), kn, smoothing=lam)
+        return s.energy, s
+
+    lam, j, sol, _ = capped_lambda(at, cap, 1e-4, lo=1e-8, hi=1e4)
+    assert j <= cap and j >= 0.97 * cap
+    grid = [prob.solve((3, 3), kn, smoothing=x) for x in np.geomspace(1e-8, 1e4, 61)]
+    feasible = [s.data_term for s in grid if s.energy <= cap]
+    assert feasible and sol.data_term <= min(feasible) * (1 + 1e-9)

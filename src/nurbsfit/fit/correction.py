@@ -97,7 +97,7 @@ def _residuals(surface, points, uv):
 
 def correct_parameters(surface, points, uv, *, faces=None, boundary_sides="auto", rounds: int = 3,
                        smoothing=0.0, l_max=None, max_halvings: int = 5, max_iter: int = 30,
-                       tol=None) -> CorrectionResult:
+                       tol=None, roughness_cap=None, lambda_bounds=None) -> CorrectionResult:
     """Foot-point parameter correction with refits at fixed knots and weights (module docstring).
 
     Parameters
@@ -125,6 +125,14 @@ def correct_parameters(surface, points, uv, *, faces=None, boundary_sides="auto"
     tol : float, optional
         Stop after the first round that lowered the RMS parameter residual by less than
         ``tol`` relative to the round before (or raised it); None: always ``rounds`` rounds.
+    roughness_cap : float, optional
+        Each refit takes the smallest λ in ``lambda_bounds`` whose thin-plate energy is at
+        most this (:func:`nurbsfit.fit.refine.capped_lambda`, from the previous round's λ;
+        ``smoothing`` is the first round's start): the most accurate refit no rougher than
+        the cap.  The projection makes the parameters follow the surface, which lets the same
+        λ fit sharper (the energy rose by up to 2× over a correction on femur4_patch0), so
+        the λ is re-chosen every round.  None (default): every refit at ``smoothing``.
+    lambda_bounds : (lo, hi), needed with ``roughness_cap``
 
     Returns
     -------
@@ -156,6 +164,12 @@ def correct_parameters(surface, points, uv, *, faces=None, boundary_sides="auto"
         fixed = np.asarray(boundary_sides, dtype=bool)
         if fixed.shape != U.shape:
             raise InputError(f"boundary_sides must have shape {U.shape}, got {fixed.shape}", parameter="boundary_sides")
+    if roughness_cap is not None:
+        if lambda_bounds is None or not np.isscalar(smoothing) or isinstance(smoothing, str):
+            raise InputError("roughness_cap needs lambda_bounds=(lo, hi) and a numeric smoothing (the first λ)",
+                             parameter="roughness_cap")
+        from .refine import capped_lambda
+    lam_r = smoothing
     F = None if faces is None else np.asarray(faces, dtype=np.int64)
     sign0 = None if F is None else np.sign(signed_areas(U, F))
     degrees = tuple(int(d) for d in surface.degrees)
@@ -200,14 +214,22 @@ def correct_parameters(surface, points, uv, *, faces=None, boundary_sides="auto"
         U = V
         prob = LeastSquaresProblem(P, U, l_max=lmax, k_max=0.0)
         lmax = prob.l_max
-        sol = prob.solve(degrees, knots, weights=weights, smoothing=smoothing)
+        if roughness_cap is None:
+            sol = prob.solve(degrees, knots, weights=weights, smoothing=smoothing)
+        else:
+            def energy_at(lam, prob=prob):
+                s_ = prob.solve(degrees, knots, weights=weights, smoothing=lam)
+                return (s_.energy if np.all(np.isfinite(s_.control_points)) else np.inf), s_
+
+            lam_r, _, sol, _ = capped_lambda(energy_at, float(roughness_cap), float(lam_r),
+                                             lo=lambda_bounds[0], hi=lambda_bounds[1])
         if not np.all(np.isfinite(sol.control_points)):
             raise InputError(f"the refit after parameter correction round {rnd} failed ({sol.reason})",
                              parameter="rounds")
         surface = sol.surface()
         r = _residuals(surface, P, U)
         history.append({"round": rnd, "rms_param": float(np.sqrt(np.mean(r * r))), "max_param": float(r.max()),
-                        "moved": moved, "held": int(held.sum())})
+                        "moved": moved, "held": int(held.sum()), "lambda": float(sol.lam)})
         if tol is not None:
             prev, cur = history[-2]["rms_param"], history[-1]["rms_param"]
             if not cur < prev * (1.0 - float(tol)):

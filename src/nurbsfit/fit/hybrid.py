@@ -25,6 +25,22 @@ prepared :class:`nurbsfit.fit.lsq.LeastSquaresProblem`) and returns a
   which depends on where the GA happened to go: femur4_patch0 went from 1,2 to 1,4 knots
   under 4× subdivision because the GA never visited (2, 3) with 1 × 1 or 1 × 2 knots there.
 * DOP-I / DOP-II: :mod:`nurbsfit.fit.refine` with exact gradients.
+* Roughness cap (scan objective, default smoothing; ``roughness_cap``).  The search picks
+  the species with λ = λ̂N; the refinement then fits each knot vector, weight set and
+  corrected parametrization with the smallest λ whose thin-plate energy J is at most
+  J_cap, the energy of the plain least squares of the same net (uniform knots, λ = 0, the
+  mapped uv): the most accurate fit that is no rougher than plain least squares (λ is the
+  Lagrange multiplier of ``min residual s.t. J ≤ J_cap``).  J_cap and the rule are
+  scale-free (J and J_cap are both length²) and size-free (both converge as the sampling
+  gets denser).  Why not a fixed λ̂: measured against the uniform λ = 0 fit at the same
+  net (``benchmarks/bench_hybrid.py``), λ̂N left the ear at RMS 0.54× with J 0.55× (λ too
+  high: energy left unused) and femur4_patch0's 24-CP net at J 7.7× (λ far too low: a
+  net that small has no wavelength that λ̂ = h⁴ damps, so the knots bought accuracy with
+  roughness); a fixed λ̂N/3 gave the ear 0.43× but the face 1.26× and the femur patch
+  14× the energy.  The DOP-I runs at the cap's λ of its start and is run again from its
+  result (at most :data:`CAP_DOP_RUNS` runs) while the knots it found move that λ by more
+  than 25 %: the knots best for a λ are not those best for another (ear: knots optimised
+  at λ ≈ 0 and refitted at λ̂N, RMS 0.69×, against 0.58× for knots optimised at λ̂N/3).
 * Every stage is reported with f̃, Φ, the normalised merit of Eq. 45 (f̃ over the previous
   stage's f̃; 1 for the first stage), RMS and max true point-to-surface distance, seconds
   and evaluations.  f̃ of all stages comes from the same least-squares core; a DOP stage
@@ -74,6 +90,40 @@ def correction_rounds(n_points: int) -> int:
 #: scan objective: species whose best Φ_s is within this relative margin of the best count as
 #: equal, and the simplest of them is taken (``hybrid_fit(species_tolerance=...)``)
 SCAN_SPECIES_TOLERANCE = 0.08
+#: roughness cap: at most this many DOP-I runs (each from the last one's knots, at the cap's λ there)
+CAP_DOP_RUNS = 3
+
+
+def _cap_energy(problem, degrees, counts, lam_floor) -> float:
+    """J_cap: the thin-plate energy of uniform-knot, λ = 0 least squares of the net (degrees, counts)
+    on ``problem``'s uv (λ = ``lam_floor`` where the λ = 0 system is singular)."""
+    from ..spline.knots import clamped_knots
+
+    kn = tuple(clamped_knots(d, np.arange(1, r + 1) / (r + 1.0)) for d, r in zip(degrees, counts))
+    sol = problem.solve(tuple(degrees), kn, smoothing=0.0, check=False)
+    if not (sol.ok and np.isfinite(sol.energy)):
+        sol = problem.solve(tuple(degrees), kn, smoothing=float(lam_floor), check=False)
+    return float(sol.energy)
+
+
+def _capper(prob, degrees, j_cap, bounds, scale=1.0):
+    """``(interior, weights, λ0) -> (λ, J, solution, fits)``: :func:`nurbsfit.fit.refine.capped_lambda` on ``prob``
+    (λ in the full problem's units; ``scale`` converts it for a subsample)."""
+    from ..spline.knots import clamped_knots
+    from .refine import capped_lambda
+
+    p, q = degrees
+
+    def cap(interior, weights, lam0):
+        kn = (clamped_knots(p, interior[0]), clamped_knots(q, interior[1]))
+
+        def energy_at(lam):
+            s_ = prob.solve((p, q), kn, weights=weights, smoothing=lam * scale, check=False)
+            return (s_.energy if s_.ok else np.inf), s_
+
+        return capped_lambda(energy_at, j_cap, lam0, lo=bounds[0], hi=bounds[1])
+
+    return cap
 
 
 class LSQFitness:
@@ -229,7 +279,7 @@ def hybrid_fit(data, *, degree_range=None, knot_range=None, weight_range=(1.0, 1
                n_knots=None, knots=None, executor=None, dop_max_iter=1000, screen=True, k_max=None,
                objective="scan", correction=None, patience=None, screen_points=None,
                dop_stall="auto", work_points=None, sweep=None,
-               species_tolerance=None) -> FitResult:
+               species_tolerance=None, roughness_cap=None) -> FitResult:
     """Fit a NURBS surface by the hybrid strategy of paper 1 §3.2 (MEP → DOP-I → DOP-II).
 
     Parameters
@@ -329,6 +379,14 @@ def hybrid_fit(data, *, degree_range=None, knot_range=None, weight_range=(1.0, 1
         of the knot genes where the tolerance is within reach), so that the rule compares
         species that were all searched, not only those the GA happened to visit (the MEP
         stage's ``extra["simpler_search"]``: evaluations and seconds).
+    roughness_cap : bool, optional
+        After the search, every fit (DOP-I, DOP-II, each correction round) takes the smallest
+        λ whose result is no rougher than the plain least squares of its net: thin-plate
+        energy J ≤ J of uniform knots, λ = 0, same degrees and counts, same uv (:func:`_cap_energy`,
+        :func:`nurbsfit.fit.refine.capped_lambda`; λ within λ̂N × 10^±4).  It is the most
+        accurate fit within that roughness (module docstring, "Roughness cap").  Default: on
+        for ``"scan"`` with the default smoothing, off otherwise (the search and any given λ
+        keep their λ throughout).
 
     Returns
     -------
@@ -344,6 +402,7 @@ def hybrid_fit(data, *, degree_range=None, knot_range=None, weight_range=(1.0, 1
     t_all = time.perf_counter()
     problem = as_problem(data, k_max=k_max)
     objective = check_objective(objective)
+    smoothing_default = smoothing is None
     if smoothing is None:
         smoothing = default_smoothing(objective, problem.n_points)
     defaults = search_defaults(objective, problem.n_points)
@@ -481,6 +540,9 @@ def hybrid_fit(data, *, degree_range=None, knot_range=None, weight_range=(1.0, 1
         from .refine import SCAN_DOP_STALL
 
         dop_stall = SCAN_DOP_STALL if objective == "scan" else None
+    if roughness_cap is None:
+        roughness_cap = numeric_scan and smoothing_default
+    cap_info, j_cap, cap_bounds = None, None, None
     if refine and sol.ok:
         p, q = sol.degrees
         if smoothing == "uniform":
@@ -490,28 +552,72 @@ def hybrid_fit(data, *, degree_range=None, knot_range=None, weight_range=(1.0, 1
         if work is not problem and not model.knots(np.asarray(values[0], float), np.asarray(values[1], float),
                                                    grad=False).ok:
             model = model_for(problem, (p, q), smoothing)  # a span empty in the subsample: all points
+        capping = bool(roughness_cap) and np.isscalar(smoothing) and not isinstance(smoothing, str)
+        if capping:  # the roughness cap (module docstring): λ per fit, J ≤ J_cap
+            from .refine import CAP_LAMBDA_SPAN
+
+            lam_s = float(smoothing)
+            cap_bounds = (lam_s * 10.0 ** -CAP_LAMBDA_SPAN, lam_s * 10.0 ** CAP_LAMBDA_SPAN)
+            j_cap = _cap_energy(problem, (p, q), sol.interior_knots, cap_bounds[0])
+            m_prob = work if model.Q.shape[0] == work.n_points else problem
+            m_scale = m_prob.n_points / problem.n_points
+            capper = _capper(m_prob, (p, q), j_cap, cap_bounds, m_scale)
+            lam_c, _, _, n_fits = capper(values, None, lam_s)
+            cap_info = {"energy_cap": j_cap, "lambda_search": lam_s, "lambda_bounds": list(cap_bounds),
+                        "dop1_runs": [], "fits": int(n_fits)}
         # DOP-I
-        r1 = refine_knots(model, values, quiet=quiet, max_iter=dop_max_iter, stall=dop_stall)
+        t_dop1, runs = time.perf_counter(), []
+        start_values = values
+        for run in range(CAP_DOP_RUNS if capping else 1):
+            if capping:
+                model.smoothing = lam_c * m_scale
+            r1 = refine_knots(model, values, quiet=quiet, max_iter=dop_max_iter, stall=dop_stall)
+            runs.append(r1)
+            values = r1.interior
+            if not capping:
+                break
+            lam_new, j_new, _, n_fits = capper(values, None, lam_c)
+            cap_info["fits"] += int(n_fits)
+            cap_info["dop1_runs"].append({"lambda": float(lam_c), "iterations": int(r1.iterations),
+                                          "lambda_after": float(lam_new)})
+            moved = not (0.8 <= lam_new / lam_c <= 1.25)
+            lam_c = lam_new
+            if not moved:
+                break
+        r1.evaluations = int(sum(r.evaluations for r in runs))
+        r1.iterations = int(sum(r.iterations for r in runs))
+        r1.history = [h for r in runs for h in r.history]
+        r1.seconds = time.perf_counter() - t_dop1
+        lam_1 = lam_c if capping else smoothing
         sol1 = problem.solve((p, q), (clamped_knots(p, r1.interior[0]), clamped_knots(q, r1.interior[1])),
-                             smoothing=smoothing)
-        if sol1.f_tilde > sol.f_tilde:  # identical up to rounding; never report an increase
-            sol1, r1.interior = sol, values
+                             smoothing=lam_1)
+        if not capping and sol1.f_tilde > sol.f_tilde:  # identical up to rounding; never report an increase
+            sol1, r1.interior = sol, start_values
         evaluations += r1.evaluations
         history["dop1"] = r1.history
         stages.append(_stage("DOP-I", problem, sol1, r1.seconds, r1.evaluations, sol.f_tilde, objective,
-                             iterations=r1.iterations, message=r1.message))
+                             iterations=r1.iterations, message=r1.message,
+                             extra={"lambda": float(sol1.lam), "energy": float(sol1.energy)}))
         _note(sol=sol1)
         # DOP-II
+        if capping:
+            model.smoothing = lam_c * m_scale
         r2 = refine_weights(model, r1.interior, weight_range=weight_range, quiet=quiet, max_iter=dop_max_iter,
                             stall=dop_stall)
         w = r2.weights
-        sol2 = problem.solve((p, q), sol1.knots, weights=w, smoothing=smoothing)
-        if sol2.f_tilde > sol1.f_tilde:
+        lam_2 = lam_1
+        if capping:
+            lam_2, _, _, n_fits = capper(r1.interior, w, lam_c)
+            cap_info["fits"] += int(n_fits)
+        sol2 = problem.solve((p, q), sol1.knots, weights=w, smoothing=lam_2)
+        if (sol2.data_term > sol1.data_term) if capping else (sol2.f_tilde > sol1.f_tilde):
             sol2 = sol1
         evaluations += r2.evaluations
         history["dop2"] = r2.history
         stages.append(_stage("DOP-II", problem, sol2, r2.seconds, r2.evaluations, sol1.f_tilde, objective,
-                             iterations=r2.iterations, message=r2.message))
+                             iterations=r2.iterations, message=r2.message,
+                             extra={"lambda": float(sol2.lam), "energy": float(sol2.energy),
+                                    **({"roughness_cap": cap_info} if cap_info else {})}))
         sol = sol2
         _note(sol=sol)
     surface = sol.surface() if np.all(np.isfinite(sol.control_points)) else None
@@ -523,14 +629,16 @@ def hybrid_fit(data, *, degree_range=None, knot_range=None, weight_range=(1.0, 1
         t0 = time.perf_counter()
         cr = correct_parameters(surface, problem.points, problem.uv, faces=problem.faces, smoothing=sol.lam,
                                 l_max=problem.l_max, rounds=correction_rounds(problem.n_points),
-                                tol=CORRECTION_TOL)
+                                tol=CORRECTION_TOL, roughness_cap=j_cap, lambda_bounds=cap_bounds)
         d = point_distances(cr.surface, problem.points, cr.uv)
         ft, ph = _objective(objective, problem, cr.solution)
         rms = float(np.sqrt(np.mean(d * d)))
         kept = bool(cr.solution.ok and rms < stages[-1].rms_distance)
         rec = StageRecord.of_solution("correction", cr.solution, time.perf_counter() - t0, len(cr.history) - 1,
                                       rms_distance=rms, max_distance=float(d.max()),
-                                      extra={"objective": objective, "rounds": cr.history, "kept": kept})
+                                      extra={"objective": objective, "rounds": cr.history, "kept": kept,
+                                             "lambda": float(cr.solution.lam),
+                                             "energy": float(cr.solution.energy)})
         stages.append(dataclasses.replace(rec, f_tilde=float(ft), phi=float(ph)))
         evaluations += len(cr.history) - 1
         if kept:

@@ -29,11 +29,17 @@ from ..errors import ConvergenceWarning, InputError
 from ._gradients import SurfaceModel
 from .search import beta_from_knots, knots_from_beta, knots_from_beta_jacobian
 
-__all__ = ["RefineResult", "refine_knots", "refine_weights", "model_for", "gain_stalled", "SCAN_DOP_STALL"]
+__all__ = ["RefineResult", "refine_knots", "refine_weights", "model_for", "gain_stalled", "SCAN_DOP_STALL",
+           "capped_lambda", "CAP_LAMBDA_SPAN", "CAP_RTOL"]
 
 #: stall rule of the DOP for ``objective="scan"``: stop when the last 10 iterations lowered the merit by
 #: less than 1e-3 (relative, in total); docs/performance.md has the measurements behind it
 SCAN_DOP_STALL = (10, 1e-3)
+
+#: the roughness cap's λ is searched within λ_s × 10^(±CAP_LAMBDA_SPAN) (λ_s = λ̂ N, the search's)
+CAP_LAMBDA_SPAN = 4.0
+#: ... and accepted when its fit's energy is within this relative margin below the cap
+CAP_RTOL = 0.02
 
 _PENALTY = 10.0  # merit of an evaluation failing the rank check (Remark 3.1), × the start value
 
@@ -161,6 +167,89 @@ def _run_lbfgsb(fun, x0, bounds, *, max_iter, max_fun, tol, desc, quiet, f0, r_s
         msg = "design-variable change below tolerance" if state["xchange"] else str(res.message)
     success = bool(res.success) or state["xchange"] or state["stalled"]
     return best["x"], best["F"], hist, int(res.nit), nfev[0], success, msg
+
+
+def capped_lambda(energy_at, cap: float, lam: float, *, lo: float, hi: float, rtol: float = CAP_RTOL,
+                  max_steps: int = 12, slope: float = -0.5):
+    """The smallest λ in ``[lo, hi]`` whose fit is no rougher than ``cap``: ``J(λ) ≤ cap``.
+
+    At fixed knots, weights and parameters the least-squares fit of Eq. 27 at λ minimises
+    ``residual + λ J``; its residual rises and its thin-plate energy J falls as λ grows
+    (Tikhonov), so the fit with the smallest residual among those with ``J ≤ cap`` is the one
+    at the smallest such λ (the Lagrange multiplier of the constraint), or ``lo`` where the
+    constraint does not bind.  Found by a safeguarded secant on ``log J`` against ``log λ``
+    (J ≈ c λ^s locally), from ``lam``; a few solves, fewer from a close start.
+
+    Parameters
+    ----------
+    energy_at : callable ``λ -> (J, payload)``
+        The fit at λ: its energy (``inf``/``nan`` where it failed) and anything to return with it.
+    cap : float > 0
+        The largest energy allowed.
+    lam : float
+        Starting λ (clipped to ``[lo, hi]``).
+    lo, hi : float, 0 < lo <= hi
+    rtol : float
+        Accept a λ whose J lies in ``[cap (1 - rtol), cap]``.
+    max_steps : int
+        At most this many fits.
+    slope : float < 0
+        First guess of ``d log J / d log λ``.
+
+    Returns
+    -------
+    (λ, J, payload, fits): the accepted λ, its energy, its payload and the number of fits.  Where
+    even ``hi`` is rougher than ``cap`` (or no fit with ``J ≤ cap`` was found in ``max_steps``),
+    the smoothest fit seen (largest λ).
+    """
+    lo, hi = float(lo), float(hi)
+    x_lo, x_hi = np.log(lo), np.log(hi)
+    x = float(np.clip(np.log(max(float(lam), lo)), x_lo, x_hi))
+    target = np.log(float(cap) * (1.0 - 0.5 * float(rtol)))  # aim inside the acceptance window
+    feas = None  # (x, logJ, J, payload) of the smallest feasible λ seen
+    infeas = None  # (x, logJ) of the largest infeasible λ seen
+    rough = None  # the largest λ tried: the fallback
+    s = float(slope)
+    prev = None
+    fits = 0
+    for _ in range(int(max_steps)):
+        J, payload = energy_at(float(np.exp(x)))
+        fits += 1
+        ok = bool(np.isfinite(J)) and J >= 0
+        lj = np.log(max(J, 1e-300)) if ok else np.inf
+        if rough is None or x > rough[0]:
+            rough = (x, lj, J, payload)
+        if ok and J <= cap:
+            if feas is None or x < feas[0]:
+                feas = (x, lj, J, payload)
+            if J >= cap * (1.0 - rtol) or x <= x_lo + 1e-12:
+                break
+        elif infeas is None or x > infeas[0]:
+            infeas = (x, lj)
+        if ok and prev is not None and prev[0] != x and np.isfinite(prev[1]) and lj != prev[1]:
+            s_new = (lj - prev[1]) / (x - prev[0])
+            if s_new < 0:
+                s = float(np.clip(s_new, -4.0, -0.05))
+        if ok:
+            prev = (x, lj)
+        # next λ: the secant step towards log J = log cap, kept inside the bracket
+        lo_b = infeas[0] if infeas is not None else x_lo
+        hi_b = feas[0] if feas is not None else x_hi
+        if ok:
+            x_new = x + (target - lj) / s
+        else:
+            x_new = x + 1.0  # a failed fit: more smoothing
+        if infeas is not None and feas is not None:
+            if not (lo_b < x_new < hi_b):
+                x_new = 0.5 * (lo_b + hi_b)
+            if hi_b - lo_b < 0.02:  # λ known to 2 %: take the feasible end
+                break
+        x_new = float(np.clip(x_new, max(lo_b, x_lo), min(hi_b, x_hi)))
+        if abs(x_new - x) < 1e-9:
+            break
+        x = x_new
+    best = feas if feas is not None else rough
+    return float(np.exp(best[0])), float(best[2]), best[3], fits
 
 
 def refine_knots(model: SurfaceModel, interior, *, beta_range=(0.001, 0.999), max_iter=1000, max_fun=None,

@@ -55,8 +55,17 @@ does not depend on the number of points, on the unit of length or on the knot va
   at the knots: at least C¹), and knot counts up to where N/CP ≥ 8
   (:func:`nurbsfit.fit.search.default_knot_range` with ``points_per_cp=8, p_lb=2``).
 
-The search (MEP) and the refinement (DOP) minimise the same function: with K_max = 1/L_max²
-and λ = λ̂ N, Eq. 34's f̃ equals N f̃_s, a constant multiple at fixed data.
+The search (MEP) minimises Φ_s with λ = λ̂ N; with K_max = 1/L_max² and λ = λ̂ N, Eq. 34's
+f̃ equals N f̃_s, a constant multiple at fixed data.  After the species is chosen, the
+refinement (DOP-I, DOP-II, the parameter correction) keeps this f̃ but re-chooses λ for
+each fit by the *roughness cap* of :func:`nurbsfit.fit.hybrid.hybrid_fit`: the smallest λ
+whose thin-plate energy is no higher than that of uniform-knot, λ = 0 least squares of the
+same net (:func:`nurbsfit.fit.refine.capped_lambda`).  λ̂ N is the right *search* weight
+(one λ for every species, so that species compare fairly and a narrow span cannot switch
+the smoothing off), but at a fixed net it is not the right *fit* weight: it leaves energy
+unused on the ear (J 0.55× that of plain least squares, RMS 0.54×) and on a 24-CP net it
+damps nothing (femur4_patch0: J 7.7×).  Both are dimensionless rules, so the result stays
+scale- and size-free.
 """
 
 from __future__ import annotations

@@ -246,3 +246,35 @@ def test_seeded_search_is_never_worse_than_the_best_uniform_species():
                      correction=False, generations=3)
     assert res.stages[0].phi <= phis[0] * (1 + 1e-9)
     assert res.stages[0].as_dict()["sweep"]["evaluations"] > 20
+
+
+def test_roughness_cap_gives_the_most_accurate_fit_no_rougher_than_plain_least_squares():
+    """The default refinement (roughness cap): the final fit's thin-plate energy is at most that of
+    uniform-knot λ = 0 least squares of its net on the mapped uv, and its λ is the smallest such λ
+    (10 % less smoothing at the same knots, weights and parameters is rougher than the cap), so it
+    is the most accurate of those fits; without the cap λ stays λ̂ N throughout."""
+    from nurbsfit.spline import clamped_knots
+
+    # a narrow bump on a small net: the knots move to it and buy accuracy with roughness (as on
+    # femur4_patch0's 24-CP net), so the cap binds
+    rng = np.random.default_rng(0)
+    uv = rng.random((1200, 2))
+    z = np.exp(-((uv[:, 0] - 0.3) / 0.06) ** 2) * np.cos(2 * uv[:, 1]) + 1e-3 * rng.standard_normal(1200)
+    prob = LeastSquaresProblem(np.c_[uv[:, 0] * 3, uv[:, 1] * 2, z], uv)
+    kw = dict(degrees=(3, 3), n_knots=(3, 2), quiet=True, dop_max_iter=25, jobs=1)
+    res = hybrid_fit(prob, **kw)
+    sol = res.solution
+    uni = (clamped_knots(3, np.arange(1, 4) / 4.0), clamped_knots(3, np.arange(1, 3) / 3.0))
+    j_cap = O.scan_problem(prob).solve((3, 3), uni, smoothing=0.0).energy
+    assert sol.energy <= j_cap * (1 + 1e-9)
+    cap = res.stages[2].extra["roughness_cap"]
+    assert cap["energy_cap"] == pytest.approx(j_cap, rel=1e-12)
+    final = LeastSquaresProblem(prob.points, prob.uv if res.uv is None else res.uv)
+    lam_lo = cap["lambda_bounds"][0]
+    assert sol.lam > 10 * lam_lo                                        # the cap binds here
+    rougher = final.solve(sol.degrees, sol.knots, weights=sol.weights, smoothing=0.9 * sol.lam)
+    assert rougher.energy > j_cap and rougher.data_term < sol.data_term
+    off = hybrid_fit(prob, roughness_cap=False, **kw)
+    assert off.solution.lam == pytest.approx(O.scan_lambda(prob.n_points), rel=1e-12)
+    assert "roughness_cap" not in off.stages[2].extra
+    assert off.solution.energy > j_cap      # λ̂ N on this net: rougher than plain least squares

@@ -295,6 +295,7 @@ def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=N
                       degree_range=degree_range if degree_range is not None else (1, 6), knot_range=knot_range,
                       population=population if population is not None else 200, generations=generations,
                       dop_iterations=dop_iterations, formats=formats)
+    smoothing_given = smoothing is not None  # hybrid_fit's roughness cap applies to its default λ only
     if smoothing is None:
         smoothing = default_smoothing(objective, len(pts))
     t0 = time.perf_counter()
@@ -344,7 +345,8 @@ def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=N
                                         knot_range=None if knot_range is None else tuple(knot_range),
                                         weight_range=tuple(weight_range), population=population,
                                         generations=generations, jobs=jobs, seed=seed, refine=refine,
-                                        smoothing=smoothing, quiet=quiet, objective=objective, correction=correction,
+                                        smoothing=smoothing if smoothing_given else None, quiet=quiet,
+                                        objective=objective, correction=correction,
                                         degrees=None if degrees is None else tuple(degrees),
                                         n_knots=None if knots is None else tuple(knots), dop_max_iter=dop_iterations,
                                         **({} if executor is None else {"executor": executor}))

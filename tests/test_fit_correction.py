@@ -156,3 +156,26 @@ def test_default_round_cap_keeps_the_work_of_the_subsample_size():
     for n, c in zip(ns, caps):
         assert c >= 3
         assert c == 3 or (c - 0.5) * n <= budget
+
+
+def test_roughness_cap_keeps_every_refit_no_rougher_than_the_cap_at_the_smallest_lambda(fitted):
+    """correct_parameters(roughness_cap=J, lambda_bounds=...): every round's refit has energy ≤ J,
+    and where its λ is above the lower bound, 10 % less smoothing at that round's parameters is
+    rougher than J (the smallest such λ, i.e. the most accurate refit within the cap)."""
+    from nurbsfit.spline import clamped_knots
+
+    P, U, F, surf = fitted
+    prob = LeastSquaresProblem(P, U, k_max=0.0)
+    kn = tuple(clamped_knots(3, np.arange(1, 9) / 9.0) for _ in range(2))
+    cap = 0.8 * prob.solve((3, 3), kn, smoothing=0.0).energy       # binding: below the λ = 0 fit's
+    lam0 = 1e-7 * len(P)
+    res = correct_parameters(surf, P, U, faces=F, rounds=3, smoothing=lam0, roughness_cap=cap,
+                             lambda_bounds=(lam0 * 1e-4, lam0 * 1e4))
+    assert res.solution.energy <= cap
+    assert len(res.history) == 4 and all("lambda" in h for h in res.history[1:])
+    lam = res.solution.lam
+    assert lam > lam0 * 1e-4 * 1.01
+    rougher = LeastSquaresProblem(P, res.uv, k_max=0.0).solve((3, 3), res.surface.knots, smoothing=0.9 * lam)
+    assert rougher.energy > cap
+    with pytest.raises(InputError, match="lambda_bounds"):
+        correct_parameters(surf, P, U, rounds=1, smoothing=lam0, roughness_cap=cap)

@@ -552,13 +552,16 @@ def hybrid_fit(data, *, degree_range=None, knot_range=None, weight_range=(1.0, 1
         if work is not problem and not model.knots(np.asarray(values[0], float), np.asarray(values[1], float),
                                                    grad=False).ok:
             model = model_for(problem, (p, q), smoothing)  # a span empty in the subsample: all points
-        capping = bool(roughness_cap) and np.isscalar(smoothing) and not isinstance(smoothing, str)
+        capping = (bool(roughness_cap) and np.isscalar(smoothing) and not isinstance(smoothing, str)
+                   and float(smoothing) > 0)  # its λ range is relative to the search's λ
         if capping:  # the roughness cap (module docstring): λ per fit, J ≤ J_cap
             from .refine import CAP_LAMBDA_SPAN
 
             lam_s = float(smoothing)
             cap_bounds = (lam_s * 10.0 ** -CAP_LAMBDA_SPAN, lam_s * 10.0 ** CAP_LAMBDA_SPAN)
             j_cap = _cap_energy(problem, (p, q), sol.interior_knots, cap_bounds[0])
+            capping = bool(np.isfinite(j_cap) and j_cap > 0)  # a plane's energy is 0: nothing to cap
+        if capping:
             m_prob = work if model.Q.shape[0] == work.n_points else problem
             m_scale = m_prob.n_points / problem.n_points
             capper = _capper(m_prob, (p, q), j_cap, cap_bounds, m_scale)
@@ -629,7 +632,8 @@ def hybrid_fit(data, *, degree_range=None, knot_range=None, weight_range=(1.0, 1
         t0 = time.perf_counter()
         cr = correct_parameters(surface, problem.points, problem.uv, faces=problem.faces, smoothing=sol.lam,
                                 l_max=problem.l_max, rounds=correction_rounds(problem.n_points),
-                                tol=CORRECTION_TOL, roughness_cap=j_cap, lambda_bounds=cap_bounds)
+                                tol=CORRECTION_TOL, roughness_cap=j_cap if cap_info else None,
+                                lambda_bounds=cap_bounds)
         d = point_distances(cr.surface, problem.points, cr.uv)
         ft, ph = _objective(objective, problem, cr.solution)
         rms = float(np.sqrt(np.mean(d * d)))

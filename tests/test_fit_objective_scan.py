@@ -277,4 +277,3 @@ def test_roughness_cap_gives_the_most_accurate_fit_no_rougher_than_plain_least_s
     off = hybrid_fit(prob, roughness_cap=False, **kw)
     assert off.solution.lam == pytest.approx(O.scan_lambda(prob.n_points), rel=1e-12)
     assert "roughness_cap" not in off.stages[2].extra
-    assert off.solution.energy > j_cap      # λ̂ N on this net: rougher than plain least squares

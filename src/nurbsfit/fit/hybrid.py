@@ -37,10 +37,14 @@ prepared :class:`nurbsfit.fit.lsq.LeastSquaresProblem`) and returns a
   high: energy left unused) and femur4_patch0's 24-CP net at J 7.7× (λ far too low: a
   net that small has no wavelength that λ̂ = h⁴ damps, so the knots bought accuracy with
   roughness); a fixed λ̂N/3 gave the ear 0.43× but the face 1.26× and the femur patch
-  14× the energy.  The DOP-I runs at the cap's λ of its start and is run again from its
-  result (at most :data:`CAP_DOP_RUNS` runs) while the knots it found move that λ by more
-  than 25 %: the knots best for a λ are not those best for another (ear: knots optimised
-  at λ ≈ 0 and refitted at λ̂N, RMS 0.69×, against 0.58× for knots optimised at λ̂N/3).
+  14× the energy.  DOP-I still runs at λ̂N, and the cap's λ is found at its knots.  The
+  knots hardly depend on λ: the ear's DOP-I knots found at λ ≈ 0, λ̂N/3 and λ̂N, all
+  refitted at λ̂N, give RMS 0.691, 0.686 and 0.687.  Measured on the ear, face, terrain and
+  femur patch (uniform start, cap, DOP-II, correction), running DOP-I at the cap's λ of its
+  start instead gives final RMS ratios within ±0.02 of this: ear 0.386 against 0.405,
+  terrain 0.661 / 0.656, face 0.600 / 0.597, femur 0.858 / 0.846.  It costs twice the
+  iterations on the ear (211 against 98), because a lower λ leaves the knots more to do.
+  Re-running DOP-I at the capped λ gained under 0.3 % of the merit.
 * Every stage is reported with f̃, Φ, the normalised merit of Eq. 45 (f̃ over the previous
   stage's f̃; 1 for the first stage), RMS and max true point-to-surface distance, seconds
   and evaluations.  f̃ of all stages comes from the same least-squares core; a DOP stage
@@ -90,8 +94,6 @@ def correction_rounds(n_points: int) -> int:
 #: scan objective: species whose best Φ_s is within this relative margin of the best count as
 #: equal, and the simplest of them is taken (``hybrid_fit(species_tolerance=...)``)
 SCAN_SPECIES_TOLERANCE = 0.08
-#: roughness cap: at most this many DOP-I runs (each from the last one's knots, at the cap's λ there)
-CAP_DOP_RUNS = 3
 
 
 def _cap_energy(problem, degrees, counts, lam_floor) -> float:
@@ -380,7 +382,8 @@ def hybrid_fit(data, *, degree_range=None, knot_range=None, weight_range=(1.0, 1
         species that were all searched, not only those the GA happened to visit (the MEP
         stage's ``extra["simpler_search"]``: evaluations and seconds).
     roughness_cap : bool, optional
-        After the search, every fit (DOP-I, DOP-II, each correction round) takes the smallest
+        After the search, every fit (DOP-I's knots, DOP-II and its weights, each correction
+        round; DOP-I's knot search itself stays at the search's λ) takes the smallest
         λ whose result is no rougher than the plain least squares of its net: thin-plate
         energy J ≤ J of uniform knots, λ = 0, same degrees and counts, same uv (:func:`_cap_energy`,
         :func:`nurbsfit.fit.refine.capped_lambda`; λ within λ̂N × 10^±4).  It is the most
@@ -565,52 +568,33 @@ def hybrid_fit(data, *, degree_range=None, knot_range=None, weight_range=(1.0, 1
             m_prob = work if model.Q.shape[0] == work.n_points else problem
             m_scale = m_prob.n_points / problem.n_points
             capper = _capper(m_prob, (p, q), j_cap, cap_bounds, m_scale)
-            lam_c, _, _, n_fits = capper(values, None, lam_s)
-            cap_info = {"energy_cap": j_cap, "lambda_search": lam_s, "lambda_bounds": list(cap_bounds),
-                        "dop1_runs": [], "fits": int(n_fits)}
-        # DOP-I
-        t_dop1, runs = time.perf_counter(), []
-        start_values = values
-        for run in range(CAP_DOP_RUNS if capping else 1):
-            if capping:
-                model.smoothing = lam_c * m_scale
-            r1 = refine_knots(model, values, quiet=quiet, max_iter=dop_max_iter, stall=dop_stall)
-            runs.append(r1)
-            values = r1.interior
-            if not capping:
-                break
-            lam_new, j_new, _, n_fits = capper(values, None, lam_c)
+            cap_info = {"energy_cap": j_cap, "lambda_search": lam_s, "lambda_bounds": list(cap_bounds), "fits": 0}
+        # DOP-I, at the search's λ (the knots hardly depend on λ: module docstring)
+        r1 = refine_knots(model, values, quiet=quiet, max_iter=dop_max_iter, stall=dop_stall)
+        lam_1 = smoothing
+        if capping:
+            lam_1, _, _, n_fits = capper(r1.interior, None, lam_s)
             cap_info["fits"] += int(n_fits)
-            cap_info["dop1_runs"].append({"lambda": float(lam_c), "iterations": int(r1.iterations),
-                                          "lambda_after": float(lam_new)})
-            moved = not (0.8 <= lam_new / lam_c <= 1.25)
-            lam_c = lam_new
-            if not moved:
-                break
-        r1.evaluations = int(sum(r.evaluations for r in runs))
-        r1.iterations = int(sum(r.iterations for r in runs))
-        r1.history = [h for r in runs for h in r.history]
-        r1.seconds = time.perf_counter() - t_dop1
-        lam_1 = lam_c if capping else smoothing
+            cap_info["lambda_dop1"] = float(lam_1)
         sol1 = problem.solve((p, q), (clamped_knots(p, r1.interior[0]), clamped_knots(q, r1.interior[1])),
                              smoothing=lam_1)
         if not capping and sol1.f_tilde > sol.f_tilde:  # identical up to rounding; never report an increase
-            sol1, r1.interior = sol, start_values
+            sol1, r1.interior = sol, values
         evaluations += r1.evaluations
         history["dop1"] = r1.history
         stages.append(_stage("DOP-I", problem, sol1, r1.seconds, r1.evaluations, sol.f_tilde, objective,
                              iterations=r1.iterations, message=r1.message,
                              extra={"lambda": float(sol1.lam), "energy": float(sol1.energy)}))
         _note(sol=sol1)
-        # DOP-II
+        # DOP-II, at the cap's λ of DOP-I's knots
         if capping:
-            model.smoothing = lam_c * m_scale
+            model.smoothing = lam_1 * m_scale
         r2 = refine_weights(model, r1.interior, weight_range=weight_range, quiet=quiet, max_iter=dop_max_iter,
                             stall=dop_stall)
         w = r2.weights
         lam_2 = lam_1
         if capping:
-            lam_2, _, _, n_fits = capper(r1.interior, w, lam_c)
+            lam_2, _, _, n_fits = capper(r1.interior, w, lam_1)
             cap_info["fits"] += int(n_fits)
         sol2 = problem.solve((p, q), sol1.knots, weights=w, smoothing=lam_2)
         if (sol2.data_term > sol1.data_term) if capping else (sol2.f_tilde > sol1.f_tilde):

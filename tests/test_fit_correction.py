@@ -159,9 +159,9 @@ def test_default_round_cap_keeps_the_work_of_the_subsample_size():
 
 
 def test_roughness_cap_keeps_every_refit_no_rougher_than_the_cap_at_the_smallest_lambda(fitted):
-    """correct_parameters(roughness_cap=J, lambda_bounds=...): every round's refit has energy ≤ J,
-    and where its λ is above the lower bound, 10 % less smoothing at that round's parameters is
-    rougher than J (the smallest such λ, i.e. the most accurate refit within the cap)."""
+    """correct_parameters(roughness_cap=J, lambda_bounds=...): the refit's energy is ≤ J and, where
+    its λ is above the lower bound, within the rule's tolerance of J; half its λ at the same
+    parameters is rougher than J (the most accurate refit within the cap)."""
     from nurbsfit.spline import clamped_knots
 
     P, U, F, surf = fitted
@@ -175,7 +175,10 @@ def test_roughness_cap_keeps_every_refit_no_rougher_than_the_cap_at_the_smallest
     assert len(res.history) == 4 and all("lambda" in h for h in res.history[1:])
     lam = res.solution.lam
     assert lam > lam0 * 1e-4 * 1.01
-    rougher = LeastSquaresProblem(P, res.uv, k_max=0.0).solve((3, 3), res.surface.knots, smoothing=0.9 * lam)
+    from nurbsfit.fit.refine import CAP_RTOL
+
+    assert res.solution.energy >= (1 - CAP_RTOL) * cap
+    rougher = LeastSquaresProblem(P, res.uv, k_max=0.0).solve((3, 3), res.surface.knots, smoothing=0.5 * lam)
     assert rougher.energy > cap
     with pytest.raises(InputError, match="lambda_bounds"):
         correct_parameters(surf, P, U, rounds=1, smoothing=lam0, roughness_cap=cap)

@@ -250,9 +250,9 @@ def test_seeded_search_is_never_worse_than_the_best_uniform_species():
 
 def test_roughness_cap_gives_the_most_accurate_fit_no_rougher_than_plain_least_squares():
     """The default refinement (roughness cap): the final fit's thin-plate energy is at most that of
-    uniform-knot λ = 0 least squares of its net on the mapped uv, and its λ is the smallest such λ
-    (10 % less smoothing at the same knots, weights and parameters is rougher than the cap), so it
-    is the most accurate of those fits; without the cap λ stays λ̂ N throughout."""
+    uniform-knot λ = 0 least squares of its net on the mapped uv, and on it (within the rule's
+    tolerance): half the smoothing at the same knots, weights and parameters fits closer but is
+    rougher than the cap; without the cap λ stays λ̂ N throughout."""
     from nurbsfit.spline import clamped_knots
 
     # a narrow bump on a small net: the knots move to it and buy accuracy with roughness (as on
@@ -272,7 +272,10 @@ def test_roughness_cap_gives_the_most_accurate_fit_no_rougher_than_plain_least_s
     final = LeastSquaresProblem(prob.points, prob.uv if res.uv is None else res.uv)
     lam_lo = cap["lambda_bounds"][0]
     assert sol.lam > 10 * lam_lo                                        # the cap binds here
-    rougher = final.solve(sol.degrees, sol.knots, weights=sol.weights, smoothing=0.9 * sol.lam)
+    from nurbsfit.fit.refine import CAP_RTOL
+
+    assert sol.energy >= (1 - CAP_RTOL) * j_cap                         # on the cap, within its tolerance
+    rougher = final.solve(sol.degrees, sol.knots, weights=sol.weights, smoothing=0.5 * sol.lam)
     assert rougher.energy > j_cap and rougher.data_term < sol.data_term
     off = hybrid_fit(prob, roughness_cap=False, **kw)
     assert off.solution.lam == pytest.approx(O.scan_lambda(prob.n_points), rel=1e-12)

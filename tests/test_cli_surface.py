@@ -140,3 +140,24 @@ def test_library_warnings_are_one_line_and_quiet_silences_them(sheet_file, tmp_p
     assert "warnings.warn" not in err and "ConvergenceWarning" not in err
     assert main(["surface", str(sheet_file), "-o", str(tmp_path / "b"), *opts, "--quiet"]) == 0
     assert "stopped before convergence" not in capsys.readouterr().err
+
+
+def test_without_smoothing_the_default_lambda_is_hybrid_fits_own(sheet_file, tmp_path, monkeypatch):
+    """No --smoothing: the command hands hybrid_fit smoothing=None, so hybrid_fit's default applies (λ̂ N
+    for the search, then the roughness cap); with --smoothing the given λ is handed on (test above)."""
+    import nurbsfit.fit.hybrid as hybrid
+    import nurbsfit.pipeline.surface as pipeline_surface
+    from nurbsfit.fit.lsq import FitResult, StageRecord, resolve_knots
+
+    seen = {}
+
+    def fake_hybrid_fit(problem, **kw):
+        seen.update(kw)
+        sol = problem.solve((2, 2), resolve_knots((1, 1), (2, 2)), smoothing=1e-3)
+        return FitResult(surface=sol.surface(), metrics={}, solution=sol, seed=kw["seed"],
+                         stages=(StageRecord.of_solution("MEP", sol, 0.0, 1),), history={}, evaluations=1)
+
+    monkeypatch.setattr(hybrid, "hybrid_fit", fake_hybrid_fit)
+    monkeypatch.setattr(pipeline_surface, "write_hybrid_outputs", lambda result, outdir: [])
+    assert main(["surface", str(sheet_file), "-o", str(tmp_path), "--quiet", "--jobs", "1"]) == 0
+    assert "smoothing" in seen and seen["smoothing"] is None

@@ -125,6 +125,9 @@ def correct_parameters(surface, points, uv, *, faces=None, boundary_sides="auto"
     tol : float, optional
         Stop after the first round that lowered the RMS parameter residual by less than
         ``tol`` relative to the round before (or raised it); None: always ``rounds`` rounds.
+        With ``roughness_cap``, from round 2 on the measure is the Lagrangian
+        ``sqrt((Σ r² + λ (J − cap)) / N)`` (``history[k]["rms_lagrangian"]``).  It does not jump
+        where the round's λ does, so the stopping round does not depend on rounding.
     roughness_cap : float, optional
         Each refit takes the smallest λ in ``lambda_bounds`` whose thin-plate energy is at
         most this (:func:`nurbsfit.fit.refine.capped_lambda`, from the previous round's λ;
@@ -168,8 +171,8 @@ def correct_parameters(surface, points, uv, *, faces=None, boundary_sides="auto"
         if lambda_bounds is None or not np.isscalar(smoothing) or isinstance(smoothing, str):
             raise InputError("roughness_cap needs lambda_bounds=(lo, hi) and a numeric smoothing (the first λ)",
                              parameter="roughness_cap")
-        from .refine import capped_lambda
-    lam_r = smoothing
+        from .refine import CAP_RTOL_CORRECTION, capped_lambda
+    lam_r, cap_state = smoothing, {"slope": -0.5}
     F = None if faces is None else np.asarray(faces, dtype=np.int64)
     sign0 = None if F is None else np.sign(signed_areas(U, F))
     degrees = tuple(int(d) for d in surface.degrees)
@@ -222,7 +225,8 @@ def correct_parameters(surface, points, uv, *, faces=None, boundary_sides="auto"
                 return (s_.energy if np.all(np.isfinite(s_.control_points)) else np.inf), s_
 
             lam_r, _, sol, _ = capped_lambda(energy_at, float(roughness_cap), float(lam_r),
-                                             lo=lambda_bounds[0], hi=lambda_bounds[1])
+                                             lo=lambda_bounds[0], hi=lambda_bounds[1], rtol=CAP_RTOL_CORRECTION,
+                                             slope=cap_state["slope"], info=cap_state)
         if not np.all(np.isfinite(sol.control_points)):
             raise InputError(f"the refit after parameter correction round {rnd} failed ({sol.reason})",
                              parameter="rounds")
@@ -230,8 +234,16 @@ def correct_parameters(surface, points, uv, *, faces=None, boundary_sides="auto"
         r = _residuals(surface, P, U)
         history.append({"round": rnd, "rms_param": float(np.sqrt(np.mean(r * r))), "max_param": float(r.max()),
                         "moved": moved, "held": int(held.sum()), "lambda": float(sol.lam)})
+        if roughness_cap is not None:
+            # the stopping rule's measure: the Lagrangian of min residual s.t. J ≤ cap at the round's λ,
+            # residual + λ (J − cap), as an RMS.  The rule accepts J within CAP_RTOL below the cap, so λ
+            # jumps by a few % where J leaves that window; the residual jumps with it (−λ ΔJ), the
+            # Lagrangian only by (J − cap) Δλ, so the stop does not hinge on where λ landed
+            lag = float(np.sum(r * r)) + float(sol.lam) * (float(sol.energy) - float(roughness_cap))
+            history[-1]["rms_lagrangian"] = float(np.sqrt(max(lag, 0.0) / len(P)))
         if tol is not None:
-            prev, cur = history[-2]["rms_param"], history[-1]["rms_param"]
+            key = "rms_lagrangian" if roughness_cap is not None and rnd > 1 else "rms_param"
+            prev, cur = history[-2][key], history[-1][key]
             if not cur < prev * (1.0 - float(tol)):
                 break
     return CorrectionResult(surface=surface, uv=U, solution=sol, history=history, seconds=time.perf_counter() - t0)

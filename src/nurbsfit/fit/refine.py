@@ -30,7 +30,7 @@ from ._gradients import SurfaceModel
 from .search import beta_from_knots, knots_from_beta, knots_from_beta_jacobian
 
 __all__ = ["RefineResult", "refine_knots", "refine_weights", "model_for", "gain_stalled", "SCAN_DOP_STALL",
-           "capped_lambda", "CAP_LAMBDA_SPAN", "CAP_RTOL"]
+           "capped_lambda", "CAP_LAMBDA_SPAN", "CAP_RTOL", "CAP_RTOL_CORRECTION"]
 
 #: stall rule of the DOP for ``objective="scan"``: stop when the last 10 iterations lowered the merit by
 #: less than 1e-3 (relative, in total); docs/performance.md has the measurements behind it
@@ -40,6 +40,11 @@ SCAN_DOP_STALL = (10, 1e-3)
 CAP_LAMBDA_SPAN = 4.0
 #: ... and accepted when its fit's energy is within this relative margin below the cap
 CAP_RTOL = 0.02
+#: ... and within this margin in the rounds of the parameter correction, whose stopping rule compares
+#: consecutive rounds: with CAP_RTOL there, where λ lands inside the window depended on rounding (a
+#: 1 % change of J moved λ by up to 14 %, and femur4_patch0's RMS differed by 10 % between a mesh
+#: and its × 1e3 copy)
+CAP_RTOL_CORRECTION = 1e-3
 
 _PENALTY = 10.0  # merit of an evaluation failing the rank check (Remark 3.1), × the start value
 
@@ -170,7 +175,7 @@ def _run_lbfgsb(fun, x0, bounds, *, max_iter, max_fun, tol, desc, quiet, f0, r_s
 
 
 def capped_lambda(energy_at, cap: float, lam: float, *, lo: float, hi: float, rtol: float = CAP_RTOL,
-                  max_steps: int = 12, slope: float = -0.5):
+                  max_steps: int = 12, slope: float = -0.5, info: dict | None = None):
     """The smallest λ in ``[lo, hi]`` whose fit is no rougher than ``cap``: ``J(λ) ≤ cap``.
 
     At fixed knots, weights and parameters the least-squares fit of Eq. 27 at λ minimises
@@ -195,6 +200,8 @@ def capped_lambda(energy_at, cap: float, lam: float, *, lo: float, hi: float, rt
         At most this many fits.
     slope : float < 0
         First guess of ``d log J / d log λ``.
+    info : dict, optional
+        Receives ``"slope"``, the last estimate of that slope (to start the next call with).
 
     Returns
     -------
@@ -249,6 +256,8 @@ def capped_lambda(energy_at, cap: float, lam: float, *, lo: float, hi: float, rt
             break
         x = x_new
     best = feas if feas is not None else rough
+    if info is not None:
+        info["slope"] = float(s)
     return float(np.exp(best[0])), float(best[2]), best[3], fits
 
 

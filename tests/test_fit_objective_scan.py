@@ -175,7 +175,9 @@ def test_work_subsample_keeps_the_result_and_reports_on_all_points():
     from nurbsfit.spline import clamped_knots
 
     prob = _bump(3000)
-    kw = dict(degrees=(3, 3), n_knots=(4, 3), quiet=True, dop_max_iter=40, correction=False, jobs=1)
+    # at the search's λ throughout (the roughness cap re-chooses λ per fit: checked at the end)
+    kw = dict(degrees=(3, 3), n_knots=(4, 3), quiet=True, dop_max_iter=40, correction=False, jobs=1,
+              roughness_cap=False)
     full = hybrid_fit(prob, work_points=0, **kw)
     sub = hybrid_fit(prob, work_points=1200, **kw)
     sol = sub.solution
@@ -185,6 +187,11 @@ def test_work_subsample_keeps_the_result_and_reports_on_all_points():
     assert sub.stages[-1].f_tilde == pytest.approx(O.scan_f_tilde(ref.f, prob.n_points, prob.l_max), rel=1e-9)
     assert sub.stages[-1].f_tilde <= sub.stages[0].f_tilde          # the guard: never worse than the start
     assert sub.stages[-1].f_tilde <= 1.02 * full.stages[-1].f_tilde
+    # with the roughness cap: still a solve on all points, at the λ the cap chose
+    capped = hybrid_fit(prob, work_points=1200, **{**kw, "roughness_cap": True})
+    sol = capped.solution
+    ref = O.scan_problem(prob).solve(sol.degrees, sol.knots, weights=sol.weights, smoothing=sol.lam)
+    np.testing.assert_allclose(sol.control_points, ref.control_points, rtol=1e-9, atol=1e-12)
     with pytest.raises(InputError, match="work_points"):
         hybrid_fit(prob, work_points=-1, **kw)
 
@@ -239,3 +246,37 @@ def test_seeded_search_is_never_worse_than_the_best_uniform_species():
                      correction=False, generations=3)
     assert res.stages[0].phi <= phis[0] * (1 + 1e-9)
     assert res.stages[0].as_dict()["sweep"]["evaluations"] > 20
+
+
+def test_roughness_cap_gives_the_most_accurate_fit_no_rougher_than_plain_least_squares():
+    """The default refinement (roughness cap): the final fit's thin-plate energy is at most that of
+    uniform-knot λ = 0 least squares of its net on the mapped uv, and on it (within the rule's
+    tolerance): half the smoothing at the same knots, weights and parameters fits closer but is
+    rougher than the cap; without the cap λ stays λ̂ N throughout."""
+    from nurbsfit.spline import clamped_knots
+
+    # a narrow bump on a small net: the knots move to it and buy accuracy with roughness (as on
+    # femur4_patch0's 24-CP net), so the cap binds
+    rng = np.random.default_rng(0)
+    uv = rng.random((1200, 2))
+    z = np.exp(-((uv[:, 0] - 0.3) / 0.06) ** 2) * np.cos(2 * uv[:, 1]) + 1e-3 * rng.standard_normal(1200)
+    prob = LeastSquaresProblem(np.c_[uv[:, 0] * 3, uv[:, 1] * 2, z], uv)
+    kw = dict(degrees=(3, 3), n_knots=(3, 2), quiet=True, dop_max_iter=25, jobs=1)
+    res = hybrid_fit(prob, **kw)
+    sol = res.solution
+    uni = (clamped_knots(3, np.arange(1, 4) / 4.0), clamped_knots(3, np.arange(1, 3) / 3.0))
+    j_cap = O.scan_problem(prob).solve((3, 3), uni, smoothing=0.0).energy
+    assert sol.energy <= j_cap * (1 + 1e-9)
+    cap = res.stages[2].extra["roughness_cap"]
+    assert cap["energy_cap"] == pytest.approx(j_cap, rel=1e-12)
+    final = LeastSquaresProblem(prob.points, prob.uv if res.uv is None else res.uv)
+    lam_lo = cap["lambda_bounds"][0]
+    assert sol.lam > 10 * lam_lo                                        # the cap binds here
+    from nurbsfit.fit.refine import CAP_RTOL
+
+    assert sol.energy >= (1 - CAP_RTOL) * j_cap                         # on the cap, within its tolerance
+    rougher = final.solve(sol.degrees, sol.knots, weights=sol.weights, smoothing=0.5 * sol.lam)
+    assert rougher.energy > j_cap and rougher.data_term < sol.data_term
+    off = hybrid_fit(prob, roughness_cap=False, **kw)
+    assert off.solution.lam == pytest.approx(O.scan_lambda(prob.n_points), rel=1e-12)
+    assert "roughness_cap" not in off.stages[2].extra

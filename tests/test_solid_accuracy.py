@@ -185,7 +185,7 @@ class _DihedralFit(_FakeFit):
 
 def test_dihedral_layout_refitted_on_its_own_layout(monkeypatch):
     import nurbsfit.solid.faces as faces
-    from nurbsfit.pipeline.solid import DIHEDRAL_STEPS, REFOLD_SMOOTHING, fit_faces_accurate
+    from nurbsfit.pipeline.solid import DIHEDRAL_SMOOTHING, DIHEDRAL_STEPS, fit_faces_accurate
 
     made = []
 
@@ -198,13 +198,15 @@ def test_dihedral_layout_refitted_on_its_own_layout(monkeypatch):
     assert [f.knots for f in made] == [6, 6 + DIHEDRAL_STEPS[0]]
     kw = made[1].kw
     assert (kw["cap_fraction"], kw["cuts"], kw["poles"], kw["reweight"]) == ("dihedral", "dihedral", "ray", "auto")
-    assert kw["unfold"] == faces._UNFOLD_ROUNDS and made[1].smoothing == REFOLD_SMOOTHING[0]
+    assert kw["unfold"] == faces._UNFOLD_ROUNDS and made[1].smoothing == DIHEDRAL_SMOOTHING[0]
     assert fits[0] is made[1] and rungs[0]["knots"] == 10 and rungs[0]["folds"] == 0   # 0.004 < 0.0067 RMS
-    # a refit that folds a face loses to the unfolded first rung, however close it fits
+    # a refit that folds a face is tried with the next weight, and loses to the unfolded first
+    # rung however close it fits
     made.clear()
     monkeypatch.setattr(_DihedralFit, "fold_refit", True)
     fits, rungs, _ = fit_faces_accurate(None, knots=6, budget=1e9)
-    assert len(made) == 2 and fits[0] is made[0] and rungs[0]["rung"] == 0 and rungs[1]["folds"] == 7
+    assert [f.smoothing for f in made[1:]] == list(DIHEDRAL_SMOOTHING) and len(DIHEDRAL_SMOOTHING) >= 2
+    assert fits[0] is made[0] and rungs[0]["rung"] == 0 and all(e["folds"] == 7 for e in rungs[1:])
 
 
 def test_out_of_budget_the_first_rung_still_gets_its_solid(tmp_path, monkeypatch):

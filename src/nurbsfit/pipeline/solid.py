@@ -74,10 +74,14 @@ From a closed mesh (:func:`solid_from_mesh`) the faces are fitted first, on two 
   and cut their validity stage to 20 s.
 * **the dihedral family** (the penguin) is refitted once on its own layout, at
   :data:`DIHEDRAL_STEPS` (+4) knots, with the maps reweighted and the folds bridged as in its
-  first fit, and with the thin-plate weight of :data:`REFOLD_SMOOTHING` (Eq. 30's weights
-  deviate more at finer nets: 8 knots 2.14 % / 7.36 %, 10 knots 1.87 % / 7.90 %; 0.003: 8
-  knots folds a face, 10 knots 1.24 % / 5.02 %, valid from the elasticity initialisation,
-  vs 1.98 % / 6.38 % at the first rung).  A rung that folds a face counts as reflex.  When the
+  first fit, and with the thin-plate weights of :data:`DIHEDRAL_SMOOTHING` in turn (0.001,
+  then 0.003) until one is convex and unfolded (Eq. 30's weights deviate more at finer nets:
+  8 knots 2.14 % / 7.36 %, 10 knots 1.87 % / 7.90 %; 0.003: 8 knots folds a face, 10 knots
+  1.23 % / 5.02 %, smallest dihedral 16.8°; 0.001: 10 knots 1.03 % / 4.37 %, 53.8°, valid,
+  43 CPU s for the whole command; vs 1.98 % / 6.38 % at the first rung).  The weight was the
+  duck's (0.003 unfolds its crowded corner); on the bridged flippers it is the bridges'
+  stiffness, and a lighter one lets the faces follow the body next to them (every face's
+  deviation falls, the bridged faces' most).  A rung that folds a face counts as reflex.  When the
   solid of the best rung cannot be made valid and the time budget is spent, the first rung's
   faces still get their solid (what the command without the ladder builds).
 """
@@ -97,7 +101,7 @@ __all__ = ["load_faces", "write_solid_outputs", "solid_from_source", "element_me
            "solid_from_mesh",
            "fit_faces_with_fallback", "fallback_ladder", "DEVIATION_AIMS", "meets_aims", "accuracy_rungs",
            "fit_faces_accurate", "REFOLD_SMOOTHING", "CRUSHED_AREA_LIMIT", "CRUSHED_REWEIGHT_ROUNDS", "NEAR_CUSP_DEG",
-           "DIHEDRAL_STEPS"]
+           "DIHEDRAL_STEPS", "DIHEDRAL_SMOOTHING"]
 
 #: initialisations tried in turn when the requested one leaves the interior invalid (mesh input)
 _INIT_FALLBACK = ("laplace", "coons", "poisson", "elasticity")
@@ -519,6 +523,12 @@ CRUSHED_REWEIGHT_ROUNDS = 2
 #: fold onto each other there (no scanned shape here has such a ridge; the rung-0 fits have >= 20°)
 NEAR_CUSP_DEG = 10.0
 
+#: thin-plate weights of the refit of a "dihedral" layout, tried in turn until one is convex and
+#: unfolded (penguin, 10 knots, same layout and bridges: 0.003 1.23 % / 5.02 %, smallest dihedral
+#: 16.8°; 0.0015 1.12 / 4.40, 56.1°; 0.001 1.03 / 4.37, 53.8°; 0.0005 folds an edge, 358.3°;
+#: 0.0002 1.80 / 7.55, a face folded)
+DIHEDRAL_SMOOTHING = (0.001, 0.003)
+
 #: extra knots of the refits of a "dihedral" layout (solid.faces step 9; one refit: each costs
 #: 5-18 CPU s with its unfold rounds, penguin)
 DIHEDRAL_STEPS = (4,)
@@ -580,7 +590,8 @@ def _rung_score(entry, aims):
 def fit_faces_accurate(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: float = 4.0, smoothing="paper",
                        quiet: bool = True, fallback: bool = True, accuracy: bool = True, aims=None,
                        steps=(2, 4, 5, 6), budget: float = 30.0, max_reflex: int = 2,
-                       refold_smoothing=REFOLD_SMOOTHING, dihedral_steps=None, **options):
+                       refold_smoothing=REFOLD_SMOOTHING, dihedral_steps=None, dihedral_smoothing=None,
+                       **options):
     """Faces on the convexity ladder, then refitted with more knots while the deviation misses the aims.
 
     The first rung is :func:`fit_faces_with_fallback`; while its deviation misses ``aims``
@@ -604,7 +615,8 @@ def fit_faces_accurate(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: float 
     budget : CPU seconds for all rungs together
     max_reflex : knot counts in a row whose every fit folds an edge that end the climb
     dihedral_steps : extra knots of the refits of a "dihedral"-family first rung (default
-        :data:`DIHEDRAL_STEPS`), each fitted with the ``refold_smoothing`` weights
+        :data:`DIHEDRAL_STEPS`), each fitted with the ``dihedral_smoothing`` weights in turn
+        (default :data:`DIHEDRAL_SMOOTHING`) until one is convex and unfolded
     refold_smoothing : thin-plate weights (numbers) tried in turn, at the same knots, when a
         rung fitted with ``smoothing="paper"`` folds an edge but meets the aims (the refit
         costs deviation, so a rung that misses anyway would only spend the budget; the
@@ -621,6 +633,7 @@ def fit_faces_accurate(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: float 
     from ..solid.faces import fit_box_faces
 
     dihedral_steps = DIHEDRAL_STEPS if dihedral_steps is None else dihedral_steps
+    dihedral_smoothing = DIHEDRAL_SMOOTHING if dihedral_smoothing is None else dihedral_smoothing
     t0, c0 = time.perf_counter(), time.process_time()
     first, ladder = fit_faces_with_fallback(mesh, degrees=degrees, knots=knots, edge_angle=edge_angle,
                                             smoothing=smoothing, quiet=quiet, fallback=fallback, **options)
@@ -663,7 +676,7 @@ def fit_faces_accurate(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: float 
                      reweight=options.get("reweight") or "auto", unfold=_UNFOLD_ROUNDS)
         for r in accuracy_rungs(chosen["knots"], dihedral_steps)[1:]:
             done_r = False
-            for w in refold_smoothing:
+            for w in dihedral_smoothing:
                 if time.process_time() - c0 + 1.5 * last > budget:
                     entries.append({"rung": len(entries), "knots": r, "smoothing": w,
                                     "skipped": f"time budget {budget:g} CPU s"})

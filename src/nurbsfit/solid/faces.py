@@ -717,6 +717,16 @@ def _stretch_reweight(q, iters: int = 5, power: float = 0.5, keep_best: bool = F
     return dataclasses.replace(q, uv=best_uv if keep_best else U)
 
 
+def _unfold_radii(radius, rounds: int) -> list:
+    """Bridge radius (fraction of the diagonal) of each unfold round: a number for every round, or
+    ``(first, last)`` growing linearly over the rounds (a fold that a small bridge removes keeps it)."""
+    if np.ndim(radius) == 0:
+        return [float(radius)] * max(int(rounds), 1)
+    r0, r1 = (float(x) for x in radius)
+    n = max(int(rounds), 1)
+    return [r0 + (r1 - r0) * k / max(n - 1, 1) for k in range(n)]
+
+
 def _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds, anisotropic=True, reweight=0,
              unfold=0, unfold_radius=0.04, end_knots=0, reweight_crushed=None):
     """The constrained fit of one layout (:func:`_make_layout`)."""
@@ -772,7 +782,8 @@ def _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds, a
     n_dropped = 0
     diag = float(np.linalg.norm(np.concatenate(pts).max(axis=0) - np.concatenate(pts).min(axis=0)))
     keep = [np.ones(len(q), bool) for q in pts]
-    for _ in range(int(unfold)):
+    radii = _unfold_radii(unfold_radius, int(unfold))
+    for k in range(int(unfold)):
         fpts = _fold_points(fit.multipatch, sign, 61)
         if not any(len(fp) for fp in fpts):
             break
@@ -781,7 +792,7 @@ def _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds, a
         for i, fp in enumerate(fpts):
             if len(fp):
                 dd, _ = cKDTree(fp).query(pts[i])
-                keep[i] &= dd > unfold_radius * diag
+                keep[i] &= dd > radii[k] * diag
         n_dropped = int(sum((~k).sum() for k in keep))
         fit, n_constraints, rounds = constrained([q[k] for q, k in zip(pts, keep)], [q[k] for q, k in zip(uvs, keep)])
     dense = []
@@ -1023,7 +1034,7 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
             "edge_angle_deg": float(edge_angle), "end_knots": int(end_knots), "reweight_rounds": int(best["reweight"]),
             "crushed_fraction": best["crushed_fraction"], "crushed_area_shares": best["crushed_area_shares"],
             "reweighted_faces": best["reweighted_faces"], "subdivisions": n_sub, "n_vertices_fitted": int(m.n_vertices),
-            "n_edge_constraints": n_constraints,
+            "n_edge_constraints": n_constraints, "n_unfold_dropped": int(best["n_unfold_dropped"]),
             "n_folded_samples": int(sum(fo["n_folded_samples"] for fo in folds)),
             "edge_rounds_samples_over_179deg": rounds,
             "max_edge_gap": max(float(s["max_gap"]) for s in seams),

@@ -171,6 +171,14 @@ def test_crushed_faces_reweighted_on_refits_and_near_cusp_climbs_on(monkeypatch)
     assert _rung_score(dict(ok, min_edge_dihedral_deg=60.0), None) < _rung_score(cusp, None)
 
 
+def test_unfold_radii_schedules():
+    from nurbsfit.solid.faces import _unfold_radii
+
+    assert _unfold_radii(0.08, 3) == [0.08] * 3                       # one radius, every round
+    assert np.allclose(_unfold_radii((0.02, 0.08), 4), [0.02, 0.04, 0.06, 0.08])   # linear
+    assert _unfold_radii((0.06, 0.06, 0.07), 5) == [0.06, 0.06, 0.07, 0.07, 0.07]  # per round, last kept
+
+
 class _DihedralFit(_FakeFit):
     """A "dihedral"-family first rung; its refits fold a face when ``fold_refit``."""
 
@@ -198,7 +206,12 @@ def test_dihedral_layout_refitted_on_its_own_layout(monkeypatch):
     assert [f.knots for f in made] == [6, 6 + DIHEDRAL_STEPS[0]]
     kw = made[1].kw
     assert (kw["cap_fraction"], kw["cuts"], kw["poles"], kw["reweight"]) == ("dihedral", "dihedral", "ray", "auto")
-    assert kw["unfold"] == faces._UNFOLD_ROUNDS and made[1].smoothing == DIHEDRAL_SMOOTHING[0]
+    assert made[1].smoothing == DIHEDRAL_SMOOTHING[0]
+    # the refit's bridges: one radius per round, starting narrower than the first fit's and
+    # widening to it (a fold that a narrow bridge removes keeps the data around it)
+    assert kw["unfold"] == len(faces._UNFOLD_RADII_REFIT) and kw["unfold_radius"] == faces._UNFOLD_RADII_REFIT
+    radii = faces._unfold_radii(kw["unfold_radius"], kw["unfold"])
+    assert radii[0] < faces._UNFOLD_RADIUS == radii[-1] and radii == sorted(radii)
     assert fits[0] is made[1] and rungs[0]["knots"] == 10 and rungs[0]["folds"] == 0   # 0.004 < 0.0067 RMS
     # a refit that folds a face is tried with the next weight, and loses to the unfolded first
     # rung however close it fits

@@ -81,7 +81,10 @@ From a closed mesh (:func:`solid_from_mesh`) the faces are fitted first, on two 
   43 CPU s for the whole command; vs 1.98 % / 6.38 % at the first rung).  The weight was the
   duck's (0.003 unfolds its crowded corner); on the bridged flippers it is the bridges'
   stiffness, and a lighter one lets the faces follow the body next to them (every face's
-  deviation falls, the bridged faces' most).  A rung that folds a face counts as reflex.  When the
+  deviation falls, the bridged faces' most).  The refit's bridges start narrower than the first
+  fit's (``solid.faces._UNFOLD_RADII_REFIT``: 6 % of the diagonal, widened to 7 % and 8 % while a
+  fold stays): 709 instead of 920 points left out, 0.91 % / 4.72 %, smallest dihedral 53.6°,
+  valid, 48.5 CPU s.  A rung that folds a face counts as reflex.  When the
   solid of the best rung cannot be made valid and the time budget is spent, the first rung's
   faces still get their solid (what the command without the ladder builds).
 """
@@ -670,10 +673,12 @@ def fit_faces_accurate(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: float 
         # fit, at DIHEDRAL_STEPS more knots with the thin-plate weights of ``refold_smoothing``
         # (Eq. 30's weights fold or deviate more at finer nets); a rung that folds a face counts
         # as reflex (a folded face defeats the solid alike)
-        from ..solid.faces import _UNFOLD_ROUNDS
+        from ..solid.faces import _UNFOLD_RADII_REFIT
 
+        # the bridges start narrower than the first fit's and widen while a fold stays
         dopts = dict(options, cap_fraction="dihedral", cuts="dihedral", poles="ray",
-                     reweight=options.get("reweight") or "auto", unfold=_UNFOLD_ROUNDS)
+                     reweight=options.get("reweight") or "auto", unfold=len(_UNFOLD_RADII_REFIT),
+                     unfold_radius=_UNFOLD_RADII_REFIT)
         for r in accuracy_rungs(chosen["knots"], dihedral_steps)[1:]:
             done_r = False
             for w in dihedral_smoothing:

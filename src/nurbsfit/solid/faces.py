@@ -620,6 +620,13 @@ _AUTO_REWEIGHT = 20
 _UNFOLD_ROUNDS = 8
 #: ... of the data within this fraction of the diagonal of a fold
 _UNFOLD_RADIUS = 0.08
+#: bridge radii per round of a "dihedral" layout's refit (pipeline.solid's accuracy ladder):
+#: 3/4 of _UNFOLD_RADIUS first, widened by 1/8 of it after 4 and 7 rounds while a fold stays,
+#: so a fold that a narrower bridge removes keeps the data around it (penguin, 10 knots,
+#: thin-plate 0.001: 0.08 x 8 rounds 1.03 % / 4.37 %, 920 points left out; this 0.91 % / 4.72 %,
+#: 709 left out, both unfolded; 0.06 x 8 or x 16 leaves 2 folded samples, 0.04 x 8: 28;
+#: a linear 0.03 -> 0.08 over 8 or 12 rounds leaves 15-34)
+_UNFOLD_RADII_REFIT = (0.06,) * 4 + (0.07,) * 3 + (0.08,) * 3
 #: ... i.e. when more than this fraction of a face's triangles gets under 1/100 of its fair parameter area
 _CRUSHED_LIMIT = 0.05
 
@@ -722,6 +729,9 @@ def _unfold_radii(radius, rounds: int) -> list:
     ``(first, last)`` growing linearly over the rounds (a fold that a small bridge removes keeps it)."""
     if np.ndim(radius) == 0:
         return [float(radius)] * max(int(rounds), 1)
+    if len(radius) != 2:                       # one radius per round (the last one repeated)
+        r = [float(x) for x in radius]
+        return (r + [r[-1]] * max(int(rounds), 1))[:max(int(rounds), 1)]
     r0, r1 = (float(x) for x in radius)
     n = max(int(rounds), 1)
     return [r0 + (r1 - r0) * k / max(n - 1, 1) for k in range(n)]
@@ -816,7 +826,7 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
                   anisotropic: bool = True, good_rms: float = 0.008, min_vertices: int = 1000,
                   reweight: int = 0, poles: str = "extreme", balance: bool = False, cuts=None,
                   dihedral_layouts: int = 3, quiet: bool = True, phase=None,
-                  end_knots: int = 0, reweight_crushed=None, unfold: int = 0) -> BoxFacesFit:
+                  end_knots: int = 0, reweight_crushed=None, unfold: int = 0, unfold_radius=None) -> BoxFacesFit:
     """Six faces of a topological box fitted together to a closed genus-0 triangulation.
 
     Parameters
@@ -866,6 +876,9 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
     unfold : rounds of leaving the data near a fold to the smoothing term (step 9; 0: none), for
         a refit of a "dihedral" layout (``axis``, ``corner_angle``, ``cap_fraction="dihedral"``,
         ``cuts="dihedral"``, ``poles="ray"``, ``reweight="auto"``)
+    unfold_radius : the bridge radius of those rounds, a fraction of the diagonal: a number
+        (default ``_UNFOLD_RADIUS``, 0.08), ``(first, last)`` growing linearly over the rounds,
+        or one radius per round (``_UNFOLD_RADII_REFIT``: 0.06 widened to 0.08 while a fold stays)
     end_knots : extra interior knots per end of every knot vector, each halving the end
         span again (0: uniform): control points gathered at the cube's edges and corners,
         where the convex-edge constraints cost the most deviation
@@ -929,7 +942,8 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
             try:
                 att = _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds,
                                anisotropic=anisotropic, reweight=reweight, end_knots=end_knots,
-                               reweight_crushed=reweight_crushed, unfold=int(unfold), unfold_radius=_UNFOLD_RADIUS)
+                               reweight_crushed=reweight_crushed, unfold=int(unfold),
+                               unfold_radius=_UNFOLD_RADIUS if unfold_radius is None else unfold_radius)
             except (InputError, RankDeficientFitError) as exc:
                 tried.append({**{k: lay["linfo"][k] for k in ("axis", "corner_angle_deg", "phase")}, "error": str(exc)})
                 continue

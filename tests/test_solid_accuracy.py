@@ -193,7 +193,7 @@ class _DihedralFit(_FakeFit):
 
 def test_dihedral_layout_refitted_on_its_own_layout(monkeypatch):
     import nurbsfit.solid.faces as faces
-    from nurbsfit.pipeline.solid import DIHEDRAL_SMOOTHING, DIHEDRAL_STEPS, fit_faces_accurate
+    from nurbsfit.pipeline.solid import DIHEDRAL_MAX_ANISOTROPY, DIHEDRAL_SMOOTHING, DIHEDRAL_STEPS, fit_faces_accurate
 
     made = []
 
@@ -212,7 +212,8 @@ def test_dihedral_layout_refitted_on_its_own_layout(monkeypatch):
     assert kw["unfold"] == len(faces._UNFOLD_RADII_REFIT) and kw["unfold_radius"] == faces._UNFOLD_RADII_REFIT
     radii = faces._unfold_radii(kw["unfold_radius"], kw["unfold"])
     assert radii[0] < faces._UNFOLD_RADIUS == radii[-1] and radii == sorted(radii)
-    assert fits[0] is made[1] and rungs[0]["knots"] == 10 and rungs[0]["folds"] == 0   # 0.004 < 0.0067 RMS
+    assert kw["max_anisotropy"] == DIHEDRAL_MAX_ANISOTROPY
+    assert fits[0] is made[1] and rungs[0]["knots"] == 6 + DIHEDRAL_STEPS[0] and rungs[0]["folds"] == 0
     # a refit that folds a face is tried with the next weight, and loses to the unfolded first
     # rung however close it fits
     made.clear()
@@ -274,3 +275,22 @@ def test_short_validity_limits_stretched_by_the_load(monkeypatch):
     assert seen[-1] == 7.0                                   # a given limit is the user's
     _build_with_init_fallback(SimpleNamespace(info={}, multipatch=None), "x", True, True, {}, load=3.0)
     assert seen[-1] is None                                  # unfolded faces: build_solid's own default
+
+
+def test_max_anisotropy_caps_the_long_direction_class():
+    """A long shape's class along its length is held at max_anisotropy x knots; the others keep theirs."""
+    from nurbsfit.fit.multipatch import parametrize_patches
+    from nurbsfit.mesh import TriMesh
+    from nurbsfit.solid._cube_layout import require_closed_genus0
+    from nurbsfit.solid.faces import _class_knots, _make_layout
+
+    from test_solid_faces import icosphere
+
+    v, f = icosphere(2)
+    m = require_closed_genus0(TriMesh(v * np.array([4.0, 1.0, 1.0]), f, name="rod"))
+    lay = _make_layout(m, 0, 30.0, 0.125, 1.0 / 6.0)
+    params, _ = parametrize_patches(lay["parts"], lay["layout"], method="shape-preserving")
+    free = _class_knots(lay["layout"], params, 2, 4, True)[2]
+    held = _class_knots(lay["layout"], params, 2, 4, True, max_anisotropy=1.5)[2]
+    assert max(free) > 6                                   # the rod's length: more knots than 1.5 x 4
+    assert max(held) == 6 and sorted(held)[:2] == sorted(free)[:2]

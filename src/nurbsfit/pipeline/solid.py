@@ -84,7 +84,16 @@ From a closed mesh (:func:`solid_from_mesh`) the faces are fitted first, on two 
   deviation falls, the bridged faces' most).  The refit's bridges start narrower than the first
   fit's (``solid.faces._UNFOLD_RADII_REFIT``: 6 % of the diagonal, widened to 7 % and 8 % while a
   fold stays): 709 instead of 920 points left out, 0.91 % / 4.72 %, smallest dihedral 53.6°,
-  valid, 48.5 CPU s.  A rung that folds a face counts as reflex.  When the
+  valid, 48.5 CPU s.  The refit's knots (:data:`DIHEDRAL_STEPS`, +6) go to the caps rather than
+  the belt's long vertical direction (no class over :data:`DIHEDRAL_MAX_ANISOTROPY` = 2 times the
+  median's; the proportional rule put that class at the 3 r + 2 clamp, 32, where the bridged
+  flippers, not the resolution, set the sides' deviation): 12/12/24 knots per class instead of
+  10/10/32, 0.87 % / 4.39 %, smallest dihedral 42.9°, valid, 45 CPU s for the whole command.
+  The aims (0.5 % / 3 %) stay out of reach while the flippers are bridged: at 10 knots the
+  left-out points alone are ~1.7-1.8 % RMS (max 4.2-4.4 %) of the two side faces that hold
+  them, the kept ones 0.5-0.6 %.  Cube edges along the flippers instead (two of the four cuts
+  through them) were measured worse: 2.3-2.4 % / 6.5-8.4 %, a 4° edge or a folded one.
+  A rung that folds a face counts as reflex.  When the
   solid of the best rung cannot be made valid and the time budget is spent, the first rung's
   faces still get their solid (what the command without the ladder builds).
 """
@@ -104,7 +113,7 @@ __all__ = ["load_faces", "write_solid_outputs", "solid_from_source", "element_me
            "solid_from_mesh",
            "fit_faces_with_fallback", "fallback_ladder", "DEVIATION_AIMS", "meets_aims", "accuracy_rungs",
            "fit_faces_accurate", "REFOLD_SMOOTHING", "CRUSHED_AREA_LIMIT", "CRUSHED_REWEIGHT_ROUNDS", "NEAR_CUSP_DEG",
-           "DIHEDRAL_STEPS", "DIHEDRAL_SMOOTHING"]
+           "DIHEDRAL_STEPS", "DIHEDRAL_SMOOTHING", "DIHEDRAL_MAX_ANISOTROPY"]
 
 #: initialisations tried in turn when the requested one leaves the interior invalid (mesh input)
 _INIT_FALLBACK = ("laplace", "coons", "poisson", "elasticity")
@@ -533,8 +542,19 @@ NEAR_CUSP_DEG = 10.0
 DIHEDRAL_SMOOTHING = (0.001, 0.003)
 
 #: extra knots of the refits of a "dihedral" layout (solid.faces step 9; one refit: each costs
-#: 5-18 CPU s with its unfold rounds, penguin)
-DIHEDRAL_STEPS = (4,)
+#: 5-18 CPU s with its unfold rounds, penguin), with no direction class over
+#: DIHEDRAL_MAX_ANISOTROPY times the median's knots: penguin, thin-plate 0.001, classes
+#: (caps' two directions, the belt's vertical one) 10/10/32 (+4: the vertical class at the 3 r + 2
+#: clamp) 0.91 % / 4.72 %; 13/13/32 0.86 / 4.09; 13/13/26 (+7, at most 2x) 0.87 / 4.10, smallest
+#: dihedral 62° (the sides' deviation is the bridged flippers', not their vertical resolution:
+#: 10/10/26 gives 0.92 / 4.69; the bottom cap with the feet, 1151 points on 13 x 13 control
+#: points, gains: 1.00 -> 0.90 % RMS), but its solid (net 17 x 30 x 17) takes 71 CPU s for the
+#: whole command (validity 21 s, improvement 25 s; min coefficient 8e-5); 12/12/24 (+6, at most
+#: 2x; net 15 x 27 x 15): 0.87 / 4.39, smallest dihedral 42.9°, valid, 45 CPU s; 15/15/24 0.86 / 4.13
+DIHEDRAL_STEPS = (6,)
+
+#: (see DIHEDRAL_STEPS)
+DIHEDRAL_MAX_ANISOTROPY = 2.0
 
 #: boundary deviation aims of issue 13, relative to the bounding-box diagonal
 DEVIATION_AIMS = {"rms": 0.005, "max": 0.03}
@@ -678,7 +698,7 @@ def fit_faces_accurate(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: float 
         # the bridges start narrower than the first fit's and widen while a fold stays
         dopts = dict(options, cap_fraction="dihedral", cuts="dihedral", poles="ray",
                      reweight=options.get("reweight") or "auto", unfold=len(_UNFOLD_RADII_REFIT),
-                     unfold_radius=_UNFOLD_RADII_REFIT)
+                     unfold_radius=_UNFOLD_RADII_REFIT, max_anisotropy=DIHEDRAL_MAX_ANISOTROPY)
         for r in accuracy_rungs(chosen["knots"], dihedral_steps)[1:]:
             done_r = False
             for w in dihedral_smoothing:

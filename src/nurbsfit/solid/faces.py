@@ -471,13 +471,14 @@ def _union_distances(multipatch, pts, uvs, *, n: int = 48):
     return out
 
 
-def _class_knots(layout, params, p, r, anisotropic, end_knots=0):
+def _class_knots(layout, params, p, r, anisotropic, end_knots=0, max_anisotropy=None):
     """Per-face degrees and knot vectors: ``r`` uniform interior knots for the median direction class.
 
     The cube's three direction classes (four parallel edges each, :func:`direction_classes`)
     get interior knot counts in proportion to their mean edge length when ``anisotropic``
-    (``(r + p + 1) L_c / L_median - p - 1``, at least 1 and at most ``3 r + 2``), so a long
-    shape (a femur) gets more control points along its length.
+    (``(r + p + 1) L_c / L_median - p - 1``, at least 1 and at most ``3 r + 2``, or
+    ``max_anisotropy r`` where that is smaller), so a long shape (a femur) gets more control
+    points along its length.
     """
     from ..fit.multipatch import _side_positions, direction_classes, expand_class_genes
 
@@ -498,7 +499,8 @@ def _class_knots(layout, params, p, r, anisotropic, end_knots=0):
     for L in lengths:
         if anisotropic and med > 0:
             c = int(round((r + p + 1) * L / med)) - p - 1
-            counts.append(int(min(max(c, 1 if r > 0 else 0), 3 * r + 2)))
+            top = 3 * r + 2 if max_anisotropy is None else min(3 * r + 2, int(round(float(max_anisotropy) * r)))
+            counts.append(int(min(max(c, 1 if r > 0 else 0), top)))
         else:
             counts.append(int(r))
     interior = [np.linspace(0.0, 1.0, c + 2)[1:-1] for c in counts]
@@ -738,7 +740,7 @@ def _unfold_radii(radius, rounds: int) -> list:
 
 
 def _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds, anisotropic=True, reweight=0,
-             unfold=0, unfold_radius=0.04, end_knots=0, reweight_crushed=None):
+             unfold=0, unfold_radius=0.04, end_knots=0, reweight_crushed=None, max_anisotropy=None):
     """The constrained fit of one layout (:func:`_make_layout`)."""
     from ..fit.multipatch import fit_multipatch, parametrize_patches
 
@@ -763,7 +765,7 @@ def _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds, a
     t = time.perf_counter()
     pts = [np.asarray(q.mesh.vertices, float) for q in params]
     uvs = [np.clip(np.asarray(q.uv, float), 0.0, 1.0) for q in params]
-    degs, kns, class_knots = _class_knots(layout, params, p, r, anisotropic, end_knots)
+    degs, kns, class_knots = _class_knots(layout, params, p, r, anisotropic, end_knots, max_anisotropy)
     kw = dict(degrees=degs, knots=kns, interfaces=layout.interfaces, continuity="C0", smoothing=smoothing)
     sign = None
 
@@ -826,7 +828,8 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
                   anisotropic: bool = True, good_rms: float = 0.008, min_vertices: int = 1000,
                   reweight: int = 0, poles: str = "extreme", balance: bool = False, cuts=None,
                   dihedral_layouts: int = 3, quiet: bool = True, phase=None,
-                  end_knots: int = 0, reweight_crushed=None, unfold: int = 0, unfold_radius=None) -> BoxFacesFit:
+                  end_knots: int = 0, reweight_crushed=None, unfold: int = 0, unfold_radius=None,
+                  max_anisotropy=None) -> BoxFacesFit:
     """Six faces of a topological box fitted together to a closed genus-0 triangulation.
 
     Parameters
@@ -879,6 +882,8 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
     unfold_radius : the bridge radius of those rounds, a fraction of the diagonal: a number
         (default ``_UNFOLD_RADIUS``, 0.08), ``(first, last)`` growing linearly over the rounds,
         or one radius per round (``_UNFOLD_RADII_REFIT``: 0.06 widened to 0.08 while a fold stays)
+    max_anisotropy : with ``anisotropic``, no direction class gets more than this many times
+        ``knots`` interior knots (None: ``3 knots + 2``)
     end_knots : extra interior knots per end of every knot vector, each halving the end
         span again (0: uniform): control points gathered at the cube's edges and corners,
         where the convex-edge constraints cost the most deviation
@@ -943,7 +948,8 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
                 att = _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds,
                                anisotropic=anisotropic, reweight=reweight, end_knots=end_knots,
                                reweight_crushed=reweight_crushed, unfold=int(unfold),
-                               unfold_radius=_UNFOLD_RADIUS if unfold_radius is None else unfold_radius)
+                               unfold_radius=_UNFOLD_RADIUS if unfold_radius is None else unfold_radius,
+                               max_anisotropy=max_anisotropy)
             except (InputError, RankDeficientFitError) as exc:
                 tried.append({**{k: lay["linfo"][k] for k in ("axis", "corner_angle_deg", "phase")}, "error": str(exc)})
                 continue

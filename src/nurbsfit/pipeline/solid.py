@@ -550,7 +550,9 @@ DIHEDRAL_SMOOTHING = (0.001, 0.003)
 #: 10/10/26 gives 0.92 / 4.69; the bottom cap with the feet, 1151 points on 13 x 13 control
 #: points, gains: 1.00 -> 0.90 % RMS), but its solid (net 17 x 30 x 17) takes 71 CPU s for the
 #: whole command (validity 21 s, improvement 25 s; min coefficient 8e-5); 12/12/24 (+6, at most
-#: 2x; net 15 x 27 x 15): 0.87 / 4.39, smallest dihedral 42.9°, valid, 45 CPU s; 15/15/24 0.86 / 4.13
+#: 2x; net 15 x 27 x 15): 0.87 / 4.39, smallest dihedral 42.9°, valid, 45 CPU s; 15/15/24 0.86 / 4.13;
+#: 12/12/21 (at most 1.75x) 0.87 / 4.06, 58.3°, valid, but 54 CPU s (validity 27 s instead of 12);
+#: 12/12/18 (1.5x) 0.96 / 5.35; at 12/12/24 the fixed 8 % bridges leave an edge reflex (358.6°)
 DIHEDRAL_STEPS = (6,)
 
 #: (see DIHEDRAL_STEPS)

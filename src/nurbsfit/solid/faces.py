@@ -126,7 +126,10 @@
    (longest axis, caps 24 % / 8 %, cap corners turned) has no reflex edge (dihedral
    55..178.5°) and, after 8 rounds (1131 of 3362 points left out: both flippers), no fold,
    where every principal-axis layout and ``nurbsfit.segment``'s fold at ~359°; the price
-   is the deviation at the bridged flippers (RMS 1.98 %, max 6.4 % of the diagonal).  Its
+   is the deviation at the bridged flippers (RMS 1.98 %, max 6.4 % of the diagonal).  The
+   accuracy ladder's refit of such a layout (``unfold_radius=_UNFOLD_RADII_REFIT``) starts
+   its bridges at 6 % and widens them to 7 % and 8 % only while a fold stays, and holds the
+   belt's long direction class at twice the median's knots (``max_anisotropy``).  Its
    solid is valid from the Laplace initialisation (``nurbsfit.pipeline.solid`` tries the
    other initialisations when the faces admit a valid volume; elasticity stalls at a
    min coefficient of -0.03).  Meshes whose first layouts are convex never get here.

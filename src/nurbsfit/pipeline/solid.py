@@ -73,7 +73,7 @@ From a closed mesh (:func:`solid_from_mesh`) the faces are fitted first, on two 
   cross product of the two edge tangents), which flagged the femur's 10-knot faces as folded
   and cut their validity stage to 20 s.
 * **the dihedral family** (the penguin) is refitted once on its own layout, at
-  :data:`DIHEDRAL_STEPS` (+4) knots, with the maps reweighted and the folds bridged as in its
+  :data:`DIHEDRAL_STEPS` (+6) knots, with the maps reweighted and the folds bridged as in its
   first fit, and with the thin-plate weights of :data:`DIHEDRAL_SMOOTHING` in turn (0.001,
   then 0.003) until one is convex and unfolded (Eq. 30's weights deviate more at finer nets:
   8 knots 2.14 % / 7.36 %, 10 knots 1.87 % / 7.90 %; 0.003: 8 knots folds a face, 10 knots
@@ -692,7 +692,7 @@ def fit_faces_accurate(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: float 
             and not entries[0]["folds"]:
         # the dihedral family refitted on its own layout (same axis, corner turn, caps on the same
         # level lines, cuts, ray poles), its maps reweighted and its folds bridged as in the first
-        # fit, at DIHEDRAL_STEPS more knots with the thin-plate weights of ``refold_smoothing``
+        # fit, at DIHEDRAL_STEPS more knots with the thin-plate weights of ``dihedral_smoothing``
         # (Eq. 30's weights fold or deviate more at finer nets); a rung that folds a face counts
         # as reflex (a folded face defeats the solid alike)
         from ..solid.faces import _UNFOLD_RADII_REFIT

@@ -171,6 +171,14 @@ def test_crushed_faces_reweighted_on_refits_and_near_cusp_climbs_on(monkeypatch)
     assert _rung_score(dict(ok, min_edge_dihedral_deg=60.0), None) < _rung_score(cusp, None)
 
 
+def test_unfold_radii_schedules():
+    from nurbsfit.solid.faces import _unfold_radii
+
+    assert _unfold_radii(0.08, 3) == [0.08] * 3                       # one radius, every round
+    assert np.allclose(_unfold_radii((0.02, 0.08), 4), [0.02, 0.04, 0.06, 0.08])   # linear
+    assert _unfold_radii((0.06, 0.06, 0.07), 5) == [0.06, 0.06, 0.07, 0.07, 0.07]  # per round, last kept
+
+
 class _DihedralFit(_FakeFit):
     """A "dihedral"-family first rung; its refits fold a face when ``fold_refit``."""
 
@@ -185,7 +193,7 @@ class _DihedralFit(_FakeFit):
 
 def test_dihedral_layout_refitted_on_its_own_layout(monkeypatch):
     import nurbsfit.solid.faces as faces
-    from nurbsfit.pipeline.solid import DIHEDRAL_STEPS, REFOLD_SMOOTHING, fit_faces_accurate
+    from nurbsfit.pipeline.solid import DIHEDRAL_MAX_ANISOTROPY, DIHEDRAL_SMOOTHING, DIHEDRAL_STEPS, fit_faces_accurate
 
     made = []
 
@@ -198,13 +206,21 @@ def test_dihedral_layout_refitted_on_its_own_layout(monkeypatch):
     assert [f.knots for f in made] == [6, 6 + DIHEDRAL_STEPS[0]]
     kw = made[1].kw
     assert (kw["cap_fraction"], kw["cuts"], kw["poles"], kw["reweight"]) == ("dihedral", "dihedral", "ray", "auto")
-    assert kw["unfold"] == faces._UNFOLD_ROUNDS and made[1].smoothing == REFOLD_SMOOTHING[0]
-    assert fits[0] is made[1] and rungs[0]["knots"] == 10 and rungs[0]["folds"] == 0   # 0.004 < 0.0067 RMS
-    # a refit that folds a face loses to the unfolded first rung, however close it fits
+    assert made[1].smoothing == DIHEDRAL_SMOOTHING[0]
+    # the refit's bridges: one radius per round, starting narrower than the first fit's and
+    # widening to it (a fold that a narrow bridge removes keeps the data around it)
+    assert kw["unfold"] == len(faces._UNFOLD_RADII_REFIT) and kw["unfold_radius"] == faces._UNFOLD_RADII_REFIT
+    radii = faces._unfold_radii(kw["unfold_radius"], kw["unfold"])
+    assert radii[0] < faces._UNFOLD_RADIUS == radii[-1] and radii == sorted(radii)
+    assert kw["max_anisotropy"] == DIHEDRAL_MAX_ANISOTROPY
+    assert fits[0] is made[1] and rungs[0]["knots"] == 6 + DIHEDRAL_STEPS[0] and rungs[0]["folds"] == 0
+    # a refit that folds a face is tried with the next weight, and loses to the unfolded first
+    # rung however close it fits
     made.clear()
     monkeypatch.setattr(_DihedralFit, "fold_refit", True)
     fits, rungs, _ = fit_faces_accurate(None, knots=6, budget=1e9)
-    assert len(made) == 2 and fits[0] is made[0] and rungs[0]["rung"] == 0 and rungs[1]["folds"] == 7
+    assert [f.smoothing for f in made[1:]] == list(DIHEDRAL_SMOOTHING) and len(DIHEDRAL_SMOOTHING) >= 2
+    assert fits[0] is made[0] and rungs[0]["rung"] == 0 and all(e["folds"] == 7 for e in rungs[1:])
 
 
 def test_out_of_budget_the_first_rung_still_gets_its_solid(tmp_path, monkeypatch):
@@ -259,3 +275,22 @@ def test_short_validity_limits_stretched_by_the_load(monkeypatch):
     assert seen[-1] == 7.0                                   # a given limit is the user's
     _build_with_init_fallback(SimpleNamespace(info={}, multipatch=None), "x", True, True, {}, load=3.0)
     assert seen[-1] is None                                  # unfolded faces: build_solid's own default
+
+
+def test_max_anisotropy_caps_the_long_direction_class():
+    """A long shape's class along its length is held at max_anisotropy x knots; the others keep theirs."""
+    from nurbsfit.fit.multipatch import parametrize_patches
+    from nurbsfit.mesh import TriMesh
+    from nurbsfit.solid._cube_layout import require_closed_genus0
+    from nurbsfit.solid.faces import _class_knots, _make_layout
+
+    from test_solid_faces import icosphere
+
+    v, f = icosphere(2)
+    m = require_closed_genus0(TriMesh(v * np.array([4.0, 1.0, 1.0]), f, name="rod"))
+    lay = _make_layout(m, 0, 30.0, 0.125, 1.0 / 6.0)
+    params, _ = parametrize_patches(lay["parts"], lay["layout"], method="shape-preserving")
+    free = _class_knots(lay["layout"], params, 2, 4, True)[2]
+    held = _class_knots(lay["layout"], params, 2, 4, True, max_anisotropy=1.5)[2]
+    assert max(free) > 6                                   # the rod's length: more knots than 1.5 x 4
+    assert max(held) == 6 and sorted(held)[:2] == sorted(free)[:2]

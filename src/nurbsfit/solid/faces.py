@@ -126,7 +126,10 @@
    (longest axis, caps 24 % / 8 %, cap corners turned) has no reflex edge (dihedral
    55..178.5°) and, after 8 rounds (1131 of 3362 points left out: both flippers), no fold,
    where every principal-axis layout and ``nurbsfit.segment``'s fold at ~359°; the price
-   is the deviation at the bridged flippers (RMS 1.98 %, max 6.4 % of the diagonal).  Its
+   is the deviation at the bridged flippers (RMS 1.98 %, max 6.4 % of the diagonal).  The
+   accuracy ladder's refit of such a layout (``unfold_radius=_UNFOLD_RADII_REFIT``) starts
+   its bridges at 6 % and widens them to 7 % and 8 % only while a fold stays, and holds the
+   belt's long direction class at twice the median's knots (``max_anisotropy``).  Its
    solid is valid from the Laplace initialisation (``nurbsfit.pipeline.solid`` tries the
    other initialisations when the faces admit a valid volume; elasticity stalls at a
    min coefficient of -0.03).  Meshes whose first layouts are convex never get here.
@@ -471,13 +474,14 @@ def _union_distances(multipatch, pts, uvs, *, n: int = 48):
     return out
 
 
-def _class_knots(layout, params, p, r, anisotropic, end_knots=0):
+def _class_knots(layout, params, p, r, anisotropic, end_knots=0, max_anisotropy=None):
     """Per-face degrees and knot vectors: ``r`` uniform interior knots for the median direction class.
 
     The cube's three direction classes (four parallel edges each, :func:`direction_classes`)
     get interior knot counts in proportion to their mean edge length when ``anisotropic``
-    (``(r + p + 1) L_c / L_median - p - 1``, at least 1 and at most ``3 r + 2``), so a long
-    shape (a femur) gets more control points along its length.
+    (``(r + p + 1) L_c / L_median - p - 1``, at least 1 and at most ``3 r + 2``, or
+    ``max_anisotropy r`` where that is smaller), so a long shape (a femur) gets more control
+    points along its length.
     """
     from ..fit.multipatch import _side_positions, direction_classes, expand_class_genes
 
@@ -498,7 +502,8 @@ def _class_knots(layout, params, p, r, anisotropic, end_knots=0):
     for L in lengths:
         if anisotropic and med > 0:
             c = int(round((r + p + 1) * L / med)) - p - 1
-            counts.append(int(min(max(c, 1 if r > 0 else 0), 3 * r + 2)))
+            top = 3 * r + 2 if max_anisotropy is None else min(3 * r + 2, int(round(float(max_anisotropy) * r)))
+            counts.append(int(min(max(c, 1 if r > 0 else 0), top)))
         else:
             counts.append(int(r))
     interior = [np.linspace(0.0, 1.0, c + 2)[1:-1] for c in counts]
@@ -620,6 +625,13 @@ _AUTO_REWEIGHT = 20
 _UNFOLD_ROUNDS = 8
 #: ... of the data within this fraction of the diagonal of a fold
 _UNFOLD_RADIUS = 0.08
+#: bridge radii per round of a "dihedral" layout's refit (pipeline.solid's accuracy ladder):
+#: 3/4 of _UNFOLD_RADIUS first, widened by 1/8 of it after 4 and 7 rounds while a fold stays,
+#: so a fold that a narrower bridge removes keeps the data around it (penguin, 10 knots,
+#: thin-plate 0.001: 0.08 x 8 rounds 1.03 % / 4.37 %, 920 points left out; this 0.91 % / 4.72 %,
+#: 709 left out, both unfolded; 0.06 x 8 or x 16 leaves 2 folded samples, 0.04 x 8: 28;
+#: a linear 0.03 -> 0.08 over 8 or 12 rounds leaves 15-34)
+_UNFOLD_RADII_REFIT = (0.06,) * 4 + (0.07,) * 3 + (0.08,) * 3
 #: ... i.e. when more than this fraction of a face's triangles gets under 1/100 of its fair parameter area
 _CRUSHED_LIMIT = 0.05
 
@@ -717,8 +729,21 @@ def _stretch_reweight(q, iters: int = 5, power: float = 0.5, keep_best: bool = F
     return dataclasses.replace(q, uv=best_uv if keep_best else U)
 
 
+def _unfold_radii(radius, rounds: int) -> list:
+    """Bridge radius (fraction of the diagonal) of each unfold round: a number for every round, or
+    ``(first, last)`` growing linearly over the rounds (a fold that a small bridge removes keeps it)."""
+    if np.ndim(radius) == 0:
+        return [float(radius)] * max(int(rounds), 1)
+    if len(radius) != 2:                       # one radius per round (the last one repeated)
+        r = [float(x) for x in radius]
+        return (r + [r[-1]] * max(int(rounds), 1))[:max(int(rounds), 1)]
+    r0, r1 = (float(x) for x in radius)
+    n = max(int(rounds), 1)
+    return [r0 + (r1 - r0) * k / max(n - 1, 1) for k in range(n)]
+
+
 def _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds, anisotropic=True, reweight=0,
-             unfold=0, unfold_radius=0.04, end_knots=0, reweight_crushed=None):
+             unfold=0, unfold_radius=0.04, end_knots=0, reweight_crushed=None, max_anisotropy=None):
     """The constrained fit of one layout (:func:`_make_layout`)."""
     from ..fit.multipatch import fit_multipatch, parametrize_patches
 
@@ -743,7 +768,7 @@ def _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds, a
     t = time.perf_counter()
     pts = [np.asarray(q.mesh.vertices, float) for q in params]
     uvs = [np.clip(np.asarray(q.uv, float), 0.0, 1.0) for q in params]
-    degs, kns, class_knots = _class_knots(layout, params, p, r, anisotropic, end_knots)
+    degs, kns, class_knots = _class_knots(layout, params, p, r, anisotropic, end_knots, max_anisotropy)
     kw = dict(degrees=degs, knots=kns, interfaces=layout.interfaces, continuity="C0", smoothing=smoothing)
     sign = None
 
@@ -772,7 +797,8 @@ def _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds, a
     n_dropped = 0
     diag = float(np.linalg.norm(np.concatenate(pts).max(axis=0) - np.concatenate(pts).min(axis=0)))
     keep = [np.ones(len(q), bool) for q in pts]
-    for _ in range(int(unfold)):
+    radii = _unfold_radii(unfold_radius, int(unfold))
+    for k in range(int(unfold)):
         fpts = _fold_points(fit.multipatch, sign, 61)
         if not any(len(fp) for fp in fpts):
             break
@@ -781,7 +807,7 @@ def _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds, a
         for i, fp in enumerate(fpts):
             if len(fp):
                 dd, _ = cKDTree(fp).query(pts[i])
-                keep[i] &= dd > unfold_radius * diag
+                keep[i] &= dd > radii[k] * diag
         n_dropped = int(sum((~k).sum() for k in keep))
         fit, n_constraints, rounds = constrained([q[k] for q, k in zip(pts, keep)], [q[k] for q, k in zip(uvs, keep)])
     dense = []
@@ -805,7 +831,8 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
                   anisotropic: bool = True, good_rms: float = 0.008, min_vertices: int = 1000,
                   reweight: int = 0, poles: str = "extreme", balance: bool = False, cuts=None,
                   dihedral_layouts: int = 3, quiet: bool = True, phase=None,
-                  end_knots: int = 0, reweight_crushed=None, unfold: int = 0) -> BoxFacesFit:
+                  end_knots: int = 0, reweight_crushed=None, unfold: int = 0, unfold_radius=None,
+                  max_anisotropy=None) -> BoxFacesFit:
     """Six faces of a topological box fitted together to a closed genus-0 triangulation.
 
     Parameters
@@ -855,6 +882,11 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
     unfold : rounds of leaving the data near a fold to the smoothing term (step 9; 0: none), for
         a refit of a "dihedral" layout (``axis``, ``corner_angle``, ``cap_fraction="dihedral"``,
         ``cuts="dihedral"``, ``poles="ray"``, ``reweight="auto"``)
+    unfold_radius : the bridge radius of those rounds, a fraction of the diagonal: a number
+        (default ``_UNFOLD_RADIUS``, 0.08), ``(first, last)`` growing linearly over the rounds,
+        or one radius per round (``_UNFOLD_RADII_REFIT``: 0.06 widened to 0.08 while a fold stays)
+    max_anisotropy : with ``anisotropic``, no direction class gets more than this many times
+        ``knots`` interior knots (None: ``3 knots + 2``)
     end_knots : extra interior knots per end of every knot vector, each halving the end
         span again (0: uniform): control points gathered at the cube's edges and corners,
         where the convex-edge constraints cost the most deviation
@@ -918,7 +950,9 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
             try:
                 att = _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds,
                                anisotropic=anisotropic, reweight=reweight, end_knots=end_knots,
-                               reweight_crushed=reweight_crushed, unfold=int(unfold), unfold_radius=_UNFOLD_RADIUS)
+                               reweight_crushed=reweight_crushed, unfold=int(unfold),
+                               unfold_radius=_UNFOLD_RADIUS if unfold_radius is None else unfold_radius,
+                               max_anisotropy=max_anisotropy)
             except (InputError, RankDeficientFitError) as exc:
                 tried.append({**{k: lay["linfo"][k] for k in ("axis", "corner_angle_deg", "phase")}, "error": str(exc)})
                 continue
@@ -1023,7 +1057,7 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
             "edge_angle_deg": float(edge_angle), "end_knots": int(end_knots), "reweight_rounds": int(best["reweight"]),
             "crushed_fraction": best["crushed_fraction"], "crushed_area_shares": best["crushed_area_shares"],
             "reweighted_faces": best["reweighted_faces"], "subdivisions": n_sub, "n_vertices_fitted": int(m.n_vertices),
-            "n_edge_constraints": n_constraints,
+            "n_edge_constraints": n_constraints, "n_unfold_dropped": int(best["n_unfold_dropped"]),
             "n_folded_samples": int(sum(fo["n_folded_samples"] for fo in folds)),
             "edge_rounds_samples_over_179deg": rounds,
             "max_edge_gap": max(float(s["max_gap"]) for s in seams),

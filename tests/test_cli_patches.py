@@ -50,20 +50,43 @@ def test_patches_cli_writes_outputs(tmp_path, patch_files, continuity):
     if continuity == "C1":
         assert s["max_normal_angle_deg"] <= 1e-8
         assert max(x["max_normal_angle_deg"] for x in seams) <= 1e-8
-    # per-patch and total RMS agree with distances recomputed from the written surfaces
-    d_all = []
+    # the reported distances are to the poly-NURBS (union of the patches): each point's figure is at most
+    # its own-patch distance (Newton from its parameters, recomputed from the written surfaces) and agrees
+    # with a brute-force oracle, the nearest of 301 x 301 samples of every patch: a sample is a point of the
+    # surface (brute >= true distance), and the foot point is within a sample spacing h of a sample
+    # (brute^2 <= true^2 + h^2)
+    from scipy.spatial import cKDTree
     from nurbsfit.mesh import read_mesh
     from nurbsfit.fit.multipatch import find_layout, parametrize_patches
 
     meshes = [read_mesh(p) for p in patch_files]
     params, _ = parametrize_patches(meshes, find_layout(meshes))
+    t = np.linspace(0.0, 1.0, 301)
+    U, V = np.meshgrid(t, t, indexing="ij")
+    grid = np.column_stack([U.ravel(), V.ravel()])
+    X = np.concatenate([np.asarray(surf.evaluate(grid)) for surf in mp.patches])
+    spacing = max(np.linalg.norm(np.diff(np.asarray(surf.evaluate(grid)).reshape(301, 301, 3), axis=a),
+                                 axis=2).max() for surf in mp.patches for a in (0, 1))
+    tree = cKDTree(X)
+    own_all, brute_all = [], []
     for k, (surf, prm) in enumerate(zip(mp.patches, params)):
-        d = point_distances(surf, np.asarray(prm.mesh.vertices), np.asarray(prm.uv))
-        assert s["patches"][k]["rms_distance"] == pytest.approx(np.sqrt(np.mean(d * d)), rel=1e-9)
-        d_all.append(d)
-    d_all = np.concatenate(d_all)
-    assert s["total"]["rms_distance"] == pytest.approx(np.sqrt(np.mean(d_all ** 2)), rel=1e-9)
-    assert s["total"]["max_distance"] == pytest.approx(d_all.max(), rel=1e-9)
+        P = np.asarray(prm.mesh.vertices)
+        own = point_distances(surf, P, np.asarray(prm.uv))
+        brute = tree.query(P)[0]
+        pk = s["patches"][k]
+        assert pk["max_distance_own_patch_rel"] * s["total"]["bbox_diagonal"] == pytest.approx(own.max(), rel=1e-9)
+        assert pk["rms_distance"] <= np.sqrt(np.mean(own * own)) * (1 + 1e-12)
+        assert pk["max_distance"] <= own.max() * (1 + 1e-12)
+        assert pk["rms_distance"] ** 2 <= np.mean(brute * brute) * (1 + 1e-9) <= pk["rms_distance"] ** 2 + spacing ** 2
+        assert pk["max_distance"] ** 2 <= brute.max() ** 2 * (1 + 1e-9) <= pk["max_distance"] ** 2 + spacing ** 2
+        own_all.append(own)
+        brute_all.append(brute)
+    own_all, brute_all = np.concatenate(own_all), np.concatenate(brute_all)
+    assert s["total"]["max_distance_own_patch"] == pytest.approx(own_all.max(), rel=1e-9)
+    rt, mt = s["total"]["rms_distance"], s["total"]["max_distance"]
+    assert rt ** 2 <= np.mean(brute_all ** 2) * (1 + 1e-9) <= rt ** 2 + spacing ** 2
+    assert mt ** 2 <= brute_all.max() ** 2 * (1 + 1e-9) <= mt ** 2 + spacing ** 2
+    assert s["total"]["max_distance"] <= s["total"]["max_distance_own_patch"] * (1 + 1e-12)
     assert s["n_independent_control_points"] < s["n_control_points"] == 4 * 36
     assert s["design_variables_eq40"] == s["design_variables_by_classes"]   # the 2x2 grid has no cycle
 

@@ -3,7 +3,11 @@
 :func:`reconstruct_patches` is what ``nurbsfit patches`` runs: lay out and fit the
 patches as one least-squares problem (:func:`nurbsfit.fit.multipatch.fit_patches`),
 then write ``surface.json`` (nurbsfit/1 multipatch with interfaces),
-``summary.json``, ``deviation.png`` and the interchange formats.
+``summary.json``, ``deviation.png`` and the interchange formats.  The distances reported are
+to the poly-NURBS (:func:`nurbsfit.fit.multipatch.union_distances`: a point's own patch and the
+patches across its seams), as the closed pipeline reports them: the own patch alone over-reports
+at the seams, where a point's foot point may lie on the neighbour.  ``max_distance_own_patch_rel``
+(per patch and in ``total``) keeps the own-patch figure, an upper bound.
 :func:`read_labels` and :func:`read_corners` read the optional input files.
 """
 
@@ -119,7 +123,8 @@ def reconstruct_patches(meshes, out, *, names=None, degrees=(3, 3), knots=(6, 6)
     names = [str(m.name) for m in meshes] if names is None else [str(n) for n in names]
     with Pictures() as pictures, progress(5, desc="patches", quiet=quiet, unit="stage") as bar:
         res = fit_patches(meshes, degrees=tuple(degrees), knots=tuple(knots), continuity=continuity,
-                          smoothing=smoothing, tol=tol, collapse=collapse, names=names, bar=bar, corners=corners)
+                          smoothing=smoothing, tol=tol, collapse=collapse, names=names, bar=bar, corners=corners,
+                          distances="union")
         mp = res.multipatch
         written = [write_nurbsfit(mp, out / "surface.json")]
         pts = np.concatenate([np.asarray(p.mesh.vertices) for p in res.params])
@@ -154,6 +159,7 @@ def reconstruct_patches(meshes, out, *, names=None, degrees=(3, 3), knots=(6, 6)
         "patches": [{"patch": i, "input": names[i], **{k: m[k] for k in (
             "n_points", "rms_distance", "max_distance", "rms_distance_rel", "max_distance_rel", "rms_param",
             "max_param", "flipped_triangles", "lambda")},
+            "max_distance_own_patch_rel": m.get("max_distance_own_patch_rel", m["max_distance_rel"]),
             "corners": np.asarray(meshes[i].vertices)[lay.corners[i]].tolist()}
             for i, m in enumerate(res.patch_metrics)],
         "total": res.total_metrics,

@@ -563,3 +563,62 @@ def test_union_distances_see_the_neighbour_across_the_seam_only():
     np.testing.assert_allclose(union[0], [0.02, 0.2, 0.05], atol=1e-9)
     np.testing.assert_allclose(union[2], [0.05], atol=1e-9)
     assert union[1].shape == (0,)
+
+
+def test_squeeze_share_against_a_known_map():
+    """squeeze_share: the 3-D area share of the faces whose map has under 1/10 of their fair parameter area,
+    faces mapped flat left out; oracle: a plane whose map compresses a strip by a known factor."""
+    from types import SimpleNamespace
+
+    from nurbsfit.fit.multipatch import squeeze_share
+
+    n = 11
+    x, y = np.meshgrid(np.linspace(0, 1, n), np.linspace(0, 1, n), indexing="ij")
+    X = np.column_stack([x.ravel(), y.ravel(), np.zeros(n * n)])
+    F = grid_triangles(n, n)
+    m = TriMesh(X, F)
+    assert squeeze_share(SimpleNamespace(mesh=m, uv=X[:, :2])) == 0.0
+    # u = g(x): slope 1 on x < 0.2, slope 40 after: the strip (area 0.2) gets 0.2 / 32.2 of the square
+    g = np.where(x.ravel() < 0.2 + 1e-9, x.ravel(), 0.2 + 40 * (x.ravel() - 0.2))
+    uv = np.column_stack([g / g.max(), y.ravel()])
+    # its faces' ratio (0.2/32.2) / 0.2 = 0.031 < 0.1; the others' 40/32.2 > 1
+    assert squeeze_share(SimpleNamespace(mesh=m, uv=uv)) == pytest.approx(0.2, abs=1e-12)
+    assert squeeze_share(SimpleNamespace(mesh=m, uv=uv), factor=0.02) == 0.0
+    # a face mapped flat (a corner triangle on the sides) is the corners' shape, not a squeeze
+    uv2 = uv.copy()
+    uv2[n + 1] = uv2[0]          # the first cell's inner node onto the corner: its faces mapped to no area
+    flat = squeeze_share(SimpleNamespace(mesh=m, uv=uv2))
+    assert flat < 0.2
+
+
+def test_fit_patches_reweights_the_penguins_squeezed_map():
+    """reweight_squeezed (what the closed pipeline passes): the penguin's patch that the segmentation could not
+    split (a protrusion mapped into a sliver, mean area distortion < 5) gets a stretch-reweighted map with a
+    smaller squeezed share; its boundary parameters stay (the seams keep theirs: C0 gap 0), every other map
+    stays, and that patch's fit gets closer."""
+    from nurbsfit.fit.multipatch import squeeze_share
+    from nurbsfit.mesh import read_mesh
+    from nurbsfit.segment import CONCENTRATED_SQUEEZE_SHARE, patch_meshes, segment
+
+    from conftest import data_path
+
+    mesh = read_mesh(data_path("closed/penguin.stl"))
+    seg = segment(mesh, patches="fit")
+    meshes, corners = patch_meshes(mesh, seg)
+    kw = dict(degrees=(3, 3), knots=(4, 4), continuity="C0", smoothing=1e-6, corners=corners)
+    base = fit_patches(meshes, **kw)
+    shares = np.array([squeeze_share(q) for q in base.params])
+    assert (shares > CONCENTRATED_SQUEEZE_SHARE).sum() >= 1
+    res = fit_patches(meshes, reweight_squeezed=CONCENTRATED_SQUEEZE_SHARE, **kw)
+    rec = res.info["reweighted"]
+    assert [r["patch"] for r in rec] == np.flatnonzero(shares > CONCENTRATED_SQUEEZE_SHARE).tolist()
+    for r in rec:
+        k = r["patch"]
+        assert r["kept"] and r["after"] == pytest.approx(squeeze_share(res.params[k]), abs=1e-4)
+        assert squeeze_share(res.params[k]) < shares[k]
+        b = np.asarray(base.params[k].boundary)
+        np.testing.assert_array_equal(np.asarray(res.params[k].uv)[b], np.asarray(base.params[k].uv)[b])
+        assert res.patch_metrics[k]["rms_distance"] < base.patch_metrics[k]["rms_distance"]
+    for k in set(range(len(meshes))) - {r["patch"] for r in rec}:
+        np.testing.assert_array_equal(res.params[k].uv, base.params[k].uv)
+    assert max(s["max_gap"] for s in res.seams) <= 1e-12

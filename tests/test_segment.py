@@ -438,6 +438,14 @@ def test_fit_mode_splits_the_penguins_squeezed_patches():
     pc = seg.info["patch_count"]
     assert pc["patches"] == seg.n_patches and pc["inset_splits"] == seg.info["inset"]["splits"]
     assert "inset" in pc["decision"] and "area distortion" in pc["rule"]
+    # a concentrated squeeze that the mean hides (patch 7: 9 % of its area under 1/10 of its fair share of the
+    # square, mean area distortion 4.8) is a candidate too; tried after the large means, split or refused with a
+    # reason (penguin: a saturated corner, every face at that vertex another patch's)
+    from nurbsfit.segment import CONCENTRATED_SQUEEZE_SHARE
+
+    conc = [t for t in seg.info["inset"]["tried"] if "patch" in t and t["area_distortion_mean"] <= INSET_AREA_DISTORTION]
+    assert conc and all(t["squeeze_share"] > CONCENTRATED_SQUEEZE_SHARE for t in conc)
+    assert all("new_patches" in t or t["rejected"] for t in conc)
 
 
 def test_fit_mode_keeps_a_well_mapped_cube_layout():

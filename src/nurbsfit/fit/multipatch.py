@@ -43,7 +43,7 @@ __all__ = [
     "PatchLayout", "find_layout", "parametrize_patches", "split_by_labels", "continuity_map",
     "ContinuityMap", "fit_multipatch", "MultiPatchFit", "seam_defects", "fit_patches",
     "PatchesResult", "count_design_variables", "count_independent_design_variables",
-    "side_indices", "direction_classes", "expand_class_genes", "patch_metrics", "union_distances",
+    "side_indices", "direction_classes", "expand_class_genes", "patch_metrics", "union_distances", "squeeze_share",
 ]
 
 _ALONG = (0, 1, 0, 1)        # parameter direction along side k
@@ -825,7 +825,8 @@ class PatchesResult:
 
 def fit_patches(meshes, *, degrees=(3, 3), knots=(4, 4), continuity: str = "C0", smoothing="paper",
                 tol: float = 1e-6, collapse: float = 0.02, method: str = "shape-preserving",
-                samples: int = 201, names=None, corners=None, bar=None, distances: str = "own") -> PatchesResult:
+                samples: int = 201, names=None, corners=None, bar=None, distances: str = "own",
+                reweight_squeezed=None, reweight_rounds: int = 2) -> PatchesResult:
     """Paper 1 §4 end to end: layout, maps, one constrained fit, distances and seam measures.
 
     Parameters
@@ -837,6 +838,11 @@ def fit_patches(meshes, *, degrees=(3, 3), knots=(4, 4), continuity: str = "C0",
     samples : points per side for :func:`seam_defects`
     distances : "own" (each point to its own patch) or "union" (to the poly-NURBS), see :func:`patch_metrics`
     bar : optional progress bar (``update(1)`` after each of 4 stages)
+    reweight_squeezed : None or float, a patch whose map puts more than this share of its area under
+        1/10 of its fair share of the square (:func:`squeeze_share`) gets its map stretch-reweighted
+        (:func:`nurbsfit.solid.faces._stretch_reweight`, ``reweight_rounds`` rounds, the round with
+        the least squeezed area kept; boundary parameters fixed, so the seams keep theirs); the
+        patches changed and their shares before/after are in ``info["reweighted"]``
 
     Returns
     -------
@@ -850,6 +856,19 @@ def fit_patches(meshes, *, degrees=(3, 3), knots=(4, 4), continuity: str = "C0",
     _tick(bar)
     t = time.perf_counter()
     params, pinfo = parametrize_patches(meshes, layout, method=method)
+    reweighted = []
+    if reweight_squeezed is not None:
+        from ..solid.faces import _stretch_reweight
+
+        for i, q in enumerate(params):
+            sh = squeeze_share(q)
+            if sh > float(reweight_squeezed):
+                q2 = _stretch_reweight(q, int(reweight_rounds), keep_best=True)
+                sh2 = squeeze_share(q2)
+                if sh2 < sh:
+                    params[i] = q2
+                reweighted.append({"patch": i, "squeeze_share": round(sh, 4), "after": round(sh2, 4),
+                                   "kept": bool(sh2 < sh)})
     seconds["parametrize"] = time.perf_counter() - t
     _tick(bar)
     t = time.perf_counter()
@@ -870,8 +889,38 @@ def fit_patches(meshes, *, degrees=(3, 3), knots=(4, 4), continuity: str = "C0",
     seconds["total"] = time.perf_counter() - t0
     info = dict(pinfo)
     info["seconds"] = seconds
+    info["reweighted"] = reweighted
     return PatchesResult(layout=layout, params=params, fit=fit, patch_metrics=pm, total_metrics=total,
                          seams=seams, distances=dists, info=info)
+
+
+def squeeze_share(q, factor: float = 0.1, flat: float = 1e-3) -> float:
+    """Share of a patch's 3-D area that its map puts under ``factor`` of its fair share of the square.
+
+    A *concentrated* squeeze (a protrusion mapped into a sliver) that the map's mean area
+    distortion hides; faces mapped to (almost) no area (ratio below ``flat``: a corner triangle
+    with its three vertices on the square's sides) are left out, they are the corners' shape.
+    The same measure as :func:`nurbsfit.segment._squeeze_share` (the segmentation's split rule).
+
+    Parameters
+    ----------
+    q : Parametrization (``mesh``, ``uv``)
+    factor, flat : floats, see above
+
+    Returns
+    -------
+    float in [0, 1]
+    """
+    X = np.asarray(q.mesh.vertices, float)
+    F = np.asarray(q.mesh.faces, np.int64)
+    U = np.asarray(q.uv, float)[: len(X)]
+    a3 = 0.5 * np.linalg.norm(np.cross(X[F[:, 1]] - X[F[:, 0]], X[F[:, 2]] - X[F[:, 0]]), axis=1)
+    d1, d2 = U[F[:, 1]] - U[F[:, 0]], U[F[:, 2]] - U[F[:, 0]]
+    a2 = 0.5 * np.abs(d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0])
+    if a3.sum() <= 0 or a2.sum() <= 0:
+        return 0.0
+    r = (a2 / a2.sum()) / np.maximum(a3 / a3.sum(), 1e-300)
+    return float(a3[(r < factor) & (r >= flat)].sum() / a3.sum())
 
 
 def union_distances(multipatch, pts, uvs, *, interfaces=None, samples: int = 48):

@@ -44,6 +44,13 @@ a disk (closed, genus g, several boundary loops) or whose one-patch map is too d
    (:func:`nurbsfit.io.cad.write_step_solid`) when the surface is closed (where the faces do
    not sew, the faces as a compound, the reason in ``summary.json["step"]`` and a note).
 
+Squeezed maps: a patch whose map still puts more than ``segment.CONCENTRATED_SQUEEZE_SHARE`` of its
+area under 1/10 of its fair share of the square (the segmentation could not split it; penguin patch 7 at a
+saturated corner, share 0.09) is fitted on a stretch-reweighted map (``fit_patches(reweight_squeezed=)``,
+:func:`nurbsfit.solid.faces._stretch_reweight`, two rounds, the round with the least squeezed share kept,
+boundary parameters fixed so the seams keep theirs; a note names the patches).  Measured in bench_closed
+penguin: see the table in the commit / report (fixed fit max 2.61 -> 1.54 %, surface to mesh 4.84 -> 2.77 %).
+
 Distances (RMS, max, the deviation picture, the DOP-II guard): from every point to the poly-NURBS,
 i.e. the nearest of its own patch and the patches across its seams
 (:func:`nurbsfit.fit.multipatch.union_distances`, ``patch_metrics(distances="union")``), as the solid
@@ -539,8 +546,18 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
 
         lam = (SCAN_SMOOTHING * sum(sizes) / len(sizes) if smoothing is None else
                "paper" if smoothing == "paper" else float(smoothing))
+        from ..segment import CONCENTRATED_SQUEEZE_SHARE
+
+        # a patch whose map still squeezes part of it (the segmentation could not split it: penguin's
+        # patch 7 at a saturated corner) gets its map stretch-reweighted, boundary parameters kept
         res = fit_patches(pmeshes, degrees=deg, knots=kn, continuity="C1", smoothing=lam,
-                          corners=corners, names=[f"patch {k}" for k in range(len(pmeshes))], distances="union")
+                          corners=corners, names=[f"patch {k}" for k in range(len(pmeshes))], distances="union",
+                          reweight_squeezed=CONCENTRATED_SQUEEZE_SHARE)
+        if res.info.get("reweighted"):
+            notes.append("squeezed patch maps stretch-reweighted (share of the area under 1/10 of its fair share "
+                         "of the square, before -> after): " + ", ".join(
+                             f"patch {r['patch']} {r['squeeze_share']:.3g} -> {r['after']:.3g}"
+                             + ("" if r["kept"] else " (not kept)") for r in res.info["reweighted"]))
         stages.append({"stage": "poly-NURBS least squares (C1)", "degrees": list(deg), "interior_knots": list(kn),
                        "rms_distance_rel": res.total_metrics["rms_distance_rel"],
                        "max_distance_rel": res.total_metrics["max_distance_rel"],

@@ -84,6 +84,19 @@ Other topologies
   six, label for label, since none exceeds 50); ``"auto"`` does the same among the ring counts
   within the aspect bound.  The decision and every split are in ``info["patch_count"]`` and
   ``info["inset"]`` (in summary.json and segments.json).
+  A *concentrated* squeeze is a candidate too: the mean hides a protrusion mapped into a sliver of
+  an otherwise fair map (penguin patch 7, the 26-patch layout: 9 % of its area in 0.4 % of the
+  square, up to 145x locally, mean 4.8; the fit bulged 3.2 % of the diagonal from the mesh there).
+  The measure is the share of the patch's area mapped under 1/10 of its fair share of the square
+  (:func:`_squeeze_share`, as ``pipeline.solid.CRUSHED_AREA_LIMIT`` for solid faces; faces mapped
+  flat, the corner triangles, left out), above ``CONCENTRATED_SQUEEZE_SHARE`` = 0.06 (measured:
+  penguin patch 7 0.090, mushroom's cap 0.23; duck, femur, tooth, tori <= 0.042).  Such patches are
+  tried after the large means; a split is kept as above or when the squeeze share falls by a third.
+  Penguin patch 7 is still refused: its corner where the cube corner and two earlier insets meet
+  holds six faces of six patches, and any conforming split adds a patch at each of its corners (a
+  *saturated* corner, said so in the record; splitting it first refuses the flipper's split there
+  instead, far worse).  Such a patch gets a stretch-reweighted map in the fit instead
+  (:func:`nurbsfit.fit.multipatch.fit_patches` ``reweight_squeezed``, :mod:`nurbsfit.pipeline.closed`).
 * ``patches=N`` asks for a number: 4 k + 2 (closed genus 0, k rings), 1 or 4 k + 1 (disks),
   4 k (annuli).
 * After labelling, :func:`nurbsfit.fit.find_layout` is run on the patches with the corners
@@ -466,6 +479,25 @@ AREA_EXTRA_RINGS = 2
 SQUEEZE_GAIN = 0.67
 
 
+#: ... or when its map puts more than this share of the patch's surface area under 1/10 of its fair share
+#: of the square (a *concentrated* squeeze: the mean hides it; the same measure as
+#: ``pipeline.solid.CRUSHED_AREA_LIMIT`` for solid faces, with its 1/10).  Faces mapped to (almost) no
+#: area (ratio < ``FLAT_RATIO``: a corner triangle whose three vertices lie on the square's sides) are
+#: not counted: they are the corners' shape, not a squeezed protrusion.  Measured (patches="fit"):
+#: penguin patch 7 (a protrusion, 9 % of its area in 0.4 % of the square, mean 4.8) 0.087; every
+#: other patch of penguin, duck, femur, tooth <= 0.045
+CONCENTRATED_SQUEEZE_SHARE = 0.06
+FLAT_RATIO = 1e-3
+
+
+def _squeeze_share(x, f, labels, k, ratio) -> float:
+    """Share of patch ``k``'s surface area mapped below 1/10 of its fair share (flat corner faces left out)."""
+    fk = f[labels == k]
+    a3 = 0.5 * np.linalg.norm(np.cross(x[fk[:, 1]] - x[fk[:, 0]], x[fk[:, 2]] - x[fk[:, 0]]), axis=1)
+    r = np.asarray(ratio)
+    return float(a3[(r < 0.1) & (r >= FLAT_RATIO)].sum() / max(a3.sum(), 1e-300))
+
+
 def _squeezed_area(x, f, labels, patches, dists) -> float:
     """Surface area of the faces of ``patches`` squeezed by their maps (ratio < 1e-2, see ``_inset``)."""
     tot = 0.0
@@ -517,12 +549,25 @@ def _inset_squeezed(mesh, graph, labels, corners, notes, *, maps=None):
         return _squeezed_area(x, f, labels, range(n), dist)
 
     best = (squeezed_total(), labels, corners, dict(dist), 0)
+    share = {}
+
+    def squeeze_share(j):
+        key = (j, id(dist[j]))
+        if key not in share:
+            share[key] = _squeeze_share(x, f, labels, j, dist[j][4])
+        return share[key]
+
+    def squeezed(j):
+        return dist[j][0] > INSET_AREA_DISTORTION or squeeze_share(j) > CONCENTRATED_SQUEEZE_SHARE
+
     while splits < MAX_INSETS:
-        cand = [k for k in range(n) if dist[k][0] > INSET_AREA_DISTORTION and k not in failed]
+        cand = [k for k in range(n) if k not in failed and squeezed(k)]
         if not cand:
             break
-        k = max(cand, key=lambda j: dist[j][0])
-        rec = {"patch": int(k), "area_distortion_mean": round(dist[k][0], 4)}
+        # the largest mean first; a concentrated squeeze (mean below the bound) after those
+        k = max(cand, key=lambda j: (dist[j][0] > INSET_AREA_DISTORTION, dist[j][0], squeeze_share(j)))
+        rec = {"patch": int(k), "area_distortion_mean": round(dist[k][0], 4),
+               "squeeze_share": round(squeeze_share(k), 4)}
         tried.append(rec)
         new_ids = [n, n + 1, n + 2, n + 3]
         lab2, why = inset_split(x, graph, labels, k, corners[k], new_ids, uv=dist[k][3], ratio=dist[k][4],
@@ -544,7 +589,10 @@ def _inset_squeezed(mesh, graph, labels, corners, notes, *, maps=None):
             sq_old = _squeezed_area(x, f, labels, [k], {k: dist[k]})
             sq_new = _squeezed_area(x, f, lab2, [k] + new_ids, new)
             rec["squeezed_area"] = [round(sq_old, 6), round(sq_new, 6)]
-            if worst >= dist[k][0] and not sq_new <= SQUEEZE_GAIN * sq_old:
+            sh_old = squeeze_share(k)
+            sh_new = max(_squeeze_share(x, f, lab2, j, new[j][4]) for j in [k] + new_ids)
+            rec["squeeze_share_new"] = round(sh_new, 4)
+            if worst >= dist[k][0] and not sq_new <= SQUEEZE_GAIN * sq_old and not sh_new <= SQUEEZE_GAIN * sh_old:
                 lab2, why = None, (f"no gain (worst new mean area distortion {worst:.3g}, squeezed area "
                                    f"{sq_old:.3g} -> {sq_new:.3g})")
             elif not _layout_ok(mesh, lab2, cor2):

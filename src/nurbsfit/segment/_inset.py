@@ -148,6 +148,12 @@ def inset_split(x, graph: EdgeGraph, lab, k, corners_k, new_ids, *, uv=None, rat
                     fixed_c = changed = True
                     break
             if not fixed_c:
+                at_c = lab[(f == c).any(axis=1)]
+                if len(np.unique(at_c)) == len(at_c):
+                    # a layout vertex whose every face is another patch's: a split adds one more patch
+                    # there, which the mesh's faces at that vertex cannot hold
+                    return None, (f"corner {c} is saturated: its {len(at_c)} faces belong to {len(at_c)} different "
+                                  "patches, a split would need one more")
                 return None, f"corner {c} has no neighbour inside the patch and the patch cannot grow there"
             break        # the boundary changed: look again
         if not changed:

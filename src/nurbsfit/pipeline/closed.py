@@ -48,8 +48,11 @@ Squeezed maps: a patch whose map still puts more than ``segment.CONCENTRATED_SQU
 area under 1/10 of its fair share of the square (the segmentation could not split it; penguin patch 7 at a
 saturated corner, share 0.09) is fitted on a stretch-reweighted map (``fit_patches(reweight_squeezed=)``,
 :func:`nurbsfit.solid.faces._stretch_reweight`, two rounds, the round with the least squeezed share kept,
-boundary parameters fixed so the seams keep theirs; a note names the patches).  Measured in bench_closed
-penguin: see the table in the commit / report (fixed fit max 2.61 -> 1.54 %, surface to mesh 4.84 -> 2.77 %).
+boundary parameters fixed so the seams keep theirs; a note names the patches).  Measured (bench_closed
+penguin, RMS / max / surface-to-mesh max % of the diagonal; patch 7's share 0.090 -> 0.000): fixed fit
+0.279 / 2.61 / 4.84 -> 0.204 / 1.54 / 2.77, default 0.223 / 2.10 / 3.21 -> 0.130 / 0.95 / 1.04, CPU
+102 -> 107 s; duck, femur, tooth and mushroom unchanged (mushroom's cap, share 0.23 on the vertices, is not
+reweighted on its subdivided fit mesh or its reweighted map is not kept: same figures).
 
 Distances (RMS, max, the deviation picture, the DOP-II guard): from every point to the poly-NURBS,
 i.e. the nearest of its own patch and the patches across its seams

@@ -51,8 +51,8 @@ saturated corner, share 0.09) is fitted on a stretch-reweighted map (``fit_patch
 boundary parameters fixed so the seams keep theirs; a note names the patches).  Measured (bench_closed
 penguin, RMS / max / surface-to-mesh max % of the diagonal; patch 7's share 0.090 -> 0.000): fixed fit
 0.279 / 2.61 / 4.84 -> 0.204 / 1.54 / 2.77, default 0.223 / 2.10 / 3.21 -> 0.130 / 0.95 / 1.04, CPU
-102 -> 107 s; duck, femur, tooth and mushroom unchanged (mushroom's cap, share 0.23 on the vertices, is not
-reweighted on its subdivided fit mesh or its reweighted map is not kept: same figures).
+102 -> 107 s; duck, femur, tooth and mushroom the same figures (mushroom's cap, share 0.21 on its
+subdivided fit mesh: the rounds do not lower it, its map is kept, as the solid faces found).
 
 Distances (RMS, max, the deviation picture, the DOP-II guard): from every point to the poly-NURBS,
 i.e. the nearest of its own patch and the patches across its seams
@@ -557,10 +557,11 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
                           corners=corners, names=[f"patch {k}" for k in range(len(pmeshes))], distances="union",
                           reweight_squeezed=CONCENTRATED_SQUEEZE_SHARE)
         if res.info.get("reweighted"):
-            notes.append("squeezed patch maps stretch-reweighted (share of the area under 1/10 of its fair share "
-                         "of the square, before -> after): " + ", ".join(
+            notes.append("squeezed patch maps, stretch reweighting (share of the area under 1/10 of its fair "
+                         "share of the square, before -> after): " + ", ".join(
                              f"patch {r['patch']} {r['squeeze_share']:.3g} -> {r['after']:.3g}"
-                             + ("" if r["kept"] else " (not kept)") for r in res.info["reweighted"]))
+                             + (" (reweighted map used)" if r["kept"] else " (no gain: its map kept)")
+                             for r in res.info["reweighted"]))
         stages.append({"stage": "poly-NURBS least squares (C1)", "degrees": list(deg), "interior_knots": list(kn),
                        "rms_distance_rel": res.total_metrics["rms_distance_rel"],
                        "max_distance_rel": res.total_metrics["max_distance_rel"],

@@ -589,6 +589,15 @@ def test_squeeze_share_against_a_known_map():
     uv2[n + 1] = uv2[0]          # the first cell's inner node onto the corner: its faces mapped to no area
     flat = squeeze_share(SimpleNamespace(mesh=m, uv=uv2))
     assert flat < 0.2
+    # one measure: the solid faces' share counts the flat faces too, the segmentation's takes given ratios
+    from nurbsfit.param.quality import area_share_ratios
+    from nurbsfit.segment import _squeeze_share
+    from nurbsfit.solid.faces import _crushed_area_share
+
+    q2 = SimpleNamespace(mesh=m, uv=uv2)
+    assert _crushed_area_share(q2) == squeeze_share(q2, flat=0.0) > flat
+    _, r2 = area_share_ratios(X, F, uv2)
+    assert _squeeze_share(X, np.asarray(F), np.zeros(len(F), int), 0, r2) == flat
 
 
 def test_fit_patches_reweights_the_penguins_squeezed_map():

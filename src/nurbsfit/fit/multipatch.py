@@ -911,16 +911,9 @@ def squeeze_share(q, factor: float = 0.1, flat: float = 1e-3) -> float:
     -------
     float in [0, 1]
     """
-    X = np.asarray(q.mesh.vertices, float)
-    F = np.asarray(q.mesh.faces, np.int64)
-    U = np.asarray(q.uv, float)[: len(X)]
-    a3 = 0.5 * np.linalg.norm(np.cross(X[F[:, 1]] - X[F[:, 0]], X[F[:, 2]] - X[F[:, 0]]), axis=1)
-    d1, d2 = U[F[:, 1]] - U[F[:, 0]], U[F[:, 2]] - U[F[:, 0]]
-    a2 = 0.5 * np.abs(d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0])
-    if a3.sum() <= 0 or a2.sum() <= 0:
-        return 0.0
-    r = (a2 / a2.sum()) / np.maximum(a3 / a3.sum(), 1e-300)
-    return float(a3[(r < factor) & (r >= flat)].sum() / a3.sum())
+    from ..param.quality import squeezed_area_share
+
+    return squeezed_area_share(q.mesh.vertices, q.mesh.faces, q.uv, factor, flat)
 
 
 def union_distances(multipatch, pts, uvs, *, interfaces=None, samples: int = 48):

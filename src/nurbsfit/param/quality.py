@@ -24,7 +24,8 @@ import numpy as np
 
 from .weights import _cross3
 
-__all__ = ["MapQuality", "map_quality", "uv_signed_areas", "triangle_distortions"]
+__all__ = ["MapQuality", "map_quality", "uv_signed_areas", "triangle_distortions", "area_share_ratios",
+           "squeezed_area_share"]
 
 
 @dataclass(frozen=True)
@@ -119,6 +120,51 @@ def triangle_distortions(vertices, faces, uv):
         R = np.hypot(F, G)
         s1, s2 = Q + R, Q - R
     return s1, s2, area3, uv_signed_areas(uv, f)
+
+
+def area_share_ratios(vertices, faces, uv):
+    """Per triangle, its share of the uv area over its share of the 3-D area (the area distortion's ``r``).
+
+    Returns
+    -------
+    area3d : (m,) float64, 3-D triangle areas
+    ratio : (m,) float64 ``(|A_uv| / sum |A_uv|) / (A_3d / sum A_3d)`` (1 where a triangle keeps
+        its share; small where the map squeezes it), or None where either total area is 0
+    """
+    x = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    u = np.asarray(uv, dtype=np.float64)[: len(x)]
+    a3 = 0.5 * np.linalg.norm(np.cross(x[f[:, 1]] - x[f[:, 0]], x[f[:, 2]] - x[f[:, 0]]), axis=1)
+    d1, d2 = u[f[:, 1]] - u[f[:, 0]], u[f[:, 2]] - u[f[:, 0]]
+    a2 = 0.5 * np.abs(d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0])
+    if a3.sum() <= 0 or a2.sum() <= 0:
+        return a3, None
+    return a3, (a2 / a2.sum()) / np.maximum(a3 / a3.sum(), 1e-300)
+
+
+def squeezed_area_share(vertices, faces, uv, factor: float = 0.1, flat: float = 0.0) -> float:
+    """Share of the 3-D area that the map puts under ``factor`` of its fair share of the square.
+
+    Triangles with ratio below ``flat`` (mapped to almost no area, e.g. a corner triangle with
+    its three vertices on the square's sides) are left out.  The one measure of a *concentrated*
+    squeeze used by the solid faces' reweighting, the closed pipeline's patch reweighting and
+    the segmentation's split rule.
+
+    Returns
+    -------
+    float in [0, 1] (0 where the map or the mesh has no area)
+    """
+    a3, r = area_share_ratios(vertices, faces, uv)
+    if r is None:
+        return 0.0
+    return share_below(a3, r, factor, flat)
+
+
+def share_below(area3d, ratio, factor: float = 0.1, flat: float = 0.0) -> float:
+    """``sum(area3d[flat <= ratio < factor]) / sum(area3d)`` (see :func:`squeezed_area_share`)."""
+    a3 = np.asarray(area3d, dtype=np.float64)
+    r = np.asarray(ratio)
+    return float(a3[(r < factor) & (r >= flat)].sum() / max(a3.sum(), 1e-300))
 
 
 def map_quality(vertices, faces, uv) -> MapQuality:

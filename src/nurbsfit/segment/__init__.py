@@ -492,10 +492,11 @@ FLAT_RATIO = 1e-3
 
 def _squeeze_share(x, f, labels, k, ratio) -> float:
     """Share of patch ``k``'s surface area mapped below 1/10 of its fair share (flat corner faces left out)."""
+    from ..param.quality import share_below
+
     fk = f[labels == k]
     a3 = 0.5 * np.linalg.norm(np.cross(x[fk[:, 1]] - x[fk[:, 0]], x[fk[:, 2]] - x[fk[:, 0]]), axis=1)
-    r = np.asarray(ratio)
-    return float(a3[(r < 0.1) & (r >= FLAT_RATIO)].sum() / max(a3.sum(), 1e-300))
+    return share_below(a3, ratio, 0.1, FLAT_RATIO)
 
 
 def _squeezed_area(x, f, labels, patches, dists) -> float:

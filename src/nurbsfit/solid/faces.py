@@ -638,16 +638,10 @@ _CRUSHED_LIMIT = 0.05
 
 def _crushed_fraction(q) -> float:
     """Fraction of a face map's triangles with under 1/100 of their share of parameter area."""
-    X = np.asarray(q.mesh.vertices, float)
-    F = np.asarray(q.mesh.faces, np.int64)
-    U = np.asarray(q.uv, float)
-    A3 = 0.5 * np.linalg.norm(np.cross(X[F[:, 1]] - X[F[:, 0]], X[F[:, 2]] - X[F[:, 0]]), axis=1)
-    d1, d2 = U[F[:, 1]] - U[F[:, 0]], U[F[:, 2]] - U[F[:, 0]]
-    A2 = 0.5 * np.abs(d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0])
-    if A3.sum() <= 0 or A2.sum() <= 0:
-        return 0.0
-    ratio = (A2 / A2.sum()) / np.maximum(A3 / A3.sum(), 1e-300)
-    return float(np.mean(ratio < 0.01))
+    from ..param.quality import area_share_ratios
+
+    _, ratio = area_share_ratios(q.mesh.vertices, q.mesh.faces, q.uv)
+    return 0.0 if ratio is None else float(np.mean(ratio < 0.01))
 
 
 def _crushed_area_share(q, factor: float = 0.1) -> float:
@@ -656,18 +650,12 @@ def _crushed_area_share(q, factor: float = 0.1) -> float:
     Area-weighted (unlike :func:`_crushed_fraction`, which counts triangles): the part of the
     surface that the face's control points cannot reach, because its data sit in a sliver
     of the parameter square (the femur's head: 44 % of its cap under 1/10; the duck and the
-    tooth: <= 2 % on every face).
+    tooth: <= 2 % on every face).  :func:`nurbsfit.param.quality.squeezed_area_share` with no
+    flat triangles left out.
     """
-    X = np.asarray(q.mesh.vertices, float)
-    F = np.asarray(q.mesh.faces, np.int64)
-    U = np.asarray(q.uv, float)
-    A3 = 0.5 * np.linalg.norm(np.cross(X[F[:, 1]] - X[F[:, 0]], X[F[:, 2]] - X[F[:, 0]]), axis=1)
-    d1, d2 = U[F[:, 1]] - U[F[:, 0]], U[F[:, 2]] - U[F[:, 0]]
-    A2 = 0.5 * np.abs(d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0])
-    if A3.sum() <= 0 or A2.sum() <= 0:
-        return 0.0
-    ratio = (A2 / A2.sum()) / np.maximum(A3 / A3.sum(), 1e-300)
-    return float(A3[ratio < factor].sum() / A3.sum())
+    from ..param.quality import squeezed_area_share
+
+    return squeezed_area_share(q.mesh.vertices, q.mesh.faces, q.uv, factor)
 
 
 def _stretch_reweight(q, iters: int = 5, power: float = 0.5, keep_best: bool = False):

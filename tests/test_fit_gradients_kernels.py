@@ -50,6 +50,37 @@ def test_kernel_path_matches_numpy_reference(degrees, smoothing):
         assert tol == 1e-12
 
 
+def test_knot_cache_gives_a_fresh_models_values():
+    """DOP-II's per-knot cache (_knot_pieces): one model evaluated at knots A, B, A again and after new
+    parameters are assigned gives bit-for-bit what a fresh model gives each time (and the D of the
+    cached pattern equals _design's COO-built one)."""
+    degrees = (3, 2)
+    P, uv, iu, iv, w = _case(degrees)
+    prob = LeastSquaresProblem(P, uv)
+    kw = dict(L_max=prob.l_max, K_max=prob.k_max, smoothing=0.01)
+    m = SurfaceModel(P, uv, degrees, **kw)
+    iu2 = np.sort(iu + 0.01)
+    for a, b in [(iu, iv), (iu2, iv), (iu, iv)]:
+        got = m.weights(a, b, w, grad=True)
+        ref = SurfaceModel(P, uv, degrees, **kw).weights(a, b, w, grad=True)
+        assert got.f_tilde == ref.f_tilde and np.array_equal(got.grad, ref.grad)
+    uv2 = np.clip(uv + 0.003, 0, 1)
+    m.uv = np.ascontiguousarray(uv2)
+    got = m.weights(iu, iv, w, grad=True)
+    ref = SurfaceModel(P, uv2, degrees, **kw).weights(iu, iv, w, grad=True)
+    assert got.f_tilde == ref.f_tilde and np.array_equal(got.grad, ref.grad)
+    # the pattern-built D against _design's
+    from nurbsfit.spline.basis import basis_jet
+    from nurbsfit.spline import clamped_knots
+
+    tu, tv, nu, nv, _, D, _, _, _ = m._weights_setup(iu, iv, w)
+    su, bu, _ = basis_jet(tu, 3, m.uv[:, 0], 0, tangents=False)
+    sv, bv, _ = basis_jet(tv, 2, m.uv[:, 1], 0, tangents=False)
+    D2 = m._design(su, bu[:, :, 0], sv, bv[:, :, 0], nu, nv, w)[0]
+    assert np.array_equal(D.toarray(), D2.toarray())
+    assert np.array_equal(tu, clamped_knots(3, iu))
+
+
 def test_kernel_path_many_elements_matches_reference(monkeypatch):
     """Several element chunks, the last one partial (80 elements in blocks of 7), unequal weights."""
     monkeypatch.setattr(SurfaceModel, "_KCHUNK", 7)

@@ -331,24 +331,58 @@ class SurfaceModel:
 
     _KCHUNK = 32  # elements per block of the numba path
 
+    def _knot_pieces(self, interior_u, interior_v):
+        """What DOP-II needs of the knots alone, cached for the last knots seen.
+
+        DOP-II moves only the weights: its hundreds of evaluations share one knot vector, so the
+        B-spline basis at the points, D's sparsity pattern, the empty-span check and the Gauss
+        elements are computed once per knot vector (each evaluation then only reweights them:
+        ~35 % of an evaluation on the demo's 24k points, measured).  Keyed by the knot values and
+        the parameter array object (assigning new parameters misses); the arrays returned are shared, not to be written.
+        """
+        iu = np.ascontiguousarray(interior_u, dtype=float)
+        iv = np.ascontiguousarray(interior_v, dtype=float)
+        key = (iu.tobytes(), iv.tobytes())
+        hit = getattr(self, "_knot_cache", None)
+        if hit is not None and hit[0] == key and hit[2] is self.uv:   # the cache holds uv: its id stays unique
+            return hit[1]
+        p, q = self.p, self.q
+        tu, tv = clamped_knots(p, iu), clamped_knots(q, iv)
+        nu, nv = len(tu) - p - 1, len(tv) - q - 1
+        eu_, ev_ = empty_spans(tu, p, self.uv[:, 0]), empty_spans(tv, q, self.uv[:, 1])
+        su, bu0, _ = basis_jet(tu, p, self.uv[:, 0], 0, tangents=False)
+        sv, bv0, _ = basis_jet(tv, q, self.uv[:, 1], 0, tangents=False)
+        N = su.size
+        ju = su[:, None] - p + np.arange(p + 1)[None, :]
+        jv = sv[:, None] - q + np.arange(q + 1)[None, :]
+        cols = (ju[:, :, None] * nv + jv[:, None, :]).reshape(N, -1)   # ascending in each row
+        Nb = (bu0[:, :, 0][:, :, None] * bv0[:, :, 0][:, None, :]).reshape(N, -1)
+        indptr = np.arange(0, N * cols.shape[1] + 1, cols.shape[1], dtype=np.int64)
+        pieces = {"tu": tu, "tv": tv, "nu": nu, "nv": nv, "eu": eu_, "ev": ev_, "cols": cols, "Nb": Nb,
+                  "indices": np.ascontiguousarray(cols.ravel(), dtype=np.int64), "indptr": indptr,
+                  "elements": self._elements(tu, tv, nu, nv)}
+        self._knot_cache = (key, pieces, self.uv)
+        return pieces
+
     def _weights_setup(self, interior_u, interior_v, w, check_spans=True):
         """Knots, the weights as (nu, nv) and the rational design matrix of DOP-II at these knots, or
         the infeasible :class:`Evaluation` where a knot span holds no parameters (Eq. 35).
 
-        Returns ``(tu, tv, nu, nv, w, D, cols, Nb, W)`` (see :meth:`_design`); shared by
-        :meth:`weights` and its numpy oracle in the tests.
+        Returns ``(tu, tv, nu, nv, w, D, cols, Nb, W)`` (see :meth:`_design`, whose D this is,
+        built on the cached pattern of :meth:`_knot_pieces`); shared by :meth:`weights` and its
+        numpy oracle in the tests.
         """
-        p, q = self.p, self.q
-        tu, tv = clamped_knots(p, interior_u), clamped_knots(q, interior_v)
-        nu, nv = len(tu) - p - 1, len(tv) - q - 1
+        k = self._knot_pieces(interior_u, interior_v)
+        tu, tv, nu, nv, eu_, ev_ = k["tu"], k["tv"], k["nu"], k["nv"], k["eu"], k["ev"]
         w = np.asarray(w, dtype=float).reshape(nu, nv)
-        eu_, ev_ = empty_spans(tu, p, self.uv[:, 0]), empty_spans(tv, q, self.uv[:, 1])
         if check_spans and (eu_.size or ev_.size):
             return Evaluation(np.inf, None, False, f"knot spans with no parameters: u {eu_.tolist()}, v {ev_.tolist()} (Eq. 35)",
                               None, np.nan, np.nan, np.nan, np.nan)
-        su, bu0, _ = basis_jet(tu, p, self.uv[:, 0], 0, tangents=False)
-        sv, bv0, _ = basis_jet(tv, q, self.uv[:, 1], 0, tangents=False)
-        D, cols, Nb, W = self._design(su, bu0[:, :, 0], sv, bv0[:, :, 0], nu, nv, w)
+        cols, Nb = k["cols"], k["Nb"]
+        wl = w.reshape(-1)[cols]
+        W = np.sum(Nb * wl, axis=1)
+        vals = Nb * wl / W[:, None]
+        D = sp.csr_array((vals.ravel(), k["indices"], k["indptr"]), shape=(cols.shape[0], nu * nv))
         return tu, tv, nu, nv, w, D, cols, Nb, W
 
     def weights_system(self, interior_u, interior_v, w, *, check_spans=True):
@@ -374,7 +408,7 @@ class SurfaceModel:
         Rl = np.ascontiguousarray(Nb * (wf[cols] / W[:, None]))  # D's values on its pattern
         kd = p * nv + q
         Gb = gk.gram_band(cols, Rl, n, kd)         # G and E in upper band form (O(n kd), not n²)
-        bu, bv, eu, ev, ecols, om = self._elements(tu, tv, nu, nv)
+        bu, bv, eu, ev, ecols, om = self._knot_pieces(interior_u, interior_v)["elements"]
         sysw = WeightSystem(model=self, nu=nu, nv=nv, kd=kd, D=D, cols=cols, Nb=Nb, W=W, wf=wf, Rl=Rl, Gb=Gb,
                             Eb=np.zeros((n, kd + 1)), bu=np.ascontiguousarray(bu), bv=np.ascontiguousarray(bv),
                             eu=np.ascontiguousarray(eu, dtype=np.int64), ev=np.ascontiguousarray(ev, dtype=np.int64),

@@ -57,6 +57,17 @@ the CPU seconds are the comparable figure)::
 20 wall seconds a face flagged as folded used to get: 11 knots before; with the limit
 stretched by the load, 12 at load ~2.)
 
+The final code (all of the above plus the penguin's refit at +6 knots, thin-plate 0.001 then
+0.003, narrower fold bridges, knots capped at 2x the median direction class), the full run,
+2 cores, quiet, 2026-12-18 01:18-01:28 UTC::
+
+    mesh      net (el.)         inv. C/E/P/L       O           D       D+C    D+C+H  valid RMS%  max%  dih min  knots  cmd s (CPU)
+    duck      12x25x13 (2530)   772/135/414/402    mem 40GB    39.1    2.6    2.4    yes   0.29  2.66  41.7     10     20.6 (20.6)
+    femur     15x37x11 (2541)   1180/57/93/88      mem 105GB   10.7    3.7    11.0   yes   0.23  1.10  74.1     10     31.9 (31.8)
+    tooth     8x9x9   (294)     64/0/27/28         0.0         0.0     0.0    0.0    yes   0.40  2.54  131.7    6       3.8 (3.8)
+    penguin   15x27x15 (4225)   1675/169/360/379   mem 111GB   /       12.6   11.2   yes   0.87  4.39  42.9     12     43.2 (43.2)
+    mushroom  15x15x15 (2197)   1474/224/729/730   mem 30GB    mem     /      16.9   yes   0.44  2.25  20.1     12     30.5 (30.2)
+
 Run: ``OPENBLAS_NUM_THREADS=1 python benchmarks/bench_solid_mesh.py``
 (``--meshes duck_gismo.stl,tooth_molar_t8.stl``; ``--args "--knots 8"`` passed to the command;
 ``--quick``: no Table 4 runs besides the command's; ``--no-init-table``: no Table 2;

@@ -150,3 +150,92 @@ def tensor3_csr(s0, v0, p0, s1, v1, p1, n1, s2, v2, p2, n2, data, indices):
                     data[base + k] = vab * v2[i, c]
                     indices[base + k] = row + c
                     k += 1
+
+
+@njit(cache=True)
+def basis_jet_kernel(t, p, x, s, T, tangents, val, tan):
+    """Per parameter, :func:`nurbsfit.spline.basis.basis_jet`'s truncated-Taylor Cox–de Boor triangle.
+
+    The same operations in the same order as the numpy version (its oracle in
+    tests/test_spline_kernels.py), one parameter at a time in work arrays instead of (N, ...)
+    temporaries: ``val`` (N, p+1, T) and, with ``tangents``, ``tan`` (N, p+1, T, 2p) are written
+    (without the derivative factorials, which the caller applies).
+    """
+    N = x.size
+    M = 2 * p
+    va = np.zeros((p + 1, T))
+    vb = np.zeros((p + 1, T))
+    ga = np.zeros((p + 1, T, max(M, 1)))
+    gb = np.zeros((p + 1, T, max(M, 1)))
+    sv = np.zeros(T)
+    tv = np.zeros(T)
+    st = np.zeros((T, max(M, 1)))
+    tt = np.zeros((T, max(M, 1)))
+    loc = np.zeros(max(M, 1))
+    for k in range(N):
+        xk = x[k]
+        for i in range(M):
+            loc[i] = t[s[k] - p + 1 + i]
+        va[:, :] = 0.0
+        va[0, 0] = 1.0
+        if tangents:
+            ga[:, :, :] = 0.0
+        for j in range(1, p + 1):
+            sv[:] = 0.0
+            if tangents:
+                st[:, :] = 0.0
+            for r in range(j):
+                mr = p + r
+                ml = p - j + r
+                den = loc[mr] - loc[ml]
+                a = loc[mr] - xk
+                b = xk - loc[ml]
+                for d in range(T):
+                    tv[d] = va[r, d] / den
+                for d in range(T):
+                    rv = a * tv[d]
+                    lv = b * tv[d]
+                    if d >= 1:
+                        rv -= tv[d - 1]
+                        lv += tv[d - 1]
+                    vb[r, d] = sv[d] + rv
+                    sv[d] = lv
+                if tangents:
+                    for d in range(T):
+                        for m in range(M):
+                            tt[d, m] = ga[r, d, m] / den
+                        tt[d, mr] -= tv[d] / den
+                        tt[d, ml] += tv[d] / den
+                    for d in range(T):
+                        for m in range(M):
+                            rt = a * tt[d, m]
+                            lt = b * tt[d, m]
+                            if d >= 1:
+                                rt -= tt[d - 1, m]
+                                lt += tt[d - 1, m]
+                            if m == mr:
+                                rt += tv[d]
+                            if m == ml:
+                                lt -= tv[d]
+                            gb[r, d, m] = st[d, m] + rt
+                            st[d, m] = lt
+            for d in range(T):
+                vb[j, d] = sv[d]
+            if tangents:
+                for d in range(T):
+                    for m in range(M):
+                        gb[j, d, m] = st[d, m]
+            for i in range(j + 1):
+                for d in range(T):
+                    va[i, d] = vb[i, d]
+                if tangents:
+                    for d in range(T):
+                        for m in range(M):
+                            ga[i, d, m] = gb[i, d, m]
+        for i in range(p + 1):
+            for d in range(T):
+                val[k, i, d] = va[i, d]
+            if tangents:
+                for d in range(T):
+                    for m in range(M):
+                        tan[k, i, d, m] = ga[i, d, m]

@@ -269,6 +269,26 @@ def basis_jet(t, p, x, n_deriv=0, *, tangents=True, spans=None):
     tan : ndarray (N, p+1, n_deriv+1, 2p) or None
         ``tan[k, i, d, m] = ∂/∂t_{s-p+1+m} of val[k, i, d]`` at fixed x.
     """
+    x = np.ascontiguousarray(x, dtype=float)
+    N = x.size
+    s = find_spans(t, p, x) if spans is None else spans
+    s = np.ascontiguousarray(s, dtype=np.int64)
+    T = n_deriv + 1
+    M = 2 * p
+    from ._kernels import basis_jet_kernel
+
+    val = np.empty((N, p + 1, T))
+    tan = np.empty((N, p + 1, T, M)) if tangents else np.empty((1, 1, 1, 1))
+    basis_jet_kernel(np.ascontiguousarray(t, dtype=float), int(p), x, s, T, bool(tangents), val, tan)
+    fact = np.array([float(np.prod(np.arange(1, d + 1))) for d in range(T)])
+    val *= fact
+    if tangents:
+        tan *= fact[None, None, :, None]
+    return s, val, (tan if tangents else None)
+
+
+def _basis_jet_numpy(t, p, x, n_deriv=0, *, tangents=True, spans=None):
+    """:func:`basis_jet` in plain numpy, (N, ...) arrays per step: the compiled kernel's oracle (tests)."""
     x = np.asarray(x, dtype=float)
     N = x.size
     s = find_spans(t, p, x) if spans is None else spans

@@ -688,6 +688,28 @@ def fit_faces_accurate(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: float 
         ropts.update(reweight=CRUSHED_REWEIGHT_ROUNDS, reweight_crushed=CRUSHED_AREA_LIMIT)
     if not refit:
         entries[0]["folds"] = int(first.info.get("n_folded_samples", 0))
+
+    def try_rung(r, w, opts, folds=False):
+        """Fit the faces at knots ``r`` and thin-plate weight ``w`` on the first rung's layout, record the
+        rung; None (recorded as skipped) where the CPU budget would be exceeded.  ``folds``: record the
+        folded samples too (the dihedral family)."""
+        nonlocal last
+        if time.process_time() - c0 + 1.5 * last > budget:
+            entries.append({"rung": len(entries), "knots": r, "smoothing": w,
+                            "skipped": f"time budget {budget:g} CPU s"})
+            return None
+        t, c = time.perf_counter(), time.process_time()
+        f = fit_box_faces(mesh, degrees=degrees, knots=r, edge_angle=chosen["edge_angle_deg"], smoothing=w,
+                          quiet=quiet, axis=lay["axis"], corner_angle=lay.get("corner_angle_deg"),
+                          phase=lay.get("phase"), **opts)
+        e = _rung_entry(f, len(entries), r, chosen["edge_angle_deg"], w, t, aims)
+        if folds:
+            e["folds"] = int(f.info.get("n_folded_samples", 0))
+        last = time.process_time() - c
+        entries.append(e)
+        fits.append(f)
+        return e
+
     if accuracy and not refit and not entries[0]["meets_aims"] and entries[0]["max_edge_dihedral_deg"] < 180.0 \
             and not entries[0]["folds"]:
         # the dihedral family refitted on its own layout (same axis, corner turn, caps on the same
@@ -704,20 +726,10 @@ def fit_faces_accurate(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: float 
         for r in accuracy_rungs(chosen["knots"], dihedral_steps)[1:]:
             done_r = False
             for w in dihedral_smoothing:
-                if time.process_time() - c0 + 1.5 * last > budget:
-                    entries.append({"rung": len(entries), "knots": r, "smoothing": w,
-                                    "skipped": f"time budget {budget:g} CPU s"})
+                e = try_rung(r, w, dopts, folds=True)
+                if e is None:
                     done_r = True
                     break
-                t, c = time.perf_counter(), time.process_time()
-                f = fit_box_faces(mesh, degrees=degrees, knots=r, edge_angle=chosen["edge_angle_deg"], smoothing=w,
-                                  quiet=quiet, axis=lay["axis"], corner_angle=lay.get("corner_angle_deg"),
-                                  phase=lay.get("phase"), **dopts)
-                e = _rung_entry(f, len(entries), r, chosen["edge_angle_deg"], w, t, aims)
-                e["folds"] = int(f.info.get("n_folded_samples", 0))
-                last = time.process_time() - c
-                entries.append(e)
-                fits.append(f)
                 if e["max_edge_dihedral_deg"] < 180.0 and not e["folds"]:
                     done_r = e["meets_aims"] and not _near_cusp(e)
                     break
@@ -731,19 +743,10 @@ def fit_faces_accurate(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: float 
             tries = [smoothing] + ([w for w in refold_smoothing if w != smoothing] if smoothing == "paper" else [])
             folded = True
             for w in tries:
-                if time.process_time() - c0 + 1.5 * last > budget:
-                    entries.append({"rung": len(entries), "knots": r, "smoothing": w,
-                                    "skipped": f"time budget {budget:g} CPU s"})
+                e = try_rung(r, w, ropts)
+                if e is None:
                     stop = True
                     break
-                t, c = time.perf_counter(), time.process_time()
-                f = fit_box_faces(mesh, degrees=degrees, knots=r, edge_angle=chosen["edge_angle_deg"], smoothing=w,
-                                  quiet=quiet, axis=lay["axis"], corner_angle=lay.get("corner_angle_deg"),
-                                  phase=lay.get("phase"), **ropts)
-                e = _rung_entry(f, len(entries), r, chosen["edge_angle_deg"], w, t, aims)
-                last = time.process_time() - c
-                entries.append(e)
-                fits.append(f)
                 if e["max_edge_dihedral_deg"] < 180.0:
                     folded = False
                     # a near-cusp (two faces almost folded onto each other) meets the aims only

@@ -70,8 +70,11 @@ def param_residuals(surface, points, uv) -> np.ndarray:
     return np.linalg.norm(out[:, 0, 0] - Q, axis=1)
 
 
-def distance_metrics(surface, points, uv, *, bbox_diagonal=None) -> dict:
+def distance_metrics(surface, points, uv, *, bbox_diagonal=None, distances=None) -> dict:
     """RMS and max of the parameter residuals and of the true distances (absolute and relative).
+
+    ``distances``: the (N,) :func:`point_distances` of these points when the caller has them
+    already (not computed again).
 
     Returns
     -------
@@ -82,7 +85,7 @@ def distance_metrics(surface, points, uv, *, bbox_diagonal=None) -> dict:
     if bbox_diagonal is None:
         bbox_diagonal = float(np.linalg.norm(Q.max(axis=0) - Q.min(axis=0)))
     rp = param_residuals(surface, Q, U)
-    rd = point_distances(surface, Q, U)
+    rd = point_distances(surface, Q, U) if distances is None else np.asarray(distances, dtype=float)
     diag = bbox_diagonal if bbox_diagonal > 0 else 1.0
     m = {
         "rms_param": float(np.sqrt(np.mean(rp * rp))),

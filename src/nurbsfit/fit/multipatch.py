@@ -1019,7 +1019,7 @@ def patch_metrics(fit, pts, uvs, params, diag, *, interfaces=None, distances: st
         raise InputError(f"distances must be 'own' or 'union', got {distances!r}", parameter="distances")
     pm = []
     for i, s in enumerate(fit.multipatch.patches):
-        m = distance_metrics(s, pts[i], uvs[i], bbox_diagonal=diag)
+        m = distance_metrics(s, pts[i], uvs[i], bbox_diagonal=diag, distances=own[i])
         d = union[i]
         m["max_distance_own_patch"] = m["max_distance"]
         m["max_distance_own_patch_rel"] = m["max_distance_rel"]

@@ -140,7 +140,13 @@ def run_one(rel, mode):
                           f"({sm['subdivisions']} subdivisions); samples / independent CP "
                           f"{sm['n_samples'] / s['n_independent_control_points']:.1f}, vertices / independent CP "
                           f"{s['vertices_per_control_point']:.1f}; on the vertices RMS% "
-                          f"{100 * sm['rms_distance_rel_vertices']:.3f}, max% {100 * sm['max_distance_rel_vertices']:.2f}")
+                          f"{100 * sm['rms_distance_rel_vertices']:.3f}, max% {100 * sm['max_distance_rel_vertices']:.2f}"
+                          f" ({sm.get('reason') or 'few vertices'}: facets stand {100 * sm.get('facet_bulge_rel', 0):.2f} %"
+                          " of the volume off the smooth surface through the vertices)")
+    vol = s.get("volume") or {}
+    if vol.get("error_rel") is not None:
+        row["sampled"] = (row.get("sampled", "") + ("\n" if row.get("sampled") else "")
+                          + f"   volume (own quadrature, no OpenCascade): {100 * vol['error_rel']:.3f} % off the mesh's")
     lines = []
     d = next((st for st in s["stages"] if st["stage"].startswith("DOP-I (")), None)
     if d:

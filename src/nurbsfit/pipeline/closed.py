@@ -82,6 +82,17 @@ the search's N/CP >= 8 bound counts the samples; ``summary.json["sampling"]`` gi
 the vertex and the sample counts, the vertices per control point and the distances on the mesh
 vertices apart.  Not done when ``knots`` are given (a fixed fit is fitted to the vertices).
 
+Coarse facets: a closed mesh of a curved object with few triangles across its curvature lies inside
+the smooth surface through its vertices (each triangle a chord).  Fitted to the vertices, the shell
+follows that surface and encloses more than the mesh: torus_oded, 24 triangles around its tube, 1.22 %
+(the STEP check allows 1 %).  Where :func:`nurbsfit.mesh.facets.facet_bulge` (point-normal triangles)
+puts this share over ``FACET_VOLUME_LIMIT`` (0.5 %), the defaults fit points on the triangles (one
+midpoint subdivision: the mesh is the surface), with the N/CP bound still counted on the vertices.
+torus_oded: volume error 1.22 -> 0.34 %, the same 252 control points, RMS / max on the vertices
+0.013 / 0.04 -> 0.033 / 0.08 % of the diagonal (the fit now runs between the vertices and the facets).
+``summary.json["volume"]`` gives the shell's enclosed volume by its own quadrature
+(:func:`nurbsfit.spline.multipatch.enclosed_volume`; no OpenCascade needed) against the mesh's.
+
 Degrees and knots: ``degrees``/``knots`` given give one fixed fit.  Otherwise the default
 is the search of :mod:`nurbsfit.fit.multipatch_search` started from bicubic with the most
 uniform interior knots that keep N/CP >= 8 over all points (the CAD-grade bound of
@@ -128,6 +139,15 @@ False (default): the samples' own defaults and the search's N/CP >= 8 bound on t
 (``benchmarks/bench_small_meshes.py``, % of the diagonal, surface grid to the triangles / triangles to the
 surface, max): annulus capped 0.72 / 0.83, uncapped 0.75 / 0.61; mushroom capped 8.9 / 6.5, uncapped
 1.7 / 1.9 (the capped 80 control points cannot follow the cap's rim)."""
+
+FACET_VOLUME_LIMIT = 0.005
+"""Coarse facets: where the smooth surface through a closed mesh's vertices would enclose more than this
+share of the mesh's volume beyond its triangles (:func:`nurbsfit.mesh.facets.facet_bulge`, PN triangles),
+the defaults fit points on the triangles (one midpoint subdivision) instead of the vertices, so that the
+shell encloses the mesh's volume and not its vertices' (the STEP solid's volume check allows 1 %; half
+of it is left to the fit).  The search's N/CP >= 8 bound then still counts the vertices: the samples
+hold the triangles, no detail.  Measured (estimate / the vertex fit's volume error): torus_oded
+1.21 / 1.22 %, tooth 0.44 / 0.50 %, duck 0.22 / 0.20 %, femur 0.21 / 0.38 %."""
 
 __all__ = ["ClosedRun", "closed_cp_floor", "sample_small_mesh", "reconstruct_closed", "default_closed_knots", "needs_patches", "corner_normal_jumps",
            "closed_surface_metrics"]
@@ -206,7 +226,7 @@ def closed_cp_floor(n_vertices, n_patches, degree: int = 3, *, knots=None,
 
 
 def sample_small_mesh(mesh, labels, n_patches, degree: int = 3, *, knots=None, points_per_cp: float | None = None,
-                      max_levels: int = 3):
+                      max_levels: int = 3, min_levels: int = 0):
     """Points on the triangles of a mesh too small for N/CP >= ``points_per_cp`` at the smallest default nets.
 
     A mesh with fewer vertices than ``points_per_cp`` times :func:`closed_cp_floor` is refined by
@@ -221,6 +241,8 @@ def sample_small_mesh(mesh, labels, n_patches, degree: int = 3, *, knots=None, p
     mesh : TriMesh;  labels : (n_faces,) patch label per face;  n_patches : int
     degree : the (largest) degree;  knots : the interior knot count given, or None
     points_per_cp : the bound (default ``SAMPLE_POINTS_PER_CP``);  max_levels : int >= 0
+    min_levels : int >= 0, subdivide at least this often (a mesh whose facets stand off its smooth
+        surface: :data:`FACET_VOLUME_LIMIT`), however many vertices it has
 
     Returns
     -------
@@ -229,12 +251,11 @@ def sample_small_mesh(mesh, labels, n_patches, degree: int = 3, *, knots=None, p
     from ..solid.faces import midpoint_subdivide
 
     ppcp = SAMPLE_POINTS_PER_CP if points_per_cp is None else float(points_per_cp)
-    if not ppcp > 0:
-        return mesh, np.asarray(labels).ravel(), 0
-    want = ppcp * closed_cp_floor(mesh.n_vertices, n_patches, degree, knots=knots, points_per_cp=ppcp)
+    want = (ppcp * closed_cp_floor(mesh.n_vertices, n_patches, degree, knots=knots, points_per_cp=ppcp)
+            if ppcp > 0 else 0)
     lab = np.asarray(labels).ravel()
     k = 0
-    while k < int(max_levels) and mesh.n_vertices < want:
+    while k < int(max_levels) and (mesh.n_vertices < want or k < int(min_levels)):
         mesh = midpoint_subdivide(mesh)       # the children in four blocks of the parents' order
         lab = np.tile(lab, 4)
         k += 1
@@ -509,11 +530,26 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
             notes.append(f"number of patches chosen: {pc['decision']} (give --patches 6 for the cube layout)")
         stages.append({"stage": "segment", "seconds": time.perf_counter() - t0})
         bar.update(1)
-        # the defaults only (no --knots given): a small mesh is fitted to points on its triangles
+        # the defaults only (no --knots given): a small mesh, or one whose facets stand off its smooth
+        # surface, is fitted to points on its triangles
+        from ..mesh.facets import facet_bulge
+
+        bulge = facet_bulge(nmesh)
+        faceted = knots is None and not (len(topo.boundary_loops)) and abs(bulge["relative"]) > FACET_VOLUME_LIMIT
         fmesh, flabels, n_levels = sample_small_mesh(
             nmesh, labels, len(np.unique(labels)), 3 if degrees is None else max(int(d) for d in degrees),
             points_per_cp=SAMPLE_POINTS_PER_CP if knots is None else 0.0)
-        if n_levels:
+        facet_only = faceted and n_levels == 0
+        if facet_only:
+            fmesh, flabels, n_levels = sample_small_mesh(nmesh, labels, len(np.unique(labels)), points_per_cp=0.0,
+                                                         min_levels=1)
+            notes.append(f"coarse facets: a smooth surface through the {nmesh.n_vertices} vertices would enclose "
+                         f"{100 * bulge['relative']:.2f} % more than the mesh's triangles (over "
+                         f"{100 * FACET_VOLUME_LIMIT:g} %): fitted to {fmesh.n_vertices} points on the triangles, "
+                         "N/CP counted on the vertices; give --knots to fit the vertices")
+        # the N/CP >= 8 bound counts vertices where only the facets asked for samples
+        ppcp_fit = SAMPLE_POINTS_PER_CP * (fmesh.n_vertices / nmesh.n_vertices if facet_only else 1.0)
+        if n_levels and not facet_only:
             notes.append(f"{nmesh.n_vertices} vertices are too few for N/CP >= {SAMPLE_POINTS_PER_CP:g} at the "
                          f"smallest default nets: fitted to {fmesh.n_vertices} points on the triangles "
                          f"({n_levels} midpoint subdivisions); the figures on the mesh vertices are in summary.json")
@@ -540,7 +576,7 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
         # a sampled small mesh: the default knots of its vertices (the samples add no detail)
         kn = tuple(int(r) for r in knots) if knots is not None else (default_closed_knots(
             [nmesh.n_vertices / len(sizes)] * len(sizes) if n_levels and SAMPLE_KEEP_VERTEX_NETS else sizes,
-            max(deg)),) * 2
+            max(deg), points_per_cp=ppcp_fit),) * 2
         if not fixed and search is False:
             notes.append(f"degrees {list(deg)} and interior knots {list(kn)} chosen for N/CP >= 8 over all "
                          f"{sum(sizes)} points; give --degrees and --knots for another fixed fit")
@@ -583,6 +619,8 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
             # no time limit: the search's own bounds (generations, patience) end it, so that the result
             # does not depend on the machine's speed or load
             opts.setdefault("time_limit", None)
+            if facet_only:
+                opts.setdefault("points_per_cp", ppcp_fit)
             if n_levels and SAMPLE_KEEP_VERTEX_NETS:
                 # fitted to samples of a small mesh: no more control points than the smallest default
                 # nets, however many samples (they hold the surface between the vertices, no more detail)
@@ -626,6 +664,8 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
         fig = closed_surface_metrics(res, scale)
         dv = np.concatenate([d[:len(m)][m] for d, m in zip(res.distances, vert_of)])
         sampling = {"n_mesh_vertices": int(nmesh.n_vertices), "subdivisions": int(n_levels),
+                    "reason": ("coarse facets" if facet_only else "few vertices" if n_levels else None),
+                    "facet_bulge_rel": float(bulge["relative"]), "facet_volume_limit": FACET_VOLUME_LIMIT,
                     "n_samples": int(fmesh.n_vertices), "points_per_cp_rule": SAMPLE_POINTS_PER_CP,
                     "n_points_vertices": int(dv.size),
                     "rms_distance_rel_vertices": float(np.sqrt(np.mean(dv * dv)) / fig["bbox_diagonal"] * scale),
@@ -648,6 +688,15 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
         fig["max_seam_gap_written"] = float(max((s["max_gap"] for s in seams_user), default=0.0))
         closed = not res.layout.free_sides
         step_info = None
+        volume_info = None
+        if closed:
+            from ..spline.multipatch import enclosed_volume
+
+            vol_mesh = _mesh_volume(pts_user, np.asarray(mesh.faces))
+            vol_surf = abs(enclosed_volume(mp))
+            volume_info = {"mesh": abs(vol_mesh), "surface": vol_surf,
+                           "error_rel": abs(vol_surf - abs(vol_mesh)) / abs(vol_mesh) if vol_mesh else None,
+                           "facet_bulge_rel": float(bulge["relative"])}
         t0 = time.perf_counter()
         fmt_names = want if formats else None
         if closed and (formats is None or "step" in want):
@@ -658,7 +707,6 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
                 from ..io.cad import write_step, write_step_solid
 
                 tol = max(1e-7 * fig["bbox_diagonal"], 10.0 * fig["max_seam_gap_written"])
-                vol_mesh = _mesh_volume(pts_user, np.asarray(mesh.faces))
                 try:
                     path, facts = write_step_solid(mp, out / "surface.step", tolerance=tol)
                     step_info = {**facts, "sewing_tolerance": tol, "mesh_volume": vol_mesh,
@@ -719,6 +767,7 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
                        "free_sides": [[int(a), ["v0", "u1", "v1", "u0"][int(k)]] for a, k in lay.free_sides],
                        "m_conn": lay.m_conn.tolist(), "notes": list(lay.notes)},
             "step": step_info,
+            "volume": volume_info,
             "repairs": dict(repairs or {}),
             "notes": notes,
             "seconds": time.perf_counter() - t_all,

@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 from ..errors import InputError
 
-__all__ = ["MultiPatch"]
+__all__ = ["MultiPatch", "enclosed_volume"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -72,3 +72,45 @@ class MultiPatch:
         return {"format": "nurbsfit/1", "kind": "multipatch", "patches": pats,
                 "interfaces": [dict(i) for i in self.interfaces],
                 "boundaries": [dict(b) for b in self.boundaries]}
+
+
+def enclosed_volume(multipatch, *, extra_points: int = 2) -> float:
+    """Volume enclosed by a closed multi-patch surface (divergence theorem).
+
+    ``V = (1/3) Σ_patches ∫∫ S · (S_u x S_v) du dv``, by Gauss-Legendre quadrature on every
+    knot span.  The integrand of a degree-(p, q) B-spline patch is a polynomial of degree
+    3p - 1 by 3q - 1 on a span.  ``ceil(3p / 2)`` points are exact for it, and ``extra_points``
+    more cover rational patches, whose integrand is not polynomial.  The sign follows the
+    patches' orientation: positive when ``S_u x S_v`` points outward.  A surface that is not
+    closed gives the flux through it, which is not a volume.
+
+    Parameters
+    ----------
+    multipatch : MultiPatch of surfaces (or a single Surface)
+    extra_points : int, Gauss points per span beyond the polynomial-exact number
+
+    Returns
+    -------
+    float
+    """
+    import numpy as np
+
+    patches = getattr(multipatch, "patches", (multipatch,))
+    total = 0.0
+    for s in patches:
+        rules = []
+        for k in range(2):
+            p = int(s.degrees[k])
+            q = (3 * p + 1) // 2 + int(extra_points)
+            x, w = np.polynomial.legendre.leggauss(q)
+            br = np.unique(np.asarray(s.knots[k], dtype=np.float64))
+            a, b = br[:-1], br[1:]
+            t = ((b - a)[:, None] * (x[None, :] + 1.0) / 2.0 + a[:, None]).ravel()
+            wt = ((b - a)[:, None] * w[None, :] / 2.0).ravel()
+            rules.append((t, wt))
+        (tu, wu), (tv, wv) = rules
+        U, V = np.meshgrid(tu, tv, indexing="ij")
+        W = np.outer(wu, wv).ravel()
+        d = s.derivatives(np.column_stack([U.ravel(), V.ravel()]), order=1)
+        total += float(np.einsum("i,ij,ij->", W, d[:, 0, 0], np.cross(d[:, 1, 0], d[:, 0, 1])))
+    return total / 3.0

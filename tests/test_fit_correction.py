@@ -182,3 +182,37 @@ def test_roughness_cap_keeps_every_refit_no_rougher_than_the_cap_at_the_smallest
     assert rougher.energy > cap
     with pytest.raises(InputError, match="lambda_bounds"):
         correct_parameters(surf, P, U, rounds=1, smoothing=lam0, roughness_cap=cap)
+
+
+@pytest.mark.parametrize("lam_cap", [False, True])
+def test_a_change_of_units_changes_the_correction_only_by_rounding(lam_cap):
+    # femur4_patch0 and its × 1e-3 copy, normalised as the pipeline does: inputs equal up to
+    # rounding (~1e-16).  A coarse net (24 CP) leaves steps as large as the triangles, where the
+    # old rounds (Newton's closest point with its stop test and best-iterate pick, step halving
+    # for would-be flips) compounded yes/no choices: RMS 1.3e-3 apart and parameters 1.5e-2 apart
+    # after 10 rounds (the old code's figures), 17 % in the default run.  Continuous rounds: rounding.
+    from nurbsfit.mesh import TriMesh, normalise, read_mesh
+    from nurbsfit.param import parametrize
+    from nurbsfit.fit.distance import point_distances
+
+    path = DATA / "patches/femur4_patch0.stl"
+    if not path.exists():
+        pytest.skip(f"{path} not available")
+    m = read_mesh(path)
+    out = []
+    for f in (1.0, 1e-3):
+        par = parametrize(TriMesh(np.asarray(m.vertices) * f, m.faces))
+        P, _, _ = normalise(np.asarray(par.points, dtype=float))
+        U = np.clip(np.asarray(par.uv, dtype=float), 0, 1)
+        F = np.asarray(par.mesh.faces)
+        sol = LeastSquaresProblem(P, U, k_max=0.0).solve((2, 3), resolve_knots((1, 2), (2, 3)), smoothing=1e-3)
+        kw = dict(roughness_cap=0.99 * sol.energy, lambda_bounds=(1e-7, 10.0)) if lam_cap else {}
+        res = correct_parameters(sol.surface(), P, U, faces=F, rounds=10, smoothing=1e-3, **kw)
+        d = point_distances(res.surface, P, res.uv)
+        out.append((np.sqrt(np.mean(d * d)), res.uv, res.solution.lam, res.history))
+        assert not np.any(np.sign(signed_areas(res.uv, F)) != np.sign(signed_areas(U, F)))
+    (a, ua, la, ha), (b, ub, lb, hb) = out
+    assert ha[-1]["rms_param"] < 0.9 * ha[0]["rms_param"]  # it does correct
+    np.testing.assert_allclose(b, a, rtol=1e-6)
+    np.testing.assert_allclose(lb, la, rtol=1e-6)
+    assert np.abs(ua - ub).max() < 1e-4  # old: 1.5e-2 (no cap), 0.27 (cap)

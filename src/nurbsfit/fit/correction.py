@@ -4,14 +4,17 @@ After the refinement the parameters ``u_k`` are still those of the mesh map; the
 ``|S(u_k) − Q_k|`` then holds a tangential part that no control net can remove.  Each round
 of :func:`correct_parameters`
 
-1. projects every point onto the surface, Newton's method on ``|S(u) − Q|²`` from the current
-   parameter (The NURBS Book §6.1, point inversion; vectorised,
-   :func:`nurbsfit.fit.distance.closest_points`), the parameters clamped to [0, 1]²;
+1. moves every point towards its foot point on the surface: a fixed number
+   (:data:`FOOT_POINT_STEPS`) of Gauss–Newton steps on ``|S(u) − Q|²`` from the current
+   parameter (The NURBS Book §6.1, point inversion, without its stop test), each at most
+   :data:`FOOT_POINT_MAX_STEP` long, the parameters clipped to [0, 1]²;
 2. keeps the boundary points on their side of the square: a point with ``u = 0`` keeps
-   ``u = 0`` and only its ``v`` moves (corners do not move);
-3. keeps the map injective: with ``faces``, a point whose move flips a triangle of the
-   parametrization (signed uv area ≤ 0 where it was > 0) has its step halved, up to
-   ``max_halvings`` times, then keeps its old parameter;
+   ``u = 0`` and only its ``v`` moves (the 1-D step along the boundary; corners do not move);
+3. keeps the map injective: with ``faces``, each point's step is scaled down so that no
+   triangle of the parametrization loses more than :data:`AREA_SHRINK` of its uv area
+   nor falls below :data:`AREA_FLOOR` of its area in the input map (:func:`_no_flip_scale`,
+   a bound that holds whatever the neighbours do), in :data:`NO_FLIP_PASSES` passes on the
+   rest of the step;
 4. refits with the same degrees, knots and weights (paper 1 Eq. 27).
 
 Alternating projection and refit converges linearly and slowly (each refit moves the
@@ -25,6 +28,19 @@ instead of a fixed few (:data:`CORRECTION_TOL`, :data:`CORRECTION_MAX_ROUNDS`: t
 hybrid fit's default).  Over-relaxed steps (ω = 1.5–3 times the foot-point step) were
 tried and rejected: the residual stops falling monotonically and the rule stops early at
 a worse fit on the ear, the face and the femur patch.
+
+Every step of a round is a continuous function of the surface and the points (no yes/no
+test, no pick among iterates), so that two inputs that differ by rounding — a mesh and its
+copy in other units, normalised — give results that differ by rounding.  The first version
+projected with Newton's closest point (its stop test and best-iterate pick) and halved the
+steps of the points of triangles that would flip (a yes/no test per triangle): both select
+between outcomes, and the rounds compound the selections.  On femur4_patch0 a 1e-14
+relative change of the points moved parameters by 1e-6 after one round and by 0.1 after
+eight, and the default run's final RMS differed by 17 % between the mesh and its × 1e-3 copy
+(1e-8 and 2e-6 now; ``benchmarks/bench_invariance.py``).  The continuous rounds are no worse:
+from the same DOP-II surfaces, final RMS (normalised units) ear 7.301e-3 against 7.312e-3,
+face 6.579e-3 against 6.580e-3, femur4_patch0 2.37e-2 against 2.29e-2 or 2.69e-2 (the old
+rounds' result depended on rounding).
 
 This is the parameter correction of G+Smo's ``gsHFitting`` and PCL's B-spline fitting
 ("apply parameter correction" after each refinement level).
@@ -40,7 +56,8 @@ import numpy as np
 from ..errors import InputError
 
 __all__ = ["CorrectionResult", "correct_parameters", "boundary_sides_from_uv", "signed_areas",
-           "CORRECTION_TOL", "CORRECTION_MAX_ROUNDS"]
+           "CORRECTION_TOL", "CORRECTION_MAX_ROUNDS", "AREA_SHRINK", "AREA_FLOOR", "NO_FLIP_PASSES", "FOOT_POINT_STEPS",
+           "FOOT_POINT_MAX_STEP"]
 
 #: default stopping rule of the hybrid fit's correction: stop after a round that lowered the
 #: RMS parameter residual by less than this, relative (``correct_parameters(tol=...)``) ...
@@ -89,6 +106,115 @@ def boundary_sides_from_uv(uv, tol: float = 1e-12) -> np.ndarray:
     return (U <= tol) | (U >= 1.0 - tol)
 
 
+#: no-flip limiter of the correction: a round may shrink a parametrization triangle's (signed) uv area
+#: by at most this fraction of its area before the round (:func:`_no_flip_scale`)
+AREA_SHRINK = 0.75
+#: ... nor below this fraction of its area in the input map (the rounds compound the shrinking)
+AREA_FLOOR = 0.01
+#: limiter passes per round, each on the rest of the step (an area can fall to (1 − AREA_SHRINK)^passes)
+NO_FLIP_PASSES = 3
+#: Gauss–Newton iterations of the foot-point step per round (:func:`_foot_point_step`) ...
+FOOT_POINT_STEPS = 2
+#: ... each at most this long in the parameter square (a trust radius: a point far from the
+#: surface, where |S_u| or |S_v| is small, cannot jump across the square in one step)
+FOOT_POINT_MAX_STEP = 0.25
+
+
+def _foot_point_step(surface, points, uv, fixed, steps: int = FOOT_POINT_STEPS,
+                     max_step: float = FOOT_POINT_MAX_STEP) -> np.ndarray:
+    """(N, 2) parameter steps towards the foot points: ``steps`` Gauss–Newton iterations on |S(u) − Q|².
+
+    Each iteration solves ``(JᵀJ) Δ = −Jᵀ r`` with ``J = [S_u S_v]`` and ``r = S(u) − Q`` (for a
+    point with a fixed coordinate, the 1-D step along the free one), shortens Δ to ``max_step``,
+    and clips to [0, 1]².  A fixed number of iterations, no convergence test and no choice of
+    the best iterate: the step is a continuous function of the surface and the points, so that
+    data differing by rounding (a mesh and its copy in other units) get steps differing by
+    rounding.  Newton's closest point (:func:`nurbsfit.fit.distance.closest_points`) converges to
+    the same foot point where it converges, but its stop test and best-iterate pick select
+    between iterates, and on femur4_patch0 a 1e-14 relative change of the points moved some
+    parameters by 1e-6 (a few by 1e-3) in one round.  Where ``JᵀJ`` is singular (a degenerate
+    surface point) the point does not move.
+    """
+    from . import _kernels as K
+    from .distance import _surface_arrays
+
+    tu, p, tv, q, Pw = _surface_arrays(surface)
+    Q = np.ascontiguousarray(points, dtype=np.float64)
+    U0 = np.asarray(uv, dtype=np.float64)
+    U = U0.copy()
+    fu, fv = fixed[:, 0], fixed[:, 1]
+    out = np.zeros((len(Q), 2, 2, 3))
+    for _ in range(int(steps)):
+        K.evaluate_surface_ders(tu, p, tv, q, Pw, np.ascontiguousarray(U[:, 0]), np.ascontiguousarray(U[:, 1]),
+                                1, out)
+        r = out[:, 0, 0] - Q
+        Su, Sv = out[:, 1, 0], out[:, 0, 1]
+        a, b, c = np.sum(Su * Su, 1), np.sum(Su * Sv, 1), np.sum(Sv * Sv, 1)
+        gu, gv = np.sum(Su * r, 1), np.sum(Sv * r, 1)
+        det = a * c - b * b
+        ok2 = det > 1e-12 * a * c
+        with np.errstate(divide="ignore", invalid="ignore"):
+            du = np.where(ok2, -(c * gu - b * gv) / det, 0.0)
+            dv = np.where(ok2, -(a * gv - b * gu) / det, 0.0)
+            du1 = np.where(a > 0, -gu / a, 0.0)  # v fixed: the 1-D step in u
+            dv1 = np.where(c > 0, -gv / c, 0.0)  # u fixed: the 1-D step in v
+        du = np.where(fv, du1, du)
+        dv = np.where(fu, dv1, dv)
+        du[fu] = 0.0
+        dv[fv] = 0.0
+        d = np.column_stack([du, dv])
+        n = np.sqrt(du * du + dv * dv)
+        d *= np.minimum(1.0, float(max_step) / np.maximum(n, 1e-300))[:, None]
+        U = np.clip(U + np.nan_to_num(d, nan=0.0, posinf=0.0, neginf=0.0), 0.0, 1.0)
+    return U - U0
+
+
+def _no_flip_scale(uv, step, faces, sign0, shrink: float = AREA_SHRINK, floor=None) -> np.ndarray:
+    """(N,) step scales in [0, 1] under which no triangle's uv area falls below ``1 − shrink`` of its area now,
+    nor below ``floor`` ((m,) areas, e.g. a fraction of the input map's; None: 0).
+
+    A triangle's signed area with its vertices moved by ``s_a d_a, s_b d_b, s_c d_c`` is
+    multi-affine in the scales: ``A(s) = A₀ + Σ g_v s_v + Σ h_uv s_u s_v`` (the area is linear in
+    each vertex).  With every ``s_v ≤ σ`` it is at least ``A₀ − G σ − H σ²`` (``G``, ``H``: the
+    sums of the negative parts of ``g``, ``h``, signs taken so that ``A₀ > 0``), which is
+    ``≥ A₀ − κ`` for ``σ ≤ σ_T = 2 κ / (G + √(G² + 4 H κ))``, with the allowed loss
+    ``κ = min(shrink A₀, max(A₀ − floor, 0))``.  Each point
+    takes the smallest ``σ_T`` of its triangles (1 at most): no triangle flips or degenerates,
+    and the scale is a continuous function of the parameters and steps (a minimum of continuous
+    functions), unlike halving the steps of the points of triangles that would flip, a yes/no
+    test per triangle whose outcome rounding can change (on femur4_patch0 it held 2/3 of the
+    points in a round, and a 1e-14 relative change of the data changed the final RMS by 2.5 %).
+    """
+    U = np.asarray(uv, dtype=np.float64)
+    D = np.asarray(step, dtype=np.float64)
+    F = np.asarray(faces, dtype=np.int64)
+    sgn = np.where(np.asarray(sign0) < 0, -1.0, 1.0)
+
+    def area(sa, sb, sc):
+        a = U[F[:, 0]] + sa * D[F[:, 0]]
+        b = U[F[:, 1]] + sb * D[F[:, 1]]
+        c = U[F[:, 2]] + sc * D[F[:, 2]]
+        return sgn * 0.5 * ((b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0]))
+
+    A0 = area(0, 0, 0)
+    ga, gb, gc = area(1, 0, 0) - A0, area(0, 1, 0) - A0, area(0, 0, 1) - A0
+    hab = area(1, 1, 0) - A0 - ga - gb
+    hbc = area(0, 1, 1) - A0 - gb - gc
+    hac = area(1, 0, 1) - A0 - ga - gc
+    G = np.maximum(-ga, 0) + np.maximum(-gb, 0) + np.maximum(-gc, 0)
+    H = np.maximum(-hab, 0) + np.maximum(-hbc, 0) + np.maximum(-hac, 0)
+    kA = float(shrink) * np.maximum(A0, 0.0)
+    if floor is not None:
+        kA = np.minimum(kA, np.maximum(A0 - np.asarray(floor, dtype=np.float64), 0.0))
+    den = G + np.sqrt(G * G + 4.0 * H * kA)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        sigma = np.where(den > 0, 2.0 * kA / den, np.inf)
+    scale = np.ones(len(U))
+    for j in range(3):
+        np.minimum.at(scale, F[:, j], sigma)
+    return np.clip(scale, 0.0, 1.0)
+
+
 def _residuals(surface, points, uv):
     from .distance import param_residuals
 
@@ -96,7 +222,7 @@ def _residuals(surface, points, uv):
 
 
 def correct_parameters(surface, points, uv, *, faces=None, boundary_sides="auto", rounds: int = 3,
-                       smoothing=0.0, l_max=None, max_halvings: int = 5, max_iter: int = 30,
+                       smoothing=0.0, l_max=None, max_iter: int = FOOT_POINT_STEPS,
                        tol=None, roughness_cap=None, lambda_bounds=None) -> CorrectionResult:
     """Foot-point parameter correction with refits at fixed knots and weights (module docstring).
 
@@ -118,10 +244,8 @@ def correct_parameters(surface, points, uv, *, faces=None, boundary_sides="auto"
         λ of the refits (Eq. 27; the fit's own λ, e.g. λ̂ N of the scan objective).
     l_max : float, optional
         L_max of the data (saves its computation).
-    max_halvings : int
-        Step halvings for a point whose move would flip a triangle.
     max_iter : int
-        Newton iterations of the projection.
+        Gauss–Newton steps of the foot-point move per round (:func:`_foot_point_step`).
     tol : float, optional
         Stop after the first round that lowered the RMS parameter residual by less than
         ``tol`` relative to the round before (or raised it); None: always ``rounds`` rounds.
@@ -146,7 +270,6 @@ def correct_parameters(surface, points, uv, *, faces=None, boundary_sides="auto"
     InputError
         for wrong shapes or ``rounds < 1``.
     """
-    from .distance import closest_points
     from .lsq import LeastSquaresProblem
 
     t0 = time.perf_counter()
@@ -175,6 +298,8 @@ def correct_parameters(surface, points, uv, *, faces=None, boundary_sides="auto"
     lam_r, cap_state = smoothing, {"slope": -0.5}
     F = None if faces is None else np.asarray(faces, dtype=np.int64)
     sign0 = None if F is None else np.sign(signed_areas(U, F))
+    # no triangle is squashed below this fraction of its area in the input map (rounds compound)
+    area_floor = None if F is None else AREA_FLOOR * np.abs(signed_areas(U, F))
     degrees = tuple(int(d) for d in surface.degrees)
     knots = tuple(np.asarray(t, dtype=np.float64) for t in surface.knots)
     weights = np.asarray(surface.weights) if surface.rational else None
@@ -184,35 +309,17 @@ def correct_parameters(surface, points, uv, *, faces=None, boundary_sides="auto"
                 "moved": 0, "held": 0}]
     sol = None
     for rnd in range(1, int(rounds) + 1):
-        _, V = closest_points(surface, P, U, max_iter=max_iter)
-        V = np.clip(V, 0.0, 1.0)
+        step = _foot_point_step(surface, P, U, fixed, steps=int(max_iter))
+        V = np.clip(U + step, 0.0, 1.0)
         V[fixed] = U[fixed]
-        step = V - U
         held = np.zeros(len(U), dtype=bool)
         if F is not None:
-            scale = np.ones(len(U))
-            for _ in range(int(max_halvings) + 1):
-                cand = U + scale[:, None] * step
-                bad = np.sign(signed_areas(cand, F)) != sign0
-                if not bad.any():
-                    break
-                pts = np.unique(F[bad].ravel())
-                pts = pts[scale[pts] > 0]
-                if not pts.size:
-                    break
-                scale[pts] *= 0.5
-                if _ == int(max_halvings) - 1:
-                    scale[pts] = 0.0  # last resort: these points keep their parameter
-            held = scale < 1.0
-            cand = U + scale[:, None] * step
-            # a flip may remain where a held point's neighbours still cross it: hold the whole triangle
-            bad = np.sign(signed_areas(cand, F)) != sign0
-            while bad.any():
-                pts = np.unique(F[bad].ravel())
-                cand[pts] = U[pts]
-                held[pts] = True
-                bad = np.sign(signed_areas(cand, F)) != sign0
-            V = cand
+            W = U.copy()
+            for _ in range(int(NO_FLIP_PASSES)):  # each pass: the rest of the step, limited again
+                scale = _no_flip_scale(W, V - W, F, sign0, AREA_SHRINK, floor=area_floor)
+                W = W + scale[:, None] * (V - W)
+            held = np.any(W != V, axis=1)
+            V = W
         moved = int(np.count_nonzero(np.any(V != U, axis=1)))
         U = V
         prob = LeastSquaresProblem(P, U, l_max=lmax, k_max=0.0)

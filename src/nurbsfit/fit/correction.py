@@ -39,9 +39,11 @@ relative change of the points moved parameters by 1e-6 after one round and by 0.
 eight, and the default run's final RMS differed by 17 % between the mesh and its × 1e-3 copy.
 Now the same 1e-14 change moves them by 1e-13 after one round and 1e-10 after twelve (a few
 points pinned at :data:`AREA_FLOOR` are less well conditioned: 3e-5 after fourteen), and the
-default run's RMS differs by 3.0e-4 (× 1e-3) and 6.8e-5 (× 1e3): what DOP-I and DOP-II hand
-over (L-BFGS-B amplifies the rounding: their knots differ by 1e-9, DOP-II's weights by 1e-2
-in [1, 10], its RMS by 5.6e-4); the rounds no longer amplify it (``benchmarks/bench_invariance.py``).  The continuous rounds are no worse:
+default run's RMS / diagonal (``benchmarks/bench_invariance.py``) is 1.160e-2, 1.157e-2 (× 1e-3),
+1.160e-2 (× 1e3), where it was 1.116e-2, 1.311e-2, 1.119e-2.  What is left comes from
+DOP-I and DOP-II, whose L-BFGS-B paths amplify the rounding (femur: knots 1e-9 apart,
+DOP-II's weights 1e-2 in [1, 10], its RMS 5.6e-4; the ear's DOP-I stall rule stops at
+iteration 84 or 88), and the rounds no longer amplify it.  The continuous rounds are no worse:
 from the same DOP-II surfaces, final RMS (normalised units) ear 7.301e-3 against 7.312e-3,
 face 6.579e-3 against 6.580e-3, femur4_patch0 2.37e-2 against 2.29e-2 or 2.69e-2 (the old
 rounds' result depended on rounding).

@@ -216,3 +216,44 @@ def test_a_change_of_units_changes_the_correction_only_by_rounding(lam_cap):
     np.testing.assert_allclose(b, a, rtol=1e-6)
     np.testing.assert_allclose(lb, la, rtol=1e-6)
     assert np.abs(ua - ub).max() < 1e-4  # old: 1.5e-2 (no cap), 0.27 (cap)
+
+
+def test_no_flip_limiter_bounds_every_triangle_whatever_the_neighbours_do():
+    # the oracle: random per-vertex scales in [0, s_v] (any mix of the allowed moves) keep each
+    # triangle's area >= (1 - shrink) A0 and >= the floor
+    from nurbsfit.fit.correction import _no_flip_scale
+
+    rng = np.random.default_rng(5)
+    g = np.linspace(0, 1, 9)
+    U = np.stack(np.meshgrid(g, g, indexing="ij"), -1).reshape(-1, 2) + 0.02 * rng.standard_normal((81, 2))
+    idx = np.arange(81).reshape(9, 9)
+    a, b, c, d = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()
+    F = np.concatenate([np.c_[a, b, c], np.c_[a, c, d]])
+    A0 = signed_areas(U, F)
+    assert np.all(A0 > 0)
+    step = 0.2 * rng.standard_normal(U.shape)  # steps larger than the triangles
+    floor = 0.3 * A0
+    s = _no_flip_scale(U, step, F, np.sign(A0), 0.75, floor=floor)
+    assert 0 < s.min() and s.max() <= 1 and s.min() < 1
+    for _ in range(200):
+        t = rng.random(len(U)) ** rng.choice([0.2, 1.0, 5.0]) * s
+        A = signed_areas(U + t[:, None] * step, F)
+        assert np.all(A >= 0.25 * A0 - 1e-15) and np.all(A >= floor - 1e-15)
+    # and it is continuous: a 1e-12 change of the steps changes the scales by ~1e-12
+    s2 = _no_flip_scale(U, step * (1 + 1e-12), F, np.sign(A0), 0.75, floor=floor)
+    assert np.abs(s2 - s).max() < 1e-9
+
+
+def test_foot_point_steps_reach_newtons_closest_point(fitted):
+    from nurbsfit.fit.correction import _foot_point_step
+    from nurbsfit.fit.distance import closest_points
+
+    P, U, F, surf = fitted
+    fixed = np.zeros(U.shape, dtype=bool)
+    # Gauss-Newton converges linearly where the residual is not small: many steps here (a round
+    # takes FOOT_POINT_STEPS, the rounds go on from there); measured: ear 98 %, femur 87 % within 1e-6
+    V = U + _foot_point_step(surf, P, U, fixed, steps=30)
+    _, Vn = closest_points(surf, P, U)
+    inside = np.all((Vn > 1e-6) & (Vn < 1 - 1e-6), axis=1)  # where no clamp decides
+    err = np.abs(V - Vn).max(axis=1)[inside]
+    assert (err < 1e-6).mean() > 0.8 and np.median(err) < 1e-9

@@ -44,8 +44,8 @@ default run's RMS / diagonal (``benchmarks/bench_invariance.py``) is 1.160e-2, 1
 DOP-I and DOP-II, whose L-BFGS-B paths amplify the rounding (femur: knots 1e-9 apart,
 DOP-II's weights 1e-2 in [1, 10], its RMS 5.6e-4; the ear's DOP-I stall rule stops at
 iteration 84 or 88), and the rounds no longer amplify it.  The continuous rounds are no worse:
-from the same DOP-II surfaces, final RMS (normalised units) ear 7.301e-3 against 7.312e-3,
-face 6.579e-3 against 6.580e-3, femur4_patch0 2.37e-2 against 2.29e-2 or 2.69e-2 (the old
+from the same DOP-II surfaces, final RMS (normalised units) ear 7.3007e-3 against 7.3122e-3,
+face 6.5797e-3 against 6.5799e-3, femur4_patch0 2.378e-2 against 2.288e-2 or 2.688e-2 (the old
 rounds' result depended on rounding).
 
 This is the parameter correction of G+Smo's ``gsHFitting`` and PCL's B-spline fitting

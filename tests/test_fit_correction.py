@@ -182,3 +182,78 @@ def test_roughness_cap_keeps_every_refit_no_rougher_than_the_cap_at_the_smallest
     assert rougher.energy > cap
     with pytest.raises(InputError, match="lambda_bounds"):
         correct_parameters(surf, P, U, rounds=1, smoothing=lam0, roughness_cap=cap)
+
+
+@pytest.mark.parametrize("lam_cap", [False, True])
+def test_a_change_of_units_changes_the_correction_only_by_rounding(lam_cap):
+    # femur4_patch0 and its × 1e-3 copy, normalised as the pipeline does: inputs equal up to
+    # rounding (~1e-16).  A coarse net (24 CP) leaves steps as large as the triangles, where the
+    # old rounds (Newton's closest point with its stop test and best-iterate pick, step halving
+    # for would-be flips) compounded yes/no choices: RMS 1.3e-3 apart and parameters 1.5e-2 apart
+    # after 10 rounds (the old code's figures), 17 % in the default run.  Continuous rounds: rounding.
+    from nurbsfit.mesh import TriMesh, normalise, read_mesh
+    from nurbsfit.param import parametrize
+    from nurbsfit.fit.distance import point_distances
+
+    path = DATA / "patches/femur4_patch0.stl"
+    if not path.exists():
+        pytest.skip(f"{path} not available")
+    m = read_mesh(path)
+    out = []
+    for f in (1.0, 1e-3):
+        par = parametrize(TriMesh(np.asarray(m.vertices) * f, m.faces))
+        P, _, _ = normalise(np.asarray(par.points, dtype=float))
+        U = np.clip(np.asarray(par.uv, dtype=float), 0, 1)
+        F = np.asarray(par.mesh.faces)
+        sol = LeastSquaresProblem(P, U, k_max=0.0).solve((2, 3), resolve_knots((1, 2), (2, 3)), smoothing=1e-3)
+        kw = dict(roughness_cap=0.99 * sol.energy, lambda_bounds=(1e-7, 10.0)) if lam_cap else {}
+        res = correct_parameters(sol.surface(), P, U, faces=F, rounds=10, smoothing=1e-3, **kw)
+        d = point_distances(res.surface, P, res.uv)
+        out.append((np.sqrt(np.mean(d * d)), res.uv, res.solution.lam, res.history))
+        assert not np.any(np.sign(signed_areas(res.uv, F)) != np.sign(signed_areas(U, F)))
+    (a, ua, la, ha), (b, ub, lb, hb) = out
+    assert ha[-1]["rms_param"] < 0.9 * ha[0]["rms_param"]  # it does correct
+    np.testing.assert_allclose(b, a, rtol=1e-6)
+    np.testing.assert_allclose(lb, la, rtol=1e-6)
+    assert np.abs(ua - ub).max() < 1e-4  # old: 1.5e-2 (no cap), 0.27 (cap)
+
+
+def test_no_flip_limiter_bounds_every_triangle_whatever_the_neighbours_do():
+    # the oracle: random per-vertex scales in [0, s_v] (any mix of the allowed moves) keep each
+    # triangle's area >= (1 - shrink) A0 and >= the floor
+    from nurbsfit.fit.correction import _no_flip_scale
+
+    rng = np.random.default_rng(5)
+    g = np.linspace(0, 1, 9)
+    U = np.stack(np.meshgrid(g, g, indexing="ij"), -1).reshape(-1, 2) + 0.02 * rng.standard_normal((81, 2))
+    idx = np.arange(81).reshape(9, 9)
+    a, b, c, d = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()
+    F = np.concatenate([np.c_[a, b, c], np.c_[a, c, d]])
+    A0 = signed_areas(U, F)
+    assert np.all(A0 > 0)
+    step = 0.2 * rng.standard_normal(U.shape)  # steps larger than the triangles
+    floor = 0.3 * A0
+    s = _no_flip_scale(U, step, F, np.sign(A0), 0.75, floor=floor)
+    assert 0 < s.min() and s.max() <= 1 and s.min() < 1
+    for _ in range(200):
+        t = rng.random(len(U)) ** rng.choice([0.2, 1.0, 5.0]) * s
+        A = signed_areas(U + t[:, None] * step, F)
+        assert np.all(A >= 0.25 * A0 - 1e-15) and np.all(A >= floor - 1e-15)
+    # and it is continuous: a 1e-12 change of the steps changes the scales by ~1e-12
+    s2 = _no_flip_scale(U, step * (1 + 1e-12), F, np.sign(A0), 0.75, floor=floor)
+    assert np.abs(s2 - s).max() < 1e-9
+
+
+def test_foot_point_steps_reach_newtons_closest_point(fitted):
+    from nurbsfit.fit.correction import _foot_point_step
+    from nurbsfit.fit.distance import closest_points
+
+    P, U, F, surf = fitted
+    fixed = np.zeros(U.shape, dtype=bool)
+    # Gauss-Newton converges linearly where the residual is not small: many steps here (a round
+    # takes FOOT_POINT_STEPS, the rounds go on from there); measured: ear 98 %, femur 87 % within 1e-6
+    V = U + _foot_point_step(surf, P, U, fixed, steps=30)
+    _, Vn = closest_points(surf, P, U)
+    inside = np.all((Vn > 1e-6) & (Vn < 1 - 1e-6), axis=1)  # where no clamp decides
+    err = np.abs(V - Vn).max(axis=1)[inside]
+    assert (err < 1e-6).mean() > 0.8 and np.median(err) < 1e-9

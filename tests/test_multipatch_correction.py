@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
+
+from nurbsfit.errors import InputError
 
 from nurbsfit.fit.distance import param_residuals
 from nurbsfit.fit.multipatch_correction import _slide_along_sides
@@ -97,3 +100,33 @@ def test_correction_keeps_the_map_injective_unless_told_not_to():
     r = param_residuals(fit.multipatch.patches[0], Q, U[0])
     r_i = param_residuals(fit_i.multipatch.patches[0], Q, U_i[0])
     assert np.sqrt(np.mean(r * r)) <= np.sqrt(np.mean(r_i * r_i))
+
+
+def test_correction_tol_stops_at_the_first_round_that_gains_less_than_tol():
+    """``tol``: the rounds run until one lowers the RMS residual (of the refit, at the new parameters)
+    by less than ``tol`` relative; every earlier round gained more, and the result is exactly that of
+    as many fixed rounds.  Oracle: the RMS recomputed from the returned fit and parameters."""
+    from nurbsfit.examples.surfaces import grid_triangles
+    from nurbsfit.fit.multipatch_correction import correct_multipatch
+
+    n = 15
+    g = np.linspace(0.0, 1.0, n)
+    U0 = np.stack(np.meshgrid(g, g, indexing="ij"), -1).reshape(-1, 2)
+    inner = np.all((U0 > 0) & (U0 < 1), axis=1)
+    rng = np.random.default_rng(4)
+    Ut = U0.copy()
+    Ut[inner] += rng.uniform(-0.25, 0.25, (int(inner.sum()), 2)) / (n - 1)
+    Q = np.c_[Ut, 0.2 * np.sin(3.0 * Ut[:, 0]) * np.cos(2.0 * Ut[:, 1])]
+    F = grid_triangles(n, n)
+    kw = dict(degrees=(3, 3), knots=(4, 4), interfaces=[], continuity="C1", smoothing=0.0)
+    tol = 0.02
+    fit, U, hist = correct_multipatch([Q], [U0], [F], rounds=30, tol=tol, **kw)
+    assert 2 <= len(hist) < 30
+    gains = [1.0 - h["rms"] / h["rms_before"] for h in hist]
+    assert all(gn >= tol for gn in gains[:-1]) and gains[-1] < tol
+    r = param_residuals(fit.multipatch.patches[0], Q, U[0])
+    assert abs(np.sqrt(np.mean(r * r)) - hist[-1]["rms"]) < 1e-12
+    fit_n, U_n, _ = correct_multipatch([Q], [U0], [F], rounds=len(hist), **kw)
+    np.testing.assert_array_equal(U_n[0], U[0])
+    with pytest.raises(InputError):
+        correct_multipatch([Q], [U0], [F], rounds=3, tol=-1.0, **kw)

@@ -44,7 +44,7 @@ __all__ = ["correct_multipatch"]
 
 def correct_multipatch(points, uv, faces, *, degrees, knots, interfaces, continuity="C1", smoothing=0.0,
                        boundaries=(), fit=None, rounds: int = 2, weights=None, slide_boundary: bool = True,
-                       keep_injective: bool = True):
+                       keep_injective: bool = True, tol: float | None = None):
     """Project-and-refit rounds for all patches (module docstring).
 
     Parameters
@@ -52,7 +52,11 @@ def correct_multipatch(points, uv, faces, *, degrees, knots, interfaces, continu
     points, uv, faces : lists per patch of (N_i, 3), (N_i, 2) in [0, 1]² and (m_i, 3)
     degrees, knots, interfaces, continuity, smoothing, boundaries : as for ``fit_multipatch``
     fit : MultiPatchFit at ``uv``, optional (fitted here when missing)
-    rounds : int >= 0
+    rounds : int >= 0, the rounds (with ``tol``: at most this many)
+    tol : float >= 0 or None: stop after a round whose refit lowered the RMS residual of all points at
+        their parameters (``sqrt(f / N)`` of the coupled fit) by less than ``tol`` relative to the fit
+        before it (the one-patch rule of :func:`nurbsfit.fit.correction.correct_parameters`); None:
+        always ``rounds`` rounds
     weights : optional list of (nu, nv) weights or None per patch (rational patches, e.g. after DOP-II)
     slide_boundary : bool, the boundary points (not the corners) move along their side (module docstring);
         False: all boundary points keep their parameters
@@ -64,8 +68,10 @@ def correct_multipatch(points, uv, faces, *, degrees, knots, interfaces, continu
     -------
     fit : MultiPatchFit of the last round
     uv : list of (N_i, 2), the corrected parameters
-    history : list of dict per round: ``moved``, ``held`` points
+    history : list of dict per round: ``moved``, ``held`` points, ``rms`` (the RMS residual after its refit,
+        in the points' units) and ``rms_before`` (before the round)
     """
+    from ..errors import InputError
     from .correction import signed_areas
     from .distance import closest_points
     from .multipatch import fit_multipatch
@@ -73,8 +79,11 @@ def correct_multipatch(points, uv, faces, *, degrees, knots, interfaces, continu
     U = [np.clip(np.asarray(u, dtype=np.float64), 0.0, 1.0) for u in uv]
     kw = dict(degrees=degrees, knots=knots, interfaces=interfaces, continuity=continuity, smoothing=smoothing,
               boundaries=boundaries, weights=weights)
+    if tol is not None and not float(tol) >= 0:
+        raise InputError(f"tol must be a number >= 0 or None, got {tol!r}", parameter="tol")
     if fit is None:
         fit = fit_multipatch(points, U, **kw)
+    n_all = max(1, sum(len(p) for p in points))
     history = []
     for _ in range(int(rounds)):
         newU, moved, held = [], 0, 0
@@ -97,8 +106,12 @@ def correct_multipatch(points, uv, faces, *, degrees, knots, interfaces, continu
             moved += int(np.count_nonzero(np.any(V != U[i], axis=1)))
             newU.append(V)
         U = newU
+        prev = float(np.sqrt(fit.f / n_all))
         fit = fit_multipatch(points, U, **kw)
-        history.append({"moved": moved, "held": held})
+        cur = float(np.sqrt(fit.f / n_all))
+        history.append({"moved": moved, "held": held, "rms_before": prev, "rms": cur})
+        if tol is not None and not cur < prev * (1.0 - float(tol)):
+            break
     return fit, U, history
 
 

@@ -103,9 +103,15 @@ import numpy as np
 from ..errors import InputError, NurbsfitError
 
 DOP_MAX_EVALUATIONS = 60
-"""Solves of the DOP-I knot refinement after the search (``dop={"max_evaluations": ...}`` for another):
+"""Solves of the DOP-I knot refinement after the search, at least (``dop={"max_evaluations": ...}`` for another):
 a budget in solves, not seconds, so that the same input and seed give the same surface on any
 machine and under any load (about 5 s on the duck here; measured 39-75 solves per 5 s)."""
+
+DOP_EVALUATIONS_PER_KNOT = 10
+"""... and at least this many per knot that is a variable (a sweep of the coordinate search tries each knot
+once or twice, so about five sweeps; the stall rule usually ends it earlier).  A fixed 60 cut the mushroom's
+13 knots off after four sweeps still gaining (f̃ -66 % after 60 solves, -71 % after 150; final RMS 0.280
+against 0.303 % of the diagonal after the same correction); the tooth's 5 knots stall after 41."""
 
 DOP2_MAX_EVALUATIONS = 30
 """Objective evaluations (coupled solves, each with its adjoint) of the DOP-II weight refinement after DOP-I."""
@@ -113,10 +119,12 @@ DOP2_MAX_EVALUATIONS = 30
 DOP2_WEIGHT_RANGE = (0.5, 2.0)
 """Bounds of the free weights of DOP-II (the seam rows keep weight 1)."""
 
-DOP2_CORRECTION_ROUNDS = 1
+DOP2_CORRECTION_ROUNDS = None
 """Rounds of parameter correction of the rational patches after DOP-II (foot points moved by the new
 weights; measured on the tooth: RMS / max 0.486 / 2.54 % of the diagonal without, 0.475 / 2.15 % with
-one, against 0.497 / 2.18 % for the B-spline with three rounds)."""
+one, against 0.497 / 2.18 % for the B-spline with three rounds).  None (default): the rule of the
+correction before DOP-II (``reconstruct_closed(correction_rounds=None)``), rounds until one gains less than
+``CORRECTION_TOL``."""
 
 SAMPLE_POINTS_PER_CP = 8.0
 """Points per control point the closed defaults keep: a smaller mesh is fitted to points on its triangles
@@ -431,7 +439,7 @@ def check_closed_options(*, degrees, knots, tolerance=None) -> None:
 
 def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name=None, degrees=None, knots=None,
                        smoothing=None, formats=None, seed: int = 0, quiet: bool = True, repairs=None,
-                       topology_report=None, tolerance=None, search=None, correction_rounds: int = 2,
+                       topology_report=None, tolerance=None, search=None, correction_rounds=None,
                        split_reason=None, dop=None, dop2=None) -> ClosedRun:
     """Segment, fit a C1 poly-NURBS and write every output into ``out`` (see the module docstring).
 
@@ -605,14 +613,18 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
                 stages.append(dop_stage)
                 search_info["dop"] = {k: dop_stage[k] for k in ("interior_knots", "f_tilde_before", "f_tilde",
                                                                  "evaluations", "stop_reason")}
-        if correction_rounds:
+        if correction_rounds is None or correction_rounds:
             t0 = time.perf_counter()
             n_p = res.layout.n_patches
             degs_p = [tuple(int(d) for d in x.degrees) for x in res.multipatch.patches]
             kn_p = [tuple(np.asarray(t) for t in x.knots) for x in res.multipatch.patches]
             before = (res.total_metrics["rms_distance_rel"], res.total_metrics["max_distance_rel"])
-            res = _refit(res, degs_p, kn_p, smoothing=lam, rounds=int(correction_rounds))
-            stages.append({"stage": f"parameter correction ({int(correction_rounds)} rounds, corners kept, seam points along the seams)",
+            c_rounds, c_tol = _correction_plan(correction_rounds, res)
+            res = _refit(res, degs_p, kn_p, smoothing=lam, rounds=c_rounds, tol=c_tol)
+            n_done = len(res.info.get("correction", []))
+            stages.append({"stage": f"parameter correction ({n_done} rounds"
+                           + (f" of at most {c_rounds}, until one lowers the RMS residual by less than {c_tol:g}"
+                              if c_tol is not None else "") + ", corners kept, seam points along the seams)",
                            "patches": n_p, "rms_distance_rel_before": before[0], "max_distance_rel_before": before[1],
                            "rms_distance_rel": res.total_metrics["rms_distance_rel"],
                            "max_distance_rel": res.total_metrics["max_distance_rel"],
@@ -742,10 +754,12 @@ def _dop_stage(res, sr, pts, uvs, *, lam, options):
     t0 = time.perf_counter()
     opts = dict(options) if isinstance(options, dict) else {}
     opts.setdefault("time_limit", None)
-    opts.setdefault("max_evaluations", DOP_MAX_EVALUATIONS)
+    iks = sr.best.interior_knots()
+    n_vars = sum(len(k) // 2 if c["symmetric"] else len(k) for k, c in zip(iks, sr.classes))
+    opts.setdefault("max_evaluations", max(DOP_MAX_EVALUATIONS, DOP_EVALUATIONS_PER_KNOT * n_vars))
     before = (res.total_metrics["rms_distance_rel"], res.total_metrics["max_distance_rel"])
     rr = refine_poly_knots(pts, uvs, classes=sr.classes, interfaces=res.layout.interfaces,
-                           degrees=list(sr.best.degrees), interior_knots=sr.best.interior_knots(), continuity="C1",
+                           degrees=list(sr.best.degrees), interior_knots=iks, continuity="C1",
                            weight=None, l_max=diameter(np.concatenate(pts)), **opts)
     if rr.f_tilde < rr.f_tilde_before:
         res = _refit(res, rr.degrees, rr.knots, smoothing=lam, rounds=0)
@@ -774,7 +788,7 @@ def _dop2_stage(res, *, lam, options):
     opts.setdefault("max_evaluations", DOP2_MAX_EVALUATIONS)
     opts.setdefault("weight_range", DOP2_WEIGHT_RANGE)
     guard = bool(opts.pop("keep_max", True))
-    extra = int(opts.pop("correction_rounds", DOP2_CORRECTION_ROUNDS))
+    extra, extra_tol = _correction_plan(opts.pop("correction_rounds", DOP2_CORRECTION_ROUNDS), res)
     degs = [tuple(int(d) for d in x.degrees) for x in res.multipatch.patches]
     kn = [tuple(np.asarray(t) for t in x.knots) for x in res.multipatch.patches]
     before = (res.total_metrics["rms_distance_rel"], res.total_metrics["max_distance_rel"])
@@ -782,7 +796,7 @@ def _dop2_stage(res, *, lam, options):
     uvs = res.info.get("uv") or [np.clip(np.asarray(p.uv, float), 0.0, 1.0) for p in res.params]
     rw = refine_poly_weights(pts, uvs, degrees=degs, knots=kn, interfaces=res.layout.interfaces, continuity="C1",
                              smoothing=float(lam), l_max=diameter(np.concatenate(pts)), **opts)
-    cand = _refit(res, degs, kn, smoothing=lam, rounds=extra, weights=rw.weights, uv=uvs) \
+    cand = _refit(res, degs, kn, smoothing=lam, rounds=extra, tol=extra_tol, weights=rw.weights, uv=uvs) \
         if rw.f_tilde < rw.f_tilde_before else res
     after = (cand.total_metrics["rms_distance_rel"], cand.total_metrics["max_distance_rel"])
     # f̃ is a least-squares measure: a lower f̃ may come with a larger largest distance (measured on the
@@ -808,7 +822,20 @@ def _dop2_stage(res, *, lam, options):
     return res, stage
 
 
-def _refit(res, degrees, knots, *, smoothing, rounds: int = 0, weights=None, uv=None):
+def _correction_plan(correction_rounds, res):
+    """(rounds, tol) of a parameter correction: an int gives that many rounds (tol None); None gives the
+    one-patch hybrid fit's rule, rounds until one lowers the RMS residual by less than
+    :data:`nurbsfit.fit.correction.CORRECTION_TOL` relative, at most
+    :func:`nurbsfit.fit.hybrid.correction_rounds` of the points (``CORRECTION_MAX_ROUNDS``)."""
+    if correction_rounds is not None:
+        return int(correction_rounds), None
+    from ..fit.correction import CORRECTION_TOL
+    from ..fit.hybrid import correction_rounds as round_cap
+
+    return round_cap(sum(len(p.mesh.vertices) for p in res.params)), float(CORRECTION_TOL)
+
+
+def _refit(res, degrees, knots, *, smoothing, rounds: int = 0, weights=None, uv=None, tol=None):
     """A PatchesResult of the same layout and maps, fitted with per-patch degrees and knot vectors (and
     weights), at the maps' parameters (or ``uv``) after ``rounds`` of parameter correction
     (:func:`nurbsfit.fit.multipatch_correction.correct_multipatch`); ``info["uv"]``: the parameters used."""
@@ -820,7 +847,7 @@ def _refit(res, degrees, knots, *, smoothing, rounds: int = 0, weights=None, uv=
     fit, uvs, hist = correct_multipatch(pts, uv0, [np.asarray(p.mesh.faces) for p in res.params],
                                         degrees=list(degrees), knots=list(knots), interfaces=res.layout.interfaces,
                                         continuity="C1", smoothing=smoothing, boundaries=res.layout.free_sides,
-                                        rounds=rounds, weights=weights)
+                                        rounds=rounds, weights=weights, tol=tol)
     diag = res.total_metrics["bbox_diagonal"]
     pm, total, dists = patch_metrics(fit, pts, uvs, res.params, diag, interfaces=res.layout.interfaces,
                                      distances="union")

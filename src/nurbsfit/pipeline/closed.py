@@ -111,7 +111,13 @@ DOP_EVALUATIONS_PER_KNOT = 10
 """... and at least this many per knot that is a variable (a sweep of the coordinate search tries each knot
 once or twice, so about five sweeps; the stall rule usually ends it earlier).  A fixed 60 cut the mushroom's
 13 knots off after four sweeps still gaining (f̃ -66 % after 60 solves, -71 % after 150; final RMS 0.280
-against 0.303 % of the diagonal after the same correction); the tooth's 5 knots stall after 41."""
+against 0.303 % of the diagonal after the same correction); the tooth's 5 knots stall after 41.  At most
+``DOP_WORK`` / N solves for N points (but never fewer than ``DOP_MAX_EVALUATIONS``)."""
+
+DOP_WORK = 600_000
+"""Point-solves (solves times points) of DOP-I beyond which the per-knot budget is not raised: 60 solves of
+a 10k-point mesh, the size of the default run's 90 s aim (the duck's 27 knots would take 270 solves,
+about 0.2 s each); the small meshes get their per-knot budget (mushroom 3850 points: 130 solves)."""
 
 DOP2_MAX_EVALUATIONS = 30
 """Objective evaluations (coupled solves, each with its adjoint) of the DOP-II weight refinement after DOP-I."""
@@ -756,7 +762,9 @@ def _dop_stage(res, sr, pts, uvs, *, lam, options):
     opts.setdefault("time_limit", None)
     iks = sr.best.interior_knots()
     n_vars = sum(len(k) // 2 if c["symmetric"] else len(k) for k, c in zip(iks, sr.classes))
-    opts.setdefault("max_evaluations", max(DOP_MAX_EVALUATIONS, DOP_EVALUATIONS_PER_KNOT * n_vars))
+    n_pts = sum(len(p) for p in pts)
+    opts.setdefault("max_evaluations", max(DOP_MAX_EVALUATIONS, min(DOP_EVALUATIONS_PER_KNOT * n_vars,
+                                                                    int(DOP_WORK // max(n_pts, 1)))))
     before = (res.total_metrics["rms_distance_rel"], res.total_metrics["max_distance_rel"])
     rr = refine_poly_knots(pts, uvs, classes=sr.classes, interfaces=res.layout.interfaces,
                            degrees=list(sr.best.degrees), interior_knots=iks, continuity="C1",

@@ -27,7 +27,8 @@ a disk (closed, genus g, several boundary loops) or whose one-patch map is too d
    class so the seams stay exact (:mod:`nurbsfit.fit.multipatch_refine`, ``DOP_MAX_EVALUATIONS``
    solves; ``dop=False`` skips it); the stage "DOP-I" in ``summary.json`` holds f̃, RMS and
    max before and after it;
-4. **correct the parameters** (two rounds of foot points and refit, the corners kept and the seam and
+4. **correct the parameters** (rounds of foot points and refit until one lowers the RMS residual by less
+   than ``CORRECTION_TOL`` = 0.1 %, at most 30 — the one-patch hybrid fit's rule, see below; the corners kept and the seam and
    rim points sliding only along their side, the same curve point on both sides of a seam:
    :mod:`nurbsfit.fit.multipatch_correction`; duck max 2.3 % -> 1.6 %; the slide: tooth RMS / max
    0.475 / 2.15 % -> 0.450 / 2.12 %, penguin 0.302 / 2.58 % -> 0.265 / 2.54 %,
@@ -131,6 +132,11 @@ weights; measured on the tooth: RMS / max 0.486 / 2.54 % of the diagonal without
 one, against 0.497 / 2.18 % for the B-spline with three rounds).  None (default): the rule of the
 correction before DOP-II (``reconstruct_closed(correction_rounds=None)``), rounds until one gains less than
 ``CORRECTION_TOL``."""
+
+FIXED_CORRECTION_ROUNDS = 2
+"""Rounds of parameter correction of a fixed fit (degrees and knots given) when ``correction_rounds`` is None:
+the fixed fit is the quick one (aim <= 10 s on a 10k-vertex mesh), the default run corrects until the rounds
+stop gaining (``CORRECTION_TOL``)."""
 
 SAMPLE_POINTS_PER_CP = 8.0
 """Points per control point the closed defaults keep: a smaller mesh is fitted to points on its triangles
@@ -462,8 +468,11 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
     smoothing : None (λ = λ̂ N / n_patches, the scan objective's weight, ``SCAN_SMOOTHING``), "paper"
         (Eq. 30 per patch) or a number >= 0
     split_reason : str, optional: why an open disk is split (recorded in the summary and the notes)
-    correction_rounds : int, rounds of parameter correction after the fit (foot points, seam points
-        kept; :mod:`nurbsfit.fit.multipatch_correction`); 0: none
+    correction_rounds : None or int, rounds of parameter correction after the fit (foot points, seam points
+        sliding along their side; :mod:`nurbsfit.fit.multipatch_correction`): None (default) rounds until
+        one lowers the RMS residual by less than ``CORRECTION_TOL`` (the one-patch hybrid fit's rule, at most
+        :func:`nurbsfit.fit.hybrid.correction_rounds`; a fixed fit: ``FIXED_CORRECTION_ROUNDS``), an int that
+        many; 0: none
     formats : None (what is installed), "" or a list of formats; ``step`` writes a sewn solid
     seed : int, seed of the segmentation
     quiet : bool, no progress bar
@@ -625,7 +634,9 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
             degs_p = [tuple(int(d) for d in x.degrees) for x in res.multipatch.patches]
             kn_p = [tuple(np.asarray(t) for t in x.knots) for x in res.multipatch.patches]
             before = (res.total_metrics["rms_distance_rel"], res.total_metrics["max_distance_rel"])
-            c_rounds, c_tol = _correction_plan(correction_rounds, res)
+            # a fixed fit (--degrees and --knots) is the quick one (aim <= 10 s): its few rounds as before
+            c_rounds, c_tol = _correction_plan(FIXED_CORRECTION_ROUNDS if fixed and correction_rounds is None
+                                               else correction_rounds, res)
             res = _refit(res, degs_p, kn_p, smoothing=lam, rounds=c_rounds, tol=c_tol)
             n_done = len(res.info.get("correction", []))
             stages.append({"stage": f"parameter correction ({n_done} rounds"

@@ -33,6 +33,12 @@ so the residual holds a tangential part no control net removes.  Each round
 
 Measured on the duck (6 patches, bicubic, 9 interior knots, C1): one round takes RMS from
 0.220 % to 0.183 % and max from 2.31 % to 1.58 % of the diagonal, in 0.33 s.
+
+Rounds: ``tol`` stops after the first round whose refit lowers the RMS residual of all points by less than
+``tol`` relative (``rounds`` the cap), the one-patch rule of :func:`nurbsfit.fit.correction.correct_parameters`.
+Like the one-patch correction it converges linearly and slowly: on the tooth (6 patches, 240 control points)
+the RMS distance falls 0.491 -> 0.374 % in two rounds, 0.307 % in eight and 0.270 % in 27, where the rule
+(tol 1e-3) stops; the closed pipeline's default (:mod:`nurbsfit.pipeline.closed`).
 """
 
 from __future__ import annotations

@@ -55,6 +55,33 @@ penguin, RMS / max / surface-to-mesh max % of the diagonal; patch 7's share 0.09
 102 -> 107 s; duck, femur, tooth and mushroom the same figures (mushroom's cap, share 0.21 on its
 subdivided fit mesh: the rounds do not lower it, its map is kept, as the solid faces found).
 
+Why the default corrects until the rounds stop gaining (issue 12's RMS aim, measured 12/2026 on the tooth
+and the mushroom, the two meshes above 0.3 %).  What was looked at, on the default run (% of the diagonal):
+
+* the control-point budget: the tooth's 1976 points allow 247 control points at N/CP >= 8 and the cube
+  layout's nets cost 2 (ab + bc + ca) for class sizes a, b, c, so 6 x 6 x 7 rows (240) is the only feasible
+  split above the 6-row floor (7 x 7 x 6 = 266); the search can only choose the degrees (5, 3, 3) and the
+  knot values.  96 of the 240 are independent (C1 on four sides leaves a 6 x 6 cap net a 2 x 2 interior);
+* where the error sits: spread over all six patches (RMS 0.25-0.39 %), a little more on the two caps;
+* λ: one weight for all patches (3.25e-5 here); a tenth of it changes the final RMS by 1 % (0.268 -> 0.265 %):
+  not the limit;
+* DOP-I: 41 of 60 solves, "stall" (f̃ -37.5 %); run again after the correction it gains 0.6 % more;
+* the weights' bounds: (0.5, 2) hit at 0.5; the paper's [1, 10] (the one-patch default) fits worse here
+  (0.350 against 0.329 % after two rounds), so the bounds stay;
+* the correction: two rounds were far from converged, the RMS still falling by 3-10 % a round (tooth after
+  DOP-I: 0.491, 0.409, 0.374, 0.352, 0.338, 0.328, 0.320, 0.314, 0.307 % over eight rounds), as the one-patch
+  correction converges linearly (:mod:`nurbsfit.fit.correction`).  This was the limit.
+
+So the correction now runs as the one-patch hybrid fit's does: until a round lowers the RMS residual by less
+than ``CORRECTION_TOL`` (0.1 %), at most :func:`nurbsfit.fit.hybrid.correction_rounds` (30 here), before
+DOP-II and again after it (``DOP2_CORRECTION_ROUNDS``); a fixed fit keeps ``FIXED_CORRECTION_ROUNDS``.
+And DOP-I gets at least ``DOP_EVALUATIONS_PER_KNOT`` solves per knot (the mushroom's 13 knots were cut off
+at 60 solves still gaining), up to ``DOP_WORK`` point-solves.  Measured (diagnostic runs of the default,
+RMS / max before -> after): tooth 0.329 / 1.34 -> 0.265 / 1.36, mushroom 0.305 / 1.92 -> 0.245 / 1.54,
+duck 0.100 / 1.05 -> 0.080 / 0.90, femur_gfx 0.095 / 0.48 -> 0.081 / 0.50, penguin 0.130 / 0.95 ->
+0.091 / 0.67, torus_oded 0.013 / 0.04 -> 0.011 / 0.03, torus_open_genus1 0.109 / 1.34 -> 0.106 / 1.31;
+CPU time of the default run (one core): duck 44 s, femur 59 s, penguin 103 s, tooth and mushroom under 40 s.
+
 Distances (RMS, max, the deviation picture, the DOP-II guard): from every point to the poly-NURBS,
 i.e. the nearest of its own patch and the patches across its seams
 (:func:`nurbsfit.fit.multipatch.union_distances`, ``patch_metrics(distances="union")``), as the solid

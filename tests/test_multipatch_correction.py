@@ -130,3 +130,34 @@ def test_correction_tol_stops_at_the_first_round_that_gains_less_than_tol():
     np.testing.assert_array_equal(U_n[0], U[0])
     with pytest.raises(InputError):
         correct_multipatch([Q], [U0], [F], rounds=3, tol=-1.0, **kw)
+
+
+def test_closed_default_corrects_until_a_round_gains_less_than_the_tol(tmp_path):
+    """reconstruct_closed's default correction (``correction_rounds=None``): the one-patch rule, rounds
+    until one lowers the RMS residual by less than CORRECTION_TOL, at most hybrid.correction_rounds;
+    every round before the last gained at least the tol.  A fixed fit keeps FIXED_CORRECTION_ROUNDS."""
+    from types import SimpleNamespace
+
+    from test_closed import _cube_sphere_labels, _ellipsoid
+
+    from nurbsfit.fit.correction import CORRECTION_TOL
+    from nurbsfit.fit.hybrid import correction_rounds
+    from nurbsfit.pipeline.closed import FIXED_CORRECTION_ROUNDS, reconstruct_closed
+
+    mesh, sphere = _ellipsoid(3)
+    seg = SimpleNamespace(labels=_cube_sphere_labels(sphere), corners=None)
+    run = reconstruct_closed(mesh, tmp_path / "a", segmentation=seg, formats="json",
+                             search={"population": 4, "generations": 1, "points_per_cp": 3.0, "knot_range": (2, 2)},
+                             dop=False, dop2=False)
+    st = [x for x in run.summary["stages"] if x["stage"].startswith("parameter correction")]
+    assert len(st) == 1
+    hist = st[0]["history"]
+    cap = correction_rounds(run.summary["n_points"])
+    gains = [1.0 - h["rms"] / h["rms_before"] for h in hist]
+    assert len(hist) > FIXED_CORRECTION_ROUNDS
+    assert all(g >= CORRECTION_TOL for g in gains[:-1])
+    assert gains[-1] < CORRECTION_TOL or len(hist) == cap
+    assert st[0]["rms_distance_rel"] < st[0]["rms_distance_rel_before"]
+    fixed = reconstruct_closed(mesh, tmp_path / "b", segmentation=seg, formats="json", degrees=(3, 3), knots=(2, 2))
+    st = [x for x in fixed.summary["stages"] if x["stage"].startswith("parameter correction")]
+    assert len(st[0]["history"]) == FIXED_CORRECTION_ROUNDS

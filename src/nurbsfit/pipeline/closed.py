@@ -80,7 +80,8 @@ at 60 solves still gaining), up to ``DOP_WORK`` point-solves.  Measured (diagnos
 RMS / max before -> after): tooth 0.329 / 1.34 -> 0.265 / 1.36, mushroom 0.305 / 1.92 -> 0.245 / 1.54,
 duck 0.100 / 1.05 -> 0.080 / 0.90, femur_gfx 0.095 / 0.48 -> 0.081 / 0.50, penguin 0.130 / 0.95 ->
 0.091 / 0.67, torus_oded 0.013 / 0.04 -> 0.011 / 0.03, torus_open_genus1 0.109 / 1.34 -> 0.106 / 1.31;
-CPU time of the default run (one core): duck 44 s, femur 59 s, penguin 103 s, tooth and mushroom under 40 s.
+CPU time of the default run (user seconds, one thread, a loaded 2-core machine): femur 50 -> 59 s, duck 44 s,
+penguin 103 s, tooth 20 s, mushroom 37 s; seams, normals and STEP solids as before (``benchmarks/bench_closed.py``).
 
 Distances (RMS, max, the deviation picture, the DOP-II guard): from every point to the poly-NURBS,
 i.e. the nearest of its own patch and the patches across its seams

@@ -27,7 +27,8 @@ a disk (closed, genus g, several boundary loops) or whose one-patch map is too d
    class so the seams stay exact (:mod:`nurbsfit.fit.multipatch_refine`, ``DOP_MAX_EVALUATIONS``
    solves; ``dop=False`` skips it); the stage "DOP-I" in ``summary.json`` holds f̃, RMS and
    max before and after it;
-4. **correct the parameters** (two rounds of foot points and refit, the corners kept and the seam and
+4. **correct the parameters** (rounds of foot points and refit until one lowers the RMS residual by less
+   than ``CORRECTION_TOL`` = 0.1 %, at most 30 — the one-patch hybrid fit's rule, see below; the corners kept and the seam and
    rim points sliding only along their side, the same curve point on both sides of a seam:
    :mod:`nurbsfit.fit.multipatch_correction`; duck max 2.3 % -> 1.6 %; the slide: tooth RMS / max
    0.475 / 2.15 % -> 0.450 / 2.12 %, penguin 0.302 / 2.58 % -> 0.265 / 2.54 %,
@@ -53,6 +54,34 @@ penguin, RMS / max / surface-to-mesh max % of the diagonal; patch 7's share 0.09
 0.279 / 2.61 / 4.84 -> 0.204 / 1.54 / 2.77, default 0.223 / 2.10 / 3.21 -> 0.130 / 0.95 / 1.04, CPU
 102 -> 107 s; duck, femur, tooth and mushroom the same figures (mushroom's cap, share 0.21 on its
 subdivided fit mesh: the rounds do not lower it, its map is kept, as the solid faces found).
+
+Why the default corrects until the rounds stop gaining (issue 12's RMS aim, measured 12/2026 on the tooth
+and the mushroom, the two meshes above 0.3 %).  What was looked at, on the default run (% of the diagonal):
+
+* the control-point budget: the tooth's 1976 points allow 247 control points at N/CP >= 8 and the cube
+  layout's nets cost 2 (ab + bc + ca) for class sizes a, b, c, so 6 x 6 x 7 rows (240) is the only feasible
+  split above the 6-row floor (7 x 7 x 6 = 266); the search can only choose the degrees (5, 3, 3) and the
+  knot values.  96 of the 240 are independent (C1 on four sides leaves a 6 x 6 cap net a 2 x 2 interior);
+* where the error sits: spread over all six patches (RMS 0.25-0.39 %), a little more on the two caps;
+* λ: one weight for all patches (3.25e-5 here); a tenth of it changes the final RMS by 1 % (0.268 -> 0.265 %):
+  not the limit;
+* DOP-I: 41 of 60 solves, "stall" (f̃ -37.5 %); run again after the correction it gains 0.6 % more;
+* the weights' bounds: (0.5, 2) hit at 0.5; the paper's [1, 10] (the one-patch default) fits worse here
+  (0.350 against 0.329 % after two rounds), so the bounds stay;
+* the correction: two rounds were far from converged, the RMS still falling by 3-10 % a round (tooth after
+  DOP-I: 0.491, 0.409, 0.374, 0.352, 0.338, 0.328, 0.320, 0.314, 0.307 % over eight rounds), as the one-patch
+  correction converges linearly (:mod:`nurbsfit.fit.correction`).  This was the limit.
+
+So the correction now runs as the one-patch hybrid fit's does: until a round lowers the RMS residual by less
+than ``CORRECTION_TOL`` (0.1 %), at most :func:`nurbsfit.fit.hybrid.correction_rounds` (30 here), before
+DOP-II and again after it (``DOP2_CORRECTION_ROUNDS``); a fixed fit keeps ``FIXED_CORRECTION_ROUNDS``.
+And DOP-I gets at least ``DOP_EVALUATIONS_PER_KNOT`` solves per knot (the mushroom's 13 knots were cut off
+at 60 solves still gaining), up to ``DOP_WORK`` point-solves.  Measured (diagnostic runs of the default,
+RMS / max before -> after): tooth 0.329 / 1.34 -> 0.265 / 1.36, mushroom 0.305 / 1.92 -> 0.245 / 1.54,
+duck 0.100 / 1.05 -> 0.080 / 0.90, femur_gfx 0.095 / 0.48 -> 0.081 / 0.50, penguin 0.130 / 0.95 ->
+0.091 / 0.67, torus_oded 0.013 / 0.04 -> 0.011 / 0.03, torus_open_genus1 0.109 / 1.34 -> 0.106 / 1.31;
+CPU time of the default run (user seconds, one thread, a loaded 2-core machine): femur 50 -> 59 s, duck 44 s,
+penguin 103 s, tooth 20 s, mushroom 37 s; seams, normals and STEP solids as before (``benchmarks/bench_closed.py``).
 
 Distances (RMS, max, the deviation picture, the DOP-II guard): from every point to the poly-NURBS,
 i.e. the nearest of its own patch and the patches across its seams
@@ -114,9 +143,21 @@ import numpy as np
 from ..errors import InputError, NurbsfitError
 
 DOP_MAX_EVALUATIONS = 60
-"""Solves of the DOP-I knot refinement after the search (``dop={"max_evaluations": ...}`` for another):
+"""Solves of the DOP-I knot refinement after the search, at least (``dop={"max_evaluations": ...}`` for another):
 a budget in solves, not seconds, so that the same input and seed give the same surface on any
 machine and under any load (about 5 s on the duck here; measured 39-75 solves per 5 s)."""
+
+DOP_EVALUATIONS_PER_KNOT = 10
+"""... and at least this many per knot that is a variable (a sweep of the coordinate search tries each knot
+once or twice, so about five sweeps; the stall rule usually ends it earlier).  A fixed 60 cut the mushroom's
+13 knots off after four sweeps still gaining (f̃ -66 % after 60 solves, -71 % after 150; final RMS 0.280
+against 0.303 % of the diagonal after the same correction); the tooth's 5 knots stall after 41.  At most
+``DOP_WORK`` / N solves for N points (but never fewer than ``DOP_MAX_EVALUATIONS``)."""
+
+DOP_WORK = 600_000
+"""Point-solves (solves times points) of DOP-I beyond which the per-knot budget is not raised: 60 solves of
+a 10k-point mesh, the size of the default run's 90 s aim (the duck's 27 knots would take 270 solves,
+about 0.2 s each); the small meshes get their per-knot budget (mushroom 3850 points: 130 solves)."""
 
 DOP2_MAX_EVALUATIONS = 30
 """Objective evaluations (coupled solves, each with its adjoint) of the DOP-II weight refinement after DOP-I."""
@@ -124,10 +165,17 @@ DOP2_MAX_EVALUATIONS = 30
 DOP2_WEIGHT_RANGE = (0.5, 2.0)
 """Bounds of the free weights of DOP-II (the seam rows keep weight 1)."""
 
-DOP2_CORRECTION_ROUNDS = 1
+DOP2_CORRECTION_ROUNDS = None
 """Rounds of parameter correction of the rational patches after DOP-II (foot points moved by the new
 weights; measured on the tooth: RMS / max 0.486 / 2.54 % of the diagonal without, 0.475 / 2.15 % with
-one, against 0.497 / 2.18 % for the B-spline with three rounds)."""
+one, against 0.497 / 2.18 % for the B-spline with three rounds).  None (default): the rule of the
+correction before DOP-II (``reconstruct_closed(correction_rounds=None)``), rounds until one gains less than
+``CORRECTION_TOL``."""
+
+FIXED_CORRECTION_ROUNDS = 2
+"""Rounds of parameter correction of a fixed fit (degrees and knots given) when ``correction_rounds`` is None:
+the fixed fit is the quick one (aim <= 10 s on a 10k-vertex mesh), the default run corrects until the rounds
+stop gaining (``CORRECTION_TOL``)."""
 
 SAMPLE_POINTS_PER_CP = 8.0
 """Points per control point the closed defaults keep: a smaller mesh is fitted to points on its triangles
@@ -452,7 +500,7 @@ def check_closed_options(*, degrees, knots, tolerance=None) -> None:
 
 def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name=None, degrees=None, knots=None,
                        smoothing=None, formats=None, seed: int = 0, quiet: bool = True, repairs=None,
-                       topology_report=None, tolerance=None, search=None, correction_rounds: int = 2,
+                       topology_report=None, tolerance=None, search=None, correction_rounds=None,
                        split_reason=None, dop=None, dop2=None) -> ClosedRun:
     """Segment, fit a C1 poly-NURBS and write every output into ``out`` (see the module docstring).
 
@@ -469,8 +517,11 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
     smoothing : None (λ = λ̂ N / n_patches, the scan objective's weight, ``SCAN_SMOOTHING``), "paper"
         (Eq. 30 per patch) or a number >= 0
     split_reason : str, optional: why an open disk is split (recorded in the summary and the notes)
-    correction_rounds : int, rounds of parameter correction after the fit (foot points, seam points
-        kept; :mod:`nurbsfit.fit.multipatch_correction`); 0: none
+    correction_rounds : None or int, rounds of parameter correction after the fit (foot points, seam points
+        sliding along their side; :mod:`nurbsfit.fit.multipatch_correction`): None (default) rounds until
+        one lowers the RMS residual by less than ``CORRECTION_TOL`` (the one-patch hybrid fit's rule, at most
+        :func:`nurbsfit.fit.hybrid.correction_rounds`; a fixed fit: ``FIXED_CORRECTION_ROUNDS``), an int that
+        many; 0: none
     formats : None (what is installed), "" or a list of formats; ``step`` writes a sewn solid
     seed : int, seed of the segmentation
     quiet : bool, no progress bar
@@ -643,14 +694,20 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
                 stages.append(dop_stage)
                 search_info["dop"] = {k: dop_stage[k] for k in ("interior_knots", "f_tilde_before", "f_tilde",
                                                                  "evaluations", "stop_reason")}
-        if correction_rounds:
+        if correction_rounds is None or correction_rounds:
             t0 = time.perf_counter()
             n_p = res.layout.n_patches
             degs_p = [tuple(int(d) for d in x.degrees) for x in res.multipatch.patches]
             kn_p = [tuple(np.asarray(t) for t in x.knots) for x in res.multipatch.patches]
             before = (res.total_metrics["rms_distance_rel"], res.total_metrics["max_distance_rel"])
-            res = _refit(res, degs_p, kn_p, smoothing=lam, rounds=int(correction_rounds))
-            stages.append({"stage": f"parameter correction ({int(correction_rounds)} rounds, corners kept, seam points along the seams)",
+            # a fixed fit (--degrees and --knots) is the quick one (aim <= 10 s): its few rounds as before
+            c_rounds, c_tol = _correction_plan(FIXED_CORRECTION_ROUNDS if fixed and correction_rounds is None
+                                               else correction_rounds, res)
+            res = _refit(res, degs_p, kn_p, smoothing=lam, rounds=c_rounds, tol=c_tol)
+            n_done = len(res.info.get("correction", []))
+            stages.append({"stage": f"parameter correction ({n_done} rounds"
+                           + (f" of at most {c_rounds}, until one lowers the RMS residual by less than {c_tol:g}"
+                              if c_tol is not None else "") + ", corners kept, seam points along the seams)",
                            "patches": n_p, "rms_distance_rel_before": before[0], "max_distance_rel_before": before[1],
                            "rms_distance_rel": res.total_metrics["rms_distance_rel"],
                            "max_distance_rel": res.total_metrics["max_distance_rel"],
@@ -791,10 +848,14 @@ def _dop_stage(res, sr, pts, uvs, *, lam, options):
     t0 = time.perf_counter()
     opts = dict(options) if isinstance(options, dict) else {}
     opts.setdefault("time_limit", None)
-    opts.setdefault("max_evaluations", DOP_MAX_EVALUATIONS)
+    iks = sr.best.interior_knots()
+    n_vars = sum(len(k) // 2 if c["symmetric"] else len(k) for k, c in zip(iks, sr.classes))
+    n_pts = sum(len(p) for p in pts)
+    opts.setdefault("max_evaluations", max(DOP_MAX_EVALUATIONS, min(DOP_EVALUATIONS_PER_KNOT * n_vars,
+                                                                    int(DOP_WORK // max(n_pts, 1)))))
     before = (res.total_metrics["rms_distance_rel"], res.total_metrics["max_distance_rel"])
     rr = refine_poly_knots(pts, uvs, classes=sr.classes, interfaces=res.layout.interfaces,
-                           degrees=list(sr.best.degrees), interior_knots=sr.best.interior_knots(), continuity="C1",
+                           degrees=list(sr.best.degrees), interior_knots=iks, continuity="C1",
                            weight=None, l_max=diameter(np.concatenate(pts)), **opts)
     if rr.f_tilde < rr.f_tilde_before:
         res = _refit(res, rr.degrees, rr.knots, smoothing=lam, rounds=0)
@@ -823,7 +884,7 @@ def _dop2_stage(res, *, lam, options):
     opts.setdefault("max_evaluations", DOP2_MAX_EVALUATIONS)
     opts.setdefault("weight_range", DOP2_WEIGHT_RANGE)
     guard = bool(opts.pop("keep_max", True))
-    extra = int(opts.pop("correction_rounds", DOP2_CORRECTION_ROUNDS))
+    extra, extra_tol = _correction_plan(opts.pop("correction_rounds", DOP2_CORRECTION_ROUNDS), res)
     degs = [tuple(int(d) for d in x.degrees) for x in res.multipatch.patches]
     kn = [tuple(np.asarray(t) for t in x.knots) for x in res.multipatch.patches]
     before = (res.total_metrics["rms_distance_rel"], res.total_metrics["max_distance_rel"])
@@ -831,7 +892,7 @@ def _dop2_stage(res, *, lam, options):
     uvs = res.info.get("uv") or [np.clip(np.asarray(p.uv, float), 0.0, 1.0) for p in res.params]
     rw = refine_poly_weights(pts, uvs, degrees=degs, knots=kn, interfaces=res.layout.interfaces, continuity="C1",
                              smoothing=float(lam), l_max=diameter(np.concatenate(pts)), **opts)
-    cand = _refit(res, degs, kn, smoothing=lam, rounds=extra, weights=rw.weights, uv=uvs) \
+    cand = _refit(res, degs, kn, smoothing=lam, rounds=extra, tol=extra_tol, weights=rw.weights, uv=uvs) \
         if rw.f_tilde < rw.f_tilde_before else res
     after = (cand.total_metrics["rms_distance_rel"], cand.total_metrics["max_distance_rel"])
     # f̃ is a least-squares measure: a lower f̃ may come with a larger largest distance (measured on the
@@ -857,7 +918,20 @@ def _dop2_stage(res, *, lam, options):
     return res, stage
 
 
-def _refit(res, degrees, knots, *, smoothing, rounds: int = 0, weights=None, uv=None):
+def _correction_plan(correction_rounds, res):
+    """(rounds, tol) of a parameter correction: an int gives that many rounds (tol None); None gives the
+    one-patch hybrid fit's rule, rounds until one lowers the RMS residual by less than
+    :data:`nurbsfit.fit.correction.CORRECTION_TOL` relative, at most
+    :func:`nurbsfit.fit.hybrid.correction_rounds` of the points (``CORRECTION_MAX_ROUNDS``)."""
+    if correction_rounds is not None:
+        return int(correction_rounds), None
+    from ..fit.correction import CORRECTION_TOL
+    from ..fit.hybrid import correction_rounds as round_cap
+
+    return round_cap(sum(len(p.mesh.vertices) for p in res.params)), float(CORRECTION_TOL)
+
+
+def _refit(res, degrees, knots, *, smoothing, rounds: int = 0, weights=None, uv=None, tol=None):
     """A PatchesResult of the same layout and maps, fitted with per-patch degrees and knot vectors (and
     weights), at the maps' parameters (or ``uv``) after ``rounds`` of parameter correction
     (:func:`nurbsfit.fit.multipatch_correction.correct_multipatch`); ``info["uv"]``: the parameters used."""
@@ -869,7 +943,7 @@ def _refit(res, degrees, knots, *, smoothing, rounds: int = 0, weights=None, uv=
     fit, uvs, hist = correct_multipatch(pts, uv0, [np.asarray(p.mesh.faces) for p in res.params],
                                         degrees=list(degrees), knots=list(knots), interfaces=res.layout.interfaces,
                                         continuity="C1", smoothing=smoothing, boundaries=res.layout.free_sides,
-                                        rounds=rounds, weights=weights)
+                                        rounds=rounds, weights=weights, tol=tol)
     diag = res.total_metrics["bbox_diagonal"]
     pm, total, dists = patch_metrics(fit, pts, uvs, res.params, diag, interfaces=res.layout.interfaces,
                                      distances="union")

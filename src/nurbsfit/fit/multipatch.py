@@ -416,7 +416,8 @@ def _public_interfaces(interfaces, continuity):
 
 
 def fit_multipatch(points, uv, *, degrees, knots, interfaces, continuity: str = "C0",
-                   smoothing="paper", boundaries=(), linear_constraints=None, weights=None) -> MultiPatchFit:
+                   smoothing="paper", boundaries=(), linear_constraints=None, weights=None,
+                   point_weights=None) -> MultiPatchFit:
     """Fit all patches at once: least squares with thin-plate smoothing under C0/C1 constraints.
 
     Minimises ``Σ_i ( |D_i x_i - b_i|² + λ_i x_iᵀ E_i x_i )`` (paper 1 Eq. 20, 24, 27 per
@@ -446,6 +447,10 @@ def fit_multipatch(points, uv, *, degrees, knots, interfaces, continuity: str = 
         :func:`nurbsfit.fit.multipatch_weights.rational_patch_matrices`).  The seam constraints are
         those of the control points, so the weights of the shared rows and of the first inner rows
         next to every seam must be 1 for the seams to stay C0/C1 (DOP-II keeps them so).
+    point_weights : optional list of (N_i,) arrays >= 0 or None per patch: data weights, the data
+        term becomes ``Σ_k w_k |D_k x - b_k|²`` (0: the point is left to the smoothing term;
+        :func:`nurbsfit.solid.faces.fit_box_faces` lowers them next to a fold of a face).
+        ``MultiPatchFit.f`` is then the weighted residual.
 
     Returns
     -------
@@ -473,6 +478,9 @@ def fit_multipatch(points, uv, *, degrees, knots, interfaces, continuity: str = 
     if weights is not None and len(weights) != n_p:
         raise InputError(f"weights must be a list of one (nu, nv) array or None per patch ({n_p}), got {len(weights)}",
                          parameter="weights")
+    if point_weights is not None and len(point_weights) != n_p:
+        raise InputError(f"point_weights must be a list of one (N_i,) array or None per patch ({n_p}), got "
+                         f"{len(point_weights)}", parameter="point_weights")
     if isinstance(smoothing, str) and smoothing != "paper":
         raise InputError(f"smoothing must be 'paper' or a number >= 0, got {smoothing!r}")
     if not isinstance(smoothing, str) and not float(smoothing) >= 0:
@@ -499,6 +507,14 @@ def fit_multipatch(points, uv, *, degrees, knots, interfaces, continuity: str = 
                 raise InputError(f"patch {i}: weights must be > 0, got a smallest of {float(w_i.min())}",
                                  parameter="weights")
             D, E = rational_patch_matrices(P, U, degs[i], kn[i], w_i)
+        if point_weights is not None and point_weights[i] is not None:
+            pw = np.asarray(point_weights[i], float).ravel()
+            if pw.shape != (len(P),) or not np.all(np.isfinite(pw)) or np.any(pw < 0):
+                raise InputError(f"patch {i}: point_weights must be {len(P)} finite numbers >= 0, one per point",
+                                 parameter="point_weights")
+            sw = np.sqrt(pw)
+            D = (sp.diags_array(sw) @ D).tocsr()
+            P = P * sw[:, None]
         G = (D.T @ D).tocsr()
         if isinstance(smoothing, str):
             ne = float(sp.linalg.norm(E, "fro"))
@@ -541,7 +557,10 @@ def fit_multipatch(points, uv, *, degrees, knots, interfaces, continuity: str = 
     for i in range(n_p):
         X = x[cmap.offsets[i]:cmap.offsets[i + 1]]
         cps.append(X.reshape(shapes[i][0], shapes[i][1], 3))
-        f += float(np.sum((Ds[i] @ X - np.asarray(points[i], float)) ** 2))
+        b = np.asarray(points[i], float)
+        if point_weights is not None and point_weights[i] is not None:
+            b = b * np.sqrt(np.asarray(point_weights[i], float).ravel())[:, None]
+        f += float(np.sum((Ds[i] @ X - b) ** 2))
         w_i = None if weights is None or weights[i] is None else np.asarray(weights[i], float).reshape(shapes[i])
         surfaces.append(Surface(knots=kn[i], degrees=degs[i], control_points=cps[i],
                                 weights=None if w_i is None or np.all(w_i == 1.0) else w_i))

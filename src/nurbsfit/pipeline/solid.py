@@ -113,7 +113,7 @@ __all__ = ["load_faces", "write_solid_outputs", "solid_from_source", "element_me
            "solid_from_mesh",
            "fit_faces_with_fallback", "fallback_ladder", "DEVIATION_AIMS", "meets_aims", "accuracy_rungs",
            "fit_faces_accurate", "REFOLD_SMOOTHING", "CRUSHED_AREA_LIMIT", "CRUSHED_REWEIGHT_ROUNDS", "NEAR_CUSP_DEG",
-           "DIHEDRAL_STEPS", "DIHEDRAL_SMOOTHING", "DIHEDRAL_MAX_ANISOTROPY"]
+           "DIHEDRAL_STEPS", "DIHEDRAL_SMOOTHING", "DIHEDRAL_MAX_ANISOTROPY", "DIHEDRAL_BRIDGE_SOFT"]
 
 #: initialisations tried in turn when the requested one leaves the interior invalid (mesh input)
 _INIT_FALLBACK = ("laplace", "coons", "poisson", "elasticity")
@@ -558,6 +558,11 @@ DIHEDRAL_STEPS = (6,)
 #: (see DIHEDRAL_STEPS)
 DIHEDRAL_MAX_ANISOTROPY = 2.0
 
+#: soft fold bridges of the "dihedral" refit (solid.faces ``unfold_soft``): a point's data weight is 0
+#: within this fraction of the bridge radius of a fold core and rises smoothly (smoothstep) to 1 at the
+#: radius, instead of the hard cut (0 inside, 1 outside); None: the hard cut only
+DIHEDRAL_BRIDGE_SOFT = 0.6
+
 #: boundary deviation aims of issue 13, relative to the bounding-box diagonal
 DEVIATION_AIMS = {"rms": 0.005, "max": 0.03}
 
@@ -616,7 +621,7 @@ def fit_faces_accurate(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: float 
                        quiet: bool = True, fallback: bool = True, accuracy: bool = True, aims=None,
                        steps=(2, 4, 5, 6), budget: float = 30.0, max_reflex: int = 2,
                        refold_smoothing=REFOLD_SMOOTHING, dihedral_steps=None, dihedral_smoothing=None,
-                       **options):
+                       dihedral_soft="default", **options):
     """Faces on the convexity ladder, then refitted with more knots while the deviation misses the aims.
 
     The first rung is :func:`fit_faces_with_fallback`; while its deviation misses ``aims``
@@ -659,6 +664,8 @@ def fit_faces_accurate(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: float 
 
     dihedral_steps = DIHEDRAL_STEPS if dihedral_steps is None else dihedral_steps
     dihedral_smoothing = DIHEDRAL_SMOOTHING if dihedral_smoothing is None else dihedral_smoothing
+    dihedral_soft = DIHEDRAL_BRIDGE_SOFT if isinstance(dihedral_soft, str) and dihedral_soft == "default" \
+        else dihedral_soft
     t0, c0 = time.perf_counter(), time.process_time()
     first, ladder = fit_faces_with_fallback(mesh, degrees=degrees, knots=knots, edge_angle=edge_angle,
                                             smoothing=smoothing, quiet=quiet, fallback=fallback, **options)
@@ -723,13 +730,17 @@ def fit_faces_accurate(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: float 
         dopts = dict(options, cap_fraction="dihedral", cuts="dihedral", poles="ray",
                      reweight=options.get("reweight") or "auto", unfold=len(_UNFOLD_RADII_REFIT),
                      unfold_radius=_UNFOLD_RADII_REFIT, max_anisotropy=DIHEDRAL_MAX_ANISOTROPY)
+        # soft bridges (DIHEDRAL_BRIDGE_SOFT) first, the hard cut where they leave a fold or a reflex edge
+        tries = [(w, soft) for w in dihedral_smoothing
+                 for soft in ((dihedral_soft, None) if dihedral_soft is not None else (None,))]
         for r in accuracy_rungs(chosen["knots"], dihedral_steps)[1:]:
             done_r = False
-            for w in dihedral_smoothing:
-                e = try_rung(r, w, dopts, folds=True)
+            for w, soft in tries:
+                e = try_rung(r, w, dict(dopts, unfold_soft=soft), folds=True)
                 if e is None:
                     done_r = True
                     break
+                e["bridge_soft"] = soft
                 if e["max_edge_dihedral_deg"] < 180.0 and not e["folds"]:
                     done_r = e["meets_aims"] and not _near_cusp(e)
                     break

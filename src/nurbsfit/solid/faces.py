@@ -730,8 +730,24 @@ def _unfold_radii(radius, rounds: int) -> list:
     return [r0 + (r1 - r0) * k / max(n - 1, 1) for k in range(n)]
 
 
+def _bridge_weights(scaled, inner):
+    """Data weights of the points next to a fold: 0 within ``inner`` of the bridge radius, 1 beyond it.
+
+    ``scaled`` is a point's distance to the nearest fold core in units of the bridge radius;
+    between ``inner`` and 1 the weight rises as the smoothstep ``3 t^2 - 2 t^3`` (``inner`` >= 1:
+    the hard cut, 0 inside the radius).
+    """
+    s = np.asarray(scaled, float)
+    a = float(inner)
+    if a >= 1.0:
+        return (s > 1.0).astype(float)
+    t = np.clip((s - a) / (1.0 - a), 0.0, 1.0)
+    return t * t * (3.0 - 2.0 * t)
+
+
 def _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds, anisotropic=True, reweight=0,
-             unfold=0, unfold_radius=0.04, end_knots=0, reweight_crushed=None, max_anisotropy=None):
+             unfold=0, unfold_radius=0.04, end_knots=0, reweight_crushed=None, max_anisotropy=None,
+             unfold_soft=None, unfold_raise=0, unfold_raise_factor=1.25):
     """The constrained fit of one layout (:func:`_make_layout`)."""
     from ..fit.multipatch import fit_multipatch, parametrize_patches
 
@@ -760,9 +776,10 @@ def _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds, a
     kw = dict(degrees=degs, knots=kns, interfaces=layout.interfaces, continuity="C0", smoothing=smoothing)
     sign = None
 
-    def constrained(pts_, uvs_):
+    def constrained(pts_, uvs_, w_=None):
         nonlocal sign
-        fit_ = fit_multipatch(pts_, uvs_, **kw)
+        kw_ = kw if w_ is None else dict(kw, point_weights=w_)
+        fit_ = fit_multipatch(pts_, uvs_, **kw_)
         if sign is None:
             sign = _orientation(fit_.multipatch)
         n_c, rounds_ = 0, []
@@ -772,7 +789,7 @@ def _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds, a
             for _ in range(int(max_rounds)):
                 C, d = _convex_edge_constraints(fit_, layout.interfaces, float(edge_angle), sign, boost, ref=first)
                 n_c = int(C.shape[0])
-                fit_ = fit_multipatch(pts_, uvs_, linear_constraints=(C, d), **kw)
+                fit_ = fit_multipatch(pts_, uvs_, linear_constraints=(C, d), **kw_)
                 n_bad = _reflex_boost(fit_, layout.interfaces, sign, boost)
                 rounds_.append(n_bad)
                 if n_bad == 0:
@@ -781,11 +798,32 @@ def _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds, a
 
     fit, n_constraints, rounds = constrained(pts, uvs)
     # folds (face_folds): the data of a folded face within unfold_radius of the fold are left to the
-    # smoothing term (the face bridges the thin protrusion instead of folding it into a fin)
+    # smoothing term (the face bridges the thin protrusion instead of folding it into a fin); with
+    # unfold_soft their data weights fall off smoothly towards the fold instead of a hard cut
     n_dropped = 0
     diag = float(np.linalg.norm(np.concatenate(pts).max(axis=0) - np.concatenate(pts).min(axis=0)))
-    keep = [np.ones(len(q), bool) for q in pts]
+    # per point the smallest distance to a fold core over the rounds, in units of that round's radius
+    scaled = [np.full(len(q), np.inf) for q in pts]
     radii = _unfold_radii(unfold_radius, int(unfold))
+
+    def refit(g, floor=0.0):
+        """The constrained fit with the data weights of ``scaled * g`` (g > 1: narrower bridges),
+        raised to at least ``floor``."""
+        if unfold_soft is None and floor <= 0:
+            keep = [sc * g > 1.0 for sc in scaled]
+            return constrained([q[k] for q, k in zip(pts, keep)], [q[k] for q, k in zip(uvs, keep)]), \
+                int(sum((~k).sum() for k in keep))
+        w = [float(floor) + (1.0 - float(floor)) * _bridge_weights(sc * g, 1.0 if unfold_soft is None else unfold_soft)
+             for sc in scaled]
+        return constrained(pts, uvs, w), int(sum((x <= 0).sum() for x in w))
+
+    def unfolded(fit_):
+        if any(len(fp) for fp in _fold_points(fit_.multipatch, sign, 61)):
+            return False
+        return max(edge_dihedrals(fit_.multipatch, [itf], orientation=sign, _t=np.linspace(0, 1, 101))[0]
+                   ["_angles"].max() for itf in layout.interfaces) < 180.0
+
+    n_raised = 0
     for k in range(int(unfold)):
         fpts = _fold_points(fit.multipatch, sign, 61)
         if not any(len(fp) for fp in fpts):
@@ -795,9 +833,20 @@ def _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds, a
         for i, fp in enumerate(fpts):
             if len(fp):
                 dd, _ = cKDTree(fp).query(pts[i])
-                keep[i] &= dd > radii[k] * diag
-        n_dropped = int(sum((~k).sum() for k in keep))
-        fit, n_constraints, rounds = constrained([q[k] for q, k in zip(pts, keep)], [q[k] for q, k in zip(uvs, keep)])
+                scaled[i] = np.minimum(scaled[i], dd / (radii[k] * diag))
+        (fit, n_constraints, rounds), n_dropped = refit(1.0)
+    if unfold and unfold_raise and any(np.isfinite(sc).any() for sc in scaled) and unfolded(fit):
+        # raise the weights (narrow the bridges) while the faces stay unfolded and convex
+        g = 1.0
+        floors = list(unfold_raise) if np.ndim(unfold_raise) else [None] * int(unfold_raise)
+        for fl in floors:
+            if fl is None:
+                g *= float(unfold_raise_factor)
+            cand, nd = refit(g, 0.0 if fl is None else fl)
+            if not unfolded(cand[0]):
+                break
+            (fit, n_constraints, rounds), n_dropped = cand, nd
+            n_raised += 1
     dense = []
     for itf in layout.interfaces:
         dense.append(edge_dihedrals(fit.multipatch, [itf], orientation=sign, _t=np.linspace(0, 1, 101))[0]["_angles"].max())
@@ -809,6 +858,7 @@ def _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds, a
             "sign": sign, "n_constraints": n_constraints, "rounds": rounds, "max_dihedral": float(max(dense)),
             "rms": float(np.sqrt(fit.f / sum(len(q) for q in pts))), "class_knots": class_knots,
             "reweight": int(reweight), "crushed_fraction": float(crushed), "n_unfold_dropped": n_dropped,
+            "n_unfold_raised": n_raised,
             "crushed_area_shares": [float(x) for x in shares],
             "reweighted_faces": changed}
 
@@ -820,7 +870,8 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
                   reweight: int = 0, poles: str = "extreme", balance: bool = False, cuts=None,
                   dihedral_layouts: int = 3, quiet: bool = True, phase=None,
                   end_knots: int = 0, reweight_crushed=None, unfold: int = 0, unfold_radius=None,
-                  max_anisotropy=None) -> BoxFacesFit:
+                  max_anisotropy=None, unfold_soft=None, unfold_raise: int = 0,
+                  unfold_raise_factor: float = 1.25) -> BoxFacesFit:
     """Six faces of a topological box fitted together to a closed genus-0 triangulation.
 
     Parameters
@@ -940,7 +991,8 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
                                anisotropic=anisotropic, reweight=reweight, end_knots=end_knots,
                                reweight_crushed=reweight_crushed, unfold=int(unfold),
                                unfold_radius=_UNFOLD_RADIUS if unfold_radius is None else unfold_radius,
-                               max_anisotropy=max_anisotropy)
+                               max_anisotropy=max_anisotropy, unfold_soft=unfold_soft,
+                               unfold_raise=unfold_raise, unfold_raise_factor=unfold_raise_factor)
             except (InputError, RankDeficientFitError) as exc:
                 tried.append({**{k: lay["linfo"][k] for k in ("axis", "corner_angle_deg", "phase")}, "error": str(exc)})
                 continue
@@ -1046,6 +1098,7 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
             "crushed_fraction": best["crushed_fraction"], "crushed_area_shares": best["crushed_area_shares"],
             "reweighted_faces": best["reweighted_faces"], "subdivisions": n_sub, "n_vertices_fitted": int(m.n_vertices),
             "n_edge_constraints": n_constraints, "n_unfold_dropped": int(best["n_unfold_dropped"]),
+            "n_unfold_raised": int(best.get("n_unfold_raised", 0)),
             "n_folded_samples": int(sum(fo["n_folded_samples"] for fo in folds)),
             "edge_rounds_samples_over_179deg": rounds,
             "max_edge_gap": max(float(s["max_gap"]) for s in seams),

@@ -631,3 +631,26 @@ def test_fit_patches_reweights_the_penguins_squeezed_map():
     for k in set(range(len(meshes))) - {r["patch"] for r in rec}:
         np.testing.assert_array_equal(res.params[k].uv, base.params[k].uv)
     assert max(s["max_gap"] for s in res.seams) <= 1e-12
+
+
+def test_point_weights_equal_duplicated_and_dropped_points():
+    """Data weight 2 = the point given twice, weight 0 = the point left out (same control points);
+    bad weights are refused naming the keyword."""
+    meshes = grid_patches(hemisphere_surface, (2, 1), 7, jitter=0.1)
+    res = fit_patches(meshes, degrees=(2, 2), knots=(2, 2), continuity="C0", smoothing=1e-3)
+    pts = [np.asarray(p.mesh.vertices) for p in res.params]
+    uvs = [np.asarray(p.uv) for p in res.params]
+    lay = find_layout(meshes)
+    kw = dict(degrees=(2, 2), knots=(2, 2), interfaces=lay.interfaces, continuity="C0", smoothing=1e-3)
+    rng = np.random.default_rng(3)
+    w = [rng.integers(0, 3, len(P)).astype(float) for P in pts]
+    fw = fit_multipatch(pts, uvs, point_weights=w, **kw)
+    dup_p = [np.repeat(P, w_.astype(int), axis=0) for P, w_ in zip(pts, w)]
+    dup_u = [np.repeat(U, w_.astype(int), axis=0) for U, w_ in zip(uvs, w)]
+    fd = fit_multipatch(dup_p, dup_u, **kw)
+    for a, b in zip(fw.control_points, fd.control_points):
+        assert np.abs(a - b).max() <= 1e-10 * np.abs(b).max()
+    assert abs(fw.f - fd.f) <= 1e-9 * fd.f          # the weighted residual
+    with pytest.raises(InputError) as e:
+        fit_multipatch(pts, uvs, point_weights=[-w[0], None], **kw)
+    assert e.value.parameter == "point_weights"

@@ -179,6 +179,20 @@ def test_unfold_radii_schedules():
     assert _unfold_radii((0.06, 0.06, 0.07), 5) == [0.06, 0.06, 0.07, 0.07, 0.07]  # per round, last kept
 
 
+def test_bridge_weights_fall_off_smoothly_to_the_fold():
+    from nurbsfit.solid.faces import _bridge_weights
+
+    s = np.linspace(0.0, 2.0, 2001)
+    w = _bridge_weights(s, 0.6)
+    assert np.all(w[s <= 0.6] == 0.0) and np.all(w[s >= 1.0] == 1.0)
+    assert np.all(np.diff(w) >= 0.0)                                  # monotone in the distance
+    assert abs(float(_bridge_weights(0.8, 0.6)) - 0.5) < 1e-12        # smoothstep: 1/2 half way
+    d = np.diff(w) / np.diff(s)
+    assert np.max(np.abs(np.diff(d))) < 0.05 and d.max() <= 1.5 / 0.4 + 1e-9   # C1, slope 3/2 / width
+    assert np.array_equal(_bridge_weights(s, 1.0), (s > 1.0).astype(float))   # the hard cut
+    assert _bridge_weights(np.array([np.inf]), 0.6)[0] == 1.0          # no fold: full weight
+
+
 class _DihedralFit(_FakeFit):
     """A "dihedral"-family first rung; its refits fold a face when ``fold_refit``."""
 
@@ -193,7 +207,8 @@ class _DihedralFit(_FakeFit):
 
 def test_dihedral_layout_refitted_on_its_own_layout(monkeypatch):
     import nurbsfit.solid.faces as faces
-    from nurbsfit.pipeline.solid import DIHEDRAL_MAX_ANISOTROPY, DIHEDRAL_SMOOTHING, DIHEDRAL_STEPS, fit_faces_accurate
+    from nurbsfit.pipeline.solid import (DIHEDRAL_BRIDGE_SOFT, DIHEDRAL_MAX_ANISOTROPY, DIHEDRAL_SMOOTHING,
+                                         DIHEDRAL_STEPS, fit_faces_accurate)
 
     made = []
 
@@ -213,13 +228,15 @@ def test_dihedral_layout_refitted_on_its_own_layout(monkeypatch):
     radii = faces._unfold_radii(kw["unfold_radius"], kw["unfold"])
     assert radii[0] < faces._UNFOLD_RADIUS == radii[-1] and radii == sorted(radii)
     assert kw["max_anisotropy"] == DIHEDRAL_MAX_ANISOTROPY
+    assert kw["unfold_soft"] == DIHEDRAL_BRIDGE_SOFT is not None   # soft bridges first
     assert fits[0] is made[1] and rungs[0]["knots"] == 6 + DIHEDRAL_STEPS[0] and rungs[0]["folds"] == 0
-    # a refit that folds a face is tried with the next weight, and loses to the unfolded first
-    # rung however close it fits
+    # a refit that folds a face is tried with the hard-cut bridges, then with the next weight, and
+    # loses to the unfolded first rung however close it fits
     made.clear()
     monkeypatch.setattr(_DihedralFit, "fold_refit", True)
     fits, rungs, _ = fit_faces_accurate(None, knots=6, budget=1e9)
-    assert [f.smoothing for f in made[1:]] == list(DIHEDRAL_SMOOTHING) and len(DIHEDRAL_SMOOTHING) >= 2
+    assert [(f.smoothing, f.kw["unfold_soft"]) for f in made[1:]] == \
+        [(w, b) for w in DIHEDRAL_SMOOTHING for b in (DIHEDRAL_BRIDGE_SOFT, None)] and len(DIHEDRAL_SMOOTHING) >= 2
     assert fits[0] is made[0] and rungs[0]["rung"] == 0 and all(e["folds"] == 7 for e in rungs[1:])
 
 

@@ -93,6 +93,12 @@ From a closed mesh (:func:`solid_from_mesh`) the faces are fitted first, on two 
   left-out points alone are ~1.7-1.8 % RMS (max 4.2-4.4 %) of the two side faces that hold
   them, the kept ones 0.5-0.6 %.  Cube edges along the flippers instead (two of the four cuts
   through them) were measured worse: 2.3-2.4 % / 6.5-8.4 %, a 4° edge or a folded one.
+  **Soft bridges** (:data:`DIHEDRAL_BRIDGE_SOFT`, ``solid.faces`` step 9): the points near a
+  fold keep a data weight that rises smoothly from 0 at 0.6 of the bridge radius to 1 at it,
+  instead of the hard cut; the refit tries them first at each thin-plate weight and the hard
+  cut where they leave a fold or a reflex edge: 0.83 % / 4.01 %, smallest dihedral 57.3°,
+  valid (366 points at weight 0 instead of 674 left out; the flipper faces 3 / 5 0.87 / 1.16 %
+  RMS instead of 1.03 / 1.17).
   A rung that folds a face counts as reflex.  When the
   solid of the best rung cannot be made valid and the time budget is spent, the first rung's
   faces still get their solid (what the command without the ladder builds).

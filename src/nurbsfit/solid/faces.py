@@ -134,6 +134,35 @@
    other initialisations when the faces admit a valid volume; elasticity stalls at a
    min coefficient of -0.03).  Meshes whose first layouts are convex never get here.
 
+   **Soft bridges** (``unfold_soft=a``, the refit's default through
+   ``nurbsfit.pipeline.solid.DIHEDRAL_BRIDGE_SOFT`` = 0.6): instead of leaving the points
+   within the bridge radius out, each point gets the data weight :func:`_bridge_weights` of
+   its distance to the nearest fold core (over the rounds, in units of that round's radius):
+   0 within ``a`` of the radius, a smoothstep up to 1 at the radius
+   (:func:`nurbsfit.fit.fit_multipatch` ``point_weights``).  The face then follows the flipper's
+   base part of the way.  Penguin refit (12/12/24 knots, thin-plate 0.001, the same radii;
+   RMS / max % of the diagonal, smallest dihedral, points of weight 0)::
+
+       bridges         RMS   max   dihedral  weight 0  faces 3 / 5 (the flippers')
+       hard cut        0.87  4.39  42.9      674       1.03 / 3.9   1.17 / 4.4
+       soft a = 0.8    0.89  4.71  45.8      514
+       soft a = 0.7    0.85  4.34  35.8      401
+       soft a = 0.6    0.83  4.01  57.3      366       0.87 / 3.3   1.16 / 4.0   (solid valid)
+       soft a = 0.55   0.83  4.02  44.6      319       (faces 0 / 4 worse: 0.96 / 4.0, 0.59 / 3.8)
+       soft a = 0.5    0.78  3.67  54.0      269       4 folded samples left after 10 rounds
+       (radii to 10 %: an edge folds, 293°)
+       soft a = 0      0.72  2.98  16.4      0         69 folded samples (solid: min coefficient -6.3)
+
+   The fold is what limits the weights near the flippers: rounds that raise them while no
+   fold appears (``unfold_raise``: the radii narrowed by 10 % or 25 %, or every weight raised
+   to a floor of 5 %) fold a face at the first step, and a finer thin-plate weight (0.0008)
+   or a stiffer one (0.0015) fits worse (0.90 / 4.62, 0.88 / 3.77).  Lower smoothing on the
+   bottom cap alone (the feet; data weights x 3 or x 10 on face 0) folds it and bridges 470
+   more points (1.46 % RMS); a parameter correction (closest-point parameters of the points
+   away from the bridges, twice) folds the bottom cap too, and bridged again it is 0.99 / 5.05.
+   Of the squared deviation at the soft refit about a third is the bottom cap's (feet, 0.91 %
+   RMS, not bridged) and half the two flipper faces'.
+
 :func:`edge_dihedrals` reports the interior dihedral angle per cube edge (sampled;
 smallest over the edge's interior, largest over all samples).  The deviation from the
 mesh is measured from every mesh vertex to the union of the six faces (the solid's
@@ -926,6 +955,13 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
         or one radius per round (``_UNFOLD_RADII_REFIT``: 0.06 widened to 0.08 while a fold stays)
     max_anisotropy : with ``anisotropic``, no direction class gets more than this many times
         ``knots`` interior knots (None: ``3 knots + 2``)
+    unfold_soft : with ``unfold``: None, the hard cut (points within the bridge radius left out), or
+        ``a`` in [0, 1): data weights 0 within ``a`` times the radius, rising smoothly to 1 at it
+        (:func:`_bridge_weights`)
+    unfold_raise : rounds, after the unfold rounds leave the faces unfolded and convex, that raise
+        the weights while they stay so: a count (each narrows the bridges by
+        ``unfold_raise_factor``) or a sequence of weight floors; 0: none (penguin: the first such
+        step folds a face, so the ladder does not use them)
     end_knots : extra interior knots per end of every knot vector, each halving the end
         span again (0: uniform): control points gathered at the cube's edges and corners,
         where the convex-edge constraints cost the most deviation

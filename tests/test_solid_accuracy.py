@@ -238,6 +238,11 @@ def test_dihedral_layout_refitted_on_its_own_layout(monkeypatch):
     assert [(f.smoothing, f.kw["unfold_soft"]) for f in made[1:]] == \
         [(w, b) for w in DIHEDRAL_SMOOTHING for b in (DIHEDRAL_BRIDGE_SOFT, None)] and len(DIHEDRAL_SMOOTHING) >= 2
     assert fits[0] is made[0] and rungs[0]["rung"] == 0 and all(e["folds"] == 7 for e in rungs[1:])
+    # out of budget: the first refit is still made (one planned refit), the fallbacks are not
+    made.clear()
+    fits, rungs, _ = fit_faces_accurate(None, knots=6, budget=0.0)
+    assert len(made) == 2 and made[1].kw["unfold_soft"] == DIHEDRAL_BRIDGE_SOFT
+    assert [e["knots"] for e in rungs if "skipped" in e] == [6 + DIHEDRAL_STEPS[0]]
 
 
 def test_out_of_budget_the_first_rung_still_gets_its_solid(tmp_path, monkeypatch):

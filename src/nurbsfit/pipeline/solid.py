@@ -639,7 +639,10 @@ def fit_faces_accurate(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: float 
     layout fitted; CPU time, so that a loaded machine makes the same choice as an idle one).
     On the refits the maps of crushed faces are reweighted (module docstring); a rung
     meeting the aims with a near-cusp edge (:data:`NEAR_CUSP_DEG`) does not end the climb.
-    A first rung of the "dihedral" family is refitted at ``dihedral_steps`` more knots.
+    A first rung of the "dihedral" family is refitted at ``dihedral_steps`` more knots (its first
+    refit whatever the budget: a single planned refit, not a climb, which a loaded machine's
+    inflated CPU seconds for the first rung skipped), soft fold bridges first
+    (:data:`DIHEDRAL_BRIDGE_SOFT`), the hard cut where they leave a fold or a reflex edge.
 
     Parameters
     ----------
@@ -650,6 +653,8 @@ def fit_faces_accurate(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: float 
     steps : extra knots per accuracy rung
     budget : CPU seconds for all rungs together
     max_reflex : knot counts in a row whose every fit folds an edge that end the climb
+    dihedral_soft : ``unfold_soft`` of those refits (default :data:`DIHEDRAL_BRIDGE_SOFT`; None: the
+        hard cut only)
     dihedral_steps : extra knots of the refits of a "dihedral"-family first rung (default
         :data:`DIHEDRAL_STEPS`), each fitted with the ``dihedral_smoothing`` weights in turn
         (default :data:`DIHEDRAL_SMOOTHING`) until one is convex and unfolded
@@ -702,12 +707,12 @@ def fit_faces_accurate(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: float 
     if not refit:
         entries[0]["folds"] = int(first.info.get("n_folded_samples", 0))
 
-    def try_rung(r, w, opts, folds=False):
+    def try_rung(r, w, opts, folds=False, force=False):
         """Fit the faces at knots ``r`` and thin-plate weight ``w`` on the first rung's layout, record the
-        rung; None (recorded as skipped) where the CPU budget would be exceeded.  ``folds``: record the
-        folded samples too (the dihedral family)."""
+        rung; None (recorded as skipped) where the CPU budget would be exceeded (unless ``force``).
+        ``folds``: record the folded samples too (the dihedral family)."""
         nonlocal last
-        if time.process_time() - c0 + 1.5 * last > budget:
+        if not force and time.process_time() - c0 + 1.5 * last > budget:
             entries.append({"rung": len(entries), "knots": r, "smoothing": w,
                             "skipped": f"time budget {budget:g} CPU s"})
             return None
@@ -742,7 +747,9 @@ def fit_faces_accurate(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: float 
         for r in accuracy_rungs(chosen["knots"], dihedral_steps)[1:]:
             done_r = False
             for w, soft in tries:
-                e = try_rung(r, w, dict(dopts, unfold_soft=soft), folds=True)
+                # the first refit is always made: the first rung's CPU seconds per layout, inflated
+                # on a loaded machine, skipped it there (penguin at load 6-8: 1.98 % / 6.38 % kept)
+                e = try_rung(r, w, dict(dopts, unfold_soft=soft), folds=True, force=len(entries) == 1)
                 if e is None:
                     done_r = True
                     break

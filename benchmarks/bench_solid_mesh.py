@@ -68,6 +68,19 @@ The final code (all of the above plus the penguin's refit at +6 knots, thin-plat
     penguin   15x27x15 (4225)   1675/169/360/379   mem 111GB   /       12.6   11.2   yes   0.87  4.39  42.9     12     43.2 (43.2)
     mushroom  15x15x15 (2197)   1474/224/729/730   mem 30GB    mem     /      16.9   yes   0.44  2.25  20.1     12     30.5 (30.2)
 
+Soft fold bridges for the penguin's refit (``nurbsfit.solid.faces`` step 9, data weights rising
+smoothly from 0 to 1 towards the bridge radius; its first refit made whatever the CPU budget),
+``--quick --no-init-table``, 2 cores at load 4-6 (2026-12-18 03:26-03:29 UTC, main's code first;
+main skipped its refit there, the first rung's CPU seconds inflated by the load)::
+
+    mesh      code    valid RMS%  max%  dih min  knots  cmd s (CPU)
+    penguin   main    yes   1.98  6.38  55.0     6       91.6 (63.6)
+    penguin   soft    yes   0.83  4.01  57.3     12     105.7 (63.2)
+
+(main with its refit, 12 knots, hard bridges: 0.87 / 4.39, 42.9°.)  The other four meshes do not
+reach that code and keep their figures (duck 0.29 / 2.66, femur 0.23 / 1.10, tooth 0.40 / 2.54,
+mushroom 0.44 / 2.25, all valid; CPU s 27.7 / 44.4 / 5.8 / 50.3 at load 7-10).
+
 Run: ``OPENBLAS_NUM_THREADS=1 python benchmarks/bench_solid_mesh.py``
 (``--meshes duck_gismo.stl,tooth_molar_t8.stl``; ``--args "--knots 8"`` passed to the command;
 ``--quick``: no Table 4 runs besides the command's; ``--no-init-table``: no Table 2;

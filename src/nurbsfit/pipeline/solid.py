@@ -93,6 +93,12 @@ From a closed mesh (:func:`solid_from_mesh`) the faces are fitted first, on two 
   left-out points alone are ~1.7-1.8 % RMS (max 4.2-4.4 %) of the two side faces that hold
   them, the kept ones 0.5-0.6 %.  Cube edges along the flippers instead (two of the four cuts
   through them) were measured worse: 2.3-2.4 % / 6.5-8.4 %, a 4° edge or a folded one.
+  **Soft bridges** (:data:`DIHEDRAL_BRIDGE_SOFT`, ``solid.faces`` step 9): the points near a
+  fold keep a data weight that rises smoothly from 0 at 0.6 of the bridge radius to 1 at it,
+  instead of the hard cut; the refit tries them first at each thin-plate weight and the hard
+  cut where they leave a fold or a reflex edge: 0.83 % / 4.01 %, smallest dihedral 57.3°,
+  valid (366 points at weight 0 instead of 674 left out; the flipper faces 3 / 5 0.87 / 1.16 %
+  RMS instead of 1.03 / 1.17).
   A rung that folds a face counts as reflex.  When the
   solid of the best rung cannot be made valid and the time budget is spent, the first rung's
   faces still get their solid (what the command without the ladder builds).
@@ -113,7 +119,7 @@ __all__ = ["load_faces", "write_solid_outputs", "solid_from_source", "element_me
            "solid_from_mesh",
            "fit_faces_with_fallback", "fallback_ladder", "DEVIATION_AIMS", "meets_aims", "accuracy_rungs",
            "fit_faces_accurate", "REFOLD_SMOOTHING", "CRUSHED_AREA_LIMIT", "CRUSHED_REWEIGHT_ROUNDS", "NEAR_CUSP_DEG",
-           "DIHEDRAL_STEPS", "DIHEDRAL_SMOOTHING", "DIHEDRAL_MAX_ANISOTROPY"]
+           "DIHEDRAL_STEPS", "DIHEDRAL_SMOOTHING", "DIHEDRAL_MAX_ANISOTROPY", "DIHEDRAL_BRIDGE_SOFT"]
 
 #: initialisations tried in turn when the requested one leaves the interior invalid (mesh input)
 _INIT_FALLBACK = ("laplace", "coons", "poisson", "elasticity")
@@ -558,6 +564,11 @@ DIHEDRAL_STEPS = (6,)
 #: (see DIHEDRAL_STEPS)
 DIHEDRAL_MAX_ANISOTROPY = 2.0
 
+#: soft fold bridges of the "dihedral" refit (solid.faces ``unfold_soft``): a point's data weight is 0
+#: within this fraction of the bridge radius of a fold core and rises smoothly (smoothstep) to 1 at the
+#: radius, instead of the hard cut (0 inside, 1 outside); None: the hard cut only
+DIHEDRAL_BRIDGE_SOFT = 0.6
+
 #: boundary deviation aims of issue 13, relative to the bounding-box diagonal
 DEVIATION_AIMS = {"rms": 0.005, "max": 0.03}
 
@@ -616,7 +627,7 @@ def fit_faces_accurate(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: float 
                        quiet: bool = True, fallback: bool = True, accuracy: bool = True, aims=None,
                        steps=(2, 4, 5, 6), budget: float = 30.0, max_reflex: int = 2,
                        refold_smoothing=REFOLD_SMOOTHING, dihedral_steps=None, dihedral_smoothing=None,
-                       **options):
+                       dihedral_soft="default", **options):
     """Faces on the convexity ladder, then refitted with more knots while the deviation misses the aims.
 
     The first rung is :func:`fit_faces_with_fallback`; while its deviation misses ``aims``
@@ -628,7 +639,10 @@ def fit_faces_accurate(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: float 
     layout fitted; CPU time, so that a loaded machine makes the same choice as an idle one).
     On the refits the maps of crushed faces are reweighted (module docstring); a rung
     meeting the aims with a near-cusp edge (:data:`NEAR_CUSP_DEG`) does not end the climb.
-    A first rung of the "dihedral" family is refitted at ``dihedral_steps`` more knots.
+    A first rung of the "dihedral" family is refitted at ``dihedral_steps`` more knots (its first
+    refit whatever the budget: a single planned refit, not a climb, which a loaded machine's
+    inflated CPU seconds for the first rung skipped), soft fold bridges first
+    (:data:`DIHEDRAL_BRIDGE_SOFT`), the hard cut where they leave a fold or a reflex edge.
 
     Parameters
     ----------
@@ -639,6 +653,8 @@ def fit_faces_accurate(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: float 
     steps : extra knots per accuracy rung
     budget : CPU seconds for all rungs together
     max_reflex : knot counts in a row whose every fit folds an edge that end the climb
+    dihedral_soft : ``unfold_soft`` of those refits (default :data:`DIHEDRAL_BRIDGE_SOFT`; None: the
+        hard cut only)
     dihedral_steps : extra knots of the refits of a "dihedral"-family first rung (default
         :data:`DIHEDRAL_STEPS`), each fitted with the ``dihedral_smoothing`` weights in turn
         (default :data:`DIHEDRAL_SMOOTHING`) until one is convex and unfolded
@@ -659,6 +675,8 @@ def fit_faces_accurate(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: float 
 
     dihedral_steps = DIHEDRAL_STEPS if dihedral_steps is None else dihedral_steps
     dihedral_smoothing = DIHEDRAL_SMOOTHING if dihedral_smoothing is None else dihedral_smoothing
+    dihedral_soft = DIHEDRAL_BRIDGE_SOFT if isinstance(dihedral_soft, str) and dihedral_soft == "default" \
+        else dihedral_soft
     t0, c0 = time.perf_counter(), time.process_time()
     first, ladder = fit_faces_with_fallback(mesh, degrees=degrees, knots=knots, edge_angle=edge_angle,
                                             smoothing=smoothing, quiet=quiet, fallback=fallback, **options)
@@ -689,12 +707,12 @@ def fit_faces_accurate(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: float 
     if not refit:
         entries[0]["folds"] = int(first.info.get("n_folded_samples", 0))
 
-    def try_rung(r, w, opts, folds=False):
+    def try_rung(r, w, opts, folds=False, force=False):
         """Fit the faces at knots ``r`` and thin-plate weight ``w`` on the first rung's layout, record the
-        rung; None (recorded as skipped) where the CPU budget would be exceeded.  ``folds``: record the
-        folded samples too (the dihedral family)."""
+        rung; None (recorded as skipped) where the CPU budget would be exceeded (unless ``force``).
+        ``folds``: record the folded samples too (the dihedral family)."""
         nonlocal last
-        if time.process_time() - c0 + 1.5 * last > budget:
+        if not force and time.process_time() - c0 + 1.5 * last > budget:
             entries.append({"rung": len(entries), "knots": r, "smoothing": w,
                             "skipped": f"time budget {budget:g} CPU s"})
             return None
@@ -723,13 +741,19 @@ def fit_faces_accurate(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: float 
         dopts = dict(options, cap_fraction="dihedral", cuts="dihedral", poles="ray",
                      reweight=options.get("reweight") or "auto", unfold=len(_UNFOLD_RADII_REFIT),
                      unfold_radius=_UNFOLD_RADII_REFIT, max_anisotropy=DIHEDRAL_MAX_ANISOTROPY)
+        # soft bridges (DIHEDRAL_BRIDGE_SOFT) first, the hard cut where they leave a fold or a reflex edge
+        tries = [(w, soft) for w in dihedral_smoothing
+                 for soft in ((dihedral_soft, None) if dihedral_soft is not None else (None,))]
         for r in accuracy_rungs(chosen["knots"], dihedral_steps)[1:]:
             done_r = False
-            for w in dihedral_smoothing:
-                e = try_rung(r, w, dopts, folds=True)
+            for w, soft in tries:
+                # the first refit is always made: the first rung's CPU seconds per layout, inflated
+                # on a loaded machine, skipped it there (penguin at load 6-8: 1.98 % / 6.38 % kept)
+                e = try_rung(r, w, dict(dopts, unfold_soft=soft), folds=True, force=len(entries) == 1)
                 if e is None:
                     done_r = True
                     break
+                e["bridge_soft"] = soft
                 if e["max_edge_dihedral_deg"] < 180.0 and not e["folds"]:
                     done_r = e["meets_aims"] and not _near_cusp(e)
                     break

@@ -2,8 +2,9 @@
 
 Part 1: the shared single-boundary open meshes with their triangles thrown away, fitted from
 points alone (:func:`nurbsfit.pipeline.points.cloud_parametrization`: outliers, landmark
-Isomap, rim-peeled Delaunay, shape-preserving map; then the fixed fit and three rounds of
-foot-point parameter correction, as ``nurbsfit surface CLOUD --degrees --knots`` does), against
+Isomap, rim-peeled Delaunay, shape-preserving map; then the fixed fit and the foot-point
+parameter correction with the hybrid fit's stopping rule, as ``nurbsfit surface CLOUD --degrees
+--knots`` does), against
 the same mesh fitted from its triangles (shape-preserving map of the mesh, the same fixed
 degrees and knots, λ of the scan objective).  Clouds: ``clean`` (the vertices) and ``noisy``
 (Gaussian noise of 0.1 % of the bounding-box diagonal per coordinate plus 0.5 % outliers
@@ -63,9 +64,9 @@ def distances_to(surface, fitted_points, fitted_uv, targets):
 
 
 def fit_fixed(param, degrees, knots, *, correction):
-    """Fixed fit in normalised coordinates (as the pipeline), optional 3 correction rounds; user units back."""
+    """Fixed fit in normalised coordinates (as the pipeline), optional correction (as the pipeline); user units back."""
     from nurbsfit.fit import LeastSquaresProblem
-    from nurbsfit.fit.correction import correct_parameters
+    from nurbsfit.fit.correction import CORRECTION_MAX_ROUNDS, CORRECTION_TOL, correct_parameters
     from nurbsfit.fit.lsq import resolve_knots
     from nurbsfit.fit.objectives import default_smoothing
     from nurbsfit.mesh import normalise
@@ -78,7 +79,8 @@ def fit_fixed(param, degrees, knots, *, correction):
     sol = prob.solve(degrees, resolve_knots(knots, degrees), smoothing=lam)
     surf = sol.surface()
     if correction:
-        cres = correct_parameters(surf, X, uv, faces=np.asarray(param.mesh.faces), rounds=3, smoothing=sol.lam)
+        cres = correct_parameters(surf, X, uv, faces=np.asarray(param.mesh.faces),
+                                   rounds=CORRECTION_MAX_ROUNDS, tol=CORRECTION_TOL, smoothing=sol.lam)
         surf, uv = cres.surface, cres.uv
     surf = surf.with_control_points(np.asarray(surf.control_points) * scale + centre)
     return surf, P, uv

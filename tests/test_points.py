@@ -216,6 +216,11 @@ def test_cli_surface_on_a_raw_xyz_fits_as_well_as_the_mesh(tmp_path, noisy):
     assert main(["surface", str(data_path("open/face_fran_cut.stl")), "-o", str(ref), *opts]) == 0
     s, m = (json.loads((d / "summary.json").read_text()) for d in (out, ref))
     assert s["cloud"]["kind"] == "raw" and "correction" in s["cloud"]
+    # the correction runs the hybrid fit's stopping rule (not a fixed 3 rounds) and lowers the RMS distance
+    from nurbsfit.fit.correction import CORRECTION_MAX_ROUNDS
+
+    assert 1 <= s["cloud"]["correction"]["rounds"] <= CORRECTION_MAX_ROUNDS
+    assert s["rms_distance"] < s["cloud"]["correction"]["rms_before"]
     assert s["cloud"]["dropped"] == (0 if not noisy else s["cloud"]["outliers"]) and s["cloud"]["outliers"] <= 11
 
     def rms_at_vertices(d):   # distances of the original vertices, Newton from the nearest point's uv

@@ -16,7 +16,15 @@ mesh; ``parametrization.json`` of a cloud with given parameters holds no faces. 
 cloud a fixed fit (``degrees`` and ``knots`` given) is followed by the foot-point parameter
 correction unless ``correction=False``: the map of a triangulation built from points has
 parameters that are locally off where the triangulation folded, and the correction removes
-that (``benchmarks/bench_points.py``).
+that (``benchmarks/bench_points.py``).  It runs the hybrid fit's rule (rounds until one lowers
+the RMS residual by less than :data:`~nurbsfit.fit.correction.CORRECTION_TOL`, at most
+:data:`~nurbsfit.fit.correction.CORRECTION_MAX_ROUNDS`), no longer a fixed 3 rounds: since the
+rounds are continuous Gauss–Newton steps (two per round), 3 rounds stop far from the foot
+points.  Measured (bench_points part 1, bicubic fixed knots, RMS / diagonal of the mesh
+vertices to the surface): clean cloud face 0.4812 % -> 0.3641 %, ear 0.6128 % -> 0.4788 %,
+femur4_patch0 0.3028 % -> 0.2647 %; noisy 0.4775 -> 0.3667, 0.5324 -> 0.4404, 0.3427 -> 0.2931;
+the correction takes 1-4 s instead of 0.1-0.8 s (10-30 rounds).  With the earlier Newton
+rounds the 3 rounds gave 0.4796, 0.6114, 0.3047 (clean).
 """
 
 from __future__ import annotations
@@ -114,8 +122,8 @@ def reconstruct_points(cloud, out, *, outliers="auto", correction=None, degrees=
 
 
 def _fixed_with_correction(run, param, out, degrees, knots, *, seed, quiet, info, options, name):
-    """Refit a raw cloud's fixed fit after the foot-point parameter correction (3 rounds)."""
-    from ..fit.correction import correct_parameters
+    """Refit a raw cloud's fixed fit after the foot-point parameter correction (the hybrid fit's stopping rule)."""
+    from ..fit.correction import CORRECTION_MAX_ROUNDS, CORRECTION_TOL, correct_parameters
     from ..mesh import normalise
     from ..param import Parametrization
     from .surface import reconstruct
@@ -124,13 +132,13 @@ def _fixed_with_correction(run, param, out, degrees, knots, *, seed, quiet, info
     pts, centre, scale = normalise(pts_user, name=name)
     surf = run.surface.with_control_points((np.asarray(run.surface.control_points) - centre) / scale)
     lam = run.summary.get("lambda", 0.0) or 0.0
-    cres = correct_parameters(surf, pts, np.clip(param.uv, 0, 1), faces=np.asarray(param.mesh.faces), rounds=3,
-                              smoothing=float(lam))
+    cres = correct_parameters(surf, pts, np.clip(param.uv, 0, 1), faces=np.asarray(param.mesh.faces),
+                              rounds=CORRECTION_MAX_ROUNDS, tol=CORRECTION_TOL, smoothing=float(lam))
     p2 = Parametrization(mesh=param.mesh, uv=cres.uv, boundary=param.boundary, corners=param.corners,
                          method=param.method + "+corrected", quality=param.quality, n_collapsed=param.n_collapsed,
                          n_split=param.n_split, info=param.info)
     info = dict(info)
-    info["correction"] = {"rounds": 3, "rms_before": float(run.summary["rms_distance"]),
+    info["correction"] = {"rounds": len(cres.history) - 1, "rms_before": float(run.summary["rms_distance"]),
                           "seconds": float(cres.seconds)}
     return reconstruct(None, out, param=p2, input_name=name, degrees=degrees, knots=knots, seed=seed, quiet=quiet,
                        correction=False, cloud=info, **options)

@@ -14,7 +14,15 @@ merit". The search has three steps, each a plain least-squares solve of :mod:`.l
    worst feature needs.
 2. **Correct** (optional, :func:`nurbsfit.fit.correction.correct_parameters` when available):
    foot-point parameters of the feasible surface, so that the next fits measure the true
-   distance rather than the mapped-parameter residual.
+   distance rather than the mapped-parameter residual.  Two rounds.  More rounds lower the
+   corrected surface's max distance further but do not give fewer control points after the
+   prune: with the continuous rounds (``benchmarks/bench_tolerance.py``, T = 1 % and 0.5 %)
+   2 / 5 / 10 rounds gave ear 572 / 644 / 644 and 1240 / 1280 / 1190, face 272 / 270 / 255
+   and 484 / 575 / 483, the demo scan 42 / 42 / 42 and 130 / 130 / 120, terrain 255 / 340 /
+   340 and 768 / 825 / 690 (sums 3763 / 4106 / 3764): the greedy removal ends elsewhere from
+   other parameters, and no count wins everywhere.  Against the earlier Newton rounds the
+   same 2 rounds gave the same counts except the ear (644 -> 572 at 1 %, where the Newton
+   rounds' refit broke T and was dropped; 1395 -> 1240 at 0.5 %).
 3. **Prune** (greedy knot removal): every interior knot is tried for removal, in turn, and
    dropped where the refit still meets T; passes repeat until none can go. A removal is first
    screened by the residual at the parameters (an upper bound of the true distance, so a pass

@@ -22,9 +22,11 @@ the RMS residual by less than :data:`~nurbsfit.fit.correction.CORRECTION_TOL`, a
 rounds are continuous Gauss–Newton steps (two per round), 3 rounds stop far from the foot
 points.  Measured (bench_points part 1, bicubic fixed knots, RMS / diagonal of the mesh
 vertices to the surface): clean cloud face 0.4812 % -> 0.3641 %, ear 0.6128 % -> 0.4788 %,
-femur4_patch0 0.3028 % -> 0.2647 %; noisy 0.4775 -> 0.3667, 0.5324 -> 0.4404, 0.3427 -> 0.2931;
-the correction takes 1-4 s instead of 0.1-0.8 s (10-30 rounds).  With the earlier Newton
-rounds the 3 rounds gave 0.4796, 0.6114, 0.3047 (clean).
+femur4_patch0 0.3028 % -> 0.2647 %, terrain 0.2209 % -> 0.2030 %; noisy 0.4775 -> 0.3667,
+0.5324 -> 0.4404, 0.3427 -> 0.2931, 0.2243 -> 0.2047 (the noisy ear's max 2.65 -> 2.92 %, the
+others' max lower); the fit with its correction takes 0.4-1.3 s instead of 0.1-0.8 s (10-30
+rounds), the terrain's 25.6k points 6.5-14 s instead of 0.5-0.9 s.  With the earlier Newton
+rounds the 3 rounds gave 0.4796, 0.6114, 0.3047, 0.2207 (clean).
 """
 
 from __future__ import annotations

@@ -226,7 +226,8 @@ def report_run(args, run) -> None:
                            f"({cloud['outliers']} outliers, {cloud['duplicates']} duplicates, {cloud['disconnected']} "
                            f"detached, {cloud['rim']} off the rim); triangulated into {cloud['triangles']} triangles "
                            "and mapped shape-preserving"
-                           + ("; parameters corrected (3 rounds)" if "correction" in cloud else ""))
+                           + (f"; parameters corrected ({cloud['correction'].get('rounds', '?')} rounds)"
+                              if "correction" in cloud else ""))
     elif cloud and cloud.get("uv_scaled_from"):
         (a, b), (c, d) = cloud["uv_scaled_from"]
         cloud_lines.append(f"  given parameters on [{a:.6g}, {b:.6g}] x [{c:.6g}, {d:.6g}] mapped affinely "

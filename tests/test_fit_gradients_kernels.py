@@ -153,3 +153,55 @@ def test_band_kernels_equal_dense_numpy():
     np.testing.assert_allclose(dense(Ab), Ad, rtol=1e-12, atol=1e-12)
     gathered = np.stack([w[cols[c]][:, None] * Ad[np.ix_(cols[c], cols[c])] for c in range(N)])
     np.testing.assert_allclose(gk.gather_blocks_band(Ab, cols, w, 0, N), gathered, rtol=1e-12, atol=1e-12)
+
+
+def _knot_contract_numpy(su, sv, p, q, Bu, Bv, pairs):
+    """The numpy version that ``knot_design_contract`` replaced in ``SurfaceModel.knots`` (the oracle)."""
+    N = su.size
+    iu = su[:, None] - p + np.arange(p + 1)[None, :]
+    iv = sv[:, None] - q + np.arange(q + 1)[None, :]
+    Ku = np.zeros((N, p + 1))
+    Kv = np.zeros((N, q + 1))
+    for Z, Xp in pairs:
+        Xl = Xp[iu[:, :, None], iv[:, None, :], :]  # (N, p+1, q+1, 3)
+        Pk = np.einsum("kc,kijc->kij", Z, Xl)
+        Ku += np.einsum("kij,kj->ki", Pk, Bv)
+        Kv += np.einsum("kij,ki->kj", Pk, Bu)
+    return Ku, Kv
+
+
+def test_knot_design_contract_is_bit_identical_to_numpy_on_every_degree_pair():
+    """DOP-I's compiled <Z, dD Xp> factors give the numpy version's bits for degrees 1..6 x 1..6
+    (so that surface.json stays byte-identical), and the knot gradient still matches central
+    differences of f̃ (an independent check of the whole evaluation)."""
+    from nurbsfit.fit import _gradients_kernels as gk
+    from nurbsfit.spline.basis import basis_jet
+    from nurbsfit.spline.knots import clamped_knots
+
+    rng = np.random.default_rng(5)
+    n = 700
+    for p in range(1, 7):
+        for q in range(1, 7):
+            uv = rng.random((n, 2))
+            tu = clamped_knots(p, np.sort(rng.uniform(0.05, 0.95, 3)))
+            tv = clamped_knots(q, np.sort(rng.uniform(0.05, 0.95, 4)))
+            nu, nv = len(tu) - p - 1, len(tv) - q - 1
+            su, bu, _ = basis_jet(tu, p, uv[:, 0], 0, tangents=False)
+            sv, bv, _ = basis_jet(tv, q, uv[:, 1], 0, tangents=False)
+            Bu, Bv = np.ascontiguousarray(bu[:, :, 0]), np.ascontiguousarray(bv[:, :, 0])
+            X3, Y3 = rng.standard_normal((nu, nv, 3)), rng.standard_normal((nu, nv, 3))
+            Z1, Z2 = rng.standard_normal((n, 3)), rng.standard_normal((n, 3))
+            ref = _knot_contract_numpy(su, sv, p, q, Bu, Bv, [(Z1, X3), (Z2, Y3)])
+            new = gk.knot_design_contract(su.astype(np.int64), sv.astype(np.int64), p, q, nv, Bu, Bv,
+                                          Z1, X3.reshape(-1, 3), Z2, Y3.reshape(-1, 3))
+            assert np.array_equal(new[0], ref[0]) and np.array_equal(new[1], ref[1]), (p, q)
+    P, uv, iu, iv, _ = _case((3, 2))
+    prob = LeastSquaresProblem(P, uv)
+    m = SurfaceModel(P, uv, (3, 2), L_max=prob.l_max, K_max=prob.k_max, smoothing="paper")
+    ev = m.knots(iu, iv, grad=True)
+    h = 1e-6
+    for k in range(iu.size):
+        e = np.zeros(iu.size)
+        e[k] = h
+        fd = (m.knots(iu + e, iv, grad=False).f_tilde - m.knots(iu - e, iv, grad=False).f_tilde) / (2 * h)
+        assert abs(ev.grad[0][k] - fd) <= 1e-5 * max(abs(fd), 1e-3 * np.max(np.abs(ev.grad[0])))

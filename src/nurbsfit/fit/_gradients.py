@@ -213,25 +213,19 @@ class SurfaceModel:
         # pieces of dD contractions: <Z, dD Xp> for (Z, Xp) pairs; the dλ piece uses M = (D G) on D's pattern
         N = su.size
         pairs = [(2 * self.a * r - DY, X3, 1.0), (-r, Y3, 1.0)]
-        iu = su[:, None] - p + np.arange(p + 1)[None, :]
-        iv = sv[:, None] - q + np.arange(q + 1)[None, :]
         lam_var = isinstance(self.smoothing, str) and lam > 0
         if lam_var:
             Mpat = gk.dg_pattern_band(Gb, cols, Nb_)
             Mpat = Mpat.reshape(N, p + 1, q + 1)
 
-        def dD_u_v():
-            # returns per-point weights Yk_u (N, p+1) (contracted over v) and Yk_v (N, q+1), for the grad pieces
-            Ku = np.zeros((N, p + 1))
-            Kv = np.zeros((N, q + 1))
-            for Z, Xp, s_ in pairs:
-                Xl = Xp[iu[:, :, None], iv[:, None, :], :]  # (N, p+1, q+1, 3)
-                Pk = np.einsum("kc,kijc->kij", Z, Xl)
-                Ku += s_ * np.einsum("kij,kj->ki", Pk, Bv)
-                Kv += s_ * np.einsum("kij,ki->kj", Pk, Bu)
-            return Ku, Kv
-
-        Ku, Kv = dD_u_v()
+        # per-point weights Ku (N, p+1) (contracted over v) and Kv (N, q+1) of Σ_pairs <Z, dD Xp>, compiled
+        # (the numpy version, a gather of (N, p+1, q+1, 3) and einsums, is the kernel's oracle in the tests)
+        (Z1, X1, _), (Z2, X2, _) = pairs
+        Ku, Kv = gk.knot_design_contract(np.ascontiguousarray(su, dtype=np.int64),
+                                         np.ascontiguousarray(sv, dtype=np.int64), p, q, nv,
+                                         np.ascontiguousarray(Bu), np.ascontiguousarray(Bv),
+                                         np.ascontiguousarray(Z1), np.ascontiguousarray(X1.reshape(-1, 3)),
+                                         np.ascontiguousarray(Z2), np.ascontiguousarray(X2.reshape(-1, 3)))
         gu = self._scatter_knots(su, p, ru, np.einsum("kim,ki->km", tgu[:, :, 0, :], Ku))
         gv = self._scatter_knots(sv, q, rv, np.einsum("kim,ki->km", tgv[:, :, 0, :], Kv))
         # E contractions: cλ d<X,EX> − λ d<Y,EX>

@@ -25,7 +25,7 @@ from numba import njit
 
 __all__ = ["rational_element_basis", "gradient_coefficients", "scatter_gradient", "design_weight_contract",
            "pattern_weight_contract", "gram_band", "band_symm", "dg_pattern_band", "scatter_blocks_band",
-           "gather_blocks_band"]
+           "gather_blocks_band", "knot_design_contract"]
 
 _OPS_CC = (1.0, 2.0, 1.0)
 # reassociation only (vectorised sums; no change to inf/nan semantics): results move at rounding level
@@ -401,3 +401,63 @@ def gather_blocks_band(B, cols, w, e0, e1):
                 else:
                     out[e - e0, l, m] = wa * B[b, a - b]
     return out
+
+
+
+@njit(cache=True, inline="always")
+def _sum2(x, n):
+    """``Σ_l x[l]``, l < n, in two interleaved partial sums (even, odd l), then added: the order of
+    numpy's einsum inner loop (``sum_of_products_contig_contig_outstride0_two``, two-lane) on this
+    machine, so that :func:`knot_design_contract` reproduces its bits."""
+    a0 = 0.0
+    a1 = 0.0
+    for l in range(0, n - 1, 2):
+        a0 = a0 + x[l]
+        a1 = a1 + x[l + 1]
+    if n % 2:
+        a0 = a0 + x[n - 1]
+    return 0.0 + (a0 + a1)
+
+
+@njit(cache=True)
+def knot_design_contract(su, sv, p, q, nv, Bu, Bv, Z1, X1, Z2, X2):
+    """Per-point factors of the DOP-I contractions ``<Z, dD Xp>`` for two pairs ``(Z1, X1)``, ``(Z2, X2)``.
+
+    With ``P[k, i, j] = Z_k · Xp[(su_k - p + i) nv + sv_k - q + j]`` (Xp flat (n, 3)):
+    ``Ku[k, i] = Σ_j P1[k, i, j] Bv[k, j] + Σ_j P2[k, i, j] Bv[k, j]`` and
+    ``Kv[k, j] = Σ_i P1[k, i, j] Bu[k, i] + Σ_i P2[k, i, j] Bu[k, i]``.
+
+    It replaces the numpy version in ``SurfaceModel.knots`` (a gather ``Xp[iu, iv]`` of
+    (N, p+1, q+1, 3) and three einsums per pair, ~30 % of a DOP-I evaluation) and does its
+    operations in its order: the sums over c and j as numpy's einsum does them (:func:`_sum2`),
+    the sum over i (a strided reduction in numpy) in index order.  The results are the same
+    bits (``tests/test_fit_gradients_kernels.py`` compares the two on every degree pair).
+    """
+    N = su.shape[0]
+    Ku = np.zeros((N, p + 1))
+    Kv = np.zeros((N, q + 1))
+    P1 = np.empty((p + 1, q + 1))
+    P2 = np.empty((p + 1, q + 1))
+    t = np.empty(8)
+    for k in range(N):
+        base = (su[k] - p) * nv + sv[k] - q
+        for i in range(p + 1):
+            for j in range(q + 1):
+                a = base + i * nv + j
+                P1[i, j] = 0.0 + ((Z1[k, 0] * X1[a, 0] + Z1[k, 2] * X1[a, 2]) + Z1[k, 1] * X1[a, 1])
+                P2[i, j] = 0.0 + ((Z2[k, 0] * X2[a, 0] + Z2[k, 2] * X2[a, 2]) + Z2[k, 1] * X2[a, 1])
+        for i in range(p + 1):
+            for j in range(q + 1):
+                t[j] = P1[i, j] * Bv[k, j]
+            s1 = _sum2(t, q + 1)
+            for j in range(q + 1):
+                t[j] = P2[i, j] * Bv[k, j]
+            Ku[k, i] = s1 + _sum2(t, q + 1)
+        for j in range(q + 1):
+            s1 = 0.0
+            s2 = 0.0
+            for i in range(p + 1):
+                s1 = s1 + Bu[k, i] * P1[i, j]
+                s2 = s2 + Bu[k, i] * P2[i, j]
+            Kv[k, j] = s1 + s2
+    return Ku, Kv

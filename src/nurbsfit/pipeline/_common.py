@@ -28,6 +28,7 @@ class Pictures:
         self.skipped: list[str] = []
         self.error: MissingDependencyError | None = None
         self._token = None
+        self._started: list = []  # the handles of :meth:`start`, stopped on leaving if not collected
 
     def __enter__(self):
         self._token = _ACTIVE.set(_ACTIVE.get() + (self,))
@@ -42,7 +43,22 @@ class Pictures:
             self.error = exc
             return None
 
+    def start(self, func, *args, **kwargs):
+        """:meth:`draw` in a forked child process, so that the picture overlaps the caller's next
+        steps (one core each); ``.result()`` of the handle returned gives what :meth:`draw`
+        returns (the path, or None where it was skipped) and re-raises the drawing's error,
+        ``.cancel()`` stops it.  Inline at ``.result()`` where :func:`start_interchange` would
+        not fork (no ``os.fork``, other non-daemon threads running).  The PNG is the same bytes
+        either way (same code, same input; written atomically by the child).  A child whose
+        result was not collected when the context is left (an error, an interrupt) is stopped."""
+        handle = _ForkedDraw(self, func, args, kwargs) if _can_fork() else _InlineDraw(self, func, args, kwargs)
+        self._started.append(handle)
+        return handle
+
     def __exit__(self, exc_type, exc, tb):
+        for handle in self._started:
+            handle.cancel()
+        self._started.clear()
         _ACTIVE.reset(self._token)
         if self.skipped and exc_type is None:
             warnings.warn(f"skipped {', '.join(self.skipped)}: {self.error}", NurbsfitWarning, stacklevel=2)
@@ -224,3 +240,120 @@ def start_interchange(obj, out, stem: str, formats, *, skip=("json", "vtk")):
     if not hasattr(os, "fork") or not cad or not ocp or others:
         return _Inline(obj, out, stem, formats, skip=skip)
     return _Forked(obj, out, stem, formats, skip)
+
+
+def _can_fork() -> bool:
+    """``os.fork`` exists and no other non-daemon thread runs (a child forked while another thread
+    holds an import or I/O lock could wait for it for ever)."""
+    import os
+    import threading
+
+    others = [t for t in threading.enumerate() if t is not threading.current_thread() and not t.daemon]
+    return hasattr(os, "fork") and not others
+
+
+class _InlineDraw:
+    """:meth:`Pictures.start` without a child: drawn at :meth:`result`."""
+
+    def __init__(self, pictures, func, args, kwargs):
+        self._call = (pictures, func, args, kwargs)
+
+    def result(self):
+        pictures, func, args, kwargs = self._call
+        return pictures.draw(func, *args, **kwargs)
+
+    def cancel(self):
+        pass
+
+
+class _ForkedDraw:
+    """A picture drawn by a forked child process (:meth:`Pictures.start`)."""
+
+    def __init__(self, pictures, func, args, kwargs):
+        import os
+
+        self._call = (pictures, func, args, kwargs)
+        r, w = os.pipe()
+        self._pid = os.fork()
+        if self._pid == 0:  # the child: draw, send ("ok", path) / ("missing" | "error", exc), leave
+            os.close(r)
+            try:
+                _child_draw(w, func, args, kwargs)
+            finally:
+                os._exit(0)
+        os.close(w)
+        self._fd = r
+
+    def result(self):
+        """The path (None: skipped for a missing extra, as :meth:`Pictures.draw`); the drawing's error
+        re-raised; a child that died without an answer is replaced by drawing inline."""
+        import os
+        import pickle
+
+        chunks = []
+        with os.fdopen(self._fd, "rb") as f:
+            while True:
+                b = f.read(1 << 16)
+                if not b:
+                    break
+                chunks.append(b)
+        os.waitpid(self._pid, 0)
+        self._pid = None
+        pictures, func, args, kwargs = self._call
+        if not chunks:
+            return pictures.draw(func, *args, **kwargs)
+        kind, value, caught = pickle.loads(b"".join(chunks))
+        for category, message in caught:
+            warnings.warn(message, category, stacklevel=2)
+        if kind == "missing":  # (package, extra, message): the error's __init__ takes the first two
+            err = MissingDependencyError(value[0], value[1])
+            err.args = (value[2],)
+            pictures.skipped.append(Path(str(args[-1])).name)
+            pictures.error = err
+            return None
+        if kind == "error":
+            raise value
+        return value
+
+    def cancel(self):
+        """Stop the child (an interrupt in the parent): killed and reaped."""
+        import os
+        import signal
+
+        if self._pid is not None:
+            try:
+                os.kill(self._pid, signal.SIGKILL)
+                os.waitpid(self._pid, 0)
+            except OSError:
+                pass
+            self._pid = None
+            try:
+                os.close(self._fd)
+            except OSError:
+                pass
+
+
+def _child_draw(fd, func, args, kwargs):
+    """In the forked child: ``func(*args, **kwargs)``, its answer pickled to ``fd``."""
+    import os
+    import pickle
+
+    from .._signals import init_pool_worker
+
+    init_pool_worker()
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            answer = ("ok", func(*args, **kwargs))
+        except MissingDependencyError as exc:
+            answer = ("missing", (exc.package, exc.extra, str(exc)))
+        except Exception as exc:  # re-raised in the parent
+            answer = ("error", exc)
+    rec = [(w.category, str(w.message)) for w in caught]
+    try:
+        data = pickle.dumps(answer + (rec,))
+        pickle.loads(data)  # an error whose __init__ does not take its args back fails here, not in the parent
+    except Exception as exc:  # an error that cannot be pickled: its text
+        data = pickle.dumps(("error", RuntimeError(f"drawing {Path(str(args[-1])).name} failed: {exc}"), rec))
+    with os.fdopen(fd, "wb") as f:
+        f.write(data)

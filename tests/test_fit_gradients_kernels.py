@@ -205,3 +205,51 @@ def test_knot_design_contract_is_bit_identical_to_numpy_on_every_degree_pair():
         e[k] = h
         fd = (m.knots(iu + e, iv, grad=False).f_tilde - m.knots(iu - e, iv, grad=False).f_tilde) / (2 * h)
         assert abs(ev.grad[0][k] - fd) <= 1e-5 * max(abs(fd), 1e-3 * np.max(np.abs(ev.grad[0])))
+
+
+def test_design_csr_is_designs_matrix_bit_for_bit():
+    """DOP-I's D built on its pattern (_design_csr) holds _design's COO-built arrays exactly."""
+    from nurbsfit.spline.basis import basis_jet
+    from nurbsfit.spline.knots import clamped_knots
+
+    for degrees in [(3, 2), (1, 1), (6, 4)]:
+        P, uv, iu, iv, _ = _case(degrees)
+        p, q = degrees
+        m = SurfaceModel(P, uv, degrees, L_max=1.0, K_max=1.0, smoothing=0.01)
+        tu, tv = clamped_knots(p, iu), clamped_knots(q, iv)
+        nu, nv = len(tu) - p - 1, len(tv) - q - 1
+        su, bu, _ = basis_jet(tu, p, uv[:, 0], 0, tangents=False)
+        sv, bv, _ = basis_jet(tv, q, uv[:, 1], 0, tangents=False)
+        D, cols, Nb = m._design_csr(su, bu[:, :, 0], sv, bv[:, :, 0], nu, nv)
+        D2, cols2, Nb2, _ = m._design(su, bu[:, :, 0], sv, bv[:, :, 0], nu, nv)
+        assert D.shape == D2.shape
+        assert np.array_equal(D.indptr, D2.indptr) and np.array_equal(D.indices, D2.indices)
+        assert np.array_equal(D.data, D2.data) and np.array_equal(cols, cols2) and np.array_equal(Nb, Nb2)
+        X = np.random.default_rng(0).standard_normal((nu * nv, 3))
+        assert np.array_equal(D @ X, D2 @ X) and np.array_equal(D.T @ P, D2.T @ P)
+
+
+def test_preload_changes_no_state_a_fit_reads():
+    """_gradients.preload (run by the parent while the search's workers compute) leaves the least-squares
+    core's rational energy cache and numpy's global random state alone, and a DOP evaluation gives
+    the same bits before and after it."""
+    from nurbsfit.fit import lsq
+    from nurbsfit.fit._gradients import preload
+
+    P, uv, iu, iv, w = _case((3, 2))
+    prob = LeastSquaresProblem(P, uv)
+    m = SurfaceModel(P, uv, (3, 2), L_max=prob.l_max, K_max=prob.k_max, smoothing=0.01)
+    before = m.weights(iu, iv, w, grad=True), m.knots(iu, iv, grad=True)
+    k = m._knot_pieces(iu, iv)
+    prob.solve((3, 2), (k["tu"], k["tv"]), weights=w, smoothing=0.01)  # fills the rational energy cache
+    last = (lsq._LAST_ENERGY[0], lsq._LAST_ENERGY[1].copy())
+    np.random.seed(7)
+    state = np.random.get_state()[1].copy()
+    preload()
+    assert lsq._LAST_ENERGY[0] == last[0] and np.array_equal(lsq._LAST_ENERGY[1], last[1])
+    assert np.array_equal(np.random.get_state()[1], state)
+    after = m.weights(iu, iv, w, grad=True), m.knots(iu, iv, grad=True)
+    for a, b in zip(before, after):
+        assert a.f_tilde == b.f_tilde and np.array_equal(a.control_points, b.control_points)
+    assert np.array_equal(before[0].grad, after[0].grad)
+    assert all(np.array_equal(x, y) for x, y in zip(before[1].grad, after[1].grad))

@@ -50,7 +50,7 @@ from ..spline.gram import gram_1d
 from ..spline.knots import clamped_knots, find_spans
 from .lsq import factor_banded, merit_tilde, smoothing_weight, solve_banded
 
-__all__ = ["SurfaceModel", "Evaluation", "WeightSystem", "empty_spans"]
+__all__ = ["SurfaceModel", "Evaluation", "WeightSystem", "empty_spans", "preload"]
 
 
 def empty_spans(t, p, x) -> np.ndarray:
@@ -158,6 +158,24 @@ class SurfaceModel:
         D = sp.csr_array((vals.ravel(), (rows, cols.ravel())), shape=(N, nu * nv))
         return D, cols, Nb, W
 
+    def _design_csr(self, su, Bu, sv, Bv, nu, nv):
+        """:meth:`_design` at unit weights, its CSR built straight from the tensor-product pattern.
+
+        Each row's columns are ascending and distinct, so these are the arrays that ``_design``'s
+        COO -> CSR conversion gives (the same D, bit for bit, tested), without the conversion
+        (~1/6 of a DOP-I evaluation on the demo's 24k points).  Returns ``D, cols (N, L) int64,
+        Nb (N, L)``, both C-contiguous (D's data is a view of Nb).
+        """
+        p, q = self.p, self.q
+        N, L = su.size, (p + 1) * (q + 1)
+        ju = su[:, None] - p + np.arange(p + 1)[None, :]
+        jv = sv[:, None] - q + np.arange(q + 1)[None, :]
+        cols = np.ascontiguousarray((ju[:, :, None] * nv + jv[:, None, :]).reshape(N, L), dtype=np.int64)
+        Nb = np.ascontiguousarray((Bu[:, :, None] * Bv[:, None, :]).reshape(N, L))
+        D = sp.csr_array((Nb.reshape(-1), cols.reshape(-1), np.arange(0, N * L + 1, L, dtype=np.int64)),
+                         shape=(N, nu * nv))
+        return D, cols, Nb
+
     # ------------------------------------------------------------------ knots (B-spline)
     def knots(self, interior_u, interior_v, *, grad=True) -> Evaluation:
         """f̃ and ``(∂f̃/∂v^(1) (r1,), ∂f̃/∂v^(2) (r2,))`` at unit weights (DOP-I, Eq. 37)."""
@@ -174,7 +192,7 @@ class SurfaceModel:
         su, bu, tgu = basis_jet(tu, p, self.uv[:, 0], 0, tangents=grad)
         sv, bv, tgv = basis_jet(tv, q, self.uv[:, 1], 0, tangents=grad)
         Bu, Bv = bu[:, :, 0], bv[:, :, 0]
-        D, cols, _, _ = self._design(su, Bu, sv, Bv, nu, nv)
+        D, cols, Nb_ = self._design_csr(su, Bu, sv, Bv, nu, nv)
         Mu, dMu = gram_1d(tu, p, tangents=grad)
         Mv, dMv = gram_1d(tv, q, tangents=grad)
         terms = [(1.0, 2, 0), (2.0, 1, 1), (1.0, 0, 2)]  # E = K2u⊗M0v + 2 K1u⊗K1v + M0u⊗K2v
@@ -182,8 +200,6 @@ class SurfaceModel:
         from . import _gradients_kernels as gk
         from ._kernels import band_frobenius2
 
-        cols = np.ascontiguousarray(cols, dtype=np.int64)
-        Nb_ = np.ascontiguousarray((Bu[:, :, None] * Bv[:, None, :]).reshape(su.size, -1))
         kd = p * nv + q
         Gb = gk.gram_band(cols, Nb_, nu * nv, kd)   # G = DᵀD as a row-major band (also for ⟨G, dG⟩)
         G2 = band_frobenius2(Gb)
@@ -539,3 +555,31 @@ class WeightSystem:
             dl = lam * 0.5 * (dG2 / self.G2 - dE2 / self.E2)
             gw += dl * coef
         return gw
+
+
+def preload() -> None:
+    """Load the compiled kernels of the DOP (knots and weights, both λ rules) and of the closest-point
+    pass from numba's cache, by evaluating a 144-point model once.
+
+    For :func:`nurbsfit._idle.when_idle`: the parent process loads them (~0.3–1 s, more on a loaded
+    machine) while its worker pool runs the genetic search, instead of at the first DOP-I
+    evaluation after it.  It changes no result: a model and a surface of its own, no random
+    state, no shared cache (the least-squares core's and DOP-II's caches are per object, and the
+    rational ``lsq`` energy cache is not touched: no solve of :mod:`nurbsfit.fit.lsq` runs here).
+    """
+    from ..spline import Surface
+    from .distance import closest_points, param_residuals
+
+    g = (np.arange(12) + 0.5) / 12.0
+    uv = np.ascontiguousarray(np.stack(np.meshgrid(g, g, indexing="ij"), axis=-1).reshape(-1, 2))
+    P = np.ascontiguousarray(np.c_[uv, np.sin(3.0 * uv[:, 0]) * uv[:, 1]])
+    iu, iv = np.array([0.4, 0.7]), np.array([0.5])
+    ev = None
+    for smoothing in (1e-3, "paper"):
+        m = SurfaceModel(P, uv, (3, 2), L_max=1.0, K_max=1.0, smoothing=smoothing)
+        ev = m.knots(iu, iv, grad=True)
+        m.weights(iu, iv, np.full((6, 4), 1.5), grad=True)
+    if ev is not None and ev.ok:
+        s = Surface((clamped_knots(3, iu), clamped_knots(2, iv)), (3, 2), ev.control_points, np.full((6, 4), 1.5))
+        closest_points(s, P, uv)
+        param_residuals(s, P, uv)

@@ -227,29 +227,3 @@ def test_design_csr_is_designs_matrix_bit_for_bit():
         assert np.array_equal(D.data, D2.data) and np.array_equal(cols, cols2) and np.array_equal(Nb, Nb2)
         X = np.random.default_rng(0).standard_normal((nu * nv, 3))
         assert np.array_equal(D @ X, D2 @ X) and np.array_equal(D.T @ P, D2.T @ P)
-
-
-def test_preload_changes_no_state_a_fit_reads():
-    """_gradients.preload (run by the parent while the search's workers compute) leaves the least-squares
-    core's rational energy cache and numpy's global random state alone, and a DOP evaluation gives
-    the same bits before and after it."""
-    from nurbsfit.fit import lsq
-    from nurbsfit.fit._gradients import preload
-
-    P, uv, iu, iv, w = _case((3, 2))
-    prob = LeastSquaresProblem(P, uv)
-    m = SurfaceModel(P, uv, (3, 2), L_max=prob.l_max, K_max=prob.k_max, smoothing=0.01)
-    before = m.weights(iu, iv, w, grad=True), m.knots(iu, iv, grad=True)
-    k = m._knot_pieces(iu, iv)
-    prob.solve((3, 2), (k["tu"], k["tv"]), weights=w, smoothing=0.01)  # fills the rational energy cache
-    last = (lsq._LAST_ENERGY[0], lsq._LAST_ENERGY[1].copy())
-    np.random.seed(7)
-    state = np.random.get_state()[1].copy()
-    preload()
-    assert lsq._LAST_ENERGY[0] == last[0] and np.array_equal(lsq._LAST_ENERGY[1], last[1])
-    assert np.array_equal(np.random.get_state()[1], state)
-    after = m.weights(iu, iv, w, grad=True), m.knots(iu, iv, grad=True)
-    for a, b in zip(before, after):
-        assert a.f_tilde == b.f_tilde and np.array_equal(a.control_points, b.control_points)
-    assert np.array_equal(before[0].grad, after[0].grad)
-    assert all(np.array_equal(x, y) for x, y in zip(before[1].grad, after[1].grad))

@@ -50,7 +50,7 @@ from ..spline.gram import gram_1d
 from ..spline.knots import clamped_knots, find_spans
 from .lsq import factor_banded, merit_tilde, smoothing_weight, solve_banded
 
-__all__ = ["SurfaceModel", "Evaluation", "WeightSystem", "empty_spans", "preload"]
+__all__ = ["SurfaceModel", "Evaluation", "WeightSystem", "empty_spans"]
 
 
 def empty_spans(t, p, x) -> np.ndarray:
@@ -555,31 +555,3 @@ class WeightSystem:
             dl = lam * 0.5 * (dG2 / self.G2 - dE2 / self.E2)
             gw += dl * coef
         return gw
-
-
-def preload() -> None:
-    """Load the compiled kernels of the DOP (knots and weights, both λ rules) and of the closest-point
-    pass from numba's cache, by evaluating a 144-point model once.
-
-    For :func:`nurbsfit._idle.when_idle`: the parent process loads them (~0.3–1 s, more on a loaded
-    machine) while its worker pool runs the genetic search, instead of at the first DOP-I
-    evaluation after it.  It changes no result: a model and a surface of its own, no random
-    state, no shared cache (the least-squares core's and DOP-II's caches are per object, and the
-    rational ``lsq`` energy cache is not touched: no solve of :mod:`nurbsfit.fit.lsq` runs here).
-    """
-    from ..spline import Surface
-    from .distance import closest_points, param_residuals
-
-    g = (np.arange(12) + 0.5) / 12.0
-    uv = np.ascontiguousarray(np.stack(np.meshgrid(g, g, indexing="ij"), axis=-1).reshape(-1, 2))
-    P = np.ascontiguousarray(np.c_[uv, np.sin(3.0 * uv[:, 0]) * uv[:, 1]])
-    iu, iv = np.array([0.4, 0.7]), np.array([0.5])
-    ev = None
-    for smoothing in (1e-3, "paper"):
-        m = SurfaceModel(P, uv, (3, 2), L_max=1.0, K_max=1.0, smoothing=smoothing)
-        ev = m.knots(iu, iv, grad=True)
-        m.weights(iu, iv, np.full((6, 4), 1.5), grad=True)
-    if ev is not None and ev.ok:
-        s = Surface((clamped_knots(3, iu), clamped_knots(2, iv)), (3, 2), ev.control_points, np.full((6, 4), 1.5))
-        closest_points(s, P, uv)
-        param_residuals(s, P, uv)

@@ -335,10 +335,6 @@ def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=N
             from ..fit import hybrid
             from ..report import preload
 
-            from ..fit._gradients import preload as dop_preload
-
-            if refine:  # the DOP's compiled kernels from numba's cache, while the search's workers compute
-                _idle.when_idle(dop_preload)
             _idle.when_idle(preload)  # the pictures' pyplot import while the search's workers compute
             if formats != "" and _wants_cad(formats):  # and OpenCascade's, for the STEP/IGES child
                 from ..io.cad import preload as cad_preload

@@ -74,3 +74,18 @@ def test_an_uncollected_child_is_stopped_when_the_context_is_left(tmp_path):
     with pytest.raises(ChildProcessError):
         os.waitpid(pid, os.WNOHANG)  # killed and reaped
     assert not (tmp_path / "s.png").exists()
+
+
+@pytest.mark.skipif(not hasattr(os, "fork"), reason="needs os.fork")
+def test_a_later_draw_of_the_same_picture_collects_the_started_child(tmp_path):
+    """Code that draws a picture (draw(func, ..., path)) gets the child's result when the caller
+    started the same func for the same path earlier: drawn once, by the child."""
+    from nurbsfit.pipeline._common import draw
+
+    with Pictures() as pics:
+        pics.start(_write_pid, "early", tmp_path / "c.png")
+        got = draw(_write_pid, "early", tmp_path / "c.png")  # the module function, as write_hybrid_outputs
+        assert got == tmp_path / "c.png"
+        assert int((tmp_path / "c.png").read_text().split()[1]) != os.getpid()
+        again = draw(_write_pid, "late", tmp_path / "c.png")  # collected: a new draw is inline
+    assert again == tmp_path / "c.png" and (tmp_path / "c.png").read_text() == f"late {os.getpid()}"

@@ -29,13 +29,21 @@ class Pictures:
         self.error: MissingDependencyError | None = None
         self._token = None
         self._started: list = []  # the handles of :meth:`start`, stopped on leaving if not collected
+        self._pending: dict = {}  # (func, path) -> handle of :meth:`start`, collected by :meth:`draw`
 
     def __enter__(self):
         self._token = _ACTIVE.set(_ACTIVE.get() + (self,))
         return self
 
     def draw(self, func, *args, **kwargs):
-        """``func(*args, **kwargs)``: a :mod:`nurbsfit.report` function, the path its last positional argument."""
+        """``func(*args, **kwargs)``: a :mod:`nurbsfit.report` function, the path its last positional argument.
+
+        Where :meth:`start` began the same ``func`` for the same path, its result is collected
+        instead (the caller started it with the same arguments).
+        """
+        handle = self._pending.pop((func, str(args[-1])), None) if args else None
+        if handle is not None:
+            return handle.result()
         try:
             return func(*args, **kwargs)
         except MissingDependencyError as exc:
@@ -49,16 +57,20 @@ class Pictures:
         returns (the path, or None where it was skipped) and re-raises the drawing's error,
         ``.cancel()`` stops it.  Inline at ``.result()`` where :func:`start_interchange` would
         not fork (no ``os.fork``, other non-daemon threads running).  The PNG is the same bytes
-        either way (same code, same input; written atomically by the child).  A child whose
+        either way (same code, same input; written atomically by the child).  A later
+        :meth:`draw` (or module :func:`draw`) of the same ``func`` and path collects it, so that
+        code that draws a picture needs no change to have it started earlier.  A child whose
         result was not collected when the context is left (an error, an interrupt) is stopped."""
         handle = _ForkedDraw(self, func, args, kwargs) if _can_fork() else _InlineDraw(self, func, args, kwargs)
         self._started.append(handle)
+        self._pending[(func, str(args[-1]))] = handle
         return handle
 
     def __exit__(self, exc_type, exc, tb):
         for handle in self._started:
             handle.cancel()
         self._started.clear()
+        self._pending.clear()
         _ACTIVE.reset(self._token)
         if self.skipped and exc_type is None:
             warnings.warn(f"skipped {', '.join(self.skipped)}: {self.error}", NurbsfitWarning, stacklevel=2)

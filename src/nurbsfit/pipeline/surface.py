@@ -392,12 +392,12 @@ def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=N
             mode = "least squares"
         t0 = time.perf_counter()
         # convergence.png needs the history only: drawn by a forked child (Pictures.start) while this
-        # process does the figures, the files and deviation.png (one core each; the same PNG bytes)
-        conv = None
+        # process does the figures, the files and deviation.png (one core each; the same PNG bytes);
+        # write_hybrid_outputs' draw collects it
         if interrupted is None and hybrid_res is not None:
             from ..report import convergence_png
 
-            conv = pictures.start(convergence_png, hybrid_res.history, out / "convergence.png")
+            pictures.start(convergence_png, hybrid_res.history, out / "convergence.png")
         fit_problem = problem if fit_uv is uv else LeastSquaresProblem(pts, fit_uv, l_max=problem.l_max,
                                                                        k_max=problem.k_max)
         metrics = solution_metrics(sol, fit_problem)
@@ -423,21 +423,15 @@ def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=N
             # STEP/IGES (OpenCascade's import most of it) in a child process while the pictures are drawn
             cad = start_interchange(surface, out, "surface", formats)
             try:
-                if hybrid_res is not None:  # write_hybrid_outputs, its picture from the child started above
-                    hist = dict(hybrid_res.history)
-                    hist["stages"] = [st.as_dict() for st in hybrid_res.stages]
-                    extra_written = [write_json(out / "history.json", hist)]
+                if hybrid_res is not None:
+                    extra_written = list(write_hybrid_outputs(hybrid_res, out))
                 png = pictures.draw(surface_deviation_png, surface, fit_uv, dist, out / "deviation.png",
                                     title=f"{Path(input_name).name}: point-to-surface distance")
                 if png is not None:
                     written.append(png)
                 written.append(write_surface_vtk(surface, out / "surface.vtk"))
-                if conv is not None:
-                    cpng, conv = conv.result(), None
-                    if cpng is not None:
-                        extra_written.append(cpng)
                 more, notes = cad.result()
-            except BaseException:  # (an unfinished convergence.png child is stopped by Pictures' exit)
+            except BaseException:  # (an uncollected convergence.png child is stopped by Pictures' exit)
                 cad.cancel()
                 raise
         else:  # stop within 2 s: only the files that hold the result

@@ -158,6 +158,24 @@ class SurfaceModel:
         D = sp.csr_array((vals.ravel(), (rows, cols.ravel())), shape=(N, nu * nv))
         return D, cols, Nb, W
 
+    def _design_csr(self, su, Bu, sv, Bv, nu, nv):
+        """:meth:`_design` at unit weights, its CSR built straight from the tensor-product pattern.
+
+        Each row's columns are ascending and distinct, so these are the arrays that ``_design``'s
+        COO -> CSR conversion gives (the same D, bit for bit, tested), without the conversion
+        (~1/6 of a DOP-I evaluation on the demo's 24k points).  Returns ``D, cols (N, L) int64,
+        Nb (N, L)``, both C-contiguous (D's data is a view of Nb).
+        """
+        p, q = self.p, self.q
+        N, L = su.size, (p + 1) * (q + 1)
+        ju = su[:, None] - p + np.arange(p + 1)[None, :]
+        jv = sv[:, None] - q + np.arange(q + 1)[None, :]
+        cols = np.ascontiguousarray((ju[:, :, None] * nv + jv[:, None, :]).reshape(N, L), dtype=np.int64)
+        Nb = np.ascontiguousarray((Bu[:, :, None] * Bv[:, None, :]).reshape(N, L))
+        D = sp.csr_array((Nb.reshape(-1), cols.reshape(-1), np.arange(0, N * L + 1, L, dtype=np.int64)),
+                         shape=(N, nu * nv))
+        return D, cols, Nb
+
     # ------------------------------------------------------------------ knots (B-spline)
     def knots(self, interior_u, interior_v, *, grad=True) -> Evaluation:
         """f̃ and ``(∂f̃/∂v^(1) (r1,), ∂f̃/∂v^(2) (r2,))`` at unit weights (DOP-I, Eq. 37)."""
@@ -174,7 +192,7 @@ class SurfaceModel:
         su, bu, tgu = basis_jet(tu, p, self.uv[:, 0], 0, tangents=grad)
         sv, bv, tgv = basis_jet(tv, q, self.uv[:, 1], 0, tangents=grad)
         Bu, Bv = bu[:, :, 0], bv[:, :, 0]
-        D, cols, _, _ = self._design(su, Bu, sv, Bv, nu, nv)
+        D, cols, Nb_ = self._design_csr(su, Bu, sv, Bv, nu, nv)
         Mu, dMu = gram_1d(tu, p, tangents=grad)
         Mv, dMv = gram_1d(tv, q, tangents=grad)
         terms = [(1.0, 2, 0), (2.0, 1, 1), (1.0, 0, 2)]  # E = K2u⊗M0v + 2 K1u⊗K1v + M0u⊗K2v
@@ -182,8 +200,6 @@ class SurfaceModel:
         from . import _gradients_kernels as gk
         from ._kernels import band_frobenius2
 
-        cols = np.ascontiguousarray(cols, dtype=np.int64)
-        Nb_ = np.ascontiguousarray((Bu[:, :, None] * Bv[:, None, :]).reshape(su.size, -1))
         kd = p * nv + q
         Gb = gk.gram_band(cols, Nb_, nu * nv, kd)   # G = DᵀD as a row-major band (also for ⟨G, dG⟩)
         G2 = band_frobenius2(Gb)
@@ -213,25 +229,19 @@ class SurfaceModel:
         # pieces of dD contractions: <Z, dD Xp> for (Z, Xp) pairs; the dλ piece uses M = (D G) on D's pattern
         N = su.size
         pairs = [(2 * self.a * r - DY, X3, 1.0), (-r, Y3, 1.0)]
-        iu = su[:, None] - p + np.arange(p + 1)[None, :]
-        iv = sv[:, None] - q + np.arange(q + 1)[None, :]
         lam_var = isinstance(self.smoothing, str) and lam > 0
         if lam_var:
             Mpat = gk.dg_pattern_band(Gb, cols, Nb_)
             Mpat = Mpat.reshape(N, p + 1, q + 1)
 
-        def dD_u_v():
-            # returns per-point weights Yk_u (N, p+1) (contracted over v) and Yk_v (N, q+1), for the grad pieces
-            Ku = np.zeros((N, p + 1))
-            Kv = np.zeros((N, q + 1))
-            for Z, Xp, s_ in pairs:
-                Xl = Xp[iu[:, :, None], iv[:, None, :], :]  # (N, p+1, q+1, 3)
-                Pk = np.einsum("kc,kijc->kij", Z, Xl)
-                Ku += s_ * np.einsum("kij,kj->ki", Pk, Bv)
-                Kv += s_ * np.einsum("kij,ki->kj", Pk, Bu)
-            return Ku, Kv
-
-        Ku, Kv = dD_u_v()
+        # per-point weights Ku (N, p+1) (contracted over v) and Kv (N, q+1) of Σ_pairs <Z, dD Xp>, compiled
+        # (the numpy version, a gather of (N, p+1, q+1, 3) and einsums, is the kernel's oracle in the tests)
+        (Z1, X1, _), (Z2, X2, _) = pairs
+        Ku, Kv = gk.knot_design_contract(np.ascontiguousarray(su, dtype=np.int64),
+                                         np.ascontiguousarray(sv, dtype=np.int64), p, q, nv,
+                                         np.ascontiguousarray(Bu), np.ascontiguousarray(Bv),
+                                         np.ascontiguousarray(Z1), np.ascontiguousarray(X1.reshape(-1, 3)),
+                                         np.ascontiguousarray(Z2), np.ascontiguousarray(X2.reshape(-1, 3)))
         gu = self._scatter_knots(su, p, ru, np.einsum("kim,ki->km", tgu[:, :, 0, :], Ku))
         gv = self._scatter_knots(sv, q, rv, np.einsum("kim,ki->km", tgv[:, :, 0, :], Kv))
         # E contractions: cλ d<X,EX> − λ d<Y,EX>

@@ -391,14 +391,21 @@ def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=N
                            "seconds": time.perf_counter() - t0, "evaluations": 1})
             mode = "least squares"
         t0 = time.perf_counter()
+        # convergence.png needs the history only: drawn by a forked child (Pictures.start) while this
+        # process does the figures, the files and deviation.png (one core each; the same PNG bytes);
+        # write_hybrid_outputs' draw collects it
+        if interrupted is None and hybrid_res is not None:
+            from ..report import convergence_png
+
+            pictures.start(convergence_png, hybrid_res.history, out / "convergence.png")
         fit_problem = problem if fit_uv is uv else LeastSquaresProblem(pts, fit_uv, l_max=problem.l_max,
                                                                        k_max=problem.k_max)
         metrics = solution_metrics(sol, fit_problem)
         metrics["f_tilde"], metrics["phi"] = objective_values(
             objective, f=sol.f, f_tilde_paper=sol.f_tilde, phi_paper=sol.phi, n_points=problem.n_points,
             l_max=problem.l_max, degrees=sol.degrees, interior=sol.interior_knots)
-        metrics.update(distance_metrics(surface, pts, fit_uv, bbox_diagonal=problem.bbox_diagonal))
-        dist, _ = closest_points(surface, pts, fit_uv)
+        dist, _ = closest_points(surface, pts, fit_uv)  # once: the metrics and the picture share it
+        metrics.update(distance_metrics(surface, pts, fit_uv, bbox_diagonal=problem.bbox_diagonal, distances=dist))
         smooth = smoothness(surface, sol.energy, problem.l_max)
         # back to the mesh's units: lengths x scale, squared lengths x scale², K_max / scale²
         for k in ("rms_param", "max_param", "rms_distance", "max_distance", "bbox_diagonal", "l_max"):
@@ -424,7 +431,7 @@ def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=N
                     written.append(png)
                 written.append(write_surface_vtk(surface, out / "surface.vtk"))
                 more, notes = cad.result()
-            except BaseException:
+            except BaseException:  # (an uncollected convergence.png child is stopped by Pictures' exit)
                 cad.cancel()
                 raise
         else:  # stop within 2 s: only the files that hold the result

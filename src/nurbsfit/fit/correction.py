@@ -196,10 +196,14 @@ def _no_flip_scale(uv, step, faces, sign0, shrink: float = AREA_SHRINK, floor=No
     F = np.asarray(faces, dtype=np.int64)
     sgn = np.where(np.asarray(sign0) < 0, -1.0, 1.0)
 
+    # the triangles' corners unmoved and moved by the whole step, gathered once (the same sums as
+    # U[F] + s D[F] for s = 0, 1: the seven areas below cost one gather instead of seven)
+    Ug = [U[F[:, k]] for k in range(3)]
+    Dg = [D[F[:, k]] for k in range(3)]
+    corner = [(Ug[k] + 0 * Dg[k], Ug[k] + 1 * Dg[k]) for k in range(3)]
+
     def area(sa, sb, sc):
-        a = U[F[:, 0]] + sa * D[F[:, 0]]
-        b = U[F[:, 1]] + sb * D[F[:, 1]]
-        c = U[F[:, 2]] + sc * D[F[:, 2]]
+        a, b, c = corner[0][sa], corner[1][sb], corner[2][sc]
         return sgn * 0.5 * ((b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0]))
 
     A0 = area(0, 0, 0)

@@ -82,6 +82,14 @@ duck 0.100 / 1.05 -> 0.080 / 0.90, femur_gfx 0.095 / 0.48 -> 0.081 / 0.50, pengu
 0.091 / 0.67, torus_oded 0.013 / 0.04 -> 0.011 / 0.03, torus_open_genus1 0.109 / 1.34 -> 0.106 / 1.31;
 CPU time of the default run (user seconds, one thread, a loaded 2-core machine): femur 50 -> 59 s, duck 44 s,
 penguin 103 s, tooth 20 s, mushroom 37 s; seams, normals and STEP solids as before (``benchmarks/bench_closed.py``).
+The price, measured after (bench_closed's surface-to-mesh max ``s>m``, 61 x 61 samples per patch, % of the
+diagonal, two rounds -> converged): duck 1.12 -> 0.81, tooth 1.25 -> 1.62, penguin 1.04 -> 1.58, mushroom
+1.62 -> 2.33, femur 0.49 -> 1.87.  The converged rounds let points slide away from a strip beside a seam
+(femur patches 0 and 3, mushroom patch 2 at its cap's rim), which the smoothing alone then holds, as the
+guard of step 3 above prevents for flips but not for such drift.  Tried and not kept: a triangle may grow
+at most 1.5x (3x) its area per round: femur s>m 1.17 (1.80) %, but the tooth back to RMS 0.336 / max 2.04 %
+and the mushroom's s>m unchanged (2.41 %).  A two-sided fit (surface samples pulled to the mesh) is the
+cure; not built.
 
 Distances (RMS, max, the deviation picture, the DOP-II guard): from every point to the poly-NURBS,
 i.e. the nearest of its own patch and the patches across its seams

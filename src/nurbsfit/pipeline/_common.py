@@ -134,30 +134,29 @@ class _Inline:
         pass
 
 
-class _Forked:
-    """The interchange formats written by a forked child process (:func:`start_interchange`)."""
+class _ForkedChild:
+    """A forked child process that pickles one answer ``(kind, value, warnings)`` into a pipe.
 
-    def __init__(self, obj, out, stem, formats, skip):
+    ``child(fd, *args)`` runs in the child, which then leaves; :meth:`_answer` reads the pipe in the
+    parent, reaps the child and issues its recorded warnings; :meth:`cancel` kills and reaps it.
+    """
+
+    def __init__(self, child, *args):
         import os
 
-        self._call = ((obj, out, stem, formats), {"skip": skip})
         r, w = os.pipe()
         self._pid = os.fork()
-        if self._pid == 0:  # the child: write, send (written, notes, warnings) or the error, leave
+        if self._pid == 0:  # the child: compute, send the answer, leave
             os.close(r)
             try:
-                _child_write(w, *self._call)
+                child(w, *args)
             finally:
                 os._exit(0)
         os.close(w)
         self._fd = r
 
-    def result(self):
-        """(written paths, notes) as :func:`write_interchange` returns them; its error re-raised.
-
-        The warnings the child recorded are issued here; a child that died without an answer
-        (killed) is replaced by writing inline.
-        """
+    def _answer(self):
+        """``(kind, value)`` the child sent, or None where it died without an answer (killed)."""
         import os
         import pickle
 
@@ -171,14 +170,11 @@ class _Forked:
         os.waitpid(self._pid, 0)
         self._pid = None
         if not chunks:
-            args, kwargs = self._call
-            return write_interchange(*args, **kwargs)
+            return None
         kind, value, caught = pickle.loads(b"".join(chunks))
         for category, message in caught:
-            warnings.warn(message, category, stacklevel=2)
-        if kind == "error":
-            raise value
-        return value
+            warnings.warn(message, category, stacklevel=3)
+        return kind, value
 
     def cancel(self):
         """Stop the child (an interrupt in the parent): killed and reaped."""
@@ -196,6 +192,29 @@ class _Forked:
                 os.close(self._fd)
             except OSError:
                 pass
+
+
+class _Forked(_ForkedChild):
+    """The interchange formats written by a forked child process (:func:`start_interchange`)."""
+
+    def __init__(self, obj, out, stem, formats, skip):
+        self._call = ((obj, out, stem, formats), {"skip": skip})
+        super().__init__(_child_write, *self._call)
+
+    def result(self):
+        """(written paths, notes) as :func:`write_interchange` returns them; its error re-raised.
+
+        The warnings the child recorded are issued here; a child that died without an answer
+        (killed) is replaced by writing inline.
+        """
+        answer = self._answer()
+        if answer is None:
+            args, kwargs = self._call
+            return write_interchange(*args, **kwargs)
+        kind, value = answer
+        if kind == "error":
+            raise value
+        return value
 
 
 def _child_write(fd, args, kwargs):
@@ -233,7 +252,6 @@ def start_interchange(obj, out, stem: str, formats, *, skip=("json", "vtk")):
     The child writes every file atomically (:mod:`nurbsfit._atomic`), as inline.
     """
     import importlib.util
-    import os
 
     if formats == "":
         return _Inline(obj, out, stem, formats, skip=skip)
@@ -244,12 +262,8 @@ def start_interchange(obj, out, stem: str, formats, *, skip=("json", "vtk")):
         ocp = importlib.util.find_spec("OCP") is not None
     except (ImportError, ValueError):  # e.g. sys.modules["OCP"] = None
         ocp = False
-    # fork only where no other non-daemon thread runs (a thread pool, a dask worker): a child forked
-    # while another thread holds an import or I/O lock could wait for it for ever
-    import threading
-
-    others = [t for t in threading.enumerate() if t is not threading.current_thread() and not t.daemon]
-    if not hasattr(os, "fork") or not cad or not ocp or others:
+    # fork only where no other non-daemon thread runs (a thread pool, a dask worker): _can_fork
+    if not cad or not ocp or not _can_fork():
         return _Inline(obj, out, stem, formats, skip=skip)
     return _Forked(obj, out, stem, formats, skip)
 
@@ -278,45 +292,21 @@ class _InlineDraw:
         pass
 
 
-class _ForkedDraw:
+class _ForkedDraw(_ForkedChild):
     """A picture drawn by a forked child process (:meth:`Pictures.start`)."""
 
     def __init__(self, pictures, func, args, kwargs):
-        import os
-
         self._call = (pictures, func, args, kwargs)
-        r, w = os.pipe()
-        self._pid = os.fork()
-        if self._pid == 0:  # the child: draw, send ("ok", path) / ("missing" | "error", exc), leave
-            os.close(r)
-            try:
-                _child_draw(w, func, args, kwargs)
-            finally:
-                os._exit(0)
-        os.close(w)
-        self._fd = r
+        super().__init__(_child_draw, func, args, kwargs)
 
     def result(self):
         """The path (None: skipped for a missing extra, as :meth:`Pictures.draw`); the drawing's error
         re-raised; a child that died without an answer is replaced by drawing inline."""
-        import os
-        import pickle
-
-        chunks = []
-        with os.fdopen(self._fd, "rb") as f:
-            while True:
-                b = f.read(1 << 16)
-                if not b:
-                    break
-                chunks.append(b)
-        os.waitpid(self._pid, 0)
-        self._pid = None
         pictures, func, args, kwargs = self._call
-        if not chunks:
+        answer = self._answer()
+        if answer is None:
             return pictures.draw(func, *args, **kwargs)
-        kind, value, caught = pickle.loads(b"".join(chunks))
-        for category, message in caught:
-            warnings.warn(message, category, stacklevel=2)
+        kind, value = answer
         if kind == "missing":  # (package, extra, message): the error's __init__ takes the first two
             err = MissingDependencyError(value[0], value[1])
             err.args = (value[2],)
@@ -326,23 +316,6 @@ class _ForkedDraw:
         if kind == "error":
             raise value
         return value
-
-    def cancel(self):
-        """Stop the child (an interrupt in the parent): killed and reaped."""
-        import os
-        import signal
-
-        if self._pid is not None:
-            try:
-                os.kill(self._pid, signal.SIGKILL)
-                os.waitpid(self._pid, 0)
-            except OSError:
-                pass
-            self._pid = None
-            try:
-                os.close(self._fd)
-            except OSError:
-                pass
 
 
 def _child_draw(fd, func, args, kwargs):

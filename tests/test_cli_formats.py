@@ -92,7 +92,8 @@ def test_interchange_written_by_the_forked_child_equals_inline(tmp_path):
     for p, q in zip(got, want):
         ta, tb = p.read_bytes(), q.read_bytes()
         if p.suffix == ".iges":  # IGES holds the date and the file name in its start/global sections
-            ta, tb = ta.split(b"\n")[4:], tb.split(b"\n")[4:]
+            # (column 73 of each line names its section; the date line is the global section's 4th)
+            ta, tb = ([ln for ln in t.split(b"\n") if ln[72:73] not in (b"S", b"G")] for t in (ta, tb))
         assert ta == tb
     blocker = tmp_path / "file"
     blocker.write_text("x")

@@ -107,7 +107,7 @@ def test_surface_refuses_tolerance_on_closed(tmp_path):
 
 def test_mesh_volume_matches_trimesh():
     trimesh = pytest.importorskip("trimesh")
-    from nurbsfit.pipeline.closed import _mesh_volume
+    from nurbsfit.mesh.facets import mesh_volume as _mesh_volume
 
     mesh, s = _ellipsoid(3)
     tm = trimesh.Trimesh(np.asarray(mesh.vertices) + 5.0, np.asarray(mesh.faces), process=False)

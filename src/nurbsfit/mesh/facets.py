@@ -41,7 +41,17 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["facet_bulge"]
+__all__ = ["facet_bulge", "mesh_volume"]
+
+
+def mesh_volume(vertices, faces) -> float:
+    """Enclosed volume of a closed triangle mesh (divergence theorem, as trimesh's ``mesh.volume``),
+    signed by the faces' orientation (positive for outward faces)."""
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    c = v.mean(axis=0)
+    a, b, d = (v[f[:, k]] - c for k in range(3))
+    return float(np.einsum("ij,ij->i", a, np.cross(b, d)).sum() / 6.0)
 
 
 def _angle_weighted_normals(v, f, nf):
@@ -92,8 +102,6 @@ def facet_bulge(mesh) -> dict:
     #      = A_f * Σ (-w (N.n)) / 24, A_f = a2 / 2
     mean_offset = s / 24.0
     bulge = float(np.sum(a2 / 2.0 * mean_offset))
-    c = v.mean(axis=0)
-    x, y, z = (P[:, k] - c for k in range(3))
-    vol = float(np.einsum("ij,ij->i", x, np.cross(y, z)).sum() / 6.0)
+    vol = mesh_volume(v, f)
     return {"volume": vol, "bulge": bulge, "relative": bulge / vol if vol else float("nan"),
             "max_offset": float(np.abs(mean_offset).max()) if len(f) else 0.0}

@@ -591,10 +591,10 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
         bar.update(1)
         # the defaults only (no --knots given): a small mesh, or one whose facets stand off its smooth
         # surface, is fitted to points on its triangles
-        from ..mesh.facets import facet_bulge
+        from ..mesh.facets import facet_bulge, mesh_volume
 
         bulge = facet_bulge(nmesh)
-        faceted = knots is None and not (len(topo.boundary_loops)) and abs(bulge["relative"]) > FACET_VOLUME_LIMIT
+        faceted = knots is None and not topo.boundary_loops and abs(bulge["relative"]) > FACET_VOLUME_LIMIT
         fmesh, flabels, n_levels = sample_small_mesh(
             nmesh, labels, len(np.unique(labels)), 3 if degrees is None else max(int(d) for d in degrees),
             points_per_cp=SAMPLE_POINTS_PER_CP if knots is None else 0.0)
@@ -757,7 +757,7 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
         if closed:
             from ..spline.multipatch import enclosed_volume
 
-            vol_mesh = _mesh_volume(pts_user, np.asarray(mesh.faces))
+            vol_mesh = mesh_volume(pts_user, mesh.faces)
             vol_surf = abs(enclosed_volume(mp))
             volume_info = {"mesh": abs(vol_mesh), "surface": vol_surf,
                            "error_rel": abs(vol_surf - abs(vol_mesh)) / abs(vol_mesh) if vol_mesh else None,
@@ -968,11 +968,3 @@ def _default_formats():
     from ..io.formats import FORMATS
 
     return list(FORMATS)
-
-
-def _mesh_volume(vertices, faces) -> float:
-    """Enclosed volume of a closed triangle mesh (divergence theorem, as trimesh's ``mesh.volume``)."""
-    v = np.asarray(vertices, dtype=np.float64)
-    c = v.mean(axis=0)
-    a, b, d = (v[faces[:, k]] - c for k in range(3))
-    return float(np.einsum("ij,ij->i", a, np.cross(b, d)).sum() / 6.0)

@@ -313,16 +313,20 @@ def test_torus_with_hole_seven_patches_and_fit():
     assert max(s["max_gap"] for s in res.seams) <= 1e-9 * res.total_metrics["bbox_diagonal"]
 
 
-def test_refuses_unsupported_topology_and_bad_patches():
+def test_three_holes_take_the_general_layout_and_bad_patches_are_refused():
+    from nurbsfit.segment._meshgraph import edge_graph, patch_is_disk
+
     m = _ico(2)
     f = np.asarray(m.faces)
     x = np.asarray(m.vertices)
     c = x[f].mean(axis=1)
-    # three holes far apart: genus 0 with three boundary loops
+    # three holes far apart: genus 0 with three boundary loops (refused before the general layout)
     drop = {int(np.argmax(c @ d)) for d in np.eye(3)}
     holed = TriMesh(x, f[[i for i in range(len(f)) if i not in drop]], name="three-holes")
-    with pytest.raises(MeshTopologyError, match="genus 0 and 3 boundary loop"):
-        segment(holed)
+    seg = segment(holed)
+    assert seg.method.startswith("general") and seg.info["boundary_loops"] == 3
+    g = edge_graph(holed)
+    assert all(patch_is_disk(g, seg.labels, k)[0] for k in range(seg.n_patches))
     with pytest.raises(Exception, match="patches must be a positive integer"):
         segment(m, patches=0)
 

@@ -53,6 +53,13 @@ Other topologies
   vertex; a straight cut in the flat coordinates left a thin wedge there that face labels
   could not resolve.  Fewer is not possible with a small hole: four patches would need the
   hole at a grid vertex, which turns every cell into a pentagon.
+* **Any other topology** (genus >= 2, genus 1 with two or more holes, genus 0 with three or more
+  boundary loops): the general layout of :mod:`nurbsfit.segment._general` -- geodesic Voronoi
+  regions (seeds added until every region is a disk), midpoints on a T-join of sides so that
+  every region has an even number of corners, each region cut into quads along shortest interior
+  edge paths between its corners.  More patches than the minimum (a generated genus-2 plate of
+  7.8k vertices: about 33; a pair of pants of 3.3k: 21-38), but conforming by construction; the
+  figures of the partitions tried are in ``info``.  ``patches=N`` is refused there.
 * **Closed genus 0, number of patches chosen** (``patches="auto"``, what ``nurbsfit surface``
   uses; the default ``patches=None`` keeps the six of the cube layout, which the solid
   needs): rings of four are added between the caps (6, 10, 14, ... patches) one at a time
@@ -788,10 +795,15 @@ def segment(mesh, *, patches: int | None = None, seed: int = 0) -> Segmentation:
         method = ("torus (harmonic 1-forms, 2 x 2 patches)" if n_b == 0 else
                   "torus with a hole (harmonic 1-forms, 2 x 2 patches, the one with the hole cut in 4)")
     else:
-        raise MeshTopologyError(
-            f"{mesh.name}: segmentation of a surface with genus {genus} and {n_b} boundary loop(s) is not "
-            "supported; supported are closed or one-hole surfaces of genus 0 or 1 and annuli: cut the mesh "
-            "into such pieces first, or give the patches yourself (nurbsfit patches --labels)")
+        from ._general import general_segmentation
+
+        if patches is not None:
+            raise InputError(f"{mesh.name}: a surface of genus {genus} with {n_b} boundary loop(s) is cut by the "
+                             "general layout (Voronoi regions cut into quads), whose number of patches follows from "
+                             f"the shape; {patches} cannot be asked for: leave patches out", parameter="patches")
+        labels, corners, info = general_segmentation(mesh, graph, seed=seed, genus=genus, n_loops=n_b)
+        method = (f"general (geodesic Voronoi regions cut into quads: {info['regions']} regions, "
+                  f"{len(corners)} patches)")
     info = dict(info)
     if method.startswith("cube"):
         # labels 0-3 run around the band (quarter q borders q - 1 and q + 1), 4 and 5 are the caps

@@ -1,0 +1,624 @@
+"""Any genus, any number of boundary loops -> disk patches with four corners each.
+
+Private helper of :mod:`nurbsfit.segment`, used for the topologies that the cube, cylinder and
+torus layouts do not cover (genus >= 2, genus 1 with two or more holes, genus 0 with three or
+more boundary loops).  The method is the classic route from a cell decomposition to a quad
+layout, in three steps, each of which is guaranteed on a manifold mesh:
+
+1. **Disk regions** (a geodesic Voronoi partition).  Seeds by farthest-point sampling on the
+   edge graph (``scipy.sparse.csgraph.dijkstra``, ``min_only``), every vertex to its nearest
+   seed, every triangle to the majority of its vertices, the labels cleaned
+   (:func:`~nurbsfit.segment._meshgraph.clean_labels`).  Every region must be a topological
+   disk (one component, one simple boundary loop, Euler characteristic 1) with at least two
+   corners (vertices where its neighbour changes, the junctions).  A region that is not --
+   it wraps around a handle or a hole -- gets a new seed at its vertex farthest from its own
+   seed (across the handle), and the partition is redone.  This always ends: regions smaller
+   than the shortest non-contractible loop are disks.
+2. **Even corners** (a T-join).  A polygon with an even number of corners splits into quads, an
+   odd one does not; a midpoint (a new corner in the middle of a side) changes the parity of
+   the two regions that share the side.  The sides with midpoints are a T-join of the odd
+   regions in the dual graph (regions as nodes, sides as edges; free sides on the mesh
+   boundary lead to one extra node with no parity), found on a spanning tree that prefers
+   long sides.  Regions with two corners get midpoints on both sides first (a digon is no quad).
+3. **Quads** (rungs).  A region with ``2 j > 4`` corners is cut by a *rung* -- a shortest edge
+   path through its interior between two of its corners with an odd number of sides between
+   them, so that both parts keep an even count -- and the parts are cut again until every part
+   has four corners (``j - 1`` quads).  Of the possible rungs the one is taken that is shortest
+   relative to the boundary arc it cuts off (fat parts), whose two corners reach the region's
+   interior (a corner held by one triangle cannot start a path: such *bare* corners are first
+   widened by moving the triangle to a neighbour, :func:`_widen_corners`), that gives two disks,
+   and after which each part with more than four corners can still be cut (a one-step look-ahead).
+   Twelve partitions at most are tried (another farthest-point start and two more seeds each);
+   of the valid ones with every patch of >= 50 vertices and aspect ratio <= 4, the one with the
+   fewest patches among the first three is kept.
+
+Why not the special layouts' maps: a cut graph of a genus-g surface needs 2 g generator
+loops and a pants or polygon-schema decomposition whose corners must then be matched
+across the cuts; the Voronoi route needs only shortest paths and gives conforming corners
+by construction (a vertex where three regions meet is a junction of all three, a midpoint is
+a corner of both neighbours).  Why not libigl / gpytoolbox: the operations are Dijkstra and
+connected components, which ``scipy.sparse.csgraph`` already has.  The patches are more
+than the minimum (a closed genus-g surface with ``F`` trivalent regions gives about
+``2 F + 6 (g - 1)`` quads); the special layouts stay in use where they apply.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import MeshTopologyError
+from ._meshgraph import EdgeGraph, clean_labels, patch_boundary, patch_is_disk
+
+__all__ = ["general_segmentation"]
+
+#: at most this many seeds are tried before giving up
+MAX_REGIONS = 400
+_WHY = []          # why the last region split failed (for the error message)
+
+
+def _edge_csr(x, edges, n, keep=None):
+    from scipy.sparse import coo_array
+
+    e = edges if keep is None else edges[keep]
+    w = np.linalg.norm(x[e[:, 0]] - x[e[:, 1]], axis=1) + 1e-300
+    return coo_array((np.concatenate([w, w]), (np.concatenate([e[:, 0], e[:, 1]]),
+                                               np.concatenate([e[:, 1], e[:, 0]]))), shape=(n, n)).tocsr()
+
+
+def _fps(A, start, k):
+    from scipy.sparse.csgraph import dijkstra
+
+    seeds = [int(start)]
+    d = dijkstra(A, indices=int(start))
+    for _ in range(k - 1):
+        v = int(np.argmax(d))
+        if not np.isfinite(d[v]) or d[v] <= 0:
+            break
+        seeds.append(v)
+        d = np.minimum(d, dijkstra(A, indices=v))
+    return seeds
+
+
+def _voronoi(graph: EdgeGraph, A, seeds):
+    """Face labels (0 .. len(seeds)-1, cleaned, renumbered) and the vertices' seed distances."""
+    from scipy.sparse.csgraph import dijkstra
+
+    dist, _, src = dijkstra(A, indices=np.asarray(seeds), min_only=True, return_predecessors=True)
+    sid = np.full(A.shape[0], -1, np.int64)
+    sid[np.asarray(seeds)] = np.arange(len(seeds))
+    vl = sid[src]
+    f = graph.faces
+    fl = vl[f]
+    lab = np.where(fl[:, 1] == fl[:, 2], fl[:, 1], fl[:, 0])
+    alldiff = (fl[:, 0] != fl[:, 1]) & (fl[:, 1] != fl[:, 2]) & (fl[:, 0] != fl[:, 2])
+    if alldiff.any():
+        j = np.argmin(dist[f[alldiff]], axis=1)
+        lab[alldiff] = fl[alldiff][np.arange(int(alldiff.sum())), j]
+    from ._cube import fix_short_runs
+
+    lab = _smooth_labels(graph, clean_labels(graph, lab))
+    lab = clean_labels(graph, lab)
+    _, lab = np.unique(lab, return_inverse=True)
+    return lab.astype(np.int64), dist
+
+
+def _smooth_labels(graph: EdgeGraph, lab, rounds: int = 3):
+    """A majority filter over two rings: each triangle takes the label most triangles around its
+    vertices carry (ties keep their label), which straightens zigzag seams and removes the thin
+    wedges a graph-distance partition leaves on a regular grid."""
+    from scipy.sparse import coo_array
+
+    f = graph.faces
+    m = len(f)
+    n = graph.n_vertices
+    VF = coo_array((np.ones(3 * m), (f.reshape(-1), np.repeat(np.arange(m), 3))), shape=(n, m)).tocsr()
+    R = int(lab.max()) + 1
+    for _ in range(rounds):
+        H = coo_array((np.ones(m), (np.arange(m), lab)), shape=(m, R)).tocsr()
+        vc = VF @ H                              # (n, R) label counts around each vertex
+        fc = (VF.T @ vc).toarray()               # (m, R) counts over the triangles around the face's vertices
+        own = fc[np.arange(m), lab]
+        new = np.argmax(fc, axis=1)
+        lab = np.where(fc[np.arange(m), new] > own, new, lab)
+    return lab
+
+
+def _tidy(graph, lab):
+    """Short seams between close junctions merged, lone corner triangles moved (regions stay disks)."""
+    from ._cube import fix_short_runs
+
+    lab = fix_short_runs(graph, lab, int(lab.max()) + 1, max_len=3)
+    return _widen_corners(graph, lab)
+
+
+def _main_interior(graph: EdgeGraph, lab, k, on):
+    """Mask of the vertices in the largest connected piece of region ``k``'s interior (off its loop)."""
+    from scipy.sparse import coo_array
+    from scipy.sparse.csgraph import connected_components
+
+    n = graph.n_vertices
+    fk = graph.faces[lab == k]
+    e = np.concatenate([fk[:, [0, 1]], fk[:, [1, 2]], fk[:, [2, 0]]])
+    e = e[~on[e[:, 0]] & ~on[e[:, 1]]]
+    out = np.zeros(n, bool)
+    inner = np.unique(fk.reshape(-1))
+    inner = inner[~on[inner]]
+    if not len(inner):
+        return out
+    _, comp = connected_components(coo_array((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n)), directed=False)
+    c = np.bincount(comp[inner]).argmax()
+    out[inner[comp[inner] == c]] = True
+    return out
+
+
+def _bare_corners(graph: EdgeGraph, lab, k):
+    """Corners of region ``k`` that touch no vertex of its main interior: ``[(loop index, corner)]``."""
+    loops = patch_boundary(graph, lab, k)
+    if len(loops) != 1:
+        return [], None
+    loop, nl = loops[0]
+    on = np.zeros(graph.n_vertices, bool)
+    on[loop] = True
+    main = _main_interior(graph, lab, k, on)
+    f = graph.faces
+    out = []
+    for i in [i for i in range(len(nl)) if nl[i] != nl[i - 1]]:
+        c = int(loop[i])
+        fc = np.flatnonzero((lab == k) & (f == c).any(axis=1))
+        if not main[f[fc]].any():
+            out.append((i, c, fc))
+    return out, nl
+
+
+def _widen_corners(graph: EdgeGraph, lab, *, max_moves: int = 400):
+    """Give a region's corner wedge to a neighbour, so that every corner reaches the region's interior.
+
+    A rung (and a side's midpoint) must leave a corner through the region's interior; a corner
+    whose triangles touch only the region's boundary or a thin neck of it has no such edge.
+    Those triangles go to one of the two regions across the corner's sides: one that keeps both
+    regions disks, preferring one where the moved triangles do not make a bare corner in the
+    receiver, never back to a region they came from.  Repeated until no corner is bare (or
+    ``max_moves``).
+    """
+    lab = lab.copy()
+    R = int(lab.max()) + 1
+    history = {}
+    dirty = list(range(R))
+    moves = 0
+    while dirty and moves < max_moves:
+        k = dirty.pop(0)
+        bare, nl = _bare_corners(graph, lab, k)
+        for i, c, fc in bare:
+            if (lab == k).sum() <= len(fc):
+                continue
+            options = []
+            for to in (int(nl[i]), int(nl[i - 1])):
+                if to < 0 or any(to in history.get(int(t), ()) for t in fc):
+                    continue
+                cand = lab.copy()
+                cand[fc] = to
+                if patch_is_disk(graph, cand, k)[0] and patch_is_disk(graph, cand, to)[0]:
+                    before = len(bare) + len(_bare_corners(graph, lab, to)[0])
+                    after = len(_bare_corners(graph, cand, k)[0]) + len(_bare_corners(graph, cand, to)[0])
+                    if after < before:
+                        options.append((after, to, cand))
+            if not options:
+                continue
+            options.sort(key=lambda o: o[0])
+            _, to, lab = options[0]
+            for t in fc:
+                history.setdefault(int(t), set()).add(k)
+            moves += 1
+            dirty += [k] + [to] * (to not in dirty)
+            break
+    return lab
+
+
+def _regions(graph, lab):
+    """Per region: (ok, why, loop, neighbour labels, run starts)."""
+    out = []
+    for k in range(int(lab.max()) + 1):
+        ok, why = patch_is_disk(graph, lab, k)
+        if not ok:
+            out.append((False, why, None, None, None))
+            continue
+        loop, nl = patch_boundary(graph, lab, k)[0]
+        starts = [i for i in range(len(nl)) if nl[i] != nl[i - 1]]
+        if len(starts) < 2:
+            out.append((False, f"{len(starts)} corner(s)", loop, nl, starts))
+            continue
+        out.append((True, "disk", loop, nl, starts))
+    return out
+
+
+def _sides(regions):
+    """Sides (runs between consecutive corners) of all regions, matched between the two regions.
+
+    Returns ``sides``: list of dicts with ``verts`` (the run's vertices in the first region's loop
+    order, corners included), ``regions`` [(region, run index), ...] (one or two), ``nbr``.
+    """
+    sides, key_of = [], {}
+    for k, (ok, _, loop, nl, starts) in enumerate(regions):
+        b = len(loop)
+        for j, s in enumerate(starts):
+            e = starts[(j + 1) % len(starts)]
+            cnt = (e - s) % b or b
+            verts = loop[(s + np.arange(cnt + 1)) % b]
+            key = (frozenset(zip(np.minimum(verts[:-1], verts[1:]).tolist(),
+                                 np.maximum(verts[:-1], verts[1:]).tolist())))
+            if key in key_of:
+                sides[key_of[key]]["regions"].append((k, j))
+            else:
+                key_of[key] = len(sides)
+                sides.append({"verts": verts, "regions": [(k, j)], "nbr": int(nl[s])})
+    return sides
+
+
+def _midpoint(x, verts, ok=None):
+    """The inner vertex of a side nearest half its length (among ``ok``; None if there is none)."""
+    if len(verts) < 3:
+        return None
+    seg = np.linalg.norm(np.diff(x[verts], axis=0), axis=1)
+    cum = np.concatenate([[0.0], np.cumsum(seg)])
+    gap = np.abs(cum[1:-1] - 0.5 * cum[-1])
+    if ok is not None:
+        gap = np.where(ok[verts[1:-1]], gap, np.inf)
+    i = int(np.argmin(gap))
+    if not np.isfinite(gap[i]):
+        return None
+    return int(verts[1 + i])
+
+
+def _side_midpoints(graph, lab, regions, sides, x):
+    """For every side, its midpoint vertex: an inner vertex with an inner edge into both regions."""
+    f = graph.faces
+    n = graph.n_vertices
+    free = {}
+    for k, r in enumerate(regions):
+        on = np.zeros(n, bool)
+        on[r[2]] = True
+        fk = f[lab == k]
+        has_in = (~on[fk]).any(axis=1)
+        g = np.zeros(n, bool)
+        g[fk[has_in].reshape(-1)] = True
+        free[k] = g & on
+    out = []
+    for sd in sides:
+        ok = np.ones(n, bool)
+        for k, _ in sd["regions"]:
+            ok &= free[k]
+        out.append(_midpoint(x, sd["verts"], ok))
+    return out
+
+
+def _t_join(regions, sides, x, mids):
+    """Sides that get a midpoint so that every region has an even number (>= 4) of corners."""
+    from scipy.sparse import coo_array
+    from scipy.sparse.csgraph import breadth_first_order, minimum_spanning_tree
+
+    R = len(regions)
+    ncorner = np.array([len(r[4]) for r in regions])
+    mid = np.zeros(len(sides), bool)
+    long_ = np.array([m_ is not None for m_ in mids])
+    # digons: midpoints on both sides
+    for si, s in enumerate(sides):
+        if any(ncorner[k] == 2 for k, _ in s["regions"]):
+            if not long_[si]:
+                return None, "a region with two corners has a one-edge side"
+            mid[si] = True
+    par = ncorner.copy()
+    for si in np.flatnonzero(mid):
+        for k, _ in sides[si]["regions"]:
+            par[k] += 1
+    par %= 2
+    OUT = R
+    if not par.any():
+        return mid, "even"
+    side_of = {}             # region pair -> (1 / length, side): the longest side between the two
+    for si, s in enumerate(sides):
+        if mid[si] or not long_[si]:
+            continue
+        ks = [k for k, _ in s["regions"]]
+        a, b = (ks[0], ks[1]) if len(ks) == 2 else (ks[0], OUT)
+        if a == b:
+            continue
+        length = float(np.linalg.norm(np.diff(x[s["verts"]], axis=0), axis=1).sum())
+        key = (min(a, b), max(a, b))
+        wt = 1.0 / max(length, 1e-300)       # long sides first in the spanning tree
+        if key not in side_of or wt < side_of[key][0]:
+            side_of[key] = (wt, si)
+    n = R + 1
+    if not side_of:
+        return None, "no side long enough for a midpoint"
+    pairs = np.array(list(side_of.keys()), np.int64)
+    G = coo_array((np.array([v[0] for v in side_of.values()]), (pairs[:, 0], pairs[:, 1])), shape=(n, n)).tocsr()
+    T = minimum_spanning_tree(G).tocoo()
+    side_of = {k: v[1] for k, v in side_of.items()}
+    Tsym = coo_array((np.ones(2 * T.nnz), (np.concatenate([T.row, T.col]), np.concatenate([T.col, T.row]))),
+                     shape=(n, n)).tocsr()
+    has_out = bool(Tsym[[OUT], :].nnz)
+    p = np.concatenate([par, [0]])
+    seen = np.zeros(n, bool)
+    for root in ([OUT] if has_out else []) + list(range(R)):
+        if seen[root]:
+            continue
+        order, pred = breadth_first_order(Tsym, root, directed=False, return_predecessors=True)
+        seen[order] = True
+        for v in order[::-1][:-1]:
+            if p[v] and v != OUT:
+                u = int(pred[v])
+                si = side_of[(min(u, v), max(u, v))]
+                mid[si] = ~mid[si]
+                p[v] ^= 1
+                p[u] ^= 1
+        if p[root] and root != OUT:
+            return None, "odd number of odd-cornered regions with no free side to absorb one"
+    return mid, "t-join"
+
+
+def _rung(A_free, a, b):
+    """Shortest path a -> b in the graph ``A_free`` (vertex list) or None."""
+    from scipy.sparse.csgraph import dijkstra
+
+    d, pred = dijkstra(A_free, directed=False, indices=int(a), return_predecessors=True)
+    if not np.isfinite(d[b]):
+        return None
+    path = [int(b)]
+    while path[-1] != int(a):
+        path.append(int(pred[path[-1]]))
+    return path[::-1]
+
+
+def _piece_state(x, graph, lab, t, corners):
+    """Loop, bare corners and interior edges of the piece labelled ``t``."""
+    loop, nl = patch_boundary(graph, lab, t)[0]
+    n = graph.n_vertices
+    on = np.zeros(n, bool)
+    on[loop] = True
+    main = _main_interior(graph, lab, t, on)
+    f = graph.faces
+    ft = np.flatnonzero(lab == t)
+    bare = set()
+    for c in corners:
+        fc = ft[(f[ft] == c).any(axis=1)]
+        if not main[f[fc]].any():
+            bare.add(int(c))
+    return loop, on, bare, ft
+
+
+def _cut_piece(x, graph, lab, t, path, new_label):
+    """Split piece ``t`` along ``path`` (an edge path between two loop vertices); the second part
+    gets ``new_label``.  Returns the new labels or None when the cut does not give two pieces."""
+    from scipy.sparse import coo_array
+    from scipy.sparse.csgraph import connected_components
+
+    ft = np.flatnonzero(lab == t)
+    cut = {(min(a, b), max(a, b)) for a, b in zip(path[:-1], path[1:])}
+    he = np.flatnonzero(lab[graph.he_face] == t)
+    tw = graph.he_twin
+    hh = he[tw[he] >= 0]
+    hh = hh[lab[graph.he_face[tw[hh]]] == t]
+    src, dst = graph.he_src[hh], graph.he_dst[hh]
+    keep = np.array([(min(a, b), max(a, b)) not in cut for a, b in zip(src.tolist(), dst.tolist())], bool)
+    loc = np.full(len(lab), -1, np.int64)
+    loc[ft] = np.arange(len(ft))
+    C = coo_array((np.ones(int(keep.sum())), (loc[graph.he_face[hh[keep]]], loc[graph.he_face[tw[hh[keep]]]])),
+                  shape=(len(ft), len(ft)))
+    ncomp, comp = connected_components(C, directed=False)
+    if ncomp != 2:
+        return None
+    out = lab.copy()
+    out[ft[comp == 1]] = new_label
+    if not (patch_is_disk(graph, out, t)[0] and patch_is_disk(graph, out, new_label)[0]):
+        return None
+    return out
+
+
+def _can_cut(x, graph, lab, t, cs) -> bool:
+    """Whether piece ``t`` with corners ``cs`` has two corners with an odd gap >= 3 that reach its interior."""
+    _, _, bare, _ = _piece_state(x, graph, lab, t, cs)
+    m = len(cs)
+    return any(cs[i] not in bare and cs[j] not in bare
+               for i in range(m) for j in range(i + 3, m, 2) if m - (j - i) >= 3)
+
+
+#: candidate rungs tried per cut (best first)
+RUNG_CANDIDATES = 12
+
+
+def _split_region(x, graph, lab, k, loop, corners, is_mid):
+    """Cut region ``k`` (corners in loop order, even count) into quads; ``(pieces, junction ends, worst aspect)``.
+
+    Recursive: a polygon with ``2 j > 4`` corners is cut by one rung between two of its corners
+    with an odd number of sides between them (both parts keep an even count), a shortest edge
+    path through its interior; of the rungs whose two corners reach the interior, the one with
+    the smallest length relative to the shorter boundary arc it cuts off (fat parts) that gives
+    two disks.  Each part is cut again until all have four corners.
+    """
+    from ._cube import aspect_ratio, side_lengths
+
+    n = graph.n_vertices
+    lt = lab.copy()
+    nxt = [int(lab.max()) + 1]
+    todo = [(k, [int(c) for c in corners])]
+    done = []
+    junction_ends = 0
+    e_all = graph.edges
+    while todo:
+        t, cs = todo.pop()
+        m = len(cs)
+        if m == 4:
+            done.append((t, cs))
+            continue
+        lp, on, bare, ft = _piece_state(x, graph, lt, t, cs)
+        he = np.flatnonzero(lt[graph.he_face] == t)
+        ev = e_all[np.unique(graph.edge_of_he[he])]
+        lpp = np.stack([lp, np.roll(lp, -1)], 1)
+        bkey = set(zip(np.minimum(lpp[:, 0], lpp[:, 1]).tolist(), np.maximum(lpp[:, 0], lpp[:, 1]).tolist()))
+        inner_edge = np.array([(a, b) not in bkey for a, b in ev.tolist()], bool)
+        pos = {int(v): i for i, v in enumerate(lp)}
+        seg = np.linalg.norm(x[np.roll(lp, -1)] - x[lp], axis=1)
+        cum = np.concatenate([[0.0], np.cumsum(seg)])
+        L = cum[-1]
+        cands = []
+        okv0 = ~on
+        keep0 = inner_edge & okv0[ev[:, 0]] & okv0[ev[:, 1]]
+        for i in range(m):
+            for j in range(i + 3, m, 2):
+                if m - (j - i) < 3:
+                    continue
+                a, b = cs[i], cs[j]
+                if a in bare or b in bare:
+                    continue
+                arc = (cum[pos[b]] - cum[pos[a]]) % L
+                cands.append((a, b, i, j, min(arc, L - arc)))
+        best = None
+        if cands:
+            # rung lengths: one Dijkstra per corner over the interior plus the two ends
+            trial = []
+            for a, b, i, j, arc in cands:
+                okv = okv0.copy()
+                okv[[a, b]] = True
+                keep = inner_edge & okv[ev[:, 0]] & okv[ev[:, 1]]
+                path = _rung(_edge_csr(x, ev, n, keep), a, b)
+                if path is None:
+                    continue
+                length = float(np.linalg.norm(np.diff(x[path], axis=0), axis=1).sum())
+                trial.append((length / max(arc, 1e-300), path, i, j))
+            trial.sort(key=lambda r: r[0])
+            for _, path, i, j in trial[:RUNG_CANDIDATES]:
+                out = _cut_piece(x, graph, lt, t, path, nxt[0])
+                if out is None:
+                    continue
+                # which part holds corners i+1 .. j-1 (the loop stretch leaving corner i)?
+                part_a = cs[i:j + 1]
+                part_b = cs[j:] + cs[:i + 1]
+                bh = he[(graph.he_twin[he] < 0) | (lt[graph.he_face[np.maximum(graph.he_twin[he], 0)]] != t)]
+                face_from = {int(sv): int(graph.he_face[h]) for sv, h in zip(graph.he_src[bh].tolist(), bh.tolist())}
+                fa = face_from.get(cs[i])
+                if fa is None:
+                    continue
+                la, lb = (t, nxt[0]) if out[fa] == t else (nxt[0], t)
+                # look ahead: a part with more than four corners must still have a rung to cut
+                if not all(_can_cut(x, graph, out, tt, pc) for tt, pc in ((la, part_a), (lb, part_b)) if len(pc) > 4):
+                    continue
+                best = (out, (la, part_a), (lb, part_b))
+                junction_ends += int(not is_mid.get(cs[i], False)) + int(not is_mid.get(cs[j], False))
+                break
+        if best is None:
+            _WHY.append(f"{m} corners, {len(bare)} bare, {len(cands)} candidate rungs: none cuts")
+            return None, None, None
+        lt = best[0]
+        nxt[0] += 1
+        todo += [best[1], best[2]]
+    pieces = [(np.flatnonzero(lt == t), cs) for t, cs in done]
+    worst = max(aspect_ratio(side_lengths(x, graph, lt, t, cs)) for t, cs in done)
+    return pieces, junction_ends, worst
+
+
+def _layout(x, graph, lab, regions, sides, mid, mids):
+    """Quads of every region, or ``(None, failed region)``."""
+    midv = {mids[si]: si for si in np.flatnonzero(mid)}
+    labels = np.full(len(lab), -1, np.int64)
+    corners_out = []
+    junction_cuts, worst = 0, 1.0
+    for k, (ok, _, loop, nl, starts) in enumerate(regions):
+        on = set(loop.tolist())
+        mids_k = [v for v in midv if v in on]
+        pos = {int(v): i for i, v in enumerate(loop)}
+        allc = sorted([int(loop[i]) for i in starts] + mids_k, key=lambda v: pos[v])
+        pieces, jc, wa = _split_region(x, graph, lab, k, loop, allc, {v: True for v in mids_k})
+        _WHY.clear()
+        if pieces is None:
+            return None, k
+        junction_cuts += jc
+        worst = max(worst, wa)
+        for faces, qd in pieces:
+            labels[faces] = len(corners_out)
+            corners_out.append([int(c) for c in qd])
+    return (labels, np.array(corners_out, np.int64), len(midv), junction_cuts), None
+
+
+#: partitions tried (each from another farthest-point start and two more seeds) until one is valid with
+#: every patch of at least MIN_VERTICES vertices (on a mesh of >= 2000) and aspect ratio <= MAX_ASPECT;
+#: else the best valid one (fewest rule breaks, then fewest patches)
+ATTEMPTS = 12
+#: valid partitions within both rules compared (the fewest patches kept) before the search stops
+GOOD_ENOUGH = 3
+MIN_VERTICES = 50
+MAX_ASPECT = 4.0
+
+
+def general_segmentation(mesh, graph: EdgeGraph, *, seed: int = 0, genus: int = 0, n_loops: int = 0):
+    """Labels, corners and a record of the general layout (module docstring)."""
+    x = np.asarray(mesh.vertices, np.float64)
+    n = len(x)
+    A = _edge_csr(x, graph.edges, n)
+    rng = np.random.default_rng(seed)
+    k0 = max(6, 4 * int(genus) + 2 * int(n_loops) + 2)
+    cap = min(MAX_REGIONS, max(8, n // 40))
+    tries = []
+    best = None
+    good = 0
+    for attempt in range(ATTEMPTS):
+        seeds = _fps(A, int(rng.integers(n)), min(cap, k0 + 2 * attempt))
+        why = None
+        # seeds added until every region is a disk
+        while True:
+            lab, dist = _voronoi(graph, A, seeds)
+            regions = _regions(graph, lab)
+            bad = [k for k, r in enumerate(regions) if not r[0]]
+            if not bad or len(seeds) >= cap:
+                break
+            for k in bad[:4]:
+                vk = np.unique(graph.faces[lab == k].reshape(-1))
+                v = int(vk[np.argmax(dist[vk])])
+                if v not in seeds:
+                    seeds.append(v)
+        if bad:
+            tries.append(f"{len(seeds)} seeds: region {bad[0]} {regions[bad[0]][1]}")
+            continue
+        lab = _tidy(graph, lab)
+        regions = _regions(graph, lab)
+        bad = [k for k, r in enumerate(regions) if not r[0]]
+        if bad:
+            tries.append(f"{len(seeds)} seeds: after tidying region {bad[0]} {regions[bad[0]][1]}")
+            continue
+        sides = _sides(regions)
+        mids = _side_midpoints(graph, lab, regions, sides, x)
+        mid, how = _t_join(regions, sides, x, mids)
+        if mid is None:
+            tries.append(f"{len(seeds)} seeds: {how}")
+            continue
+        out, failed = _layout(x, graph, lab, regions, sides, mid, mids)
+        if out is None:
+            tries.append(f"{len(seeds)} seeds: region {failed} ({len(regions[failed][4])} corners) could not be cut "
+                         "into quads")
+            continue
+        labels, corners, n_mid, jc = out
+        sizes = np.array([len(np.unique(graph.faces[labels == q].reshape(-1))) for q in range(len(corners))])
+        from ._cube import _worst_aspect
+
+        worst = _worst_aspect(x, graph, labels, corners)
+        small = n >= 2000 and sizes.min() < MIN_VERTICES
+        score = (bool(small), bool(worst > MAX_ASPECT), len(corners), worst)
+        if best is None or score < best[0]:
+            best = (score, labels, corners, {
+                "method": "geodesic Voronoi regions, T-join midpoints, recursive rungs",
+                "regions": len(regions), "seeds": len(seeds), "midpoints": int(n_mid),
+                "rungs_at_junctions": int(jc), "partition": attempt + 1,
+                "smallest_patch_vertices": int(sizes.min()), "worst_aspect_ratio": float(worst)})
+        tries.append(f"{len(seeds)} seeds: valid, {len(corners)} patches, smallest {sizes.min()} vertices, worst aspect "
+                     f"{worst:.2f}")
+        good += int(not score[0] and not score[1])
+        if good >= GOOD_ENOUGH:
+            break
+    if best is not None:
+        _, labels, corners, info = best
+        info["partitions_tried"] = len(tries)
+        info["partitions"] = tries
+        return labels, corners, info
+    raise MeshTopologyError(
+        f"{mesh.name}: no partition into disk regions that cut into quads found in {ATTEMPTS} tries (last: "
+        f"{tries[-1]}); remesh it (e.g. isotropic remeshing, a few thousand vertices or more) or give the patches "
+        "yourself (nurbsfit patches --labels)")

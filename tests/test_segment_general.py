@@ -1,0 +1,78 @@
+"""The general layout (segment/_general.py): any genus, any number of boundary loops.
+
+Oracles: the Euler characteristic of the generated plates (genus and loops from V - E + F and the
+boundary), and properties of a conforming quad layout that do not depend on how it was found:
+every face labelled, every patch a disk whose boundary passes its four corners in order, and every
+corner of one patch that lies on another patch's boundary is a corner of that patch too (no
+T-junction), so that the poly-NURBS seams can be shared.
+"""
+
+import numpy as np
+import pytest
+
+from nurbsfit.errors import InputError
+from nurbsfit.examples.handles import holed_plate
+from nurbsfit.mesh import orient_faces, topology
+from nurbsfit.mesh.facets import mesh_volume
+from nurbsfit.segment import segment
+from nurbsfit.segment._meshgraph import edge_graph, patch_boundary, patch_is_disk
+
+
+@pytest.mark.parametrize("kw, genus, loops", [
+    (dict(holes=2), 2, 0), (dict(holes=3), 3, 0), (dict(holes=2, closed=False), 0, 3),
+    (dict(holes=1, punched=2), 1, 2), (dict(holes=2, punched=1), 2, 1)])
+def test_holed_plate_topology(kw, genus, loops):
+    m = holed_plate(**kw)
+    rep = topology(m)
+    assert (rep.genus, len(rep.boundary_loops), rep.n_components) == (genus, loops, 1)
+    assert len(rep.nonmanifold_edges) == 0 and len(rep.nonmanifold_vertices) == 0
+    # Euler characteristic from the counts, independent of topology()
+    e = np.unique(np.sort(np.concatenate([m.faces[:, [0, 1]], m.faces[:, [1, 2]], m.faces[:, [2, 0]]]), axis=1), axis=0)
+    assert m.n_vertices - len(e) + m.n_faces == 2 - 2 * genus - loops
+    if kw.get("closed", True) and not kw.get("punched"):
+        assert mesh_volume(m.vertices, m.faces) > 0          # outward
+
+
+def _check_layout(mesh, seg):
+    mesh = orient_faces(mesh, outward=True)
+    g = edge_graph(mesh)
+    lab = np.asarray(seg.labels)
+    assert lab.min() == 0 and lab.max() == seg.n_patches - 1
+    corner_set = {}
+    loops = []
+    for k in range(seg.n_patches):
+        ok, why = patch_is_disk(g, lab, k)
+        assert ok, f"patch {k}: {why}"
+        loop, _ = patch_boundary(g, lab, k)[0]
+        pos = {int(v): i for i, v in enumerate(loop)}
+        cs = [int(c) for c in seg.corners[k]]
+        assert len(set(cs)) == 4 and all(c in pos for c in cs)
+        idx = [pos[c] for c in cs]
+        # the four corners in loop order (one cyclic rotation is increasing), either orientation
+        d = np.diff(idx + idx[:1]) % len(loop)
+        dr = np.diff(idx[::-1] + idx[-1:]) % len(loop)
+        assert d.sum() == len(loop) or dr.sum() == len(loop)
+        loops.append(set(pos))
+        for c in cs:
+            corner_set.setdefault(c, set()).add(k)
+    for c, ks in corner_set.items():
+        for k in range(seg.n_patches):
+            if c in loops[k]:
+                assert k in ks, f"vertex {c} is a corner of patches {sorted(ks)} and on the side of patch {k}"
+
+
+@pytest.mark.parametrize("kw", [dict(holes=2, resolution=16), dict(holes=2, closed=False, resolution=16)],
+                         ids=["genus2", "pants"])
+def test_general_layout_is_conforming(kw):
+    m = holed_plate(**kw)
+    seg = segment(m, patches="fit")
+    assert seg.method.startswith("general")
+    assert seg.info["genus"] == (2 if kw.get("closed", True) else 0)
+    _check_layout(m, seg)
+    assert seg.n_vertices.min() >= 50                      # the rule for meshes of >= 2000 vertices
+    assert np.isfinite(seg.aspect_ratio).all() and seg.aspect_ratio.max() <= 4.0
+
+
+def test_general_layout_refuses_a_patch_count():
+    with pytest.raises(InputError, match="cannot be asked for"):
+        segment(holed_plate(holes=2, closed=False), patches=12)

@@ -114,7 +114,7 @@ def test_folding_rung_refitted_with_thin_plate_weight(monkeypatch):
     from nurbsfit.pipeline.solid import REFOLD_SMOOTHING, fit_faces_accurate
 
     monkeypatch.setattr(faces, "fit_box_faces", lambda mesh, **kw: _FakeFit(**kw))
-    fits, rungs, _ = fit_faces_accurate(None, knots=6, steps=(1, 2, 4, 6), budget=1e9)
+    fits, rungs, _ = fit_faces_accurate(None, knots=6, steps=(1, 2, 4, 6), max_refits=99)
     tried = [(e["knots"], e["smoothing"]) for e in sorted(rungs, key=lambda e: e["rung"])]
     w = REFOLD_SMOOTHING[0]
     # 7: paper folds and misses (0.0057 RMS): not refitted; 8: paper folds but meets, w is convex
@@ -123,7 +123,7 @@ def test_folding_rung_refitted_with_thin_plate_weight(monkeypatch):
     assert (rungs[0]["knots"], rungs[0]["smoothing"]) == (10, w) and rungs[0]["meets_aims"]
     assert fits[0].knots == 10 and fits[0].smoothing == w
     # without the refit every refined rung folds: two in a row end the climb, the first rung is kept
-    fits, rungs, _ = fit_faces_accurate(None, knots=6, steps=(2, 4, 6), budget=1e9, refold_smoothing=())
+    fits, rungs, _ = fit_faces_accurate(None, knots=6, steps=(2, 4, 6), max_refits=99, refold_smoothing=())
     assert [e["knots"] for e in sorted(rungs, key=lambda e: e["rung"])] == [6, 8, 10]
     assert rungs[0]["knots"] == 6 and fits[0].knots == 6
 
@@ -152,7 +152,7 @@ def test_crushed_faces_reweighted_on_refits_and_near_cusp_climbs_on(monkeypatch)
 
     monkeypatch.setattr(faces, "fit_box_faces", fake)
     # deviation 0.04/k: 8 knots meets the aims (0.005) but has a 5° edge, 10 meets them without one
-    fits, rungs, _ = fit_faces_accurate(None, knots=6, steps=(2, 4, 6), budget=1e9)
+    fits, rungs, _ = fit_faces_accurate(None, knots=6, steps=(2, 4, 6), max_refits=99)
     assert [f.knots for f in made] == [6, 8, 10]
     assert not made[0].kw.get("reweight")                    # the first rung (layout search) as before
     for f in made[1:]:                                       # refits: the crushed faces' maps spread
@@ -162,7 +162,7 @@ def test_crushed_faces_reweighted_on_refits_and_near_cusp_climbs_on(monkeypatch)
     assert 5.0 < NEAR_CUSP_DEG < 20.0
     # a user-given reweighting is left alone (every face, as asked)
     made.clear()
-    fit_faces_accurate(None, knots=6, steps=(2,), budget=1e9, reweight=5)
+    fit_faces_accurate(None, knots=6, steps=(2,), max_refits=99, reweight=5)
     assert all(f.kw["reweight"] == 5 and "reweight_crushed" not in f.kw for f in made)
     # a near-cusp rung meeting the aims still beats rungs that miss them
     ok = {"rms_distance_rel": 0.004, "max_distance_rel": 0.02, "max_edge_dihedral_deg": 175.0}
@@ -217,7 +217,7 @@ def test_dihedral_layout_refitted_on_its_own_layout(monkeypatch):
         return made[-1]
 
     monkeypatch.setattr(faces, "fit_box_faces", fake)
-    fits, rungs, _ = fit_faces_accurate(None, knots=6, budget=1e9)
+    fits, rungs, _ = fit_faces_accurate(None, knots=6, max_refits=99)
     assert [f.knots for f in made] == [6, 6 + DIHEDRAL_STEPS[0]]
     kw = made[1].kw
     assert (kw["cap_fraction"], kw["cuts"], kw["poles"], kw["reweight"]) == ("dihedral", "dihedral", "ray", "auto")
@@ -234,19 +234,19 @@ def test_dihedral_layout_refitted_on_its_own_layout(monkeypatch):
     # loses to the unfolded first rung however close it fits
     made.clear()
     monkeypatch.setattr(_DihedralFit, "fold_refit", True)
-    fits, rungs, _ = fit_faces_accurate(None, knots=6, budget=1e9)
+    fits, rungs, _ = fit_faces_accurate(None, knots=6, max_refits=99)
     assert [(f.smoothing, f.kw["unfold_soft"]) for f in made[1:]] == \
         [(w, b) for w in DIHEDRAL_SMOOTHING for b in (DIHEDRAL_BRIDGE_SOFT, None)] and len(DIHEDRAL_SMOOTHING) >= 2
     assert fits[0] is made[0] and rungs[0]["rung"] == 0 and all(e["folds"] == 7 for e in rungs[1:])
-    # out of budget: the first refit is still made (one planned refit), the fallbacks are not
+    # one refit allowed: the first one is made, the fallbacks are recorded as skipped
     made.clear()
-    fits, rungs, _ = fit_faces_accurate(None, knots=6, budget=0.0)
+    fits, rungs, _ = fit_faces_accurate(None, knots=6, max_refits=1)
     assert len(made) == 2 and made[1].kw["unfold_soft"] == DIHEDRAL_BRIDGE_SOFT
     assert [e["knots"] for e in rungs if "skipped" in e] == [6 + DIHEDRAL_STEPS[0]]
 
 
 def test_out_of_budget_the_first_rung_still_gets_its_solid(tmp_path, monkeypatch):
-    """Best rung's solid invalid and no time left: the first rung's faces are built, not the ones between."""
+    """Best rung's solid invalid and one solid left: the first rung's faces are built, not the ones between."""
     import dataclasses
 
     import nurbsfit.pipeline.solid as ps
@@ -261,13 +261,13 @@ def test_out_of_budget_the_first_rung_still_gets_its_solid(tmp_path, monkeypatch
     monkeypatch.setattr(ps, "fit_faces_accurate", lambda mesh, **kw: ([f, f, f], [dict(e) for e in rungs], []))
     real, built = ps._build_with_init_fallback, []
 
-    def build(fit, path_, quiet, fallback, options, load=1.0):
+    def build(fit, path_, quiet, fallback, options):
         built.append(len(built))
-        r, tried = real(fit, path_, quiet, False, dict(options, improve=False), load=load)
+        r, tried = real(fit, path_, quiet, False, dict(options, improve=False))
         return (r if len(built) == 2 else dataclasses.replace(r, success=False)), tried
 
     monkeypatch.setattr(ps, "_build_with_init_fallback", build)
-    res, _, _ = ps.solid_from_mesh(path, tmp_path / "out", time_budget=0.0)
+    res, _, _ = ps.solid_from_mesh(path, tmp_path / "out", max_solids=2)
     acc = json.loads((tmp_path / "out" / "summary.json").read_text())["faces_fit"]["accuracy"]
     assert len(built) == 2 and res.success
     chosen = [e for e in acc if e["chosen"]]
@@ -275,28 +275,35 @@ def test_out_of_budget_the_first_rung_still_gets_its_solid(tmp_path, monkeypatch
     assert "solid" in next(e for e in acc if e["rung"] == 2) and "solid" not in next(e for e in acc if e["rung"] == 1)
 
 
-def test_short_validity_limits_stretched_by_the_load(monkeypatch):
-    """The validity stage counts wall seconds: a folded face's short try gets 20 s x load (at most 4)."""
+def test_validity_work_limits_are_counts_not_seconds(monkeypatch):
+    """The validity stage gets work limits (make_valid's round / iteration counts) and no time limit."""
     from types import SimpleNamespace
 
     import nurbsfit.solid
-    from nurbsfit.pipeline.solid import _FOLDED_VALIDITY_SECONDS, _MAX_LOAD, _build_with_init_fallback
+    from nurbsfit.pipeline.solid import FALLBACK_VALIDITY_WORK, FOLDED_VALIDITY_WORK, _build_with_init_fallback
 
     seen = []
 
     def fake(faces, **kw):
-        seen.append(kw.get("validity_time_limit"))
-        return SimpleNamespace(success=True, summary={})
+        seen.append(kw)
+        return SimpleNamespace(success=kw.get("init") == "laplace", summary={})
 
     monkeypatch.setattr(nurbsfit.solid, "build_solid", fake)
     folded = SimpleNamespace(info={"n_folded_samples": 3}, multipatch=None)
-    for load, want in ((0.5, 1.0), (2.5, 2.5), (9.0, _MAX_LOAD)):
-        _build_with_init_fallback(folded, "x", True, True, {}, load=load)
-        assert seen[-1] == pytest.approx(_FOLDED_VALIDITY_SECONDS * want)
-    _build_with_init_fallback(folded, "x", True, True, {"validity_time_limit": 7.0}, load=3.0)
-    assert seen[-1] == 7.0                                   # a given limit is the user's
-    _build_with_init_fallback(SimpleNamespace(info={}, multipatch=None), "x", True, True, {}, load=3.0)
-    assert seen[-1] is None                                  # unfolded faces: build_solid's own default
+    _build_with_init_fallback(folded, "x", True, True, {})
+    assert len(seen) == 1 and seen[-1]["validity_options"] == FOLDED_VALIDITY_WORK
+    assert seen[-1]["validity_time_limit"] is None and seen[-1]["improve_time_limit"] == float("inf")
+    seen.clear()
+    _build_with_init_fallback(folded, "x", True, True, {"validity_options": {"max_rounds": 3}})
+    assert seen[-1]["validity_options"] == {"max_rounds": 3}           # given limits are the user's
+    # unfolded, convex, invalid from elasticity: the other initialisations with the fallback's limits
+    seen.clear()
+    ok = SimpleNamespace(info={}, multipatch=None, summary=lambda: {"max_edge_dihedral_deg": 170.0})
+    res, tried = _build_with_init_fallback(ok, "x", True, True, {})
+    assert "validity_options" not in seen[0] and seen[0]["validity_time_limit"] is None
+    assert [kw.get("init") for kw in seen] == [None, "laplace"] and res.success
+    assert seen[1]["validity_options"] == FALLBACK_VALIDITY_WORK and seen[1]["validity_time_limit"] is None
+    assert [t["init"] for t in tried] == ["elasticity", "laplace"]
 
 
 def test_max_anisotropy_caps_the_long_direction_class():
@@ -316,3 +323,48 @@ def test_max_anisotropy_caps_the_long_direction_class():
     held = _class_knots(lay["layout"], params, 2, 4, True, max_anisotropy=1.5)[2]
     assert max(free) > 6                                   # the rod's length: more knots than 1.5 x 4
     assert max(held) == 6 and sorted(held)[:2] == sorted(free)[:2]
+
+
+def _slow_clock(monkeypatch, factor):
+    """Every clock of the ``time`` module runs ``factor`` times fast: each step seems ``factor`` x slower."""
+    import time
+
+    for name in ("perf_counter", "process_time", "monotonic", "time"):
+        real = getattr(time, name)
+        t0 = real()
+        monkeypatch.setattr(time, name, lambda real=real, t0=t0: t0 + factor * (real() - t0))
+
+
+def test_ladder_and_solid_do_not_depend_on_the_clock(tmp_path, monkeypatch):
+    """A machine 1000x slower (every clock patched) tries the same rungs and builds the same solid.
+
+    The aims are set out of reach so that the ladder climbs until its refit count is spent; any
+    gate in seconds (a CPU budget of the rungs, a wall limit of the validity or improvement
+    stage, one stretched by the load) would cut the slow run short and change the faces.
+    """
+    import nurbsfit.pipeline.solid as ps
+    from nurbsfit.mesh import write_mesh
+
+    path = write_mesh(ellipsoid_mesh(2), tmp_path / "ell.stl")
+    monkeypatch.setattr(ps, "DEVIATION_AIMS", {"rms": 1e-6, "max": 1e-6})
+    runs = []
+    for factor in (1.0, 1000.0):
+        with monkeypatch.context() as m:
+            if factor != 1.0:
+                _slow_clock(m, factor)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                res, fit, _ = ps.solid_from_mesh(path, tmp_path / f"out{factor:g}", knots=2, max_refits=2)
+        acc = json.loads((tmp_path / f"out{factor:g}" / "summary.json").read_text())["faces_fit"]["accuracy"]
+        runs.append((res, fit, acc))
+    (r1, f1, a1), (r2, f2, a2) = runs
+    assert r1.success and r2.success
+    drop = ("seconds",)
+    assert [{k: v for k, v in e.items() if k not in drop} for e in a1] == \
+        [{k: v for k, v in e.items() if k not in drop} for e in a2]
+    assert sorted(e["knots"] for e in a1 if "skipped" not in e) == [2, 4, 6]     # two refits, the rest skipped
+    assert any("skipped" in e for e in a1)
+    for s1, s2 in zip(f1.multipatch.patches, f2.multipatch.patches):
+        assert np.array_equal(np.asarray(s1.control_points), np.asarray(s2.control_points))
+    assert np.array_equal(np.asarray(r1.volume.control_points), np.asarray(r2.volume.control_points))
+    assert r1.summary["validity"]["iterations"] == r2.summary["validity"]["iterations"]

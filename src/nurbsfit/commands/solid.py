@@ -41,11 +41,11 @@ def register(subparsers):
                         "is reflex, try fewer knots and a larger edge angle; reported in summary.json)")
     p.add_argument("--no-refine", action="store_true",
                    help="mesh input: keep the first convex faces (default: while their deviation from the mesh misses "
-                        "RMS 0.5 %% / max 3 %% of the diagonal, fit the same layout again with 3 and 6 more knots "
-                        "within --time-budget; reported in summary.json faces_fit.accuracy)")
-    p.add_argument("--time-budget", type=float, default=60.0, metavar="S",
-                   help="mesh input: seconds for the faces and solid stages together that bound the refinement "
-                        "(default 60)")
+                        "RMS 0.5 %% / max 3 %% of the diagonal, fit the same layout again with more knots, "
+                        "at most --max-refits times; reported in summary.json faces_fit.accuracy)")
+    p.add_argument("--max-refits", type=int, default=None, metavar="N",
+                   help="mesh input: refits of the faces with more knots at most (default 6); a count, not "
+                        "seconds, so that every machine at any load builds the same solid")
     p.add_argument("--init", choices=["elasticity", "coons", "poisson", "laplace"], default="elasticity",
                    help="initialisation (paper 2, §3.2.1; default elasticity)")
     p.add_argument("--techniques", default="D,C,H",
@@ -118,6 +118,9 @@ def run(args) -> int:
                          parameter="input")
     if args.reweight < 0:
         raise InputError(f"--reweight must be >= 0 rounds (0: off), got {args.reweight}", parameter="reweight")
+    if args.max_refits is not None and args.max_refits < 0:
+        raise InputError(f"--max-refits must be >= 0 (0: the first faces only), got {args.max_refits}",
+                         parameter="max_refits")
     if args.degrees < 1 or args.knots < 0:
         raise InputError(f"--degrees must be >= 1 and --knots >= 0, got {args.degrees} and {args.knots}")
     out = output_dir(args, "solid-out")
@@ -129,7 +132,7 @@ def run(args) -> int:
         result, fit, written = solid_from_mesh(args.input, out, degrees=args.degrees, knots=args.knots,
                                                edge_angle=args.edge_angle, reweight=args.reweight,
                                                fallback=not args.no_fallback, accuracy=not args.no_refine,
-                                               time_budget=args.time_budget, **opts)
+                                               max_refits=args.max_refits, **opts)
     else:
         result, written = solid_from_source(args.input, out, **opts)
     s = result.summary

@@ -124,14 +124,18 @@ __all__ = ["load_faces", "write_solid_outputs", "solid_from_source", "element_me
 #: initialisations tried in turn when the requested one leaves the interior invalid (mesh input)
 _INIT_FALLBACK = ("laplace", "coons", "poisson", "elasticity")
 
-#: at most this many seconds of the validity stage for each of those initialisations
-_FALLBACK_VALIDITY_SECONDS = 60.0
+#: work limits (``make_valid`` options) of the validity stage for each of those initialisations
+FALLBACK_VALIDITY_WORK = {"max_rounds": 2}
 
-#: seconds of the validity stage when a fitted face folds over itself (no valid volume possible)
-_FOLDED_VALIDITY_SECONDS = 20.0
+#: work limits of the validity stage when a fitted face folds over itself (no valid volume possible
+#: on the fold; a few flagged samples next to a corner may still give one)
+FOLDED_VALIDITY_WORK = {"max_rounds": 1, "max_iterations": 100}
 
-#: those two limits are stretched by the machine's load (wall / CPU seconds so far) up to this factor
-_MAX_LOAD = 4.0
+#: refits of the accuracy ladder at most (``fit_box_faces`` calls after the first rung)
+MAX_REFITS = 6
+
+#: solids built at most from the ladder's rungs (best first; the last try goes to the first rung)
+MAX_SOLIDS = 3
 
 #: file types read as a closed triangulation (the faces are fitted first: ``fit_box_faces``)
 MESH_SUFFIXES = (".stl", ".obj", ".ply", ".off")
@@ -389,19 +393,20 @@ def fit_faces_with_fallback(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: f
     return fits[k], tried
 
 
-def _build_with_init_fallback(fit, path, quiet, fallback, options, load: float = 1.0):
+def _build_with_init_fallback(fit, path, quiet, fallback, options):
     """``build_solid`` on fitted faces, then the other initialisations where it stays invalid.
 
     A face folded over itself (:func:`nurbsfit.solid.faces.face_folds`) leaves det J <= 0 on
-    it whatever the interior, so the validity stage gets a short try only. Faces that admit
-    a valid volume (no reflex edge, no fold) whose interior the validity stage could not
-    repair from the requested initialisation are built again from the others in turn (the
-    penguin: elasticity and Poisson stall at -0.03 / -0.06, Laplace and Coons are valid).
+    it whatever the interior, so the validity stage gets a short try only
+    (:data:`FOLDED_VALIDITY_WORK`). Faces that admit a valid volume (no reflex edge, no fold)
+    whose interior the validity stage could not repair from the requested initialisation are
+    built again from the others in turn (the penguin: elasticity and Poisson stall at -0.03 /
+    -0.06, Laplace and Coons are valid), each with :data:`FALLBACK_VALIDITY_WORK`.
 
-    ``load`` (>= 1: wall over CPU seconds of the command so far) stretches those two short
-    limits, which the validity stage counts in wall seconds, so that a loaded machine gets the
-    CPU seconds an idle one gets (the mushroom's 12-knot faces, flagged folded by two samples
-    next to a corner, need 18 s on an idle machine and failed the 20-s try on a loaded one).
+    The stages run without time limits (``validity_time_limit=None``, ``improve_time_limit=inf``
+    unless ``options`` give them): their work is bounded by counts (SLSQP iterations,
+    divide-and-conquer rounds, improvement rounds), so a slower or busier machine builds the
+    same solid, only later.
 
     Returns
     -------
@@ -410,9 +415,11 @@ def _build_with_init_fallback(fit, path, quiet, fallback, options, load: float =
     from ..solid import build_solid
 
     folded = bool(fit.info.get("n_folded_samples", 0))
-    load = min(max(float(load), 1.0), _MAX_LOAD)
-    if folded and "validity_time_limit" not in options:
-        options = dict(options, validity_time_limit=_FOLDED_VALIDITY_SECONDS * load)
+    options = dict(options)
+    options.setdefault("validity_time_limit", None)
+    options.setdefault("improve_time_limit", float("inf"))
+    if folded and "validity_options" not in options:
+        options["validity_options"] = dict(FOLDED_VALIDITY_WORK)
     t_build = time.perf_counter()
     result = build_solid(fit.multipatch, name=str(path), quiet=quiet, **options)
     tried_inits = []
@@ -421,15 +428,13 @@ def _build_with_init_fallback(fit, path, quiet, fallback, options, load: float =
         att = result.summary.get("attempted", {})
         tried_inits.append({"init": used, "success": False, "min_bezier_coefficient": att.get("min_bezier_coefficient"),
                             "seconds": round(time.perf_counter() - t_build, 3)})
-        limit = options.get("validity_time_limit", _FALLBACK_VALIDITY_SECONDS)
-        short = _FALLBACK_VALIDITY_SECONDS * load
-        limit = short if limit is None else min(float(limit), short)
+        work = dict(FALLBACK_VALIDITY_WORK, **(options.get("validity_options") or {}))
         for init in _INIT_FALLBACK:
             if init == used:
                 continue
             t2 = time.perf_counter()
             r2 = build_solid(fit.multipatch, name=str(path), quiet=quiet,
-                             **dict(options, init=init, validity_time_limit=limit))
+                             **dict(options, init=init, validity_options=work))
             tried_inits.append({"init": init, "success": bool(r2.success),
                                 "seconds": round(time.perf_counter() - t2, 3)})
             if r2.success:
@@ -440,8 +445,8 @@ def _build_with_init_fallback(fit, path, quiet, fallback, options, load: float =
 
 def solid_from_mesh(path, outdir, *, degrees=(2, 2), knots=(6, 6), edge_angle: float = 4.0, smoothing="paper",
                     samples: int = 2, quiet: bool = True, fallback: bool = True, check_iga: bool = False,
-                    iga_levels: int = 3, reweight: int = 0, accuracy: bool = True, time_budget: float = 60.0,
-                    **options):
+                    iga_levels: int = 3, reweight: int = 0, accuracy: bool = True, max_refits: int | None = None,
+                    max_solids: int | None = None, **options):
     """A solid from a closed triangulation: faces (:func:`nurbsfit.solid.fit_box_faces`), solid, outputs.
 
     Writes ``faces.json`` (the six fitted faces, nurbsfit/1 multipatch) and everything
@@ -461,8 +466,10 @@ def solid_from_mesh(path, outdir, *, degrees=(2, 2), knots=(6, 6), edge_angle: f
     accuracy : while the deviation misses :data:`DEVIATION_AIMS`, fit again with more knots
         (:func:`fit_faces_accurate`; ``summary.json`` ``faces_fit.accuracy``); the solid is
         built from the best convex rung, and from the next one where it cannot be made valid
-    time_budget : CPU seconds for the faces and solid stages together: the accuracy rungs
-        get half of it, and a further solid is only tried while the time spent is under it
+    max_refits : refits of the accuracy ladder at most (default :data:`MAX_REFITS`)
+    max_solids : solids built at most, from the rungs best first while the last one stays
+        invalid and the next rung is convex; the last of them from the first rung (default
+        :data:`MAX_SOLIDS`).  Counts, not seconds: the same solid on any machine at any load
     samples : VTU sample points per element edge
     check_iga, iga_levels : as for :func:`solid_from_source`
     **options : of :func:`nurbsfit.solid.build_solid`
@@ -478,29 +485,32 @@ def solid_from_mesh(path, outdir, *, degrees=(2, 2), knots=(6, 6), edge_angle: f
     from ..mesh import read_mesh
     from ..spline.io import write_nurbsfit
 
+    max_solids = MAX_SOLIDS if max_solids is None else max(int(max_solids), 1)
     t, c_start = time.perf_counter(), time.process_time()
     mesh = read_mesh(path)
     fits, rungs, ladder = fit_faces_accurate(mesh, degrees=degrees, knots=knots, edge_angle=edge_angle,
                                              smoothing=smoothing, quiet=quiet, fallback=fallback, accuracy=accuracy,
-                                             budget=0.5 * float(time_budget), reweight=reweight)
+                                             max_refits=max_refits, reweight=reweight)
     t_faces, c_faces = time.perf_counter() - t, time.process_time() - c_start
     t_solid = 0.0
     order = list(range(len(fits)))
     k0 = next((i for i, e in enumerate(rungs) if e.get("rung") == 0), 0)   # the first rung's fit
+    n_built = 0
     while order:
         k = order.pop(0)
         fit = fits[k]
-        ts, cs = time.perf_counter(), time.process_time()
-        load = (time.perf_counter() - t) / max(time.process_time() - c_start, 1e-9)
-        result, tried_inits = _build_with_init_fallback(fit, path, quiet, fallback, options, load=load)
+        ts = time.perf_counter()
+        result, tried_inits = _build_with_init_fallback(fit, path, quiet, fallback, options)
+        n_built += 1
         t_solid += time.perf_counter() - ts
         rungs[k]["solid"] = result.summary.get("status")
-        spent = time.process_time() - c_start  # CPU seconds: the same choice on a loaded machine
         if result.success or not order or rungs[order[0]].get("max_edge_dihedral_deg", 360.0) >= 180.0:
             break
-        if spent + (time.process_time() - cs) > float(time_budget):
-            # out of time: the first rung's faces still get their solid (what the command without
-            # the accuracy ladder would build), the other rungs not
+        if n_built >= max_solids:
+            break
+        if n_built == max_solids - 1:
+            # one solid left: the first rung's faces get it (what the command without the
+            # accuracy ladder would build), the other rungs not
             order = [k0] if k0 in order else []
     for e in rungs:
         e["chosen"] = False
@@ -625,7 +635,7 @@ def _rung_score(entry, aims):
 
 def fit_faces_accurate(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: float = 4.0, smoothing="paper",
                        quiet: bool = True, fallback: bool = True, accuracy: bool = True, aims=None,
-                       steps=(2, 4, 5, 6), budget: float = 30.0, max_reflex: int = 2,
+                       steps=(2, 4, 5, 6), max_refits: int | None = None, max_reflex: int = 2,
                        refold_smoothing=REFOLD_SMOOTHING, dihedral_steps=None, dihedral_smoothing=None,
                        dihedral_soft="default", **options):
     """Faces on the convexity ladder, then refitted with more knots while the deviation misses the aims.
@@ -634,15 +644,15 @@ def fit_faces_accurate(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: float 
     (and it is convex), the same cube layout (axis, corner angle, phase of the first fit) is
     fitted again with :func:`accuracy_rungs` knots, stopping at the first rung that is
     convex and meets the aims, after ``max_reflex`` reflex rungs in a row (finer faces
-    fold more, not less), or when the next rung would pass ``budget`` CPU seconds (its
-    cost estimated as 1.5 x the last rung's, the first refit's from the first rung's per
-    layout fitted; CPU time, so that a loaded machine makes the same choice as an idle one).
+    fold more, not less), or once ``max_refits`` refits are made (a count of
+    :func:`nurbsfit.solid.fit_box_faces` calls, each bounded by its own round counts: the
+    rungs tried do not depend on the machine's speed or load; module docstring,
+    "Deterministic budgets").
     On the refits the maps of crushed faces are reweighted (module docstring); a rung
     meeting the aims with a near-cusp edge (:data:`NEAR_CUSP_DEG`) does not end the climb.
-    A first rung of the "dihedral" family is refitted at ``dihedral_steps`` more knots (its first
-    refit whatever the budget: a single planned refit, not a climb, which a loaded machine's
-    inflated CPU seconds for the first rung skipped), soft fold bridges first
-    (:data:`DIHEDRAL_BRIDGE_SOFT`), the hard cut where they leave a fold or a reflex edge.
+    A first rung of the "dihedral" family is refitted at ``dihedral_steps`` more knots, soft
+    fold bridges first (:data:`DIHEDRAL_BRIDGE_SOFT`), the hard cut where they leave a fold or a
+    reflex edge.
 
     Parameters
     ----------
@@ -651,7 +661,8 @@ def fit_faces_accurate(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: float 
     accuracy : False: the first rung only
     aims : dict ``rms``, ``max`` (default :data:`DEVIATION_AIMS`)
     steps : extra knots per accuracy rung
-    budget : CPU seconds for all rungs together
+    max_refits : refits (``fit_box_faces`` calls after the first rung) at most (default
+        :data:`MAX_REFITS`); the rungs past it are recorded as skipped
     max_reflex : knot counts in a row whose every fit folds an edge that end the climb
     dihedral_soft : ``unfold_soft`` of those refits (default :data:`DIHEDRAL_BRIDGE_SOFT`; None: the
         hard cut only)
@@ -660,7 +671,7 @@ def fit_faces_accurate(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: float 
         (default :data:`DIHEDRAL_SMOOTHING`) until one is convex and unfolded
     refold_smoothing : thin-plate weights (numbers) tried in turn, at the same knots, when a
         rung fitted with ``smoothing="paper"`` folds an edge but meets the aims (the refit
-        costs deviation, so a rung that misses anyway would only spend the budget; the
+        costs deviation, so a rung that misses anyway would only spend a refit; the
         femur's 12, 0.53 % / 2.68 %, is not refitted); empty: none
 
     Returns
@@ -677,7 +688,8 @@ def fit_faces_accurate(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: float 
     dihedral_smoothing = DIHEDRAL_SMOOTHING if dihedral_smoothing is None else dihedral_smoothing
     dihedral_soft = DIHEDRAL_BRIDGE_SOFT if isinstance(dihedral_soft, str) and dihedral_soft == "default" \
         else dihedral_soft
-    t0, c0 = time.perf_counter(), time.process_time()
+    max_refits = MAX_REFITS if max_refits is None else int(max_refits)
+    t0 = time.perf_counter()
     first, ladder = fit_faces_with_fallback(mesh, degrees=degrees, knots=knots, edge_angle=edge_angle,
                                             smoothing=smoothing, quiet=quiet, fallback=fallback, **options)
     chosen = next(e for e in ladder if e["chosen"])
@@ -690,9 +702,7 @@ def fit_faces_accurate(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: float 
     entries[0]["meets_aims"] = meets_aims(entries[0], aims)
     fits = [first]
     lay = first.info["layout"]
-    # the first rung searched up to seven layouts; a refit on its layout costs about one of them
-    n_fitted = sum(1 for x in first.info.get("layouts_tried", []) if "error" not in x) or 1
-    last = (time.process_time() - c0) / n_fitted
+    n_refits = 0
     n_reflex = 0
     # a layout of the dihedral family (solid.faces: ray poles, cuts on convex level lines,
     # reweighted maps, folds bridged) cannot be refitted by axis / corner angle / phase, and
@@ -707,23 +717,24 @@ def fit_faces_accurate(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: float 
     if not refit:
         entries[0]["folds"] = int(first.info.get("n_folded_samples", 0))
 
-    def try_rung(r, w, opts, folds=False, force=False):
+    def try_rung(r, w, opts, folds=False):
         """Fit the faces at knots ``r`` and thin-plate weight ``w`` on the first rung's layout, record the
-        rung; None (recorded as skipped) where the CPU budget would be exceeded (unless ``force``).
-        ``folds``: record the folded samples too (the dihedral family)."""
-        nonlocal last
-        if not force and time.process_time() - c0 + 1.5 * last > budget:
+        rung; None (recorded as skipped) once ``max_refits`` refits are made (a count, not seconds:
+        the same rungs on any machine at any load).  ``folds``: record the folded samples too (the
+        dihedral family)."""
+        nonlocal n_refits
+        if n_refits >= max_refits:
             entries.append({"rung": len(entries), "knots": r, "smoothing": w,
-                            "skipped": f"time budget {budget:g} CPU s"})
+                            "skipped": f"refit budget: {max_refits} refit(s) made"})
             return None
-        t, c = time.perf_counter(), time.process_time()
+        n_refits += 1
+        t = time.perf_counter()
         f = fit_box_faces(mesh, degrees=degrees, knots=r, edge_angle=chosen["edge_angle_deg"], smoothing=w,
                           quiet=quiet, axis=lay["axis"], corner_angle=lay.get("corner_angle_deg"),
                           phase=lay.get("phase"), **opts)
         e = _rung_entry(f, len(entries), r, chosen["edge_angle_deg"], w, t, aims)
         if folds:
             e["folds"] = int(f.info.get("n_folded_samples", 0))
-        last = time.process_time() - c
         entries.append(e)
         fits.append(f)
         return e
@@ -747,9 +758,7 @@ def fit_faces_accurate(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: float 
         for r in accuracy_rungs(chosen["knots"], dihedral_steps)[1:]:
             done_r = False
             for w, soft in tries:
-                # the first refit is always made: the first rung's CPU seconds per layout, inflated
-                # on a loaded machine, skipped it there (penguin at load 6-8: 1.98 % / 6.38 % kept)
-                e = try_rung(r, w, dict(dopts, unfold_soft=soft), folds=True, force=len(entries) == 1)
+                e = try_rung(r, w, dict(dopts, unfold_soft=soft), folds=True)
                 if e is None:
                     done_r = True
                     break

@@ -173,7 +173,7 @@ def build_solid(faces, *, name: str | None = None, init: str = "elasticity", tec
                 improve: bool = True, lambdas=(1.0, 1.0), poisson_ratio: float = 0.3, parameters: str = "greville",
                 tol: float = 1e-6, seed: int = 0,
                 quiet: bool = True, validity_time_limit: float | None = 300.0,
-                improve_time_limit: float = 120.0) -> SolidResult:
+                improve_time_limit: float = 120.0, validity_options: dict | None = None) -> SolidResult:
     """Build a valid trivariate B-spline solid from six boundary surfaces (paper 2).
 
     Parameters
@@ -190,7 +190,10 @@ def build_solid(faces, *, name: str | None = None, init: str = "elasticity", tec
     tol : relative face-matching tolerance
     seed : passed to the validity optimisation
     quiet : no progress bars
-    validity_time_limit, improve_time_limit : seconds per stage
+    validity_time_limit, improve_time_limit : seconds per stage (None / ``inf``: no time limit; the
+        work is then bounded by counts alone, so the result does not depend on the machine's speed)
+    validity_options : further keyword options of :func:`nurbsfit.solid.validity.make_valid`
+        (``max_iterations``, ``max_rounds``: deterministic work limits of the validity stage)
 
     Returns
     -------
@@ -246,7 +249,7 @@ def build_solid(faces, *, name: str | None = None, init: str = "elasticity", tec
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 r = make_valid(start, techniques=techniques, seed=seed, quiet=quiet,
-                               time_limit=validity_time_limit)
+                               time_limit=validity_time_limit, **dict(validity_options or {}))
             summary["validity"] = {"success": bool(r.success), "message": str(r.message),
                                    "n_invalid_before": int(r.n_invalid_before),
                                    "n_invalid_after": int(r.n_invalid_after), "iterations": int(r.iterations),

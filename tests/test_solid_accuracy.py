@@ -368,3 +368,43 @@ def test_ladder_and_solid_do_not_depend_on_the_clock(tmp_path, monkeypatch):
         assert np.array_equal(np.asarray(s1.control_points), np.asarray(s2.control_points))
     assert np.array_equal(np.asarray(r1.volume.control_points), np.asarray(r2.volume.control_points))
     assert r1.summary["validity"]["iterations"] == r2.summary["validity"]["iterations"]
+
+
+def test_local_refinement_splits_the_spans_holding_the_deviation():
+    """adapted_class_knots splits the span with the most squared deviation per class (an independent
+    per-point sum as the oracle), merges the pair with the least; the refit on those knots closes."""
+    from nurbsfit.fit.multipatch import direction_classes, seam_defects
+    from nurbsfit.solid.faces import _union_distances, adapted_class_knots, fit_box_faces
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        f = fit_box_faces(ellipsoid_mesh(2), knots=3, anisotropic=False)
+    classes = direction_classes(f.layout)
+    uvs = [np.clip(np.asarray(q.uv, float), 0.0, 1.0) for q in f.params]
+    dists = _union_distances(f.multipatch, [np.asarray(q.mesh.vertices, float) for q in f.params], uvs)
+    old = np.array([0.25, 0.5, 0.75])
+    assert not any(cls["symmetric"] for cls in classes)
+    split = adapted_class_knots(f, split=1)
+    merged = adapted_class_knots(f, split=0, merge=1)
+    for c, cls in enumerate(classes):
+        brk = np.concatenate([[0.0], old, [1.0]])
+        e = np.zeros(4)
+        for (i, d, rev) in cls["members"]:
+            for t, dd in zip(uvs[i][:, d], dists[i]):
+                t = 1.0 - t if rev else t
+                e[min(int(np.searchsorted(brk, t, side="right")) - 1, 3)] += dd * dd
+        k = int(np.argmax(e))
+        assert np.allclose(split[c], np.sort(np.append(old, 0.5 * (brk[k] + brk[k + 1]))))
+        pair = int(np.argmin(e[:-1] + e[1:]))                  # knot between spans pair, pair + 1
+        assert np.allclose(merged[c], np.delete(old, pair))
+    lay = f.info["layout"]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        g = fit_box_faces(ellipsoid_mesh(2), axis=lay["axis"], corner_angle=lay["corner_angle_deg"],
+                          phase=lay["phase"], class_knots=split)
+    for c, cls in enumerate(classes):
+        for (i, d, rev) in cls["members"]:
+            inner = np.unique(np.asarray(g.multipatch.patches[i].knots[d], float))[1:-1]
+            assert np.allclose(inner, (1.0 - split[c][::-1]) if rev else split[c])
+    assert max(s["max_gap"] for s in seam_defects(g.multipatch, g.layout.interfaces)) < 1e-9
+    assert g.info["knots_per_direction_class"] == [4] * len(classes)

@@ -14,8 +14,8 @@ From a closed mesh (:func:`solid_from_mesh`) the faces are fitted first, on two 
 * **accuracy** (:func:`fit_faces_accurate`): while the boundary deviation misses the aims
   (:data:`DEVIATION_AIMS`, issue 13: RMS <= 0.5 %, max <= 3 % of the bounding-box
   diagonal), the same cube layout fitted again with more knots (:func:`accuracy_rungs`:
-  +2, +4, +5, +6, one to a few seconds each on the same layout), within a CPU-time budget
-  (half the command's), ending after two knot counts in a row whose every fit folds an edge.
+  +2, +4, +5, +6, one to a few seconds each on the same layout), at most :data:`MAX_REFITS`
+  refits, ending after two knot counts in a row whose every fit folds an edge.
   A rung fitted with paper 1's Eq. 30 weights that folds an edge but meets the aims is fitted again at the same
   knots with the uniform thin-plate weight :data:`REFOLD_SMOOTHING` (0.003): on the duck
   every refined Eq.-30 rung folds the three edges at one cube corner (faces 0, 2, 5, where the
@@ -99,9 +99,32 @@ From a closed mesh (:func:`solid_from_mesh`) the faces are fitted first, on two 
   cut where they leave a fold or a reflex edge: 0.83 % / 4.01 %, smallest dihedral 57.3°,
   valid (366 points at weight 0 instead of 674 left out; the flipper faces 3 / 5 0.87 / 1.16 %
   RMS instead of 1.03 / 1.17).
-  A rung that folds a face counts as reflex.  When the
-  solid of the best rung cannot be made valid and the time budget is spent, the first rung's
-  faces still get their solid (what the command without the ladder builds).
+  A rung that folds a face counts as reflex.  When the solid of the best rung cannot be made
+  valid, the next convex rung's is built, and the last of the :data:`MAX_SOLIDS` solids goes to
+  the first rung's faces (what the command without the ladder builds).
+
+**Deterministic budgets.**  Every decision of the command is made on counts, never on seconds,
+so that a slower or busier machine builds the same solid from the same mesh, only later.
+Earlier the ladder's rungs were gated by a CPU-time budget (half of ``--time-budget`` 60 s)
+and the validity stage's short tries by wall limits stretched by the load (wall over CPU
+seconds, up to 4x); a loaded machine inflates CPU seconds too (a shared core's caches; a
+virtual machine's stolen time), so it skipped rungs: the penguin came out 1.98 % / 6.38 %
+instead of 0.83 % / 4.01 % at load 6-8, and the duck at load ~5 (2026-12-18 04:47) kept its
+first rung, 0.45 % / 3.62 %, its 8-knot refit skipped ("time budget 30 CPU s") where an idle
+machine reaches 0.29 % / 2.66 % at 10 knots.  Now:
+
+* the ladder makes at most :data:`MAX_REFITS` (6) refits (``fit_box_faces`` calls, each
+  bounded by its own round counts: convex-edge rounds, unfold rounds, reweighting rounds); the
+  climbs measured end by their own rules first (duck 3 refits, femur 2, mushroom 4, penguin 1;
+  the tooth meets the aims at its first rung);
+* at most :data:`MAX_SOLIDS` (3) solids are built from the rungs, the last from the first rung;
+* the validity and improvement stages run without time limits (``validity_time_limit=None``,
+  ``improve_time_limit=inf``), bounded by their counts: SLSQP iterations per sub-problem,
+  divide-and-conquer rounds, improvement rounds (12); folded faces get
+  :data:`FOLDED_VALIDITY_WORK`, the fallback initialisations :data:`FALLBACK_VALIDITY_WORK`.
+
+``tests/test_solid_accuracy.py`` runs the command with every clock of the ``time`` module
+1000x fast and compares: the same rungs, faces, solid and validity iterations.
 """
 
 from __future__ import annotations

@@ -178,7 +178,8 @@ import numpy as np
 
 from ..errors import InputError, MeshTopologyError, RankDeficientFitError
 
-__all__ = ["BoxFacesFit", "fit_box_faces", "edge_dihedrals", "face_folds", "face_orientation", "midpoint_subdivide"]
+__all__ = ["BoxFacesFit", "fit_box_faces", "edge_dihedrals", "face_folds", "face_orientation", "midpoint_subdivide",
+           "adapted_class_knots"]
 
 _ALONG = (0, 1, 0, 1)
 _HIGH = (False, True, True, False)
@@ -503,18 +504,26 @@ def _union_distances(multipatch, pts, uvs, *, n: int = 48):
     return out
 
 
-def _class_knots(layout, params, p, r, anisotropic, end_knots=0, max_anisotropy=None):
+def _class_knots(layout, params, p, r, anisotropic, end_knots=0, max_anisotropy=None, class_interior=None):
     """Per-face degrees and knot vectors: ``r`` uniform interior knots for the median direction class.
 
     The cube's three direction classes (four parallel edges each, :func:`direction_classes`)
     get interior knot counts in proportion to their mean edge length when ``anisotropic``
     (``(r + p + 1) L_c / L_median - p - 1``, at least 1 and at most ``3 r + 2``, or
     ``max_anisotropy r`` where that is smaller), so a long shape (a femur) gets more control
-    points along its length.
+    points along its length.  ``class_interior`` (one increasing array in (0, 1) per class, e.g.
+    :func:`adapted_class_knots`) gives the interior knots instead.
     """
     from ..fit.multipatch import _side_positions, direction_classes, expand_class_genes
 
     classes = direction_classes(layout)
+    if class_interior is not None:
+        if len(class_interior) != len(classes):
+            raise InputError(f"class_knots: give one interior knot array per direction class ({len(classes)}), "
+                             f"got {len(class_interior)}", parameter="class_knots")
+        interior = [np.sort(np.asarray(u, float).ravel()) for u in class_interior]
+        degs, kns = expand_class_genes(classes, layout.n_patches, [p] * len(classes), interior)
+        return list(degs), list(kns), [len(u) for u in interior]
     n_p = layout.n_patches
     lengths = []
     for cls in classes:
@@ -776,7 +785,7 @@ def _bridge_weights(scaled, inner):
 
 def _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds, anisotropic=True, reweight=0,
              unfold=0, unfold_radius=0.04, end_knots=0, reweight_crushed=None, max_anisotropy=None,
-             unfold_soft=None, unfold_raise=0, unfold_raise_factor=1.25):
+             unfold_soft=None, unfold_raise=0, unfold_raise_factor=1.25, class_knots=None):
     """The constrained fit of one layout (:func:`_make_layout`)."""
     from ..fit.multipatch import fit_multipatch, parametrize_patches
 
@@ -801,7 +810,8 @@ def _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds, a
     t = time.perf_counter()
     pts = [np.asarray(q.mesh.vertices, float) for q in params]
     uvs = [np.clip(np.asarray(q.uv, float), 0.0, 1.0) for q in params]
-    degs, kns, class_knots = _class_knots(layout, params, p, r, anisotropic, end_knots, max_anisotropy)
+    degs, kns, class_counts = _class_knots(layout, params, p, r, anisotropic, end_knots, max_anisotropy,
+                                           class_interior=class_knots)
     kw = dict(degrees=degs, knots=kns, interfaces=layout.interfaces, continuity="C0", smoothing=smoothing)
     sign = None
 
@@ -885,7 +895,7 @@ def _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds, a
     return {"folds": int(folds), "labels": labels, "linfo": linfo, "layout": layout, "params": params,
             "pinfo": pinfo, "fit": fit,
             "sign": sign, "n_constraints": n_constraints, "rounds": rounds, "max_dihedral": float(max(dense)),
-            "rms": float(np.sqrt(fit.f / sum(len(q) for q in pts))), "class_knots": class_knots,
+            "rms": float(np.sqrt(fit.f / sum(len(q) for q in pts))), "class_knots": class_counts,
             "reweight": int(reweight), "crushed_fraction": float(crushed), "n_unfold_dropped": n_dropped,
             "n_unfold_raised": n_raised,
             "crushed_area_shares": [float(x) for x in shares],
@@ -900,7 +910,7 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
                   dihedral_layouts: int = 3, quiet: bool = True, phase=None,
                   end_knots: int = 0, reweight_crushed=None, unfold: int = 0, unfold_radius=None,
                   max_anisotropy=None, unfold_soft=None, unfold_raise: int = 0,
-                  unfold_raise_factor: float = 1.25) -> BoxFacesFit:
+                  unfold_raise_factor: float = 1.25, class_knots=None) -> BoxFacesFit:
     """Six faces of a topological box fitted together to a closed genus-0 triangulation.
 
     Parameters
@@ -962,6 +972,8 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
         the weights while they stay so: a count (each narrows the bridges by
         ``unfold_raise_factor``) or a sequence of weight floors; 0: none (penguin: the first such
         step folds a face, so the ladder does not use them)
+    class_knots : with ``axis`` given: one interior knot array per direction class of the layout
+        (:func:`adapted_class_knots` of an earlier fit on the same layout) instead of ``knots``
     end_knots : extra interior knots per end of every knot vector, each halving the end
         span again (0: uniform): control points gathered at the cube's edges and corners,
         where the convex-edge constraints cost the most deviation
@@ -1028,7 +1040,8 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
                                reweight_crushed=reweight_crushed, unfold=int(unfold),
                                unfold_radius=_UNFOLD_RADIUS if unfold_radius is None else unfold_radius,
                                max_anisotropy=max_anisotropy, unfold_soft=unfold_soft,
-                               unfold_raise=unfold_raise, unfold_raise_factor=unfold_raise_factor)
+                               unfold_raise=unfold_raise, unfold_raise_factor=unfold_raise_factor,
+                               class_knots=class_knots)
             except (InputError, RankDeficientFitError) as exc:
                 tried.append({**{k: lay["linfo"][k] for k in ("axis", "corner_angle_deg", "phase")}, "error": str(exc)})
                 continue
@@ -1143,3 +1156,63 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
             "seconds": {k: round(float(v), 4) for k, v in seconds.items()}}
     return BoxFacesFit(multipatch=fit.multipatch, labels=labels, mesh=m, layout=layout, params=params,
                        face_metrics=fm, total_metrics=total, edges=edges, info=info)
+
+
+def adapted_class_knots(fit: BoxFacesFit, *, split=1, merge=0):
+    """Interior knots per direction class refined where an earlier fit deviates (local refinement).
+
+    For every direction class of ``fit``'s layout the squared distances of its faces' mesh points
+    to the six faces are summed per knot span of the class (each member face contributes its
+    points by their ``u`` or ``v``, mirrored where the member runs against the class; a class
+    reversed onto itself gets the symmetric sum).  ``merge`` knots are removed first, each the one
+    whose two spans hold the least deviation together (greedy), then the ``split`` spans holding
+    the most are split at their midpoints.  The knots stay shared along every edge (one vector
+    per class), so the faces still close and meet the volume's tensor-product structure.
+
+    Parameters
+    ----------
+    fit : BoxFacesFit
+    split, merge : counts per class (a sequence in the layout's class order,
+        :func:`nurbsfit.fit.multipatch.direction_classes`) or one count for every class
+
+    Returns
+    -------
+    list of increasing arrays in (0, 1), one per class (``fit_box_faces(class_knots=...)``)
+    """
+    from ..fit.multipatch import direction_classes
+
+    classes = direction_classes(fit.layout)
+    pts = [np.asarray(q.mesh.vertices, float) for q in fit.params]
+    uvs = [np.clip(np.asarray(q.uv, float), 0.0, 1.0) for q in fit.params]
+    dists = _union_distances(fit.multipatch, pts, uvs)
+    n_split = [int(split)] * len(classes) if np.ndim(split) == 0 else [int(c) for c in split]
+    n_merge = [int(merge)] * len(classes) if np.ndim(merge) == 0 else [int(c) for c in merge]
+    if len(n_split) != len(classes) or len(n_merge) != len(classes) or min(n_split + n_merge) < 0:
+        raise InputError(f"split and merge: one count >= 0 per direction class ({len(classes)}), got "
+                         f"{split!r} and {merge!r}", parameter="split")
+    out = []
+    for c, cls in enumerate(classes):
+        i0, d0, r0 = cls["members"][0]
+        kn = np.unique(np.asarray(fit.multipatch.patches[i0].knots[d0], float))
+        if r0:
+            kn = np.sort(1.0 - kn)
+        e = np.zeros(len(kn) - 1)
+        for (i, d, rev) in cls["members"]:
+            t = 1.0 - uvs[i][:, d] if rev else uvs[i][:, d]
+            e += np.histogram(t, bins=kn, weights=dists[i] ** 2)[0]
+        if cls["symmetric"]:
+            e = 0.5 * (e + e[::-1])
+        top = np.sort(np.argsort(-e, kind="stable")[:n_split[c]])
+        new = 0.5 * (kn[top] + kn[top + 1])
+        inner, ee = list(kn[1:-1]), list(e)
+        for _ in range(n_merge[c]):
+            if not inner:
+                break
+            j = int(np.argmin([ee[k] + ee[k + 1] for k in range(len(inner))]))
+            ee[j:j + 2] = [ee[j] + ee[j + 1]]
+            del inner[j]
+        u = np.sort(np.concatenate([np.asarray(inner, float), new]))
+        if cls["symmetric"]:
+            u = np.unique(np.round(np.concatenate([u, 1.0 - u]), 12))
+        out.append(u)
+    return out

@@ -20,7 +20,8 @@ times it, reads ``OUT/summary.json`` and prints
   (wall and the child's CPU seconds: the machine is shared, CPU seconds are what an idle
   single core would take),
   whether the deviation aims are met, the rung chosen (knots / edge angle) and the knots of
-  every accuracy rung tried (``faces_fit.accuracy``), the layout (a principal axis or
+  every accuracy rung tried (``faces_fit.accuracy``), the refits made / skipped (the ladder's
+  budget is a count, ``--max-refits``: none skipped at any load), the layout (a principal axis or
   ``segment``) and the midpoint subdivisions of a small mesh.
 
 Aims (issue 13): every one valid, boundary RMS <= 0.5 % and max <= 3 % of the diagonal,
@@ -238,6 +239,9 @@ def main(argv=None) -> int:
                         (f"{e['knots']}/{e['edge_angle_deg']:g}" for e in ff.get("fallback", []) if e.get("chosen")), "-"),
                     "rungs": _rungs([e["knots"] for e in sorted(
                         (e for e in ff.get("accuracy", []) if "skipped" not in e), key=lambda e: e["rung"])]),
+                    "refits": "{}/{}".format(
+                        sum(1 for e in ff.get("accuracy", []) if e.get("rung", 0) > 0 and "skipped" not in e),
+                        sum(1 for e in ff.get("accuracy", []) if "skipped" in e)),
                     "meets": ff.get("meets_aims"),
                     "layout": str((ff.get("layout") or {}).get("axis", "-"))[:7] if isinstance(
                         (ff.get("layout") or {}).get("axis"), str) else "axis",
@@ -278,14 +282,14 @@ def main(argv=None) -> int:
     print("\nResult (aims: valid; RMS <= 0.5 %, max <= 3 % of the diagonal; command <= 60 s)")
     print(f"{'mesh':22s} {'valid':>5s} {'min Bez':>10s} {'min detJ':>10s} {'RMS %':>6s} {'max %':>6s} "
           f"{'aims':>4s} {'dih min':>7s} {'dih max':>7s} {'faces s':>7s} {'valid s':>7s} {'impr s':>7s} "
-          f"{'cmd s':>6s} {'CPU s':>6s} {'knots/ang':>9s} {'rungs':>8s} {'layout':>7s} {'subdiv':>6s}")
+          f"{'cmd s':>6s} {'CPU s':>6s} {'knots/ang':>9s} {'rungs':>8s} {'refits':>6s} {'layout':>7s} {'subdiv':>6s}")
     for r in rows:
         print(f"{r['mesh']:22s} {('yes' if r.get('valid') else 'NO'):>5s} {f(r.get('min_bez'), '.3g'):>10s} "
               f"{f(r.get('min_det'), '.3g'):>10s} {f(None if r.get('rms') is None else 100 * r['rms'], '.2f'):>6s} "
               f"{f(None if r.get('max') is None else 100 * r['max'], '.2f'):>6s} "
               f"{('-' if r.get('meets') is None else ('yes' if r['meets'] else 'no')):>4s} {f(r.get('dih_min'), '.1f'):>7s} "
               f"{f(r.get('dih_max'), '.1f'):>7s} {f(r.get('t_faces'), '.1f'):>7s} {f(r.get('t_validity'), '.1f'):>7s} "
-              f"{f(r.get('t_improve'), '.1f'):>7s} {r['seconds']:6.1f} {r['cpu']:6.1f} {r.get('rung', '-'):>9s} {r.get('rungs', '-'):>8s} "
+              f"{f(r.get('t_improve'), '.1f'):>7s} {r['seconds']:6.1f} {r['cpu']:6.1f} {r.get('rung', '-'):>9s} {r.get('rungs', '-'):>8s} {r.get('refits', '-'):>6s} "
               f"{r.get('layout', '-'):>7s} {r.get('subdiv', 0):>6d}")
     return 0
 

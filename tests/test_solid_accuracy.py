@@ -335,18 +335,14 @@ def _slow_clock(monkeypatch, factor):
         monkeypatch.setattr(time, name, lambda real=real, t0=t0: t0 + factor * (real() - t0))
 
 
-def test_ladder_and_solid_do_not_depend_on_the_clock(tmp_path, monkeypatch):
-    """A machine 1000x slower (every clock patched) tries the same rungs and builds the same solid.
+def test_ladder_does_not_depend_on_the_clock(monkeypatch):
+    """A machine 1000x slower (every clock patched) tries the same rungs and fits the same faces.
 
-    The aims are set out of reach so that the ladder climbs until its refit count is spent; any
-    gate in seconds (a CPU budget of the rungs, a wall limit of the validity or improvement
-    stage, one stretched by the load) would cut the slow run short and change the faces.
+    The aims are set out of reach so that the ladder climbs until its refit count is spent; a
+    gate in seconds (the CPU budget of the rungs it had before) would cut the slow run short.
     """
-    import nurbsfit.pipeline.solid as ps
-    from nurbsfit.mesh import write_mesh
+    from nurbsfit.pipeline.solid import fit_faces_accurate
 
-    path = write_mesh(ellipsoid_mesh(2), tmp_path / "ell.stl")
-    monkeypatch.setattr(ps, "DEVIATION_AIMS", {"rms": 1e-6, "max": 1e-6})
     runs = []
     for factor in (1.0, 1000.0):
         with monkeypatch.context() as m:
@@ -354,20 +350,17 @@ def test_ladder_and_solid_do_not_depend_on_the_clock(tmp_path, monkeypatch):
                 _slow_clock(m, factor)
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                res, fit, _ = ps.solid_from_mesh(path, tmp_path / f"out{factor:g}", knots=2, max_refits=2)
-        acc = json.loads((tmp_path / f"out{factor:g}" / "summary.json").read_text())["faces_fit"]["accuracy"]
-        runs.append((res, fit, acc))
-    (r1, f1, a1), (r2, f2, a2) = runs
-    assert r1.success and r2.success
+                runs.append(fit_faces_accurate(ellipsoid_mesh(2), knots=2, aims={"rms": 1e-6, "max": 1e-6},
+                                               max_refits=1, layouts=1))
+    (f1, a1, _), (f2, a2, _) = runs
     drop = ("seconds",)
     assert [{k: v for k, v in e.items() if k not in drop} for e in a1] == \
         [{k: v for k, v in e.items() if k not in drop} for e in a2]
-    assert sorted(e["knots"] for e in a1 if "skipped" not in e) == [2, 4, 6]     # two refits, the rest skipped
-    assert any("skipped" in e for e in a1)
-    for s1, s2 in zip(f1.multipatch.patches, f2.multipatch.patches):
-        assert np.array_equal(np.asarray(s1.control_points), np.asarray(s2.control_points))
-    assert np.array_equal(np.asarray(r1.volume.control_points), np.asarray(r2.volume.control_points))
-    assert r1.summary["validity"]["iterations"] == r2.summary["validity"]["iterations"]
+    assert sorted(e["knots"] for e in a1 if "skipped" not in e) == [2, 4]        # one refit, the rest skipped
+    assert [e["knots"] for e in a1 if "skipped" in e] == [6]
+    for g1, g2 in zip(f1, f2):
+        for s1, s2 in zip(g1.multipatch.patches, g2.multipatch.patches):
+            assert np.array_equal(np.asarray(s1.control_points), np.asarray(s2.control_points))
 
 
 def test_local_refinement_splits_the_spans_holding_the_deviation():
@@ -408,3 +401,31 @@ def test_local_refinement_splits_the_spans_holding_the_deviation():
             assert np.allclose(inner, (1.0 - split[c][::-1]) if rev else split[c])
     assert max(s["max_gap"] for s in seam_defects(g.multipatch, g.layout.interfaces)) < 1e-9
     assert g.info["knots_per_direction_class"] == [4] * len(classes)
+
+
+def test_solid_stages_do_not_depend_on_the_clock(monkeypatch):
+    """The validity and improvement stages of the mesh pipeline run on counts: a 1000x slow clock
+    repairs the twisted box (4 invalid elements) to the same control points; with a limit in
+    seconds (what they had before) the slow clock changes the result, so the comparison can fail."""
+    from types import SimpleNamespace
+
+    from nurbsfit.pipeline.solid import _build_with_init_fallback, load_faces
+
+    faces = load_faces("example:twist:6")
+    fit = SimpleNamespace(info={}, multipatch=faces, summary=lambda: {"max_edge_dihedral_deg": 170.0})
+
+    def build(factor, **options):
+        with monkeypatch.context() as m:
+            if factor != 1.0:
+                _slow_clock(m, factor)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                res, _ = _build_with_init_fallback(fit, "twist", True, False, options)
+        return res
+
+    fast, slow = build(1.0), build(1000.0)
+    assert fast.success and fast.summary["validity"]["n_invalid_before"] > 0
+    assert np.array_equal(np.asarray(fast.volume.control_points), np.asarray(slow.volume.control_points))
+    timed = build(1000.0, validity_time_limit=1.0, improve_time_limit=1.0)
+    assert not timed.success or not np.array_equal(np.asarray(timed.volume.control_points),
+                                                   np.asarray(fast.volume.control_points))

@@ -115,7 +115,7 @@ machine reaches 0.29 % / 2.66 % at 10 knots.  Now:
 
 * the ladder makes at most :data:`MAX_REFITS` (6) refits (``fit_box_faces`` calls, each
   bounded by its own round counts: convex-edge rounds, unfold rounds, reweighting rounds); the
-  climbs measured end by their own rules first (duck 3 refits, femur 2, mushroom 4, penguin 1;
+  climbs measured end by their own rules first (duck 4 refits, femur 2, mushroom 4, penguin 1;
   the tooth meets the aims at its first rung);
 * at most :data:`MAX_SOLIDS` (3) solids are built from the rungs, the last from the first rung;
 * the validity and improvement stages run without time limits (``validity_time_limit=None``,

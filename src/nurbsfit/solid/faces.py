@@ -163,6 +163,29 @@
    Of the squared deviation at the soft refit about a third is the bottom cap's (feet, 0.91 %
    RMS, not bridged) and half the two flipper faces'.
 
+10. **Knots where the deviation is (opt-in).**  ``class_knots`` gives every direction class its
+   own interior knots (one vector per class: the faces still share them along every edge, as
+   the volume's tensor product needs); :func:`adapted_class_knots` makes them from an earlier
+   fit: the class's spans holding the most squared deviation split at their midpoints, the
+   pairs holding the least merged.  Penguin, on the soft-bridged refit (12/12/24 knots,
+   thin-plate 0.001; 0.83 % / 4.01 %; the bottom cap, face 0, holds 38 % of the squared
+   deviation spread over its middle nine spans in both directions, the flipper faces 3 / 5
+   23 % / 35 %, the worst points on the bridges)::
+
+       knots (classes 0 / 1 / 2)                    RMS   max   dihedral  faces 0 / 3 / 5 RMS
+       uniform 12 / 12 / 24                         0.83  4.01  57.3      0.91 0.87 1.16
+       split 3 / 3 / 0          (15 / 15 / 24)      0.80  3.90  57.4      0.86 0.87 1.11
+       split 2 / 2 / 2          (14 / 14 / 26)      0.80  3.91  57.3      0.87 0.90 1.10
+       split 3 / 3 / 0, merge 0 / 0 / 4 (15/15/20)  0.79  3.85  37.9      0.87 0.87 1.08
+       split 4 / 4 / 2, merge 2 / 2 / 6 (14/14/20)  1.18  7.76  65.9      1.65 0.87 1.33
+       equidistributed deviation, same counts       1.03  6.92  47.1      1.49 0.82 1.09
+         (half uniform; 0.3 uniform: 1.24 / 7.06)
+
+   Local splits gain a little (uniform 15 / 15 / 24 measured 0.86 / 4.13), but every knot taken
+   from the caps' end spans costs the bottom cap more than the middle gains (the convex-edge
+   constraints sit there), and the bridged flippers hold the maximum whatever the knots: the
+   aims (0.5 % / 3 %) stay out of reach this way, so the ladder does not use it.
+
 :func:`edge_dihedrals` reports the interior dihedral angle per cube edge (sampled;
 smallest over the edge's interior, largest over all samples).  The deviation from the
 mesh is measured from every mesh vertex to the union of the six faces (the solid's

@@ -82,6 +82,28 @@ main skipped its refit there, the first rung's CPU seconds inflated by the load)
 reach that code and keep their figures (duck 0.29 / 2.66, femur 0.23 / 1.10, tooth 0.40 / 2.54,
 mushroom 0.44 / 2.25, all valid; CPU s 27.7 / 44.4 / 5.8 / 50.3 at load 7-10).
 
+Deterministic budgets (``nurbsfit.pipeline.solid``: the ladder's refits and the solids tried are
+counts, the validity / improvement stages have no time limits, only their iteration and round
+counts), ``--quick --no-init-table``, 2 cores at load 5-7 (three other engineers' runs), 2026-12-18
+05:11-05:22 UTC; wall seconds inflated 2-5x and CPU seconds ~1.2-1.5x by the load (the idle
+figures of the same work: duck 20.6, femur 31.9, tooth 3.8, penguin 43-49, mushroom 30.5)::
+
+    mesh      net (el.)          valid RMS%  max%  dih min  knots  refits  cmd s (CPU)
+    duck      12x25x13 (2530)    yes   0.29  2.66  41.7     10     4/0      38.2 (24.9)
+    femur     15x37x11 (2541)    yes   0.23  1.10  74.1     10     2/0     175.5 (41.9)
+    tooth     8x9x9   (294)      yes   0.40  2.54  131.7    6      0/0      26.2 (4.9)
+    penguin   15x27x15 (4225)    yes   0.83  4.01  57.3     12     1/0     292.4 (57.3)
+    mushroom  15x15x15 (2197)    yes   0.44  2.25  20.1     12     4/0     115.3 (33.3)
+
+The same figures as the idle machine's; the main branch before (CPU-time gates) on the same
+machine at load ~5 (04:47 UTC) kept the duck's first rung, 0.45 % / 3.62 % (its 8-knot refit
+skipped: "time budget 30 CPU s"), and earlier, at load 6-8, the penguin's (1.98 % / 6.38 %).
+The mushroom's 12-knot faces are flagged folded by two samples next to a corner, so their
+validity stage gets ``FOLDED_VALIDITY_WORK`` (one divide-and-conquer round, 100 SLSQP
+iterations per solve: 6 sub-problems, 110 iterations, min coefficient 1.1e-3) instead of 20 wall
+seconds x the load (8 sub-problems, 196 iterations, 3.7e-5): valid either way, now the same
+solid on every machine.
+
 Run: ``OPENBLAS_NUM_THREADS=1 python benchmarks/bench_solid_mesh.py``
 (``--meshes duck_gismo.stl,tooth_molar_t8.stl``; ``--args "--knots 8"`` passed to the command;
 ``--quick``: no Table 4 runs besides the command's; ``--no-init-table``: no Table 2;

@@ -379,17 +379,25 @@ def test_local_refinement_splits_the_spans_holding_the_deviation():
     assert not any(cls["symmetric"] for cls in classes)
     split = adapted_class_knots(f, split=1)
     merged = adapted_class_knots(f, split=0, merge=1)
-    for c, cls in enumerate(classes):
-        brk = np.concatenate([[0.0], old, [1.0]])
-        e = np.zeros(4)
+    halves = adapted_class_knots(f, split=1, base=[[0.5]] * len(classes))   # another net refined
+
+    def span_sums(cls, inner):
+        brk = np.concatenate([[0.0], inner, [1.0]])
+        e = np.zeros(len(brk) - 1)
         for (i, d, rev) in cls["members"]:
             for t, dd in zip(uvs[i][:, d], dists[i]):
                 t = 1.0 - t if rev else t
-                e[min(int(np.searchsorted(brk, t, side="right")) - 1, 3)] += dd * dd
+                e[min(int(np.searchsorted(brk, t, side="right")) - 1, len(e) - 1)] += dd * dd
+        return brk, e
+
+    for c, cls in enumerate(classes):
+        brk, e = span_sums(cls, old)
         k = int(np.argmax(e))
         assert np.allclose(split[c], np.sort(np.append(old, 0.5 * (brk[k] + brk[k + 1]))))
         pair = int(np.argmin(e[:-1] + e[1:]))                  # knot between spans pair, pair + 1
         assert np.allclose(merged[c], np.delete(old, pair))
+        _, e2 = span_sums(cls, [0.5])
+        assert np.allclose(halves[c], [0.25, 0.5] if e2[0] > e2[1] else [0.5, 0.75])
     lay = f.info["layout"]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")

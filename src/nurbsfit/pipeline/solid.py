@@ -142,7 +142,8 @@ __all__ = ["load_faces", "write_solid_outputs", "solid_from_source", "element_me
            "solid_from_mesh",
            "fit_faces_with_fallback", "fallback_ladder", "DEVIATION_AIMS", "meets_aims", "accuracy_rungs",
            "fit_faces_accurate", "REFOLD_SMOOTHING", "CRUSHED_AREA_LIMIT", "CRUSHED_REWEIGHT_ROUNDS", "NEAR_CUSP_DEG",
-           "DIHEDRAL_STEPS", "DIHEDRAL_SMOOTHING", "DIHEDRAL_MAX_ANISOTROPY", "DIHEDRAL_BRIDGE_SOFT"]
+           "DIHEDRAL_STEPS", "DIHEDRAL_SMOOTHING", "DIHEDRAL_MAX_ANISOTROPY", "DIHEDRAL_BRIDGE_SOFT",
+           "MAX_REFITS", "MAX_SOLIDS", "FOLDED_VALIDITY_WORK", "FALLBACK_VALIDITY_WORK"]
 
 #: initialisations tried in turn when the requested one leaves the interior invalid (mesh input)
 _INIT_FALLBACK = ("laplace", "coons", "poisson", "elasticity")

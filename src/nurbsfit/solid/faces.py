@@ -184,7 +184,11 @@
    Local splits gain a little (uniform 15 / 15 / 24 measured 0.86 / 4.13), but every knot taken
    from the caps' end spans costs the bottom cap more than the middle gains (the convex-edge
    constraints sit there), and the bridged flippers hold the maximum whatever the knots: the
-   aims (0.5 % / 3 %) stay out of reach this way, so the ladder does not use it.
+   aims (0.5 % / 3 %) stay out of reach this way.  And the solid pays four times over: the
+   0.79 / 3.85 faces (net 19 x 24 x 19 after certification, 8664 control points instead of
+   6075) take 104.6 CPU s for validity and improvement against 26.3 s for the uniform 12 / 12 /
+   24 faces (both valid, min coefficient 0.0115 / 0.0114; 2 cores at load ~6, 2026-12-18), so
+   the command would miss its 60 s.  The ladder does not use it.
 
 :func:`edge_dihedrals` reports the interior dihedral angle per cube edge (sampled;
 smallest over the edge's interior, largest over all samples).  The deviation from the
@@ -1181,7 +1185,7 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
                        face_metrics=fm, total_metrics=total, edges=edges, info=info)
 
 
-def adapted_class_knots(fit: BoxFacesFit, *, split=1, merge=0):
+def adapted_class_knots(fit: BoxFacesFit, *, split=1, merge=0, base=None):
     """Interior knots per direction class refined where an earlier fit deviates (local refinement).
 
     For every direction class of ``fit``'s layout the squared distances of its faces' mesh points
@@ -1197,6 +1201,8 @@ def adapted_class_knots(fit: BoxFacesFit, *, split=1, merge=0):
     fit : BoxFacesFit
     split, merge : counts per class (a sequence in the layout's class order,
         :func:`nurbsfit.fit.multipatch.direction_classes`) or one count for every class
+    base : interior knots per class to refine (default: ``fit``'s own), e.g. the uniform knots of a
+        finer refit on the same layout, refined by the coarser fit's deviation
 
     Returns
     -------
@@ -1216,9 +1222,12 @@ def adapted_class_knots(fit: BoxFacesFit, *, split=1, merge=0):
     out = []
     for c, cls in enumerate(classes):
         i0, d0, r0 = cls["members"][0]
-        kn = np.unique(np.asarray(fit.multipatch.patches[i0].knots[d0], float))
-        if r0:
-            kn = np.sort(1.0 - kn)
+        if base is not None:
+            kn = np.concatenate([[0.0], np.sort(np.asarray(base[c], float)), [1.0]])
+        else:
+            kn = np.unique(np.asarray(fit.multipatch.patches[i0].knots[d0], float))
+            if r0:
+                kn = np.sort(1.0 - kn)
         e = np.zeros(len(kn) - 1)
         for (i, d, rev) in cls["members"]:
             t = 1.0 - uvs[i][:, d] if rev else uvs[i][:, d]

@@ -437,3 +437,22 @@ def test_solid_stages_do_not_depend_on_the_clock(monkeypatch):
     timed = build(1000.0, validity_time_limit=1.0, improve_time_limit=1.0)
     assert not timed.success or not np.array_equal(np.asarray(timed.volume.control_points),
                                                    np.asarray(fast.volume.control_points))
+
+
+def test_cli_max_refits(tmp_path, capsys):
+    """--max-refits bounds the ladder by a count (0: the first faces only); negative: exit 2, no output."""
+    from nurbsfit.cli import main
+
+    src = _write_stl(ellipsoid_mesh(2), tmp_path / "ell.stl")
+    bad = tmp_path / "bad"
+    assert main(["solid", str(src), "-o", str(bad), "--quiet", "--max-refits", "-1"]) == 2
+    assert "--max-refits" in capsys.readouterr().err and not bad.exists()
+    out = tmp_path / "out"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        rc = main(["solid", str(src), "-o", str(out), "--quiet", "--knots", "2", "--no-improve", "--max-refits", "0"])
+    assert rc == 0
+    acc = json.loads((out / "summary.json").read_text())["faces_fit"]["accuracy"]
+    made = [e for e in acc if "skipped" not in e]
+    assert [e["rung"] for e in made] == [0] and made[0]["chosen"]
+    assert all("refit budget" in e["skipped"] for e in acc if "skipped" in e)

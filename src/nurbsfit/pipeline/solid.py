@@ -149,10 +149,14 @@ __all__ = ["load_faces", "write_solid_outputs", "solid_from_source", "element_me
 _INIT_FALLBACK = ("laplace", "coons", "poisson", "elasticity")
 
 #: work limits (``make_valid`` options) of the validity stage for each of those initialisations
+#: (they replace 60 wall seconds x the load; penguin's 12/12/24 faces from Laplace: 2 of the 4
+#: divide-and-conquer rounds repair 369 invalid elements in 14 sub-problems, 17 CPU s at load ~6)
 FALLBACK_VALIDITY_WORK = {"max_rounds": 2}
 
 #: work limits of the validity stage when a fitted face folds over itself (no valid volume possible
-#: on the fold; a few flagged samples next to a corner may still give one)
+#: on the fold; a few flagged samples next to a corner may still give one: the mushroom's 12-knot
+#: faces, 224 invalid elements repaired in 6 sub-problems / 110 SLSQP iterations); they replace 20
+#: wall seconds x the load
 FOLDED_VALIDITY_WORK = {"max_rounds": 1, "max_iterations": 100}
 
 #: refits of the accuracy ladder at most (``fit_box_faces`` calls after the first rung)

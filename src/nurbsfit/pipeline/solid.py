@@ -123,8 +123,9 @@ machine reaches 0.29 % / 2.66 % at 10 knots.  Now:
   divide-and-conquer rounds, improvement rounds (12); folded faces get
   :data:`FOLDED_VALIDITY_WORK`, the fallback initialisations :data:`FALLBACK_VALIDITY_WORK`.
 
-``tests/test_solid_accuracy.py`` runs the command with every clock of the ``time`` module
-1000x fast and compares: the same rungs, faces, solid and validity iterations.
+``tests/test_solid_accuracy.py`` runs the ladder and the solid stages with every clock of the
+``time`` module 1000x fast and compares with the real clock: the same rungs and faces, the same
+repaired volume (and shows that a limit in seconds would have changed it).
 """
 
 from __future__ import annotations

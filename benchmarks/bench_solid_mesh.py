@@ -20,7 +20,8 @@ times it, reads ``OUT/summary.json`` and prints
   (wall and the child's CPU seconds: the machine is shared, CPU seconds are what an idle
   single core would take),
   whether the deviation aims are met, the rung chosen (knots / edge angle) and the knots of
-  every accuracy rung tried (``faces_fit.accuracy``), the layout (a principal axis or
+  every accuracy rung tried (``faces_fit.accuracy``), the refits made / skipped (the ladder's
+  budget is a count, ``--max-refits``: none skipped at any load), the layout (a principal axis or
   ``segment``) and the midpoint subdivisions of a small mesh.
 
 Aims (issue 13): every one valid, boundary RMS <= 0.5 % and max <= 3 % of the diagonal,
@@ -80,6 +81,28 @@ main skipped its refit there, the first rung's CPU seconds inflated by the load)
 (main with its refit, 12 knots, hard bridges: 0.87 / 4.39, 42.9°.)  The other four meshes do not
 reach that code and keep their figures (duck 0.29 / 2.66, femur 0.23 / 1.10, tooth 0.40 / 2.54,
 mushroom 0.44 / 2.25, all valid; CPU s 27.7 / 44.4 / 5.8 / 50.3 at load 7-10).
+
+Deterministic budgets (``nurbsfit.pipeline.solid``: the ladder's refits and the solids tried are
+counts, the validity / improvement stages have no time limits, only their iteration and round
+counts), ``--quick --no-init-table``, 2 cores at load 5-7 (three other engineers' runs), 2026-12-18
+05:11-05:22 UTC; wall seconds inflated 2-5x and CPU seconds ~1.2-1.5x by the load (the idle
+figures of the same work: duck 20.6, femur 31.9, tooth 3.8, penguin 43-49, mushroom 30.5)::
+
+    mesh      net (el.)          valid RMS%  max%  dih min  knots  refits  cmd s (CPU)
+    duck      12x25x13 (2530)    yes   0.29  2.66  41.7     10     4/0      38.2 (24.9)
+    femur     15x37x11 (2541)    yes   0.23  1.10  74.1     10     2/0     175.5 (41.9)
+    tooth     8x9x9   (294)      yes   0.40  2.54  131.7    6      0/0      26.2 (4.9)
+    penguin   15x27x15 (4225)    yes   0.83  4.01  57.3     12     1/0     292.4 (57.3)
+    mushroom  15x15x15 (2197)    yes   0.44  2.25  20.1     12     4/0     115.3 (33.3)
+
+The same figures as the idle machine's; the main branch before (CPU-time gates) on the same
+machine at load ~5 (04:47 UTC) kept the duck's first rung, 0.45 % / 3.62 % (its 8-knot refit
+skipped: "time budget 30 CPU s"), and earlier, at load 6-8, the penguin's (1.98 % / 6.38 %).
+The mushroom's 12-knot faces are flagged folded by two samples next to a corner, so their
+validity stage gets ``FOLDED_VALIDITY_WORK`` (one divide-and-conquer round, 100 SLSQP
+iterations per solve: 6 sub-problems, 110 iterations, min coefficient 1.1e-3) instead of 20 wall
+seconds x the load (8 sub-problems, 196 iterations, 3.7e-5): valid either way, now the same
+solid on every machine.
 
 Run: ``OPENBLAS_NUM_THREADS=1 python benchmarks/bench_solid_mesh.py``
 (``--meshes duck_gismo.stl,tooth_molar_t8.stl``; ``--args "--knots 8"`` passed to the command;
@@ -238,6 +261,9 @@ def main(argv=None) -> int:
                         (f"{e['knots']}/{e['edge_angle_deg']:g}" for e in ff.get("fallback", []) if e.get("chosen")), "-"),
                     "rungs": _rungs([e["knots"] for e in sorted(
                         (e for e in ff.get("accuracy", []) if "skipped" not in e), key=lambda e: e["rung"])]),
+                    "refits": "{}/{}".format(
+                        sum(1 for e in ff.get("accuracy", []) if e.get("rung", 0) > 0 and "skipped" not in e),
+                        sum(1 for e in ff.get("accuracy", []) if "skipped" in e)),
                     "meets": ff.get("meets_aims"),
                     "layout": str((ff.get("layout") or {}).get("axis", "-"))[:7] if isinstance(
                         (ff.get("layout") or {}).get("axis"), str) else "axis",
@@ -278,14 +304,14 @@ def main(argv=None) -> int:
     print("\nResult (aims: valid; RMS <= 0.5 %, max <= 3 % of the diagonal; command <= 60 s)")
     print(f"{'mesh':22s} {'valid':>5s} {'min Bez':>10s} {'min detJ':>10s} {'RMS %':>6s} {'max %':>6s} "
           f"{'aims':>4s} {'dih min':>7s} {'dih max':>7s} {'faces s':>7s} {'valid s':>7s} {'impr s':>7s} "
-          f"{'cmd s':>6s} {'CPU s':>6s} {'knots/ang':>9s} {'rungs':>8s} {'layout':>7s} {'subdiv':>6s}")
+          f"{'cmd s':>6s} {'CPU s':>6s} {'knots/ang':>9s} {'rungs':>8s} {'refits':>6s} {'layout':>7s} {'subdiv':>6s}")
     for r in rows:
         print(f"{r['mesh']:22s} {('yes' if r.get('valid') else 'NO'):>5s} {f(r.get('min_bez'), '.3g'):>10s} "
               f"{f(r.get('min_det'), '.3g'):>10s} {f(None if r.get('rms') is None else 100 * r['rms'], '.2f'):>6s} "
               f"{f(None if r.get('max') is None else 100 * r['max'], '.2f'):>6s} "
               f"{('-' if r.get('meets') is None else ('yes' if r['meets'] else 'no')):>4s} {f(r.get('dih_min'), '.1f'):>7s} "
               f"{f(r.get('dih_max'), '.1f'):>7s} {f(r.get('t_faces'), '.1f'):>7s} {f(r.get('t_validity'), '.1f'):>7s} "
-              f"{f(r.get('t_improve'), '.1f'):>7s} {r['seconds']:6.1f} {r['cpu']:6.1f} {r.get('rung', '-'):>9s} {r.get('rungs', '-'):>8s} "
+              f"{f(r.get('t_improve'), '.1f'):>7s} {r['seconds']:6.1f} {r['cpu']:6.1f} {r.get('rung', '-'):>9s} {r.get('rungs', '-'):>8s} {r.get('refits', '-'):>6s} "
               f"{r.get('layout', '-'):>7s} {r.get('subdiv', 0):>6d}")
     return 0
 

@@ -163,6 +163,33 @@
    Of the squared deviation at the soft refit about a third is the bottom cap's (feet, 0.91 %
    RMS, not bridged) and half the two flipper faces'.
 
+10. **Knots where the deviation is (opt-in).**  ``class_knots`` gives every direction class its
+   own interior knots (one vector per class: the faces still share them along every edge, as
+   the volume's tensor product needs); :func:`adapted_class_knots` makes them from an earlier
+   fit: the class's spans holding the most squared deviation split at their midpoints, the
+   pairs holding the least merged.  Penguin, on the soft-bridged refit (12/12/24 knots,
+   thin-plate 0.001; 0.83 % / 4.01 %; the bottom cap, face 0, holds 38 % of the squared
+   deviation spread over its middle nine spans in both directions, the flipper faces 3 / 5
+   23 % / 35 %, the worst points on the bridges)::
+
+       knots (classes 0 / 1 / 2)                    RMS   max   dihedral  faces 0 / 3 / 5 RMS
+       uniform 12 / 12 / 24                         0.83  4.01  57.3      0.91 0.87 1.16
+       split 3 / 3 / 0          (15 / 15 / 24)      0.80  3.90  57.4      0.86 0.87 1.11
+       split 2 / 2 / 2          (14 / 14 / 26)      0.80  3.91  57.3      0.87 0.90 1.10
+       split 3 / 3 / 0, merge 0 / 0 / 4 (15/15/20)  0.79  3.85  37.9      0.87 0.87 1.08
+       split 4 / 4 / 2, merge 2 / 2 / 6 (14/14/20)  1.18  7.76  65.9      1.65 0.87 1.33
+       equidistributed deviation, same counts       1.03  6.92  47.1      1.49 0.82 1.09
+         (half uniform; 0.3 uniform: 1.24 / 7.06)
+
+   Local splits gain a little (uniform 15 / 15 / 24 measured 0.86 / 4.13), but every knot taken
+   from the caps' end spans costs the bottom cap more than the middle gains (the convex-edge
+   constraints sit there), and the bridged flippers hold the maximum whatever the knots: the
+   aims (0.5 % / 3 %) stay out of reach this way.  And the solid pays four times over: the
+   0.79 / 3.85 faces (net 19 x 24 x 19 after certification, 8664 control points instead of
+   6075) take 104.6 CPU s for validity and improvement against 26.3 s for the uniform 12 / 12 /
+   24 faces (both valid, min coefficient 0.0115 / 0.0114; 2 cores at load ~6, 2026-12-18), so
+   the command would miss its 60 s.  The ladder does not use it.
+
 :func:`edge_dihedrals` reports the interior dihedral angle per cube edge (sampled;
 smallest over the edge's interior, largest over all samples).  The deviation from the
 mesh is measured from every mesh vertex to the union of the six faces (the solid's
@@ -178,7 +205,8 @@ import numpy as np
 
 from ..errors import InputError, MeshTopologyError, RankDeficientFitError
 
-__all__ = ["BoxFacesFit", "fit_box_faces", "edge_dihedrals", "face_folds", "face_orientation", "midpoint_subdivide"]
+__all__ = ["BoxFacesFit", "fit_box_faces", "edge_dihedrals", "face_folds", "face_orientation", "midpoint_subdivide",
+           "adapted_class_knots"]
 
 _ALONG = (0, 1, 0, 1)
 _HIGH = (False, True, True, False)
@@ -503,18 +531,26 @@ def _union_distances(multipatch, pts, uvs, *, n: int = 48):
     return out
 
 
-def _class_knots(layout, params, p, r, anisotropic, end_knots=0, max_anisotropy=None):
+def _class_knots(layout, params, p, r, anisotropic, end_knots=0, max_anisotropy=None, class_interior=None):
     """Per-face degrees and knot vectors: ``r`` uniform interior knots for the median direction class.
 
     The cube's three direction classes (four parallel edges each, :func:`direction_classes`)
     get interior knot counts in proportion to their mean edge length when ``anisotropic``
     (``(r + p + 1) L_c / L_median - p - 1``, at least 1 and at most ``3 r + 2``, or
     ``max_anisotropy r`` where that is smaller), so a long shape (a femur) gets more control
-    points along its length.
+    points along its length.  ``class_interior`` (one increasing array in (0, 1) per class, e.g.
+    :func:`adapted_class_knots`) gives the interior knots instead.
     """
     from ..fit.multipatch import _side_positions, direction_classes, expand_class_genes
 
     classes = direction_classes(layout)
+    if class_interior is not None:
+        if len(class_interior) != len(classes):
+            raise InputError(f"class_knots: give one interior knot array per direction class ({len(classes)}), "
+                             f"got {len(class_interior)}", parameter="class_knots")
+        interior = [np.sort(np.asarray(u, float).ravel()) for u in class_interior]
+        degs, kns = expand_class_genes(classes, layout.n_patches, [p] * len(classes), interior)
+        return list(degs), list(kns), [len(u) for u in interior]
     n_p = layout.n_patches
     lengths = []
     for cls in classes:
@@ -776,7 +812,7 @@ def _bridge_weights(scaled, inner):
 
 def _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds, anisotropic=True, reweight=0,
              unfold=0, unfold_radius=0.04, end_knots=0, reweight_crushed=None, max_anisotropy=None,
-             unfold_soft=None, unfold_raise=0, unfold_raise_factor=1.25):
+             unfold_soft=None, unfold_raise=0, unfold_raise_factor=1.25, class_knots=None):
     """The constrained fit of one layout (:func:`_make_layout`)."""
     from ..fit.multipatch import fit_multipatch, parametrize_patches
 
@@ -801,7 +837,8 @@ def _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds, a
     t = time.perf_counter()
     pts = [np.asarray(q.mesh.vertices, float) for q in params]
     uvs = [np.clip(np.asarray(q.uv, float), 0.0, 1.0) for q in params]
-    degs, kns, class_knots = _class_knots(layout, params, p, r, anisotropic, end_knots, max_anisotropy)
+    degs, kns, class_counts = _class_knots(layout, params, p, r, anisotropic, end_knots, max_anisotropy,
+                                           class_interior=class_knots)
     kw = dict(degrees=degs, knots=kns, interfaces=layout.interfaces, continuity="C0", smoothing=smoothing)
     sign = None
 
@@ -885,7 +922,7 @@ def _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds, a
     return {"folds": int(folds), "labels": labels, "linfo": linfo, "layout": layout, "params": params,
             "pinfo": pinfo, "fit": fit,
             "sign": sign, "n_constraints": n_constraints, "rounds": rounds, "max_dihedral": float(max(dense)),
-            "rms": float(np.sqrt(fit.f / sum(len(q) for q in pts))), "class_knots": class_knots,
+            "rms": float(np.sqrt(fit.f / sum(len(q) for q in pts))), "class_knots": class_counts,
             "reweight": int(reweight), "crushed_fraction": float(crushed), "n_unfold_dropped": n_dropped,
             "n_unfold_raised": n_raised,
             "crushed_area_shares": [float(x) for x in shares],
@@ -900,7 +937,7 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
                   dihedral_layouts: int = 3, quiet: bool = True, phase=None,
                   end_knots: int = 0, reweight_crushed=None, unfold: int = 0, unfold_radius=None,
                   max_anisotropy=None, unfold_soft=None, unfold_raise: int = 0,
-                  unfold_raise_factor: float = 1.25) -> BoxFacesFit:
+                  unfold_raise_factor: float = 1.25, class_knots=None) -> BoxFacesFit:
     """Six faces of a topological box fitted together to a closed genus-0 triangulation.
 
     Parameters
@@ -962,6 +999,8 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
         the weights while they stay so: a count (each narrows the bridges by
         ``unfold_raise_factor``) or a sequence of weight floors; 0: none (penguin: the first such
         step folds a face, so the ladder does not use them)
+    class_knots : with ``axis`` given: one interior knot array per direction class of the layout
+        (:func:`adapted_class_knots` of an earlier fit on the same layout) instead of ``knots``
     end_knots : extra interior knots per end of every knot vector, each halving the end
         span again (0: uniform): control points gathered at the cube's edges and corners,
         where the convex-edge constraints cost the most deviation
@@ -1028,7 +1067,8 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
                                reweight_crushed=reweight_crushed, unfold=int(unfold),
                                unfold_radius=_UNFOLD_RADIUS if unfold_radius is None else unfold_radius,
                                max_anisotropy=max_anisotropy, unfold_soft=unfold_soft,
-                               unfold_raise=unfold_raise, unfold_raise_factor=unfold_raise_factor)
+                               unfold_raise=unfold_raise, unfold_raise_factor=unfold_raise_factor,
+                               class_knots=class_knots)
             except (InputError, RankDeficientFitError) as exc:
                 tried.append({**{k: lay["linfo"][k] for k in ("axis", "corner_angle_deg", "phase")}, "error": str(exc)})
                 continue
@@ -1143,3 +1183,68 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
             "seconds": {k: round(float(v), 4) for k, v in seconds.items()}}
     return BoxFacesFit(multipatch=fit.multipatch, labels=labels, mesh=m, layout=layout, params=params,
                        face_metrics=fm, total_metrics=total, edges=edges, info=info)
+
+
+def adapted_class_knots(fit: BoxFacesFit, *, split=1, merge=0, base=None):
+    """Interior knots per direction class refined where an earlier fit deviates (local refinement).
+
+    For every direction class of ``fit``'s layout the squared distances of its faces' mesh points
+    to the six faces are summed per knot span of the class (each member face contributes its
+    points by their ``u`` or ``v``, mirrored where the member runs against the class; a class
+    reversed onto itself gets the symmetric sum).  ``merge`` knots are removed first, each the one
+    whose two spans hold the least deviation together (greedy), then the ``split`` spans holding
+    the most are split at their midpoints.  The knots stay shared along every edge (one vector
+    per class), so the faces still close and meet the volume's tensor-product structure.
+
+    Parameters
+    ----------
+    fit : BoxFacesFit
+    split, merge : counts per class (a sequence in the layout's class order,
+        :func:`nurbsfit.fit.multipatch.direction_classes`) or one count for every class
+    base : interior knots per class to refine (default: ``fit``'s own), e.g. the uniform knots of a
+        finer refit on the same layout, refined by the coarser fit's deviation
+
+    Returns
+    -------
+    list of increasing arrays in (0, 1), one per class (``fit_box_faces(class_knots=...)``)
+    """
+    from ..fit.multipatch import direction_classes
+
+    classes = direction_classes(fit.layout)
+    pts = [np.asarray(q.mesh.vertices, float) for q in fit.params]
+    uvs = [np.clip(np.asarray(q.uv, float), 0.0, 1.0) for q in fit.params]
+    dists = _union_distances(fit.multipatch, pts, uvs)
+    n_split = [int(split)] * len(classes) if np.ndim(split) == 0 else [int(c) for c in split]
+    n_merge = [int(merge)] * len(classes) if np.ndim(merge) == 0 else [int(c) for c in merge]
+    if len(n_split) != len(classes) or len(n_merge) != len(classes) or min(n_split + n_merge) < 0:
+        raise InputError(f"split and merge: one count >= 0 per direction class ({len(classes)}), got "
+                         f"{split!r} and {merge!r}", parameter="split")
+    out = []
+    for c, cls in enumerate(classes):
+        i0, d0, r0 = cls["members"][0]
+        if base is not None:
+            kn = np.concatenate([[0.0], np.sort(np.asarray(base[c], float)), [1.0]])
+        else:
+            kn = np.unique(np.asarray(fit.multipatch.patches[i0].knots[d0], float))
+            if r0:
+                kn = np.sort(1.0 - kn)
+        e = np.zeros(len(kn) - 1)
+        for (i, d, rev) in cls["members"]:
+            t = 1.0 - uvs[i][:, d] if rev else uvs[i][:, d]
+            e += np.histogram(t, bins=kn, weights=dists[i] ** 2)[0]
+        if cls["symmetric"]:
+            e = 0.5 * (e + e[::-1])
+        top = np.sort(np.argsort(-e, kind="stable")[:n_split[c]])
+        new = 0.5 * (kn[top] + kn[top + 1])
+        inner, ee = list(kn[1:-1]), list(e)
+        for _ in range(n_merge[c]):
+            if not inner:
+                break
+            j = int(np.argmin([ee[k] + ee[k + 1] for k in range(len(inner))]))
+            ee[j:j + 2] = [ee[j] + ee[j + 1]]
+            del inner[j]
+        u = np.sort(np.concatenate([np.asarray(inner, float), new]))
+        if cls["symmetric"]:
+            u = np.unique(np.round(np.concatenate([u, 1.0 - u]), 12))
+        out.append(u)
+    return out

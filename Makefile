@@ -1,5 +1,7 @@
 # Two set-up commands for a fresh machine (see README):
-#   make demo   -> .venv, install, run `nurbsfit demo` into ./demo-out/
+#   make demo   -> .venv, install, run `nurbsfit demo` into ./demo-out/ (BLAS at one thread: the
+#                  search's workers are single-threaded, and two BLAS threads in the parent spin
+#                  against them on a 2-core machine; docs/performance.md)
 #   make test   -> .venv, install with test extras, run the whole test suite; then the CLI
 #                  tests once more in .venv-bare, the bare install (no optional extras)
 PYTHON ?= python3
@@ -23,7 +25,7 @@ $(BARE_PY):
 
 demo: $(PY)
 	$(PIP) install -e '.[viz]'
-	$(VENV)/bin/nurbsfit demo -o demo-out
+	OPENBLAS_NUM_THREADS=1 $(VENV)/bin/nurbsfit demo -o demo-out
 
 test: $(PY) $(BARE_PY)
 	$(PIP) install -e '.[test,viz,cad,gismo,iga,dist,las]'

@@ -68,3 +68,31 @@ def test_demo_runs_the_hybrid_main_job_and_beats_one_fixed_fit(tmp_path, capsys)
     assert s_h["rms_distance"] < float(np.sqrt(np.mean(d * d)))
     # the scan objective's f̃_s = f / (N L_max²) of DOP-II (before the correction) beats uniform knots
     assert f[2] < uni.f_tilde / prob.n_points
+
+
+def test_demo_runs_with_one_blas_thread_and_restores_the_count(monkeypatch):
+    # the demo's parent runs at one OpenBLAS thread (as make demo / the tests set it), then puts back
+    # whatever count the process had; checked through OpenBLAS's own getter
+    from nurbsfit.commands import demo
+    from nurbsfit.fit.search import _blas_threads, _openblas_controls
+
+    ctl = _openblas_controls()
+    if not ctl or any(g is None for _, g in ctl):
+        pytest.skip("no OpenBLAS with a thread-count getter is loaded")
+    old = [g() for _, g in ctl]
+    try:
+        for s, _ in ctl:
+            s(2)
+        assert [g() for _, g in ctl] == [2] * len(ctl)
+        seen = []
+        monkeypatch.setattr(demo, "_run", lambda args: seen.append([g() for _, g in ctl]) or 0)
+        assert demo.run(None) == 0
+        assert seen == [[1] * len(ctl)]
+        assert [g() for _, g in ctl] == [2] * len(ctl)
+        with pytest.raises(RuntimeError):
+            with _blas_threads(1):
+                raise RuntimeError("restored on errors too")
+        assert [g() for _, g in ctl] == [2] * len(ctl)
+    finally:
+        for (s, _), k in zip(ctl, old):
+            s(k)

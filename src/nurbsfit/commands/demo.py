@@ -6,6 +6,14 @@ the main job, ``nurbsfit surface`` with its default settings (genetic search, kn
 refinement, parameter correction); the outputs of ``nurbsfit surface`` are written into the
 output folder (default ``./demo-out``) and the command prints where the pictures are.
 ``--least-squares`` runs one fixed fit (degrees 3 3, knots 12 12) instead.
+
+The command runs with the parent's OpenBLAS at one thread (restored afterwards), as ``make demo``
+and the tests set ``OPENBLAS_NUM_THREADS=1``: the search's workers are single-threaded already,
+and on the shared 2-core machine two BLAS threads in the parent spun against the workers and the
+neighbours' jobs (the map's AMG coarse solve, a 500 x 500 pseudo-inverse, took 2.5 s instead of
+0.2 s; the whole demo 118 s wall / 60 s CPU against 81 s / 47 s at load 5-6).  OpenBLAS rounds
+differently with two threads, so this also makes ``nurbsfit demo`` give the same bytes as the
+tests' setting whatever the environment (docs/performance.md).
 """
 
 from __future__ import annotations
@@ -37,6 +45,13 @@ def register(subparsers):
 
 
 def run(args) -> int:
+    from ..fit.search import _blas_threads
+
+    with _blas_threads(1):
+        return _run(args)
+
+
+def _run(args) -> int:
     from ..examples import scan_sheet
     from ..pipeline.surface import reconstruct
     from ._common import output_dir, say

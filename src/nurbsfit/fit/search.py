@@ -343,29 +343,59 @@ def stratified_subsample(uv, n: int, *, seed: int | None = 0, cells: int | None 
 _WORKER_FITNESS = None
 
 
-def _limit_blas_threads(n: int = 1) -> int:
-    """Set the thread count of every loaded OpenBLAS (best effort, no threadpoolctl); returns how many."""
+def _openblas_controls() -> list:
+    """``(set_num_threads, get_num_threads)`` of every OpenBLAS loaded in this process (numpy's, scipy's)."""
     import ctypes
 
     try:
         with open("/proc/self/maps") as fh:
             paths = {ln.split()[-1] for ln in fh if "openblas" in ln.lower() and ln.split()[-1].startswith("/")}
     except OSError:
-        return 0
-    done = 0
+        return []
+    out = []
     for path in sorted(paths):
         try:
             lib = ctypes.CDLL(path)
         except OSError:
             continue
-        for name in ("openblas_set_num_threads", "scipy_openblas_set_num_threads",
-                     "scipy_openblas_set_num_threads64_", "openblas_set_num_threads64_"):
-            fn = getattr(lib, name, None)
-            if fn is not None:
-                fn(int(n))
-                done += 1
+        for suffix in ("openblas_%s_num_threads", "scipy_openblas_%s_num_threads",
+                       "scipy_openblas_%s_num_threads64_", "openblas_%s_num_threads64_"):
+            set_fn, get_fn = getattr(lib, suffix % "set", None), getattr(lib, suffix % "get", None)
+            if set_fn is not None:
+                out.append((set_fn, get_fn))
                 break
-    return done
+    return out
+
+
+def _limit_blas_threads(n: int = 1) -> int:
+    """Set the thread count of every loaded OpenBLAS (best effort, no threadpoolctl); returns how many."""
+    controls = _openblas_controls()
+    for set_fn, _ in controls:
+        set_fn(int(n))
+    return len(controls)
+
+
+@contextlib.contextmanager
+def _blas_threads(n: int = 1):
+    """Run a block with every loaded OpenBLAS at ``n`` threads, then restore their counts.
+
+    What ``OPENBLAS_NUM_THREADS=n`` does at start-up, for a process whose numpy is already
+    loaded (best effort: a BLAS other than OpenBLAS is left alone).  The same bits as that
+    setting (OpenBLAS at one thread takes its single-threaded paths either way).  scipy.linalg is
+    imported first, so that scipy's own OpenBLAS is loaded (and limited) too.
+    """
+    with contextlib.suppress(ImportError):
+        import scipy.linalg  # noqa: F401  (loads scipy's OpenBLAS)
+    controls = _openblas_controls()
+    old = [get_fn() if get_fn is not None else None for _, get_fn in controls]
+    for set_fn, _ in controls:
+        set_fn(int(n))
+    try:
+        yield len(controls)
+    finally:
+        for (set_fn, _), k in zip(controls, old):
+            if k is not None and int(k) > 0:
+                set_fn(int(k))
 
 
 def _init_worker(fitness, env, parent_pid=None):

@@ -145,9 +145,14 @@ def _main_interior(graph: EdgeGraph, lab, k, on):
     inner = inner[~on[inner]]
     if not len(inner):
         return out
-    _, comp = connected_components(coo_array((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n)), directed=False)
-    c = np.bincount(comp[inner]).argmax()
-    out[inner[comp[inner] == c]] = True
+    # components on the region's own vertices (local ids), not on the whole mesh
+    loc = np.full(n, -1, np.int64)
+    loc[inner] = np.arange(len(inner))
+    ni = len(inner)
+    _, comp = connected_components(coo_array((np.ones(len(e)), (loc[e[:, 0]], loc[e[:, 1]])), shape=(ni, ni)),
+                                   directed=False)
+    c = np.bincount(comp).argmax()
+    out[inner[comp == c]] = True
     return out
 
 
@@ -160,13 +165,14 @@ def _bare_corners(graph: EdgeGraph, lab, k):
     on = np.zeros(graph.n_vertices, bool)
     on[loop] = True
     main = _main_interior(graph, lab, k, on)
-    f = graph.faces
+    ft = np.flatnonzero(lab == k)
+    fkf = graph.faces[ft]
     out = []
     for i in [i for i in range(len(nl)) if nl[i] != nl[i - 1]]:
         c = int(loop[i])
-        fc = np.flatnonzero((lab == k) & (f == c).any(axis=1))
-        if not main[f[fc]].any():
-            out.append((i, c, fc))
+        sel = (fkf == c).any(axis=1)
+        if not main[fkf[sel]].any():
+            out.append((i, c, ft[sel]))
     return out, nl
 
 
@@ -376,12 +382,11 @@ def _piece_state(x, graph, lab, t, corners):
     on = np.zeros(n, bool)
     on[loop] = True
     main = _main_interior(graph, lab, t, on)
-    f = graph.faces
     ft = np.flatnonzero(lab == t)
+    fkf = graph.faces[ft]
     bare = set()
     for c in corners:
-        fc = ft[(f[ft] == c).any(axis=1)]
-        if not main[f[fc]].any():
+        if not main[fkf[(fkf == c).any(axis=1)]].any():
             bare.add(int(c))
     return loop, on, bare, ft
 

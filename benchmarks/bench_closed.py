@@ -12,7 +12,7 @@ Aims: RMS <= 0.3 % and max <= 2 % of the bounding-box diagonal at N/CP >= 8; sea
 <= 1e-9 of the diagonal; STEP valid on every closed mesh with volume error < 1 %;
 fixed fit <= 10 s and default <= 90 s for a 10k-vertex mesh.
 
-    OPENBLAS_NUM_THREADS=1 PYTHONPATH=src .venv/bin/python benchmarks/bench_closed.py [--fixed-only] [NAME ...]
+    OPENBLAS_NUM_THREADS=1 PYTHONPATH=src .venv/bin/python benchmarks/bench_closed.py [--fixed-only | --default-only] [NAME ...]
 
 ``--six``: the default run twice per mesh, first with the six-patch cube layout forced
 (``patches=6``, mode ``six``) and then as ``nurbsfit surface`` runs it (mode ``default``:
@@ -191,7 +191,7 @@ def main(argv):
         if not (DATA / rel).exists():
             print(f"{Path(rel).stem:<18} missing ({DATA / rel})")
             continue
-        modes = (("fixed",) if fixed_only else ("six", "default") if "--six" in argv else ("search", "dop")
+        modes = (("fixed",) if fixed_only else ("default",) if "--default-only" in argv else ("six", "default") if "--six" in argv else ("search", "dop")
                  if "--dop" in argv else ("bspline", "cr3", "dop2") if "--dop2" in argv else ("fixed", "default"))
         for mode in modes:
             r = run_one(rel, mode)

@@ -509,7 +509,7 @@ def check_closed_options(*, degrees, knots, tolerance=None) -> None:
 def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name=None, degrees=None, knots=None,
                        smoothing=None, formats=None, seed: int = 0, quiet: bool = True, repairs=None,
                        topology_report=None, tolerance=None, search=None, correction_rounds=None,
-                       split_reason=None, dop=None, dop2=None) -> ClosedRun:
+                       split_reason=None, dop=None, dop2=None, two_sided=None) -> ClosedRun:
     """Segment, fit a C1 poly-NURBS and write every output into ``out`` (see the module docstring).
 
     Parameters
@@ -548,6 +548,11 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
         or a dict of its options (``max_evaluations``, ``weight_range``, ``correction_rounds`` after it, default
         ``DOP2_CORRECTION_ROUNDS``; ``keep_max=False`` keeps a result
         that lowers f̃ but raises the max distance, which is refused by default)
+    two_sided : None (default: after a correction run until it stops gaining, i.e. not a fixed fit nor an
+        int ``correction_rounds``), True, False, or a dict of options of
+        :func:`nurbsfit.fit.multipatch_twosided.two_sided_refit` (``rounds``, ``weight``, ...): the last
+        stage, surface samples farther from the mesh than their local data explain pulled to their nearest
+        mesh points (module docstring, step 4c); ``summary.json["surface_to_mesh"]`` is reported either way
 
     Returns
     -------
@@ -726,7 +731,17 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
             stages.append(dop2_stage)
             search_info["dop2"] = {k: dop2_stage[k] for k in ("f_tilde_before", "f_tilde", "n_variables",
                                                               "evaluations", "weight_range", "message")}
+        from ..fit.multipatch_twosided import _MeshQuery
+
+        mesh_query = _MeshQuery(pts, nmesh.faces)
+        if two_sided is True or isinstance(two_sided, dict) or (
+                two_sided is None and correction_rounds is None and not fixed):
+            res, ts_stage = _two_sided_stage(res, mesh_query, lam=lam, options=two_sided)
+            stages.append(ts_stage)
         fig = closed_surface_metrics(res, scale)
+        s2m = _surface_to_mesh_figures(res, mesh_query, scale)
+        for pf, d in zip(fig["patches"], s2m.pop("patches")):
+            pf["surface_to_mesh"] = d
         dv = np.concatenate([d[:len(m)][m] for d, m in zip(res.distances, vert_of)])
         sampling = {"n_mesh_vertices": int(nmesh.n_vertices), "subdivisions": int(n_levels),
                     "reason": ("coarse facets" if facet_only else "few vertices" if n_levels else None),
@@ -823,6 +838,7 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
                                    "max_distance_own_patch_rel", "bbox_diagonal", "max_seam_gap", "max_seam_gap_rel", "max_seam_gap_written",
                                    "max_normal_angle_deg", "corner_normal_jump_deg",
                                    "corner_normal_jump_near_deg", "singular_corners")},
+            "surface_to_mesh": s2m,
             "patches": fig["patches"],
             "seams": fig["seams"],
             "segmentation": _seg_summary(seg),
@@ -922,6 +938,70 @@ def _dop2_stage(res, *, lam, options):
              "n_variables": rw.n_variables, "weight_range": [float(v) for v in opts["weight_range"]],
              "weights_min": float(wall.min()), "weights_max": float(wall.max()),
              "evaluations": rw.evaluations, "iterations": rw.iterations, "message": rw.message,
+             "seconds": time.perf_counter() - t0}
+    return res, stage
+
+
+def _surface_to_mesh_figures(res, query, scale) -> dict:
+    """The other direction: ``TWO_SIDED_SAMPLES`` x ``TWO_SIDED_SAMPLES`` samples per patch to the mesh's triangles.
+
+    Returns a dict for ``summary.json["surface_to_mesh"]``: ``max_distance_rel``, ``rms_distance_rel`` (of the
+    samples, relative to the diagonal), ``max_distance`` (the mesh's units), ``samples_per_direction`` and
+    ``patches`` (the same per patch).
+    """
+    from ..fit.multipatch_twosided import TWO_SIDED_SAMPLES, surface_to_mesh
+
+    diag = res.total_metrics["bbox_diagonal"]
+    d = surface_to_mesh(res.multipatch, None, None, samples=TWO_SIDED_SAMPLES, query=query)
+    allc = np.concatenate(d)
+
+    def figs(x):
+        return {"max_distance_rel": float(x.max() / diag), "rms_distance_rel": float(np.sqrt(np.mean(x * x)) / diag),
+                "max_distance": float(x.max() * scale)}
+
+    return {**figs(allc), "samples_per_direction": int(TWO_SIDED_SAMPLES),
+            "measure": "patch samples on a uniform grid of the square, each to its nearest point on the mesh's "
+                       "triangles", "patches": [figs(x) for x in d]}
+
+
+def _two_sided_stage(res, query, *, lam, options):
+    """The two-sided fit after the correction (and DOP-II): :func:`nurbsfit.fit.multipatch_twosided.two_sided_refit`
+    on the parameters of ``res`` (``info["uv"]``), the same degrees, knots and weights.
+
+    Returns the refitted PatchesResult (``res`` when no round came nearer the mesh) and the stage's figures.
+    """
+    from ..fit.multipatch import PatchesResult, patch_metrics, seam_defects
+    from ..fit.multipatch_twosided import two_sided_refit
+
+    t0 = time.perf_counter()
+    opts = dict(options) if isinstance(options, dict) else {}
+    pts = [np.asarray(p.mesh.vertices, float) for p in res.params]
+    uvs = res.info.get("uv") or [np.clip(np.asarray(p.uv, float), 0.0, 1.0) for p in res.params]
+    mp = res.multipatch
+    fit, extra, hist = two_sided_refit(
+        res.fit, pts, uvs, None, None, degrees=[tuple(int(d) for d in x.degrees) for x in mp.patches],
+        knots=[tuple(np.asarray(t) for t in x.knots) for x in mp.patches], interfaces=res.layout.interfaces,
+        continuity="C1", smoothing=lam, boundaries=res.layout.free_sides, weights=[x.weights for x in mp.patches],
+        distances=res.distances, query=query, **opts)
+    diag = res.total_metrics["bbox_diagonal"]
+    before = (res.total_metrics["rms_distance_rel"], res.total_metrics["max_distance_rel"], hist[0]["max"] / diag)
+    best = hist[-1]["best"]
+    if best:
+        pm, total, dists = patch_metrics(fit, pts, uvs, res.params, diag, interfaces=res.layout.interfaces,
+                                         distances="union")
+        info = dict(res.info)
+        info["two_sided"] = {"added": [int(len(e["points"])) for e in extra]}
+        res = PatchesResult(layout=res.layout, params=res.params, fit=fit, patch_metrics=pm, total_metrics=total,
+                            seams=seam_defects(fit.multipatch, res.layout.interfaces), distances=dists, info=info)
+    stage = {"stage": "two-sided fit (surface samples farther from the mesh than their data explain pulled to it)",
+             "rounds": len(hist) - 2, "kept_round": int(best),
+             "surface_to_mesh_max_rel_before": before[2], "surface_to_mesh_max_rel": hist[best]["max"] / diag,
+             "rms_distance_rel_before": before[0], "max_distance_rel_before": before[1],
+             "rms_distance_rel": res.total_metrics["rms_distance_rel"],
+             "max_distance_rel": res.total_metrics["max_distance_rel"],
+             "added_points": [int(len(e["points"])) for e in extra],
+             "history": [{"surface_to_mesh_max_rel": h["max"] / diag, "marked": h["marked"], "added": h["added"]}
+                         for h in hist[:-1]],
              "seconds": time.perf_counter() - t0}
     return res, stage
 

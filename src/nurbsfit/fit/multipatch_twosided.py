@@ -1,0 +1,293 @@
+"""The two-sided fit of a poly-NURBS: the surface pulled back onto the mesh where it bulges away from it.
+
+A least-squares fit to the mesh's points sees one direction only, the distance from every point to the
+surface.  Where no points hold a part of a patch (a part of the square that the parameter correction
+let the points leave: a strip beside a seam, the rim of a squeezed cap) only the thin-plate smoothing
+holds the surface there, and it may stand off the mesh by more than any point sees (issue 12: the
+converged correction raised the surface-to-mesh max of femur_gfx from 0.49 to 1.87 % of the diagonal,
+the mushroom's from 1.62 to 2.33 %, while the point-to-surface max stayed at 0.50 and 1.54 %).
+
+The cure measured here is the other direction as data (:func:`two_sided_refit`): after the
+correction, each round
+
+1. samples every patch on an ``n x n`` grid of its square and finds each sample's nearest point on
+   the mesh's triangles (:func:`mesh_closest_points`);
+2. marks the samples farther from the mesh than the local data support explains: farther than
+   ``support_factor`` times the largest point-to-surface distance of the patch's points in the
+   sample's uv cell and its eight neighbours (a cell of the sample grid), and farther than
+   ``floor`` times the RMS distance of all points (so that the samples of a well-held surface,
+   which stand off the mesh by the fit's own error, are left alone);
+3. adds the mesh points of the marked samples as data of the sample's patch, at the sample's own
+   parameter (the foot point of the surface sample on the surface is the sample itself), with the
+   data weight ``weight`` times the patch's points per sample (the same density per area of the
+   square as the patch's own points at the grid's resolution); the points added in earlier rounds
+   stay (they are points of the mesh), and a sample marked again adds its new nearest point;
+4. refits all patches at once (:func:`nurbsfit.fit.multipatch.fit_multipatch` with
+   ``point_weights``; the same degrees, knots, weights and constraints, so seams stay exact and C1),
+   the mesh's own points at their corrected parameters.
+
+Why points of the mesh at the sample's parameter, and not a minimum number of points per uv cell:
+the mesh point nearest to a bulging sample lies (about) along the mesh's normal from it, so the pull
+moves the surface towards the mesh without a tangential pull; a kept point density would hold the
+parameters of points that want to leave (the correction's gain) and the tried growth limit of a
+triangle per round measured that this costs the tooth RMS / max 0.265 / 1.36 -> 0.336 / 2.04 %.
+
+The mesh's nearest points: the triangles around the ``k`` nearest vertices of each sample (a k-d
+tree on the vertices), each triangle's exact closest point (Ericson, *Real-Time Collision Detection*
+§5.1.5), vectorised; exact where the nearest triangle has one of those vertices (it does on any mesh
+whose triangles are not much longer than the distance, which these fits are).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import InputError
+
+__all__ = ["mesh_closest_points", "surface_to_mesh", "two_sided_refit", "TWO_SIDED_ROUNDS", "TWO_SIDED_SAMPLES",
+           "TWO_SIDED_WEIGHT", "TWO_SIDED_GROWTH", "TWO_SIDED_MAX_WEIGHT", "TWO_SIDED_SUPPORT_POINTS",
+           "TWO_SIDED_SUPPORT_FACTOR", "TWO_SIDED_FLOOR"]
+
+TWO_SIDED_ROUNDS = 3
+"""Rounds of :func:`two_sided_refit` (each: sample, mark, add mesh points, refit)."""
+
+TWO_SIDED_SAMPLES = 61
+"""Samples per direction and patch (bench_closed's surface-to-mesh measure uses 61 too)."""
+
+TWO_SIDED_WEIGHT = 1.0
+"""Data weight of an added mesh point, in units of the patch's points per sample."""
+
+TWO_SIDED_GROWTH = 2.0
+"""A sample marked again in a later round gets its (new) mesh point with this many times its last weight ..."""
+
+TWO_SIDED_MAX_WEIGHT = 16.0
+"""... at most this (in units of the patch's points per sample)."""
+
+TWO_SIDED_SUPPORT_POINTS = 8
+"""The local data support of a sample: the points of its patch whose parameters are the nearest to it."""
+
+TWO_SIDED_SUPPORT_FACTOR = 1.5
+"""A sample is marked when its distance to the mesh is above this many times the largest distance of the
+patch's points in its uv neighbourhood ..."""
+
+TWO_SIDED_FLOOR = 3.0
+"""... and above this many times the RMS distance of all points."""
+
+
+def _closest_on_triangles(P, A, B, C):
+    """Closest points of P (n, 3) on triangles (A, B, C) (n, 3) each (Ericson §5.1.5), vectorised."""
+    ab, ac, ap = B - A, C - A, P - A
+    d1 = np.einsum("ij,ij->i", ab, ap)
+    d2 = np.einsum("ij,ij->i", ac, ap)
+    bp = P - B
+    d3 = np.einsum("ij,ij->i", ab, bp)
+    d4 = np.einsum("ij,ij->i", ac, bp)
+    cp = P - C
+    d5 = np.einsum("ij,ij->i", ab, cp)
+    d6 = np.einsum("ij,ij->i", ac, cp)
+    va = d3 * d6 - d5 * d4
+    vb = d5 * d2 - d1 * d6
+    vc = d1 * d4 - d3 * d2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        den = va + vb + vc
+        v = np.where(den != 0, vb / den, 0.0)
+        w = np.where(den != 0, vc / den, 0.0)
+        out = A + ab * v[:, None] + ac * w[:, None]          # inside the face
+        # edges
+        t_ab = np.where(d1 - d3 != 0, d1 / (d1 - d3), 0.0)
+        e_ab = (vc <= 0) & (d1 >= 0) & (d3 <= 0)
+        t_ac = np.where(d2 - d6 != 0, d2 / (d2 - d6), 0.0)
+        e_ac = (vb <= 0) & (d2 >= 0) & (d6 <= 0)
+        t_bc = np.where((d4 - d3) + (d5 - d6) != 0, (d4 - d3) / ((d4 - d3) + (d5 - d6)), 0.0)
+        e_bc = (va <= 0) & ((d4 - d3) >= 0) & ((d5 - d6) >= 0)
+    out = np.where(e_bc[:, None], B + (C - B) * t_bc[:, None], out)
+    out = np.where(e_ac[:, None], A + ac * t_ac[:, None], out)
+    out = np.where(e_ab[:, None], A + ab * t_ab[:, None], out)
+    # vertices (last: they take precedence)
+    out = np.where(((d6 >= 0) & (d5 <= d6))[:, None], C, out)
+    out = np.where(((d3 >= 0) & (d4 <= d3))[:, None], B, out)
+    out = np.where(((d1 <= 0) & (d2 <= 0))[:, None], A, out)
+    return out
+
+
+class _MeshQuery:
+    """Nearest points on a triangle mesh (a k-d tree on the vertices, the triangles around the nearest)."""
+
+    def __init__(self, vertices, faces, k: int = 6):
+        from scipy.spatial import cKDTree
+
+        self.X = np.asarray(vertices, dtype=np.float64)
+        self.F = np.asarray(faces, dtype=np.int64)
+        if self.X.ndim != 2 or self.X.shape[1] != 3 or self.F.ndim != 2 or self.F.shape[1] != 3 or not len(self.F):
+            raise InputError(f"the mesh must be (V, 3) vertices and (F, 3) triangles, got {self.X.shape} and "
+                             f"{self.F.shape}")
+        self.tree = cKDTree(self.X)
+        self.k = int(min(max(1, k), len(self.X)))
+        nv = len(self.X)
+        vf = np.repeat(np.arange(len(self.F)), 3)
+        order = np.argsort(self.F.ravel(), kind="stable")
+        self.vf = vf[order]
+        self.start = np.searchsorted(self.F.ravel()[order], np.arange(nv + 1))
+
+    def query(self, Q, chunk: int = 20000):
+        Q = np.asarray(Q, dtype=np.float64)
+        dist = np.empty(len(Q))
+        near = np.empty((len(Q), 3))
+        for s in range(0, len(Q), chunk):
+            q = Q[s:s + chunk]
+            _, kv = self.tree.query(q, k=self.k)
+            kv = kv.reshape(len(q), -1)
+            cnt = self.start[kv + 1] - self.start[kv]                       # faces per vertex
+            owner = np.repeat(np.arange(len(q)), cnt.sum(axis=1))
+            # the incident faces of every (sample, vertex) pair, flattened
+            firsts = np.repeat(self.start[kv].ravel(), cnt.ravel())
+            offs = np.arange(cnt.sum()) - np.repeat(np.cumsum(cnt.ravel()) - cnt.ravel(), cnt.ravel())
+            fidx = self.vf[firsts + offs]
+            T = self.F[fidx]
+            c = _closest_on_triangles(q[owner], self.X[T[:, 0]], self.X[T[:, 1]], self.X[T[:, 2]])
+            d2 = np.einsum("ij,ij->i", c - q[owner], c - q[owner])
+            # the smallest per sample
+            order = np.lexsort((d2, owner))
+            first = np.ones(len(order), bool)
+            first[1:] = owner[order[1:]] != owner[order[:-1]]
+            pick = order[first]
+            dist[s:s + len(q)] = np.sqrt(d2[pick])
+            near[s:s + len(q)] = c[pick]
+        return dist, near
+
+
+def mesh_closest_points(vertices, faces, points, *, k: int = 6):
+    """Nearest points on a triangle mesh and their distances.
+
+    Parameters
+    ----------
+    vertices : (V, 3);  faces : (F, 3) triangles;  points : (n, 3) query points
+    k : int, the triangles around this many nearest vertices are tried per point
+
+    Returns
+    -------
+    (dist (n,), nearest (n, 3))
+    """
+    return _MeshQuery(vertices, faces, k=k).query(points)
+
+
+def _grid(n):
+    t = np.linspace(0.0, 1.0, int(n))
+    return np.stack(np.meshgrid(t, t, indexing="ij"), -1).reshape(-1, 2)
+
+
+def surface_to_mesh(multipatch, vertices, faces, *, samples: int = TWO_SIDED_SAMPLES, query=None):
+    """Distances from ``samples x samples`` samples per patch to the mesh (its triangles).
+
+    Parameters
+    ----------
+    multipatch : MultiPatch;  vertices, faces : the mesh;  samples : int per direction
+    query : a ``_MeshQuery`` to reuse (optional)
+
+    Returns
+    -------
+    list of (samples², ) distance arrays, one per patch (grid order ``ij``: u outer, v inner)
+    """
+    q = query if query is not None else _MeshQuery(vertices, faces)
+    uv = _grid(samples)
+    return [q.query(np.asarray(s.evaluate(uv), float))[0] for s in multipatch.patches]
+
+
+def _local_support(uv, d, samples_uv, k: int = 8):
+    """(n,) the largest of ``d`` over the ``k`` points whose ``uv`` are nearest to each sample's
+    (the local data support: as wide as the points are sparse; 0 where the patch has no points)."""
+    from scipy.spatial import cKDTree
+
+    uv = np.asarray(uv, float)
+    if not len(uv):
+        return np.zeros(len(samples_uv))
+    k = int(min(k, len(uv)))
+    _, idx = cKDTree(uv).query(np.asarray(samples_uv, float), k=k)
+    return np.asarray(d, float)[np.asarray(idx).reshape(len(samples_uv), k)].max(axis=1)
+
+
+def two_sided_refit(fit, points, uv, vertices, faces, *, degrees, knots, interfaces, continuity="C1",
+                    smoothing=0.0, boundaries=(), weights=None, distances=None,
+                    rounds: int = TWO_SIDED_ROUNDS, samples: int = TWO_SIDED_SAMPLES,
+                    weight: float = TWO_SIDED_WEIGHT, growth: float = TWO_SIDED_GROWTH,
+                    max_weight: float = TWO_SIDED_MAX_WEIGHT, support_factor: float = TWO_SIDED_SUPPORT_FACTOR,
+                    support_points: int = TWO_SIDED_SUPPORT_POINTS, floor: float = TWO_SIDED_FLOOR, query=None):
+    """Rounds of surface samples pulled to the mesh as extra data (module docstring).
+
+    Parameters
+    ----------
+    fit : MultiPatchFit at ``uv`` (the corrected fit)
+    points, uv : lists per patch of (N_i, 3) points and their (N_i, 2) parameters (kept)
+    vertices, faces : the mesh (the same units as ``points``)
+    degrees, knots, interfaces, continuity, smoothing, boundaries, weights : as for ``fit_multipatch``
+    distances : optional list of (N_i,) point-to-surface distances of ``fit`` (else the residuals at ``uv``)
+    rounds, samples, weight, growth, max_weight, support_factor, support_points, floor : module docstring
+
+    Returns
+    -------
+    fit : MultiPatchFit of the round whose surface is nearest the mesh (largest sample distance; ``fit``
+        itself when no sample was marked or no round came nearer)
+    extra : list per patch of dict ``points`` (m_i, 3), ``uv`` (m_i, 2), ``weights`` (m_i,): the added data
+        of that round's fit
+    history : list of dict: round 0 the input, then one per refit: ``max`` (largest sample distance to the
+        mesh of that fit), ``marked`` (samples marked on it), ``added`` (extra points of the next refit);
+        ``best`` (index of the round returned)
+    """
+    from .multipatch import fit_multipatch
+
+    if not int(rounds) >= 0 or not int(samples) >= 2 or not int(support_points) >= 1:
+        raise InputError(f"rounds must be >= 0, samples >= 2 and support_points >= 1, got {rounds}, {samples} and "
+                         f"{support_points}", parameter="rounds")
+    if not (float(weight) > 0 and float(support_factor) > 0 and float(floor) >= 0 and float(growth) >= 1
+            and float(max_weight) >= float(weight)):
+        raise InputError(f"weight and support_factor must be > 0, floor >= 0, growth >= 1 and max_weight >= weight, "
+                         f"got {weight}, {support_factor}, {floor}, {growth}, {max_weight}", parameter="weight")
+    n = int(samples)
+    q = query if query is not None else _MeshQuery(vertices, faces)
+    grid = _grid(n)
+    n_p = len(points)
+    P = [np.asarray(p, float) for p in points]
+    U = [np.asarray(u, float) for u in uv]
+    if distances is None:
+        distances = [np.linalg.norm(np.asarray(s.evaluate(U[i]), float) - P[i], axis=1)
+                     for i, s in enumerate(fit.multipatch.patches)]
+    dall = np.concatenate([np.asarray(d, float) for d in distances])
+    rms = float(np.sqrt(np.mean(dall * dall))) if dall.size else 0.0
+    support = [_local_support(U[i], distances[i], grid, int(support_points)) for i in range(n_p)]
+    # per patch and sample: the added mesh point (nan: none) and its weight (in the patch's points per sample)
+    unit = [len(P[i]) / float(n * n) for i in range(n_p)]
+    ex_p = [np.full((n * n, 3), np.nan) for _ in range(n_p)]
+    ex_w = [np.zeros(n * n) for _ in range(n_p)]
+    kw = dict(degrees=degrees, knots=knots, interfaces=interfaces, continuity=continuity, smoothing=smoothing,
+              boundaries=boundaries, weights=weights)
+    history = []
+    best = (np.inf, 0, fit, [{"points": np.zeros((0, 3)), "uv": np.zeros((0, 2)), "weights": np.zeros(0)}] * n_p)
+    for r in range(int(rounds) + 1):
+        marked, dmax = 0, 0.0
+        for i, s in enumerate(fit.multipatch.patches):
+            d, near = q.query(np.asarray(s.evaluate(grid), float))
+            dmax = max(dmax, float(d.max()))
+            m = (d > float(support_factor) * support[i]) & (d > float(floor) * rms)
+            marked += int(m.sum())
+            if r < int(rounds):
+                # a sample marked again: its new nearest point, and a weight ``growth`` times the last one
+                ex_w[i][m] = np.where(ex_w[i][m] > 0, np.minimum(ex_w[i][m] * float(growth), float(max_weight)),
+                                      float(weight))
+                ex_p[i][m] = near[m]
+        extra_now = None
+        if dmax < best[0]:
+            extra_now = best[3] if r == 0 else extra_prev
+            best = (dmax, r, fit, extra_now)
+        history.append({"max": dmax, "marked": marked,
+                        "added": int(sum(np.count_nonzero(w) for w in ex_w)) if r < int(rounds) else 0})
+        if r == int(rounds) or not marked:
+            break
+        sel = [np.flatnonzero(w > 0) for w in ex_w]
+        extra_prev = [{"points": ex_p[i][sel[i]], "uv": grid[sel[i]], "weights": ex_w[i][sel[i]] * unit[i]}
+                      for i in range(n_p)]
+        pts = [np.vstack([P[i], extra_prev[i]["points"]]) for i in range(n_p)]
+        uvs = [np.vstack([U[i], extra_prev[i]["uv"]]) for i in range(n_p)]
+        pw = [np.concatenate([np.ones(len(P[i])), extra_prev[i]["weights"]]) for i in range(n_p)]
+        fit = fit_multipatch(pts, uvs, point_weights=pw, **kw)
+    history.append({"best": best[1]})
+    return best[2], best[3], history

@@ -220,7 +220,8 @@ def two_sided_refit(fit, points, uv, vertices, faces, *, degrees, knots, interfa
     points, uv : lists per patch of (N_i, 3) points and their (N_i, 2) parameters (kept)
     vertices, faces : the mesh (the same units as ``points``)
     degrees, knots, interfaces, continuity, smoothing, boundaries, weights : as for ``fit_multipatch``
-    distances : optional list of (N_i,) point-to-surface distances of ``fit`` (else the residuals at ``uv``)
+    distances : optional list of (N_i,) point-to-surface distances of ``fit`` (default: each to its own patch,
+        Newton from ``uv``)
     rounds, samples, weight, growth, max_weight, support_factor, support_points, floor : module docstring
 
     Returns
@@ -249,8 +250,9 @@ def two_sided_refit(fit, points, uv, vertices, faces, *, degrees, knots, interfa
     P = [np.asarray(p, float) for p in points]
     U = [np.asarray(u, float) for u in uv]
     if distances is None:
-        distances = [np.linalg.norm(np.asarray(s.evaluate(U[i]), float) - P[i], axis=1)
-                     for i, s in enumerate(fit.multipatch.patches)]
+        from .distance import point_distances
+
+        distances = [point_distances(s, P[i], U[i]) for i, s in enumerate(fit.multipatch.patches)]
     dall = np.concatenate([np.asarray(d, float) for d in distances])
     rms = float(np.sqrt(np.mean(dall * dall))) if dall.size else 0.0
     support = [_local_support(U[i], distances[i], grid, int(support_points)) for i in range(n_p)]

@@ -158,6 +158,13 @@ def run_one(rel, mode):
                      f"{d['weight_range']} (result {d['weights_min']:.3f}..{d['weights_max']:.3f}), "
                      f"{d['evaluations']} solves, {d['seconds']:.1f} s; {d['decision']} (weighted: RMS% "
                      f"{100 * d['rms_distance_rel_weighted']:.4f}, max% {100 * d['max_distance_rel_weighted']:.3f})")
+    d = next((st for st in s["stages"] if st["stage"].startswith("two-sided")), None)
+    if d:
+        lines.append(f"   two-sided: s>m% (61 x 61 samples to the triangles) {100 * d['surface_to_mesh_max_rel_before']:.2f} -> "
+                     f"{100 * d['surface_to_mesh_max_rel']:.2f}, RMS% {100 * d['rms_distance_rel_before']:.4f} -> "
+                     f"{100 * d['rms_distance_rel']:.4f}, max% {100 * d['max_distance_rel_before']:.3f} -> "
+                     f"{100 * d['max_distance_rel']:.3f}; round {d['kept_round']} of {d['rounds']} kept, "
+                     f"{sum(d['added_points'])} mesh points added, {d['seconds']:.1f} s")
     if lines:
         row["dop"] = "\n".join(lines)
     step = out / "surface.step"

@@ -363,3 +363,50 @@ def test_patches_flag_splits_a_disk(tmp_path, capsys):
     assert s["max_seam_gap"] <= 1e-9 * s["bbox_diagonal"] and s["step"] is None
     rc = main(["surface", str(data_path("open/face_fran_cut.stl")), "-o", str(tmp_path / "x"), "--patches", "7"])
     assert rc == 2 and "--patches" in capsys.readouterr().err and not (tmp_path / "x").exists()
+
+
+def test_summary_reports_the_surface_to_mesh_distance(ellipsoid_run):
+    """summary.json["surface_to_mesh"]: 61 x 61 samples per patch to the mesh's triangles, per patch and in all.
+
+    Oracle: the distance to the nearest vertex is an upper bound of the distance to the triangles, and
+    at most an edge length more than it."""
+    from scipy.spatial import cKDTree
+
+    from nurbsfit.spline import read_nurbsfit
+
+    mesh, run, out = ellipsoid_run
+    s = json.loads((out / "summary.json").read_text())
+    s2m = s["surface_to_mesh"]
+    assert s2m["samples_per_direction"] == 61 and len(s["patches"]) == 6
+    per = [p["surface_to_mesh"]["max_distance_rel"] for p in s["patches"]]
+    assert s2m["max_distance_rel"] == pytest.approx(max(per), rel=1e-12)
+    assert s2m["max_distance"] == pytest.approx(s2m["max_distance_rel"] * s["bbox_diagonal"], rel=1e-9)
+    X, F = np.asarray(mesh.vertices), np.asarray(mesh.faces)
+    edge = float(np.linalg.norm(X[F[:, 0]] - X[F[:, 1]], axis=1).max())
+    t = np.linspace(0.0, 1.0, 61)
+    uv = np.stack(np.meshgrid(t, t, indexing="ij"), -1).reshape(-1, 2)
+    tree = cKDTree(X)
+    for srf, p in zip(read_nurbsfit(out / "surface.json").patches, s["patches"]):
+        dv = tree.query(srf.evaluate(uv))[0].max()
+        d = p["surface_to_mesh"]["max_distance_rel"] * s["bbox_diagonal"]
+        assert d <= dv + 1e-12 and d >= dv - edge
+
+
+def test_two_sided_stage_is_recorded_and_comes_no_farther_from_the_mesh(tmp_path):
+    """two_sided=True on a fixed fit (the default runs it after a converged correction only)."""
+    from nurbsfit.pipeline.closed import reconstruct_closed
+
+    mesh, sphere = _ellipsoid(3)
+    seg = SimpleNamespace(labels=_cube_sphere_labels(sphere), corners=None)
+    s = reconstruct_closed(mesh, tmp_path, segmentation=seg, degrees=(3, 3), knots=(4, 4), formats="",
+                           two_sided={"floor": 1.0}).summary
+    st = next(x for x in s["stages"] if x["stage"].startswith("two-sided"))
+    assert st["surface_to_mesh_max_rel"] <= st["surface_to_mesh_max_rel_before"]
+    assert s["surface_to_mesh"]["max_distance_rel"] == pytest.approx(st["surface_to_mesh_max_rel"], rel=1e-9)
+    assert st["history"][0]["surface_to_mesh_max_rel"] == st["surface_to_mesh_max_rel_before"]
+    assert s["max_seam_gap_rel"] <= 1e-9 and s["max_normal_angle_deg"] < 1e-3
+    off = reconstruct_closed(mesh, tmp_path / "off", segmentation=seg, degrees=(3, 3), knots=(4, 4),
+                             formats="").summary
+    assert not any(x["stage"].startswith("two-sided") for x in off["stages"])
+    assert off["surface_to_mesh"]["max_distance_rel"] == pytest.approx(st["surface_to_mesh_max_rel_before"],
+                                                                       rel=1e-9)

@@ -48,7 +48,7 @@ __all__ = ["mesh_closest_points", "surface_to_mesh", "two_sided_refit", "TWO_SID
            "TWO_SIDED_WEIGHT", "TWO_SIDED_GROWTH", "TWO_SIDED_MAX_WEIGHT", "TWO_SIDED_SUPPORT_POINTS",
            "TWO_SIDED_SUPPORT_FACTOR", "TWO_SIDED_FLOOR"]
 
-TWO_SIDED_ROUNDS = 3
+TWO_SIDED_ROUNDS = 5
 """Rounds of :func:`two_sided_refit` (each: sample, mark, add mesh points, refit)."""
 
 TWO_SIDED_SAMPLES = 61
@@ -66,7 +66,7 @@ TWO_SIDED_MAX_WEIGHT = 16.0
 TWO_SIDED_SUPPORT_POINTS = 8
 """The local data support of a sample: the points of its patch whose parameters are the nearest to it."""
 
-TWO_SIDED_SUPPORT_FACTOR = 1.5
+TWO_SIDED_SUPPORT_FACTOR = 2.0
 """A sample is marked when its distance to the mesh is above this many times the largest distance of the
 patch's points in its uv neighbourhood ..."""
 

@@ -46,7 +46,7 @@ from ..errors import InputError
 
 __all__ = ["mesh_closest_points", "surface_to_mesh", "two_sided_refit", "TWO_SIDED_ROUNDS", "TWO_SIDED_SAMPLES",
            "TWO_SIDED_WEIGHT", "TWO_SIDED_GROWTH", "TWO_SIDED_MAX_WEIGHT", "TWO_SIDED_SUPPORT_POINTS",
-           "TWO_SIDED_SUPPORT_FACTOR", "TWO_SIDED_FLOOR"]
+           "TWO_SIDED_SUPPORT_FACTOR", "TWO_SIDED_FLOOR", "TWO_SIDED_STALL"]
 
 TWO_SIDED_ROUNDS = 5
 """Rounds of :func:`two_sided_refit` (each: sample, mark, add mesh points, refit)."""
@@ -65,6 +65,9 @@ TWO_SIDED_MAX_WEIGHT = 16.0
 
 TWO_SIDED_SUPPORT_POINTS = 8
 """The local data support of a sample: the points of its patch whose parameters are the nearest to it."""
+
+TWO_SIDED_STALL = 0.01
+"""The rounds stop after one that brings the largest sample distance less than this share nearer the mesh."""
 
 TWO_SIDED_SUPPORT_FACTOR = 2.0
 """A sample is marked when its distance to the mesh is above this many times the largest distance of the
@@ -211,7 +214,8 @@ def two_sided_refit(fit, points, uv, vertices, faces, *, degrees, knots, interfa
                     rounds: int = TWO_SIDED_ROUNDS, samples: int = TWO_SIDED_SAMPLES,
                     weight: float = TWO_SIDED_WEIGHT, growth: float = TWO_SIDED_GROWTH,
                     max_weight: float = TWO_SIDED_MAX_WEIGHT, support_factor: float = TWO_SIDED_SUPPORT_FACTOR,
-                    support_points: int = TWO_SIDED_SUPPORT_POINTS, floor: float = TWO_SIDED_FLOOR, query=None):
+                    support_points: int = TWO_SIDED_SUPPORT_POINTS, floor: float = TWO_SIDED_FLOOR,
+                    stall: float = TWO_SIDED_STALL, query=None):
     """Rounds of surface samples pulled to the mesh as extra data (module docstring).
 
     Parameters
@@ -223,6 +227,7 @@ def two_sided_refit(fit, points, uv, vertices, faces, *, degrees, knots, interfa
     distances : optional list of (N_i,) point-to-surface distances of ``fit`` (default: each to its own patch,
         Newton from ``uv``)
     rounds, samples, weight, growth, max_weight, support_factor, support_points, floor : module docstring
+    stall : float, stop after a round whose largest sample distance is above ``1 - stall`` times the best before it
 
     Returns
     -------
@@ -243,6 +248,8 @@ def two_sided_refit(fit, points, uv, vertices, faces, *, degrees, knots, interfa
             and float(max_weight) >= float(weight)):
         raise InputError(f"weight and support_factor must be > 0, floor >= 0, growth >= 1 and max_weight >= weight, "
                          f"got {weight}, {support_factor}, {floor}, {growth}, {max_weight}", parameter="weight")
+    if not 0.0 <= float(stall) < 1.0:
+        raise InputError(f"stall must be in [0, 1), got {stall}", parameter="stall")
     n = int(samples)
     q = query if query is not None else _MeshQuery(vertices, faces)
     grid = _grid(n)
@@ -264,6 +271,7 @@ def two_sided_refit(fit, points, uv, vertices, faces, *, degrees, knots, interfa
               boundaries=boundaries, weights=weights)
     history = []
     best = (np.inf, 0, fit, [{"points": np.zeros((0, 3)), "uv": np.zeros((0, 2)), "weights": np.zeros(0)}] * n_p)
+    best_before = np.inf
     for r in range(int(rounds) + 1):
         marked, dmax = 0, 0.0
         for i, s in enumerate(fit.multipatch.patches):
@@ -282,8 +290,10 @@ def two_sided_refit(fit, points, uv, vertices, faces, *, degrees, knots, interfa
             best = (dmax, r, fit, extra_now)
         history.append({"max": dmax, "marked": marked,
                         "added": int(sum(np.count_nonzero(w) for w in ex_w)) if r < int(rounds) else 0})
-        if r == int(rounds) or not marked:
+        # done: the last round, nothing marked, or a round that came no nearer the mesh than ``stall`` of the best
+        if r == int(rounds) or not marked or (r > 0 and dmax > (1.0 - float(stall)) * best_before):
             break
+        best_before = best[0]
         sel = [np.flatnonzero(w > 0) for w in ex_w]
         extra_prev = [{"points": ex_p[i][sel[i]], "uv": grid[sel[i]], "weights": ex_w[i][sel[i]] * unit[i]}
                       for i in range(n_p)]

@@ -40,6 +40,15 @@ a disk (closed, genus g, several boundary loops) or whose one-patch map is too d
    at 1 so that the seam constraints stay those of the control points and the seams stay
    watertight and C1 (:mod:`nurbsfit.fit.multipatch_weights`, ``DOP2_MAX_EVALUATIONS`` solves in
    ``DOP2_WEIGHT_RANGE``; ``dop2=False`` skips it); the stage "DOP-II" in ``summary.json``;
+4c. **the two-sided fit** (after a converged correction, i.e. the default run; ``two_sided``): the
+   other direction as data.  Each patch is sampled (61 x 61), every sample's nearest point on the mesh's
+   triangles found, and where a sample is farther from the mesh than twice the largest distance of the 8
+   points nearest it in uv (and than 3 times the RMS), that mesh point is added as data of the patch at the
+   sample's own parameter; a refit of all patches (the same degrees, knots, weights and seam constraints:
+   seams exact and C1), up to ``TWO_SIDED_ROUNDS`` rounds, a sample marked again with twice the weight, the
+   round nearest the mesh kept (:mod:`nurbsfit.fit.multipatch_twosided`; the stage "two-sided fit" in
+   ``summary.json``).  ``summary.json["surface_to_mesh"]`` (per patch and in all) reports that distance
+   on every run;
 5. write ``surface.json`` (nurbsfit/1 multipatch with its interfaces), ``summary.json``,
    ``deviation.png`` and the interchange formats; STEP is one sewn, closed shell and solid
    (:func:`nurbsfit.io.cad.write_step_solid`) when the surface is closed (where the faces do
@@ -88,8 +97,9 @@ diagonal, two rounds -> converged): duck 1.12 -> 0.81, tooth 1.25 -> 1.62, pengu
 (femur patches 0 and 3, mushroom patch 2 at its cap's rim), which the smoothing alone then holds, as the
 guard of step 3 above prevents for flips but not for such drift.  Tried and not kept: a triangle may grow
 at most 1.5x (3x) its area per round: femur s>m 1.17 (1.80) %, but the tooth back to RMS 0.336 / max 2.04 %
-and the mushroom's s>m unchanged (2.41 %).  A two-sided fit (surface samples pulled to the mesh) is the
-cure; not built.
+and the mushroom's s>m unchanged (2.41 %).  The cure is the two-sided fit of step 4c, which adds the
+mesh points that the drift left unheld as data at the parameters where the surface stands off (measured
+below and in :mod:`nurbsfit.fit.multipatch_twosided`).
 
 Distances (RMS, max, the deviation picture, the DOP-II guard): from every point to the poly-NURBS,
 i.e. the nearest of its own patch and the patches across its seams

@@ -46,7 +46,8 @@ from ..errors import InputError
 
 __all__ = ["mesh_closest_points", "surface_to_mesh", "two_sided_refit", "TWO_SIDED_ROUNDS", "TWO_SIDED_SAMPLES",
            "TWO_SIDED_WEIGHT", "TWO_SIDED_GROWTH", "TWO_SIDED_MAX_WEIGHT", "TWO_SIDED_SUPPORT_POINTS",
-           "TWO_SIDED_SUPPORT_FACTOR", "TWO_SIDED_FLOOR", "TWO_SIDED_STALL"]
+           "TWO_SIDED_SUPPORT_FACTOR", "TWO_SIDED_FLOOR", "TWO_SIDED_STALL",
+           "TWO_SIDED_RMS_TOL"]
 
 TWO_SIDED_ROUNDS = 5
 """Rounds of :func:`two_sided_refit` (each: sample, mark, add mesh points, refit)."""
@@ -68,6 +69,9 @@ TWO_SIDED_SUPPORT_POINTS = 8
 
 TWO_SIDED_STALL = 0.01
 """The rounds stop after one that brings the largest sample distance less than this share nearer the mesh."""
+
+TWO_SIDED_RMS_TOL = 0.03
+"""A round may raise the RMS residual of the mesh's own points (at their parameters) by at most this share."""
 
 TWO_SIDED_SUPPORT_FACTOR = 2.0
 """A sample is marked when its distance to the mesh is above this many times the largest distance of the
@@ -215,7 +219,7 @@ def two_sided_refit(fit, points, uv, vertices, faces, *, degrees, knots, interfa
                     weight: float = TWO_SIDED_WEIGHT, growth: float = TWO_SIDED_GROWTH,
                     max_weight: float = TWO_SIDED_MAX_WEIGHT, support_factor: float = TWO_SIDED_SUPPORT_FACTOR,
                     support_points: int = TWO_SIDED_SUPPORT_POINTS, floor: float = TWO_SIDED_FLOOR,
-                    stall: float = TWO_SIDED_STALL, query=None):
+                    stall: float = TWO_SIDED_STALL, rms_tol: float = TWO_SIDED_RMS_TOL, query=None):
     """Rounds of surface samples pulled to the mesh as extra data (module docstring).
 
     Parameters
@@ -228,6 +232,8 @@ def two_sided_refit(fit, points, uv, vertices, faces, *, degrees, knots, interfa
         Newton from ``uv``)
     rounds, samples, weight, growth, max_weight, support_factor, support_points, floor : module docstring
     stall : float, stop after a round whose largest sample distance is above ``1 - stall`` times the best before it
+    rms_tol : float, a round whose RMS residual of the points (at ``uv``) is above ``1 + rms_tol`` times the
+        input's is not kept, and ends the rounds
 
     Returns
     -------
@@ -250,6 +256,8 @@ def two_sided_refit(fit, points, uv, vertices, faces, *, degrees, knots, interfa
                          f"got {weight}, {support_factor}, {floor}, {growth}, {max_weight}", parameter="weight")
     if not 0.0 <= float(stall) < 1.0:
         raise InputError(f"stall must be in [0, 1), got {stall}", parameter="stall")
+    if not float(rms_tol) >= 0.0:
+        raise InputError(f"rms_tol must be >= 0, got {rms_tol}", parameter="rms_tol")
     n = int(samples)
     q = query if query is not None else _MeshQuery(vertices, faces)
     grid = _grid(n)
@@ -284,14 +292,20 @@ def two_sided_refit(fit, points, uv, vertices, faces, *, degrees, knots, interfa
                 ex_w[i][m] = np.where(ex_w[i][m] > 0, np.minimum(ex_w[i][m] * float(growth), float(max_weight)),
                                       float(weight))
                 ex_p[i][m] = near[m]
-        extra_now = None
-        if dmax < best[0]:
-            extra_now = best[3] if r == 0 else extra_prev
-            best = (dmax, r, fit, extra_now)
-        history.append({"max": dmax, "marked": marked,
+        # the RMS residual of the mesh's own points at their parameters (an upper bound of their distances)
+        res_r = np.concatenate([np.linalg.norm(np.asarray(s.evaluate(U[i]), float) - P[i], axis=1)
+                                for i, s in enumerate(fit.multipatch.patches)])
+        rms_r = float(np.sqrt(np.mean(res_r * res_r))) if res_r.size else 0.0
+        if r == 0:
+            rms_0 = rms_r
+        ok = r == 0 or rms_r <= (1.0 + float(rms_tol)) * rms_0
+        if ok and dmax < best[0]:
+            best = (dmax, r, fit, best[3] if r == 0 else extra_prev)
+        history.append({"max": dmax, "marked": marked, "rms_residual": rms_r,
                         "added": int(sum(np.count_nonzero(w) for w in ex_w)) if r < int(rounds) else 0})
-        # done: the last round, nothing marked, or a round that came no nearer the mesh than ``stall`` of the best
-        if r == int(rounds) or not marked or (r > 0 and dmax > (1.0 - float(stall)) * best_before):
+        # done: the last round, nothing marked, a round that came no nearer the mesh than ``stall`` of the best,
+        # or one that cost the points more than ``rms_tol`` (a harder pull would cost more)
+        if r == int(rounds) or not marked or not ok or (r > 0 and dmax > (1.0 - float(stall)) * best_before):
             break
         best_before = best[0]
         sel = [np.flatnonzero(w > 0) for w in ex_w]

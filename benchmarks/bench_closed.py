@@ -14,6 +14,11 @@ fixed fit <= 10 s and default <= 90 s for a 10k-vertex mesh.
 
     OPENBLAS_NUM_THREADS=1 PYTHONPATH=src .venv/bin/python benchmarks/bench_closed.py [--fixed-only | --default-only] [NAME ...]
 
+``--default-only``: only the default run (no fixed fit).  The default run ends with the two-sided fit
+(:mod:`nurbsfit.fit.multipatch_twosided`); its line gives the surface-to-mesh max before -> after (to the
+triangles, as ``summary.json["surface_to_mesh"]``; the table's ``s>m%`` is the nearest-vertex bound of a
+subdivided mesh below, up to 0.1 % of the diagonal more), RMS and max before -> after, rounds and seconds.
+
 ``--six``: the default run twice per mesh, first with the six-patch cube layout forced
 (``patches=6``, mode ``six``) and then as ``nurbsfit surface`` runs it (mode ``default``:
 ``nurbsfit.segment(patches="fit")``, the six unless a patch's map squeezes a protrusion, then

@@ -410,3 +410,17 @@ def test_two_sided_stage_is_recorded_and_comes_no_farther_from_the_mesh(tmp_path
     assert not any(x["stage"].startswith("two-sided") for x in off["stages"])
     assert off["surface_to_mesh"]["max_distance_rel"] == pytest.approx(st["surface_to_mesh_max_rel_before"],
                                                                        rel=1e-9)
+
+
+def test_two_sided_option_is_checked_up_front(tmp_path):
+    from nurbsfit.errors import InputError
+    from nurbsfit.pipeline.closed import reconstruct_closed
+
+    mesh, sphere = _ellipsoid(2)
+    seg = SimpleNamespace(labels=_cube_sphere_labels(sphere), corners=None)
+    with pytest.raises(InputError, match="unknown option") as exc:
+        reconstruct_closed(mesh, tmp_path, segmentation=seg, degrees=(3, 3), knots=(2, 2), two_sided={"round": 2})
+    assert exc.value.parameter == "two_sided"
+    with pytest.raises(InputError, match="two_sided must be"):
+        reconstruct_closed(mesh, tmp_path, segmentation=seg, degrees=(3, 3), knots=(2, 2), two_sided="yes")
+    assert not any(tmp_path.iterdir())

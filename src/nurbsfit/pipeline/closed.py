@@ -589,6 +589,7 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
     out = Path(out)
     input_name = str(mesh.name if input_name is None else input_name)
     check_closed_options(degrees=degrees, knots=knots, tolerance=tolerance)
+    _check_two_sided(two_sided)
     want = []
     if formats:
         from ..io.formats import parse_formats, require_formats
@@ -957,6 +958,23 @@ def _dop2_stage(res, *, lam, options):
              "evaluations": rw.evaluations, "iterations": rw.iterations, "message": rw.message,
              "seconds": time.perf_counter() - t0}
     return res, stage
+
+
+_TWO_SIDED_OPTIONS = ("rounds", "samples", "weight", "growth", "max_weight", "support_factor", "support_points",
+                      "floor", "stall", "rms_tol")
+
+
+def _check_two_sided(two_sided) -> None:
+    """Refuse a ``two_sided`` that is not None, a bool or a dict of :func:`two_sided_refit`'s options."""
+    if two_sided is None or isinstance(two_sided, bool):
+        return
+    if not isinstance(two_sided, dict):
+        raise InputError(f"two_sided must be None, True, False or a dict of options, got {two_sided!r}",
+                         parameter="two_sided")
+    bad = sorted(set(two_sided) - set(_TWO_SIDED_OPTIONS))
+    if bad:
+        raise InputError(f"two_sided: unknown option(s) {bad}; the options are {list(_TWO_SIDED_OPTIONS)}",
+                         parameter="two_sided")
 
 
 def _surface_to_mesh_figures(res, query, scale) -> dict:

@@ -59,7 +59,15 @@ def test_two_sided_refit_pulls_a_data_free_strip_onto_the_mesh_and_keeps_the_sea
     X, F = np.asarray(c.mesh.vertices), np.asarray(c.mesh.faces)
     diag = float(np.linalg.norm(X.max(0) - X.min(0)))
     before = [float(d.max()) / diag for d in surface_to_mesh(c.fit.multipatch, X, F)]
-    fit, extra, hist = two_sided_refit(c.fit, c.pts, c.uvs, X, F, **c.kw)
+    from nurbsfit.fit.multipatch import union_distances
+
+    def measure(f):
+        return union_distances(f.multipatch, c.pts, c.uvs, interfaces=c.kw["interfaces"])[0]
+
+    # the default guard: no round that raises the points' largest distance (here the first does, by 6 %)
+    fit, extra, hist = two_sided_refit(c.fit, c.pts, c.uvs, X, F, **c.kw, measure=measure)
+    assert np.concatenate(measure(fit)).max() <= np.concatenate(measure(c.fit)).max() * (1 + 1e-12)
+    fit, extra, hist = two_sided_refit(c.fit, c.pts, c.uvs, X, F, **c.kw, measure=measure, max_tol=None)
     after = [float(d.max()) / diag for d in surface_to_mesh(fit.multipatch, X, F)]
     # the strip of patch 0 bulged off the mesh; the pull brings it to a fraction of that
     assert before[0] == max(before) and before[0] > 5 * max(before[1:])

@@ -71,10 +71,10 @@ from ..errors import InputError
 __all__ = ["mesh_closest_points", "surface_to_mesh", "two_sided_refit", "TWO_SIDED_ROUNDS", "TWO_SIDED_SAMPLES",
            "TWO_SIDED_WEIGHT", "TWO_SIDED_GROWTH", "TWO_SIDED_MAX_WEIGHT", "TWO_SIDED_SUPPORT_POINTS",
            "TWO_SIDED_SUPPORT_FACTOR", "TWO_SIDED_FLOOR", "TWO_SIDED_STALL",
-           "TWO_SIDED_RMS_TOL"]
+           "TWO_SIDED_RMS_TOL", "TWO_SIDED_MAX_TOL"]
 
-TWO_SIDED_ROUNDS = 5
-"""Rounds of :func:`two_sided_refit` (each: sample, mark, add mesh points, refit)."""
+TWO_SIDED_ROUNDS = 8
+"""Rounds of :func:`two_sided_refit` (each: sample, mark, add mesh points, refit), over all its phases."""
 
 TWO_SIDED_SAMPLES = 61
 """Samples per direction and patch (bench_closed's surface-to-mesh measure uses 61 too)."""
@@ -95,11 +95,15 @@ TWO_SIDED_STALL = 0.01
 """The rounds stop after one that brings the largest sample distance less than this share nearer the mesh."""
 
 TWO_SIDED_RMS_TOL = 0.03
-"""A round may raise the RMS residual of the mesh's own points (at their parameters) by at most this share."""
+"""A round may raise the RMS distance of the mesh's own points by at most this share ..."""
 
-TWO_SIDED_SUPPORT_FACTOR = 2.0
+TWO_SIDED_MAX_TOL = 0.0
+"""... and their largest distance by at most this share (no rise: the point-to-surface max is an aim too)."""
+
+TWO_SIDED_SUPPORT_FACTOR = (2.0, 1.0)
 """A sample is marked when its distance to the mesh is above this many times the largest distance of the
-patch's points in its uv neighbourhood ..."""
+patch's points in its uv neighbourhood (one factor per phase: first 2, the surface farther than its data
+could explain; then 1, farther than its nearest points are, under the guards) ..."""
 
 TWO_SIDED_FLOOR = 3.0
 """... and above this many times the RMS distance of all points."""
@@ -243,7 +247,8 @@ def two_sided_refit(fit, points, uv, vertices, faces, *, degrees, knots, interfa
                     weight: float = TWO_SIDED_WEIGHT, growth: float = TWO_SIDED_GROWTH,
                     max_weight: float = TWO_SIDED_MAX_WEIGHT, support_factor: float = TWO_SIDED_SUPPORT_FACTOR,
                     support_points: int = TWO_SIDED_SUPPORT_POINTS, floor: float = TWO_SIDED_FLOOR,
-                    stall: float = TWO_SIDED_STALL, rms_tol: float = TWO_SIDED_RMS_TOL, query=None):
+                    stall: float = TWO_SIDED_STALL, rms_tol: float = TWO_SIDED_RMS_TOL, max_tol=TWO_SIDED_MAX_TOL, measure=None,
+                    query=None):
     """Rounds of surface samples pulled to the mesh as extra data (module docstring).
 
     Parameters
@@ -254,10 +259,15 @@ def two_sided_refit(fit, points, uv, vertices, faces, *, degrees, knots, interfa
     degrees, knots, interfaces, continuity, smoothing, boundaries, weights : as for ``fit_multipatch``
     distances : optional list of (N_i,) point-to-surface distances of ``fit`` (default: each to its own patch,
         Newton from ``uv``)
-    rounds, samples, weight, growth, max_weight, support_factor, support_points, floor : module docstring
+    rounds, samples, weight, growth, max_weight, support_points, floor : module docstring
+    support_factor : float or a sequence of floats, decreasing: the phases' mark thresholds (a phase ends
+        when nothing is marked or a round stalls; the rounds are counted over all phases)
     stall : float, stop after a round whose largest sample distance is above ``1 - stall`` times the best before it
     rms_tol : float, a round whose RMS residual of the points (at ``uv``) is above ``1 + rms_tol`` times the
         input's is not kept, and ends the rounds
+    max_tol : None or float, the same for the largest (None: not checked)
+    measure : None or a callable ``measure(fit) -> list of (N_i,)`` point distances (e.g. to the poly-NURBS,
+        :func:`nurbsfit.fit.multipatch.union_distances`) that the two checks use instead of the residuals
 
     Returns
     -------
@@ -274,7 +284,8 @@ def two_sided_refit(fit, points, uv, vertices, faces, *, degrees, knots, interfa
     if not int(rounds) >= 0 or not int(samples) >= 2 or not int(support_points) >= 1:
         raise InputError(f"rounds must be >= 0, samples >= 2 and support_points >= 1, got {rounds}, {samples} and "
                          f"{support_points}", parameter="rounds")
-    if not (float(weight) > 0 and float(support_factor) > 0 and float(floor) >= 0 and float(growth) >= 1
+    factors = tuple(float(f) for f in np.atleast_1d(support_factor))
+    if not (float(weight) > 0 and factors and min(factors) > 0 and float(floor) >= 0 and float(growth) >= 1
             and float(max_weight) >= float(weight)):
         raise InputError(f"weight and support_factor must be > 0, floor >= 0, growth >= 1 and max_weight >= weight, "
                          f"got {weight}, {support_factor}, {floor}, {growth}, {max_weight}", parameter="weight")
@@ -304,33 +315,56 @@ def two_sided_refit(fit, points, uv, vertices, faces, *, degrees, knots, interfa
     history = []
     best = (np.inf, 0, fit, [{"points": np.zeros((0, 3)), "uv": np.zeros((0, 2)), "weights": np.zeros(0)}] * n_p)
     best_before = np.inf
+    phase = 0
     for r in range(int(rounds) + 1):
         marked, dmax = 0, 0.0
         for i, s in enumerate(fit.multipatch.patches):
             d, near = q.query(np.asarray(s.evaluate(grid), float))
             dmax = max(dmax, float(d.max()))
-            m = (d > float(support_factor) * support[i]) & (d > float(floor) * rms)
+            m = (d > factors[phase] * support[i]) & (d > float(floor) * rms)
             marked += int(m.sum())
             if r < int(rounds):
                 # a sample marked again: its new nearest point, and a weight ``growth`` times the last one
                 ex_w[i][m] = np.where(ex_w[i][m] > 0, np.minimum(ex_w[i][m] * float(growth), float(max_weight)),
                                       float(weight))
                 ex_p[i][m] = near[m]
-        # the RMS residual of the mesh's own points at their parameters (an upper bound of their distances)
-        res_r = np.concatenate([np.linalg.norm(np.asarray(s.evaluate(U[i]), float) - P[i], axis=1)
-                                for i, s in enumerate(fit.multipatch.patches)])
+        # the mesh's own points: their distances (``measure``) or residuals at their parameters (an upper bound)
+        if measure is not None:
+            res_r = np.concatenate([np.asarray(x, float) for x in measure(fit)])
+        else:
+            res_r = np.concatenate([np.linalg.norm(np.asarray(s.evaluate(U[i]), float) - P[i], axis=1)
+                                    for i, s in enumerate(fit.multipatch.patches)])
         rms_r = float(np.sqrt(np.mean(res_r * res_r))) if res_r.size else 0.0
+        max_r = float(res_r.max()) if res_r.size else 0.0
         if r == 0:
-            rms_0 = rms_r
-        ok = r == 0 or rms_r <= (1.0 + float(rms_tol)) * rms_0
+            rms_0, max_0 = rms_r, max_r
+        ok = r == 0 or (rms_r <= (1.0 + float(rms_tol)) * rms_0
+                        and (max_tol is None or max_r <= (1.0 + float(max_tol)) * max_0))
         if ok and dmax < best[0]:
             best = (dmax, r, fit, best[3] if r == 0 else extra_prev)
-        history.append({"max": dmax, "marked": marked, "rms_residual": rms_r,
+        history.append({"max": dmax, "marked": marked, "rms_residual": rms_r, "max_residual": max_r,
+                        "support_factor": factors[phase],
                         "added": int(sum(np.count_nonzero(w) for w in ex_w)) if r < int(rounds) else 0})
-        # done: the last round, nothing marked, a round that came no nearer the mesh than ``stall`` of the best,
-        # or one that cost the points more than ``rms_tol`` (a harder pull would cost more)
-        if r == int(rounds) or not marked or not ok or (r > 0 and dmax > (1.0 - float(stall)) * best_before):
+        # done: the last round, or one that cost the points more than ``rms_tol`` / ``max_tol`` (a harder pull
+        # would cost more); nothing marked or a round that came no nearer the mesh than ``stall`` of the best
+        # ends a phase (the next, lower support factor marks on the same surface in the next round)
+        if r == int(rounds) or not ok:
             break
+        if not marked or (r > 0 and dmax > (1.0 - float(stall)) * best_before):
+            if phase + 1 == len(factors):
+                break
+            phase += 1
+            if not marked:
+                # mark again on the same surface with the next factor (no refit without new points)
+                for i, s in enumerate(fit.multipatch.patches):
+                    d, near = q.query(np.asarray(s.evaluate(grid), float))
+                    m = (d > factors[phase] * support[i]) & (d > float(floor) * rms)
+                    ex_w[i][m] = np.where(ex_w[i][m] > 0, np.minimum(ex_w[i][m] * float(growth),
+                                                                     float(max_weight)), float(weight))
+                    ex_p[i][m] = near[m]
+                    marked += int(m.sum())
+                if not marked:
+                    break
         best_before = best[0]
         sel = [np.flatnonzero(w > 0) for w in ex_w]
         extra_prev = [{"points": ex_p[i][sel[i]], "uv": grid[sel[i]], "weights": ex_w[i][sel[i]] * unit[i]}

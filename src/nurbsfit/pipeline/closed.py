@@ -961,7 +961,7 @@ def _dop2_stage(res, *, lam, options):
 
 
 _TWO_SIDED_OPTIONS = ("rounds", "samples", "weight", "growth", "max_weight", "support_factor", "support_points",
-                      "floor", "stall", "rms_tol")
+                      "floor", "stall", "rms_tol", "max_tol")
 
 
 def _check_two_sided(two_sided) -> None:
@@ -1005,7 +1005,7 @@ def _two_sided_stage(res, query, *, lam, options):
 
     Returns the refitted PatchesResult (``res`` when no round came nearer the mesh) and the stage's figures.
     """
-    from ..fit.multipatch import PatchesResult, patch_metrics, seam_defects
+    from ..fit.multipatch import PatchesResult, patch_metrics, seam_defects, union_distances
     from ..fit.multipatch_twosided import two_sided_refit
 
     t0 = time.perf_counter()
@@ -1017,7 +1017,8 @@ def _two_sided_stage(res, query, *, lam, options):
         res.fit, pts, uvs, None, None, degrees=[tuple(int(d) for d in x.degrees) for x in mp.patches],
         knots=[tuple(np.asarray(t) for t in x.knots) for x in mp.patches], interfaces=res.layout.interfaces,
         continuity="C1", smoothing=lam, boundaries=res.layout.free_sides, weights=[x.weights for x in mp.patches],
-        distances=res.distances, query=query, **opts)
+        distances=res.distances, query=query,
+        measure=lambda f: union_distances(f.multipatch, pts, uvs, interfaces=res.layout.interfaces)[0], **opts)
     diag = res.total_metrics["bbox_diagonal"]
     before = (res.total_metrics["rms_distance_rel"], res.total_metrics["max_distance_rel"], hist[0]["max"] / diag)
     best = hist[-1]["best"]

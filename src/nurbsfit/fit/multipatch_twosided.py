@@ -13,7 +13,7 @@ correction, each round
 1. samples every patch on an ``n x n`` grid of its square and finds each sample's nearest point on
    the mesh's triangles (:func:`mesh_closest_points`);
 2. marks the samples farther from the mesh than the local data support explains: farther than
-   ``support_factor`` (2) times the largest point-to-surface distance of the ``support_points`` (8)
+   ``support_factor`` (2, then 1: below) times the largest point-to-surface distance of the ``support_points`` (8)
    points of the patch nearest to the sample in uv (a neighbourhood as wide as the points are sparse),
    and farther than ``floor`` (3) times the RMS distance of all points (so that the samples of a
    well-held surface, which stand off the mesh by the fit's own error, are left alone: the tooth's
@@ -30,24 +30,30 @@ correction, each round
    ``point_weights``; the same degrees, knots, weights and constraints, so seams stay exact and C1),
    the mesh's own points at their corrected parameters.
 
-At most ``rounds`` (5) rounds; they stop after one that comes less than ``stall`` (1 %) nearer the
-mesh, or one that raises the RMS residual of the points at their parameters by more than ``rms_tol``
-(3 %; such a round is not kept); the round whose largest sample distance is the smallest is returned.
-The marking is a yes/no test per sample (two inputs that differ by rounding can mark different
-samples at the threshold); the result is a continuous function of the surface elsewhere.
+Two phases: first the mark threshold at ``support_factor[0]`` = 2 times the local support (the surface
+farther from the mesh than its data could explain: the drift's strips), and when a round marks nothing
+or stalls, at ``support_factor[1]`` = 1 (farther than its nearest points are: the surface overshooting
+between them, the tooth's crown).  At most ``rounds`` (8) rounds in all; a round that comes less than
+``stall`` (1 %) nearer the mesh ends a phase; a round that raises the points' RMS distance by more than
+``rms_tol`` (3 %) or their largest distance at all (``max_tol`` 0; both on ``measure``, the pipeline's
+distances to the poly-NURBS) is not kept and ends the rounds; the kept round whose largest sample
+distance is the smallest is returned.  The marking is a yes/no test per sample (two inputs that differ
+by rounding can mark different samples at the threshold).
 
 Measured (captured default runs after DOP-II, then this stage alone; % of the diagonal, point-to-surface
 RMS / max, surface-to-mesh max; a loaded 2-core machine): femur_gfx 0.0815 / 0.502 / 1.87 ->
-0.0810 / 0.427 / 0.50 (five rounds, 408 points, 5-10 s); mushroom 0.2450 / 1.540 / 2.33 -> 0.2476 /
-1.536 / 1.50 (three rounds); penguin (26 patches) 0.0909 / 0.673 / 1.58 -> 0.0956 / 0.615 / 1.03
-(the RMS guard stops it after three rounds; without it 0.0982 / 0.615 / 0.87); tooth unchanged
-(0.2649 / 1.359 / 1.62: nothing marked).  Tried and not kept: the mark threshold at 1.5 times the
-local support (mushroom max 1.54 -> 1.61 %); two correction rounds after the stage, the added points
-included (penguin RMS 0.0956 -> 0.0921 %, but the drift comes back: femur s>m 0.50 -> 0.73 %, max
-0.43 -> 0.59 %, mushroom s>m 1.50 -> 1.91 %); a minimum density instead (the points of a cell of a
-30 x 30 grid of the square that the correction emptied put back at their map parameters, one refit):
-femur 0.0870 / 0.580 / 0.84, mushroom 0.2823 / 1.621 / 1.85 (15 x 15: 0.0836 / 0.685 / 1.46 and
-0.2512 / 1.565 / 1.87) -- the held-back points pull tangentially, the mesh points at the samples' own
+0.0810 / 0.427 / 0.50 (five rounds of phase 1, 408 points); mushroom 0.2450 / 1.540 / 2.33 -> 0.2476 /
+1.536 / 1.50; penguin (26 patches) 0.0909 / 0.673 / 1.58 -> 0.0935 / 0.652 / 1.12 (the RMS guard
+stops it after one round; at-uv residuals as the guard: 0.0956 / 0.615 / 1.03; no guard 0.0982 /
+0.615 / 0.87); tooth 0.2649 / 1.359 / 1.62 -> 0.2657 / 1.161 / 1.33 (phase 1 marks nothing, phase 2
+four rounds); duck unchanged (0.0799 / 0.899 / 0.81).  Tried and not kept: one phase at factor 1.5
+(mushroom max 1.54 -> 1.61 %) or 1 (mushroom max 1.64 %, femur 0.56 %; with the max guard the
+mushroom keeps nothing, 2.33 %); two correction rounds after the stage, the added points included
+(penguin RMS 0.0956 -> 0.0921 %, but the drift comes back: femur s>m 0.50 -> 0.73 %, max 0.43 ->
+0.59 %, mushroom s>m 1.50 -> 1.91 %); a minimum density instead (the points of a cell of a 30 x 30
+grid of the square that the correction emptied put back at their map parameters, one refit): femur
+0.0870 / 0.580 / 0.84, mushroom 0.2823 / 1.621 / 1.85 (15 x 15: 0.0836 / 0.685 / 1.46 and 0.2512 /
+1.565 / 1.87) -- the held-back points pull tangentially, the mesh points at the samples' own
 parameters do not.
 
 Why points of the mesh at the sample's parameter, and not a minimum number of points per uv cell:

@@ -45,8 +45,9 @@ a disk (closed, genus g, several boundary loops) or whose one-patch map is too d
    triangles found, and where a sample is farther from the mesh than twice the largest distance of the 8
    points nearest it in uv (and than 3 times the RMS), that mesh point is added as data of the patch at the
    sample's own parameter; a refit of all patches (the same degrees, knots, weights and seam constraints:
-   seams exact and C1), up to ``TWO_SIDED_ROUNDS`` rounds, a sample marked again with twice the weight, the
-   round nearest the mesh kept (:mod:`nurbsfit.fit.multipatch_twosided`; the stage "two-sided fit" in
+   seams exact and C1), up to ``TWO_SIDED_ROUNDS`` rounds, a sample marked again with twice the weight, then
+   a second phase at once the local support; no round kept that raises the points' RMS distance by more than
+   3 % or their max at all; the round nearest the mesh kept (:mod:`nurbsfit.fit.multipatch_twosided`; the stage "two-sided fit" in
    ``summary.json``).  ``summary.json["surface_to_mesh"]`` (per patch and in all) reports that distance
    on every run;
 5. write ``surface.json`` (nurbsfit/1 multipatch with its interfaces), ``summary.json``,

@@ -16,9 +16,9 @@ correction, each round
    ``support_factor`` (2, then 1: below) times the largest point-to-surface distance of the ``support_points`` (8)
    points of the patch nearest to the sample in uv (a neighbourhood as wide as the points are sparse),
    and farther than ``floor`` (3) times the RMS distance of all points (so that the samples of a
-   well-held surface, which stand off the mesh by the fit's own error, are left alone: the tooth's
-   worst sample, 1.62 %, lies where its worst points are, 1.36 %; the fit's limit at N/CP >= 8, not
-   a lack of data);
+   well-held surface, which stand off the mesh by the fit's own error, are left alone; the tooth's
+   worst sample, 1.62 %, lies where its worst points are, 1.36 %, so phase 1 leaves it and phase 2
+   takes it);
 3. adds the mesh points of the marked samples as data of the sample's patch, at the sample's own
    parameter (the foot point of the surface sample on the surface is the sample itself), with the
    data weight ``weight`` times the patch's points per sample (the same density per area of the

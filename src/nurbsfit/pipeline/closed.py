@@ -100,13 +100,14 @@ guard of step 3 above prevents for flips but not for such drift.  Tried and not 
 at most 1.5x (3x) its area per round: femur s>m 1.17 (1.80) %, but the tooth back to RMS 0.336 / max 2.04 %
 and the mushroom's s>m unchanged (2.41 %).  The cure is the two-sided fit of step 4c, which adds the
 mesh points that the drift left unheld as data at the parameters where the surface stands off.  Measured
-(bench_closed ``--default-only``, RMS / max / s>m % of the diagonal, before -> after; 12/2026, a loaded
-2-core machine): femur 0.081 / 0.50 / 1.87 -> 0.081 / 0.43 / 0.50 (408 mesh points added in 5 rounds,
-7.5 s), mushroom 0.245 / 1.54 / 2.33 -> 0.248 / 1.54 / 1.50 (4.2 s), penguin 0.091 / 0.67 / 1.58 ->
-0.096 / 0.61 / 1.03 (12.7 s), torus_open_genus1 0.106 / 1.31 / 1.09 -> 0.107 / 1.31 / 0.80; duck
-(0.81), tooth (1.62: its worst samples lie where its worst points are, the fit's own limit, nothing
-marked) and torus_oded (0.07) unchanged; seams, normals, STEP solids as before (femur's volume error
-0.46 -> 0.26 %); the default run femur 75 s, duck 84 s.  What was tried beside it (a minimum point density
+(bench_closed ``--default-only``, RMS / max / s>m % of the diagonal, before -> after; 12/2026): femur
+0.081 / 0.50 / 1.87 -> 0.081 / 0.43 / 0.50 (408 mesh points added in 5 rounds), mushroom 0.245 / 1.54 /
+2.33 -> 0.248 / 1.54 / 1.50, tooth 0.265 / 1.36 / 1.62 -> 0.266 / 1.16 / 1.33 (phase 2: the surface
+overshooting between its worst points), penguin 0.091 / 0.67 / 1.58 -> 0.094 / 0.65 / 1.12 (stopped by
+the RMS guard), torus_open_genus1 0.106 / 1.31 / 1.09 -> 0.107 / 1.31 / 0.80; duck (0.81) and
+torus_oded (0.07) unchanged; seams, normals, STEP solids as before (volume error femur 0.46 -> 0.26 %,
+mushroom 0.52 -> 0.55 %).  The default run on a quiet machine, before -> after: femur 43.6 -> 51.3 s
+(the stage 7.3 s), mushroom 24.6 -> 28.0 s.  What was tried beside it (a minimum point density
 per uv cell, a correction after it, other thresholds): :mod:`nurbsfit.fit.multipatch_twosided`.
 
 Distances (RMS, max, the deviation picture, the DOP-II guard): from every point to the poly-NURBS,

@@ -12,7 +12,12 @@ Aims: RMS <= 0.3 % and max <= 2 % of the bounding-box diagonal at N/CP >= 8; sea
 <= 1e-9 of the diagonal; STEP valid on every closed mesh with volume error < 1 %;
 fixed fit <= 10 s and default <= 90 s for a 10k-vertex mesh.
 
-    OPENBLAS_NUM_THREADS=1 PYTHONPATH=src .venv/bin/python benchmarks/bench_closed.py [--fixed-only] [NAME ...]
+    OPENBLAS_NUM_THREADS=1 PYTHONPATH=src .venv/bin/python benchmarks/bench_closed.py [--fixed-only | --default-only] [NAME ...]
+
+``--default-only``: only the default run (no fixed fit).  The default run ends with the two-sided fit
+(:mod:`nurbsfit.fit.multipatch_twosided`); its line gives the surface-to-mesh max before -> after (to the
+triangles, as ``summary.json["surface_to_mesh"]``; the table's ``s>m%`` is the nearest-vertex bound of a
+subdivided mesh below, up to 0.1 % of the diagonal more), RMS and max before -> after, rounds and seconds.
 
 ``--six``: the default run twice per mesh, first with the six-patch cube layout forced
 (``patches=6``, mode ``six``) and then as ``nurbsfit surface`` runs it (mode ``default``:
@@ -158,6 +163,13 @@ def run_one(rel, mode):
                      f"{d['weight_range']} (result {d['weights_min']:.3f}..{d['weights_max']:.3f}), "
                      f"{d['evaluations']} solves, {d['seconds']:.1f} s; {d['decision']} (weighted: RMS% "
                      f"{100 * d['rms_distance_rel_weighted']:.4f}, max% {100 * d['max_distance_rel_weighted']:.3f})")
+    d = next((st for st in s["stages"] if st["stage"].startswith("two-sided")), None)
+    if d:
+        lines.append(f"   two-sided: s>m% (61 x 61 samples to the triangles) {100 * d['surface_to_mesh_max_rel_before']:.2f} -> "
+                     f"{100 * d['surface_to_mesh_max_rel']:.2f}, RMS% {100 * d['rms_distance_rel_before']:.4f} -> "
+                     f"{100 * d['rms_distance_rel']:.4f}, max% {100 * d['max_distance_rel_before']:.3f} -> "
+                     f"{100 * d['max_distance_rel']:.3f}; round {d['kept_round']} of {d['rounds']} kept, "
+                     f"{sum(d['added_points'])} mesh points added, {d['seconds']:.1f} s")
     if lines:
         row["dop"] = "\n".join(lines)
     step = out / "surface.step"
@@ -191,7 +203,7 @@ def main(argv):
         if not (DATA / rel).exists():
             print(f"{Path(rel).stem:<18} missing ({DATA / rel})")
             continue
-        modes = (("fixed",) if fixed_only else ("six", "default") if "--six" in argv else ("search", "dop")
+        modes = (("fixed",) if fixed_only else ("default",) if "--default-only" in argv else ("six", "default") if "--six" in argv else ("search", "dop")
                  if "--dop" in argv else ("bspline", "cr3", "dop2") if "--dop2" in argv else ("fixed", "default"))
         for mode in modes:
             r = run_one(rel, mode)

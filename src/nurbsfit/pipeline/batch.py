@@ -330,8 +330,13 @@ def _on_processes(n, todo, meshes, opts, weld_tol, finish, failed):
                                           initargs=(os.getpid(),))
         broken = []
         try:
-            futs = {pool.submit(fit_mesh, str(meshes[i]), meshes[i].read_bytes(), opts, weld_tol): i
-                    for i in indices}
+            futs = {}
+            for i in indices:
+                try:
+                    futs[pool.submit(fit_mesh, str(meshes[i]), meshes[i].read_bytes(), opts, weld_tol)] = i
+                except cf.process.BrokenProcessPool:
+                    # a worker died while the rest were being submitted: those get their second try
+                    broken.append(i)
             for f in cf.as_completed(futs):
                 try:
                     res = f.result()

@@ -391,6 +391,38 @@ def _piece_state(x, graph, lab, t, corners):
     return loop, on, bare, ft
 
 
+def _middle_spoke(graph: EdgeGraph, lab, t, c, loop, pos, on):
+    """The interior neighbour of loop vertex ``c`` that splits its fan in piece ``t`` most evenly.
+
+    The fan is walked from the triangle on the loop edge leaving ``c`` around ``c`` to the one on
+    the loop edge arriving at it; the spokes between consecutive triangles are the candidates.
+    """
+    f = graph.faces
+    nxt_v = int(loop[(pos[int(c)] + 1) % len(loop)])
+    # the half-edge c -> next in a face of t
+    cand = np.flatnonzero((graph.he_src == c) & (graph.he_dst == nxt_v))
+    cand = cand[lab[graph.he_face[cand]] == t]
+    if not len(cand):
+        return None
+    h = int(cand[0])
+    spokes = []
+    for _ in range(64):
+        fc = int(graph.he_face[h])
+        k = h - 3 * fc
+        inc = 3 * fc + (k + 2) % 3                 # the half-edge (v -> c) of this face
+        v = int(f[fc, (k + 2) % 3])
+        tw = int(graph.he_twin[inc])
+        if tw < 0 or lab[graph.he_face[tw]] != t:
+            break                                   # reached the loop edge arriving at c
+        spokes.append(v)
+        h = tw                                      # c -> v in the next face around c
+    inner = [i for i, v in enumerate(spokes) if not on[v]]
+    if not inner:
+        return None
+    mid = (len(spokes) - 1) / 2.0
+    return spokes[min(inner, key=lambda i: abs(i - mid))]
+
+
 def _cut_piece(x, graph, lab, t, path, new_label):
     """Split piece ``t`` along ``path`` (an edge path between two loop vertices); the second part
     gets ``new_label``.  Returns the new labels or None when the cut does not give two pieces."""
@@ -419,103 +451,120 @@ def _cut_piece(x, graph, lab, t, path, new_label):
     return out
 
 
-def _can_cut(x, graph, lab, t, cs) -> bool:
-    """Whether piece ``t`` with corners ``cs`` has two corners with an odd gap >= 3 that reach its interior."""
-    _, _, bare, _ = _piece_state(x, graph, lab, t, cs)
-    m = len(cs)
-    return any(cs[i] not in bare and cs[j] not in bare
-               for i in range(m) for j in range(i + 3, m, 2) if m - (j - i) >= 3)
-
-
 #: candidate rungs tried per cut (best first)
 RUNG_CANDIDATES = 12
+
+
+#: rung cuts tried per region in all (the search backtracks when a part cannot be cut further)
+CUT_BUDGET = 80
+
+
+def _rung_candidates(x, graph, lt, t, cs):
+    """Rungs of piece ``t`` (corners ``cs``), best first: ``[(score, path, i, j)]``."""
+    n = graph.n_vertices
+    m = len(cs)
+    lp, on, bare, ft = _piece_state(x, graph, lt, t, cs)
+    he = np.flatnonzero(lt[graph.he_face] == t)
+    ev = graph.edges[np.unique(graph.edge_of_he[he])]
+    lpp = np.stack([lp, np.roll(lp, -1)], 1)
+    bkey = set(zip(np.minimum(lpp[:, 0], lpp[:, 1]).tolist(), np.maximum(lpp[:, 0], lpp[:, 1]).tolist()))
+    inner_edge = np.array([(a, b) not in bkey for a, b in ev.tolist()], bool)
+    pos = {int(v): i for i, v in enumerate(lp)}
+    seg = np.linalg.norm(x[np.roll(lp, -1)] - x[lp], axis=1)
+    cum = np.concatenate([[0.0], np.cumsum(seg)])
+    L = cum[-1]
+    okv0 = ~on
+    keep0 = inner_edge & okv0[ev[:, 0]] & okv0[ev[:, 1]]
+    A_in = _edge_csr(x, ev, n, keep0)           # the piece's interior
+    trial = []
+    for i in range(m):
+        for j in range(i + 3, m, 2):
+            if m - (j - i) < 3:
+                continue
+            a, b = cs[i], cs[j]
+            if a in bare or b in bare:
+                continue
+            arc = (cum[pos[b]] - cum[pos[a]]) % L
+            arc = min(arc, L - arc)
+            # leave each corner through the middle spoke of its fan, so that both parts keep
+            # about half of it (a corner held by one triangle cannot start the next rung)
+            va = _middle_spoke(graph, lt, t, a, lp, pos, on)
+            vb = _middle_spoke(graph, lt, t, b, lp, pos, on)
+            path = None
+            if va is not None and vb is not None:
+                mid_path = [va] if va == vb else _rung(A_in, va, vb)
+                if mid_path is not None:
+                    path = [a] + mid_path + [b]
+            if path is None:
+                okv = okv0.copy()
+                okv[[a, b]] = True
+                keep = inner_edge & okv[ev[:, 0]] & okv[ev[:, 1]]
+                path = _rung(_edge_csr(x, ev, n, keep), a, b)
+            if path is None:
+                continue
+            length = float(np.linalg.norm(np.diff(x[path], axis=0), axis=1).sum())
+            trial.append((length / max(arc, 1e-300), path, i, j))
+    trial.sort(key=lambda r: r[0])
+    return trial, len(bare)
 
 
 def _split_region(x, graph, lab, k, loop, corners, is_mid):
     """Cut region ``k`` (corners in loop order, even count) into quads; ``(pieces, junction ends, worst aspect)``.
 
-    Recursive: a polygon with ``2 j > 4`` corners is cut by one rung between two of its corners
-    with an odd number of sides between them (both parts keep an even count), a shortest edge
-    path through its interior; of the rungs whose two corners reach the interior, the one with
-    the smallest length relative to the shorter boundary arc it cuts off (fat parts) that gives
-    two disks.  Each part is cut again until all have four corners.
+    Recursive, with backtracking: a polygon with ``2 j > 4`` corners is cut by one rung between
+    two of its corners with an odd number of sides between them (both parts keep an even count),
+    an edge path through its interior that leaves each corner through the middle of its fan; the
+    rungs are tried shortest first relative to the shorter boundary arc they cut off (fat parts),
+    each cut must give two disks, and the parts are cut again until all have four corners.  When
+    a part cannot be cut, the search returns to the last choice (at most ``CUT_BUDGET`` cuts).
     """
     from ._cube import aspect_ratio, side_lengths
 
-    n = graph.n_vertices
-    lt = lab.copy()
-    nxt = [int(lab.max()) + 1]
-    todo = [(k, [int(c) for c in corners])]
-    done = []
-    junction_ends = 0
-    e_all = graph.edges
-    while todo:
-        t, cs = todo.pop()
-        m = len(cs)
-        if m == 4:
-            done.append((t, cs))
-            continue
-        lp, on, bare, ft = _piece_state(x, graph, lt, t, cs)
+    state = {"next": int(lab.max()) + 1, "cuts": 0, "why": ""}
+
+    def split(lt, t, cs):
+        """-> (labels, [(label, corners) of its quads], junction ends) or None."""
+        if len(cs) == 4:
+            return lt, [(t, cs)], 0
+        trial, n_bare = _rung_candidates(x, graph, lt, t, cs)
+        if not trial:
+            state["why"] = f"{len(cs)} corners, {n_bare} bare: no rung"
         he = np.flatnonzero(lt[graph.he_face] == t)
-        ev = e_all[np.unique(graph.edge_of_he[he])]
-        lpp = np.stack([lp, np.roll(lp, -1)], 1)
-        bkey = set(zip(np.minimum(lpp[:, 0], lpp[:, 1]).tolist(), np.maximum(lpp[:, 0], lpp[:, 1]).tolist()))
-        inner_edge = np.array([(a, b) not in bkey for a, b in ev.tolist()], bool)
-        pos = {int(v): i for i, v in enumerate(lp)}
-        seg = np.linalg.norm(x[np.roll(lp, -1)] - x[lp], axis=1)
-        cum = np.concatenate([[0.0], np.cumsum(seg)])
-        L = cum[-1]
-        cands = []
-        okv0 = ~on
-        keep0 = inner_edge & okv0[ev[:, 0]] & okv0[ev[:, 1]]
-        for i in range(m):
-            for j in range(i + 3, m, 2):
-                if m - (j - i) < 3:
-                    continue
-                a, b = cs[i], cs[j]
-                if a in bare or b in bare:
-                    continue
-                arc = (cum[pos[b]] - cum[pos[a]]) % L
-                cands.append((a, b, i, j, min(arc, L - arc)))
-        best = None
-        if cands:
-            # rung lengths: one Dijkstra per corner over the interior plus the two ends
-            trial = []
-            for a, b, i, j, arc in cands:
-                okv = okv0.copy()
-                okv[[a, b]] = True
-                keep = inner_edge & okv[ev[:, 0]] & okv[ev[:, 1]]
-                path = _rung(_edge_csr(x, ev, n, keep), a, b)
-                if path is None:
-                    continue
-                length = float(np.linalg.norm(np.diff(x[path], axis=0), axis=1).sum())
-                trial.append((length / max(arc, 1e-300), path, i, j))
-            trial.sort(key=lambda r: r[0])
-            for _, path, i, j in trial[:RUNG_CANDIDATES]:
-                out = _cut_piece(x, graph, lt, t, path, nxt[0])
-                if out is None:
-                    continue
-                # which part holds corners i+1 .. j-1 (the loop stretch leaving corner i)?
-                part_a = cs[i:j + 1]
-                part_b = cs[j:] + cs[:i + 1]
-                bh = he[(graph.he_twin[he] < 0) | (lt[graph.he_face[np.maximum(graph.he_twin[he], 0)]] != t)]
-                face_from = {int(sv): int(graph.he_face[h]) for sv, h in zip(graph.he_src[bh].tolist(), bh.tolist())}
-                fa = face_from.get(cs[i])
-                if fa is None:
-                    continue
-                la, lb = (t, nxt[0]) if out[fa] == t else (nxt[0], t)
-                # look ahead: a part with more than four corners must still have a rung to cut
-                if not all(_can_cut(x, graph, out, tt, pc) for tt, pc in ((la, part_a), (lb, part_b)) if len(pc) > 4):
-                    continue
-                best = (out, (la, part_a), (lb, part_b))
-                junction_ends += int(not is_mid.get(cs[i], False)) + int(not is_mid.get(cs[j], False))
-                break
-        if best is None:
-            _WHY.append(f"{m} corners, {len(bare)} bare, {len(cands)} candidate rungs: none cuts")
-            return None, None, None
-        lt = best[0]
-        nxt[0] += 1
-        todo += [best[1], best[2]]
+        bh = he[(graph.he_twin[he] < 0) | (lt[graph.he_face[np.maximum(graph.he_twin[he], 0)]] != t)]
+        face_from = {int(sv): int(graph.he_face[h]) for sv, h in zip(graph.he_src[bh].tolist(), bh.tolist())}
+        for _, path, i, j in trial[:RUNG_CANDIDATES]:
+            if state["cuts"] >= CUT_BUDGET:
+                state["why"] = f"cut budget ({CUT_BUDGET}) spent"
+                return None
+            state["cuts"] += 1
+            new = state["next"]
+            out = _cut_piece(x, graph, lt, t, path, new)
+            if out is None:
+                continue
+            state["next"] += 1
+            part_a = cs[i:j + 1]                    # corners i .. j: the loop stretch leaving corner i
+            part_b = cs[j:] + cs[:i + 1]
+            fa = face_from.get(cs[i])
+            if fa is None:
+                continue
+            la, lb = (t, new) if out[fa] == t else (new, t)
+            ra = split(out, la, part_a)
+            if ra is None:
+                continue
+            rb = split(ra[0], lb, part_b)
+            if rb is None:
+                continue
+            ends = int(not is_mid.get(cs[i], False)) + int(not is_mid.get(cs[j], False))
+            return rb[0], ra[1] + rb[1], ra[2] + rb[2] + ends
+        if trial and not state["why"]:
+            state["why"] = f"{len(cs)} corners, {n_bare} bare, {len(trial)} rungs: none cuts"
+        return None
+
+    res = split(lab.copy(), k, [int(c) for c in corners])
+    if res is None:
+        _WHY.append(state["why"])
+        return None, None, None
+    lt, done, junction_ends = res
     pieces = [(np.flatnonzero(lt == t), cs) for t, cs in done]
     worst = max(aspect_ratio(side_lengths(x, graph, lt, t, cs)) for t, cs in done)
     return pieces, junction_ends, worst

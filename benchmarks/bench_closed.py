@@ -14,6 +14,10 @@ fixed fit <= 10 s and default <= 90 s for a 10k-vertex mesh.
 
     OPENBLAS_NUM_THREADS=1 PYTHONPATH=src .venv/bin/python benchmarks/bench_closed.py [--fixed-only | --default-only] [NAME ...]
 
+``--generated``: also the generated plates of ``GENERATED`` (genus 2, pants, genus 1 with two holes,
+a coarse genus 2), which take the general layout of :mod:`nurbsfit.segment._general`; with a name, e.g.
+``--generated pretzel2``, only those.
+
 ``--default-only``: only the default run (no fixed fit).  The default run ends with the two-sided fit
 (:mod:`nurbsfit.fit.multipatch_twosided`); its line gives the surface-to-mesh max before -> after (to the
 triangles, as ``summary.json["surface_to_mesh"]``; the table's ``s>m%`` is the nearest-vertex bound of a
@@ -48,6 +52,11 @@ ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT.parent / "shared" / "data"
 MESHES = ["closed/duck_gismo.stl", "closed/femur_gfx.stl", "closed/tooth_molar_t8.stl", "closed/penguin.stl",
           "closed/mushroom_gismo.off", "genus1/torus_oded.stl", "genus1/torus_open_genus1.stl"]
+#: ``--generated``: topologies the shared data lacks (the general layout), from
+#: nurbsfit.examples.handles.holed_plate: genus 2 closed, a pair of pants (genus 0, three loops),
+#: genus 1 with two holes, and a coarse genus-2 plate (subdivided by the closed pipeline)
+GENERATED = {"gen:pretzel2": dict(holes=2, resolution=16), "gen:pants": dict(holes=2, closed=False, resolution=16),
+             "gen:torus_2holes": dict(holes=1, punched=2, resolution=16), "gen:pretzel2_coarse": dict(holes=2)}
 
 
 def _gain_text(d) -> str:
@@ -97,8 +106,13 @@ def run_one(rel, mode):
     from nurbsfit.mesh import read_mesh
     from nurbsfit.pipeline.surface import reconstruct
 
-    mesh = read_mesh(DATA / rel)
-    row = {"mesh": Path(rel).stem, "mode": mode, "V": mesh.n_vertices}
+    if rel in GENERATED:
+        from nurbsfit.examples.handles import holed_plate
+
+        mesh = holed_plate(**GENERATED[rel])
+    else:
+        mesh = read_mesh(DATA / rel)
+    row = {"mesh": Path(rel).stem.replace("gen:", ""), "mode": mode, "V": mesh.n_vertices}
     out = Path(tempfile.mkdtemp(prefix="bench_closed_"))
     kw = {"formats": "step" if have_ocp() else ""}
     if mode == "six":
@@ -188,7 +202,8 @@ def run_one(rel, mode):
 def main(argv):
     fixed_only = "--fixed-only" in argv
     names = [a for a in argv if not a.startswith("--")]
-    meshes = [m for m in MESHES if not names or any(n in m for n in names)]
+    pool = MESHES + (list(GENERATED) if "--generated" in argv else [])
+    meshes = [m for m in pool if not names or any(n in m for n in names)]
     head = (f"{'mesh':<18} {'mode':<7} {'V':>6} {'P':>2} {'aspect':>6} {'angle':>6} {'CP':>5} {'N/CP':>5} "
             f"{'RMS%':>6} {'max%':>6} {'own%':>6} {'s>m%':>6} {'gap/diag':>9} {'n.ang°':>8} {'corner°':>8} {'STEP':>4} {'vol%':>6} {'s':>6} "
             f"{'seg s':>6}")
@@ -200,7 +215,7 @@ def main(argv):
           " corners where three patches meet; s: the whole run, seg s: its segmentation part)")
     rows = []
     for rel in meshes:
-        if not (DATA / rel).exists():
+        if rel not in GENERATED and not (DATA / rel).exists():
             print(f"{Path(rel).stem:<18} missing ({DATA / rel})")
             continue
         modes = (("fixed",) if fixed_only else ("default",) if "--default-only" in argv else ("six", "default") if "--six" in argv else ("search", "dop")

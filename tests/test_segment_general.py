@@ -76,3 +76,23 @@ def test_general_layout_is_conforming(kw):
 def test_general_layout_refuses_a_patch_count():
     with pytest.raises(InputError, match="cannot be asked for"):
         segment(holed_plate(holes=2, closed=False), patches=12)
+
+
+def test_closed_pipeline_subdivides_a_mesh_too_coarse_for_the_general_layout(tmp_path, monkeypatch):
+    """A coarse genus-2 plate (2.3k vertices) has no quad layout with junctions that reach the regions'
+    interiors; the closed pipeline segments and fits its midpoint subdivision (the same triangles), says
+    so, and the result is watertight.  (Few partition tries, so that the coarse mesh fails fast.)"""
+    import nurbsfit.segment._general as gen
+    from nurbsfit.errors import MeshTopologyError
+    from nurbsfit.pipeline.closed import reconstruct_closed
+
+    monkeypatch.setattr(gen, "ATTEMPTS", 3)
+    m = holed_plate(holes=2)
+    with pytest.raises(MeshTopologyError, match="no partition"):
+        segment(m, patches="fit")
+    run = reconstruct_closed(m, tmp_path, degrees=(3, 3), knots=(3, 3), formats="json")
+    s = run.summary
+    assert any("midpoint subdivision" in n for n in s["notes"])
+    assert s["topology"]["genus"] == 2
+    assert s["max_seam_gap_rel"] <= 1e-9
+    assert s["max_distance_rel"] < 0.02

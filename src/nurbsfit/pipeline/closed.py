@@ -167,7 +167,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError, NurbsfitError
+from ..errors import InputError, MeshTopologyError, NurbsfitError
 
 DOP_MAX_EVALUATIONS = 60
 """Solves of the DOP-I knot refinement after the search, at least (``dop={"max_evaluations": ...}`` for another):
@@ -216,6 +216,12 @@ surface, max): annulus capped 0.72 / 0.83, uncapped 0.75 / 0.61; mushroom capped
 1.7 / 1.9 (the capped 80 control points cannot follow the cap's rim)."""
 
 FACET_VOLUME_LIMIT = 0.005
+
+#: a surface that takes the general layout (genus >= 2, several holes) and that the layout cannot cut
+#: is subdivided (midpoint, the same triangles) at most this often while it has fewer vertices than
+#: GENERAL_SUBDIVIDE_BELOW (measured: generated plates of 1.4-2.3k vertices fail, of >= 3.3k pass)
+GENERAL_SUBDIVISIONS = 2
+GENERAL_SUBDIVIDE_BELOW = 20000
 """Coarse facets: where the smooth surface through a closed mesh's vertices would enclose more than this
 share of the mesh's volume beyond its triangles (:func:`nurbsfit.mesh.facets.facet_bulge`, PN triangles),
 the defaults fit points on the triangles (one midpoint subdivision) instead of the vertices, so that the
@@ -606,7 +612,27 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
     notes = [split_reason] if split_reason else []
     with Pictures() as pictures, progress(6, desc="closed surface", quiet=quiet, unit="stage") as bar:
         t0 = time.perf_counter()
-        seg = _segmentation_of(nmesh, segmentation, patches=patches, seed=seed)
+        general = not ((topo.genus == 0 and len(topo.boundary_loops) <= 2) or
+                       (topo.genus == 1 and len(topo.boundary_loops) <= 1))
+        for attempt in range(GENERAL_SUBDIVISIONS + 1):
+            try:
+                seg = _segmentation_of(nmesh, segmentation, patches=patches, seed=seed)
+                break
+            except MeshTopologyError as exc:
+                # the general layout (genus >= 2, several holes) needs junctions whose triangle fans
+                # reach the regions' interiors; a coarse mesh is segmented and fitted as its midpoint
+                # subdivision (the same surface: the triangles are unchanged)
+                if (segmentation is not None or not general or attempt == GENERAL_SUBDIVISIONS
+                        or nmesh.n_vertices >= GENERAL_SUBDIVIDE_BELOW):
+                    raise
+                from ..solid.faces import midpoint_subdivide
+
+                notes.append(f"the general layout found no quad layout on the {nmesh.n_vertices} vertices ({exc}); "
+                             "segmented and fitted its midpoint subdivision (the same triangles)")
+                mesh = midpoint_subdivide(mesh)
+                nmesh = midpoint_subdivide(nmesh)
+                pts_user = np.asarray(mesh.vertices, dtype=np.float64)
+                pts = np.asarray(nmesh.vertices, dtype=np.float64)
         labels = np.asarray(seg.labels).ravel()
         pc = ((getattr(seg, "info", None) or {}).get("patch_count") if segmentation is None
               and patches in ("auto", None) else None)

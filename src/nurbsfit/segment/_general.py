@@ -47,7 +47,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import MeshTopologyError
-from ._meshgraph import EdgeGraph, clean_labels, patch_boundary, patch_is_disk
+from ._meshgraph import EdgeGraph, clean_labels, cut_components, patch_boundary, patch_is_disk
 
 __all__ = ["general_segmentation"]
 
@@ -426,22 +426,9 @@ def _middle_spoke(graph: EdgeGraph, lab, t, c, loop, pos, on):
 def _cut_piece(x, graph, lab, t, path, new_label):
     """Split piece ``t`` along ``path`` (an edge path between two loop vertices); the second part
     gets ``new_label``.  Returns the new labels or None when the cut does not give two pieces."""
-    from scipy.sparse import coo_array
-    from scipy.sparse.csgraph import connected_components
-
     ft = np.flatnonzero(lab == t)
     cut = {(min(a, b), max(a, b)) for a, b in zip(path[:-1], path[1:])}
-    he = np.flatnonzero(lab[graph.he_face] == t)
-    tw = graph.he_twin
-    hh = he[tw[he] >= 0]
-    hh = hh[lab[graph.he_face[tw[hh]]] == t]
-    src, dst = graph.he_src[hh], graph.he_dst[hh]
-    keep = np.array([(min(a, b), max(a, b)) not in cut for a, b in zip(src.tolist(), dst.tolist())], bool)
-    loc = np.full(len(lab), -1, np.int64)
-    loc[ft] = np.arange(len(ft))
-    C = coo_array((np.ones(int(keep.sum())), (loc[graph.he_face[hh[keep]]], loc[graph.he_face[tw[hh[keep]]]])),
-                  shape=(len(ft), len(ft)))
-    ncomp, comp = connected_components(C, directed=False)
+    ncomp, comp = cut_components(graph, lab == t, cut)
     if ncomp != 2:
         return None
     out = lab.copy()

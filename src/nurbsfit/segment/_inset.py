@@ -98,7 +98,7 @@ def inset_split(x, graph: EdgeGraph, lab, k, corners_k, new_ids, *, uv=None, rat
     triangle) ``k`` first grows by the fan of a seam vertex next to it (see the comment), so that
     a cut can start there; the neighbour that gives the fan changes too.
     """
-    from scipy.sparse.csgraph import connected_components, dijkstra
+    from scipy.sparse.csgraph import dijkstra
 
     from ._cube import _cap_size
 
@@ -301,19 +301,10 @@ def inset_split(x, graph: EdgeGraph, lab, k, corners_k, new_ids, *, uv=None, rat
     if cut is None:
         return None, "no four separate paths from the corners to the cap"
     # ---- the frame's pieces
-    from scipy.sparse import coo_array
+    from ._meshgraph import cut_components
 
-    t_ = gl.he_twin
-    hh = he[t_[he] >= 0]
-    hh = hh[ann_f[gl.he_face[t_[hh]]]]
-    keep = np.array([(min(a, b), max(a, b)) not in cut for a, b in zip(gl.he_src[hh].tolist(), gl.he_dst[hh].tolist())],
-                    bool)
     fa = np.flatnonzero(ann_f)
-    pos_ = np.full(len(fl), -1, np.int64)
-    pos_[fa] = np.arange(len(fa))
-    Ad = coo_array((np.ones(int(keep.sum())), (pos_[gl.he_face[hh[keep]]], pos_[gl.he_face[t_[hh[keep]]]])),
-                   shape=(len(fa), len(fa)))
-    ncomp, comp = connected_components(Ad, directed=False)
+    ncomp, comp = cut_components(gl, ann_f, cut)
     if ncomp != 4:
         return None, f"the cuts split the frame into {ncomp} pieces, expected 4"
     ids = np.array([k] + list(new_ids[:3]), np.int64)

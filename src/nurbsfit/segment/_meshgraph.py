@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = ["EdgeGraph", "edge_graph", "cotan_weights", "label_components", "patch_boundary",
-           "clean_labels"]
+           "clean_labels", "cut_components"]
 
 
 class EdgeGraph:
@@ -128,6 +128,30 @@ def label_components(graph: EdgeGraph, labels) -> np.ndarray:
     A = coo_array((np.ones(int(keep.sum())), (fa[keep], fb[keep])), shape=(m, m))
     _, comp = connected_components(A, directed=False)
     return comp
+
+
+def cut_components(graph: EdgeGraph, inside, cut) -> tuple[int, np.ndarray]:
+    """Pieces of the faces ``inside`` (bool mask), joined across the edges that are not in ``cut``.
+
+    ``cut``: a set of sorted vertex pairs ``(a, b)``, ``a < b``.  Returns ``(number of pieces, piece
+    of every face of np.flatnonzero(inside), in that order)``.
+    """
+    from scipy.sparse import coo_array
+    from scipy.sparse.csgraph import connected_components
+
+    inside = np.asarray(inside, bool)
+    fk = np.flatnonzero(inside)
+    he = np.flatnonzero(inside[graph.he_face])
+    t = graph.he_twin
+    hh = he[t[he] >= 0]
+    hh = hh[inside[graph.he_face[t[hh]]]]
+    keep = np.array([(min(a, b), max(a, b)) not in cut
+                     for a, b in zip(graph.he_src[hh].tolist(), graph.he_dst[hh].tolist())], bool)
+    loc = np.full(len(inside), -1, np.int64)
+    loc[fk] = np.arange(len(fk))
+    A = coo_array((np.ones(int(keep.sum())), (loc[graph.he_face[hh[keep]]], loc[graph.he_face[t[hh[keep]]]])),
+                  shape=(len(fk), len(fk)))
+    return connected_components(A, directed=False)
 
 
 def clean_labels(graph: EdgeGraph, labels, *, passes: int = 50) -> np.ndarray:

@@ -249,7 +249,7 @@ def _cut_hole_cell(mesh, graph, lab, cell, hole, cen, pa, phic):
     end exactly at the corners, so five patches meet there in one vertex.
     """
     from scipy.sparse import coo_array
-    from scipy.sparse.csgraph import connected_components, dijkstra
+    from scipy.sparse.csgraph import dijkstra
 
     from ._meshgraph import patch_boundary
 
@@ -318,16 +318,9 @@ def _cut_hole_cell(mesh, graph, lab, cell, hole, cen, pa, phic):
         for a, b in zip(path[:-1], path[1:]):
             cut_edges.add((min(a, b), max(a, b)))
     # faces of the cell joined across edges that are not cut
-    t = graph.he_twin
-    hh = he[(t[he] >= 0)]
-    hh = hh[infc[graph.he_face[t[hh]]]]
-    src, dst = graph.he_src[hh], graph.he_dst[hh]
-    keep = np.array([(min(a, b), max(a, b)) not in cut_edges for a, b in zip(src.tolist(), dst.tolist())], bool)
-    loc = np.full(len(lab), -1, np.int64)
-    loc[fk] = np.arange(len(fk))
-    A = coo_array((np.ones(int(keep.sum())), (loc[graph.he_face[hh[keep]]], loc[graph.he_face[t[hh[keep]]]])),
-                  shape=(len(fk), len(fk)))
-    ncomp, comp = connected_components(A, directed=False)
+    from ._meshgraph import cut_components
+
+    ncomp, comp = cut_components(graph, infc, cut_edges)
     if ncomp != 4:
         raise MeshTopologyError(f"the cuts split the cell around the hole into {ncomp} pieces, expected 4")
     new = lab.copy()

@@ -155,7 +155,12 @@ def run(args) -> int:
     check_memory(args.mesh)
     from ..io.points import is_point_file
 
+    from ..fit.search import _blas_threads
+
     with contextlib.ExitStack() as stack:
+        # the parent's OpenBLAS at one thread, as the search's workers: two threads spin against the
+        # workers on a busy machine, and the bytes of the result would depend on the core count
+        stack.enter_context(_blas_threads(1))
         executor = {}  # the search's population on dask (--scheduler), else local processes (--jobs)
         if scheduler is not None:
             from ..fit.distributed import dask_executor

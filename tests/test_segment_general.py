@@ -79,13 +79,21 @@ def test_general_layout_refuses_a_patch_count():
 
 
 def test_closed_pipeline_subdivides_a_mesh_too_coarse_for_the_general_layout(tmp_path, monkeypatch):
-    """A coarse genus-2 plate (2.3k vertices) has no quad layout with junctions that reach the regions'
-    interiors; the closed pipeline segments and fits its midpoint subdivision (the same triangles), says
-    so, and the result is watertight.  (Few partition tries, so that the coarse mesh fails fast.)"""
+    """A mesh the general layout cannot cut (here: made so below 3000 vertices) is segmented and fitted as
+    its midpoint subdivision by the closed pipeline (the same triangles), which says so; the result is
+    watertight.  (Few partition tries, so that the coarse mesh fails fast.)"""
     import nurbsfit.segment._general as gen
     from nurbsfit.errors import MeshTopologyError
     from nurbsfit.pipeline.closed import reconstruct_closed
 
+    # the layout found on this plate since regions are merged; a region split that fails below 3000
+    # vertices stands for a mesh the layout cannot cut
+    split = gen._split_region
+
+    def coarse_fails(x, *a, **k):
+        return (None, None, None) if len(x) < 3000 else split(x, *a, **k)
+
+    monkeypatch.setattr(gen, "_split_region", coarse_fails)
     monkeypatch.setattr(gen, "ATTEMPTS", 3)
     m = holed_plate(holes=2)
     with pytest.raises(MeshTopologyError, match="no partition"):

@@ -55,10 +55,11 @@ Other topologies
   hole at a grid vertex, which turns every cell into a pentagon.
 * **Any other topology** (genus >= 2, genus 1 with two or more holes, genus 0 with three or more
   boundary loops): the general layout of :mod:`nurbsfit.segment._general` -- geodesic Voronoi
-  regions (seeds added until every region is a disk), midpoints on a T-join of sides so that
-  every region has an even number of corners, each region cut into quads along shortest interior
-  edge paths between its corners.  More patches than the minimum (a generated genus-2 plate of
-  7.8k vertices: about 33; a pair of pants of 3.3k: 21-38), but conforming by construction; the
+  regions (seeds added until every region is a disk, round neighbours merged), midpoints on a
+  T-join of sides so that every region has an even number of corners, each region cut into quads
+  along shortest interior edge paths between its corners.  More patches than the minimum (a
+  generated genus-2 plate of 7.8k vertices: 32; a pair of pants of 3.3k: 18), but conforming by
+  construction; the
   figures of the partitions tried are in ``info``.  ``patches=N`` is refused there.
 * **Closed genus 0, number of patches chosen** (``patches="auto"``, what ``nurbsfit surface``
   uses; the default ``patches=None`` keeps the six of the cube layout, which the solid

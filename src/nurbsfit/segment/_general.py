@@ -14,6 +14,12 @@ layout, in three steps, each of which is guaranteed on a manifold mesh:
    it wraps around a handle or a hole -- gets a new seed at its vertex farthest from its own
    seed (across the handle), and the partition is redone.  This always ends: regions smaller
    than the shortest non-contractible loop are disks.
+   Then neighbouring regions that share one side are merged, roundest union first, while the
+   union's isoperimetric quotient ``P^2 / (4 pi A)`` is at most ``MERGE_ROUNDNESS`` = 2: removing a
+   side removes its two junctions, and a closed layout of trivalent regions has ``V_junctions -
+   chi`` quads, so each merge saves two (measured on the generated plates: 41 -> 32 patches for
+   genus 2, 33 -> 18 for genus 1 with two holes, and 10 of 10 plates cut instead of 7, since the
+   merged regions are larger).  The unmerged partition is tried too; the better layout is kept.
 2. **Even corners** (a T-join).  A polygon with an even number of corners splits into quads, an
    odd one does not; a midpoint (a new corner in the middle of a side) changes the parity of
    the two regions that share the side.  The sides with midpoints are a T-join of the odd
@@ -39,7 +45,7 @@ by construction (a vertex where three regions meet is a junction of all three, a
 a corner of both neighbours).  Why not libigl / gpytoolbox: the operations are Dijkstra and
 connected components, which ``scipy.sparse.csgraph`` already has.  The patches are more
 than the minimum (a closed genus-g surface with ``F`` trivalent regions gives about
-``2 F + 6 (g - 1)`` quads); the special layouts stay in use where they apply.
+``2 F + 6 (g - 1)`` quads; merging lowers ``F``); the special layouts stay in use where they apply.
 """
 
 from __future__ import annotations
@@ -218,6 +224,56 @@ def _widen_corners(graph: EdgeGraph, lab, *, max_moves: int = 400):
             dirty += [k] + [to] * (to not in dirty)
             break
     return lab
+
+
+#: two neighbouring regions are merged while their union's isoperimetric quotient P^2 / (4 pi A) is at
+#: most this (a disk: 1, a square: 1.27, a 2:1 rectangle: 1.43)
+MERGE_ROUNDNESS = 2.0
+
+
+def _merge_regions(graph: EdgeGraph, x, lab):
+    """Merge neighbouring regions that share one side while the union stays a round disk.
+
+    Removing a side between two regions removes its two junctions (where three regions met, two
+    remain), and every junction removed saves a quad: a closed layout of trivalent regions has
+    ``V_junctions - chi`` quads.  Greedy, the roundest union first (``MERGE_ROUNDNESS``).
+    """
+    lab = lab.copy()
+    f = graph.faces
+    fa = 0.5 * np.linalg.norm(np.cross(x[f[:, 1]] - x[f[:, 0]], x[f[:, 2]] - x[f[:, 0]]), axis=1)
+    while True:
+        regions = _regions(graph, lab)
+        if not all(r[0] for r in regions):
+            return lab
+        R = len(regions)
+        area = np.bincount(lab, weights=fa, minlength=R)
+        perim = np.array([float(np.linalg.norm(x[np.roll(r[2], -1)] - x[r[2]], axis=1).sum()) for r in regions])
+        sides = _sides(regions)
+        between = {}
+        for sd in sides:
+            ks = [k for k, _ in sd["regions"]]
+            if len(ks) == 2 and ks[0] != ks[1]:
+                key = (min(ks), max(ks))
+                length = float(np.linalg.norm(np.diff(x[sd["verts"]], axis=0), axis=1).sum())
+                between.setdefault(key, []).append(length)
+        cands = []
+        for (a, b), ls in between.items():
+            if len(ls) != 1:
+                continue              # two sides in common: the union would be an annulus
+            P = perim[a] + perim[b] - 2.0 * ls[0]
+            q = P * P / (4.0 * np.pi * (area[a] + area[b]))
+            if q <= MERGE_ROUNDNESS:
+                cands.append((q, a, b))
+        done = False
+        for q, a, b in sorted(cands):
+            cand = np.where(lab == b, a, lab)
+            if patch_is_disk(graph, cand, a)[0]:
+                _, lab = np.unique(cand, return_inverse=True)
+                lab = lab.astype(np.int64)
+                done = True
+                break
+        if not done:
+            return lab
 
 
 def _regions(graph, lab):
@@ -619,39 +675,17 @@ def general_segmentation(mesh, graph: EdgeGraph, *, seed: int = 0, genus: int = 
         if bad:
             tries.append(f"{len(seeds)} seeds: region {bad[0]} {regions[bad[0]][1]}")
             continue
-        lab = _tidy(graph, lab)
-        regions = _regions(graph, lab)
-        bad = [k for k, r in enumerate(regions) if not r[0]]
-        if bad:
-            tries.append(f"{len(seeds)} seeds: after tidying region {bad[0]} {regions[bad[0]][1]}")
-            continue
-        sides = _sides(regions)
-        mids = _side_midpoints(graph, lab, regions, sides, x)
-        mid, how = _t_join(regions, sides, x, mids)
-        if mid is None:
-            tries.append(f"{len(seeds)} seeds: {how}")
-            continue
-        out, failed = _layout(x, graph, lab, regions, sides, mid, mids)
-        if out is None:
-            tries.append(f"{len(seeds)} seeds: region {failed} ({len(regions[failed][4])} corners) could not be cut "
-                         "into quads")
-            continue
-        labels, corners, n_mid, jc = out
-        sizes = np.array([len(np.unique(graph.faces[labels == q].reshape(-1))) for q in range(len(corners))])
-        from ._cube import _worst_aspect
-
-        worst = _worst_aspect(x, graph, labels, corners)
-        small = n >= 2000 and sizes.min() < MIN_VERTICES
-        score = (bool(small), bool(worst > MAX_ASPECT), len(corners), worst)
-        if best is None or score < best[0]:
-            best = (score, labels, corners, {
-                "method": "geodesic Voronoi regions, T-join midpoints, recursive rungs",
-                "regions": len(regions), "seeds": len(seeds), "midpoints": int(n_mid),
-                "rungs_at_junctions": int(jc), "partition": attempt + 1,
-                "smallest_patch_vertices": int(sizes.min()), "worst_aspect_ratio": float(worst)})
-        tries.append(f"{len(seeds)} seeds: valid, {len(corners)} patches, smallest {sizes.min()} vertices, worst aspect "
-                     f"{worst:.2f}")
-        good += int(not score[0] and not score[1])
+        plain = _tidy(graph, lab)
+        merged = _merge_regions(graph, x, plain)
+        variants = [("merged", _tidy(graph, merged))] if int(merged.max()) < int(plain.max()) else []
+        for variant, lab in variants + [("voronoi", plain)]:
+            res = _try_layout(x, graph, lab, n, seeds, attempt, tries, variant)
+            if res is None:
+                continue
+            score, labels, corners, info = res
+            if best is None or score < best[0]:
+                best = (score, labels, corners, info)
+            good += int(not score[0] and not score[1])
         if good >= GOOD_ENOUGH:
             break
     if best is not None:
@@ -663,3 +697,38 @@ def general_segmentation(mesh, graph: EdgeGraph, *, seed: int = 0, genus: int = 
         f"{mesh.name}: no partition into disk regions that cut into quads found in {ATTEMPTS} tries (last: "
         f"{tries[-1]}); remesh it (e.g. isotropic remeshing, a few thousand vertices or more) or give the patches "
         "yourself (nurbsfit patches --labels)")
+
+
+def _try_layout(x, graph, lab, n, seeds, attempt, tries, variant):
+    """The quads of one partition: ``(score, labels, corners, info)`` or None (the reason in ``tries``)."""
+    if True:
+        regions = _regions(graph, lab)
+        bad = [k for k, r in enumerate(regions) if not r[0]]
+        if bad:
+            tries.append(f"{len(seeds)} seeds, {variant}: after tidying region {bad[0]} {regions[bad[0]][1]}")
+            return None
+        sides = _sides(regions)
+        mids = _side_midpoints(graph, lab, regions, sides, x)
+        mid, how = _t_join(regions, sides, x, mids)
+        if mid is None:
+            tries.append(f"{len(seeds)} seeds, {variant}: {how}")
+            return None
+        out, failed = _layout(x, graph, lab, regions, sides, mid, mids)
+        if out is None:
+            tries.append(f"{len(seeds)} seeds, {variant}: region {failed} ({len(regions[failed][4])} corners) could "
+                         "not be cut into quads")
+            return None
+        labels, corners, n_mid, jc = out
+        sizes = np.array([len(np.unique(graph.faces[labels == q].reshape(-1))) for q in range(len(corners))])
+        from ._cube import _worst_aspect
+
+        worst = _worst_aspect(x, graph, labels, corners)
+        small = n >= 2000 and sizes.min() < MIN_VERTICES
+        score = (bool(small), bool(worst > MAX_ASPECT), len(corners), worst)
+        tries.append(f"{len(seeds)} seeds, {variant}: valid, {len(regions)} regions, {len(corners)} patches, "
+                     f"smallest {sizes.min()} vertices, worst aspect {worst:.2f}")
+        return score, labels, corners, {
+            "method": "geodesic Voronoi regions (round neighbours merged), T-join midpoints, recursive rungs",
+            "regions": len(regions), "seeds": len(seeds), "variant": variant, "midpoints": int(n_mid),
+            "rungs_at_junctions": int(jc), "partition": attempt + 1,
+            "smallest_patch_vertices": int(sizes.min()), "worst_aspect_ratio": float(worst)}

@@ -612,8 +612,6 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
     notes = [split_reason] if split_reason else []
     with Pictures() as pictures, progress(6, desc="closed surface", quiet=quiet, unit="stage") as bar:
         t0 = time.perf_counter()
-        general = not ((topo.genus == 0 and len(topo.boundary_loops) <= 2) or
-                       (topo.genus == 1 and len(topo.boundary_loops) <= 1))
         for attempt in range(GENERAL_SUBDIVISIONS + 1):
             try:
                 seg = _segmentation_of(nmesh, segmentation, patches=patches, seed=seed)
@@ -622,8 +620,10 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
                 # the general layout (genus >= 2, several holes) needs junctions whose triangle fans
                 # reach the regions' interiors; a coarse mesh is segmented and fitted as its midpoint
                 # subdivision (the same surface: the triangles are unchanged)
-                if (segmentation is not None or not general or attempt == GENERAL_SUBDIVISIONS
-                        or nmesh.n_vertices >= GENERAL_SUBDIVIDE_BELOW):
+                from ..segment import takes_general_layout
+
+                if (segmentation is not None or not takes_general_layout(topo.genus, len(topo.boundary_loops))
+                        or attempt == GENERAL_SUBDIVISIONS or nmesh.n_vertices >= GENERAL_SUBDIVIDE_BELOW):
                     raise
                 from ..solid.faces import midpoint_subdivide
 

@@ -131,7 +131,8 @@ import numpy as np
 
 from ..errors import InputError, MeshTopologyError
 
-__all__ = ["Segmentation", "segment", "check_segmentable", "patch_meshes", "patch_corners_local"]
+__all__ = ["Segmentation", "segment", "check_segmentable", "patch_meshes", "patch_corners_local",
+           "takes_general_layout"]
 
 #: side k of a patch runs from corner k to corner k+1 (as in nurbsfit.fit.find_layout)
 SIDE_NAMES = ("v0", "u1", "v1", "u0")
@@ -702,6 +703,12 @@ def _disk(mesh, graph, rep, patches, notes):
                                    f"of four and a cap, {4 * rings + 1} patches)")
 
 
+def takes_general_layout(genus: int, n_loops: int) -> bool:
+    """Whether :func:`segment` cuts a surface of this genus and number of boundary loops with the general
+    layout (:mod:`nurbsfit.segment._general`) rather than a cube, cylinder or torus layout."""
+    return not ((genus == 0 and n_loops <= 2) or (genus == 1 and n_loops <= 1))
+
+
 def segment(mesh, *, patches: int | None = None, seed: int = 0) -> Segmentation:
     """Cut a mesh into disk patches with four corners each (see the module docstring).
 
@@ -786,7 +793,7 @@ def segment(mesh, *, patches: int | None = None, seed: int = 0) -> Segmentation:
         labels, corners, info = cylinder_segmentation(mesh, graph, loops[0], loops[1], caps=(False, False),
                                                       what="four patches around the annulus", rings=rings)
         method = "annulus (harmonic cylinder map between the two boundary loops, 4 patches)"
-    elif genus == 1 and n_b <= 1:
+    elif not takes_general_layout(genus, n_b):      # genus 1, closed or with one hole
         from ._torus import torus_segmentation
 
         _allowed(mesh, patches, (4,) if n_b == 0 else (7,),

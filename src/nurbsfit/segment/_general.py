@@ -53,22 +53,13 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import MeshTopologyError
-from ._meshgraph import EdgeGraph, clean_labels, cut_components, patch_boundary, patch_is_disk
+from ._meshgraph import (EdgeGraph, clean_labels, cut_components, edge_length_graph, patch_boundary,
+                         patch_is_disk)
 
 __all__ = ["general_segmentation"]
 
 #: at most this many seeds are tried before giving up
 MAX_REGIONS = 400
-_WHY = []          # why the last region split failed (for the error message)
-
-
-def _edge_csr(x, edges, n, keep=None):
-    from scipy.sparse import coo_array
-
-    e = edges if keep is None else edges[keep]
-    w = np.linalg.norm(x[e[:, 0]] - x[e[:, 1]], axis=1) + 1e-300
-    return coo_array((np.concatenate([w, w]), (np.concatenate([e[:, 0], e[:, 1]]),
-                                               np.concatenate([e[:, 1], e[:, 0]]))), shape=(n, n)).tocsr()
 
 
 def _fps(A, start, k):
@@ -100,8 +91,6 @@ def _voronoi(graph: EdgeGraph, A, seeds):
     if alldiff.any():
         j = np.argmin(dist[f[alldiff]], axis=1)
         lab[alldiff] = fl[alldiff][np.arange(int(alldiff.sum())), j]
-    from ._cube import fix_short_runs
-
     lab = _smooth_labels(graph, clean_labels(graph, lab))
     lab = clean_labels(graph, lab)
     _, lab = np.unique(lab, return_inverse=True)
@@ -432,35 +421,28 @@ def _rung(A_free, a, b):
 
 
 def _piece_state(x, graph, lab, t, corners):
-    """Loop, bare corners and interior edges of the piece labelled ``t``."""
+    """Loop, loop mask and bare corners of the piece labelled ``t``."""
     loop, nl = patch_boundary(graph, lab, t)[0]
     n = graph.n_vertices
     on = np.zeros(n, bool)
     on[loop] = True
     main = _main_interior(graph, lab, t, on)
-    ft = np.flatnonzero(lab == t)
-    fkf = graph.faces[ft]
+    fkf = graph.faces[lab == t]
     bare = set()
     for c in corners:
         if not main[fkf[(fkf == c).any(axis=1)]].any():
             bare.add(int(c))
-    return loop, on, bare, ft
+    return loop, on, bare
 
 
-def _middle_spoke(graph: EdgeGraph, lab, t, c, loop, pos, on):
+def _middle_spoke(graph: EdgeGraph, lab, t, h, on):
     """The interior neighbour of loop vertex ``c`` that splits its fan in piece ``t`` most evenly.
 
-    The fan is walked from the triangle on the loop edge leaving ``c`` around ``c`` to the one on
-    the loop edge arriving at it; the spokes between consecutive triangles are the candidates.
+    ``h``: the piece's boundary half-edge leaving ``c`` (along its loop).  The fan is walked from
+    that triangle around ``c`` to the one on the loop edge arriving at it; the spokes between
+    consecutive triangles are the candidates.
     """
     f = graph.faces
-    nxt_v = int(loop[(pos[int(c)] + 1) % len(loop)])
-    # the half-edge c -> next in a face of t
-    cand = np.flatnonzero((graph.he_src == c) & (graph.he_dst == nxt_v))
-    cand = cand[lab[graph.he_face[cand]] == t]
-    if not len(cand):
-        return None
-    h = int(cand[0])
     spokes = []
     for _ in range(64):
         fc = int(graph.he_face[h])
@@ -503,11 +485,14 @@ CUT_BUDGET = 80
 
 
 def _rung_candidates(x, graph, lt, t, cs):
-    """Rungs of piece ``t`` (corners ``cs``), best first: ``[(score, path, i, j)]``."""
-    n = graph.n_vertices
+    """Rungs of piece ``t`` (corners ``cs``), best first: ``([(score, path, i, j)], bare count, out_he)``;
+    ``out_he``: the piece's boundary half-edge leaving each loop vertex."""
     m = len(cs)
-    lp, on, bare, ft = _piece_state(x, graph, lt, t, cs)
+    lp, on, bare = _piece_state(x, graph, lt, t, cs)
     he = np.flatnonzero(lt[graph.he_face] == t)
+    tw = graph.he_twin[he]
+    bh = he[(tw < 0) | (lt[graph.he_face[np.maximum(tw, 0)]] != t)]
+    out_he = dict(zip(graph.he_src[bh].tolist(), bh.tolist()))
     ev = graph.edges[np.unique(graph.edge_of_he[he])]
     lpp = np.stack([lp, np.roll(lp, -1)], 1)
     bkey = set(zip(np.minimum(lpp[:, 0], lpp[:, 1]).tolist(), np.maximum(lpp[:, 0], lpp[:, 1]).tolist()))
@@ -518,7 +503,7 @@ def _rung_candidates(x, graph, lt, t, cs):
     L = cum[-1]
     okv0 = ~on
     keep0 = inner_edge & okv0[ev[:, 0]] & okv0[ev[:, 1]]
-    A_in = _edge_csr(x, ev, n, keep0)           # the piece's interior
+    A_in = edge_length_graph(x, ev, keep0)           # the piece's interior
     trial = []
     for i in range(m):
         for j in range(i + 3, m, 2):
@@ -531,8 +516,8 @@ def _rung_candidates(x, graph, lt, t, cs):
             arc = min(arc, L - arc)
             # leave each corner through the middle spoke of its fan, so that both parts keep
             # about half of it (a corner held by one triangle cannot start the next rung)
-            va = _middle_spoke(graph, lt, t, a, lp, pos, on)
-            vb = _middle_spoke(graph, lt, t, b, lp, pos, on)
+            va = _middle_spoke(graph, lt, t, out_he[a], on)
+            vb = _middle_spoke(graph, lt, t, out_he[b], on)
             path = None
             if va is not None and vb is not None:
                 mid_path = [va] if va == vb else _rung(A_in, va, vb)
@@ -542,17 +527,17 @@ def _rung_candidates(x, graph, lt, t, cs):
                 okv = okv0.copy()
                 okv[[a, b]] = True
                 keep = inner_edge & okv[ev[:, 0]] & okv[ev[:, 1]]
-                path = _rung(_edge_csr(x, ev, n, keep), a, b)
+                path = _rung(edge_length_graph(x, ev, keep), a, b)
             if path is None:
                 continue
             length = float(np.linalg.norm(np.diff(x[path], axis=0), axis=1).sum())
             trial.append((length / max(arc, 1e-300), path, i, j))
     trial.sort(key=lambda r: r[0])
-    return trial, len(bare)
+    return trial, len(bare), out_he
 
 
-def _split_region(x, graph, lab, k, loop, corners, is_mid):
-    """Cut region ``k`` (corners in loop order, even count) into quads; ``(pieces, junction ends, worst aspect)``.
+def _split_region(x, graph, lab, k, corners, is_mid):
+    """Cut region ``k`` (corners in loop order, even count) into quads; ``(pieces, junction ends, why)``.
 
     Recursive, with backtracking: a polygon with ``2 j > 4`` corners is cut by one rung between
     two of its corners with an odd number of sides between them (both parts keep an even count),
@@ -561,20 +546,15 @@ def _split_region(x, graph, lab, k, loop, corners, is_mid):
     each cut must give two disks, and the parts are cut again until all have four corners.  When
     a part cannot be cut, the search returns to the last choice (at most ``CUT_BUDGET`` cuts).
     """
-    from ._cube import aspect_ratio, side_lengths
-
     state = {"next": int(lab.max()) + 1, "cuts": 0, "why": ""}
 
     def split(lt, t, cs):
         """-> (labels, [(label, corners) of its quads], junction ends) or None."""
         if len(cs) == 4:
             return lt, [(t, cs)], 0
-        trial, n_bare = _rung_candidates(x, graph, lt, t, cs)
+        trial, n_bare, out_he = _rung_candidates(x, graph, lt, t, cs)
         if not trial:
             state["why"] = f"{len(cs)} corners, {n_bare} bare: no rung"
-        he = np.flatnonzero(lt[graph.he_face] == t)
-        bh = he[(graph.he_twin[he] < 0) | (lt[graph.he_face[np.maximum(graph.he_twin[he], 0)]] != t)]
-        face_from = {int(sv): int(graph.he_face[h]) for sv, h in zip(graph.he_src[bh].tolist(), bh.tolist())}
         for _, path, i, j in trial[:RUNG_CANDIDATES]:
             if state["cuts"] >= CUT_BUDGET:
                 state["why"] = f"cut budget ({CUT_BUDGET}) spent"
@@ -587,9 +567,9 @@ def _split_region(x, graph, lab, k, loop, corners, is_mid):
             state["next"] += 1
             part_a = cs[i:j + 1]                    # corners i .. j: the loop stretch leaving corner i
             part_b = cs[j:] + cs[:i + 1]
-            fa = face_from.get(cs[i])
-            if fa is None:
+            if cs[i] not in out_he:
                 continue
+            fa = int(graph.he_face[out_he[cs[i]]])
             la, lb = (t, new) if out[fa] == t else (new, t)
             ra = split(out, la, part_a)
             if ra is None:
@@ -605,31 +585,27 @@ def _split_region(x, graph, lab, k, loop, corners, is_mid):
 
     res = split(lab.copy(), k, [int(c) for c in corners])
     if res is None:
-        _WHY.append(state["why"])
-        return None, None, None
+        return None, None, state["why"]
     lt, done, junction_ends = res
-    pieces = [(np.flatnonzero(lt == t), cs) for t, cs in done]
-    worst = max(aspect_ratio(side_lengths(x, graph, lt, t, cs)) for t, cs in done)
-    return pieces, junction_ends, worst
+    return [(np.flatnonzero(lt == t), cs) for t, cs in done], junction_ends, ""
 
 
-def _layout(x, graph, lab, regions, sides, mid, mids):
-    """Quads of every region, or ``(None, failed region)``."""
+def _layout(x, graph, lab, regions, mid, mids):
+    """Quads of every region: ``(labels, corners, midpoints, junction rung ends), None``, or
+    ``None, (failed region, why)``."""
     midv = {mids[si]: si for si in np.flatnonzero(mid)}
     labels = np.full(len(lab), -1, np.int64)
     corners_out = []
-    junction_cuts, worst = 0, 1.0
+    junction_cuts = 0
     for k, (ok, _, loop, nl, starts) in enumerate(regions):
         on = set(loop.tolist())
         mids_k = [v for v in midv if v in on]
         pos = {int(v): i for i, v in enumerate(loop)}
         allc = sorted([int(loop[i]) for i in starts] + mids_k, key=lambda v: pos[v])
-        pieces, jc, wa = _split_region(x, graph, lab, k, loop, allc, {v: True for v in mids_k})
-        _WHY.clear()
+        pieces, jc, why = _split_region(x, graph, lab, k, allc, {v: True for v in mids_k})
         if pieces is None:
-            return None, k
+            return None, (k, why)
         junction_cuts += jc
-        worst = max(worst, wa)
         for faces, qd in pieces:
             labels[faces] = len(corners_out)
             corners_out.append([int(c) for c in qd])
@@ -650,7 +626,7 @@ def general_segmentation(mesh, graph: EdgeGraph, *, seed: int = 0, genus: int = 
     """Labels, corners and a record of the general layout (module docstring)."""
     x = np.asarray(mesh.vertices, np.float64)
     n = len(x)
-    A = _edge_csr(x, graph.edges, n)
+    A = edge_length_graph(x, graph.edges)
     rng = np.random.default_rng(seed)
     k0 = max(6, 4 * int(genus) + 2 * int(n_loops) + 2)
     cap = min(MAX_REGIONS, max(8, n // 40))
@@ -659,7 +635,6 @@ def general_segmentation(mesh, graph: EdgeGraph, *, seed: int = 0, genus: int = 
     good = 0
     for attempt in range(ATTEMPTS):
         seeds = _fps(A, int(rng.integers(n)), min(cap, k0 + 2 * attempt))
-        why = None
         # seeds added until every region is a disk
         while True:
             lab, dist = _voronoi(graph, A, seeds)
@@ -701,34 +676,34 @@ def general_segmentation(mesh, graph: EdgeGraph, *, seed: int = 0, genus: int = 
 
 def _try_layout(x, graph, lab, n, seeds, attempt, tries, variant):
     """The quads of one partition: ``(score, labels, corners, info)`` or None (the reason in ``tries``)."""
-    if True:
-        regions = _regions(graph, lab)
-        bad = [k for k, r in enumerate(regions) if not r[0]]
-        if bad:
-            tries.append(f"{len(seeds)} seeds, {variant}: after tidying region {bad[0]} {regions[bad[0]][1]}")
-            return None
-        sides = _sides(regions)
-        mids = _side_midpoints(graph, lab, regions, sides, x)
-        mid, how = _t_join(regions, sides, x, mids)
-        if mid is None:
-            tries.append(f"{len(seeds)} seeds, {variant}: {how}")
-            return None
-        out, failed = _layout(x, graph, lab, regions, sides, mid, mids)
-        if out is None:
-            tries.append(f"{len(seeds)} seeds, {variant}: region {failed} ({len(regions[failed][4])} corners) could "
-                         "not be cut into quads")
-            return None
-        labels, corners, n_mid, jc = out
-        sizes = np.array([len(np.unique(graph.faces[labels == q].reshape(-1))) for q in range(len(corners))])
-        from ._cube import _worst_aspect
+    regions = _regions(graph, lab)
+    bad = [k for k, r in enumerate(regions) if not r[0]]
+    if bad:
+        tries.append(f"{len(seeds)} seeds, {variant}: after tidying region {bad[0]} {regions[bad[0]][1]}")
+        return None
+    sides = _sides(regions)
+    mids = _side_midpoints(graph, lab, regions, sides, x)
+    mid, how = _t_join(regions, sides, x, mids)
+    if mid is None:
+        tries.append(f"{len(seeds)} seeds, {variant}: {how}")
+        return None
+    out, failed = _layout(x, graph, lab, regions, mid, mids)
+    if out is None:
+        k, why = failed
+        tries.append(f"{len(seeds)} seeds, {variant}: region {k} ({len(regions[k][4])} corners) could "
+                     f"not be cut into quads ({why})")
+        return None
+    labels, corners, n_mid, jc = out
+    sizes = np.array([len(np.unique(graph.faces[labels == q].reshape(-1))) for q in range(len(corners))])
+    from ._cube import _worst_aspect
 
-        worst = _worst_aspect(x, graph, labels, corners)
-        small = n >= 2000 and sizes.min() < MIN_VERTICES
-        score = (bool(small), bool(worst > MAX_ASPECT), len(corners), worst)
-        tries.append(f"{len(seeds)} seeds, {variant}: valid, {len(regions)} regions, {len(corners)} patches, "
-                     f"smallest {sizes.min()} vertices, worst aspect {worst:.2f}")
-        return score, labels, corners, {
-            "method": "geodesic Voronoi regions (round neighbours merged), T-join midpoints, recursive rungs",
-            "regions": len(regions), "seeds": len(seeds), "variant": variant, "midpoints": int(n_mid),
-            "rungs_at_junctions": int(jc), "partition": attempt + 1,
-            "smallest_patch_vertices": int(sizes.min()), "worst_aspect_ratio": float(worst)}
+    worst = _worst_aspect(x, graph, labels, corners)
+    small = n >= 2000 and sizes.min() < MIN_VERTICES
+    score = (bool(small), bool(worst > MAX_ASPECT), len(corners), worst)
+    tries.append(f"{len(seeds)} seeds, {variant}: valid, {len(regions)} regions, {len(corners)} patches, "
+                 f"smallest {sizes.min()} vertices, worst aspect {worst:.2f}")
+    return score, labels, corners, {
+        "method": "geodesic Voronoi regions (round neighbours merged), T-join midpoints, recursive rungs",
+        "regions": len(regions), "seeds": len(seeds), "variant": variant, "midpoints": int(n_mid),
+        "rungs_at_junctions": int(jc), "partition": attempt + 1,
+        "smallest_patch_vertices": int(sizes.min()), "worst_aspect_ratio": float(worst)}

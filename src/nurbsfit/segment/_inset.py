@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._meshgraph import EdgeGraph, cotan_weights, laplacian, patch_boundary, patch_is_disk
+from ._meshgraph import EdgeGraph, cotan_weights, edge_length_graph, laplacian, patch_boundary, patch_is_disk
 
 __all__ = ["patch_area_distortion", "inset_split", "map_key"]
 
@@ -77,16 +77,6 @@ def _junctions(graph, lab, k) -> int:
         return -1
     nl = loops[0][1]
     return int(np.count_nonzero(nl != np.roll(nl, 1)))
-
-
-def _edge_csr(xl, edges, keep=None):
-    from scipy.sparse import coo_array
-
-    e = edges if keep is None else edges[keep]
-    n = len(xl)
-    w = np.linalg.norm(xl[e[:, 0]] - xl[e[:, 1]], axis=1) + 1e-300
-    return coo_array((np.concatenate([w, w]), (np.concatenate([e[:, 0], e[:, 1]]),
-                                              np.concatenate([e[:, 1], e[:, 0]]))), shape=(n, n)).tocsr()
 
 
 def inset_split(x, graph: EdgeGraph, lab, k, corners_k, new_ids, *, uv=None, ratio=None, squeeze=1e-2,
@@ -177,7 +167,7 @@ def inset_split(x, graph: EdgeGraph, lab, k, corners_k, new_ids, *, uv=None, rat
     if uv is None or ratio is None:
         _, _, _, uv, ratio = patch_area_distortion(x, f, lab, k, corners_k)
     # ---- the tip: the squeezed vertex farthest from the boundary
-    A = _edge_csr(xl, gl.edges)
+    A = edge_length_graph(xl, gl.edges)
     dist = dijkstra(A, directed=False, indices=outer, min_only=True)
     sq = fl[ratio < squeeze].reshape(-1)
     if sq.size == 0:
@@ -274,7 +264,7 @@ def inset_split(x, graph: EdgeGraph, lab, k, corners_k, new_ids, *, uv=None, rat
             ok = ~bad[ev[:, 0]] & ~bad[ev[:, 1]]
             # an edge along either loop is no cut through the frame
             ok &= ~((on_b[ev[:, 0]] & on_b[ev[:, 1]]) | (on_i[ev[:, 0]] & on_i[ev[:, 1]]))
-            d, pred = dijkstra(_edge_csr(xl, ev, ok), directed=False, indices=int(c), return_predecessors=True)
+            d, pred = dijkstra(edge_length_graph(xl, ev, ok), directed=False, indices=int(c), return_predecessors=True)
             if not np.isfinite(d[t]):
                 return None
             v = int(t)

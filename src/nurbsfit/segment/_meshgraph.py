@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = ["EdgeGraph", "edge_graph", "cotan_weights", "label_components", "patch_boundary",
-           "clean_labels", "cut_components"]
+           "clean_labels", "cut_components", "edge_length_graph"]
 
 
 class EdgeGraph:
@@ -59,6 +59,17 @@ class EdgeGraph:
 
 def edge_graph(mesh) -> EdgeGraph:
     return EdgeGraph(mesh.faces, mesh.n_vertices)
+
+
+def edge_length_graph(x, edges, keep=None):
+    """Symmetric (n, n) csr graph of the ``edges`` (those with ``keep``) weighted by their length, n = len(x)."""
+    from scipy.sparse import coo_array
+
+    e = edges if keep is None else edges[keep]
+    n = len(x)
+    w = np.linalg.norm(x[e[:, 0]] - x[e[:, 1]], axis=1) + 1e-300
+    return coo_array((np.concatenate([w, w]), (np.concatenate([e[:, 0], e[:, 1]]),
+                                              np.concatenate([e[:, 1], e[:, 0]]))), shape=(n, n)).tocsr()
 
 
 def cotan_matrix(vertices, faces):

@@ -1,0 +1,48 @@
+"""Benchmark (issue 12, item 1): the general layout on generated plates of every topology it serves.
+
+``nurbsfit.examples.holed_plate`` at several sizes: genus 2 and 3 closed, genus 2 with a hole, genus 1
+with two holes, a pair of pants (genus 0, three loops).  For each: whether ``nurbsfit.segment``
+(``patches="fit"``, what ``nurbsfit surface`` uses) cuts it, the patches, the smallest patch's vertex
+count (the issue's rule: >= 50 on a mesh of >= 2000 vertices), the worst aspect ratio, the partitions
+tried and the seconds.  No data files needed.
+
+    OPENBLAS_NUM_THREADS=1 PYTHONPATH=src .venv/bin/python benchmarks/bench_segment_general.py
+"""
+
+from __future__ import annotations
+
+import time
+
+CASES = [dict(holes=2), dict(holes=2, closed=False), dict(holes=1, punched=2), dict(holes=2, punched=1),
+         dict(holes=2, resolution=12), dict(holes=2, resolution=16), dict(holes=2, closed=False, resolution=16),
+         dict(holes=1, punched=2, resolution=16), dict(holes=2, punched=1, resolution=16),
+         dict(holes=3, resolution=12)]
+
+
+def main() -> int:
+    from nurbsfit.examples.handles import holed_plate
+    from nurbsfit.mesh import topology
+    from nurbsfit.segment import segment
+
+    print(f"{'plate':<46} {'V':>6} {'genus':>5} {'loops':>5} {'patches':>7} {'min V':>6} {'aspect':>6} "
+          f"{'tries':>5} {'s':>6}")
+    ok, t_all = 0, time.perf_counter()
+    for kw in CASES:
+        m = holed_plate(**kw)
+        rep = topology(m)
+        t0 = time.perf_counter()
+        head = f"{str(kw):<46} {m.n_vertices:>6} {rep.genus:>5} {len(rep.boundary_loops):>5}"
+        try:
+            s = segment(m, patches="fit")
+        except Exception as exc:  # noqa: BLE001 (reported as a row)
+            print(f"{head} {'no':>7}  {str(exc)[:80]}  {time.perf_counter() - t0:.1f} s", flush=True)
+            continue
+        ok += 1
+        print(f"{head} {s.n_patches:>7} {int(s.n_vertices.min()):>6} {float(s.aspect_ratio.max()):>6.2f} "
+              f"{s.info['partitions_tried']:>5} {time.perf_counter() - t0:>6.1f}", flush=True)
+    print(f"cut: {ok} of {len(CASES)} plates, {time.perf_counter() - t_all:.0f} s in all")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

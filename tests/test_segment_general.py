@@ -104,3 +104,43 @@ def test_closed_pipeline_subdivides_a_mesh_too_coarse_for_the_general_layout(tmp
     assert s["topology"]["genus"] == 2
     assert s["max_seam_gap_rel"] <= 1e-9
     assert s["max_distance_rel"] < 0.02
+
+
+def _corner_positions(mesh, seg):
+    x = np.asarray(mesh.vertices)
+    return sorted(tuple(np.round(np.sort(x[c], axis=0).ravel(), 9)) for c in seg.corners)
+
+
+def test_general_layout_does_not_depend_on_vertex_or_face_order():
+    """The same surface with its vertices and faces shuffled (and each face's vertices rotated) gets the
+    same layout: the same patch corners at the same positions and the same triangles per patch.  Seeds
+    start at an extreme point in a seeded direction, and equal distances on the regular plate are ordered
+    by a hash of the position, not by vertex number."""
+    from nurbsfit.mesh import TriMesh
+
+    m = holed_plate(holes=2, closed=False)
+    rng = np.random.default_rng(7)
+    pv = rng.permutation(m.n_vertices)
+    fp = rng.permutation(m.n_faces)
+    inv = np.argsort(pv)
+    m2 = TriMesh(vertices=m.vertices[pv], faces=np.roll(inv[m.faces][fp], 1, axis=1), name="shuffled")
+    s1, s2 = segment(m, patches="fit"), segment(m2, patches="fit")
+    assert s1.n_patches == s2.n_patches
+    assert _corner_positions(m, s1) == _corner_positions(m2, s2)
+    # the same triangles together: face fp[i] of m is face i of m2
+    pairs = set(zip(np.asarray(s1.labels)[fp].tolist(), np.asarray(s2.labels).tolist()))
+    assert len(pairs) == s1.n_patches
+
+
+def test_merging_round_regions_gives_fewer_patches(monkeypatch):
+    """Every merge of two regions removes two junctions and so two quads: the layout with the merge levels
+    has fewer patches than the plain Voronoi partition's (merging switched off), and stays conforming."""
+    import nurbsfit.segment._general as gen
+
+    m = holed_plate(holes=2, closed=False)
+    merged = segment(m, patches="fit")
+    _check_layout(m, merged)
+    monkeypatch.setattr(gen, "MERGE_LEVELS", ())
+    plain = segment(m, patches="fit")
+    assert merged.info["regions"] < plain.info["regions"]
+    assert merged.n_patches < plain.n_patches

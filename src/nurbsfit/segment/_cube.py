@@ -333,13 +333,16 @@ def _worst_aspect(x, graph, labels, corners):
     return max(aspect_ratio(side_lengths(x, graph, labels, k, corners[k])) for k in range(len(corners)))
 
 
-def fix_short_runs(graph: EdgeGraph, labels, n_patches: int, *, max_len: int = 3, passes: int = 20):
+def fix_short_runs(graph: EdgeGraph, labels, n_patches: int, *, max_len: int = 3, passes: int = 20,
+                   tiebreak=None):
     """Remove short seams where four patches nearly meet at one point.
 
     A patch with more than four boundary runs whose shortest run is at most ``max_len``
     edges (two diagonal patches touching along a few edges at a junction of four) gives the
     faces along that run to the patch of the preceding run, so that the four patches meet at
-    one vertex.
+    one vertex.  ``tiebreak``: a per-vertex number; runs of equal length are then taken in its
+    order (by the run's first vertex) instead of the loop's, which starts at a vertex-order
+    dependent place.
     """
     lab = np.array(labels, np.int64)
     n = graph.n_vertices
@@ -358,7 +361,10 @@ def fix_short_runs(graph: EdgeGraph, labels, n_patches: int, *, max_len: int = 3
             seams = [q for q in range(len(runs)) if runs[q][2] >= 0]      # free runs are kept
             if not seams:
                 continue
-            j = min(seams, key=lambda q: runs[q][1])
+            if tiebreak is None:
+                j = min(seams, key=lambda q: runs[q][1])
+            else:
+                j = min(seams, key=lambda q: (runs[q][1], tiebreak[loop[runs[q][0]]]))
             s, ln, r = runs[j]
             if ln > max_len:
                 continue

@@ -62,15 +62,37 @@ __all__ = ["general_segmentation"]
 MAX_REGIONS = 400
 
 
-def _fps(A, start, k):
+def _geo_hash(x):
+    """A pseudo-random number in [0, 1) per point of ``x``, from its position relative to the bounding
+    box of ``x`` (so the same for any vertex order, scale or translation)."""
+    lo = x.min(axis=0)
+    span = max(float(np.ptp(x, axis=0).max()), 1e-300)
+    u = (x - lo) / span
+    v = np.sin(u @ np.array([127.1, 311.7, 74.7]) + 0.5) * 43758.5453
+    return v - np.floor(v)
+
+
+def _tie_broken_graph(x, edges, keep=None):
+    """:func:`edge_length_graph` with every length stretched by a relative 1e-7 times a hash of the
+    edge's midpoint: equal distances (common on regular meshes) are then ordered by position, not by
+    vertex number, so the layout does not depend on the order of the mesh's vertices and faces."""
+    A = edge_length_graph(x, edges, keep).tocoo()
+    A.data = A.data * (1.0 + 1e-7 * _geo_hash(np.vstack([x, 0.5 * (x[A.row] + x[A.col])]))[len(x):])
+    return A.tocsr()
+
+
+def _fps(A, start, k, hv):
+    """Farthest-point seeds from ``start``; ties go to the larger ``hv`` (a per-vertex hash)."""
     from scipy.sparse.csgraph import dijkstra
 
     seeds = [int(start)]
     d = dijkstra(A, indices=int(start))
     for _ in range(k - 1):
-        v = int(np.argmax(d))
-        if not np.isfinite(d[v]) or d[v] <= 0:
+        dm = float(np.max(d))
+        if not np.isfinite(dm) or dm <= 0:
             break
+        near = np.flatnonzero(d >= dm * (1.0 - 1e-12))
+        v = int(near[np.argmax(hv[near])])
         seeds.append(v)
         d = np.minimum(d, dijkstra(A, indices=v))
     return seeds
@@ -118,12 +140,12 @@ def _smooth_labels(graph: EdgeGraph, lab, rounds: int = 3):
     return lab
 
 
-def _tidy(graph, lab):
+def _tidy(graph, x, lab):
     """Short seams between close junctions merged, lone corner triangles moved (regions stay disks)."""
     from ._cube import fix_short_runs
 
-    lab = fix_short_runs(graph, lab, int(lab.max()) + 1, max_len=3)
-    return _widen_corners(graph, lab)
+    lab = fix_short_runs(graph, lab, int(lab.max()) + 1, max_len=3, tiebreak=_geo_hash(x))
+    return _widen_corners(graph, x, lab)
 
 
 def _main_interior(graph: EdgeGraph, lab, k, on):
@@ -151,8 +173,9 @@ def _main_interior(graph: EdgeGraph, lab, k, on):
     return out
 
 
-def _bare_corners(graph: EdgeGraph, lab, k):
-    """Corners of region ``k`` that touch no vertex of its main interior: ``[(loop index, corner)]``."""
+def _bare_corners(graph: EdgeGraph, lab, k, hv=None):
+    """Corners of region ``k`` that touch no vertex of its main interior: ``[(loop index, corner,
+    its triangles)]``, ordered by the per-vertex hash ``hv`` when given."""
     loops = patch_boundary(graph, lab, k)
     if len(loops) != 1:
         return [], None
@@ -168,10 +191,12 @@ def _bare_corners(graph: EdgeGraph, lab, k):
         sel = (fkf == c).any(axis=1)
         if not main[fkf[sel]].any():
             out.append((i, c, ft[sel]))
+    if hv is not None:              # by position, not by where the loop happens to start
+        out.sort(key=lambda r: hv[r[1]])
     return out, nl
 
 
-def _widen_corners(graph: EdgeGraph, lab, *, max_moves: int = 400):
+def _widen_corners(graph: EdgeGraph, x, lab, *, max_moves: int = 400):
     """Give a region's corner wedge to a neighbour, so that every corner reaches the region's interior.
 
     A rung (and a side's midpoint) must leave a corner through the region's interior; a corner
@@ -183,12 +208,13 @@ def _widen_corners(graph: EdgeGraph, lab, *, max_moves: int = 400):
     """
     lab = lab.copy()
     R = int(lab.max()) + 1
+    hv = _geo_hash(x)
     history = {}
     dirty = list(range(R))
     moves = 0
     while dirty and moves < max_moves:
         k = dirty.pop(0)
-        bare, nl = _bare_corners(graph, lab, k)
+        bare, nl = _bare_corners(graph, lab, k, hv)
         for i, c, fc in bare:
             if (lab == k).sum() <= len(fc):
                 continue
@@ -215,17 +241,19 @@ def _widen_corners(graph: EdgeGraph, lab, *, max_moves: int = 400):
     return lab
 
 
-#: two neighbouring regions are merged while their union's isoperimetric quotient P^2 / (4 pi A) is at
-#: most this (a disk: 1, a square: 1.27, a 2:1 rectangle: 1.43)
-MERGE_ROUNDNESS = 2.0
+#: merge levels: neighbouring regions are merged while their union's isoperimetric quotient
+#: P^2 / (4 pi A) is at most the level (a disk: 1, a square: 1.27, a 2:1 rectangle: 1.43, a 4:1 one:
+#: 2.0); each level continues the merges of the one before, and the layouts of all levels are compared
+MERGE_LEVELS = (2.0, 3.0, 4.0, 6.0)
 
 
-def _merge_regions(graph: EdgeGraph, x, lab):
-    """Merge neighbouring regions that share one side while the union stays a round disk.
+def _merge_regions(graph: EdgeGraph, x, lab, roundness: float):
+    """Merge neighbouring regions that share one side while the union stays a disk with
+    ``P^2 / (4 pi A) <= roundness``.
 
     Removing a side between two regions removes its two junctions (where three regions met, two
     remain), and every junction removed saves a quad: a closed layout of trivalent regions has
-    ``V_junctions - chi`` quads.  Greedy, the roundest union first (``MERGE_ROUNDNESS``).
+    ``V_junctions - chi`` quads.  Greedy, the roundest union first.
     """
     lab = lab.copy()
     f = graph.faces
@@ -251,7 +279,7 @@ def _merge_regions(graph: EdgeGraph, x, lab):
                 continue              # two sides in common: the union would be an annulus
             P = perim[a] + perim[b] - 2.0 * ls[0]
             q = P * P / (4.0 * np.pi * (area[a] + area[b]))
-            if q <= MERGE_ROUNDNESS:
+            if q <= roundness:
                 cands.append((q, a, b))
         done = False
         for q, a, b in sorted(cands):
@@ -305,13 +333,14 @@ def _sides(regions):
     return sides
 
 
-def _midpoint(x, verts, ok=None):
-    """The inner vertex of a side nearest half its length (among ``ok``; None if there is none)."""
+def _midpoint(x, verts, ok=None, hv=None):
+    """The inner vertex of a side nearest half its length (among ``ok``; None if there is none; ties
+    broken by the per-vertex hash ``hv``)."""
     if len(verts) < 3:
         return None
     seg = np.linalg.norm(np.diff(x[verts], axis=0), axis=1)
     cum = np.concatenate([[0.0], np.cumsum(seg)])
-    gap = np.abs(cum[1:-1] - 0.5 * cum[-1])
+    gap = np.abs(cum[1:-1] - 0.5 * cum[-1]) + 1e-9 * cum[-1] * (hv[verts[1:-1]] if hv is not None else 0.0)
     if ok is not None:
         gap = np.where(ok[verts[1:-1]], gap, np.inf)
     i = int(np.argmin(gap))
@@ -334,11 +363,12 @@ def _side_midpoints(graph, lab, regions, sides, x):
         g[fk[has_in].reshape(-1)] = True
         free[k] = g & on
     out = []
+    hv = _geo_hash(x)
     for sd in sides:
         ok = np.ones(n, bool)
         for k, _ in sd["regions"]:
             ok &= free[k]
-        out.append(_midpoint(x, sd["verts"], ok))
+        out.append(_midpoint(x, sd["verts"], ok, hv))
     return out
 
 
@@ -501,9 +531,10 @@ def _rung_candidates(x, graph, lt, t, cs):
     seg = np.linalg.norm(x[np.roll(lp, -1)] - x[lp], axis=1)
     cum = np.concatenate([[0.0], np.cumsum(seg)])
     L = cum[-1]
+    hv = _geo_hash(x)                                # ties between equal rungs broken by position
     okv0 = ~on
     keep0 = inner_edge & okv0[ev[:, 0]] & okv0[ev[:, 1]]
-    A_in = edge_length_graph(x, ev, keep0)           # the piece's interior
+    A_in = _tie_broken_graph(x, ev, keep0)           # the piece's interior
     trial = []
     for i in range(m):
         for j in range(i + 3, m, 2):
@@ -527,11 +558,11 @@ def _rung_candidates(x, graph, lt, t, cs):
                 okv = okv0.copy()
                 okv[[a, b]] = True
                 keep = inner_edge & okv[ev[:, 0]] & okv[ev[:, 1]]
-                path = _rung(edge_length_graph(x, ev, keep), a, b)
+                path = _rung(_tie_broken_graph(x, ev, keep), a, b)
             if path is None:
                 continue
             length = float(np.linalg.norm(np.diff(x[path], axis=0), axis=1).sum())
-            trial.append((length / max(arc, 1e-300), path, i, j))
+            trial.append((length / max(arc, 1e-300) * (1.0 + 1e-9 * (hv[a] + hv[b])), path, i, j))
     trial.sort(key=lambda r: r[0])
     return trial, len(bare), out_he
 
@@ -626,15 +657,20 @@ def general_segmentation(mesh, graph: EdgeGraph, *, seed: int = 0, genus: int = 
     """Labels, corners and a record of the general layout (module docstring)."""
     x = np.asarray(mesh.vertices, np.float64)
     n = len(x)
-    A = edge_length_graph(x, graph.edges)
+    A = _tie_broken_graph(x, graph.edges)
+    hv = _geo_hash(x)
     rng = np.random.default_rng(seed)
+    centre = 0.5 * (x.min(axis=0) + x.max(axis=0))
     k0 = max(6, 4 * int(genus) + 2 * int(n_loops) + 2)
     cap = min(MAX_REGIONS, max(8, n // 40))
     tries = []
     best = None
     good = 0
     for attempt in range(ATTEMPTS):
-        seeds = _fps(A, int(rng.integers(n)), min(cap, k0 + 2 * attempt))
+        # the start: the extreme vertex in a random direction (a position, not a vertex number)
+        direction = rng.normal(size=3)
+        start = int(np.argmax((x - centre) @ direction + 1e-9 * hv))
+        seeds = _fps(A, start, min(cap, k0 + 2 * attempt), hv)
         # seeds added until every region is a disk
         while True:
             lab, dist = _voronoi(graph, A, seeds)
@@ -650,17 +686,24 @@ def general_segmentation(mesh, graph: EdgeGraph, *, seed: int = 0, genus: int = 
         if bad:
             tries.append(f"{len(seeds)} seeds: region {bad[0]} {regions[bad[0]][1]}")
             continue
-        plain = _tidy(graph, lab)
-        merged = _merge_regions(graph, x, plain)
-        variants = [("merged", _tidy(graph, merged))] if int(merged.max()) < int(plain.max()) else []
-        for variant, lab in variants + [("voronoi", plain)]:
+        plain = _tidy(graph, x, lab)
+        variants, merged = [], plain
+        for level in MERGE_LEVELS:
+            nxt = _merge_regions(graph, x, merged, level)
+            if int(nxt.max()) < int(merged.max()):
+                merged = nxt
+                variants.append((f"merged at roundness {level:g}", _tidy(graph, x, merged)))
+        # the most merged first: its layout has the fewest patches when it is within the rules
+        for variant, lab in variants[::-1] + [("voronoi", plain)]:
             res = _try_layout(x, graph, lab, n, seeds, attempt, tries, variant)
             if res is None:
                 continue
             score, labels, corners, info = res
             if best is None or score < best[0]:
                 best = (score, labels, corners, info)
-            good += int(not score[0] and not score[1])
+            if not score[0] and not score[1]:
+                good += 1
+                break                     # the less merged variants of this partition give more patches
         if good >= GOOD_ENOUGH:
             break
     if best is not None:

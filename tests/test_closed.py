@@ -424,3 +424,37 @@ def test_two_sided_option_is_checked_up_front(tmp_path):
     with pytest.raises(InputError, match="two_sided must be"):
         reconstruct_closed(mesh, tmp_path, segmentation=seg, degrees=(3, 3), knots=(2, 2), two_sided="yes")
     assert not any(tmp_path.iterdir())
+
+
+def test_corner_normal_jump_uses_the_limit_normal_at_a_straight_corner():
+    """A patch corner of 180 degrees (a layout midpoint on a straight side) has parallel S_u and S_v and no
+    normal of its own; the jump there is measured with the normal the patch has just inside the corner, so two
+    coplanar patches show no jump (the raw cross product there is near zero, here pointing the other way:
+    180 degrees before)."""
+    from nurbsfit.pipeline.closed import corner_normal_jumps
+    from nurbsfit.spline.multipatch import MultiPatch
+    from nurbsfit.spline.tensor import Surface
+
+    k2 = np.array([0.0, 0, 0, 1, 1, 1])
+    # a half disk in z = 0: corner (0, 0) at the origin, side v = 0 along +x, side u = 0 along -x
+    P = np.zeros((3, 3, 3))
+    P[:, 0] = [[0, 0, 0], [1, 0, 0], [2, 0, 0]]
+    P[0, :] = [[0, 0, 0], [-1, -1e-4, 0], [-2, 0, 0]]      # a hair off straight: S_u x S_v flips there
+    P[1, 1], P[2, 1], P[1, 2], P[2, 2] = [0.5, 1, 0], [2, 1.5, 0], [-2, 1.5, 0], [0, 2.5, 0]
+    a = Surface(knots=(k2, k2), degrees=(2, 2), control_points=P)
+    # below it, the strip y in [-1, 0] whose side v = 1 is a's side v = 0
+    k1 = np.array([0.0, 0, 1, 1])
+    Q = np.array([[[0, -1, 0], [0, 0, 0]], [[2, -1, 0], [2, 0, 0]]], float)
+    b = Surface(knots=(k1, k1), degrees=(1, 1), control_points=Q)
+    mid = np.array([[0.5, 0.5]])
+    na = np.cross(*a.derivatives(mid, order=1)[0, [1, 0], [0, 1]])
+    nb = np.cross(*b.derivatives(mid, order=1)[0, [1, 0], [0, 1]])
+    assert na[2] * nb[2] > 0                                      # the two patches agree on the side
+    d0 = a.derivatives(np.array([[0.0, 0.0]]), order=1)[0]
+    n0 = np.cross(d0[1, 0], d0[0, 1])
+    assert np.linalg.norm(n0) < 1e-3 * np.linalg.norm(d0[1, 0]) * np.linalg.norm(d0[0, 1])   # singular
+    assert n0[2] * nb[2] < 0                                      # its raw normal points the wrong way
+    mp = MultiPatch(patches=(a, b), interfaces=({"patches": [0, 1], "sides": ["v0", "v1"]},))
+    out = corner_normal_jumps(mp, [{"patches": [0, 1], "edges": [0, 2], "flip": False}])
+    assert out["singular_corners"] == 1
+    assert out["at_corners_deg"] < 1e-3 and out["near_corners_deg"] < 1e-6

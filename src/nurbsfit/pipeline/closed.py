@@ -360,12 +360,29 @@ def corner_normal_jumps(multipatch, interfaces, *, offset: float = 0.01) -> dict
 
     Returns
     -------
-    dict ``at_corners_deg`` (largest angle between the two patches' normals exactly at a seam end;
-    undefined normals — a singular corner — count as they come out), ``near_corners_deg``
-    (largest at ``offset`` from the ends), ``singular_corners`` (seam ends where a patch's
-    ``|S_u x S_v| < 1e-3 |S_u| |S_v|``)
+    dict ``at_corners_deg`` (largest angle between the two patches' normals exactly at a seam end),
+    ``near_corners_deg`` (largest at ``offset`` from the ends), ``singular_corners`` (seam ends
+    where a patch's ``|S_u x S_v| < 1e-3 |S_u| |S_v|``: a corner of 180 degrees, where a layout's
+    midpoint sits on a straight side, has parallel ``S_u`` and ``S_v`` and no normal of its own;
+    there the normal the patch has just inside the corner is used: the first-order term of
+    ``S_u x S_v`` along the diagonal into the patch, ``d/dt (S_u x S_v)(c + t (a, b))`` with
+    ``(a, b)`` pointing inside -- the direction the normal takes once off the corner, which is the
+    surface's normal there, the one the patch's neighbours have)
     """
     from ..fit.multipatch import _edges_of, _flip_of
+
+    def normals(patch, uv):
+        d = patch.derivatives(uv, order=2)
+        n = np.cross(d[:, 1, 0], d[:, 0, 1])
+        s = np.linalg.norm(d[:, 1, 0], axis=1) * np.linalg.norm(d[:, 0, 1], axis=1)
+        bad = np.linalg.norm(n, axis=1) < 1e-3 * s
+        if bad.any():
+            a, b = (1.0 - 2.0 * np.round(uv[bad])).T[:, :, None]      # into the patch from its corner
+            db = d[bad]
+            su_t = a * db[:, 2, 0] + b * db[:, 1, 1]                   # d/dt S_u along (a, b)
+            sv_t = a * db[:, 1, 1] + b * db[:, 0, 2]
+            n[bad] = np.cross(su_t, db[:, 0, 1]) + np.cross(db[:, 1, 0], sv_t)
+        return n, bad
 
     at, near, sing = 0.0, 0.0, 0
     for itf in interfaces:
@@ -373,15 +390,12 @@ def corner_normal_jumps(multipatch, interfaces, *, offset: float = 0.01) -> dict
         ki, kj = _edges_of(itf)
         flip = _flip_of(itf, ki)
         t = np.array([0.0, offset, 1.0 - offset, 1.0])
-        di = multipatch.patches[i].derivatives(_side_uv(ki, t), order=1)
-        dj = multipatch.patches[j].derivatives(_side_uv(kj, 1.0 - t if flip else t), order=1)
-        ni, nj = np.cross(di[:, 1, 0], di[:, 0, 1]), np.cross(dj[:, 1, 0], dj[:, 0, 1])
+        ni, bi = normals(multipatch.patches[i], _side_uv(ki, t))
+        nj, bj = normals(multipatch.patches[j], _side_uv(kj, 1.0 - t if flip else t))
         ang = np.degrees(np.arctan2(np.linalg.norm(np.cross(ni, nj), axis=1), np.einsum("ij,ij->i", ni, nj)))
         at = max(at, float(ang[[0, 3]].max()))
         near = max(near, float(ang[[1, 2]].max()))
-        for d, n in ((di, ni), (dj, nj)):
-            s = np.linalg.norm(d[:, 1, 0], axis=1) * np.linalg.norm(d[:, 0, 1], axis=1)
-            sing += int(np.sum(np.linalg.norm(n[[0, 3]], axis=1) < 1e-3 * s[[0, 3]]))
+        sing += int(bi[[0, 3]].sum() + bj[[0, 3]].sum())
     return {"at_corners_deg": at, "near_corners_deg": near, "singular_corners": sing}
 
 

@@ -15,11 +15,14 @@ layout, in three steps, each of which is guaranteed on a manifold mesh:
    seed (across the handle), and the partition is redone.  This always ends: regions smaller
    than the shortest non-contractible loop are disks.
    Then neighbouring regions that share one side are merged, roundest union first, while the
-   union's isoperimetric quotient ``P^2 / (4 pi A)`` is at most ``MERGE_ROUNDNESS`` = 2: removing a
-   side removes its two junctions, and a closed layout of trivalent regions has ``V_junctions -
-   chi`` quads, so each merge saves two (measured on the generated plates: 41 -> 32 patches for
-   genus 2, 33 -> 18 for genus 1 with two holes, and 10 of 10 plates cut instead of 7, since the
-   merged regions are larger).  The unmerged partition is tried too; the better layout is kept.
+   union's isoperimetric quotient ``P^2 / (4 pi A)`` stays at most a level of ``MERGE_LEVELS``
+   (2, 3, 4, 6; each level continues the one before): removing a side removes its two junctions,
+   and a closed layout of trivalent regions has ``V_junctions - chi`` quads, so each merge saves
+   two.  The layouts of every level and of the unmerged partition are tried, the most merged
+   first; the first within the rules below is kept (measured on the generated plates: genus 2 at
+   7.8k vertices 41 -> 17 patches, a pair of pants 21 -> 4, genus 1 with two holes 33 -> 12; a
+   single level of 2 gave 32, 18 and 18).  Merging stops where two neighbours share two sides (the
+   union would be an annulus), so a genus-2 surface keeps about six regions.
 2. **Even corners** (a T-join).  A polygon with an even number of corners splits into quads, an
    odd one does not; a midpoint (a new corner in the middle of a side) changes the parity of
    the two regions that share the side.  The sides with midpoints are a T-join of the odd
@@ -37,6 +40,12 @@ layout, in three steps, each of which is guaranteed on a manifold mesh:
    Twelve partitions at most are tried (another farthest-point start and two more seeds each);
    of the valid ones with every patch of >= 50 vertices and aspect ratio <= 4, the one with the
    fewest patches among the first three is kept.
+
+The layout does not depend on the order of the mesh's vertices and faces (a test shuffles them):
+each partition starts at the extreme vertex in a seeded random direction, and the ties that a
+regular mesh is full of (equal graph distances, two vertices equally near a side's middle, rungs
+of equal length, corners waiting to be widened, seams of equal length) are broken by a hash of
+the position (:func:`_geo_hash`), never by vertex number.
 
 Why not the special layouts' maps: a cut graph of a genus-g surface needs 2 g generator
 loops and a pants or polygon-schema decomposition whose corners must then be matched

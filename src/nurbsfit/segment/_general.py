@@ -701,9 +701,11 @@ def general_segmentation(mesh, graph: EdgeGraph, *, seed: int = 0, genus: int = 
             nxt = _merge_regions(graph, x, merged, level)
             if int(nxt.max()) < int(merged.max()):
                 merged = nxt
-                variants.append((f"merged at roundness {level:g}", _tidy(graph, x, merged)))
-        # the most merged first: its layout has the fewest patches when it is within the rules
-        for variant, lab in variants[::-1] + [("voronoi", plain)]:
+                variants.append((f"merged at roundness {level:g}", merged))
+        # the most merged first: its layout has the fewest patches when it is within the rules (each
+        # variant tidied only when it is tried: most attempts stop at the first or second)
+        for variant, lab in variants[::-1] + [("voronoi", None)]:
+            lab = plain if lab is None else _tidy(graph, x, lab)
             res = _try_layout(x, graph, lab, n, seeds, attempt, tries, variant)
             if res is None:
                 continue

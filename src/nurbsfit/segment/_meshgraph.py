@@ -156,8 +156,11 @@ def cut_components(graph: EdgeGraph, inside, cut) -> tuple[int, np.ndarray]:
     t = graph.he_twin
     hh = he[t[he] >= 0]
     hh = hh[inside[graph.he_face[t[hh]]]]
-    keep = np.array([(min(a, b), max(a, b)) not in cut
-                     for a, b in zip(graph.he_src[hh].tolist(), graph.he_dst[hh].tolist())], bool)
+    a, b = graph.he_src[hh], graph.he_dst[hh]
+    n = np.int64(graph.n_vertices)
+    key = np.minimum(a, b) * n + np.maximum(a, b)
+    cut_key = np.array([int(p) * int(n) + int(q) for p, q in cut], np.int64)
+    keep = ~np.isin(key, cut_key)
     loc = np.full(len(inside), -1, np.int64)
     loc[fk] = np.arange(len(fk))
     A = coo_array((np.ones(int(keep.sum())), (loc[graph.he_face[hh[keep]]], loc[graph.he_face[t[hh[keep]]]])),
@@ -282,13 +285,11 @@ def patch_is_disk(graph: EdgeGraph, labels, k) -> tuple[bool, str]:
                                     directed=False)
     if ncomp != 1:
         return False, f"{ncomp} components"
-    V = len(np.unique(fs))
-    E = len(np.unique(graph.edge_of_he[he]))
-    chi = V - E + len(fs)
     # boundary half-edges: vertex with two outgoing boundary half-edges = pinched
-    t = graph.he_twin
-    other = np.where(t[he] >= 0, lab[graph.he_face[np.maximum(t[he], 0)]], -1)
-    bd = he[(t[he] < 0) | (other != k)]
+    bd = he[~inner]
+    V = int(np.count_nonzero(np.bincount(fs.reshape(-1), minlength=graph.n_vertices)))
+    E = (3 * len(fs) + len(bd)) // 2          # an inner edge has two of the faces' half-edges, a boundary one one
+    chi = V - E + len(fs)
     src = graph.he_src[bd]
     if len(src) and np.bincount(src).max() > 1:
         return False, "boundary touches itself at a vertex"

@@ -458,3 +458,30 @@ def test_corner_normal_jump_uses_the_limit_normal_at_a_straight_corner():
     out = corner_normal_jumps(mp, [{"patches": [0, 1], "edges": [0, 2], "flip": False}])
     assert out["singular_corners"] == 1
     assert out["at_corners_deg"] < 1e-3 and out["near_corners_deg"] < 1e-6
+
+
+def test_corner_normal_jump_at_a_collapsed_corner_uses_the_second_order_normal():
+    """Where C1 seams meet at a corner of three patches, the 2 x 2 corner control points collapse into one
+    (S_u = S_v = S_uv = 0 there); the normal just inside is then S_uu x S_vv (the second-order term), and two
+    coplanar patches show no jump (the raw cross product, of rounding-size vectors, points the other way)."""
+    from nurbsfit.pipeline.closed import corner_normal_jumps
+    from nurbsfit.spline.multipatch import MultiPatch
+    from nurbsfit.spline.tensor import Surface
+
+    k3 = np.array([0.0, 0, 0, 0, 1, 1, 1, 1])
+    g = np.linspace(0.0, 3.0, 4)
+    P = np.zeros((4, 4, 3))
+    P[..., 0], P[..., 1] = np.meshgrid(g, g, indexing="ij")
+    P[:2, :2] = 0.0                                               # the corner block collapsed,
+    P[1, 0], P[0, 1] = [1e-13, 0, 0], [0, -1e-13, 0]              # to rounding: S_u x S_v points down
+    a = Surface(knots=(k3, k3), degrees=(3, 3), control_points=P)
+    k1 = np.array([0.0, 0, 1, 1])
+    Q = np.array([[[0, -1, 0], [0, 0, 0]], [[3, -1, 0], [3, 0, 0]]], float)
+    b = Surface(knots=(k1, k1), degrees=(1, 1), control_points=Q)
+    d0 = a.derivatives(np.array([[0.0, 0.0]]), order=1)[0]
+    assert np.linalg.norm(d0[1, 0]) < 1e-12 and np.linalg.norm(d0[0, 1]) < 1e-12
+    assert np.cross(d0[1, 0], d0[0, 1])[2] < 0
+    mp = MultiPatch(patches=(a, b), interfaces=({"patches": [0, 1], "sides": ["v0", "v1"]},))
+    out = corner_normal_jumps(mp, [{"patches": [0, 1], "edges": [0, 2], "flip": False}])
+    assert out["singular_corners"] == 1
+    assert out["at_corners_deg"] < 1e-6

@@ -362,26 +362,34 @@ def corner_normal_jumps(multipatch, interfaces, *, offset: float = 0.01) -> dict
     -------
     dict ``at_corners_deg`` (largest angle between the two patches' normals exactly at a seam end),
     ``near_corners_deg`` (largest at ``offset`` from the ends), ``singular_corners`` (seam ends
-    where a patch's ``|S_u x S_v| < 1e-3 |S_u| |S_v|``: a corner of 180 degrees, where a layout's
-    midpoint sits on a straight side, has parallel ``S_u`` and ``S_v`` and no normal of its own;
-    there the normal the patch has just inside the corner is used: the first-order term of
-    ``S_u x S_v`` along the diagonal into the patch, ``d/dt (S_u x S_v)(c + t (a, b))`` with
-    ``(a, b)`` pointing inside -- the direction the normal takes once off the corner, which is the
-    surface's normal there, the one the patch's neighbours have)
+    where a patch has no normal of its own: ``|S_u x S_v| < 1e-3 |S_u| |S_v|``, or ``S_u`` and
+    ``S_v`` vanish).  Two kinds occur: a corner of 180 degrees (a layout midpoint on a straight
+    side: ``S_u`` and ``S_v`` parallel), and a corner where three or five patches meet, at which C1
+    seams collapse the 2 x 2 corner control points into one (``S_u = S_v = S_uv = 0``).  There
+    the normal the patch has just inside the corner is used: the first term of the Taylor series
+    of ``(S_u x S_v)(c + t (a, b))`` in ``t`` that does not vanish, ``(a, b)`` pointing inside
+    along the diagonal -- the direction the normal takes once off the corner, the normal the
+    surface has there.
     """
     from ..fit.multipatch import _edges_of, _flip_of
 
     def normals(patch, uv):
         d = patch.derivatives(uv, order=2)
-        n = np.cross(d[:, 1, 0], d[:, 0, 1])
-        s = np.linalg.norm(d[:, 1, 0], axis=1) * np.linalg.norm(d[:, 0, 1], axis=1)
-        bad = np.linalg.norm(n, axis=1) < 1e-3 * s
+        su, sv = d[:, 1, 0], d[:, 0, 1]
+        n = np.cross(su, sv)
+        lsu, lsv = np.linalg.norm(su, axis=1), np.linalg.norm(sv, axis=1)
+        big = np.max([np.linalg.norm(d[:, a, b], axis=1) for a, b in ((1, 0), (0, 1), (2, 0), (1, 1), (0, 2))],
+                     axis=0) + 1e-300
+        flat = np.maximum(lsu, lsv) < 1e-9 * big                      # S_u = S_v = 0
+        bad = flat | (np.linalg.norm(n, axis=1) < 1e-3 * lsu * lsv)
         if bad.any():
             a, b = (1.0 - 2.0 * np.round(uv[bad])).T[:, :, None]      # into the patch from its corner
             db = d[bad]
             su_t = a * db[:, 2, 0] + b * db[:, 1, 1]                   # d/dt S_u along (a, b)
             sv_t = a * db[:, 1, 1] + b * db[:, 0, 2]
-            n[bad] = np.cross(su_t, db[:, 0, 1]) + np.cross(db[:, 1, 0], sv_t)
+            n1 = np.cross(su_t, db[:, 0, 1]) + np.cross(db[:, 1, 0], sv_t)
+            n2 = np.cross(su_t, sv_t)
+            n[bad] = np.where(flat[bad][:, None], n2, n1)
         return n, bad
 
     at, near, sing = 0.0, 0.0, 0

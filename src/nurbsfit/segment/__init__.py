@@ -58,8 +58,8 @@ Other topologies
   regions (seeds added until every region is a disk, round neighbours merged), midpoints on a
   T-join of sides so that every region has an even number of corners, each region cut into quads
   along shortest interior edge paths between its corners.  More patches than the minimum (a
-  generated genus-2 plate of 7.8k vertices: 32; a pair of pants of 3.3k: 18), but conforming by
-  construction; the
+  generated genus-2 plate of 7.8k vertices: 17; a pair of pants of 3.3k: 4), but conforming by
+  construction and independent of the vertex order; the
   figures of the partitions tried are in ``info``.  ``patches=N`` is refused there.
 * **Closed genus 0, number of patches chosen** (``patches="auto"``, what ``nurbsfit surface``
   uses; the default ``patches=None`` keeps the six of the cube layout, which the solid

@@ -584,21 +584,28 @@ def _split_region(x, graph, lab, k, corners, is_mid):
     an edge path through its interior that leaves each corner through the middle of its fan; the
     rungs are tried shortest first relative to the shorter boundary arc they cut off (fat parts),
     each cut must give two disks, and the parts are cut again until all have four corners.  When
-    a part cannot be cut, the search returns to the last choice (at most ``CUT_BUDGET`` cuts).
+    a part cannot be cut, the search returns to the last choice (at most ``CUT_BUDGET`` cuts).  A
+    split whose quads have an aspect ratio above ``MAX_ASPECT`` (long thin strips, which a big
+    merged region gives when its first rungs cut off slivers) is not taken at once: the other rungs
+    are tried too while the budget lasts, and the split with the smallest worst aspect is kept.
     """
+    from ._cube import aspect_ratio, side_lengths
+
     state = {"next": int(lab.max()) + 1, "cuts": 0, "why": ""}
 
     def split(lt, t, cs):
-        """-> (labels, [(label, corners) of its quads], junction ends) or None."""
+        """-> (labels, [(label, corners) of its quads], junction ends, worst aspect) or None."""
         if len(cs) == 4:
-            return lt, [(t, cs)], 0
+            return lt, [(t, cs)], 0, aspect_ratio(side_lengths(x, graph, lt, t, cs))
         trial, n_bare, out_he = _rung_candidates(x, graph, lt, t, cs)
         if not trial:
             state["why"] = f"{len(cs)} corners, {n_bare} bare: no rung"
+        best = None
         for _, path, i, j in trial[:RUNG_CANDIDATES]:
             if state["cuts"] >= CUT_BUDGET:
-                state["why"] = f"cut budget ({CUT_BUDGET}) spent"
-                return None
+                if best is None:
+                    state["why"] = f"cut budget ({CUT_BUDGET}) spent"
+                return best
             state["cuts"] += 1
             new = state["next"]
             out = _cut_piece(x, graph, lt, t, path, new)
@@ -618,15 +625,20 @@ def _split_region(x, graph, lab, k, corners, is_mid):
             if rb is None:
                 continue
             ends = int(not is_mid.get(cs[i], False)) + int(not is_mid.get(cs[j], False))
-            return rb[0], ra[1] + rb[1], ra[2] + rb[2] + ends
-        if trial and not state["why"]:
+            res = (rb[0], ra[1] + rb[1], ra[2] + rb[2] + ends, max(ra[3], rb[3]))
+            if res[3] <= MAX_ASPECT:
+                return res
+            # too long and thin: other rungs are tried while the budget lasts, the best kept
+            if best is None or res[3] < best[3]:
+                best = res
+        if best is None and trial and not state["why"]:
             state["why"] = f"{len(cs)} corners, {n_bare} bare, {len(trial)} rungs: none cuts"
-        return None
+        return best
 
     res = split(lab.copy(), k, [int(c) for c in corners])
     if res is None:
         return None, None, state["why"]
-    lt, done, junction_ends = res
+    lt, done, junction_ends, _ = res
     return [(np.flatnonzero(lt == t), cs) for t, cs in done], junction_ends, ""
 
 

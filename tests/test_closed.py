@@ -485,3 +485,32 @@ def test_corner_normal_jump_at_a_collapsed_corner_uses_the_second_order_normal()
     out = corner_normal_jumps(mp, [{"patches": [0, 1], "edges": [0, 2], "flip": False}])
     assert out["singular_corners"] == 1
     assert out["at_corners_deg"] < 1e-6
+
+
+def test_closed_surface_with_one_small_hole_is_split_not_squeezed_into_one_patch(tmp_path):
+    """A closed scan with one small hole is a disk, but its one-patch map puts the whole body into a corner
+    of the square (almost all of the area under a tenth of its share), which the mean area distortion
+    misses.  It is split (rings around the hole and a cap), and the fit is accurate; fitted as the one
+    patch anyway (the map given), the same degrees and knots miss the surface by far."""
+    from nurbsfit.mesh import TriMesh
+    from nurbsfit.param import parametrize
+    from nurbsfit.pipeline.surface import reconstruct
+    from nurbsfit.segment import SPLIT_AREA_DISTORTION, SPLIT_SQUEEZED_SHARE, segment, squeezed_share
+
+    mesh, _ = _ellipsoid(4)
+    c = mesh.vertices[mesh.faces].mean(axis=1)
+    keep = np.linalg.norm(c - c[0], axis=1) > 0.05                 # a hole of ~2 % of the diagonal
+    used = np.unique(mesh.faces[keep])
+    remap = np.full(mesh.n_vertices, -1)
+    remap[used] = np.arange(len(used))
+    holed = TriMesh(mesh.vertices[used], remap[mesh.faces[keep]], name="ellipsoid with a hole")
+    par = parametrize(holed)
+    assert par.quality.area_distortion_mean < SPLIT_AREA_DISTORTION          # the mean does not see it
+    assert squeezed_share(holed, par) > SPLIT_SQUEEZED_SHARE
+    seg = segment(holed, patches="fit")
+    assert seg.method.startswith("disk split") and seg.n_patches >= 5
+    split = reconstruct(holed, tmp_path / "split", degrees=(3, 3), knots=(6, 6), formats="json").summary
+    one = reconstruct(holed, tmp_path / "one", param=par, degrees=(3, 3), knots=(6, 6), formats="json").summary
+    assert split["max_seam_gap_rel"] <= 1e-9
+    assert split["rms_distance_rel"] < 0.005 and split["max_distance_rel"] < 0.03
+    assert one["rms_distance_rel"] > 5 * split["rms_distance_rel"]

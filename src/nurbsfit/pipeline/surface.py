@@ -160,16 +160,12 @@ def _in_units(value, scale: float, power: int):
         math.copysign(10.0 ** lg, value)
 
 
-def _too_distorted(param):
+def _too_distorted(param, mesh=None):
     """Why a disk's one-patch map is too distorted to fit (the segmentation's rule), or None."""
-    from ..segment import SPLIT_AREA_DISTORTION
+    from ..segment import one_patch_map_too_distorted
 
-    q = param.quality
-    if q.area_distortion_mean > SPLIT_AREA_DISTORTION:
-        return (f"the one-patch map of this disk is too distorted (area distortion mean "
-                f"{q.area_distortion_mean:.3g} > {SPLIT_AREA_DISTORTION:g}: part of the surface is squeezed "
-                "into a corner of the square): fitted as several patches")
-    return None
+    why = one_patch_map_too_distorted(mesh if mesh is not None else param.mesh, param)
+    return None if why is None else why + ": fitted as several patches"
 
 
 def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=None, smoothing=None,
@@ -276,7 +272,7 @@ def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=N
     t0 = time.perf_counter()
     if param is None:
         param = parametrize(mesh)
-        reason = _too_distorted(param) if tolerance is None else None
+        reason = _too_distorted(param, mesh) if tolerance is None else None
         if reason:  # a disk whose one-patch map squeezes it (issue 12): segment -> C1 poly-NURBS
             from .closed import reconstruct_closed
 

@@ -33,7 +33,11 @@ Other topologies
 * **Open disk** (one boundary loop, genus 0): mapped as one patch (``nurbsfit.param``); when
   that map is too distorted (mean area distortion > ``SPLIT_AREA_DISTORTION`` = 1e5: a part of
   the surface squeezed into a corner of the square, where no knot vector reaches it — femur_sack:
-  8e8; the figures, angle distortion included, are in ``info["one_patch_map"]``; angle
+  8e8; or more than ``SPLIT_SQUEEZED_SHARE`` = half of the surface area mapped to under a tenth
+  of its share of the square — a closed scan with one small hole, whose body the map puts into a
+  corner: the duck with a hole of 4 % of the diagonal has a mean of only 2.6e3 but 94 % of its
+  area squeezed, and fitted as one patch (3,3/20,20) it missed by RMS 8.5 % / max 23 %, split into
+  9 patches 0.10 % / 1.1 %; the figures, angle distortion included, are in ``info["one_patch_map"]``; angle
   distortion alone is no reason: the least-squares fit tolerates shear, and paper 1's own femur
   patches, 52–64° of mean angle distortion and area distortion up to 5e3, fit to about 1 % of the
   diagonal as one patch each, better than split)
@@ -362,6 +366,41 @@ def _measure(mesh, graph, labels, corners, method, notes, info, *, maps=None) ->
 #: a disk is split when the mean area distortion of its one-patch map (max(r, 1/r) of the triangle
 #: area shares) exceeds this; see the module docstring for why the angle distortion is not a reason
 SPLIT_AREA_DISTORTION = 1e5
+#: ... or when more than this share of its surface area is mapped to under 1/10 of its fair share of
+#: the square (the bulk of the surface squeezed: a closed scan with one small hole, whose map puts the
+#: whole body into a corner; the mean is dominated by a few extreme triangles and misses it).
+#: Measured (one-patch maps): face 0.000, terrain 0.000, ear 0.010, femur4 patches 0.07-0.33 (they
+#: fit to about 1 % as one patch); the duck with a hole of 1-10 % of the diagonal 0.85-0.97 (a fixed
+#: 3,3/20,20 fit as one patch: RMS 5.4-12 %, max 19-30 % of the diagonal), femur_sack 0.80, the
+#: femur with a hole 0.80-0.92, the tooth with a hole of 2 % 0.86
+SPLIT_SQUEEZED_SHARE = 0.5
+
+
+def one_patch_map_too_distorted(mesh, param) -> str | None:
+    """Why the one-patch map ``param`` of the disk ``mesh`` is too distorted to fit (the rule of
+    ``SPLIT_AREA_DISTORTION`` and ``SPLIT_SQUEEZED_SHARE``), or None when it is fine."""
+    q = param.quality
+    if q.area_distortion_mean > SPLIT_AREA_DISTORTION:
+        return (f"the one-patch map of this disk is too distorted (area distortion mean "
+                f"{q.area_distortion_mean:.3g} > {SPLIT_AREA_DISTORTION:g}: part of the surface is squeezed "
+                "into a corner of the square)")
+    share = squeezed_share(mesh, param)
+    if share > SPLIT_SQUEEZED_SHARE:
+        return (f"the one-patch map of this disk is too distorted ({100 * share:.0f} % of the surface area "
+                f"mapped to under a tenth of its share of the square, > {100 * SPLIT_SQUEEZED_SHARE:.0f} %: the "
+                "bulk of the surface is squeezed into part of the square, e.g. a closed scan with one small hole)")
+    return None
+
+
+def squeezed_share(mesh, param) -> float:
+    """Share of the surface area that the map ``param`` puts under a tenth of its fair share of the square."""
+    from ..param.quality import area_share_ratios, share_below
+
+    pm = param.mesh if getattr(param, "mesh", None) is not None else mesh
+    if pm is None:
+        return 0.0
+    a3, ratio = area_share_ratios(pm.vertices, pm.faces, param.uv)
+    return 0.0 if ratio is None else float(share_below(a3, ratio, 0.1))
 
 
 def _RINGS(extra):
@@ -661,15 +700,19 @@ def _disk(mesh, graph, rep, patches, notes):
 
     par = parametrize(mesh)
     q = par.quality
-    too = q.area_distortion_mean > SPLIT_AREA_DISTORTION
+    too = one_patch_map_too_distorted(mesh, par) is not None
+    share = squeezed_share(mesh, par)
     one = {"angle_distortion_mean_deg": float(q.angle_distortion_mean),
            "angle_distortion_max_deg": float(q.angle_distortion_max),
            "area_distortion_mean": float(q.area_distortion_mean), "area_distortion_max": float(q.area_distortion_max),
-           "split_if": f"area distortion mean > {SPLIT_AREA_DISTORTION:g}"}
+           "squeezed_area_share": share,
+           "split_if": (f"area distortion mean > {SPLIT_AREA_DISTORTION:g} or squeezed area share > "
+                        f"{SPLIT_SQUEEZED_SHARE:g}")}
     split = too if patches is None else patches != 1
     one["decision"] = ("split" if split else "one patch") + (" (asked)" if patches is not None else "")
     notes.append(f"one-patch map: angle distortion mean {q.angle_distortion_mean:.3g} deg, area distortion mean "
-                 f"{q.area_distortion_mean:.3g} -> {one['decision']}")
+                 f"{q.area_distortion_mean:.3g}, {100 * share:.0f} % of the area squeezed to under a tenth "
+                 f"-> {one['decision']}")
     if not split:
         # (parametrize may have split collapsing boundary triangles; its corners are input vertex ids)
         labels = np.zeros(mesh.n_faces, np.int64)

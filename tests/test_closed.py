@@ -514,3 +514,24 @@ def test_closed_surface_with_one_small_hole_is_split_not_squeezed_into_one_patch
     assert split["max_seam_gap_rel"] <= 1e-9
     assert split["rms_distance_rel"] < 0.005 and split["max_distance_rel"] < 0.03
     assert one["rms_distance_rel"] > 5 * split["rms_distance_rel"]
+
+
+def test_closed_surface_with_two_small_holes_gets_rings_not_hole_to_hole_strips():
+    """Two small holes make an annulus whose four quarters would run from hole to hole, thin at both ends
+    (sides on the holes tiny); rings of four are added while the worst aspect ratio is above RING_ASPECT."""
+    from nurbsfit.mesh import TriMesh
+    from nurbsfit.segment import RING_ASPECT, segment
+
+    mesh, _ = _ellipsoid(4)
+    c = mesh.vertices[mesh.faces].mean(axis=1)
+    far = int(np.argmax(np.linalg.norm(c - c[0], axis=1)))
+    keep = (np.linalg.norm(c - c[0], axis=1) > 0.05) & (np.linalg.norm(c - c[far], axis=1) > 0.05)
+    used = np.unique(mesh.faces[keep])
+    remap = np.full(mesh.n_vertices, -1)
+    remap[used] = np.arange(len(used))
+    holed = TriMesh(mesh.vertices[used], remap[mesh.faces[keep]], name="ellipsoid with two holes")
+    one_ring = segment(holed, patches=4)
+    seg = segment(holed, patches="fit")
+    assert seg.method.startswith("annulus") and seg.n_patches >= 8 and seg.n_patches % 4 == 0
+    assert one_ring.aspect_ratio.max() > 5 * RING_ASPECT
+    assert seg.aspect_ratio.max() < one_ring.aspect_ratio.max() / 3

@@ -680,6 +680,43 @@ def _inset_squeezed(mesh, graph, labels, corners, notes, *, maps=None):
     return labels, np.array(corners, np.int64), record
 
 
+def _annulus(mesh, graph, loops, notes, seed):
+    """Four patches around an annulus; rings of four while the quarters are long (worst aspect ratio above
+    ``RING_ASPECT``: two small holes in a closed scan give a tube whose quarters run from hole to hole,
+    e.g. the duck with two holes of 1 % of the diagonal: 114 with one ring, 4.2 with two); the general
+    layout where no ring count can be cut."""
+    from ._cube import _worst_aspect, cylinder_segmentation
+
+    x = np.asarray(mesh.vertices)
+    what = "four patches around the annulus"
+    try:
+        best = cylinder_segmentation(mesh, graph, loops[0], loops[1], caps=(False, False), what=what, rings=1)
+    except MeshTopologyError as exc:
+        from ._general import general_segmentation
+
+        notes.append(f"the annulus' cylinder map could not be cut ({exc}); the general layout instead")
+        return general_segmentation(mesh, graph, seed=seed, genus=0, n_loops=2)
+    ar = _worst_aspect(x, graph, best[0], best[1])
+    tried = [(1, float(ar))]
+    for rings in range(2, MAX_RINGS + 1):
+        if ar <= RING_ASPECT:
+            break
+        try:
+            cand = cylinder_segmentation(mesh, graph, loops[0], loops[1], caps=(False, False), what=what,
+                                         rings=rings)
+        except MeshTopologyError:
+            tried.append((rings, None))
+            break
+        a = _worst_aspect(x, graph, cand[0], cand[1])
+        tried.append((rings, float(a)))
+        if a < ar:
+            best, ar = cand, a
+    if len(tried) > 1:
+        notes.append("annulus rings (worst aspect ratio): " + ", ".join(
+            f"{r}: {'not cut' if a is None else f'{a:.3g}'}" for r, a in tried))
+    return best
+
+
 def _allowed(mesh, patches, allowed, what):
     if patches is not None and int(patches) not in allowed:
         shown = ", ".join(str(a) for a in allowed[:6]) + (", ..." if len(allowed) > 6 else "")
@@ -832,10 +869,16 @@ def segment(mesh, *, patches: int | None = None, seed: int = 0) -> Segmentation:
         from ._cube import cylinder_segmentation
 
         loops = _oriented_loops(mesh)
-        rings = 1 if patches is None else int(patches) // 4
-        labels, corners, info = cylinder_segmentation(mesh, graph, loops[0], loops[1], caps=(False, False),
-                                                      what="four patches around the annulus", rings=rings)
-        method = "annulus (harmonic cylinder map between the two boundary loops, 4 patches)"
+        if patches is not None:
+            labels, corners, info = cylinder_segmentation(mesh, graph, loops[0], loops[1], caps=(False, False),
+                                                          what="four patches around the annulus",
+                                                          rings=int(patches) // 4)
+        else:
+            labels, corners, info = _annulus(mesh, graph, loops, notes, seed)
+        method = (f"annulus (harmonic cylinder map between the two boundary loops, {len(corners)} patches)"
+                  if "regions" not in info else
+                  f"general (geodesic Voronoi regions cut into quads: {info['regions']} regions, {len(corners)} "
+                  "patches; the annulus' cylinder map could not be cut)")
     elif not takes_general_layout(genus, n_b):      # genus 1, closed or with one hole
         from ._torus import torus_segmentation
 

@@ -439,6 +439,32 @@ def test_solid_stages_do_not_depend_on_the_clock(monkeypatch):
                                                    np.asarray(fast.volume.control_points))
 
 
+def test_faces_file_path_does_not_depend_on_the_clock(tmp_path, monkeypatch):
+    """``nurbsfit solid faces.json`` (six given faces, :func:`solid_from_source`) runs its validity and
+    improvement stages on counts as the mesh path does: a 10^6 x slow clock gives the same solid; with
+    build_solid's limits in seconds (300 / 120 s, what this path had before) it does not."""
+    from nurbsfit.pipeline.solid import load_faces, solid_from_source
+    from nurbsfit.spline.io import write_nurbsfit
+
+    src = write_nurbsfit(load_faces("example:twist:6"), tmp_path / "faces.json")
+
+    def build(factor, tag, **options):
+        with monkeypatch.context() as m:
+            if factor != 1.0:
+                _slow_clock(m, factor)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                res, _ = solid_from_source(src, tmp_path / tag, **options)
+        return res
+
+    fast, slow = build(1.0, "fast"), build(1e6, "slow")
+    assert fast.success and fast.summary["validity"]["n_invalid_before"] > 0
+    assert np.array_equal(np.asarray(fast.volume.control_points), np.asarray(slow.volume.control_points))
+    timed = build(1e6, "timed", validity_time_limit=300.0, improve_time_limit=120.0)
+    assert not timed.success or not np.array_equal(np.asarray(timed.volume.control_points),
+                                                   np.asarray(fast.volume.control_points))
+
+
 def test_cli_max_refits(tmp_path, capsys):
     """--max-refits bounds the ladder by a count (0: the first faces only); negative: exit 2, no output."""
     from nurbsfit.cli import main

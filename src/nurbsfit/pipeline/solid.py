@@ -323,7 +323,11 @@ def solid_from_source(source, outdir, *, samples: int = 2, check_iga: bool = Fal
     check_iga : also run :func:`nurbsfit.solid.iga.poisson_convergence` on the valid volume
         (extra ``iga``, refused up front without it) and put it in the summary as ``iga``
     iga_levels : its refinement levels
-    **options : keyword options of :func:`nurbsfit.solid.build_solid`
+    **options : keyword options of :func:`nurbsfit.solid.build_solid`; the validity and
+        improvement stages run without time limits unless given (``validity_time_limit=None``,
+        ``improve_time_limit=inf``): their work is bounded by counts (SLSQP iterations,
+        divide-and-conquer rounds, improvement rounds), as on the mesh path, so a slower or
+        busier machine builds the same solid from the same faces, only later
 
     Returns
     -------
@@ -331,6 +335,9 @@ def solid_from_source(source, outdir, *, samples: int = 2, check_iga: bool = Fal
     """
     from ..solid import build_solid
 
+    options = dict(options)
+    options.setdefault("validity_time_limit", None)
+    options.setdefault("improve_time_limit", float("inf"))
     if check_iga:
         from ..solid.iga import require_nutils
 

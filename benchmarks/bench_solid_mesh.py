@@ -230,6 +230,9 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="Table 4: only D+C+H (the command's own seconds)")
     ap.add_argument("--time-limit", type=float, default=120.0, help="seconds per Table 4 cell (default 120)")
     ap.add_argument("--no-init-table", action="store_true", help="skip Table 2 (the four initialisations)")
+    ap.add_argument("--per-face", action="store_true",
+                    help="also print, per mesh, each face's points, RMS / max deviation and share of the squared "
+                         "deviation (where the boundary deviation is), and each cube edge's dihedral range")
     a = ap.parse_args(argv)
     rows = []
     for name in [m for m in a.meshes.split(",") if m]:
@@ -268,6 +271,7 @@ def main(argv=None) -> int:
                     "layout": str((ff.get("layout") or {}).get("axis", "-"))[:7] if isinstance(
                         (ff.get("layout") or {}).get("axis"), str) else "axis",
                     "subdiv": ff.get("subdivisions", 0),
+                    "faces": ff.get("faces"), "edges": ff.get("edges"),
                 })
                 if (out / "faces.json").exists():
                     if not a.no_init_table:
@@ -313,7 +317,30 @@ def main(argv=None) -> int:
               f"{f(r.get('dih_max'), '.1f'):>7s} {f(r.get('t_faces'), '.1f'):>7s} {f(r.get('t_validity'), '.1f'):>7s} "
               f"{f(r.get('t_improve'), '.1f'):>7s} {r['seconds']:6.1f} {r['cpu']:6.1f} {r.get('rung', '-'):>9s} {r.get('rungs', '-'):>8s} {r.get('refits', '-'):>6s} "
               f"{r.get('layout', '-'):>7s} {r.get('subdiv', 0):>6d}")
+    if a.per_face:
+        print("\nPer face (deviation from the mesh in % of the diagonal; share: of the squared deviation summed "
+              "over all mesh points)")
+        for r in rows:
+            for line in per_face_lines(r.get("faces"), r.get("edges")):
+                print(f"{r['mesh']:22s} {line}")
     return 0
+
+
+def per_face_lines(faces, edges) -> list:
+    """Lines of the per-face table: points, RMS / max (% of the diagonal), share of the squared
+    deviation (``n rms^2`` over its sum), folded samples; then one line of the cube edges' dihedral
+    ranges (smallest over the edge's interior .. largest, degrees)."""
+    if not faces:
+        return ["-"]
+    sq = [f["n_points"] * f["rms_distance_rel"] ** 2 for f in faces]
+    tot = sum(sq) or 1.0
+    out = [f"face {i}: {f['n_points']:5d} points  RMS {100 * f['rms_distance_rel']:5.2f}  max "
+           f"{100 * f['max_distance_rel']:5.2f}  share {100 * q / tot:5.1f} %  folded samples "
+           f"{f.get('n_folded_samples', 0)}" for i, (f, q) in enumerate(zip(faces, sq))]
+    if edges:
+        out.append("edges: " + "  ".join(f"{e['patches'][0]}-{e['patches'][1]} {e['min_dihedral_deg']:.0f}.."
+                                          f"{e['max_dihedral_deg']:.0f}" for e in edges))
+    return out
 
 
 if __name__ == "__main__":

@@ -123,6 +123,11 @@ machine reaches 0.29 % / 2.66 % at 10 knots.  Now:
   divide-and-conquer rounds, improvement rounds (12); folded faces get
   :data:`FOLDED_VALIDITY_WORK`, the fallback initialisations :data:`FALLBACK_VALIDITY_WORK`.
 
+The faces-file path (``nurbsfit solid faces.json``, G+Smo XML, STEP / IGES, ``example:KIND``:
+:func:`solid_from_source`) runs its validity and improvement stages on the same counts (it had
+``build_solid``'s 300 / 120 wall seconds): the G+Smo duck gives the same solid (certified min
+coefficient 4.85e-4, net 19 x 13 x 9, the same quality row; ``benchmarks/bench_solid_command.py``).
+
 ``tests/test_solid_accuracy.py`` runs the ladder and the solid stages with every clock of the
 ``time`` module 1000x fast and compares with the real clock: the same rungs and faces, the same
 repaired volume (and shows that a limit in seconds would have changed it).

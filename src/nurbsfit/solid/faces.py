@@ -190,6 +190,42 @@
    24 faces (both valid, min coefficient 0.0115 / 0.0114; 2 cores at load ~6, 2026-12-18), so
    the command would miss its 60 s.  The ladder does not use it.
 
+11. **Cube edges on the shape's convex ridges (measured, not used).**  A sharp convex crease is
+   where a cube edge may go (its dihedral < 180°), and inside a face it needs many knots and
+   folds; so the penguin's cube edges were to follow its ridges.  Where its deviation is
+   (``benchmarks/bench_solid_mesh.py --per-face``, the soft-bridged refit, 0.83 % / 4.01 %): the
+   bottom cap (both feet and the tail) 37.7 % of the squared deviation (0.91 % RMS, max 2.74 %),
+   the flipper faces 3 / 5 23.0 % / 35.4 % (0.87 / 1.16 % RMS, max 3.31 / 4.01 %, on the bridged
+   flippers), the other three 3.8 % together.  Where its ridges are (smoothed bend density: the
+   length-weighted dihedral bend of the mesh edges within 3 % of the axis extent over the disk's
+   area; one mesh edge's own bend is faceting noise here, 5 % of the edges bend by over 25°):
+   the flippers' rims (density ~1100-1300 °/unit² against ~150-250 on the body), the soles'
+   rims, the beak.  Horizontal cross-sections show why no *vertical* cube edge can use the
+   flipper rims: between 30 % and 65 % of the height each flipper is a separate island beside the
+   body (a finger hanging from the shoulder; its outer side and the body wall behind it are
+   0.23-0.27 apart along the cross-section, 6-7 % of the diagonal, the gap 0.05-0.08), so a path
+   along its rim from the bottom loop to the top loop would have to climb back up the finger.
+   The one placement of edges on the rims is the rim itself as a cap's boundary: the top cap
+   = head, shoulders and both flippers' outer sides (a "poncho"), the belt faces = the body wall,
+   the armpit (a 180° concave hairpin inside the face) and the flippers' inner sides.  Built
+   as a minimum cut (:func:`scipy.sparse.csgraph.maximum_flow` on the dual graph, each mesh edge
+   costing its length x ``exp(-density / 250)``, grooves x ``(1 + |density| / 250)``) between the
+   cap and the far half, it stays at the neck (the dihedral cap's rim is already convex there,
+   density ~490); seeded with the flippers' outer sides (triangles whose segment to the axis
+   crosses the surface twice; their inner sides cross it once) and joined to the head by
+   corridors, it gives a cube layout, but its rim runs over the flipper's curved sides rather than
+   on the crease (the coarse rim, one or two mesh edges wide, hardly stands out from the
+   flipper's own curvature), and fitted (6 knots, the dihedral family's reweighting and unfold
+   rounds) it folds five of the twelve edges (352-360°) and 32 samples at 3.26 % / 8.10 % (the
+   poncho cap alone 3.7 % RMS).  Moving the bottom cap's rim onto the cheapest loop between the
+   4 % and 30 % levels puts it at the ankles' grooves (predicted bend -116°).  Soft bridges at
+   a = 0.5 (0.78 / 3.67 %) keep 4 folded samples and a reflex edge (313°) with 14 unfold rounds
+   as with 10.  So the penguin's aims stay out of reach with six faces: a face that does not
+   fold around a flipper misses either its outer side or the body wall behind it by about half
+   their separation (3-3.5 % of the diagonal at mid-height), above the 3 % max aim, and at
+   the soft-bridged refit the flipper faces alone hold 1.6 times the squared deviation that the
+   0.5 % RMS aim allows all six (the experiments' code: not kept, no option uses it).
+
 :func:`edge_dihedrals` reports the interior dihedral angle per cube edge (sampled;
 smallest over the edge's interior, largest over all samples).  The deviation from the
 mesh is measured from every mesh vertex to the union of the six faces (the solid's

@@ -399,3 +399,56 @@ def test_cli_refuses_negative_reweight_with_exit_2(tmp_path, capsys):
     assert rc == 2
     assert "--reweight" in capsys.readouterr().err
     assert not out.exists()
+
+
+def _grid(x0, lo, hi, n):
+    """A flat grid at x = x0 over [lo, hi]^2 in (y, z): vertices, triangles."""
+    t = np.linspace(lo, hi, n)
+    Y, Z = np.meshgrid(t, t, indexing="ij")
+    v = np.column_stack([np.full(n * n, x0), Y.ravel(), Z.ravel()])
+    f = []
+    for i in range(n - 1):
+        for j in range(n - 1):
+            a, b, c, d = i * n + j, (i + 1) * n + j, (i + 1) * n + j + 1, i * n + j + 1
+            f += [[a, b, c], [a, c, d]]
+    return v, np.array(f, np.int64)
+
+
+def test_footprint_moves_an_overhang_onto_the_wall_behind_it():
+    """A flap at x = 1.3 in front of a wall at x = 1 (one face, the axis the z line through the
+    origin): every flap point gets the face map's parameters of the wall point behind it on the
+    segment to the axis (a linear map: exactly its (y, z) there), the wall keeps its own."""
+    from types import SimpleNamespace
+
+    from nurbsfit.solid.faces import _footprint_uvs
+
+    wv, wf = _grid(1.0, -1.0, 1.0, 9)
+    fv, ff = _grid(1.3, -0.4, 0.4, 5)
+    v = np.vstack([wv, fv])
+    f = np.vstack([wf, ff + len(wv)])
+    face = TriMesh(v, f, name="face")
+    mirror = TriMesh(np.vstack([v, v * [-1, 1, 1]]), np.vstack([f, f[:, ::-1] + len(v)]), name="both")
+    # the face map: the wall's (y, z) scaled to [0, 1]^2; the flap somewhere else (as a harmonic map puts it)
+    uv = np.vstack([(wv[:, 1:] + 1.0) / 2.0, np.full((len(fv), 2), 0.9)])
+    out, moved = _footprint_uvs(mirror, [SimpleNamespace(mesh=face)], [uv], [0], axis=[0.0, 0.0, 1.0])
+    # the segment from a flap point (1.3, y, z) to the axis point (0, 0, z) crosses the wall at (1, y / 1.3, z)
+    exp = np.column_stack([(fv[:, 1] / 1.3 + 1.0) / 2.0, (fv[:, 2] + 1.0) / 2.0])
+    assert moved == len(fv)
+    assert np.allclose(out[0][len(wv):], exp, atol=1e-9)
+    assert np.array_equal(out[0][:len(wv)], uv[:len(wv)])
+
+
+def test_footprint_kept_per_face_where_its_max_gain_beats_its_rms_cost():
+    from nurbsfit.solid.faces import _footprint_choice
+
+    rng = np.random.default_rng(0)
+    base = [np.abs(rng.normal(0.01, 0.004, 200)) for _ in range(3)]
+    bridged = [b.copy() for b in base]
+    bridged[0][0], bridged[1][0], bridged[2][0] = 0.040, 0.033, 0.040
+    fp = [b.copy() for b in base]
+    fp[0][0] = 0.032                     # max -20 %, RMS about the same: taken
+    fp[1][0] = 0.0332                    # max +0.6 %: not taken
+    fp[2] *= 1.5                         # RMS +50 % for a smaller max (0.040 -> 0.038 of the rest): not taken
+    fp[2][0] = 0.038
+    assert _footprint_choice(bridged, fp, [0, 1, 2]) == [0]
+    assert _footprint_choice(bridged, fp, [1, 2]) == []

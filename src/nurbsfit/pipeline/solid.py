@@ -99,6 +99,11 @@ From a closed mesh (:func:`solid_from_mesh`) the faces are fitted first, on two 
   cut where they leave a fold or a reflex edge: 0.83 % / 4.01 %, smallest dihedral 57.3°,
   valid (366 points at weight 0 instead of 674 left out; the flipper faces 3 / 5 0.87 / 1.16 %
   RMS instead of 1.03 / 1.17).
+  **Footprints** (:data:`DIHEDRAL_FOOTPRINT`, ``solid.faces`` step 12): a face folded over a flipper
+  is fitted again with the flipper's points at the parameters of the body wall behind them, and keeps
+  that fit where it lowers its max deviation by more than it raises its RMS: the right flipper's face
+  (4.01 % -> 3.19 % max) takes it, the left one's does not (3.31 % -> 3.32 %): 0.83 % / 3.31 %,
+  valid (min coefficient 1.7e-3), ~9 CPU s more.
   A rung that folds a face counts as reflex.  When the solid of the best rung cannot be made
   valid, the next convex rung's is built, and the last of the :data:`MAX_SOLIDS` solids goes to
   the first rung's faces (what the command without the ladder builds).
@@ -149,6 +154,7 @@ __all__ = ["load_faces", "write_solid_outputs", "solid_from_source", "element_me
            "fit_faces_with_fallback", "fallback_ladder", "DEVIATION_AIMS", "meets_aims", "accuracy_rungs",
            "fit_faces_accurate", "REFOLD_SMOOTHING", "CRUSHED_AREA_LIMIT", "CRUSHED_REWEIGHT_ROUNDS", "NEAR_CUSP_DEG",
            "DIHEDRAL_STEPS", "DIHEDRAL_SMOOTHING", "DIHEDRAL_MAX_ANISOTROPY", "DIHEDRAL_BRIDGE_SOFT",
+           "DIHEDRAL_FOOTPRINT",
            "MAX_REFITS", "MAX_SOLIDS", "FOLDED_VALIDITY_WORK", "FALLBACK_VALIDITY_WORK"]
 
 #: initialisations tried in turn when the requested one leaves the interior invalid (mesh input)
@@ -620,6 +626,12 @@ DIHEDRAL_MAX_ANISOTROPY = 2.0
 #: radius, instead of the hard cut (0 inside, 1 outside); None: the hard cut only
 DIHEDRAL_BRIDGE_SOFT = 0.6
 
+#: footprints of the folded faces of the "dihedral" refit (solid.faces ``footprint``, step 12): a face
+#: folded over a flipper is fitted again with the flipper's points at the parameters of the body wall
+#: behind them, kept where that lowers its max deviation by more than it raises its RMS (penguin:
+#: 0.83 % / 4.01 % -> 0.83 % / 3.31 %, the right flipper's face 4.01 -> 3.19 %; solid valid)
+DIHEDRAL_FOOTPRINT = True
+
 #: boundary deviation aims of issue 13, relative to the bounding-box diagonal
 DEVIATION_AIMS = {"rms": 0.005, "max": 0.03}
 
@@ -678,7 +690,7 @@ def fit_faces_accurate(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: float 
                        quiet: bool = True, fallback: bool = True, accuracy: bool = True, aims=None,
                        steps=(2, 4, 5, 6), max_refits: int | None = None, max_reflex: int = 2,
                        refold_smoothing=REFOLD_SMOOTHING, dihedral_steps=None, dihedral_smoothing=None,
-                       dihedral_soft="default", **options):
+                       dihedral_soft="default", dihedral_footprint=None, **options):
     """Faces on the convexity ladder, then refitted with more knots while the deviation misses the aims.
 
     The first rung is :func:`fit_faces_with_fallback`; while its deviation misses ``aims``
@@ -707,6 +719,7 @@ def fit_faces_accurate(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: float 
     max_reflex : knot counts in a row whose every fit folds an edge that end the climb
     dihedral_soft : ``unfold_soft`` of those refits (default :data:`DIHEDRAL_BRIDGE_SOFT`; None: the
         hard cut only)
+    dihedral_footprint : ``footprint`` of those refits (default :data:`DIHEDRAL_FOOTPRINT`)
     dihedral_steps : extra knots of the refits of a "dihedral"-family first rung (default
         :data:`DIHEDRAL_STEPS`), each fitted with the ``dihedral_smoothing`` weights in turn
         (default :data:`DIHEDRAL_SMOOTHING`) until one is convex and unfolded
@@ -729,6 +742,7 @@ def fit_faces_accurate(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: float 
     dihedral_smoothing = DIHEDRAL_SMOOTHING if dihedral_smoothing is None else dihedral_smoothing
     dihedral_soft = DIHEDRAL_BRIDGE_SOFT if isinstance(dihedral_soft, str) and dihedral_soft == "default" \
         else dihedral_soft
+    dihedral_footprint = DIHEDRAL_FOOTPRINT if dihedral_footprint is None else bool(dihedral_footprint)
     max_refits = MAX_REFITS if max_refits is None else int(max_refits)
     t0 = time.perf_counter()
     first, ladder = fit_faces_with_fallback(mesh, degrees=degrees, knots=knots, edge_angle=edge_angle,
@@ -792,7 +806,8 @@ def fit_faces_accurate(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: float 
         # the bridges start narrower than the first fit's and widen while a fold stays
         dopts = dict(options, cap_fraction="dihedral", cuts="dihedral", poles="ray",
                      reweight=options.get("reweight") or "auto", unfold=len(_UNFOLD_RADII_REFIT),
-                     unfold_radius=_UNFOLD_RADII_REFIT, max_anisotropy=DIHEDRAL_MAX_ANISOTROPY)
+                     unfold_radius=_UNFOLD_RADII_REFIT, max_anisotropy=DIHEDRAL_MAX_ANISOTROPY,
+                     footprint=dihedral_footprint)
         # soft bridges (DIHEDRAL_BRIDGE_SOFT) first, the hard cut where they leave a fold or a reflex edge
         tries = [(w, soft) for w in dihedral_smoothing
                  for soft in ((dihedral_soft, None) if dihedral_soft is not None else (None,))]

@@ -226,6 +226,34 @@
    the soft-bridged refit the flipper faces alone hold 1.6 times the squared deviation that the
    0.5 % RMS aim allows all six (the experiments' code: not kept, no option uses it).
 
+12. **Footprints of a folded face's overhang** (``footprint``, the accuracy ladder's "dihedral" refit
+   by default).  The soft bridge lets the face pass over a flipper somewhere between its outer side
+   and the body wall behind it, wherever the smoothing puts it (the right flipper's face: max 4.01 %).
+   Instead, the points of a folded face whose segment to the axis crosses the face again (an
+   overhang's outer and inner sides) get the face map's parameters at the last crossing, the body
+   wall behind them (:func:`_footprint_uvs`); the face map no longer gives the flipper a region
+   of its own, so the face cannot fold around it and fits the mean of the layers there, and the
+   few folds left are bridged as before (12 to 27 points at weight 0 instead of 366).  Penguin
+   (12/12/24 knots, thin-plate 0.001, soft bridges 0.6; RMS / max % of the diagonal)::
+
+       variant                                  total RMS / max   faces 3 / 5 (RMS / max)
+       soft bridges only (before)               0.83  4.01        0.87 / 3.31   1.16 / 4.01
+       both flipper faces footprinted           0.90  3.32        1.14 / 3.32   1.18 / 3.19
+       outer layer (2 crossings) weight 2 / 3         3.86 / 4.23 1.13 / 3.86   1.19 / 3.78 (w 2)
+       outer layer weight 0.5                         3.85        1.16 / 3.75   1.22 / 3.85
+       inner layer (1 crossing) left out              4.02        1.14 / 3.97   1.15 / 4.02
+       parameters moved 70 % / 85 % of the way        3.82 / 3.53 1.11 / 3.53   1.17 / 3.30 (85 %)
+       thin-plate 0.0005                        folds (17 samples: 1.85 / 8.72), hard cuts 3.08 / 12.6
+       face 5 only (the rule below)             0.83  3.31        0.87 / 3.31   1.18 / 3.19
+
+   The footprint lowers the right flipper face's max by a fifth at the same RMS, and on the left
+   one only costs RMS, so it is kept per face where it lowers the face's max deviation by more,
+   relative, than it raises its RMS (:func:`_footprint_choice`; the total RMS is a mean over the
+   faces, the total max the largest face's): 0.83 % / 4.01 % -> 0.83 % / 3.31 %, smallest
+   dihedral 57.3°, the solid valid (min coefficient 1.7e-3, was 1.1e-2).  It costs one more fit
+   with its unfold rounds and one mixed fit (~9 CPU s).  Meshes whose first layouts are convex
+   never reach it.
+
 :func:`edge_dihedrals` reports the interior dihedral angle per cube edge (sampled;
 smallest over the edge's interior, largest over all samples).  The deviation from the
 mesh is measured from every mesh vertex to the union of the six faces (the solid's
@@ -831,6 +859,94 @@ def _unfold_radii(radius, rounds: int) -> list:
     return [r0 + (r1 - r0) * k / max(n - 1, 1) for k in range(n)]
 
 
+def _footprint_uvs(m, params, uvs, faces, axis):
+    """Parameters of the points of ``faces`` moved to the footprint of the overhang they lie on.
+
+    For each point of such a face the segment from just inside the surface to the axis line
+    (through the area centroid along ``axis``) is intersected with the face's own triangles; the
+    last crossing (nearest the axis: the body wall behind a flipper) gives, by barycentric
+    interpolation of the face map, the point's new parameters.  Points whose segment crosses
+    nothing (the body wall itself) keep theirs.
+
+    Returns
+    -------
+    (list of (n_i, 2) arrays, number of points moved)
+    """
+    x = np.asarray(m.vertices, float)
+    F = np.asarray(m.faces, np.int64)
+    P0, P1, P2 = x[F[:, 0]], x[F[:, 1]], x[F[:, 2]]
+    tn = np.cross(P1 - P0, P2 - P0)
+    area = 0.5 * np.linalg.norm(tn, axis=1)
+    c = ((P0 + P1 + P2) / 3.0 * area[:, None]).sum(axis=0) / area.sum()
+    e = np.asarray(axis, float) if axis is not None and not isinstance(axis, str) else None
+    if e is None:
+        return uvs, 0
+    e = e / np.linalg.norm(e)
+    scale = float(np.linalg.norm(x.max(axis=0) - x.min(axis=0)))
+    out = [np.array(u, float) for u in uvs]
+    moved = 0
+    for i in faces:
+        q = np.asarray(params[i].mesh.vertices, float)
+        loc = np.asarray(params[i].mesh.faces, np.int64)
+        tq = np.cross(q[loc[:, 1]] - q[loc[:, 0]], q[loc[:, 2]] - q[loc[:, 0]])
+        vn = np.zeros_like(q)
+        for k in range(3):
+            np.add.at(vn, loc[:, k], tq)
+        vn /= np.maximum(np.linalg.norm(vn, axis=1, keepdims=True), 1e-300)
+        A, B, C = q[loc[:, 0]], q[loc[:, 1]], q[loc[:, 2]]
+        e1, e2 = B - A, C - A
+        orig = q - 1e-6 * scale * vn
+        foot = c + np.outer((q - c) @ e, e)
+        new = out[i].copy()
+        for s0 in range(0, len(q), 256):
+            o = orig[s0:s0 + 256][:, None, :]
+            d = (foot[s0:s0 + 256] - orig[s0:s0 + 256])[:, None, :]
+            h = np.cross(d, e2[None])
+            det = np.einsum("ijk,jk->ij", h, e1)
+            ok = np.abs(det) > 1e-14 * scale ** 3
+            inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
+            sv = o - A[None]
+            u = inv * np.einsum("ijk,ijk->ij", sv, h)
+            qq = np.cross(sv, e1[None])
+            v = inv * np.einsum("ijk,ijk->ij", d, qq)
+            t = inv * np.einsum("jk,ijk->ij", e2, qq)
+            hit = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 1e-6) & (t < 1)
+            tt = np.where(hit, t, -1.0)
+            last = np.argmax(tt, axis=1)
+            has = tt[np.arange(len(last)), last] > 0
+            # a crossing of the point's own triangles next to it is no layer behind it
+            own = (loc[None, :, :] == np.arange(s0, s0 + len(o))[:, None, None]).any(axis=2)
+            for r in np.flatnonzero(has):
+                j = last[r]
+                if own[r, j]:
+                    continue
+                uu, vv = u[r, j], v[r, j]
+                new[s0 + r] = (1 - uu - vv) * out[i][loc[j, 0]] + uu * out[i][loc[j, 1]] + vv * out[i][loc[j, 2]]
+                moved += 1
+        out[i] = new
+    return out, moved
+
+
+def _footprint_choice(bridged, footprinted, faces) -> list:
+    """The faces (of ``faces``) whose footprint fit lowers their max deviation by more, relative,
+    than it raises their RMS deviation.
+
+    ``bridged`` / ``footprinted``: per face the distances of its points to the faces of the two fits
+    (:func:`_union_distances`).  The total RMS is a mean over the faces and the total max the
+    largest face's, so a face's own two figures decide for it (penguin, 12/12/24 knots: face 5, the
+    right flipper's, 1.16 / 4.01 % -> 1.18 / 3.19 %, taken; face 3, 0.87 / 3.31 % -> 1.14 / 3.32 %,
+    not).
+    """
+    out = []
+    for i in faces:
+        mb, mf = float(np.max(bridged[i])), float(np.max(footprinted[i]))
+        rb = float(np.sqrt(np.mean(np.square(bridged[i]))))
+        rf = float(np.sqrt(np.mean(np.square(footprinted[i]))))
+        if mf < mb and (mb - mf) / mb > (rf - rb) / max(rb, 1e-300):
+            out.append(int(i))
+    return out
+
+
 def _bridge_weights(scaled, inner):
     """Data weights of the points next to a fold: 0 within ``inner`` of the bridge radius, 1 beyond it.
 
@@ -848,7 +964,7 @@ def _bridge_weights(scaled, inner):
 
 def _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds, anisotropic=True, reweight=0,
              unfold=0, unfold_radius=0.04, end_knots=0, reweight_crushed=None, max_anisotropy=None,
-             unfold_soft=None, unfold_raise=0, unfold_raise_factor=1.25, class_knots=None):
+             unfold_soft=None, unfold_raise=0, unfold_raise_factor=1.25, class_knots=None, footprint=False):
     """The constrained fit of one layout (:func:`_make_layout`)."""
     from ..fit.multipatch import fit_multipatch, parametrize_patches
 
@@ -898,26 +1014,68 @@ def _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds, a
                     break
         return fit_, n_c, rounds_
 
-    fit, n_constraints, rounds = constrained(pts, uvs)
+    first_fit = constrained(pts, uvs)
     # folds (face_folds): the data of a folded face within unfold_radius of the fold are left to the
     # smoothing term (the face bridges the thin protrusion instead of folding it into a fin); with
     # unfold_soft their data weights fall off smoothly towards the fold instead of a hard cut
-    n_dropped = 0
     diag = float(np.linalg.norm(np.concatenate(pts).max(axis=0) - np.concatenate(pts).min(axis=0)))
-    # per point the smallest distance to a fold core over the rounds, in units of that round's radius
-    scaled = [np.full(len(q), np.inf) for q in pts]
     radii = _unfold_radii(unfold_radius, int(unfold))
 
-    def refit(g, floor=0.0):
-        """The constrained fit with the data weights of ``scaled * g`` (g > 1: narrower bridges),
-        raised to at least ``floor``."""
-        if unfold_soft is None and floor <= 0:
-            keep = [sc * g > 1.0 for sc in scaled]
-            return constrained([q[k] for q, k in zip(pts, keep)], [q[k] for q, k in zip(uvs, keep)]), \
-                int(sum((~k).sum() for k in keep))
-        w = [float(floor) + (1.0 - float(floor)) * _bridge_weights(sc * g, 1.0 if unfold_soft is None else unfold_soft)
-             for sc in scaled]
-        return constrained(pts, uvs, w), int(sum((x <= 0).sum() for x in w))
+    def bridged(start, uvs_, scaled0=None):
+        """The unfold rounds from the constrained fit ``start`` on the parameters ``uvs_``: the fit,
+        the points at weight 0, the bridges (per point the smallest distance to a fold core over the
+        rounds, in units of that round's radius) and the refit with them.  ``scaled0``: bridges to
+        start from (``start`` None: the fit with them is made first)."""
+        from scipy.spatial import cKDTree
+
+        scaled = [np.full(len(q), np.inf) for q in pts] if scaled0 is None else [np.array(v) for v in scaled0]
+
+        def refit(g, floor=0.0):
+            """The constrained fit with the data weights of ``scaled * g`` (g > 1: narrower bridges),
+            raised to at least ``floor``."""
+            if unfold_soft is None and floor <= 0:
+                keep = [sc * g > 1.0 for sc in scaled]
+                return constrained([q[k] for q, k in zip(pts, keep)], [q[k] for q, k in zip(uvs_, keep)]), \
+                    int(sum((~k).sum() for k in keep))
+            w = [float(floor) + (1.0 - float(floor)) * _bridge_weights(sc * g, 1.0 if unfold_soft is None
+                                                                       else unfold_soft) for sc in scaled]
+            return constrained(pts, uvs_, w), int(sum((x <= 0).sum() for x in w))
+
+        res, n_drop = (start, 0) if start is not None else refit(1.0)
+        for k in range(int(unfold)):
+            fpts = _fold_points(res[0].multipatch, sign, 61)
+            if not any(len(fp) for fp in fpts):
+                break
+            for i, fp in enumerate(fpts):
+                if len(fp):
+                    dd, _ = cKDTree(fp).query(pts[i])
+                    scaled[i] = np.minimum(scaled[i], dd / (radii[k] * diag))
+            res, n_drop = refit(1.0)
+        return res, n_drop, scaled, refit
+
+    (fit, n_constraints, rounds), n_dropped, scaled, refit = bridged(first_fit, uvs)
+    n_footprint, footprint_faces = 0, []
+    folded = [i for i, fp in enumerate(_fold_points(first_fit[0].multipatch, sign, 61)) if len(fp)]
+    if footprint and unfold and folded:
+        # a face folded over an overhang (a flipper beside the body) fitted again with the overhang's
+        # points at the parameters of the body wall behind them (their footprint: the face fits the
+        # mean of the layers there instead of folding around them); kept per face where it lowers
+        # the face's max deviation by more (relative) than it raises its RMS deviation
+        uvs_f, moved = _footprint_uvs(m, params, uvs, folded, linfo.get("axis"))
+        if moved:
+            res_f = bridged(constrained(pts, uvs_f), uvs_f)
+            d_b = _union_distances(fit.multipatch, pts, uvs)
+            d_f = _union_distances(res_f[0][0].multipatch, pts, uvs)
+            footprint_faces = _footprint_choice(d_b, d_f, folded)
+            if footprint_faces:
+                if footprint_faces != folded:
+                    # the chosen faces' footprints and bridges with the other faces' bridges, one fit
+                    # (then more unfold rounds only while a fold stays)
+                    uvs_f, moved = _footprint_uvs(m, params, uvs, footprint_faces, linfo.get("axis"))
+                    mix = [res_f[2][i] if i in footprint_faces else scaled[i] for i in range(len(pts))]
+                    res_f = bridged(None, uvs_f, mix)
+                (fit, n_constraints, rounds), n_dropped, scaled, refit = res_f
+                n_footprint = int(moved)
 
     def unfolded(fit_):
         if any(len(fp) for fp in _fold_points(fit_.multipatch, sign, 61)):
@@ -926,17 +1084,6 @@ def _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds, a
                    ["_angles"].max() for itf in layout.interfaces) < 180.0
 
     n_raised = 0
-    for k in range(int(unfold)):
-        fpts = _fold_points(fit.multipatch, sign, 61)
-        if not any(len(fp) for fp in fpts):
-            break
-        from scipy.spatial import cKDTree
-
-        for i, fp in enumerate(fpts):
-            if len(fp):
-                dd, _ = cKDTree(fp).query(pts[i])
-                scaled[i] = np.minimum(scaled[i], dd / (radii[k] * diag))
-        (fit, n_constraints, rounds), n_dropped = refit(1.0)
     if unfold and unfold_raise and any(np.isfinite(sc).any() for sc in scaled) and unfolded(fit):
         # raise the weights (narrow the bridges) while the faces stay unfolded and convex
         g = 1.0
@@ -960,6 +1107,7 @@ def _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds, a
             "sign": sign, "n_constraints": n_constraints, "rounds": rounds, "max_dihedral": float(max(dense)),
             "rms": float(np.sqrt(fit.f / sum(len(q) for q in pts))), "class_knots": class_counts,
             "reweight": int(reweight), "crushed_fraction": float(crushed), "n_unfold_dropped": n_dropped,
+            "n_footprint": int(n_footprint), "footprint_faces": list(footprint_faces),
             "n_unfold_raised": n_raised,
             "crushed_area_shares": [float(x) for x in shares],
             "reweighted_faces": changed}
@@ -973,7 +1121,7 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
                   dihedral_layouts: int = 3, quiet: bool = True, phase=None,
                   end_knots: int = 0, reweight_crushed=None, unfold: int = 0, unfold_radius=None,
                   max_anisotropy=None, unfold_soft=None, unfold_raise: int = 0,
-                  unfold_raise_factor: float = 1.25, class_knots=None) -> BoxFacesFit:
+                  unfold_raise_factor: float = 1.25, class_knots=None, footprint: bool = False) -> BoxFacesFit:
     """Six faces of a topological box fitted together to a closed genus-0 triangulation.
 
     Parameters
@@ -1035,6 +1183,10 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
         the weights while they stay so: a count (each narrows the bridges by
         ``unfold_raise_factor``) or a sequence of weight floors; 0: none (penguin: the first such
         step folds a face, so the ladder does not use them)
+    footprint : with ``unfold``: a face folded over an overhang (a flipper hanging beside the body)
+        is fitted again with the overhang's points at the parameters of the body wall behind them
+        (:func:`_footprint_uvs`), and keeps that fit where it lowers its max deviation by more,
+        relative, than it raises its RMS deviation (:func:`_footprint_choice`; step 12)
     class_knots : with ``axis`` given: one interior knot array per direction class of the layout
         (:func:`adapted_class_knots` of an earlier fit on the same layout) instead of ``knots``
     end_knots : extra interior knots per end of every knot vector, each halving the end
@@ -1104,7 +1256,7 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
                                unfold_radius=_UNFOLD_RADIUS if unfold_radius is None else unfold_radius,
                                max_anisotropy=max_anisotropy, unfold_soft=unfold_soft,
                                unfold_raise=unfold_raise, unfold_raise_factor=unfold_raise_factor,
-                               class_knots=class_knots)
+                               class_knots=class_knots, footprint=footprint)
             except (InputError, RankDeficientFitError) as exc:
                 tried.append({**{k: lay["linfo"][k] for k in ("axis", "corner_angle_deg", "phase")}, "error": str(exc)})
                 continue
@@ -1210,7 +1362,8 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
             "crushed_fraction": best["crushed_fraction"], "crushed_area_shares": best["crushed_area_shares"],
             "reweighted_faces": best["reweighted_faces"], "subdivisions": n_sub, "n_vertices_fitted": int(m.n_vertices),
             "n_edge_constraints": n_constraints, "n_unfold_dropped": int(best["n_unfold_dropped"]),
-            "n_unfold_raised": int(best.get("n_unfold_raised", 0)),
+            "n_unfold_raised": int(best.get("n_unfold_raised", 0)), "n_footprint": int(best.get("n_footprint", 0)),
+            "footprint_faces": list(best.get("footprint_faces", [])),
             "n_folded_samples": int(sum(fo["n_folded_samples"] for fo in folds)),
             "edge_rounds_samples_over_179deg": rounds,
             "max_edge_gap": max(float(s["max_gap"]) for s in seams),

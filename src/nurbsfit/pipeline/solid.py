@@ -103,7 +103,7 @@ From a closed mesh (:func:`solid_from_mesh`) the faces are fitted first, on two 
   is fitted again with the flipper's points at the parameters of the body wall behind them, and keeps
   that fit where it lowers its max deviation by more than it raises its RMS: the right flipper's face
   (4.01 % -> 3.19 % max) takes it, the left one's does not (3.31 % -> 3.32 %): 0.83 % / 3.31 %,
-  valid (min coefficient 1.7e-3), ~9 CPU s more.
+  valid (min coefficient 1.7e-3), ~3 CPU s more.
   A rung that folds a face counts as reflex.  When the solid of the best rung cannot be made
   valid, the next convex rung's is built, and the last of the :data:`MAX_SOLIDS` solids goes to
   the first rung's faces (what the command without the ladder builds).

@@ -250,8 +250,9 @@
    one only costs RMS, so it is kept per face where it lowers the face's max deviation by more,
    relative, than it raises its RMS (:func:`_footprint_choice`; the total RMS is a mean over the
    faces, the total max the largest face's): 0.83 % / 4.01 % -> 0.83 % / 3.31 %, smallest
-   dihedral 57.3°, the solid valid (min coefficient 1.7e-3, was 1.1e-2).  It costs one more fit
-   with its unfold rounds and one mixed fit (~9 CPU s).  Meshes whose first layouts are convex
+   dihedral 57.3°, the solid valid (min coefficient 1.7e-3, was 1.1e-2).  It is decided on one
+   plain fit of every folded face footprinted (no bridges), then the chosen faces' footprints are
+   fitted with the other faces' bridges (~3 CPU s more for the penguin's refit).  Meshes whose first layouts are convex
    never reach it.
 
 :func:`edge_dihedrals` reports the interior dihedral angle per cube edge (sampled;
@@ -1063,16 +1064,20 @@ def _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds, a
         # the face's max deviation by more (relative) than it raises its RMS deviation
         uvs_f, moved = _footprint_uvs(m, params, uvs, folded, linfo.get("axis"))
         if moved:
-            res_f = bridged(constrained(pts, uvs_f), uvs_f)
+            # decided on one plain fit (no bridges): the unfold rounds only for the faces kept
+            plain = constrained(pts, uvs_f)
             d_b = _union_distances(fit.multipatch, pts, uvs)
-            d_f = _union_distances(res_f[0][0].multipatch, pts, uvs)
+            d_f = _union_distances(plain[0].multipatch, pts, uvs)
             footprint_faces = _footprint_choice(d_b, d_f, folded)
             if footprint_faces:
-                if footprint_faces != folded:
-                    # the chosen faces' footprints and bridges with the other faces' bridges, one fit
-                    # (then more unfold rounds only while a fold stays)
+                if footprint_faces == folded:
+                    res_f = bridged(plain, uvs_f)
+                else:
+                    # the chosen faces' footprints with the other faces' bridges, one fit (then more
+                    # unfold rounds only while a fold stays)
                     uvs_f, moved = _footprint_uvs(m, params, uvs, footprint_faces, linfo.get("axis"))
-                    mix = [res_f[2][i] if i in footprint_faces else scaled[i] for i in range(len(pts))]
+                    mix = [np.full(len(pts[i]), np.inf) if i in footprint_faces else scaled[i]
+                           for i in range(len(pts))]
                     res_f = bridged(None, uvs_f, mix)
                 (fit, n_constraints, rounds), n_dropped, scaled, refit = res_f
                 n_footprint = int(moved)

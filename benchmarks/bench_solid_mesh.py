@@ -104,6 +104,24 @@ iterations per solve: 6 sub-problems, 110 iterations, min coefficient 1.1e-3) in
 seconds x the load (8 sub-problems, 196 iterations, 3.7e-5): valid either way, now the same
 solid on every machine.
 
+Footprints of the folded flipper faces (``nurbsfit.solid.faces`` step 12, the dihedral refit's
+default ``DIHEDRAL_FOOTPRINT``), ``--quick --no-init-table``, 2 cores at load 2.3-3.3 (other
+engineers' runs), 2026-12-18 07:46-08:25 UTC; main's code (``git archive`` of main into a folder,
+this script run there with ``NURBSFIT_DATA``) and this one in pairs, alternating (CPU s: the load
+moves them by +-12 s either way; main alone on a quieter machine 45.9-47.7)::
+
+    mesh      code         valid RMS%  max%  dih min  knots  min coef.  CPU s
+    penguin   main         yes   0.83  4.01  57.3     12     0.0114     72.2, 48.3, 47.5
+    penguin   footprints   yes   0.83  3.31  57.3     12     0.0017     48.4, 50.2 (the last paired with 47.5)
+
+(a first version that decided on a fit with its own unfold rounds: 61.8 and 57.9 paired with 72.2 and
+48.3; the decision on one plain fit gives the same faces.)
+
+The other four do not reach that code (their first layouts are convex) and keep their figures
+and seconds: duck 0.29 / 2.66 (20.4 CPU s), femur 0.23 / 1.10 (31.5), tooth 0.40 / 2.54 (3.6),
+mushroom 0.44 / 2.25 (29.8), all valid.  ``--per-face`` prints where the deviation is (penguin:
+the bottom cap 37 % of the squared deviation, the two flipper faces 23 % / 36 %).
+
 Run: ``OPENBLAS_NUM_THREADS=1 python benchmarks/bench_solid_mesh.py``
 (``--meshes duck_gismo.stl,tooth_molar_t8.stl``; ``--args "--knots 8"`` passed to the command;
 ``--quick``: no Table 4 runs besides the command's; ``--no-init-table``: no Table 2;

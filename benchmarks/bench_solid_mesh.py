@@ -104,6 +104,24 @@ iterations per solve: 6 sub-problems, 110 iterations, min coefficient 1.1e-3) in
 seconds x the load (8 sub-problems, 196 iterations, 3.7e-5): valid either way, now the same
 solid on every machine.
 
+Footprints of the folded flipper faces (``nurbsfit.solid.faces`` step 12, the dihedral refit's
+default ``DIHEDRAL_FOOTPRINT``), ``--quick --no-init-table``, 2 cores at load 2.3-3.3 (other
+engineers' runs), 2026-12-18 07:46-08:25 UTC; main's code (``git archive`` of main into a folder,
+this script run there with ``NURBSFIT_DATA``) and this one in pairs, alternating (CPU s: the load
+moves them by +-12 s either way; main alone on a quieter machine 45.9-47.7)::
+
+    mesh      code         valid RMS%  max%  dih min  knots  min coef.  CPU s
+    penguin   main         yes   0.83  4.01  57.3     12     0.0114     72.2, 48.3, 47.5
+    penguin   footprints   yes   0.83  3.31  57.3     12     0.0017     48.4, 50.2 (the last paired with 47.5)
+
+(a first version that decided on a fit with its own unfold rounds: 61.8 and 57.9 paired with 72.2 and
+48.3; the decision on one plain fit gives the same faces.)
+
+The other four do not reach that code (their first layouts are convex) and keep their figures
+and seconds: duck 0.29 / 2.66 (20.4 CPU s), femur 0.23 / 1.10 (31.5), tooth 0.40 / 2.54 (3.6),
+mushroom 0.44 / 2.25 (29.8), all valid.  ``--per-face`` prints where the deviation is (penguin:
+the bottom cap 37 % of the squared deviation, the two flipper faces 23 % / 36 %).
+
 Run: ``OPENBLAS_NUM_THREADS=1 python benchmarks/bench_solid_mesh.py``
 (``--meshes duck_gismo.stl,tooth_molar_t8.stl``; ``--args "--knots 8"`` passed to the command;
 ``--quick``: no Table 4 runs besides the command's; ``--no-init-table``: no Table 2;
@@ -230,6 +248,9 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="Table 4: only D+C+H (the command's own seconds)")
     ap.add_argument("--time-limit", type=float, default=120.0, help="seconds per Table 4 cell (default 120)")
     ap.add_argument("--no-init-table", action="store_true", help="skip Table 2 (the four initialisations)")
+    ap.add_argument("--per-face", action="store_true",
+                    help="also print, per mesh, each face's points, RMS / max deviation and share of the squared "
+                         "deviation (where the boundary deviation is), and each cube edge's dihedral range")
     a = ap.parse_args(argv)
     rows = []
     for name in [m for m in a.meshes.split(",") if m]:
@@ -268,6 +289,7 @@ def main(argv=None) -> int:
                     "layout": str((ff.get("layout") or {}).get("axis", "-"))[:7] if isinstance(
                         (ff.get("layout") or {}).get("axis"), str) else "axis",
                     "subdiv": ff.get("subdivisions", 0),
+                    "faces": ff.get("faces"), "edges": ff.get("edges"),
                 })
                 if (out / "faces.json").exists():
                     if not a.no_init_table:
@@ -313,7 +335,30 @@ def main(argv=None) -> int:
               f"{f(r.get('dih_max'), '.1f'):>7s} {f(r.get('t_faces'), '.1f'):>7s} {f(r.get('t_validity'), '.1f'):>7s} "
               f"{f(r.get('t_improve'), '.1f'):>7s} {r['seconds']:6.1f} {r['cpu']:6.1f} {r.get('rung', '-'):>9s} {r.get('rungs', '-'):>8s} {r.get('refits', '-'):>6s} "
               f"{r.get('layout', '-'):>7s} {r.get('subdiv', 0):>6d}")
+    if a.per_face:
+        print("\nPer face (deviation from the mesh in % of the diagonal; share: of the squared deviation summed "
+              "over all mesh points)")
+        for r in rows:
+            for line in per_face_lines(r.get("faces"), r.get("edges")):
+                print(f"{r['mesh']:22s} {line}")
     return 0
+
+
+def per_face_lines(faces, edges) -> list:
+    """Lines of the per-face table: points, RMS / max (% of the diagonal), share of the squared
+    deviation (``n rms^2`` over its sum), folded samples; then one line of the cube edges' dihedral
+    ranges (smallest over the edge's interior .. largest, degrees)."""
+    if not faces:
+        return ["-"]
+    sq = [f["n_points"] * f["rms_distance_rel"] ** 2 for f in faces]
+    tot = sum(sq) or 1.0
+    out = [f"face {i}: {f['n_points']:5d} points  RMS {100 * f['rms_distance_rel']:5.2f}  max "
+           f"{100 * f['max_distance_rel']:5.2f}  share {100 * q / tot:5.1f} %  folded samples "
+           f"{f.get('n_folded_samples', 0)}" for i, (f, q) in enumerate(zip(faces, sq))]
+    if edges:
+        out.append("edges: " + "  ".join(f"{e['patches'][0]}-{e['patches'][1]} {e['min_dihedral_deg']:.0f}.."
+                                          f"{e['max_dihedral_deg']:.0f}" for e in edges))
+    return out
 
 
 if __name__ == "__main__":

@@ -184,6 +184,16 @@ def run_one(rel, mode):
                      f"{100 * d['rms_distance_rel']:.4f}, max% {100 * d['max_distance_rel_before']:.3f} -> "
                      f"{100 * d['max_distance_rel']:.3f}; round {d['kept_round']} of {d['rounds']} kept, "
                      f"{sum(d['added_points'])} mesh points added, {d['seconds']:.1f} s")
+    # seconds per stage (and the coupled solves where the stage counts them), the order of summary.json
+    short = {"segment": "seg", "poly-NURBS least squares (C1)": "lsq", "poly-NURBS search": "search",
+             "DOP-II": "dop2", "DOP-I": "dop1", "parameter correction": "corr", "two-sided fit": "2side",
+             "report": "report"}
+    parts = []
+    for st in s["stages"]:
+        key = next((v for k, v in short.items() if st["stage"].startswith(k)), st["stage"][:8])
+        n = st.get("evaluations", len(st["history"]) if key == "corr" and isinstance(st.get("history"), list) else None)
+        parts.append(f"{key} {st['seconds']:.1f}" + (f" ({n})" if n is not None else ""))
+    lines.append(f"   stages s (solves / rounds): {', '.join(parts)}; {s['n_patches']} patches")
     if lines:
         row["dop"] = "\n".join(lines)
     step = out / "surface.step"

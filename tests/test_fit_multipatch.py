@@ -654,3 +654,71 @@ def test_point_weights_equal_duplicated_and_dropped_points():
     with pytest.raises(InputError) as e:
         fit_multipatch(pts, uvs, point_weights=[-w[0], None], **kw)
     assert e.value.parameter == "point_weights"
+
+
+# --------------------------------------------------------------------------- speed: factorisation and caches (#12)
+
+def test_spd_factor_solves_as_dense_and_keeps_the_symmetric_order():
+    """Diagonal pivots: the same solution as a dense solve, and no more fill than partial pivoting."""
+    import scipy.sparse as sp
+    from scipy.sparse.linalg import splu
+
+    from nurbsfit.fit.multipatch import spd_factor
+
+    rng = np.random.default_rng(3)
+    B = sp.random(300, 300, density=0.02, random_state=4, format="csr")
+    A = (B @ B.T + 0.05 * sp.identity(300)).tocsc()
+    b = rng.normal(size=(300, 3))
+    lu = spd_factor(A)
+    x = lu.solve(b)
+    ref = np.linalg.solve(A.toarray(), b)
+    assert np.abs(x - ref).max() <= 1e-10 * np.abs(ref).max()
+    lu1 = splu(A, permc_spec="MMD_AT_PLUS_A", options={"SymmetricMode": True})
+    assert lu.L.nnz + lu.U.nnz <= lu1.L.nnz + lu1.U.nnz
+    # a singular matrix still raises (the callers turn it into RankDeficientFitError)
+    S = sp.csc_array(np.diag([1.0, 0.0, 2.0]))
+    with pytest.raises(RuntimeError):
+        spd_factor(S)
+
+
+def test_patch_energy_matrix_is_energy_matrix_memoised():
+    from nurbsfit.fit.multipatch import patch_energy_matrix
+
+    kn = resolve_knots((3, 2), (3, 2))
+    E = patch_energy_matrix(kn, (3, 2))
+    assert np.array_equal(E.toarray(), energy_matrix(kn, (3, 2)).toarray())
+    assert patch_energy_matrix(tuple(np.array(t) for t in kn), (3, 2)) is E     # the same values: cached
+    kn2 = (kn[0], np.array([0, 0, 0, 0.3, 0.8, 1, 1, 1.0]))
+    assert kn2[1].shape == np.asarray(kn[1]).shape
+    E2 = patch_energy_matrix(kn2, (3, 2))
+    assert np.array_equal(E2.toarray(), energy_matrix(kn2, (3, 2)).toarray())
+    assert not np.allclose(E2.toarray(), E.toarray())
+
+
+def test_cached_continuity_map_equals_continuity_map(saddle4):
+    """Keyed on the seams' C1 ratios: a move of a knot away from the ends reuses the map, an end span's
+    move gives a new one; either way the map of continuity_map, and the seam check still refuses."""
+    from nurbsfit.fit.multipatch import cached_continuity_map
+
+    lay = find_layout(saddle4)
+    deg = [(3, 3)] * 4
+
+    def knots(a, b):
+        t = np.array([0, 0, 0, 0, a, 0.5, b, 1, 1, 1, 1.0])
+        return [(t, t)] * 4
+
+    shapes = [(7, 7)] * 4
+    for kk in (knots(0.25, 0.75), knots(0.25, 0.7), knots(0.2, 0.75)):
+        ref = continuity_map(shapes, deg, kk, lay.interfaces, continuity="C1")
+        got = cached_continuity_map(shapes, deg, kk, lay.interfaces, continuity="C1")
+        assert got.T.shape == ref.T.shape and abs(got.T - ref.T).max() == 0.0
+        assert np.array_equal(got.free, ref.free)
+    a = cached_continuity_map(shapes, deg, knots(0.3, 0.5001), lay.interfaces, continuity="C1")
+    b = cached_continuity_map(shapes, deg, [(t[0], t[1]) for t in knots(0.3, 0.6)], lay.interfaces, continuity="C1")
+    assert a is not b          # the end spans differ (0.5001 vs 0.6 next to 1): other ratios
+    c = cached_continuity_map(shapes, deg, knots(0.3, 0.6), lay.interfaces, continuity="C1")
+    assert c is b
+    bad = knots(0.25, 0.75)
+    bad[1] = (bad[1][0], np.array([0, 0, 0, 0, 0.2, 0.5, 0.8, 1, 1, 1, 1.0]))
+    with pytest.raises(InputError):
+        cached_continuity_map(shapes, deg, bad, lay.interfaces, continuity="C1")

@@ -258,15 +258,20 @@ def continuity_map(shapes, degrees, knots, interfaces, *, continuity: str = "C0"
     -------
     ContinuityMap
     """
-    import scipy.sparse as sp
+    return _eliminate(shapes, interfaces, _seam_ratios(shapes, degrees, knots, interfaces, continuity=continuity),
+                      continuity=continuity)
 
+
+def _seam_ratios(shapes, degrees, knots, interfaces, *, continuity: str = "C0") -> list:
+    """Check that both sides of every seam have the same degree and knots along it; per interface the C1
+    ratio ``rho = c_m / c_s`` of the cross-derivative factors (None for C0).
+
+    The elimination (:func:`_eliminate`) depends on the shapes, the seams and these ratios only, not on the
+    other knot values (:func:`cached_continuity_map` keys on them).
+    """
     if continuity not in ("C0", "C1"):
         raise InputError(f"continuity must be 'C0' or 'C1', got {continuity!r}")
-    n_p = len(shapes)
-    sizes = [int(a) * int(b) for a, b in shapes]
-    offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
-    n_all = int(offsets[-1])
-    cons0, cons1 = [], []
+    rhos = []
     for n, itf in enumerate(interfaces):
         i, j = (int(v) for v in itf["patches"])
         ki, kj = _edges_of(itf)
@@ -282,6 +287,27 @@ def continuity_map(shapes, degrees, knots, interfaces, *, continuity: str = "C0"
                 "must have the same degree and knot vector along the shared side for C0 continuity; give "
                 "the same knots (and degrees) in both directions (P = Q, R1 = R2) when the layout couples "
                 "u with v", parameter="knots")
+        if continuity == "C1":
+            ci = _cross_factor(knots[i][1 - ai], degrees[i][1 - ai], _HIGH[ki])
+            cj = _cross_factor(knots[j][1 - aj], degrees[j][1 - aj], _HIGH[kj])
+            rhos.append(float(ci / cj))
+        else:
+            rhos.append(None)
+    return rhos
+
+
+def _eliminate(shapes, interfaces, rhos, *, continuity: str = "C0") -> ContinuityMap:
+    """The master–slave elimination of :func:`continuity_map` for the seam ratios ``rhos`` (:func:`_seam_ratios`)."""
+    import scipy.sparse as sp
+
+    sizes = [int(a) * int(b) for a, b in shapes]
+    offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+    n_all = int(offsets[-1])
+    cons0, cons1 = [], []
+    for itf, rho in zip(interfaces, rhos):
+        i, j = (int(v) for v in itf["patches"])
+        ki, kj = _edges_of(itf)
+        flip = _flip_of(itf, ki)
         bi, ii = side_indices(shapes[i], ki)
         bj, ij = side_indices(shapes[j], kj)
         if flip:
@@ -291,9 +317,6 @@ def continuity_map(shapes, degrees, knots, interfaces, *, continuity: str = "C0"
         for s, m in zip(bj, bi):
             cons0.append((int(s), {int(m): 1.0}))
         if continuity == "C1":
-            ci = _cross_factor(knots[i][1 - ai], degrees[i][1 - ai], _HIGH[ki])
-            cj = _cross_factor(knots[j][1 - aj], degrees[j][1 - aj], _HIGH[kj])
-            rho = ci / cj
             for s1, b, m1 in zip(ij, bi, ii):
                 cons1.append((int(s1), {int(b): 1.0 + rho, int(m1): -rho}))
     expr: dict = {}
@@ -415,6 +438,83 @@ def _public_interfaces(interfaces, continuity):
     return out
 
 
+def spd_factor(A):
+    """Sparse LU of a symmetric positive (semi-)definite matrix with diagonal pivots (SuperLU).
+
+    Minimum degree on ``A^T + A`` (``MMD_AT_PLUS_A``, 3.6x faster than the default COLAMD for the femur
+    with 4 x 33 x 33 control points) *and* ``DiagPivotThresh = 0``: the pivots stay on the diagonal, so the
+    symmetric fill-reducing order is kept.  With SuperLU's default threshold of 1 (partial pivoting)
+    off-diagonal pivots are taken whenever a column holds a larger entry, which destroys the order:
+    measured on pretzel2 (32 patches, 3138 independent control points) 1.87 M against 0.56 M factor
+    entries, 0.26 s against 0.027 s.  Diagonal pivots are stable for an SPD matrix (no growth); the
+    solution agrees to ~1e-14 relative.  A zero pivot (a singular system) still raises RuntimeError.
+    """
+    from scipy.sparse.linalg import splu
+
+    return splu(A, permc_spec="MMD_AT_PLUS_A", options={"SymmetricMode": True, "DiagPivotThresh": 0.0})
+
+
+_ENERGY_CACHE: dict = {}
+_ENERGY_CACHE_SIZE = 256
+_CMAP_CACHE: dict = {}
+_CMAP_CACHE_SIZE = 32
+
+
+def _knot_key(knots, degrees):
+    """A hashable key of one patch's (tu, tv) and (p, q): the exact bytes of the knot values."""
+    return (int(degrees[0]), int(degrees[1]), np.asarray(knots[0], np.float64).tobytes(),
+            np.asarray(knots[1], np.float64).tobytes())
+
+
+def patch_energy_matrix(knots, degrees):
+    """The B-spline thin-plate matrix of one patch (:func:`nurbsfit.fit.lsq.energy_matrix`), memoised.
+
+    The matrix depends on the degrees and the knot values only, and the patches of a layout share a
+    few knot vectors (one per class of coupled directions), so that a fit of 32 patches needs a handful
+    of distinct matrices, and the rounds of the search, DOP-I, the correction, DOP-II and the two-sided
+    fit repeat them.  Measured (pretzel2, 32 patches): the energy matrices were 70 % of a coupled solve.
+    The key is the exact bytes of the knots (the same matrix bit for bit); at most
+    ``_ENERGY_CACHE_SIZE`` are kept (the oldest dropped).  The matrix returned is shared: do not modify it.
+    """
+    from .lsq import energy_matrix
+
+    key = _knot_key(knots, degrees)
+    E = _ENERGY_CACHE.get(key)
+    if E is None:
+        E = energy_matrix(knots, degrees)
+        if len(_ENERGY_CACHE) >= _ENERGY_CACHE_SIZE:
+            _ENERGY_CACHE.pop(next(iter(_ENERGY_CACHE)))
+        _ENERGY_CACHE[key] = E
+    return E
+
+
+def _interfaces_key(interfaces):
+    return tuple((tuple(int(v) for v in itf["patches"]), _edges_of(itf), repr(itf.get("flip", False)))
+                 for itf in interfaces)
+
+
+def cached_continuity_map(shapes, degrees, knots, interfaces, *, continuity: str = "C0") -> ContinuityMap:
+    """:func:`continuity_map`, memoised on what the elimination depends on: the shapes, the seams and the
+    C1 ratios of the end knot spans across every seam (:func:`_seam_ratios`; the seams' knots are checked
+    on every call).
+
+    The elimination is plain Python over every seam row (0.04-0.06 s for 32 patches, once per solve); the
+    parameter correction, DOP-II and the two-sided fit re-solve with the same knots round after round, and
+    a DOP-I move of a knot that is not next to an end keeps every ratio: the map is then the same, bit
+    for bit.  The map returned is shared: do not modify it.
+    """
+    rhos = _seam_ratios(shapes, degrees, knots, interfaces, continuity=continuity)
+    key = (continuity, tuple((int(a), int(b)) for a, b in shapes), _interfaces_key(interfaces),
+           np.asarray([np.nan if r is None else r for r in rhos], np.float64).tobytes())
+    cm = _CMAP_CACHE.get(key)
+    if cm is None:
+        cm = _eliminate(shapes, interfaces, rhos, continuity=continuity)
+        if len(_CMAP_CACHE) >= _CMAP_CACHE_SIZE:
+            _CMAP_CACHE.pop(next(iter(_CMAP_CACHE)))
+        _CMAP_CACHE[key] = cm
+    return cm
+
+
 def fit_multipatch(points, uv, *, degrees, knots, interfaces, continuity: str = "C0",
                    smoothing="paper", boundaries=(), linear_constraints=None, weights=None,
                    point_weights=None) -> MultiPatchFit:
@@ -466,7 +566,7 @@ def fit_multipatch(points, uv, *, degrees, knots, interfaces, continuity: str = 
     from scipy.sparse.linalg import splu
 
     from ..spline import MultiPatch, Surface, surface_design_matrix
-    from .lsq import energy_matrix, resolve_knots
+    from .lsq import resolve_knots
 
     n_p = len(points)
     if len(uv) != n_p or n_p == 0:
@@ -498,7 +598,7 @@ def fit_multipatch(points, uv, *, degrees, knots, interfaces, continuity: str = 
             w_i = None
         if w_i is None:
             D = surface_design_matrix(kn[i], degs[i], np.clip(U, 0.0, 1.0))
-            E = energy_matrix(kn[i], degs[i])
+            E = patch_energy_matrix(kn[i], degs[i])
         else:
             from .multipatch_weights import rational_patch_matrices
 
@@ -528,15 +628,13 @@ def fit_multipatch(points, uv, *, degrees, knots, interfaces, continuity: str = 
     Hb = sp.block_diag(H, format="csr")
     Rb = np.vstack(R)
     t1 = time.perf_counter()
-    cmap = continuity_map(shapes, degs, kn, interfaces, continuity=continuity)
+    cmap = cached_continuity_map(shapes, degs, kn, interfaces, continuity=continuity)
     T = cmap.T
     t2 = time.perf_counter()
     A = (T.T @ Hb @ T).tocsc()
     rhs = T.T @ Rb
     try:
-        # SPD: minimum degree on A^T + A with diagonal pivots gives the least fill (3.6x faster
-        # than the default COLAMD for the femur with 4 x 33 x 33 control points)
-        lu = splu(A, permc_spec="MMD_AT_PLUS_A", options={"SymmetricMode": True})
+        lu = spd_factor(A)
     except RuntimeError as exc:
         raise RankDeficientFitError(
             f"the multi-patch least-squares system ({A.shape[0]} independent control points) is singular "

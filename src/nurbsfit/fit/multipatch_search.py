@@ -138,8 +138,7 @@ def poly_fitness(genotype, *, points, uv, classes, interfaces, continuity="C1", 
 
 def _objective_of(points, uv, degs, kn, interfaces, continuity, weight, l_max):
     """f̃ and its figures of per-patch degrees and knot vectors: one constrained solve (module docstring)."""
-    from .lsq import energy_matrix
-    from .multipatch import fit_multipatch
+    from .multipatch import fit_multipatch, patch_energy_matrix
     from .objectives import SCAN_SMOOTHING
 
     n_p = len(points)
@@ -149,7 +148,7 @@ def _objective_of(points, uv, degs, kn, interfaces, continuity, weight, l_max):
                          smoothing=lam)
     J = 0.0
     for i in range(n_p):
-        E = energy_matrix(kn[i], degs[i])
+        E = patch_energy_matrix(kn[i], degs[i])
         X = fit.control_points[i].reshape(-1, 3)
         J += float(np.einsum("ij,ij->", X, E @ X))
     L = float(l_max) if l_max else 1.0

@@ -171,7 +171,7 @@ class PolyWeightModel:
     """
 
     def __init__(self, points, uv, *, degrees, knots, interfaces, continuity="C1", smoothing, l_max=None):
-        from .multipatch import _edges_of, continuity_map
+        from .multipatch import _edges_of, cached_continuity_map
 
         self.points = [np.ascontiguousarray(p, dtype=float) for p in points]
         self.uv = [np.clip(np.asarray(u, float), 0.0, 1.0) for u in uv]
@@ -185,7 +185,7 @@ class PolyWeightModel:
         self.N = sum(len(p) for p in self.points)
         L = float(l_max) if l_max else 1.0
         self.a = 1.0 / (self.N * L * L)          # f̃ = a Σ|r|² + a λ Σ J
-        self.cmap = continuity_map(self.shapes, self.degrees, self.knots, interfaces, continuity=continuity)
+        self.cmap = cached_continuity_map(self.shapes, self.degrees, self.knots, interfaces, continuity=continuity)
         seam = [set() for _ in range(self.n_p)]
         for itf in interfaces:
             ki, kj = _edges_of(itf)
@@ -214,7 +214,8 @@ class PolyWeightModel:
     def evaluate(self, x, *, grad=True):
         """``(f̃, ∂f̃/∂x or None, control points per patch)``; f̃ = inf where a patch's spans hold no points."""
         import scipy.sparse as sp
-        from scipy.sparse.linalg import splu
+
+        from .multipatch import spd_factor
 
         self.evaluations += 1
         W = self.expand(x)
@@ -228,7 +229,7 @@ class PolyWeightModel:
         T = self.cmap.T
         A = (T.T @ sp.block_diag(H, format="csr") @ T).tocsc()
         try:
-            lu = splu(A, permc_spec="MMD_AT_PLUS_A", options={"SymmetricMode": True})
+            lu = spd_factor(A)
         except RuntimeError:
             return float("inf"), None, None
         y = lu.solve(np.ascontiguousarray(T.T @ np.vstack(R)))

@@ -473,19 +473,47 @@ def patch_energy_matrix(knots, degrees):
     few knot vectors (one per class of coupled directions), so that a fit of 32 patches needs a handful
     of distinct matrices, and the rounds of the search, DOP-I, the correction, DOP-II and the two-sided
     fit repeat them.  Measured (pretzel2, 32 patches): the energy matrices were 70 % of a coupled solve.
-    The key is the exact bytes of the knots (the same matrix bit for bit); at most
+    The 1-D Gram matrices are memoised too (a search's genotypes pair a few knot vectors in many ways), and
+    a small net's matrix is summed from dense Kronecker products (the same products and sums as the sparse
+    ones).  The key is the exact bytes of the knots (the same matrix bit for bit); at most
     ``_ENERGY_CACHE_SIZE`` are kept (the oldest dropped).  The matrix returned is shared: do not modify it.
     """
-    from .lsq import energy_matrix
+    import scipy.sparse as sp
 
     key = _knot_key(knots, degrees)
     E = _ENERGY_CACHE.get(key)
     if E is None:
-        E = energy_matrix(knots, degrees)
+        ga, gb = _gram_cached(knots[0], degrees[0]), _gram_cached(knots[1], degrees[1])
+        if len(ga[0]) * len(gb[0]) <= _DENSE_KRON_MAX:
+            # the same products and sums as the sparse Kronecker products of energy_matrix, in one dense pass
+            E = sp.csr_array(np.kron(ga[2], gb[0]) + 2 * np.kron(ga[1], gb[1]) + np.kron(ga[0], gb[2]))
+        else:
+            Ua = [sp.csr_array(ga[r]) for r in range(3)]
+            Vb = [sp.csr_array(gb[r]) for r in range(3)]
+            E = sp.csr_array(sp.kron(Ua[2], Vb[0]) + 2 * sp.kron(Ua[1], Vb[1]) + sp.kron(Ua[0], Vb[2]))
         if len(_ENERGY_CACHE) >= _ENERGY_CACHE_SIZE:
             _ENERGY_CACHE.pop(next(iter(_ENERGY_CACHE)))
         _ENERGY_CACHE[key] = E
     return E
+
+
+_GRAM_CACHE: dict = {}
+_DENSE_KRON_MAX = 600
+
+
+def _gram_cached(t, p):
+    """The 1-D Gram matrices of the basis and its first two derivatives (``gram_1d``), memoised on the knots."""
+    from ..spline.gram import gram_1d
+
+    t = np.asarray(t, np.float64)
+    key = (int(p), t.tobytes())
+    g = _GRAM_CACHE.get(key)
+    if g is None:
+        g = gram_1d(t, int(p))[0]
+        if len(_GRAM_CACHE) >= 4 * _ENERGY_CACHE_SIZE:
+            _GRAM_CACHE.pop(next(iter(_GRAM_CACHE)))
+        _GRAM_CACHE[key] = g
+    return g
 
 
 def _interfaces_key(interfaces):

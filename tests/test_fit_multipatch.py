@@ -722,3 +722,25 @@ def test_cached_continuity_map_equals_continuity_map(saddle4):
     bad[1] = (bad[1][0], np.array([0, 0, 0, 0, 0.2, 0.5, 0.8, 1, 1, 1, 1.0]))
     with pytest.raises(InputError):
         cached_continuity_map(shapes, deg, bad, lay.interfaces, continuity="C1")
+
+
+def test_normal_matrix_equals_the_sparse_product():
+    """The banded kernel's DᵀD against SciPy's, rows at the knots (exact zeros) and at the ends included."""
+    from nurbsfit.fit.multipatch import _normal_matrix
+
+    rng = np.random.default_rng(5)
+    kn = resolve_knots((5, 4), (3, 2))
+    uv = rng.uniform(size=(800, 2))
+    uv[:10] = 0.0
+    uv[10:20] = 1.0
+    uv[20:30, 0] = kn[0][5]
+    D = surface_design_matrix(kn, (3, 2), uv)
+    ref = (D.T @ D).toarray()
+    G = _normal_matrix(D)
+    assert np.abs(G.toarray() - ref).max() <= 1e-13 * np.abs(ref).max()
+    assert np.array_equal(G.toarray(), G.toarray().T)
+    # rows of unequal length: the SciPy product
+    import scipy.sparse as sp
+
+    M = sp.csr_array(np.triu(rng.uniform(size=(6, 5))))
+    assert np.allclose(_normal_matrix(M).toarray(), M.toarray().T @ M.toarray(), rtol=0, atol=1e-14)

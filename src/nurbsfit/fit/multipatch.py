@@ -454,6 +454,40 @@ def spd_factor(A):
     return splu(A, permc_spec="MMD_AT_PLUS_A", options={"SymmetricMode": True, "DiagPivotThresh": 0.0})
 
 
+def _normal_matrix(D):
+    """``G = DᵀD`` (csr) of a design matrix with the same number of entries in every row.
+
+    The numba kernel of DOP-II (:func:`nurbsfit.fit._gradients_kernels.gram_band`: the upper band, one pass over
+    the points) and one symmetric csr of it, instead of SciPy's two passes of the sparse product (which were
+    18 % of the closed pipeline's time on pretzel2, 32 patches, 31k points).  The same sums in another order
+    (rounding).  A matrix whose rows differ in length (a general sparse one) takes the SciPy product.
+    """
+    import scipy.sparse as sp
+
+    D = sp.csr_array(D)
+    N, n = D.shape
+    L = int(D.indptr[1] - D.indptr[0]) if N else 0
+    if N == 0 or L == 0 or not np.all(np.diff(D.indptr) == L):
+        return (D.T @ D).tocsr()
+    if not D.has_sorted_indices:
+        D = D.copy()
+        D.sort_indices()
+    from ._gradients_kernels import gram_band
+
+    cols = np.ascontiguousarray(D.indices.reshape(N, L), dtype=np.int64)
+    kd = int((cols[:, -1] - cols[:, 0]).max())
+    B = gram_band(cols, np.ascontiguousarray(D.data.reshape(N, L), dtype=np.float64), n, kd)
+    r = np.repeat(np.arange(n), kd + 1)
+    d = np.tile(np.arange(kd + 1), n)
+    c = r + d
+    v = B.ravel()
+    ok = (c < n) & (v != 0)
+    r, c, d, v = r[ok], c[ok], d[ok], v[ok]
+    off = d > 0
+    return sp.csr_array((np.concatenate([v, v[off]]), (np.concatenate([r, c[off]]), np.concatenate([c, r[off]]))),
+                        shape=(n, n))
+
+
 _ENERGY_CACHE: dict = {}
 _ENERGY_CACHE_SIZE = 256
 _CMAP_CACHE: dict = {}
@@ -643,7 +677,7 @@ def fit_multipatch(points, uv, *, degrees, knots, interfaces, continuity: str = 
             sw = np.sqrt(pw)
             D = (sp.diags_array(sw) @ D).tocsr()
             P = P * sw[:, None]
-        G = (D.T @ D).tocsr()
+        G = _normal_matrix(D)
         if isinstance(smoothing, str):
             ne = float(sp.linalg.norm(E, "fro"))
             lam = float(sp.linalg.norm(G, "fro")) / ne if ne > 0 else 0.0

@@ -324,8 +324,10 @@ def two_sided_refit(fit, points, uv, vertices, faces, *, degrees, knots, interfa
     phase = 0
     for r in range(int(rounds) + 1):
         marked, dmax = 0, 0.0
+        near_of = []        # this fit's samples to the mesh, kept for a second marking on the same surface
         for i, s in enumerate(fit.multipatch.patches):
             d, near = q.query(np.asarray(s.evaluate(grid), float))
+            near_of.append((d, near))
             dmax = max(dmax, float(d.max()))
             m = (d > factors[phase] * support[i]) & (d > float(floor) * rms)
             marked += int(m.sum())
@@ -362,8 +364,8 @@ def two_sided_refit(fit, points, uv, vertices, faces, *, degrees, knots, interfa
             phase += 1
             if not marked:
                 # mark again on the same surface with the next factor (no refit without new points)
-                for i, s in enumerate(fit.multipatch.patches):
-                    d, near = q.query(np.asarray(s.evaluate(grid), float))
+                for i in range(n_p):
+                    d, near = near_of[i]
                     m = (d > factors[phase] * support[i]) & (d > float(floor) * rms)
                     ex_w[i][m] = np.where(ex_w[i][m] > 0, np.minimum(ex_w[i][m] * float(growth),
                                                                      float(max_weight)), float(weight))

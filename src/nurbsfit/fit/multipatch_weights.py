@@ -194,6 +194,7 @@ class PolyWeightModel:
         self.masks = [free_weight_mask(s, seam[i]) for i, s in enumerate(self.shapes)]
         self.n_variables = int(sum(m.sum() for m in self.masks))
         self.evaluations = 0
+        self._models = None
 
     def expand(self, x) -> list:
         """Per-patch (nu, nv) weights from the free weights ``x`` (ones elsewhere)."""
@@ -220,9 +221,19 @@ class PolyWeightModel:
         self.evaluations += 1
         W = self.expand(x)
         systems, H, R = [], [], []
+        if self._models is None:
+            # one model per patch for all evaluations: its basis at the points, D's pattern and the Gauss
+            # elements depend on the knots alone and are cached in it (SurfaceModel._knot_pieces); a model
+            # per evaluation recomputed them every time (a third of an evaluation on pretzel2, 32 patches)
+            from ._gradients import SurfaceModel
+
+            self._models = [SurfaceModel(self.points[i], self.uv[i], self.degrees[i], L_max=1.0 / np.sqrt(self.a),
+                                         K_max=self.a, smoothing=self.lam, gauss_extra=GAUSS_EXTRA)
+                            for i in range(self.n_p)]
         for i in range(self.n_p):
-            s, _ = _system(self.points[i], self.uv[i], self.degrees[i], self.knots[i], W[i], smoothing=self.lam,
-                           check_spans=False, L_max=1.0 / np.sqrt(self.a), K_max=self.a)
+            p, q = self.degrees[i]
+            s = self._models[i].weights_system(_interior(self.knots[i][0], p), _interior(self.knots[i][1], q), W[i],
+                                               check_spans=False)
             systems.append(s)
             H.append(_band_to_sparse(s.Gb + self.lam * s.Eb))
             R.append(s.D.T @ self.points[i])

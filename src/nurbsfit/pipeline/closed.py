@@ -729,6 +729,7 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
             # no time limit: the search's own bounds (generations, patience) end it, so that the result
             # does not depend on the machine's speed or load
             opts.setdefault("time_limit", None)
+            opts.setdefault("l_max", _l_max(res))
             if facet_only:
                 opts.setdefault("points_per_cp", ppcp_fit)
             if n_levels and SAMPLE_KEEP_VERTEX_NETS:
@@ -907,13 +908,23 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
     return ClosedRun(surface=mp, summary=summary, written=written, notes=notes + list(lay.notes))
 
 
+def _l_max(res) -> float:
+    """L_max of the objectives (the diameter of all fit points, :func:`nurbsfit.fit.objectives.diameter`),
+    computed once per run and kept in ``res.info["l_max"]`` (every refit of the run keeps the points and copies
+    its info): the search, DOP-I and DOP-II share it (a convex hull of 31k points took 0.7-2 s each time)."""
+    from ..fit.objectives import diameter
+
+    if "l_max" not in res.info:
+        res.info["l_max"] = float(diameter(np.concatenate([np.asarray(p.mesh.vertices, float) for p in res.params])))
+    return res.info["l_max"]
+
+
 def _dop_stage(res, sr, pts, uvs, *, lam, options):
     """DOP-I after the search: the knot values per class refined (:mod:`nurbsfit.fit.multipatch_refine`).
 
     Returns the refitted PatchesResult (the search's when nothing was gained) and the stage's figures.
     """
     from ..fit.multipatch_refine import refine_poly_knots
-    from ..fit.objectives import diameter
 
     t0 = time.perf_counter()
     opts = dict(options) if isinstance(options, dict) else {}
@@ -926,7 +937,7 @@ def _dop_stage(res, sr, pts, uvs, *, lam, options):
     before = (res.total_metrics["rms_distance_rel"], res.total_metrics["max_distance_rel"])
     rr = refine_poly_knots(pts, uvs, classes=sr.classes, interfaces=res.layout.interfaces,
                            degrees=list(sr.best.degrees), interior_knots=iks, continuity="C1",
-                           weight=None, l_max=diameter(np.concatenate(pts)), **opts)
+                           weight=None, l_max=_l_max(res), **opts)
     if rr.f_tilde < rr.f_tilde_before:
         res = _refit(res, rr.degrees, rr.knots, smoothing=lam, rounds=0)
     stage = {"stage": "DOP-I (knot values per class of coupled directions)",
@@ -947,7 +958,6 @@ def _dop2_stage(res, *, lam, options):
     and the stage's figures.
     """
     from ..fit.multipatch_weights import refine_poly_weights
-    from ..fit.objectives import diameter
 
     t0 = time.perf_counter()
     opts = dict(options) if isinstance(options, dict) else {}
@@ -961,7 +971,7 @@ def _dop2_stage(res, *, lam, options):
     pts = [np.asarray(p.mesh.vertices, float) for p in res.params]
     uvs = res.info.get("uv") or [np.clip(np.asarray(p.uv, float), 0.0, 1.0) for p in res.params]
     rw = refine_poly_weights(pts, uvs, degrees=degs, knots=kn, interfaces=res.layout.interfaces, continuity="C1",
-                             smoothing=float(lam), l_max=diameter(np.concatenate(pts)), **opts)
+                             smoothing=float(lam), l_max=_l_max(res), **opts)
     cand = _refit(res, degs, kn, smoothing=lam, rounds=extra, tol=extra_tol, weights=rw.weights, uv=uvs) \
         if rw.f_tilde < rw.f_tilde_before else res
     after = (cand.total_metrics["rms_distance_rel"], cand.total_metrics["max_distance_rel"])
@@ -1046,7 +1056,8 @@ def _two_sided_stage(res, query, *, lam, options):
         knots=[tuple(np.asarray(t) for t in x.knots) for x in mp.patches], interfaces=res.layout.interfaces,
         continuity="C1", smoothing=lam, boundaries=res.layout.free_sides, weights=[x.weights for x in mp.patches],
         distances=res.distances, query=query,
-        measure=lambda f: union_distances(f.multipatch, pts, uvs, interfaces=res.layout.interfaces)[0], **opts)
+        measure=lambda f: (res.distances if f is res.fit else
+                           union_distances(f.multipatch, pts, uvs, interfaces=res.layout.interfaces)[0]), **opts)
     diag = res.total_metrics["bbox_diagonal"]
     before = (res.total_metrics["rms_distance_rel"], res.total_metrics["max_distance_rel"], hist[0]["max"] / diag)
     best = hist[-1]["best"]

@@ -319,18 +319,46 @@ def _eliminate(shapes, interfaces, rhos, *, continuity: str = "C0") -> Continuit
         if continuity == "C1":
             for s1, b, m1 in zip(ij, bi, ii):
                 cons1.append((int(s1), {int(b): 1.0 + rho, int(m1): -rho}))
-    expr: dict = {}
-    users: dict = {}
-
-    def sub(v):
-        return expr[v] if v in expr else {v: 1.0}
-
     rows, cols, vals = [], [], []
-    n_red = 0
     for r_i, (s, rhs) in enumerate(cons0 + cons1):
         rows.append(r_i), cols.append(s), vals.append(1.0)
         for u, cu in rhs.items():
             rows.append(r_i), cols.append(u), vals.append(-cu)
+    # C0 rows first, as a union-find: every expression is then one point with coefficient 1, and the
+    # Gauss-Jordan rule below picks (its cases: the slave s still free -> s = root(m); else the larger of the
+    # two roots goes) the same points as the general loop would, at a fraction of its cost (measured: the
+    # elimination was a third of a coupled solve of 32 patches in the search)
+    parent: dict = {}
+
+    def find(v):
+        root = v
+        while root in parent:
+            root = parent[root]
+        while v != root:
+            parent[v], v = root, parent[v]
+        return root
+
+    n_red = 0
+    for s, rhs in cons0:
+        (m,) = rhs
+        ra, rb = find(s), find(m)
+        if ra == rb:
+            n_red += 1
+        elif ra == s:
+            parent[s] = rb
+        else:
+            parent[max(ra, rb)] = min(ra, rb)
+    expr: dict = {}
+    users: dict = {}
+    for v in parent:
+        root = find(v)
+        expr[v] = {root: 1.0}
+        users.setdefault(root, set()).add(v)
+
+    def sub(v):
+        return expr[v] if v in expr else {v: 1.0}
+
+    for s, rhs in cons1:
         r: dict = {}
         for v, c in sub(s).items():
             r[v] = r.get(v, 0.0) + c

@@ -213,7 +213,8 @@ def main(argv):
     fixed_only = "--fixed-only" in argv
     names = [a for a in argv if not a.startswith("--")]
     pool = MESHES + (list(GENERATED) if "--generated" in argv else [])
-    meshes = [m for m in pool if not names or any(n in m for n in names)]
+    # a name that is a mesh of the pool exactly selects that one (gen:pretzel2 and not gen:pretzel2_coarse too)
+    meshes = [m for m in pool if not names or m in names or any(n in m for n in names if n not in pool)]
     head = (f"{'mesh':<18} {'mode':<7} {'V':>6} {'P':>2} {'aspect':>6} {'angle':>6} {'CP':>5} {'N/CP':>5} "
             f"{'RMS%':>6} {'max%':>6} {'own%':>6} {'s>m%':>6} {'gap/diag':>9} {'n.ang°':>8} {'corner°':>8} {'STEP':>4} {'vol%':>6} {'s':>6} "
             f"{'seg s':>6}")

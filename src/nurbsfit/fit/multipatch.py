@@ -15,7 +15,7 @@ The procedure of paper 1 §4, as functions:
 4. :func:`fit_multipatch` — ONE least-squares problem with thin-plate smoothing over all
    patches (Eq. 20/27 summed over the patches) with the constraints eliminated:
    ``(Tᵀ (G + Λ E) T) y = Tᵀ Dᵀ b`` (sparse, one LU factorisation with a symmetric
-   minimum-degree ordering, three right-hand sides).
+   minimum-degree ordering and diagonal pivots, :func:`spd_factor`, three right-hand sides).
 5. :func:`seam_defects` — gap and normal angle across every seam, sampled.
 
 :func:`fit_patches` runs them all.  :func:`count_design_variables` is Eq. 40 (with the
@@ -27,6 +27,17 @@ classes of directions that inherit one degree and one knot vector; a poly-NURBS
 genotype holds ``(p_c, β_c)`` per class, :func:`expand_class_genes` turns them into the
 per-patch degrees and knot vectors that :func:`fit_multipatch` takes, and the fitness is
 the total objective of that one constrained least-squares solve.
+
+Speed (issue 12: the closed pipeline re-solves the coupled system some 300 times per run: search, DOP-I,
+the correction rounds, DOP-II, the two-sided fit, and a layout of a genus-2 surface has 18-32 patches).
+Measured on pretzel2 (32 patches, 31k points) the cost of one solve was mostly per patch and per seam row,
+not per point: the thin-plate matrices (70 % of a small solve), the elimination in Python, SuperLU with
+partial pivoting (the symmetric order lost: 3.4x the fill) and SciPy's two-pass DᵀD.  So:
+:func:`spd_factor` (diagonal pivots), :func:`patch_energy_matrix` (memoised on the knots, with the 1-D
+Gram matrices), :func:`cached_continuity_map` (memoised on the shapes, seams and the C1 ratios of the end
+spans, which a DOP-I move of an inner knot keeps; the C0 rows by a union-find), :func:`_normal_matrix`
+(the banded numba kernel).  All give the same fit to rounding (the caches and the union-find bit for bit);
+a coupled solve of pretzel2 at the search's size went from 0.35-0.65 to 0.11-0.13 s.
 """
 
 from __future__ import annotations
@@ -517,7 +528,7 @@ def _normal_matrix(D):
 
 
 _ENERGY_CACHE: dict = {}
-_ENERGY_CACHE_SIZE = 256
+_ENERGY_CACHE_SIZE = 128
 _CMAP_CACHE: dict = {}
 _CMAP_CACHE_SIZE = 32
 

@@ -74,6 +74,9 @@ def test_two_sided_refit_pulls_a_data_free_strip_onto_the_mesh_and_keeps_the_sea
     assert after[0] < 0.75 * before[0]
     # the returned round is the one nearest the mesh, its figure in the history
     assert hist[hist[-1]["best"]]["max"] / diag == pytest.approx(max(after), rel=1e-9)
+    # and its samples' distances, which the closed pipeline reports instead of sampling again: the same
+    again = surface_to_mesh(fit.multipatch, X, F, samples=hist[-1]["samples"])
+    assert all(np.array_equal(a, b) for a, b in zip(hist[-1]["sample_distances"], again))
     assert max(after) <= max(before)
     # the added points are mesh points in patch 0's strip (most of them) at the samples' parameters
     assert len(extra[0]["points"]) > 0 and np.mean(extra[0]["uv"][:, 0] < 0.45) > 0.9

@@ -282,8 +282,9 @@ def two_sided_refit(fit, points, uv, vertices, faces, *, degrees, knots, interfa
     extra : list per patch of dict ``points`` (m_i, 3), ``uv`` (m_i, 2), ``weights`` (m_i,): the added data
         of that round's fit
     history : list of dict: round 0 the input, then one per refit: ``max`` (largest sample distance to the
-        mesh of that fit), ``marked`` (samples marked on it), ``added`` (extra points of the next refit);
-        ``best`` (index of the round returned)
+        mesh of that fit), ``marked`` (samples marked on it), ``added`` (extra points of the next refit); the
+        last entry ``best`` (index of the round returned), ``samples`` (n) and ``sample_distances`` (per patch
+        the (n²,) distances of that round's samples to the mesh: :func:`surface_to_mesh` of the fit returned)
     """
     from .multipatch import fit_multipatch
 
@@ -321,6 +322,7 @@ def two_sided_refit(fit, points, uv, vertices, faces, *, degrees, knots, interfa
     history = []
     best = (np.inf, 0, fit, [{"points": np.zeros((0, 3)), "uv": np.zeros((0, 2)), "weights": np.zeros(0)}] * n_p)
     best_before = np.inf
+    best_samples = None
     phase = 0
     for r in range(int(rounds) + 1):
         marked, dmax = 0, 0.0
@@ -350,6 +352,7 @@ def two_sided_refit(fit, points, uv, vertices, faces, *, degrees, knots, interfa
                         and (max_tol is None or max_r <= (1.0 + float(max_tol)) * max_0))
         if ok and dmax < best[0]:
             best = (dmax, r, fit, best[3] if r == 0 else extra_prev)
+            best_samples = [d_ for d_, _ in near_of]
         history.append({"max": dmax, "marked": marked, "rms_residual": rms_r, "max_residual": max_r,
                         "support_factor": factors[phase],
                         "added": int(sum(np.count_nonzero(w) for w in ex_w)) if r < int(rounds) else 0})
@@ -381,5 +384,5 @@ def two_sided_refit(fit, points, uv, vertices, faces, *, degrees, knots, interfa
         uvs = [np.vstack([U[i], extra_prev[i]["uv"]]) for i in range(n_p)]
         pw = [np.concatenate([np.ones(len(P[i])), extra_prev[i]["weights"]]) for i in range(n_p)]
         fit = fit_multipatch(pts, uvs, point_weights=pw, **kw)
-    history.append({"best": best[1]})
+    history.append({"best": best[1], "samples": n, "sample_distances": best_samples})
     return best[2], best[3], history

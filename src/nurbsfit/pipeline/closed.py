@@ -784,9 +784,12 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
         if two_sided is True or isinstance(two_sided, dict) or (
                 two_sided is None and correction_rounds is None and not fixed):
             res, ts_stage = _two_sided_stage(res, mesh_query, lam=lam, options=two_sided)
+            s2m_samples = ts_stage.pop("_sample_distances", None)
             stages.append(ts_stage)
+        else:
+            s2m_samples = None
         fig = closed_surface_metrics(res, scale)
-        s2m = _surface_to_mesh_figures(res, mesh_query, scale)
+        s2m = _surface_to_mesh_figures(res, mesh_query, scale, distances=s2m_samples)
         for pf, d in zip(fig["patches"], s2m.pop("patches")):
             pf["surface_to_mesh"] = d
         dv = np.concatenate([d[:len(m)][m] for d, m in zip(res.distances, vert_of)])
@@ -1015,7 +1018,7 @@ def _check_two_sided(two_sided) -> None:
                          parameter="two_sided")
 
 
-def _surface_to_mesh_figures(res, query, scale) -> dict:
+def _surface_to_mesh_figures(res, query, scale, *, distances=None) -> dict:
     """The other direction: ``TWO_SIDED_SAMPLES`` x ``TWO_SIDED_SAMPLES`` samples per patch to the mesh's triangles.
 
     Returns a dict for ``summary.json["surface_to_mesh"]``: ``max_distance_rel``, ``rms_distance_rel`` (of the
@@ -1025,7 +1028,9 @@ def _surface_to_mesh_figures(res, query, scale) -> dict:
     from ..fit.multipatch_twosided import TWO_SIDED_SAMPLES, surface_to_mesh
 
     diag = res.total_metrics["bbox_diagonal"]
-    d = surface_to_mesh(res.multipatch, None, None, samples=TWO_SIDED_SAMPLES, query=query)
+    # the two-sided stage's samples of the fit it returned (the same grid and surfaces) when it gives them
+    d = distances if distances is not None else surface_to_mesh(res.multipatch, None, None,
+                                                                samples=TWO_SIDED_SAMPLES, query=query)
     allc = np.concatenate(d)
 
     def figs(x):
@@ -1078,6 +1083,10 @@ def _two_sided_stage(res, query, *, lam, options):
              "history": [{"surface_to_mesh_max_rel": h["max"] / diag, "marked": h["marked"], "added": h["added"]}
                          for h in hist[:-1]],
              "seconds": time.perf_counter() - t0}
+    from ..fit.multipatch_twosided import TWO_SIDED_SAMPLES
+
+    if hist[-1].get("samples") == TWO_SIDED_SAMPLES and hist[-1].get("sample_distances") is not None:
+        stage["_sample_distances"] = hist[-1]["sample_distances"]     # taken off by the caller (not in the summary)
     return res, stage
 
 

@@ -171,29 +171,18 @@ class _MeshQuery:
         self.start = np.searchsorted(self.F.ravel()[order], np.arange(nv + 1))
 
     def query(self, Q, chunk: int = 20000):
-        Q = np.asarray(Q, dtype=np.float64)
+        from .multipatch_kernels import nearest_on_faces
+
+        Q = np.ascontiguousarray(Q, dtype=np.float64)
         dist = np.empty(len(Q))
         near = np.empty((len(Q), 3))
         for s in range(0, len(Q), chunk):
             q = Q[s:s + chunk]
             _, kv = self.tree.query(q, k=self.k)
-            kv = kv.reshape(len(q), -1)
-            cnt = self.start[kv + 1] - self.start[kv]                       # faces per vertex
-            owner = np.repeat(np.arange(len(q)), cnt.sum(axis=1))
-            # the incident faces of every (sample, vertex) pair, flattened
-            firsts = np.repeat(self.start[kv].ravel(), cnt.ravel())
-            offs = np.arange(cnt.sum()) - np.repeat(np.cumsum(cnt.ravel()) - cnt.ravel(), cnt.ravel())
-            fidx = self.vf[firsts + offs]
-            T = self.F[fidx]
-            c = _closest_on_triangles(q[owner], self.X[T[:, 0]], self.X[T[:, 1]], self.X[T[:, 2]])
-            d2 = np.einsum("ij,ij->i", c - q[owner], c - q[owner])
-            # the smallest per sample
-            order = np.lexsort((d2, owner))
-            first = np.ones(len(order), bool)
-            first[1:] = owner[order[1:]] != owner[order[:-1]]
-            pick = order[first]
-            dist[s:s + len(q)] = np.sqrt(d2[pick])
-            near[s:s + len(q)] = c[pick]
+            kv = np.ascontiguousarray(np.asarray(kv, np.int64).reshape(len(q), -1))
+            # every triangle around the k nearest vertices, the nearest point of each (numba: one pass, no
+            # (samples x candidates) temporaries), the first of equal distances kept
+            nearest_on_faces(q, self.X, self.F, kv, self.start, self.vf, dist[s:s + len(q)], near[s:s + len(q)])
         return dist, near
 
 

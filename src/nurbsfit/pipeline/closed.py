@@ -156,6 +156,21 @@ uniform interior knots that keep N/CP >= 8 over all points (the CAD-grade bound 
 (``default_closed_knots``; ``search=False`` keeps that fit).  The search gives each class
 of coupled directions its own degree and knot vector; a fixed fit gives one pair to all
 patches, and as a cube layout couples u with v, both numbers of a pair must then be equal.
+
+Speed on many-patch layouts (issue 12: the general layout gives 18-32 patches to genus >= 2 and several
+holes).  A run re-solves the coupled system about 300 times (search ~150, DOP-I 60, correction up to 30
+rounds, DOP-II ~33 evaluations with their adjoints, the two-sided rounds), and measured on pretzel2 (32
+patches, 31k points after the small-mesh subdivision) a solve's cost was mostly per patch and per seam row,
+not per point.  What changed (the same results to rounding; :mod:`nurbsfit.fit.multipatch`'s docstring):
+SuperLU with diagonal pivots (:func:`~nurbsfit.fit.multipatch.spd_factor`; partial pivoting had lost the
+symmetric order: 3.4x the fill, 10x the time), the thin-plate matrices and the continuity maps memoised
+(on the knots; on the seams' C1 ratios, which a DOP-I move of an inner knot keeps), the C0 rows of the
+elimination by a union-find, DᵀD by the banded numba kernel, one DOP-II model per patch for all its
+evaluations, L_max once per run, the two-sided fit's mesh query in numba and its samples reused for the
+summary's surface-to-mesh figures.  Measured (``bench_closed.py --generated --default-only``, run alternately
+with main on the shared 2-core machine under load; seconds of the run, main -> this): pretzel2 224.5 -> 104.5
+(search 108 -> 32 s, DOP-I 28.5 -> 9.4, correction 26 -> 13, DOP-II 23 -> 15), pretzel2_coarse 190 -> 60;
+the same RMS / max / surface-to-mesh figures and search results.
 """
 
 from __future__ import annotations

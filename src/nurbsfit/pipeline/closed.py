@@ -169,8 +169,15 @@ elimination by a union-find, DᵀD by the banded numba kernel, one DOP-II model 
 evaluations, L_max once per run, the two-sided fit's mesh query in numba and its samples reused for the
 summary's surface-to-mesh figures.  Measured (``bench_closed.py --generated --default-only``, run alternately
 with main on the shared 2-core machine under load; seconds of the run, main -> this): pretzel2 224.5 -> 104.5
-(search 108 -> 32 s, DOP-I 28.5 -> 9.4, correction 26 -> 13, DOP-II 23 -> 15), pretzel2_coarse 190 -> 60;
-the same RMS / max / surface-to-mesh figures and search results.
+(search 108 -> 32 s, DOP-I 28.5 -> 9.4, correction 26 -> 13, DOP-II 23 -> 15), pretzel2_coarse 190 -> 60,
+pants 82 -> 42, torus_2holes 90 -> 41, with the same RMS / max / surface-to-mesh figures and search
+results; the shared meshes (``--default-only``) duck 43 -> 23, femur 47 -> 37, tooth 22 -> 12, penguin
+125 -> 55, mushroom 31 -> 22, torus_oded 16 -> 9, torus_open 19 -> 8.5.  The solves agree to ~1e-14, but
+the 23-30 rounds of the parameter correction (yes/no decisions per point: the injectivity guard) carry such
+differences on to the 4th digit, and the two-sided fit's guards decide on them: femur RMS / max / s>m %
+0.081 / 0.43 / 0.50 -> 0.081 / 0.44 / 0.52, mushroom 0.248 / 1.54 / 1.50 -> 0.252 / 1.55 / 1.51, penguin
+0.094 / 0.65 / 1.12 -> 0.091 / 0.67 / 1.61 (main's two-sided round raised the points' RMS by 2.9 %, under the
+3 % guard; here by more, so it was not kept); duck, tooth and both tori unchanged.
 """
 
 from __future__ import annotations

@@ -664,7 +664,6 @@ def fit_multipatch(points, uv, *, degrees, knots, interfaces, continuity: str = 
         smoothing).
     """
     import scipy.sparse as sp
-    from scipy.sparse.linalg import splu
 
     from ..spline import MultiPatch, Surface, surface_design_matrix
     from .lsq import resolve_knots

@@ -184,6 +184,16 @@ def run_one(rel, mode):
                      f"{100 * d['rms_distance_rel']:.4f}, max% {100 * d['max_distance_rel_before']:.3f} -> "
                      f"{100 * d['max_distance_rel']:.3f}; round {d['kept_round']} of {d['rounds']} kept, "
                      f"{sum(d['added_points'])} mesh points added, {d['seconds']:.1f} s")
+    # seconds per stage (and the coupled solves where the stage counts them), the order of summary.json
+    short = {"segment": "seg", "poly-NURBS least squares (C1)": "lsq", "poly-NURBS search": "search",
+             "DOP-II": "dop2", "DOP-I": "dop1", "parameter correction": "corr", "two-sided fit": "2side",
+             "report": "report"}
+    parts = []
+    for st in s["stages"]:
+        key = next((v for k, v in short.items() if st["stage"].startswith(k)), st["stage"][:8])
+        n = st.get("evaluations", len(st["history"]) if key == "corr" and isinstance(st.get("history"), list) else None)
+        parts.append(f"{key} {st['seconds']:.1f}" + (f" ({n})" if n is not None else ""))
+    lines.append(f"   stages s (solves / rounds): {', '.join(parts)}; {s['n_patches']} patches")
     if lines:
         row["dop"] = "\n".join(lines)
     step = out / "surface.step"
@@ -203,7 +213,8 @@ def main(argv):
     fixed_only = "--fixed-only" in argv
     names = [a for a in argv if not a.startswith("--")]
     pool = MESHES + (list(GENERATED) if "--generated" in argv else [])
-    meshes = [m for m in pool if not names or any(n in m for n in names)]
+    # a name that is a mesh of the pool exactly selects that one (gen:pretzel2 and not gen:pretzel2_coarse too)
+    meshes = [m for m in pool if not names or m in names or any(n in m for n in names if n not in pool)]
     head = (f"{'mesh':<18} {'mode':<7} {'V':>6} {'P':>2} {'aspect':>6} {'angle':>6} {'CP':>5} {'N/CP':>5} "
             f"{'RMS%':>6} {'max%':>6} {'own%':>6} {'s>m%':>6} {'gap/diag':>9} {'n.ang°':>8} {'corner°':>8} {'STEP':>4} {'vol%':>6} {'s':>6} "
             f"{'seg s':>6}")

@@ -15,7 +15,7 @@ The procedure of paper 1 §4, as functions:
 4. :func:`fit_multipatch` — ONE least-squares problem with thin-plate smoothing over all
    patches (Eq. 20/27 summed over the patches) with the constraints eliminated:
    ``(Tᵀ (G + Λ E) T) y = Tᵀ Dᵀ b`` (sparse, one LU factorisation with a symmetric
-   minimum-degree ordering, three right-hand sides).
+   minimum-degree ordering and diagonal pivots, :func:`spd_factor`, three right-hand sides).
 5. :func:`seam_defects` — gap and normal angle across every seam, sampled.
 
 :func:`fit_patches` runs them all.  :func:`count_design_variables` is Eq. 40 (with the
@@ -27,6 +27,17 @@ classes of directions that inherit one degree and one knot vector; a poly-NURBS
 genotype holds ``(p_c, β_c)`` per class, :func:`expand_class_genes` turns them into the
 per-patch degrees and knot vectors that :func:`fit_multipatch` takes, and the fitness is
 the total objective of that one constrained least-squares solve.
+
+Speed (issue 12: the closed pipeline re-solves the coupled system some 300 times per run: search, DOP-I,
+the correction rounds, DOP-II, the two-sided fit, and a layout of a genus-2 surface has 18-32 patches).
+Measured on pretzel2 (32 patches, 31k points) the cost of one solve was mostly per patch and per seam row,
+not per point: the thin-plate matrices (70 % of a small solve), the elimination in Python, SuperLU with
+partial pivoting (the symmetric order lost: 3.4x the fill) and SciPy's two-pass DᵀD.  So:
+:func:`spd_factor` (diagonal pivots), :func:`patch_energy_matrix` (memoised on the knots, with the 1-D
+Gram matrices), :func:`cached_continuity_map` (memoised on the shapes, seams and the C1 ratios of the end
+spans, which a DOP-I move of an inner knot keeps; the C0 rows by a union-find), :func:`_normal_matrix`
+(the banded numba kernel).  All give the same fit to rounding (the caches and the union-find bit for bit);
+a coupled solve of pretzel2 at the search's size went from 0.35-0.65 to 0.11-0.13 s.
 """
 
 from __future__ import annotations
@@ -258,15 +269,20 @@ def continuity_map(shapes, degrees, knots, interfaces, *, continuity: str = "C0"
     -------
     ContinuityMap
     """
-    import scipy.sparse as sp
+    return _eliminate(shapes, interfaces, _seam_ratios(shapes, degrees, knots, interfaces, continuity=continuity),
+                      continuity=continuity)
 
+
+def _seam_ratios(shapes, degrees, knots, interfaces, *, continuity: str = "C0") -> list:
+    """Check that both sides of every seam have the same degree and knots along it; per interface the C1
+    ratio ``rho = c_m / c_s`` of the cross-derivative factors (None for C0).
+
+    The elimination (:func:`_eliminate`) depends on the shapes, the seams and these ratios only, not on the
+    other knot values (:func:`cached_continuity_map` keys on them).
+    """
     if continuity not in ("C0", "C1"):
         raise InputError(f"continuity must be 'C0' or 'C1', got {continuity!r}")
-    n_p = len(shapes)
-    sizes = [int(a) * int(b) for a, b in shapes]
-    offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
-    n_all = int(offsets[-1])
-    cons0, cons1 = [], []
+    rhos = []
     for n, itf in enumerate(interfaces):
         i, j = (int(v) for v in itf["patches"])
         ki, kj = _edges_of(itf)
@@ -282,6 +298,27 @@ def continuity_map(shapes, degrees, knots, interfaces, *, continuity: str = "C0"
                 "must have the same degree and knot vector along the shared side for C0 continuity; give "
                 "the same knots (and degrees) in both directions (P = Q, R1 = R2) when the layout couples "
                 "u with v", parameter="knots")
+        if continuity == "C1":
+            ci = _cross_factor(knots[i][1 - ai], degrees[i][1 - ai], _HIGH[ki])
+            cj = _cross_factor(knots[j][1 - aj], degrees[j][1 - aj], _HIGH[kj])
+            rhos.append(float(ci / cj))
+        else:
+            rhos.append(None)
+    return rhos
+
+
+def _eliminate(shapes, interfaces, rhos, *, continuity: str = "C0") -> ContinuityMap:
+    """The master–slave elimination of :func:`continuity_map` for the seam ratios ``rhos`` (:func:`_seam_ratios`)."""
+    import scipy.sparse as sp
+
+    sizes = [int(a) * int(b) for a, b in shapes]
+    offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+    n_all = int(offsets[-1])
+    cons0, cons1 = [], []
+    for itf, rho in zip(interfaces, rhos):
+        i, j = (int(v) for v in itf["patches"])
+        ki, kj = _edges_of(itf)
+        flip = _flip_of(itf, ki)
         bi, ii = side_indices(shapes[i], ki)
         bj, ij = side_indices(shapes[j], kj)
         if flip:
@@ -291,23 +328,48 @@ def continuity_map(shapes, degrees, knots, interfaces, *, continuity: str = "C0"
         for s, m in zip(bj, bi):
             cons0.append((int(s), {int(m): 1.0}))
         if continuity == "C1":
-            ci = _cross_factor(knots[i][1 - ai], degrees[i][1 - ai], _HIGH[ki])
-            cj = _cross_factor(knots[j][1 - aj], degrees[j][1 - aj], _HIGH[kj])
-            rho = ci / cj
             for s1, b, m1 in zip(ij, bi, ii):
                 cons1.append((int(s1), {int(b): 1.0 + rho, int(m1): -rho}))
-    expr: dict = {}
-    users: dict = {}
-
-    def sub(v):
-        return expr[v] if v in expr else {v: 1.0}
-
     rows, cols, vals = [], [], []
-    n_red = 0
     for r_i, (s, rhs) in enumerate(cons0 + cons1):
         rows.append(r_i), cols.append(s), vals.append(1.0)
         for u, cu in rhs.items():
             rows.append(r_i), cols.append(u), vals.append(-cu)
+    # C0 rows first, as a union-find: every expression is then one point with coefficient 1, and the
+    # Gauss-Jordan rule below picks (its cases: the slave s still free -> s = root(m); else the larger of the
+    # two roots goes) the same points as the general loop would, at a fraction of its cost (measured: the
+    # elimination was a third of a coupled solve of 32 patches in the search)
+    parent: dict = {}
+
+    def find(v):
+        root = v
+        while root in parent:
+            root = parent[root]
+        while v != root:
+            parent[v], v = root, parent[v]
+        return root
+
+    n_red = 0
+    for s, rhs in cons0:
+        (m,) = rhs
+        ra, rb = find(s), find(m)
+        if ra == rb:
+            n_red += 1
+        elif ra == s:
+            parent[s] = rb
+        else:
+            parent[max(ra, rb)] = min(ra, rb)
+    expr: dict = {}
+    users: dict = {}
+    for v in parent:
+        root = find(v)
+        expr[v] = {root: 1.0}
+        users.setdefault(root, set()).add(v)
+
+    def sub(v):
+        return expr[v] if v in expr else {v: 1.0}
+
+    for s, rhs in cons1:
         r: dict = {}
         for v, c in sub(s).items():
             r[v] = r.get(v, 0.0) + c
@@ -415,6 +477,145 @@ def _public_interfaces(interfaces, continuity):
     return out
 
 
+def spd_factor(A):
+    """Sparse LU of a symmetric positive (semi-)definite matrix with diagonal pivots (SuperLU).
+
+    Minimum degree on ``A^T + A`` (``MMD_AT_PLUS_A``, 3.6x faster than the default COLAMD for the femur
+    with 4 x 33 x 33 control points) *and* ``DiagPivotThresh = 0``: the pivots stay on the diagonal, so the
+    symmetric fill-reducing order is kept.  With SuperLU's default threshold of 1 (partial pivoting)
+    off-diagonal pivots are taken whenever a column holds a larger entry, which destroys the order:
+    measured on pretzel2 (32 patches, 3138 independent control points) 1.87 M against 0.56 M factor
+    entries, 0.26 s against 0.027 s.  Diagonal pivots are stable for an SPD matrix (no growth); the
+    solution agrees to ~1e-14 relative.  A zero pivot (a singular system) still raises RuntimeError.
+    """
+    from scipy.sparse.linalg import splu
+
+    return splu(A, permc_spec="MMD_AT_PLUS_A", options={"SymmetricMode": True, "DiagPivotThresh": 0.0})
+
+
+def _normal_matrix(D):
+    """``G = DᵀD`` (csr) of a design matrix with the same number of entries in every row.
+
+    The numba kernel of DOP-II (:func:`nurbsfit.fit._gradients_kernels.gram_band`: the upper band, one pass over
+    the points) and one symmetric csr of it, instead of SciPy's two passes of the sparse product (which were
+    18 % of the closed pipeline's time on pretzel2, 32 patches, 31k points).  The same sums in another order
+    (rounding).  A matrix whose rows differ in length (a general sparse one) takes the SciPy product.
+    """
+    import scipy.sparse as sp
+
+    D = sp.csr_array(D)
+    N, n = D.shape
+    L = int(D.indptr[1] - D.indptr[0]) if N else 0
+    if N == 0 or L == 0 or not np.all(np.diff(D.indptr) == L):
+        return (D.T @ D).tocsr()
+    if not D.has_sorted_indices:
+        D = D.copy()
+        D.sort_indices()
+    from ._gradients_kernels import gram_band
+
+    cols = np.ascontiguousarray(D.indices.reshape(N, L), dtype=np.int64)
+    kd = int((cols[:, -1] - cols[:, 0]).max())
+    B = gram_band(cols, np.ascontiguousarray(D.data.reshape(N, L), dtype=np.float64), n, kd)
+    r = np.repeat(np.arange(n), kd + 1)
+    d = np.tile(np.arange(kd + 1), n)
+    c = r + d
+    v = B.ravel()
+    ok = (c < n) & (v != 0)
+    r, c, d, v = r[ok], c[ok], d[ok], v[ok]
+    off = d > 0
+    return sp.csr_array((np.concatenate([v, v[off]]), (np.concatenate([r, c[off]]), np.concatenate([c, r[off]]))),
+                        shape=(n, n))
+
+
+_ENERGY_CACHE: dict = {}
+_ENERGY_CACHE_SIZE = 128
+_CMAP_CACHE: dict = {}
+_CMAP_CACHE_SIZE = 32
+
+
+def _knot_key(knots, degrees):
+    """A hashable key of one patch's (tu, tv) and (p, q): the exact bytes of the knot values."""
+    return (int(degrees[0]), int(degrees[1]), np.asarray(knots[0], np.float64).tobytes(),
+            np.asarray(knots[1], np.float64).tobytes())
+
+
+def patch_energy_matrix(knots, degrees):
+    """The B-spline thin-plate matrix of one patch (:func:`nurbsfit.fit.lsq.energy_matrix`), memoised.
+
+    The matrix depends on the degrees and the knot values only, and the patches of a layout share a
+    few knot vectors (one per class of coupled directions), so that a fit of 32 patches needs a handful
+    of distinct matrices, and the rounds of the search, DOP-I, the correction, DOP-II and the two-sided
+    fit repeat them.  Measured (pretzel2, 32 patches): the energy matrices were 70 % of a coupled solve.
+    The 1-D Gram matrices are memoised too (a search's genotypes pair a few knot vectors in many ways), and
+    a small net's matrix is summed from dense Kronecker products (the same products and sums as the sparse
+    ones).  The key is the exact bytes of the knots (the same matrix bit for bit); at most
+    ``_ENERGY_CACHE_SIZE`` are kept (the oldest dropped).  The matrix returned is shared: do not modify it.
+    """
+    import scipy.sparse as sp
+
+    key = _knot_key(knots, degrees)
+    E = _ENERGY_CACHE.get(key)
+    if E is None:
+        ga, gb = _gram_cached(knots[0], degrees[0]), _gram_cached(knots[1], degrees[1])
+        if len(ga[0]) * len(gb[0]) <= _DENSE_KRON_MAX:
+            # the same products and sums as the sparse Kronecker products of energy_matrix, in one dense pass
+            E = sp.csr_array(np.kron(ga[2], gb[0]) + 2 * np.kron(ga[1], gb[1]) + np.kron(ga[0], gb[2]))
+        else:
+            Ua = [sp.csr_array(ga[r]) for r in range(3)]
+            Vb = [sp.csr_array(gb[r]) for r in range(3)]
+            E = sp.csr_array(sp.kron(Ua[2], Vb[0]) + 2 * sp.kron(Ua[1], Vb[1]) + sp.kron(Ua[0], Vb[2]))
+        if len(_ENERGY_CACHE) >= _ENERGY_CACHE_SIZE:
+            _ENERGY_CACHE.pop(next(iter(_ENERGY_CACHE)))
+        _ENERGY_CACHE[key] = E
+    return E
+
+
+_GRAM_CACHE: dict = {}
+_DENSE_KRON_MAX = 600
+
+
+def _gram_cached(t, p):
+    """The 1-D Gram matrices of the basis and its first two derivatives (``gram_1d``), memoised on the knots."""
+    from ..spline.gram import gram_1d
+
+    t = np.asarray(t, np.float64)
+    key = (int(p), t.tobytes())
+    g = _GRAM_CACHE.get(key)
+    if g is None:
+        g = gram_1d(t, int(p))[0]
+        if len(_GRAM_CACHE) >= 4 * _ENERGY_CACHE_SIZE:
+            _GRAM_CACHE.pop(next(iter(_GRAM_CACHE)))
+        _GRAM_CACHE[key] = g
+    return g
+
+
+def _interfaces_key(interfaces):
+    return tuple((tuple(int(v) for v in itf["patches"]), _edges_of(itf), repr(itf.get("flip", False)))
+                 for itf in interfaces)
+
+
+def cached_continuity_map(shapes, degrees, knots, interfaces, *, continuity: str = "C0") -> ContinuityMap:
+    """:func:`continuity_map`, memoised on what the elimination depends on: the shapes, the seams and the
+    C1 ratios of the end knot spans across every seam (:func:`_seam_ratios`; the seams' knots are checked
+    on every call).
+
+    The elimination is plain Python over every seam row (0.04-0.06 s for 32 patches, once per solve); the
+    parameter correction, DOP-II and the two-sided fit re-solve with the same knots round after round, and
+    a DOP-I move of a knot that is not next to an end keeps every ratio: the map is then the same, bit
+    for bit.  The map returned is shared: do not modify it.
+    """
+    rhos = _seam_ratios(shapes, degrees, knots, interfaces, continuity=continuity)
+    key = (continuity, tuple((int(a), int(b)) for a, b in shapes), _interfaces_key(interfaces),
+           np.asarray([np.nan if r is None else r for r in rhos], np.float64).tobytes())
+    cm = _CMAP_CACHE.get(key)
+    if cm is None:
+        cm = _eliminate(shapes, interfaces, rhos, continuity=continuity)
+        if len(_CMAP_CACHE) >= _CMAP_CACHE_SIZE:
+            _CMAP_CACHE.pop(next(iter(_CMAP_CACHE)))
+        _CMAP_CACHE[key] = cm
+    return cm
+
+
 def fit_multipatch(points, uv, *, degrees, knots, interfaces, continuity: str = "C0",
                    smoothing="paper", boundaries=(), linear_constraints=None, weights=None,
                    point_weights=None) -> MultiPatchFit:
@@ -463,10 +664,9 @@ def fit_multipatch(points, uv, *, degrees, knots, interfaces, continuity: str = 
         smoothing).
     """
     import scipy.sparse as sp
-    from scipy.sparse.linalg import splu
 
     from ..spline import MultiPatch, Surface, surface_design_matrix
-    from .lsq import energy_matrix, resolve_knots
+    from .lsq import resolve_knots
 
     n_p = len(points)
     if len(uv) != n_p or n_p == 0:
@@ -498,7 +698,7 @@ def fit_multipatch(points, uv, *, degrees, knots, interfaces, continuity: str = 
             w_i = None
         if w_i is None:
             D = surface_design_matrix(kn[i], degs[i], np.clip(U, 0.0, 1.0))
-            E = energy_matrix(kn[i], degs[i])
+            E = patch_energy_matrix(kn[i], degs[i])
         else:
             from .multipatch_weights import rational_patch_matrices
 
@@ -515,7 +715,7 @@ def fit_multipatch(points, uv, *, degrees, knots, interfaces, continuity: str = 
             sw = np.sqrt(pw)
             D = (sp.diags_array(sw) @ D).tocsr()
             P = P * sw[:, None]
-        G = (D.T @ D).tocsr()
+        G = _normal_matrix(D)
         if isinstance(smoothing, str):
             ne = float(sp.linalg.norm(E, "fro"))
             lam = float(sp.linalg.norm(G, "fro")) / ne if ne > 0 else 0.0
@@ -528,15 +728,13 @@ def fit_multipatch(points, uv, *, degrees, knots, interfaces, continuity: str = 
     Hb = sp.block_diag(H, format="csr")
     Rb = np.vstack(R)
     t1 = time.perf_counter()
-    cmap = continuity_map(shapes, degs, kn, interfaces, continuity=continuity)
+    cmap = cached_continuity_map(shapes, degs, kn, interfaces, continuity=continuity)
     T = cmap.T
     t2 = time.perf_counter()
     A = (T.T @ Hb @ T).tocsc()
     rhs = T.T @ Rb
     try:
-        # SPD: minimum degree on A^T + A with diagonal pivots gives the least fill (3.6x faster
-        # than the default COLAMD for the femur with 4 x 33 x 33 control points)
-        lu = splu(A, permc_spec="MMD_AT_PLUS_A", options={"SymmetricMode": True})
+        lu = spd_factor(A)
     except RuntimeError as exc:
         raise RankDeficientFitError(
             f"the multi-patch least-squares system ({A.shape[0]} independent control points) is singular "

@@ -171,29 +171,18 @@ class _MeshQuery:
         self.start = np.searchsorted(self.F.ravel()[order], np.arange(nv + 1))
 
     def query(self, Q, chunk: int = 20000):
-        Q = np.asarray(Q, dtype=np.float64)
+        from .multipatch_kernels import nearest_on_faces
+
+        Q = np.ascontiguousarray(Q, dtype=np.float64)
         dist = np.empty(len(Q))
         near = np.empty((len(Q), 3))
         for s in range(0, len(Q), chunk):
             q = Q[s:s + chunk]
             _, kv = self.tree.query(q, k=self.k)
-            kv = kv.reshape(len(q), -1)
-            cnt = self.start[kv + 1] - self.start[kv]                       # faces per vertex
-            owner = np.repeat(np.arange(len(q)), cnt.sum(axis=1))
-            # the incident faces of every (sample, vertex) pair, flattened
-            firsts = np.repeat(self.start[kv].ravel(), cnt.ravel())
-            offs = np.arange(cnt.sum()) - np.repeat(np.cumsum(cnt.ravel()) - cnt.ravel(), cnt.ravel())
-            fidx = self.vf[firsts + offs]
-            T = self.F[fidx]
-            c = _closest_on_triangles(q[owner], self.X[T[:, 0]], self.X[T[:, 1]], self.X[T[:, 2]])
-            d2 = np.einsum("ij,ij->i", c - q[owner], c - q[owner])
-            # the smallest per sample
-            order = np.lexsort((d2, owner))
-            first = np.ones(len(order), bool)
-            first[1:] = owner[order[1:]] != owner[order[:-1]]
-            pick = order[first]
-            dist[s:s + len(q)] = np.sqrt(d2[pick])
-            near[s:s + len(q)] = c[pick]
+            kv = np.ascontiguousarray(np.asarray(kv, np.int64).reshape(len(q), -1))
+            # every triangle around the k nearest vertices, the nearest point of each (numba: one pass, no
+            # (samples x candidates) temporaries), the first of equal distances kept
+            nearest_on_faces(q, self.X, self.F, kv, self.start, self.vf, dist[s:s + len(q)], near[s:s + len(q)])
         return dist, near
 
 
@@ -282,8 +271,9 @@ def two_sided_refit(fit, points, uv, vertices, faces, *, degrees, knots, interfa
     extra : list per patch of dict ``points`` (m_i, 3), ``uv`` (m_i, 2), ``weights`` (m_i,): the added data
         of that round's fit
     history : list of dict: round 0 the input, then one per refit: ``max`` (largest sample distance to the
-        mesh of that fit), ``marked`` (samples marked on it), ``added`` (extra points of the next refit);
-        ``best`` (index of the round returned)
+        mesh of that fit), ``marked`` (samples marked on it), ``added`` (extra points of the next refit); the
+        last entry ``best`` (index of the round returned), ``samples`` (n) and ``sample_distances`` (per patch
+        the (n²,) distances of that round's samples to the mesh: :func:`surface_to_mesh` of the fit returned)
     """
     from .multipatch import fit_multipatch
 
@@ -321,11 +311,14 @@ def two_sided_refit(fit, points, uv, vertices, faces, *, degrees, knots, interfa
     history = []
     best = (np.inf, 0, fit, [{"points": np.zeros((0, 3)), "uv": np.zeros((0, 2)), "weights": np.zeros(0)}] * n_p)
     best_before = np.inf
+    best_samples = None
     phase = 0
     for r in range(int(rounds) + 1):
         marked, dmax = 0, 0.0
+        near_of = []        # this fit's samples to the mesh, kept for a second marking on the same surface
         for i, s in enumerate(fit.multipatch.patches):
             d, near = q.query(np.asarray(s.evaluate(grid), float))
+            near_of.append((d, near))
             dmax = max(dmax, float(d.max()))
             m = (d > factors[phase] * support[i]) & (d > float(floor) * rms)
             marked += int(m.sum())
@@ -348,6 +341,7 @@ def two_sided_refit(fit, points, uv, vertices, faces, *, degrees, knots, interfa
                         and (max_tol is None or max_r <= (1.0 + float(max_tol)) * max_0))
         if ok and dmax < best[0]:
             best = (dmax, r, fit, best[3] if r == 0 else extra_prev)
+            best_samples = [d_ for d_, _ in near_of]
         history.append({"max": dmax, "marked": marked, "rms_residual": rms_r, "max_residual": max_r,
                         "support_factor": factors[phase],
                         "added": int(sum(np.count_nonzero(w) for w in ex_w)) if r < int(rounds) else 0})
@@ -362,8 +356,8 @@ def two_sided_refit(fit, points, uv, vertices, faces, *, degrees, knots, interfa
             phase += 1
             if not marked:
                 # mark again on the same surface with the next factor (no refit without new points)
-                for i, s in enumerate(fit.multipatch.patches):
-                    d, near = q.query(np.asarray(s.evaluate(grid), float))
+                for i in range(n_p):
+                    d, near = near_of[i]
                     m = (d > factors[phase] * support[i]) & (d > float(floor) * rms)
                     ex_w[i][m] = np.where(ex_w[i][m] > 0, np.minimum(ex_w[i][m] * float(growth),
                                                                      float(max_weight)), float(weight))
@@ -379,5 +373,5 @@ def two_sided_refit(fit, points, uv, vertices, faces, *, degrees, knots, interfa
         uvs = [np.vstack([U[i], extra_prev[i]["uv"]]) for i in range(n_p)]
         pw = [np.concatenate([np.ones(len(P[i])), extra_prev[i]["weights"]]) for i in range(n_p)]
         fit = fit_multipatch(pts, uvs, point_weights=pw, **kw)
-    history.append({"best": best[1]})
+    history.append({"best": best[1], "samples": n, "sample_distances": best_samples})
     return best[2], best[3], history

@@ -171,7 +171,7 @@ class PolyWeightModel:
     """
 
     def __init__(self, points, uv, *, degrees, knots, interfaces, continuity="C1", smoothing, l_max=None):
-        from .multipatch import _edges_of, continuity_map
+        from .multipatch import _edges_of, cached_continuity_map
 
         self.points = [np.ascontiguousarray(p, dtype=float) for p in points]
         self.uv = [np.clip(np.asarray(u, float), 0.0, 1.0) for u in uv]
@@ -185,7 +185,7 @@ class PolyWeightModel:
         self.N = sum(len(p) for p in self.points)
         L = float(l_max) if l_max else 1.0
         self.a = 1.0 / (self.N * L * L)          # f̃ = a Σ|r|² + a λ Σ J
-        self.cmap = continuity_map(self.shapes, self.degrees, self.knots, interfaces, continuity=continuity)
+        self.cmap = cached_continuity_map(self.shapes, self.degrees, self.knots, interfaces, continuity=continuity)
         seam = [set() for _ in range(self.n_p)]
         for itf in interfaces:
             ki, kj = _edges_of(itf)
@@ -194,6 +194,7 @@ class PolyWeightModel:
         self.masks = [free_weight_mask(s, seam[i]) for i, s in enumerate(self.shapes)]
         self.n_variables = int(sum(m.sum() for m in self.masks))
         self.evaluations = 0
+        self._models = None
 
     def expand(self, x) -> list:
         """Per-patch (nu, nv) weights from the free weights ``x`` (ones elsewhere)."""
@@ -214,21 +215,32 @@ class PolyWeightModel:
     def evaluate(self, x, *, grad=True):
         """``(f̃, ∂f̃/∂x or None, control points per patch)``; f̃ = inf where a patch's spans hold no points."""
         import scipy.sparse as sp
-        from scipy.sparse.linalg import splu
+
+        from .multipatch import spd_factor
 
         self.evaluations += 1
         W = self.expand(x)
         systems, H, R = [], [], []
+        if self._models is None:
+            # one model per patch for all evaluations: its basis at the points, D's pattern and the Gauss
+            # elements depend on the knots alone and are cached in it (SurfaceModel._knot_pieces); a model
+            # per evaluation recomputed them every time (a third of an evaluation on pretzel2, 32 patches)
+            from ._gradients import SurfaceModel
+
+            self._models = [SurfaceModel(self.points[i], self.uv[i], self.degrees[i], L_max=1.0 / np.sqrt(self.a),
+                                         K_max=self.a, smoothing=self.lam, gauss_extra=GAUSS_EXTRA)
+                            for i in range(self.n_p)]
         for i in range(self.n_p):
-            s, _ = _system(self.points[i], self.uv[i], self.degrees[i], self.knots[i], W[i], smoothing=self.lam,
-                           check_spans=False, L_max=1.0 / np.sqrt(self.a), K_max=self.a)
+            p, q = self.degrees[i]
+            s = self._models[i].weights_system(_interior(self.knots[i][0], p), _interior(self.knots[i][1], q), W[i],
+                                               check_spans=False)
             systems.append(s)
             H.append(_band_to_sparse(s.Gb + self.lam * s.Eb))
             R.append(s.D.T @ self.points[i])
         T = self.cmap.T
         A = (T.T @ sp.block_diag(H, format="csr") @ T).tocsc()
         try:
-            lu = splu(A, permc_spec="MMD_AT_PLUS_A", options={"SymmetricMode": True})
+            lu = spd_factor(A)
         except RuntimeError:
             return float("inf"), None, None
         y = lu.solve(np.ascontiguousarray(T.T @ np.vstack(R)))

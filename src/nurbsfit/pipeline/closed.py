@@ -156,6 +156,28 @@ uniform interior knots that keep N/CP >= 8 over all points (the CAD-grade bound 
 (``default_closed_knots``; ``search=False`` keeps that fit).  The search gives each class
 of coupled directions its own degree and knot vector; a fixed fit gives one pair to all
 patches, and as a cube layout couples u with v, both numbers of a pair must then be equal.
+
+Speed on many-patch layouts (issue 12: the general layout gives 18-32 patches to genus >= 2 and several
+holes).  A run re-solves the coupled system about 300 times (search ~150, DOP-I 60, correction up to 30
+rounds, DOP-II ~33 evaluations with their adjoints, the two-sided rounds), and measured on pretzel2 (32
+patches, 31k points after the small-mesh subdivision) a solve's cost was mostly per patch and per seam row,
+not per point.  What changed (the same results to rounding; :mod:`nurbsfit.fit.multipatch`'s docstring):
+SuperLU with diagonal pivots (:func:`~nurbsfit.fit.multipatch.spd_factor`; partial pivoting had lost the
+symmetric order: 3.4x the fill, 10x the time), the thin-plate matrices and the continuity maps memoised
+(on the knots; on the seams' C1 ratios, which a DOP-I move of an inner knot keeps), the C0 rows of the
+elimination by a union-find, DᵀD by the banded numba kernel, one DOP-II model per patch for all its
+evaluations, L_max once per run, the two-sided fit's mesh query in numba and its samples reused for the
+summary's surface-to-mesh figures.  Measured (``bench_closed.py --generated --default-only``, run alternately
+with main on the shared 2-core machine under load; seconds of the run, main -> this): pretzel2 224.5 -> 104.5
+(search 108 -> 32 s, DOP-I 28.5 -> 9.4, correction 26 -> 13, DOP-II 23 -> 15), pretzel2_coarse 190 -> 60,
+pants 82 -> 42, torus_2holes 90 -> 41, with the same RMS / max / surface-to-mesh figures and search
+results; the shared meshes (``--default-only``) duck 43 -> 23, femur 47 -> 37, tooth 22 -> 12, penguin
+125 -> 55, mushroom 31 -> 22, torus_oded 16 -> 9, torus_open 19 -> 8.5.  The solves agree to ~1e-14, but
+the 23-30 rounds of the parameter correction (yes/no decisions per point: the injectivity guard) carry such
+differences on to the 4th digit, and the two-sided fit's guards decide on them: femur RMS / max / s>m %
+0.081 / 0.43 / 0.50 -> 0.081 / 0.44 / 0.52, mushroom 0.248 / 1.54 / 1.50 -> 0.252 / 1.55 / 1.51, penguin
+0.094 / 0.65 / 1.12 -> 0.091 / 0.67 / 1.61 (main's two-sided round raised the points' RMS by 2.9 %, under the
+3 % guard; here by more, so it was not kept); duck, tooth and both tori unchanged.
 """
 
 from __future__ import annotations
@@ -751,6 +773,7 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
             # no time limit: the search's own bounds (generations, patience) end it, so that the result
             # does not depend on the machine's speed or load
             opts.setdefault("time_limit", None)
+            opts.setdefault("l_max", _l_max(res))
             if facet_only:
                 opts.setdefault("points_per_cp", ppcp_fit)
             if n_levels and SAMPLE_KEEP_VERTEX_NETS:
@@ -805,9 +828,12 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
         if two_sided is True or isinstance(two_sided, dict) or (
                 two_sided is None and correction_rounds is None and not fixed):
             res, ts_stage = _two_sided_stage(res, mesh_query, lam=lam, options=two_sided)
+            s2m_samples = ts_stage.pop("_sample_distances", None)
             stages.append(ts_stage)
+        else:
+            s2m_samples = None
         fig = closed_surface_metrics(res, scale)
-        s2m = _surface_to_mesh_figures(res, mesh_query, scale)
+        s2m = _surface_to_mesh_figures(res, mesh_query, scale, distances=s2m_samples)
         for pf, d in zip(fig["patches"], s2m.pop("patches")):
             pf["surface_to_mesh"] = d
         dv = np.concatenate([d[:len(m)][m] for d, m in zip(res.distances, vert_of)])
@@ -929,13 +955,23 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
     return ClosedRun(surface=mp, summary=summary, written=written, notes=notes + list(lay.notes))
 
 
+def _l_max(res) -> float:
+    """L_max of the objectives (the diameter of all fit points, :func:`nurbsfit.fit.objectives.diameter`),
+    computed once per run and kept in ``res.info["l_max"]`` (every refit of the run keeps the points and copies
+    its info): the search, DOP-I and DOP-II share it (a convex hull of 31k points took 0.7-2 s each time)."""
+    from ..fit.objectives import diameter
+
+    if "l_max" not in res.info:
+        res.info["l_max"] = float(diameter(np.concatenate([np.asarray(p.mesh.vertices, float) for p in res.params])))
+    return res.info["l_max"]
+
+
 def _dop_stage(res, sr, pts, uvs, *, lam, options):
     """DOP-I after the search: the knot values per class refined (:mod:`nurbsfit.fit.multipatch_refine`).
 
     Returns the refitted PatchesResult (the search's when nothing was gained) and the stage's figures.
     """
     from ..fit.multipatch_refine import refine_poly_knots
-    from ..fit.objectives import diameter
 
     t0 = time.perf_counter()
     opts = dict(options) if isinstance(options, dict) else {}
@@ -948,7 +984,7 @@ def _dop_stage(res, sr, pts, uvs, *, lam, options):
     before = (res.total_metrics["rms_distance_rel"], res.total_metrics["max_distance_rel"])
     rr = refine_poly_knots(pts, uvs, classes=sr.classes, interfaces=res.layout.interfaces,
                            degrees=list(sr.best.degrees), interior_knots=iks, continuity="C1",
-                           weight=None, l_max=diameter(np.concatenate(pts)), **opts)
+                           weight=None, l_max=_l_max(res), **opts)
     if rr.f_tilde < rr.f_tilde_before:
         res = _refit(res, rr.degrees, rr.knots, smoothing=lam, rounds=0)
     stage = {"stage": "DOP-I (knot values per class of coupled directions)",
@@ -969,7 +1005,6 @@ def _dop2_stage(res, *, lam, options):
     and the stage's figures.
     """
     from ..fit.multipatch_weights import refine_poly_weights
-    from ..fit.objectives import diameter
 
     t0 = time.perf_counter()
     opts = dict(options) if isinstance(options, dict) else {}
@@ -983,7 +1018,7 @@ def _dop2_stage(res, *, lam, options):
     pts = [np.asarray(p.mesh.vertices, float) for p in res.params]
     uvs = res.info.get("uv") or [np.clip(np.asarray(p.uv, float), 0.0, 1.0) for p in res.params]
     rw = refine_poly_weights(pts, uvs, degrees=degs, knots=kn, interfaces=res.layout.interfaces, continuity="C1",
-                             smoothing=float(lam), l_max=diameter(np.concatenate(pts)), **opts)
+                             smoothing=float(lam), l_max=_l_max(res), **opts)
     cand = _refit(res, degs, kn, smoothing=lam, rounds=extra, tol=extra_tol, weights=rw.weights, uv=uvs) \
         if rw.f_tilde < rw.f_tilde_before else res
     after = (cand.total_metrics["rms_distance_rel"], cand.total_metrics["max_distance_rel"])
@@ -1027,7 +1062,7 @@ def _check_two_sided(two_sided) -> None:
                          parameter="two_sided")
 
 
-def _surface_to_mesh_figures(res, query, scale) -> dict:
+def _surface_to_mesh_figures(res, query, scale, *, distances=None) -> dict:
     """The other direction: ``TWO_SIDED_SAMPLES`` x ``TWO_SIDED_SAMPLES`` samples per patch to the mesh's triangles.
 
     Returns a dict for ``summary.json["surface_to_mesh"]``: ``max_distance_rel``, ``rms_distance_rel`` (of the
@@ -1037,7 +1072,9 @@ def _surface_to_mesh_figures(res, query, scale) -> dict:
     from ..fit.multipatch_twosided import TWO_SIDED_SAMPLES, surface_to_mesh
 
     diag = res.total_metrics["bbox_diagonal"]
-    d = surface_to_mesh(res.multipatch, None, None, samples=TWO_SIDED_SAMPLES, query=query)
+    # the two-sided stage's samples of the fit it returned (the same grid and surfaces) when it gives them
+    d = distances if distances is not None else surface_to_mesh(res.multipatch, None, None,
+                                                                samples=TWO_SIDED_SAMPLES, query=query)
     allc = np.concatenate(d)
 
     def figs(x):
@@ -1068,7 +1105,8 @@ def _two_sided_stage(res, query, *, lam, options):
         knots=[tuple(np.asarray(t) for t in x.knots) for x in mp.patches], interfaces=res.layout.interfaces,
         continuity="C1", smoothing=lam, boundaries=res.layout.free_sides, weights=[x.weights for x in mp.patches],
         distances=res.distances, query=query,
-        measure=lambda f: union_distances(f.multipatch, pts, uvs, interfaces=res.layout.interfaces)[0], **opts)
+        measure=lambda f: (res.distances if f is res.fit else
+                           union_distances(f.multipatch, pts, uvs, interfaces=res.layout.interfaces)[0]), **opts)
     diag = res.total_metrics["bbox_diagonal"]
     before = (res.total_metrics["rms_distance_rel"], res.total_metrics["max_distance_rel"], hist[0]["max"] / diag)
     best = hist[-1]["best"]
@@ -1089,6 +1127,10 @@ def _two_sided_stage(res, query, *, lam, options):
              "history": [{"surface_to_mesh_max_rel": h["max"] / diag, "marked": h["marked"], "added": h["added"]}
                          for h in hist[:-1]],
              "seconds": time.perf_counter() - t0}
+    from ..fit.multipatch_twosided import TWO_SIDED_SAMPLES
+
+    if hist[-1].get("samples") == TWO_SIDED_SAMPLES and hist[-1].get("sample_distances") is not None:
+        stage["_sample_distances"] = hist[-1]["sample_distances"]     # taken off by the caller (not in the summary)
     return res, stage
 
 

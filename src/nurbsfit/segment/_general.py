@@ -668,11 +668,8 @@ def _layout(x, graph, lab, regions, mid, mids):
 #: every patch of at least MIN_VERTICES vertices (on a mesh of >= 2000) and aspect ratio <= MAX_ASPECT;
 #: else the best valid one (fewest rule breaks, then fewest patches)
 ATTEMPTS = 12
-#: valid partitions within both rules compared (the fewest patches kept) before the search stops ...
+#: valid partitions within both rules compared (the fewest patches kept) before the search stops
 GOOD_ENOUGH = 3
-#: ... or, once one is found, after this many partitions (a surface with many small holes fails most
-#: tries at corners held by one triangle, and each failed try costs seconds)
-STOP_AFTER = 6
 MIN_VERTICES = 50
 MAX_ASPECT = 4.0
 
@@ -730,7 +727,7 @@ def general_segmentation(mesh, graph: EdgeGraph, *, seed: int = 0, genus: int = 
             if not score[0] and not score[1]:
                 good += 1
                 break                     # the less merged variants of this partition give more patches
-        if good >= GOOD_ENOUGH or (good and attempt + 1 >= STOP_AFTER):
+        if good >= GOOD_ENOUGH:
             break
     if best is not None:
         _, labels, corners, info = best

@@ -114,3 +114,26 @@ def test_two_sided_refit_refuses_bad_options(strip_case):
         two_sided_refit(c.fit, c.pts, c.uvs, X, F, growth=0.5, **c.kw)
     with pytest.raises(InputError, match="rounds"):
         two_sided_refit(c.fit, c.pts, c.uvs, X, F, rounds=-1, **c.kw)
+
+
+def test_a_refused_round_is_retried_once_at_half_weight(strip_case):
+    """Here the first round raises the points' largest distance (refused by the default max guard); it is
+    refitted once with its added points at half their weights, and that retry is measured as a round of its
+    own; whatever is kept still meets the guard."""
+    from nurbsfit.fit.multipatch import union_distances
+    from nurbsfit.fit.multipatch_twosided import two_sided_refit
+
+    c = strip_case
+    X, F = np.asarray(c.mesh.vertices), np.asarray(c.mesh.faces)
+
+    def measure(f):
+        return union_distances(f.multipatch, c.pts, c.uvs, interfaces=c.kw["interfaces"])[0]
+
+    fit, extra, hist = two_sided_refit(c.fit, c.pts, c.uvs, X, F, **c.kw, measure=measure)
+    rounds = hist[:-1]
+    refused = [i for i, h in enumerate(rounds) if h.get("retried_at_half_weight")]
+    assert len(refused) == 1
+    i = refused[0]
+    assert rounds[i]["max_residual"] > rounds[0]["max_residual"]          # the refused round broke the guard
+    assert len(rounds) > i + 1                                            # and the retry was measured
+    assert np.concatenate(measure(fit)).max() <= np.concatenate(measure(c.fit)).max() * (1 + 1e-12)

@@ -36,7 +36,9 @@ or stalls, at ``support_factor[1]`` = 1 (farther than its nearest points are: th
 between them, the tooth's crown).  At most ``rounds`` (8) rounds in all; a round that comes less than
 ``stall`` (1 %) nearer the mesh ends a phase; a round that raises the points' RMS distance by more than
 ``rms_tol`` (3 %) or their largest distance at all (``max_tol`` 0; both on ``measure``, the pipeline's
-distances to the poly-NURBS) is not kept and ends the rounds; the kept round whose largest sample
+distances to the poly-NURBS) is not kept: the first such round is refitted once with its added points
+at half their weights (a guard this close to the line otherwise flips on rounding: penguin s>m 1.12 or
+1.61 % from solves that differ in the last digits), a second ends the rounds; the kept round whose largest sample
 distance is the smallest is returned.  The marking is a yes/no test per sample (two inputs that differ
 by rounding can mark different samples at the threshold).
 
@@ -313,6 +315,7 @@ def two_sided_refit(fit, points, uv, vertices, faces, *, degrees, knots, interfa
     best_before = np.inf
     best_samples = None
     phase = 0
+    retried = False
     for r in range(int(rounds) + 1):
         marked, dmax = 0, 0.0
         near_of = []        # this fit's samples to the mesh, kept for a second marking on the same surface
@@ -348,6 +351,17 @@ def two_sided_refit(fit, points, uv, vertices, faces, *, degrees, knots, interfa
         # done: the last round, or one that cost the points more than ``rms_tol`` / ``max_tol`` (a harder pull
         # would cost more); nothing marked or a round that came no nearer the mesh than ``stall`` of the best
         # ends a phase (the next, lower support factor marks on the same surface in the next round)
+        if not ok and not retried and r < int(rounds):
+            # the round pulled too hard (the points' RMS or max rose past the guard): once, the same added
+            # points at half their weights (a guard this close to the line flips on rounding otherwise)
+            retried = True
+            for i in range(n_p):
+                ex_w[i] *= 0.5
+            extra_prev = [{"points": e["points"], "uv": e["uv"], "weights": 0.5 * e["weights"]} for e in extra_prev]
+            pw = [np.concatenate([np.ones(len(P[i])), extra_prev[i]["weights"]]) for i in range(n_p)]
+            fit = fit_multipatch(pts, uvs, point_weights=pw, **kw)
+            history[-1]["retried_at_half_weight"] = True
+            continue
         if r == int(rounds) or not ok:
             break
         if not marked or (r > 0 and dmax > (1.0 - float(stall)) * best_before):

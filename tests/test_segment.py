@@ -487,3 +487,29 @@ def test_inset_split_keeps_the_neighbours_corners():
     f = np.asarray(m.faces)
     for c in corners[9]:
         assert c not in seg.corners[0] and len(np.unique(lab[(f == c).any(axis=1)])) == 3
+
+
+def test_a_split_disk_gets_insets_for_its_squeezed_protrusions():
+    """The penguin with one hole (3 % of the diagonal) is a disk whose one-patch map is split into rings and
+    a cap; like the closed layout, the ring patches that squeeze a protrusion (the flippers, the feet) are
+    split by insets (each a cap and a frame of four), and the layout stays one that the poly-NURBS accepts:
+    every patch a disk with four corners, conforming seams (find_layout)."""
+    import importlib.util
+
+    from conftest import ROOT, data_path
+
+    spec = importlib.util.spec_from_file_location("bench_seg", ROOT / "benchmarks" / "bench_segment_general.py")
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    mesh = bench.punched(str(data_path("closed/penguin.stl")), 1, 0.03)
+    seg = segment(mesh, patches="fit")
+    assert seg.method.startswith("disk split")
+    ins = seg.info["insets"]
+    assert ins["splits"] >= 1 and seg.n_patches == 4 * seg.info["rings"] + 1 + 4 * ins["splits"]
+    from nurbsfit.fit.multipatch import fit_patches
+
+    _check_patches(mesh, seg)
+    meshes, loc = patch_meshes(mesh, seg)
+    res = fit_patches(meshes, degrees=(3, 3), knots=(2, 2), continuity="C1", corners=loc, samples=11)
+    assert len(res.layout.free_sides) == 4                        # the four ring patches on the hole
+    assert max(s["max_gap"] for s in res.seams) <= 1e-9 * res.total_metrics["bbox_diagonal"]

@@ -779,8 +779,25 @@ def _disk(mesh, graph, rep, patches, notes):
                 notes.append(f"{rings} rings failed ({exc}); kept one ring")
     info["one_patch_map"] = one
     rings = info.get("rings", 1)
-    return labels, corners, info, (f"disk split (harmonic cylinder map from the boundary to a cap: {rings} ring(s) "
-                                   f"of four and a cap, {4 * rings + 1} patches)")
+    method = (f"disk split (harmonic cylinder map from the boundary to a cap: {rings} ring(s) of four and a cap, "
+              f"{4 * rings + 1} patches)")
+    if patches is None:
+        labels, corners, info, method = _with_insets(mesh, graph, labels, corners, info, method, notes)
+    return labels, corners, info, method
+
+
+def _with_insets(mesh, graph, labels, corners, info, method, notes):
+    """The layout with its squeezed patches split by insets (:func:`_inset_squeezed`), as the closed
+    genus-0 layout does: the rings of a split disk or annulus squeeze a protrusion (a closed scan with a
+    hole whose flippers or feet stick out, e.g. the penguin with one hole of 3 % of the diagonal) as
+    much as the cube layout's caps do."""
+    lab_i, cor_i, inset = _inset_squeezed(mesh, graph, labels, corners, notes)
+    info = dict(info)
+    info["insets"] = inset
+    if not inset["splits"]:
+        return labels, corners, info, method
+    return lab_i, cor_i, info, (method + f", {inset['splits']} squeezed patch(es) split into a cap and a frame of "
+                                f"four ({len(cor_i)} patches)")
 
 
 def takes_general_layout(genus: int, n_loops: int) -> bool:
@@ -879,6 +896,8 @@ def segment(mesh, *, patches: int | None = None, seed: int = 0) -> Segmentation:
                   if "regions" not in info else
                   f"general (geodesic Voronoi regions cut into quads: {info['regions']} regions, {len(corners)} "
                   "patches; the annulus' cylinder map could not be cut)")
+        if patches is None and "regions" not in info:
+            labels, corners, info, method = _with_insets(mesh, graph, labels, corners, info, method, notes)
     elif not takes_general_layout(genus, n_b):      # genus 1, closed or with one hole
         from ._torus import torus_segmentation
 

@@ -18,6 +18,10 @@ fixed fit <= 10 s and default <= 90 s for a 10k-vertex mesh.
 a coarse genus 2), which take the general layout of :mod:`nurbsfit.segment._general`; with a name, e.g.
 ``--generated pretzel2``, only those.
 
+``--holed``: also shared closed scans with round holes punched (``HOLED``: name -> mesh, holes, radius
+as a fraction of the diagonal; ``bench_segment_general.punched``): a closed scan with one small hole is
+a disk whose one-patch map squeezes the body, two make an annulus, three or more the general layout.
+
 ``--default-only``: only the default run (no fixed fit).  The default run ends with the two-sided fit
 (:mod:`nurbsfit.fit.multipatch_twosided`); its line gives the surface-to-mesh max before -> after (to the
 triangles, as ``summary.json["surface_to_mesh"]``; the table's ``s>m%`` is the nearest-vertex bound of a
@@ -55,6 +59,8 @@ MESHES = ["closed/duck_gismo.stl", "closed/femur_gfx.stl", "closed/tooth_molar_t
 #: ``--generated``: topologies the shared data lacks (the general layout), from
 #: nurbsfit.examples.handles.holed_plate: genus 2 closed, a pair of pants (genus 0, three loops),
 #: genus 1 with two holes, and a coarse genus-2 plate (subdivided by the closed pipeline)
+HOLED = {"holed:duck_1x4pct": ("closed/duck_gismo.stl", 1, 0.04), "holed:duck_2x1pct": ("closed/duck_gismo.stl", 2, 0.01),
+         "holed:duck_3x4pct": ("closed/duck_gismo.stl", 3, 0.04), "holed:penguin_1x3pct": ("closed/penguin.stl", 1, 0.03)}
 GENERATED = {"gen:pretzel2": dict(holes=2, resolution=16), "gen:pants": dict(holes=2, closed=False, resolution=16),
              "gen:torus_2holes": dict(holes=1, punched=2, resolution=16), "gen:pretzel2_coarse": dict(holes=2)}
 
@@ -110,9 +116,18 @@ def run_one(rel, mode):
         from nurbsfit.examples.handles import holed_plate
 
         mesh = holed_plate(**GENERATED[rel])
+    elif rel in HOLED:
+        import importlib.util
+
+        spec = importlib.util.spec_from_file_location("bench_segment_general",
+                                                      Path(__file__).with_name("bench_segment_general.py"))
+        seg_bench = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(seg_bench)
+        src, holes, radius = HOLED[rel]
+        mesh = seg_bench.punched(str(DATA / src), holes, radius)
     else:
         mesh = read_mesh(DATA / rel)
-    row = {"mesh": Path(rel).stem.replace("gen:", ""), "mode": mode, "V": mesh.n_vertices}
+    row = {"mesh": Path(rel).stem.replace("gen:", "").replace("holed:", ""), "mode": mode, "V": mesh.n_vertices}
     out = Path(tempfile.mkdtemp(prefix="bench_closed_"))
     kw = {"formats": "step" if have_ocp() else ""}
     if mode == "six":
@@ -212,7 +227,7 @@ def run_one(rel, mode):
 def main(argv):
     fixed_only = "--fixed-only" in argv
     names = [a for a in argv if not a.startswith("--")]
-    pool = MESHES + (list(GENERATED) if "--generated" in argv else [])
+    pool = MESHES + (list(GENERATED) if "--generated" in argv else []) + (list(HOLED) if "--holed" in argv else [])
     # a name that is a mesh of the pool exactly selects that one (gen:pretzel2 and not gen:pretzel2_coarse too)
     meshes = [m for m in pool if not names or m in names or any(n in m for n in names if n not in pool)]
     head = (f"{'mesh':<18} {'mode':<7} {'V':>6} {'P':>2} {'aspect':>6} {'angle':>6} {'CP':>5} {'N/CP':>5} "
@@ -226,7 +241,7 @@ def main(argv):
           " corners where three patches meet; s: the whole run, seg s: its segmentation part)")
     rows = []
     for rel in meshes:
-        if rel not in GENERATED and not (DATA / rel).exists():
+        if rel not in GENERATED and rel not in HOLED and not (DATA / rel).exists():
             print(f"{Path(rel).stem:<18} missing ({DATA / rel})")
             continue
         modes = (("fixed",) if fixed_only else ("default",) if "--default-only" in argv else ("six", "default") if "--six" in argv else ("search", "dop")

@@ -168,6 +168,34 @@ def _too_distorted(param, mesh=None):
     return None if why is None else why + ": fitted as several patches"
 
 
+def _reorient(mesh, topo, repairs):
+    """A manifold one-component mesh whose faces are partly flipped, oriented consistently (sweep, issue 13).
+
+    Scans often come with some triangles wound the other way (an exporter, a merged piece).  ``segment`` and
+    ``solid`` orient such a mesh (:func:`nurbsfit.mesh.orient_faces`); ``surface`` refused it ("edges whose
+    faces are oriented inconsistently").  The orientation is a repair of the same kind as welding: the
+    same surface, the faces' corners reordered, so it is done here and counted in ``repairs``
+    (``reoriented_faces``; closed components outward).  A non-orientable surface (Moebius) is left to
+    the checks that follow, which refuse it.
+
+    Returns
+    -------
+    (mesh, topology, repairs) : the oriented mesh, its topology report and the repairs with the count.
+    """
+    if topo.oriented or not topo.manifold or topo.n_components != 1 or mesh.n_faces == 0:
+        return mesh, topo, repairs
+    from ..errors import MeshTopologyError
+    from ..mesh import orient_faces, topology
+
+    try:
+        oriented = orient_faces(mesh, outward=True)
+    except MeshTopologyError:
+        return mesh, topo, repairs
+    n = int(np.count_nonzero(np.any(np.asarray(oriented.faces) != np.asarray(mesh.faces), axis=1)))
+    topo = topology(oriented)
+    return oriented, topo, {**(repairs or {}), "reoriented_faces": n}
+
+
 def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=None, smoothing=None,
                 k_max="paper", population=None, generations: int = 150, degree_range=None,
                 knot_range=None, weight_range=(1.0, 10.0), jobs=None, refine: bool = True,
@@ -252,6 +280,7 @@ def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=N
         from .closed import needs_patches
 
         topo = topology(mesh)
+        mesh, topo, repairs = _reorient(mesh, topo, repairs)
         if not topo.is_disk and not needs_patches(topo):
             from ..segment import check_segmentable
 

@@ -213,6 +213,8 @@ def variants(key):
 
 #: noise sigma (% of the diagonal) of the noisy variants, added to the accuracy thresholds
 NOISE = {"noise01": 0.1, "noise05": 0.5}
+#: scale of the rotated + scaled copies
+SCALE = {"rot_e-3": 1e-3, "rot_e3": 1e3}
 
 QUICK = {"tooth_hole1", "tooth_noise05", "tooth_rot_e-3", "tooth_speck", "tooth_degenerate", "tooth_flipped",
          "face_noise05", "face_rot_e3", "face_speck", "face_shuffled", "mushroom", "mushroom_noise05"}
@@ -245,6 +247,7 @@ def run_case(cmd, path, out):
         row["max"] = 100 * s["max_distance_rel"] if "max_distance_rel" in s else None
         row["s2m"] = 100 * s["surface_to_mesh"]["max_distance_rel"] if "surface_to_mesh" in s else None
         row["notes"] = s.get("notes", [])
+        row["abs"] = (s["rms_distance"], s["max_distance"]) if "rms_distance" in s else None
     elif cmd == "solid":
         row["valid"] = s.get("is_valid")
         ff = s.get("faces_fit") or {}
@@ -252,6 +255,7 @@ def run_case(cmd, path, out):
         row["rms"] = 100 * tot["rms_distance_rel"] if "rms_distance_rel" in tot else None
         row["max"] = 100 * tot["max_distance_rel"] if "max_distance_rel" in tot else None
         row["patches"] = 6 if s else None
+        row["abs"] = (tot["rms_distance"], tot["max_distance"]) if "rms_distance" in tot else None
     else:
         if (out / "segments.json").exists():
             seg = json.loads((out / "segments.json").read_text())
@@ -282,10 +286,13 @@ def verdict(row, base_row, ref_row):
             bad.append("invalid solid")
     if base_row is not None and base_row["rc"] == 0 and row["s"] > 2 * base_row["s"] + 5:
         bad.append(f"slow x{row['s'] / base_row['s']:.1f}")
-    if ref_row is not None and ref_row["rc"] == 0 and row["rc"] == 0 and row.get("rms") and ref_row.get("rms"):
-        for k in ("rms", "max"):
-            if abs(row[k] - ref_row[k]) > 0.05 * ref_row[k]:
-                bad.append(f"{k} {ref_row[k]:.3g}->{row[k]:.3g}")
+    if ref_row is not None and ref_row["rc"] == 0 and row["rc"] == 0 and row.get("abs") and ref_row.get("abs"):
+        # in the mesh's units over the copy's scale: "% of the bounding-box diagonal" moves with a rotation
+        # (the axis-aligned box changes: the face's diagonal is 30 % longer rotated) while the fit does not
+        sc = SCALE.get(row["case"].split("_", 1)[-1], 1.0)
+        for k, (a, b) in zip(("rms", "max"), zip(row["abs"], ref_row["abs"])):
+            if abs(a / sc - b) > 0.05 * b:
+                bad.append(f"{k} x{a / sc / b:.3g} of the unmodified (absolute)")
     if ref_row is not None and row.get("patches") != ref_row.get("patches") and row["rc"] == 0:
         bad.append(f"patches {ref_row.get('patches')}->{row.get('patches')}")
     return bad

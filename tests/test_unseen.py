@@ -4,6 +4,9 @@
   inconsistently") although ``segment`` and ``solid`` orient it; now the surface pipeline orients it too
   and counts the flipped faces in ``summary.json["repairs"]["reoriented_faces"]``.  Oracle: the fit of the
   consistently oriented mesh (the same points and parameters up to the map's orientation, so the same RMS).
+* An unwelded file whose copies of a vertex differ by round-off above the weld tolerance: every command
+  said "3512 separate components (triangles: 1, 1, 1, ...)"; now the message names the ``--weld-tol``
+  that joins it.  Oracle: the file read with that tolerance is the disk again.
 """
 
 from __future__ import annotations
@@ -59,3 +62,51 @@ def test_surface_still_refuses_two_components(tmp_path):
     with pytest.raises(NurbsfitError, match="components"):
         reconstruct(two, tmp_path / "two", degrees=(3, 3), knots=(2, 2), formats="")
     assert not (tmp_path / "two").exists() or not any((tmp_path / "two").iterdir())
+
+
+def _jittered_soup(path, mesh, rel=1e-6, seed=0):
+    v = np.asarray(mesh.vertices)[np.asarray(mesh.faces)].reshape(-1, 3)
+    diag = float(np.linalg.norm(np.ptp(v, axis=0)))
+    v = v + np.random.default_rng(seed).normal(size=v.shape) * rel * diag
+    with open(path, "w") as fh:
+        fh.write("".join(f"v {a!r} {b!r} {c!r}\n" for a, b, c in v.tolist()))
+        fh.write("".join(f"f {3 * i + 1} {3 * i + 2} {3 * i + 3}\n" for i in range(mesh.n_faces)))
+    return path
+
+
+def test_unwelded_file_names_the_weld_tolerance(tmp_path):
+    import re
+
+    from nurbsfit.errors import MeshTopologyError
+    from nurbsfit.mesh import read_mesh, require_welded, topology
+    from nurbsfit.pipeline.surface import reconstruct
+
+    path = _jittered_soup(tmp_path / "soup.obj", _sheet())
+    soup = read_mesh(path)
+    assert soup.n_vertices == 3 * soup.n_faces  # nothing welded at the default 1e-9
+    with pytest.raises(MeshTopologyError, match=r"--weld-tol") as exc:
+        reconstruct(soup, tmp_path / "out", degrees=(3, 3), knots=(2, 2), formats="")
+    tol = float(re.search(r"--weld-tol ([0-9.e+-]+)", str(exc.value)).group(1))
+    assert 1e-6 < tol <= 1e-3
+    assert topology(read_mesh(path, weld_tol=tol)).is_disk  # the advice works
+    require_welded(_sheet())  # a welded mesh passes
+
+
+def test_separate_triangles_far_apart_are_refused_as_such():
+    from nurbsfit.errors import MeshTopologyError
+    from nurbsfit.mesh import TriMesh, require_welded
+
+    v = np.array([[[i, 0, 0], [i + 0.1, 0, 0], [i, 0.1, 0]] for i in range(10)], float).reshape(-1, 3)
+    with pytest.raises(MeshTopologyError, match="separate triangles, not a surface"):
+        require_welded(TriMesh(vertices=v, faces=np.arange(30).reshape(-1, 3), name="apart"))
+
+
+@pytest.mark.parametrize("command", ["segment", "solid"])
+def test_cli_unwelded_exit_2(tmp_path, command, capsys):
+    from nurbsfit.cli import main
+
+    path = _jittered_soup(tmp_path / "soup.obj", _sheet())
+    rc = main([command, str(path), "-o", str(tmp_path / "o"), "--quiet"])
+    assert rc == 2
+    assert "--weld-tol 0.0001" in capsys.readouterr().err  # the option exists on both commands
+    assert not (tmp_path / "o").exists()

@@ -70,6 +70,9 @@ def run(args) -> int:
     t0 = time.perf_counter()
     check_memory(args.mesh)
     mesh = read_mesh(args.mesh, weld_tol=args.weld_tol)
+    from ..mesh import require_welded
+
+    require_welded(mesh, weld_tol=args.weld_tol)  # an unwelded file: say which --weld-tol joins it
     seg = segment(mesh, patches=args.patches, seed=args.seed)
     seconds = time.perf_counter() - t0
     out = output_dir(args, default=f"{Path(args.mesh).stem}_segments")

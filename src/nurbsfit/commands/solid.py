@@ -24,6 +24,9 @@ def register(subparsers):
                         "(plain, bulge, dent, twist, neck; example:KIND:N for N control points per direction), "
                         "or a closed genus-0 triangulation (.stl, .obj, .ply, .off): its six faces are fitted "
                         "first (paper 2 §5; also writes OUT/faces.json)")
+    from ._common import add_weld_option
+
+    add_weld_option(p, what="mesh input: vertices")
     p.add_argument("--degrees", type=int, default=2, metavar="P",
                    help="mesh input: degree of the fitted faces (and of the solid) in every direction (default 2, "
                         "as paper 2's duck and femur)")
@@ -132,7 +135,7 @@ def run(args) -> int:
         result, fit, written = solid_from_mesh(args.input, out, degrees=args.degrees, knots=args.knots,
                                                edge_angle=args.edge_angle, reweight=args.reweight,
                                                fallback=not args.no_fallback, accuracy=not args.no_refine,
-                                               max_refits=args.max_refits, **opts)
+                                               max_refits=args.max_refits, weld_tol=args.weld_tol, **opts)
     else:
         result, written = solid_from_source(args.input, out, **opts)
     s = result.summary

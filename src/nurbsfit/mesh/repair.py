@@ -1,6 +1,10 @@
-"""Small repairs: consistent face orientation, splitting into connected components.
+"""Small repairs: consistent face orientation, splitting into connected components; the unwelded-file check.
 
-Both are vectorised over faces with ``scipy.sparse.csgraph`` (no Python loop over faces).
+The first two are vectorised over faces with ``scipy.sparse.csgraph`` (no Python loop over faces).
+:func:`require_welded` refuses a "triangle soup" (most triangles share no vertex with any other: an STL
+whose copies of a vertex differ by round-off above the weld tolerance) with a message that names the
+``--weld-tol`` that would join it; the segmentation's own check would call it "3512 separate components
+(triangles: 1, 1, 1, ...)", which does not say what to do (robustness sweep, benchmarks/bench_unseen.py).
 """
 
 from __future__ import annotations
@@ -11,7 +15,10 @@ from ..errors import MeshTopologyError
 from ._types import TriMesh
 from .topology import _edge_structure
 
-__all__ = ["orient_faces", "split_components"]
+__all__ = ["orient_faces", "split_components", "require_welded"]
+
+#: share of the triangles that share no vertex with another above which a mesh is taken for an unwelded file
+SOUP_SHARE = 0.5
 
 
 def _face_components(faces: np.ndarray, n_vertices: int) -> np.ndarray:
@@ -133,3 +140,55 @@ def split_components(mesh: TriMesh) -> list[TriMesh]:
         out.append(TriMesh._unchecked(_ro(np.ascontiguousarray(mesh.vertices[used])),
                                       _ro(np.ascontiguousarray(remap[fk])), f"{mesh.name}[{k}]"))
     return out
+
+
+def require_welded(mesh: TriMesh, *, weld_tol: float | None = None) -> None:
+    """Refuse a mesh most of whose triangles share no vertex with another (an unwelded file).
+
+    Parameters
+    ----------
+    mesh : TriMesh, as read (:func:`nurbsfit.mesh.read_mesh` welded it with ``weld_tol``)
+    weld_tol : float, optional: the tolerance it was read with (named in the message)
+
+    Raises
+    ------
+    MeshTopologyError
+        More than :data:`SOUP_SHARE` of the triangles are isolated.  The message gives the weld tolerance
+        that joins the copies (ten times the median distance from a vertex of an isolated triangle to the
+        nearest vertex of another triangle, relative to the bounding-box diagonal, rounded up to a power of
+        ten) when that is below 1e-3; otherwise it says the triangles lie apart.
+    """
+    f = np.asarray(mesh.faces, dtype=np.int64)
+    if len(f) < 2:
+        return
+    valence = np.bincount(f.ravel(), minlength=mesh.n_vertices)
+    isolated = np.all(valence[f] == 1, axis=1)
+    share = float(isolated.mean())
+    if share <= SOUP_SHARE:
+        return
+    from scipy.spatial import cKDTree
+
+    from .normalise import bbox_diagonal
+
+    v = np.asarray(mesh.vertices, dtype=np.float64)
+    diag = bbox_diagonal(v)
+    rng = np.random.default_rng(0)
+    idx = np.nonzero(isolated)[0]
+    idx = idx[rng.permutation(len(idx))[:2000]]
+    q = f[idx, 0]
+    d, j = cKDTree(v).query(v[q], k=4)
+    owner = np.full(mesh.n_vertices, -1)
+    owner[f.ravel()] = np.repeat(np.arange(len(f)), 3)
+    other = np.where(owner[np.minimum(j, mesh.n_vertices - 1)] != idx[:, None], d, np.inf)
+    near = float(np.median(other.min(axis=1))) / diag if diag > 0 else np.inf
+    given = "" if weld_tol is None else f" (read with weld tolerance {weld_tol:g})"
+    head = (f"{mesh.name}: {int(isolated.sum())} of {len(f)} triangles share no vertex with another triangle"
+            f"{given}")
+    if np.isfinite(near) and 0 < near < 1e-3:
+        tol = 10.0 ** np.ceil(np.log10(10 * near))
+        raise MeshTopologyError(
+            f"{head}, but their corners lie about {near:.2g} of the bounding-box diagonal from another "
+            f"triangle's: the file's copies of each vertex differ by round-off; read it with --weld-tol {tol:g} "
+            "(or weld it in the exporter)")
+    raise MeshTopologyError(f"{head}: it is a set of separate triangles, not a surface; export the scan as a "
+                            "connected triangle mesh")

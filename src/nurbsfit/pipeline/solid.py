@@ -493,7 +493,7 @@ def _build_with_init_fallback(fit, path, quiet, fallback, options):
 def solid_from_mesh(path, outdir, *, degrees=(2, 2), knots=(6, 6), edge_angle: float = 4.0, smoothing="paper",
                     samples: int = 2, quiet: bool = True, fallback: bool = True, check_iga: bool = False,
                     iga_levels: int = 3, reweight: int = 0, accuracy: bool = True, max_refits: int | None = None,
-                    max_solids: int | None = None, **options):
+                    max_solids: int | None = None, weld_tol: float = 1e-9, **options):
     """A solid from a closed triangulation: faces (:func:`nurbsfit.solid.fit_box_faces`), solid, outputs.
 
     Writes ``faces.json`` (the six fitted faces, nurbsfit/1 multipatch) and everything
@@ -519,6 +519,7 @@ def solid_from_mesh(path, outdir, *, degrees=(2, 2), knots=(6, 6), edge_angle: f
         :data:`MAX_SOLIDS`).  Counts, not seconds: the same solid on any machine at any load
     samples : VTU sample points per element edge
     check_iga, iga_levels : as for :func:`solid_from_source`
+    weld_tol : float, :func:`nurbsfit.mesh.read_mesh`'s (``--weld-tol``)
     **options : of :func:`nurbsfit.solid.build_solid`
 
     Returns
@@ -534,7 +535,10 @@ def solid_from_mesh(path, outdir, *, degrees=(2, 2), knots=(6, 6), edge_angle: f
 
     max_solids = MAX_SOLIDS if max_solids is None else max(int(max_solids), 1)
     t, c_start = time.perf_counter(), time.process_time()
-    mesh = read_mesh(path)
+    mesh = read_mesh(path, weld_tol=weld_tol)
+    from ..mesh import require_welded
+
+    require_welded(mesh, weld_tol=weld_tol)  # an unwelded file: which weld tolerance joins it, not "3512 components"
     fits, rungs, ladder = fit_faces_accurate(mesh, degrees=degrees, knots=knots, edge_angle=edge_angle,
                                              smoothing=smoothing, quiet=quiet, fallback=fallback, accuracy=accuracy,
                                              max_refits=max_refits, reweight=reweight)

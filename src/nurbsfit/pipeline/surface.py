@@ -279,6 +279,9 @@ def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=N
         from ..mesh import topology
         from .closed import needs_patches
 
+        from ..mesh import require_welded
+
+        require_welded(mesh)  # an unwelded file: the --weld-tol that joins it, not "3512 components"
         topo = topology(mesh)
         mesh, topo, repairs = _reorient(mesh, topo, repairs)
         if not topo.is_disk and not needs_patches(topo):

@@ -17,10 +17,10 @@ import numpy as np
 import pytest
 
 
-def _sheet():
+def _sheet(n=12):
     from nurbsfit.examples import carpet_sheet
 
-    return carpet_sheet(12, seed=0)
+    return carpet_sheet(n, seed=0)
 
 
 def _flip_part(mesh, share=0.3):
@@ -110,3 +110,57 @@ def test_cli_unwelded_exit_2(tmp_path, command, capsys):
     assert rc == 2
     assert "--weld-tol 0.0001" in capsys.readouterr().err  # the option exists on both commands
     assert not (tmp_path / "o").exists()
+
+
+def _with_speck(mesh):
+    from nurbsfit.mesh import TriMesh
+
+    v = np.asarray(mesh.vertices)
+    d = float(np.linalg.norm(np.ptp(v, axis=0)))
+    t = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], float) * 0.01 * d + v.max(axis=0) + 0.1 * d
+    tf = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]]) + len(v)
+    return TriMesh(vertices=np.vstack([v, t]), faces=np.vstack([mesh.faces, tf]), name="speck")
+
+
+def test_drop_specks_keeps_the_scan_exactly():
+    from nurbsfit.mesh import drop_specks
+
+    mesh = _sheet(30)
+    out, n_comp, n_faces = drop_specks(_with_speck(mesh))
+    assert (n_comp, n_faces) == (1, 4)
+    np.testing.assert_array_equal(out.vertices, mesh.vertices)
+    np.testing.assert_array_equal(out.faces, mesh.faces)
+    assert drop_specks(mesh)[0] is mesh  # nothing to drop: the same object
+
+
+def test_drop_specks_leaves_two_surfaces_alone():
+    from nurbsfit.mesh import TriMesh, drop_specks
+
+    mesh = _sheet(30)
+    v = np.asarray(mesh.vertices)
+    two = TriMesh(vertices=np.vstack([v, v + [5.0, 0, 0]]),
+                  faces=np.vstack([mesh.faces, np.asarray(mesh.faces) + len(v)]), name="two")
+    assert drop_specks(two)[1:] == (0, 0)
+
+
+def test_surface_with_a_speck_fits_the_scan(tmp_path):
+    from nurbsfit.pipeline.surface import reconstruct
+
+    mesh = _sheet(30)
+    ref = reconstruct(mesh, tmp_path / "ref", degrees=(3, 3), knots=(2, 2), formats="")
+    run = reconstruct(_with_speck(mesh), tmp_path / "speck", degrees=(3, 3), knots=(2, 2), formats="")
+    s = json.loads((tmp_path / "speck" / "summary.json").read_text())
+    assert s["repairs"]["speck_components_removed"] == 1 and s["repairs"]["speck_faces_removed"] == 4
+    assert run.summary["rms_distance"] == pytest.approx(ref.summary["rms_distance"], rel=1e-9)
+    assert any("scanner debris" in n for n in run.notes)
+
+
+def test_cli_segment_with_a_speck(tmp_path, capsys):
+    from nurbsfit.cli import main
+    from nurbsfit.mesh import write_mesh
+
+    path = tmp_path / "speck.stl"
+    write_mesh(_with_speck(_sheet(30)), path)
+    assert main(["segment", str(path), "-o", str(tmp_path / "o"), "--quiet", "--no-png"]) == 0
+    d = json.loads((tmp_path / "o" / "segments.json").read_text())
+    assert d["mesh"]["speck_faces_removed"] == 4 and d["n_patches"] == 1

@@ -73,13 +73,21 @@ def run(args) -> int:
     from ..mesh import require_welded
 
     require_welded(mesh, weld_tol=args.weld_tol)  # an unwelded file: say which --weld-tol joins it
+    from ..mesh import drop_specks
+    from ..mesh.repair import speck_note
+
+    mesh, n_specks, n_speck_faces = drop_specks(mesh)  # scanner debris: labels are of the faces kept
+    speck = [speck_note(n_specks, n_speck_faces)] if n_specks else []
     seg = segment(mesh, patches=args.patches, seed=args.seed)
     seconds = time.perf_counter() - t0
     out = output_dir(args, default=f"{Path(args.mesh).stem}_segments")
     d = {"format": "nurbsfit/1", "kind": "segmentation", "input": str(args.mesh),
          "mesh": {"name": mesh.name, "vertices": int(mesh.n_vertices), "faces": int(mesh.n_faces),
+                  **({"speck_components_removed": n_specks, "speck_faces_removed": n_speck_faces} if n_specks
+                     else {}),
                   "note": "labels are in face order and corners are vertex ids of the mesh as read "
-                          f"(welded with weld tolerance {args.weld_tol:g})"},
+                          f"(welded with weld tolerance {args.weld_tol:g})"
+                          + ("; the specks' faces are left out" if n_specks else "")},
          **seg.as_dict(), "seed": int(args.seed), "seconds": round(seconds, 3), "version": __version__}
     written = [str(write_json(out / "segments.json", d))]
     if args.labels_txt:
@@ -98,6 +106,6 @@ def run(args) -> int:
         f"  vertices per patch: {', '.join(str(int(v)) for v in seg.n_vertices)}",
         f"  aspect ratio: worst {w['aspect_ratio']:.3g}; angle distortion (degrees, mean per patch): worst "
         f"{w['angle_distortion_deg']:.3g}",
-        *[f"  note: {n}" for n in seg.notes],
+        *[f"  note: {n}" for n in speck + list(seg.notes)],
         f"  {seconds:.2f} s; wrote {', '.join(written)}")
     return 0

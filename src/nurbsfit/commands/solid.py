@@ -26,7 +26,7 @@ def register(subparsers):
                         "first (paper 2 §5; also writes OUT/faces.json)")
     from ._common import add_weld_option
 
-    add_weld_option(p, what="mesh input: vertices")
+    add_weld_option(p, what="the mesh input's vertices")
     p.add_argument("--degrees", type=int, default=2, metavar="P",
                    help="mesh input: degree of the fitted faces (and of the solid) in every direction (default 2, "
                         "as paper 2's duck and femur)")
@@ -145,6 +145,10 @@ def run(args) -> int:
                   f"max {ff['total']['max_distance_rel']:.3%} of the diagonal; edge dihedral angles "
                   f"{ff['min_edge_dihedral_deg']:.1f}..{ff['max_edge_dihedral_deg']:.1f} deg; largest gap "
                   f"{ff['max_edge_gap_rel']:.1e} of the diagonal")
+        if ff.get("speck_components_removed"):
+            from ..mesh.repair import speck_note
+
+            say(args, "note: " + speck_note(ff["speck_components_removed"], ff["speck_faces_removed"]))
     ini = s["initial"]
     say(args, f"faces: control net {tuple(s['n_control'])}, degrees {tuple(s['degrees'])}",
         f"initial ({s.get('init', args.init)}): {ini['n_invalid_elements']} invalid Bezier elements of "

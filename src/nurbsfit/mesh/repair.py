@@ -5,6 +5,10 @@ The first two are vectorised over faces with ``scipy.sparse.csgraph`` (no Python
 whose copies of a vertex differ by round-off above the weld tolerance) with a message that names the
 ``--weld-tol`` that would join it; the segmentation's own check would call it "3512 separate components
 (triangles: 1, 1, 1, ...)", which does not say what to do (robustness sweep, benchmarks/bench_unseen.py).
+:func:`drop_specks` removes scanner debris (components under 1 % of the triangles beside one that holds
+at least 95 %): a real scan with a 4-triangle speck was refused by every command ("2 separate components")
+with advice (``nurbsfit.mesh.split_components``) that the command line cannot follow.  Two surfaces of
+similar size are still refused: which one is meant is not a guess to make.
 """
 
 from __future__ import annotations
@@ -15,7 +19,11 @@ from ..errors import MeshTopologyError
 from ._types import TriMesh
 from .topology import _edge_structure
 
-__all__ = ["orient_faces", "split_components", "require_welded"]
+__all__ = ["orient_faces", "split_components", "require_welded", "drop_specks"]
+
+#: a component with fewer than this share of the triangles, beside one that has at least
+#: ``1 - SPECK_SHARE * 5`` of them, is a speck (scanner debris) and is dropped by :func:`drop_specks`
+SPECK_SHARE = 0.01
 
 #: share of the triangles that share no vertex with another above which a mesh is taken for an unwelded file
 SOUP_SHARE = 0.5
@@ -192,3 +200,50 @@ def require_welded(mesh: TriMesh, *, weld_tol: float | None = None) -> None:
             "(or weld it in the exporter)")
     raise MeshTopologyError(f"{head}: it is a set of separate triangles, not a surface; export the scan as a "
                             "connected triangle mesh")
+
+
+def drop_specks(mesh: TriMesh):
+    """The mesh without its specks: components under :data:`SPECK_SHARE` of the triangles, when the largest
+    component holds at least ``1 - 5 * SPECK_SHARE`` (95 %) of them.
+
+    Parameters
+    ----------
+    mesh : TriMesh
+
+    Returns
+    -------
+    (TriMesh, int, int)
+        The mesh (the same object when nothing is dropped; else the kept faces with their vertices, order
+        kept, and the same name), the number of components dropped and of their triangles.
+    """
+    f = np.asarray(mesh.faces, dtype=np.int64)
+    if len(f) == 0:
+        return mesh, 0, 0
+    comp = _face_components(f, mesh.n_vertices)
+    counts = np.bincount(comp)
+    counts = counts[counts > 0]
+    if len(counts) < 2:
+        return mesh, 0, 0
+    labels_count = np.bincount(comp)
+    big = int(np.argmax(labels_count))
+    small = labels_count < SPECK_SHARE * len(f)
+    small[big] = False
+    kept = ~small[comp]
+    n_faces_dropped = int(len(f) - kept.sum())
+    if labels_count[big] < (1 - 5 * SPECK_SHARE) * len(f) or n_faces_dropped == 0:
+        return mesh, 0, 0
+    fk = f[kept]
+    used = np.zeros(mesh.n_vertices, dtype=bool)
+    used[fk.ravel()] = True
+    remap = np.cumsum(used) - 1
+    out = TriMesh._unchecked(_ro(np.ascontiguousarray(mesh.vertices[used])), _ro(np.ascontiguousarray(remap[fk])),
+                             mesh.name)
+    n_comp = int(np.count_nonzero(small & (labels_count > 0)))
+    return out, n_comp, n_faces_dropped
+
+
+def speck_note(n_components: int, n_faces: int) -> str:
+    """The one-line note of :func:`drop_specks`' work."""
+    return (f"{n_components} small separate component(s) ({n_faces} triangles, under "
+            f"{100 * SPECK_SHARE:g} % of the mesh each) dropped as scanner debris; delete them in the file to "
+            "silence this note")

@@ -539,6 +539,9 @@ def solid_from_mesh(path, outdir, *, degrees=(2, 2), knots=(6, 6), edge_angle: f
     from ..mesh import require_welded
 
     require_welded(mesh, weld_tol=weld_tol)  # an unwelded file: which weld tolerance joins it, not "3512 components"
+    from ..mesh import drop_specks
+
+    mesh, n_specks, n_speck_faces = drop_specks(mesh)  # scanner debris beside the scan: dropped, counted
     fits, rungs, ladder = fit_faces_accurate(mesh, degrees=degrees, knots=knots, edge_angle=edge_angle,
                                              smoothing=smoothing, quiet=quiet, fallback=fallback, accuracy=accuracy,
                                              max_refits=max_refits, reweight=reweight)
@@ -574,6 +577,9 @@ def solid_from_mesh(path, outdir, *, degrees=(2, 2), knots=(6, 6), edge_angle: f
     s["faces_fit"]["accuracy"] = rungs
     s["faces_fit"]["aims"] = dict(DEVIATION_AIMS)
     s["faces_fit"]["meets_aims"] = bool(rungs[k].get("meets_aims"))
+    if n_specks:
+        s["faces_fit"]["speck_components_removed"] = n_specks
+        s["faces_fit"]["speck_faces_removed"] = n_speck_faces
     s.setdefault("seconds", {})["fit_faces"] = round(t_faces, 4)
     if "cpu_seconds" in s:
         s["cpu_seconds"]["fit_faces"] = round(c_faces, 4)

@@ -168,6 +168,13 @@ def _too_distorted(param, mesh=None):
     return None if why is None else why + ": fitted as several patches"
 
 
+def _noted(run, notes):
+    """``run`` with ``notes`` put first in its printed notes (summary.json has them as ``repairs``)."""
+    if notes and isinstance(getattr(run, "notes", None), list):
+        run.notes[:0] = notes
+    return run
+
+
 def _reorient(mesh, topo, repairs):
     """A manifold one-component mesh whose faces are partly flipped, oriented consistently (sweep, issue 13).
 
@@ -275,6 +282,7 @@ def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=N
         input_name = mesh.name if mesh is not None else (param.info.get("name", "<points>") if param else "<points>")
     input_name = str(input_name)
     objective = check_objective(objective)
+    speck_notes = []  # what drop_specks did, printed with the run's notes
     if param is None:
         from ..mesh import topology
         from .closed import needs_patches
@@ -282,6 +290,13 @@ def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=N
         from ..mesh import require_welded
 
         require_welded(mesh)  # an unwelded file: the --weld-tol that joins it, not "3512 components"
+        from ..mesh import drop_specks
+        from ..mesh.repair import speck_note
+
+        mesh, n_specks, n_speck_faces = drop_specks(mesh)  # scanner debris beside the scan
+        if n_specks:
+            repairs = {**(repairs or {}), "speck_components_removed": n_specks, "speck_faces_removed": n_speck_faces}
+            speck_notes.append(speck_note(n_specks, n_speck_faces))
         topo = topology(mesh)
         mesh, topo, repairs = _reorient(mesh, topo, repairs)
         if not topo.is_disk and not needs_patches(topo):
@@ -291,10 +306,11 @@ def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=N
         if needs_patches(topo) or patches is not None:  # closed, genus g, several loops: patches (issue 12)
             from .closed import reconstruct_closed
 
-            return reconstruct_closed(mesh, out, input_name=input_name, degrees=degrees, knots=knots,
-                                      smoothing=smoothing if not isinstance(smoothing, str) else None,
-                                      formats=formats, seed=seed, quiet=quiet, repairs=repairs,
-                                      topology_report=topo, tolerance=tolerance, patches=patches)
+            return _noted(reconstruct_closed(mesh, out, input_name=input_name, degrees=degrees, knots=knots,
+                                             smoothing=smoothing if not isinstance(smoothing, str) else None,
+                                             formats=formats, seed=seed, quiet=quiet, repairs=repairs,
+                                             topology_report=topo, tolerance=tolerance, patches=patches),
+                          speck_notes)
     t_all = time.perf_counter()
     stages = []
     if tolerance is not None:
@@ -312,7 +328,7 @@ def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=N
                                      smoothing=smoothing if not isinstance(smoothing, str) else None,
                                      formats=formats, seed=seed, quiet=quiet, repairs=repairs,
                                      split_reason=reason)
-            return run
+            return _noted(run, speck_notes)
     stages.append({"stage": "parametrize", "method": param.method, "flipped": int(param.flipped),
                    "seconds": time.perf_counter() - t0})
     pts_user = np.asarray(param.points, dtype=np.float64)
@@ -495,4 +511,5 @@ def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=N
         interrupted.partial = SurfaceRun(surface=surface, summary=summary, written=written + list(extra_written),
                                          notes=notes)
         raise interrupted
-    return SurfaceRun(surface=surface, summary=summary, written=written + list(extra_written), notes=notes)
+    return SurfaceRun(surface=surface, summary=summary, written=written + list(extra_written),
+                      notes=speck_notes + list(notes))

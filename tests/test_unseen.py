@@ -164,3 +164,30 @@ def test_cli_segment_with_a_speck(tmp_path, capsys):
     assert main(["segment", str(path), "-o", str(tmp_path / "o"), "--quiet", "--no-png"]) == 0
     d = json.loads((tmp_path / "o" / "segments.json").read_text())
     assert d["mesh"]["speck_faces_removed"] == 4 and d["n_patches"] == 1
+
+
+def test_poor_fit_is_flagged(tmp_path):
+    """A fit that misses by more than POOR_RMS / POOR_MAX warns and says so in summary.json; a good one not."""
+    from nurbsfit.errors import NurbsfitWarning
+    from nurbsfit.examples import carpet_sheet
+    from nurbsfit.pipeline.surface import POOR_MAX, POOR_RMS, reconstruct
+
+    from nurbsfit.pipeline.surface import _flag_poor
+
+    mesh = carpet_sheet(20, seed=0, amplitude=0.3)
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", NurbsfitWarning)  # a net the caller fixed is not flagged
+        run = reconstruct(mesh, tmp_path / "flat", degrees=(1, 1), knots=(0, 0), formats="")
+    with pytest.warns(NurbsfitWarning, match="poor fit"):
+        _flag_poor(run, tmp_path / "flat")  # what the default search's result gets
+    assert run.summary["rms_distance_rel"] > POOR_RMS or run.summary["max_distance_rel"] > POOR_MAX  # the oracle
+    s = json.loads((tmp_path / "flat" / "summary.json").read_text())
+    assert len(s["warnings"]) == 1 and "poor fit" in s["warnings"][0]
+    good = reconstruct(mesh, tmp_path / "good", degrees=(3, 3), knots=(6, 6), formats="")
+    assert good.summary["rms_distance_rel"] < POOR_RMS and good.summary["max_distance_rel"] < POOR_MAX
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", NurbsfitWarning)
+        _flag_poor(good, tmp_path / "good")
+    assert "warnings" not in json.loads((tmp_path / "good" / "summary.json").read_text())

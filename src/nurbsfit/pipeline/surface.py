@@ -168,11 +168,56 @@ def _too_distorted(param, mesh=None):
     return None if why is None else why + ": fitted as several patches"
 
 
-def _noted(run, notes):
-    """``run`` with ``notes`` put first in its printed notes (summary.json has them as ``repairs``)."""
+#: a finished fit whose RMS / max distance to the points is above these shares of the bounding-box
+#: diagonal is flagged (a warning and ``summary.json["warnings"]``): the defaults reach RMS <= 0.27 % and
+#: max <= 1.4 % on every shared scan and <= 0.55 % / 2.4 % on them with noise of 0.5 % of the diagonal, while
+#: the squeezed maps found so far missed by RMS 2.5-8 % with exit 0 and no word (benchmarks/bench_unseen.py)
+POOR_RMS, POOR_MAX = 0.01, 0.05
+
+
+def _noted(run, notes, out=None):
+    """``run`` with ``notes`` put first in its printed notes (summary.json has them as ``repairs``), and
+    flagged when its fit is poor (:func:`_flag_poor`) unless ``out`` is None (a net the caller fixed: degrees
+    and knots both given, the accuracy is what was asked for)."""
     if notes and isinstance(getattr(run, "notes", None), list):
         run.notes[:0] = notes
+    if out is not None:
+        _flag_poor(run, out)
     return run
+
+
+def _flag_poor(run, out) -> None:
+    """Warn (:class:`~nurbsfit.errors.NurbsfitWarning`) and add ``summary.json["warnings"]`` when the fit misses
+    the points by more than :data:`POOR_RMS` (RMS) or :data:`POOR_MAX` (max) of the diagonal.
+
+    The message names the worst patch and its map's mean area distortion (a squeezed map is the cause
+    met so far) and what to try.  Nothing is refused: the files are the best the defaults found.
+    """
+    import warnings
+
+    from .._atomic import write_json
+    from ..errors import NurbsfitWarning
+
+    s = run.summary
+    if s.get("status") != "complete" or "rms_distance_rel" not in s or s.get("mode") == "tolerance":
+        return
+    rms, mx = float(s["rms_distance_rel"]), float(s["max_distance_rel"])
+    if not (rms > POOR_RMS or mx > POOR_MAX):
+        return
+    msg = (f"poor fit: the surface misses the points by RMS {100 * rms:.3g} % / max {100 * mx:.3g} % of the "
+           f"bounding-box diagonal (flagged above {100 * POOR_RMS:g} % / {100 * POOR_MAX:g} %)")
+    patches = s.get("patches") or []
+    if patches:
+        worst = max(patches, key=lambda p: p.get("rms_distance_rel", 0.0))
+        ad = (worst.get("map_quality") or {}).get("area_distortion_mean")
+        msg += (f"; worst: patch {worst.get('patch')} of {len(patches)}, RMS {100 * worst['rms_distance_rel']:.3g} %"
+                + (f", its map's mean area distortion {ad:.3g} (a squeezed map above ~50)" if ad is not None else "")
+                + "; try --patches auto or a larger --patches N, or --tolerance")
+    else:
+        msg += "; try --tolerance 0.2% (the fewest control points that reach it) or --patches auto"
+    s.setdefault("warnings", []).append(msg)
+    write_json(Path(out) / "summary.json", s)
+    warnings.warn(msg, NurbsfitWarning, stacklevel=3)
 
 
 def _reorient(mesh, topo, repairs):
@@ -310,7 +355,7 @@ def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=N
                                              smoothing=smoothing if not isinstance(smoothing, str) else None,
                                              formats=formats, seed=seed, quiet=quiet, repairs=repairs,
                                              topology_report=topo, tolerance=tolerance, patches=patches),
-                          speck_notes)
+                          speck_notes, out if degrees is None or knots is None else None)
     t_all = time.perf_counter()
     stages = []
     if tolerance is not None:
@@ -328,7 +373,7 @@ def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=N
                                      smoothing=smoothing if not isinstance(smoothing, str) else None,
                                      formats=formats, seed=seed, quiet=quiet, repairs=repairs,
                                      split_reason=reason)
-            return _noted(run, speck_notes)
+            return _noted(run, speck_notes, out if degrees is None or knots is None else None)
     stages.append({"stage": "parametrize", "method": param.method, "flipped": int(param.flipped),
                    "seconds": time.perf_counter() - t0})
     pts_user = np.asarray(param.points, dtype=np.float64)
@@ -511,5 +556,5 @@ def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=N
         interrupted.partial = SurfaceRun(surface=surface, summary=summary, written=written + list(extra_written),
                                          notes=notes)
         raise interrupted
-    return SurfaceRun(surface=surface, summary=summary, written=written + list(extra_written),
-                      notes=speck_notes + list(notes))
+    return _noted(SurfaceRun(surface=surface, summary=summary, written=written + list(extra_written),
+                             notes=speck_notes + list(notes)), [], out if degrees is None or knots is None else None)

@@ -216,8 +216,9 @@ NOISE = {"noise01": 0.1, "noise05": 0.5}
 #: scale of the rotated + scaled copies
 SCALE = {"rot_e-3": 1e-3, "rot_e3": 1e3}
 
-QUICK = {"tooth_hole1", "tooth_noise05", "tooth_rot_e-3", "tooth_speck", "tooth_degenerate", "tooth_flipped",
-         "face_noise05", "face_rot_e3", "face_speck", "face_shuffled", "mushroom", "mushroom_noise05"}
+#: the --quick subset (with the unmodified meshes they compare with; ~15 min on one core)
+QUICK = {"tooth_hole1", "tooth_noise05", "tooth_rot_e-3", "tooth_speck", "tooth_flipped", "tooth_unwelded",
+         "face_noise05", "face_rot_e3", "face_speck", "face_flipped", "penguin_hole1", "mushroom_holes3"}
 
 
 def run_case(cmd, path, out):
@@ -328,6 +329,8 @@ def main(argv=None) -> int:
     for key in bases:
         if not (DATA / BASES[key][0]).exists():
             print(f"{key}: {BASES[key][0]} missing, skipped")
+            continue
+        if quick and not any(q.startswith(key + "_") for q in QUICK):
             continue
         cases, kind = variants(key)
         for name, build, suffix, ref in cases:

@@ -191,7 +191,7 @@ def variants(key):
     rel, kind = BASES[key]
     base = (lambda: _read(rel))
     out = [(f"{key}", base, ".stl", None)]
-    if kind == "closed":
+    if True:  # a closed scan with holes becomes a disk / several loops; an open one gets more loops
         out += [(f"{key}_hole1", lambda: punched(*base(), 1, 0.03), ".stl", None),
                 (f"{key}_holes3", lambda: punched(*base(), 3, 0.02), ".stl", None),
                 (f"{key}_holes5", lambda: punched(*base(), 5, 0.01), ".stl", None)]

@@ -212,7 +212,8 @@ def _flag_poor(run, out) -> None:
         ad = (worst.get("map_quality") or {}).get("area_distortion_mean")
         msg += (f"; worst: patch {worst.get('patch')} of {len(patches)}, RMS {100 * worst['rms_distance_rel']:.3g} %"
                 + (f", its map's mean area distortion {ad:.3g} (a squeezed map above ~50)" if ad is not None else "")
-                + "; try --patches auto or a larger --patches N, or --tolerance")
+                + "; the layout leaves part of the scan squeezed (more rings, --patches 29 on the penguin with a "
+                  "hole, do not cure it): give your own cut (nurbsfit patches MESH --labels FILE)")
     else:
         msg += "; try --tolerance 0.2% (the fewest control points that reach it) or --patches auto"
     s.setdefault("warnings", []).append(msg)

@@ -191,7 +191,9 @@ def _flag_poor(run, out) -> None:
     the points by more than :data:`POOR_RMS` (RMS) or :data:`POOR_MAX` (max) of the diagonal.
 
     The message names the worst patch and its map's mean area distortion (a squeezed map is the cause
-    met so far) and what to try.  Nothing is refused: the files are the best the defaults found.
+    met so far) and what to try (measured: on the penguin with one 3 % hole, 17 patches, RMS 2.47 %, neither
+    ``--patches auto`` nor ``--patches 29`` gets better than RMS 2.39 %).  Nothing is refused: the files are
+    the best the defaults found.
     """
     import warnings
 
@@ -212,8 +214,8 @@ def _flag_poor(run, out) -> None:
         ad = (worst.get("map_quality") or {}).get("area_distortion_mean")
         msg += (f"; worst: patch {worst.get('patch')} of {len(patches)}, RMS {100 * worst['rms_distance_rel']:.3g} %"
                 + (f", its map's mean area distortion {ad:.3g} (a squeezed map above ~50)" if ad is not None else "")
-                + "; the layout leaves part of the scan squeezed (more rings, --patches 29 on the penguin with a "
-                  "hole, do not cure it): give your own cut (nurbsfit patches MESH --labels FILE)")
+                + "; the layout leaves part of the scan squeezed (more rings from --patches do not cure it): give "
+                  "your own cut (nurbsfit patches MESH --labels FILE)")
     else:
         msg += "; try --tolerance 0.2% (the fewest control points that reach it) or --patches auto"
     s.setdefault("warnings", []).append(msg)

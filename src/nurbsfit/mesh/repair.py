@@ -1,6 +1,14 @@
-"""Small repairs: consistent face orientation, splitting into connected components.
+"""Small repairs: consistent face orientation, splitting into connected components; the unwelded-file check.
 
-Both are vectorised over faces with ``scipy.sparse.csgraph`` (no Python loop over faces).
+The first two are vectorised over faces with ``scipy.sparse.csgraph`` (no Python loop over faces).
+:func:`require_welded` refuses a "triangle soup" (most triangles share no vertex with any other: an STL
+whose copies of a vertex differ by round-off above the weld tolerance) with a message that names the
+``--weld-tol`` that would join it; the segmentation's own check would call it "3512 separate components
+(triangles: 1, 1, 1, ...)", which does not say what to do (robustness sweep, benchmarks/bench_unseen.py).
+:func:`drop_specks` removes scanner debris (components under 1 % of the triangles beside one that holds
+at least 95 %): a real scan with a 4-triangle speck was refused by every command ("2 separate components")
+with advice (``nurbsfit.mesh.split_components``) that the command line cannot follow.  Two surfaces of
+similar size are still refused: which one is meant is not a guess to make.
 """
 
 from __future__ import annotations
@@ -11,7 +19,14 @@ from ..errors import MeshTopologyError
 from ._types import TriMesh
 from .topology import _edge_structure
 
-__all__ = ["orient_faces", "split_components"]
+__all__ = ["orient_faces", "split_components", "require_welded", "drop_specks"]
+
+#: a component with fewer than this share of the triangles, beside one that has at least
+#: ``1 - SPECK_SHARE * 5`` of them, is a speck (scanner debris) and is dropped by :func:`drop_specks`
+SPECK_SHARE = 0.01
+
+#: share of the triangles that share no vertex with another above which a mesh is taken for an unwelded file
+SOUP_SHARE = 0.5
 
 
 def _face_components(faces: np.ndarray, n_vertices: int) -> np.ndarray:
@@ -133,3 +148,102 @@ def split_components(mesh: TriMesh) -> list[TriMesh]:
         out.append(TriMesh._unchecked(_ro(np.ascontiguousarray(mesh.vertices[used])),
                                       _ro(np.ascontiguousarray(remap[fk])), f"{mesh.name}[{k}]"))
     return out
+
+
+def require_welded(mesh: TriMesh, *, weld_tol: float | None = None) -> None:
+    """Refuse a mesh most of whose triangles share no vertex with another (an unwelded file).
+
+    Parameters
+    ----------
+    mesh : TriMesh, as read (:func:`nurbsfit.mesh.read_mesh` welded it with ``weld_tol``)
+    weld_tol : float, optional: the tolerance it was read with (named in the message)
+
+    Raises
+    ------
+    MeshTopologyError
+        More than :data:`SOUP_SHARE` of the triangles are isolated.  The message gives the weld tolerance
+        that joins the copies (ten times the median distance from a vertex of an isolated triangle to the
+        nearest vertex of another triangle, relative to the bounding-box diagonal, rounded up to a power of
+        ten) when that is below 1e-3; otherwise it says the triangles lie apart.
+    """
+    f = np.asarray(mesh.faces, dtype=np.int64)
+    if len(f) < 2:
+        return
+    valence = np.bincount(f.ravel(), minlength=mesh.n_vertices)
+    isolated = np.all(valence[f] == 1, axis=1)
+    share = float(isolated.mean())
+    if share <= SOUP_SHARE:
+        return
+    from scipy.spatial import cKDTree
+
+    from .normalise import bbox_diagonal
+
+    v = np.asarray(mesh.vertices, dtype=np.float64)
+    diag = bbox_diagonal(v)
+    rng = np.random.default_rng(0)
+    idx = np.nonzero(isolated)[0]
+    idx = idx[rng.permutation(len(idx))[:2000]]
+    q = f[idx, 0]
+    d, j = cKDTree(v).query(v[q], k=4)
+    owner = np.full(mesh.n_vertices, -1)
+    owner[f.ravel()] = np.repeat(np.arange(len(f)), 3)
+    other = np.where(owner[np.minimum(j, mesh.n_vertices - 1)] != idx[:, None], d, np.inf)
+    near = float(np.median(other.min(axis=1))) / diag if diag > 0 else np.inf
+    given = "" if weld_tol is None else f" (read with weld tolerance {weld_tol:g})"
+    head = (f"{mesh.name}: {int(isolated.sum())} of {len(f)} triangles share no vertex with another triangle"
+            f"{given}")
+    if np.isfinite(near) and 0 < near < 1e-3:
+        tol = 10.0 ** np.ceil(np.log10(10 * near))
+        raise MeshTopologyError(
+            f"{head}, but their corners lie about {near:.2g} of the bounding-box diagonal from another "
+            f"triangle's: the file's copies of each vertex differ by round-off; read it with --weld-tol {tol:g} "
+            "(or weld it in the exporter)")
+    raise MeshTopologyError(f"{head}: it is a set of separate triangles, not a surface; export the scan as a "
+                            "connected triangle mesh")
+
+
+def drop_specks(mesh: TriMesh):
+    """The mesh without its specks: components under :data:`SPECK_SHARE` of the triangles, when the largest
+    component holds at least ``1 - 5 * SPECK_SHARE`` (95 %) of them.
+
+    Parameters
+    ----------
+    mesh : TriMesh
+
+    Returns
+    -------
+    (TriMesh, int, int)
+        The mesh (the same object when nothing is dropped; else the kept faces with their vertices, order
+        kept, and the same name), the number of components dropped and of their triangles.
+    """
+    f = np.asarray(mesh.faces, dtype=np.int64)
+    if len(f) == 0:
+        return mesh, 0, 0
+    comp = _face_components(f, mesh.n_vertices)
+    counts = np.bincount(comp)
+    counts = counts[counts > 0]
+    if len(counts) < 2:
+        return mesh, 0, 0
+    labels_count = np.bincount(comp)
+    big = int(np.argmax(labels_count))
+    small = labels_count < SPECK_SHARE * len(f)
+    small[big] = False
+    kept = ~small[comp]
+    n_faces_dropped = int(len(f) - kept.sum())
+    if labels_count[big] < (1 - 5 * SPECK_SHARE) * len(f) or n_faces_dropped == 0:
+        return mesh, 0, 0
+    fk = f[kept]
+    used = np.zeros(mesh.n_vertices, dtype=bool)
+    used[fk.ravel()] = True
+    remap = np.cumsum(used) - 1
+    out = TriMesh._unchecked(_ro(np.ascontiguousarray(mesh.vertices[used])), _ro(np.ascontiguousarray(remap[fk])),
+                             mesh.name)
+    n_comp = int(np.count_nonzero(small & (labels_count > 0)))
+    return out, n_comp, n_faces_dropped
+
+
+def speck_note(n_components: int, n_faces: int) -> str:
+    """The one-line note of :func:`drop_specks`' work."""
+    return (f"{n_components} small separate component(s) ({n_faces} triangles, under "
+            f"{100 * SPECK_SHARE:g} % of the mesh each) dropped as scanner debris; delete them in the file to "
+            "silence this note")

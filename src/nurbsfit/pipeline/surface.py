@@ -168,6 +168,89 @@ def _too_distorted(param, mesh=None):
     return None if why is None else why + ": fitted as several patches"
 
 
+#: a finished fit whose RMS / max distance to the points is above these shares of the bounding-box
+#: diagonal is flagged (a warning and ``summary.json["warnings"]``): the defaults reach RMS <= 0.27 % and
+#: max <= 1.4 % on every shared scan and <= 0.55 % / 2.4 % on them with noise of 0.5 % of the diagonal, while
+#: the squeezed maps found so far missed by RMS 2.5-8 % with exit 0 and no word (benchmarks/bench_unseen.py)
+POOR_RMS, POOR_MAX = 0.01, 0.05
+
+
+def _noted(run, notes, out=None):
+    """``run`` with ``notes`` put first in its printed notes (summary.json has them as ``repairs``), and
+    flagged when its fit is poor (:func:`_flag_poor`) unless ``out`` is None (a net the caller fixed: degrees
+    and knots both given, the accuracy is what was asked for)."""
+    if notes and isinstance(getattr(run, "notes", None), list):
+        run.notes[:0] = notes
+    if out is not None:
+        _flag_poor(run, out)
+    return run
+
+
+def _flag_poor(run, out) -> None:
+    """Warn (:class:`~nurbsfit.errors.NurbsfitWarning`) and add ``summary.json["warnings"]`` when the fit misses
+    the points by more than :data:`POOR_RMS` (RMS) or :data:`POOR_MAX` (max) of the diagonal.
+
+    The message names the worst patch and its map's mean area distortion (a squeezed map is the cause
+    met so far) and what to try (measured: on the penguin with one 3 % hole, 17 patches, RMS 2.47 %, neither
+    ``--patches auto`` nor ``--patches 29`` gets better than RMS 2.39 %).  Nothing is refused: the files are
+    the best the defaults found.
+    """
+    import warnings
+
+    from .._atomic import write_json
+    from ..errors import NurbsfitWarning
+
+    s = run.summary
+    if s.get("status") != "complete" or "rms_distance_rel" not in s or s.get("mode") == "tolerance":
+        return
+    rms, mx = float(s["rms_distance_rel"]), float(s["max_distance_rel"])
+    if not (rms > POOR_RMS or mx > POOR_MAX):
+        return
+    msg = (f"poor fit: the surface misses the points by RMS {100 * rms:.3g} % / max {100 * mx:.3g} % of the "
+           f"bounding-box diagonal (flagged above {100 * POOR_RMS:g} % / {100 * POOR_MAX:g} %)")
+    patches = s.get("patches") or []
+    if patches:
+        worst = max(patches, key=lambda p: p.get("rms_distance_rel", 0.0))
+        ad = (worst.get("map_quality") or {}).get("area_distortion_mean")
+        msg += (f"; worst: patch {worst.get('patch')} of {len(patches)}, RMS {100 * worst['rms_distance_rel']:.3g} %"
+                + (f", its map's mean area distortion {ad:.3g} (a squeezed map above ~50)" if ad is not None else "")
+                + "; the layout leaves part of the scan squeezed (more rings from --patches do not cure it): give "
+                  "your own cut (nurbsfit patches MESH --labels FILE)")
+    else:
+        msg += "; try --tolerance 0.2% (the fewest control points that reach it) or --patches auto"
+    s.setdefault("warnings", []).append(msg)
+    write_json(Path(out) / "summary.json", s)
+    warnings.warn(msg, NurbsfitWarning, stacklevel=3)
+
+
+def _reorient(mesh, topo, repairs):
+    """A manifold one-component mesh whose faces are partly flipped, oriented consistently (sweep, issue 13).
+
+    Scans often come with some triangles wound the other way (an exporter, a merged piece).  ``segment`` and
+    ``solid`` orient such a mesh (:func:`nurbsfit.mesh.orient_faces`); ``surface`` refused it ("edges whose
+    faces are oriented inconsistently").  The orientation is a repair of the same kind as welding: the
+    same surface, the faces' corners reordered, so it is done here and counted in ``repairs``
+    (``reoriented_faces``; closed components outward).  A non-orientable surface (Moebius) is left to
+    the checks that follow, which refuse it.
+
+    Returns
+    -------
+    (mesh, topology, repairs) : the oriented mesh, its topology report and the repairs with the count.
+    """
+    if topo.oriented or not topo.manifold or topo.n_components != 1 or mesh.n_faces == 0:
+        return mesh, topo, repairs
+    from ..errors import MeshTopologyError
+    from ..mesh import orient_faces, topology
+
+    try:
+        oriented = orient_faces(mesh, outward=True)
+    except MeshTopologyError:
+        return mesh, topo, repairs
+    n = int(np.count_nonzero(np.any(np.asarray(oriented.faces) != np.asarray(mesh.faces), axis=1)))
+    topo = topology(oriented)
+    return oriented, topo, {**(repairs or {}), "reoriented_faces": n}
+
+
 def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=None, smoothing=None,
                 k_max="paper", population=None, generations: int = 150, degree_range=None,
                 knot_range=None, weight_range=(1.0, 10.0), jobs=None, refine: bool = True,
@@ -247,11 +330,23 @@ def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=N
         input_name = mesh.name if mesh is not None else (param.info.get("name", "<points>") if param else "<points>")
     input_name = str(input_name)
     objective = check_objective(objective)
+    speck_notes = []  # what drop_specks did, printed with the run's notes
     if param is None:
         from ..mesh import topology
         from .closed import needs_patches
 
+        from ..mesh import require_welded
+
+        require_welded(mesh)  # an unwelded file: the --weld-tol that joins it, not "3512 components"
+        from ..mesh import drop_specks
+        from ..mesh.repair import speck_note
+
+        mesh, n_specks, n_speck_faces = drop_specks(mesh)  # scanner debris beside the scan
+        if n_specks:
+            repairs = {**(repairs or {}), "speck_components_removed": n_specks, "speck_faces_removed": n_speck_faces}
+            speck_notes.append(speck_note(n_specks, n_speck_faces))
         topo = topology(mesh)
+        mesh, topo, repairs = _reorient(mesh, topo, repairs)
         if not topo.is_disk and not needs_patches(topo):
             from ..segment import check_segmentable
 
@@ -259,10 +354,11 @@ def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=N
         if needs_patches(topo) or patches is not None:  # closed, genus g, several loops: patches (issue 12)
             from .closed import reconstruct_closed
 
-            return reconstruct_closed(mesh, out, input_name=input_name, degrees=degrees, knots=knots,
-                                      smoothing=smoothing if not isinstance(smoothing, str) else None,
-                                      formats=formats, seed=seed, quiet=quiet, repairs=repairs,
-                                      topology_report=topo, tolerance=tolerance, patches=patches)
+            return _noted(reconstruct_closed(mesh, out, input_name=input_name, degrees=degrees, knots=knots,
+                                             smoothing=smoothing if not isinstance(smoothing, str) else None,
+                                             formats=formats, seed=seed, quiet=quiet, repairs=repairs,
+                                             topology_report=topo, tolerance=tolerance, patches=patches),
+                          speck_notes, out if degrees is None or knots is None else None)
     t_all = time.perf_counter()
     stages = []
     if tolerance is not None:
@@ -280,7 +376,7 @@ def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=N
                                      smoothing=smoothing if not isinstance(smoothing, str) else None,
                                      formats=formats, seed=seed, quiet=quiet, repairs=repairs,
                                      split_reason=reason)
-            return run
+            return _noted(run, speck_notes, out if degrees is None or knots is None else None)
     stages.append({"stage": "parametrize", "method": param.method, "flipped": int(param.flipped),
                    "seconds": time.perf_counter() - t0})
     pts_user = np.asarray(param.points, dtype=np.float64)
@@ -463,4 +559,5 @@ def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=N
         interrupted.partial = SurfaceRun(surface=surface, summary=summary, written=written + list(extra_written),
                                          notes=notes)
         raise interrupted
-    return SurfaceRun(surface=surface, summary=summary, written=written + list(extra_written), notes=notes)
+    return _noted(SurfaceRun(surface=surface, summary=summary, written=written + list(extra_written),
+                             notes=speck_notes + list(notes)), [], out if degrees is None or knots is None else None)

@@ -513,3 +513,28 @@ def test_a_split_disk_gets_insets_for_its_squeezed_protrusions():
     res = fit_patches(meshes, degrees=(3, 3), knots=(2, 2), continuity="C1", corners=loc, samples=11)
     assert len(res.layout.free_sides) == 4                        # the four ring patches on the hole
     assert max(s["max_gap"] for s in res.seams) <= 1e-9 * res.total_metrics["bbox_diagonal"]
+
+
+def test_a_disk_with_a_small_hole_gets_no_sliver_patches():
+    """A face scan with a small hole (two loops: an annulus) cut by the cylinder map would get quarters
+    meeting at the hole as slivers (12 and 28 of 2199 vertices); the general layout is taken instead when
+    it keeps every patch at >= 50 vertices and aspect <= 4."""
+    import sys
+
+    from conftest import ROOT
+
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    try:
+        import bench_unseen
+    finally:
+        sys.path.pop(0)
+    from nurbsfit.mesh import read_mesh
+
+    face = read_mesh(data_path("open/face_fran_cut.stl"))
+    v, f = bench_unseen.punched(face.vertices, face.faces, 3, 0.02)
+    m = TriMesh(v, f, name="face with holes")
+    assert len(topology(m).boundary_loops) == 2
+    seg = segment(m, patches="fit")
+    assert seg.n_vertices.min() >= 50 and seg.aspect_ratio.max() <= 4.0
+    assert any("patch of 12 vertices" in n for n in seg.notes)
+    _check_patches(m, seg)

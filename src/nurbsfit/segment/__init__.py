@@ -714,6 +714,21 @@ def _annulus(mesh, graph, loops, notes, seed):
     if len(tried) > 1:
         notes.append("annulus rings (worst aspect ratio): " + ", ".join(
             f"{r}: {'not cut' if a is None else f'{a:.3g}'}" for r, a in tried))
+    # a small hole in a big disk: the quarters meet at the hole and can be slivers (the face with a
+    # 2 % hole: 12 and 28 of 2199 vertices); then the general layout, when it keeps the rules
+    from ._general import MAX_ASPECT, MIN_VERTICES, general_segmentation
+
+    f = np.asarray(mesh.faces)
+    smallest = min(len(np.unique(f[best[0] == k])) for k in range(len(best[1])))
+    if mesh.n_vertices >= 2000 and smallest < MIN_VERTICES:
+        try:
+            gen = general_segmentation(mesh, graph, seed=seed, genus=0, n_loops=2)
+        except MeshTopologyError as exc:
+            notes.append(f"annulus patch of {smallest} vertices; the general layout failed too ({exc})")
+            return best
+        if gen[2]["smallest_patch_vertices"] >= MIN_VERTICES and gen[2]["worst_aspect_ratio"] <= MAX_ASPECT:
+            notes.append(f"the annulus' cylinder map left a patch of {smallest} vertices; the general layout instead")
+            return gen
     return best
 
 
@@ -895,7 +910,7 @@ def segment(mesh, *, patches: int | None = None, seed: int = 0) -> Segmentation:
         method = (f"annulus (harmonic cylinder map between the two boundary loops, {len(corners)} patches)"
                   if "regions" not in info else
                   f"general (geodesic Voronoi regions cut into quads: {info['regions']} regions, {len(corners)} "
-                  "patches; the annulus' cylinder map could not be cut)")
+                  "patches; the annulus' cylinder map not used, see the notes)")
         if patches is None and "regions" not in info:
             labels, corners, info, method = _with_insets(mesh, graph, labels, corners, info, method, notes)
     elif not takes_general_layout(genus, n_b):      # genus 1, closed or with one hole

@@ -26,27 +26,20 @@ SCANS = [("closed/duck_gismo.stl", 3), ("closed/femur_gfx.stl", 4), ("closed/too
 
 def punched(path, holes: int, radius: float = 0.04):
     """The mesh at ``path`` with ``holes`` round holes (``radius`` times the diagonal) around triangles
-    spread by farthest-point sampling from triangle 0."""
-    import numpy as np
+    spread by farthest-point sampling from triangle 0 (``bench_unseen.punched`` on the mesh's arrays)."""
+    import sys
+    from pathlib import Path
 
     from nurbsfit.mesh import TriMesh, read_mesh
 
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    try:
+        from bench_unseen import punched as punch
+    finally:
+        sys.path.pop(0)
     m = read_mesh(path)
-    x, f = m.vertices, m.faces
-    c = x[f].mean(axis=1)
-    diag = float(np.linalg.norm(np.ptp(x, axis=0)))
-    centres = [0]
-    d = np.linalg.norm(c - c[0], axis=1)
-    for _ in range(holes - 1):
-        centres.append(int(np.argmax(d)))
-        d = np.minimum(d, np.linalg.norm(c - c[centres[-1]], axis=1))
-    keep = np.ones(len(f), bool)
-    for i in centres:
-        keep &= np.linalg.norm(c - c[i], axis=1) > radius * diag
-    used = np.unique(f[keep])
-    remap = np.full(len(x), -1)
-    remap[used] = np.arange(len(used))
-    return TriMesh(vertices=x[used], faces=remap[f[keep]], name=f"{path.rsplit('/', 1)[-1]}, {holes} holes")
+    v, f = punch(m.vertices, m.faces, holes, radius)
+    return TriMesh(vertices=v, faces=f, name=f"{path.rsplit('/', 1)[-1]}, {holes} holes")
 
 
 def main() -> int:

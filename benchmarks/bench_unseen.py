@@ -78,7 +78,7 @@ def _compact(v, f):
 
 def punched(v, f, holes, radius):
     """``holes`` round holes (``radius`` times the diagonal) around triangles spread by farthest-point
-    sampling from triangle 0 (as ``bench_segment_general.punched``)."""
+    sampling from triangle 0 (``bench_segment_general.punched`` reads a file and calls this)."""
     c = v[f].mean(axis=1)
     diag = _diag(v)
     centres = [0]
@@ -92,18 +92,12 @@ def punched(v, f, holes, radius):
     return _compact(v, f[keep])
 
 
-def vertex_normals(v, f):
-    n = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
-    vn = np.zeros_like(v)
-    for k in range(3):
-        np.add.at(vn, f[:, k], n)
-    return vn / np.maximum(np.linalg.norm(vn, axis=1, keepdims=True), 1e-300)
-
-
 def noisy(v, f, sigma, seed=0):
     """Normal displacement, N(0, sigma * diagonal)."""
+    from nurbsfit.examples.handles import _vertex_normals      # area-weighted, as the generated plates' noise
+
     rng = np.random.default_rng(seed)
-    return v + vertex_normals(v, f) * (rng.normal(size=len(v)) * sigma * _diag(v))[:, None], f
+    return v + _vertex_normals(v, f) * (rng.normal(size=len(v)) * sigma * _diag(v))[:, None], f
 
 
 def subdivided(v, f, times):

@@ -164,7 +164,7 @@ def _too_distorted(param, mesh=None):
     """Why a disk's one-patch map is too distorted to fit (the segmentation's rule), or None."""
     from ..segment import one_patch_map_too_distorted
 
-    why = one_patch_map_too_distorted(mesh if mesh is not None else param.mesh, param)
+    why = one_patch_map_too_distorted(mesh, param)
     return None if why is None else why + ": fitted as several patches"
 
 

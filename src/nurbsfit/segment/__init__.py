@@ -376,15 +376,16 @@ SPLIT_AREA_DISTORTION = 1e5
 SPLIT_SQUEEZED_SHARE = 0.5
 
 
-def one_patch_map_too_distorted(mesh, param) -> str | None:
+def one_patch_map_too_distorted(mesh, param, share: float | None = None) -> str | None:
     """Why the one-patch map ``param`` of the disk ``mesh`` is too distorted to fit (the rule of
-    ``SPLIT_AREA_DISTORTION`` and ``SPLIT_SQUEEZED_SHARE``), or None when it is fine."""
+    ``SPLIT_AREA_DISTORTION`` and ``SPLIT_SQUEEZED_SHARE``), or None when it is fine; ``share``: its
+    :func:`squeezed_share` when the caller has it already."""
     q = param.quality
     if q.area_distortion_mean > SPLIT_AREA_DISTORTION:
         return (f"the one-patch map of this disk is too distorted (area distortion mean "
                 f"{q.area_distortion_mean:.3g} > {SPLIT_AREA_DISTORTION:g}: part of the surface is squeezed "
                 "into a corner of the square)")
-    share = squeezed_share(mesh, param)
+    share = squeezed_share(mesh, param) if share is None else share
     if share > SPLIT_SQUEEZED_SHARE:
         return (f"the one-patch map of this disk is too distorted ({100 * share:.0f} % of the surface area "
                 f"mapped to under a tenth of its share of the square, > {100 * SPLIT_SQUEEZED_SHARE:.0f} %: the "
@@ -752,8 +753,8 @@ def _disk(mesh, graph, rep, patches, notes):
 
     par = parametrize(mesh)
     q = par.quality
-    too = one_patch_map_too_distorted(mesh, par) is not None
     share = squeezed_share(mesh, par)
+    too = one_patch_map_too_distorted(mesh, par, share) is not None
     one = {"angle_distortion_mean_deg": float(q.angle_distortion_mean),
            "angle_distortion_max_deg": float(q.angle_distortion_max),
            "area_distortion_mean": float(q.area_distortion_mean), "area_distortion_max": float(q.area_distortion_max),

@@ -19,8 +19,10 @@ a coarse genus 2), which take the general layout of :mod:`nurbsfit.segment._gene
 ``--generated pretzel2``, only those.
 
 ``--holed``: also shared closed scans with round holes punched (``HOLED``: name -> mesh, holes, radius
-as a fraction of the diagonal; ``bench_segment_general.punched``): a closed scan with one small hole is
-a disk whose one-patch map squeezes the body, two make an annulus, three or more the general layout.
+as a fraction of the diagonal; ``bench_segment_general.punched``), and femur_sack (a hole of its own): the
+segmentation fills small holes for the layout and cuts each out with a frame of four
+(:mod:`nurbsfit.segment._holes`), or takes the surface's own layout (a disk's rings, an annulus, the
+general layout) where framing fails or breaks more of the layout rules.
 
 ``--default-only``: only the default run (no fixed fit).  The default run ends with the two-sided fit
 (:mod:`nurbsfit.fit.multipatch_twosided`); its line gives the surface-to-mesh max before -> after (to the
@@ -60,7 +62,11 @@ MESHES = ["closed/duck_gismo.stl", "closed/femur_gfx.stl", "closed/tooth_molar_t
 #: nurbsfit.examples.handles.holed_plate: genus 2 closed, a pair of pants (genus 0, three loops),
 #: genus 1 with two holes, and a coarse genus-2 plate (subdivided by the closed pipeline)
 HOLED = {"holed:duck_1x4pct": ("closed/duck_gismo.stl", 1, 0.04), "holed:duck_2x1pct": ("closed/duck_gismo.stl", 2, 0.01),
-         "holed:duck_3x4pct": ("closed/duck_gismo.stl", 3, 0.04), "holed:penguin_1x3pct": ("closed/penguin.stl", 1, 0.03)}
+         "holed:duck_3x4pct": ("closed/duck_gismo.stl", 3, 0.04), "holed:penguin_1x3pct": ("closed/penguin.stl", 1, 0.03),
+         "holed:penguin_3x3pct": ("closed/penguin.stl", 3, 0.03), "holed:tooth_3x4pct": ("closed/tooth_molar_t8.stl", 3, 0.04),
+         "holed:femur_4x4pct": ("closed/femur_gfx.stl", 4, 0.04),
+         # a shared scan with a hole of its own (0 holes punched)
+         "holed:femur_sack": ("open/femur_sack.stl", 0, 0.0)}
 GENERATED = {"gen:pretzel2": dict(holes=2, resolution=16), "gen:pants": dict(holes=2, closed=False, resolution=16),
              "gen:torus_2holes": dict(holes=1, punched=2, resolution=16), "gen:pretzel2_coarse": dict(holes=2)}
 
@@ -124,7 +130,7 @@ def run_one(rel, mode):
         seg_bench = importlib.util.module_from_spec(spec)
         spec.loader.exec_module(seg_bench)
         src, holes, radius = HOLED[rel]
-        mesh = seg_bench.punched(str(DATA / src), holes, radius)
+        mesh = seg_bench.punched(str(DATA / src), holes, radius) if holes else read_mesh(DATA / src)
     else:
         mesh = read_mesh(DATA / rel)
     row = {"mesh": Path(rel).stem.replace("gen:", "").replace("holed:", ""), "mode": mode, "V": mesh.n_vertices}

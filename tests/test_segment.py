@@ -489,11 +489,13 @@ def test_inset_split_keeps_the_neighbours_corners():
         assert c not in seg.corners[0] and len(np.unique(lab[(f == c).any(axis=1)])) == 3
 
 
-def test_a_split_disk_gets_insets_for_its_squeezed_protrusions():
-    """The penguin with one hole (3 % of the diagonal) is a disk whose one-patch map is split into rings and
-    a cap; like the closed layout, the ring patches that squeeze a protrusion (the flippers, the feet) are
-    split by insets (each a cap and a frame of four), and the layout stays one that the poly-NURBS accepts:
-    every patch a disk with four corners, conforming seams (find_layout)."""
+def test_a_closed_scan_with_a_hole_is_laid_out_as_the_closed_scan_with_a_frame_and_insets():
+    """The penguin with one hole (3 % of the diagonal) is a disk whose one-patch map is too distorted; the
+    hole is filled for the layout (the closed penguin's rings), cut out with a frame of four, and the
+    patches that squeeze a protrusion (the flippers, the feet) are split by insets on the scan itself.  The
+    layout is one that the poly-NURBS accepts (every patch a disk with four corners, conforming seams:
+    find_layout), the frame's four inner sides make up the hole's rim, and no patch is a sliver (the
+    cylinder map from the hole gave a patch of 21 vertices and aspect ratio 5.8)."""
     import importlib.util
 
     from conftest import ROOT, data_path
@@ -503,16 +505,27 @@ def test_a_split_disk_gets_insets_for_its_squeezed_protrusions():
     spec.loader.exec_module(bench)
     mesh = bench.punched(str(data_path("closed/penguin.stl")), 1, 0.03)
     seg = segment(mesh, patches="fit")
-    assert seg.method.startswith("disk split")
-    ins = seg.info["insets"]
-    assert ins["splits"] >= 1 and seg.n_patches == 4 * seg.info["rings"] + 1 + 4 * ins["splits"]
+    assert "small hole(s) filled" in seg.method
+    assert len(seg.info["holes"]["framed"]) == 1
+    ins = seg.info["inset"]
+    rings = seg.info["patch_count"]["rings"]
+    assert ins["splits"] >= 1 and seg.n_patches == 4 * rings + 2 + 3 + 4 * ins["splits"]
+    assert seg.n_vertices.min() >= 50 and seg.aspect_ratio.max() < 4.0
     from nurbsfit.fit.multipatch import fit_patches
+    from nurbsfit.mesh import boundary_loops, orient_faces
 
     _check_patches(mesh, seg)
     meshes, loc = patch_meshes(mesh, seg)
     res = fit_patches(meshes, degrees=(3, 3), knots=(2, 2), continuity="C1", corners=loc, samples=11)
-    assert len(res.layout.free_sides) == 4                        # the four ring patches on the hole
+    assert len(res.layout.free_sides) == 4                        # the four frame patches on the hole
     assert max(s["max_gap"] for s in res.seams) <= 1e-9 * res.total_metrics["bbox_diagonal"]
+    # the sides without a neighbour run along the rim: every rim vertex is on a frame patch
+    rim = set(np.asarray(boundary_loops(orient_faces(mesh, outward=True))[0]).tolist())
+    f = np.asarray(mesh.faces)
+    on_free = set()
+    for k in np.flatnonzero((seg.side_neighbours == -1).any(axis=1)):
+        on_free |= set(np.unique(f[seg.labels == k]).tolist())
+    assert rim <= on_free and (seg.side_neighbours == -1).sum() == 4
 
 
 def test_a_disk_with_a_small_hole_gets_no_sliver_patches():
@@ -536,5 +549,75 @@ def test_a_disk_with_a_small_hole_gets_no_sliver_patches():
     assert len(topology(m).boundary_loops) == 2
     seg = segment(m, patches="fit")
     assert seg.n_vertices.min() >= 50 and seg.aspect_ratio.max() <= 4.0
-    assert any("patch of 12 vertices" in n for n in seg.notes)
+    # the small hole is filled for the layout (the face: one patch) and cut out with a frame of four
+    assert "small hole(s) filled" in seg.method and seg.n_patches == 4
     _check_patches(m, seg)
+    # the annulus layout itself (both loops kept) takes the general layout over the slivers
+    from nurbsfit.mesh import boundary_loops, orient_faces
+    from nurbsfit.segment import _annulus
+    from nurbsfit.segment._meshgraph import edge_graph
+
+    mo = orient_faces(m, outward=True)
+    notes = []
+    lab, cor, info = _annulus(mo, edge_graph(mo), boundary_loops(mo), notes, 0)
+    assert any("patch of 12 vertices" in n for n in notes) and "regions" in info
+
+
+def _punched_ico(centres, radius, sub=4):
+    m = _ico(sub, scale=(1.0, 0.8, 0.6))
+    x, f = np.asarray(m.vertices), np.asarray(m.faces)
+    c = x[f].mean(axis=1)
+    keep = np.ones(len(f), bool)
+    for p in centres:
+        p = np.asarray(p, float)
+        keep &= np.linalg.norm(c - p * np.array([1.0, 0.8, 0.6]), axis=1) > radius
+    used, inv = np.unique(f[keep].reshape(-1), return_inverse=True)
+    return TriMesh(x[used], inv.reshape(-1, 3), name="punched ellipsoid")
+
+
+def test_fill_holes_closes_the_mesh_with_consistent_fans():
+    from nurbsfit.mesh import boundary_loops, orient_faces
+    from nurbsfit.segment._holes import fan_shares, fill_holes
+
+    m = orient_faces(_punched_ico([(0, 0, 1), (1, 0, 0)], 0.2), outward=True)
+    loops = boundary_loops(m)
+    assert len(loops) == 2
+    x2, f2, holes = fill_holes(m.vertices, m.faces, loops)
+    filled = TriMesh(x2, f2, name="filled")
+    rep = topology(filled)
+    assert not rep.boundary_loops and rep.genus == 0
+    # consistently oriented: every directed edge once
+    e = np.concatenate([f2[:, [0, 1]], f2[:, [1, 2]], f2[:, [2, 0]]])
+    assert len(np.unique(e, axis=0)) == len(e)
+    assert [len(h["faces"]) for h in holes] == [len(lp) for lp in loops]
+    # the fan shares: the holes' fans against the surface area (a hole of radius 0.2 on an ellipsoid of
+    # area ~ 7.9: pi 0.2^2 scaled by the axes it lies across, well under the 5 % rule)
+    sh = fan_shares(np.asarray(m.vertices), np.asarray(m.faces), loops)
+    a = 0.5 * np.linalg.norm(np.cross(x2[f2[:, 1]] - x2[f2[:, 0]], x2[f2[:, 2]] - x2[f2[:, 0]]), axis=1)
+    total = a[: m.n_faces].sum()
+    for h, s_ in zip(holes, sh):
+        assert abs(a[h["faces"]].sum() / total - s_) < 1e-12
+        assert 0.002 < s_ < 0.05
+
+
+@pytest.mark.parametrize("centres", [[(0, 0, 1)], [(0, 0, 1), (0.6, 0.6, -0.5)], [(1, 0, 0), (-1, 0, 0), (0, 1, 0)]])
+def test_a_closed_surface_with_small_holes_gets_the_cube_layout_and_a_frame_per_hole(centres):
+    from nurbsfit.mesh import boundary_loops, orient_faces
+
+    m = _punched_ico(centres, 0.25)
+    seg = segment(m)
+    assert "small hole(s) filled" in seg.method and "opposite" not in seg.info
+    assert seg.n_patches == 6 + 3 * len(centres)
+    _check_patches(m, seg)
+    # four sides without a neighbour per hole, and every rim vertex on one of the frame patches there
+    assert (seg.side_neighbours == -1).sum() == 4 * len(centres)
+    f = np.asarray(orient_faces(m, outward=True).faces)
+    for lp in boundary_loops(orient_faces(m, outward=True)):
+        around = np.unique(seg.labels[np.isin(f, lp).any(axis=1)])
+        assert len(around) == 4 and all((seg.side_neighbours[k] == -1).sum() == 1 for k in around)
+    # the same layout from a vertex-shuffled copy (the fill and the frame depend on positions only)
+    rng = np.random.default_rng(0)
+    perm = rng.permutation(m.n_vertices)
+    inv = np.argsort(perm)
+    m2 = TriMesh(np.asarray(m.vertices)[perm], inv[np.asarray(m.faces)], name="shuffled")
+    assert segment(m2).n_patches == seg.n_patches

@@ -109,6 +109,23 @@ Other topologies
   *saturated* corner, said so in the record; splitting it first refuses the flipper's split there
   instead, far worse).  Such a patch gets a stretch-reweighted map in the fit instead
   (:func:`nurbsfit.fit.multipatch.fit_patches` ``reweight_squeezed``, :mod:`nurbsfit.pipeline.closed`).
+* **Small holes** (``patches`` unset, "fit" or "auto"; :mod:`nurbsfit.segment._holes`): a
+  boundary loop whose fan from its centroid holds at most ``HOLE_FILL_SHARE`` = 5 % of the area
+  (a scanner's hole, a vent, femur_sack's end; an open scan's rim holds 77-81 %) is filled for
+  the layout, the filled surface is laid out as its topology says (the closed penguin's rings
+  and insets, a torus), and each hole is cut out of the patch around it with a frame of four.
+  Where the surface is a disk this is done only when its one-patch map is too distorted (a
+  well-shaped disk stays one patch).  The framed layout is kept when it keeps the layout rules
+  (no patch under 50 vertices on a mesh of >= 2000, worst aspect ratio <= ``RING_ASPECT``, no
+  mean area distortion above ``INSET_AREA_DISTORTION``); otherwise the surface's own layout is
+  made too and the one breaking fewer rules (then less squeezed) is kept.  Measured
+  (``nurbsfit segment --patches fit``): the penguin with one hole of 3 % of the diagonal 29
+  patches, one of 21 vertices, aspect 5.8, a patch at mean area distortion 3e4 -> 25 patches,
+  smallest 60 vertices, aspect 3.87 (one flipper patch still squeezed: its corner is held by one
+  triangle); the duck with three 4 % holes 15 patches in 2 s (was the general layout in 6 s).
+  Framing fails where a corner of the hole's patch is held by one triangle (the duck with five
+  1 % holes, the tooth with five) or the hole is large in its patch (the femur with four 4 %
+  holes): those keep the surface's own layout (the general layout, slow with many holes).
 * ``patches=N`` asks for a number: 4 k + 2 (closed genus 0, k rings), 1 or 4 k + 1 (disks),
   4 k (annuli).
 * After labelling, :func:`nurbsfit.fit.find_layout` is run on the patches with the corners
@@ -746,14 +763,15 @@ def _oriented_loops(mesh):
     return boundary_loops(mesh)
 
 
-def _disk(mesh, graph, rep, patches, notes):
-    """One patch, or five when the one-patch map is too distorted (or ``patches == 5``)."""
+def _disk(mesh, graph, rep, patches, notes, par=None, share=None):
+    """One patch, or five when the one-patch map is too distorted (or ``patches == 5``); ``par``,
+    ``share``: the one-patch map and its squeezed share, when already made."""
     from ..param import parametrize
     from ._cube import cylinder_segmentation, disk_poles
 
-    par = parametrize(mesh)
+    par = parametrize(mesh) if par is None else par
     q = par.quality
-    share = squeezed_share(mesh, par)
+    share = squeezed_share(mesh, par) if share is None else share
     too = one_patch_map_too_distorted(mesh, par, share) is not None
     one = {"angle_distortion_mean_deg": float(q.angle_distortion_mean),
            "angle_distortion_max_deg": float(q.angle_distortion_max),
@@ -816,6 +834,174 @@ def _with_insets(mesh, graph, labels, corners, info, method, notes):
                                 f"four ({len(cor_i)} patches)")
 
 
+def _layout(mesh, graph, rep, patches, mode, seed, notes, maps, pre=None):
+    """Labels, corners, info and method of the layout for this topology (:func:`segment`'s cases)."""
+    n_b = len(rep.boundary_loops)
+    genus = rep.genus
+    auto = mode is not None
+    if n_b == 0 and genus == 0:
+        _allowed(mesh, patches, _RINGS(2), "a closed genus-0 surface is cut into six pieces (a cube layout), or "
+                 "4 k + 2 (k rings of four between two caps)")
+        from ._cube import cube_segmentation
+
+        if auto:
+            labels, corners, info, rings = _closed_auto(mesh, graph, seed, notes,
+                                                        aspect_bound=np.inf if mode == "fit" else None, maps=maps)
+        else:
+            rings = 1 if patches is None else (int(patches) - 2) // 4
+            labels, corners, info = cube_segmentation(mesh, graph, seed=seed, rings=rings)
+        method = ("cube (harmonic cylinder map, 6 patches)" if rings == 1 else
+                  f"harmonic cylinder map, two caps and {rings} rings of four ({4 * rings + 2} patches)")
+        if len(corners) != 4 * rings + 2:
+            n_in = (len(corners) - 4 * rings - 2) // 4
+            method = (f"harmonic cylinder map, two caps and {rings} ring(s) of four, {n_in} squeezed patch(es) "
+                      f"split into a cap and a frame of four ({len(corners)} patches)")
+    elif n_b == 1 and genus == 0:
+        _allowed(mesh, patches, (1,) + _RINGS(1), "a disk stays one piece or is cut into 4 k + 1 (k rings of "
+                 "four from its boundary, and a cap)")
+        labels, corners, info, method = _disk(mesh, graph, rep, patches, notes, **(pre or {}))
+    elif n_b == 2 and genus == 0:
+        _allowed(mesh, patches, _RINGS(0), "an annulus is cut into 4 k pieces (k rings of four)")
+        from ._cube import cylinder_segmentation
+
+        loops = _oriented_loops(mesh)
+        if patches is not None:
+            labels, corners, info = cylinder_segmentation(mesh, graph, loops[0], loops[1], caps=(False, False),
+                                                          what="four patches around the annulus",
+                                                          rings=int(patches) // 4)
+        else:
+            labels, corners, info = _annulus(mesh, graph, loops, notes, seed)
+        method = (f"annulus (harmonic cylinder map between the two boundary loops, {len(corners)} patches)"
+                  if "regions" not in info else
+                  f"general (geodesic Voronoi regions cut into quads: {info['regions']} regions, {len(corners)} "
+                  "patches; the annulus' cylinder map not used, see the notes)")
+        if patches is None and "regions" not in info:
+            labels, corners, info, method = _with_insets(mesh, graph, labels, corners, info, method, notes)
+    elif not takes_general_layout(genus, n_b):      # genus 1, closed or with one hole
+        from ._torus import torus_segmentation
+
+        _allowed(mesh, patches, (4,) if n_b == 0 else (7,),
+                 "a closed genus-1 surface is cut into 4 pieces (2 x 2)" if n_b == 0 else
+                 "a genus-1 surface with one hole is cut into 7 pieces (2 x 2, the one with the hole in 4)")
+        labels, corners, info = torus_segmentation(mesh, graph, hole=_oriented_loops(mesh)[0] if n_b else None)
+        method = ("torus (harmonic 1-forms, 2 x 2 patches)" if n_b == 0 else
+                  "torus with a hole (harmonic 1-forms, 2 x 2 patches, the one with the hole cut in 4)")
+    else:
+        from ._general import general_segmentation
+
+        if patches is not None:
+            raise InputError(f"{mesh.name}: a surface of genus {genus} with {n_b} boundary loop(s) is cut by the "
+                             "general layout (Voronoi regions cut into quads), whose number of patches follows from "
+                             f"the shape; {patches} cannot be asked for: leave patches out", parameter="patches")
+        labels, corners, info = general_segmentation(mesh, graph, seed=seed, genus=genus, n_loops=n_b)
+        method = (f"general (geodesic Voronoi regions cut into quads: {info['regions']} regions, "
+                  f"{len(corners)} patches)")
+    return labels, corners, info, method
+
+
+def _layout_quality(mesh, graph, labels, corners, maps):
+    """``(rules broken, worst mean area distortion, what)`` of a layout: a patch under
+    ``MIN_PATCH_VERTICES`` vertices on a mesh of >= 2000, a worst aspect ratio above ``RING_ASPECT``,
+    a patch whose map's mean area distortion is above ``INSET_AREA_DISTORTION`` (squeezed)."""
+    from ._cube import _worst_aspect
+    from ._inset import patch_area_distortion
+
+    x = np.asarray(mesh.vertices, np.float64)
+    f = np.asarray(mesh.faces)
+    n = len(corners)
+    nv = min(len(np.unique(f[labels == k].reshape(-1))) for k in range(n))
+    ar = float(_worst_aspect(x, graph, labels, corners))
+    ad = max(patch_area_distortion(x, f, labels, k, corners[k], cache=maps)[0] for k in range(n))
+    broken = [w for w, bad in ((f"a patch of {nv} vertices", mesh.n_vertices >= 2000 and nv < MIN_PATCH_VERTICES),
+                               (f"aspect ratio {ar:.3g}", ar > RING_ASPECT),
+                               (f"mean area distortion {ad:.3g}", ad > INSET_AREA_DISTORTION)) if bad]
+    return len(broken), float(ad), ", ".join(broken) or "none"
+
+
+def _with_holes_filled(mesh, seed, mode, notes):
+    """The layout of the mesh with its small holes filled, a frame of four around each hole
+    (:mod:`nurbsfit.segment._holes`), or None (with a note) when there are none or it fails."""
+    from ..mesh import TriMesh
+    from ._holes import HOLE_FILL_SHARE, fan_shares, fill_holes, frame_holes
+    from ._meshgraph import edge_graph
+
+    x = np.asarray(mesh.vertices, np.float64)
+    f = np.asarray(mesh.faces, np.int64)
+    loops = _oriented_loops(mesh)
+    shares = fan_shares(x, f, loops)
+    small = [lp for lp, a in zip(loops, shares) if a <= HOLE_FILL_SHARE]
+    if not small:
+        return None
+    xf, ff, holes = fill_holes(x, f, small)
+    filled = TriMesh(xf, ff, name=mesh.name)
+    sub = []
+    min_v = MIN_PATCH_VERTICES if mesh.n_vertices >= 2000 else 0
+
+    def framed(lab, cor):
+        labels, corners, rec = frame_holes(xf, ff, graph_f, lab, cor, holes, min_vertices=min_v)
+        nv = [len(np.unique(f[labels == k].reshape(-1))) for k in range(len(corners))]
+        if min_v and min(nv) < min_v:
+            raise MeshTopologyError(f"a frame patch would have {min(nv)} < {min_v} vertices")
+        if not _layout_ok(mesh, labels, corners):
+            raise MeshTopologyError("the framed layout is not a valid patch layout")
+        return labels, corners, rec
+
+    try:
+        rep_f = check_segmentable(filled)
+        graph_f = edge_graph(filled)
+        lab, cor, info, method = _layout(filled, graph_f, rep_f, None, mode, seed, sub, {})
+        try:
+            labels, corners, rec = framed(lab, cor)
+        except MeshTopologyError as exc:
+            # a closed genus-0 fill: other layouts of it.  The protrusions' insets raise the valence of
+            # the corners they share (a corner held by one triangle of each of six patches cannot start
+            # a cut), and a corner held by one triangle of the hole's patch cannot either: the rings
+            # without the insets, other cap shapes and ring counts; the holes framed in the first that
+            # takes them, then (patches "fit" / "auto") the insets on the scan itself
+            if not (rep_f.genus == 0 and not rep_f.boundary_loops):
+                raise
+            from ._cube import cube_segmentation
+
+            first = int(info.get("patch_count", {}).get("rings", 1))
+            tries = [(first, (1.5, 2.5))] + [(r, (q,)) for r in dict.fromkeys((first, 1, 2)) for q in (1.5, 2.5)]
+            errs, done = [str(exc)[:120]], None
+            for rings, ratios in tries:
+                try:
+                    lab, cor, _ = cube_segmentation(filled, graph_f, seed=seed, rings=rings, ratios=ratios)
+                    done = (rings, framed(lab, cor))
+                    break
+                except MeshTopologyError as exc2:
+                    errs.append(str(exc2)[:120])
+            if done is None:
+                raise MeshTopologyError("; ".join(dict.fromkeys(errs))[:300]) from None
+            rings, (labels, corners, rec) = done
+            sub.append(f"the holes framed in a {len(cor)}-patch layout of {rings} ring(s) without insets "
+                       f"(the first layout: {errs[0]})"[:300])
+            info = {"patch_count": {"rings": rings}}
+            method = ("cube (harmonic cylinder map, 6 patches)" if rings == 1 else
+                      f"harmonic cylinder map, two caps and {rings} ring(s) of four")
+            if mode is not None:
+                labels, corners, ins = _inset_squeezed(mesh, edge_graph(mesh), labels, corners, sub)
+                info["inset"] = ins
+                if ins["splits"]:
+                    method += f", {ins['splits']} squeezed patch(es) split into a cap and a frame of four"
+    except MeshTopologyError as exc:
+        notes.append(f"{len(small)} small hole(s) (fans of {', '.join(f'{100 * a:.2g}' for a in shares if a <= HOLE_FILL_SHARE)} "
+                     f"% of the area): filling them did not give a layout ({str(exc)[:160]}); the layout of the "
+                     "surface with its holes instead")
+        return None
+    notes.extend(sub)
+    notes.append(f"{len(small)} small hole(s) filled for the layout (fans of at most {100 * HOLE_FILL_SHARE:g} % of the "
+                 f"area), then cut out with a frame of four patches around each")
+    info = dict(info)
+    info["holes"] = {"rule": f"a boundary loop whose fan from its centroid holds at most {HOLE_FILL_SHARE:g} of the "
+                             "area is filled for the layout; the patch around it becomes a frame of four",
+                     "fan_area_shares": [round(a, 5) for a in shares], "framed": rec}
+    n_p = len(corners)
+    method = f"{method}; {len(small)} small hole(s) filled for it, each cut out with a frame of four ({n_p} patches)"
+    return labels, corners, info, method
+
+
 def takes_general_layout(genus: int, n_loops: int) -> bool:
     """Whether :func:`segment` cuts a surface of this genus and number of boundary loops with the general
     layout (:mod:`nurbsfit.segment._general`) rather than a cube, cylinder or torus layout."""
@@ -876,65 +1062,56 @@ def segment(mesh, *, patches: int | None = None, seed: int = 0) -> Segmentation:
     genus = rep.genus
     notes = []
     maps = {}            # the maps made while choosing the patches (their quality), for _measure
-    if n_b == 0 and genus == 0:
-        _allowed(mesh, patches, _RINGS(2), "a closed genus-0 surface is cut into six pieces (a cube layout), or "
-                 "4 k + 2 (k rings of four between two caps)")
-        from ._cube import cube_segmentation
+    got = None
+    pre = {}
+    if patches is None and n_b:
+        # small holes are filled for the layout where the surface's own layout is not a good one: every
+        # topology but a disk, and a disk whose one-patch map is too distorted (a well-shaped disk stays
+        # one patch, whatever the size of its rim)
+        fill = True
+        if n_b == 1 and genus == 0:
+            from ..param import parametrize
 
-        if auto:
-            labels, corners, info, rings = _closed_auto(mesh, graph, seed, notes,
-                                                        aspect_bound=np.inf if mode == "fit" else None, maps=maps)
-        else:
-            rings = 1 if patches is None else (int(patches) - 2) // 4
-            labels, corners, info = cube_segmentation(mesh, graph, seed=seed, rings=rings)
-        method = ("cube (harmonic cylinder map, 6 patches)" if rings == 1 else
-                  f"harmonic cylinder map, two caps and {rings} rings of four ({4 * rings + 2} patches)")
-        if len(corners) != 4 * rings + 2:
-            n_in = (len(corners) - 4 * rings - 2) // 4
-            method = (f"harmonic cylinder map, two caps and {rings} ring(s) of four, {n_in} squeezed patch(es) "
-                      f"split into a cap and a frame of four ({len(corners)} patches)")
-    elif n_b == 1 and genus == 0:
-        _allowed(mesh, patches, (1,) + _RINGS(1), "a disk stays one piece or is cut into 4 k + 1 (k rings of "
-                 "four from its boundary, and a cap)")
-        labels, corners, info, method = _disk(mesh, graph, rep, patches, notes)
-    elif n_b == 2 and genus == 0:
-        _allowed(mesh, patches, _RINGS(0), "an annulus is cut into 4 k pieces (k rings of four)")
-        from ._cube import cylinder_segmentation
-
-        loops = _oriented_loops(mesh)
-        if patches is not None:
-            labels, corners, info = cylinder_segmentation(mesh, graph, loops[0], loops[1], caps=(False, False),
-                                                          what="four patches around the annulus",
-                                                          rings=int(patches) // 4)
-        else:
-            labels, corners, info = _annulus(mesh, graph, loops, notes, seed)
-        method = (f"annulus (harmonic cylinder map between the two boundary loops, {len(corners)} patches)"
-                  if "regions" not in info else
-                  f"general (geodesic Voronoi regions cut into quads: {info['regions']} regions, {len(corners)} "
-                  "patches; the annulus' cylinder map not used, see the notes)")
-        if patches is None and "regions" not in info:
-            labels, corners, info, method = _with_insets(mesh, graph, labels, corners, info, method, notes)
-    elif not takes_general_layout(genus, n_b):      # genus 1, closed or with one hole
-        from ._torus import torus_segmentation
-
-        _allowed(mesh, patches, (4,) if n_b == 0 else (7,),
-                 "a closed genus-1 surface is cut into 4 pieces (2 x 2)" if n_b == 0 else
-                 "a genus-1 surface with one hole is cut into 7 pieces (2 x 2, the one with the hole in 4)")
-        labels, corners, info = torus_segmentation(mesh, graph, hole=_oriented_loops(mesh)[0] if n_b else None)
-        method = ("torus (harmonic 1-forms, 2 x 2 patches)" if n_b == 0 else
-                  "torus with a hole (harmonic 1-forms, 2 x 2 patches, the one with the hole cut in 4)")
+            pre["par"] = parametrize(mesh)
+            pre["share"] = squeezed_share(mesh, pre["par"])
+            fill = one_patch_map_too_distorted(mesh, pre["par"], pre["share"]) is not None
+        if fill:
+            got = _with_holes_filled(mesh, seed, mode, notes)
+    own = None
+    if got is not None:
+        # the framed layout is taken when it keeps the rules (no sliver, no long patch, nothing squeezed);
+        # otherwise the surface's own layout too, and the one with fewer broken rules (then less squeeze)
+        q_f = _layout_quality(mesh, graph, got[0], got[1], maps)
+        if q_f[0]:
+            own_notes = []
+            try:
+                own = _layout(mesh, graph, rep, patches, mode, seed, own_notes, maps, pre=pre)
+                q_o = _layout_quality(mesh, graph, own[0], own[1], maps)
+            except MeshTopologyError as exc:
+                own, q_o = None, None
+                own_notes = [f"the surface's own layout failed ({str(exc)[:160]})"]
+            keep_own = q_o is not None and q_o[:2] < q_f[:2]
+            notes.append(f"the framed layout breaks {q_f[0]} rule(s) ({q_f[2]}); the surface's own layout "
+                         + ("could not be made" if q_o is None else f"breaks {q_o[0]} ({q_o[2]})")
+                         + f": the {'own' if keep_own else 'framed'} layout is kept")
+            if keep_own:
+                notes.extend(own_notes)
+                got = None
+            else:
+                own = None
+    if got is not None:
+        labels, corners, info, method = got
+        if "par" in pre:
+            q = pre["par"].quality
+            info["one_patch_map"] = {"angle_distortion_mean_deg": float(q.angle_distortion_mean),
+                                     "area_distortion_mean": float(q.area_distortion_mean),
+                                     "squeezed_area_share": pre["share"], "decision": "split"}
+    elif own is not None:
+        labels, corners, info, method = own
     else:
-        from ._general import general_segmentation
-
-        if patches is not None:
-            raise InputError(f"{mesh.name}: a surface of genus {genus} with {n_b} boundary loop(s) is cut by the "
-                             "general layout (Voronoi regions cut into quads), whose number of patches follows from "
-                             f"the shape; {patches} cannot be asked for: leave patches out", parameter="patches")
-        labels, corners, info = general_segmentation(mesh, graph, seed=seed, genus=genus, n_loops=n_b)
-        method = (f"general (geodesic Voronoi regions cut into quads: {info['regions']} regions, "
-                  f"{len(corners)} patches)")
+        labels, corners, info, method = _layout(mesh, graph, rep, patches, mode, seed, notes, maps, pre=pre)
     info = dict(info)
-    if method.startswith("cube"):
+    if method.startswith("cube") and "holes" not in info:
         # labels 0-3 run around the band (quarter q borders q - 1 and q + 1), 4 and 5 are the caps
         info["opposite"] = [[0, 2], [1, 3], [4, 5]]
     info["genus"] = genus

@@ -80,18 +80,17 @@ def _junctions(graph, lab, k) -> int:
 
 
 def inset_split(x, graph: EdgeGraph, lab, k, corners_k, new_ids, *, uv=None, ratio=None, squeeze=1e-2,
-                min_vertices: int = 0):
+                min_vertices: int = 0, cap=None, avoid=None):
     """Labels with patch ``k`` split into a frame of four (``k`` and ``new_ids[:3]``) and a cap (``new_ids[3]``).
 
     Returns ``(labels, why)``: the new labels (None when the split is not possible) and a short
     reason when it is not.  At a corner of ``k`` without a neighbour inside ``k`` (a corner
     triangle) ``k`` first grows by the fan of a seam vertex next to it (see the comment), so that
-    a cut can start there; the neighbour that gives the fan changes too.
+    a cut can start there; the neighbour that gives the fan changes too.  ``cap``: a mask over
+    all faces giving the cap (inside ``k``, off its boundary: a filled hole,
+    :mod:`nurbsfit.segment._holes`) instead of the superlevel set around the squeezed tip;
+    ``avoid``: a mask over the vertices the frame's cuts must not pass (other holes).
     """
-    from scipy.sparse.csgraph import dijkstra
-
-    from ._cube import _cap_size
-
     f = graph.faces
     lab = np.array(lab, np.int64)
     # a corner without a neighbour inside the patch (a corner triangle: all its faces' vertices on the
@@ -106,7 +105,12 @@ def inset_split(x, graph: EdgeGraph, lab, k, corners_k, new_ids, *, uv=None, rat
         loop, nbl = loops[0]
         starts = [i for i in range(len(nbl)) if nbl[i] != nbl[i - 1]]
         if len(starts) != 4:
-            return None, f"{len(starts)} corners"
+            # corners that are not junctions (a one-patch disk: its whole boundary is free)
+            pos = {int(v): i for i, v in enumerate(loop)}
+            if len(corners_k) == 4 and all(int(c) in pos for c in corners_k):
+                starts = sorted(pos[int(c)] for c in corners_k)
+            else:
+                return None, f"{len(starts)} corners"
         bset = np.zeros(graph.n_vertices, bool)
         bset[loop] = True
         cset = {int(loop[i]) for i in starts}
@@ -166,6 +170,28 @@ def inset_split(x, graph: EdgeGraph, lab, k, corners_k, new_ids, *, uv=None, rat
     cl = np.array([int(np.searchsorted(used, c)) for c in corners_k])
     if uv is None or ratio is None:
         _, _, _, uv, ratio = patch_area_distortion(x, f, lab, k, corners_k)
+    if cap is not None:
+        loc = np.asarray(cap, bool)[fidx].astype(np.int64)
+        if not loc.any() or int(np.count_nonzero(cap)) != int(loc.sum()):
+            return None, "the cap is not inside the patch"
+    else:
+        loc = _cap_around_tip(x, xl, fl, gl, outer, on_b, ratio, squeeze, min_vertices)
+        if isinstance(loc, str):
+            return None, loc
+    # the cuts: shortest in the patch's map for a given cap (a hole: it can sit near a side, where
+    # shortest paths on the surface hug the side and wall a corner off; in the map, paths from
+    # corners to targets in the same cyclic order do not cross), on the surface around a tip
+    return _frame(graph, lab, k, fidx, used, xl if cap is None else uv, fl, gl, on_b, cl, uv, loc, new_ids,
+                  None if avoid is None else np.asarray(avoid, bool)[used], mid_fans=cap is not None)
+
+
+def _cap_around_tip(x, xl, fl, gl, outer, on_b, ratio, squeeze, min_vertices):
+    """The cap (a 0/1 mask over the patch's faces) around the squeezed tip, or why there is none."""
+    from scipy.sparse.csgraph import dijkstra
+
+    from ._cube import _cap_size
+
+    nl = len(xl)
     # ---- the tip: the squeezed vertex farthest from the boundary
     A = edge_length_graph(xl, gl.edges)
     dist = dijkstra(A, directed=False, indices=outer, min_only=True)
@@ -174,7 +200,7 @@ def inset_split(x, graph: EdgeGraph, lab, k, corners_k, new_ids, *, uv=None, rat
         sq = fl[int(np.argmin(ratio))]
     tip = int(sq[np.argmax(dist[sq])])
     if on_b[tip]:
-        return None, "the squeezed region touches the patch boundary"
+        return "the squeezed region touches the patch boundary"
     # ---- g: harmonic, 0 on the boundary, 1 at the tip; the cap {g > c}
     from scipy.sparse.linalg import splu
 
@@ -197,6 +223,15 @@ def inset_split(x, graph: EdgeGraph, lab, k, corners_k, new_ids, *, uv=None, rat
     loc = np.zeros(len(fl), np.int64)      # 0 annulus, 1 cap
     loc[order[:kc]] = 1
     loc[(fl == tip).any(axis=1)] = 1
+    return loc
+
+
+def _frame(graph, lab, k, fidx, used, xl, fl, gl, on_b, cl, uv, loc, new_ids, avoid, mid_fans=False):
+    """The frame of four between patch ``k``'s sides and the cap ``loc`` (module docstring); ``xl``:
+    the patch's vertices in the space where the cuts are shortest (the surface or the map)."""
+    from scipy.sparse.csgraph import dijkstra
+
+    nl = len(xl)
     if not patch_is_disk(gl, loc, 1)[0]:
         return None, "the cap is not a disk"
     capv = np.unique(fl[loc == 1].reshape(-1))
@@ -236,19 +271,27 @@ def inset_split(x, graph: EdgeGraph, lab, k, corners_k, new_ids, *, uv=None, rat
                 best = (err, pos)
     if best is None:
         return None, "the cap boundary is too short for four corners"
-    targets = iloop[best[1]]
+    choices = [iloop[best[1]]]
+    # ... or the rim points nearest each corner's direction (a cap off the patch's centre: a hole
+    # near a side), when they are four, in the corners' cyclic order
+    near = [int(good[np.argmin(np.abs(np.angle(np.exp(1j * (ang_l[good] - a)))))]) for a in ang_c]
+    if len(set(near)) == 4:
+        order = np.argsort(np.asarray(near))
+        if any(np.array_equal(np.roll(order, r), np.arange(4)) or np.array_equal(np.roll(order[::-1], r), np.arange(4))
+               for r in range(4)) and not np.array_equal(iloop[near], choices[0]):
+            choices.append(iloop[near])
     # ---- shortest paths from the corners to the targets through the frame, not touching each other
     def inner_nbrs(v):
         return (set(ev[ev[:, 0] == v][:, 1].tolist()) | set(ev[ev[:, 1] == v][:, 0].tolist())) & \
             set(np.flatnonzero(inside).tolist())
-
-    nb_ends = [(inner_nbrs(c), inner_nbrs(t)) for c, t in zip(cl, targets)]
 
     def cuts(todo, reserve):
         """The four paths in this order (None if one has no way); each keeps off the inner
         neighbours of the ends still to come that have at most ``reserve`` of them, and one
         (not its own) of each other end still to come."""
         blocked = on_b | on_i
+        if avoid is not None:
+            blocked = blocked | avoid
         cut = set()
         for jj, j in enumerate(todo):
             c, t = cl[j], targets[j]
@@ -276,14 +319,82 @@ def inset_split(x, graph: EdgeGraph, lab, k, corners_k, new_ids, *, uv=None, rat
             cut |= {(min(a, b), max(a, b)) for a, b in zip(path[:-1], path[1:])}
         return cut
 
+    fr = fl[ann_f]
+
+    def fan_middle(v):
+        """The inner neighbour of loop vertex ``v`` in the middle of its fan in the frame (a cut that
+        leaves there gives both frame patches an inner neighbour at ``v``), or None."""
+        link = fr[(fr == v).any(axis=1)]
+        if not len(link):
+            return None
+        nxt = {}
+        for row in link.tolist():
+            i = row.index(int(v))
+            a, b = row[(i + 1) % 3], row[(i + 2) % 3]
+            nxt[a] = b
+        starts = set(nxt) - set(nxt.values())
+        if len(starts) != 1:
+            return None
+        w, order = starts.pop(), []
+        while w is not None and len(order) <= len(link) + 1:
+            order.append(w)
+            w = nxt.get(w)
+        ins = [j for j, u in enumerate(order) if inside[u]]
+        if not ins:
+            return None
+        mid = (len(order) - 1) / 2.0
+        return int(order[min(ins, key=lambda j: (abs(j - mid), j))])
+
+    def cuts_mid(todo):
+        """The four paths in this order, each leaving its corner and reaching its target through the
+        middle of their fans (kept free for the paths still to come), or None."""
+        ends = [(fan_middle(c), fan_middle(t)) for c, t in zip(cl, targets)]
+        if any(a is None or b is None for a, b in ends) or len({u for e in ends for u in e}) != 8:
+            return None
+        blocked = on_b | on_i
+        if avoid is not None:
+            blocked = blocked | avoid
+        cut = set()
+        for jj, j in enumerate(todo):
+            bad = blocked.copy()
+            for j2 in todo[jj + 1:]:
+                bad[list(ends[j2])] = True
+            a, b = ends[j]
+            if blocked[a] or blocked[b]:
+                return None
+            ok = ~bad[ev[:, 0]] & ~bad[ev[:, 1]]
+            d, pred = dijkstra(edge_length_graph(xl, ev, ok), directed=False, indices=int(a), return_predecessors=True)
+            if not np.isfinite(d[b]):
+                return None
+            v = int(b)
+            path = [int(targets[j]), v]
+            while v != int(a):
+                v = int(pred[v])
+                path.append(v)
+            path.append(int(cl[j]))
+            blocked[path[1:-1]] = True
+            cut |= {(min(p, q), max(p, q)) for p, q in zip(path[:-1], path[1:])}
+        return cut
+
     # the most constrained ends first; then the other orders until one gives four free paths
     from itertools import permutations
 
-    first = sorted(range(4), key=lambda j: min(len(nb_ends[j][0]), len(nb_ends[j][1])))
     cut = None
-    for reserve in (2, 1, 0):
-        for todo in [first] + [list(q) for q in permutations(range(4)) if list(q) != first]:
-            cut = cuts(todo, reserve)
+    for targets in (choices if mid_fans else []):
+        for todo in permutations(range(4)):
+            cut = cuts_mid(list(todo))
+            if cut is not None:
+                break
+        if cut is not None:
+            break
+    for targets in (choices if cut is None else []):
+        nb_ends = [(inner_nbrs(c), inner_nbrs(t)) for c, t in zip(cl, targets)]
+        first = sorted(range(4), key=lambda j: min(len(nb_ends[j][0]), len(nb_ends[j][1])))
+        for reserve in (2, 1, 0):
+            for todo in [first] + [list(q) for q in permutations(range(4)) if list(q) != first]:
+                cut = cuts(todo, reserve)
+                if cut is not None:
+                    break
             if cut is not None:
                 break
         if cut is not None:

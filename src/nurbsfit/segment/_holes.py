@@ -1,0 +1,225 @@
+"""Small holes in a scan: filled, the filled surface laid out, a frame of four cut around each hole
+(private helper of :mod:`nurbsfit.segment`).
+
+Why: a closed scan with a hole (a scanner's blind spot, a vent, a cut base) is topologically a
+disk, an annulus or worse, and the layouts for those put the hole at the *end* of a cylinder map:
+the quarters run from the tiny hole to the far side, so they are long, thin and squeezed (the
+penguin with one hole of 3 % of the diagonal: worst aspect ratio 5.8, a patch of 21 vertices, mean
+area distortion 3e4, default fit RMS 1.5 % / max 8.3 %), and several holes take the general
+layout, slow and with many patches (the duck with five 1 % holes: 134 s to segment).  But the
+hole hardly changes the shape: the surface with the hole closed is the closed scan, whose layout
+(the cube layout with its rings and insets for protrusions) is known to fit.  So:
+
+1. every *small* boundary loop (its fan from the loop's centroid holds at most
+   ``HOLE_FILL_SHARE`` of the mesh's area: a hole, not the rim of an open scan, whose fan is
+   30-400 % of the area) is closed by that fan (one new vertex, one triangle per loop edge);
+2. the filled surface is segmented as any surface of its topology (:func:`nurbsfit.segment`);
+3. each hole is brought inside one patch (:func:`hole_in_one_patch`: the faces around it are
+   given to the patch that holds most of them, when no patch's corners or junctions move) and
+   that patch is split into a *frame of four* around the hole: the fan is the cap of
+   :func:`nurbsfit.segment._inset.inset_split`, and cuts from the patch's four corners to four
+   points of the hole's rim make the frame;
+4. the fans are dropped: the frame patches' inner sides lie on the hole's rim.
+
+Every patch stays a disk with four corners and the layout conforming (the frame's outer sides
+are the old patch's sides, so no neighbour changes).  Where a step cannot be done (a hole at a
+corner of the layout, a frame patch under the size rule) the caller falls back to the topology's
+own layout and says why in the notes.  A fan is enough for a fill: the fill is only a scaffold for
+the layout's harmonic maps and is never fitted; hole-filling libraries (``trimesh``'s
+``fill_holes``, libigl's ``topological_hole_fill``) do the same fan or refuse non-planar loops.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import MeshTopologyError
+
+#: a boundary loop whose fan from its centroid holds at most this share of the mesh's area is a hole.
+#: Measured: the open scans' rims 0.77-0.81 (face, ear, terrain), femur4's patches 3.8-3.9, the
+#: powerplant annulus 0.20 / 0.36; holes: femur_sack 0.011, torus_open_genus1 0.034, punched holes of
+#: 1-4 % of the diagonal 0.0003-0.0093
+HOLE_FILL_SHARE = 0.05
+
+
+def _area(x, f):
+    return 0.5 * np.linalg.norm(np.cross(x[f[:, 1]] - x[f[:, 0]], x[f[:, 2]] - x[f[:, 0]]), axis=1)
+
+
+def fan_shares(x, f, loops) -> list:
+    """Area of each loop's fan from its centroid over the mesh's area."""
+    total = float(_area(x, f).sum())
+    out = []
+    for lp in loops:
+        lp = np.asarray(lp, np.int64)
+        c = x[lp].mean(axis=0)
+        p, q = x[lp], x[np.roll(lp, -1)]
+        out.append(float(0.5 * np.linalg.norm(np.cross(p - c, q - c), axis=1).sum()) / max(total, 1e-300))
+    return out
+
+
+def fill_holes(x, f, loops):
+    """The mesh with every loop closed by a fan from a new vertex at its centroid.
+
+    The fans are oriented with the mesh (a boundary edge a -> b of a face gets the fan face
+    (b, a, centre)).  Returns ``(x2, f2, holes)``; the new vertices and faces come after the old
+    ones, and ``holes[i]`` is a dict with the loop, its centre vertex and its fan's face ids.
+    """
+    x = np.asarray(x, np.float64)
+    f = np.asarray(f, np.int64)
+    directed = set(zip(f[:, 0].tolist(), f[:, 1].tolist())) | set(zip(f[:, 1].tolist(), f[:, 2].tolist())) \
+        | set(zip(f[:, 2].tolist(), f[:, 0].tolist()))
+    xs, fs, holes = [x], [f], []
+    nv, nf = len(x), len(f)
+    for lp in loops:
+        lp = np.asarray(lp, np.int64)
+        c = nv
+        xs.append(x[lp].mean(axis=0)[None, :])
+        nv += 1
+        a, b = lp, np.roll(lp, -1)
+        fwd = (int(a[0]), int(b[0])) in directed
+        fan = np.stack([b, a, np.full(len(lp), c)], axis=1) if fwd else np.stack([a, b, np.full(len(lp), c)], axis=1)
+        fs.append(fan)
+        holes.append({"loop": lp, "centre": c, "faces": np.arange(nf, nf + len(lp))})
+        nf += len(lp)
+    return np.concatenate(xs), np.concatenate(fs), holes
+
+
+def _faces_at(f, verts_mask):
+    return np.flatnonzero(verts_mask[f].any(axis=1))
+
+
+def _junctions_of(graph, lab, q):
+    """The junction vertices of patch ``q`` (sorted), or None when it is not a disk."""
+    from ._meshgraph import patch_boundary, patch_is_disk
+
+    if not patch_is_disk(graph, lab, q)[0]:
+        return None
+    loop, nl = patch_boundary(graph, lab, q)[0]
+    return sorted(int(loop[i]) for i in range(len(nl)) if nl[i] != nl[i - 1])
+
+
+def _junction_list(graph, lab, q):
+    """The junction vertices of patch ``q`` in loop order (counter-clockwise), or None when not a disk."""
+    from ._meshgraph import patch_boundary, patch_is_disk
+
+    if not patch_is_disk(graph, lab, q)[0]:
+        return None
+    loop, nl = patch_boundary(graph, lab, q)[0]
+    return [int(loop[i]) for i in range(len(nl)) if nl[i] != nl[i - 1]]
+
+
+def hole_in_one_patch(graph, labels, corners, hole, *, rings=(4, 3, 2, 5, 6, 1)):
+    """Labelings with the hole (its fan and the faces around it) inside one patch, and that patch.
+
+    Yields ``(labels, k)`` candidates, best first: the faces within ``r`` rings of the hole's rim
+    go to a patch (the one that holds most of them first), kept only when every patch that
+    changes stays a disk with the same junctions (so no corner and no neighbour of any patch
+    moves) and no layout corner is touched; ``(None, why)`` last when none is left.
+    """
+    f = graph.faces
+    lab = np.asarray(labels, np.int64)
+    nv = graph.n_vertices
+    v0 = np.zeros(nv, bool)
+    v0[hole["loop"]] = True
+    v0[hole["centre"]] = True
+    around = _faces_at(f, v0)
+    present = lab[around]
+    if len(np.unique(present)) == 1:
+        yield lab, int(present[0])
+    corner_v = np.zeros(nv, bool)
+    for c in corners:
+        corner_v[np.asarray(c, np.int64)] = True
+    cand, cnt = np.unique(present, return_counts=True)
+    why = "no patch can take it"
+    for p in cand[np.argsort(-cnt, kind="stable")]:
+        for r in rings:
+            vm = v0.copy()
+            R = around
+            for _ in range(r - 1):
+                vm[f[R].reshape(-1)] = True
+                R = _faces_at(f, vm)
+            changed = R[lab[R] != p]
+            if corner_v[f[changed].reshape(-1)].any():
+                why = "a layout corner is next to the hole"
+                continue
+            lab2 = lab.copy()
+            lab2[R] = p
+            ks = sorted(set(lab[changed].tolist()) | {int(p)})
+            after = {q: _junctions_of(graph, lab2, q) for q in ks}
+            if any(a is None for a in after.values()):
+                why = "a patch would not stay a disk"
+                continue
+            if any(after[q] != _junctions_of(graph, lab, q) for q in ks):
+                why = "a junction would move"
+                continue
+            yield lab2, int(p)
+    yield None, why
+
+
+def frame_holes(xf, ff, graph, labels, corners, holes, *, min_vertices=0):
+    """Split the patch around every hole into a frame of four; drop the fans.
+
+    ``xf, ff, graph``: the filled mesh (:func:`fill_holes`) and its edge graph; ``labels, corners``:
+    its layout.  Returns ``(labels of the original faces, corners, record)``; raises
+    :class:`MeshTopologyError` (with the reason) where a hole cannot be framed.
+    """
+    from ._inset import inset_split
+
+    lab = np.asarray(labels, np.int64).copy()
+    cor = [list(map(int, c)) for c in corners]
+    n0f = int(min(int(h["faces"][0]) for h in holes))
+    fan_v = np.zeros(graph.n_vertices, bool)
+    for h in holes:
+        fan_v[h["loop"]] = True
+        fan_v[h["centre"]] = True
+    caps, rec = [], []
+    for i, h in enumerate(holes):
+        n = len(cor)
+        cap = np.zeros(len(ff), bool)
+        cap[h["faces"]] = True
+        avoid = fan_v.copy()
+        avoid[h["loop"]] = False
+        avoid[h["centre"]] = False
+        new_ids = [n, n + 1, n + 2, n + 3]
+        whys, out = [], None
+        for lab2, k in hole_in_one_patch(graph, lab, cor, h):
+            if lab2 is None:
+                whys.append(k)
+                break
+            out, why = inset_split(xf, graph, lab2, k, cor[k], new_ids, cap=cap, avoid=avoid,
+                                   min_vertices=min_vertices)
+            if out is None:
+                whys.append(f"patch {k}: {why}")
+                continue
+            mine = [k] + new_ids
+            others = set(np.unique(lab[out != lab]).tolist()) - set(mine)
+            jc = {q: _junction_list(graph, out, q) for q in mine}
+            bad = [q for q in mine if jc[q] is None or len(jc[q]) != 4]
+            # a neighbour that gave faces keeps its corners: it must stay a disk with the same junctions
+            bad += [q for q in sorted(others) if _junctions_of(graph, out, q) != _junctions_of(graph, lab, q)]
+            if bad:
+                whys.append(f"patch {k}: patches {bad} would not be disks with four corners")
+                continue
+            break
+        else:
+            out = None
+        if out is None or lab2 is None:
+            raise MeshTopologyError(f"hole {i} ({len(h['loop'])} rim vertices): no frame around it could be cut ("
+                                    + "; ".join(dict.fromkeys(whys))[:200] + ")")
+        moved = int(np.count_nonzero(lab2 != lab))
+        cor = cor + [None] * 4
+        for q in mine:
+            cor[q] = jc[q]
+        lab = out
+        caps.append(n + 3)
+        rec.append({"hole": i, "rim_vertices": int(len(h["loop"])), "patch": int(k), "faces_moved": moved,
+                    "frame": [int(k)] + new_ids[:3]})
+    # drop the fans (the caps) and renumber the patches
+    keep = [q for q in range(len(cor)) if q not in set(caps)]
+    new_of = -np.ones(len(cor), np.int64)
+    new_of[keep] = np.arange(len(keep))
+    out_lab = new_of[lab[:n0f]]
+    if (out_lab < 0).any():
+        raise MeshTopologyError("a hole's fan took faces of the scan")
+    return out_lab, np.array([cor[q] for q in keep], np.int64), rec

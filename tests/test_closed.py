@@ -535,3 +535,64 @@ def test_closed_surface_with_two_small_holes_gets_rings_not_hole_to_hole_strips(
     assert seg.method.startswith("annulus") and seg.n_patches >= 8 and seg.n_patches % 4 == 0
     assert one_ring.aspect_ratio.max() > 5 * RING_ASPECT
     assert seg.aspect_ratio.max() < one_ring.aspect_ratio.max() / 3
+
+
+def test_work_subsample_keeps_each_patch_in_proportion_and_spread():
+    """work_subsample: n_work points in all, per patch in proportion, every cell of its square represented."""
+    from nurbsfit.pipeline.closed import work_points, work_subsample
+
+    rng = np.random.default_rng(3)
+    uv = [rng.random((n, 2)) for n in (4000, 12000, 8000)]
+    pts = [np.column_stack([u, u[:, :1] * u[:, 1:]]) for u in uv]
+    pw, uw, iw = work_subsample(pts, uv, 6000, seed=1)
+    sizes = [len(p) for p in pw]
+    assert abs(sum(sizes) - 6000) < 0.02 * 6000
+    assert all(abs(s - 6000 * n / 24000) < 0.03 * 6000 * n / 24000 for s, n in zip(sizes, (4000, 12000, 8000)))
+    for P, U, i, Pa, Ua in zip(pw, uw, iw, pts, uv):
+        np.testing.assert_array_equal(P, Pa[i])
+        np.testing.assert_array_equal(U, Ua[i])
+        assert len(np.unique(i)) == len(i)
+        # well spread: every cell of a 10 x 10 grid of the square keeps points
+        cells = np.unique(np.minimum((U * 10).astype(int), 9) @ np.array([10, 1]))
+        assert len(cells) == 100
+    same = work_subsample(pts, uv, 10 ** 6)
+    assert all(np.array_equal(a, b) for a, b in zip(same[0], pts))
+    # the cap: all points of a small mesh, at least 4 x 8 points per control point of the smallest nets
+    assert work_points(5000, 6) == 5000
+    assert work_points(10 ** 6, 6) == 12000
+    assert work_points(10 ** 6, 64) == 4 * 8 * 64 * 36
+
+
+def test_dense_sampling_of_the_same_shape_gives_the_same_nets(tmp_path, monkeypatch):
+    """Issue 11's rule on the closed pipeline: a mesh and its midpoint subdivision (4x the vertices, the same
+    triangles) get the same default nets and the search the same degrees and knot counts (within 20 %), as the
+    search works on a subsample of the same size (CLOSED_WORK_POINTS, here made small); without the subsample
+    the start alone differs by a factor of three."""
+    import nurbsfit.pipeline.closed as closed
+    from nurbsfit.solid.faces import midpoint_subdivide
+
+    mesh, sphere = _ellipsoid(4)
+    labels = _cube_sphere_labels(sphere)
+    dense = midpoint_subdivide(mesh)
+    assert dense.n_vertices > 3.9 * mesh.n_vertices
+    kw = dict(search={"population": 8, "generations": 3}, dop=False, dop2=False, correction_rounds=0,
+              two_sided=False, formats="")
+
+    def run(m, lab, out):
+        s = closed.reconstruct_closed(m, out, segmentation=SimpleNamespace(labels=lab, corners=None), **kw).summary
+        return s, s["stages"][1]["interior_knots"][0]
+
+    monkeypatch.setattr(closed, "CLOSED_WORK_POINTS", 2000)
+    monkeypatch.setattr(closed, "WORK_FLOOR_FACTOR", 1.0)
+    s0, r0 = run(mesh, labels, tmp_path / "coarse")
+    s1, r1 = run(dense, np.tile(labels, 4), tmp_path / "dense")
+    assert r0 == r1
+    search = [next(x for x in s["stages"] if x["stage"].startswith("poly-NURBS search")) for s in (s0, s1)]
+    assert all(abs(x["work_points"] - 2000) < 60 for x in search)
+    assert s0["degrees"] == s1["degrees"]
+    k0, k1 = np.array(s0["interior_knots"], float), np.array(s1["interior_knots"], float)
+    assert np.all(np.abs(k1 - k0) <= 0.2 * k0 + 1e-9), (k0.tolist(), k1.tolist())
+    # the same surface: the fit on all points of the dense mesh is as close as the coarse one's
+    assert s1["rms_distance_rel"] < 1.2 * s0["rms_distance_rel"] and s1["max_seam_gap_rel"] <= 1e-9
+    # the rule matters: counted on all points, the dense mesh's default net starts three times as fine
+    assert closed.default_closed_knots([dense.n_vertices / 6.0] * 6, 3) >= 3 * r0

@@ -239,6 +239,22 @@ surface, max): annulus capped 0.72 / 0.83, uncapped 0.75 / 0.61; mushroom capped
 
 FACET_VOLUME_LIMIT = 0.005
 
+CLOSED_WORK_POINTS = 12_000
+"""Dense meshes: the search (MEP), DOP-I and DOP-II work on a well-spread subsample of at most this many of
+the fitted points (per patch in proportion, stratified over its square: :func:`work_subsample`), and the
+default nets (the search's start and its N/CP >= 8 bound) are counted on it; the fit after every stage, the
+parameter correction, the two-sided fit and every figure use all points.  Why: the objective Φ is a mean
+(size-free), so a subsample of a well-spread set estimates it, while a solve costs about the points times
+the net; and the N/CP >= 8 bound, counted on all points, let the net grow with the sampling density alone,
+against issue 11's rule (the same shape sampled more densely gives the same degrees and knot counts within
+20 %): the duck subdivided once (36.5k vertices) went to the r_max = 20 cap, 3456 control points against
+1168 on the 9128 vertices, with twice the surface-to-mesh max (1.54 against 0.81 % of the diagonal), in
+70 s.  12k is above every shared closed mesh (femur_gfx 10156 vertices: their results unchanged) and the
+10k-vertex size of the default run's 90 s aim.  At least ``WORK_FLOOR_FACTOR`` times the points the
+smallest default nets need at N/CP >= 8 are kept (a layout of many patches needs more: pretzel2's 32)."""
+
+WORK_FLOOR_FACTOR = 4.0
+
 #: a surface that takes the general layout (genus >= 2, several holes) and that the layout cannot cut
 #: is subdivided (midpoint, the same triangles) at most this often while it has fewer vertices than
 #: GENERAL_SUBDIVIDE_BELOW (measured: generated plates of 1.4-2.3k vertices fail, of >= 3.3k pass)
@@ -252,7 +268,7 @@ of it is left to the fit).  The search's N/CP >= 8 bound then still counts the v
 hold the triangles, no detail.  Measured (estimate / the vertex fit's volume error): torus_oded
 1.21 / 1.22 %, tooth 0.44 / 0.50 %, duck 0.22 / 0.20 %, femur 0.21 / 0.38 %."""
 
-__all__ = ["ClosedRun", "closed_cp_floor", "sample_small_mesh", "reconstruct_closed", "default_closed_knots", "needs_patches", "corner_normal_jumps",
+__all__ = ["ClosedRun", "closed_cp_floor", "sample_small_mesh", "work_subsample", "work_points", "reconstruct_closed", "default_closed_knots", "needs_patches", "corner_normal_jumps",
            "closed_surface_metrics"]
 
 
@@ -363,6 +379,53 @@ def sample_small_mesh(mesh, labels, n_patches, degree: int = 3, *, knots=None, p
         lab = np.tile(lab, 4)
         k += 1
     return mesh, lab, k
+
+
+def work_points(n_points: int, n_patches: int, degree: int = 3) -> int:
+    """How many of ``n_points`` fitted points the search and the DOP work on (:data:`CLOSED_WORK_POINTS`).
+
+    All of them up to ``max(CLOSED_WORK_POINTS, WORK_FLOOR_FACTOR * SAMPLE_POINTS_PER_CP * floor)`` with
+    ``floor`` the control points of the smallest default nets (:func:`closed_cp_floor` at six rows per
+    direction and patch), that many beyond.
+    """
+    floor = int(n_patches) * max(6, int(degree) + 1) ** 2
+    cap = int(max(CLOSED_WORK_POINTS, WORK_FLOOR_FACTOR * SAMPLE_POINTS_PER_CP * floor))
+    return int(min(int(n_points), cap))
+
+
+def work_subsample(points, uv, n_work: int, *, seed: int = 0):
+    """A well-spread subsample of the patches' points: ``n_work`` in all, per patch in proportion.
+
+    Each patch keeps about ``n_work * N_i / N`` of its ``N_i`` points, drawn by
+    :func:`nurbsfit.fit.search.stratified_subsample` over its square (every non-empty cell of a grid of
+    about four points a cell keeps one, the density follows the data's), so that the mean objective of
+    the subsample estimates that of all points and every knot span keeps points.
+
+    Parameters
+    ----------
+    points, uv : lists of (N_i, 3) and (N_i, 2) arrays per patch
+    n_work : int, the total wanted (all points when it is not below their number)
+    seed : int
+
+    Returns
+    -------
+    (points, uv, index): the lists of the subsample's points and parameters per patch and the (n_i,)
+    indices into each patch's points (the inputs and ``arange`` when nothing is left out)
+    """
+    from ..fit.search import stratified_subsample
+
+    n = sum(len(p) for p in points)
+    if int(n_work) >= n:
+        return list(points), list(uv), [np.arange(len(p)) for p in points]
+    pw, uw, iw = [], [], []
+    for k, (P, U) in enumerate(zip(points, uv)):
+        want = max(1, int(round(int(n_work) * len(P) / float(n))))
+        idx = stratified_subsample(np.asarray(U, float), want, seed=int(seed) + k) if want < len(P) \
+            else np.arange(len(P))
+        pw.append(np.asarray(P, float)[idx])
+        uw.append(np.asarray(U, float)[idx])
+        iw.append(idx)
+    return pw, uw, iw
 
 
 def _side_uv(k, t):
@@ -727,9 +790,12 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
                                  f"for all patches must be equal (e.g. {val[0]} {val[0]}); or leave it out and the "
                                  "search picks one per class of coupled directions", parameter=name)
         deg = tuple(int(d) for d in degrees) if degrees is not None else (3, 3)
+        # a dense mesh: the search and the DOP on a subsample, the default nets counted on it (CLOSED_WORK_POINTS)
+        n_work = work_points(sum(sizes), len(sizes), max(deg))
+        sizes_w = [s_ * n_work / float(sum(sizes)) for s_ in sizes]
         # a sampled small mesh: the default knots of its vertices (the samples add no detail)
         kn = tuple(int(r) for r in knots) if knots is not None else (default_closed_knots(
-            [nmesh.n_vertices / len(sizes)] * len(sizes) if n_levels and SAMPLE_KEEP_VERTEX_NETS else sizes,
+            [nmesh.n_vertices / len(sizes)] * len(sizes) if n_levels and SAMPLE_KEEP_VERTEX_NETS else sizes_w,
             max(deg), points_per_cp=ppcp_fit),) * 2
         if not fixed and search is False:
             notes.append(f"degrees {list(deg)} and interior knots {list(kn)} chosen for N/CP >= 8 over all "
@@ -763,8 +829,9 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
             from ..fit.multipatch_search import poly_nurbs_search
 
             t0 = time.perf_counter()
-            pts_p = [np.asarray(p.mesh.vertices, float) for p in res.params]
-            uv_p = [np.clip(np.asarray(p.uv, float), 0.0, 1.0) for p in res.params]
+            pts_p, uv_p, _ = work_subsample([np.asarray(p.mesh.vertices, float) for p in res.params],
+                                            [np.clip(np.asarray(p.uv, float), 0.0, 1.0) for p in res.params],
+                                            n_work, seed=seed)
             opts = dict(search or {})
             if degrees is not None:
                 opts["degree_range"] = (int(degrees[0]),) * 2
@@ -788,7 +855,7 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
                            "phi": sr.phi, "evaluations": sr.evaluations, "generations_run": sr.generations_run,
                            "stop_reason": sr.stop_reason, "history": sr.history, "seconds": sr.seconds}
             stages.append({"stage": "poly-NURBS search (MEP, per class of coupled directions)",
-                           "evaluations": sr.evaluations, "generations": sr.generations_run,
+                           "work_points": int(sum(len(p) for p in pts_p)), "evaluations": sr.evaluations, "generations": sr.generations_run,
                            "stop_reason": sr.stop_reason, "phi": sr.phi,
                            "rms_distance_rel": res.total_metrics["rms_distance_rel"],
                            "max_distance_rel": res.total_metrics["max_distance_rel"],
@@ -818,7 +885,7 @@ def reconstruct_closed(mesh, out, *, segmentation=None, patches=None, input_name
                            "history": res.info.get("correction", []), "seconds": time.perf_counter() - t0})
         if search_info is not None and dop2 is not False:
             # DOP-II last, on the parameters the correction left: its f̃ is the final fit's
-            res, dop2_stage = _dop2_stage(res, lam=lam, options=dop2)
+            res, dop2_stage = _dop2_stage(res, lam=lam, options=dop2, n_work=n_work, seed=seed)
             stages.append(dop2_stage)
             search_info["dop2"] = {k: dop2_stage[k] for k in ("f_tilde_before", "f_tilde", "n_variables",
                                                               "evaluations", "weight_range", "message")}
@@ -997,7 +1064,7 @@ def _dop_stage(res, sr, pts, uvs, *, lam, options):
     return res, stage
 
 
-def _dop2_stage(res, *, lam, options):
+def _dop2_stage(res, *, lam, options, n_work=None, seed=0):
     """DOP-II after the parameter correction: the weights of all patches (:mod:`nurbsfit.fit.multipatch_weights`)
     at the parameters of ``res`` (``info["uv"]``, the maps when there was no correction).
 
@@ -1017,8 +1084,13 @@ def _dop2_stage(res, *, lam, options):
     before = (res.total_metrics["rms_distance_rel"], res.total_metrics["max_distance_rel"])
     pts = [np.asarray(p.mesh.vertices, float) for p in res.params]
     uvs = res.info.get("uv") or [np.clip(np.asarray(p.uv, float), 0.0, 1.0) for p in res.params]
-    rw = refine_poly_weights(pts, uvs, degrees=degs, knots=kn, interfaces=res.layout.interfaces, continuity="C1",
-                             smoothing=float(lam), l_max=_l_max(res), **opts)
+    # a dense mesh: the weights optimised on a subsample at the corrected parameters (λ scaled with it: f̃ is
+    # a mean), the refit and the guard on all points
+    n_all = sum(len(p) for p in pts)
+    pts_w, uvs_w, _ = work_subsample(pts, uvs, n_all if n_work is None else int(n_work), seed=seed)
+    n_w = sum(len(p) for p in pts_w)
+    rw = refine_poly_weights(pts_w, uvs_w, degrees=degs, knots=kn, interfaces=res.layout.interfaces,
+                             continuity="C1", smoothing=float(lam) * n_w / n_all, l_max=_l_max(res), **opts)
     cand = _refit(res, degs, kn, smoothing=lam, rounds=extra, tol=extra_tol, weights=rw.weights, uv=uvs) \
         if rw.f_tilde < rw.f_tilde_before else res
     after = (cand.total_metrics["rms_distance_rel"], cand.total_metrics["max_distance_rel"])
@@ -1038,7 +1110,8 @@ def _dop2_stage(res, *, lam, options):
                           if kept else "B-spline patches kept: " + (
                               "no lower f̃" if not rw.f_tilde < rw.f_tilde_before else
                               "the weights lower f̃ but raise the max distance")),
-             "n_variables": rw.n_variables, "weight_range": [float(v) for v in opts["weight_range"]],
+             "n_variables": rw.n_variables, "work_points": int(n_w),
+             "weight_range": [float(v) for v in opts["weight_range"]],
              "weights_min": float(wall.min()), "weights_max": float(wall.max()),
              "evaluations": rw.evaluations, "iterations": rw.iterations, "message": rw.message,
              "seconds": time.perf_counter() - t0}

@@ -22,6 +22,13 @@ a coarse genus 2), which take the general layout of :mod:`nurbsfit.segment._gene
 as a fraction of the diagonal; ``bench_segment_general.punched``): a closed scan with one small hole is
 a disk whose one-patch map squeezes the body, two make an annulus, three or more the general layout.
 
+``--dense``: the dense closed scans of issue 12's brief beside the meshes they come from: duck_gismo and
+femur_gfx as read and subdivided once and twice (``DENSE``: ``trimesh.remesh.subdivide``, ~36-41k and
+~145-160k vertices), each row in a process of its own so that its peak memory (``MB``, the resident set's
+maximum) is its own; a line per row with the degrees and knot counts against the original's (issue 11's
+rule: within 20 %) and the aims (the whole run <= 90 s below 50k vertices, <= 180 s below 200k, <= 2 GB).
+With ``--default-only`` (recommended: the dense rows take minutes) only the default run.
+
 ``--default-only``: only the default run (no fixed fit).  The default run ends with the two-sided fit
 (:mod:`nurbsfit.fit.multipatch_twosided`); its line gives the surface-to-mesh max before -> after (to the
 triangles, as ``summary.json["surface_to_mesh"]``; the table's ``s>m%`` is the nearest-vertex bound of a
@@ -61,6 +68,9 @@ MESHES = ["closed/duck_gismo.stl", "closed/femur_gfx.stl", "closed/tooth_molar_t
 #: genus 1 with two holes, and a coarse genus-2 plate (subdivided by the closed pipeline)
 HOLED = {"holed:duck_1x4pct": ("closed/duck_gismo.stl", 1, 0.04), "holed:duck_2x1pct": ("closed/duck_gismo.stl", 2, 0.01),
          "holed:duck_3x4pct": ("closed/duck_gismo.stl", 3, 0.04), "holed:penguin_1x3pct": ("closed/penguin.stl", 1, 0.03)}
+#: ``--dense``: name -> (mesh, subdivisions by trimesh.remesh.subdivide: midpoint, the same triangles)
+DENSE = {"dense:duck_s1": ("closed/duck_gismo.stl", 1), "dense:femur_s1": ("closed/femur_gfx.stl", 1),
+         "dense:duck_s2": ("closed/duck_gismo.stl", 2), "dense:femur_s2": ("closed/femur_gfx.stl", 2)}
 GENERATED = {"gen:pretzel2": dict(holes=2, resolution=16), "gen:pants": dict(holes=2, closed=False, resolution=16),
              "gen:torus_2holes": dict(holes=1, punched=2, resolution=16), "gen:pretzel2_coarse": dict(holes=2)}
 
@@ -116,6 +126,17 @@ def run_one(rel, mode):
         from nurbsfit.examples.handles import holed_plate
 
         mesh = holed_plate(**GENERATED[rel])
+    elif rel in DENSE:
+        import trimesh.remesh
+
+        from nurbsfit.mesh import TriMesh
+
+        src, levels = DENSE[rel]
+        base = read_mesh(DATA / src)
+        v, f = np.asarray(base.vertices), np.asarray(base.faces)
+        for _ in range(levels):
+            v, f = trimesh.remesh.subdivide(v, f)
+        mesh = TriMesh(v, f, name=rel.replace("dense:", ""))
     elif rel in HOLED:
         import importlib.util
 
@@ -127,7 +148,8 @@ def run_one(rel, mode):
         mesh = seg_bench.punched(str(DATA / src), holes, radius)
     else:
         mesh = read_mesh(DATA / rel)
-    row = {"mesh": Path(rel).stem.replace("gen:", "").replace("holed:", ""), "mode": mode, "V": mesh.n_vertices}
+    row = {"mesh": Path(rel).stem.replace("gen:", "").replace("holed:", "").replace("dense:", ""), "mode": mode,
+           "V": mesh.n_vertices}
     out = Path(tempfile.mkdtemp(prefix="bench_closed_"))
     kw = {"formats": "step" if have_ocp() else ""}
     if mode == "six":
@@ -156,6 +178,10 @@ def run_one(rel, mode):
         row["error"] = str(exc).split(";")[0][:110]
         return row
     row["s"] = time.perf_counter() - t0
+    import resource
+
+    # the process's resident-set maximum so far (a row of --dense runs in a process of its own)
+    row["MB"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     s = run.summary
     seg = s.get("segmentation") or {}
     worst = seg.get("worst", {})
@@ -166,6 +192,8 @@ def run_one(rel, mode):
                own=100 * s.get("max_distance_own_patch_rel", s["max_distance_rel"]), gap=s["max_seam_gap_rel"],
                normal=s["max_normal_angle_deg"], corner=s["corner_normal_jump_near_deg"],
                seg_s=sum(st["seconds"] for st in s["stages"] if st["stage"] == "segment"))
+    row["degrees"], row["knots"] = s["degrees"], s["interior_knots"]
+    row["stage_s"] = {st["stage"]: st["seconds"] for st in s["stages"]}
     row["s2m"], row["s2m_rms"] = surface_to_mesh(out / "surface.json", mesh)
     sm = s.get("sampling") or {}
     if sm.get("subdivisions"):
@@ -224,10 +252,60 @@ def run_one(rel, mode):
     return row
 
 
+def _isolated(rel, mode):
+    """``run_one(rel, mode)`` in a fresh Python process (its peak memory its own); the row back as JSON."""
+    import json
+    import os
+    import subprocess
+
+    env = dict(os.environ, OPENBLAS_NUM_THREADS=os.environ.get("OPENBLAS_NUM_THREADS", "1"))
+    p = subprocess.run([sys.executable, __file__, "--row", rel, mode], capture_output=True, text=True, env=env)
+    line = next((x for x in reversed(p.stdout.splitlines()) if x.startswith("ROW ")), None)
+    if line is None:
+        return {"mesh": Path(rel).stem.replace("dense:", ""), "mode": mode, "V": 0,
+                "error": (p.stderr.strip().splitlines() or ["no output"])[-1][:110]}
+    return json.loads(line[4:])
+
+
+def _dense_lines(r, rows):
+    """The --dense line of a row: nets against the original mesh's (issue 11's 20 % rule), the aims."""
+    src = next((DENSE[k][0] for k in DENSE if k.replace("dense:", "") == r["mesh"]), None)
+    if src is None:
+        return None
+    base = next((b for b in rows if b["mesh"] == Path(src).stem and b["mode"] == r["mode"] and "error" not in b),
+                None)
+    out = []
+    if base is not None:
+        import numpy as np
+
+        kb, kd = np.array(base["knots"], float), np.array(r["knots"], float)
+        same_deg = base["degrees"] == r["degrees"]
+        ratio = float(np.max(np.abs(kd - kb) / np.maximum(kb, 1.0))) if kb.shape == kd.shape else float("nan")
+        out.append(f"   nets vs {base['mesh']} ({base['V']} vertices): degrees {'the same' if same_deg else 'DIFFER'}"
+                   f" ({base['degrees']} -> {r['degrees']}), knot counts {base['knots']} -> {r['knots']}: largest "
+                   f"change {100 * ratio:.0f} % ({'OK' if same_deg and ratio <= 0.2 else 'MISSED'}, aim <= 20 %); CP "
+                   f"{base['cp']} -> {r['cp']}; RMS% {base['rms']:.3f} -> {r['rms']:.3f}, max% {base['max']:.2f} -> "
+                   f"{r['max']:.2f}, s>m% {base['s2m']:.2f} -> {r['s2m']:.2f}")
+    lim = 90 if r["V"] < 50_000 else 180
+    out.append(f"   aims: {r['s']:.1f} s (<= {lim} s: {'OK' if r['s'] <= lim else 'MISSED'}), peak {r['MB']:.0f} MB "
+               f"(<= 2048: {'OK' if r['MB'] <= 2048 else 'MISSED'}); seconds per stage: "
+               + ", ".join(f"{k.split(' (')[0]} {v:.1f}" for k, v in r["stage_s"].items()))
+    return "\n".join(out)
+
+
 def main(argv):
+    if argv[:1] == ["--row"]:
+        import json
+
+        print("ROW " + json.dumps(run_one(argv[1], argv[2]), default=str))
+        return
     fixed_only = "--fixed-only" in argv
     names = [a for a in argv if not a.startswith("--")]
+    dense = "--dense" in argv
     pool = MESHES + (list(GENERATED) if "--generated" in argv else []) + (list(HOLED) if "--holed" in argv else [])
+    if dense:
+        # the meshes the dense rows come from, then the dense rows (each in a process of its own)
+        pool = [m for m in MESHES if any(m == src for src, _ in DENSE.values())] + list(DENSE)
     # a name that is a mesh of the pool exactly selects that one (gen:pretzel2 and not gen:pretzel2_coarse too)
     meshes = [m for m in pool if not names or m in names or any(n in m for n in names if n not in pool)]
     head = (f"{'mesh':<18} {'mode':<7} {'V':>6} {'P':>2} {'aspect':>6} {'angle':>6} {'CP':>5} {'N/CP':>5} "
@@ -241,13 +319,13 @@ def main(argv):
           " corners where three patches meet; s: the whole run, seg s: its segmentation part)")
     rows = []
     for rel in meshes:
-        if rel not in GENERATED and rel not in HOLED and not (DATA / rel).exists():
+        if rel not in GENERATED and rel not in HOLED and rel not in DENSE and not (DATA / rel).exists():
             print(f"{Path(rel).stem:<18} missing ({DATA / rel})")
             continue
         modes = (("fixed",) if fixed_only else ("default",) if "--default-only" in argv else ("six", "default") if "--six" in argv else ("search", "dop")
                  if "--dop" in argv else ("bspline", "cr3", "dop2") if "--dop2" in argv else ("fixed", "default"))
         for mode in modes:
-            r = run_one(rel, mode)
+            r = _isolated(rel, mode) if dense else run_one(rel, mode)
             rows.append(r)
             if "error" in r:
                 print(f"{r['mesh']:<18} {mode:<7} {r['V']:>6} not fitted: {r['error']}")
@@ -260,6 +338,8 @@ def main(argv):
                 print(r["sampled"], flush=True)
             if "dop" in r:
                 print(r["dop"], flush=True)
+            if dense and _dense_lines(r, rows):
+                print(_dense_lines(r, rows), flush=True)
     ok = [r for r in rows if "error" not in r]
     print(f"\naims: RMS <= 0.3 %: {sum(r['rms'] <= 0.3 for r in ok)}/{len(ok)}; max <= 2 %: "
           f"{sum(r['max'] <= 2 for r in ok)}/{len(ok)}; gap <= 1e-9: {sum(r['gap'] <= 1e-9 for r in ok)}/{len(ok)}; "
@@ -270,7 +350,7 @@ def main(argv):
         if r["mode"] == "six":
             continue
         if r["V"] >= 9000:
-            lim = 10 if r["mode"] == "fixed" else 90
+            lim = 10 if r["mode"] == "fixed" else 90 if r["V"] < 50_000 else 180
             print(f"  {r['mesh']} ({r['V']} vertices) {r['mode']}: {r['s']:.1f} s (aim <= {lim} s): "
                   f"{'OK' if r['s'] <= lim else 'MISSED'}")
 

@@ -1192,10 +1192,14 @@ def union_distances(multipatch, pts, uvs, *, interfaces=None, samples: int = 48)
         for j in sorted(nbrs[i]):
             if not len(P):
                 break
-            dn, k = trees[j].query(P)
+            # only the points within best + reach of a sample can take patch j (``sel`` below): the query's
+            # upper bound prunes the rest early (the same result; most points lie far from a neighbour's
+            # samples, and the full query of a dense mesh's points cost 1.9 s of a 145k-point measure)
+            bound = float(best.max()) + reach[j]
+            dn, k = trees[j].query(P, distance_upper_bound=bound * (1.0 + 1e-12) + 1e-300)
             # a sample within reach of the best so far: Newton on patch j from it (a seam's samples lie on
             # both patches, so every candidate patch is tried from its own nearest sample)
-            sel = np.flatnonzero(dn < best + reach[j])
+            sel = np.flatnonzero(dn < best + reach[j])      # dn = inf beyond the bound: never selected
             if sel.size:
                 dj, _ = closest_points(surfs[j], P[sel], grid[k[sel]])
                 best[sel] = np.minimum(best[sel], np.minimum(dj, dn[sel]))

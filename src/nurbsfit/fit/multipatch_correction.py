@@ -103,12 +103,19 @@ def correct_multipatch(points, uv, faces, *, degrees, knots, interfaces, continu
             if keep_injective:
                 F = np.asarray(faces[i], dtype=np.int64)
                 s0 = np.sign(signed_areas(U[i], F))
-                bad = np.sign(signed_areas(V, F)) != s0
-                while bad.any():
+                bad = np.flatnonzero(np.sign(signed_areas(V, F)) != s0)
+                vf = None
+                while bad.size:
                     k = np.unique(F[bad].ravel())
                     held += int(np.sum(np.any(V[k] != U[i][k], axis=1)))
                     V[k] = U[i][k]
-                    bad = np.sign(signed_areas(V, F)) != s0
+                    # only the triangles around the vertices put back can flip now (those flipped before have
+                    # all three back; the others are unchanged): the same test as over all triangles, at the
+                    # cost of the few (a dense patch's guard took hundreds of passes over all its triangles)
+                    if vf is None:
+                        vf = _vertex_faces(F, len(V))
+                    t = _faces_around(vf, k)
+                    bad = t[np.sign(signed_areas(V, F[t])) != s0[t]]
             moved += int(np.count_nonzero(np.any(V != U[i], axis=1)))
             newU.append(V)
         U = newU
@@ -119,6 +126,24 @@ def correct_multipatch(points, uv, faces, *, degrees, knots, interfaces, continu
         if tol is not None and not cur < prev * (1.0 - float(tol)):
             break
     return fit, U, history
+
+
+def _vertex_faces(F, n):
+    """(start (n + 1,), faces) the triangles around every vertex: ``faces[start[a]:start[a + 1]]``."""
+    order = np.argsort(F.ravel(), kind="stable")
+    start = np.searchsorted(F.ravel()[order], np.arange(n + 1))
+    return start, order // 3
+
+
+def _faces_around(vf, k):
+    """Sorted unique ids of the triangles around the vertices ``k`` (``vf`` from :func:`_vertex_faces`)."""
+    start, faces = vf
+    a, b = start[k], start[np.asarray(k) + 1]
+    lens = b - a
+    if not lens.sum():
+        return np.zeros(0, np.int64)
+    off = np.repeat(a - np.concatenate([[0], np.cumsum(lens)[:-1]]), lens)
+    return np.unique(faces[np.arange(int(lens.sum())) + off])
 
 
 def _slide_along_sides(surface, points, uv, *, iterations: int = 8):

@@ -27,7 +27,11 @@ femur_gfx as read and subdivided once and twice (``DENSE``: ``trimesh.remesh.sub
 ~145-160k vertices), each row in a process of its own so that its peak memory (``MB``, the resident set's
 maximum) is its own; a line per row with the degrees and knot counts against the original's (issue 11's
 rule: within 20 %) and the aims (the whole run <= 90 s below 50k vertices, <= 180 s below 200k, <= 2 GB).
-With ``--default-only`` (recommended: the dense rows take minutes) only the default run.
+With ``--default-only`` (recommended: the dense rows take minutes) only the default run.  ``--carry``: the
+twice-subdivided rows (~145-160k vertices) in mode ``carried``, the default run with the original mesh's segmentation carried over to the
+subdivision (each child face its parent's label, the same corner vertices), which times the fitting stages
+apart from the segmentation (on ~145k vertices the segmentation's minimum-degree SuperLU took > 3 minutes
+and > 3.6 GB, 12/2026); e.g. ``--dense --default-only --carry duck femur``.
 
 ``--default-only``: only the default run (no fixed fit).  The default run ends with the two-sided fit
 (:mod:`nurbsfit.fit.multipatch_twosided`); its line gives the surface-to-mesh max before -> after (to the
@@ -134,8 +138,29 @@ def run_one(rel, mode):
         src, levels = DENSE[rel]
         base = read_mesh(DATA / src)
         v, f = np.asarray(base.vertices), np.asarray(base.faces)
+        carried = None
+        if mode == "carried":
+            # the original mesh's segmentation carried to the subdivision (a child face takes its parent's
+            # label, the corners are the same vertices: subdivide keeps the vertices first), so that the row
+            # times the fitting stages apart from the segmentation
+            import nurbsfit
+            from nurbsfit.mesh import normalise
+
+            seg0 = nurbsfit.segment(TriMesh(normalise(v, name=src)[0], f), patches="fit", seed=0)
+            lab = np.asarray(seg0.labels)
         for _ in range(levels):
-            v, f = trimesh.remesh.subdivide(v, f)
+            if mode == "carried":
+                v, f, parent = trimesh.remesh.subdivide(v, f, return_index=True)
+                child = np.empty(len(f), lab.dtype)
+                for k, faces in parent.items():
+                    child[np.asarray(faces)] = lab[int(k)]
+                lab = child
+            else:
+                v, f = trimesh.remesh.subdivide(v, f)
+        if mode == "carried":
+            from types import SimpleNamespace
+
+            carried = SimpleNamespace(labels=lab, corners=seg0.corners, method=getattr(seg0, "method", "carried"))
         mesh = TriMesh(v, f, name=rel.replace("dense:", ""))
     elif rel in HOLED:
         import importlib.util
@@ -163,6 +188,10 @@ def run_one(rel, mode):
         kw["dop2"] = None if mode == "dop2" else False
         if mode == "cr3":        # the B-spline with as many correction rounds as DOP-II's run (2 + 1)
             kw["correction_rounds"] = 3
+    if mode == "carried":
+        from nurbsfit.pipeline.closed import reconstruct_closed as reconstruct
+
+        kw["segmentation"] = carried
     if mode == "fixed":
         from nurbsfit.pipeline.closed import default_closed_knots
 
@@ -272,8 +301,8 @@ def _dense_lines(r, rows):
     src = next((DENSE[k][0] for k in DENSE if k.replace("dense:", "") == r["mesh"]), None)
     if src is None:
         return None
-    base = next((b for b in rows if b["mesh"] == Path(src).stem and b["mode"] == r["mode"] and "error" not in b),
-                None)
+    base = next((b for b in rows if b["mesh"] == Path(src).stem and "error" not in b
+                 and (b["mode"] == r["mode"] or (r["mode"] == "carried" and b["mode"] == "default"))), None)
     out = []
     if base is not None:
         import numpy as np
@@ -322,7 +351,11 @@ def main(argv):
         if rel not in GENERATED and rel not in HOLED and rel not in DENSE and not (DATA / rel).exists():
             print(f"{Path(rel).stem:<18} missing ({DATA / rel})")
             continue
-        modes = (("fixed",) if fixed_only else ("default",) if "--default-only" in argv else ("six", "default") if "--six" in argv else ("search", "dop")
+        if dense and rel in DENSE and "--carry" in argv and DENSE[rel][1] >= 2:
+            modes = ("carried",)
+        else:
+            modes = None
+        modes = modes or (("fixed",) if fixed_only else ("default",) if "--default-only" in argv else ("six", "default") if "--six" in argv else ("search", "dop")
                  if "--dop" in argv else ("bspline", "cr3", "dop2") if "--dop2" in argv else ("fixed", "default"))
         for mode in modes:
             r = _isolated(rel, mode) if dense else run_one(rel, mode)

@@ -559,7 +559,7 @@ def test_work_subsample_keeps_each_patch_in_proportion_and_spread():
     assert all(np.array_equal(a, b) for a, b in zip(same[0], pts))
     # the cap: all points of a small mesh, at least 4 x 8 points per control point of the smallest nets
     assert work_points(5000, 6) == 5000
-    assert work_points(10 ** 6, 6) == 10000
+    assert work_points(10 ** 6, 6) == 12000
     assert work_points(10 ** 6, 64) == 4 * 8 * 64 * 36
 
 

@@ -239,7 +239,7 @@ surface, max): annulus capped 0.72 / 0.83, uncapped 0.75 / 0.61; mushroom capped
 
 FACET_VOLUME_LIMIT = 0.005
 
-CLOSED_WORK_POINTS = 10_000
+CLOSED_WORK_POINTS = 12_000
 """Dense meshes: the search (MEP), DOP-I and DOP-II work on a well-spread subsample of at most this many of
 the fitted points (per patch in proportion, stratified over its square: :func:`work_subsample`), and the
 default nets (the search's start and its N/CP >= 8 bound) are counted on it; the fit after every stage, the
@@ -249,9 +249,11 @@ the net; and the N/CP >= 8 bound, counted on all points, let the net grow with t
 against issue 11's rule (the same shape sampled more densely gives the same degrees and knot counts within
 20 %): the duck subdivided once (36.5k vertices) went to the r_max = 20 cap, 3456 control points against
 1168 on the 9128 vertices, with twice the surface-to-mesh max (1.54 against 0.81 % of the diagonal), in
-70 s.  10k: the mesh size of the default run's 90 s aim (issue 12), so a dense mesh costs the search what
-a 10k mesh does and gets the nets a 10k mesh of the same shape gets; of the shared closed meshes only
-femur_gfx (10156 vertices) is above it, its search on 98.5 % of its points.  At least ``WORK_FLOOR_FACTOR`` times the points the
+70 s.  12k: about the mesh size of the default run's 90 s aim (10k, issue 12), so a dense mesh costs the
+search what such a mesh does and gets the nets it gets, and above every shared closed mesh (femur_gfx, 10156
+vertices, the largest), whose results stay as they were: at 10k femur_gfx's search ran on 98.5 % of its
+points and took another path (RMS / max / surface-to-mesh 0.081 / 0.44 / 0.52 -> 0.082 / 0.47 / 0.89 % of
+the diagonal: the search's own variance, see the dense figures below).  At least ``WORK_FLOOR_FACTOR`` times the points the
 smallest default nets need at N/CP >= 8 are kept (a layout of many patches needs more: pretzel2's 32)."""
 
 WORK_FLOOR_FACTOR = 4.0

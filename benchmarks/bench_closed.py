@@ -222,6 +222,10 @@ def run_one(rel, mode):
                normal=s["max_normal_angle_deg"], corner=s["corner_normal_jump_near_deg"],
                seg_s=sum(st["seconds"] for st in s["stages"] if st["stage"] == "segment"))
     row["degrees"], row["knots"] = s["degrees"], s["interior_knots"]
+    best = (s.get("search") or {}).get("best") or {}
+    # per class of coupled directions (the search's genes): (degree, interior knots), sorted, since two
+    # segmentations of the same shape may number their classes differently
+    row["classes"] = sorted(zip(best.get("degrees", []), best.get("n_interior_knots", [])))
     row["stage_s"] = {st["stage"]: st["seconds"] for st in s["stages"]}
     row["s2m"], row["s2m_rms"] = surface_to_mesh(out / "surface.json", mesh)
     sm = s.get("sampling") or {}
@@ -307,12 +311,16 @@ def _dense_lines(r, rows):
     if base is not None:
         import numpy as np
 
-        kb, kd = np.array(base["knots"], float), np.array(r["knots"], float)
-        same_deg = base["degrees"] == r["degrees"]
-        ratio = float(np.max(np.abs(kd - kb) / np.maximum(kb, 1.0))) if kb.shape == kd.shape else float("nan")
-        out.append(f"   nets vs {base['mesh']} ({base['V']} vertices): degrees {'the same' if same_deg else 'DIFFER'}"
-                   f" ({base['degrees']} -> {r['degrees']}), knot counts {base['knots']} -> {r['knots']}: largest "
-                   f"change {100 * ratio:.0f} % ({'OK' if same_deg and ratio <= 0.2 else 'MISSED'}, aim <= 20 %); CP "
+        cb, cd = base.get("classes") or [], r.get("classes") or []
+        same_deg = [d for d, _ in cb] == [d for d, _ in cd]
+        kb = np.sort(np.array([k for _, k in cb], float))
+        kd = np.sort(np.array([k for _, k in cd], float))
+        ratio = float(np.max(np.abs(kd - kb) / np.maximum(kb, 1.0))) if kb.shape == kd.shape and kb.size \
+            else float("nan")
+        out.append(f"   nets vs {base['mesh']} ({base['V']} vertices), per class (degree, interior knots), sorted: "
+                   f"{[tuple(c) for c in cb]} -> {[tuple(c) for c in cd]}: degrees "
+                   f"{'the same' if same_deg else 'DIFFER'}, knot counts (sorted) largest change {100 * ratio:.0f} % "
+                   f"({'OK' if same_deg and ratio <= 0.2 else 'MISSED'}, aim <= 20 %); CP "
                    f"{base['cp']} -> {r['cp']}; RMS% {base['rms']:.3f} -> {r['rms']:.3f}, max% {base['max']:.2f} -> "
                    f"{r['max']:.2f}, s>m% {base['s2m']:.2f} -> {r['s2m']:.2f}")
     lim = 90 if r["V"] < 50_000 else 180

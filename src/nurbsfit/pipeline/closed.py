@@ -126,6 +126,37 @@ other direction, surface to mesh, was measured apart on the tooth (dense samples
 3-times-subdivided mesh): at most 1.25 % of the diagonal, 1.1 % on the seams, so the seams hide no fin
 that the points do not see.
 
+Dense meshes (issue 12's brief: real closed scans have 30k-300k vertices).  Measured first (the default
+run before, duck_gismo and femur_gfx subdivided once by ``trimesh.remesh.subdivide``: 36.5k / 40.6k vertices):
+duck 70 s, femur 175 s on a loaded machine (81 s of CPU); the N/CP >= 8 bound counted on all points let the
+nets grow with the density alone (duck 1168 -> 3456 control points at the r_max = 20 cap, femur 1162 ->
+2478), the search's solves cost with them (femur: search 88 s of the 175), and twice subdivided (146k) the
+duck's run was still in the segmentation after 185 s with 3.6 GB (below).  What changed:
+
+* the search, DOP-I and DOP-II work on a well-spread subsample of ``CLOSED_WORK_POINTS`` (12k) points
+  (:func:`work_subsample`: per patch in proportion, stratified over its square), the default nets counted on
+  it; every fit after a stage, the correction, the two-sided fit and every figure use all points;
+* :func:`nurbsfit.fit.multipatch.union_distances` bounds its queries of the neighbours' samples (the same
+  distances, 1.9 s of a 145k-point measure before) and the correction's injectivity guard re-tests only the
+  triangles around the vertices it puts back (the same parameters; hundreds of passes over all triangles
+  of a dense patch before).
+
+Measured (``bench_closed.py --dense --default-only --carry``, a loaded 2-core machine; % of the diagonal,
+RMS / max / surface-to-mesh max; the originals unchanged: duck 0.080 / 0.90 / 0.81, 1168 CP, femur 0.081 /
+0.44 / 0.54, 1162 CP): duck_s1 46 s (segmentation 7.4 s), 1342 CP, 0.087 / 1.14 / 1.30, peak 574 MB;
+femur_s1 83 s (7.9 s), 1392 CP, 0.084 / 0.62 / 1.10, 582 MB; twice subdivided, with the original's
+segmentation carried over (the segmentation's own time apart, below): duck_s2 (146k) 62 s, 1472 CP, 0.092 /
+1.24 / 1.39, 680 MB; femur_s2 (162k) 93 s, 1406 CP, 0.091 / 0.62 / 0.74, 696 MB; seams ~1e-16, STEP solids valid, volume errors <= 0.22 %.  The nets per class of coupled
+directions come within 20 % on the duck_s1 (degree 4 everywhere, knots 7 / 9 / 11 -> 8 / 10 / 12: the bound
+on 12k points allows 1.3x the control points of 9128) but not on every row: the search's outcome on the same
+objective varies by more than that between two inputs (its 16 x 12 genetic search ends by patience; at 10k
+work points the duck_s1 kept its uniform start (3, 10) and femur_gfx itself moved from 0.54 to 0.89 %
+surface-to-mesh), which is the search's variance, not the density's.  The surface-to-mesh max is higher on
+the dense rows (1.1-1.4 against 0.5-0.8 %): the two-sided fit's first round lowers it (duck_s1 2.00 -> 1.77 %
+at 10k work points) but its guard refuses the round.  Not done here: the segmentation of ~145k vertices
+(:mod:`nurbsfit.segment`: its harmonic map's SuperLU with the minimum-degree ordering, > 3 minutes and
+> 3.6 GB; COLAMD 8.5 s, 547 MB, CG with an AMG preconditioner 2.3 s, measured apart on the same Laplacian).
+
 Which meshes come here (:func:`nurbsfit.pipeline.surface.reconstruct` decides): one manifold,
 oriented component that is not a disk (:func:`needs_patches`), and disks whose one-patch map
 is too distorted by the segmentation's threshold (``SPLIT_AREA_DISTORTION`` of

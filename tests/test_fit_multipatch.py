@@ -565,6 +565,31 @@ def test_union_distances_see_the_neighbour_across_the_seam_only():
     assert union[1].shape == (0,)
 
 
+def test_union_distances_of_many_points_equal_the_distance_to_the_union():
+    """Many points of patch 0, some far beyond the seam: each union distance is the distance to the union of the
+    two planes (oracle: the rectangle [0, 2] x [0, 1], closed form), whichever samples the bounded neighbour
+    queries leave out."""
+    from nurbsfit.fit.multipatch import union_distances
+    from nurbsfit.spline import MultiPatch
+    from nurbsfit.spline.tensor import Surface
+
+    t = np.array([0.0, 0.0, 1.0, 1.0])
+
+    def plane(x0):
+        cp = np.array([[[x0, 0.0, 0.0], [x0, 1.0, 0.0]], [[x0 + 1.0, 0.0, 0.0], [x0 + 1.0, 1.0, 0.0]]])
+        return Surface(knots=(t, t), degrees=(1, 1), control_points=cp)
+
+    mp = MultiPatch(patches=(plane(0.0), plane(1.0)), interfaces=({"patches": [0, 1], "sides": ["u1", "u0"]},))
+    rng = np.random.default_rng(2)
+    P = np.column_stack([rng.uniform(-0.2, 1.6, 3000), rng.uniform(-0.1, 1.1, 3000), rng.normal(0.0, 0.05, 3000)])
+    uv = np.clip(P[:, :2], 0.0, 1.0)
+    union, own = union_distances(mp, [P, np.zeros((0, 3))], [uv, np.zeros((0, 2))])
+    dx = np.maximum(0.0, np.maximum(-P[:, 0], P[:, 0] - 2.0))
+    dy = np.maximum(0.0, np.maximum(-P[:, 1], P[:, 1] - 1.0))
+    np.testing.assert_allclose(union[0], np.sqrt(dx ** 2 + dy ** 2 + P[:, 2] ** 2), atol=1e-9)
+    assert np.all(union[0] <= own[0] + 1e-15) and np.any(union[0] < own[0] - 0.1)
+
+
 def test_squeeze_share_against_a_known_map():
     """squeeze_share: the 3-D area share of the faces whose map has under 1/10 of their fair parameter area,
     faces mapped flat left out; oracle: a plane whose map compresses a strip by a known factor."""

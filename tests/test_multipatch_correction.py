@@ -161,3 +161,17 @@ def test_closed_default_corrects_until_a_round_gains_less_than_the_tol(tmp_path)
     fixed = reconstruct_closed(mesh, tmp_path / "b", segmentation=seg, formats="json", degrees=(3, 3), knots=(2, 2))
     st = [x for x in fixed.summary["stages"] if x["stage"].startswith("parameter correction")]
     assert len(st[0]["history"]) == FIXED_CORRECTION_ROUNDS
+
+
+def test_faces_around_vertices_equal_a_scan_of_all_triangles():
+    """The injectivity guard re-tests only the triangles around the vertices it put back: the lookup equals
+    the scan of every triangle for those vertices (oracle: numpy.isin over the whole face array)."""
+    from nurbsfit.fit.multipatch_correction import _faces_around, _vertex_faces
+
+    rng = np.random.default_rng(5)
+    F = rng.integers(0, 400, size=(1500, 3))
+    vf = _vertex_faces(F, 420)                  # vertices 400..419 in no triangle
+    for _ in range(25):
+        k = np.unique(rng.integers(0, 420, size=rng.integers(1, 250)))
+        np.testing.assert_array_equal(_faces_around(vf, k), np.flatnonzero(np.isin(F, k).any(axis=1)))
+    assert _faces_around(vf, np.array([405, 410])).size == 0

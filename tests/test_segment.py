@@ -549,18 +549,8 @@ def test_a_disk_with_a_small_hole_gets_no_sliver_patches():
     assert len(topology(m).boundary_loops) == 2
     seg = segment(m, patches="fit")
     assert seg.n_vertices.min() >= 50 and seg.aspect_ratio.max() <= 4.0
-    # the small hole is filled for the layout (the face: one patch) and cut out with a frame of four
-    assert "small hole(s) filled" in seg.method and seg.n_patches == 4
+    assert any("patch of 12 vertices" in n for n in seg.notes)
     _check_patches(m, seg)
-    # the annulus layout itself (both loops kept) takes the general layout over the slivers
-    from nurbsfit.mesh import boundary_loops, orient_faces
-    from nurbsfit.segment import _annulus
-    from nurbsfit.segment._meshgraph import edge_graph
-
-    mo = orient_faces(m, outward=True)
-    notes = []
-    lab, cor, info = _annulus(mo, edge_graph(mo), boundary_loops(mo), notes, 0)
-    assert any("patch of 12 vertices" in n for n in notes) and "regions" in info
 
 
 def _punched_ico(centres, radius, sub=4):
@@ -601,23 +591,33 @@ def test_fill_holes_closes_the_mesh_with_consistent_fans():
 
 
 @pytest.mark.parametrize("centres", [[(0, 0, 1)], [(0, 0, 1), (0.6, 0.6, -0.5)], [(1, 0, 0), (-1, 0, 0), (0, 1, 0)]])
-def test_a_closed_surface_with_small_holes_gets_the_cube_layout_and_a_frame_per_hole(centres):
-    from nurbsfit.mesh import boundary_loops, orient_faces
+def test_a_closed_surface_with_small_holes_framed_is_the_cube_layout_and_a_frame_per_hole(centres):
+    """The framed layout (segment._holes, which segment() takes where the surface's own layout breaks a
+    layout rule): the filled ellipsoid's cube layout, each hole cut out of its patch with a frame of four."""
+    import sys
 
-    m = _punched_ico(centres, 0.25)
-    seg = segment(m)
-    assert "small hole(s) filled" in seg.method and "opposite" not in seg.info
-    assert seg.n_patches == 6 + 3 * len(centres)
+    from nurbsfit.mesh import boundary_loops, orient_faces
+    from nurbsfit.segment._meshgraph import edge_graph
+
+    seg_mod = sys.modules["nurbsfit.segment"]
+    m = orient_faces(_punched_ico(centres, 0.25), outward=True)
+    notes = []
+    got = seg_mod._with_holes_filled(m, 0, None, notes)
+    assert got is not None, notes
+    labels, corners, info, method = got
+    assert "small hole(s) filled" in method and len(corners) == 6 + 3 * len(centres)
+    seg = seg_mod._measure(m, edge_graph(m), labels, corners, method, notes, dict(info))
     _check_patches(m, seg)
     # four sides without a neighbour per hole, and every rim vertex on one of the frame patches there
     assert (seg.side_neighbours == -1).sum() == 4 * len(centres)
-    f = np.asarray(orient_faces(m, outward=True).faces)
-    for lp in boundary_loops(orient_faces(m, outward=True)):
+    f = np.asarray(m.faces)
+    for lp in boundary_loops(m):
         around = np.unique(seg.labels[np.isin(f, lp).any(axis=1)])
         assert len(around) == 4 and all((seg.side_neighbours[k] == -1).sum() == 1 for k in around)
     # the same layout from a vertex-shuffled copy (the fill and the frame depend on positions only)
     rng = np.random.default_rng(0)
     perm = rng.permutation(m.n_vertices)
     inv = np.argsort(perm)
-    m2 = TriMesh(np.asarray(m.vertices)[perm], inv[np.asarray(m.faces)], name="shuffled")
-    assert segment(m2).n_patches == seg.n_patches
+    m2 = orient_faces(TriMesh(np.asarray(m.vertices)[perm], inv[np.asarray(m.faces)], name="shuffled"), outward=True)
+    got2 = seg_mod._with_holes_filled(m2, 0, None, [])
+    assert got2 is not None and len(got2[1]) == len(corners)

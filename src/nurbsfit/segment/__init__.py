@@ -1062,54 +1062,43 @@ def segment(mesh, *, patches: int | None = None, seed: int = 0) -> Segmentation:
     genus = rep.genus
     notes = []
     maps = {}            # the maps made while choosing the patches (their quality), for _measure
+    # the surface's own layout; where it breaks a layout rule (a sliver, a long patch, a squeezed map)
+    # and the surface has small holes, also the layout of the surface with its holes filled, each cut
+    # out with a frame of four (segment._holes); the one breaking fewer rules (then less squeezed) is kept
+    own_notes = []
+    try:
+        own = _layout(mesh, graph, rep, patches, mode, seed, own_notes, maps)
+        own_err = None
+    except MeshTopologyError as exc:
+        own, own_err = None, exc
     got = None
-    pre = {}
     if patches is None and n_b:
-        # small holes are filled for the layout where the surface's own layout is not a good one: every
-        # topology but a disk, and a disk whose one-patch map is too distorted (a well-shaped disk stays
-        # one patch, whatever the size of its rim)
-        fill = True
-        if n_b == 1 and genus == 0:
-            from ..param import parametrize
-
-            pre["par"] = parametrize(mesh)
-            pre["share"] = squeezed_share(mesh, pre["par"])
-            fill = one_patch_map_too_distorted(mesh, pre["par"], pre["share"]) is not None
-        if fill:
-            got = _with_holes_filled(mesh, seed, mode, notes)
-    own = None
-    if got is not None:
-        # the framed layout is taken when it keeps the rules (no sliver, no long patch, nothing squeezed);
-        # otherwise the surface's own layout too, and the one with fewer broken rules (then less squeeze)
-        q_f = _layout_quality(mesh, graph, got[0], got[1], maps)
-        if q_f[0]:
-            own_notes = []
-            try:
-                own = _layout(mesh, graph, rep, patches, mode, seed, own_notes, maps, pre=pre)
-                q_o = _layout_quality(mesh, graph, own[0], own[1], maps)
-            except MeshTopologyError as exc:
-                own, q_o = None, None
-                own_notes = [f"the surface's own layout failed ({str(exc)[:160]})"]
-            keep_own = q_o is not None and q_o[:2] < q_f[:2]
-            notes.append(f"the framed layout breaks {q_f[0]} rule(s) ({q_f[2]}); the surface's own layout "
-                         + ("could not be made" if q_o is None else f"breaks {q_o[0]} ({q_o[2]})")
-                         + f": the {'own' if keep_own else 'framed'} layout is kept")
-            if keep_own:
-                notes.extend(own_notes)
+        q_o = None if own is None else _layout_quality(mesh, graph, own[0], own[1], maps)
+        fill_notes = []
+        if q_o is None or q_o[0]:
+            got = _with_holes_filled(mesh, seed, mode, fill_notes)
+        if got is not None:
+            q_f = _layout_quality(mesh, graph, got[0], got[1], maps)
+            keep = q_o is None or q_f[:2] < q_o[:2]
+            if keep:
+                notes.extend(fill_notes)
+            notes.append("the surface's own layout " + (f"could not be made ({str(own_err)[:120]})" if q_o is None
+                                                        else f"breaks {q_o[0]} layout rule(s) ({q_o[2]})")
+                         + f"; the layout with its small holes framed breaks {q_f[0]} ({q_f[2]}): the "
+                         + ("framed" if keep else "own") + " layout is kept")
+            if not keep:
                 got = None
-            else:
-                own = None
+        elif fill_notes:
+            own_notes.extend(fill_notes)
     if got is not None:
         labels, corners, info, method = got
-        if "par" in pre:
-            q = pre["par"].quality
-            info["one_patch_map"] = {"angle_distortion_mean_deg": float(q.angle_distortion_mean),
-                                     "area_distortion_mean": float(q.area_distortion_mean),
-                                     "squeezed_area_share": pre["share"], "decision": "split"}
+        if own is not None and "one_patch_map" in own[2]:
+            info["one_patch_map"] = {**own[2]["one_patch_map"], "decision": "split (its small holes framed)"}
     elif own is not None:
+        notes.extend(own_notes)
         labels, corners, info, method = own
     else:
-        labels, corners, info, method = _layout(mesh, graph, rep, patches, mode, seed, notes, maps, pre=pre)
+        raise own_err
     info = dict(info)
     if method.startswith("cube") and "holes" not in info:
         # labels 0-3 run around the band (quarter q borders q - 1 and q + 1), 4 and 5 are the caps

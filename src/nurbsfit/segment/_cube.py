@@ -33,11 +33,23 @@ from ._meshgraph import EdgeGraph, clean_labels, cotan_weights, laplacian, patch
 __all__ = ["cube_segmentation", "harmonic_cylinder", "layout_corners"]
 
 
-def _solve_spd(A, b):
+#: above this many unknowns the harmonic maps' SuperLU takes the COLAMD column ordering: the minimum
+#: degree ordering on A^T + A, a little less fill on small meshes (and kept there, so their layouts stay
+#: bit for bit), ran past 185 s and 3.6 GB on the duck subdivided twice (146k vertices), COLAMD 8.5 s /
+#: 547 MB there (as ``nurbsfit.param.core`` found for the shape-preserving map)
+MMD_LIMIT = 50_000
+
+
+def splu_ordered(A):
+    """SuperLU of a sparse SPD system with the column ordering for its size (``MMD_LIMIT``)."""
     from scipy.sparse.linalg import splu
 
-    lu = splu(A.tocsc(), permc_spec="MMD_AT_PLUS_A")
-    return lu.solve(b)
+    A = A.tocsc()
+    return splu(A, permc_spec="MMD_AT_PLUS_A" if A.shape[0] <= MMD_LIMIT else "COLAMD")
+
+
+def _solve_spd(A, b):
+    return splu_ordered(A).solve(b)
 
 
 def harmonic_cylinder(x, graph: EdgeGraph, S, N):

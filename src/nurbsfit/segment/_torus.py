@@ -66,7 +66,6 @@ def harmonic_one_forms(x, graph: EdgeGraph):
     """Harmonic 1-forms (per half-edge, (k, 3m)) of a closed mesh, one per generator, and ``W``."""
     from scipy.sparse import coo_array, diags_array
     from scipy.sparse.csgraph import breadth_first_order
-    from scipy.sparse.linalg import splu
 
     m = len(graph.faces)
     n = len(x)
@@ -83,7 +82,9 @@ def harmonic_one_forms(x, graph: EdgeGraph):
     d = np.asarray(W.sum(axis=1)).ravel()
     L = (diags_array(d) - W).tocsc()
     keep = np.arange(n) != 0
-    lu = splu(L[keep][:, keep].tocsc(), permc_spec="MMD_AT_PLUS_A")
+    from ._cube import splu_ordered
+
+    lu = splu_ordered(L[keep][:, keep])
     src, dst = graph.he_src, graph.he_dst
     w_he = np.asarray(W[src, dst]).ravel()
     forms = []

@@ -596,3 +596,24 @@ def test_dense_sampling_of_the_same_shape_gives_the_same_nets(tmp_path, monkeypa
     assert s1["rms_distance_rel"] < 1.2 * s0["rms_distance_rel"] and s1["max_seam_gap_rel"] <= 1e-9
     # the rule matters: counted on all points, the dense mesh's default net starts three times as fine
     assert closed.default_closed_knots([dense.n_vertices / 6.0] * 6, 3) >= 3 * r0
+
+
+def test_surface_of_a_closed_scan_with_a_hole_frames_it_and_stays_watertight(tmp_path):
+    """The penguin with a hole of 3 % of the diagonal (its own layout breaks the layout rules): `surface`
+    runs on the framed layout (the holes filled, the rings, a frame of four around the hole, the insets
+    on the scan); summary.json says how the patches were chosen, the four frame patches have their free
+    side on the rim, and the seams are watertight."""
+    import importlib.util
+
+    from conftest import ROOT, data_path
+    from nurbsfit.pipeline.surface import reconstruct
+
+    spec = importlib.util.spec_from_file_location("bench_seg", ROOT / "benchmarks" / "bench_segment_general.py")
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    mesh = bench.punched(str(data_path("closed/penguin.stl")), 1, 0.03)
+    s = reconstruct(mesh, tmp_path, degrees=(3, 3), knots=(2, 2), formats="").summary
+    pc = s["patch_count"]
+    assert "small hole" in pc["decision"] and pc["patches"] == s["n_patches"]
+    assert s["max_seam_gap_rel"] <= 1e-9
+    assert sum(1 for p in s["segmentation"]["side_neighbours"] for n in p if n == -1) == 4

@@ -998,6 +998,13 @@ def _with_holes_filled(mesh, seed, mode, notes):
                              "area is filled for the layout; the patch around it becomes a frame of four",
                      "fan_area_shares": [round(a, 5) for a in shares], "framed": rec}
     n_p = len(corners)
+    pc = dict(info.get("patch_count") or {})
+    pc.setdefault("rings", 1)
+    pc["inset_splits"] = int((info.get("inset") or {}).get("splits", pc.get("inset_splits", 0)) or 0)
+    pc["patches"] = n_p
+    pc["decision"] = (f"{n_p} patches: the layout of the surface with its {len(small)} small hole(s) filled "
+                      f"({method}), each hole cut out with a frame of four")
+    info["patch_count"] = pc
     method = f"{method}; {len(small)} small hole(s) filled for it, each cut out with a frame of four ({n_p} patches)"
     return labels, corners, info, method
 

@@ -755,11 +755,16 @@ def fit_faces_accurate(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: float 
     dihedral_footprint = DIHEDRAL_FOOTPRINT if dihedral_footprint is None else bool(dihedral_footprint)
     max_refits = MAX_REFITS if max_refits is None else int(max_refits)
     t0 = time.perf_counter()
+    # the first rung's layout search refits a well-fitting layout whose Eq.-30 faces fold an edge
+    # with the same stiffer weights before it moves on to the next layout (fit_box_faces
+    # ``refold_smoothing``; the dense duck: every layout's Eq.-30 faces fold at its crowded corner)
     first, ladder = fit_faces_with_fallback(mesh, degrees=degrees, knots=knots, edge_angle=edge_angle,
-                                            smoothing=smoothing, quiet=quiet, fallback=fallback, **options)
+                                            smoothing=smoothing, quiet=quiet, fallback=fallback,
+                                            **dict(options, refold_smoothing=tuple(refold_smoothing)
+                                                   if smoothing == "paper" else ()))
     chosen = next(e for e in ladder if e["chosen"])
     entries = [{"rung": 0, "knots": chosen["knots"], "end_knots": 0, "edge_angle_deg": chosen["edge_angle_deg"],
-                "smoothing": smoothing,
+                "smoothing": first.info.get("smoothing", smoothing),
                 "rms_distance_rel": chosen["rms_distance_rel"], "max_distance_rel": chosen["max_distance_rel"],
                 "max_edge_dihedral_deg": chosen["max_edge_dihedral_deg"],
                 "min_edge_dihedral_deg": chosen["min_edge_dihedral_deg"],
@@ -840,6 +845,10 @@ def fit_faces_accurate(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: float 
             # a rung that folds an edge but meets the aims is fitted again with the thin-plate
             # weights of ``refold_smoothing`` (stiffer faces over the crowded corner), same knots
             tries = [smoothing] + ([w for w in refold_smoothing if w != smoothing] if smoothing == "paper" else [])
+            if smoothing == "paper" and entries[0]["smoothing"] != "paper":
+                # the first rung's Eq.-30 faces folded and its refold weight unfolded them: finer
+                # Eq.-30 faces fold more, so the refits start from that weight
+                tries = [entries[0]["smoothing"]] + [w for w in refold_smoothing if w != entries[0]["smoothing"]]
             folded = True
             for w in tries:
                 e = try_rung(r, w, ropts)

@@ -702,8 +702,37 @@ def _tri_areas(m):
     return 0.5 * np.linalg.norm(np.cross(x[f[:, 1]] - x[f[:, 0]], x[f[:, 2]] - x[f[:, 0]]), axis=1)
 
 
+#: the last few layouts made (:func:`_make_layout`), keyed by the mesh's bytes and the layout's settings:
+#: the accuracy ladder's refits make the first rung's layout again (``nurbsfit.segment``'s on a dense
+#: duck: 9-11 s each time)
+_LAYOUT_CACHE: dict = {}
+_LAYOUT_CACHE_SIZE = 4
+
+
 def _make_layout(m, ax, corner_angle, phase, cap_fraction, poles="extreme", balance=False, cuts=None):
-    """One cube layout (principal axis index ``ax`` or a direction): labels, parts, layout, corner sectors."""
+    """One cube layout (principal axis index ``ax`` or a direction): labels, parts, layout, corner sectors.
+
+    Deterministic in the mesh and the settings, so the last :data:`_LAYOUT_CACHE_SIZE` are kept
+    (a dict shallow-copied out: callers may set keys of their own)."""
+    import hashlib
+
+    h = hashlib.sha1(np.ascontiguousarray(m.vertices, float).tobytes())
+    h.update(np.ascontiguousarray(m.faces, np.int64).tobytes())
+    axk = ax if isinstance(ax, (str, type(None), int, np.integer)) else tuple(np.asarray(ax, float).ravel().tolist())
+    ck = cuts if isinstance(cuts, (str, type(None))) else tuple(np.asarray(cuts, float).ravel().tolist())
+    key = (h.hexdigest(), str(axk), float(corner_angle), float(phase), str(cap_fraction), poles, bool(balance), str(ck))
+    if key in _LAYOUT_CACHE:
+        hit = _LAYOUT_CACHE[key]
+        return dict(hit, linfo=dict(hit["linfo"]))
+    out = _make_layout_uncached(m, ax, corner_angle, phase, cap_fraction, poles, balance, cuts)
+    _LAYOUT_CACHE[key] = out
+    while len(_LAYOUT_CACHE) > _LAYOUT_CACHE_SIZE:
+        _LAYOUT_CACHE.pop(next(iter(_LAYOUT_CACHE)))
+    return dict(out, linfo=dict(out["linfo"]))
+
+
+def _make_layout_uncached(m, ax, corner_angle, phase, cap_fraction, poles="extreme", balance=False, cuts=None):
+    """:func:`_make_layout` without the cache."""
     from ..fit import find_layout
     from ..fit.multipatch import split_by_labels
     from ._cube_layout import cube_labels
@@ -747,6 +776,27 @@ def _make_layout(m, ax, corner_angle, phase, cap_fraction, poles="extreme", bala
     linfo = dict(linfo, corner_angle_deg=float(corner_angle), phase=float(phase),
                  max_corner_sector_deg=float(sectors.max()), min_corner_sector_deg=float(sectors.min()))
     return {"labels": labels, "linfo": linfo, "parts": parts, "layout": layout, "sectors": sectors}
+
+
+#: the data term of a denser mesh counts as that of this many points (fit_box_faces ``max_data_points``):
+#: above every shared mesh (femur 10156 vertices, duck 9128), so their fits are unchanged
+MAX_DATA_POINTS = 12000
+
+
+def _data_scale(n_points, max_data_points=None) -> float:
+    """Data weight of every point: ``min(1, max_data_points / n_points)``.
+
+    The least-squares data term ``Σ_k |S(u_k) - p_k|²`` grows with the number of points while
+    the thin-plate term does not, so a numeric smoothing weight (the accuracy ladder's 0.003, the
+    dihedral refits' 0.001) smooths a subdivided mesh of the same shape 4 times less; with the
+    weights capped the data term of a dense scan weighs as that of ``max_data_points`` well-spread
+    points (its mean over the same surface, in expectation).  Eq. 30's weight is proportional to
+    the data term and unchanged by the scale.
+    """
+    cap = MAX_DATA_POINTS if max_data_points is None else max_data_points
+    if not cap or n_points <= cap:
+        return 1.0
+    return float(cap) / float(n_points)
 
 
 #: rounds of stretch reweighting of a "dihedral" layout's face maps when they crush a protrusion
@@ -965,8 +1015,12 @@ def _bridge_weights(scaled, inner):
 
 def _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds, anisotropic=True, reweight=0,
              unfold=0, unfold_radius=0.04, end_knots=0, reweight_crushed=None, max_anisotropy=None,
-             unfold_soft=None, unfold_raise=0, unfold_raise_factor=1.25, class_knots=None, footprint=False):
-    """The constrained fit of one layout (:func:`_make_layout`)."""
+             unfold_soft=None, unfold_raise=0, unfold_raise_factor=1.25, class_knots=None, footprint=False,
+             data_scale=1.0):
+    """The constrained fit of one layout (:func:`_make_layout`).
+
+    ``data_scale`` (<= 1) multiplies every point's data weight (:func:`_data_scale`: a dense mesh's
+    data term counts as that of :data:`MAX_DATA_POINTS` points); the reported ``rms`` is unscaled."""
     from ..fit.multipatch import fit_multipatch, parametrize_patches
 
     labels, linfo, parts, layout = lay["labels"], lay["linfo"], lay["parts"], lay["layout"]
@@ -997,6 +1051,9 @@ def _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds, a
 
     def constrained(pts_, uvs_, w_=None):
         nonlocal sign
+        if data_scale != 1.0:
+            w_ = [np.full(len(q), float(data_scale)) for q in pts_] if w_ is None else \
+                [float(data_scale) * np.asarray(w, float) for w in w_]
         kw_ = kw if w_ is None else dict(kw, point_weights=w_)
         fit_ = fit_multipatch(pts_, uvs_, **kw_)
         if sign is None:
@@ -1110,7 +1167,7 @@ def _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds, a
     return {"folds": int(folds), "labels": labels, "linfo": linfo, "layout": layout, "params": params,
             "pinfo": pinfo, "fit": fit,
             "sign": sign, "n_constraints": n_constraints, "rounds": rounds, "max_dihedral": float(max(dense)),
-            "rms": float(np.sqrt(fit.f / sum(len(q) for q in pts))), "class_knots": class_counts,
+            "rms": float(np.sqrt(fit.f / float(data_scale) / sum(len(q) for q in pts))), "class_knots": class_counts,
             "reweight": int(reweight), "crushed_fraction": float(crushed), "n_unfold_dropped": n_dropped,
             "n_footprint": int(n_footprint), "footprint_faces": list(footprint_faces),
             "n_unfold_raised": n_raised,
@@ -1126,7 +1183,8 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
                   dihedral_layouts: int = 3, quiet: bool = True, phase=None,
                   end_knots: int = 0, reweight_crushed=None, unfold: int = 0, unfold_radius=None,
                   max_anisotropy=None, unfold_soft=None, unfold_raise: int = 0,
-                  unfold_raise_factor: float = 1.25, class_knots=None, footprint: bool = False) -> BoxFacesFit:
+                  unfold_raise_factor: float = 1.25, class_knots=None, footprint: bool = False,
+                  max_data_points=None, refold_smoothing=()) -> BoxFacesFit:
     """Six faces of a topological box fitted together to a closed genus-0 triangulation.
 
     Parameters
@@ -1194,6 +1252,14 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
         relative, than it raises its RMS deviation (:func:`_footprint_choice`; step 12)
     class_knots : with ``axis`` given: one interior knot array per direction class of the layout
         (:func:`adapted_class_knots` of an earlier fit on the same layout) instead of ``knots``
+    max_data_points : the data term of a mesh with more vertices (after ``min_vertices``) counts as
+        that of this many points: every data weight is ``max_data_points / n_vertices``
+        (:func:`_data_scale`; default :data:`MAX_DATA_POINTS`; 0: weight 1 at any density).  Eq. 30's
+        weights scale with the data and are unchanged by it; a
+        number ``smoothing`` then means the same on a denser scan of the same shape
+    refold_smoothing : thin-plate weights (numbers) tried in turn on a layout whose ``smoothing="paper"``
+        fit leaves a reflex edge although it fits within ``good_rms``, before the next layout (the
+        accuracy ladder passes ``nurbsfit.pipeline.solid.REFOLD_SMOOTHING``); empty: none
     end_knots : extra interior knots per end of every knot vector, each halving the end
         span again (0: uniform): control points gathered at the cube's edges and corners,
         where the convex-edge constraints cost the most deviation
@@ -1241,33 +1307,57 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
             cands = [(k, ca, ph) for k in (0, 1, 2) for ca in (30.0, 0.0) for ph in (0.125, 0.0)]
             cands = cands[:int(max(1, layouts))]
             cands.append(("segment", 0.0, 0.0))  # nurbsfit.segment's layout, after the others
-        tried, best, lays = [], None, []
+        tried, best = [], None
         x0 = np.asarray(m.vertices, float)
         diag0 = float(np.linalg.norm(x0.max(axis=0) - x0.min(axis=0)))
-        t = time.perf_counter()
+        scale = _data_scale(m.n_vertices, max_data_points)
+        akw = dict(anisotropic=anisotropic, reweight=reweight, end_knots=end_knots,
+                   reweight_crushed=reweight_crushed, unfold=int(unfold),
+                   unfold_radius=_UNFOLD_RADIUS if unfold_radius is None else unfold_radius,
+                   max_anisotropy=max_anisotropy, unfold_soft=unfold_soft,
+                   unfold_raise=unfold_raise, unfold_raise_factor=unfold_raise_factor,
+                   class_knots=class_knots, footprint=footprint, data_scale=scale)
+        # each layout made only when it is fitted (in the order of ``cands``; sorting by the corner
+        # sectors predicted the fits worse): the first convex one usually ends the search, and a
+        # layout costs as much as a fit (dense duck: 13 layouts made up front were 45 of 56 s)
+        n_made = 0
         for (ax, ca, ph) in cands:
+            if n_made >= int(max(1, layouts)) + 1:
+                break
+            t = time.perf_counter()
             try:
-                lays.append(_make_layout(m, ax, ca, ph, cap_fraction, poles=poles, balance=balance, cuts=cuts))
+                lay = _make_layout(m, ax, ca, ph, cap_fraction, poles=poles, balance=balance, cuts=cuts)
             except (InputError, RankDeficientFitError) as exc:
                 tried.append({"axis": ax if not hasattr(ax, "tolist") else list(map(float, ax)),
                               "corner_angle_deg": ca, "phase": ph, "error": str(exc)})
-        seconds["layout"] = time.perf_counter() - t
-        # (kept in the order made: sorting by the corner sectors predicted the fits worse)
-        for lay in lays[:int(max(1, layouts)) + 1]:
+                continue
+            finally:
+                seconds["layout"] += time.perf_counter() - t
+            n_made += 1
             try:
-                att = _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds,
-                               anisotropic=anisotropic, reweight=reweight, end_knots=end_knots,
-                               reweight_crushed=reweight_crushed, unfold=int(unfold),
-                               unfold_radius=_UNFOLD_RADIUS if unfold_radius is None else unfold_radius,
-                               max_anisotropy=max_anisotropy, unfold_soft=unfold_soft,
-                               unfold_raise=unfold_raise, unfold_raise_factor=unfold_raise_factor,
-                               class_knots=class_knots, footprint=footprint)
+                att = _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds, **akw)
             except (InputError, RankDeficientFitError) as exc:
                 tried.append({**{k: lay["linfo"][k] for k in ("axis", "corner_angle_deg", "phase")}, "error": str(exc)})
                 continue
             tried.append({**{k: lay["linfo"][k] for k in ("axis", "corner_angle_deg", "phase",
                                                           "max_corner_sector_deg")},
                           "max_dihedral_deg": att["max_dihedral"], "rms_param": att["rms"]})
+            att["smoothing"] = smoothing
+            if att["max_dihedral"] >= 180.0 and isinstance(smoothing, str) and att["rms"] <= good_rms * diag0:
+                # a layout that fits well but whose Eq.-30 faces fold over an edge (the duck's crowded
+                # corner of faces 0, 2, 5) is fitted again with the stiffer thin-plate weights of
+                # ``refold_smoothing`` before the next layout, as the accuracy ladder does at finer knots
+                for w in refold_smoothing:
+                    try:
+                        att2 = _attempt(m, lay, method, p, r, float(w), edge_angle, max_rounds, seconds, **akw)
+                    except (InputError, RankDeficientFitError):
+                        continue
+                    tried.append({**tried[-1], "smoothing": float(w), "max_dihedral_deg": att2["max_dihedral"],
+                                  "rms_param": att2["rms"]})
+                    if att2["max_dihedral"] < 180.0:
+                        att = att2
+                        att["smoothing"] = float(w)
+                        break
             # no reflex edge first, then the smaller deviation
             key = (att["max_dihedral"] >= 180.0, att["rms"])
             if best is None or key < (best["max_dihedral"] >= 180.0, best["rms"]):
@@ -1303,7 +1393,7 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
                     try:
                         att = _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds,
                                        anisotropic=anisotropic, reweight=reweight or "auto", unfold=_UNFOLD_ROUNDS,
-                                       unfold_radius=_UNFOLD_RADIUS)
+                                       unfold_radius=_UNFOLD_RADIUS, data_scale=scale)
                     except (InputError, RankDeficientFitError, MeshTopologyError) as exc:
                         tried.append({**{k: lay["linfo"][k] for k in ("axis", "corner_angle_deg")},
                                       "layout": "dihedral", "error": str(exc)})
@@ -1362,6 +1452,7 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
         bar.update(1)
     seconds["total"] = time.perf_counter() - t0
     info = {"degrees": [p, p], "knots": [r, r], "knots_per_direction_class": best["class_knots"],
+            "smoothing": best.get("smoothing", smoothing), "data_scale": float(scale),
             "n_control_per_face": [list(c.shape[:2]) for c in fit.control_points],
             "edge_angle_deg": float(edge_angle), "end_knots": int(end_knots), "reweight_rounds": int(best["reweight"]),
             "crushed_fraction": best["crushed_fraction"], "crushed_area_shares": best["crushed_area_shares"],

@@ -248,18 +248,28 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="Table 4: only D+C+H (the command's own seconds)")
     ap.add_argument("--time-limit", type=float, default=120.0, help="seconds per Table 4 cell (default 120)")
     ap.add_argument("--no-init-table", action="store_true", help="skip Table 2 (the four initialisations)")
+    ap.add_argument("--subdivide", default="",
+                    help="also run midpoint-subdivided variants (the same surface, 4x the vertices per step): "
+                         "'K' for every mesh, or 'NAME:K,...' (e.g. 'duck_gismo.stl:1,femur_gfx.stl:1,"
+                         "tooth_molar_t8.stl:2'); 'dense': that list; rows named NAME+sK")
+    ap.add_argument("--only-subdivided", action="store_true", help="with --subdivide: skip the original meshes")
     ap.add_argument("--per-face", action="store_true",
                     help="also print, per mesh, each face's points, RMS / max deviation and share of the squared "
                          "deviation (where the boundary deviation is), and each cube edge's dihedral range")
     a = ap.parse_args(argv)
     rows = []
-    for name in [m for m in a.meshes.split(",") if m]:
-        mesh = DATA / "closed" / name
+    jobs = [] if a.only_subdivided else [(m, 0) for m in a.meshes.split(",") if m]
+    jobs += _subdivided_jobs(a.subdivide, [m for m in a.meshes.split(",") if m])
+    for name0, k_sub in jobs:
+        mesh = DATA / "closed" / name0
+        name = name0 + (f"+s{k_sub}" if k_sub else "")
         if not mesh.exists():
             print(f"{name}: not found under {DATA / 'closed'}; skipped")
             continue
         with tempfile.TemporaryDirectory() as tmp:
             out = Path(tmp) / "out"
+            if k_sub:
+                mesh = subdivided(mesh, k_sub, Path(tmp))
             secs, cpu, rc, err = run_command(mesh, out, a.args.split())
             row = {"mesh": name, "rc": rc, "seconds": secs, "cpu": cpu, "error": err}
             sp = out / "summary.json"
@@ -342,6 +352,43 @@ def main(argv=None) -> int:
             for line in per_face_lines(r.get("faces"), r.get("edges")):
                 print(f"{r['mesh']:22s} {line}")
     return 0
+
+
+#: the dense variants of issue 13's robustness sweep (``--subdivide dense``)
+DENSE = {"duck_gismo.stl": 1, "femur_gfx.stl": 1, "tooth_molar_t8.stl": 2}
+
+
+def _subdivided_jobs(spec: str, meshes: list) -> list:
+    """(mesh name, subdivisions) of ``--subdivide``: '' none, 'K' every mesh, 'dense' :data:`DENSE`,
+    'NAME:K,...' those."""
+    spec = spec.strip()
+    if not spec:
+        return []
+    if spec == "dense":
+        return [(m, k) for m, k in DENSE.items() if m in meshes]
+    if spec.isdigit():
+        return [(m, int(spec)) for m in meshes] if int(spec) > 0 else []
+    out = []
+    for item in spec.split(","):
+        name, _, k = item.partition(":")
+        out.append((name, int(k or 1)))
+    return out
+
+
+def subdivided(mesh: Path, k: int, folder: Path) -> Path:
+    """The mesh split ``k`` times by midpoint subdivision (:func:`nurbsfit.solid.faces.midpoint_subdivide`,
+    as ``trimesh.remesh.subdivide``: every triangle into four, the surface unchanged), written as STL."""
+    import trimesh
+
+    from nurbsfit.mesh import read_mesh
+    from nurbsfit.solid.faces import midpoint_subdivide
+
+    m = read_mesh(mesh)
+    for _ in range(int(k)):
+        m = midpoint_subdivide(m)
+    path = folder / f"{mesh.stem}_s{k}.stl"
+    trimesh.Trimesh(np.asarray(m.vertices), np.asarray(m.faces), process=False).export(path)
+    return path
 
 
 def per_face_lines(faces, edges) -> list:

@@ -157,6 +157,76 @@ def _clean(labels, fa, fb, n_labels, areas):
     return lab
 
 
+#: the caps, the belt and its angular coordinate of the last two (mesh, axis, poles, caps) of
+#: :func:`cube_labels`: its layouts differ in the corner turn and the phase of the four cuts only
+#: (the harmonic solves are most of its cost: the layout search makes up to four per axis)
+_BELT_CACHE: dict = {}
+
+
+def _caps_and_belt(mesh, x, f, n, m, tri_area, c, e1, h, span, cap_fraction, poles, pole_fraction, bend_radius):
+    """:func:`cube_labels` up to the belt's angular coordinate (independent of the corner turn and the phase)."""
+    if poles == "ray":
+        rad = np.linalg.norm((x - c) - np.outer(h, e1), axis=1)
+        ends = []
+        for side in (-1.0, 1.0):
+            r0 = 0.02 * span
+            while True:
+                cand = np.flatnonzero((rad <= r0) & (side * h > 0))
+                if cand.size >= 3 or r0 > span:
+                    break
+                r0 *= 2.0
+            ends.append(int(cand[np.argmax(side * h[cand])]))
+        lo = np.flatnonzero(np.linalg.norm(x - x[ends[0]], axis=1) <= 3 * pole_fraction * span)
+        hi = np.flatnonzero(np.linalg.norm(x - x[ends[1]], axis=1) <= 3 * pole_fraction * span)
+    elif poles == "extreme":
+        lo = np.flatnonzero(h <= h.min() + pole_fraction * span)
+        hi = np.flatnonzero(h >= h.max() - pole_fraction * span)
+    else:
+        raise InputError(f"poles must be 'extreme' or 'ray', got {poles!r}", parameter="poles")
+    W = harmonic_weights(x, f)
+    fv = _solve_dirichlet(W, np.concatenate([lo, hi]), np.concatenate([np.zeros(len(lo)), np.ones(len(hi))]))
+    ft = fv[f].mean(axis=1)
+    order = np.argsort(ft)
+    cum = np.cumsum(tri_area[order]) / tri_area.sum()
+    fa, fb, va, vb = _face_adjacency(f)
+    elen = np.linalg.norm(x[va] - x[vb], axis=1)
+    fracs = []
+    if cap_fraction == "convex":
+        bend = _signed_bending(x, f, fa, fb, va, vb)
+    for end in (0, 1):
+        if cap_fraction == "dihedral":
+            fracs.append(_dihedral_fraction(x, f, ft, order, cum, fa, fb, end, radius=bend_radius * span))
+            continue
+        if cap_fraction == "convex":
+            fracs.append(_convex_fraction(ft, order, cum, fa, fb, elen * bend, elen, end))
+            continue
+        if cap_fraction != "auto":
+            fracs.append(float(cap_fraction))
+            continue
+        # the most disk-like cap (largest L^2 / (4 pi A), 1 for a flat disk) among 4 % .. 1/6 of the area
+        best, best_fr = -1.0, 1.0 / 6.0
+        for fr in np.linspace(0.04, 1.0 / 6.0, 13):
+            lev = ft[order][np.searchsorted(cum, fr if end == 0 else 1.0 - fr)]
+            inside = ft < lev if end == 0 else ft > lev
+            L = float(elen[inside[fa] != inside[fb]].sum())
+            A = float(tri_area[inside].sum())
+            score = L * L / (4 * np.pi * A) if A > 0 else 0.0
+            if score > best * 1.02:
+                best, best_fr = score, fr
+        fracs.append(best_fr)
+    a = ft[order][np.searchsorted(cum, fracs[0])]
+    b = ft[order][np.searchsorted(cum, 1.0 - fracs[1])]
+    labels = np.full(m, -1, np.int64)
+    labels[ft < a] = 0
+    labels[ft > b] = 1
+    labels = _caps_clean(labels, fa, fb, tri_area)
+    belt = np.flatnonzero(labels < 0)
+    if belt.size == 0:
+        raise MeshTopologyError(f"{mesh.name}: no belt between the two caps; use a smaller cap_fraction")
+    g = _angular(x, f, belt, labels, fv, W)
+    return fv, ft, fa, fb, fracs, a, b, labels, belt, g, W
+
+
 def cube_labels(mesh, *, cap_fraction=1.0 / 6.0, axis=None, phase: float = 0.125, pole_fraction=0.01,
                 corner_angle: float = 30.0, poles: str = "extreme", balance: bool = False, cuts=None,
                 bend_radius: float = 0.03):
@@ -223,65 +293,20 @@ def cube_labels(mesh, *, cap_fraction=1.0 / 6.0, axis=None, phase: float = 0.125
         e3 = np.cross(e1, e2)
     h = (x - c) @ e1
     span = h.max() - h.min()
-    if poles == "ray":
-        rad = np.linalg.norm((x - c) - np.outer(h, e1), axis=1)
-        ends = []
-        for side in (-1.0, 1.0):
-            r0 = 0.02 * span
-            while True:
-                cand = np.flatnonzero((rad <= r0) & (side * h > 0))
-                if cand.size >= 3 or r0 > span:
-                    break
-                r0 *= 2.0
-            ends.append(int(cand[np.argmax(side * h[cand])]))
-        lo = np.flatnonzero(np.linalg.norm(x - x[ends[0]], axis=1) <= 3 * pole_fraction * span)
-        hi = np.flatnonzero(np.linalg.norm(x - x[ends[1]], axis=1) <= 3 * pole_fraction * span)
-    elif poles == "extreme":
-        lo = np.flatnonzero(h <= h.min() + pole_fraction * span)
-        hi = np.flatnonzero(h >= h.max() - pole_fraction * span)
-    else:
-        raise InputError(f"poles must be 'extreme' or 'ray', got {poles!r}", parameter="poles")
-    W = harmonic_weights(x, f)
-    fv = _solve_dirichlet(W, np.concatenate([lo, hi]), np.concatenate([np.zeros(len(lo)), np.ones(len(hi))]))
-    ft = fv[f].mean(axis=1)
-    order = np.argsort(ft)
-    cum = np.cumsum(tri_area[order]) / tri_area.sum()
-    fa, fb, va, vb = _face_adjacency(f)
-    elen = np.linalg.norm(x[va] - x[vb], axis=1)
-    fracs = []
-    if cap_fraction == "convex":
-        bend = _signed_bending(x, f, fa, fb, va, vb)
-    for end in (0, 1):
-        if cap_fraction == "dihedral":
-            fracs.append(_dihedral_fraction(x, f, ft, order, cum, fa, fb, end, radius=bend_radius * span))
-            continue
-        if cap_fraction == "convex":
-            fracs.append(_convex_fraction(ft, order, cum, fa, fb, elen * bend, elen, end))
-            continue
-        if cap_fraction != "auto":
-            fracs.append(float(cap_fraction))
-            continue
-        # the most disk-like cap (largest L^2 / (4 pi A), 1 for a flat disk) among 4 % .. 1/6 of the area
-        best, best_fr = -1.0, 1.0 / 6.0
-        for fr in np.linspace(0.04, 1.0 / 6.0, 13):
-            lev = ft[order][np.searchsorted(cum, fr if end == 0 else 1.0 - fr)]
-            inside = ft < lev if end == 0 else ft > lev
-            L = float(elen[inside[fa] != inside[fb]].sum())
-            A = float(tri_area[inside].sum())
-            score = L * L / (4 * np.pi * A) if A > 0 else 0.0
-            if score > best * 1.02:
-                best, best_fr = score, fr
-        fracs.append(best_fr)
-    a = ft[order][np.searchsorted(cum, fracs[0])]
-    b = ft[order][np.searchsorted(cum, 1.0 - fracs[1])]
-    labels = np.full(m, -1, np.int64)
-    labels[ft < a] = 0
-    labels[ft > b] = 1
-    labels = _caps_clean(labels, fa, fb, tri_area)
-    belt = np.flatnonzero(labels < 0)
-    if belt.size == 0:
-        raise MeshTopologyError(f"{mesh.name}: no belt between the two caps; use a smaller cap_fraction")
-    g = _angular(x, f, belt, labels, fv, W)
+    import hashlib
+
+    hk = hashlib.sha1(np.ascontiguousarray(x).tobytes())
+    hk.update(np.ascontiguousarray(f).tobytes())
+    key = (hk.hexdigest(), tuple(np.round(e1, 15).tolist()), str(poles), float(pole_fraction), str(cap_fraction),
+           float(bend_radius))
+    if key not in _BELT_CACHE:
+        _BELT_CACHE[key] = _caps_and_belt(mesh, x, f, n, m, tri_area, c, e1, h, span, cap_fraction, poles,
+                                          pole_fraction, bend_radius)
+        while len(_BELT_CACHE) > 2:
+            _BELT_CACHE.pop(next(iter(_BELT_CACHE)))
+    fv, ft, fa, fb, fracs, a, b, labels0, belt, g, W = _BELT_CACHE[key]
+    labels = labels0.copy()
+    g = g.copy()
     if balance:
         # G(g): the belt's area fraction below g (periodic, monotone): same level lines, even quarters
         gm = np.mod(g.mean(axis=1), 1.0)

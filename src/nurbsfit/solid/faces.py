@@ -1324,6 +1324,14 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
         for (ax, ca, ph) in cands:
             if n_made >= int(max(1, layouts)) + 1:
                 break
+            if isinstance(ax, str) and ax == "segment" and axis is None and best is not None \
+                    and best["max_dihedral"] < 180.0:
+                # nurbsfit.segment's layout only where no principal layout is convex: its harmonic
+                # cylinder map is the costliest candidate and grows faster than the mesh (sparse LU:
+                # dense femur, 40618 vertices, ~40 CPU s; the five shared meshes never choose it over
+                # a convex principal layout)
+                tried.append({"axis": "segment", "skipped": "a principal layout is convex"})
+                continue
             t = time.perf_counter()
             try:
                 lay = _make_layout(m, ax, ca, ph, cap_fraction, poles=poles, balance=balance, cuts=cuts)
@@ -1415,7 +1423,7 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
                     break
         if best is None:
             raise MeshTopologyError(f"{mesh.name}: no cube layout of the closed mesh could be fitted "
-                                    f"({'; '.join(t['error'] for t in tried)})")
+                                    f"({'; '.join(t['error'] for t in tried if 'error' in t)})")
         labels, linfo, layout, params, pinfo, fit, sign = (best[k] for k in (
             "labels", "linfo", "layout", "params", "pinfo", "fit", "sign"))
         n_constraints, rounds = best["n_constraints"], best["rounds"]

@@ -37,8 +37,8 @@ def _fit(mesh, **kw):
                              **kw)
 
 
-def _face_gap(a, b, n: int = 40, dense: int = 240, rms: bool = False) -> float:
-    """Largest (or RMS) distance between the two fits' faces (either way, sampled), relative to the diagonal.
+def _face_gap(a, b, n: int = 40, dense: int = 240) -> float:
+    """Largest distance between the two fits' faces (either way, sampled), relative to the diagonal.
 
     ``n x n`` samples per face of one fit against the nearest of ``dense x dense`` samples per face
     of the other (a sampling error under 0.1 % of the diagonal here): the faces as point sets, so a
@@ -54,7 +54,7 @@ def _face_gap(a, b, n: int = 40, dense: int = 240, rms: bool = False) -> float:
 
     d = np.concatenate([cKDTree(samples(b, dense)).query(samples(a, n))[0],
                         cKDTree(samples(a, dense)).query(samples(b, n))[0]])
-    return float(np.sqrt(np.mean(d * d)) if rms else d.max()) / a.total_metrics["bbox_diagonal"]
+    return float(d.max()) / a.total_metrics["bbox_diagonal"]
 
 
 @pytest.mark.parametrize("seed", [0, 1])
@@ -65,11 +65,11 @@ def test_subdivided_mesh_gives_the_same_faces(seed):
     m1 = midpoint_subdivide(m0)
     cap = m0.n_vertices
     assert _data_scale(m1.n_vertices, cap) == pytest.approx(cap / m1.n_vertices)
+    fits = {}
     for smoothing in ("paper", 0.01):
         f0 = _fit(m0, smoothing=smoothing, max_data_points=cap)
-        f1 = _fit(m1, smoothing=smoothing, max_data_points=cap)
+        f1 = fits[smoothing] = _fit(m1, smoothing=smoothing, max_data_points=cap)
         # the same surface: the same faces up to the layout's staircase along the cube edges
-        print(smoothing, _face_gap(f0, f1), f0.total_metrics["rms_distance_rel"], f1.total_metrics["rms_distance_rel"], f0.total_metrics["max_distance_rel"], f1.total_metrics["max_distance_rel"], f0.summary()["max_edge_dihedral_deg"], f1.summary()["max_edge_dihedral_deg"])
         assert _face_gap(f0, f1) < 0.01
         r0, r1 = f0.total_metrics["rms_distance_rel"], f1.total_metrics["rms_distance_rel"]
         assert abs(r1 - r0) <= 0.15 * r0 + 2e-4
@@ -77,13 +77,14 @@ def test_subdivided_mesh_gives_the_same_faces(seed):
         assert (f0.summary()["max_edge_dihedral_deg"] < 180.0) == (f1.summary()["max_edge_dihedral_deg"] < 180.0)
         # every mesh point measured (the deviation is of the dense mesh, not of a subsample)
         assert f1.total_metrics["n_points"] >= m1.n_vertices
-    # the oracle that the cap is what makes a numeric weight density-independent: without it the
-    # dense mesh's data term weighs 4x and its faces follow the data more closely than the original's
-    g0 = _fit(m0, smoothing=0.01, max_data_points=cap)
-    g1 = _fit(m1, smoothing=0.01, max_data_points=0)
-    g1c = _fit(m1, smoothing=0.01, max_data_points=cap)
-    print("oracle", _face_gap(g0, g1c, rms=True), _face_gap(g0, g1, rms=True), _face_gap(g0, g1c), _face_gap(g0, g1))
-    assert _face_gap(g0, g1c, rms=True) < _face_gap(g0, g1, rms=True)
+    # the cap is what makes a numeric weight density-independent: without it the dense mesh's data
+    # term weighs 4x, its faces follow the data closer (measured: about half the original's RMS
+    # deviation) and the same weight no longer means the same smoothing
+    r0 = _fit(m0, smoothing=0.01, max_data_points=cap).total_metrics["rms_distance_rel"]
+    r_cap = fits[0.01].total_metrics["rms_distance_rel"]
+    r_free = _fit(m1, smoothing=0.01, max_data_points=0).total_metrics["rms_distance_rel"]
+    assert r_free < 0.7 * r0
+    assert abs(r_cap - r0) < 0.5 * abs(r_free - r0)
 
 
 def test_data_scale_is_one_up_to_the_cap():

@@ -255,6 +255,45 @@
    fitted with the other faces' bridges (~3 CPU s more for the penguin's refit).  Meshes whose first layouts are convex
    never reach it.
 
+13. **Dense meshes** (issue 13's robustness sweep: the G+Smo duck subdivided once, 36506 vertices,
+   took 147 s against 20 s and came out 0.41 % / 3.76 % instead of 0.29 % / 2.66 %).  Where the
+   time and the accuracy went, profiled: (a) every candidate layout was made before the first was
+   fitted (13 harmonic layouts and ``nurbsfit.segment``'s: 45 of the dense duck's 56 s of layout
+   search; 6 s of the original duck's 8), (b) on the dense mesh every principal layout's Eq.-30
+   faces fold at the duck's crowded corner (faces 0, 2, 5; 302-357°) -- the same corner that folds
+   every refined rung of the original (module ``nurbsfit.pipeline.solid``) -- so the search fell
+   through to the "dihedral" layouts of step 9, whose footprint search (step 12: every point
+   against every triangle of its face) cost 156 s; (c) ``nurbsfit.segment``'s harmonic cylinder map
+   costs a sparse LU that grows faster than the mesh (dense femur, 40618 vertices: ~40 CPU s).  The
+   fit itself is linear in the points (the dense duck's fits 1-3 s) and Eq. 30's weight scales
+   with the data term, so a plain fit of the same layout on the subdivided mesh is the original's
+   (0.44 % / 3.67 %, 176.5°, with the original's labels carried over to the four children of every
+   triangle; the cube layouts differ by 0.9 % of the area, the labels' staircase along the
+   edges).  Now:
+
+   * each layout is made only when it is fitted (same order, same choice), and the last few are
+     kept (:func:`_make_layout`; the accuracy ladder's refits make the first rung's layout again),
+     as are the caps and belt per axis of :func:`nurbsfit.solid._cube_layout.cube_labels` (the
+     four layouts of an axis differ only in the corner turn and the phase); the labels are the
+     same bit for bit (27 layouts of the duck, femur and penguin compared with the main branch);
+   * a layout that fits within ``good_rms`` but whose Eq.-30 faces fold over an edge is fitted
+     again with ``refold_smoothing`` (the accuracy ladder's thin-plate 0.003) before the next
+     layout; on the dense duck the first layouts stay folded (327°) and the segment layout
+     unfolds (178.7°, 0.36 % / 3.80 % at 6 knots), and its refits climb from that weight to 10
+     knots: 0.24 % / 2.58 %, valid;
+   * a numeric thin-plate weight means the same at any density: the data term of a mesh with
+     more than :data:`MAX_DATA_POINTS` vertices weighs as that of so many points
+     (:func:`_data_scale`, uniform data weights below 1; Eq. 30's fits are unchanged by it, and
+     every mesh point is still measured).  Without it the 0.003 of the ladder would smooth the
+     subdivided duck four times less than the duck (``tests/test_solid_dense.py``: a subdivided
+     bumpy ellipsoid at thin-plate 0.01 deviates half as much uncapped, as much capped);
+   * ``nurbsfit.segment``'s layout is fitted only where no principal layout is convex (none of the
+     five shared meshes chooses it over a convex one).
+
+   ``benchmarks/bench_solid_mesh.py --subdivide dense`` has the figures: the five shared meshes
+   keep theirs; the dense duck 0.24 % / 2.58 % (was 0.41 / 3.76), femur 0.34 % / 1.50 % and the
+   tooth subdivided twice 0.36 % / 2.28 %, all valid, in well under 60 CPU s.
+
 :func:`edge_dihedrals` reports the interior dihedral angle per cube edge (sampled;
 smallest over the edge's interior, largest over all samples).  The deviation from the
 mesh is measured from every mesh vertex to the union of the six faces (the solid's
@@ -949,30 +988,46 @@ def _footprint_uvs(m, params, uvs, faces, axis):
         orig = q - 1e-6 * scale * vn
         foot = c + np.outer((q - c) @ e, e)
         new = out[i].copy()
+        # the segment from a point to its foot on the axis is perpendicular to the axis (its height
+        # along ``e`` is the point's, up to the 1e-6 inward step), so only the triangles whose height
+        # range holds it can cross it: points in height order, per chunk the triangles of its slab
+        # (the same crossings as all triangles, in the same order; the dense duck's 156 s was this
+        # test against every triangle of the face)
+        hp = (q - c) @ e
+        tri_h = np.stack([(A - c) @ e, (B - c) @ e, (C - c) @ e], axis=1)
+        t_lo, t_hi = tri_h.min(axis=1), tri_h.max(axis=1)
+        by_h = np.argsort(hp, kind="stable")
+        margin = 2e-6 * scale
         for s0 in range(0, len(q), 256):
-            o = orig[s0:s0 + 256][:, None, :]
-            d = (foot[s0:s0 + 256] - orig[s0:s0 + 256])[:, None, :]
-            h = np.cross(d, e2[None])
-            det = np.einsum("ijk,jk->ij", h, e1)
+            idx = by_h[s0:s0 + 256]
+            cand = np.flatnonzero((t_hi >= hp[idx].min() - margin) & (t_lo <= hp[idx].max() + margin))
+            if cand.size == 0:
+                continue
+            Ac, e1c, e2c, locc = A[cand], e1[cand], e2[cand], loc[cand]
+            o = orig[idx][:, None, :]
+            d = (foot[idx] - orig[idx])[:, None, :]
+            h = np.cross(d, e2c[None])
+            det = np.einsum("ijk,jk->ij", h, e1c)
             ok = np.abs(det) > 1e-14 * scale ** 3
             inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
-            sv = o - A[None]
+            sv = o - Ac[None]
             u = inv * np.einsum("ijk,ijk->ij", sv, h)
-            qq = np.cross(sv, e1[None])
+            qq = np.cross(sv, e1c[None])
             v = inv * np.einsum("ijk,ijk->ij", d, qq)
-            t = inv * np.einsum("jk,ijk->ij", e2, qq)
+            t = inv * np.einsum("jk,ijk->ij", e2c, qq)
             hit = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 1e-6) & (t < 1)
             tt = np.where(hit, t, -1.0)
             last = np.argmax(tt, axis=1)
             has = tt[np.arange(len(last)), last] > 0
             # a crossing of the point's own triangles next to it is no layer behind it
-            own = (loc[None, :, :] == np.arange(s0, s0 + len(o))[:, None, None]).any(axis=2)
+            own = (locc[None, :, :] == idx[:, None, None]).any(axis=2)
             for r in np.flatnonzero(has):
                 j = last[r]
                 if own[r, j]:
                     continue
                 uu, vv = u[r, j], v[r, j]
-                new[s0 + r] = (1 - uu - vv) * out[i][loc[j, 0]] + uu * out[i][loc[j, 1]] + vv * out[i][loc[j, 2]]
+                lj = locc[j]
+                new[idx[r]] = (1 - uu - vv) * out[i][lj[0]] + uu * out[i][lj[1]] + vv * out[i][lj[2]]
                 moved += 1
         out[i] = new
     return out, moved

@@ -94,3 +94,18 @@ def test_data_scale_is_one_up_to_the_cap():
     assert _data_scale(10156) == 1.0          # the femur, the densest shared mesh: unchanged
     assert _data_scale(4 * MAX_DATA_POINTS) == pytest.approx(0.25)
     assert _data_scale(10 ** 6, 0) == 1.0
+
+
+def test_cached_caps_and_belt_give_the_same_labels():
+    """cube_labels keeps the caps and belt per axis (its layouts differ in the corner turn and the
+    phase only): the labels with the cache are those made from scratch."""
+    from nurbsfit.solid import _cube_layout as cl
+
+    m = cl.require_closed_genus0(bumpy_ellipsoid(2))
+    cl._BELT_CACHE.clear()
+    cached = [cl.cube_labels(m, corner_angle=ca, phase=ph)[0] for ca, ph in ((30.0, 0.125), (0.0, 0.0), (30.0, 0.0))]
+    assert len(cl._BELT_CACHE) == 1
+    for (ca, ph), lab in zip(((30.0, 0.125), (0.0, 0.0), (30.0, 0.0)), cached):
+        cl._BELT_CACHE.clear()
+        assert np.array_equal(cl.cube_labels(m, corner_angle=ca, phase=ph)[0], lab)
+    assert not np.array_equal(cached[0], cached[1])   # the settings do change the layout

@@ -128,6 +128,16 @@ machine reaches 0.29 % / 2.66 % at 10 knots.  Now:
   divide-and-conquer rounds, improvement rounds (12); folded faces get
   :data:`FOLDED_VALIDITY_WORK`, the fallback initialisations :data:`FALLBACK_VALIDITY_WORK`.
 
+**Dense meshes** (issue 13's sweep: the duck subdivided once took 147 s and came out 0.41 % /
+3.76 %): the first rung's layout search passes :data:`REFOLD_SMOOTHING` to
+:func:`nurbsfit.solid.fit_box_faces` (``refold_smoothing``): a layout that fits well but whose
+Eq.-30 faces fold an edge is fitted again with the thin-plate 0.003 before the next layout, and
+when that first rung is the refolded one the accuracy rungs start from its weight (finer Eq.-30
+faces fold more).  With the layouts made only when fitted, the data term capped at
+``solid.faces.MAX_DATA_POINTS`` points and ``nurbsfit.segment``'s layout fitted only where no
+principal layout is convex (``solid.faces`` step 13), the dense duck is 0.24 % / 2.58 % at 10
+knots (segment layout), valid, 33 CPU s; the five shared meshes keep their rungs and figures.
+
 The faces-file path (``nurbsfit solid faces.json``, G+Smo XML, STEP / IGES, ``example:KIND``:
 :func:`solid_from_source`) runs its validity and improvement stages on the same counts (it had
 ``build_solid``'s 300 / 120 wall seconds): the G+Smo duck gives the same solid (certified min

@@ -122,7 +122,42 @@ and seconds: duck 0.29 / 2.66 (20.4 CPU s), femur 0.23 / 1.10 (31.5), tooth 0.40
 mushroom 0.44 / 2.25 (29.8), all valid.  ``--per-face`` prints where the deviation is (penguin:
 the bottom cap 37 % of the squared deviation, the two flipper faces 23 % / 36 %).
 
+Dense scans (issue 13's robustness sweep; ``--subdivide dense``: the duck and the femur midpoint-
+subdivided once, 36506 / 40618 vertices, the tooth twice, 28098; the same surfaces).  Main's code
+(``git archive`` of main into a folder, this script run there with ``NURBSFIT_DATA``) and this
+branch at the same time, one core each, 2 cores at load ~3.5-4 (other engineers' runs), 2026-12-18
+10:38-10:50 UTC; CPU seconds of the whole command (wall inflated by the load)::
+
+    mesh       main: RMS%  max%  knots  layout   CPU s     now: RMS%  max%  dih min  knots  layout   CPU s  valid
+    duck             0.29  2.66  10     axis     22.3           0.29  2.66  41.7     10     axis     18.7   yes
+    femur            0.23  1.10  10     axis     35.2           0.23  1.10  74.1     10     axis     28.5   yes
+    tooth            0.40  2.54  6      axis      3.7           0.40  2.54  131.7    6      axis      3.4   yes
+    penguin          0.83  3.31  12     axis     51.6           0.83  3.31  57.3     12     axis     48.8   yes
+    mushroom         0.44  2.25  12     axis     31.8           0.44  2.25  20.1     12     axis     28.2   yes
+    duck+s1          0.41  3.76  12     dihedral 168.9          0.24  2.58  124.3    10     segment  35.3   yes
+    femur+s1         0.34  1.50  8      axis     61.8           0.34  1.50  86.4     8      axis     20.7   yes
+    tooth+s2         0.36  2.28  6      axis     28.1           0.36  2.28  135.0    6      axis      7.0   yes
+
+(every solid valid on both; the five keep their rungs, solids and figures bit for bit in the table.)
+Where it went (``nurbsfit.solid.faces`` step 13): all 13 candidate layouts were made before the
+first was fitted (tooth+s2: 26 s of its 28 for a first layout that is kept; ``nurbsfit.segment``'s
+sparse LU ~40 CPU s on femur+s1, which never chooses it); on duck+s1 every principal layout's
+Eq.-30 faces fold at the crowded corner, so it fell through to the "dihedral" layouts and their
+footprint search (156 s, every point against every triangle).  Now layouts are made when fitted
+and cached, the segment layout only where no principal one is convex, a well-fitting folded
+layout gets the thin-plate 0.003 before the next one (duck+s1: the segment layout, then its
+refits from 0.003 to 10 knots), the data term is capped at 12000 points (numeric weights
+density-independent above it), and the footprint test is limited to each point's height slab.
+The femur+s1 stops at 8 knots (it meets the aims there, 0.34 % / 1.50 %; the original's 8-knot
+rung has a 5.7° near-cusp and climbs to 10).  Not in the table: the penguin subdivided once
+(13442 vertices) is valid at 1.07 % / 4.62 %, 80 CPU s (the original 0.83 % / 3.31 %, 49 s): its
+3362 vertices are under the cap, so its dihedral refit's thin-plate 0.001 weighs 3.6x less
+against the data on the subdivided one, and its unfold rounds (a constrained fit on all 13442
+points each) cost 47 of the 80 s.
+
 Run: ``OPENBLAS_NUM_THREADS=1 python benchmarks/bench_solid_mesh.py``
+(``--subdivide dense`` or ``--subdivide 1`` / ``NAME:K,...`` adds subdivided variants as rows
+``NAME+sK``; ``--only-subdivided`` leaves out the originals)
 (``--meshes duck_gismo.stl,tooth_molar_t8.stl``; ``--args "--knots 8"`` passed to the command;
 ``--quick``: no Table 4 runs besides the command's; ``--no-init-table``: no Table 2;
 ``--args "--reweight 20"`` for the face-map reweighting, its table in ``nurbsfit.solid.faces``).

@@ -153,7 +153,11 @@ rung has a 5.7° near-cusp and climbs to 10).  Not in the table: the penguin sub
 (13442 vertices) is valid at 1.07 % / 4.62 %, 80 CPU s (the original 0.83 % / 3.31 %, 49 s): its
 3362 vertices are under the cap, so its dihedral refit's thin-plate 0.001 weighs 3.6x less
 against the data on the subdivided one, and its unfold rounds (a constrained fit on all 13442
-points each) cost 47 of the 80 s.
+points each) cost 47 of the 80 s.  The duck subdivided twice (146018 vertices; one run, profiled,
+10:50 UTC): valid, but at its first rung, 0.43 % / 4.18 %, 64.5 CPU s: its first principal layout is
+convex there, its 10-knot Eq.-30 rung meets the aims (0.21 % / 2.75 %, convex) but its solid could
+not be made valid (35 s of the validity stage's tries; the 8-knot rung folds at 341° and misses the
+aims, so it gets no refold weight), so the command falls back to the first rung's solid.
 
 Run: ``OPENBLAS_NUM_THREADS=1 python benchmarks/bench_solid_mesh.py``
 (``--subdivide dense`` or ``--subdivide 1`` / ``NAME:K,...`` adds subdivided variants as rows

@@ -141,7 +141,7 @@ branch at the same time, one core each, 2 cores at load ~3.5-4 (other engineers'
 (every solid valid on both; the five keep their rungs, solids and figures bit for bit in the table.)
 This branch merged with main at a4375f6 (the lead's segment changes), 10:56-11:01 UTC, a quieter
 machine: the same eight rows of figures; CPU s duck+s1 29.6, femur+s1 18.7, tooth+s2 5.1 (the
-first row of a fresh tree also compiles the numba kernels: duck 44.0 there, main's 46.3 above).
+first row of a fresh tree also compiles the numba kernels: duck 44.0 there, 46.3 in main's first run from a fresh archive).
 Where it went (``nurbsfit.solid.faces`` step 13): all 13 candidate layouts were made before the
 first was fitted (tooth+s2: 26 s of its 28 for a first layout that is kept; ``nurbsfit.segment``'s
 sparse LU ~40 CPU s on femur+s1, which never chooses it); on duck+s1 every principal layout's

@@ -122,7 +122,49 @@ and seconds: duck 0.29 / 2.66 (20.4 CPU s), femur 0.23 / 1.10 (31.5), tooth 0.40
 mushroom 0.44 / 2.25 (29.8), all valid.  ``--per-face`` prints where the deviation is (penguin:
 the bottom cap 37 % of the squared deviation, the two flipper faces 23 % / 36 %).
 
+Dense scans (issue 13's robustness sweep; ``--subdivide dense``: the duck and the femur midpoint-
+subdivided once, 36506 / 40618 vertices, the tooth twice, 28098; the same surfaces).  Main's code
+(``git archive`` of main into a folder, this script run there with ``NURBSFIT_DATA``) and this
+branch at the same time, one core each, 2 cores at load ~3.5-4 (other engineers' runs), 2026-12-18
+10:38-10:50 UTC; CPU seconds of the whole command (wall inflated by the load)::
+
+    mesh       main: RMS%  max%  knots  layout   CPU s     now: RMS%  max%  dih min  knots  layout   CPU s  valid
+    duck             0.29  2.66  10     axis     22.3           0.29  2.66  41.7     10     axis     18.7   yes
+    femur            0.23  1.10  10     axis     35.2           0.23  1.10  74.1     10     axis     28.5   yes
+    tooth            0.40  2.54  6      axis      3.7           0.40  2.54  131.7    6      axis      3.4   yes
+    penguin          0.83  3.31  12     axis     51.6           0.83  3.31  57.3     12     axis     48.8   yes
+    mushroom         0.44  2.25  12     axis     31.8           0.44  2.25  20.1     12     axis     28.2   yes
+    duck+s1          0.41  3.76  12     dihedral 168.9          0.24  2.58  124.3    10     segment  35.3   yes
+    femur+s1         0.34  1.50  8      axis     61.8           0.34  1.50  86.4     8      axis     20.7   yes
+    tooth+s2         0.36  2.28  6      axis     28.1           0.36  2.28  135.0    6      axis      7.0   yes
+
+(every solid valid on both; the five keep their rungs, solids and figures bit for bit in the table.)
+This branch merged with main at a4375f6 (the lead's segment changes), 10:56-11:01 UTC, a quieter
+machine: the same eight rows of figures; CPU s duck+s1 29.6, femur+s1 18.7, tooth+s2 5.1 (the
+first row of a fresh tree also compiles the numba kernels: duck 44.0 there, 46.3 in main's first run from a fresh archive).
+Where it went (``nurbsfit.solid.faces`` step 13): all 13 candidate layouts were made before the
+first was fitted (tooth+s2: 26 s of its 28 for a first layout that is kept; ``nurbsfit.segment``'s
+sparse LU ~40 CPU s on femur+s1, which never chooses it); on duck+s1 every principal layout's
+Eq.-30 faces fold at the crowded corner, so it fell through to the "dihedral" layouts and their
+footprint search (156 s, every point against every triangle).  Now layouts are made when fitted
+and cached, the segment layout only where no principal one is convex, a well-fitting folded
+layout gets the thin-plate 0.003 before the next one (duck+s1: the segment layout, then its
+refits from 0.003 to 10 knots), the data term is capped at 12000 points (numeric weights
+density-independent above it), and the footprint test is limited to each point's height slab.
+The femur+s1 stops at 8 knots (it meets the aims there, 0.34 % / 1.50 %; the original's 8-knot
+rung has a 5.7° near-cusp and climbs to 10).  Not in the table: the penguin subdivided once
+(13442 vertices) is valid at 1.07 % / 4.62 %, 80 CPU s (the original 0.83 % / 3.31 %, 49 s): its
+3362 vertices are under the cap, so its dihedral refit's thin-plate 0.001 weighs 3.6x less
+against the data on the subdivided one, and its unfold rounds (a constrained fit on all 13442
+points each) cost 47 of the 80 s.  The duck subdivided twice (146018 vertices; one run, profiled,
+10:50 UTC): valid, but at its first rung, 0.43 % / 4.18 %, 64.5 CPU s: its first principal layout is
+convex there, its 10-knot Eq.-30 rung meets the aims (0.21 % / 2.75 %, convex) but its solid could
+not be made valid (35 s of the validity stage's tries; the 8-knot rung folds at 341° and misses the
+aims, so it gets no refold weight), so the command falls back to the first rung's solid.
+
 Run: ``OPENBLAS_NUM_THREADS=1 python benchmarks/bench_solid_mesh.py``
+(``--subdivide dense`` or ``--subdivide 1`` / ``NAME:K,...`` adds subdivided variants as rows
+``NAME+sK``; ``--only-subdivided`` leaves out the originals)
 (``--meshes duck_gismo.stl,tooth_molar_t8.stl``; ``--args "--knots 8"`` passed to the command;
 ``--quick``: no Table 4 runs besides the command's; ``--no-init-table``: no Table 2;
 ``--args "--reweight 20"`` for the face-map reweighting, its table in ``nurbsfit.solid.faces``).
@@ -248,18 +290,28 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="Table 4: only D+C+H (the command's own seconds)")
     ap.add_argument("--time-limit", type=float, default=120.0, help="seconds per Table 4 cell (default 120)")
     ap.add_argument("--no-init-table", action="store_true", help="skip Table 2 (the four initialisations)")
+    ap.add_argument("--subdivide", default="",
+                    help="also run midpoint-subdivided variants (the same surface, 4x the vertices per step): "
+                         "'K' for every mesh, or 'NAME:K,...' (e.g. 'duck_gismo.stl:1,femur_gfx.stl:1,"
+                         "tooth_molar_t8.stl:2'); 'dense': that list; rows named NAME+sK")
+    ap.add_argument("--only-subdivided", action="store_true", help="with --subdivide: skip the original meshes")
     ap.add_argument("--per-face", action="store_true",
                     help="also print, per mesh, each face's points, RMS / max deviation and share of the squared "
                          "deviation (where the boundary deviation is), and each cube edge's dihedral range")
     a = ap.parse_args(argv)
     rows = []
-    for name in [m for m in a.meshes.split(",") if m]:
-        mesh = DATA / "closed" / name
+    jobs = [] if a.only_subdivided else [(m, 0) for m in a.meshes.split(",") if m]
+    jobs += _subdivided_jobs(a.subdivide, [m for m in a.meshes.split(",") if m])
+    for name0, k_sub in jobs:
+        mesh = DATA / "closed" / name0
+        name = name0 + (f"+s{k_sub}" if k_sub else "")
         if not mesh.exists():
             print(f"{name}: not found under {DATA / 'closed'}; skipped")
             continue
         with tempfile.TemporaryDirectory() as tmp:
             out = Path(tmp) / "out"
+            if k_sub:
+                mesh = subdivided(mesh, k_sub, Path(tmp))
             secs, cpu, rc, err = run_command(mesh, out, a.args.split())
             row = {"mesh": name, "rc": rc, "seconds": secs, "cpu": cpu, "error": err}
             sp = out / "summary.json"
@@ -342,6 +394,43 @@ def main(argv=None) -> int:
             for line in per_face_lines(r.get("faces"), r.get("edges")):
                 print(f"{r['mesh']:22s} {line}")
     return 0
+
+
+#: the dense variants of issue 13's robustness sweep (``--subdivide dense``)
+DENSE = {"duck_gismo.stl": 1, "femur_gfx.stl": 1, "tooth_molar_t8.stl": 2}
+
+
+def _subdivided_jobs(spec: str, meshes: list) -> list:
+    """(mesh name, subdivisions) of ``--subdivide``: '' none, 'K' every mesh, 'dense' :data:`DENSE`,
+    'NAME:K,...' those."""
+    spec = spec.strip()
+    if not spec:
+        return []
+    if spec == "dense":
+        return [(m, k) for m, k in DENSE.items() if m in meshes]
+    if spec.isdigit():
+        return [(m, int(spec)) for m in meshes] if int(spec) > 0 else []
+    out = []
+    for item in spec.split(","):
+        name, _, k = item.partition(":")
+        out.append((name, int(k or 1)))
+    return out
+
+
+def subdivided(mesh: Path, k: int, folder: Path) -> Path:
+    """The mesh split ``k`` times by midpoint subdivision (:func:`nurbsfit.solid.faces.midpoint_subdivide`,
+    as ``trimesh.remesh.subdivide``: every triangle into four, the surface unchanged), written as STL."""
+    import trimesh
+
+    from nurbsfit.mesh import read_mesh
+    from nurbsfit.solid.faces import midpoint_subdivide
+
+    m = read_mesh(mesh)
+    for _ in range(int(k)):
+        m = midpoint_subdivide(m)
+    path = folder / f"{mesh.stem}_s{k}.stl"
+    trimesh.Trimesh(np.asarray(m.vertices), np.asarray(m.faces), process=False).export(path)
+    return path
 
 
 def per_face_lines(faces, edges) -> list:

@@ -128,6 +128,16 @@ machine reaches 0.29 % / 2.66 % at 10 knots.  Now:
   divide-and-conquer rounds, improvement rounds (12); folded faces get
   :data:`FOLDED_VALIDITY_WORK`, the fallback initialisations :data:`FALLBACK_VALIDITY_WORK`.
 
+**Dense meshes** (issue 13's sweep: the duck subdivided once took 147 s and came out 0.41 % /
+3.76 %): the first rung's layout search passes :data:`REFOLD_SMOOTHING` to
+:func:`nurbsfit.solid.fit_box_faces` (``refold_smoothing``): a layout that fits well but whose
+Eq.-30 faces fold an edge is fitted again with the thin-plate 0.003 before the next layout, and
+when that first rung is the refolded one the accuracy rungs start from its weight (finer Eq.-30
+faces fold more).  With the layouts made only when fitted, the data term capped at
+``solid.faces.MAX_DATA_POINTS`` points and ``nurbsfit.segment``'s layout fitted only where no
+principal layout is convex (``solid.faces`` step 13), the dense duck is 0.24 % / 2.58 % at 10
+knots (segment layout), valid, 33 CPU s; the five shared meshes keep their rungs and figures.
+
 The faces-file path (``nurbsfit solid faces.json``, G+Smo XML, STEP / IGES, ``example:KIND``:
 :func:`solid_from_source`) runs its validity and improvement stages on the same counts (it had
 ``build_solid``'s 300 / 120 wall seconds): the G+Smo duck gives the same solid (certified min
@@ -755,11 +765,16 @@ def fit_faces_accurate(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: float 
     dihedral_footprint = DIHEDRAL_FOOTPRINT if dihedral_footprint is None else bool(dihedral_footprint)
     max_refits = MAX_REFITS if max_refits is None else int(max_refits)
     t0 = time.perf_counter()
+    # the first rung's layout search refits a well-fitting layout whose Eq.-30 faces fold an edge
+    # with the same stiffer weights before it moves on to the next layout (fit_box_faces
+    # ``refold_smoothing``; the dense duck: every layout's Eq.-30 faces fold at its crowded corner)
     first, ladder = fit_faces_with_fallback(mesh, degrees=degrees, knots=knots, edge_angle=edge_angle,
-                                            smoothing=smoothing, quiet=quiet, fallback=fallback, **options)
+                                            smoothing=smoothing, quiet=quiet, fallback=fallback,
+                                            **dict(options, refold_smoothing=tuple(refold_smoothing)
+                                                   if smoothing == "paper" else ()))
     chosen = next(e for e in ladder if e["chosen"])
     entries = [{"rung": 0, "knots": chosen["knots"], "end_knots": 0, "edge_angle_deg": chosen["edge_angle_deg"],
-                "smoothing": smoothing,
+                "smoothing": first.info.get("smoothing", smoothing),
                 "rms_distance_rel": chosen["rms_distance_rel"], "max_distance_rel": chosen["max_distance_rel"],
                 "max_edge_dihedral_deg": chosen["max_edge_dihedral_deg"],
                 "min_edge_dihedral_deg": chosen["min_edge_dihedral_deg"],
@@ -840,6 +855,10 @@ def fit_faces_accurate(mesh, *, degrees=(2, 2), knots=(6, 6), edge_angle: float 
             # a rung that folds an edge but meets the aims is fitted again with the thin-plate
             # weights of ``refold_smoothing`` (stiffer faces over the crowded corner), same knots
             tries = [smoothing] + ([w for w in refold_smoothing if w != smoothing] if smoothing == "paper" else [])
+            if smoothing == "paper" and entries[0]["smoothing"] != "paper":
+                # the first rung's Eq.-30 faces folded and its refold weight unfolded them: finer
+                # Eq.-30 faces fold more, so the refits start from that weight
+                tries = [entries[0]["smoothing"]] + [w for w in refold_smoothing if w != entries[0]["smoothing"]]
             folded = True
             for w in tries:
                 e = try_rung(r, w, ropts)

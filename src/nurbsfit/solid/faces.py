@@ -255,6 +255,45 @@
    fitted with the other faces' bridges (~3 CPU s more for the penguin's refit).  Meshes whose first layouts are convex
    never reach it.
 
+13. **Dense meshes** (issue 13's robustness sweep: the G+Smo duck subdivided once, 36506 vertices,
+   took 147 s against 20 s and came out 0.41 % / 3.76 % instead of 0.29 % / 2.66 %).  Where the
+   time and the accuracy went, profiled: (a) every candidate layout was made before the first was
+   fitted (13 harmonic layouts and ``nurbsfit.segment``'s: 45 of the dense duck's 56 s of layout
+   search; 6 s of the original duck's 8), (b) on the dense mesh every principal layout's Eq.-30
+   faces fold at the duck's crowded corner (faces 0, 2, 5; 302-357°) -- the same corner that folds
+   every refined rung of the original (module ``nurbsfit.pipeline.solid``) -- so the search fell
+   through to the "dihedral" layouts of step 9, whose footprint search (step 12: every point
+   against every triangle of its face) cost 156 s; (c) ``nurbsfit.segment``'s harmonic cylinder map
+   costs a sparse LU that grows faster than the mesh (dense femur, 40618 vertices: ~40 CPU s).  The
+   fit itself is linear in the points (the dense duck's fits 1-3 s) and Eq. 30's weight scales
+   with the data term, so a plain fit of the same layout on the subdivided mesh is the original's
+   (0.44 % / 3.67 %, 176.5°, with the original's labels carried over to the four children of every
+   triangle; the cube layouts differ by 0.9 % of the area, the labels' staircase along the
+   edges).  Now:
+
+   * each layout is made only when it is fitted (same order, same choice), and the last few are
+     kept (:func:`_make_layout`; the accuracy ladder's refits make the first rung's layout again),
+     as are the caps and belt per axis of :func:`nurbsfit.solid._cube_layout.cube_labels` (the
+     four layouts of an axis differ only in the corner turn and the phase); the labels are the
+     same bit for bit (27 layouts of the duck, femur and penguin compared with the main branch);
+   * a layout that fits within ``good_rms`` but whose Eq.-30 faces fold over an edge is fitted
+     again with ``refold_smoothing`` (the accuracy ladder's thin-plate 0.003) before the next
+     layout; on the dense duck the first layouts stay folded (327°) and the segment layout
+     unfolds (178.7°, 0.36 % / 3.80 % at 6 knots), and its refits climb from that weight to 10
+     knots: 0.24 % / 2.58 %, valid;
+   * a numeric thin-plate weight means the same at any density: the data term of a mesh with
+     more than :data:`MAX_DATA_POINTS` vertices weighs as that of so many points
+     (:func:`_data_scale`, uniform data weights below 1; Eq. 30's fits are unchanged by it, and
+     every mesh point is still measured).  Without it the 0.003 of the ladder would smooth the
+     subdivided duck four times less than the duck (``tests/test_solid_dense.py``: a subdivided
+     bumpy ellipsoid at thin-plate 0.01 deviates half as much uncapped, as much capped);
+   * ``nurbsfit.segment``'s layout is fitted only where no principal layout is convex (none of the
+     five shared meshes chooses it over a convex one).
+
+   ``benchmarks/bench_solid_mesh.py --subdivide dense`` has the figures: the five shared meshes
+   keep theirs; the dense duck 0.24 % / 2.58 % (was 0.41 / 3.76), femur 0.34 % / 1.50 % and the
+   tooth subdivided twice 0.36 % / 2.28 %, all valid, in well under 60 CPU s.
+
 :func:`edge_dihedrals` reports the interior dihedral angle per cube edge (sampled;
 smallest over the edge's interior, largest over all samples).  The deviation from the
 mesh is measured from every mesh vertex to the union of the six faces (the solid's
@@ -702,8 +741,37 @@ def _tri_areas(m):
     return 0.5 * np.linalg.norm(np.cross(x[f[:, 1]] - x[f[:, 0]], x[f[:, 2]] - x[f[:, 0]]), axis=1)
 
 
+#: the last few layouts made (:func:`_make_layout`), keyed by the mesh's bytes and the layout's settings:
+#: the accuracy ladder's refits make the first rung's layout again (``nurbsfit.segment``'s on a dense
+#: duck: 9-11 s each time)
+_LAYOUT_CACHE: dict = {}
+_LAYOUT_CACHE_SIZE = 4
+
+
 def _make_layout(m, ax, corner_angle, phase, cap_fraction, poles="extreme", balance=False, cuts=None):
-    """One cube layout (principal axis index ``ax`` or a direction): labels, parts, layout, corner sectors."""
+    """One cube layout (principal axis index ``ax`` or a direction): labels, parts, layout, corner sectors.
+
+    Deterministic in the mesh and the settings, so the last :data:`_LAYOUT_CACHE_SIZE` are kept
+    (a dict shallow-copied out: callers may set keys of their own)."""
+    import hashlib
+
+    h = hashlib.sha1(np.ascontiguousarray(m.vertices, float).tobytes())
+    h.update(np.ascontiguousarray(m.faces, np.int64).tobytes())
+    axk = ax if isinstance(ax, (str, type(None), int, np.integer)) else tuple(np.asarray(ax, float).ravel().tolist())
+    ck = cuts if isinstance(cuts, (str, type(None))) else tuple(np.asarray(cuts, float).ravel().tolist())
+    key = (h.hexdigest(), str(axk), float(corner_angle), float(phase), str(cap_fraction), poles, bool(balance), str(ck))
+    if key in _LAYOUT_CACHE:
+        hit = _LAYOUT_CACHE[key]
+        return dict(hit, linfo=dict(hit["linfo"]))
+    out = _make_layout_uncached(m, ax, corner_angle, phase, cap_fraction, poles, balance, cuts)
+    _LAYOUT_CACHE[key] = out
+    while len(_LAYOUT_CACHE) > _LAYOUT_CACHE_SIZE:
+        _LAYOUT_CACHE.pop(next(iter(_LAYOUT_CACHE)))
+    return dict(out, linfo=dict(out["linfo"]))
+
+
+def _make_layout_uncached(m, ax, corner_angle, phase, cap_fraction, poles="extreme", balance=False, cuts=None):
+    """:func:`_make_layout` without the cache."""
     from ..fit import find_layout
     from ..fit.multipatch import split_by_labels
     from ._cube_layout import cube_labels
@@ -747,6 +815,27 @@ def _make_layout(m, ax, corner_angle, phase, cap_fraction, poles="extreme", bala
     linfo = dict(linfo, corner_angle_deg=float(corner_angle), phase=float(phase),
                  max_corner_sector_deg=float(sectors.max()), min_corner_sector_deg=float(sectors.min()))
     return {"labels": labels, "linfo": linfo, "parts": parts, "layout": layout, "sectors": sectors}
+
+
+#: the data term of a denser mesh counts as that of this many points (fit_box_faces ``max_data_points``):
+#: above every shared mesh (femur 10156 vertices, duck 9128), so their fits are unchanged
+MAX_DATA_POINTS = 12000
+
+
+def _data_scale(n_points, max_data_points=None) -> float:
+    """Data weight of every point: ``min(1, max_data_points / n_points)``.
+
+    The least-squares data term ``Σ_k |S(u_k) - p_k|²`` grows with the number of points while
+    the thin-plate term does not, so a numeric smoothing weight (the accuracy ladder's 0.003, the
+    dihedral refits' 0.001) smooths a subdivided mesh of the same shape 4 times less; with the
+    weights capped the data term of a dense scan weighs as that of ``max_data_points`` well-spread
+    points (its mean over the same surface, in expectation).  Eq. 30's weight is proportional to
+    the data term and unchanged by the scale.
+    """
+    cap = MAX_DATA_POINTS if max_data_points is None else max_data_points
+    if not cap or n_points <= cap:
+        return 1.0
+    return float(cap) / float(n_points)
 
 
 #: rounds of stretch reweighting of a "dihedral" layout's face maps when they crush a protrusion
@@ -899,30 +988,46 @@ def _footprint_uvs(m, params, uvs, faces, axis):
         orig = q - 1e-6 * scale * vn
         foot = c + np.outer((q - c) @ e, e)
         new = out[i].copy()
+        # the segment from a point to its foot on the axis is perpendicular to the axis (its height
+        # along ``e`` is the point's, up to the 1e-6 inward step), so only the triangles whose height
+        # range holds it can cross it: points in height order, per chunk the triangles of its slab
+        # (the same crossings as all triangles, in the same order; the dense duck's 156 s was this
+        # test against every triangle of the face)
+        hp = (q - c) @ e
+        tri_h = np.stack([(A - c) @ e, (B - c) @ e, (C - c) @ e], axis=1)
+        t_lo, t_hi = tri_h.min(axis=1), tri_h.max(axis=1)
+        by_h = np.argsort(hp, kind="stable")
+        margin = 2e-6 * scale
         for s0 in range(0, len(q), 256):
-            o = orig[s0:s0 + 256][:, None, :]
-            d = (foot[s0:s0 + 256] - orig[s0:s0 + 256])[:, None, :]
-            h = np.cross(d, e2[None])
-            det = np.einsum("ijk,jk->ij", h, e1)
+            idx = by_h[s0:s0 + 256]
+            cand = np.flatnonzero((t_hi >= hp[idx].min() - margin) & (t_lo <= hp[idx].max() + margin))
+            if cand.size == 0:
+                continue
+            Ac, e1c, e2c, locc = A[cand], e1[cand], e2[cand], loc[cand]
+            o = orig[idx][:, None, :]
+            d = (foot[idx] - orig[idx])[:, None, :]
+            h = np.cross(d, e2c[None])
+            det = np.einsum("ijk,jk->ij", h, e1c)
             ok = np.abs(det) > 1e-14 * scale ** 3
             inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
-            sv = o - A[None]
+            sv = o - Ac[None]
             u = inv * np.einsum("ijk,ijk->ij", sv, h)
-            qq = np.cross(sv, e1[None])
+            qq = np.cross(sv, e1c[None])
             v = inv * np.einsum("ijk,ijk->ij", d, qq)
-            t = inv * np.einsum("jk,ijk->ij", e2, qq)
+            t = inv * np.einsum("jk,ijk->ij", e2c, qq)
             hit = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 1e-6) & (t < 1)
             tt = np.where(hit, t, -1.0)
             last = np.argmax(tt, axis=1)
             has = tt[np.arange(len(last)), last] > 0
             # a crossing of the point's own triangles next to it is no layer behind it
-            own = (loc[None, :, :] == np.arange(s0, s0 + len(o))[:, None, None]).any(axis=2)
+            own = (locc[None, :, :] == idx[:, None, None]).any(axis=2)
             for r in np.flatnonzero(has):
                 j = last[r]
                 if own[r, j]:
                     continue
                 uu, vv = u[r, j], v[r, j]
-                new[s0 + r] = (1 - uu - vv) * out[i][loc[j, 0]] + uu * out[i][loc[j, 1]] + vv * out[i][loc[j, 2]]
+                lj = locc[j]
+                new[idx[r]] = (1 - uu - vv) * out[i][lj[0]] + uu * out[i][lj[1]] + vv * out[i][lj[2]]
                 moved += 1
         out[i] = new
     return out, moved
@@ -965,8 +1070,12 @@ def _bridge_weights(scaled, inner):
 
 def _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds, anisotropic=True, reweight=0,
              unfold=0, unfold_radius=0.04, end_knots=0, reweight_crushed=None, max_anisotropy=None,
-             unfold_soft=None, unfold_raise=0, unfold_raise_factor=1.25, class_knots=None, footprint=False):
-    """The constrained fit of one layout (:func:`_make_layout`)."""
+             unfold_soft=None, unfold_raise=0, unfold_raise_factor=1.25, class_knots=None, footprint=False,
+             data_scale=1.0):
+    """The constrained fit of one layout (:func:`_make_layout`).
+
+    ``data_scale`` (<= 1) multiplies every point's data weight (:func:`_data_scale`: a dense mesh's
+    data term counts as that of :data:`MAX_DATA_POINTS` points); the reported ``rms`` is unscaled."""
     from ..fit.multipatch import fit_multipatch, parametrize_patches
 
     labels, linfo, parts, layout = lay["labels"], lay["linfo"], lay["parts"], lay["layout"]
@@ -997,6 +1106,9 @@ def _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds, a
 
     def constrained(pts_, uvs_, w_=None):
         nonlocal sign
+        if data_scale != 1.0:
+            w_ = [np.full(len(q), float(data_scale)) for q in pts_] if w_ is None else \
+                [float(data_scale) * np.asarray(w, float) for w in w_]
         kw_ = kw if w_ is None else dict(kw, point_weights=w_)
         fit_ = fit_multipatch(pts_, uvs_, **kw_)
         if sign is None:
@@ -1110,7 +1222,7 @@ def _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds, a
     return {"folds": int(folds), "labels": labels, "linfo": linfo, "layout": layout, "params": params,
             "pinfo": pinfo, "fit": fit,
             "sign": sign, "n_constraints": n_constraints, "rounds": rounds, "max_dihedral": float(max(dense)),
-            "rms": float(np.sqrt(fit.f / sum(len(q) for q in pts))), "class_knots": class_counts,
+            "rms": float(np.sqrt(fit.f / float(data_scale) / sum(len(q) for q in pts))), "class_knots": class_counts,
             "reweight": int(reweight), "crushed_fraction": float(crushed), "n_unfold_dropped": n_dropped,
             "n_footprint": int(n_footprint), "footprint_faces": list(footprint_faces),
             "n_unfold_raised": n_raised,
@@ -1126,7 +1238,8 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
                   dihedral_layouts: int = 3, quiet: bool = True, phase=None,
                   end_knots: int = 0, reweight_crushed=None, unfold: int = 0, unfold_radius=None,
                   max_anisotropy=None, unfold_soft=None, unfold_raise: int = 0,
-                  unfold_raise_factor: float = 1.25, class_knots=None, footprint: bool = False) -> BoxFacesFit:
+                  unfold_raise_factor: float = 1.25, class_knots=None, footprint: bool = False,
+                  max_data_points=None, refold_smoothing=()) -> BoxFacesFit:
     """Six faces of a topological box fitted together to a closed genus-0 triangulation.
 
     Parameters
@@ -1194,6 +1307,14 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
         relative, than it raises its RMS deviation (:func:`_footprint_choice`; step 12)
     class_knots : with ``axis`` given: one interior knot array per direction class of the layout
         (:func:`adapted_class_knots` of an earlier fit on the same layout) instead of ``knots``
+    max_data_points : the data term of a mesh with more vertices (after ``min_vertices``) counts as
+        that of this many points: every data weight is ``max_data_points / n_vertices``
+        (:func:`_data_scale`; default :data:`MAX_DATA_POINTS`; 0: weight 1 at any density).  Eq. 30's
+        weights scale with the data and are unchanged by it; a
+        number ``smoothing`` then means the same on a denser scan of the same shape
+    refold_smoothing : thin-plate weights (numbers) tried in turn on a layout whose ``smoothing="paper"``
+        fit leaves a reflex edge although it fits within ``good_rms``, before the next layout (the
+        accuracy ladder passes ``nurbsfit.pipeline.solid.REFOLD_SMOOTHING``); empty: none
     end_knots : extra interior knots per end of every knot vector, each halving the end
         span again (0: uniform): control points gathered at the cube's edges and corners,
         where the convex-edge constraints cost the most deviation
@@ -1241,33 +1362,65 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
             cands = [(k, ca, ph) for k in (0, 1, 2) for ca in (30.0, 0.0) for ph in (0.125, 0.0)]
             cands = cands[:int(max(1, layouts))]
             cands.append(("segment", 0.0, 0.0))  # nurbsfit.segment's layout, after the others
-        tried, best, lays = [], None, []
+        tried, best = [], None
         x0 = np.asarray(m.vertices, float)
         diag0 = float(np.linalg.norm(x0.max(axis=0) - x0.min(axis=0)))
-        t = time.perf_counter()
+        scale = _data_scale(m.n_vertices, max_data_points)
+        akw = dict(anisotropic=anisotropic, reweight=reweight, end_knots=end_knots,
+                   reweight_crushed=reweight_crushed, unfold=int(unfold),
+                   unfold_radius=_UNFOLD_RADIUS if unfold_radius is None else unfold_radius,
+                   max_anisotropy=max_anisotropy, unfold_soft=unfold_soft,
+                   unfold_raise=unfold_raise, unfold_raise_factor=unfold_raise_factor,
+                   class_knots=class_knots, footprint=footprint, data_scale=scale)
+        # each layout made only when it is fitted (in the order of ``cands``; sorting by the corner
+        # sectors predicted the fits worse): the first convex one usually ends the search, and a
+        # layout costs as much as a fit (dense duck: 13 layouts made up front were 45 of 56 s)
+        n_made = 0
         for (ax, ca, ph) in cands:
+            if n_made >= int(max(1, layouts)) + 1:
+                break
+            if isinstance(ax, str) and ax == "segment" and axis is None and best is not None \
+                    and best["max_dihedral"] < 180.0:
+                # nurbsfit.segment's layout only where no principal layout is convex: its harmonic
+                # cylinder map is the costliest candidate and grows faster than the mesh (sparse LU:
+                # dense femur, 40618 vertices, ~40 CPU s; the five shared meshes never choose it over
+                # a convex principal layout)
+                tried.append({"axis": "segment", "skipped": "a principal layout is convex"})
+                continue
+            t = time.perf_counter()
             try:
-                lays.append(_make_layout(m, ax, ca, ph, cap_fraction, poles=poles, balance=balance, cuts=cuts))
+                lay = _make_layout(m, ax, ca, ph, cap_fraction, poles=poles, balance=balance, cuts=cuts)
             except (InputError, RankDeficientFitError) as exc:
                 tried.append({"axis": ax if not hasattr(ax, "tolist") else list(map(float, ax)),
                               "corner_angle_deg": ca, "phase": ph, "error": str(exc)})
-        seconds["layout"] = time.perf_counter() - t
-        # (kept in the order made: sorting by the corner sectors predicted the fits worse)
-        for lay in lays[:int(max(1, layouts)) + 1]:
+                continue
+            finally:
+                seconds["layout"] += time.perf_counter() - t
+            n_made += 1
             try:
-                att = _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds,
-                               anisotropic=anisotropic, reweight=reweight, end_knots=end_knots,
-                               reweight_crushed=reweight_crushed, unfold=int(unfold),
-                               unfold_radius=_UNFOLD_RADIUS if unfold_radius is None else unfold_radius,
-                               max_anisotropy=max_anisotropy, unfold_soft=unfold_soft,
-                               unfold_raise=unfold_raise, unfold_raise_factor=unfold_raise_factor,
-                               class_knots=class_knots, footprint=footprint)
+                att = _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds, **akw)
             except (InputError, RankDeficientFitError) as exc:
                 tried.append({**{k: lay["linfo"][k] for k in ("axis", "corner_angle_deg", "phase")}, "error": str(exc)})
                 continue
             tried.append({**{k: lay["linfo"][k] for k in ("axis", "corner_angle_deg", "phase",
                                                           "max_corner_sector_deg")},
                           "max_dihedral_deg": att["max_dihedral"], "rms_param": att["rms"]})
+            att["smoothing"] = smoothing
+            if att["max_dihedral"] >= 180.0 and isinstance(smoothing, str) and att["rms"] <= good_rms * diag0:
+                # a layout that fits well but whose Eq.-30 faces fold over an edge (the duck's crowded
+                # corner of faces 0, 2, 5) is fitted again with the stiffer thin-plate weights of
+                # ``refold_smoothing`` before the next layout, as the accuracy ladder does at finer knots
+                for w in refold_smoothing:
+                    try:
+                        att2 = _attempt(m, lay, method, p, r, float(w), edge_angle, max_rounds, seconds, **akw)
+                    except (InputError, RankDeficientFitError):
+                        continue
+                    tried.append({**tried[-1], "smoothing": float(w), "max_dihedral_deg": att2["max_dihedral"],
+                                  "rms_param": att2["rms"]})
+                    if att2["max_dihedral"] < 180.0:
+                        att = att2
+                        att["smoothing"] = float(w)
+                        break
             # no reflex edge first, then the smaller deviation
             key = (att["max_dihedral"] >= 180.0, att["rms"])
             if best is None or key < (best["max_dihedral"] >= 180.0, best["rms"]):
@@ -1303,7 +1456,7 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
                     try:
                         att = _attempt(m, lay, method, p, r, smoothing, edge_angle, max_rounds, seconds,
                                        anisotropic=anisotropic, reweight=reweight or "auto", unfold=_UNFOLD_ROUNDS,
-                                       unfold_radius=_UNFOLD_RADIUS)
+                                       unfold_radius=_UNFOLD_RADIUS, data_scale=scale)
                     except (InputError, RankDeficientFitError, MeshTopologyError) as exc:
                         tried.append({**{k: lay["linfo"][k] for k in ("axis", "corner_angle_deg")},
                                       "layout": "dihedral", "error": str(exc)})
@@ -1325,7 +1478,7 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
                     break
         if best is None:
             raise MeshTopologyError(f"{mesh.name}: no cube layout of the closed mesh could be fitted "
-                                    f"({'; '.join(t['error'] for t in tried)})")
+                                    f"({'; '.join(t['error'] for t in tried if 'error' in t)})")
         labels, linfo, layout, params, pinfo, fit, sign = (best[k] for k in (
             "labels", "linfo", "layout", "params", "pinfo", "fit", "sign"))
         n_constraints, rounds = best["n_constraints"], best["rounds"]
@@ -1362,6 +1515,7 @@ def fit_box_faces(mesh, *, degrees=(2, 2), knots=(6, 6), smoothing="paper", edge
         bar.update(1)
     seconds["total"] = time.perf_counter() - t0
     info = {"degrees": [p, p], "knots": [r, r], "knots_per_direction_class": best["class_knots"],
+            "smoothing": best.get("smoothing", smoothing), "data_scale": float(scale),
             "n_control_per_face": [list(c.shape[:2]) for c in fit.control_points],
             "edge_angle_deg": float(edge_angle), "end_knots": int(end_knots), "reweight_rounds": int(best["reweight"]),
             "crushed_fraction": best["crushed_fraction"], "crushed_area_shares": best["crushed_area_shares"],

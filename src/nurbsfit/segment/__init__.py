@@ -1082,11 +1082,16 @@ def segment(mesh, *, patches: int | None = None, seed: int = 0) -> Segmentation:
     if patches is None and n_b:
         q_o = None if own is None else _layout_quality(mesh, graph, own[0], own[1], maps)
         fill_notes = []
-        if q_o is None or q_o[0]:
+        # the general layout's holes are free sides of its Voronoi regions: measured (bench_closed --holed,
+        # default runs) the tooth with three 4 % holes RMS 0.38 / max 1.85 / surface-to-mesh 9.1 % of the
+        # diagonal on it, 0.12 / 0.84 / 0.76 % framed; the duck with three 0.133 / 1.15 / 1.64 against
+        # 0.106 / 0.92 / 3.1: framed where it keeps as many rules
+        general = own is not None and str(own[3]).startswith("general")
+        if q_o is None or q_o[0] or general:
             got = _with_holes_filled(mesh, seed, mode, fill_notes)
         if got is not None:
             q_f = _layout_quality(mesh, graph, got[0], got[1], maps)
-            keep = q_o is None or q_f[:2] < q_o[:2]
+            keep = q_o is None or q_f[:2] < q_o[:2] or (general and q_f[0] <= q_o[0])
             if keep:
                 notes.extend(fill_notes)
             notes.append("the surface's own layout " + (f"could not be made ({str(own_err)[:120]})" if q_o is None

@@ -549,10 +549,10 @@ def test_a_disk_with_a_small_hole_gets_no_sliver_patches():
     assert len(topology(m).boundary_loops) == 2
     seg = segment(m, patches="fit")
     assert seg.n_vertices.min() >= 50 and seg.aspect_ratio.max() <= 4.0
-    # the annulus' own layout is the general one (no slivers); the small hole framed keeps the rules as
-    # well, so it is kept: the face one patch, the hole cut out with a frame of four
-    assert "small hole(s) filled" in seg.method and seg.n_patches == 4
-    assert any("own layout breaks 0" in n for n in seg.notes)
+    # the annulus' own layout is the general one (no slivers), kept: it breaks no rule and the face's rim
+    # is no hole (a framed layout is preferred on a tie only where every loop is a hole)
+    assert seg.method.startswith("general")
+    assert any("patch of 12 vertices" in n for n in seg.notes)
     _check_patches(m, seg)
     # the annulus layout itself (both loops kept) takes the general layout over the slivers
     from nurbsfit.mesh import boundary_loops, orient_faces

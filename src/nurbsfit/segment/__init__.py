@@ -899,6 +899,15 @@ def _layout(mesh, graph, rep, patches, mode, seed, notes, maps, pre=None):
     return labels, corners, info, method
 
 
+def _all_loops_small(mesh) -> bool:
+    """Whether every boundary loop is a small hole (``segment._holes.HOLE_FILL_SHARE``)."""
+    from ._holes import HOLE_FILL_SHARE, fan_shares
+
+    loops = _oriented_loops(mesh)
+    return bool(loops) and max(fan_shares(np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces),
+                                          loops)) <= HOLE_FILL_SHARE
+
+
 def _layout_quality(mesh, graph, labels, corners, maps):
     """``(rules broken, worst mean area distortion, what)`` of a layout: a patch under
     ``MIN_PATCH_VERTICES`` vertices on a mesh of >= 2000, a worst aspect ratio above ``RING_ASPECT``,
@@ -1085,8 +1094,11 @@ def segment(mesh, *, patches: int | None = None, seed: int = 0) -> Segmentation:
         # the general layout's holes are free sides of its Voronoi regions: measured (bench_closed --holed,
         # default runs) the tooth with three 4 % holes RMS 0.38 / max 1.85 / surface-to-mesh 9.1 % of the
         # diagonal on it, 0.12 / 0.84 / 0.76 % framed; the duck with three 0.133 / 1.15 / 1.64 against
-        # 0.106 / 0.92 / 3.1: framed where it keeps as many rules
-        general = own is not None and str(own[3]).startswith("general")
+        # 0.106 / 0.92 / 3.1: framed where it keeps as many rules, when every loop is a hole (the face scan
+        # with three 2 % holes, its rim kept: 0.384 / 2.21 / 2.39 on the general layout, 0.296 / 1.42 /
+        # 8.55 framed, a bulge: the general layout kept there)
+        general = (own is not None and str(own[3]).startswith("general")
+                   and _all_loops_small(mesh))
         if q_o is None or q_o[0] or general:
             got = _with_holes_filled(mesh, seed, mode, fill_notes)
         if got is not None:

@@ -633,3 +633,31 @@ def test_a_closed_surface_with_small_holes_framed_is_the_cube_layout_and_a_frame
     m2 = orient_faces(TriMesh(np.asarray(m.vertices)[perm], inv[np.asarray(m.faces)], name="shuffled"), outward=True)
     got2 = seg_mod._with_holes_filled(m2, 0, None, [])
     assert got2 is not None and len(got2[1]) == len(corners)
+
+
+def test_a_hole_small_in_its_patch_is_framed_inside_a_cap_around_it():
+    """A hole holding under HOLE_CAP_SHARE of its patch gets an inset cap around it first (its centre the
+    tip), then the frame inside that cap: 6 + 4 + 3 patches, every frame patch touching the rim, and the
+    frame patches no longer taper from a whole cube side to the tiny rim (the worst aspect ratio stays low)."""
+    import sys
+
+    from nurbsfit.mesh import boundary_loops, orient_faces
+    from nurbsfit.segment._holes import HOLE_CAP_SHARE
+    from nurbsfit.segment._meshgraph import edge_graph
+
+    seg_mod = sys.modules["nurbsfit.segment"]
+    m = orient_faces(_punched_ico([(1.0, 0.0, 0.0)], 0.07, sub=5), outward=True)
+    got = seg_mod._with_holes_filled(m, 0, None, [])
+    assert got is not None
+    labels, corners, info, method = got
+    rec = info["holes"]["framed"][0]
+    assert rec["share_of_patch"] < HOLE_CAP_SHARE and len(rec["cap_inset"]) == 4
+    assert len(corners) == 6 + 4 + 3
+    seg = seg_mod._measure(m, edge_graph(m), labels, corners, method, [], dict(info))
+    _check_patches(m, seg)
+    f = np.asarray(m.faces)
+    lp = boundary_loops(m)[0]
+    around = np.unique(seg.labels[np.isin(f, lp).any(axis=1)])
+    assert sorted(around.tolist()) == sorted(rec["frame"]) or len(around) == 4
+    assert all((seg.side_neighbours[k] == -1).sum() == 1 for k in around)
+    assert seg.aspect_ratio.max() < 3.0

@@ -40,6 +40,9 @@ from ..errors import MeshTopologyError
 #: powerplant annulus 0.20 / 0.36; holes: femur_sack 0.011, torus_open_genus1 0.034, punched holes of
 #: 1-4 % of the diagonal 0.0003-0.0093
 HOLE_FILL_SHARE = 0.05
+#: a hole holding less than this share of its patch's area is framed inside a cap around it (an inset
+#: with the hole's centre as the tip: the cap holds 2-25 % of the patch), the cap then framed
+HOLE_CAP_SHARE = 0.02
 
 
 def _area(x, f):
@@ -174,47 +177,73 @@ def frame_holes(xf, ff, graph, labels, corners, holes, *, min_vertices=0):
         fan_v[h["loop"]] = True
         fan_v[h["centre"]] = True
     caps, rec = [], []
+
+    def split(lab0, lab1, cor0, k, new_ids, **kw):
+        """``inset_split`` of patch ``k`` checked: ``(labels, corners)`` or ``(None, why)``."""
+        out, why = inset_split(xf, graph, lab1, k, cor0[k], new_ids, avoid=avoid, min_vertices=min_vertices, **kw)
+        if out is None:
+            return None, f"patch {k}: {why}"
+        mine = [k] + list(new_ids)
+        others = set(np.unique(lab0[out != lab0]).tolist()) - set(mine)
+        jc = {q: _junction_list(graph, out, q) for q in mine}
+        bad = [q for q in mine if jc[q] is None or len(jc[q]) != 4]
+        # a neighbour that gave faces keeps its corners: it must stay a disk with the same junctions
+        bad += [q for q in sorted(others) if _junctions_of(graph, out, q) != _junctions_of(graph, lab0, q)]
+        if bad:
+            return None, f"patch {k}: patches {bad} would not be disks with four corners"
+        cor1 = cor0 + [None] * 4
+        for q in mine:
+            cor1[q] = jc[q]
+        return out, cor1
+
+    area = _area(np.asarray(xf, np.float64), np.asarray(ff, np.int64))
     for i, h in enumerate(holes):
-        n = len(cor)
         cap = np.zeros(len(ff), bool)
         cap[h["faces"]] = True
         avoid = fan_v.copy()
         avoid[h["loop"]] = False
         avoid[h["centre"]] = False
-        new_ids = [n, n + 1, n + 2, n + 3]
         whys, out = [], None
         for lab2, k in hole_in_one_patch(graph, lab, cor, h):
             if lab2 is None:
                 whys.append(k)
                 break
-            out, why = inset_split(xf, graph, lab2, k, cor[k], new_ids, cap=cap, avoid=avoid,
-                                   min_vertices=min_vertices)
-            if out is None:
-                whys.append(f"patch {k}: {why}")
-                continue
-            mine = [k] + new_ids
-            others = set(np.unique(lab[out != lab]).tolist()) - set(mine)
-            jc = {q: _junction_list(graph, out, q) for q in mine}
-            bad = [q for q in mine if jc[q] is None or len(jc[q]) != 4]
-            # a neighbour that gave faces keeps its corners: it must stay a disk with the same junctions
-            bad += [q for q in sorted(others) if _junctions_of(graph, out, q) != _junctions_of(graph, lab, q)]
-            if bad:
-                whys.append(f"patch {k}: patches {bad} would not be disks with four corners")
-                continue
-            break
+            # a hole small in its patch is framed inside a cap around it first (an inset with the hole's
+            # centre as its tip): a frame from the patch's corners to a tiny rim tapers to slivers; the
+            # frame in the patch itself where that cannot be cut
+            share = float(area[h["faces"]].sum() / max(area[lab2 == k].sum(), 1e-300))
+            ways = [True, False] if share < HOLE_CAP_SHARE else [False]
+            for with_cap in ways:
+                lab3, cor2, k2, pre = lab2, cor, k, None
+                if with_cap:
+                    n = len(cor2)
+                    got, c2 = split(lab, lab2, cor2, k, [n, n + 1, n + 2, n + 3], tip=h["centre"], contain=cap)
+                    if got is None:
+                        whys.append(f"cap around the hole: {c2}")
+                        continue
+                    lab3, cor2, k2, pre = got, c2, n + 3, [int(k), n, n + 1, n + 2]
+                n = len(cor2)
+                new_ids = [n, n + 1, n + 2, n + 3]
+                out, c3 = split(lab3, lab3, cor2, k2, new_ids, cap=cap)
+                if out is not None and with_cap and min_vertices:
+                    nv = min(len(np.unique(ff[out == q].reshape(-1))) for q in [k2] + new_ids[:3] + pre)
+                    if nv < min_vertices:
+                        out, c3 = None, f"the frame inside the cap would have a patch of {nv} < {min_vertices} vertices"
+                if out is not None:
+                    break
+                whys.append(c3)
+            if out is not None:
+                break
         else:
             out = None
         if out is None or lab2 is None:
             raise MeshTopologyError(f"hole {i} ({len(h['loop'])} rim vertices): no frame around it could be cut ("
                                     + "; ".join(dict.fromkeys(whys))[:200] + ")")
-        moved = int(np.count_nonzero(lab2 != lab))
-        cor = cor + [None] * 4
-        for q in mine:
-            cor[q] = jc[q]
+        cor = c3
         lab = out
         caps.append(n + 3)
-        rec.append({"hole": i, "rim_vertices": int(len(h["loop"])), "patch": int(k), "faces_moved": moved,
-                    "frame": [int(k)] + new_ids[:3]})
+        rec.append({"hole": i, "rim_vertices": int(len(h["loop"])), "patch": int(k), "share_of_patch": round(share, 5),
+                    "frame": [int(k2)] + new_ids[:3], **({"cap_inset": pre} if pre else {})})
     # drop the fans (the caps) and renumber the patches
     keep = [q for q in range(len(cor)) if q not in set(caps)]
     new_of = -np.ones(len(cor), np.int64)

@@ -80,7 +80,7 @@ def _junctions(graph, lab, k) -> int:
 
 
 def inset_split(x, graph: EdgeGraph, lab, k, corners_k, new_ids, *, uv=None, ratio=None, squeeze=1e-2,
-                min_vertices: int = 0, cap=None, avoid=None):
+                min_vertices: int = 0, cap=None, avoid=None, tip=None, contain=None):
     """Labels with patch ``k`` split into a frame of four (``k`` and ``new_ids[:3]``) and a cap (``new_ids[3]``).
 
     Returns ``(labels, why)``: the new labels (None when the split is not possible) and a short
@@ -89,7 +89,8 @@ def inset_split(x, graph: EdgeGraph, lab, k, corners_k, new_ids, *, uv=None, rat
     a cut can start there; the neighbour that gives the fan changes too.  ``cap``: a mask over
     all faces giving the cap (inside ``k``, off its boundary: a filled hole,
     :mod:`nurbsfit.segment._holes`) instead of the superlevel set around the squeezed tip;
-    ``avoid``: a mask over the vertices the frame's cuts must not pass (other holes).
+    ``avoid``: a mask over the vertices the frame's cuts must not pass (other holes); ``tip``: the
+    cap's tip (a vertex id) instead of the squeezed one, ``contain``: faces (a mask) the cap must hold.
     """
     f = graph.faces
     lab = np.array(lab, np.int64)
@@ -175,9 +176,14 @@ def inset_split(x, graph: EdgeGraph, lab, k, corners_k, new_ids, *, uv=None, rat
         if not loc.any() or int(np.count_nonzero(cap)) != int(loc.sum()):
             return None, "the cap is not inside the patch"
     else:
-        loc = _cap_around_tip(x, xl, fl, gl, outer, on_b, ratio, squeeze, min_vertices)
+        tl = None if tip is None else int(np.searchsorted(used, int(tip)))
+        if tl is not None and (tl >= len(used) or used[tl] != int(tip)):
+            return None, "the tip is not in the patch"
+        loc = _cap_around_tip(x, xl, fl, gl, outer, on_b, ratio, squeeze, min_vertices, tip=tl)
         if isinstance(loc, str):
             return None, loc
+        if contain is not None and not loc[np.asarray(contain, bool)[fidx]].all():
+            return None, "the cap does not hold the faces it must"
     # the cuts: shortest in the patch's map for a given cap (a hole: it can sit near a side, where
     # shortest paths on the surface hug the side and wall a corner off; in the map, paths from
     # corners to targets in the same cyclic order do not cross), on the surface around a tip
@@ -185,7 +191,7 @@ def inset_split(x, graph: EdgeGraph, lab, k, corners_k, new_ids, *, uv=None, rat
                   None if avoid is None else np.asarray(avoid, bool)[used], mid_fans=cap is not None)
 
 
-def _cap_around_tip(x, xl, fl, gl, outer, on_b, ratio, squeeze, min_vertices):
+def _cap_around_tip(x, xl, fl, gl, outer, on_b, ratio, squeeze, min_vertices, tip=None):
     """The cap (a 0/1 mask over the patch's faces) around the squeezed tip, or why there is none."""
     from scipy.sparse.csgraph import dijkstra
 
@@ -195,10 +201,11 @@ def _cap_around_tip(x, xl, fl, gl, outer, on_b, ratio, squeeze, min_vertices):
     # ---- the tip: the squeezed vertex farthest from the boundary
     A = edge_length_graph(xl, gl.edges)
     dist = dijkstra(A, directed=False, indices=outer, min_only=True)
-    sq = fl[ratio < squeeze].reshape(-1)
-    if sq.size == 0:
-        sq = fl[int(np.argmin(ratio))]
-    tip = int(sq[np.argmax(dist[sq])])
+    if tip is None:
+        sq = fl[ratio < squeeze].reshape(-1)
+        if sq.size == 0:
+            sq = fl[int(np.argmin(ratio))]
+        tip = int(sq[np.argmax(dist[sq])])
     if on_b[tip]:
         return "the squeezed region touches the patch boundary"
     # ---- g: harmonic, 0 on the boundary, 1 at the tip; the cap {g > c}

@@ -3,7 +3,10 @@
 ``nurbsfit.examples.holed_plate`` at several sizes: genus 2 and 3 closed, genus 2 with a hole, genus 1
 with two holes, a pair of pants (genus 0, three loops); then shared closed scans with holes punched
 (``--no-scans`` skips them; three to four round holes of 4 % of the diagonal at farthest-point spread
-triangles: genus 0 with three or more loops, irregular triangles).  For each: whether ``nurbsfit.segment``
+triangles: genus 0 with three or more loops, irregular triangles).  Where every boundary loop is a small
+hole (the punched scans and plates), ``segment`` also makes the layout of the surface with its holes
+filled and each cut out with a frame of four (:mod:`nurbsfit.segment._holes`) and keeps it on a tie of
+the layout rules, so those rows can show the framed layout rather than the general one.  For each: whether ``nurbsfit.segment``
 (``patches="fit"``, what ``nurbsfit surface`` uses) cuts it, the patches, the smallest patch's vertex
 count (the issue's rule: >= 50 on a mesh of >= 2000 vertices), the worst aspect ratio, the partitions
 tried and the seconds.  No data files needed.

@@ -1082,15 +1082,28 @@ def segment(mesh, *, patches: int | None = None, seed: int = 0) -> Segmentation:
     # and the surface has small holes, also the layout of the surface with its holes filled, each cut
     # out with a frame of four (segment._holes); the one breaking fewer rules (then less squeezed) is kept
     own_notes = []
-    try:
-        own = _layout(mesh, graph, rep, patches, mode, seed, own_notes, maps)
-        own_err = None
-    except MeshTopologyError as exc:
-        own, own_err = None, exc
     got = None
-    if patches is None and n_b:
+    early, early_notes, tried = None, [], False
+    if patches is None and n_b and takes_general_layout(genus, n_b) and _all_loops_small(mesh):
+        # every loop a hole on a surface whose own layout is the general one (which loses ties, below, and
+        # is the slow one: the duck with three 2 % holes 25 s): the framed layout first, the own one only
+        # where the framed breaks a rule
+        tried = True
+        early = _with_holes_filled(mesh, seed, mode, early_notes)
+        if early is not None and _layout_quality(mesh, graph, early[0], early[1], maps)[0] == 0:
+            notes.extend(early_notes)
+            notes.append("every boundary loop is a small hole and the layout with them framed breaks no layout "
+                         "rule: kept (the general layout not made)")
+            got = early
+    own = own_err = None
+    if got is None:
+        try:
+            own = _layout(mesh, graph, rep, patches, mode, seed, own_notes, maps)
+        except MeshTopologyError as exc:
+            own, own_err = None, exc
+    if got is None and patches is None and n_b:
         q_o = None if own is None else _layout_quality(mesh, graph, own[0], own[1], maps)
-        fill_notes = []
+        fill_notes = list(early_notes)
         # the general layout's holes are free sides of its Voronoi regions: measured (bench_closed --holed,
         # default runs) the tooth with three 4 % holes RMS 0.38 / max 1.85 / surface-to-mesh 9.1 % of the
         # diagonal on it, 0.12 / 0.84 / 0.76 % framed; the duck with three 0.133 / 1.15 / 1.64 against
@@ -1099,7 +1112,9 @@ def segment(mesh, *, patches: int | None = None, seed: int = 0) -> Segmentation:
         # 8.55 framed, a bulge: the general layout kept there)
         general = (own is not None and str(own[3]).startswith("general")
                    and _all_loops_small(mesh))
-        if q_o is None or q_o[0] or general:
+        if tried:
+            got = early
+        elif q_o is None or q_o[0] or general:
             got = _with_holes_filled(mesh, seed, mode, fill_notes)
         if got is not None:
             q_f = _layout_quality(mesh, graph, got[0], got[1], maps)

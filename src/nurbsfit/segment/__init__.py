@@ -115,11 +115,14 @@ Other topologies
   the layout, the filled surface is laid out as its topology says (the closed penguin's rings
   and insets, a torus), and each hole is cut out of the patch around it with a frame of four.
   Where the surface is a disk this is done only when its one-patch map is too distorted (a
-  well-shaped disk stays one patch).  The framed layout is kept when it keeps the layout rules
-  (no patch under 50 vertices on a mesh of >= 2000, worst aspect ratio <= ``RING_ASPECT``, no
-  mean area distortion above ``INSET_AREA_DISTORTION``); otherwise the surface's own layout is
-  made too and the one breaking fewer rules (then less squeezed) is kept.  Measured
-  (``nurbsfit segment --patches fit``): the penguin with one hole of 3 % of the diagonal 29
+  well-shaped disk stays one patch).  The surface's own layout comes first; the framed layout is
+  made where the own one breaks a layout rule (a patch under 50 vertices on a mesh of >= 2000, worst
+  aspect ratio above ``RING_ASPECT``, a mean area distortion above ``INSET_AREA_DISTORTION``) or is
+  the general layout of a surface whose every loop is a hole (then the framed one is made first and
+  the general one only where the framed breaks a rule); the one breaking fewer rules (then less
+  squeezed) is kept, a general layout losing ties when every loop is a hole (its holes are free
+  sides of Voronoi regions: the tooth with three 4 % holes bulged 9 % of the diagonal on it).
+  Measured (``nurbsfit segment --patches fit``): the penguin with one hole of 3 % of the diagonal 29
   patches, one of 21 vertices, aspect 5.8, a patch at mean area distortion 3e4 -> 25 patches,
   smallest 60 vertices, aspect 3.87 (one flipper patch still squeezed: its corner is held by one
   triangle); the duck with three 4 % holes 15 patches in 2 s (was the general layout in 6 s).

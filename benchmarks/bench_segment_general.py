@@ -11,7 +11,7 @@ the layout rules, so those rows can show the framed layout rather than the gener
 count (the issue's rule: >= 50 on a mesh of >= 2000 vertices), the worst aspect ratio, the partitions
 tried and the seconds.  No data files needed.
 
-    OPENBLAS_NUM_THREADS=1 PYTHONPATH=src .venv/bin/python benchmarks/bench_segment_general.py [--no-scans]
+    OPENBLAS_NUM_THREADS=1 PYTHONPATH=src .venv/bin/python benchmarks/bench_segment_general.py [--no-scans | --scans-only]
 """
 
 from __future__ import annotations
@@ -52,7 +52,7 @@ def main() -> int:
     from nurbsfit.mesh import topology
     from nurbsfit.segment import segment
 
-    meshes = [(str(kw), lambda kw=kw: holed_plate(**kw)) for kw in CASES]
+    meshes = [] if "--scans-only" in sys.argv else [(str(kw), lambda kw=kw: holed_plate(**kw)) for kw in CASES]
     if "--no-scans" not in sys.argv:
         from pathlib import Path
 
@@ -64,7 +64,7 @@ def main() -> int:
                 print(f"{rel}: not found under {root}, skipped")
 
     print(f"{'plate':<46} {'V':>6} {'genus':>5} {'loops':>5} {'patches':>7} {'min V':>6} {'aspect':>6} "
-          f"{'tries':>5} {'s':>6}")
+          f"{'tries':>5} {'s':>6}  layout")
     ok, t_all = 0, time.perf_counter()
     for name, make in meshes:
         m = make()
@@ -78,7 +78,8 @@ def main() -> int:
             continue
         ok += 1
         print(f"{head} {s.n_patches:>7} {int(s.n_vertices.min()):>6} {float(s.aspect_ratio.max()):>6.2f} "
-              f"{s.info['partitions_tried']:>5} {time.perf_counter() - t0:>6.1f}", flush=True)
+              f"{s.info.get('partitions_tried', '-'):>5} {time.perf_counter() - t0:>6.1f}  "
+              f"{'framed' if 'holes' in s.info else s.method.split(' ')[0]}", flush=True)
     print(f"cut: {ok} of {len(meshes)} meshes, {time.perf_counter() - t_all:.0f} s in all")
     return 0
 

@@ -602,6 +602,19 @@ def test_fill_holes_closes_the_mesh_with_consistent_fans():
         assert 0.002 < s_ < 0.05
 
 
+def _framed(m, notes):
+    """segment's framed layout (segment._holes) of the oriented mesh ``m``, patches unset, seed 0."""
+    import sys
+
+    from nurbsfit.mesh import boundary_loops
+    from nurbsfit.segment._holes import fan_shares
+    from nurbsfit.segment._meshgraph import edge_graph
+
+    loops = boundary_loops(m)
+    shares = fan_shares(np.asarray(m.vertices, np.float64), np.asarray(m.faces), loops)
+    return sys.modules["nurbsfit.segment"]._with_holes_filled(m, edge_graph(m), loops, shares, 0, None, notes)
+
+
 @pytest.mark.parametrize("centres", [[(0, 0, 1)], [(0, 0, 1), (0.6, 0.6, -0.5)], [(1, 0, 0), (-1, 0, 0), (0, 1, 0)]])
 def test_a_closed_surface_with_small_holes_framed_is_the_cube_layout_and_a_frame_per_hole(centres):
     """The framed layout (segment._holes, which segment() takes where the surface's own layout breaks a
@@ -614,7 +627,7 @@ def test_a_closed_surface_with_small_holes_framed_is_the_cube_layout_and_a_frame
     seg_mod = sys.modules["nurbsfit.segment"]
     m = orient_faces(_punched_ico(centres, 0.25), outward=True)
     notes = []
-    got = seg_mod._with_holes_filled(m, 0, None, notes)
+    got = _framed(m, notes)
     assert got is not None, notes
     labels, corners, info, method = got
     assert "small hole(s) filled" in method and len(corners) == 6 + 3 * len(centres)
@@ -631,7 +644,7 @@ def test_a_closed_surface_with_small_holes_framed_is_the_cube_layout_and_a_frame
     perm = rng.permutation(m.n_vertices)
     inv = np.argsort(perm)
     m2 = orient_faces(TriMesh(np.asarray(m.vertices)[perm], inv[np.asarray(m.faces)], name="shuffled"), outward=True)
-    got2 = seg_mod._with_holes_filled(m2, 0, None, [])
+    got2 = _framed(m2, [])
     assert got2 is not None and len(got2[1]) == len(corners)
 
 
@@ -647,7 +660,7 @@ def test_a_hole_small_in_its_patch_is_framed_inside_a_cap_around_it():
 
     seg_mod = sys.modules["nurbsfit.segment"]
     m = orient_faces(_punched_ico([(1.0, 0.0, 0.0)], 0.07, sub=5), outward=True)
-    got = seg_mod._with_holes_filled(m, 0, None, [])
+    got = _framed(m, [])
     assert got is not None
     labels, corners, info, method = got
     rec = info["holes"]["framed"][0]

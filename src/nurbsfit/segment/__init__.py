@@ -766,15 +766,14 @@ def _oriented_loops(mesh):
     return boundary_loops(mesh)
 
 
-def _disk(mesh, graph, rep, patches, notes, par=None, share=None):
-    """One patch, or five when the one-patch map is too distorted (or ``patches == 5``); ``par``,
-    ``share``: the one-patch map and its squeezed share, when already made."""
+def _disk(mesh, graph, rep, patches, notes):
+    """One patch, or five when the one-patch map is too distorted (or ``patches == 5``)."""
     from ..param import parametrize
     from ._cube import cylinder_segmentation, disk_poles
 
-    par = parametrize(mesh) if par is None else par
+    par = parametrize(mesh)
     q = par.quality
-    share = squeezed_share(mesh, par) if share is None else share
+    share = squeezed_share(mesh, par)
     too = one_patch_map_too_distorted(mesh, par, share) is not None
     one = {"angle_distortion_mean_deg": float(q.angle_distortion_mean),
            "angle_distortion_max_deg": float(q.angle_distortion_max),
@@ -837,7 +836,7 @@ def _with_insets(mesh, graph, labels, corners, info, method, notes):
                                 f"four ({len(cor_i)} patches)")
 
 
-def _layout(mesh, graph, rep, patches, mode, seed, notes, maps, pre=None):
+def _layout(mesh, graph, rep, patches, mode, seed, notes, maps):
     """Labels, corners, info and method of the layout for this topology (:func:`segment`'s cases)."""
     n_b = len(rep.boundary_loops)
     genus = rep.genus
@@ -862,7 +861,7 @@ def _layout(mesh, graph, rep, patches, mode, seed, notes, maps, pre=None):
     elif n_b == 1 and genus == 0:
         _allowed(mesh, patches, (1,) + _RINGS(1), "a disk stays one piece or is cut into 4 k + 1 (k rings of "
                  "four from its boundary, and a cap)")
-        labels, corners, info, method = _disk(mesh, graph, rep, patches, notes, **(pre or {}))
+        labels, corners, info, method = _disk(mesh, graph, rep, patches, notes)
     elif n_b == 2 and genus == 0:
         _allowed(mesh, patches, _RINGS(0), "an annulus is cut into 4 k pieces (k rings of four)")
         from ._cube import cylinder_segmentation
@@ -902,15 +901,6 @@ def _layout(mesh, graph, rep, patches, mode, seed, notes, maps, pre=None):
     return labels, corners, info, method
 
 
-def _all_loops_small(mesh) -> bool:
-    """Whether every boundary loop is a small hole (``segment._holes.HOLE_FILL_SHARE``)."""
-    from ._holes import HOLE_FILL_SHARE, fan_shares
-
-    loops = _oriented_loops(mesh)
-    return bool(loops) and max(fan_shares(np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces),
-                                          loops)) <= HOLE_FILL_SHARE
-
-
 def _layout_quality(mesh, graph, labels, corners, maps):
     """``(rules broken, worst mean area distortion, what)`` of a layout: a patch under
     ``MIN_PATCH_VERTICES`` vertices on a mesh of >= 2000, a worst aspect ratio above ``RING_ASPECT``,
@@ -930,17 +920,16 @@ def _layout_quality(mesh, graph, labels, corners, maps):
     return len(broken), float(ad), ", ".join(broken) or "none"
 
 
-def _with_holes_filled(mesh, seed, mode, notes):
+def _with_holes_filled(mesh, graph, loops, shares, seed, mode, notes):
     """The layout of the mesh with its small holes filled, a frame of four around each hole
-    (:mod:`nurbsfit.segment._holes`), or None (with a note) when there are none or it fails."""
+    (:mod:`nurbsfit.segment._holes`), or None (with a note) when there are none or it fails.
+    ``loops``, ``shares``: the mesh's boundary loops and their fan shares (:func:`_holes.fan_shares`)."""
     from ..mesh import TriMesh
-    from ._holes import HOLE_FILL_SHARE, fan_shares, fill_holes, frame_holes
+    from ._holes import HOLE_FILL_SHARE, fill_holes, frame_holes
     from ._meshgraph import edge_graph
 
     x = np.asarray(mesh.vertices, np.float64)
     f = np.asarray(mesh.faces, np.int64)
-    loops = _oriented_loops(mesh)
-    shares = fan_shares(x, f, loops)
     small = [lp for lp, a in zip(loops, shares) if a <= HOLE_FILL_SHARE]
     if not small:
         return None
@@ -993,7 +982,7 @@ def _with_holes_filled(mesh, seed, mode, notes):
             method = ("cube (harmonic cylinder map, 6 patches)" if rings == 1 else
                       f"harmonic cylinder map, two caps and {rings} ring(s) of four")
             if mode is not None:
-                labels, corners, ins = _inset_squeezed(mesh, edge_graph(mesh), labels, corners, sub)
+                labels, corners, ins = _inset_squeezed(mesh, graph, labels, corners, sub)
                 info["inset"] = ins
                 if ins["splits"]:
                     method += f", {ins['splits']} squeezed patch(es) split into a cap and a frame of four"
@@ -1084,54 +1073,59 @@ def segment(mesh, *, patches: int | None = None, seed: int = 0) -> Segmentation:
     # the surface's own layout; where it breaks a layout rule (a sliver, a long patch, a squeezed map)
     # and the surface has small holes, also the layout of the surface with its holes filled, each cut
     # out with a frame of four (segment._holes); the one breaking fewer rules (then less squeezed) is kept
-    own_notes = []
-    got = None
-    early, early_notes, tried = None, [], False
-    if patches is None and n_b and takes_general_layout(genus, n_b) and _all_loops_small(mesh):
-        # every loop a hole on a surface whose own layout is the general one (which loses ties, below, and
-        # is the slow one: the duck with three 2 % holes 25 s): the framed layout first, the own one only
-        # where the framed breaks a rule
-        tried = True
-        early = _with_holes_filled(mesh, seed, mode, early_notes)
-        if early is not None and _layout_quality(mesh, graph, early[0], early[1], maps)[0] == 0:
-            notes.extend(early_notes)
-            notes.append("every boundary loop is a small hole and the layout with them framed breaks no layout "
-                         "rule: kept (the general layout not made)")
-            got = early
-    own = own_err = None
-    if got is None:
+    own_notes, own, own_err = [], None, None
+    got = q_f = None
+    fill_notes = []
+    holes_first = False
+    if patches is None and n_b:
+        from ._holes import HOLE_FILL_SHARE, fan_shares
+
+        loops = _oriented_loops(mesh)
+        shares = fan_shares(np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces), loops)
+        all_holes = max(shares) <= HOLE_FILL_SHARE
+        if all_holes and takes_general_layout(genus, n_b):
+            # every loop a hole on a surface whose own layout is the general one (which loses ties, below,
+            # and is the slow one: the duck with three 2 % holes 25 s): the framed layout first, the own
+            # one only where the framed breaks a rule
+            holes_first = True
+            got = _with_holes_filled(mesh, graph, loops, shares, seed, mode, fill_notes)
+            q_f = None if got is None else _layout_quality(mesh, graph, got[0], got[1], maps)
+    if q_f is not None and q_f[0] == 0:
+        notes.extend(fill_notes)
+        notes.append("every boundary loop is a small hole and the layout with them framed breaks no layout "
+                     "rule: kept (the general layout not made)")
+    else:
         try:
             own = _layout(mesh, graph, rep, patches, mode, seed, own_notes, maps)
         except MeshTopologyError as exc:
-            own, own_err = None, exc
-    if got is None and patches is None and n_b:
-        q_o = None if own is None else _layout_quality(mesh, graph, own[0], own[1], maps)
-        fill_notes = list(early_notes)
-        # the general layout's holes are free sides of its Voronoi regions: measured (bench_closed --holed,
-        # default runs) the tooth with three 4 % holes RMS 0.38 / max 1.85 / surface-to-mesh 9.1 % of the
-        # diagonal on it, 0.12 / 0.84 / 0.76 % framed; the duck with three 0.133 / 1.15 / 1.64 against
-        # 0.106 / 0.92 / 3.1: framed where it keeps as many rules, when every loop is a hole (the face scan
-        # with three 2 % holes, its rim kept: 0.384 / 2.21 / 2.39 on the general layout, 0.296 / 1.42 /
-        # 8.55 framed, a bulge: the general layout kept there)
-        general = (own is not None and str(own[3]).startswith("general")
-                   and _all_loops_small(mesh))
-        if tried:
-            got = early
-        elif q_o is None or q_o[0] or general:
-            got = _with_holes_filled(mesh, seed, mode, fill_notes)
-        if got is not None:
-            q_f = _layout_quality(mesh, graph, got[0], got[1], maps)
-            keep = q_o is None or q_f[:2] < q_o[:2] or (general and q_f[0] <= q_o[0])
-            if keep:
-                notes.extend(fill_notes)
-            notes.append("the surface's own layout " + (f"could not be made ({str(own_err)[:120]})" if q_o is None
-                                                        else f"breaks {q_o[0]} layout rule(s) ({q_o[2]})")
-                         + f"; the layout with its small holes framed breaks {q_f[0]} ({q_f[2]}): the "
-                         + ("framed" if keep else "own") + " layout is kept")
-            if not keep:
-                got = None
-        elif fill_notes:
-            own_notes.extend(fill_notes)
+            own_err = exc
+    if own is not None or own_err is not None:
+        if patches is None and n_b:
+            q_o = None if own is None else _layout_quality(mesh, graph, own[0], own[1], maps)
+            # the general layout's holes are free sides of its Voronoi regions: measured (bench_closed --holed,
+            # default runs) the tooth with three 4 % holes RMS 0.38 / max 1.85 / surface-to-mesh 9.1 % of the
+            # diagonal on it, 0.12 / 0.84 / 0.76 % framed; the duck with three 0.133 / 1.15 / 1.64 against
+            # 0.106 / 0.92 / 3.1: framed where it keeps as many rules, when every loop is a hole (the face scan
+            # with three 2 % holes, its rim kept: 0.384 / 2.21 / 2.39 on the general layout, 0.296 / 1.42 /
+            # 8.55 framed, a bulge: the general layout kept there)
+            general = own is not None and str(own[3]).startswith("general") and all_holes
+            if not holes_first and (q_o is None or q_o[0] or general):
+                got = _with_holes_filled(mesh, graph, loops, shares, seed, mode, fill_notes)
+                q_f = None if got is None else _layout_quality(mesh, graph, got[0], got[1], maps)
+            if got is not None:
+                keep = q_o is None or q_f[:2] < q_o[:2] or (general and q_f[0] <= q_o[0])
+                if keep:
+                    notes.extend(fill_notes)
+                notes.append("the surface's own layout " + (f"could not be made ({str(own_err)[:120]})" if q_o is None
+                                                            else f"breaks {q_o[0]} layout rule(s) ({q_o[2]})")
+                             + f"; the layout with its small holes framed breaks {q_f[0]} ({q_f[2]}): the "
+                             + ("framed" if keep else "own") + " layout is kept")
+                if not keep:
+                    got = None
+            else:
+                own_notes.extend(fill_notes)
+        else:
+            got = None
     if got is not None:
         labels, corners, info, method = got
         if own is not None and "one_patch_map" in own[2]:

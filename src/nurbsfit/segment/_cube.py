@@ -167,17 +167,23 @@ def layout_corners(graph: EdgeGraph, labels, n_patches: int):
     """
     corners, nbrs, problems = [], [], []
     for k in range(n_patches):
-        ok, why = patch_is_disk(graph, labels, k)
-        if not ok:
+        c, nb, why = patch_junctions(graph, labels, k)
+        if c is None:
             problems.append(f"patch {k} is not a disk ({why})")
-            corners.append([])
-            nbrs.append([])
-            continue
-        loop, nl = patch_boundary(graph, labels, k)[0]
-        starts = [i for i in range(len(nl)) if nl[i] != nl[i - 1]]
-        corners.append([int(loop[i]) for i in starts])
-        nbrs.append([int(nl[i]) for i in starts] if starts else [int(nl[0])])
+        corners.append(c or [])
+        nbrs.append(nb or [])
     return corners, nbrs, problems
+
+
+def patch_junctions(graph: EdgeGraph, labels, k):
+    """Junctions of patch ``k`` (the vertices where its neighbour changes, counter-clockwise) and the
+    neighbour after each: ``(corners, neighbours, "")``, or ``(None, None, why)`` when it is no disk."""
+    ok, why = patch_is_disk(graph, labels, k)
+    if not ok:
+        return None, None, why
+    loop, nl = patch_boundary(graph, labels, k)[0]
+    starts = [i for i in range(len(nl)) if nl[i] != nl[i - 1]]
+    return [int(loop[i]) for i in starts], ([int(nl[i]) for i in starts] if starts else [int(nl[0])]), ""
 
 
 def cube_segmentation(mesh, graph: EdgeGraph, *, seed: int = 0, offsets: int = 4, rings: int = 1, only=None,

@@ -92,24 +92,17 @@ def _faces_at(f, verts_mask):
     return np.flatnonzero(verts_mask[f].any(axis=1))
 
 
-def _junctions_of(graph, lab, q):
-    """The junction vertices of patch ``q`` (sorted), or None when it is not a disk."""
-    from ._meshgraph import patch_boundary, patch_is_disk
-
-    if not patch_is_disk(graph, lab, q)[0]:
-        return None
-    loop, nl = patch_boundary(graph, lab, q)[0]
-    return sorted(int(loop[i]) for i in range(len(nl)) if nl[i] != nl[i - 1])
-
-
 def _junction_list(graph, lab, q):
     """The junction vertices of patch ``q`` in loop order (counter-clockwise), or None when not a disk."""
-    from ._meshgraph import patch_boundary, patch_is_disk
+    from ._cube import patch_junctions
 
-    if not patch_is_disk(graph, lab, q)[0]:
-        return None
-    loop, nl = patch_boundary(graph, lab, q)[0]
-    return [int(loop[i]) for i in range(len(nl)) if nl[i] != nl[i - 1]]
+    return patch_junctions(graph, lab, q)[0]
+
+
+def _junctions_of(graph, lab, q):
+    """The junction vertices of patch ``q`` (sorted), or None when it is not a disk."""
+    j = _junction_list(graph, lab, q)
+    return None if j is None else sorted(j)
 
 
 def hole_in_one_patch(graph, labels, corners, hole, *, rings=(4, 3, 2, 5, 6, 1)):

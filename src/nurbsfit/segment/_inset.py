@@ -292,6 +292,18 @@ def _frame(graph, lab, k, fidx, used, xl, fl, gl, on_b, cl, uv, loc, new_ids, av
         return (set(ev[ev[:, 0] == v][:, 1].tolist()) | set(ev[ev[:, 1] == v][:, 0].tolist())) & \
             set(np.flatnonzero(inside).tolist())
 
+    def shortest(ok, a, b):
+        """The shortest path over the edges ``ok`` from ``b`` back to ``a`` (vertex list), or None."""
+        d, pred = dijkstra(edge_length_graph(xl, ev, ok), directed=False, indices=int(a), return_predecessors=True)
+        if not np.isfinite(d[b]):
+            return None
+        v = int(b)
+        path = [v]
+        while v != int(a):
+            v = int(pred[v])
+            path.append(v)
+        return path
+
     def cuts(todo, reserve):
         """The four paths in this order (None if one has no way); each keeps off the inner
         neighbours of the ends still to come that have at most ``reserve`` of them, and one
@@ -314,14 +326,9 @@ def _frame(graph, lab, k, fidx, used, xl, fl, gl, on_b, cl, uv, loc, new_ids, av
             ok = ~bad[ev[:, 0]] & ~bad[ev[:, 1]]
             # an edge along either loop is no cut through the frame
             ok &= ~((on_b[ev[:, 0]] & on_b[ev[:, 1]]) | (on_i[ev[:, 0]] & on_i[ev[:, 1]]))
-            d, pred = dijkstra(edge_length_graph(xl, ev, ok), directed=False, indices=int(c), return_predecessors=True)
-            if not np.isfinite(d[t]):
+            path = shortest(ok, c, t)
+            if path is None:
                 return None
-            v = int(t)
-            path = [v]
-            while v != int(c):
-                v = int(pred[v])
-                path.append(v)
             blocked[path] = True
             cut |= {(min(a, b), max(a, b)) for a, b in zip(path[:-1], path[1:])}
         return cut
@@ -370,15 +377,10 @@ def _frame(graph, lab, k, fidx, used, xl, fl, gl, on_b, cl, uv, loc, new_ids, av
             if blocked[a] or blocked[b]:
                 return None
             ok = ~bad[ev[:, 0]] & ~bad[ev[:, 1]]
-            d, pred = dijkstra(edge_length_graph(xl, ev, ok), directed=False, indices=int(a), return_predecessors=True)
-            if not np.isfinite(d[b]):
+            inner = shortest(ok, a, b)
+            if inner is None:
                 return None
-            v = int(b)
-            path = [int(targets[j]), v]
-            while v != int(a):
-                v = int(pred[v])
-                path.append(v)
-            path.append(int(cl[j]))
+            path = [int(targets[j])] + inner + [int(cl[j])]
             blocked[path[1:-1]] = True
             cut |= {(min(p, q), max(p, q)) for p, q in zip(path[:-1], path[1:])}
         return cut

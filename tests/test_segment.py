@@ -674,3 +674,88 @@ def test_a_hole_small_in_its_patch_is_framed_inside_a_cap_around_it():
     assert sorted(around.tolist()) == sorted(rec["frame"]) or len(around) == 4
     assert all((seg.side_neighbours[k] == -1).sum() == 1 for k in around)
     assert seg.aspect_ratio.max() < 3.0
+
+
+def _grid_cube(n=4):
+    """A cube's surface, each face an n x n grid of quads cut by one diagonal direction; labels = faces.
+
+    At the corner (1, 1, 1) (with these diagonals) some faces hold one triangle whose vertices all lie on
+    the face's sides: a corner a frame's cut cannot start from."""
+    import trimesh
+
+    verts, faces, labs = [], [], []
+    t = np.linspace(-1.0, 1.0, n + 1)
+    for axis in range(3):
+        for sgn in (-1.0, 1.0):
+            a, b = [i for i in range(3) if i != axis]
+            base = len(verts)
+            for i in range(n + 1):
+                for j in range(n + 1):
+                    p = np.zeros(3)
+                    p[axis], p[a], p[b] = sgn, t[i], t[j]
+                    verts.append(p)
+            for i in range(n):
+                for j in range(n):
+                    v00, v10 = base + i * (n + 1) + j, base + (i + 1) * (n + 1) + j
+                    v01, v11 = v00 + 1, v10 + 1
+                    faces += [[v00, v10, v11], [v00, v11, v01]]
+                    labs += [2 * axis + (sgn > 0)] * 2
+    tm = trimesh.Trimesh(np.array(verts), np.array(faces), process=False)
+    tm.merge_vertices()
+    x, f = np.asarray(tm.vertices), np.asarray(tm.faces).copy()
+    nrm = np.cross(x[f[:, 1]] - x[f[:, 0]], x[f[:, 2]] - x[f[:, 0]])
+    inward = (nrm * x[f].mean(axis=1)).sum(axis=1) < 0      # convex: outward normals point away from 0
+    f[inward] = f[inward][:, ::-1]
+    return x, f, np.array(labs)
+
+
+def test_corner_slides_move_a_one_triangle_corner_for_all_its_patches():
+    """segment._holes.corner_slides: a patch corner held by one triangle (no vertex of the patch inside
+    there) is moved one edge along a seam for all the patches at it; every patch that changes stays a
+    disk with four junctions, and the patch then has a vertex inside at each of its corners."""
+    from nurbsfit.segment._cube import patch_junctions
+    from nurbsfit.segment._holes import _inner_at, corner_slides
+    from nurbsfit.segment._meshgraph import EdgeGraph, patch_is_disk
+
+    x, f, lab = _grid_cube(4)
+    g = EdgeGraph(f, len(x))
+    corners = [patch_junctions(g, lab, k)[0] for k in range(6)]
+    assert all(len(c) == 4 for c in corners)
+    bad = [(k, c) for k in range(6) for c in corners[k] if not _inner_at(g, lab, k, c)]
+    assert bad, "the grid cube must have a one-triangle corner"
+    k = bad[0][0]
+    got = list(corner_slides(g, lab, corners, k))
+    assert got
+    for lab2, cor2 in got:
+        assert (lab2 != lab).sum() <= 2 * 6 * 2        # only faces at the moved corners change
+        for q in range(6):
+            assert patch_is_disk(g, lab2, q)[0]
+            j = patch_junctions(g, lab2, q)[0]
+            assert sorted(j) == sorted(cor2[q]) and len(j) == 4
+        assert all(_inner_at(g, lab2, k, c) for c in cor2[k])
+        # a layout corner moved for all its patches: still eight corners of three patches each
+        allc = [c for cc in cor2 for c in cc]
+        assert len(set(allc)) == 8 and all(allc.count(c) == 3 for c in set(allc))
+
+
+def test_a_coarse_closed_scan_with_three_holes_is_framed_after_corner_slides():
+    """The tooth with three holes of 2 % of the diagonal (benchmarks/bench_unseen.py's tooth_holes3): its
+    framed layout needs corners moved (one-triangle corners of the hole's patch); with them it is kept,
+    every patch a disk with four corners and aspect ratio under 4 (was 23 patches, aspect 5.9, its own
+    layout kept)."""
+    import importlib.util
+    import pathlib
+
+    data_path("closed/tooth_molar_t8.stl")      # skips where the shared data is missing
+    spec = importlib.util.spec_from_file_location(
+        "bench_unseen", pathlib.Path(__file__).resolve().parents[1] / "benchmarks" / "bench_unseen.py")
+    bu = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bu)
+    v, f = bu.punched(*bu._read("closed/tooth_molar_t8.stl"), 3, 0.02)
+    m = TriMesh(v, f, name="tooth with three holes")
+    seg = segment(m, patches="fit")
+    assert any("framed" in n and "kept" in n for n in seg.notes), seg.notes
+    # the cube, three more patches per hole (a frame of four in place of one) and the insets' patches
+    assert seg.n_patches >= 6 + 3 * 3 and float(seg.aspect_ratio.max()) < 4.0
+    assert (seg.side_neighbours == -1).sum() == 4 * 3
+    _check_patches(m, seg)

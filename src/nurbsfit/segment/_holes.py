@@ -21,6 +21,15 @@ hole hardly changes the shape: the surface with the hole closed is the closed sc
    points of the hole's rim make the frame;
 4. the fans are dropped: the frame patches' inner sides lie on the hole's rim.
 
+A corner of the hole's patch held by one of its triangles (every vertex of that triangle on the
+patch's boundary, common on coarse scans: a junction of valence 6 shared by four patches) cannot
+start a cut, and the patch cannot grow there without taking a neighbour's only triangle; such a
+corner is moved one edge along a seam for all its patches together (:func:`corner_slides`) before
+the frame is cut.  The tooth with three holes of 2 % of the diagonal: its framed layout could not
+be cut before (23 patches of its own layout, aspect ratio 5.9, 23 s), with the slides it is
+(19 patches, aspect 2.1, 1.7 s).  A junction of five or more patches cannot slide (a third patch
+keeps the old junction and gains the new one), so there the frame still fails.
+
 Every patch stays a disk with four corners and the layout conforming (the frame's outer sides
 are the old patch's sides, so no neighbour changes).  Where a step cannot be done (a hole at a
 corner of the layout, a frame patch under the size rule) the caller falls back to the topology's
@@ -105,6 +114,96 @@ def _junctions_of(graph, lab, q):
     return None if j is None else sorted(j)
 
 
+def _inner_at(graph, lab, k, c) -> bool:
+    """Whether patch ``k`` has a vertex off its boundary among the vertices of its faces at ``c``."""
+    from ._meshgraph import patch_boundary
+
+    f = graph.faces
+    loops = patch_boundary(graph, lab, k)
+    if len(loops) != 1:
+        return False
+    on_b = np.zeros(graph.n_vertices, bool)
+    on_b[loops[0][0]] = True
+    fan = f[(lab == k) & (f == c).any(axis=1)].reshape(-1)
+    return bool(len(fan)) and not on_b[fan].all()
+
+
+def _slides_at(graph, lab, corners, k, c, avoid, nbr):
+    """The single slides of corner ``c`` (see :func:`corner_slides`): ``(labels, corners)`` each."""
+    f = graph.faces
+    at = np.flatnonzero((f == c).any(axis=1))
+    if avoid is not None and avoid[f[at]].any():
+        return
+    here = sorted(set(lab[at].tolist()))
+    for w in sorted(set(f[at].reshape(-1).tolist()) - {int(c)}):
+        two = at[(f[at] == w).any(axis=1)]
+        if len(two) != 2 or lab[two[0]] == lab[two[1]]:
+            continue
+        ab = {int(lab[two[0]]), int(lab[two[1]])}
+        moved = at[np.isin(lab[at], list(ab))]
+        # each of the two patches' faces at c go to its other neighbour around c (one patch, the
+        # third, at a junction of three; at a junction of four, the patch after each)
+        to = {}
+        for q in ab:
+            cq = at[lab[at] == q]
+            nb = nbr[cq][nbr[cq] >= 0]
+            nb = nb[np.isin(nb, at)]
+            other = set(lab[nb].tolist()) - ab
+            if len(other) == 1:
+                to[q] = other.pop()
+        if len(to) != 2:
+            continue
+        for _ in (0,):
+            lab2 = lab.copy()
+            for q, q3 in to.items():
+                lab2[at[lab[at] == q]] = q3
+            touched = set(here) | set(lab[nbr[moved][nbr[moved] >= 0]].tolist())
+            cor2, ok = [list(map(int, cc)) for cc in corners], True
+            for q in sorted(touched):
+                old, new = _junction_list(graph, lab, q), _junction_list(graph, lab2, q)
+                if (new is None or old is None or len(new) != len(old)
+                        or sorted(old) != sorted(map(int, corners[q]))):
+                    ok = False
+                    break
+                cor2[q] = [int(v) for v in new]
+            if ok and _inner_at(graph, lab2, k, int(w)):
+                yield lab2, cor2
+
+
+def corner_slides(graph, labels, corners, k, *, avoid=None, branch=2, depth=6, _nbr=None):
+    """Layouts with every corner of patch ``k`` that has no vertex inside ``k`` moved along a seam.
+
+    A layout corner held by one triangle of a patch (all that triangle's vertices on the patch's
+    boundary: a junction of a coarse scan where every patch holds one or two triangles) cannot
+    start a frame's cut, and the patch cannot grow there without taking another patch's only
+    triangle.  So the junction moves for all its patches together: the faces at the corner ``c``
+    on either side of a seam edge ``c``--``w`` go to a third patch at ``c``, which puts ``c``
+    inside that patch and makes ``w`` the junction of the same patches.  A slide is kept when
+    every patch whose faces or neighbours change stays a disk with as many junctions as before
+    (its corners being its junctions) and ``k`` has a vertex inside at ``w``; the corners of ``k``
+    are fixed one after another (``branch`` slides tried per corner, ``depth`` in all).  Yields
+    ``(labels, corners)`` with no such corner left (the changed patches' corners renewed, in
+    loop order), nothing when ``k`` has none.  ``avoid``: vertices (a mask) whose faces must not
+    change (the other holes' fans).
+    """
+    lab = np.asarray(labels, np.int64)
+    jl = _junction_list(graph, lab, k)
+    if jl is None or depth <= 0:
+        return
+    bad = [c for c in jl if not _inner_at(graph, lab, k, c)]
+    if not bad:
+        return
+    nbr = graph.face_neighbours() if _nbr is None else _nbr
+    for n, (lab2, cor2) in enumerate(_slides_at(graph, lab, corners, k, bad[0], avoid, nbr)):
+        if n >= branch:
+            break
+        j2 = _junction_list(graph, lab2, k)
+        if all(_inner_at(graph, lab2, k, c) for c in j2):
+            yield lab2, cor2
+        else:
+            yield from corner_slides(graph, lab2, cor2, k, avoid=avoid, branch=branch, depth=depth - 1, _nbr=nbr)
+
+
 def hole_in_one_patch(graph, labels, corners, hole, *, rings=(4, 3, 2, 5, 6, 1)):
     """Labelings with the hole (its fan and the faces around it) inside one patch, and that patch.
 
@@ -153,6 +252,18 @@ def hole_in_one_patch(graph, labels, corners, hole, *, rings=(4, 3, 2, 5, 6, 1))
     yield None, why
 
 
+def _with_slides(graph, cands, corners, avoid):
+    """``hole_in_one_patch``'s candidates as ``((labels, corners), k)``, each followed by its corner slides
+    (the hole's best placement with corners moved before a worse placement), ``(None, why)`` last."""
+    for lab2, k in cands:
+        if lab2 is None:
+            yield None, k
+            return
+        yield (lab2, corners), k
+        for got in corner_slides(graph, lab2, corners, k, avoid=avoid):
+            yield got, k
+
+
 def frame_holes(xf, ff, graph, labels, corners, holes, *, min_vertices=0):
     """Split the patch around every hole into a frame of four; drop the fans.
 
@@ -197,20 +308,21 @@ def frame_holes(xf, ff, graph, labels, corners, holes, *, min_vertices=0):
         avoid[h["loop"]] = False
         avoid[h["centre"]] = False
         whys, out = [], None
-        for lab2, k in hole_in_one_patch(graph, lab, cor, h):
+        for lab2, k in _with_slides(graph, hole_in_one_patch(graph, lab, cor, h), cor, fan_v):
             if lab2 is None:
                 whys.append(k)
                 break
+            lab2, cor_h = lab2
             # a hole small in its patch is framed inside a cap around it first (an inset with the hole's
             # centre as its tip): a frame from the patch's corners to a tiny rim tapers to slivers; the
             # frame in the patch itself where that cannot be cut
             share = float(area[h["faces"]].sum() / max(area[lab2 == k].sum(), 1e-300))
             ways = [True, False] if share < HOLE_CAP_SHARE else [False]
             for with_cap in ways:
-                lab3, cor2, k2, pre = lab2, cor, k, None
+                lab3, cor2, k2, pre = lab2, cor_h, k, None
                 if with_cap:
                     n = len(cor2)
-                    got, c2 = split(lab, lab2, cor2, k, [n, n + 1, n + 2, n + 3], tip=h["centre"], contain=cap)
+                    got, c2 = split(lab2, lab2, cor2, k, [n, n + 1, n + 2, n + 3], tip=h["centre"], contain=cap)
                     if got is None:
                         whys.append(f"cap around the hole: {c2}")
                         continue

@@ -191,3 +191,92 @@ def test_poor_fit_is_flagged(tmp_path):
         warnings.simplefilter("error", NurbsfitWarning)
         _flag_poor(good, tmp_path / "good")
     assert "warnings" not in json.loads((tmp_path / "good" / "summary.json").read_text())
+
+
+def _ellipsoid(sub=3):
+    import trimesh
+
+    from nurbsfit.mesh import TriMesh
+
+    s = trimesh.creation.icosphere(subdivisions=sub)
+    return TriMesh(vertices=np.asarray(s.vertices) * [1.0, 0.8, 0.6], faces=np.asarray(s.faces), name="ellipsoid")
+
+
+def _without(mesh, drop):
+    from nurbsfit.mesh import TriMesh
+
+    keep = np.ones(mesh.n_faces, bool)
+    keep[drop] = False
+    return TriMesh(vertices=np.array(mesh.vertices), faces=np.asarray(mesh.faces)[keep], name="holed")
+
+
+def test_close_pinholes_gives_the_closed_mesh_back():
+    """A closed mesh without one triangle (a 3-edge loop) or two (a 4-edge loop) is closed again: genus 0,
+    no loop, every directed edge once (the new faces agree with their neighbours); one missing triangle
+    comes back as itself.  Open scans and tiny meshes are left alone."""
+    from nurbsfit.mesh import boundary_loops, close_pinholes, topology
+
+    m = _ellipsoid()
+    f = np.asarray(m.faces)
+    nb = next(i for i in range(1, len(f)) if len(set(f[i]) & set(f[0])) == 2)
+    for drop in ([0], [0, nb]):
+        holed = _without(m, drop)
+        assert len(boundary_loops(holed)) == 1
+        out, n, k = close_pinholes(holed)
+        assert (n, k) == (1, len(drop))
+        t = topology(out)
+        assert t.genus == 0 and not boundary_loops(out)
+        g = np.asarray(out.faces)
+        np.testing.assert_array_equal(g[: holed.n_faces], holed.faces)   # the file's faces first, unchanged
+        e = np.concatenate([g[:, [0, 1]], g[:, [1, 2]], g[:, [2, 0]]])
+        assert len(np.unique(e, axis=0)) == len(e)
+        if len(drop) == 1:   # the triangle itself, with the winding of the closed mesh (up to rotation)
+            a, b = list(g[-1]), list(f[0])
+            assert any(a == b[i:] + b[:i] for i in range(3))
+    sheet = _sheet(30)
+    assert close_pinholes(sheet)[0] is sheet                    # an open scan's rim is no pinhole
+    small = _without(_ellipsoid(1), [0])                        # 79 faces: left as it is
+    assert close_pinholes(small)[1] == 0
+
+
+def test_surface_and_segment_on_a_closed_scan_with_a_missing_triangle(tmp_path):
+    """`surface` closes the pinhole and fits the closed mesh (the same fit as the closed mesh whose face
+    is listed last: the repaired mesh is that mesh), says so in summary.json; `segment` gives the cube
+    layout with a label for the closing face too."""
+    from nurbsfit.cli import main
+    from nurbsfit.mesh import TriMesh, write_mesh
+    from nurbsfit.pipeline.surface import reconstruct
+
+    m = _ellipsoid()
+    holed = _without(m, [0])
+    f = np.asarray(m.faces)
+    last = TriMesh(vertices=np.array(m.vertices), faces=np.vstack([f[1:], f[:1]]), name="closed")
+    ref = reconstruct(last, tmp_path / "ref", degrees=(3, 3), knots=(2, 2), formats="")
+    run = reconstruct(holed, tmp_path / "pin", degrees=(3, 3), knots=(2, 2), formats="")
+    s = json.loads((tmp_path / "pin" / "summary.json").read_text())
+    assert s["repairs"]["pinholes_closed"] == 1 and s["repairs"]["pinhole_faces_added"] == 1
+    assert s["n_patches"] == 6 and s["topology"]["boundary_loops"] == 0
+    assert run.summary["rms_distance"] == pytest.approx(ref.summary["rms_distance"], rel=1e-9)
+    assert any("pinhole" in n for n in run.notes)
+    path = tmp_path / "pin.stl"
+    write_mesh(holed, path)
+    assert main(["segment", str(path), "-o", str(tmp_path / "o"), "--quiet", "--no-png"]) == 0
+    d = json.loads((tmp_path / "o" / "segments.json").read_text())
+    assert d["mesh"]["pinholes_closed"] == 1 and d["n_patches"] == 6
+    assert len(d["labels"]) == holed.n_faces + 1
+
+
+def test_solid_of_a_closed_scan_with_a_missing_triangle(tmp_path):
+    """`solid` refused a closed scan with one triangle missing ("the mesh is not closed ... fill the holes
+    first"); the pinhole is closed now and the solid is the closed scan's: valid, the same deviation."""
+    from conftest import data_path
+    from nurbsfit.cli import main
+    from nurbsfit.mesh import read_mesh, write_mesh
+
+    m = read_mesh(str(data_path("closed/tooth_molar_t8.stl")))
+    path = tmp_path / "tooth_pin.stl"
+    write_mesh(_without(m, [0]), path)
+    assert main(["solid", str(path), "-o", str(tmp_path / "pin"), "--quiet"]) == 0
+    s = json.loads((tmp_path / "pin" / "summary.json").read_text())
+    assert s["faces_fit"]["pinholes_closed"] == 1 and s["valid"]
+    assert s["faces_fit"]["total"]["rms_distance_rel"] < 0.005 and s["faces_fit"]["total"]["max_distance_rel"] < 0.03

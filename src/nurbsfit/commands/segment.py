@@ -78,6 +78,12 @@ def run(args) -> int:
 
     mesh, n_specks, n_speck_faces = drop_specks(mesh)  # scanner debris: labels are of the faces kept
     speck = [speck_note(n_specks, n_speck_faces)] if n_specks else []
+    from ..mesh.repair import close_pinholes, pinhole_note
+
+    n_read = int(mesh.n_faces)
+    mesh, n_pin, n_pin_faces = close_pinholes(mesh)  # missing facets: closed, their faces after the file's
+    if n_pin:
+        speck.append(pinhole_note(n_pin, n_pin_faces))
     seg = segment(mesh, patches=args.patches, seed=args.seed)
     seconds = time.perf_counter() - t0
     out = output_dir(args, default=f"{Path(args.mesh).stem}_segments")
@@ -85,9 +91,11 @@ def run(args) -> int:
          "mesh": {"name": mesh.name, "vertices": int(mesh.n_vertices), "faces": int(mesh.n_faces),
                   **({"speck_components_removed": n_specks, "speck_faces_removed": n_speck_faces} if n_specks
                      else {}),
+                  **({"pinholes_closed": n_pin, "pinhole_faces_added": n_pin_faces} if n_pin else {}),
                   "note": "labels are in face order and corners are vertex ids of the mesh as read "
                           f"(welded with weld tolerance {args.weld_tol:g})"
-                          + ("; the specks' faces are left out" if n_specks else "")},
+                          + ("; the specks' faces are left out" if n_specks else "")
+                          + (f"; faces {n_read}.. are the triangles that close the pinholes" if n_pin else "")},
          **seg.as_dict(), "seed": int(args.seed), "seconds": round(seconds, 3), "version": __version__}
     written = [str(write_json(out / "segments.json", d))]
     if args.labels_txt:

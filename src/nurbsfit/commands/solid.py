@@ -149,6 +149,10 @@ def run(args) -> int:
             from ..mesh.repair import speck_note
 
             say(args, "note: " + speck_note(ff["speck_components_removed"], ff["speck_faces_removed"]))
+        if ff.get("pinholes_closed"):
+            from ..mesh.repair import pinhole_note
+
+            say(args, "note: " + pinhole_note(ff["pinholes_closed"], ff["pinhole_faces_added"]))
     ini = s["initial"]
     say(args, f"faces: control net {tuple(s['n_control'])}, degrees {tuple(s['degrees'])}",
         f"initial ({s.get('init', args.init)}): {ini['n_invalid_elements']} invalid Bezier elements of "

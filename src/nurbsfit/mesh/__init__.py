@@ -11,7 +11,7 @@ from .read import SUPPORTED_EXTENSIONS, MeshReadInfo, clean_faces, read_mesh, we
 from .write import write_mesh  # noqa: F401
 from .normalise import bbox_diagonal, denormalise, normalise  # noqa: F401
 from .memory import estimate_fit_memory, require_memory, require_memory_for_file  # noqa: F401
-from .repair import drop_specks, orient_faces, require_welded, split_components  # noqa: F401
+from .repair import close_pinholes, drop_specks, orient_faces, require_welded, split_components  # noqa: F401
 from .topology import (  # noqa: F401
     ComponentTopology,
     TopologyReport,

@@ -41,7 +41,14 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["facet_bulge", "mesh_volume"]
+__all__ = ["facet_bulge", "mesh_volume", "triangle_areas"]
+
+
+def triangle_areas(vertices, faces) -> np.ndarray:
+    """Area of every triangle, ``|(b - a) x (c - a)| / 2`` (the one formula the segmentation, the maps'
+    quality figures and the solid's faces all use)."""
+    return 0.5 * np.linalg.norm(np.cross(vertices[faces[:, 1]] - vertices[faces[:, 0]],
+                                         vertices[faces[:, 2]] - vertices[faces[:, 0]]), axis=1)
 
 
 def mesh_volume(vertices, faces) -> float:

@@ -9,6 +9,11 @@ whose copies of a vertex differ by round-off above the weld tolerance) with a me
 at least 95 %): a real scan with a 4-triangle speck was refused by every command ("2 separate components")
 with advice (``nurbsfit.mesh.split_components``) that the command line cannot follow.  Two surfaces of
 similar size are still refused: which one is meant is not a guess to make.
+:func:`close_pinholes` closes boundary loops of three or four edges (one or two missing triangles: an
+exporter's dropped facet, not a hole anyone measured) with one or two triangles: a closed scan with a
+missing facet is a disk whose "boundary" is that facet, and its layout then runs from the facet to the
+far side (the tooth with five holes punched of 1 % of the diagonal, two of them single triangles: no
+frame of four can be cut around a rim of three vertices, so the general layout's 20 patches).
 """
 
 from __future__ import annotations
@@ -19,7 +24,7 @@ from ..errors import MeshTopologyError
 from ._types import TriMesh
 from .topology import _edge_structure
 
-__all__ = ["orient_faces", "split_components", "require_welded", "drop_specks"]
+__all__ = ["orient_faces", "split_components", "require_welded", "drop_specks", "close_pinholes"]
 
 #: a component with fewer than this share of the triangles, beside one that has at least
 #: ``1 - SPECK_SHARE * 5`` of them, is a speck (scanner debris) and is dropped by :func:`drop_specks`
@@ -247,3 +252,63 @@ def speck_note(n_components: int, n_faces: int) -> str:
     return (f"{n_components} small separate component(s) ({n_faces} triangles, under "
             f"{100 * SPECK_SHARE:g} % of the mesh each) dropped as scanner debris; delete them in the file to "
             "silence this note")
+
+
+#: a boundary loop with at most this many edges is a pinhole (one or two missing triangles)
+PINHOLE_EDGES = 4
+#: meshes with fewer faces are left as they are (a lone triangle or a quad is a surface, not a pinhole)
+PINHOLE_MIN_FACES = 100
+
+
+def close_pinholes(mesh: TriMesh):
+    """The mesh with every pinhole closed: boundary loops of at most :data:`PINHOLE_EDGES` edges.
+
+    A loop of three edges gets one triangle, of four two (split along the shorter diagonal that is not an
+    edge of the mesh already); the new faces are oriented against the loop's boundary half-edges (so they
+    agree with the faces beside them) and come after the mesh's faces.  Meshes under
+    :data:`PINHOLE_MIN_FACES` faces are not touched.
+
+    Returns
+    -------
+    (TriMesh, int, int)
+        The mesh (the same object when nothing is closed), the number of pinholes closed and of faces added.
+    """
+    from .topology import boundary_loops
+
+    f = np.asarray(mesh.faces, dtype=np.int64)
+    if len(f) < PINHOLE_MIN_FACES:
+        return mesh, 0, 0
+    loops = [lp for lp in boundary_loops(mesh) if 3 <= len(lp) <= PINHOLE_EDGES and len(set(lp.tolist())) == len(lp)]
+    if not loops:
+        return mesh, 0, 0
+    x = np.asarray(mesh.vertices, dtype=np.float64)
+    edges = set(map(tuple, np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1).tolist()))
+    faces = set(map(tuple, np.sort(f, axis=1).tolist()))
+    new, n = [], 0
+    for lp in loops:
+        r = [int(v) for v in lp[::-1]]          # against the boundary half-edges loop[i] -> loop[i + 1]
+        if len(r) == 3:
+            if tuple(sorted(r)) in faces:        # the three vertices are a face already (a tetrahedron's)
+                continue
+            new.append(r)
+            n += 1
+            continue
+        a, b, c, d = r
+        diag = sorted([(np.linalg.norm(x[a] - x[c]), (a, c)), (np.linalg.norm(x[b] - x[d]), (b, d))])
+        for _, (p, q) in diag:
+            if tuple(sorted((p, q))) in edges:
+                continue
+            new += [[a, b, c], [a, c, d]] if (p, q) == (a, c) else [[b, c, d], [b, d, a]]
+            n += 1
+            break
+    if not new:
+        return mesh, 0, 0
+    f2 = np.concatenate([f, np.array(new, np.int64)])
+    out = TriMesh._unchecked(mesh.vertices, _ro(np.ascontiguousarray(f2)), mesh.name)
+    return out, n, len(new)
+
+
+def pinhole_note(n_holes: int, n_faces: int) -> str:
+    """The one-line note of :func:`close_pinholes`' work."""
+    return (f"{n_holes} pinhole(s) (boundary loops of at most {PINHOLE_EDGES} edges: missing triangles) closed "
+            f"with {n_faces} triangle(s); close them in the file to silence this note")

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..mesh.facets import triangle_areas
 from .weights import _cross3
 
 __all__ = ["MapQuality", "map_quality", "uv_signed_areas", "triangle_distortions", "area_share_ratios",
@@ -134,7 +135,7 @@ def area_share_ratios(vertices, faces, uv):
     x = np.asarray(vertices, dtype=np.float64)
     f = np.asarray(faces, dtype=np.int64)
     u = np.asarray(uv, dtype=np.float64)[: len(x)]
-    a3 = 0.5 * np.linalg.norm(np.cross(x[f[:, 1]] - x[f[:, 0]], x[f[:, 2]] - x[f[:, 0]]), axis=1)
+    a3 = triangle_areas(x, f)
     d1, d2 = u[f[:, 1]] - u[f[:, 0]], u[f[:, 2]] - u[f[:, 0]]
     a2 = 0.5 * np.abs(d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0])
     if a3.sum() <= 0 or a2.sum() <= 0:

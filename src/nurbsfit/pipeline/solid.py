@@ -552,6 +552,9 @@ def solid_from_mesh(path, outdir, *, degrees=(2, 2), knots=(6, 6), edge_angle: f
     from ..mesh import drop_specks
 
     mesh, n_specks, n_speck_faces = drop_specks(mesh)  # scanner debris beside the scan: dropped, counted
+    from ..mesh.repair import close_pinholes
+
+    mesh, n_pin, n_pin_faces = close_pinholes(mesh)  # missing facets: closed, counted
     fits, rungs, ladder = fit_faces_accurate(mesh, degrees=degrees, knots=knots, edge_angle=edge_angle,
                                              smoothing=smoothing, quiet=quiet, fallback=fallback, accuracy=accuracy,
                                              max_refits=max_refits, reweight=reweight)
@@ -590,6 +593,9 @@ def solid_from_mesh(path, outdir, *, degrees=(2, 2), knots=(6, 6), edge_angle: f
     if n_specks:
         s["faces_fit"]["speck_components_removed"] = n_specks
         s["faces_fit"]["speck_faces_removed"] = n_speck_faces
+    if n_pin:
+        s["faces_fit"]["pinholes_closed"] = n_pin
+        s["faces_fit"]["pinhole_faces_added"] = n_pin_faces
     s.setdefault("seconds", {})["fit_faces"] = round(t_faces, 4)
     if "cpu_seconds" in s:
         s["cpu_seconds"]["fit_faces"] = round(c_faces, 4)

@@ -345,6 +345,12 @@ def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=N
         if n_specks:
             repairs = {**(repairs or {}), "speck_components_removed": n_specks, "speck_faces_removed": n_speck_faces}
             speck_notes.append(speck_note(n_specks, n_speck_faces))
+        from ..mesh.repair import close_pinholes, pinhole_note
+
+        mesh, n_pin, n_pin_faces = close_pinholes(mesh)  # missing facets: closed, counted
+        if n_pin:
+            repairs = {**(repairs or {}), "pinholes_closed": n_pin, "pinhole_faces_added": n_pin_faces}
+            speck_notes.append(pinhole_note(n_pin, n_pin_faces))
         topo = topology(mesh)
         mesh, topo, repairs = _reorient(mesh, topo, repairs)
         if not topo.is_disk and not needs_patches(topo):

@@ -153,6 +153,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..mesh.facets import triangle_areas
 from ..errors import InputError, MeshTopologyError
 
 __all__ = ["Segmentation", "segment", "check_segmentable", "patch_meshes", "patch_corners_local",
@@ -564,7 +565,7 @@ def _squeeze_share(x, f, labels, k, ratio) -> float:
     from ..param.quality import share_below
 
     fk = f[labels == k]
-    a3 = 0.5 * np.linalg.norm(np.cross(x[fk[:, 1]] - x[fk[:, 0]], x[fk[:, 2]] - x[fk[:, 0]]), axis=1)
+    a3 = triangle_areas(x, fk)
     return share_below(a3, ratio, 0.1, FLAT_RATIO)
 
 
@@ -573,7 +574,7 @@ def _squeezed_area(x, f, labels, patches, dists) -> float:
     tot = 0.0
     for k in patches:
         fk = f[labels == k]
-        a3 = 0.5 * np.linalg.norm(np.cross(x[fk[:, 1]] - x[fk[:, 0]], x[fk[:, 2]] - x[fk[:, 0]]), axis=1)
+        a3 = triangle_areas(x, fk)
         tot += float(a3[dists[k][4] < 1e-2].sum())
     return tot
 

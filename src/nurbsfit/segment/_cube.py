@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..mesh.facets import triangle_areas
 from ..errors import MeshTopologyError
 from ._meshgraph import EdgeGraph, clean_labels, cotan_weights, laplacian, patch_boundary, patch_is_disk
 
@@ -249,7 +250,7 @@ def cylinder_segmentation(mesh, graph: EdgeGraph, S, N, *, caps=(True, True), of
         if cache is not None:
             cache[key] = (fv, T)
     fc = fv[f].mean(axis=1)
-    area = 0.5 * np.linalg.norm(np.cross(x[f[:, 1]] - x[f[:, 0]], x[f[:, 2]] - x[f[:, 0]]), axis=1)
+    area = triangle_areas(x, f)
     order = np.argsort(fc, kind="stable")
     tc = T.mean(axis=1) % 1.0
     n_caps = int(caps[0]) + int(caps[1])

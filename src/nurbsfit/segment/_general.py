@@ -61,6 +61,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..mesh.facets import triangle_areas
 from ..errors import MeshTopologyError
 from ._meshgraph import (EdgeGraph, clean_labels, cut_components, edge_length_graph, patch_boundary,
                          patch_is_disk)
@@ -266,7 +267,7 @@ def _merge_regions(graph: EdgeGraph, x, lab, roundness: float):
     """
     lab = lab.copy()
     f = graph.faces
-    fa = 0.5 * np.linalg.norm(np.cross(x[f[:, 1]] - x[f[:, 0]], x[f[:, 2]] - x[f[:, 0]]), axis=1)
+    fa = triangle_areas(x, f)
     while True:
         regions = _regions(graph, lab)
         if not all(r[0] for r in regions):

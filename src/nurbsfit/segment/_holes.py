@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..mesh.facets import triangle_areas
 from ..errors import MeshTopologyError
 
 #: a boundary loop whose fan from its centroid holds at most this share of the mesh's area is a hole.
@@ -55,7 +56,7 @@ HOLE_CAP_SHARE = 0.02
 
 
 def _area(x, f):
-    return 0.5 * np.linalg.norm(np.cross(x[f[:, 1]] - x[f[:, 0]], x[f[:, 2]] - x[f[:, 0]]), axis=1)
+    return triangle_areas(x, f)
 
 
 def fan_shares(x, f, loops) -> list:

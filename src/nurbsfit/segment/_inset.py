@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..mesh.facets import triangle_areas
 from ._meshgraph import EdgeGraph, cotan_weights, edge_length_graph, laplacian, patch_boundary, patch_is_disk
 
 __all__ = ["patch_area_distortion", "inset_split", "map_key"]
@@ -63,8 +64,7 @@ def patch_area_distortion(x, f, lab, k, corners_k, *, cache=None):
         cache[map_key(f, lab, k, corners_k)] = q
     uv = np.asarray(par.uv)[: len(used)]
     fl = np.asarray(sub.faces)
-    a3 = 0.5 * np.linalg.norm(np.cross(sub.vertices[fl[:, 1]] - sub.vertices[fl[:, 0]],
-                                       sub.vertices[fl[:, 2]] - sub.vertices[fl[:, 0]]), axis=1)
+    a3 = triangle_areas(sub.vertices, fl)
     d1, d2 = uv[fl[:, 1]] - uv[fl[:, 0]], uv[fl[:, 2]] - uv[fl[:, 0]]
     auv = np.abs(0.5 * (d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]))
     ratio = (auv / max(auv.sum(), 1e-300)) / np.maximum(a3 / max(a3.sum(), 1e-300), 1e-300)
@@ -222,7 +222,7 @@ def _cap_around_tip(x, xl, fl, gl, outer, on_b, ratio, squeeze, min_vertices, ti
         g[idx] = splu(L[idx][:, idx].tocsc()).solve(rhs)
     fg = g[fl].mean(axis=1)
     order = np.argsort(-fg, kind="stable")
-    area = 0.5 * np.linalg.norm(np.cross(xl[fl[:, 1]] - xl[fl[:, 0]], xl[fl[:, 2]] - xl[fl[:, 0]]), axis=1)
+    area = triangle_areas(xl, fl)
     kc = _cap_size(gl, xl, order, area, ratio=1.5, lo=0.02, hi=0.25)
     # ... and at least min_vertices vertices (the vertex count grows about half as fast as the faces)
     while kc < len(order) // 2 and len(np.unique(fl[order[:kc]].reshape(-1))) < min_vertices:

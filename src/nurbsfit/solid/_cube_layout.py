@@ -45,6 +45,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..mesh.facets import triangle_areas
 from ..errors import InputError, MeshTopologyError
 
 __all__ = ["cube_labels", "require_closed_genus0", "harmonic_weights", "predicted_bends", "layout_bends"]
@@ -278,7 +279,7 @@ def cube_labels(mesh, *, cap_fraction=1.0 / 6.0, axis=None, phase: float = 0.125
     x = np.asarray(mesh.vertices, float)
     f = np.asarray(mesh.faces, np.int64)
     n, m = len(x), len(f)
-    tri_area = 0.5 * np.linalg.norm(np.cross(x[f[:, 1]] - x[f[:, 0]], x[f[:, 2]] - x[f[:, 0]]), axis=1)
+    tri_area = triangle_areas(x, f)
     # area-weighted principal axes
     vw = np.zeros(n)
     np.add.at(vw, f.ravel(), np.repeat(tri_area / 3.0, 3))

@@ -307,6 +307,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..mesh.facets import triangle_areas
 from ..errors import InputError, MeshTopologyError, RankDeficientFitError
 
 __all__ = ["BoxFacesFit", "fit_box_faces", "edge_dihedrals", "face_folds", "face_orientation", "midpoint_subdivide",
@@ -738,7 +739,7 @@ def midpoint_subdivide(mesh):
 def _tri_areas(m):
     x = np.asarray(m.vertices, float)
     f = np.asarray(m.faces, np.int64)
-    return 0.5 * np.linalg.norm(np.cross(x[f[:, 1]] - x[f[:, 0]], x[f[:, 2]] - x[f[:, 0]]), axis=1)
+    return triangle_areas(x, f)
 
 
 #: the last few layouts made (:func:`_make_layout`), keyed by the mesh's bytes and the layout's settings:
@@ -909,7 +910,7 @@ def _stretch_reweight(q, iters: int = 5, power: float = 0.5, keep_best: bool = F
     if inner.size == 0:
         return q
     W0 = harmonic_weights(X, F).tocsr()
-    A3 = 0.5 * np.linalg.norm(np.cross(X[F[:, 1]] - X[F[:, 0]], X[F[:, 2]] - X[F[:, 0]]), axis=1)
+    A3 = triangle_areas(X, F)
     A3 /= A3.sum()
     scale = np.ones(n)
     best_share, best_uv = (_crushed_area_share(q), U.copy()) if keep_best else (None, None)

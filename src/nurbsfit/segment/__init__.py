@@ -939,45 +939,70 @@ def _with_holes_filled(mesh, graph, loops, shares, seed, mode, notes):
     sub = []
     min_v = MIN_PATCH_VERTICES if mesh.n_vertices >= 2000 else 0
 
-    def framed(lab, cor):
+    # framed layouts whose only fault is a patch under the size rule: where no layout of the fill keeps
+    # the rule, the one with the largest smallest patch is still made, and segment() weighs it against the
+    # surface's own layout by the layout rules (the penguin with two 1 % holes after its pinholes: frame
+    # patches of 28-39 vertices in every layout of the fill, against an own layout squeezing both flippers,
+    # mean area distortion 8.8e3, whose fit misses by RMS 1.8 % / max 10 %)
+    undersized = []
+
+    def framed(lab, cor, ctx=None):
         labels, corners, rec = frame_holes(xf, ff, graph_f, lab, cor, holes, min_vertices=min_v)
         nv = [len(np.unique(f[labels == k].reshape(-1))) for k in range(len(corners))]
-        if min_v and min(nv) < min_v:
-            raise MeshTopologyError(f"a frame patch would have {min(nv)} < {min_v} vertices")
         if not _layout_ok(mesh, labels, corners):
             raise MeshTopologyError("the framed layout is not a valid patch layout")
+        if min_v and min(nv) < min_v:
+            undersized.append((min(nv), len(undersized), (labels, corners, rec), ctx))
+            raise MeshTopologyError(f"a frame patch would have {min(nv)} < {min_v} vertices")
         return labels, corners, rec
 
     try:
         rep_f = check_segmentable(filled)
         graph_f = edge_graph(filled)
         lab, cor, info, method = _layout(filled, graph_f, rep_f, None, mode, seed, sub, {})
+        done = None
         try:
-            labels, corners, rec = framed(lab, cor)
+            labels, corners, rec = framed(lab, cor, (None, info, method))
         except MeshTopologyError as exc:
             # a closed genus-0 fill: other layouts of it.  The protrusions' insets raise the valence of
             # the corners they share (a corner held by one triangle of each of six patches cannot start
             # a cut), and a corner held by one triangle of the hole's patch cannot either: the rings
             # without the insets, other cap shapes and ring counts; the holes framed in the first that
             # takes them, then (patches "fit" / "auto") the insets on the scan itself
-            if not (rep_f.genus == 0 and not rep_f.boundary_loops):
-                raise
-            from ._cube import cube_segmentation
-
-            first = int(info.get("patch_count", {}).get("rings", 1))
-            tries = [(first, (1.5, 2.5))] + [(r, (q,)) for r in dict.fromkeys((first, 1, 2)) for q in (1.5, 2.5)]
             errs, done = [str(exc)[:120]], None
-            for rings, ratios in tries:
-                try:
-                    lab, cor, _ = cube_segmentation(filled, graph_f, seed=seed, rings=rings, ratios=ratios)
-                    done = (rings, framed(lab, cor))
-                    break
-                except MeshTopologyError as exc2:
-                    errs.append(str(exc2)[:120])
+            if rep_f.genus == 0 and not rep_f.boundary_loops:
+                from ._cube import cube_segmentation
+
+                first = int(info.get("patch_count", {}).get("rings", 1))
+                tries = [(first, (1.5, 2.5))] + [(r, (q,)) for r in dict.fromkeys((first, 1, 2)) for q in (1.5, 2.5)]
+                for rings, ratios in tries:
+                    try:
+                        lab, cor, _ = cube_segmentation(filled, graph_f, seed=seed, rings=rings, ratios=ratios)
+                        done = (rings, framed(lab, cor, (rings, None, None)))
+                        break
+                    except MeshTopologyError as exc2:
+                        errs.append(str(exc2)[:120])
+            if done is None and undersized:
+                maps = {}
+                qual = [_layout_quality(mesh, graph, u[2][0], u[2][1], maps)[:2] for u in undersized]
+                best = min(range(len(undersized)), key=lambda i: (qual[i][0], qual[i][1], -undersized[i][0], i))
+                nv, _, got, (rings, info0, method0) = undersized[best]
+                sub.append(f"no layout of the filled surface keeps every frame patch at {min_v} vertices; the "
+                           f"framed layout breaking the fewest layout rules ({qual[best][0]}; smallest patch {nv} "
+                           "vertices) is weighed against the surface's own layout")
+                if rings is None:     # the first layout, with its insets
+                    labels, corners, rec = got
+                    info, method = info0, method0
+                    done = False
+                else:
+                    done = (rings, got)
             if done is None:
+                if not (rep_f.genus == 0 and not rep_f.boundary_loops):
+                    raise
                 raise MeshTopologyError("; ".join(dict.fromkeys(errs))[:300]) from None
+        if done is not False and done is not None:
             rings, (labels, corners, rec) = done
-            sub.append(f"the holes framed in a {len(cor)}-patch layout of {rings} ring(s) without insets "
+            sub.append(f"the holes framed in a {len(corners)}-patch layout of {rings} ring(s) without insets "
                        f"(the first layout: {errs[0]})"[:300])
             info = {"patch_count": {"rings": rings}}
             method = ("cube (harmonic cylinder map, 6 patches)" if rings == 1 else
@@ -1114,7 +1139,13 @@ def segment(mesh, *, patches: int | None = None, seed: int = 0) -> Segmentation:
                 got = _with_holes_filled(mesh, graph, loops, shares, seed, mode, fill_notes)
                 q_f = None if got is None else _layout_quality(mesh, graph, got[0], got[1], maps)
             if got is not None:
-                keep = q_o is None or q_f[:2] < q_o[:2] or (general and q_f[0] <= q_o[0])
+                # a squeezed map first (it is what ruins a fit: the penguin's flippers), then the rules broken,
+                # then how squeezed
+                def rank(q):
+                    return (q[1] > INSET_AREA_DISTORTION, q[0], q[1])
+
+                keep = (q_o is None or rank(q_f) < rank(q_o)
+                        or (general and (rank(q_f)[0], q_f[0]) <= (rank(q_o)[0], q_o[0])))
                 if keep:
                     notes.extend(fill_notes)
                 notes.append("the surface's own layout " + (f"could not be made ({str(own_err)[:120]})" if q_o is None

@@ -759,3 +759,28 @@ def test_a_coarse_closed_scan_with_three_holes_is_framed_after_corner_slides():
     assert seg.n_patches >= 6 + 3 * 3 and float(seg.aspect_ratio.max()) < 4.0
     assert (seg.side_neighbours == -1).sum() == 4 * 3
     _check_patches(m, seg)
+
+
+def test_a_framed_layout_with_small_frame_patches_still_takes_part(monkeypatch):
+    """Where no layout of the filled surface keeps every frame patch at MIN_PATCH_VERTICES (a coarse scan),
+    segment._with_holes_filled still returns the framed layout breaking the fewest rules, with a note, for
+    segment() to weigh against the surface's own layout (it returned None: the penguin with two 1 % holes
+    then kept a layout squeezing both flippers, RMS 1.8 % / max 10 %)."""
+    import sys
+
+    from nurbsfit.mesh import orient_faces
+    from nurbsfit.segment._meshgraph import edge_graph
+
+    seg_mod = sys.modules["nurbsfit.segment"]
+    m = orient_faces(_punched_ico([(0, 0, 1)], 0.25), outward=True)
+    assert m.n_vertices >= 2000
+    monkeypatch.setattr(seg_mod, "MIN_PATCH_VERTICES", 10 ** 6)   # every frame patch is then too small
+    notes = []
+    got = _framed(m, notes)
+    assert got is not None, notes
+    labels, corners, info, method = got
+    assert any("keeps every frame patch" in n for n in notes)
+    assert len(corners) == 6 + 3
+    seg = seg_mod._measure(m, edge_graph(m), labels, corners, method, notes, dict(info))
+    _check_patches(m, seg)
+    assert (seg.side_neighbours == -1).sum() == 4

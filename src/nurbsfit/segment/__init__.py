@@ -983,13 +983,19 @@ def _with_holes_filled(mesh, graph, loops, shares, seed, mode, notes):
                     except MeshTopologyError as exc2:
                         errs.append(str(exc2)[:120])
             if done is None and undersized:
+                # weighed: the first layout's (with its insets) and the one whose smallest patch is largest
+                # (each weighing makes every patch's map: all of them cost the penguin with three holes 80 s)
                 maps = {}
-                qual = [_layout_quality(mesh, graph, u[2][0], u[2][1], maps)[:2] for u in undersized]
-                best = min(range(len(undersized)), key=lambda i: (qual[i][0], qual[i][1], -undersized[i][0], i))
+                pick = sorted({0 if undersized[0][3][0] is None else None,
+                               max(range(len(undersized)), key=lambda i: (undersized[i][0], -i))} - {None})
+                qual = {i: _layout_quality(mesh, graph, undersized[i][2][0], undersized[i][2][1], maps)[:2]
+                        for i in pick}
+                best = min(pick, key=lambda i: (qual[i][0], qual[i][1], -undersized[i][0], i))
                 nv, _, got, (rings, info0, method0) = undersized[best]
                 sub.append(f"no layout of the filled surface keeps every frame patch at {min_v} vertices; the "
-                           f"framed layout breaking the fewest layout rules ({qual[best][0]}; smallest patch {nv} "
-                           "vertices) is weighed against the surface's own layout")
+                           f"framed layout breaking fewer layout rules ({qual[best][0]}; smallest patch {nv} "
+                           "vertices) of the first one and the one with the largest smallest patch is weighed "
+                           "against the surface's own layout")
                 if rings is None:     # the first layout, with its insets
                     labels, corners, rec = got
                     info, method = info0, method0

@@ -253,16 +253,26 @@ def hole_in_one_patch(graph, labels, corners, hole, *, rings=(4, 3, 2, 5, 6, 1))
     yield None, why
 
 
+#: corner slides tried per placement of a hole, and placements whose slides are tried (each try cuts a
+#: frame, ~0.3 s on the penguin: unbounded, the penguin with three 2 % holes spent 150 s in 470 tries)
+SLIDES_PER_PLACEMENT = 2
+PLACEMENTS_SLID = 3
+
+
 def _with_slides(graph, cands, corners, avoid):
-    """``hole_in_one_patch``'s candidates as ``((labels, corners), k)``, each followed by its corner slides
-    (the hole's best placement with corners moved before a worse placement), ``(None, why)`` last."""
-    for lab2, k in cands:
+    """``hole_in_one_patch``'s candidates as ``((labels, corners), k)``, each of the first
+    ``PLACEMENTS_SLID`` followed by up to ``SLIDES_PER_PLACEMENT`` corner slides (the hole's best
+    placement with corners moved before a worse placement), ``(None, why)`` last."""
+    from itertools import islice
+
+    for i, (lab2, k) in enumerate(cands):
         if lab2 is None:
             yield None, k
             return
         yield (lab2, corners), k
-        for got in corner_slides(graph, lab2, corners, k, avoid=avoid):
-            yield got, k
+        if i < PLACEMENTS_SLID:
+            for got in islice(corner_slides(graph, lab2, corners, k, avoid=avoid), SLIDES_PER_PLACEMENT):
+                yield got, k
 
 
 def frame_holes(xf, ff, graph, labels, corners, holes, *, min_vertices=0):

@@ -73,29 +73,21 @@ def run(args) -> int:
     from ..mesh import require_welded
 
     require_welded(mesh, weld_tol=args.weld_tol)  # an unwelded file: say which --weld-tol joins it
-    from ..mesh import drop_specks
-    from ..mesh.repair import speck_note
+    from ..mesh.repair import clean_scan
 
-    mesh, n_specks, n_speck_faces = drop_specks(mesh)  # scanner debris: labels are of the faces kept
-    speck = [speck_note(n_specks, n_speck_faces)] if n_specks else []
-    from ..mesh.repair import close_pinholes, pinhole_note
-
-    n_read = int(mesh.n_faces)
-    mesh, n_pin, n_pin_faces = close_pinholes(mesh)  # missing facets: closed, their faces after the file's
-    if n_pin:
-        speck.append(pinhole_note(n_pin, n_pin_faces))
+    # scanner debris dropped (labels are of the faces kept), missing facets closed (their faces after the file's)
+    mesh, fixed, repair_notes = clean_scan(mesh)
     seg = segment(mesh, patches=args.patches, seed=args.seed)
     seconds = time.perf_counter() - t0
     out = output_dir(args, default=f"{Path(args.mesh).stem}_segments")
     d = {"format": "nurbsfit/1", "kind": "segmentation", "input": str(args.mesh),
          "mesh": {"name": mesh.name, "vertices": int(mesh.n_vertices), "faces": int(mesh.n_faces),
-                  **({"speck_components_removed": n_specks, "speck_faces_removed": n_speck_faces} if n_specks
-                     else {}),
-                  **({"pinholes_closed": n_pin, "pinhole_faces_added": n_pin_faces} if n_pin else {}),
+                  **fixed,
                   "note": "labels are in face order and corners are vertex ids of the mesh as read "
                           f"(welded with weld tolerance {args.weld_tol:g})"
-                          + ("; the specks' faces are left out" if n_specks else "")
-                          + (f"; faces {n_read}.. are the triangles that close the pinholes" if n_pin else "")},
+                          + ("; the specks' faces are left out" if "speck_faces_removed" in fixed else "")
+                          + (f"; faces {mesh.n_faces - fixed['pinhole_faces_added']}.. are the triangles that "
+                             "close the pinholes" if "pinhole_faces_added" in fixed else "")},
          **seg.as_dict(), "seed": int(args.seed), "seconds": round(seconds, 3), "version": __version__}
     written = [str(write_json(out / "segments.json", d))]
     if args.labels_txt:
@@ -114,6 +106,6 @@ def run(args) -> int:
         f"  vertices per patch: {', '.join(str(int(v)) for v in seg.n_vertices)}",
         f"  aspect ratio: worst {w['aspect_ratio']:.3g}; angle distortion (degrees, mean per patch): worst "
         f"{w['angle_distortion_deg']:.3g}",
-        *[f"  note: {n}" for n in speck + list(seg.notes)],
+        *[f"  note: {n}" for n in repair_notes + list(seg.notes)],
         f"  {seconds:.2f} s; wrote {', '.join(written)}")
     return 0

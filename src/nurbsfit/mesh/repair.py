@@ -24,7 +24,7 @@ from ..errors import MeshTopologyError
 from ._types import TriMesh
 from .topology import _edge_structure
 
-__all__ = ["orient_faces", "split_components", "require_welded", "drop_specks", "close_pinholes"]
+__all__ = ["orient_faces", "split_components", "require_welded", "drop_specks", "close_pinholes", "clean_scan"]
 
 #: a component with fewer than this share of the triangles, beside one that has at least
 #: ``1 - SPECK_SHARE * 5`` of them, is a speck (scanner debris) and is dropped by :func:`drop_specks`
@@ -312,3 +312,25 @@ def pinhole_note(n_holes: int, n_faces: int) -> str:
     """The one-line note of :func:`close_pinholes`' work."""
     return (f"{n_holes} pinhole(s) (boundary loops of at most {PINHOLE_EDGES} edges: missing triangles) closed "
             f"with {n_faces} triangle(s); close them in the file to silence this note")
+
+
+def clean_scan(mesh: TriMesh):
+    """What every command does to a scan before its work: :func:`drop_specks`, then :func:`close_pinholes`.
+
+    Returns
+    -------
+    (TriMesh, dict, list of str)
+        The mesh; the counts of what was done, only those that are not zero (``speck_components_removed``,
+        ``speck_faces_removed``, ``pinholes_closed``, ``pinhole_faces_added``: for ``summary.json``); and
+        the one-line note of each repair.
+    """
+    mesh, n_specks, n_speck_faces = drop_specks(mesh)   # scanner debris beside the scan
+    mesh, n_pin, n_pin_faces = close_pinholes(mesh)     # missing facets, closed after the mesh's faces
+    repairs, notes = {}, []
+    if n_specks:
+        repairs.update(speck_components_removed=n_specks, speck_faces_removed=n_speck_faces)
+        notes.append(speck_note(n_specks, n_speck_faces))
+    if n_pin:
+        repairs.update(pinholes_closed=n_pin, pinhole_faces_added=n_pin_faces)
+        notes.append(pinhole_note(n_pin, n_pin_faces))
+    return mesh, repairs, notes

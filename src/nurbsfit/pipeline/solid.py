@@ -549,12 +549,9 @@ def solid_from_mesh(path, outdir, *, degrees=(2, 2), knots=(6, 6), edge_angle: f
     from ..mesh import require_welded
 
     require_welded(mesh, weld_tol=weld_tol)  # an unwelded file: which weld tolerance joins it, not "3512 components"
-    from ..mesh import drop_specks
+    from ..mesh.repair import clean_scan
 
-    mesh, n_specks, n_speck_faces = drop_specks(mesh)  # scanner debris beside the scan: dropped, counted
-    from ..mesh.repair import close_pinholes
-
-    mesh, n_pin, n_pin_faces = close_pinholes(mesh)  # missing facets: closed, counted
+    mesh, fixed, _ = clean_scan(mesh)  # scanner debris dropped, missing facets closed: counted
     fits, rungs, ladder = fit_faces_accurate(mesh, degrees=degrees, knots=knots, edge_angle=edge_angle,
                                              smoothing=smoothing, quiet=quiet, fallback=fallback, accuracy=accuracy,
                                              max_refits=max_refits, reweight=reweight)
@@ -590,12 +587,7 @@ def solid_from_mesh(path, outdir, *, degrees=(2, 2), knots=(6, 6), edge_angle: f
     s["faces_fit"]["accuracy"] = rungs
     s["faces_fit"]["aims"] = dict(DEVIATION_AIMS)
     s["faces_fit"]["meets_aims"] = bool(rungs[k].get("meets_aims"))
-    if n_specks:
-        s["faces_fit"]["speck_components_removed"] = n_specks
-        s["faces_fit"]["speck_faces_removed"] = n_speck_faces
-    if n_pin:
-        s["faces_fit"]["pinholes_closed"] = n_pin
-        s["faces_fit"]["pinhole_faces_added"] = n_pin_faces
+    s["faces_fit"].update(fixed)
     s.setdefault("seconds", {})["fit_faces"] = round(t_faces, 4)
     if "cpu_seconds" in s:
         s["cpu_seconds"]["fit_faces"] = round(c_faces, 4)

@@ -330,7 +330,7 @@ def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=N
         input_name = mesh.name if mesh is not None else (param.info.get("name", "<points>") if param else "<points>")
     input_name = str(input_name)
     objective = check_objective(objective)
-    speck_notes = []  # what drop_specks did, printed with the run's notes
+    speck_notes = []  # what clean_scan repaired, printed with the run's notes
     if param is None:
         from ..mesh import topology
         from .closed import needs_patches
@@ -338,19 +338,12 @@ def reconstruct(mesh, out, *, input_name=None, param=None, degrees=None, knots=N
         from ..mesh import require_welded
 
         require_welded(mesh)  # an unwelded file: the --weld-tol that joins it, not "3512 components"
-        from ..mesh import drop_specks
-        from ..mesh.repair import speck_note
+        from ..mesh.repair import clean_scan
 
-        mesh, n_specks, n_speck_faces = drop_specks(mesh)  # scanner debris beside the scan
-        if n_specks:
-            repairs = {**(repairs or {}), "speck_components_removed": n_specks, "speck_faces_removed": n_speck_faces}
-            speck_notes.append(speck_note(n_specks, n_speck_faces))
-        from ..mesh.repair import close_pinholes, pinhole_note
-
-        mesh, n_pin, n_pin_faces = close_pinholes(mesh)  # missing facets: closed, counted
-        if n_pin:
-            repairs = {**(repairs or {}), "pinholes_closed": n_pin, "pinhole_faces_added": n_pin_faces}
-            speck_notes.append(pinhole_note(n_pin, n_pin_faces))
+        mesh, fixed, fix_notes = clean_scan(mesh)  # scanner debris dropped, missing facets closed
+        if fixed:
+            repairs = {**(repairs or {}), **fixed}
+            speck_notes.extend(fix_notes)
         topo = topology(mesh)
         mesh, topo, repairs = _reorient(mesh, topo, repairs)
         if not topo.is_disk and not needs_patches(topo):

@@ -714,14 +714,14 @@ def test_corner_slides_move_a_one_triangle_corner_for_all_its_patches():
     there) is moved one edge along a seam for all the patches at it; every patch that changes stays a
     disk with four junctions, and the patch then has a vertex inside at each of its corners."""
     from nurbsfit.segment._cube import patch_junctions
-    from nurbsfit.segment._holes import _inner_at, corner_slides
+    from nurbsfit.segment._holes import _bare_corners, corner_slides
     from nurbsfit.segment._meshgraph import EdgeGraph, patch_is_disk
 
     x, f, lab = _grid_cube(4)
     g = EdgeGraph(f, len(x))
     corners = [patch_junctions(g, lab, k)[0] for k in range(6)]
     assert all(len(c) == 4 for c in corners)
-    bad = [(k, c) for k in range(6) for c in corners[k] if not _inner_at(g, lab, k, c)]
+    bad = [(k, c) for k in range(6) for c in _bare_corners(g, lab, k, corners[k])]
     assert bad, "the grid cube must have a one-triangle corner"
     k = bad[0][0]
     got = list(corner_slides(g, lab, corners, k))
@@ -732,7 +732,7 @@ def test_corner_slides_move_a_one_triangle_corner_for_all_its_patches():
             assert patch_is_disk(g, lab2, q)[0]
             j = patch_junctions(g, lab2, q)[0]
             assert sorted(j) == sorted(cor2[q]) and len(j) == 4
-        assert all(_inner_at(g, lab2, k, c) for c in cor2[k])
+        assert not _bare_corners(g, lab2, k, cor2[k])
         # a layout corner moved for all its patches: still eight corners of three patches each
         allc = [c for cc in cor2 for c in cc]
         assert len(set(allc)) == 8 and all(allc.count(c) == 3 for c in set(allc))

@@ -921,10 +921,11 @@ def _layout_quality(mesh, graph, labels, corners, maps):
     return len(broken), float(ad), ", ".join(broken) or "none"
 
 
-def _with_holes_filled(mesh, graph, loops, shares, seed, mode, notes):
+def _with_holes_filled(mesh, graph, loops, shares, seed, mode, notes, maps=None):
     """The layout of the mesh with its small holes filled, a frame of four around each hole
     (:mod:`nurbsfit.segment._holes`), or None (with a note) when there are none or it fails.
-    ``loops``, ``shares``: the mesh's boundary loops and their fan shares (:func:`_holes.fan_shares`)."""
+    ``loops``, ``shares``: the mesh's boundary loops and their fan shares (:func:`_holes.fan_shares`);
+    ``maps``: :func:`segment`'s cache of the mesh's patch maps (:func:`_layout_quality`)."""
     from ..mesh import TriMesh
     from ._holes import HOLE_FILL_SHARE, fill_holes, frame_holes
     from ._meshgraph import edge_graph
@@ -939,38 +940,39 @@ def _with_holes_filled(mesh, graph, loops, shares, seed, mode, notes):
     sub = []
     min_v = MIN_PATCH_VERTICES if mesh.n_vertices >= 2000 else 0
 
-    # framed layouts whose only fault is a patch under the size rule: where no layout of the fill keeps
-    # the rule, the one with the largest smallest patch is still made, and segment() weighs it against the
-    # surface's own layout by the layout rules (the penguin with two 1 % holes after its pinholes: frame
-    # patches of 28-39 vertices in every layout of the fill, against an own layout squeezing both flippers,
-    # mean area distortion 8.8e3, whose fit misses by RMS 1.8 % / max 10 %)
+    # framed layouts whose only fault is a patch under the size rule, with the rings of the cube layout
+    # they were framed in (None: the first layout): where no layout of the fill keeps the rule, one of them
+    # is still made, and segment() weighs it against the surface's own layout by the layout rules (the
+    # penguin with two 1 % holes after its pinholes: frame patches of 28-39 vertices in every layout of
+    # the fill, against an own layout squeezing both flippers, mean area distortion 8.8e3, whose fit
+    # misses by RMS 1.8 % / max 10 %)
     undersized = []
 
-    def framed(lab, cor, ctx=None):
+    def framed(lab, cor, rings=None):
         labels, corners, rec = frame_holes(xf, ff, graph_f, lab, cor, holes, min_vertices=min_v)
-        nv = [len(np.unique(f[labels == k].reshape(-1))) for k in range(len(corners))]
+        nv = min(len(np.unique(f[labels == k].reshape(-1))) for k in range(len(corners)))
         if not _layout_ok(mesh, labels, corners):
             raise MeshTopologyError("the framed layout is not a valid patch layout")
-        if min_v and min(nv) < min_v:
-            undersized.append((min(nv), len(undersized), (labels, corners, rec), ctx))
-            raise MeshTopologyError(f"a frame patch would have {min(nv)} < {min_v} vertices")
+        if min_v and nv < min_v:
+            undersized.append((nv, (labels, corners, rec), rings))
+            raise MeshTopologyError(f"a frame patch would have {nv} < {min_v} vertices")
         return labels, corners, rec
 
     try:
         rep_f = check_segmentable(filled)
         graph_f = edge_graph(filled)
         lab, cor, info, method = _layout(filled, graph_f, rep_f, None, mode, seed, sub, {})
-        done = None
         try:
-            labels, corners, rec = framed(lab, cor, (None, info, method))
+            labels, corners, rec = framed(lab, cor)
         except MeshTopologyError as exc:
             # a closed genus-0 fill: other layouts of it.  The protrusions' insets raise the valence of
             # the corners they share (a corner held by one triangle of each of six patches cannot start
             # a cut), and a corner held by one triangle of the hole's patch cannot either: the rings
             # without the insets, other cap shapes and ring counts; the holes framed in the first that
             # takes them, then (patches "fit" / "auto") the insets on the scan itself
-            errs, done = [str(exc)[:120]], None
-            if rep_f.genus == 0 and not rep_f.boundary_loops:
+            closed0 = rep_f.genus == 0 and not rep_f.boundary_loops
+            errs, got, rings = [str(exc)[:120]], None, None
+            if closed0:
                 from ._cube import cube_segmentation
 
                 first = int(info.get("patch_count", {}).get("rings", 1))
@@ -978,46 +980,38 @@ def _with_holes_filled(mesh, graph, loops, shares, seed, mode, notes):
                 for rings, ratios in tries:
                     try:
                         lab, cor, _ = cube_segmentation(filled, graph_f, seed=seed, rings=rings, ratios=ratios)
-                        done = (rings, framed(lab, cor, (rings, None, None)))
+                        got = framed(lab, cor, rings)
                         break
                     except MeshTopologyError as exc2:
                         errs.append(str(exc2)[:120])
-            if done is None and undersized:
+            if got is None and undersized:
                 # weighed: the first layout's (with its insets) and the one whose smallest patch is largest
                 # (each weighing makes every patch's map: all of them cost the penguin with three holes 80 s)
-                maps = {}
-                pick = sorted({0 if undersized[0][3][0] is None else None,
-                               max(range(len(undersized)), key=lambda i: (undersized[i][0], -i))} - {None})
-                qual = {i: _layout_quality(mesh, graph, undersized[i][2][0], undersized[i][2][1], maps)[:2]
-                        for i in pick}
-                best = min(pick, key=lambda i: (qual[i][0], qual[i][1], -undersized[i][0], i))
-                nv, _, got, (rings, info0, method0) = undersized[best]
+                pick = {max(range(len(undersized)), key=lambda i: (undersized[i][0], -i))}
+                pick |= {i for i, u in enumerate(undersized) if u[2] is None}
+                qual = {i: _layout_quality(mesh, graph, *undersized[i][1][:2], maps)[:2] for i in sorted(pick)}
+                best = min(qual, key=lambda i: (qual[i][0], qual[i][1], -undersized[i][0], i))
+                nv, got, rings = undersized[best]
                 sub.append(f"no layout of the filled surface keeps every frame patch at {min_v} vertices; the "
                            f"framed layout breaking fewer layout rules ({qual[best][0]}; smallest patch {nv} "
                            "vertices) of the first one and the one with the largest smallest patch is weighed "
                            "against the surface's own layout")
-                if rings is None:     # the first layout, with its insets
-                    labels, corners, rec = got
-                    info, method = info0, method0
-                    done = False
-                else:
-                    done = (rings, got)
-            if done is None:
-                if not (rep_f.genus == 0 and not rep_f.boundary_loops):
+            if got is None:
+                if not closed0:
                     raise
                 raise MeshTopologyError("; ".join(dict.fromkeys(errs))[:300]) from None
-        if done is not False and done is not None:
-            rings, (labels, corners, rec) = done
-            sub.append(f"the holes framed in a {len(corners)}-patch layout of {rings} ring(s) without insets "
-                       f"(the first layout: {errs[0]})"[:300])
-            info = {"patch_count": {"rings": rings}}
-            method = ("cube (harmonic cylinder map, 6 patches)" if rings == 1 else
-                      f"harmonic cylinder map, two caps and {rings} ring(s) of four")
-            if mode is not None:
-                labels, corners, ins = _inset_squeezed(mesh, graph, labels, corners, sub)
-                info["inset"] = ins
-                if ins["splits"]:
-                    method += f", {ins['splits']} squeezed patch(es) split into a cap and a frame of four"
+            labels, corners, rec = got
+            if rings is not None:      # framed in a cube layout of the fill without its insets
+                sub.append(f"the holes framed in a {len(corners)}-patch layout of {rings} ring(s) without insets "
+                           f"(the first layout: {errs[0]})"[:300])
+                info = {"patch_count": {"rings": rings}}
+                method = ("cube (harmonic cylinder map, 6 patches)" if rings == 1 else
+                          f"harmonic cylinder map, two caps and {rings} ring(s) of four")
+                if mode is not None:
+                    labels, corners, ins = _inset_squeezed(mesh, graph, labels, corners, sub)
+                    info["inset"] = ins
+                    if ins["splits"]:
+                        method += f", {ins['splits']} squeezed patch(es) split into a cap and a frame of four"
     except MeshTopologyError as exc:
         notes.append(f"{len(small)} small hole(s) (fans of {', '.join(f'{100 * a:.2g}' for a in shares if a <= HOLE_FILL_SHARE)} "
                      f"% of the area): filling them did not give a layout ({str(exc)[:160]}); the layout of the "
@@ -1120,7 +1114,7 @@ def segment(mesh, *, patches: int | None = None, seed: int = 0) -> Segmentation:
             # and is the slow one: the duck with three 2 % holes 25 s): the framed layout first, the own
             # one only where the framed breaks a rule
             holes_first = True
-            got = _with_holes_filled(mesh, graph, loops, shares, seed, mode, fill_notes)
+            got = _with_holes_filled(mesh, graph, loops, shares, seed, mode, fill_notes, maps)
             q_f = None if got is None else _layout_quality(mesh, graph, got[0], got[1], maps)
     if q_f is not None and q_f[0] == 0:
         notes.extend(fill_notes)
@@ -1142,7 +1136,7 @@ def segment(mesh, *, patches: int | None = None, seed: int = 0) -> Segmentation:
             # 8.55 framed, a bulge: the general layout kept there)
             general = own is not None and str(own[3]).startswith("general") and all_holes
             if not holes_first and (q_o is None or q_o[0] or general):
-                got = _with_holes_filled(mesh, graph, loops, shares, seed, mode, fill_notes)
+                got = _with_holes_filled(mesh, graph, loops, shares, seed, mode, fill_notes, maps)
                 q_f = None if got is None else _layout_quality(mesh, graph, got[0], got[1], maps)
             if got is not None:
                 # a squeezed map first (it is what ruins a fit: the penguin's flippers), then the rules broken,

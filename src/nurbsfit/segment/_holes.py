@@ -55,13 +55,9 @@ HOLE_FILL_SHARE = 0.05
 HOLE_CAP_SHARE = 0.02
 
 
-def _area(x, f):
-    return triangle_areas(x, f)
-
-
 def fan_shares(x, f, loops) -> list:
     """Area of each loop's fan from its centroid over the mesh's area."""
-    total = float(_area(x, f).sum())
+    total = float(triangle_areas(x, f).sum())
     out = []
     for lp in loops:
         lp = np.asarray(lp, np.int64)
@@ -115,18 +111,24 @@ def _junctions_of(graph, lab, q):
     return None if j is None else sorted(j)
 
 
-def _inner_at(graph, lab, k, c) -> bool:
-    """Whether patch ``k`` has a vertex off its boundary among the vertices of its faces at ``c``."""
+def _bare_corners(graph, lab, k, corners_k):
+    """The corners of patch ``k`` among ``corners_k`` whose faces in ``k`` have no vertex off its boundary
+    (all of them when ``k`` has not one boundary loop)."""
     from ._meshgraph import patch_boundary
 
     f = graph.faces
     loops = patch_boundary(graph, lab, k)
     if len(loops) != 1:
-        return False
+        return list(corners_k)
     on_b = np.zeros(graph.n_vertices, bool)
     on_b[loops[0][0]] = True
-    fan = f[(lab == k) & (f == c).any(axis=1)].reshape(-1)
-    return bool(len(fan)) and not on_b[fan].all()
+    fk = f[lab == k]
+    out = []
+    for c in corners_k:
+        fan = fk[(fk == c).any(axis=1)].reshape(-1)
+        if not len(fan) or on_b[fan].all():
+            out.append(c)
+    return out
 
 
 def _slides_at(graph, lab, corners, k, c, avoid, nbr):
@@ -136,12 +138,12 @@ def _slides_at(graph, lab, corners, k, c, avoid, nbr):
     if avoid is not None and avoid[f[at]].any():
         return
     here = sorted(set(lab[at].tolist()))
+    old_j = {}           # the junctions before the slide, per patch (the same for every w)
     for w in sorted(set(f[at].reshape(-1).tolist()) - {int(c)}):
         two = at[(f[at] == w).any(axis=1)]
         if len(two) != 2 or lab[two[0]] == lab[two[1]]:
             continue
         ab = {int(lab[two[0]]), int(lab[two[1]])}
-        moved = at[np.isin(lab[at], list(ab))]
         # each of the two patches' faces at c go to its other neighbour around c (one patch, the
         # third, at a junction of three; at a junction of four, the patch after each)
         to = {}
@@ -151,24 +153,26 @@ def _slides_at(graph, lab, corners, k, c, avoid, nbr):
             nb = nb[np.isin(nb, at)]
             other = set(lab[nb].tolist()) - ab
             if len(other) == 1:
-                to[q] = other.pop()
+                to[q] = (cq, other.pop())
         if len(to) != 2:
             continue
-        for _ in (0,):
-            lab2 = lab.copy()
-            for q, q3 in to.items():
-                lab2[at[lab[at] == q]] = q3
-            touched = set(here) | set(lab[nbr[moved][nbr[moved] >= 0]].tolist())
-            cor2, ok = [list(map(int, cc)) for cc in corners], True
-            for q in sorted(touched):
-                old, new = _junction_list(graph, lab, q), _junction_list(graph, lab2, q)
-                if (new is None or old is None or len(new) != len(old)
-                        or sorted(old) != sorted(map(int, corners[q]))):
-                    ok = False
-                    break
-                cor2[q] = [int(v) for v in new]
-            if ok and _inner_at(graph, lab2, k, int(w)):
-                yield lab2, cor2
+        lab2 = lab.copy()
+        for cq, q3 in to.values():
+            lab2[cq] = q3
+        moved = at[np.isin(lab[at], list(ab))]
+        touched = set(here) | set(lab[nbr[moved][nbr[moved] >= 0]].tolist())
+        cor2, ok = [list(map(int, cc)) for cc in corners], True
+        for q in sorted(touched):
+            if q not in old_j:
+                old_j[q] = _junction_list(graph, lab, q)
+            old, new = old_j[q], _junction_list(graph, lab2, q)
+            if (new is None or old is None or len(new) != len(old)
+                    or sorted(old) != sorted(map(int, corners[q]))):
+                ok = False
+                break
+            cor2[q] = [int(v) for v in new]
+        if ok and not _bare_corners(graph, lab2, k, [int(w)]):
+            yield lab2, cor2
 
 
 def corner_slides(graph, labels, corners, k, *, avoid=None, branch=2, depth=6, _nbr=None):
@@ -191,15 +195,14 @@ def corner_slides(graph, labels, corners, k, *, avoid=None, branch=2, depth=6, _
     jl = _junction_list(graph, lab, k)
     if jl is None or depth <= 0:
         return
-    bad = [c for c in jl if not _inner_at(graph, lab, k, c)]
+    bad = _bare_corners(graph, lab, k, jl)
     if not bad:
         return
     nbr = graph.face_neighbours() if _nbr is None else _nbr
     for n, (lab2, cor2) in enumerate(_slides_at(graph, lab, corners, k, bad[0], avoid, nbr)):
         if n >= branch:
             break
-        j2 = _junction_list(graph, lab2, k)
-        if all(_inner_at(graph, lab2, k, c) for c in j2):
+        if not _bare_corners(graph, lab2, k, _junction_list(graph, lab2, k)):
             yield lab2, cor2
         else:
             yield from corner_slides(graph, lab2, cor2, k, avoid=avoid, branch=branch, depth=depth - 1, _nbr=nbr)
@@ -311,7 +314,7 @@ def frame_holes(xf, ff, graph, labels, corners, holes, *, min_vertices=0):
             cor1[q] = jc[q]
         return out, cor1
 
-    area = _area(np.asarray(xf, np.float64), np.asarray(ff, np.int64))
+    area = triangle_areas(np.asarray(xf, np.float64), np.asarray(ff, np.int64))
     for i, h in enumerate(holes):
         cap = np.zeros(len(ff), bool)
         cap[h["faces"]] = True
